@@ -1,0 +1,6 @@
+# Rand[a, b]: an independent uniform integer in [a, b] each step, from a seeded generator.
+_target_: dhp_torch.delays.RandomDelay
+a: 1
+b: 5
+seed: 0
+unit: steps

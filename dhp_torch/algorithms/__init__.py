@@ -1,0 +1,1 @@
+"""Controllers and ADP algorithms: one module per family sharing :mod:`.base`'s interface."""

@@ -1,0 +1,69 @@
+"""Settling time, steady-state error and cost of a closed-loop run (PAPER-NOTES, Metrics).
+
+All functions take one trajectory as arrays: x ``(N+1, n)`` holding x(0) … x(N), u ``(N, m)``,
+x_del ``(N, n)``. Adapted from python-control's ``step_info`` to regulation towards x = 0.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+SETTLING_BAND = 0.02
+"""t_s uses the band ‖x(j)‖∞ ≤ 2 % of ‖x(0)‖∞."""
+STEADY_STATE_WINDOW = 10
+"""e_ss averages the last 10 states."""
+
+
+def _relative_inf_norm(x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, dtype=np.float64)
+    return np.abs(x).max(axis=-1) / np.abs(x[0]).max()
+
+
+def settling_time(x: np.ndarray, band: float = SETTLING_BAND) -> float:
+    """Smallest k with ‖x(j)‖∞ ≤ band·‖x(0)‖∞ for every j ≥ k up to the horizon; NaN if none.
+
+    NaN when the last state is outside the band or any state is non-finite (a diverged run).
+    """
+    r = _relative_inf_norm(x)
+    if not np.all(np.isfinite(r)) or r[-1] > band:
+        return math.nan
+    outside = np.flatnonzero(r > band)
+    return float(outside[-1] + 1) if outside.size else 0.0
+
+
+def steady_state_error(x: np.ndarray, window: int = STEADY_STATE_WINDOW) -> float:
+    """e_ss in %: 100 · mean over the last ``window`` states of ‖x(j)‖∞ / ‖x(0)‖∞."""
+    r = _relative_inf_norm(x)
+    if not np.all(np.isfinite(r)):
+        return math.nan
+    return float(100.0 * r[-window:].mean())
+
+
+def cost(x: np.ndarray, u: np.ndarray, x_del: np.ndarray, Q: np.ndarray, R: np.ndarray,
+         gamma2: float) -> float:
+    """J = Σ_{k=0}^{N−1} x(k)ᵀQx(k) + u(k)ᵀRu(k) − γ² x(k−τ(k))ᵀx(k−τ(k)), eq. (2)."""
+    x = np.asarray(x)[: len(u)]
+    stage = (
+        np.einsum("ki,ij,kj->k", x, Q, x)
+        + np.einsum("ki,ij,kj->k", u, R, u)
+        - gamma2 * np.einsum("ki,ki->k", x_del, x_del)
+    )
+    return float(stage.sum())
+
+
+def summarize(x: np.ndarray, u: np.ndarray, x_del: np.ndarray, Q: np.ndarray, R: np.ndarray,
+              gamma2: float, diverged: bool) -> dict:
+    """The metrics.json core: settling_time (None if undefined), steady_state_error_pct, cost, …"""
+    t_s = settling_time(x)
+    e_ss = steady_state_error(x)
+    J = cost(x, u, x_del, Q, R, gamma2)
+    return {
+        "settling_time": None if diverged or math.isnan(t_s) else t_s,
+        "steady_state_error_pct": None if diverged or math.isnan(e_ss) else e_ss,
+        "cost": None if diverged or not math.isfinite(J) else J,
+        "diverged": bool(diverged),
+        "settled": bool(not diverged and not math.isnan(t_s)),
+        "horizon": int(len(u)),
+    }

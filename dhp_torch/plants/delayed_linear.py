@@ -1,0 +1,72 @@
+"""The plant class of eq. (1): linear delayed dynamics, norm-bounded uncertainty, nonlinear f."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+from dhp_torch.config import ConfigError, matrix
+from dhp_torch.plants.base import Plant
+from dhp_torch.plants.nonlinearities import resolve
+from dhp_torch.plants.uncertainty import Uncertainty
+
+
+class DelayedLinearPlant(Plant):
+    """x(k+1) = (A+ΔA)x(k) + (Ad+ΔAd)x(k−τ(k)) + (B+ΔB)u(k) + f(x(k), x(k−τ(k))), eq. (1).
+
+    The uncertainty is ΔA = H F(k) E1, ΔB = H F(k) E2, ΔAd = H F(k) Ed with a scalar F(k)
+    (PAPER-NOTES: only E2 ↔ B and Ed ↔ Ad fit the examples' sizes).
+
+    Shapes: A, Ad (n, n); B (n, m); H (n, p); E1 (p, n); E2 (p, m); Ed (p, n). ``step`` maps
+    ``(batch, n), (batch, n), (batch, m), (batch,)`` to ``(batch, n)``; dt is ``None``.
+    """
+
+    def __init__(
+        self,
+        A: Sequence,
+        Ad: Sequence,
+        B: Sequence,
+        H: Sequence | None = None,
+        E1: Sequence | None = None,
+        E2: Sequence | None = None,
+        Ed: Sequence | None = None,
+        uncertainty: dict | None = None,
+        f: str | None = None,
+        name: str = "delayed_linear",
+        **common,
+    ) -> None:
+        self.A = matrix(A, "plant.A")
+        n = self.A.shape[0]
+        if self.A.shape != (n, n):
+            raise ConfigError("plant.A", f"must be square n×n, got {self.A.shape[0]}×{self.A.shape[1]}")
+        self.Ad = matrix(Ad, "plant.Ad", (n, n))
+        self.B = matrix(B, "plant.B", (n, None))
+        m = self.B.shape[1]
+        self.H = matrix(0.0 if H is None else H, "plant.H", (n, None))
+        if H is None:
+            self.H = self.H.new_zeros(n, 1)
+        p = self.H.shape[1]
+        self.E1 = self._uncertainty_gain(E1, "plant.E1", p, n)
+        self.E2 = self._uncertainty_gain(E2, "plant.E2", p, m)
+        self.Ed = self._uncertainty_gain(Ed, "plant.Ed", p, n)
+        self.F = Uncertainty(**dict(uncertainty or {}))
+        self.f = resolve(f)
+        self.f_spec = f or "zero"
+        super().__init__(name=name, n=n, m=m, **common)
+
+    @staticmethod
+    def _uncertainty_gain(value, key: str, rows: int, cols: int) -> torch.Tensor:
+        # Ed = 0 in Example 2 is written as a scalar: a scalar zero means "all zero".
+        if value is None or (not isinstance(value, Sequence | torch.Tensor) and float(value) == 0.0):
+            return torch.zeros(rows, cols, dtype=torch.float64)
+        return matrix(value, key, (rows, cols))
+
+    def step(self, x: torch.Tensor, x_del: torch.Tensor, u: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+        F = self.F(self._k(k, x.shape[0])).unsqueeze(-1)  # (batch, 1): F(k) I_p
+        nominal = x @ self.A.T + x_del @ self.Ad.T + u @ self.B.T
+        delta = (F * (x @ self.E1.T + x_del @ self.Ed.T + u @ self.E2.T)) @ self.H.T
+        return nominal + delta + self.f(x, x_del)
+
+    def nominal_linear(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        return self.A, self.Ad, self.B

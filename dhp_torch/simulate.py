@@ -1,0 +1,87 @@
+"""Closed-loop simulation: plant × controller × delay schedule × horizon, batched over histories."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from dhp_torch.algorithms.base import Controller
+from dhp_torch.delays import DelaySchedule, HistoryBuffer
+from dhp_torch.plants import Plant
+
+DIVERGENCE_LIMIT = 1e6
+"""A state beyond this magnitude (or non-finite) marks a run as diverged (PAPER-NOTES, Metrics)."""
+
+
+@dataclass
+class Trajectory:
+    """One closed-loop run per batch member.
+
+    Attributes
+    ----------
+    x : (batch, N+1, n)
+        x(0) … x(N); after divergence the remaining states are NaN.
+    u : (batch, N, m)
+        u(0) … u(N−1).
+    x_del : (batch, N, n)
+        x(k−τ(k)) as the plant saw it, from φ where k−τ < 0.
+    tau : (N,)
+        τ(0) … τ(N−1), shared by the batch.
+    diverged : (batch,)
+        True where a state became non-finite or exceeded :data:`DIVERGENCE_LIMIT`.
+    """
+
+    x: torch.Tensor
+    u: torch.Tensor
+    x_del: torch.Tensor
+    tau: np.ndarray
+    diverged: torch.Tensor
+
+
+def simulate(
+    plant: Plant,
+    controller: Controller,
+    delay: DelaySchedule,
+    horizon: int | None = None,
+    phi: torch.Tensor | None = None,
+) -> Trajectory:
+    """Run u(k) = controller(k, x(k−τ(k)), window) on ``plant`` for ``horizon`` steps.
+
+    Parameters
+    ----------
+    phi
+        ``(batch, L, n)`` initial histories, newest first, L ≥ max(b, controller.history_len) + 1;
+        default the plant's own φ (batch 1).
+    """
+    N = plant.horizon if horizon is None else horizon
+    L = max(delay.bound, controller.history_len) + 1
+    if phi is None:
+        phi = plant.initial_history(L - 1).unsqueeze(0)
+    if phi.ndim != 3 or phi.shape[1] < L or phi.shape[2] != plant.n:
+        raise ValueError(f"phi must be (batch, ≥{L}, {plant.n}), got {tuple(phi.shape)}")
+    buf = HistoryBuffer(phi[:, :L])
+    batch = phi.shape[0]
+    xs = torch.full((batch, N + 1, plant.n), float("nan"), dtype=phi.dtype)
+    us = torch.full((batch, N, plant.m), float("nan"), dtype=phi.dtype)
+    xds = torch.full((batch, N, plant.n), float("nan"), dtype=phi.dtype)
+    taus = delay.sequence(N)
+    xs[:, 0] = buf.current()
+    diverged = ~_bounded(buf.current())
+    with torch.no_grad():
+        for k in range(N):
+            if bool(diverged.all()):
+                break
+            x_del = buf.delayed(int(taus[k]))
+            u = controller(k, x_del, buf.window)
+            x_next = plant.step(buf.current(), x_del, u, torch.full((batch,), k))
+            diverged |= ~_bounded(x_next)
+            x_next = torch.where(diverged.unsqueeze(-1), torch.nan, x_next)
+            us[:, k], xds[:, k], xs[:, k + 1] = u, x_del, x_next
+            buf.push(x_next)
+    return Trajectory(x=xs, u=us, x_del=xds, tau=taus, diverged=diverged)
+
+
+def _bounded(x: torch.Tensor) -> torch.Tensor:
+    return torch.isfinite(x).all(-1) & (x.abs() <= DIVERGENCE_LIMIT).all(-1)
