@@ -48,8 +48,9 @@ def matrix(value: Any, key: str, shape: tuple[int | None, int | None] | None = N
         rows, cols = shape
         if (rows is not None and arr.shape[0] != rows) or (cols is not None and arr.shape[1] != cols):
             want = f"{'any' if rows is None else rows}×{'any' if cols is None else cols}"
-            raise ConfigError(key, f"shape {arr.shape[0]}×{arr.shape[1]} does not fit eq. (1); "
-                                   f"expected {want}")
+            raise ConfigError(
+                key, f"shape {arr.shape[0]}×{arr.shape[1]} does not fit eq. (1); expected {want}"
+            )
     return torch.as_tensor(arr, dtype=DTYPE)
 
 
@@ -136,6 +137,24 @@ def instantiate_checked(cfg: Any, group: str, **kwargs: Any) -> Any:
         cause = exc.__cause__
         if isinstance(cause, ConfigError):
             raise cause from None
-        if isinstance(cause, TypeError) and (m := re.search(r"unexpected keyword argument '(\w+)'", str(cause))):
+        if isinstance(cause, TypeError) and (
+            m := re.search(r"unexpected keyword argument '(\w+)'", str(cause))
+        ):
             raise ConfigError(f"{group}.{m.group(1)}", f"is not a setting of {cfg.get('_target_')}") from None
         raise
+
+
+def exit_on_config_error(fn):
+    """Wrap a Hydra ``main``: a :class:`ConfigError` prints its one line and exits with status 2."""
+    import functools
+    import sys
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except ConfigError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            raise SystemExit(2) from None
+
+    return wrapper

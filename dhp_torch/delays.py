@@ -86,7 +86,7 @@ class TimeVaryingDelay(DelaySchedule):
         self.phase = float(phase)
 
     def __call__(self, k: int) -> int:
-        s = (1 + math.sin(2 * math.pi * k / self.period + self.phase)) / 2
+        s = (1 + math.sin(2 * math.pi * (k % self.period) / self.period + self.phase)) / 2
         return self.a + round((self.bound - self.a) * s)
 
     def label(self) -> str:
@@ -107,7 +107,7 @@ def build_delay(cfg, dt: float | None = None, key: str = "delay") -> DelaySchedu
         return instantiate_checked(cfg, key)
     except ConfigError as exc:
         if key != "delay" and exc.key.startswith("delay."):
-            raise ConfigError(key + exc.key[len("delay"):], str(exc).split(": ", 1)[1]) from None
+            raise ConfigError(key + exc.key[len("delay") :], str(exc).split(": ", 1)[1]) from None
         raise
 
 

@@ -41,8 +41,9 @@ def steady_state_error(x: np.ndarray, window: int = STEADY_STATE_WINDOW) -> floa
     return float(100.0 * r[-window:].mean())
 
 
-def cost(x: np.ndarray, u: np.ndarray, x_del: np.ndarray, Q: np.ndarray, R: np.ndarray,
-         gamma2: float) -> float:
+def cost(
+    x: np.ndarray, u: np.ndarray, x_del: np.ndarray, Q: np.ndarray, R: np.ndarray, gamma2: float
+) -> float:
     """J = Σ_{k=0}^{N−1} x(k)ᵀQx(k) + u(k)ᵀRu(k) − γ² x(k−τ(k))ᵀx(k−τ(k)), eq. (2)."""
     x = np.asarray(x)[: len(u)]
     stage = (
@@ -53,8 +54,15 @@ def cost(x: np.ndarray, u: np.ndarray, x_del: np.ndarray, Q: np.ndarray, R: np.n
     return float(stage.sum())
 
 
-def summarize(x: np.ndarray, u: np.ndarray, x_del: np.ndarray, Q: np.ndarray, R: np.ndarray,
-              gamma2: float, diverged: bool) -> dict:
+def summarize(
+    x: np.ndarray,
+    u: np.ndarray,
+    x_del: np.ndarray,
+    Q: np.ndarray,
+    R: np.ndarray,
+    gamma2: float,
+    diverged: bool,
+) -> dict:
     """The metrics.json core: settling_time (None if undefined), steady_state_error_pct, cost, …"""
     t_s = settling_time(x)
     e_ss = steady_state_error(x)
@@ -65,5 +73,5 @@ def summarize(x: np.ndarray, u: np.ndarray, x_del: np.ndarray, Q: np.ndarray, R:
         "cost": None if diverged or not math.isfinite(J) else J,
         "diverged": bool(diverged),
         "settled": bool(not diverged and not math.isnan(t_s)),
-        "horizon": int(len(u)),
+        "horizon": len(u),
     }

@@ -17,15 +17,17 @@ class Controller(ABC):
 
     Required
     --------
-    ``__call__(k, window)`` → u(k) ``(batch, m)``, where ``window`` ``(batch, L, n)`` holds x(k−j)
-    at index j (newest first) and ``x_del`` ``(batch, n)`` is x(k−τ(k)).
+    ``__call__(k, x_del, window)`` → u(k) ``(batch, m)``, where ``x_del`` ``(batch, n)`` is
+    x(k−τ(k)) and ``window`` ``(batch, L, n)`` holds x(k−j) at index j (newest first).
 
     Optional
     --------
-    ``history_len``: how many past states beyond x(k) the law reads (the augmented LQR reads τ);
-    the simulator keeps at least that many. ``info()``: gains and bounds for metrics.json.
+    ``name``: the label in tables and metrics.json. ``history_len``: how many past states beyond
+    x(k) the law reads (the augmented LQR reads τ); the simulator keeps at least that many.
+    ``info()``: gains and bounds for metrics.json.
     """
 
+    name: str = "controller"
     history_len: int = 0
 
     @abstractmethod

@@ -18,6 +18,8 @@ from dhp_torch.plants import Plant
 class ZeroController(Controller):
     """u(k) = 0: the open-loop plant."""
 
+    name = "zero"
+
     def __init__(self, plant: Plant, delay: DelaySchedule | None = None) -> None:
         self.m = plant.m
 
@@ -31,8 +33,13 @@ class OutputFeedback(Controller):
     ``F`` is m×p for p measured states; a scalar is used for every input.
     """
 
+    name = "output_feedback"
+
     def __init__(
-        self, plant: Plant, delay: DelaySchedule | None = None, F: float | Sequence = 4.0,
+        self,
+        plant: Plant,
+        delay: DelaySchedule | None = None,
+        F: float | Sequence = 4.0,
         outputs: Sequence[int] = (0,),
     ) -> None:
         self.outputs = [integer(i, "controller.outputs", minimum=0) for i in outputs]
@@ -62,20 +69,26 @@ class AugmentedLQR(Controller):
     DHP tests use. τ defaults to the evaluation delay when it is constant.
     """
 
+    name = "lqr"
+
     def __init__(self, plant: Plant, delay: DelaySchedule | None = None, tau: int | None = None) -> None:
         if tau is None:
             if not isinstance(delay, ConstantDelay):
-                raise ConfigError("controller.tau", "the LQR needs a design delay: set controller.tau "
-                                                    "(the evaluation delay is not constant)")
+                raise ConfigError(
+                    "controller.tau",
+                    "the LQR needs a design delay: set controller.tau (the evaluation delay is not constant)",
+                )
             tau = delay.tau
         self.tau = integer(tau, "controller.tau", minimum=0)
         self.history_len = self.tau
         A, Ad, B = (M.numpy() for M in plant.nominal_linear())
-        n, m = B.shape
+        n = B.shape[0]
         Q_eff = plant.Q.numpy() - plant.gamma2 * np.eye(n)
         if np.linalg.eigvalsh(Q_eff).min() <= 0:
-            raise ConfigError("plant.gamma2", f"the LQR needs Q − γ²I positive definite; γ²={plant.gamma2} "
-                                              "is too large for this Q")
+            raise ConfigError(
+                "plant.gamma2",
+                f"the LQR needs Q − γ²I positive definite; γ²={plant.gamma2} is too large for this Q",
+            )
         self.Phi, self.Gamma = augment(A, Ad, B, self.tau)
         N = n * (self.tau + 1)
         Qz = np.zeros((N, N))

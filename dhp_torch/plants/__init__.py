@@ -5,7 +5,6 @@ from __future__ import annotations
 from omegaconf import DictConfig
 
 from dhp_torch.config import instantiate_checked
-
 from dhp_torch.plants.base import Plant
 from dhp_torch.plants.delayed_linear import DelayedLinearPlant
 from dhp_torch.plants.reactor import ReactorPlant

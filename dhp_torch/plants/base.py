@@ -87,9 +87,4 @@ class Plant(ABC):
 
     def cost_terms(self, x: torch.Tensor, u: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:
         """Stage cost of eq. (2), xᵀQx + uᵀRu − γ² x(k−τ)ᵀx(k−τ), shape ``(batch,)``."""
-        return (
-            ((x @ self.Q) * x).sum(-1)
-            + ((u @ self.R) * u).sum(-1)
-            - self.gamma2 * (x_del * x_del).sum(-1)
-        )
-
+        return ((x @ self.Q) * x).sum(-1) + ((u @ self.R) * u).sum(-1) - self.gamma2 * (x_del * x_del).sum(-1)

@@ -1,0 +1,12 @@
+# Run and sweep folders under outputs/, named by what the command line changed.
+run:
+  dir: outputs/${hydra.job.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
+sweep:
+  dir: outputs/multirun/${hydra.job.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  subdir: ${hydra.job.override_dirname}
+job:
+  chdir: false
+  config:
+    override_dirname:
+      kv_sep: "="
+      item_sep: ","

@@ -1,0 +1,45 @@
+"""Every file in every config group composes (Hydra compose API) and instantiates."""
+
+from __future__ import annotations
+
+import pytest
+
+from dhp_torch.algorithms.base import build_controller
+from dhp_torch.config import CONFIG_DIR
+from dhp_torch.delays import build_delay
+from dhp_torch.plants import build_plant
+
+
+def _options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml"))
+
+
+def test_groups_are_not_empty():
+    assert _options("plant") == ["example1", "example2", "reactor"]
+    assert {"constant", "random", "time_varying"} <= set(_options("delay"))
+    assert {"zero", "output_feedback", "lqr"} <= set(_options("controller"))
+
+
+@pytest.mark.parametrize("name", _options("plant"))
+def test_plant_configs(compose_cfg, name):
+    plant = build_plant(compose_cfg("evaluate", [f"plant={name}"]).plant)
+    assert plant.name == name and plant.x0.shape == (plant.n,)
+
+
+@pytest.mark.parametrize("name", _options("delay"))
+def test_delay_configs(compose_cfg, name):
+    delay = build_delay(compose_cfg("evaluate", [f"delay={name}"]).delay)
+    assert all(0 <= delay(k) <= delay.bound for k in range(100))
+
+
+@pytest.mark.parametrize("name", _options("controller"))
+@pytest.mark.parametrize("plant_name", _options("plant"))
+def test_controller_configs(compose_cfg, name, plant_name):
+    if name == "guaranteed_cost" and plant_name == "reactor":
+        pytest.skip("the guaranteed-cost LMI needs the uncertainty structure of eq. (1)")
+    cfg = compose_cfg("evaluate", [f"controller={name}", f"plant={plant_name}"])
+    plant = build_plant(cfg.plant)
+    delay = build_delay(cfg.delay)
+    ctrl = build_controller(cfg.controller, plant, delay)
+    window = plant.initial_history(max(delay.bound, ctrl.history_len)).unsqueeze(0)
+    assert ctrl(0, window[:, delay(0)], window).shape == (1, plant.m)
