@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from dhp_torch.algorithms.base import build_controller
-from dhp_torch.config import CONFIG_DIR
+from dhp_torch.config import CONFIG_DIR, ConfigError
 from dhp_torch.delays import build_delay
 from dhp_torch.plants import build_plant
 
@@ -35,11 +35,15 @@ def test_delay_configs(compose_cfg, name):
 @pytest.mark.parametrize("name", _options("controller"))
 @pytest.mark.parametrize("plant_name", _options("plant"))
 def test_controller_configs(compose_cfg, name, plant_name):
-    if name == "guaranteed_cost" and plant_name == "reactor":
-        pytest.skip("the guaranteed-cost LMI needs the uncertainty structure of eq. (1)")
     cfg = compose_cfg("evaluate", [f"controller={name}", f"plant={plant_name}"])
     plant = build_plant(cfg.plant)
     delay = build_delay(cfg.delay)
+    if name == "guaranteed_cost" and plant_name != "example2":
+        # reactor: no eq.-(1) structure; Example 1: at F = −1, B + ΔB = 0 and the free delayed
+        # loop is unstable for τ ≥ 3, so no delay-independent guarantee exists (a real answer).
+        with pytest.raises(ConfigError, match="eq. \\(1\\)" if plant_name == "reactor" else "infeasible"):
+            build_controller(cfg.controller, plant, delay)
+        return
     ctrl = build_controller(cfg.controller, plant, delay)
     window = plant.initial_history(max(delay.bound, ctrl.history_len)).unsqueeze(0)
     assert ctrl(0, window[:, delay(0)], window).shape == (1, plant.m)

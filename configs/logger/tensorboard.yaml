@@ -1,0 +1,2 @@
+# TensorBoard event files in the run directory: tensorboard --logdir outputs
+enabled: true

@@ -1,0 +1,16 @@
+# python -m dhp_torch.train plant=reactor algo=dhp
+# The defaults list is the architecture: plant, training delay, evaluation delay, algorithm,
+# model identification, trainer, logger, Hydra output folders, then an optional experiment.
+defaults:
+  - plant: example1
+  - delay: constant          # training delay (the paper trains at τ = 2)
+  - delay@eval.delay: null   # evaluation delay; null = the training delay. e.g. delay@eval.delay=random
+  - algo: dhp
+  - model: default
+  - trainer: default
+  - logger: tensorboard
+  - hydra: default
+  - _self_
+  - experiment: null
+
+seed: 0

@@ -1,0 +1,109 @@
+"""Saving and loading trained networks; the action network as a :class:`Controller`.
+
+A run directory holds ``networks.pt`` (model, critic and action, written atomically after every
+iteration) and ``model.pt`` (the identified model alone, reusable as ``model.checkpoint=…``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+
+from dhp_torch.algorithms.base import Controller
+from dhp_torch.artifacts import atomic_write
+from dhp_torch.config import ConfigError
+from dhp_torch.delays import DelaySchedule
+from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet
+from dhp_torch.plants import Plant
+
+NETWORKS_FILE = "networks.pt"
+MODEL_FILE = "model.pt"
+
+
+def save_networks(path: str | Path, **nets: TanhNet | dict) -> Path:
+    """``torch.save`` of {name: {"spec", "state"}} (and plain dict extras), atomically."""
+    payload = {
+        k: ({"spec": v.spec(), "state": v.state_dict()} if isinstance(v, TanhNet) else v)
+        for k, v in nets.items()
+    }
+    return atomic_write(path, lambda p: torch.save(payload, p))
+
+
+def load_payload(path: str | Path, key: str) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(key, f"no such file: {path}")
+    try:
+        return torch.load(path, weights_only=True)
+    except Exception as exc:  # a truncated or foreign file
+        raise ConfigError(key, f"cannot read {path} as a dhp_torch checkpoint: {exc}") from None
+
+
+def _net(cls: type[TanhNet], entry: dict) -> TanhNet:
+    spec = dict(entry["spec"])
+    if cls is ModelNet:
+        n = spec["out_dim"]
+        net = ModelNet(n, spec["in_dim"] - 2 * n, spec["hidden"], spec["bias"])
+    elif cls is ActionNet:
+        net = ActionNet(spec["in_dim"] // 2, spec["out_dim"], spec["hidden"], spec["bias"])
+    else:
+        net = CriticNet(spec["in_dim"], spec["out_dim"], spec["hidden"], spec["bias"])
+    net.load_state_dict(entry["state"])
+    net.requires_grad_(False)
+    return net
+
+
+def load_model(path: str | Path, plant: Plant, key: str = "model.checkpoint") -> ModelNet:
+    """The model network of ``model.pt`` or ``networks.pt``; its sizes must fit ``plant``."""
+    payload = load_payload(path, key)
+    if "model" not in payload:
+        raise ConfigError(key, f"{path} holds no model network")
+    net = _net(ModelNet, payload["model"])
+    if (net.n, net.m) != (plant.n, plant.m):
+        raise ConfigError(key, f"the model in {path} has n={net.n}, m={net.m}; plant "
+                               f"{plant.name} has n={plant.n}, m={plant.m}")
+    return net
+
+
+def load_networks(path: str | Path, key: str = "controller.run_dir") -> tuple[dict[str, TanhNet], dict]:
+    """({name: network} for those present, the ``meta`` dict) of a ``networks.pt``."""
+    payload = load_payload(path, key)
+    nets = {}
+    for name, cls in (("model", ModelNet), ("critic", CriticNet), ("action", ActionNet)):
+        if name in payload:
+            nets[name] = _net(cls, payload[name])
+    return nets, payload.get("meta", {})
+
+
+class NetworkController(Controller):
+    """u(k) = û(x(k), x(k−τ(k))) of a trained action network, eq. (27)."""
+
+    def __init__(self, action: ActionNet, name: str = "action_net") -> None:
+        self.action = action
+        self.name = name
+
+    def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return self.action(window[:, 0], x_del)
+
+
+def trained_controller(plant: Plant, delay: DelaySchedule | None = None, run_dir: str | None = None) -> Controller:
+    """``controller=trained controller.run_dir=…``: the action network of a training run directory."""
+    if not run_dir:
+        raise ConfigError("controller.run_dir", "set it to a training run directory (holding networks.pt)")
+    run = Path(run_dir)
+    nets, meta = load_networks(run / NETWORKS_FILE)
+    if "action" not in nets:
+        raise ConfigError("controller.run_dir", f"{run / NETWORKS_FILE} holds no action network")
+    saved = run / ".hydra" / "config.yaml"
+    if saved.is_file():
+        trained_on = OmegaConf.load(saved).plant.get("name")
+        if trained_on != plant.name:
+            raise ConfigError("plant", f"{run} was trained on plant {trained_on!r}; add plant={trained_on}")
+    action = nets["action"]
+    if (action.n, action.m) != (plant.n, plant.m):
+        raise ConfigError("controller.run_dir", f"its action network has n={action.n}, m={action.m}; "
+                                                f"plant {plant.name} has n={plant.n}, m={plant.m}")
+    return NetworkController(action, name=str(meta.get("algo", "trained")))

@@ -1,0 +1,117 @@
+"""Train a DHP or HDP controller, then evaluate it on the true plant.
+
+``python -m dhp_torch.train plant=reactor algo=dhp`` identifies the model network, runs the
+iteration of Algorithm 1 and evaluates the action network for the plant's horizon under
+``eval.delay`` (default: the training delay). The run directory holds ``networks.pt``,
+``model.pt``, ``training.json``, ``metrics.json``, ``trajectory.csv``, PNG figures and the
+TensorBoard events.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import hydra
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torch.utils.tensorboard import SummaryWriter
+
+from dhp_torch.artifacts import read_json, write_json
+from dhp_torch.checkpoint import MODEL_FILE, NetworkController, load_model, save_networks
+from dhp_torch.config import exit_on_config_error, instantiate_checked, integer
+from dhp_torch.delays import build_delay
+from dhp_torch.evaluate import _output_dir, evaluate_controller, summary_line
+from dhp_torch.figures import state_figure
+from dhp_torch.identification import identify_model
+from dhp_torch.plants import build_plant
+from dhp_torch.trainer import ADPTrainer
+
+TAG_EVAL = "eval/{}"
+TAG_CONFIG = "config"
+
+
+def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
+    """Identify (or load) the model, train, evaluate; returns the metrics dict (also metrics.json)."""
+    out_dir = _output_dir(out_dir)
+    seed = integer(cfg.seed, "seed")
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+
+    # Everything a user can get wrong is built (and so validated) before any training.
+    plant = build_plant(cfg.plant)
+    delay = build_delay(cfg.delay, dt=plant.dt)
+    eval_delay = build_delay(cfg.eval.delay, dt=plant.dt, key="eval.delay") if cfg.get("eval") else delay
+    plant.initial_history(max(delay.bound, eval_delay.bound))
+    algo_cfg = {k: v for k, v in cfg.algo.items() if k not in ("critic", "action")}
+    algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant)
+    critic = instantiate_checked(cfg.algo.critic, "algo.critic", n=plant.n, out_dim=algorithm.critic_dim(plant.n))
+    action = instantiate_checked(cfg.algo.action, "algo.action", n=plant.n, m=plant.m)
+    model_cfg = dict(cfg.model)
+    checkpoint = model_cfg.pop("checkpoint", None)
+    net_cfg = model_cfg.pop("net")
+    model = (load_model(checkpoint, plant) if checkpoint
+             else instantiate_checked(net_cfg, "model.net", n=plant.n, m=plant.m))
+    writer = SummaryWriter(log_dir=str(out_dir)) if cfg.logger.enabled else None
+    trainer_cfg = dict(cfg.trainer)
+    trainer = ADPTrainer(algorithm, plant, model, critic, action, delay, gen, out_dir, writer, **trainer_cfg)
+
+    if writer is not None:
+        writer.add_text(TAG_CONFIG, "```yaml\n" + OmegaConf.to_yaml(cfg, resolve=True) + "\n```")
+    if checkpoint:
+        identification = {"checkpoint": str(checkpoint)}
+    else:
+        from tqdm.auto import tqdm
+
+        with tqdm(total=int(model_cfg.get("epochs", 300)), desc="model identification",
+                  disable=not trainer.progress, leave=False) as bar:
+            identification = identify_model(plant, model, gen, writer=writer, progress=bar, **model_cfg).as_dict()
+        save_networks(out_dir / MODEL_FILE, model=model, meta={"identification": identification})
+    model.requires_grad_(False)
+
+    result = trainer.run()
+    training = {k: v for k, v in trainer.summary().items() if k != "history"}
+    if result.diverged:
+        print(f"training diverged: {result.reason}; checkpoints and logs so far are in {out_dir}", file=sys.stderr)
+        metrics = {
+            "settling_time": None, "steady_state_error_pct": None, "cost": None, "diverged": True,
+            "settled": False, "horizon": plant.horizon, "plant": plant.name, "controller": algorithm.name,
+            "delay": eval_delay.label(),
+        }
+    else:
+        metrics = evaluate_controller(plant, NetworkController(action, algorithm.name), eval_delay, out_dir)
+    metrics.update(seed=seed, training=training, model=identification, train_delay=delay.label(),
+                   training_diverged=result.diverged)
+    write_json(out_dir / "metrics.json", metrics)
+    if writer is not None:
+        _log_evaluation(writer, metrics, out_dir)
+        writer.close()
+    return read_json(out_dir / "metrics.json")
+
+
+def _log_evaluation(writer: SummaryWriter, metrics: dict, out_dir: Path) -> None:
+    for key in ("settling_time", "steady_state_error_pct", "cost"):
+        if metrics.get(key) is not None:
+            writer.add_scalar(TAG_EVAL.format(key), metrics[key], 0)
+    writer.add_scalar(TAG_EVAL.format("diverged"), float(metrics["diverged"]), 0)
+    csv = out_dir / "trajectory.csv"
+    if csv.exists():
+        import numpy as np
+
+        data = np.genfromtxt(csv, delimiter=",", names=True)
+        x = np.stack([data[name] for name in data.dtype.names if name.startswith("x_")], axis=1)
+        writer.add_figure("eval/states", state_figure(x, f"{metrics['plant']}, {metrics['controller']}, "
+                                                         f"{metrics['delay']}"), 0)
+    writer.flush()
+
+
+@hydra.main(config_path="../configs", config_name="train", version_base="1.3")
+@exit_on_config_error
+def main(cfg: DictConfig) -> float:
+    metrics = run(cfg)
+    print(summary_line(metrics))
+    return float("inf") if metrics["cost"] is None else metrics["cost"]
+
+
+if __name__ == "__main__":
+    main()
