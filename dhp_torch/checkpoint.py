@@ -9,7 +9,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
 
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.artifacts import atomic_write
@@ -62,8 +61,10 @@ def load_model(path: str | Path, plant: Plant, key: str = "model.checkpoint") ->
         raise ConfigError(key, f"{path} holds no model network")
     net = _net(ModelNet, payload["model"])
     if (net.n, net.m) != (plant.n, plant.m):
-        raise ConfigError(key, f"the model in {path} has n={net.n}, m={net.m}; plant "
-                               f"{plant.name} has n={plant.n}, m={plant.m}")
+        raise ConfigError(
+            key,
+            f"the model in {path} has n={net.n}, m={net.m}; plant {plant.name} has n={plant.n}, m={plant.m}",
+        )
     return net
 
 
@@ -89,7 +90,9 @@ class NetworkController(Controller):
             return self.action(window[:, 0], x_del)
 
 
-def trained_controller(plant: Plant, delay: DelaySchedule | None = None, run_dir: str | None = None) -> Controller:
+def trained_controller(
+    plant: Plant, delay: DelaySchedule | None = None, run_dir: str | None = None
+) -> Controller:
     """``controller=trained controller.run_dir=…``: the action network of a training run directory."""
     if not run_dir:
         raise ConfigError("controller.run_dir", "set it to a training run directory (holding networks.pt)")
@@ -97,13 +100,14 @@ def trained_controller(plant: Plant, delay: DelaySchedule | None = None, run_dir
     nets, meta = load_networks(run / NETWORKS_FILE)
     if "action" not in nets:
         raise ConfigError("controller.run_dir", f"{run / NETWORKS_FILE} holds no action network")
-    saved = run / ".hydra" / "config.yaml"
-    if saved.is_file():
-        trained_on = OmegaConf.load(saved).plant.get("name")
-        if trained_on != plant.name:
-            raise ConfigError("plant", f"{run} was trained on plant {trained_on!r}; add plant={trained_on}")
+    trained_on = meta.get("plant")
+    if trained_on is not None and trained_on != plant.name:
+        raise ConfigError("plant", f"{run} was trained on plant {trained_on!r}; add plant={trained_on}")
     action = nets["action"]
     if (action.n, action.m) != (plant.n, plant.m):
-        raise ConfigError("controller.run_dir", f"its action network has n={action.n}, m={action.m}; "
-                                                f"plant {plant.name} has n={plant.n}, m={plant.m}")
+        raise ConfigError(
+            "controller.run_dir",
+            f"its action network has n={action.n}, m={action.m}; "
+            f"plant {plant.name} has n={plant.n}, m={plant.m}",
+        )
     return NetworkController(action, name=str(meta.get("algo", "trained")))

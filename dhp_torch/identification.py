@@ -8,6 +8,7 @@ see k: it learns the uncertain plant "on average" (PAPER-NOTES).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass
 
@@ -18,6 +19,7 @@ from dhp_torch import DTYPE
 from dhp_torch.config import ConfigError, integer, number
 from dhp_torch.networks import ModelNet
 from dhp_torch.plants import Plant
+from dhp_torch.trainer import TrainingDivergedError
 
 TAG_TRAIN = "model/train_loss"
 TAG_VAL = "model/val_loss"
@@ -78,7 +80,7 @@ def identify_model(
     k_max = integer(k_max, "model.k_max", minimum=1)
     start = time.perf_counter()
     x, x_del, u, x_next = sample_transitions(plant, samples, k_max, generator)
-    n_val = max(1, int(round(val_fraction * samples)))
+    n_val = max(1, round(val_fraction * samples))
     perm = torch.randperm(samples, generator=generator)
     val, tr = perm[:n_val], perm[n_val:]
     opt = torch.optim.Adam(net.parameters(), lr=lr)
@@ -98,8 +100,8 @@ def identify_model(
         sched.step()
         with torch.no_grad():
             train_loss, val_loss = mse(tr).item(), mse(val).item()
-        if not (torch.isfinite(torch.tensor(train_loss)) and torch.isfinite(torch.tensor(val_loss))):
-            raise FloatingPointError(f"model identification: non-finite loss at epoch {epoch}")
+        if not (math.isfinite(train_loss) and math.isfinite(val_loss)):
+            raise TrainingDivergedError(f"model identification: non-finite loss at epoch {epoch}")
         if val_loss < best[0]:
             best = (val_loss, {k: v.clone() for k, v in net.state_dict().items()})
         if writer is not None:
@@ -114,6 +116,10 @@ def identify_model(
         train_mse, val_mse = mse(tr).item(), mse(val).item()
         rel = (mse(val) / (x_next[val] ** 2).mean()).sqrt().item()
     return Identification(
-        samples=samples, train_mse=train_mse, val_mse=val_mse, val_rel_rmse=rel, epochs=epochs,
+        samples=samples,
+        train_mse=train_mse,
+        val_mse=val_mse,
+        val_rel_rmse=rel,
+        epochs=epochs,
         seconds=time.perf_counter() - start,
     )

@@ -32,10 +32,10 @@ class TanhNet(nn.Module):
             nn.init.uniform_(p, -init, init)
 
     def forward(self, X: torch.Tensor) -> torch.Tensor:
-        out = self.w(torch.tanh(self.v(X)))
+        h = torch.tanh(self.v(X))
         if self.bias:
-            out = out - self.w(torch.tanh(self.v.bias))
-        return out
+            h = h - torch.tanh(self.v.bias)  # anchored before w, so F̂(0) = w·0 = 0 exactly
+        return self.w(h)
 
     def spec(self) -> dict:
         """Constructor arguments, stored in checkpoints."""
@@ -43,7 +43,10 @@ class TanhNet(nn.Module):
 
 
 class ModelNet(TanhNet):
-    """x̂(k+1) = F̂([x(k), x(k−τ(k)), u(k)]), eq. (24); ``(batch, n), (batch, n), (batch, m)`` → ``(batch, n)``."""
+    """x̂(k+1) = F̂([x(k), x(k−τ(k)), u(k)]), eq. (24).
+
+    ``(batch, n), (batch, n), (batch, m)`` → ``(batch, n)``.
+    """
 
     def __init__(self, n: int, m: int, hidden: int = 8, bias: bool = True, init: float = 0.5) -> None:
         super().__init__(2 * n + m, hidden, n, bias, init)

@@ -25,7 +25,7 @@ from dhp_torch.evaluate import _output_dir, evaluate_controller, summary_line
 from dhp_torch.figures import state_figure
 from dhp_torch.identification import identify_model
 from dhp_torch.plants import build_plant
-from dhp_torch.trainer import ADPTrainer
+from dhp_torch.trainer import ADPTrainer, TrainingDivergedError
 
 TAG_EVAL = "eval/{}"
 TAG_CONFIG = "config"
@@ -45,48 +45,75 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
     plant.initial_history(max(delay.bound, eval_delay.bound))
     algo_cfg = {k: v for k, v in cfg.algo.items() if k not in ("critic", "action")}
     algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant)
-    critic = instantiate_checked(cfg.algo.critic, "algo.critic", n=plant.n, out_dim=algorithm.critic_dim(plant.n))
+    critic = instantiate_checked(
+        cfg.algo.critic, "algo.critic", n=plant.n, out_dim=algorithm.critic_dim(plant.n)
+    )
     action = instantiate_checked(cfg.algo.action, "algo.action", n=plant.n, m=plant.m)
     model_cfg = dict(cfg.model)
     checkpoint = model_cfg.pop("checkpoint", None)
     net_cfg = model_cfg.pop("net")
-    model = (load_model(checkpoint, plant) if checkpoint
-             else instantiate_checked(net_cfg, "model.net", n=plant.n, m=plant.m))
+    model = (
+        load_model(checkpoint, plant)
+        if checkpoint
+        else instantiate_checked(net_cfg, "model.net", n=plant.n, m=plant.m)
+    )
     writer = SummaryWriter(log_dir=str(out_dir)) if cfg.logger.enabled else None
     trainer_cfg = dict(cfg.trainer)
     trainer = ADPTrainer(algorithm, plant, model, critic, action, delay, gen, out_dir, writer, **trainer_cfg)
 
     if writer is not None:
         writer.add_text(TAG_CONFIG, "```yaml\n" + OmegaConf.to_yaml(cfg, resolve=True) + "\n```")
-    if checkpoint:
-        identification = {"checkpoint": str(checkpoint)}
-    else:
-        from tqdm.auto import tqdm
-
-        with tqdm(total=int(model_cfg.get("epochs", 300)), desc="model identification",
-                  disable=not trainer.progress, leave=False) as bar:
-            identification = identify_model(plant, model, gen, writer=writer, progress=bar, **model_cfg).as_dict()
-        save_networks(out_dir / MODEL_FILE, model=model, meta={"identification": identification})
-    model.requires_grad_(False)
-
-    result = trainer.run()
+    identification: dict = {"checkpoint": str(checkpoint)} if checkpoint else {}
+    reason = ""
+    try:
+        if not checkpoint:
+            identification = _identify(plant, model, gen, writer, model_cfg, trainer.progress)
+            save_networks(out_dir / MODEL_FILE, model=model, meta={"identification": identification})
+        model.requires_grad_(False)
+        reason = trainer.run().reason
+    except TrainingDivergedError as exc:  # identification; the iteration catches its own
+        reason = str(exc)
     training = {k: v for k, v in trainer.summary().items() if k != "history"}
-    if result.diverged:
-        print(f"training diverged: {result.reason}; checkpoints and logs so far are in {out_dir}", file=sys.stderr)
+    if reason:
+        training.update(diverged=True, reason=reason)
+        print(f"training diverged: {reason}; checkpoints and logs so far are in {out_dir}", file=sys.stderr)
         metrics = {
-            "settling_time": None, "steady_state_error_pct": None, "cost": None, "diverged": True,
-            "settled": False, "horizon": plant.horizon, "plant": plant.name, "controller": algorithm.name,
+            "settling_time": None,
+            "steady_state_error_pct": None,
+            "cost": None,
+            "diverged": True,
+            "settled": False,
+            "horizon": plant.horizon,
+            "plant": plant.name,
+            "controller": algorithm.name,
             "delay": eval_delay.label(),
         }
     else:
         metrics = evaluate_controller(plant, NetworkController(action, algorithm.name), eval_delay, out_dir)
-    metrics.update(seed=seed, training=training, model=identification, train_delay=delay.label(),
-                   training_diverged=result.diverged)
+    metrics.update(
+        seed=seed,
+        training=training,
+        model=identification,
+        train_delay=delay.label(),
+        training_diverged=bool(reason),
+    )
     write_json(out_dir / "metrics.json", metrics)
     if writer is not None:
         _log_evaluation(writer, metrics, out_dir)
         writer.close()
     return read_json(out_dir / "metrics.json")
+
+
+def _identify(plant, model, gen, writer, model_cfg: dict, progress: bool) -> dict:
+    from tqdm.auto import tqdm
+
+    with tqdm(
+        total=int(model_cfg.get("epochs", 300)),
+        desc="model identification",
+        disable=not progress,
+        leave=False,
+    ) as bar:
+        return identify_model(plant, model, gen, writer=writer, progress=bar, **model_cfg).as_dict()
 
 
 def _log_evaluation(writer: SummaryWriter, metrics: dict, out_dir: Path) -> None:
@@ -100,8 +127,11 @@ def _log_evaluation(writer: SummaryWriter, metrics: dict, out_dir: Path) -> None
 
         data = np.genfromtxt(csv, delimiter=",", names=True)
         x = np.stack([data[name] for name in data.dtype.names if name.startswith("x_")], axis=1)
-        writer.add_figure("eval/states", state_figure(x, f"{metrics['plant']}, {metrics['controller']}, "
-                                                         f"{metrics['delay']}"), 0)
+        writer.add_figure(
+            "eval/states",
+            state_figure(x, f"{metrics['plant']}, {metrics['controller']}, {metrics['delay']}"),
+            0,
+        )
     writer.flush()
 
 

@@ -42,7 +42,7 @@ TAG_V_TRUE = "iter/V_true"
 TAG_V_CRITIC = "iter/V_critic"
 
 
-class TrainingDiverged(RuntimeError):
+class TrainingDivergedError(RuntimeError):
     """A non-finite loss or an exploding state: training stops at once."""
 
 
@@ -136,11 +136,19 @@ class ADPTrainer:
         self.critic_opt = (
             torch.optim.Adam(critic.parameters(), lr=critic_lr)
             if self.critic_optimizer == "adam"
-            else torch.optim.LBFGS(critic.parameters(), lr=1.0, max_iter=self.critic_max_iter,
-                                   tolerance_grad=1e-10, tolerance_change=1e-14, history_size=20,
-                                   line_search_fn="strong_wolfe")
+            else torch.optim.LBFGS(
+                critic.parameters(),
+                lr=1.0,
+                max_iter=self.critic_max_iter,
+                tolerance_grad=1e-10,
+                tolerance_change=1e-14,
+                history_size=20,
+                line_search_fn="strong_wolfe",
+            )
         )
-        self.action_opt = torch.optim.Adam(action.parameters(), lr=number(action_lr, "trainer.action_lr", 0.0, True))
+        self.action_opt = torch.optim.Adam(
+            action.parameters(), lr=number(action_lr, "trainer.action_lr", 0.0, True)
+        )
         self.x_eval, _ = self.sample_states(integer(eval_states, "trainer.eval_states", minimum=1))
         self.resample = bool(resample)
         self.model_plant = ModelPlant(model, plant)
@@ -204,21 +212,30 @@ class ADPTrainer:
         out = []
         for plant in (self.model_plant, self.plant):
             traj = simulate(plant, policy, self.delay)
-            J = None if bool(traj.diverged[0]) else cost(
-                traj.x[0].numpy(), traj.u[0].numpy(), traj.x_del[0].numpy(),
-                plant.Q.numpy(), plant.R.numpy(), plant.gamma2,
+            J = (
+                None
+                if bool(traj.diverged[0])
+                else cost(
+                    traj.x[0].numpy(),
+                    traj.u[0].numpy(),
+                    traj.x_del[0].numpy(),
+                    plant.Q.numpy(),
+                    plant.R.numpy(),
+                    plant.gamma2,
+                )
             )
             out.append(J)
         return out[0], out[1]
 
     def run(self) -> TrainingResult:
-        """Iterate until convergence, i_max or divergence (:class:`TrainingDiverged` is caught)."""
+        """Iterate until convergence, i_max or divergence (:class:`TrainingDivergedError` is caught)."""
         from tqdm.auto import tqdm
 
         start = time.perf_counter()
         critic_i: CriticNet | None = None  # V_0 = 0
-        bar = tqdm(range(self.i_max), desc=f"{self.algo.name} iterations", disable=not self.progress,
-                   leave=False)
+        bar = tqdm(
+            range(self.i_max), desc=f"{self.algo.name} iterations", disable=not self.progress, leave=False
+        )
         try:
             for i in bar:
                 t0 = time.perf_counter()
@@ -232,17 +249,28 @@ class ADPTrainer:
                 critic_i = copy.deepcopy(self.critic).requires_grad_(False)
                 V_model, V_true = self.rollout_costs()
                 if V_model is None:
-                    raise TrainingDiverged(f"the state of the policy's rollout on the model exploded "
-                                           f"(> {DIVERGENCE_LIMIT:g} or non-finite) at iteration {i}")
+                    raise TrainingDivergedError(
+                        f"the state of the policy's rollout on the model exploded "
+                        f"(> {DIVERGENCE_LIMIT:g} or non-finite) at iteration {i}"
+                    )
                 V_critic = self._critic_value()
-                log = IterationLog(i, change, relative, critic_loss, action_loss, V_model, V_true, V_critic,
-                                   time.perf_counter() - t0)
+                log = IterationLog(
+                    i,
+                    change,
+                    relative,
+                    critic_loss,
+                    action_loss,
+                    V_model,
+                    V_true,
+                    V_critic,
+                    time.perf_counter() - t0,
+                )
                 self._record(log)
                 bar.set_postfix(change=f"{relative:.2e}", V=f"{V_model:.3f}")
                 if (relative if self.criterion == "relative" else change) < self.eps:
                     self.result.converged = True
                     break
-        except (TrainingDiverged, FloatingPointError) as exc:
+        except TrainingDivergedError as exc:
             self.result.diverged, self.result.reason = True, str(exc)
         finally:
             bar.close()
@@ -281,9 +309,10 @@ class ADPTrainer:
 
     def save(self) -> None:
         """networks.pt and training.json as they stand (atomic: a crash leaves the last good ones)."""
-        meta = {"algo": self.algo.name, "iterations": len(self.result.iterations)}
-        save_networks(self.out_dir / NETWORKS_FILE, model=self.model, critic=self.critic, action=self.action,
-                      meta=meta)
+        meta = {"algo": self.algo.name, "plant": self.plant.name, "iterations": len(self.result.iterations)}
+        save_networks(
+            self.out_dir / NETWORKS_FILE, model=self.model, critic=self.critic, action=self.action, meta=meta
+        )
         write_json(self.out_dir / "training.json", self.summary())
 
     def summary(self) -> dict:
@@ -306,10 +335,10 @@ class ADPTrainer:
     @staticmethod
     def _finite(v: float, what: str) -> float:
         if not math.isfinite(v):
-            raise TrainingDiverged(f"non-finite {what}")
+            raise TrainingDivergedError(f"non-finite {what}")
         return v
 
     @staticmethod
     def _bounded(t: torch.Tensor, what: str) -> None:
         if not torch.isfinite(t).all() or t.abs().max() > DIVERGENCE_LIMIT:
-            raise TrainingDiverged(f"exploding {what} (> {DIVERGENCE_LIMIT:g} or non-finite)")
+            raise TrainingDivergedError(f"exploding {what} (> {DIVERGENCE_LIMIT:g} or non-finite)")

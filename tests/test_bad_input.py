@@ -57,7 +57,9 @@ def test_unknown_group_option_lists_the_allowed_ones(compose_cfg):
 def test_cli_prints_one_line_and_exits_2(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "dhp_torch.evaluate", "delay.tau=-3", f"hydra.run.dir={tmp_path}"],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 2
     assert proc.stderr.strip() == "error: config key 'delay.tau': must be ≥ 0, got -3"

@@ -47,7 +47,12 @@ class ADPAlgorithm(ABC):
 
     @abstractmethod
     def critic_target(
-        self, critic: CriticNet | None, model: ModelNet, action: ActionNet, x: torch.Tensor, x_del: torch.Tensor
+        self,
+        critic: CriticNet | None,
+        model: ModelNet,
+        action: ActionNet,
+        x: torch.Tensor,
+        x_del: torch.Tensor,
     ) -> torch.Tensor:
         """Target of critic_{i+1} at the states (x, x_del), ``(batch, critic_dim)``, detached."""
 

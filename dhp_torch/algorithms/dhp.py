@@ -40,7 +40,12 @@ class DHP(ADPAlgorithm):
             return critic(x)
 
     def critic_target(
-        self, critic: CriticNet | None, model: ModelNet, action: ActionNet, x: torch.Tensor, x_del: torch.Tensor
+        self,
+        critic: CriticNet | None,
+        model: ModelNet,
+        action: ActionNet,
+        x: torch.Tensor,
+        x_del: torch.Tensor,
     ) -> torch.Tensor:
         x = x.detach().requires_grad_(True)
         with torch.enable_grad():

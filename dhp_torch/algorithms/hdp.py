@@ -30,7 +30,12 @@ class HDP(ADPAlgorithm):
         return lam.detach()
 
     def critic_target(
-        self, critic: CriticNet | None, model: ModelNet, action: ActionNet, x: torch.Tensor, x_del: torch.Tensor
+        self,
+        critic: CriticNet | None,
+        model: ModelNet,
+        action: ActionNet,
+        x: torch.Tensor,
+        x_del: torch.Tensor,
     ) -> torch.Tensor:
         with torch.no_grad():
             u = action(x, x_del)

@@ -43,9 +43,8 @@ class DelayedLinearPlant(Plant):
         self.Ad = matrix(Ad, "plant.Ad", (n, n))
         self.B = matrix(B, "plant.B", (n, None))
         m = self.B.shape[1]
-        self.H = matrix(0.0 if H is None else H, "plant.H", (n, None))
-        if H is None:
-            self.H = self.H.new_zeros(n, 1)
+        # no H: no uncertainty (p = 1, all gains zero)
+        self.H = torch.zeros(n, 1, dtype=torch.float64) if H is None else matrix(H, "plant.H", (n, None))
         p = self.H.shape[1]
         self.E1 = self._uncertainty_gain(E1, "plant.E1", p, n)
         self.E2 = self._uncertainty_gain(E2, "plant.E2", p, m)

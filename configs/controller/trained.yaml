@@ -1,0 +1,3 @@
+# The action network of a training run: controller=trained controller.run_dir=outputs/train/...
+_target_: dhp_torch.checkpoint.trained_controller
+run_dir: null

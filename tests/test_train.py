@@ -1,0 +1,157 @@
+"""End-to-end: python -m dhp_torch.train on every plant (tiny), artifacts, reuse, divergence."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+import torch
+
+from dhp_torch import evaluate, train
+from dhp_torch.checkpoint import load_networks
+from dhp_torch.config import ConfigError
+
+TINY = [
+    "model.samples=400",
+    "model.epochs=3",
+    "trainer.i_max=2",
+    "trainer.states=64",
+    "trainer.batch_size=64",
+    "trainer.action_epochs=3",
+    "trainer.critic_max_iter=5",
+    "trainer.eval_states=16",
+    "trainer.progress=false",
+]
+
+
+@pytest.mark.parametrize("plant", ["example1", "example2", "reactor"])
+def test_train_smoke_every_plant(compose_cfg, tmp_path, plant):
+    cfg = compose_cfg("train", [f"plant={plant}", *TINY])
+    metrics = train.run(cfg, out_dir=tmp_path)
+    on_disk = json.loads((tmp_path / "metrics.json").read_text())
+    assert on_disk == metrics
+    for key in ("settling_time", "steady_state_error_pct", "cost", "diverged", "horizon"):
+        assert key in on_disk
+    assert on_disk["training"]["iterations"] == 2 and on_disk["model"]["samples"] == 400
+    assert on_disk["model"]["val_mse"] > 0
+    history = json.loads((tmp_path / "training.json").read_text())["history"]
+    assert [h["i"] for h in history] == [0, 1] and history[0]["V_model"] is not None
+    with open(tmp_path / "trajectory.csv") as fh:
+        assert len(list(csv.DictReader(fh))) == cfg.plant.horizon + 1
+    nets, meta = load_networks(tmp_path / "networks.pt")
+    assert set(nets) == {"model", "critic", "action"} and meta["algo"] == "dhp"
+    assert (tmp_path / "model.pt").exists() and (tmp_path / "states.png").exists()
+    assert list(tmp_path.glob("events.out.tfevents.*"))
+
+
+def test_tensorboard_tags(compose_cfg, tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    train.run(compose_cfg("train", TINY), out_dir=tmp_path)
+    acc = EventAccumulator(str(tmp_path))
+    acc.Reload()
+    scalars = set(acc.Tags()["scalars"])
+    assert {
+        "model/train_loss",
+        "model/val_loss",
+        "critic/loss",
+        "action/loss",
+        "iter/lambda_change",
+        "iter/V_model",
+        "iter/V_true",
+        "eval/cost",
+    } <= scalars
+    assert len(acc.Scalars("iter/V_model")) == 2
+    assert "eval/states" in acc.Tags()["images"]
+    assert acc.Tags()["tensors"]  # the resolved config as text
+
+
+def test_reevaluate_run_dir_and_reuse_model(compose_cfg, tmp_path):
+    run_dir = tmp_path / "run"
+    first = train.run(compose_cfg("train", ["plant=example2", *TINY]), out_dir=run_dir)
+    # same delay: the re-evaluation reproduces the training run's evaluation exactly
+    ev = evaluate.run(
+        compose_cfg("evaluate", ["plant=example2", "controller=trained", f"controller.run_dir={run_dir}"]),
+        out_dir=tmp_path / "ev",
+    )
+    assert ev["cost"] == pytest.approx(first["cost"], rel=1e-12)
+    # another delay schedule and uncertainty
+    ev2 = evaluate.run(
+        compose_cfg(
+            "evaluate",
+            [
+                "plant=example2",
+                "controller=trained",
+                "delay=random",
+                "plant.uncertainty.kind=random",
+                f"controller.run_dir={run_dir}",
+            ],
+        ),
+        out_dir=tmp_path / "ev2",
+    )
+    assert ev2["delay"] == "Rand[1,5]"
+    # a saved model is reused instead of re-identified
+    second = train.run(
+        compose_cfg("train", ["plant=example2", *TINY, f"model.checkpoint={run_dir}/model.pt"]),
+        out_dir=tmp_path / "reuse",
+    )
+    a, _ = load_networks(run_dir / "model.pt")
+    b, _ = load_networks(tmp_path / "reuse" / "networks.pt")
+    for p, q in zip(a["model"].parameters(), b["model"].parameters(), strict=True):
+        assert torch.equal(p, q)
+    assert second["model"] == {"checkpoint": f"{run_dir}/model.pt"}
+
+
+def test_trained_controller_on_wrong_plant_is_refused(compose_cfg, tmp_path):
+    train.run(compose_cfg("train", ["plant=example2", *TINY]), out_dir=tmp_path / "run")
+    cfg = compose_cfg(
+        "evaluate", ["plant=example1", "controller=trained", f"controller.run_dir={tmp_path}/run"]
+    )
+    with pytest.raises(ConfigError, match="add plant=example2"):
+        evaluate.run(cfg, out_dir=tmp_path / "ev")
+
+
+def test_missing_model_checkpoint_fails_before_training(compose_cfg, tmp_path):
+    cfg = compose_cfg("train", [*TINY, f"model.checkpoint={tmp_path}/nope.pt"])
+    with pytest.raises(ConfigError, match="model.checkpoint") as info:
+        train.run(cfg, out_dir=tmp_path / "run")
+    assert "no such file" in str(info.value)
+    assert not (tmp_path / "run" / "networks.pt").exists()
+
+
+def test_evaluation_delay_differs_from_training_delay(compose_cfg, tmp_path):
+    cfg = compose_cfg("train", [*TINY, "delay@eval.delay=random", "eval.delay.a=4", "eval.delay.b=8"])
+    m = train.run(cfg, out_dir=tmp_path)
+    assert m["train_delay"] == "tau=2" and m["delay"] == "Rand[4,8]"
+
+
+def test_diverging_training_stops_and_keeps_its_work(compose_cfg, tmp_path, capsys, monkeypatch):
+    """Fault injection: the critic target becomes non-finite at the third iteration."""
+    from dhp_torch.algorithms.dhp import DHP
+
+    calls = {"n": 0}
+    real = DHP.critic_target
+
+    def faulty(self, *args):
+        calls["n"] += 1
+        target = real(self, *args)
+        return target * float("inf") if calls["n"] == 3 else target
+
+    monkeypatch.setattr(DHP, "critic_target", faulty)
+    metrics = train.run(compose_cfg("train", [*TINY, "trainer.i_max=5"]), out_dir=tmp_path)
+    assert metrics["diverged"] and metrics["training_diverged"] and calls["n"] == 3  # stopped at once
+    assert metrics["settling_time"] is None and metrics["cost"] is None
+    assert "exploding critic target" in metrics["training"]["reason"]
+    assert "training diverged: exploding critic target" in capsys.readouterr().err
+    training = json.loads((tmp_path / "training.json").read_text())
+    assert training["diverged"] and training["iterations"] == 2
+    nets, meta = load_networks(tmp_path / "networks.pt")  # the last good iteration's networks
+    assert meta["iterations"] == 2 and all(torch.isfinite(p).all() for p in nets["critic"].parameters())
+    assert list(tmp_path.glob("events.out.tfevents.*")) and (tmp_path / "model.pt").exists()
+
+
+def test_non_finite_identification_is_a_divergence(compose_cfg, tmp_path):
+    cfg = compose_cfg("train", [*TINY, "plant.f=tests.helpers:nan_nonlinearity"])
+    metrics = train.run(cfg, out_dir=tmp_path)
+    assert metrics["diverged"] and "model identification" in metrics["training"]["reason"]
