@@ -38,6 +38,10 @@ def test_controller_configs(compose_cfg, name, plant_name):
     cfg = compose_cfg("evaluate", [f"controller={name}", f"plant={plant_name}"])
     plant = build_plant(cfg.plant)
     delay = build_delay(cfg.delay)
+    if name == "trained":  # needs a training run; tests/test_train.py evaluates one
+        with pytest.raises(ConfigError, match=r"controller\.run_dir"):
+            build_controller(cfg.controller, plant, delay)
+        return
     if name == "guaranteed_cost" and plant_name != "example2":
         # reactor: no eq.-(1) structure; Example 1: at F = −1, B + ΔB = 0 and the free delayed
         # loop is unstable for τ ≥ 3, so no delay-independent guarantee exists (a real answer).

@@ -114,7 +114,7 @@ def test_trained_controller_on_wrong_plant_is_refused(compose_cfg, tmp_path):
 
 def test_missing_model_checkpoint_fails_before_training(compose_cfg, tmp_path):
     cfg = compose_cfg("train", [*TINY, f"model.checkpoint={tmp_path}/nope.pt"])
-    with pytest.raises(ConfigError, match="model.checkpoint") as info:
+    with pytest.raises(ConfigError, match=r"model\.checkpoint") as info:
         train.run(cfg, out_dir=tmp_path / "run")
     assert "no such file" in str(info.value)
     assert not (tmp_path / "run" / "networks.pt").exists()
