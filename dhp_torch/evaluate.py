@@ -38,19 +38,25 @@ def evaluate_controller(
     out_dir = Path(out_dir)
     traj = simulate(plant, controller, delay)
     metrics = trajectory_metrics(plant, traj)
-    metrics.update(
-        plant=plant.name,
-        controller=controller.name,
-        delay=delay.label(),
-        delay_bound=delay.bound,
-        controller_info=controller.info(),
-    )
+    metrics.update(setting(plant, controller.name, delay, controller.info()))
     write_trajectory(out_dir / f"{prefix}trajectory.csv", traj)
     title = f"{plant.name}, {controller.name}, {delay.label()}"
     save_figure(state_figure(traj.x[0].numpy(), title), out_dir / f"{prefix}states.png")
     save_figure(delay_figure(traj.tau, f"τ(k): {delay.label()}"), out_dir / f"{prefix}delay.png")
     write_json(out_dir / f"{prefix}metrics.json", metrics)
     return metrics
+
+
+def setting(plant: Plant, controller: str, delay: DelaySchedule, controller_info: dict | None = None) -> dict:
+    """What a run was: plant, controller, evaluation delay (the keys a report groups by)."""
+    return {
+        "plant": plant.name,
+        "controller": controller,
+        "delay": delay.label(),
+        "delay_bound": delay.bound,
+        "controller_info": controller_info or {},
+        "plant_info": plant.info(),
+    }
 
 
 def trajectory_metrics(plant: Plant, traj: Trajectory, member: int = 0) -> dict:

@@ -21,7 +21,7 @@ from dhp_torch.artifacts import read_json, write_json
 from dhp_torch.checkpoint import MODEL_FILE, NetworkController, load_model, save_networks
 from dhp_torch.config import exit_on_config_error, instantiate_checked, integer
 from dhp_torch.delays import build_delay
-from dhp_torch.evaluate import _output_dir, evaluate_controller, summary_line
+from dhp_torch.evaluate import _output_dir, evaluate_controller, setting, summary_line
 from dhp_torch.figures import state_figure
 from dhp_torch.identification import identify_model
 from dhp_torch.plants import build_plant
@@ -84,9 +84,7 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
             "diverged": True,
             "settled": False,
             "horizon": plant.horizon,
-            "plant": plant.name,
-            "controller": algorithm.name,
-            "delay": eval_delay.label(),
+            **setting(plant, algorithm.name, eval_delay),
         }
     else:
         metrics = evaluate_controller(plant, NetworkController(action, algorithm.name), eval_delay, out_dir)

@@ -80,6 +80,10 @@ class Plant(ABC):
             )
         return self.history.flip(0)[: b + 1].clone()
 
+    def info(self) -> dict:
+        """JSON-ready facts about the plant for metrics.json (what a table's rows may vary)."""
+        return {"name": self.name, "n": self.n, "m": self.m, "dt": self.dt}
+
     @staticmethod
     def _k(k: torch.Tensor | int, batch: int) -> torch.Tensor:
         k = torch.as_tensor(k)

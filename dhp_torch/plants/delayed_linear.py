@@ -67,5 +67,8 @@ class DelayedLinearPlant(Plant):
         delta = (F * (x @ self.E1.T + x_del @ self.Ed.T + u @ self.E2.T)) @ self.H.T
         return nominal + delta + self.f(x, x_del)
 
+    def info(self) -> dict:
+        return {**super().info(), "uncertainty": self.F.kind, "f": self.f_spec}
+
     def nominal_linear(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         return self.A, self.Ad, self.B

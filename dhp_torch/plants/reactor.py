@@ -61,6 +61,9 @@ class ReactorPlant(Plant):
         x_dot = x @ self._Ac.T + x_del @ self._Acd.T + u @ self._Bc.T + delta
         return x + self.dt * x_dot
 
+    def info(self) -> dict:
+        return {**super().info(), "rho": self.rho}
+
     def nominal_linear(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         eye = torch.eye(2, dtype=torch.float64)
         return eye + self.dt * self._Ac, self.dt * self._Acd, self.dt * self._Bc
