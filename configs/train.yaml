@@ -14,3 +14,5 @@ defaults:
   - experiment: null
 
 seed: 0
+threads: null        # torch threads per job (1 for parallel sweeps on a small machine)
+train_cache: null    # a folder: reuse a training across evaluation settings (see README, Sweeps)

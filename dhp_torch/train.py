@@ -4,28 +4,33 @@
 iteration of Algorithm 1 and evaluates the action network for the plant's horizon under
 ``eval.delay`` (default: the training delay). The run directory holds ``networks.pt``,
 ``model.pt``, ``training.json``, ``metrics.json``, ``trajectory.csv``, PNG figures and the
-TensorBoard events.
+TensorBoard events. ``algo=lqr|guaranteed_cost|output_feedback`` designs a classical comparator
+instead (nothing to train), so that one sweep covers every column of a table.
 """
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from pathlib import Path
 
 import hydra
 import torch
+from hydra.utils import get_class
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.tensorboard import SummaryWriter
 
+from dhp_torch.algorithms.base import Controller, build_controller
 from dhp_torch.artifacts import read_json, write_json
-from dhp_torch.checkpoint import MODEL_FILE, NetworkController, load_model, save_networks
-from dhp_torch.config import exit_on_config_error, instantiate_checked, integer
-from dhp_torch.delays import build_delay
+from dhp_torch.cache import TrainingCache
+from dhp_torch.checkpoint import MODEL_FILE, NETWORKS_FILE, NetworkController, load_model, save_networks
+from dhp_torch.config import ConfigError, exit_on_config_error, instantiate_checked, integer
+from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.evaluate import _output_dir, evaluate_controller, setting, summary_line
 from dhp_torch.figures import state_figure
 from dhp_torch.identification import identify_model
-from dhp_torch.plants import build_plant
-from dhp_torch.trainer import ADPTrainer, TrainingDivergedError
+from dhp_torch.plants import Plant, build_plant
+from dhp_torch.trainer import ADPTrainer, TrainingDivergedError, log_iteration
 
 TAG_EVAL = "eval/{}"
 TAG_CONFIG = "config"
@@ -35,14 +40,32 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
     """Identify (or load) the model, train, evaluate; returns the metrics dict (also metrics.json)."""
     out_dir = _output_dir(out_dir)
     seed = integer(cfg.seed, "seed")
+    if cfg.get("threads"):
+        torch.set_num_threads(integer(cfg.threads, "threads", minimum=1))
     torch.manual_seed(seed)
-    gen = torch.Generator().manual_seed(seed)
 
     # Everything a user can get wrong is built (and so validated) before any training.
     plant = build_plant(cfg.plant)
     delay = build_delay(cfg.delay, dt=plant.dt)
     eval_delay = build_delay(cfg.eval.delay, dt=plant.dt, key="eval.delay") if cfg.get("eval") else delay
     plant.initial_history(max(delay.bound, eval_delay.bound))
+    try:
+        target = get_class(cfg.algo._target_)
+    except Exception as exc:
+        raise ConfigError("algo._target_", f"cannot import {cfg.algo.get('_target_')!r}") from exc
+    if issubclass(target, Controller):
+        controller = build_controller(cfg.algo, plant, eval_delay)
+        metrics = evaluate_controller(plant, controller, eval_delay, out_dir)
+        metrics.update(seed=seed, training=None, train_delay=None, training_diverged=False)
+        write_json(out_dir / "metrics.json", metrics)
+        return metrics
+    return _run_adp(cfg, plant, delay, eval_delay, seed, out_dir)
+
+
+def _run_adp(
+    cfg: DictConfig, plant: Plant, delay: DelaySchedule, eval_delay: DelaySchedule, seed: int, out_dir: Path
+) -> dict:
+    gen = torch.Generator().manual_seed(seed)
     algo_cfg = {k: v for k, v in cfg.algo.items() if k not in ("critic", "action")}
     algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant)
     critic = instantiate_checked(
@@ -58,24 +81,22 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
         else instantiate_checked(net_cfg, "model.net", n=plant.n, m=plant.m)
     )
     writer = SummaryWriter(log_dir=str(out_dir)) if cfg.logger.enabled else None
-    trainer_cfg = dict(cfg.trainer)
-    trainer = ADPTrainer(algorithm, plant, model, critic, action, delay, gen, out_dir, writer, **trainer_cfg)
+    trainer = ADPTrainer(algorithm, plant, model, critic, action, delay, gen, out_dir, writer, **cfg.trainer)
+    cache = TrainingCache(cfg.train_cache, cfg, algorithm.name) if cfg.get("train_cache") else None
 
     if writer is not None:
         writer.add_text(TAG_CONFIG, "```yaml\n" + OmegaConf.to_yaml(cfg, resolve=True) + "\n```")
-    identification: dict = {"checkpoint": str(checkpoint)} if checkpoint else {}
-    reason = ""
-    try:
-        if not checkpoint:
-            identification = _identify(plant, model, gen, writer, model_cfg, trainer.progress)
-            save_networks(out_dir / MODEL_FILE, model=model, meta={"identification": identification})
-        model.requires_grad_(False)
-        reason = trainer.run().reason
-    except TrainingDivergedError as exc:  # identification; the iteration catches its own
-        reason = str(exc)
-    training = {k: v for k, v in trainer.summary().items() if k != "history"}
+    with cache.lock() if cache else contextlib.nullcontext():
+        if cache is not None and cache.hit():
+            training, identification = _restore(cache, out_dir, plant, critic, action, writer, algorithm)
+        else:
+            training, identification = _train(
+                trainer, plant, model, gen, writer, model_cfg, checkpoint, out_dir
+            )
+            if cache is not None:
+                cache.store(out_dir)
+    reason = training.get("reason", "") if training.get("diverged") else ""
     if reason:
-        training.update(diverged=True, reason=reason)
         print(f"training diverged: {reason}; checkpoints and logs so far are in {out_dir}", file=sys.stderr)
         metrics = {
             "settling_time": None,
@@ -95,6 +116,8 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
         train_delay=delay.label(),
         training_diverged=bool(reason),
     )
+    if cache is not None:
+        metrics["train_cache"] = str(cache.dir)
     write_json(out_dir / "metrics.json", metrics)
     if writer is not None:
         _log_evaluation(writer, metrics, out_dir)
@@ -102,7 +125,44 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
     return read_json(out_dir / "metrics.json")
 
 
-def _identify(plant, model, gen, writer, model_cfg: dict, progress: bool) -> dict:
+def _train(trainer: ADPTrainer, plant: Plant, model, gen, writer, model_cfg: dict, checkpoint, out_dir: Path):
+    """Identification (unless a checkpoint is given), then the iteration; (training, identification)."""
+    identification: dict = {"checkpoint": str(checkpoint)} if checkpoint else {}
+    reason = ""
+    try:
+        if not checkpoint:
+            identification = _identify(plant, model, gen, writer, model_cfg, trainer.progress)
+            save_networks(out_dir / MODEL_FILE, model=model, meta={"identification": identification})
+        model.requires_grad_(False)
+        trainer.run()
+    except TrainingDivergedError as exc:  # identification; the iteration catches its own
+        reason = str(exc)
+    training = {k: v for k, v in trainer.summary().items() if k != "history"}
+    training["identification"] = identification
+    if reason:
+        training.update(diverged=True, reason=reason)
+        write_json(out_dir / "training.json", {**trainer.summary(), **training})
+    return training, identification
+
+
+def _restore(cache: TrainingCache, out_dir: Path, plant: Plant, critic, action, writer, algorithm):
+    """Load a cached training into the networks and the run directory; replay its curves to TensorBoard."""
+    from dhp_torch.checkpoint import load_networks
+
+    cache.restore(out_dir)
+    nets, _ = load_networks(out_dir / NETWORKS_FILE, key="train_cache")
+    critic.load_state_dict(nets["critic"].state_dict())
+    action.load_state_dict(nets["action"].state_dict())
+    summary = read_json(out_dir / "training.json")
+    if writer is not None:
+        for row in summary.get("history", []):
+            log_iteration(writer, algorithm.change_name, row)
+    training = {k: v for k, v in summary.items() if k != "history"}
+    training["reused_from"] = str(cache.dir)
+    return training, training.get("identification", {})
+
+
+def _identify(plant: Plant, model, gen, writer, model_cfg: dict, progress: bool) -> dict:
     from tqdm.auto import tqdm
 
     with tqdm(
@@ -125,11 +185,8 @@ def _log_evaluation(writer: SummaryWriter, metrics: dict, out_dir: Path) -> None
 
         data = np.genfromtxt(csv, delimiter=",", names=True)
         x = np.stack([data[name] for name in data.dtype.names if name.startswith("x_")], axis=1)
-        writer.add_figure(
-            "eval/states",
-            state_figure(x, f"{metrics['plant']}, {metrics['controller']}, {metrics['delay']}"),
-            0,
-        )
+        title = f"{metrics['plant']}, {metrics['controller']}, {metrics['delay']}"
+        writer.add_figure("eval/states", state_figure(x, title), 0)
     writer.flush()
 
 

@@ -42,6 +42,19 @@ TAG_V_TRUE = "iter/V_true"
 TAG_V_CRITIC = "iter/V_critic"
 
 
+def log_iteration(writer: SummaryWriter, change_name: str, log: dict) -> None:
+    """One iteration's scalars (a row of training.json) to TensorBoard, at step i."""
+    i = log["i"]
+    writer.add_scalar(TAG_CHANGE.format(change_name), log["change"], i)
+    writer.add_scalar(TAG_CHANGE.format(f"relative_{change_name}"), log["relative_change"], i)
+    writer.add_scalar(TAG_CRITIC_LOSS, log["critic_loss"], i)
+    writer.add_scalar(TAG_ACTION_LOSS, log["action_loss"], i)
+    for tag, key in ((TAG_V_MODEL, "V_model"), (TAG_V_TRUE, "V_true"), (TAG_V_CRITIC, "V_critic")):
+        if log.get(key) is not None:
+            writer.add_scalar(tag, log[key], i)
+    writer.flush()
+
+
 class TrainingDivergedError(RuntimeError):
     """A non-finite loss or an exploding state: training stops at once."""
 
@@ -294,17 +307,7 @@ class ADPTrainer:
     def _record(self, log: IterationLog) -> None:
         self.result.iterations.append(log)
         if self.writer is not None:
-            w, i = self.writer, log.i
-            w.add_scalar(TAG_CHANGE.format(self.algo.change_name), log.change, i)
-            w.add_scalar(TAG_CHANGE.format(f"relative_{self.algo.change_name}"), log.relative_change, i)
-            w.add_scalar(TAG_CRITIC_LOSS, log.critic_loss, i)
-            w.add_scalar(TAG_ACTION_LOSS, log.action_loss, i)
-            w.add_scalar(TAG_V_MODEL, log.V_model, i)
-            if log.V_true is not None:
-                w.add_scalar(TAG_V_TRUE, log.V_true, i)
-            if log.V_critic is not None:
-                w.add_scalar(TAG_V_CRITIC, log.V_critic, i)
-            w.flush()
+            log_iteration(self.writer, self.algo.change_name, vars(log))
         self.save()
 
     def save(self) -> None:

@@ -32,7 +32,7 @@ CASES = [
     (["plant.f=cubic"], "plant.f", "allowed: zero, example2"),
     (["+plant.Aq=1"], "plant.Aq", "is not a setting"),
     (["controller=output_feedback", "controller.outputs=[5]"], "controller.outputs", "0…1"),
-    (["delay=random", "controller=lqr"], "controller.tau", "set controller.tau"),
+    (["controller=lqr", "controller.tau=-1"], "controller.tau", "≥ 0"),
     (["plant.gamma2=2.0"], "plant.gamma2", "Q − γ²I"),
 ]
 

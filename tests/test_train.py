@@ -155,3 +155,31 @@ def test_non_finite_identification_is_a_divergence(compose_cfg, tmp_path):
     cfg = compose_cfg("train", [*TINY, "plant.f=tests.helpers:nan_nonlinearity"])
     metrics = train.run(cfg, out_dir=tmp_path)
     assert metrics["diverged"] and "model identification" in metrics["training"]["reason"]
+
+
+def test_training_is_reused_across_evaluation_delays(compose_cfg, tmp_path):
+    cache = tmp_path / "cache"
+    common = [*TINY, f"train_cache={cache}"]
+    first = train.run(compose_cfg("train", [*common, "delay@eval.delay=tau1"]), out_dir=tmp_path / "a")
+    second = train.run(compose_cfg("train", [*common, "delay@eval.delay=rand1_5"]), out_dir=tmp_path / "b")
+    assert "reused_from" not in first["training"] and second["training"]["reused_from"] == first["train_cache"]
+    assert second["delay"] == "Rand[1,5]" and first["delay"] == "tau=1"
+    a, _ = load_networks(tmp_path / "a" / "networks.pt")
+    b, _ = load_networks(tmp_path / "b" / "networks.pt")
+    for p, q in zip(a["action"].parameters(), b["action"].parameters(), strict=True):
+        assert torch.equal(p, q)
+    # the re-evaluated controller is the stored one: same delay, same numbers
+    third = train.run(compose_cfg("train", [*common, "delay@eval.delay=tau1"]), out_dir=tmp_path / "c")
+    assert third["cost"] == first["cost"] and third["settling_time"] == first["settling_time"]
+    # another seed is another training
+    other = train.run(compose_cfg("train", [*common, "seed=1"]), out_dir=tmp_path / "d")
+    assert other["train_cache"] != first["train_cache"] and "reused_from" not in other["training"]
+
+
+@pytest.mark.parametrize("algo", ["lqr", "output_feedback", "guaranteed_cost"])
+def test_classical_algorithms_through_train(compose_cfg, tmp_path, algo):
+    plant = "example2"
+    m = train.run(compose_cfg("train", [f"plant={plant}", f"algo={algo}"]), out_dir=tmp_path / "t")
+    e = evaluate.run(compose_cfg("evaluate", [f"plant={plant}", f"controller={algo}"]), out_dir=tmp_path / "e")
+    assert m["controller"] == algo and m["training"] is None
+    assert m["cost"] == e["cost"] and m["settling_time"] == e["settling_time"]

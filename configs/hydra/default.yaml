@@ -10,3 +10,4 @@ job:
     override_dirname:
       kv_sep: "="
       item_sep: ","
+      exclude_keys: [experiment]

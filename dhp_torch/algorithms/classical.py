@@ -66,19 +66,16 @@ class AugmentedLQR(Controller):
         J = z0ᵀ P z0 − γ² Σ_{s=−τ}^{−1} φ(s)ᵀφ(s).
 
     ``P`` and ``K`` come from python-control's ``dlqr``; λ = ∂V/∂z = 2 P z is the known answer that
-    DHP tests use. τ defaults to the evaluation delay when it is constant.
+    DHP tests use. τ defaults to the evaluation delay when it is constant, else to its bound b.
     """
 
     name = "lqr"
 
     def __init__(self, plant: Plant, delay: DelaySchedule | None = None, tau: int | None = None) -> None:
         if tau is None:
-            if not isinstance(delay, ConstantDelay):
-                raise ConfigError(
-                    "controller.tau",
-                    "the LQR needs a design delay: set controller.tau (the evaluation delay is not constant)",
-                )
-            tau = delay.tau
+            if delay is None:
+                raise ConfigError("controller.tau", "set controller.tau or pass an evaluation delay")
+            tau = delay.tau if isinstance(delay, ConstantDelay) else delay.bound
         self.tau = integer(tau, "controller.tau", minimum=0)
         self.history_len = self.tau
         A, Ad, B = (M.numpy() for M in plant.nominal_linear())

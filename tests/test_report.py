@@ -1,0 +1,247 @@
+"""python -m dhp_torch.report on synthetic job directories with known metrics (no training)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dhp_torch.report import build_report, convergence_curves, find_jobs, load_job, main, row_key
+
+TARGET = {
+    "dhp": "dhp_torch.algorithms.dhp.DHP",
+    "hdp": "dhp_torch.algorithms.hdp.HDP",
+    "output_feedback": "dhp_torch.algorithms.classical.OutputFeedback",
+}
+
+
+def delay_cfg(label: str) -> dict:
+    if label.startswith("tau="):
+        return {"_target_": "dhp_torch.delays.ConstantDelay", "tau": int(label[4:]), "unit": "steps"}
+    a, b = label[5:-1].split(",")
+    return {"_target_": "dhp_torch.delays.RandomDelay", "a": int(a), "b": int(b), "seed": 0, "unit": "steps"}
+
+
+def write_hydra(job: Path, controller: str, delay: str, seed: int, plant: str = "example1", rho=None) -> None:
+    """A .hydra/ folder as Hydra writes it: the composed config (training delay τ=2) and overrides."""
+    (job / ".hydra").mkdir(parents=True)
+    plant_cfg = {"name": plant, "dt": 0.05 if plant == "reactor" else None}
+    if rho is not None:
+        plant_cfg["rho"] = rho
+    cfg = {
+        "plant": plant_cfg,
+        "delay": delay_cfg("tau=2"),
+        "eval": {"delay": delay_cfg(delay)},
+        "algo": {"_target_": TARGET[controller]},
+        "seed": seed,
+    }
+    (job / ".hydra" / "config.yaml").write_text(json.dumps(cfg))  # JSON is YAML
+    (job / ".hydra" / "overrides.yaml").write_text(f"- algo={controller}\n- seed={seed}\n")
+
+
+def write_job(
+    root: Path,
+    controller: str,
+    delay: str,
+    seed: int,
+    t_s: float | None,
+    e_ss: float | None = 0.0,
+    J: float | None = 1.0,
+    diverged: bool = False,
+    plant: str = "example1",
+    rho: float | None = None,
+    history: list[dict] | None = None,
+) -> Path:
+    """A finished job: .hydra/, metrics.json, trajectory.csv and (for dhp/hdp) training.json."""
+    job = root / f"{controller},{delay},rho={rho},seed={seed}"
+    write_hydra(job, controller, delay, seed, plant, rho)
+    plant_info = {"name": plant, "n": 2, "m": 1, "dt": None, **({"rho": rho} if rho is not None else {})}
+    metrics = {
+        "settling_time": t_s,
+        "steady_state_error_pct": None if diverged else e_ss,
+        "cost": None if diverged else J,
+        "diverged": diverged,
+        "settled": t_s is not None and not diverged,
+        "horizon": 10,
+        "plant": plant,
+        "controller": controller,
+        "delay": delay,
+        "plant_info": plant_info,
+        "seed": seed,
+    }
+    (job / "metrics.json").write_text(json.dumps(metrics))
+    taus = [seed % 3 + 1] * 10 if delay.startswith("Rand[") else [int(delay[4:])] * 10
+    lines = ["k,tau,x_1,x_2,u_1"]
+    lines += [f"{k},{taus[k]},{0.5**k},{-(0.5**k)},{-0.1 * k}" for k in range(10)] + ["10,,0.0,0.0,"]
+    (job / "trajectory.csv").write_text("\n".join(lines) + "\n")
+    if controller in ("dhp", "hdp"):
+        hist = history or [{"i": i, "V_model": 3.0 - i, "V_true": 4.0 - i} for i in range(3)]
+        (job / "training.json").write_text(json.dumps({"algo": controller, "history": hist}))
+    return job
+
+
+@pytest.fixture
+def example1(tmp_path: Path) -> Path:
+    """dhp at τ=1, τ=2 (with a diverged and a crashed run) and Rand[1,5]; hdp at Rand[1,5] never settles."""
+    root = tmp_path / "multirun"
+    write_job(root, "dhp", "tau=1", 0, t_s=20, e_ss=0.1, J=2.0)
+    write_job(root, "dhp", "tau=1", 1, t_s=26, e_ss=0.3, J=4.0)
+    write_job(root, "dhp", "tau=2", 0, t_s=30, e_ss=0.2, J=3.0)
+    write_job(root, "dhp", "tau=2", 1, t_s=None, e_ss=5.0, J=9.0)
+    write_job(root, "dhp", "tau=2", 2, t_s=None, diverged=True)
+    write_hydra(root / "crashed", "dhp", "tau=2", 3)
+    write_job(root, "dhp", "Rand[1,5]", 0, t_s=63, e_ss=0.4, J=5.0)
+    write_job(root, "hdp", "Rand[1,5]", 0, t_s=None, e_ss=7.0, J=8.0)
+    write_job(root, "hdp", "Rand[1,5]", 1, t_s=None, e_ss=9.0, J=10.0)
+    return root
+
+
+def md_cell(md: str, row: str, column: str) -> str:
+    """The entry of a Markdown table at (row, column header)."""
+    lines = [line for line in md.splitlines() if line.startswith("| ")]
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    for line in lines[1:]:
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if cells[0] == row:
+            return cells[header.index(column)]
+    raise KeyError(row)
+
+
+def test_cells_match_metrics(example1, tmp_path):
+    report = build_report(example1, tmp_path / "out")
+    assert report["jobs"] == 9 and report["rows"] == ["tau=1", "tau=2", "Rand[1,5]"]
+    assert report["controllers"] == ["dhp", "hdp"]
+    c = report["cells"]["tau=1|dhp"]
+    assert (c["runs"], c["settled"], c["success_rate"], c["seeds"]) == (2, 2, 1.0, 2)
+    assert (c["t_s_median"], c["t_s_min"], c["t_s_max"]) == (23.0, 20.0, 26.0)
+    assert c["e_ss_median"] == pytest.approx(0.2) and c["J_median"] == 3.0
+    # tau=2: one settled, one not settled, one diverged, one crashed: all four are runs
+    c = report["cells"]["tau=2|dhp"]
+    assert (c["runs"], c["settled"], c["success_rate"]) == (4, 1, 0.25)
+    assert (c["t_s_median"], c["t_s_min"], c["t_s_max"]) == (30.0, 30.0, 30.0)
+    assert c["e_ss_median"] == 2.6 and c["J_median"] == 6.0  # the two non-diverged runs
+    assert report["failed"] == [str(example1 / "crashed")]
+    md = (tmp_path / "out" / "table.md").read_text()
+    assert md_cell(md, "tau=1", "dhp t_s") == "23 (20–26)"
+    assert md_cell(md, "tau=2", "dhp success") == "1/4"
+    assert md_cell(md, "tau=1", "dhp J") == "3"
+    assert "## Failed jobs" in md and "`crashed`: tau=2, dhp" in md
+    with open(tmp_path / "out" / "table.csv") as fh:
+        rows = {(r["row"], r["controller"]): r for r in csv.DictReader(fh)}
+    assert rows["tau=1", "dhp"]["t_s_median"] == "23.0" and rows["tau=2", "dhp"]["settled"] == "1"
+    assert rows["Rand[1,5]", "hdp"]["t_s_median"] == ""
+
+
+def test_no_settled_run_shows_dash(example1, tmp_path):
+    build_report(example1, tmp_path / "out")
+    md = (tmp_path / "out" / "table.md").read_text()
+    assert md_cell(md, "Rand[1,5]", "hdp t_s") == "—"
+    assert md_cell(md, "Rand[1,5]", "hdp success") == "0/2"
+    assert md_cell(md, "Rand[1,5]", "hdp e_ss %") == "8"  # median over non-diverged runs still shown
+    assert md_cell(md, "tau=1", "hdp t_s") == ""  # no hdp job at τ=1
+
+
+def test_paper_values_for_example1(example1, tmp_path):
+    report = build_report(example1, tmp_path / "out")
+    assert report["paper"] == "table1"
+    c = report["cells"]["tau=2|dhp"]
+    assert (c["paper_t_s"], c["paper_e_ss"]) == (24, 0.0)
+    assert report["cells"]["Rand[1,5]|hdp"]["paper_t_s"] == "—"
+    md = (tmp_path / "out" / "table.md").read_text()
+    assert md_cell(md, "tau=2", "dhp paper t_s / e_ss") == "24 / 0"
+    assert md_cell(md, "Rand[1,5]", "dhp paper t_s / e_ss") == "63 / 0.37"
+    none = build_report(example1, tmp_path / "none", paper="none")
+    assert none["paper"] is None and none["cells"]["tau=2|dhp"]["paper_t_s"] is None
+    assert "paper" not in (tmp_path / "none" / "table.md").read_text().split("## Failed")[0].split("| row")[1]
+
+
+def test_rows_by_rho(tmp_path):
+    root = tmp_path / "reactor"
+    for rho, t_s in ((0.3, None), (0.1, 25), (0.2, 33)):
+        write_job(root, "dhp", "tau=2", 0, t_s=t_s, plant="reactor", rho=rho)
+        write_job(root, "output_feedback", "tau=2", 0, t_s=50, plant="reactor", rho=rho)
+    write_hydra(root / "crashed", "dhp", "tau=2", 1, plant="reactor", rho=0.2)
+    report = build_report(root)
+    assert report["rows"] == ["ρ=0.1", "ρ=0.2", "ρ=0.3"] and report["paper"] == "table3"
+    assert report["controllers"] == ["dhp", "output_feedback"]
+    c = report["cells"]["ρ=0.2|dhp"]
+    assert (c["runs"], c["settled"], c["t_s_median"], c["paper_t_s"]) == (2, 1, 33.0, 31)
+    assert report["cells"]["ρ=0.3|output_feedback"]["paper_t_s"] == "—"
+    assert (root / "report" / "table.md").exists() and (root / "report" / "states_dhp_rho0.1.png").exists()
+    by_delay = build_report(root, tmp_path / "by_delay", rows="delay")
+    assert by_delay["rows"] == ["tau=2"] and by_delay["cells"]["tau=2|dhp"]["runs"] == 4
+
+
+def test_unrecoverable_crash_is_unknown(tmp_path):
+    root = tmp_path / "runs"
+    write_job(root, "dhp", "tau=1", 0, t_s=20)
+    (root / "broken" / ".hydra").mkdir(parents=True)
+    (root / "broken" / ".hydra" / "config.yaml").write_text("{not: [yaml")
+    report = build_report(root)
+    assert report["rows"] == ["tau=1", "unknown"]
+    c = report["cells"]["unknown|unknown"]
+    assert (c["runs"], c["settled"]) == (1, 0)
+    md = (root / "report" / "table.md").read_text()
+    assert "`broken`: unknown, unknown" in md and md_cell(md, "unknown", "unknown success") == "0/1"
+
+
+def test_crashed_setting_recovered_from_hydra(tmp_path):
+    job = tmp_path / "job"
+    write_hydra(job, "hdp", "Rand[4,8]", 7, plant="example2")
+    j = load_job(job)
+    assert (j.controller, j.delay, j.seed, j.plant, j.metrics) == ("hdp", "Rand[4,8]", 7, "example2", None)
+    cfg = {
+        "plant": {"name": "reactor", "dt": 0.05},
+        "delay": {**delay_cfg("tau=2"), "unit": "time", "tau": 0.1},  # 0.1 / dt = 2 steps
+        "eval": {"delay": None},  # null: the training delay
+        "controller": {"_target_": "dhp_torch.algorithms.classical.AugmentedLQR"},
+    }
+    (job / ".hydra" / "config.yaml").write_text(json.dumps(cfg))
+    j = load_job(job)
+    assert (j.controller, j.delay, j.seed) == ("lqr", "tau=2", 7)  # seed from overrides.yaml
+
+
+def test_row_order():
+    rows = ["Rand[1,5]", "unknown", "tau=10", "sin[1,4]", "tau=2"]
+    assert sorted(rows, key=row_key) == ["tau=2", "tau=10", "Rand[1,5]", "sin[1,4]", "unknown"]
+    assert sorted(["ρ=0.5", "ρ=0.1", "ρ=0.25"], key=row_key) == ["ρ=0.1", "ρ=0.25", "ρ=0.5"]
+
+
+def test_convergence_median_over_seeds_counts_shared_training_once(tmp_path):
+    root = tmp_path / "runs"
+    h0 = [{"i": i, "V_model": v, "V_true": None} for i, v in enumerate([3.0, 2.0, 1.0])]
+    h1 = [{"i": i, "V_model": v, "V_true": None} for i, v in enumerate([5.0, 4.0])]
+    write_job(root, "dhp", "tau=1", 0, t_s=20, history=h0)
+    write_job(root, "dhp", "tau=2", 0, t_s=20, history=h0)  # evaluated elsewhere, same training
+    write_job(root, "dhp", "tau=1", 1, t_s=20, history=h1)
+    curves = convergence_curves([load_job(p) for p in find_jobs(root)])
+    assert list(curves) == ["dhp V_model"]  # V_true is all null: no series
+    np.testing.assert_allclose(curves["dhp V_model"], [4.0, 3.0, 1.0])
+
+
+def test_cli_writes_table_and_figures(example1, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main([str(example1), "--out", str(out)]) == 0
+    assert "9 jobs (1 failed)" in capsys.readouterr().out
+    pngs = {"states_dhp_tau2.png", "states_dhp_Rand1-5.png", "states_hdp_Rand1-5.png"}
+    pngs |= {"delay_draw.png", "convergence.png"}
+    md = (out / "table.md").read_text()
+    for name in pngs:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert f"]({name})" in md
+    assert (out / "table.csv").exists() and f"`{example1}`" in md
+    assert "t_s median (min–max), success k/n, e_ss median %, J median" in md
+    # a second report into the default folder ignores the first one's output
+    assert main([str(example1)]) == 0 and build_report(example1)["jobs"] == 9
+
+
+def test_cli_errors(tmp_path, capsys):
+    assert main([str(tmp_path)]) == 2
+    assert "no job directories" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([str(tmp_path), "--rows", "seed"])
+    with pytest.raises(ValueError, match="--paper"):
+        build_report(tmp_path, paper="table9")
