@@ -11,6 +11,7 @@ non-diverged runs, and the paper's value where it has one (PAPER-NOTES, "The pap
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import re
 import sys
@@ -54,13 +55,9 @@ ROW_MODES = ("auto", "delay", "rho")
 PAPER_CHOICES = ("auto", *PAPER, "none")
 CONTROLLER_ORDER = ("dhp", "hdp", "guaranteed_cost", "output_feedback", "lqr")
 CONTROLLER_OF_CLASS = {
-    "DHP": "dhp",
-    "HDP": "hdp",
-    "GuaranteedCost": "guaranteed_cost",
-    "OutputFeedback": "output_feedback",
-    "AugmentedLQR": "lqr",
-    "ZeroController": "zero",
-}
+    "DHP": "dhp", "HDP": "hdp", "GuaranteedCost": "guaranteed_cost", "OutputFeedback": "output_feedback",
+    "AugmentedLQR": "lqr", "ZeroController": "zero",
+}  # fmt: skip
 CSV_HEADER = (
     "row", "controller", "runs", "settled", "success_rate", "t_s_median", "t_s_min", "t_s_max",
     "e_ss_median", "J_median", "paper_t_s", "paper_e_ss", "seeds",
@@ -127,7 +124,7 @@ def load_job(path: Path) -> Job:
     seed = m.get("seed", hydra["seed"])
     return Job(
         path,
-        controller=m.get("controller") or hydra["controller"],
+        controller=CONTROLLER_OF_CLASS.get(m.get("controller"), m.get("controller")) or hydra["controller"],
         delay=m.get("delay") or hydra["delay"],
         plant=m.get("plant") or info.get("name") or hydra["plant"],
         rho=_num(info.get("rho")) if "rho" in info else hydra["rho"],
@@ -202,12 +199,16 @@ def rho_label(rho: float) -> str:
 
 
 def row_key(row: str) -> tuple:
-    """Sort key: ρ ascending; "tau=N" by N, then "Rand[a,b]", then other delays; "unknown" last."""
-    if match := re.fullmatch(r"ρ=(.+)", row):
-        return (0, float(match[1]), row)
-    if match := re.fullmatch(r"tau=(\d+)", row):
-        return (1, int(match[1]), row)
-    return (2 if row.startswith("Rand[") else 3 if row != UNKNOWN else 4, 0, row)
+    """Sort key: ρ ascending; "tau=N" by N, then "Rand[a,b]", then other delays; "unknown" last.
+
+    A row of a report over several plants is "<plant> <label>" and sorts by plant first.
+    """
+    plant, _, label = row.rpartition(" ")
+    if match := re.fullmatch(r"ρ=(.+)", label):
+        return (plant, 0, float(match[1]), label)
+    if match := re.fullmatch(r"tau=(\d+)", label):
+        return (plant, 1, int(match[1]), label)
+    return (plant, 2 if label.startswith("Rand[") else 3 if label != UNKNOWN else 4, 0, label)
 
 
 def controller_key(controller: str) -> tuple:
@@ -288,41 +289,48 @@ def markdown_table(cells: dict, rows: list[str], controllers: list[str], paper: 
 
 # ---------------------------------------------------------------------------------------------- figures
 def read_trajectory(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """x ``(N+1, n)`` and τ(0) … τ(N−1) from a trajectory.csv."""
+    """x ``(N+1, n)`` and τ(0) … τ(N−1) from a trajectory.csv (header k, tau, x_1…x_n, u_1…u_m)."""
     data = np.atleast_1d(np.genfromtxt(path, delimiter=",", names=True))
     x = np.stack([data[name] for name in data.dtype.names if name.startswith("x_")], axis=1)
     tau = data["tau"]
     return x, tau[np.isfinite(tau)].astype(np.int64)
 
 
+def _representative(jobs: list[Job]) -> tuple[Job, np.ndarray, np.ndarray] | None:
+    """The finished job with the smallest seed whose trajectory.csv reads, with its x and τ."""
+    for j in sorted(jobs, key=lambda j: (-1 if j.seed is None else j.seed, str(j.path))):
+        try:
+            if j.metrics:
+                return (j, *read_trajectory(j.path / "trajectory.csv"))
+        except (OSError, ValueError, KeyError):  # missing or malformed: try the next seed
+            continue
+    return None
+
+
 def _slug(row: str) -> str:
-    return re.sub(r"[^A-Za-z0-9.\-]", "", row.replace("ρ", "rho").replace(",", "-"))
-
-
-def _representative(jobs: list[Job]) -> Job | None:
-    """The job with the smallest seed that has a trajectory.csv."""
-    jobs = [j for j in jobs if (j.path / "trajectory.csv").exists()]
-    return min(jobs, key=lambda j: (-1 if j.seed is None else j.seed, str(j.path)), default=None)
+    return re.sub(r"[^A-Za-z0-9._\-]", "", row.replace("ρ", "rho").replace(",", "-").replace(" ", "_"))
 
 
 def convergence_curves(jobs: list[Job]) -> dict[str, np.ndarray]:
     """Median over seeds of V_model and V_true per iteration i, from training.json histories.
 
-    Jobs sharing one training (same controller and seed) count once; at iteration i the median is over
-    the runs that reached i.
+    Jobs sharing one training (same controller, seed and history, e.g. restored from ``train_cache``)
+    count once; at iteration i the median is over the runs that reached i.
     """
-    histories: dict[tuple, tuple[str, list]] = {}
+    several_plants = len({j.plant for j in jobs if j.plant}) > 1
+    histories: dict[tuple, tuple[tuple, list]] = {}
     for j in sorted(jobs, key=lambda j: str(j.path)):
         try:
             training = read_json(j.path / "training.json")
         except (OSError, ValueError):
             continue
-        controller = training.get("algo") or j.controller
-        key = (controller, j.seed if j.seed is not None else str(j.path))
-        histories.setdefault(key, (controller, training.get("history") or []))
+        group = (j.plant or UNKNOWN if several_plants else "", training.get("algo") or j.controller)
+        history = training.get("history") or []
+        key = (*group, j.seed if j.seed is not None else str(j.path), json.dumps(history, sort_keys=True))
+        histories.setdefault(key, (group, history))
     curves = {}
-    for c in sorted({c for c, _ in histories.values()}, key=controller_key):
-        runs = [h for name, h in histories.values() if name == c]
+    for plant, c in sorted({g for g, _ in histories.values()}, key=lambda g: (g[0], controller_key(g[1]))):
+        runs = [h for g, h in histories.values() if g == (plant, c)]
         for v in ("V_model", "V_true"):
             y = np.full(max(map(len, runs), default=0), np.nan)
             for i in range(len(y)):
@@ -330,31 +338,33 @@ def convergence_curves(jobs: list[Job]) -> dict[str, np.ndarray]:
                 if finite := [r for r in reached if r is not None]:
                     y[i] = np.median(finite)
             if np.isfinite(y).any():
-                curves[f"{c} {v}"] = y
+                curves[f"{plant} {c} {v}".lstrip()] = y
     return curves
 
 
 def write_figures(jobs: list[Job], rows: list[str], controllers: list[str], out: Path) -> list[str]:
     """states_<controller>_<row>.png, delay_draw.png, convergence.png; returns the file names."""
     names = []
-    shown = ["tau=2" if "tau=2" in rows else rows[0], *(r for r in rows if r.startswith("Rand["))]
+    label = {r: r.rpartition(" ")[2] for r in rows}  # without the plant of a several-plant report
+    shown = [r for r in rows if label[r] == "tau=2"] or rows[:1]
+    shown += [r for r in rows if label[r].startswith("Rand[")]
     for row in dict.fromkeys(shown):
         for c in controllers:
-            rep = _representative([j for j in jobs if j.row == row and j.controller == c and j.metrics])
-            if rep is not None:
-                x, _ = read_trajectory(rep.path / "trajectory.csv")
+            if found := _representative([j for j in jobs if j.row == row and j.controller == c]):
+                rep, x, _ = found
                 name = f"states_{c}_{_slug(row)}.png"
-                title = f"{rep.plant or ''}, {c}, {row} (seed {rep.seed})"
-                save_figure(state_figure(x, title), out / name)
+                save_figure(state_figure(x, f"{rep.plant}, {c}, {label[row]} (seed {rep.seed})"), out / name)
                 names.append(name)
-    rand = [j for j in jobs if j.delay.startswith("Rand[") and j.metrics]
-    if (rep := _representative(sorted(rand, key=lambda j: row_key(j.delay)))) is not None:
-        _, tau = read_trajectory(rep.path / "trajectory.csv")
-        save_figure(delay_figure(tau, f"one draw of τ(k): {rep.delay}"), out / "delay_draw.png")
+    rand = sorted({j.delay for j in jobs if j.delay.startswith("Rand[")}, key=row_key)
+    if rand and (found := _representative([j for j in jobs if j.delay == rand[0]])):
+        save_figure(delay_figure(found[2], f"one draw of τ(k): {rand[0]}"), out / "delay_draw.png")
         names.append("delay_draw.png")
     if curves := convergence_curves(jobs):
-        title = "V_i(x0): median over seeds"
-        save_figure(curves_figure(curves, "$V_i$", title), out / "convergence.png")
+        values = np.concatenate(list(curves.values()))
+        values = values[np.isfinite(values)]
+        logy = bool(values.min() > 0 and values.max() > 100 * values.min())  # spans decades
+        fig = curves_figure(curves, "$V_i(x_0)$", "V_i convergence: median over seeds", logy=logy)
+        save_figure(fig, out / "convergence.png")
         names.append("convergence.png")
     return names
 
@@ -373,16 +383,15 @@ def build_report(root: Path, out: Path | None = None, rows: str = "auto", paper:
     Returns
     -------
     dict
-        ``cells``: {"<row>|<controller>": the CSV fields}, where ``success_rate`` is settled / runs,
+        ``cells``: {"<row>|<controller>": the CSV fields}, where ``success_rate`` is settled / runs and
         ``paper_t_s`` is a number, "—" (the paper's failure) or None; ``rows``, ``controllers``,
-        ``jobs`` (count), ``failed`` (paths of crashed jobs), ``paper`` (table or None), ``figures``.
+        ``jobs`` (count), ``failed`` (paths of crashed jobs), ``paper`` (table or None), ``figures``, ``out``.
     """
     root = Path(root)
     out = Path(out) if out is not None else root / "report"
-    if rows not in ROW_MODES:
-        raise ValueError(f"--rows: expected one of {', '.join(ROW_MODES)}, got {rows!r}")
-    if paper not in PAPER_CHOICES:
-        raise ValueError(f"--paper: expected one of {', '.join(PAPER_CHOICES)}, got {paper!r}")
+    for key, value, allowed in (("--rows", rows, ROW_MODES), ("--paper", paper, PAPER_CHOICES)):
+        if value not in allowed:
+            raise ValueError(f"{key}: expected one of {', '.join(allowed)}, got {value!r}")
     if not root.is_dir():
         raise ValueError(f"root: {root} is not a directory")
     jobs = [load_job(p) for p in find_jobs(root, exclude=out)]
@@ -390,28 +399,35 @@ def build_report(root: Path, out: Path | None = None, rows: str = "auto", paper:
         raise ValueError(f"root: no job directories (metrics.json or .hydra/) under {root}")
 
     by_rho = rows == "rho" or (rows == "auto" and len({j.rho for j in jobs if j.rho is not None}) > 1)
+    several_plants = len({j.plant for j in jobs if j.plant}) > 1  # then never pool two plants in a cell
     for j in jobs:
         j.row = (rho_label(j.rho) if j.rho is not None else UNKNOWN) if by_rho else j.delay
-    row_names = sorted({j.row for j in jobs}, key=row_key)
-    controllers = sorted({j.controller for j in jobs}, key=controller_key)
-    table = _paper_table(jobs, paper)
-    cells = {}
-    for row in row_names:
-        for c in controllers:
+        j.row = f"{j.plant or UNKNOWN} {j.row}" if several_plants else j.row
+    report = {
+        "rows": sorted({j.row for j in jobs}, key=row_key),
+        "controllers": sorted({j.controller for j in jobs}, key=controller_key),
+        "jobs": len(jobs),
+        "failed": [str(j.path) for j in jobs if j.metrics is None],
+        "paper": _paper_table(jobs, paper),
+        "out": str(out),
+    }
+    report["cells"] = cells = {}
+    for row in report["rows"]:
+        for c in report["controllers"]:
             if group := [j for j in jobs if j.row == row and j.controller == c]:
-                t_s, e_ss = PAPER[table].get(c, {}).get(row, (None, None)) if table else (None, None)
-                cells[f"{row}|{c}"] = {
-                    "row": row,
-                    "controller": c,
-                    **cell_stats(group),
-                    "paper_t_s": t_s,
-                    "paper_e_ss": e_ss,
-                }
-    failed = [j for j in jobs if j.metrics is None]
-
+                cells[f"{row}|{c}"] = cell = {"row": row, "controller": c, **cell_stats(group)}
+                paper_value = PAPER.get(report["paper"], {}).get(c, {}).get(row, (None, None))
+                cell["paper_t_s"], cell["paper_e_ss"] = paper_value
     csv_rows = [["" if c[k] is None else c[k] for k in CSV_HEADER] for c in cells.values()]
     write_csv(out / "table.csv", CSV_HEADER, csv_rows)
-    figures = write_figures(jobs, row_names, controllers, out)
+    report["figures"] = write_figures(jobs, report["rows"], report["controllers"], out)
+    write_text(out / "table.md", _document(root, jobs, report, by_rho))
+    return report
+
+
+def _document(root: Path, jobs: list[Job], report: dict, by_rho: bool) -> str:
+    """table.md: where it came from, the legend, the table, the failed jobs and the figures."""
+    failed, table = [j for j in jobs if j.metrics is None], report["paper"]
     plants = ", ".join(sorted({j.plant for j in jobs if j.plant})) or UNKNOWN
     md = [
         f"# Results from `{root}`",
@@ -423,35 +439,14 @@ def build_report(root: Path, out: Path | None = None, rows: str = "auto", paper:
         f"{FAILED} = no run settled within the horizon.",
     ]
     if table:
-        md += ["", f"Paper: {table} (one run per row; {FAILED} = failed to settle)."]
-    md += ["", markdown_table(cells, row_names, controllers, table)]
+        md += ["", f"paper: its Table {table[-1]}, one run per row ({FAILED}: failed to settle)."]
+    md += ["", markdown_table(report["cells"], report["rows"], report["controllers"], table)]
     if failed:
-        md += [
-            "## Failed jobs",
-            "",
-            "Crashed or unfinished (`.hydra/` but no metrics.json), counted as not settled:",
-        ]
-        md += [f"- `{_relative(j.path, root)}`: {j.row}, {j.controller}" for j in failed] + [""]
-    if figures:
-        md += ["## Figures", ""] + [f"![{name[:-4]}]({name})" for name in figures] + [""]
-    write_text(out / "table.md", "\n".join(md))
-    return {
-        "cells": cells,
-        "rows": row_names,
-        "controllers": controllers,
-        "jobs": len(jobs),
-        "failed": [str(j.path) for j in failed],
-        "paper": table,
-        "figures": figures,
-        "out": str(out),
-    }
-
-
-def _relative(path: Path, root: Path) -> Path:
-    try:
-        return path.relative_to(root)
-    except ValueError:
-        return path
+        md += ["## Failed jobs", "", "Crashed or unfinished (`.hydra/`, no metrics.json); not settled:", ""]
+        md += [f"- `{j.path.relative_to(root)}`: {j.row}, {j.controller}" for j in failed] + [""]
+    if report["figures"]:
+        md += ["## Figures", ""] + [f"![{name[:-4]}]({name})\n" for name in report["figures"]]
+    return "\n".join(md)
 
 
 def main(argv: list[str] | None = None) -> int:

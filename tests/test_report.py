@@ -175,6 +175,16 @@ def test_rows_by_rho(tmp_path):
     assert by_delay["rows"] == ["tau=2"] and by_delay["cells"]["tau=2|dhp"]["runs"] == 4
 
 
+def test_several_plants_are_never_pooled(tmp_path):
+    root = tmp_path / "runs"
+    write_job(root / "a", "dhp", "tau=2", 0, t_s=20, plant="example1")
+    write_job(root / "b", "dhp", "tau=2", 0, t_s=30, plant="example2")
+    report = build_report(root)
+    assert report["rows"] == ["example1 tau=2", "example2 tau=2"] and report["paper"] is None
+    assert report["cells"]["example2 tau=2|dhp"]["t_s_median"] == 30.0
+    assert (root / "report" / "states_dhp_example2_tau2.png").exists()
+
+
 def test_unrecoverable_crash_is_unknown(tmp_path):
     root = tmp_path / "runs"
     write_job(root, "dhp", "tau=1", 0, t_s=20)
@@ -220,6 +230,11 @@ def test_convergence_median_over_seeds_counts_shared_training_once(tmp_path):
     curves = convergence_curves([load_job(p) for p in find_jobs(root)])
     assert list(curves) == ["dhp V_model"]  # V_true is all null: no series
     np.testing.assert_allclose(curves["dhp V_model"], [4.0, 3.0, 1.0])
+    h2 = [{"i": 0, "V_model": 10.0, "V_true": 1.0}]  # same seed, another training (e.g. another ρ)
+    write_job(root, "dhp", "tau=1", 0, t_s=20, rho=0.3, history=h2)
+    curves = convergence_curves([load_job(p) for p in find_jobs(root)])
+    np.testing.assert_allclose(curves["dhp V_model"], [5.0, 3.0, 1.0])
+    np.testing.assert_allclose(curves["dhp V_true"], [1.0, np.nan, np.nan])  # runs reaching i
 
 
 def test_cli_writes_table_and_figures(example1, tmp_path, capsys):

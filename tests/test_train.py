@@ -162,7 +162,9 @@ def test_training_is_reused_across_evaluation_delays(compose_cfg, tmp_path):
     common = [*TINY, f"train_cache={cache}"]
     first = train.run(compose_cfg("train", [*common, "delay@eval.delay=tau1"]), out_dir=tmp_path / "a")
     second = train.run(compose_cfg("train", [*common, "delay@eval.delay=rand1_5"]), out_dir=tmp_path / "b")
-    assert "reused_from" not in first["training"] and second["training"]["reused_from"] == first["train_cache"]
+    assert (
+        "reused_from" not in first["training"] and second["training"]["reused_from"] == first["train_cache"]
+    )
     assert second["delay"] == "Rand[1,5]" and first["delay"] == "tau=1"
     a, _ = load_networks(tmp_path / "a" / "networks.pt")
     b, _ = load_networks(tmp_path / "b" / "networks.pt")
@@ -180,6 +182,8 @@ def test_training_is_reused_across_evaluation_delays(compose_cfg, tmp_path):
 def test_classical_algorithms_through_train(compose_cfg, tmp_path, algo):
     plant = "example2"
     m = train.run(compose_cfg("train", [f"plant={plant}", f"algo={algo}"]), out_dir=tmp_path / "t")
-    e = evaluate.run(compose_cfg("evaluate", [f"plant={plant}", f"controller={algo}"]), out_dir=tmp_path / "e")
+    e = evaluate.run(
+        compose_cfg("evaluate", [f"plant={plant}", f"controller={algo}"]), out_dir=tmp_path / "e"
+    )
     assert m["controller"] == algo and m["training"] is None
     assert m["cost"] == e["cost"] and m["settling_time"] == e["settling_time"]
