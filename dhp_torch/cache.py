@@ -59,9 +59,8 @@ class TrainingCache:
                 fcntl.flock(fh, fcntl.LOCK_UN)
 
     def hit(self) -> bool:
-        return (
-            all((self.dir / f).is_file() for f in FILES if f != MODEL_FILE) and (self.dir / "key").is_file()
-        )
+        """A complete entry: its key and training.json (networks.pt too, unless that training diverged)."""
+        return (self.dir / "key").is_file() and (self.dir / "training.json").is_file()
 
     def store(self, run_dir: Path) -> None:
         """Copy the run's training files into the entry, atomically (tmp folder, then rename)."""

@@ -158,3 +158,26 @@ def exit_on_config_error(fn):
             raise SystemExit(2) from None
 
     return wrapper
+
+
+def job_dirname(overrides: str, limit: int = 120) -> str:
+    """A sweep job's folder name from ``hydra.job.override_dirname``, safe for a file system.
+
+    Slashes become ``_``; a name longer than ``limit`` is cut and ends in a hash of the whole,
+    so that it stays unique and below the usual 255-byte limit.
+    """
+    import hashlib
+
+    name = overrides.replace("/", "_") or "defaults"
+    if len(name) > limit:
+        name = f"{name[: limit - 9]}~{hashlib.sha1(overrides.encode()).hexdigest()[:8]}"
+    return name
+
+
+def _register_resolvers() -> None:
+    from omegaconf import OmegaConf
+
+    OmegaConf.register_new_resolver("dirname", job_dirname, replace=True)
+
+
+_register_resolvers()

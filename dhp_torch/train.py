@@ -150,10 +150,11 @@ def _restore(cache: TrainingCache, out_dir: Path, plant: Plant, critic, action, 
     from dhp_torch.checkpoint import load_networks
 
     cache.restore(out_dir)
-    nets, _ = load_networks(out_dir / NETWORKS_FILE, key="train_cache")
-    critic.load_state_dict(nets["critic"].state_dict())
-    action.load_state_dict(nets["action"].state_dict())
     summary = read_json(out_dir / "training.json")
+    if not summary.get("diverged"):
+        nets, _ = load_networks(out_dir / NETWORKS_FILE, key="train_cache")
+        critic.load_state_dict(nets["critic"].state_dict())
+        action.load_state_dict(nets["action"].state_dict())
     if writer is not None:
         for row in summary.get("history", []):
             log_iteration(writer, algorithm.change_name, row)

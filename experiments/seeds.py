@@ -79,7 +79,8 @@ def main() -> None:
             for m in rows:
                 tr = m["training"]
                 print(
-                    f"| {m['seed']} | {_fmt(m['settling_time'])} | {_fmt(m['steady_state_error_pct'], '.4f')} "
+                    f"| {m['seed']} | {_fmt(m['settling_time'])} "
+                    f"| {_fmt(m['steady_state_error_pct'], '.4f')} "
                     f"| {_fmt(m['cost'], '.4f')} | {tr['iterations']} | {tr['converged']} "
                     f"| {_fmt(m['model'].get('val_mse'), '.4f')} | {m['wall']:.1f} |"
                 )

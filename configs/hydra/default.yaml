@@ -3,11 +3,11 @@ run:
   dir: outputs/${hydra.job.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
 sweep:
   dir: outputs/multirun/${hydra.job.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
-  subdir: ${hydra.job.override_dirname}
+  subdir: ${dirname:${hydra.job.override_dirname}}
 job:
   chdir: false
   config:
     override_dirname:
       kv_sep: "="
       item_sep: ","
-      exclude_keys: [experiment]
+      exclude_keys: [experiment, train_cache, threads, model.checkpoint, controller.run_dir, trainer.progress]

@@ -1,0 +1,97 @@
+"""Sweeps through -m (basic and submitit_local launchers), the training cache, and the report."""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+from dhp_torch.report import build_report
+
+REPO = Path(__file__).resolve().parent.parent
+TINY = [
+    "model.samples=300",
+    "model.epochs=2",
+    "trainer.i_max=2",
+    "trainer.states=32",
+    "trainer.batch_size=32",
+    "trainer.action_epochs=2",
+    "trainer.critic_max_iter=3",
+    "trainer.eval_states=8",
+    "logger.enabled=false",
+]
+
+
+def _sweep(tmp_path: Path, *overrides: str) -> Path:
+    out = tmp_path / "sweep"
+    cmd = [
+        sys.executable,
+        "-m",
+        "dhp_torch.train",
+        "-m",
+        "experiment=table1",
+        *overrides,
+        *TINY,
+        f"hydra.sweep.dir={out}",
+        f"train_cache={tmp_path / 'cache'}",
+    ]
+    env = {**os.environ, "PYTHONPATH": str(REPO)}  # tests.helpers for plant.f, from a clean cwd
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+def _jobs(root: Path) -> list[dict]:
+    return [json.loads(p.read_text()) for p in root.glob("*/metrics.json")]
+
+
+def test_tiny_sweep_table_matches_its_runs(tmp_path):
+    """2 seeds × 2 delays × DHP, with one f that makes identification fail: a real diverged run."""
+    root = _sweep(
+        tmp_path,
+        "hydra/launcher=basic",
+        "algo=dhp",
+        "seed=0,1",
+        "delay@eval.delay=tau1,tau2",
+        "plant.f=zero,tests.helpers:nan_nonlinearity",
+    )
+    jobs = _jobs(root)
+    assert len(jobs) == 8
+    # one training per (seed, f): the other delay reused it
+    assert len(list((tmp_path / "cache").glob("example1-dhp-*/key"))) == 4
+    assert sum("reused_from" in j["training"] for j in jobs) == 4
+    report = build_report(root)
+    for delay in ("tau=1", "tau=2"):
+        runs = [j for j in jobs if j["delay"] == delay]
+        cell = report["cells"][f"{delay}|dhp"]
+        settled = [j["settling_time"] for j in runs if j["settled"]]
+        assert cell["runs"] == 4 and cell["settled"] == len(settled)
+        assert sum(j["diverged"] for j in runs) == 2  # the nan_nonlinearity runs count, as failures
+        assert cell["success_rate"] == len(settled) / 4 <= 0.5
+        if settled:
+            assert cell["t_s_median"] == statistics.median(settled)
+            assert (cell["t_s_min"], cell["t_s_max"]) == (min(settled), max(settled))
+        costs = [j["cost"] for j in runs if not j["diverged"]]
+        assert cell["J_median"] == statistics.median(costs)
+    assert (root / "report" / "table.md").exists() and (root / "report" / "table.csv").exists()
+
+
+def test_submitit_local_sweep(tmp_path):
+    root = _sweep(
+        tmp_path,
+        "hydra/launcher=submitit_local",
+        "hydra.launcher.timeout_min=5",
+        "algo=lqr",
+        "seed=0",
+        "delay@eval.delay=tau1,rand1_5",
+    )
+    jobs = _jobs(root)
+    assert sorted(j["delay"] for j in jobs) == ["Rand[1,5]", "tau=1"]
+    assert all(j["controller"] == "lqr" and j["settled"] for j in jobs)
+    report = build_report(root)
+    assert report["cells"]["tau=1|lqr"]["t_s_median"] == next(
+        j["settling_time"] for j in jobs if j["delay"] == "tau=1"
+    )
