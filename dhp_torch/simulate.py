@@ -9,6 +9,7 @@ import torch
 
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.delays import DelaySchedule, HistoryBuffer
+from dhp_torch.metrics import cost
 from dhp_torch.plants import Plant
 
 DIVERGENCE_LIMIT = 1e6
@@ -38,6 +39,19 @@ class Trajectory:
     x_del: torch.Tensor
     tau: np.ndarray
     diverged: torch.Tensor
+
+    def cost(self, plant: Plant, member: int = 0) -> float | None:
+        """J of eq. (2) over the horizon for one batch member; ``None`` if it diverged."""
+        if bool(self.diverged[member]):
+            return None
+        return cost(
+            self.x[member].numpy(),
+            self.u[member].numpy(),
+            self.x_del[member].numpy(),
+            plant.Q.numpy(),
+            plant.R.numpy(),
+            plant.gamma2,
+        )
 
 
 def simulate(

@@ -28,7 +28,6 @@ from dhp_torch.artifacts import write_json
 from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, save_networks
 from dhp_torch.config import integer, number, one_of
 from dhp_torch.delays import DelaySchedule
-from dhp_torch.metrics import cost
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.plants import Plant
 from dhp_torch.plants.model import ModelPlant
@@ -222,23 +221,8 @@ class ADPTrainer:
     def rollout_costs(self) -> tuple[float | None, float | None]:
         """V_i(x0): the current policy's cost from φ over the horizon, on the model and the plant."""
         policy = NetworkController(self.action)
-        out = []
-        for plant in (self.model_plant, self.plant):
-            traj = simulate(plant, policy, self.delay)
-            J = (
-                None
-                if bool(traj.diverged[0])
-                else cost(
-                    traj.x[0].numpy(),
-                    traj.u[0].numpy(),
-                    traj.x_del[0].numpy(),
-                    plant.Q.numpy(),
-                    plant.R.numpy(),
-                    plant.gamma2,
-                )
-            )
-            out.append(J)
-        return out[0], out[1]
+        V_model, V_true = (simulate(p, policy, self.delay).cost(p) for p in (self.model_plant, self.plant))
+        return V_model, V_true
 
     def run(self) -> TrainingResult:
         """Iterate until convergence, i_max or divergence (:class:`TrainingDivergedError` is caught)."""

@@ -9,7 +9,6 @@ import torch
 
 from dhp_torch.algorithms.classical import AugmentedLQR, OutputFeedback, ZeroController, augment
 from dhp_torch.delays import ConstantDelay, RandomDelay
-from dhp_torch.metrics import cost
 from dhp_torch.plants import build_plant
 from dhp_torch.simulate import simulate
 
@@ -73,14 +72,7 @@ def test_lqr_cost_equals_value_on_nominal_linear_plant(compose_cfg, plant_name, 
     lqr = AugmentedLQR(plant, tau=tau)
     N = 1500 if plant_name == "reactor" else 400
     traj = simulate(plant, lqr, ConstantDelay(tau), horizon=N)
-    J = cost(
-        traj.x[0].numpy(),
-        traj.u[0].numpy(),
-        traj.x_del[0].numpy(),
-        plant.Q.numpy(),
-        plant.R.numpy(),
-        plant.gamma2,
-    )
+    J = traj.cost(plant)
     predicted = lqr.value(plant.initial_history(tau).unsqueeze(0)).item()
     assert abs(J - predicted) <= 1e-6 * max(1.0, abs(predicted))
 
