@@ -51,3 +51,53 @@ def test_controller_configs(compose_cfg, name, plant_name):
     ctrl = build_controller(cfg.controller, plant, delay)
     window = plant.initial_history(max(delay.bound, ctrl.history_len)).unsqueeze(0)
     assert ctrl(0, window[:, delay(0)], window).shape == (1, plant.m)
+
+
+@pytest.mark.parametrize("name", _options("algo"))
+def test_algo_configs(compose_cfg, tmp_path, name):
+    """Every algorithm builds through train.run's own path (tiny settings)."""
+    from dhp_torch import train
+
+    tiny = [
+        "model.samples=200",
+        "model.epochs=1",
+        "trainer.i_max=1",
+        "trainer.states=16",
+        "trainer.batch_size=16",
+        "trainer.action_epochs=1",
+        "trainer.critic_max_iter=2",
+        "trainer.eval_states=4",
+        "trainer.progress=false",
+        "logger.enabled=false",
+        "plant=example2",
+    ]
+    metrics = train.run(compose_cfg("train", [f"algo={name}", *tiny]), out_dir=tmp_path)
+    assert metrics["controller"] == name
+
+
+@pytest.mark.parametrize("group", ["model", "trainer", "logger"])
+def test_single_file_groups(compose_cfg, group):
+    for name in _options(group):
+        cfg = compose_cfg("train", [f"{group}={name}"])
+        assert cfg[group]
+
+
+@pytest.mark.parametrize("name", _options("experiment"))
+def test_experiment_configs(compose_cfg, name):
+    cfg = compose_cfg("train", [f"experiment={name}"], return_hydra_config=True)
+    params = cfg.hydra.sweeper.params
+    assert "seed" in params and "algo" in params
+    assert cfg.hydra.launcher._target_.endswith("JoblibLauncher")
+    for algo in params["algo"].split(","):
+        assert algo in _options("algo")
+    key = "delay@eval.delay" if "delay@eval.delay" in params else "plant.rho"
+    assert params[key]
+    if key == "delay@eval.delay":
+        for d in params[key].split(","):
+            assert d in _options("delay")
+            build_delay(compose_cfg("train", [f"delay@eval.delay={d}"]).eval.delay)
+
+
+def test_slurm_launcher_config(compose_cfg):
+    cfg = compose_cfg("train", ["experiment=table2", "hydra/launcher=slurm"], return_hydra_config=True)
+    assert cfg.hydra.launcher._target_.endswith("SlurmLauncher") and cfg.hydra.launcher.cpus_per_task == 1
