@@ -88,7 +88,7 @@ def _run_adp(
         writer.add_text(TAG_CONFIG, "```yaml\n" + OmegaConf.to_yaml(cfg, resolve=True) + "\n```")
     with cache.lock() if cache else contextlib.nullcontext():
         if cache is not None and cache.hit():
-            training, identification = _restore(cache, out_dir, plant, critic, action, writer, algorithm)
+            training, identification = _restore(cache, out_dir, critic, action, writer, algorithm)
         else:
             training, identification = _train(
                 trainer, plant, model, gen, writer, model_cfg, checkpoint, out_dir
@@ -141,11 +141,11 @@ def _train(trainer: ADPTrainer, plant: Plant, model, gen, writer, model_cfg: dic
     training["identification"] = identification
     if reason:
         training.update(diverged=True, reason=reason)
-        write_json(out_dir / "training.json", {**trainer.summary(), **training})
+    write_json(out_dir / "training.json", {**trainer.summary(), **training})  # with the identification
     return training, identification
 
 
-def _restore(cache: TrainingCache, out_dir: Path, plant: Plant, critic, action, writer, algorithm):
+def _restore(cache: TrainingCache, out_dir: Path, critic, action, writer, algorithm):
     """Load a cached training into the networks and the run directory; replay its curves to TensorBoard."""
     from dhp_torch.checkpoint import load_networks
 

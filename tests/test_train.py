@@ -166,6 +166,7 @@ def test_training_is_reused_across_evaluation_delays(compose_cfg, tmp_path):
         "reused_from" not in first["training"] and second["training"]["reused_from"] == first["train_cache"]
     )
     assert second["delay"] == "Rand[1,5]" and first["delay"] == "tau=1"
+    assert second["model"] == first["model"] and first["model"]["samples"] == 400
     a, _ = load_networks(tmp_path / "a" / "networks.pt")
     b, _ = load_networks(tmp_path / "b" / "networks.pt")
     for p, q in zip(a["action"].parameters(), b["action"].parameters(), strict=True):
