@@ -92,9 +92,12 @@ class ADPTrainer:
         ``eval_states`` fixed states of the per-state Euclidean norm, divided by the RMS norm of
         critic_{i+1} when ``criterion="relative"`` (default), as is when ``"absolute"``.
     states, batch_size
-        Training states sampled per iteration, minibatch size.
+        Number of training states (x(k), x(k−τ)); minibatch size (= states: full-batch steps).
     critic_epochs, action_epochs, critic_lr, action_lr
-        Adam epochs over the training states and learning rates, per iteration.
+        Adam epochs over the training states and learning rates, per iteration (critic: only
+        with ``critic_optimizer="adam"``).
+    critic_optimizer, critic_max_iter
+        ``lbfgs`` (default): full-batch L-BFGS with at most ``critic_max_iter`` iterations per fit.
     eval_states
         Size of the fixed state set for the change criterion.
     state_scale
@@ -119,11 +122,11 @@ class ADPTrainer:
         eps: float = 5e-3,
         criterion: str = "relative",
         states: int = 2048,
-        batch_size: int = 256,
+        batch_size: int = 2048,
         critic_epochs: int = 20,
-        action_epochs: int = 20,
+        action_epochs: int = 200,
         critic_lr: float = 5e-3,
-        action_lr: float = 5e-3,
+        action_lr: float = 1e-2,
         eval_states: int = 256,
         state_scale: float = 1.0,
         resample: bool = False,
