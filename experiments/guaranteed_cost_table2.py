@@ -17,16 +17,9 @@ from dhp_torch.algorithms.guaranteed_cost import GuaranteedCost
 from dhp_torch.config import CONFIG_DIR
 from dhp_torch.delays import ConstantDelay, DelaySchedule, RandomDelay
 from dhp_torch.evaluate import trajectory_metrics
+from dhp_torch.paper import PAPER
 from dhp_torch.plants import Plant, build_plant
 from dhp_torch.simulate import simulate
-
-PAPER = {  # Table 2, guaranteed cost of [8]: (t_s, e_ss %)
-    "τ=1": (15, 0.0),
-    "τ=2": (21, 0.0),
-    "τ=3": (26, 0.0),
-    "τ=4": (35, 0.0),
-    "Rand[4,8]": (61, 0.67),
-}
 
 
 def example2(*overrides: str) -> Plant:
@@ -65,7 +58,7 @@ def main() -> None:
         if not isinstance(delay, ConstantDelay):
             holds += " (not guaranteed: τ(k) varies)"
         K = "[" + ", ".join(f"{k:.4f}" for k in ctrl.K[0].tolist()) + "]"
-        ts_paper, ess_paper = PAPER[label]
+        ts_paper, ess_paper = PAPER["table2"]["guaranteed_cost"][delay.label()]
         print(
             f"| {label} | {K} | {fmt(m['settling_time'], 'g')} | {fmt(m['steady_state_error_pct'], '.3g')} "
             f"| {fmt(m['cost'], '.4f')} | {ctrl.bound:.4f} | {fmt(m_lin['cost'], '.4f')} | {holds} "

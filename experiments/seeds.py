@@ -20,14 +20,9 @@ from hydra import compose, initialize_config_dir
 
 from dhp_torch import evaluate, train
 from dhp_torch.config import CONFIG_DIR
+from dhp_torch.paper import PAPER, PAPER_OF_PLANT
 
-PAPER = {  # t_s / e_ss % at τ = 2 (Tables 1-3; reactor: ρ = 0.1)
-    ("example1", "dhp"): (24, 0.0),
-    ("example1", "hdp"): (40, 0.0),
-    ("example2", "dhp"): (14, 0.0),
-    ("example2", "hdp"): (21, 0.0),
-    ("reactor", "dhp"): (23, 0.0),
-}
+PAPER_ROW = {"example1": "tau=2", "example2": "tau=2", "reactor": "ρ=0.1"}
 BASELINE = {"example1": "lqr", "example2": "lqr", "reactor": "output_feedback"}
 
 
@@ -69,7 +64,7 @@ def main() -> None:
                 rows.append(m)
             base_cfg = compose("evaluate", [f"plant={plant}", f"controller={BASELINE[plant]}"])
             base = evaluate.run(base_cfg, out_dir=out / plant / BASELINE[plant])
-            paper = PAPER.get((plant, args.algo))
+            paper = PAPER[PAPER_OF_PLANT[plant]].get(args.algo, {}).get(PAPER_ROW[plant])
             print(
                 f"\n### {plant}: {args.algo} trained at τ = 2, evaluated at τ = 2"
                 + (", ρ = 0.1" if plant == "reactor" else "")
