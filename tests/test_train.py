@@ -67,6 +67,17 @@ def test_tensorboard_tags(compose_cfg, tmp_path):
     assert acc.Tags()["tensors"]  # the resolved config as text
 
 
+def test_hdp_logs_its_own_value(compose_cfg, tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    m = train.run(compose_cfg("train", ["algo=hdp", *TINY]), out_dir=tmp_path)
+    acc = EventAccumulator(str(tmp_path))
+    acc.Reload()
+    assert {"iter/value_change", "iter/V_critic", "iter/V_model", "iter/V_true"} <= set(acc.Tags()["scalars"])
+    history = json.loads((tmp_path / "training.json").read_text())["history"]
+    assert all(h["V_critic"] is not None for h in history) and m["controller"] == "hdp"
+
+
 def test_reevaluate_run_dir_and_reuse_model(compose_cfg, tmp_path):
     run_dir = tmp_path / "run"
     first = train.run(compose_cfg("train", ["plant=example2", *TINY]), out_dir=run_dir)
