@@ -101,11 +101,12 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
     delay = build_delay(cfg.delay, dt=plant.dt)
     controller = build_controller(cfg.controller, plant, delay)
     plant.initial_history(max(delay.bound, controller.history_len))  # φ long enough, before simulating
-    out_dir = _output_dir(out_dir)
+    out_dir = output_dir(out_dir)
     return evaluate_controller(plant, controller, delay, out_dir)
 
 
-def _output_dir(out_dir: str | Path | None) -> Path:
+def output_dir(out_dir: str | Path | None) -> Path:
+    """``out_dir`` if given (tests, scripts), else the Hydra job's output directory (never the cwd)."""
     if out_dir is not None:
         return Path(out_dir)
     from hydra.core.hydra_config import HydraConfig

@@ -26,7 +26,7 @@ from dhp_torch.cache import TrainingCache
 from dhp_torch.checkpoint import MODEL_FILE, NETWORKS_FILE, NetworkController, load_model, save_networks
 from dhp_torch.config import ConfigError, exit_on_config_error, instantiate_checked, integer
 from dhp_torch.delays import DelaySchedule, build_delay
-from dhp_torch.evaluate import _output_dir, evaluate_controller, setting, summary_line
+from dhp_torch.evaluate import evaluate_controller, output_dir, setting, summary_line
 from dhp_torch.figures import state_figure
 from dhp_torch.identification import identify_model
 from dhp_torch.plants import Plant, build_plant
@@ -38,7 +38,7 @@ TAG_CONFIG = "config"
 
 def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
     """Identify (or load) the model, train, evaluate; returns the metrics dict (also metrics.json)."""
-    out_dir = _output_dir(out_dir)
+    out_dir = output_dir(out_dir)
     seed = integer(cfg.seed, "seed")
     if cfg.get("threads"):
         torch.set_num_threads(integer(cfg.threads, "threads", minimum=1))
