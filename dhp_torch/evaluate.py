@@ -18,7 +18,6 @@ from dhp_torch.artifacts import save_figure, write_csv, write_json
 from dhp_torch.config import exit_on_config_error
 from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.figures import delay_figure, state_figure
-from dhp_torch.metrics import summarize
 from dhp_torch.plants import Plant, build_plant
 from dhp_torch.simulate import Trajectory, simulate
 
@@ -37,7 +36,7 @@ def evaluate_controller(
     """
     out_dir = Path(out_dir)
     traj = simulate(plant, controller, delay)
-    metrics = trajectory_metrics(plant, traj)
+    metrics = traj.metrics(plant)
     metrics.update(setting(plant, controller.name, delay, controller.info()))
     write_trajectory(out_dir / f"{prefix}trajectory.csv", traj)
     title = f"{plant.name}, {controller.name}, {delay.label()}"
@@ -57,19 +56,6 @@ def setting(plant: Plant, controller: str, delay: DelaySchedule, controller_info
         "controller_info": controller_info or {},
         "plant_info": plant.info(),
     }
-
-
-def trajectory_metrics(plant: Plant, traj: Trajectory, member: int = 0) -> dict:
-    """Metrics of one batch member of ``traj`` (settling time, e_ss, J, diverged, horizon)."""
-    return summarize(
-        traj.x[member].numpy(),
-        traj.u[member].numpy(),
-        traj.x_del[member].numpy(),
-        plant.Q.numpy(),
-        plant.R.numpy(),
-        plant.gamma2,
-        bool(traj.diverged[member]),
-    )
 
 
 def write_trajectory(path: Path, traj: Trajectory, member: int = 0) -> None:

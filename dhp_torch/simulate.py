@@ -9,7 +9,7 @@ import torch
 
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.delays import DelaySchedule, HistoryBuffer
-from dhp_torch.metrics import cost
+from dhp_torch.metrics import summarize
 from dhp_torch.plants import Plant
 
 DIVERGENCE_LIMIT = 1e6
@@ -40,18 +40,21 @@ class Trajectory:
     tau: np.ndarray
     diverged: torch.Tensor
 
-    def cost(self, plant: Plant, member: int = 0) -> float | None:
-        """J of eq. (2) over the horizon for one batch member; ``None`` if it diverged."""
-        if bool(self.diverged[member]):
-            return None
-        return cost(
+    def metrics(self, plant: Plant, member: int = 0) -> dict:
+        """Settling time, e_ss, J, diverged, horizon of one batch member (:func:`metrics.summarize`)."""
+        return summarize(
             self.x[member].numpy(),
             self.u[member].numpy(),
             self.x_del[member].numpy(),
             plant.Q.numpy(),
             plant.R.numpy(),
             plant.gamma2,
+            bool(self.diverged[member]),
         )
+
+    def cost(self, plant: Plant, member: int = 0) -> float | None:
+        """J of eq. (2) over the horizon for one batch member; ``None`` if it diverged."""
+        return self.metrics(plant, member)["cost"]
 
 
 def simulate(

@@ -16,7 +16,6 @@ from hydra.core.global_hydra import GlobalHydra
 from dhp_torch.algorithms.guaranteed_cost import GuaranteedCost
 from dhp_torch.config import CONFIG_DIR
 from dhp_torch.delays import ConstantDelay, DelaySchedule, RandomDelay
-from dhp_torch.evaluate import trajectory_metrics
 from dhp_torch.paper import PAPER
 from dhp_torch.plants import Plant, build_plant
 from dhp_torch.simulate import simulate
@@ -52,8 +51,8 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|---|")
     for label, (delay, d) in schedules().items():
         ctrl = GuaranteedCost(plant, delay, tau=d)
-        m = trajectory_metrics(plant, simulate(plant, ctrl, delay))
-        m_lin = trajectory_metrics(linear, simulate(linear, ctrl, delay))
+        m = simulate(plant, ctrl, delay).metrics(plant)
+        m_lin = simulate(linear, ctrl, delay).metrics(linear)
         holds = "n/a" if m_lin["cost"] is None else ("yes" if m_lin["cost"] <= ctrl.bound else "NO")
         if not isinstance(delay, ConstantDelay):
             holds += " (not guaranteed: τ(k) varies)"
