@@ -16,6 +16,7 @@ from dhp_torch.config import ConfigError
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet
 from dhp_torch.plants import Plant
+from dhp_torch.state import CurrentState, StateView, check_window, from_info
 
 NETWORKS_FILE = "networks.pt"
 MODEL_FILE = "model.pt"
@@ -42,13 +43,12 @@ def load_payload(path: str | Path, key: str) -> dict:
 
 def _net(cls: type[TanhNet], entry: dict) -> TanhNet:
     spec = dict(entry["spec"])
+    common = {"hidden": spec["hidden"], "bias": spec["bias"], "members": spec.get("members", 1)}
     if cls is ModelNet:
         n = spec["out_dim"]
-        net = ModelNet(n, spec["in_dim"] - 2 * n, spec["hidden"], spec["bias"])
-    elif cls is ActionNet:
-        net = ActionNet(spec["in_dim"] // 2, spec["out_dim"], spec["hidden"], spec["bias"])
+        net = ModelNet(n, spec["in_dim"] - 2 * n, **common)
     else:
-        net = CriticNet(spec["in_dim"], spec["out_dim"], spec["hidden"], spec["bias"])
+        net = cls(spec["in_dim"], spec["out_dim"], **common)
     net.load_state_dict(entry["state"])
     net.requires_grad_(False)
     return net
@@ -79,15 +79,21 @@ def load_networks(path: str | Path, key: str = "controller.run_dir") -> tuple[di
 
 
 class NetworkController(Controller):
-    """u(k) = û(x(k), x(k−τ(k))) of a trained action network, eq. (27)."""
+    """u(k) = û of a trained action network, eq. (27), on the input its view reads.
 
-    def __init__(self, action: ActionNet, name: str = "action_net") -> None:
+    The paper's view feeds [x(k), x(k−τ(k))]; the window view z(k) = [x(k), …, x(k−b)], so the
+    simulator keeps b past states (``history_len``).
+    """
+
+    def __init__(self, action: ActionNet, view: StateView | None = None, name: str = "action_net") -> None:
         self.action = action
+        self.view = view if view is not None else CurrentState(action.in_dim // 2)
+        self.history_len = self.view.history_len
         self.name = name
 
     def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
-            return self.action(window[:, 0], x_del)
+            return self.action(self.view.action_input(window, x_del))
 
 
 def trained_controller(
@@ -104,10 +110,13 @@ def trained_controller(
     if trained_on is not None and trained_on != plant.name:
         raise ConfigError("plant", f"{run} was trained on plant {trained_on!r}; add plant={trained_on}")
     action = nets["action"]
-    if (action.n, action.m) != (plant.n, plant.m):
+    view = from_info(meta.get("state"), plant.n)
+    if (action.in_dim, action.out_dim) != (view.action_in, plant.m):
         raise ConfigError(
             "controller.run_dir",
-            f"its action network has n={action.n}, m={action.m}; "
-            f"plant {plant.name} has n={plant.n}, m={plant.m}",
+            f"its action network maps {action.in_dim} inputs to {action.out_dim}; plant {plant.name} "
+            f"with the {view.kind} view needs {view.action_in} inputs and m={plant.m}",
         )
-    return NetworkController(action, name=str(meta.get("algo", "trained")))
+    if delay is not None:
+        check_window(view, delay, "delay")
+    return NetworkController(action, view, name=str(meta.get("algo", "trained")))

@@ -136,6 +136,8 @@ def instantiate_checked(cfg: Any, group: str, **kwargs: Any) -> Any:
     except InstantiationException as exc:
         cause = exc.__cause__
         if isinstance(cause, ConfigError):
+            if cause.key.startswith("."):  # a key relative to the group (e.g. a network's ".hidden")
+                raise ConfigError(group + cause.key, str(cause).split(": ", 1)[1]) from None
             raise cause from None
         if isinstance(cause, TypeError) and (
             m := re.search(r"unexpected keyword argument '(\w+)'", str(cause))

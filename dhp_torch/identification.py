@@ -10,16 +10,17 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields
 
 import torch
 from torch.utils.tensorboard import SummaryWriter
 
 from dhp_torch import DTYPE
 from dhp_torch.config import ConfigError, integer, number
+from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.networks import ModelNet
 from dhp_torch.plants import Plant
-from dhp_torch.trainer import TrainingDivergedError
 
 TAG_TRAIN = "model/train_loss"
 TAG_VAL = "model/val_loss"
@@ -56,28 +57,70 @@ def sample_transitions(
     return x, x_del, u, x_next
 
 
+@dataclass
+class IdentificationSettings:
+    """The settings of the identification (``model.*`` but ``net`` and ``checkpoint``), checked when built.
+
+    Attributes
+    ----------
+    samples
+        Transitions of the true uncertain plant (Section 4.1: 10 000).
+    val_fraction
+        Share held out for the validation error, in (0, 1).
+    epochs, batch_size, lr
+        Adam epochs, minibatch size and learning rate (cosine-annealed to 1 % of it).
+    k_max
+        The step k of each sample is uniform in {0, …, k_max − 1}, so F(k) sweeps its range.
+    """
+
+    samples: int = 10_000
+    val_fraction: float = 0.2
+    epochs: int = 300
+    batch_size: int = 500
+    lr: float = 1e-2
+    k_max: int = 10_000
+
+    def __post_init__(self) -> None:
+        self.samples = integer(self.samples, "model.samples", minimum=10)
+        self.val_fraction = number(self.val_fraction, "model.val_fraction", 0.0, strict=True)
+        if self.val_fraction >= 1:
+            raise ConfigError("model.val_fraction", f"must be in (0, 1), got {self.val_fraction}")
+        self.epochs = integer(self.epochs, "model.epochs", minimum=1)
+        self.batch_size = integer(self.batch_size, "model.batch_size", minimum=1)
+        self.lr = number(self.lr, "model.lr", 0.0, strict=True)
+        self.k_max = integer(self.k_max, "model.k_max", minimum=1)
+
+    @classmethod
+    def from_config(cls, cfg: Mapping) -> IdentificationSettings:
+        """From a ``model:`` config without ``net`` and ``checkpoint``; an unknown key names itself."""
+        names = [f.name for f in fields(cls)]
+        for key in cfg:
+            if key not in names:
+                raise ConfigError(
+                    f"model.{key}",
+                    f"is not a setting of the identification; allowed: net, checkpoint, {', '.join(names)}",
+                )
+        return cls(**dict(cfg))
+
+
 def identify_model(
     plant: Plant,
     net: ModelNet,
     generator: torch.Generator,
-    samples: int = 10_000,
-    val_fraction: float = 0.2,
-    epochs: int = 300,
-    batch_size: int = 500,
-    lr: float = 1e-2,
-    k_max: int = 10_000,
+    settings: IdentificationSettings | None = None,
     writer: SummaryWriter | None = None,
     progress=None,
 ) -> Identification:
     """Fit ``net`` to sampled transitions with Adam (MSE), keep the best-on-validation weights, freeze."""
-    samples = integer(samples, "model.samples", minimum=10)
-    val_fraction = number(val_fraction, "model.val_fraction", 0.0, strict=True)
-    if val_fraction >= 1:
-        raise ConfigError("model.val_fraction", f"must be in (0, 1), got {val_fraction}")
-    epochs = integer(epochs, "model.epochs", minimum=1)
-    batch_size = integer(batch_size, "model.batch_size", minimum=1)
-    lr = number(lr, "model.lr", 0.0, strict=True)
-    k_max = integer(k_max, "model.k_max", minimum=1)
+    s = settings or IdentificationSettings()
+    samples, val_fraction, epochs, batch_size, lr, k_max = (
+        s.samples,
+        s.val_fraction,
+        s.epochs,
+        s.batch_size,
+        s.lr,
+        s.k_max,
+    )
     start = time.perf_counter()
     x, x_del, u, x_next = sample_transitions(plant, samples, k_max, generator)
     n_val = max(1, round(val_fraction * samples))

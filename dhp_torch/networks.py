@@ -4,12 +4,16 @@ Each is one tanh hidden layer with a linear output, initial weights uniform in [
 (the paper: 0.5). With ``bias=True`` the hidden layer has a bias (X augmented by a constant 1, as
 is usual in ADP implementations) and the output is anchored, F̂(X) − F̂(0), so that
 
-- û(0, 0) = 0 (admissibility, Section 2) and λ̂(0) = 0, V̂(0) = 0 hold exactly, by construction;
+- û(0) = 0 (admissibility, Section 2) and λ̂(0) = 0, V̂(0) = 0 hold exactly, by construction;
 - the network can still represent even functions (V = xᵀPx, Example 2's f), which the bias-free
   form of eq. (23) cannot: wᵀ tanh(vᵀX) is odd in X.
 
-``bias=False`` is exactly eq. (23) (anchoring is then a no-op). Shapes: ``(batch, in_dim)`` in,
-``(batch, out_dim)`` out.
+``bias=False`` is exactly eq. (23) (anchoring is then a no-op).
+
+Ensembles are a leading dimension: a network holds ``members`` independent sets of weights,
+v ``(members, in, hidden)``, b ``(members, 1, hidden)``, w ``(members, hidden, out)``, and maps
+``(members, batch, in)`` to ``(members, batch, out)`` in one batched matmul. A plain network is
+members = 1; it also takes ``(batch, in)`` and returns ``(batch, out)``.
 """
 
 from __future__ import annotations
@@ -18,38 +22,82 @@ import torch
 from torch import nn
 
 from dhp_torch import DTYPE
+from dhp_torch.config import ConfigError, integer, number
 
 
 class TanhNet(nn.Module):
-    """F̂(X) = wᵀ tanh(vᵀX + b) − wᵀ tanh(b), eq. (23) anchored at X = 0."""
+    """F̂(X) = wᵀ tanh(vᵀX + b) − wᵀ tanh(b), eq. (23) anchored at X = 0, for ``members`` at once.
 
-    def __init__(self, in_dim: int, hidden: int, out_dim: int, bias: bool = True, init: float = 0.5) -> None:
+    Parameters
+    ----------
+    in_dim, hidden, out_dim
+        Layer sizes (≥ 1).
+    bias
+        Hidden bias with an anchored output (default), or exactly eq. (23).
+    init
+        Initial weights uniform in [−init, init] (> 0).
+    members
+        Number of independent weight sets (ensemble members).
+    """
+
+    def __init__(
+        self, in_dim: int, hidden: int, out_dim: int, bias: bool = True, init: float = 0.5, members: int = 1
+    ) -> None:
         super().__init__()
-        self.in_dim, self.hidden, self.out_dim, self.bias = in_dim, hidden, out_dim, bias
-        self.v = nn.Linear(in_dim, hidden, bias=bias, dtype=DTYPE)
-        self.w = nn.Linear(hidden, out_dim, bias=False, dtype=DTYPE)
+        hidden = integer(hidden, ".hidden", minimum=1)
+        init = number(init, ".init", 0.0, strict=True)
+        if not isinstance(bias, bool):
+            raise ConfigError(".bias", f"expected true or false, got {bias!r}")
+        self.in_dim, self.hidden, self.out_dim = int(in_dim), hidden, int(out_dim)
+        self.bias, self.init, self.members = bias, init, integer(members, "ensemble", minimum=1)
+        E = self.members
+        self.v = nn.Parameter(torch.empty(E, self.in_dim, hidden, dtype=DTYPE))
+        self.b = nn.Parameter(torch.empty(E, 1, hidden, dtype=DTYPE)) if bias else None
+        self.w = nn.Parameter(torch.empty(E, hidden, self.out_dim, dtype=DTYPE))
         for p in self.parameters():
             nn.init.uniform_(p, -init, init)
 
     def forward(self, X: torch.Tensor) -> torch.Tensor:
-        h = torch.tanh(self.v(X))
-        if self.bias:
-            h = h - torch.tanh(self.v.bias)  # anchored before w, so F̂(0) = w·0 = 0 exactly
-        return self.w(h)
+        """``(members, batch, in)`` → ``(members, batch, out)``; a plain network maps ``(..., in)`` →
+        ``(..., out)``, and an ensemble takes ``(batch, in)`` too, for every member."""
+        if self.members == 1:
+            v, b, w = self.v[0], None if self.b is None else self.b[0, 0], self.w[0]
+        else:
+            X = X.expand(self.members, *X.shape) if X.ndim == 2 else X
+            if X.ndim != 3 or X.shape[0] != self.members:
+                raise ValueError(f"expected (members={self.members}, batch, in), got {tuple(X.shape)}")
+            v, b, w = self.v, self.b, self.w
+        if b is None:
+            return torch.tanh(X @ v) @ w
+        return (torch.tanh(X @ v + b) - torch.tanh(b)) @ w  # anchored before w: F̂(0) = w·0 = 0 exactly
 
     def spec(self) -> dict:
         """Constructor arguments, stored in checkpoints."""
-        return {"in_dim": self.in_dim, "hidden": self.hidden, "out_dim": self.out_dim, "bias": self.bias}
+        return {
+            "in_dim": self.in_dim,
+            "hidden": self.hidden,
+            "out_dim": self.out_dim,
+            "bias": self.bias,
+            "members": self.members,
+        }
+
+    def member(self, j: int) -> TanhNet:
+        """Member j as a plain network (members = 1), a copy."""
+        net = TanhNet(self.in_dim, self.hidden, self.out_dim, self.bias, self.init)
+        net.load_state_dict({k: v[j : j + 1].clone() for k, v in self.state_dict().items()})
+        return net
 
 
 class ModelNet(TanhNet):
     """x̂(k+1) = F̂([x(k), x(k−τ(k)), u(k)]), eq. (24).
 
-    ``(batch, n), (batch, n), (batch, m)`` → ``(batch, n)``.
+    ``(..., n), (..., n), (..., m)`` → ``(..., n)`` with the member dimension leading when members > 1.
     """
 
-    def __init__(self, n: int, m: int, hidden: int = 8, bias: bool = True, init: float = 0.5) -> None:
-        super().__init__(2 * n + m, hidden, n, bias, init)
+    def __init__(
+        self, n: int, m: int, hidden: int = 8, bias: bool = True, init: float = 0.5, members: int = 1
+    ) -> None:
+        super().__init__(2 * n + m, hidden, n, bias, init, members)
         self.n, self.m = n, m
 
     def forward(self, x: torch.Tensor, x_del: torch.Tensor, u: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
@@ -57,19 +105,28 @@ class ModelNet(TanhNet):
 
 
 class CriticNet(TanhNet):
-    """λ̂(x(k)) (DHP, out_dim = n, eq. (25)) or V̂(x(k)) (HDP, out_dim = 1); ``(batch, n)`` in."""
+    """λ̂ (DHP, out_dim = the input size, eq. (25)) or V̂ (HDP, out_dim = 1) of the critic's view.
 
-    def __init__(self, n: int, out_dim: int, hidden: int = 8, bias: bool = True, init: float = 0.5) -> None:
-        super().__init__(n, hidden, out_dim, bias, init)
-        self.n = n
+    ``in_dim`` is what :mod:`dhp_torch.state` gives it: n for x(k) (the paper), n(b+1) for the window.
+    """
+
+    def __init__(
+        self,
+        in_dim: int,
+        out_dim: int,
+        hidden: int = 8,
+        bias: bool = True,
+        init: float = 0.5,
+        members: int = 1,
+    ) -> None:
+        super().__init__(in_dim, hidden, out_dim, bias, init, members)
 
 
 class ActionNet(TanhNet):
-    """û(k) = F̂([x(k), x(k−τ(k))]), eq. (27); ``(batch, n), (batch, n)`` → ``(batch, m)``."""
+    """û(k) = F̂(X), eq. (27): X = [x(k), x(k−τ(k))] (the paper) or the window z(k); ``m`` outputs."""
 
-    def __init__(self, n: int, m: int, hidden: int = 8, bias: bool = True, init: float = 0.5) -> None:
-        super().__init__(2 * n, hidden, m, bias, init)
-        self.n, self.m = n, m
-
-    def forward(self, x: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
-        return super().forward(torch.cat((x, x_del), dim=-1))
+    def __init__(
+        self, in_dim: int, m: int, hidden: int = 8, bias: bool = True, init: float = 0.5, members: int = 1
+    ) -> None:
+        super().__init__(in_dim, hidden, m, bias, init, members)
+        self.m = m

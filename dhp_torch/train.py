@@ -11,6 +11,7 @@ instead (nothing to train), so that one sweep covers every column of a table.
 from __future__ import annotations
 
 import contextlib
+import logging
 import sys
 from pathlib import Path
 
@@ -23,14 +24,25 @@ from torch.utils.tensorboard import SummaryWriter
 from dhp_torch.algorithms.base import Controller, build_controller
 from dhp_torch.artifacts import read_json, write_json
 from dhp_torch.cache import TrainingCache
+from dhp_torch.callbacks import (
+    CheckpointCallback,
+    LogCallback,
+    ProgressCallback,
+    TensorBoardCallback,
+    log_iteration,
+)
 from dhp_torch.checkpoint import MODEL_FILE, NETWORKS_FILE, NetworkController, load_model, save_networks
 from dhp_torch.config import ConfigError, exit_on_config_error, instantiate_checked, integer
 from dhp_torch.delays import DelaySchedule, build_delay
+from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.evaluate import evaluate_controller, output_dir, setting, summary_line
 from dhp_torch.figures import state_figure
-from dhp_torch.identification import identify_model
+from dhp_torch.identification import IdentificationSettings, identify_model
 from dhp_torch.plants import Plant, build_plant
-from dhp_torch.trainer import ADPTrainer, TrainingDivergedError, log_iteration
+from dhp_torch.state import check_window
+from dhp_torch.trainer import ADPTrainer, TrainerSettings
+
+log = logging.getLogger(__name__)
 
 TAG_EVAL = "eval/{}"
 TAG_CONFIG = "config"
@@ -67,31 +79,38 @@ def _run_adp(
 ) -> dict:
     gen = torch.Generator().manual_seed(seed)
     algo_cfg = {k: v for k, v in cfg.algo.items() if k not in ("critic", "action")}
-    algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant)
-    critic = instantiate_checked(
-        cfg.algo.critic, "algo.critic", n=plant.n, out_dim=algorithm.critic_dim(plant.n)
-    )
-    action = instantiate_checked(cfg.algo.action, "algo.action", n=plant.n, m=plant.m)
+    algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant, delay=delay)
+    view = algorithm.view
+    check_window(view, eval_delay, "eval.delay")
+    settings = TrainerSettings.from_config(cfg.trainer)
     model_cfg = dict(cfg.model)
     checkpoint = model_cfg.pop("checkpoint", None)
     net_cfg = model_cfg.pop("net")
+    identification_settings = IdentificationSettings.from_config(model_cfg)
+    critic = instantiate_checked(
+        cfg.algo.critic, "algo.critic", in_dim=view.critic_in, out_dim=algorithm.critic_dim
+    )
+    action = instantiate_checked(cfg.algo.action, "algo.action", in_dim=view.action_in, m=plant.m)
     model = (
         load_model(checkpoint, plant)
         if checkpoint
         else instantiate_checked(net_cfg, "model.net", n=plant.n, m=plant.m)
     )
-    writer = SummaryWriter(log_dir=str(out_dir)) if cfg.logger.enabled else None
-    trainer = ADPTrainer(algorithm, plant, model, critic, action, delay, gen, out_dir, writer, **cfg.trainer)
     cache = TrainingCache(cfg.train_cache, cfg, algorithm.name) if cfg.get("train_cache") else None
-
+    # Everything is checked: only now does the run leave files behind.
+    writer = SummaryWriter(log_dir=str(out_dir)) if cfg.logger.enabled else None
+    callbacks = [ProgressCallback(settings.progress), LogCallback(), CheckpointCallback(out_dir)]
     if writer is not None:
+        callbacks.append(TensorBoardCallback(writer))
         writer.add_text(TAG_CONFIG, "```yaml\n" + OmegaConf.to_yaml(cfg, resolve=True) + "\n```")
+    trainer = ADPTrainer(algorithm, plant, model, critic, action, delay, gen, settings, callbacks)
+
     with cache.lock() if cache else contextlib.nullcontext():
         if cache is not None and cache.hit():
             training, identification = _restore(cache, out_dir, critic, action, writer, algorithm)
         else:
             training, identification = _train(
-                trainer, plant, model, gen, writer, model_cfg, checkpoint, out_dir
+                trainer, plant, model, gen, writer, identification_settings, checkpoint, out_dir
             )
             if cache is not None:
                 cache.store(out_dir)
@@ -108,7 +127,8 @@ def _run_adp(
             **setting(plant, algorithm.name, eval_delay),
         }
     else:
-        metrics = evaluate_controller(plant, NetworkController(action, algorithm.name), eval_delay, out_dir)
+        controller = NetworkController(action, view, algorithm.name)
+        metrics = evaluate_controller(plant, controller, eval_delay, out_dir)
     metrics.update(
         seed=seed,
         training=training,
@@ -125,23 +145,36 @@ def _run_adp(
     return read_json(out_dir / "metrics.json")
 
 
-def _train(trainer: ADPTrainer, plant: Plant, model, gen, writer, model_cfg: dict, checkpoint, out_dir: Path):
-    """Identification (unless a checkpoint is given), then the iteration; (training, identification)."""
+def _train(
+    trainer: ADPTrainer,
+    plant: Plant,
+    model,
+    gen,
+    writer,
+    settings: IdentificationSettings,
+    checkpoint,
+    out_dir: Path,
+):
+    """Identification (unless a checkpoint is given), then the iteration; (training, identification).
+
+    training.json keeps the identification beside the iteration's summary; the returned training
+    summary does not repeat it (metrics.json has it under ``model``).
+    """
     identification: dict = {"checkpoint": str(checkpoint)} if checkpoint else {}
     reason = ""
     try:
         if not checkpoint:
-            identification = _identify(plant, model, gen, writer, model_cfg, trainer.progress)
-            save_networks(out_dir / MODEL_FILE, model=model, meta={"identification": identification})
+            identification = _identify(plant, model, gen, writer, settings, trainer.settings.progress)
+            meta = {"identification": identification, "plant": plant.name}
+            save_networks(out_dir / MODEL_FILE, model=model, meta=meta)
         model.requires_grad_(False)
         trainer.run()
     except TrainingDivergedError as exc:  # identification; the iteration catches its own
         reason = str(exc)
     training = {k: v for k, v in trainer.summary().items() if k != "history"}
-    training["identification"] = identification
     if reason:
-        training.update(diverged=True, reason=reason)
-    write_json(out_dir / "training.json", {**trainer.summary(), **training})  # with the identification
+        training.update(status="diverged", diverged=True, reason=reason)
+    write_json(out_dir / "training.json", {**trainer.summary(), **training, "identification": identification})
     return training, identification
 
 
@@ -158,21 +191,28 @@ def _restore(cache: TrainingCache, out_dir: Path, critic, action, writer, algori
     if writer is not None:
         for row in summary.get("history", []):
             log_iteration(writer, algorithm.change_name, row)
-    training = {k: v for k, v in summary.items() if k != "history"}
+    training = {k: v for k, v in summary.items() if k not in ("history", "identification")}
     training["reused_from"] = str(cache.dir)
-    return training, training.get("identification", {})
+    return training, summary.get("identification", {})
 
 
-def _identify(plant: Plant, model, gen, writer, model_cfg: dict, progress: bool) -> dict:
+def _identify(
+    plant: Plant, model, gen, writer, settings: IdentificationSettings, progress: bool | None
+) -> dict:
     from tqdm.auto import tqdm
 
-    with tqdm(
-        total=int(model_cfg.get("epochs", 300)),
-        desc="model identification",
-        disable=not progress,
-        leave=False,
-    ) as bar:
-        return identify_model(plant, model, gen, writer=writer, progress=bar, **model_cfg).as_dict()
+    disable = None if progress is None else not progress
+    with tqdm(total=settings.epochs, desc="model identification", disable=disable, leave=False) as bar:
+        result = identify_model(plant, model, gen, settings, writer=writer, progress=bar)
+    log.info(
+        "model identified on %d samples in %.1f s: train MSE %.3e, validation MSE %.3e (relative RMSE %.3e)",
+        result.samples,
+        result.seconds,
+        result.train_mse,
+        result.val_mse,
+        result.val_rel_rmse,
+    )
+    return result.as_dict()
 
 
 def _log_evaluation(writer: SummaryWriter, metrics: dict, out_dir: Path) -> None:

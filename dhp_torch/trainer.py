@@ -1,61 +1,137 @@
 """Algorithm 1 with its neural implementation: the critic/action iteration on a frozen model.
 
-One loop serves DHP and HDP (:class:`~dhp_torch.algorithms.adp.ADPAlgorithm`). Iteration i:
+One loop serves DHP and HDP (:class:`~dhp_torch.algorithms.adp.ADPAlgorithm`) in either view of the
+state (:mod:`dhp_torch.state`). Iteration i:
 
-1. sample training states (x(k), x(k−τ)) from the operating box;
+1. the training states: box samples, or the states visited by rollouts of the current policy on the
+   model under the training delay (eqs. (10), (13); :mod:`dhp_torch.sampling`); at i = 0 the policy is
+   u_0 = 0 (V_0 = 0, eq. (8)), later the action network as the previous iteration left it;
 2. action: regress û towards u_i = −½R⁻¹(∂x̂(k+1)/∂u)ᵀλ̂_i(x̂(k+1)), eqs. (11), (28), the target
-   recomputed at every minibatch from the current output (V_0 = 0 gives u_0 = 0, eq. (8));
+   recomputed at every minibatch from the current output;
 3. critic: regress towards the algorithm's target built from λ̂_i / V̂_i and u_i (DHP: eq. (26),
-   HDP: eq. (12)), giving critic_{i+1};
-4. log ‖critic_{i+1} − critic_i‖ on a fixed state set, V_i(x0) rolled out on the model and on the
-   true plant, the losses; checkpoint; stop when the change is below ε or at i_max.
+   HDP: eq. (12)), giving critic_{i+1} (:mod:`dhp_torch.fits`);
+4. ‖critic_{i+1} − critic_i‖ on a fixed state set, V_i(x0) rolled out on the model and on the true
+   plant, the losses go to the callbacks (:mod:`dhp_torch.callbacks`: TensorBoard, progress, log,
+   checkpoint); stop when the change is below ε or at i_max.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
-from torch.utils.tensorboard import SummaryWriter
 
-from dhp_torch import DTYPE
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.artifacts import write_json
+from dhp_torch.callbacks import TRAINING_FILE, Callback
 from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, save_networks
-from dhp_torch.config import integer, number, one_of
+from dhp_torch.config import ConfigError, integer, number, one_of
 from dhp_torch.delays import DelaySchedule
+from dhp_torch.errors import TrainingDivergedError
+from dhp_torch.fits import fit_action, fit_critic
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.plants import Plant
 from dhp_torch.plants.model import ModelPlant
+from dhp_torch.sampling import BoxStates, MixedStates, StateSource, TrajectoryStates
 from dhp_torch.simulate import DIVERGENCE_LIMIT, simulate
 
-TAG_CRITIC_LOSS = "critic/loss"
-TAG_ACTION_LOSS = "action/loss"
-TAG_CHANGE = "iter/{}"  # iter/lambda_change (DHP) or iter/value_change (HDP)
-TAG_V_MODEL = "iter/V_model"
-TAG_V_TRUE = "iter/V_true"
-TAG_V_CRITIC = "iter/V_critic"
+SAMPLING = ("box", "trajectory", "mixed")
+STATUSES = ("running", "converged", "stopped_at_i_max", "diverged", "interrupted")
+
+__all__ = ["ADPTrainer", "IterationLog", "TrainerSettings", "TrainingDivergedError", "TrainingResult"]
 
 
-def log_iteration(writer: SummaryWriter, change_name: str, log: dict) -> None:
-    """One iteration's scalars (a row of training.json) to TensorBoard, at step i."""
-    i = log["i"]
-    writer.add_scalar(TAG_CHANGE.format(change_name), log["change"], i)
-    writer.add_scalar(TAG_CHANGE.format(f"relative_{change_name}"), log["relative_change"], i)
-    writer.add_scalar(TAG_CRITIC_LOSS, log["critic_loss"], i)
-    writer.add_scalar(TAG_ACTION_LOSS, log["action_loss"], i)
-    for tag, key in ((TAG_V_MODEL, "V_model"), (TAG_V_TRUE, "V_true"), (TAG_V_CRITIC, "V_critic")):
-        if log.get(key) is not None:
-            writer.add_scalar(tag, log[key], i)
-    writer.flush()
+@dataclass
+class TrainerSettings:
+    """The settings of the iteration (``trainer.*``), checked when built.
+
+    Attributes
+    ----------
+    i_max, eps, criterion
+        Stop at i_max iterations or when ‖critic_{i+1} − critic_i‖ < ε: the RMS over ``eval_states``
+        fixed states of the per-state Euclidean norm, divided by the RMS norm of critic_{i+1} when
+        ``criterion="relative"`` (default), as is when ``"absolute"``.
+    sampling, states, box_fraction, rollout_steps, state_scale, resample
+        Where the ``states`` training states of an iteration come from (:mod:`dhp_torch.sampling`):
+        ``box``, ``trajectory`` (rollouts of ``rollout_steps`` steps) or ``mixed`` (a share
+        ``box_fraction`` from the box); initial states and box samples within ``state_scale`` × the
+        plant's box; ``resample`` draws new box states every iteration.
+    batch_size, action_epochs, action_lr
+        Adam minibatch size, epochs and learning rate of the action fit per iteration.
+    critic_optimizer, critic_max_iter, critic_epochs, critic_lr
+        ``lbfgs`` (default): full-batch L-BFGS with at most ``critic_max_iter`` iterations per fit;
+        ``adam``: ``critic_epochs`` epochs of minibatches at ``critic_lr``.
+    eval_states
+        Size of the fixed state set for the change criterion.
+    progress
+        A progress bar: ``None`` on a terminal only, ``True`` always, ``False`` never.
+    """
+
+    i_max: int = 40
+    eps: float = 5e-3
+    criterion: str = "relative"
+    sampling: str = "box"
+    states: int = 2048
+    box_fraction: float = 0.25
+    rollout_steps: int = 32
+    state_scale: float = 1.0
+    resample: bool = False
+    batch_size: int = 2048
+    action_epochs: int = 200
+    action_lr: float = 1e-2
+    critic_optimizer: str = "lbfgs"
+    critic_max_iter: int = 200
+    critic_epochs: int = 20
+    critic_lr: float = 5e-3
+    eval_states: int = 256
+    progress: bool | None = None
+
+    def __post_init__(self) -> None:
+        k = "trainer."
+        self.i_max = integer(self.i_max, k + "i_max", minimum=1)
+        self.eps = number(self.eps, k + "eps", minimum=0.0)
+        self.criterion = one_of(self.criterion, k + "criterion", ("relative", "absolute"))
+        self.sampling = one_of(self.sampling, k + "sampling", SAMPLING)
+        self.states = integer(self.states, k + "states", minimum=2)
+        self.box_fraction = number(self.box_fraction, k + "box_fraction", 0.0, strict=True)
+        if self.box_fraction >= 1:
+            raise ConfigError(k + "box_fraction", f"must be in (0, 1), got {self.box_fraction}")
+        self.rollout_steps = integer(self.rollout_steps, k + "rollout_steps", minimum=1)
+        self.state_scale = number(self.state_scale, k + "state_scale", 0.0, strict=True)
+        self.resample = _boolean(self.resample, k + "resample")
+        self.batch_size = integer(self.batch_size, k + "batch_size", minimum=1)
+        self.action_epochs = integer(self.action_epochs, k + "action_epochs", minimum=1)
+        self.action_lr = number(self.action_lr, k + "action_lr", 0.0, strict=True)
+        self.critic_optimizer = one_of(self.critic_optimizer, k + "critic_optimizer", ("lbfgs", "adam"))
+        self.critic_max_iter = integer(self.critic_max_iter, k + "critic_max_iter", minimum=1)
+        self.critic_epochs = integer(self.critic_epochs, k + "critic_epochs", minimum=1)
+        self.critic_lr = number(self.critic_lr, k + "critic_lr", 0.0, strict=True)
+        self.eval_states = integer(self.eval_states, k + "eval_states", minimum=1)
+        if self.progress is not None:
+            self.progress = _boolean(self.progress, k + "progress")
+
+    @classmethod
+    def from_config(cls, cfg: Mapping) -> TrainerSettings:
+        """From a ``trainer:`` config; an unknown key is a :class:`ConfigError` naming it."""
+        names = [f.name for f in dataclasses.fields(cls)]
+        for key in cfg:
+            if key not in names:
+                raise ConfigError(
+                    f"trainer.{key}", f"is not a setting of the trainer; allowed: {', '.join(names)}"
+                )
+        return cls(**dict(cfg))
 
 
-class TrainingDivergedError(RuntimeError):
-    """A non-finite loss or an exploding state: training stops at once."""
+def _boolean(value: object, key: str) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(key, f"expected true or false, got {value!r}")
+    return value
 
 
 @dataclass
@@ -70,16 +146,24 @@ class IterationLog:
     V_model: float | None
     V_true: float | None
     V_critic: float | None = None
+    states_used: float | None = None
     seconds: float = 0.0
 
 
 @dataclass
 class TrainingResult:
     iterations: list[IterationLog] = field(default_factory=list)
-    converged: bool = False
-    diverged: bool = False
+    status: str = "running"
     reason: str = ""
     seconds: float = 0.0
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+    @property
+    def diverged(self) -> bool:
+        return self.status == "diverged"
 
 
 class ADPTrainer:
@@ -87,24 +171,20 @@ class ADPTrainer:
 
     Parameters
     ----------
-    i_max, eps, criterion
-        Stop at i_max iterations or when ‖critic_{i+1} − critic_i‖ < ε: the RMS over
-        ``eval_states`` fixed states of the per-state Euclidean norm, divided by the RMS norm of
-        critic_{i+1} when ``criterion="relative"`` (default), as is when ``"absolute"``.
-    states, batch_size
-        Number of training states (x(k), x(k−τ)); minibatch size (= states: full-batch steps).
-    critic_epochs, action_epochs, critic_lr, action_lr
-        Adam epochs over the training states and learning rates, per iteration (critic: only
-        with ``critic_optimizer="adam"``).
-    critic_optimizer, critic_max_iter
-        ``lbfgs`` (default): full-batch L-BFGS with at most ``critic_max_iter`` iterations per fit.
-    eval_states
-        Size of the fixed state set for the change criterion.
-    state_scale
-        Training states are uniform in state_scale × the plant's box.
-    resample
-        Draw new training states every iteration (default: one fixed set, so that the change
-        criterion measures the iteration, not the sampling noise).
+    algorithm
+        DHP or HDP, with its view of the state (``algorithm.view``).
+    plant
+        The true plant: Q, R, γ², φ, the operating box, and V_true rollouts.
+    model, critic, action
+        The frozen model network and the networks to train (inputs sized by the view).
+    delay
+        The training delay schedule: it drives the trajectory states and the V_i(x0) rollouts.
+    generator
+        The seeded stream of every random draw of the training.
+    settings
+        :class:`TrainerSettings` (default: its defaults).
+    callbacks
+        Observers called at fixed points (:mod:`dhp_torch.callbacks`).
     """
 
     def __init__(
@@ -116,135 +196,90 @@ class ADPTrainer:
         action: ActionNet,
         delay: DelaySchedule,
         generator: torch.Generator,
-        out_dir: Path,
-        writer: SummaryWriter | None = None,
-        i_max: int = 40,
-        eps: float = 5e-3,
-        criterion: str = "relative",
-        states: int = 2048,
-        batch_size: int = 2048,
-        critic_epochs: int = 20,
-        action_epochs: int = 200,
-        critic_lr: float = 5e-3,
-        action_lr: float = 1e-2,
-        eval_states: int = 256,
-        state_scale: float = 1.0,
-        resample: bool = False,
-        critic_optimizer: str = "lbfgs",
-        critic_max_iter: int = 200,
-        progress: bool = True,
+        settings: TrainerSettings | None = None,
+        callbacks: Sequence[Callback] = (),
     ) -> None:
         self.algo, self.plant, self.model = algorithm, plant, model
         self.critic, self.action, self.delay = critic, action, delay
-        self.gen, self.out_dir, self.writer = generator, Path(out_dir), writer
-        self.i_max = integer(i_max, "trainer.i_max", minimum=1)
-        self.eps = number(eps, "trainer.eps", minimum=0.0)
-        self.criterion = one_of(criterion, "trainer.criterion", ("relative", "absolute"))
-        self.states = integer(states, "trainer.states", minimum=1)
-        self.batch_size = integer(batch_size, "trainer.batch_size", minimum=1)
-        self.critic_epochs = integer(critic_epochs, "trainer.critic_epochs", minimum=1)
-        self.action_epochs = integer(action_epochs, "trainer.action_epochs", minimum=1)
-        self.state_scale = number(state_scale, "trainer.state_scale", 0.0, strict=True)
-        self.critic_optimizer = one_of(critic_optimizer, "trainer.critic_optimizer", ("lbfgs", "adam"))
-        critic_lr = number(critic_lr, "trainer.critic_lr", 0.0, True)
-        self.critic_max_iter = integer(critic_max_iter, "trainer.critic_max_iter", minimum=1)
-        self.critic_opt = (
-            torch.optim.Adam(critic.parameters(), lr=critic_lr)
-            if self.critic_optimizer == "adam"
-            else torch.optim.LBFGS(
-                critic.parameters(),
-                lr=1.0,
-                max_iter=self.critic_max_iter,
-                tolerance_grad=1e-10,
-                tolerance_change=1e-14,
-                history_size=20,
-                line_search_fn="strong_wolfe",
-            )
-        )
-        self.action_opt = torch.optim.Adam(
-            action.parameters(), lr=number(action_lr, "trainer.action_lr", 0.0, True)
-        )
-        self.x_eval, _ = self.sample_states(integer(eval_states, "trainer.eval_states", minimum=1))
-        self.resample = bool(resample)
+        self.gen, self.callbacks = generator, list(callbacks)
+        self.settings = s = settings or TrainerSettings()
+        self.view = algorithm.view
+        L = algorithm.window_len
+        box = plant.box_x
+        eval_window = BoxStates(box, L, delay, s.eval_states, [generator]).draw().window
+        self.eval_inputs = self.view.critic_input(eval_window)
+        self.source = self._state_source(L)
+        self.action_opt = torch.optim.Adam(action.parameters(), lr=s.action_lr)
         self.model_plant = ModelPlant(model, plant)
-        self.progress = progress
         self.result = TrainingResult()
 
-    def sample_states(self, count: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """(x(k), x(k−τ)) uniform in the scaled operating box, ``(count, n)`` each."""
-        half = self.state_scale * self.plant.box_x
-        draw = lambda: (2 * torch.rand(count, self.plant.n, generator=self.gen, dtype=DTYPE) - 1) * half  # noqa: E731
-        return draw(), draw()
+    def _state_source(self, L: int) -> StateSource:
+        s, box, gens = self.settings, self.plant.box_x, [self.gen]
 
-    def _batches(self, count: int):
-        return torch.randperm(count, generator=self.gen).split(self.batch_size)
+        def from_box(count: int) -> BoxStates:
+            return BoxStates(box, L, self.delay, count, gens, s.state_scale, s.resample)
 
-    def fit_action(self, critic_i: CriticNet | None, x: torch.Tensor, x_del: torch.Tensor) -> float:
-        """Action towards u_i, eq. (28); returns the last epoch's mean loss."""
-        for _ in range(self.action_epochs):
-            total = 0.0
-            for b in self._batches(x.shape[0]):
-                u = self.action(x[b], x_del[b])
-                target = self.algo.action_target(critic_i, self.model, x[b], x_del[b], u)
-                loss = ((u - target) ** 2).sum(-1).mean()
-                self.action_opt.zero_grad()
-                loss.backward()
-                self.action_opt.step()
-                total += loss.item() * b.numel()
-        return self._finite(total / x.shape[0], "action loss")
+        def from_rollouts(count: int) -> TrajectoryStates:
+            return TrajectoryStates(
+                self.model, box, L, self.delay, count, s.rollout_steps, gens, s.state_scale
+            )
 
-    def fit_critic(self, target: torch.Tensor, x: torch.Tensor) -> float:
-        """Critic towards the fixed targets of this iteration; returns the final mean loss.
+        if s.sampling == "box":
+            return from_box(s.states)
+        if s.sampling == "trajectory":
+            return from_rollouts(s.states)
+        n_box = min(max(1, round(s.box_fraction * s.states)), s.states - 1)
+        return MixedStates(from_box(n_box), from_rollouts(s.states - n_box))
 
-        L-BFGS (default) solves the least-squares fit on the whole set to convergence, so that the
-        change criterion reflects the iteration rather than optimiser noise; Adam runs epochs of
-        minibatches.
-        """
-        if self.critic_optimizer == "lbfgs":
-
-            def closure() -> torch.Tensor:
-                self.critic_opt.zero_grad()
-                loss = ((self.critic(x) - target) ** 2).sum(-1).mean()
-                loss.backward()
-                return loss
-
-            self.critic_opt.step(closure)
-            with torch.no_grad():
-                return self._finite(((self.critic(x) - target) ** 2).sum(-1).mean().item(), "critic loss")
-        for _ in range(self.critic_epochs):
-            total = 0.0
-            for b in self._batches(x.shape[0]):
-                loss = ((self.critic(x[b]) - target[b]) ** 2).sum(-1).mean()
-                self.critic_opt.zero_grad()
-                loss.backward()
-                self.critic_opt.step()
-                total += loss.item() * b.numel()
-        return self._finite(total / x.shape[0], "critic loss")
-
-    def rollout_costs(self) -> tuple[float | None, float | None]:
-        """V_i(x0): the current policy's cost from φ over the horizon, on the model and the plant."""
-        policy = NetworkController(self.action)
-        V_model, V_true = (simulate(p, policy, self.delay).cost(p) for p in (self.model_plant, self.plant))
-        return V_model, V_true
+    def policy(self, window: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:
+        """The current action network as u(k) of a window (the rollouts of the trajectory states)."""
+        with torch.no_grad():
+            return self.action(self.view.action_input(window, x_del))
 
     def run(self) -> TrainingResult:
         """Iterate until convergence, i_max or divergence (:class:`TrainingDivergedError` is caught)."""
-        from tqdm.auto import tqdm
-
+        s, algo, view = self.settings, self.algo, self.view
         start = time.perf_counter()
         critic_i: CriticNet | None = None  # V_0 = 0
-        bar = tqdm(
-            range(self.i_max), desc=f"{self.algo.name} iterations", disable=not self.progress, leave=False
-        )
+        for cb in self.callbacks:
+            cb.on_train_start(self)
         try:
-            for i in bar:
+            for i in range(s.i_max):
                 t0 = time.perf_counter()
-                if self.resample or i == 0:
-                    x, x_del = self.sample_states(self.states)
-                action_loss = self.fit_action(critic_i, x, x_del)
-                target = self.algo.critic_target(critic_i, self.model, self.action, x, x_del)
+                batch = self.source.sample(None if i == 0 else self.policy)
+                action_loss = self._finite(
+                    fit_action(
+                        self.action,
+                        view.action_input(batch.window, batch.x_del),
+                        batch.weight,
+                        lambda u, idx, critic_i=critic_i, batch=batch: algo.action_target(
+                            critic_i, self.model, batch[idx], u
+                        ),
+                        self.action_opt,
+                        s.action_epochs,
+                        s.batch_size,
+                        self.gen,
+                    ),
+                    "action loss",
+                )
+                target = algo.critic_target(critic_i, self.model, self.action, batch)
                 self._bounded(target, "critic target")
-                critic_loss = self.fit_critic(target, x)
+                critic_loss = self._finite(
+                    fit_critic(
+                        self.critic,
+                        view.critic_input(batch.window),
+                        target,
+                        batch.weight,
+                        optimizer=s.critic_optimizer,
+                        max_iter=s.critic_max_iter,
+                        epochs=s.critic_epochs,
+                        lr=s.critic_lr,
+                        batch_size=s.batch_size,
+                        generator=self.gen,
+                        offset=algo.fit_offset,
+                    ),
+                    "critic loss",
+                )
                 change, relative = self._change(critic_i)
                 critic_i = copy.deepcopy(self.critic).requires_grad_(False)
                 V_model, V_true = self.rollout_costs()
@@ -253,8 +288,7 @@ class ADPTrainer:
                         f"the state of the policy's rollout on the model exploded "
                         f"(> {DIVERGENCE_LIMIT:g} or non-finite) at iteration {i}"
                     )
-                V_critic = self._critic_value()
-                log = IterationLog(
+                row = IterationLog(
                     i,
                     change,
                     relative,
@@ -262,55 +296,72 @@ class ADPTrainer:
                     action_loss,
                     V_model,
                     V_true,
-                    V_critic,
+                    self._critic_value(),
+                    float(batch.weight.sum(-1).mean()),
                     time.perf_counter() - t0,
                 )
-                self._record(log)
-                bar.set_postfix(change=f"{relative:.2e}", V=f"{V_model:.3f}")
-                if (relative if self.criterion == "relative" else change) < self.eps:
-                    self.result.converged = True
+                self.result.iterations.append(row)
+                for cb in self.callbacks:
+                    cb.on_iteration_end(self, row)
+                if (relative if s.criterion == "relative" else change) < s.eps:
+                    self.result.status = "converged"
                     break
+            else:
+                self.result.status = "stopped_at_i_max"
         except TrainingDivergedError as exc:
-            self.result.diverged, self.result.reason = True, str(exc)
+            self.result.status, self.result.reason = "diverged", str(exc)
+        except KeyboardInterrupt:
+            self.result.status, self.result.reason = "interrupted", "interrupted by the user"
+            raise
         finally:
-            bar.close()
             self.result.seconds = time.perf_counter() - start
-            write_json(self.out_dir / "training.json", self.summary())
+            for cb in self.callbacks:
+                cb.on_train_end(self, self.result)
         return self.result
+
+    def rollout_costs(self) -> tuple[float | None, float | None]:
+        """V_i(x0): the current policy's cost from φ over the horizon, on the model and the plant."""
+        policy = NetworkController(self.action, self.view)
+        V_model, V_true = (simulate(p, policy, self.delay).cost(p) for p in (self.model_plant, self.plant))
+        return V_model, V_true
 
     def _change(self, critic_i: CriticNet | None) -> tuple[float, float]:
         """(‖critic_{i+1} − critic_i‖, the same relative to ‖critic_{i+1}‖), RMS over the fixed set."""
         with torch.no_grad():
-            new = self.critic(self.x_eval)
-            old = torch.zeros_like(new) if critic_i is None else critic_i(self.x_eval)
+            new = self.critic(self.eval_inputs)
+            old = torch.zeros_like(new) if critic_i is None else critic_i(self.eval_inputs)
         change = self._finite(((new - old) ** 2).sum(-1).mean().sqrt().item(), "critic change")
         scale = (new**2).sum(-1).mean().sqrt().item()
         return change, change / scale if scale > 0 else math.inf
 
     def _critic_value(self) -> float | None:
-        V = self.algo.value(self.critic, self.plant.x0.unsqueeze(0))
-        return None if V is None else float(V[0])
+        phi = self.plant.initial_history(self.algo.window_len - 1).unsqueeze(0)
+        V = self.algo.value(self.critic, self.view.critic_input(phi))
+        return None if V is None else float(V.flatten()[0])
 
-    def _record(self, log: IterationLog) -> None:
-        self.result.iterations.append(log)
-        if self.writer is not None:
-            log_iteration(self.writer, self.algo.change_name, vars(log))
-        self.save()
-
-    def save(self) -> None:
+    def save(self, out_dir: str | Path) -> None:
         """networks.pt and training.json as they stand (atomic: a crash leaves the last good ones)."""
-        meta = {"algo": self.algo.name, "plant": self.plant.name, "iterations": len(self.result.iterations)}
+        out_dir = Path(out_dir)
+        meta = {
+            "algo": self.algo.name,
+            "plant": self.plant.name,
+            "iterations": len(self.result.iterations),
+            "state": self.view.info(),
+        }
         save_networks(
-            self.out_dir / NETWORKS_FILE, model=self.model, critic=self.critic, action=self.action, meta=meta
+            out_dir / NETWORKS_FILE, model=self.model, critic=self.critic, action=self.action, meta=meta
         )
-        write_json(self.out_dir / "training.json", self.summary())
+        write_json(out_dir / TRAINING_FILE, self.summary())
 
     def summary(self) -> dict:
         r = self.result
         last = r.iterations[-1] if r.iterations else None
         return {
             "algo": self.algo.name,
+            "state": self.view.info(),
+            "sampling": self.settings.sampling,
             "iterations": len(r.iterations),
+            "status": r.status,
             "converged": r.converged,
             "diverged": r.diverged,
             "reason": r.reason,

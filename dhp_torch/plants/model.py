@@ -2,33 +2,41 @@
 
 from __future__ import annotations
 
-import copy
-
 import torch
 
 from dhp_torch.networks import ModelNet
 from dhp_torch.plants.base import Plant
+
+COPIED = ("n", "m", "dt", "x0", "Q", "R", "gamma2", "horizon", "history", "box_x", "box_u")
+"""What the model plant takes from the true plant: the cost, the horizon, φ and the box, never its
+dynamics (A, B, F(k), f …), which the controller does not know."""
 
 
 class ModelPlant(Plant):
     """x(k+1) = model(x(k), x(k−τ(k)), u(k)); cost, horizon and φ are those of ``plant``.
 
     Shapes as for every plant: ``(batch, n), (batch, n), (batch, m), (batch,)`` → ``(batch, n)``.
+    A model with several members takes the batch as ``members × histories`` (member-major).
     """
 
     def __init__(self, model: ModelNet, plant: Plant) -> None:  # no validation: plant is valid
-        self.__dict__.update(copy.copy(plant.__dict__))
+        for name in COPIED:
+            setattr(self, name, getattr(plant, name))
         self.name = f"model of {plant.name}"
         self.model = model
 
     def step(self, x: torch.Tensor, x_del: torch.Tensor, u: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+        E = self.model.members
         with torch.no_grad():
-            return self.model(x, x_del, u)
+            if E == 1:
+                return self.model(x, x_del, u)
+            split = lambda t: t.reshape(E, -1, t.shape[-1])  # noqa: E731
+            return self.model(split(x), split(x_del), split(u)).flatten(0, 1)
 
     def nominal_linear(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The model's Jacobians at the origin, (∂x̂/∂x, ∂x̂/∂x_del, ∂x̂/∂u)."""
+        """The model's Jacobians at the origin, (∂x̂/∂x, ∂x̂/∂x_del, ∂x̂/∂u) (member 0)."""
         zeros = (torch.zeros(self.n, dtype=torch.float64),) * 2 + (torch.zeros(self.m, dtype=torch.float64),)
         J = torch.autograd.functional.jacobian(
-            lambda x, xd, u: self.model(x[None], xd[None], u[None])[0], zeros
+            lambda x, xd, u: self.model(x[None], xd[None], u[None]).reshape(-1, self.n)[0], zeros
         )
         return J[0], J[1], J[2]

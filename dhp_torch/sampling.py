@@ -1,0 +1,198 @@
+"""Where the training states come from: ``trainer.sampling=box|trajectory|mixed``.
+
+A training state is a window of L states, newest first, with the delay τ(k) that acts on it (see
+:mod:`dhp_torch.state`) and a weight (1: counts in the fits, 0: padding).
+
+- :class:`BoxStates`: every entry of the window uniform in the (scaled) operating box, τ(k) drawn from
+  the training schedule. x(k−τ(k)) is then independent of x(k) (except at τ(k) = 0, where it *is* x(k)):
+  a state distribution in which the delay carries no information about x(k).
+- :class:`TrajectoryStates`: Algorithm 1's states, eqs. (10), (13): the states visited by rollouts of the
+  current policy u_i on the model network under the *training* delay schedule, from constant initial
+  histories φ(s) = x0, −L < s ≤ 0, with x0 uniform in the box. τ(k) along a rollout is the schedule's
+  τ(k0 + t) from a random start step k0, so x(k−τ(k)) is the real delayed state of x(k). The initial
+  histories and start steps are drawn once and kept (common random numbers): the states change from
+  one iteration to the next only because the policy does, so the change criterion measures the
+  iteration. A rollout that leaves the box stops counting from there on (the model was identified in
+  the box only).
+- :class:`MixedStates`: a share ``box_fraction`` of box states, the rest from trajectories.
+
+Every tensor has a leading member dimension: an ensemble member draws from its own generator, as a
+separate run with its seed would.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import torch
+
+from dhp_torch import DTYPE
+from dhp_torch.delays import DelaySchedule
+from dhp_torch.networks import ModelNet
+from dhp_torch.state import delayed, shift
+
+TAU_STEPS = 10_000
+"""τ(k) is drawn from the schedule at a step k uniform in {0, …, TAU_STEPS − 1}."""
+Policy = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+"""u(k) from a window ``(members, batch, L, n)`` and x(k−τ(k)) ``(members, batch, n)``."""
+
+
+@dataclass
+class StateBatch:
+    """Training states: ``window`` ``(members, batch, L, n)``, ``tau`` and ``weight`` ``(members, batch)``."""
+
+    window: torch.Tensor
+    tau: torch.Tensor
+    weight: torch.Tensor
+
+    @property
+    def x(self) -> torch.Tensor:
+        """x(k), ``(members, batch, n)``."""
+        return self.window[..., 0, :]
+
+    @property
+    def x_del(self) -> torch.Tensor:
+        """x(k−τ(k)), ``(members, batch, n)``."""
+        return delayed(self.window, self.tau)
+
+    @property
+    def count(self) -> int:
+        return self.window.shape[1]
+
+    def __getitem__(self, index: torch.Tensor) -> StateBatch:
+        """The states ``index`` ``(batch',)`` of every member."""
+        return StateBatch(self.window[:, index], self.tau[:, index], self.weight[:, index])
+
+    @staticmethod
+    def cat(parts: Sequence[StateBatch]) -> StateBatch:
+        return StateBatch(
+            *(torch.cat([getattr(p, f) for p in parts], dim=1) for f in ("window", "tau", "weight"))
+        )
+
+
+def _uniform(generator: torch.Generator, shape: tuple[int, ...], half: torch.Tensor) -> torch.Tensor:
+    return (2 * torch.rand(*shape, generator=generator, dtype=DTYPE) - 1) * half
+
+
+class StateSource(ABC):
+    """Gives the training states of an iteration; ``policy`` is the current u_i (``None``: u = 0)."""
+
+    @abstractmethod
+    def sample(self, policy: Policy | None) -> StateBatch: ...
+
+
+class DelayDraws:
+    """τ(k) of a schedule at random steps k, per member generator."""
+
+    def __init__(self, delay: DelaySchedule) -> None:
+        self.table = torch.as_tensor(delay.sequence(TAU_STEPS), dtype=torch.long)
+
+    def at(self, k: torch.Tensor) -> torch.Tensor:
+        return self.table[k % TAU_STEPS]
+
+    def draw(self, generator: torch.Generator, shape: tuple[int, ...]) -> torch.Tensor:
+        return self.at(torch.randint(0, TAU_STEPS, shape, generator=generator))
+
+
+class BoxStates(StateSource):
+    """Windows with independent entries uniform in ``scale`` × the box; one fixed set unless ``resample``."""
+
+    def __init__(
+        self,
+        box_x: torch.Tensor,
+        L: int,
+        delay: DelaySchedule,
+        count: int,
+        generators: Sequence[torch.Generator],
+        scale: float = 1.0,
+        resample: bool = False,
+    ) -> None:
+        self.half, self.L, self.count = scale * box_x, L, count
+        self.gens, self.resample = list(generators), resample
+        self.taus = DelayDraws(delay)
+        self._fixed: StateBatch | None = None
+
+    def draw(self) -> StateBatch:
+        n = self.half.numel()
+        window = torch.stack([_uniform(g, (self.count, self.L, n), self.half) for g in self.gens])
+        tau = torch.stack([self.taus.draw(g, (self.count,)) for g in self.gens])
+        return StateBatch(window, tau, torch.ones(tau.shape, dtype=DTYPE))
+
+    def sample(self, policy: Policy | None = None) -> StateBatch:
+        if self.resample or self._fixed is None:
+            self._fixed = self.draw()
+        return self._fixed
+
+
+class TrajectoryStates(StateSource):
+    """Rollouts of the current policy on the model network under the training delay (Algorithm 1).
+
+    Parameters
+    ----------
+    model
+        The frozen model network (members as the ensemble).
+    count
+        States per iteration: ⌈count / steps⌉ rollouts of ``steps`` steps (the surplus is cut).
+    steps
+        Length of each rollout.
+    box_x, scale
+        x0 of the initial histories uniform in ``scale`` × box; a rollout stops counting once a state
+        leaves that region.
+    """
+
+    def __init__(
+        self,
+        model: ModelNet,
+        box_x: torch.Tensor,
+        L: int,
+        delay: DelaySchedule,
+        count: int,
+        steps: int,
+        generators: Sequence[torch.Generator],
+        scale: float = 1.0,
+    ) -> None:
+        self.model, self.L, self.count, self.steps = model, L, count, steps
+        self.half = scale * box_x
+        self.taus = DelayDraws(delay)
+        rollouts = math.ceil(count / steps)
+        n = box_x.numel()
+        self.x0 = torch.stack([_uniform(g, (rollouts, n), self.half) for g in generators])  # (E, R, n)
+        self.k0 = torch.stack([torch.randint(0, TAU_STEPS, (rollouts,), generator=g) for g in generators])
+
+    def sample(self, policy: Policy | None) -> StateBatch:
+        E, R, n = self.x0.shape
+        window = self.x0.unsqueeze(-2).expand(E, R, self.L, n).clone()  # φ(s) = x0
+        alive = torch.ones(E, R, dtype=torch.bool)
+        windows, taus, weights = [], [], []
+        with torch.no_grad():
+            for t in range(self.steps):
+                tau = self.taus.at(self.k0 + t)
+                windows.append(window)
+                taus.append(tau)
+                weights.append(alive.to(DTYPE))
+                x, x_del = window[..., 0, :], delayed(window, tau)
+                u = torch.zeros(E, R, self.model.m, dtype=DTYPE) if policy is None else policy(window, x_del)
+                x_next = self.model(x, x_del, u)
+                inside = torch.isfinite(x_next).all(-1) & (x_next.abs() <= self.half).all(-1)
+                alive = alive & inside
+                window = shift(window, torch.where(alive.unsqueeze(-1), x_next, x))  # frozen once out
+        # (steps, E, R, …) → (E, steps·R, …), newest rollout step last; cut to count
+        batch = StateBatch(
+            torch.stack(windows, 1).flatten(1, 2),
+            torch.stack(taus, 1).flatten(1, 2),
+            torch.stack(weights, 1).flatten(1, 2),
+        )
+        return batch[torch.arange(self.count)]
+
+
+class MixedStates(StateSource):
+    """``box`` states (a share box_fraction of the total) beside ``trajectory`` states."""
+
+    def __init__(self, box: BoxStates, trajectory: TrajectoryStates) -> None:
+        self.box, self.trajectory = box, trajectory
+
+    def sample(self, policy: Policy | None) -> StateBatch:
+        return StateBatch.cat([self.box.sample(policy), self.trajectory.sample(policy)])
