@@ -87,8 +87,8 @@ def one_of(value: Any, key: str, allowed: Sequence[str]) -> str:
     return str(value)
 
 
-def integer(value: Any, key: str, minimum: int | None = None) -> int:
-    """An integer, optionally at least ``minimum``."""
+def integer(value: Any, key: str, minimum: int | None = None, maximum: int | None = None) -> int:
+    """An integer, optionally within [``minimum``, ``maximum``]."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         if isinstance(value, float) and value.is_integer():
             value = int(value)
@@ -96,6 +96,8 @@ def integer(value: Any, key: str, minimum: int | None = None) -> int:
             raise ConfigError(key, f"expected an integer, got {value!r}")
     if minimum is not None and value < minimum:
         raise ConfigError(key, f"must be ≥ {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        raise ConfigError(key, f"must be ≤ {maximum}, got {value}")
     return int(value)
 
 
@@ -109,6 +111,55 @@ def number(value: Any, key: str, minimum: float | None = None, strict: bool = Fa
     if minimum is not None and (value < minimum or (strict and value == minimum)):
         raise ConfigError(key, f"must be {'>' if strict else '≥'} {minimum}, got {value}")
     return value
+
+
+SEED_MAX = 2**64 - 1
+"""The largest seed both ``torch.manual_seed`` and ``numpy.random.default_rng`` accept."""
+
+
+def random_seed(value: Any, key: str) -> int:
+    """A random seed: an integer in 0 … :data:`SEED_MAX` (what torch and numpy both accept)."""
+    return integer(value, key, minimum=0, maximum=SEED_MAX)
+
+
+MEMORY_FRACTION = 0.5
+"""The share of the machine's physical memory one array may take before it is refused."""
+
+
+def physical_memory() -> int | None:
+    """Bytes of physical memory, from ``os.sysconf``; ``None`` where the platform does not say."""
+    import os
+
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def affordable(elements: int, key: str, what: str, bytes_per: int = 8) -> int:
+    """Check that ``elements`` numbers of ``bytes_per`` bytes fit in memory; returns the bytes.
+
+    A size such as ``plant.horizon=1e12`` must fail at once with one line, not after minutes of
+    swapping or in the allocator; the limit is :data:`MEMORY_FRACTION` of :func:`physical_memory`.
+    ``what`` names the array, e.g. ``"a trajectory of 1000 steps"``.
+    """
+    need = int(elements) * bytes_per
+    total = physical_memory()
+    if total is not None and need > MEMORY_FRACTION * total:
+        raise ConfigError(
+            key,
+            f"{what} would take {_bytes(need)} of memory; this machine has {_bytes(total)} "
+            f"(at most {MEMORY_FRACTION:.0%} of it for one array)",
+        )
+    return need
+
+
+def _bytes(n: float) -> str:
+    units = ("B", "kB", "MB", "GB", "TB", "PB", "EB")
+    i = 0
+    while n >= 1000 and i < len(units) - 1:
+        n, i = n / 1000, i + 1
+    return f"{n:.3g} {units[i]}"
 
 
 def _plain(value: Any) -> Any:
@@ -131,17 +182,36 @@ def instantiate_checked(cfg: Any, group: str, **kwargs: Any) -> Any:
     from hydra.errors import InstantiationException
     from hydra.utils import instantiate
 
+    target = cfg.get("_target_")
     try:
         return instantiate(cfg, _convert_="all", **kwargs)
     except InstantiationException as exc:
         cause = exc.__cause__
         if isinstance(cause, ConfigError):
             raise cause from None
-        if isinstance(cause, TypeError) and (
-            m := re.search(r"unexpected keyword argument '(\w+)'", str(cause))
-        ):
-            raise ConfigError(f"{group}.{m.group(1)}", f"is not a setting of {cfg.get('_target_')}") from None
+        if str(exc).startswith("Error locating target"):
+            reason = str(getattr(cause, "__cause__", None) or cause).splitlines()[0]
+            raise ConfigError(f"{group}._target_", f"cannot import {target!r}: {reason}") from None
+        if isinstance(cause, TypeError):
+            if m := re.search(r"unexpected keyword argument '(\w+)'", str(cause)):
+                raise ConfigError(f"{group}.{m.group(1)}", f"is not a setting of {target}") from None
+            if m := re.search(r"missing \d+ required (?:\w+ )?arguments?: '(\w+)'", str(cause)):
+                raise ConfigError(f"{group}.{m.group(1)}", f"is not set; {target} needs it") from None
         raise
+
+
+def target_class(target: object, key: str, base: type) -> type:
+    """The class a ``_target_`` ``package.module.Class`` names, checked to be a subclass of ``base``."""
+    import importlib
+
+    module, _, name = str(target).rpartition(".")
+    try:
+        cls = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise ConfigError(key, f"cannot import the class {target!r}: {exc}") from None
+    if not isinstance(cls, type) or not issubclass(cls, base):
+        raise ConfigError(key, f"must name a subclass of {base.__module__}.{base.__name__}, got {target!r}")
+    return cls
 
 
 def exit_on_config_error(fn):

@@ -9,11 +9,9 @@ import torch
 
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.delays import DelaySchedule, HistoryBuffer
+from dhp_torch.divergence import DIVERGENCE_LIMIT  # re-exported: the plants' checks share it
 from dhp_torch.metrics import summarize
 from dhp_torch.plants import Plant
-
-DIVERGENCE_LIMIT = 1e6
-"""A state beyond this magnitude (or non-finite) marks a run as diverged (PAPER-NOTES, Metrics)."""
 
 
 @dataclass
