@@ -6,19 +6,40 @@ from the initial history φ(s), −b ≤ s ≤ 0.
 
 from __future__ import annotations
 
+import inspect
 import math
 from abc import ABC, abstractmethod
 
 import numpy as np
 import torch
 
-from dhp_torch.config import ConfigError, instantiate_checked, integer, one_of
+from dhp_torch.config import (
+    ConfigError,
+    affordable,
+    instantiate_checked,
+    integer,
+    number,
+    one_of,
+    random_seed,
+    target_class,
+)
 
 
 class DelaySchedule(ABC):
-    """τ(k) for integer steps k ≥ 0; ``bound`` is b."""
+    """τ(k) for integer steps k ≥ 0; ``bound`` is b.
+
+    ``key`` is the config group the schedule was built from (``delay`` or ``eval.delay``) and
+    ``bound_name`` the field that sets b, so that a later check can name the key a user wrote.
+    """
 
     bound: int
+    key: str = "delay"
+    bound_name: str = "b"
+
+    @property
+    def bound_key(self) -> str:
+        """The config key that sets b, e.g. ``delay.tau`` or ``eval.delay.b``."""
+        return f"{self.key}.{self.bound_name}"
 
     @abstractmethod
     def __call__(self, k: int) -> int:
@@ -35,6 +56,8 @@ class DelaySchedule(ABC):
 
 class ConstantDelay(DelaySchedule):
     """τ(k) = τ for every k; b = τ."""
+
+    bound_name = "tau"
 
     def __init__(self, tau: int = 2) -> None:
         self.tau = integer(tau, "delay.tau", minimum=0)
@@ -58,7 +81,7 @@ class RandomDelay(DelaySchedule):
         self.bound = integer(b, "delay.b", minimum=0)
         if self.a > self.bound:
             raise ConfigError("delay.a", f"must be ≤ delay.b={self.bound}, got {self.a}")
-        self.seed = int(seed)
+        self.seed = random_seed(seed, "delay.seed")
         self._table = np.zeros(0, dtype=np.int64)
 
     def __call__(self, k: int) -> int:
@@ -83,7 +106,7 @@ class TimeVaryingDelay(DelaySchedule):
         if self.a > self.bound:
             raise ConfigError("delay.a", f"must be ≤ delay.b={self.bound}, got {self.a}")
         self.period = integer(period, "delay.period", minimum=1)
-        self.phase = float(phase)
+        self.phase = number(phase, "delay.phase")
 
     def __call__(self, k: int) -> int:
         s = (1 + math.sin(2 * math.pi * (k % self.period) / self.period + self.phase)) / 2
@@ -93,22 +116,65 @@ class TimeVaryingDelay(DelaySchedule):
         return f"sin[{self.a},{self.bound}]"
 
 
-def build_delay(cfg, dt: float | None = None, key: str = "delay") -> DelaySchedule:
-    """Instantiate a ``delay/`` config; ``unit: time`` converts τ, a, b from time to samples by dt."""
+SCHEDULES: tuple[type[DelaySchedule], ...] = (ConstantDelay, RandomDelay, TimeVaryingDelay)
+"""The schedules a ``delay/`` config without ``_target_`` may mean, told apart by their fields."""
+
+
+def build_delay(cfg, dt: float | None = None, key: str = "delay", n: int = 1) -> DelaySchedule:
+    """Instantiate a ``delay/`` config; ``unit: time`` converts τ, a, b from time to samples by dt.
+
+    Without ``_target_`` the schedule is the one of :data:`SCHEDULES` whose settings are the
+    config's fields, if exactly one fits (``tau`` alone is a :class:`ConstantDelay`). ``n``, the
+    plant's state dimension, sizes the history of b+1 states the delay needs, checked against the
+    machine's memory.
+    """
     cfg = dict(cfg)
     unit = one_of(cfg.pop("unit", "steps"), f"{key}.unit", ("steps", "time"))
+    if "_target_" not in cfg:
+        cfg["_target_"] = _infer_schedule(cfg, key)
+    target_class(cfg["_target_"], f"{key}._target_", DelaySchedule)
     if unit == "time":
         if dt is None:
             raise ConfigError(f"{key}.unit", "'time' needs a plant with a sampling time dt; use 'steps'")
         for name in ("tau", "a", "b"):
             if name in cfg:
-                cfg[name] = round(float(cfg[name]) / dt)
+                cfg[name] = _samples(cfg[name], dt, f"{key}.{name}")
     try:
-        return instantiate_checked(cfg, key)
+        schedule = instantiate_checked(cfg, key)
     except ConfigError as exc:
         if key != "delay" and exc.key.startswith("delay."):
             raise ConfigError(key + exc.key[len("delay") :], str(exc).split(": ", 1)[1]) from None
         raise
+    schedule.key = key
+    b = schedule.bound
+    affordable((b + 1) * n, schedule.bound_key, f"a history of b+1={b + 1} states of n={n}")
+    return schedule
+
+
+def _infer_schedule(cfg: dict, key: str) -> str:
+    """The ``_target_`` of the one schedule whose settings include every field of ``cfg``."""
+    fields = set(cfg)
+    fits = [cls for cls in SCHEDULES if fields and fields <= set(inspect.signature(cls).parameters)]
+    if len(fits) == 1:
+        return f"{fits[0].__module__}.{fits[0].__name__}"
+    names = ", ".join(f"{cls.__module__}.{cls.__name__}" for cls in SCHEDULES)
+    raise ConfigError(
+        f"{key}._target_",
+        f"is missing and the fields {sorted(fields)} do not tell which schedule; it must name one of {names}",
+    )
+
+
+def _samples(value, dt: float, key: str) -> int:
+    """A delay in time units as a whole number of samples of dt; anything else is an error."""
+    samples = number(value, key) / dt
+    whole = round(samples)
+    if abs(samples - whole) > 1e-6 * max(1.0, abs(samples)):
+        raise ConfigError(
+            key,
+            f"{value} is {samples:.6g} samples of plant.dt={dt}; a delay in time units must be a whole "
+            f"multiple of dt",
+        )
+    return whole
 
 
 class HistoryBuffer:

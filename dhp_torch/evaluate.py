@@ -84,7 +84,7 @@ def summary_line(m: dict) -> str:
 def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
     """Build plant, delay and controller from ``cfg``, evaluate, return the metrics dict."""
     plant = build_plant(cfg.plant)
-    delay = build_delay(cfg.delay, dt=plant.dt)
+    delay = build_delay(cfg.delay, dt=plant.dt, n=plant.n)
     controller = build_controller(cfg.controller, plant, delay)
     plant.initial_history(max(delay.bound, controller.history_len))  # φ long enough, before simulating
     out_dir = output_dir(out_dir)

@@ -24,7 +24,13 @@ from dhp_torch.algorithms.base import Controller, build_controller
 from dhp_torch.artifacts import read_json, write_json
 from dhp_torch.cache import TrainingCache
 from dhp_torch.checkpoint import MODEL_FILE, NETWORKS_FILE, NetworkController, load_model, save_networks
-from dhp_torch.config import ConfigError, exit_on_config_error, instantiate_checked, integer
+from dhp_torch.config import (
+    ConfigError,
+    exit_on_config_error,
+    instantiate_checked,
+    integer,
+    random_seed,
+)
 from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.evaluate import evaluate_controller, output_dir, setting, summary_line
 from dhp_torch.figures import state_figure
@@ -39,15 +45,17 @@ TAG_CONFIG = "config"
 def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
     """Identify (or load) the model, train, evaluate; returns the metrics dict (also metrics.json)."""
     out_dir = output_dir(out_dir)
-    seed = integer(cfg.seed, "seed")
+    seed = random_seed(cfg.seed, "seed")  # what torch.manual_seed accepts, before anything else
     if cfg.get("threads"):
         torch.set_num_threads(integer(cfg.threads, "threads", minimum=1))
     torch.manual_seed(seed)
 
     # Everything a user can get wrong is built (and so validated) before any training.
     plant = build_plant(cfg.plant)
-    delay = build_delay(cfg.delay, dt=plant.dt)
-    eval_delay = build_delay(cfg.eval.delay, dt=plant.dt, key="eval.delay") if cfg.get("eval") else delay
+    delay = build_delay(cfg.delay, dt=plant.dt, n=plant.n)
+    eval_delay = (
+        build_delay(cfg.eval.delay, dt=plant.dt, key="eval.delay", n=plant.n) if cfg.get("eval") else delay
+    )
     plant.initial_history(max(delay.bound, eval_delay.bound))
     try:
         target = get_class(cfg.algo._target_)

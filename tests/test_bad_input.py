@@ -5,11 +5,16 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import numpy as np
 import pytest
+import torch
 from hydra.errors import MissingConfigException
 
-from dhp_torch import evaluate
-from dhp_torch.config import ConfigError
+from dhp_torch import config, evaluate, train
+from dhp_torch.config import SEED_MAX, ConfigError, affordable
+from dhp_torch.plants import build_plant
+
+TINY = ["model.samples=300", "model.epochs=2", "trainer.i_max=1", "trainer.progress=false"]
 
 CASES = [
     # (overrides, key named in the error, a word of what is allowed)
@@ -34,7 +39,68 @@ CASES = [
     (["controller=output_feedback", "controller.outputs=[5]"], "controller.outputs", "0…1"),
     (["controller=lqr", "controller.tau=-1"], "controller.tau", "≥ 0"),
     (["plant.gamma2=2.0"], "plant.gamma2", "Q − γ²I"),
+    # seeds: an integer in 0 … 2⁶⁴−1, checked when built (today a traceback at simulation)
+    (["delay=random", "delay.seed=-1"], "delay.seed", "≥ 0"),
+    (["delay=random", "delay.seed=1e30"], "delay.seed", "≤ 18446744073709551615"),
+    (["plant.uncertainty.kind=random", "plant.uncertainty.seed=-1"], "plant.uncertainty.seed", "≥ 0"),
+    # a user f of the wrong signature, or a named f for another n
+    (["plant.f=os:getcwd"], "plant.f", "must map x, x_del of shape (batch, n=2)"),
+    (["plant.f=example2"], "plant.f", "not enough values to unpack"),
+    (["plant.f=tests.test_bad_input:wrong_shape_f"], "plant.f", "returned shape (2, 1)"),
+    (["plant.f=tests.test_bad_input:non_finite_f"], "plant.f", "non-finite"),
+    (["plant.f=tests.test_bad_input:not_a_tensor_f"], "plant.f", "returned a float"),
+    # sizes beyond the machine's memory fail at once, not in the allocator
+    (["plant.horizon=1e12"], "plant.horizon", "would take 48 TB of memory; this machine has"),
+    (["delay.tau=1e9"], "delay.tau", "a history of b+1=1000000001 states of n=2 would take 16 GB"),
+    (["delay=random", "delay.a=0", "delay.b=1e9"], "delay.b", "would take 16 GB of memory"),
+    (["delay.tau=100000"], "delay.tau", "the LQR of the delay-augmented state"),
+    (["controller.tau=100000"], "controller.tau", "the LQR of the delay-augmented state"),
+    # γ² ≥ λ_min(Q): J of eq. (2) is unbounded below, whatever the controller
+    (["plant.gamma2=1.0", "controller=zero"], "plant.gamma2", "must be < λ_min(Q) = 1"),
+    # states beyond the divergence limit, a history that does not end in x0, x0 = 0
+    (["plant.x0=[1e7, 0.0]"], "plant.x0", "within ±1e+06"),
+    (["plant.history=[[1e7, 0.0], [1.0, -1.0], [1.0, -1.0]]"], "plant.history", "within ±1e+06"),
+    (["plant.history=[[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]"], "plant.history", "must equal plant.x0"),
+    (["plant.x0=[0.0, 0.0]"], "plant.x0", "must not be 0"),
+    # the operating box and the uncertainty's own settings
+    (["plant.box.x=[1.0, 2.0, 3.0]"], "plant.box.x", "one half-width or 2, got 3"),
+    (["plant.box.x=1e7"], "plant.box.x", "≤ 1e+06"),
+    (["plant.box=3"], "plant.box", "expected a mapping"),
+    (["plant.uncertainty=cos"], "plant.uncertainty", "expected a mapping"),
+    (["+plant.uncertainty.foo=1"], "plant.uncertainty.foo", "allowed: kind, value, seed"),
+    # _target_: missing without the fields of eq. (1), not a plant, not importable, a missing field
+    (["plant=reactor", "~plant._target_"], "plant._target_", "is missing"),
+    (["plant._target_=dhp_torch.delays.ConstantDelay"], "plant._target_", "must name a subclass"),
+    (["plant._target_=nowhere.Plant"], "plant._target_", "No module named 'nowhere'"),
+    (["~plant.Ad"], "plant.Ad", "is not set"),
+    (["delay=random", "~delay._target_", "~delay.seed"], "delay._target_", "do not tell which schedule"),
+    # delays: time units that are not whole samples, a phase that is not a number
+    (["plant=reactor", "delay.unit=time", "delay.tau=0.01"], "delay.tau", "whole multiple of dt"),
+    (["delay=time_varying", "delay.phase=abc"], "delay.phase", "expected a number"),
+    # output feedback: an index written as a scalar is read, and checked
+    (["controller=output_feedback", "controller.outputs=5"], "controller.outputs", "0…1"),
+    (["controller=output_feedback", "controller.outputs=abc"], "controller.outputs", "list of state indices"),
 ]
+
+
+def wrong_shape_f(x, x_del):
+    """A user f that returns one column for n = 2."""
+    return x[:, :1]
+
+
+def non_finite_f(x, x_del):
+    return torch.full_like(x, torch.nan)
+
+
+def not_a_tensor_f(x, x_del):
+    return 0.0
+
+
+def raising_f(x, x_del):
+    """Fine on zeros (the build-time check), a fault of the app's user code at the first real state."""
+    if bool(x.any()):
+        raise RuntimeError("a fault in the user's f")
+    return torch.zeros_like(x)
 
 
 @pytest.mark.parametrize(("overrides", "key", "allowed"), CASES, ids=[c[1] + ":" + c[0][-1] for c in CASES])
@@ -63,3 +129,93 @@ def test_cli_prints_one_line_and_exits_2(tmp_path):
     )
     assert proc.returncode == 2
     assert proc.stderr.strip() == "error: config key 'delay.tau': must be ≥ 0, got -3"
+
+
+def test_cli_prints_one_line_for_a_seed_out_of_range(tmp_path):
+    """seed=1e30 overflowed in torch.manual_seed with a traceback; now one line and status 2."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "dhp_torch.train", "seed=1e30", f"hydra.run.dir={tmp_path}"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == (
+        "error: config key 'seed': must be ≤ 18446744073709551615, got 1000000000000000019884624838656"
+    )
+
+
+@pytest.mark.parametrize(
+    ("overrides", "key"),
+    [
+        (["seed=1e30"], "seed"),
+        (["seed=-1"], "seed"),
+        (["delay@eval.delay=random", "eval.delay.seed=-1"], "eval.delay.seed"),
+    ],
+)
+def test_train_checks_seeds_before_anything_else(compose_cfg, tmp_path, overrides, key):
+    with pytest.raises(ConfigError) as info:
+        train.run(compose_cfg("train", [*overrides, *TINY]), out_dir=tmp_path)
+    assert info.value.key == key
+    assert not list(tmp_path.iterdir())
+
+
+def test_seed_bound_is_what_torch_and_numpy_accept():
+    torch.Generator().manual_seed(SEED_MAX)
+    np.random.default_rng(SEED_MAX)
+    with pytest.raises((RuntimeError, ValueError)):
+        torch.Generator().manual_seed(SEED_MAX + 1)
+    assert config.random_seed(float(2**63), "seed") == 2**63  # a YAML float that is an integer
+    with pytest.raises(ConfigError, match="expected an integer"):
+        config.random_seed(2.5, "seed")
+
+
+def test_affordable_compares_against_physical_memory(monkeypatch):
+    monkeypatch.setattr(config, "physical_memory", lambda: 2 * 10**9)  # a 2 GB machine
+    assert affordable(10**8, "k", "x") == 8 * 10**8  # 0.8 GB ≤ half of 2 GB
+    with pytest.raises(ConfigError, match=r"x would take 1.6 GB of memory; this machine has 2 GB") as info:
+        affordable(2 * 10**8, "k", "x")
+    assert info.value.key == "k"
+    monkeypatch.setattr(config, "physical_memory", lambda: None)  # a platform that does not say
+    assert affordable(10**15, "k", "x") == 8 * 10**15
+
+
+def test_horizon_and_history_memory_use_the_helper(compose_cfg, monkeypatch):
+    """On an 80 MB machine (40 MB for one array) N = 1e6 steps of 2·2+1+1 numbers (48 MB) is refused."""
+    from dhp_torch.delays import build_delay
+
+    monkeypatch.setattr(config, "physical_memory", lambda: 8 * 10**7)
+    build_plant(compose_cfg("evaluate", ["plant.horizon=1e5"]).plant)
+    with pytest.raises(ConfigError, match="48 MB") as info:
+        build_plant(compose_cfg("evaluate", ["plant.horizon=1e6"]).plant)
+    assert info.value.key == "plant.horizon"
+    # b+1 states of n = 3: τ = 1e6 is 24 MB, τ = 2e6 48 MB; the eval delay names its own key
+    build_delay({"_target_": "dhp_torch.delays.ConstantDelay", "tau": 10**6}, n=3)
+    with pytest.raises(ConfigError, match="48 MB") as info:
+        build_delay({"_target_": "dhp_torch.delays.ConstantDelay", "tau": 2 * 10**6}, n=3, key="eval.delay")
+    assert info.value.key == "eval.delay.tau"
+
+
+def test_gamma2_bound_is_the_smallest_eigenvalue_of_Q(compose_cfg):
+    q = "plant.Q=[[2.0, 0.5], [0.5, 0.6]]"
+    lam = float(np.linalg.eigvalsh([[2.0, 0.5], [0.5, 0.6]]).min())  # 0.434…
+    build_plant(compose_cfg("evaluate", [q, f"plant.gamma2={lam * 0.999}"]).plant)
+    with pytest.raises(ConfigError, match=f"λ_min\\(Q\\) = {lam:.6g}") as info:
+        build_plant(compose_cfg("evaluate", [q, f"plant.gamma2={lam * 1.001}"]).plant)
+    assert info.value.key == "plant.gamma2"
+
+
+def nan_away_from_zero_f(x, x_del):
+    """Finite only near the origin: a faulty f that the build-time check on zeros must let through."""
+    return torch.where(x.abs() > 0.5, torch.nan, 0.0)
+
+
+def test_plant_f_checked_only_on_zeros(compose_cfg):
+    """The check calls f on zeros only; what f does elsewhere is the simulation's to find out."""
+    plant = build_plant(compose_cfg("evaluate", ["plant.f=tests.test_bad_input:nan_away_from_zero_f"]).plant)
+    assert plant.f_spec == "tests.test_bad_input:nan_away_from_zero_f"
+
+
+def test_output_feedback_reads_a_scalar_index(compose_cfg, tmp_path):
+    cfg = compose_cfg("evaluate", ["plant=reactor", "controller=output_feedback", "controller.outputs=0"])
+    assert evaluate.run(cfg, out_dir=tmp_path)["controller_info"]["outputs"] == [0]

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
+from dhp_torch.config import SEED_MAX, ConfigError
 from dhp_torch.delays import ConstantDelay, HistoryBuffer, RandomDelay, TimeVaryingDelay, build_delay
 
 
@@ -71,3 +73,49 @@ def test_history_buffer_batched():
     buf.push(torch.full((4, 2), 9.0, dtype=torch.float64))
     assert buf.delayed(0)[:, 0].tolist() == [9.0] * 4
     assert buf.delayed(1)[:, 0].tolist() == [0.0, 1.0, 2.0, 3.0]
+
+
+def test_delay_in_time_units_must_be_whole_samples():
+    d = build_delay({"_target_": "dhp_torch.delays.ConstantDelay", "tau": 0.15, "unit": "time"}, dt=0.05)
+    assert d.tau == 3  # 0.15 / 0.05 = 2.9999999999999996 in floating point: still 3 samples
+    with pytest.raises(ConfigError, match=r"2\.4 samples of plant\.dt=0\.05") as info:
+        build_delay({"_target_": "dhp_torch.delays.RandomDelay", "a": 0, "b": 0.12, "unit": "time"}, dt=0.05)
+    assert info.value.key == "delay.b"
+
+
+@pytest.mark.parametrize(
+    ("fields", "schedule"),
+    [
+        ({"tau": 3}, ConstantDelay),
+        ({"a": 1, "b": 5, "seed": 2}, RandomDelay),
+        ({"a": 1, "b": 4, "period": 10}, TimeVaryingDelay),
+    ],
+)
+def test_delay_without_target_is_the_schedule_its_fields_name(fields, schedule):
+    d = build_delay({**fields, "unit": "steps"})
+    assert type(d) is schedule
+
+
+@pytest.mark.parametrize("fields", [{"a": 1, "b": 5}, {}, {"tau": 2, "seed": 1}])
+def test_delay_without_target_and_ambiguous_fields_is_an_error(fields):
+    with pytest.raises(ConfigError, match="do not tell which schedule") as info:
+        build_delay(fields, key="eval.delay")
+    assert info.value.key == "eval.delay._target_"
+
+
+def test_delay_target_must_be_a_schedule():
+    with pytest.raises(ConfigError, match=r"must name a subclass of dhp_torch\.delays\.DelaySchedule"):
+        build_delay({"_target_": "dhp_torch.plants.DelayedLinearPlant"})
+
+
+def test_delay_seed_range():
+    assert RandomDelay(1, 5, seed=SEED_MAX).sequence(5).min() >= 1
+    for bad in (-1, SEED_MAX + 1, 0.5):
+        with pytest.raises(ConfigError) as info:
+            RandomDelay(1, 5, seed=bad)
+        assert info.value.key == "delay.seed"
+
+
+def test_bound_key_names_the_field_that_sets_b():
+    assert build_delay({"tau": 2}).bound_key == "delay.tau"
+    assert build_delay({"a": 1, "b": 5, "seed": 0}, key="eval.delay").bound_key == "eval.delay.b"

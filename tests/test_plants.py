@@ -7,7 +7,9 @@ import math
 import pytest
 import torch
 
-from dhp_torch.plants import build_plant
+from dhp_torch.config import ConfigError
+from dhp_torch.plants import DelayedLinearPlant, build_plant
+from dhp_torch.plants.nonlinearities import resolve
 from dhp_torch.plants.uncertainty import Uncertainty
 
 T = torch.float64
@@ -102,3 +104,29 @@ def test_initial_history_constant_and_explicit(compose_cfg):
     # listed oldest first (s = −2, −1, 0); returned newest first
     torch.testing.assert_close(plant.initial_history(2), _t([1.0, -1.0], [2.0, 2.0], [3.0, 3.0]))
     torch.testing.assert_close(plant.initial_history(1), _t([1.0, -1.0], [2.0, 2.0]))
+
+
+def test_plant_without_target_is_the_class_of_eq1(compose_cfg):
+    cfg = compose_cfg("evaluate", ["plant=example2"]).plant
+    with_target = build_plant(cfg)
+    without = build_plant({k: v for k, v in cfg.items() if k != "_target_"})
+    assert type(without) is DelayedLinearPlant
+    x, x_del, u = _t([0.3, -0.2, 0.5]), _t([0.1, 0.4, -0.6]), _t([0.7])
+    k = torch.tensor([3])
+    torch.testing.assert_close(without.step(x, x_del, u, k), with_target.step(x, x_del, u, k))
+
+
+def test_resolve_checks_f_on_a_tiny_batch():
+    assert resolve("example2", 3) is resolve("example2")
+    with pytest.raises(ConfigError, match=r"on zeros \(2, 4\) it raised ValueError") as info:
+        resolve("example2", 4)
+    assert info.value.key == "plant.f"
+    with pytest.raises(ConfigError, match="unknown option"):
+        resolve(["not", "a", "name"], 2)
+
+
+def test_box_half_widths_one_or_per_coordinate(compose_cfg):
+    plant = build_plant(compose_cfg("evaluate", ["plant=example2", "plant.box.x=[1.0, 2.0, 3.0]"]).plant)
+    assert plant.box_x.tolist() == [1.0, 2.0, 3.0] and plant.box_u.tolist() == [2.0]
+    plant = build_plant(compose_cfg("evaluate", ["plant=example2", "plant.box.x=0.5"]).plant)
+    assert plant.box_x.tolist() == [0.5] * 3

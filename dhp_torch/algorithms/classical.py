@@ -10,7 +10,7 @@ import torch
 
 from dhp_torch import DTYPE
 from dhp_torch.algorithms.base import Controller
-from dhp_torch.config import ConfigError, integer, matrix
+from dhp_torch.config import ConfigError, affordable, integer, matrix
 from dhp_torch.delays import ConstantDelay, DelaySchedule
 from dhp_torch.plants import Plant
 
@@ -42,6 +42,10 @@ class OutputFeedback(Controller):
         F: float | Sequence = 4.0,
         outputs: Sequence[int] = (0,),
     ) -> None:
+        if isinstance(outputs, int | float):  # one index written as a scalar
+            outputs = [outputs]
+        if not isinstance(outputs, Sequence) or isinstance(outputs, str):
+            raise ConfigError("controller.outputs", f"expected a list of state indices, got {outputs!r}")
         self.outputs = [integer(i, "controller.outputs", minimum=0) for i in outputs]
         if not self.outputs or max(self.outputs) >= plant.n:
             raise ConfigError("controller.outputs", f"state indices must be in 0…{plant.n - 1}")
@@ -67,27 +71,27 @@ class AugmentedLQR(Controller):
 
     ``P`` and ``K`` come from python-control's ``dlqr``; λ = ∂V/∂z = 2 P z is the known answer that
     DHP tests use. τ defaults to the evaluation delay when it is constant, else to its bound b.
+    The plant guarantees Q − γ²I ≻ 0 (see :class:`~dhp_torch.plants.base.Plant`).
     """
 
     name = "lqr"
 
     def __init__(self, plant: Plant, delay: DelaySchedule | None = None, tau: int | None = None) -> None:
+        key = "controller.tau"
         if tau is None:
             if delay is None:
                 raise ConfigError("controller.tau", "set controller.tau or pass an evaluation delay")
             tau = delay.tau if isinstance(delay, ConstantDelay) else delay.bound
-        self.tau = integer(tau, "controller.tau", minimum=0)
+            key = delay.bound_key
+        self.tau = integer(tau, key, minimum=0)
         self.history_len = self.tau
         A, Ad, B = (M.numpy() for M in plant.nominal_linear())
         n = B.shape[0]
-        Q_eff = plant.Q.numpy() - plant.gamma2 * np.eye(n)
-        if np.linalg.eigvalsh(Q_eff).min() <= 0:
-            raise ConfigError(
-                "plant.gamma2",
-                f"the LQR needs Q − γ²I positive definite; γ²={plant.gamma2} is too large for this Q",
-            )
-        self.Phi, self.Gamma = augment(A, Ad, B, self.tau)
         N = n * (self.tau + 1)
+        # python-control's dlqr (scipy's Riccati solver) peaks at about 56 N×N float64 arrays
+        affordable(56 * N * N, key, f"the LQR of the delay-augmented state (n(τ+1) = {N} states)")
+        Q_eff = plant.Q.numpy() - plant.gamma2 * np.eye(n)
+        self.Phi, self.Gamma = augment(A, Ad, B, self.tau)
         Qz = np.zeros((N, N))
         Qz[:n, :n] = Q_eff
         self.Qz = Qz

@@ -172,12 +172,7 @@ class GuaranteedCost(Controller):
         self.eps_pd = number(eps_pd, "controller.eps_pd", minimum=0.0, strict=True)
         self.gamma2 = plant.gamma2
         n = plant.n
-        Q_eff = plant.Q.numpy() - self.gamma2 * np.eye(n)
-        if np.linalg.eigvalsh(Q_eff).min() <= 0:
-            raise ConfigError(
-                "plant.gamma2",
-                f"guaranteed_cost needs Q − γ²I positive definite; γ²={self.gamma2} is too large for this Q",
-            )
+        Q_eff = plant.Q.numpy() - self.gamma2 * np.eye(n)  # ≻ 0: the plant checks γ² < λ_min(Q)
         self.eq1 = Eq1(*(getattr(plant, f).numpy() for f in EQ1_FIELDS), Q_eff, plant.R.numpy())
         hist = plant.initial_history(self.tau).numpy()  # φ(0) = x0, φ(−1), …, φ(−d)
         x0, phi = hist[0], hist[1:]

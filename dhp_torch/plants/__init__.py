@@ -4,14 +4,33 @@ from __future__ import annotations
 
 from omegaconf import DictConfig
 
-from dhp_torch.config import instantiate_checked
+from dhp_torch.config import ConfigError, instantiate_checked, target_class
 from dhp_torch.plants.base import Plant
 from dhp_torch.plants.delayed_linear import DelayedLinearPlant
 from dhp_torch.plants.reactor import ReactorPlant
 
 __all__ = ["DelayedLinearPlant", "Plant", "ReactorPlant", "build_plant"]
 
+EQ1_TARGET = "dhp_torch.plants.DelayedLinearPlant"
+"""The class of eq. (1), the default ``_target_`` of a plant config that has its fields A, Ad, B."""
+
+EQ1_FIELDS = ("A", "Ad", "B")
+
 
 def build_plant(cfg: DictConfig) -> Plant:
-    """Instantiate ``cfg`` (a ``plant/`` config with ``_target_``); validation happens in __init__."""
+    """Instantiate a ``plant/`` config; validation happens in __init__.
+
+    ``_target_`` must name a :class:`Plant` subclass; without it, a config with any of eq. (1)'s
+    fields A, Ad, B is a :class:`DelayedLinearPlant`.
+    """
+    cfg = dict(cfg)
+    if "_target_" not in cfg:
+        if not any(name in cfg for name in EQ1_FIELDS):
+            raise ConfigError(
+                "plant._target_",
+                f"is missing; it must name a plant class, e.g. {EQ1_TARGET} (eq. (1): A, Ad, B, …) "
+                "or dhp_torch.plants.ReactorPlant",
+            )
+        cfg["_target_"] = EQ1_TARGET
+    target_class(cfg["_target_"], "plant._target_", Plant)
     return instantiate_checked(cfg, "plant")

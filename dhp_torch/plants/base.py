@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import torch
 
-from dhp_torch.config import ConfigError, integer, matrix, number, positive_definite, vector
+from dhp_torch.config import ConfigError, affordable, integer, matrix, number, positive_definite, vector
+from dhp_torch.divergence import DIVERGENCE_LIMIT
 
 
 class Plant(ABC):
@@ -16,6 +17,11 @@ class Plant(ABC):
     Subclasses implement :meth:`step` and :meth:`nominal_linear`; this base class holds what every
     plant config carries besides its dynamics: the cost (2) weights Q, R, γ², the initial history
     φ(s), the evaluation horizon N and the operating box used to sample identification data.
+
+    Checked when built: γ² < λ_min(Q), since under a constant delay the −γ² terms of (2) sum to
+    −γ² Σ x(k)ᵀx(k) plus a constant of φ and J is unbounded below otherwise; x0 ≠ 0 and every state
+    of φ within :data:`~dhp_torch.divergence.DIVERGENCE_LIMIT`, φ(0) = x0; a trajectory of N steps
+    that fits in memory.
 
     Attributes
     ----------
@@ -44,18 +50,43 @@ class Plant(ABC):
     ) -> None:
         self.name = str(name)
         self.n, self.m = n, m
-        self.x0 = vector(x0, "plant.x0", n)
+        self.x0 = _within_limit(vector(x0, "plant.x0", n), "plant.x0")
+        if not self.x0.any():
+            raise ConfigError("plant.x0", "must not be 0: t_s and e_ss are measured relative to ‖x(0)‖∞")
         self.Q = positive_definite(matrix(Q, "plant.Q", (n, n)), "plant.Q")
         self.R = positive_definite(matrix(R, "plant.R", (m, m)), "plant.R")
         self.gamma2 = number(gamma2, "plant.gamma2", minimum=0.0)
+        # Under a constant delay the −γ² x(k−τ)ᵀx(k−τ) terms of eq. (2) sum to −γ² Σ x(k)ᵀx(k) plus a
+        # constant of the history: J is bounded below only when Q − γ²I ≻ 0.
+        lam_min = float(torch.linalg.eigvalsh(self.Q).min())
+        if self.gamma2 >= lam_min:
+            raise ConfigError(
+                "plant.gamma2",
+                f"must be < λ_min(Q) = {lam_min:.6g} so that Q − γ²I ≻ 0 and the cost (2) is bounded "
+                f"below; got {self.gamma2}",
+            )
         self.horizon = integer(horizon, "plant.horizon", minimum=1)
-        self.history = None if history is None else matrix(history, "plant.history", (None, n))
+        # x, x(k−τ), u and τ of one simulated trajectory
+        trajectory = (self.horizon + 1) * (2 * n + m + 1)
+        affordable(trajectory, "plant.horizon", f"a trajectory of {self.horizon} steps")
+        self.history = None
+        if history is not None:
+            self.history = _within_limit(matrix(history, "plant.history", (None, n)), "plant.history")
+            if not torch.equal(self.history[-1], self.x0):
+                raise ConfigError(
+                    "plant.history",
+                    f"its last state is φ(0) = x(0) and must equal plant.x0={self.x0.tolist()}, "
+                    f"got {self.history[-1].tolist()}",
+                )
+        if not isinstance(box, Mapping | None):
+            raise ConfigError("plant.box", f"expected a mapping {{x: …, u: …}}, got {box!r}")
         box = dict(box or {})
-        self.box_x = vector(box.get("x", 1.5), "plant.box.x").expand(n).clone()
-        self.box_u = vector(box.get("u", 2.0), "plant.box.u").expand(m).clone()
-        for key, b in (("plant.box.x", self.box_x), ("plant.box.u", self.box_u)):
-            if (b <= 0).any():
-                raise ConfigError(key, "half-widths of the operating box must be > 0")
+        self.box_x = _box(box.get("x", 1.5), "plant.box.x", n)
+        self.box_u = _box(box.get("u", 2.0), "plant.box.u", m)
+        if (self.box_x > DIVERGENCE_LIMIT).any():
+            raise ConfigError(
+                "plant.box.x", f"half-widths must be ≤ {DIVERGENCE_LIMIT:g} (the divergence limit)"
+            )
 
     @abstractmethod
     def step(self, x: torch.Tensor, x_del: torch.Tensor, u: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
@@ -92,3 +123,24 @@ class Plant(ABC):
     def cost_terms(self, x: torch.Tensor, u: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:
         """Stage cost of eq. (2), xᵀQx + uᵀRu − γ² x(k−τ)ᵀx(k−τ), shape ``(batch,)``."""
         return ((x @ self.Q) * x).sum(-1) + ((u @ self.R) * u).sum(-1) - self.gamma2 * (x_del * x_del).sum(-1)
+
+
+def _within_limit(values: torch.Tensor, key: str) -> torch.Tensor:
+    """``values`` if every entry is within ±DIVERGENCE_LIMIT (a larger state counts as diverged)."""
+    if (values.abs() > DIVERGENCE_LIMIT).any():
+        raise ConfigError(
+            key,
+            f"entries must be within ±{DIVERGENCE_LIMIT:g}, the divergence limit (a larger state counts "
+            f"as diverged); got {values.abs().max().item():g}",
+        )
+    return values
+
+
+def _box(value, key: str, size: int) -> torch.Tensor:
+    """Half-widths of the operating box: one for every coordinate, or ``size`` of them, all > 0."""
+    b = vector(value, key)
+    if b.numel() not in (1, size):
+        raise ConfigError(key, f"expected one half-width or {size}, got {b.numel()}")
+    if (b <= 0).any():
+        raise ConfigError(key, "half-widths of the operating box must be > 0")
+    return b.expand(size).clone()

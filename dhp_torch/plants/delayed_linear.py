@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import inspect
+from collections.abc import Mapping, Sequence
 
 import torch
 
@@ -49,15 +50,15 @@ class DelayedLinearPlant(Plant):
         self.E1 = self._uncertainty_gain(E1, "plant.E1", p, n)
         self.E2 = self._uncertainty_gain(E2, "plant.E2", p, m)
         self.Ed = self._uncertainty_gain(Ed, "plant.Ed", p, n)
-        self.F = Uncertainty(**dict(uncertainty or {}))
-        self.f = resolve(f)
+        self.F = _uncertainty(uncertainty)
+        self.f = resolve(f, n)
         self.f_spec = f or "zero"
         super().__init__(name=name, n=n, m=m, **common)
 
     @staticmethod
     def _uncertainty_gain(value, key: str, rows: int, cols: int) -> torch.Tensor:
         # Ed = 0 in Example 2 is written as a scalar: a scalar zero means "all zero".
-        if value is None or (not isinstance(value, Sequence | torch.Tensor) and float(value) == 0.0):
+        if value is None or (isinstance(value, int | float) and not isinstance(value, bool) and value == 0):
             return torch.zeros(rows, cols, dtype=torch.float64)
         return matrix(value, key, (rows, cols))
 
@@ -72,3 +73,15 @@ class DelayedLinearPlant(Plant):
 
     def nominal_linear(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         return self.A, self.Ad, self.B
+
+
+def _uncertainty(cfg: Mapping | None) -> Uncertainty:
+    """F(k) from ``plant.uncertainty``; an unknown field is named as ``plant.uncertainty.<field>``."""
+    if not isinstance(cfg, Mapping | None):
+        raise ConfigError("plant.uncertainty", f"expected a mapping such as {{kind: cos}}, got {cfg!r}")
+    cfg = dict(cfg or {})
+    allowed = list(inspect.signature(Uncertainty).parameters)
+    for name in cfg:
+        if name not in allowed:
+            raise ConfigError(f"plant.uncertainty.{name}", f"is not a setting; allowed: {', '.join(allowed)}")
+    return Uncertainty(**cfg)

@@ -11,6 +11,7 @@ from collections.abc import Callable
 
 import torch
 
+from dhp_torch import DTYPE
 from dhp_torch.config import ConfigError
 
 Nonlinearity = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
@@ -30,9 +31,38 @@ def example2(x: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:
 NONLINEARITIES: dict[str, Nonlinearity] = {"zero": zero, "example2": example2}
 
 
-def resolve(spec: str | None) -> Nonlinearity:
-    """The function named by ``plant.f``."""
-    if spec is None or spec in NONLINEARITIES:
+def resolve(spec: str | None, n: int | None = None) -> Nonlinearity:
+    """The function named by ``plant.f``; with ``n``, checked by :func:`check` on a tiny batch."""
+    fn = _lookup(spec)
+    if n is not None:
+        check(fn, spec or "zero", n)
+    return fn
+
+
+def check(fn: Nonlinearity, spec: str, n: int) -> None:
+    """Call ``fn`` on zeros ``(2, n), (2, n)``: it must return a finite tensor ``(2, n)``.
+
+    A function of the wrong signature (``plant.f=os:getcwd``) or for another n fails here, when the
+    plant is built, instead of at the first simulated step.
+    """
+    expected = f"{spec!r} must map x, x_del of shape (batch, n={n}) to a finite (batch, {n}) tensor"
+    zeros = torch.zeros(2, n, dtype=DTYPE)
+    try:
+        with torch.no_grad():
+            out = fn(zeros.clone(), zeros.clone())
+    except Exception as exc:
+        reason = " ".join(f"{type(exc).__name__}: {exc}".split())
+        raise ConfigError("plant.f", f"{expected}; on zeros (2, {n}) it raised {reason}") from None
+    if not isinstance(out, torch.Tensor):
+        raise ConfigError("plant.f", f"{expected}; on zeros (2, {n}) it returned a {type(out).__name__}")
+    if tuple(out.shape) != (2, n):
+        raise ConfigError("plant.f", f"{expected}; on zeros (2, {n}) it returned shape {tuple(out.shape)}")
+    if not bool(torch.isfinite(out).all()):
+        raise ConfigError("plant.f", f"{expected}; on zeros (2, {n}) it returned non-finite values")
+
+
+def _lookup(spec: str | None) -> Nonlinearity:
+    if spec is None or (isinstance(spec, str) and spec in NONLINEARITIES):
         return NONLINEARITIES[spec or "zero"]
     if isinstance(spec, str) and ":" in spec:
         module, _, attr = spec.partition(":")

@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from dhp_torch import DTYPE
-from dhp_torch.config import ConfigError, number, one_of
+from dhp_torch.config import ConfigError, number, one_of, random_seed
 
 KINDS = ("cos", "sin", "zero", "constant", "random")
 
@@ -22,7 +22,7 @@ class Uncertainty:
     value
         The constant of ``kind=constant``, in [−1, 1].
     seed
-        Seed of ``kind=random``; F(k) is a fixed function of k for a given seed.
+        Seed of ``kind=random``, an integer in 0 … 2⁶⁴−1; F(k) is a fixed function of k for a given seed.
     """
 
     def __init__(self, kind: str = "zero", value: float = 1.0, seed: int = 0) -> None:
@@ -30,7 +30,7 @@ class Uncertainty:
         self.value = number(value, "plant.uncertainty.value")
         if abs(self.value) > 1:
             raise ConfigError("plant.uncertainty.value", f"must be in [−1, 1], got {self.value}")
-        self.seed = int(seed)
+        self.seed = random_seed(seed, "plant.uncertainty.seed")
         self._table = torch.zeros(0, dtype=DTYPE)
 
     def __call__(self, k: torch.Tensor) -> torch.Tensor:
