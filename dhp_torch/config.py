@@ -230,6 +230,97 @@ def exit_on_config_error(fn):
     return wrapper
 
 
+def exit_on_hydra_error(hydra_main):
+    """Wrap a ``@hydra.main`` entry point: a composition error prints one line and exits with status 2.
+
+    Hydra reports an unknown group option, an unknown key, an override it cannot parse or a YAML
+    file it cannot read with several lines and status 1, before the app runs, so the app's own
+    :class:`ConfigError` handling never sees them. ``HYDRA_FULL_ERROR=1`` is Hydra's documented
+    switch to raise those errors instead of printing them; it is set while ``hydra_main`` runs, and
+    the errors :func:`hydra_error_line` knows become one line each. Any other exception (a fault
+    inside the app) is reported as Hydra reports it, the traceback from the job down, and status 1.
+    A user who sets ``HYDRA_FULL_ERROR=1`` themselves gets Hydra's own reports unchanged.
+    """
+    import functools
+    import os
+    import sys
+    import traceback
+
+    @functools.wraps(hydra_main)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        if os.environ.get("HYDRA_FULL_ERROR") == "1":
+            return hydra_main(*args, **kwargs)
+        previous = os.environ.get("HYDRA_FULL_ERROR")
+        os.environ["HYDRA_FULL_ERROR"] = "1"
+        try:
+            return hydra_main(*args, **kwargs)
+        except Exception as exc:
+            line = hydra_error_line(exc)
+            if line is not None:
+                print(line, file=sys.stderr)
+                raise SystemExit(2) from None
+            tb = exc.__traceback__  # as Hydra does: drop its own frames above run_job
+            while tb is not None and tb.tb_frame.f_code.co_name != "run_job":
+                tb = tb.tb_next
+            traceback.print_exception(type(exc), exc, tb.tb_next if tb else exc.__traceback__)
+            hint = "Set the environment variable HYDRA_FULL_ERROR=1 for a complete stack trace."
+            print(f"\n{hint}", file=sys.stderr)
+            raise SystemExit(1) from None
+        finally:
+            if previous is None:
+                os.environ.pop("HYDRA_FULL_ERROR", None)
+            else:
+                os.environ["HYDRA_FULL_ERROR"] = previous
+
+    return wrapper
+
+
+def hydra_error_line(exc: BaseException) -> str | None:
+    """The one-line report of a Hydra composition or YAML error, ``None`` for any other exception."""
+    import re
+
+    import yaml
+    from hydra.errors import (
+        ConfigCompositionException,
+        MissingConfigException,
+        OverrideParseException,
+        SearchPathException,
+    )
+
+    def flat(text: str) -> str:
+        return "; ".join(line.strip() for line in str(text).splitlines() if line.strip())
+
+    if isinstance(exc, MissingConfigException) and exc.missing_cfg_file and exc.options is not None:
+        group, _, option = exc.missing_cfg_file.rpartition("/")
+        problem = f"unknown option {option!r}; allowed: {', '.join(exc.options)}"
+        return f"error: {ConfigError(group or option, problem)}"
+    if isinstance(exc, OverrideParseException):
+        key = exc.override.partition("=")[0] or exc.override
+        detail = flat(re.sub(r"^Error parsing override '.*'\n", "", exc.message)).replace("; See ", "; see ")
+        return f"error: {ConfigError(key, f'cannot parse the override {exc.override!r}: {detail}')}"
+    if isinstance(exc, SearchPathException):
+        key = "--config-dir" if str(exc).startswith("Additional config directory") else "hydra.searchpath"
+        return f"error: {ConfigError(key, flat(exc))}"
+    if isinstance(exc, ConfigCompositionException):
+        message = str(exc)
+        m = re.search(r"'([^']+)'", message)
+        key = m.group(1).partition("=")[0] if m else "overrides"
+        cause = exc.__cause__
+        if m and message.startswith("Could not override") and "not in struct" in str(cause):
+            problem = f"is not in the config; to add it, write +{m.group(1)}=<value>"
+            return f"error: {ConfigError(key, problem)}"
+        detail = "; ".join([flat(message), *str(cause or "").splitlines()[:1]])
+        return f"error: {ConfigError(key, detail)}"
+    if isinstance(exc, yaml.MarkedYAMLError) and exc.problem_mark is not None:
+        mark = exc.problem_mark
+        context = f" ({exc.context})" if exc.context else ""
+        where = f"'{mark.name}', line {mark.line + 1}, column {mark.column + 1}"
+        return f"error: config file {where}: {exc.problem}{context}"
+    if isinstance(exc, yaml.YAMLError):
+        return f"error: a config file is not valid YAML: {flat(exc)}"
+    return None
+
+
 def job_dirname(overrides: str, limit: int = 120) -> str:
     """A sweep job's folder name from ``hydra.job.override_dirname``, safe for a file system.
 

@@ -15,7 +15,7 @@ from omegaconf import DictConfig
 
 from dhp_torch.algorithms.base import Controller, build_controller
 from dhp_torch.artifacts import save_figure, write_csv, write_json
-from dhp_torch.config import exit_on_config_error
+from dhp_torch.config import exit_on_config_error, exit_on_hydra_error
 from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.figures import delay_figure, state_figure
 from dhp_torch.plants import Plant, build_plant
@@ -100,6 +100,7 @@ def output_dir(out_dir: str | Path | None) -> Path:
     return Path(HydraConfig.get().runtime.output_dir)
 
 
+@exit_on_hydra_error
 @hydra.main(config_path="../configs", config_name="evaluate", version_base="1.3")
 @exit_on_config_error
 def main(cfg: DictConfig) -> float | None:

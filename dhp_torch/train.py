@@ -27,6 +27,7 @@ from dhp_torch.checkpoint import MODEL_FILE, NETWORKS_FILE, NetworkController, l
 from dhp_torch.config import (
     ConfigError,
     exit_on_config_error,
+    exit_on_hydra_error,
     instantiate_checked,
     integer,
     random_seed,
@@ -199,6 +200,7 @@ def _log_evaluation(writer: SummaryWriter, metrics: dict, out_dir: Path) -> None
     writer.flush()
 
 
+@exit_on_hydra_error
 @hydra.main(config_path="../configs", config_name="train", version_base="1.3")
 @exit_on_config_error
 def main(cfg: DictConfig) -> float:

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import runpy
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -14,6 +17,7 @@ from dhp_torch import config, evaluate, train
 from dhp_torch.config import SEED_MAX, ConfigError, affordable
 from dhp_torch.plants import build_plant
 
+REPO = config.CONFIG_DIR.parent
 TINY = ["model.samples=300", "model.epochs=2", "trainer.i_max=1", "trainer.progress=false"]
 
 CASES = [
@@ -219,3 +223,103 @@ def test_plant_f_checked_only_on_zeros(compose_cfg):
 def test_output_feedback_reads_a_scalar_index(compose_cfg, tmp_path):
     cfg = compose_cfg("evaluate", ["plant=reactor", "controller=output_feedback", "controller.outputs=0"])
     assert evaluate.run(cfg, out_dir=tmp_path)["controller_info"]["outputs"] == [0]
+
+
+# --- Hydra's own errors (composition, override syntax, YAML) as one line and status 2 ---------------
+
+
+def _main(module: str, args: list[str], monkeypatch, capsys) -> tuple[int, str, str]:
+    """Run ``python -m <module> <args>`` in this process; (exit status, stderr, stdout)."""
+    monkeypatch.setattr(sys, "argv", [module, *args])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # runpy: the module is already imported
+        with pytest.raises(SystemExit) as info:
+            runpy.run_module(module, run_name="__main__")
+    out = capsys.readouterr()
+    return info.value.code, out.err, out.out
+
+
+HYDRA_CASES = [
+    (
+        ["plant=exampel1"],
+        "error: config key 'plant': unknown option 'exampel1'; allowed: example1, example2, reactor",
+    ),
+    (
+        ["+experiment=tabel1"],
+        "error: config key 'experiment': unknown option 'tabel1'; allowed: table1, table2, table3",
+    ),
+    (
+        ["plant.Aq=1"],
+        "error: config key 'plant.Aq': is not in the config; to add it, write +plant.Aq=<value>",
+    ),
+    (
+        ["plant.x0=[1,"],
+        "error: config key 'plant.x0': cannot parse the override 'plant.x0=[1,': no viable alternative",
+    ),
+    (["~plant.nokey"], "error: config key 'plant.nokey': Could not delete from config."),
+    (["--cfg", "job", "plant=exampel1"], "error: config key 'plant': unknown option 'exampel1'"),
+    (["-m", "plant=example1,exampel1"], "error: config key 'plant': unknown option 'exampel1'"),
+]
+
+
+@pytest.mark.parametrize(("args", "line"), HYDRA_CASES, ids=[" ".join(c[0]) for c in HYDRA_CASES])
+@pytest.mark.parametrize("module", ["dhp_torch.evaluate", "dhp_torch.train"])
+def test_hydra_error_is_one_line(monkeypatch, capsys, tmp_path, module, args, line):
+    code, err, _ = _main(
+        module, [*args, f"hydra.run.dir={tmp_path}", f"hydra.sweep.dir={tmp_path}"], monkeypatch, capsys
+    )
+    assert code == 2
+    assert err.count("\n") == 1 and err.startswith(line)
+    assert "HYDRA_FULL_ERROR" not in os.environ  # set only while Hydra runs
+    assert {p.name for p in tmp_path.iterdir()} <= {"multirun.yaml"}  # no job ran
+
+
+def test_yaml_syntax_error_is_one_line(monkeypatch, capsys, tmp_path):
+    (tmp_path / "plant").mkdir()
+    (tmp_path / "plant" / "broken.yaml").write_text("A: [[1.0, 0.0]\nB: 1\n")
+    code, err, _ = _main(
+        "dhp_torch.evaluate", [f"--config-dir={tmp_path}", "plant=broken"], monkeypatch, capsys
+    )
+    assert code == 2
+    assert err == (
+        f"error: config file '{tmp_path / 'plant' / 'broken.yaml'}', line 2, column 1: "
+        "expected ',' or ']', but got '<scalar>' (while parsing a flow sequence)\n"
+    )
+
+
+def test_user_full_error_keeps_hydras_report(monkeypatch, capsys):
+    monkeypatch.setenv("HYDRA_FULL_ERROR", "1")
+    monkeypatch.setattr(sys, "argv", ["dhp_torch.evaluate", "plant=exampel1"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        with pytest.raises(MissingConfigException):
+            runpy.run_module("dhp_torch.evaluate", run_name="__main__")
+
+
+def test_help_still_works(monkeypatch, capsys):
+    code, _, out = _main("dhp_torch.evaluate", ["--help"], monkeypatch, capsys)
+    assert code == 0
+    assert "== Configuration groups ==" in out and "plant: example1, example2, reactor" in out
+
+
+def test_a_fault_in_the_app_keeps_hydras_short_traceback(tmp_path):
+    """Not a config error: status 1 and Hydra's traceback from the job down, as without the wrapper."""
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dhp_torch.evaluate",
+            "plant.f=tests.test_bad_input:raising_f",
+            "controller=zero",
+            f"hydra.run.dir={tmp_path}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=REPO,
+    )
+    assert proc.returncode == 1
+    assert "RuntimeError: a fault in the user's f" in proc.stderr
+    assert "Set the environment variable HYDRA_FULL_ERROR=1" in proc.stderr
+    assert "_run_hydra" not in proc.stderr  # Hydra's own frames are dropped
+    assert 'evaluate.py", line' in proc.stderr  # the app's are kept
