@@ -87,8 +87,8 @@ def one_of(value: Any, key: str, allowed: Sequence[str]) -> str:
     return str(value)
 
 
-def integer(value: Any, key: str, minimum: int | None = None) -> int:
-    """An integer, optionally at least ``minimum``."""
+def integer(value: Any, key: str, minimum: int | None = None, maximum: int | None = None) -> int:
+    """An integer, optionally within [``minimum``, ``maximum``]."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         if isinstance(value, float) and value.is_integer():
             value = int(value)
@@ -96,6 +96,8 @@ def integer(value: Any, key: str, minimum: int | None = None) -> int:
             raise ConfigError(key, f"expected an integer, got {value!r}")
     if minimum is not None and value < minimum:
         raise ConfigError(key, f"must be ≥ {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        raise ConfigError(key, f"must be ≤ {maximum}, got {value}")
     return int(value)
 
 
@@ -109,6 +111,55 @@ def number(value: Any, key: str, minimum: float | None = None, strict: bool = Fa
     if minimum is not None and (value < minimum or (strict and value == minimum)):
         raise ConfigError(key, f"must be {'>' if strict else '≥'} {minimum}, got {value}")
     return value
+
+
+SEED_MAX = 2**64 - 1
+"""The largest seed both ``torch.manual_seed`` and ``numpy.random.default_rng`` accept."""
+
+
+def random_seed(value: Any, key: str) -> int:
+    """A random seed: an integer in 0 … :data:`SEED_MAX` (what torch and numpy both accept)."""
+    return integer(value, key, minimum=0, maximum=SEED_MAX)
+
+
+MEMORY_FRACTION = 0.5
+"""The share of the machine's physical memory one array may take before it is refused."""
+
+
+def physical_memory() -> int | None:
+    """Bytes of physical memory, from ``os.sysconf``; ``None`` where the platform does not say."""
+    import os
+
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def affordable(elements: int, key: str, what: str, bytes_per: int = 8) -> int:
+    """Check that ``elements`` numbers of ``bytes_per`` bytes fit in memory; returns the bytes.
+
+    A size such as ``plant.horizon=1e12`` must fail at once with one line, not after minutes of
+    swapping or in the allocator; the limit is :data:`MEMORY_FRACTION` of :func:`physical_memory`.
+    ``what`` names the array, e.g. ``"a trajectory of 1000 steps"``.
+    """
+    need = int(elements) * bytes_per
+    total = physical_memory()
+    if total is not None and need > MEMORY_FRACTION * total:
+        raise ConfigError(
+            key,
+            f"{what} would take {_bytes(need)} of memory; this machine has {_bytes(total)} "
+            f"(at most {MEMORY_FRACTION:.0%} of it for one array)",
+        )
+    return need
+
+
+def _bytes(n: float) -> str:
+    units = ("B", "kB", "MB", "GB", "TB", "PB", "EB")
+    i = 0
+    while n >= 1000 and i < len(units) - 1:
+        n, i = n / 1000, i + 1
+    return f"{n:.3g} {units[i]}"
 
 
 def _plain(value: Any) -> Any:
@@ -131,6 +182,7 @@ def instantiate_checked(cfg: Any, group: str, **kwargs: Any) -> Any:
     from hydra.errors import InstantiationException
     from hydra.utils import instantiate
 
+    target = cfg.get("_target_")
     try:
         return instantiate(cfg, _convert_="all", **kwargs)
     except InstantiationException as exc:
@@ -139,11 +191,29 @@ def instantiate_checked(cfg: Any, group: str, **kwargs: Any) -> Any:
             if cause.key.startswith("."):  # a key relative to the group (e.g. a network's ".hidden")
                 raise ConfigError(group + cause.key, str(cause).split(": ", 1)[1]) from None
             raise cause from None
-        if isinstance(cause, TypeError) and (
-            m := re.search(r"unexpected keyword argument '(\w+)'", str(cause))
-        ):
-            raise ConfigError(f"{group}.{m.group(1)}", f"is not a setting of {cfg.get('_target_')}") from None
+        if str(exc).startswith("Error locating target"):
+            reason = str(getattr(cause, "__cause__", None) or cause).splitlines()[0]
+            raise ConfigError(f"{group}._target_", f"cannot import {target!r}: {reason}") from None
+        if isinstance(cause, TypeError):
+            if m := re.search(r"unexpected keyword argument '(\w+)'", str(cause)):
+                raise ConfigError(f"{group}.{m.group(1)}", f"is not a setting of {target}") from None
+            if m := re.search(r"missing \d+ required (?:\w+ )?arguments?: '(\w+)'", str(cause)):
+                raise ConfigError(f"{group}.{m.group(1)}", f"is not set; {target} needs it") from None
         raise
+
+
+def target_class(target: object, key: str, base: type) -> type:
+    """The class a ``_target_`` ``package.module.Class`` names, checked to be a subclass of ``base``."""
+    import importlib
+
+    module, _, name = str(target).rpartition(".")
+    try:
+        cls = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise ConfigError(key, f"cannot import the class {target!r}: {exc}") from None
+    if not isinstance(cls, type) or not issubclass(cls, base):
+        raise ConfigError(key, f"must name a subclass of {base.__module__}.{base.__name__}, got {target!r}")
+    return cls
 
 
 def exit_on_config_error(fn):
@@ -160,6 +230,97 @@ def exit_on_config_error(fn):
             raise SystemExit(2) from None
 
     return wrapper
+
+
+def exit_on_hydra_error(hydra_main):
+    """Wrap a ``@hydra.main`` entry point: a composition error prints one line and exits with status 2.
+
+    Hydra reports an unknown group option, an unknown key, an override it cannot parse or a YAML
+    file it cannot read with several lines and status 1, before the app runs, so the app's own
+    :class:`ConfigError` handling never sees them. ``HYDRA_FULL_ERROR=1`` is Hydra's documented
+    switch to raise those errors instead of printing them; it is set while ``hydra_main`` runs, and
+    the errors :func:`hydra_error_line` knows become one line each. Any other exception (a fault
+    inside the app) is reported as Hydra reports it, the traceback from the job down, and status 1.
+    A user who sets ``HYDRA_FULL_ERROR=1`` themselves gets Hydra's own reports unchanged.
+    """
+    import functools
+    import os
+    import sys
+    import traceback
+
+    @functools.wraps(hydra_main)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        if os.environ.get("HYDRA_FULL_ERROR") == "1":
+            return hydra_main(*args, **kwargs)
+        previous = os.environ.get("HYDRA_FULL_ERROR")
+        os.environ["HYDRA_FULL_ERROR"] = "1"
+        try:
+            return hydra_main(*args, **kwargs)
+        except Exception as exc:
+            line = hydra_error_line(exc)
+            if line is not None:
+                print(line, file=sys.stderr)
+                raise SystemExit(2) from None
+            tb = exc.__traceback__  # as Hydra does: drop its own frames above run_job
+            while tb is not None and tb.tb_frame.f_code.co_name != "run_job":
+                tb = tb.tb_next
+            traceback.print_exception(type(exc), exc, tb.tb_next if tb else exc.__traceback__)
+            hint = "Set the environment variable HYDRA_FULL_ERROR=1 for a complete stack trace."
+            print(f"\n{hint}", file=sys.stderr)
+            raise SystemExit(1) from None
+        finally:
+            if previous is None:
+                os.environ.pop("HYDRA_FULL_ERROR", None)
+            else:
+                os.environ["HYDRA_FULL_ERROR"] = previous
+
+    return wrapper
+
+
+def hydra_error_line(exc: BaseException) -> str | None:
+    """The one-line report of a Hydra composition or YAML error, ``None`` for any other exception."""
+    import re
+
+    import yaml
+    from hydra.errors import (
+        ConfigCompositionException,
+        MissingConfigException,
+        OverrideParseException,
+        SearchPathException,
+    )
+
+    def flat(text: str) -> str:
+        return "; ".join(line.strip() for line in str(text).splitlines() if line.strip())
+
+    if isinstance(exc, MissingConfigException) and exc.missing_cfg_file and exc.options is not None:
+        group, _, option = exc.missing_cfg_file.rpartition("/")
+        problem = f"unknown option {option!r}; allowed: {', '.join(exc.options)}"
+        return f"error: {ConfigError(group or option, problem)}"
+    if isinstance(exc, OverrideParseException):
+        key = exc.override.partition("=")[0] or exc.override
+        detail = flat(re.sub(r"^Error parsing override '.*'\n", "", exc.message)).replace("; See ", "; see ")
+        return f"error: {ConfigError(key, f'cannot parse the override {exc.override!r}: {detail}')}"
+    if isinstance(exc, SearchPathException):
+        key = "--config-dir" if str(exc).startswith("Additional config directory") else "hydra.searchpath"
+        return f"error: {ConfigError(key, flat(exc))}"
+    if isinstance(exc, ConfigCompositionException):
+        message = str(exc)
+        m = re.search(r"'([^']+)'", message)
+        key = m.group(1).partition("=")[0] if m else "overrides"
+        cause = exc.__cause__
+        if m and message.startswith("Could not override") and "not in struct" in str(cause):
+            problem = f"is not in the config; to add it, write +{m.group(1)}=<value>"
+            return f"error: {ConfigError(key, problem)}"
+        detail = "; ".join([flat(message), *str(cause or "").splitlines()[:1]])
+        return f"error: {ConfigError(key, detail)}"
+    if isinstance(exc, yaml.MarkedYAMLError) and exc.problem_mark is not None:
+        mark = exc.problem_mark
+        context = f" ({exc.context})" if exc.context else ""
+        where = f"'{mark.name}', line {mark.line + 1}, column {mark.column + 1}"
+        return f"error: config file {where}: {exc.problem}{context}"
+    if isinstance(exc, yaml.YAMLError):
+        return f"error: a config file is not valid YAML: {flat(exc)}"
+    return None
 
 
 def job_dirname(overrides: str, limit: int = 120) -> str:

@@ -32,7 +32,14 @@ from dhp_torch.callbacks import (
     log_iteration,
 )
 from dhp_torch.checkpoint import MODEL_FILE, NETWORKS_FILE, NetworkController, load_model, save_networks
-from dhp_torch.config import ConfigError, exit_on_config_error, instantiate_checked, integer
+from dhp_torch.config import (
+    ConfigError,
+    exit_on_config_error,
+    exit_on_hydra_error,
+    instantiate_checked,
+    integer,
+    random_seed,
+)
 from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.evaluate import evaluate_controller, output_dir, setting, summary_line
@@ -51,15 +58,17 @@ TAG_CONFIG = "config"
 def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
     """Identify (or load) the model, train, evaluate; returns the metrics dict (also metrics.json)."""
     out_dir = output_dir(out_dir)
-    seed = integer(cfg.seed, "seed")
+    seed = random_seed(cfg.seed, "seed")  # what torch.manual_seed accepts, before anything else
     if cfg.get("threads"):
         torch.set_num_threads(integer(cfg.threads, "threads", minimum=1))
     torch.manual_seed(seed)
 
     # Everything a user can get wrong is built (and so validated) before any training.
     plant = build_plant(cfg.plant)
-    delay = build_delay(cfg.delay, dt=plant.dt)
-    eval_delay = build_delay(cfg.eval.delay, dt=plant.dt, key="eval.delay") if cfg.get("eval") else delay
+    delay = build_delay(cfg.delay, dt=plant.dt, n=plant.n)
+    eval_delay = (
+        build_delay(cfg.eval.delay, dt=plant.dt, key="eval.delay", n=plant.n) if cfg.get("eval") else delay
+    )
     plant.initial_history(max(delay.bound, eval_delay.bound))
     try:
         target = get_class(cfg.algo._target_)
@@ -231,6 +240,7 @@ def _log_evaluation(writer: SummaryWriter, metrics: dict, out_dir: Path) -> None
     writer.flush()
 
 
+@exit_on_hydra_error
 @hydra.main(config_path="../configs", config_name="train", version_base="1.3")
 @exit_on_config_error
 def main(cfg: DictConfig) -> float:
