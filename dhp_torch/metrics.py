@@ -1,4 +1,4 @@
-"""Settling time, steady-state error and cost of a closed-loop run (PAPER-NOTES, Metrics).
+"""Settling time, steady-state error and cost of a closed-loop run (README, Metrics).
 
 All functions take one trajectory as arrays: x ``(N+1, n)`` holding x(0) … x(N), u ``(N, m)``,
 x_del ``(N, n)``. Adapted from python-control's ``step_info`` to regulation towards x = 0.
@@ -21,16 +21,21 @@ def _relative_inf_norm(x: np.ndarray) -> np.ndarray:
     return np.abs(x).max(axis=-1) / np.abs(x[0]).max()
 
 
-def settling_time(x: np.ndarray, band: float = SETTLING_BAND) -> float:
-    """Smallest k with ‖x(j)‖∞ ≤ band·‖x(0)‖∞ for every j ≥ k up to the horizon; NaN if none.
+def settling_time(x: np.ndarray, band: float = SETTLING_BAND) -> int | None:
+    """Smallest k with ‖x(j)‖∞ ≤ band·‖x(0)‖∞ for every j ≥ k up to the horizon (an integer step).
 
-    NaN when the last state is outside the band or any state is non-finite (a diverged run).
+    ``None`` when the last state is outside the band or any state is non-finite (a diverged run).
     """
     r = _relative_inf_norm(x)
     if not np.all(np.isfinite(r)) or r[-1] > band:
-        return math.nan
+        return None
     outside = np.flatnonzero(r > band)
-    return float(outside[-1] + 1) if outside.size else 0.0
+    return int(outside[-1] + 1) if outside.size else 0
+
+
+def settling_band(x: np.ndarray, band: float = SETTLING_BAND) -> float:
+    """The half-width band·‖x(0)‖∞ of the settling band (the ±2 % band drawn in state figures)."""
+    return float(band * np.abs(np.asarray(x, dtype=np.float64)[0]).max())
 
 
 def steady_state_error(x: np.ndarray, window: int = STEADY_STATE_WINDOW) -> float:
@@ -63,15 +68,15 @@ def summarize(
     gamma2: float,
     diverged: bool,
 ) -> dict:
-    """The metrics.json core: settling_time (None if undefined), steady_state_error_pct, cost, …"""
+    """The metrics.json core: settling_time (an int, None if undefined), steady_state_error_pct, cost, …"""
     t_s = settling_time(x)
     e_ss = steady_state_error(x)
     J = cost(x, u, x_del, Q, R, gamma2)
     return {
-        "settling_time": None if diverged or math.isnan(t_s) else t_s,
+        "settling_time": None if diverged else t_s,
         "steady_state_error_pct": None if diverged or math.isnan(e_ss) else e_ss,
         "cost": None if diverged or not math.isfinite(J) else J,
         "diverged": bool(diverged),
-        "settled": bool(not diverged and not math.isnan(t_s)),
+        "settled": bool(not diverged and t_s is not None),
         "horizon": len(u),
     }
