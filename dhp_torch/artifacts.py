@@ -75,10 +75,15 @@ def _fmt(v: Any) -> str:
 
 
 def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
-    """Save a matplotlib figure atomically and close it."""
-    import matplotlib.pyplot as plt
+    """Save a matplotlib figure atomically; a pyplot-managed figure is also closed.
 
+    A :class:`matplotlib.figure.Figure` made without pyplot (as in :mod:`dhp_torch.figures`)
+    renders through Agg here without touching the selected backend.
+    """
     try:
         return atomic_write(path, lambda p: fig.savefig(p, dpi=dpi, format=Path(path).suffix[1:]))
     finally:
-        plt.close(fig)
+        if getattr(fig.canvas, "manager", None) is not None:  # made by pyplot: release it there
+            import matplotlib.pyplot as plt
+
+            plt.close(fig)
