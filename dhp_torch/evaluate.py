@@ -1,12 +1,13 @@
 """Closed-loop evaluation of a controller, or of a trained run directory, on the true plant.
 
 ``python -m dhp_torch.evaluate plant=example2 controller=lqr delay=constant delay.tau=2`` prints a
-one-line summary and writes ``metrics.json``, ``trajectory.csv``, ``states.png`` and ``delay.png``
-into its Hydra run directory.
+one-line summary (also to the job's log) and writes ``metrics.json``, ``trajectory.csv``,
+``states.png`` and, where τ(k) varies, ``delay.png`` into its Hydra run directory.
 """
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import hydra
@@ -21,6 +22,8 @@ from dhp_torch.figures import delay_figure, state_figure
 from dhp_torch.plants import Plant, build_plant
 from dhp_torch.simulate import Trajectory, simulate
 
+log = logging.getLogger(__name__)
+
 
 def evaluate_controller(
     plant: Plant,
@@ -32,7 +35,9 @@ def evaluate_controller(
     """Simulate one closed loop from the plant's φ over its horizon and write its artifacts.
 
     Writes ``{prefix}metrics.json``, ``{prefix}trajectory.csv`` (k, tau, x_1…x_n, u_1…u_m),
-    ``{prefix}states.png`` and ``{prefix}delay.png`` into ``out_dir``; returns the metrics.
+    ``{prefix}states.png`` (x and u over k) and, only where τ(k) takes more than one value over the
+    horizon, ``{prefix}delay.png`` into ``out_dir`` (a constant τ is in metrics.json and the CSV);
+    returns the metrics.
     """
     out_dir = Path(out_dir)
     traj = simulate(plant, controller, delay)
@@ -40,8 +45,10 @@ def evaluate_controller(
     metrics.update(setting(plant, controller.name, delay, controller.info()))
     write_trajectory(out_dir / f"{prefix}trajectory.csv", traj)
     title = f"{plant.name}, {controller.name}, {delay.label()}"
-    save_figure(state_figure(traj.x[0].numpy(), title), out_dir / f"{prefix}states.png")
-    save_figure(delay_figure(traj.tau, f"τ(k): {delay.label()}"), out_dir / f"{prefix}delay.png")
+    save_figure(state_figure(traj.x[0].numpy(), title, u=traj.u[0].numpy()), out_dir / f"{prefix}states.png")
+    if np.unique(traj.tau).size > 1:
+        fig = delay_figure(traj.tau, f"τ(k): {delay.label()}", dt=plant.dt)
+        save_figure(fig, out_dir / f"{prefix}delay.png")
     write_json(out_dir / f"{prefix}metrics.json", metrics)
     return metrics
 
@@ -59,26 +66,66 @@ def setting(plant: Plant, controller: str, delay: DelaySchedule, controller_info
 
 
 def write_trajectory(path: Path, traj: Trajectory, member: int = 0) -> None:
-    """trajectory.csv: one row per step k = 0 … N; τ and u are empty at k = N."""
+    """trajectory.csv: one row per step k = 0 … N; τ and u are empty at k = N (no u(N) is applied)."""
     x = traj.x[member].numpy()
     u = traj.u[member].numpy()
     N, n, m = u.shape[0], x.shape[1], u.shape[1]
-    tau = np.append(traj.tau.astype(float), np.nan)
-    u = np.vstack((u, np.full((1, m), np.nan)))
-    rows = [[k, "" if np.isnan(tau[k]) else int(tau[k]), *x[k], *u[k]] for k in range(N + 1)]
+    rows = [[k, int(traj.tau[k]), *x[k], *u[k]] for k in range(N)]
+    rows.append([N, "", *x[N], *([""] * m)])
     header = ["k", "tau", *(f"x_{i + 1}" for i in range(n)), *(f"u_{j + 1}" for j in range(m))]
     write_csv(path, header, rows)
 
 
-def summary_line(m: dict) -> str:
-    """One line: plant | controller | delay | t_s e_ss J diverged."""
+def summary_line(m: dict, out_dir: str | Path | None = None) -> str:
+    """One line: plant | controller | delays | t_s e_ss J | training status | run directory.
+
+    E.g. ``example1 | dhp | train tau=2 → eval tau=2 | t_s=15 e_ss=0.0000% J=9.0123 |
+    converged at i=8 | outputs/train/…`` (one line). The training part is there for a trained
+    controller (``m["training"]``), the directory when ``out_dir`` is given.
+    """
     ts = "n/a" if m["settling_time"] is None else f"{m['settling_time']:g}"
     ess = "n/a" if m["steady_state_error_pct"] is None else f"{m['steady_state_error_pct']:.4f}%"
     J = "n/a" if m["cost"] is None else f"{m['cost']:.4f}"
-    return (
-        f"{m['plant']} | {m['controller']} | {m['delay']} | t_s={ts} e_ss={ess} J={J} "
-        f"diverged={m['diverged']}"
-    )
+    delays = f"train {m['train_delay']} → eval {m['delay']}" if m.get("train_delay") else f"eval {m['delay']}"
+    result = f"t_s={ts} e_ss={ess} J={J}" + (" diverged" if m["diverged"] else "")
+    parts = [m["plant"], m["controller"], delays, result]
+    if m.get("training"):
+        parts.append(training_status(m["training"]))
+    if out_dir is not None:
+        parts.append(_shown_path(out_dir))
+    return " | ".join(parts)
+
+
+def training_status(training: dict) -> str:
+    """``converged at i=8``, ``stopped at i_max (i=40)`` or ``diverged at i=3: <reason>``.
+
+    Reads ``status`` (converged, stopped_at_i_max, diverged) and ``iterations``; a summary without
+    ``status`` falls back on its ``converged`` and ``diverged`` flags. Adds ``(reused from cache)``
+    for a training restored from ``train_cache``.
+    """
+    status = training.get("status")
+    if status is None:  # a summary written before ``status`` existed
+        status = "converged" if training.get("converged") else "stopped_at_i_max"
+        status = "diverged" if training.get("diverged") else status
+    i = training.get("iterations")
+    at = "" if i is None else f" at i={i}"
+    if status == "diverged":
+        reason = " ".join(str(training.get("reason") or "").split())  # one line
+        text = f"diverged{at}" + (f": {reason}" if reason else "")
+    elif status == "stopped_at_i_max":
+        text = "stopped at i_max" + ("" if i is None else f" (i={i})")
+    else:
+        text = f"{status}{at}"
+    return text + (" (reused from cache)" if training.get("reused_from") else "")
+
+
+def _shown_path(path: str | Path) -> str:
+    """``path`` relative to the working directory when inside it (as the user typed it), else absolute."""
+    path = Path(path).resolve()
+    try:
+        return str(path.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
 
 
 def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
@@ -104,7 +151,9 @@ def output_dir(out_dir: str | Path | None) -> Path:
 @exit_on_config_error
 def main(cfg: DictConfig) -> float | None:
     metrics = run(cfg)
-    print(summary_line(metrics))
+    line = summary_line(metrics, output_dir(None))
+    log.info(line)  # into the job's evaluate.log
+    print(line)
     return metrics["cost"]
 
 

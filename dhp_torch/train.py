@@ -11,6 +11,7 @@ instead (nothing to train), so that one sweep covers every column of a table.
 from __future__ import annotations
 
 import contextlib
+import logging
 import sys
 from pathlib import Path
 
@@ -195,7 +196,9 @@ def _log_evaluation(writer: SummaryWriter, metrics: dict, out_dir: Path) -> None
 @exit_on_config_error
 def main(cfg: DictConfig) -> float:
     metrics = run(cfg)
-    print(summary_line(metrics))
+    line = summary_line(metrics, output_dir(None))
+    logging.getLogger(__name__).info(line)  # into the job's train.log
+    print(line)
     return float("inf") if metrics["cost"] is None else metrics["cost"]
 
 
