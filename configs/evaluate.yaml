@@ -4,4 +4,5 @@ defaults:
   - delay: constant
   - controller: lqr
   - hydra: default
+  - override hydra/help: evaluate   # --help: this app's groups and options
   - _self_

@@ -12,6 +12,7 @@ defaults:
   - hydra: default
   - _self_
   - experiment: null
+  - override hydra/help: train   # --help: this app's groups and options (overrides come last)
 
 seed: 0
 threads: null        # torch threads per job (1 for parallel sweeps on a small machine)

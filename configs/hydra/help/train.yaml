@@ -1,0 +1,42 @@
+# --help of python -m dhp_torch.train: the groups this app accepts (not controller), with options.
+# ${dhp_options:<group>} lists a group's options (dhp_torch/cli_help.py); Hydra then fills $-names.
+app_name: python -m dhp_torch.train
+header: |-
+  == ${hydra.help.app_name} ==
+  Train an ADP controller (DHP or HDP) for a discrete-time plant with state delay, then evaluate it
+  on the true plant: identify the model network, run the critic/action iteration of Algorithm 1,
+  simulate the closed loop under the evaluation delay. A classical algo (lqr, guaranteed_cost,
+  output_feedback) is designed instead of trained. The run directory (outputs/train/<date>/<time>/)
+  gets metrics.json, training.json, networks.pt, model.pt, trajectory.csv, PNG figures and
+  TensorBoard events; the last line printed sums the run up.
+footer: |-
+  Print the composed config: --cfg job (add --resolve to resolve it). Sweep: -m key=a,b,...
+  Hydra's own flags and groups: --hydra-help.
+template: |-
+  ${hydra.help.header}
+
+  == Config groups: group=option (* = selected) ==
+  plant: the plant of eq. (1) or the reactor, with x0, horizon N, cost weights Q, R, gamma2, box
+  ${dhp_options:plant}
+  delay: the training delay τ(k); delay@eval.delay=<option> evaluates under another one
+  ${dhp_options:delay}
+  algo: what to train (dhp, hdp) or design (a classical comparator)
+  ${dhp_options:algo}
+  model: identification of the model network
+  ${dhp_options:model}
+  trainer: the iteration of Algorithm 1 (i_max, eps, training states, optimisers)
+  ${dhp_options:trainer}
+  logger: TensorBoard (logger.enabled=false turns it off)
+  ${dhp_options:logger}
+  experiment: the sweeps behind the paper's tables (use with -m)
+  ${dhp_options:experiment}
+
+  == Other keys (key=value) ==
+  seed=0, threads=null (torch threads), train_cache=null (a folder: reuse a training across
+  evaluation settings), and any field of a group, e.g. plant.rho=0.3 trainer.i_max=20
+
+  == Examples ==
+  python -m dhp_torch.train plant=reactor algo=dhp
+  python -m dhp_torch.train -m delay@eval.delay=tau1,tau2,tau3,tau4 train_cache=outputs/cache
+
+  ${hydra.help.footer}

@@ -1,0 +1,77 @@
+"""--help of the three apps: what each does, the config groups it accepts with their options, examples."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from dhp_torch.config import CONFIG_DIR
+
+GROUPS = {  # each group with the option selected by ``--help plant=reactor`` / ``controller=zero``
+    "train": {
+        "plant": "reactor",
+        "delay": "constant",
+        "algo": "dhp",
+        "model": "default",
+        "trainer": "default",
+        "logger": "tensorboard",
+        "experiment": None,
+    },
+    "evaluate": {"plant": "example1", "delay": "constant", "controller": "zero"},
+}
+
+
+def _help(tmp_path, app: str, *args: str) -> str:
+    proc = subprocess.run(
+        [sys.executable, "-m", f"dhp_torch.{app}", "--help", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert not (tmp_path / "outputs").exists()  # --help runs nothing
+    return proc.stdout
+
+
+def _groups(text: str) -> dict[str, list[str]]:
+    """{group: [option, …]} from the "Config groups" section ("name *" marks the selected one)."""
+    section = text.split("== Config groups")[1].split("\n== ")[0].splitlines()[1:]
+    groups: dict[str, list[str]] = {}
+    for line in section:
+        if line and not line.startswith(" "):
+            groups[line.split(":")[0]] = []
+        elif line.startswith("  ") and not line.startswith("   "):
+            name = line.split()[0] + (" *" if line.split()[1:2] == ["*"] else "")
+            groups[list(groups)[-1]].append(name)
+    return groups
+
+
+@pytest.mark.parametrize(("app", "selected"), [("train", "plant=reactor"), ("evaluate", "controller=zero")])
+def test_help_lists_the_apps_own_groups_and_options(tmp_path, app, selected):
+    text = _help(tmp_path, app, selected)
+    assert text.startswith(f"== python -m dhp_torch.{app} ==\n")
+    groups = _groups(text)
+    assert list(groups) == list(GROUPS[app])  # train has no controller; evaluate no algo, model, trainer, …
+    for name, options in groups.items():
+        on_disk = sorted(p.stem for p in (CONFIG_DIR / name).glob("*.yaml"))
+        assert [o.removesuffix(" *") for o in options] == on_disk
+        chosen = GROUPS[app][name]
+        assert [o for o in options if o.endswith(" *")] == ([f"{chosen} *"] if chosen else [])
+    assert "Example 3 (Section 5.3): two-stage chemical reactor" in text  # option descriptions
+    examples = text.split("== Examples ==\n")[1].split("\n\n")[0].splitlines()
+    assert len(examples) == 2 and all(e.startswith(f"python -m dhp_torch.{app} ") for e in examples)
+    assert "--hydra-help" in text and "$" not in text
+
+
+def test_report_help_describes_with_an_example(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "dhp_torch.report", "--help"], capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 0, proc.stderr
+    text = proc.stdout
+    assert "Tables 1-3" in text and "table.md" in text
+    examples = text.split("examples:\n")[1].splitlines()
+    assert any(e.strip().startswith("python -m dhp_torch.report outputs/multirun/") for e in examples)
