@@ -7,6 +7,7 @@ import sys
 
 import pytest
 
+from dhp_torch.cli_help import description
 from dhp_torch.config import CONFIG_DIR
 
 GROUPS = {  # each group with the option selected by ``--help plant=reactor`` / ``controller=zero``
@@ -64,6 +65,15 @@ def test_help_lists_the_apps_own_groups_and_options(tmp_path, app, selected):
     examples = text.split("== Examples ==\n")[1].split("\n\n")[0].splitlines()
     assert len(examples) == 2 and all(e.startswith(f"python -m dhp_torch.{app} ") for e in examples)
     assert "--hydra-help" in text and "$" not in text
+
+
+def test_option_description_is_the_first_sentence_of_the_header_comment():
+    assert description("experiment", "table1") == (  # after "# @package _global_", over two lines
+        "Table 1 (Example 1): DHP and HDP trained at τ = 2, evaluated at τ = 1…4 and Rand[1,5], "
+        "5 seeds, beside the exact-delay LQR."
+    )
+    assert description("algo", "dhp").endswith("target eq. (26); action target eq. (28).")  # not cut at "eq."
+    assert description("plant", "no_such_plant") == ""
 
 
 def test_report_help_describes_with_an_example(tmp_path):

@@ -13,8 +13,8 @@ from matplotlib.patches import Rectangle
 from dhp_torch.artifacts import save_figure
 from dhp_torch.figures import BAND_LABEL, delay_figure, state_figure
 
-# ‖x(0)‖∞ = 4: the band is ±0.08; x(3) = 0.1 is the last state outside, so t_s = 4.
-X = np.array([[-4.0, 1.0], [1.0, 0.5], [0.3, 0.0], [0.0, 0.1], [0.05, 0.0], [0.0, -0.07], [0.01, 0.0]])
+# ‖x(0)‖∞ = 4 (from x_2): the band is ±0.08; x(3) = 0.1 is the last state outside, so t_s = 4.
+X = np.array([[1.0, -4.0], [1.0, 0.5], [0.3, 0.0], [0.0, 0.1], [0.05, 0.0], [0.0, -0.07], [0.01, 0.0]])
 U = np.array([[1.0], [-0.5], [0.2], [0.0], [0.1], [0.0]])
 
 
@@ -78,6 +78,14 @@ def test_figures_save_without_pyplot(tmp_path):
     assert fig.canvas.manager is None  # not registered with pyplot: nothing to close, no state
     save_figure(fig, tmp_path / "x.png")
     assert (tmp_path / "x.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_save_figure_closes_a_pyplot_figure(tmp_path):
+    import matplotlib.pyplot as plt
+
+    fig, _ = plt.subplots()
+    save_figure(fig, tmp_path / "p.png")
+    assert plt.fignum_exists(fig.number) is False and (tmp_path / "p.png").exists()
 
 
 def test_delay_figure_in_steps_and_in_time():

@@ -23,6 +23,7 @@ def test_settling_time_uses_initial_norm_and_is_none_when_not_settled():
     assert settling_time(np.array([[1.0], [np.nan], [0.0]])) is None
     assert settling_time(np.array([[1.0], [0.01]])) == 1
     assert settling_time(np.array([[1.0], [0.01]]) * 0.01) == 1  # the band scales with ‖x(0)‖∞
+    assert settling_band(np.array([[1.0, -4.0], [9.0, 9.0]])) == 0.08  # ‖x(0)‖∞, not x_1(0) or later
 
 
 def test_steady_state_error_mean_of_last_ten():
