@@ -21,6 +21,7 @@ from hydra.utils import get_class
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.tensorboard import SummaryWriter
 
+from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.algorithms.base import Controller, build_controller
 from dhp_torch.artifacts import read_json, write_json
 from dhp_torch.cache import TrainingCache
@@ -245,7 +246,9 @@ def _log_evaluation(writer: SummaryWriter, metrics: dict, out_dir: Path) -> None
 @exit_on_config_error
 def main(cfg: DictConfig) -> float:
     metrics = run(cfg)
-    print(summary_line(metrics))
+    line = summary_line(metrics, output_dir(None))
+    logging.getLogger(__name__).info(line)  # into the job's train.log
+    print(line)
     return float("inf") if metrics["cost"] is None else metrics["cost"]
 
 
