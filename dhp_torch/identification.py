@@ -17,7 +17,7 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 
 from dhp_torch import DTYPE
-from dhp_torch.config import ConfigError, integer, number
+from dhp_torch.config import ConfigError, affordable, integer, number
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.networks import ModelNet
 from dhp_torch.plants import Plant
@@ -90,6 +90,10 @@ class IdentificationSettings:
         self.lr = number(self.lr, "model.lr", 0.0, strict=True)
         self.k_max = integer(self.k_max, "model.k_max", minimum=1)
 
+    def check_memory(self, plant: Plant) -> None:
+        """The samples (x, x(k−τ), u, x(k+1)) and their minibatch copies fit in memory."""
+        affordable(self.samples * (3 * plant.n + plant.m) * 3, "model.samples", "the identification data")
+
     @classmethod
     def from_config(cls, cfg: Mapping) -> IdentificationSettings:
         """From a ``model:`` config without ``net`` and ``checkpoint``; an unknown key names itself."""
@@ -121,6 +125,7 @@ def identify_model(
         s.lr,
         s.k_max,
     )
+    s.check_memory(plant)
     start = time.perf_counter()
     x, x_del, u, x_next = sample_transitions(plant, samples, k_max, generator)
     n_val = max(1, round(val_fraction * samples))

@@ -45,6 +45,7 @@ from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.evaluate import evaluate_controller, output_dir, setting, summary_line
 from dhp_torch.figures import state_figure
+from dhp_torch.hparams import log_hparams
 from dhp_torch.identification import IdentificationSettings, identify_model
 from dhp_torch.plants import Plant, build_plant
 from dhp_torch.state import check_window
@@ -106,14 +107,15 @@ def _run_adp(
         if checkpoint
         else instantiate_checked(net_cfg, "model.net", n=plant.n, m=plant.m)
     )
+    identification_settings.check_memory(plant)
+    trainer = ADPTrainer(algorithm, plant, model, critic, action, delay, gen, settings)
     cache = TrainingCache(cfg.train_cache, cfg, algorithm.name) if cfg.get("train_cache") else None
     # Everything is checked: only now does the run leave files behind.
     writer = SummaryWriter(log_dir=str(out_dir)) if cfg.logger.enabled else None
-    callbacks = [ProgressCallback(settings.progress), LogCallback(), CheckpointCallback(out_dir)]
+    trainer.callbacks += [ProgressCallback(settings.progress), LogCallback(), CheckpointCallback(out_dir)]
     if writer is not None:
-        callbacks.append(TensorBoardCallback(writer))
+        trainer.callbacks.append(TensorBoardCallback(writer))
         writer.add_text(TAG_CONFIG, "```yaml\n" + OmegaConf.to_yaml(cfg, resolve=True) + "\n```")
-    trainer = ADPTrainer(algorithm, plant, model, critic, action, delay, gen, settings, callbacks)
 
     with cache.lock() if cache else contextlib.nullcontext():
         if cache is not None and cache.hit():
@@ -150,7 +152,7 @@ def _run_adp(
         metrics["train_cache"] = str(cache.dir)
     write_json(out_dir / "metrics.json", metrics)
     if writer is not None:
-        _log_evaluation(writer, metrics, out_dir)
+        _log_evaluation(writer, cfg, metrics, out_dir)
         writer.close()
     return read_json(out_dir / "metrics.json")
 
@@ -225,7 +227,8 @@ def _identify(
     return result.as_dict()
 
 
-def _log_evaluation(writer: SummaryWriter, metrics: dict, out_dir: Path) -> None:
+def _log_evaluation(writer: SummaryWriter, cfg: DictConfig, metrics: dict, out_dir: Path) -> None:
+    """eval/* scalars, the evaluation's state figure, and the HParams entry of this run."""
     for key in ("settling_time", "steady_state_error_pct", "cost"):
         if metrics.get(key) is not None:
             writer.add_scalar(TAG_EVAL.format(key), metrics[key], 0)
@@ -235,9 +238,10 @@ def _log_evaluation(writer: SummaryWriter, metrics: dict, out_dir: Path) -> None
         import numpy as np
 
         data = np.genfromtxt(csv, delimiter=",", names=True)
-        x = np.stack([data[name] for name in data.dtype.names if name.startswith("x_")], axis=1)
+        column = lambda prefix: np.stack([data[c] for c in data.dtype.names if c.startswith(prefix)], 1)  # noqa: E731
         title = f"{metrics['plant']}, {metrics['controller']}, {metrics['delay']}"
-        writer.add_figure("eval/states", state_figure(x, title), 0)
+        writer.add_figure("eval/states", state_figure(column("x_"), title, u=column("u_")[:-1]), 0)
+    log_hparams(writer, cfg, metrics)
     writer.flush()
 
 

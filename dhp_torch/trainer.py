@@ -31,7 +31,7 @@ from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.artifacts import write_json
 from dhp_torch.callbacks import TRAINING_FILE, Callback
 from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, save_networks
-from dhp_torch.config import ConfigError, integer, number, one_of
+from dhp_torch.config import ConfigError, affordable, integer, number, one_of
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.fits import fit_action, fit_critic
@@ -206,6 +206,9 @@ class ADPTrainer:
         self.view = algorithm.view
         L = algorithm.window_len
         box = plant.box_x
+        per_state = L * plant.n * (2 + critic.members)  # windows, their gradient, the targets of each member
+        affordable(s.states * critic.members * per_state, "trainer.states", "the training states")
+        affordable(s.eval_states * L * plant.n, "trainer.eval_states", "the fixed state set")
         eval_window = BoxStates(box, L, delay, s.eval_states, [generator]).draw().window
         self.eval_inputs = self.view.critic_input(eval_window)
         self.source = self._state_source(L)

@@ -299,7 +299,8 @@ def test_user_full_error_keeps_hydras_report(monkeypatch, capsys):
 def test_help_still_works(monkeypatch, capsys):
     code, _, out = _main("dhp_torch.evaluate", ["--help"], monkeypatch, capsys)
     assert code == 0
-    assert "== Configuration groups ==" in out and "plant: example1, example2, reactor" in out
+    assert "== python -m dhp_torch.evaluate ==" in out  # the app's own help template, through the wrapper
+    assert "example1" in out and "controller" in out
 
 
 def test_a_fault_in_the_app_keeps_hydras_short_traceback(tmp_path):

@@ -43,7 +43,12 @@ def test_flatten_config_dotted_resolved_lists_as_text():
     }
 
 
-def test_flatten_config_of_the_train_app(compose_cfg):
+def test_flatten_config_of_the_train_app(compose_cfg, monkeypatch):
+    from hydra.core.hydra_config import HydraConfig
+
+    monkeypatch.setattr(
+        HydraConfig.instance(), "cfg", None
+    )  # no Hydra run here (an earlier test may leave one)
     flat = flatten_config(compose_cfg("train", ["delay@eval.delay=random", "experiment=table1"]))
     assert flat["eval.delay.b"] == 5 and flat["algo.critic.hidden"] == 8 and flat["seed"] == 0
     assert json.loads(flat["plant.x0"]) == [1.0, -1.0]
