@@ -1,4 +1,9 @@
-"""Atomic writes of run artifacts: a file is either absent, or complete (tmp file + os.replace)."""
+"""Atomic writes of run artifacts: a file is either absent, or complete (tmp file + os.replace).
+
+Files and folders are created with the user's umask (0644 and 0755 under umask 022), as ``open``
+and ``mkdir`` would: the temporary file is opened with mode 0666 and the kernel applies the umask,
+unlike :func:`tempfile.mkstemp`, which always creates 0600.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,7 @@ import io
 import json
 import math
 import os
-import tempfile
+import secrets
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -15,18 +20,37 @@ from typing import Any
 import numpy as np
 
 
+def _unique(parent: Path, prefix: str, suffix: str, create: Callable[[Path], None]) -> Path:
+    """Create a new entry ``parent/prefix<random>suffix`` with ``create``, retrying on a name clash."""
+    for _ in range(100):
+        path = parent / f"{prefix}{secrets.token_hex(6)}{suffix}"
+        try:
+            create(path)
+        except FileExistsError:
+            continue
+        return path
+    raise FileExistsError(f"no free temporary name {prefix}*{suffix} in {parent}")
+
+
+def temp_dir(parent: str | Path, prefix: str) -> Path:
+    """A new empty folder in ``parent``, mode 0777 less the umask (``tempfile.mkdtemp`` gives 0700)."""
+    parent = Path(parent)
+    parent.mkdir(parents=True, exist_ok=True)
+    return _unique(parent, prefix, "", lambda p: p.mkdir(mode=0o777))
+
+
 def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp)`` on a temporary file beside ``path``, then move it into place."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL
+    tmp = _unique(path.parent, f".{path.name}.", path.suffix, lambda p: os.close(os.open(p, flags, 0o666)))
     try:
-        write(Path(tmp))
+        write(tmp)
         os.replace(tmp, path)
     finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        if tmp.exists():
+            tmp.unlink()
     return path
 
 

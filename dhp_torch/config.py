@@ -161,16 +161,19 @@ def exit_on_config_error(fn):
 
 
 def job_dirname(overrides: str, limit: int = 120) -> str:
-    """A sweep job's folder name from ``hydra.job.override_dirname``, safe for a file system.
+    """A sweep job's folder name from ``hydra.job.override_dirname``: readable, one-to-one, ≤ ``limit`` bytes.
 
-    Slashes become ``_``; a name longer than ``limit`` is cut and ends in a hash of the whole,
-    so that it stays unique and below the usual 255-byte limit.
+    ``delay.tau=4`` stays as it is; ``%``, ``/`` and ``~`` are percent-encoded (``a/b`` → ``a%2Fb``,
+    so that it differs from ``a_b``). A name longer than ``limit`` bytes (UTF-8) is cut and ends in
+    ``~`` and a hash of the whole; since a literal ``~`` is encoded, a cut name never equals an uncut one.
     """
     import hashlib
 
-    name = overrides.replace("/", "_") or "defaults"
-    if len(name) > limit:
-        name = f"{name[: limit - 9]}~{hashlib.sha1(overrides.encode()).hexdigest()[:8]}"
+    name = overrides.replace("%", "%25").replace("/", "%2F").replace("~", "%7E") or "defaults"
+    if len(name.encode()) > limit:
+        digest = hashlib.sha256(overrides.encode()).hexdigest()[:16]
+        head = name.encode()[: limit - len(digest) - 1].decode(errors="ignore")
+        name = f"{head}~{digest}"
     return name
 
 

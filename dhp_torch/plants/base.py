@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import torch
 
 from dhp_torch.config import ConfigError, integer, matrix, number, positive_definite, vector
+from dhp_torch.paths import check_name
 
 
 class Plant(ABC):
@@ -42,7 +43,7 @@ class Plant(ABC):
         history: Sequence[Sequence[float]] | None = None,
         box: dict | None = None,
     ) -> None:
-        self.name = str(name)
+        self.name = check_name(name, "plant.name")  # it names cache entries and report files
         self.n, self.m = n, m
         self.x0 = vector(x0, "plant.x0", n)
         self.Q = positive_definite(matrix(Q, "plant.Q", (n, n)), "plant.Q")
