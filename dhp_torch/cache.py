@@ -1,32 +1,110 @@
 """Reuse of a training across evaluation settings (the paper trains at τ = 2, evaluates τ = 1…4).
 
-``train_cache=DIR`` keys a training by the configuration that determines it (plant, training
-delay, algorithm, model, trainer, seed): a sweep over ``eval.delay`` trains once per key and every
-other job loads the stored networks. Entries are written to a temporary folder and renamed into
-place; a file lock per key makes parallel jobs (joblib, submitit) wait for the one that trains.
+``train_cache=DIR`` keys a training by everything that determines it: the configuration (plant,
+training delay, algorithm, model, trainer, seed) and the code that runs it (:func:`code_identity`).
+A sweep over ``eval.delay`` trains once per key and every other job loads the stored networks.
+
+Entries are written to a temporary folder and renamed into place; a file lock per key makes
+parallel jobs (joblib, submitit) wait for the one that trains. Each entry's ``key`` file lists the
+sha256 of every file stored with it, and an entry is reused only if every file is there and
+matches: a truncated, missing or foreign file makes the entry be discarded (one warning line) and
+the training run again, so a corrupt file is never copied into a run.
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
 import hashlib
+import importlib.util
+import json
+import logging
 import shutil
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+import dhp_torch
+from dhp_torch.artifacts import atomic_write, temp_dir
 from dhp_torch.checkpoint import MODEL_FILE, NETWORKS_FILE
+from dhp_torch.paths import child
 
 TRAINING_KEYS = ("plant", "delay", "algo", "model", "trainer", "seed")
 FILES = (NETWORKS_FILE, MODEL_FILE, "training.json")
+KEY_FILE = "key"
 IGNORED = {"trainer": ("progress",)}  # settings that do not change the result
+PACKAGE = "dhp_torch"
+
+log = logging.getLogger(__name__)
+
+
+@functools.cache
+def package_source_hash(root: Path | None = None) -> str:
+    """sha256 over every ``.py`` file of the package (``root``, default: where dhp_torch was imported
+    from), in sorted order, each as its relative path and its content.
+
+    The source itself rather than a git commit: it works the same for a wheel, an sdist or a
+    checkout, and an uncommitted edit or a new untracked module changes it without asking git.
+    """
+    root = Path(root or Path(dhp_torch.__file__).parent)
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
+        digest.update(hashlib.sha256(path.read_bytes()).digest())
+    return digest.hexdigest()
+
+
+def module_source_hash(dotted: str) -> str:
+    """sha256 of the source file of the module a dotted name lives in (``pkg.mod:fn``, ``pkg.mod.Cls``).
+
+    The longest importable prefix is the module; a name that cannot be found gives "unresolved"
+    (the job that names it fails when it builds the object, before any training).
+    """
+    parts = dotted.replace(":", ".").split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            spec = importlib.util.find_spec(".".join(parts[:i]))
+        except (ImportError, ValueError, AttributeError):
+            continue
+        if spec is not None and spec.origin and Path(spec.origin).is_file():
+            return hashlib.sha256(Path(spec.origin).read_bytes()).hexdigest()
+    return "unresolved"
+
+
+def user_code(part: object) -> dict[str, str]:
+    """{dotted name: source hash} of every user callable or class a config names.
+
+    That is every ``_target_`` outside the dhp_torch package and every ``plant.f`` of the form
+    ``module:function``; dhp_torch's own code is covered by :func:`package_source_hash`.
+    """
+    found: dict[str, str] = {}
+
+    def walk(node: object, key: str) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                walk(v, str(k))
+        elif isinstance(node, list):
+            for v in node:
+                walk(v, key)
+        elif isinstance(node, str) and (
+            (key == "_target_" and not node.startswith(f"{PACKAGE}."))
+            or (key == "f" and ":" in node and not node.startswith(f"{PACKAGE}."))
+        ):
+            found[node] = module_source_hash(node)
+
+    walk(part, "")
+    return dict(sorted(found.items()))
+
+
+def code_identity(part: object) -> dict:
+    """The code a training depends on: dhp_torch's version and source hash, and the user's code."""
+    return {"version": dhp_torch.__version__, "source": package_source_hash(), "user": user_code(part)}
 
 
 def training_key(cfg: DictConfig) -> str:
-    """sha256 of the resolved training-relevant config."""
+    """sha256 of the resolved training-relevant config and of :func:`code_identity`."""
     part = {
         k: OmegaConf.to_container(cfg[k], resolve=True) if isinstance(cfg[k], DictConfig) else cfg[k]
         for k in TRAINING_KEYS
@@ -35,41 +113,84 @@ def training_key(cfg: DictConfig) -> str:
     for k, names in IGNORED.items():
         for name in names:
             part.get(k, {}).pop(name, None)
-    return hashlib.sha256(OmegaConf.to_yaml(OmegaConf.create(part)).encode()).hexdigest()
+    text = json.dumps({"config": part, "code": code_identity(part)}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 class TrainingCache:
-    """One cache entry: ``root/<plant>-<algo>-seed<seed>-<key>/`` holding :data:`FILES`."""
+    """One cache entry: ``root/<plant>-<algo>-seed<seed>-<key>/`` holding :data:`FILES` and ``key``.
+
+    ``key`` is JSON: ``{"key": <training_key>, "files": {name: sha256}}``, written last.
+    """
 
     def __init__(self, root: str | Path, cfg: DictConfig, algo: str) -> None:
         self.root = Path(root).expanduser()
-        key = training_key(cfg)
-        self.dir = self.root / f"{cfg.plant.name}-{algo}-seed{cfg.seed}-{key[:16]}"
-        self.key = key
+        self.key = training_key(cfg)
+        name = f"{cfg.plant.name}-{algo}-seed{cfg.seed}-{self.key[:16]}"
+        self.dir = child(self.root, name, key="plant.name")
 
     @contextlib.contextmanager
     def lock(self) -> Iterator[None]:
         """Hold the entry's lock: a second job with the same key waits, then finds the entry."""
         self.root.mkdir(parents=True, exist_ok=True)
-        with open(self.root / f"{self.dir.name}.lock", "w") as fh:
+        with open(child(self.root, f"{self.dir.name}.lock", key="train_cache"), "w") as fh:
             fcntl.flock(fh, fcntl.LOCK_EX)
             try:
                 yield
             finally:
                 fcntl.flock(fh, fcntl.LOCK_UN)
 
+    def problem(self) -> str | None:
+        """Why the entry cannot be reused (None: it is complete and every file matches its checksum)."""
+        try:
+            listed = json.loads((self.dir / KEY_FILE).read_text())
+            files = dict(listed["files"])
+        except FileNotFoundError:
+            return f"its {KEY_FILE} file is missing"
+        except (OSError, ValueError, KeyError, TypeError):
+            return f"its {KEY_FILE} file is unreadable"
+        if listed.get("key") != self.key:
+            return "it was stored under another key"
+        if "training.json" not in files:
+            return "it holds no training.json"
+        for name, digest in files.items():
+            path = self.dir / name
+            if not path.is_file():
+                return f"{name} is missing"
+            if _sha256(path) != digest:
+                return f"{name} does not match its checksum (truncated or changed)"
+        try:
+            diverged = json.loads((self.dir / "training.json").read_text()).get("diverged")
+        except (OSError, ValueError, AttributeError):
+            return "training.json is not a JSON object"
+        if not diverged and NETWORKS_FILE not in files:
+            return f"it holds no {NETWORKS_FILE}"
+        return None
+
     def hit(self) -> bool:
-        """A complete entry: its key and training.json (networks.pt too, unless that training diverged)."""
-        return (self.dir / "key").is_file() and (self.dir / "training.json").is_file()
+        """A complete, intact entry; a damaged one is removed with one warning (then train again)."""
+        if not self.dir.exists():
+            return False
+        if (why := self.problem()) is None:
+            return True
+        log.warning("train_cache: discarding %s: %s; training again", self.dir, why)
+        shutil.rmtree(self.dir, ignore_errors=True)
+        return False
 
     def store(self, run_dir: Path) -> None:
         """Copy the run's training files into the entry, atomically (tmp folder, then rename)."""
-        tmp = Path(tempfile.mkdtemp(dir=self.root, prefix=f".{self.dir.name}."))
+        tmp = temp_dir(self.root, prefix=f".{self.dir.name}.")
         try:
+            files = {}
             for f in FILES:
                 if (run_dir / f).is_file():
-                    shutil.copy2(run_dir / f, tmp / f)
-            (tmp / "key").write_text(self.key + "\n")
+                    shutil.copyfile(run_dir / f, tmp / f)
+                    files[f] = _sha256(tmp / f)
+            (tmp / KEY_FILE).write_text(json.dumps({"key": self.key, "files": files}, indent=2) + "\n")
             if self.dir.exists():
                 shutil.rmtree(self.dir)
             tmp.rename(self.dir)
@@ -78,8 +199,8 @@ class TrainingCache:
                 shutil.rmtree(tmp)
 
     def restore(self, run_dir: Path) -> None:
-        """Copy the entry's files into ``run_dir`` so that the run directory stands alone."""
+        """Copy the entry's files into ``run_dir``, each atomically, so that the run folder stands alone."""
         run_dir.mkdir(parents=True, exist_ok=True)
         for f in FILES:
             if (self.dir / f).is_file():
-                shutil.copy2(self.dir / f, run_dir / f)
+                atomic_write(run_dir / f, lambda p, src=self.dir / f: shutil.copyfile(src, p))

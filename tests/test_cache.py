@@ -1,0 +1,145 @@
+"""train_cache: keyed on code as well as config; a damaged entry is discarded and trained again."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+
+from dhp_torch import cache, train
+from dhp_torch.checkpoint import load_networks
+from dhp_torch.config import CONFIG_DIR
+
+TINY = [
+    "model.samples=300",
+    "model.epochs=2",
+    "trainer.i_max=2",
+    "trainer.states=32",
+    "trainer.batch_size=32",
+    "trainer.action_epochs=2",
+    "trainer.critic_max_iter=3",
+    "trainer.eval_states=8",
+    "trainer.progress=false",
+    "logger.enabled=false",
+]
+
+
+def _cfg(overrides: list[str]):
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("train", overrides=overrides)
+    GlobalHydra.instance().clear()
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def stored(tmp_path_factory) -> tuple[Path, dict]:
+    """One tiny training stored in a cache: (the cache folder, that run's metrics)."""
+    tmp = tmp_path_factory.mktemp("stored")
+    metrics = train.run(_cfg([*TINY, f"train_cache={tmp / 'cache'}"]), out_dir=tmp / "first")
+    return tmp / "cache", metrics
+
+
+def _entry(cache_root: Path) -> Path:
+    (entry,) = [p for p in cache_root.iterdir() if p.is_dir()]
+    return entry
+
+
+def _truncate(path: Path) -> None:
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+
+
+CORRUPTIONS = {
+    "networks.pt truncated": lambda e: _truncate(e / "networks.pt"),
+    "training.json truncated": lambda e: _truncate(e / "training.json"),
+    "model.pt missing": lambda e: (e / "model.pt").unlink(),
+    "key file missing": lambda e: (e / "key").unlink(),
+    "key file garbage": lambda e: (e / "key").write_text("{not json"),
+    "networks.pt replaced": lambda e: (e / "networks.pt").write_bytes(b"\x00" * 64),
+}
+
+
+def test_intact_entry_is_reused(stored, tmp_path):
+    root, first = stored
+    shutil.copytree(root, tmp_path / "cache")
+    second = train.run(_cfg([*TINY, f"train_cache={tmp_path / 'cache'}"]), out_dir=tmp_path / "run")
+    assert second["training"]["reused_from"] == str(_entry(tmp_path / "cache"))
+    assert second["cost"] == first["cost"]
+
+
+@pytest.mark.parametrize("damage", list(CORRUPTIONS))
+def test_damaged_entry_is_discarded_and_trained_again(stored, tmp_path, caplog, damage):
+    root, first = stored
+    shutil.copytree(root, tmp_path / "cache")
+    CORRUPTIONS[damage](_entry(tmp_path / "cache"))
+    with caplog.at_level(logging.WARNING, logger="dhp_torch.cache"):
+        metrics = train.run(_cfg([*TINY, f"train_cache={tmp_path / 'cache'}"]), out_dir=tmp_path / "run")
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "discarding" in warnings[0] and "training again" in warnings[0]
+    assert "reused_from" not in metrics["training"]  # trained, not restored
+    assert metrics["cost"] == first["cost"]  # the same seeded training
+    nets, _ = load_networks(tmp_path / "run" / "networks.pt")  # the run's files are whole
+    assert {"critic", "action"} <= set(nets) and (tmp_path / "run" / "model.pt").is_file()
+    # the new entry is whole again, and the next job reuses it
+    assert cache.TrainingCache(tmp_path / "cache", _cfg([*TINY]), "dhp").problem() is None
+    again = train.run(_cfg([*TINY, f"train_cache={tmp_path / 'cache'}"]), out_dir=tmp_path / "again")
+    assert "reused_from" in again["training"]
+
+
+def test_key_changes_with_the_package_source(monkeypatch):
+    cfg = _cfg(TINY)
+    before = cache.training_key(cfg)
+    monkeypatch.setattr(cache, "package_source_hash", lambda: "another source tree")
+    assert cache.training_key(cfg) != before
+    monkeypatch.undo()
+    monkeypatch.setattr(cache.dhp_torch, "__version__", "9.9.9")
+    assert cache.training_key(cfg) != before
+
+
+def test_package_source_hash_sees_every_module(tmp_path):
+    pkg = tmp_path / "pkg"
+    shutil.copytree(Path(cache.__file__).parent, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    h = cache.package_source_hash.__wrapped__  # uncached
+    base = h(pkg)
+    (pkg / "trainer.py").write_text((pkg / "trainer.py").read_text() + "\n# an edit\n")
+    edited = h(pkg)
+    (pkg / "plants" / "new_plant.py").write_text("X = 1\n")  # a new, untracked module
+    assert len({base, edited, h(pkg)}) == 3
+
+
+def test_key_changes_with_user_code(tmp_path, monkeypatch):
+    """plant.f=module:function and a _target_ outside dhp_torch: their module's source is in the key."""
+    monkeypatch.syspath_prepend(str(tmp_path))
+    (tmp_path / "user_f.py").write_text("import torch\n\ndef f(x, x_del):\n    return torch.zeros_like(x)\n")
+    (tmp_path / "user_plant.py").write_text(
+        "from dhp_torch.plants import DelayedLinearPlant\n\nclass MyPlant(DelayedLinearPlant):\n    pass\n"
+    )
+    cfg = _cfg([*TINY, "plant.f=user_f:f", "plant._target_=user_plant.MyPlant"])
+    k0 = cache.training_key(cfg)
+    assert cache.training_key(cfg) == k0  # deterministic
+    (tmp_path / "user_f.py").write_text("import torch\n\ndef f(x, x_del):\n    return 0.1 * x\n")
+    k1 = cache.training_key(cfg)
+    (tmp_path / "user_plant.py").write_text((tmp_path / "user_plant.py").read_text() + "    n_extra = 1\n")
+    k2 = cache.training_key(cfg)
+    assert len({k0, k1, k2}) == 3
+    assert set(cache.user_code(dict(cfg.plant))) == {"user_f:f", "user_plant.MyPlant"}
+
+
+def test_entry_folder_mode_follows_umask(tmp_path):
+    old = os.umask(0o022)
+    try:
+        train.run(_cfg([*TINY, "seed=1", f"train_cache={tmp_path / 'cache'}"]), out_dir=tmp_path / "run")
+    finally:
+        os.umask(old)
+    entry = _entry(tmp_path / "cache")
+    assert oct(entry.stat().st_mode & 0o777) == oct(0o755)
+    for f in entry.iterdir():
+        assert oct(f.stat().st_mode & 0o777) == oct(0o644), f.name
+    listed = json.loads((entry / "key").read_text())["files"]
+    assert listed.keys() == {"networks.pt", "model.pt", "training.json"}
