@@ -19,6 +19,7 @@ from dhp_torch.config import exit_on_config_error
 from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.figures import delay_figure, state_figure
 from dhp_torch.plants import Plant, build_plant
+from dhp_torch.provenance import stamp
 from dhp_torch.simulate import Trajectory, simulate
 
 
@@ -88,7 +89,7 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
     controller = build_controller(cfg.controller, plant, delay)
     plant.initial_history(max(delay.bound, controller.history_len))  # φ long enough, before simulating
     out_dir = output_dir(out_dir)
-    return evaluate_controller(plant, controller, delay, out_dir)
+    return stamp(evaluate_controller(plant, controller, delay, out_dir), out_dir / "metrics.json")
 
 
 def output_dir(out_dir: str | Path | None) -> Path:

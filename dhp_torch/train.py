@@ -30,6 +30,7 @@ from dhp_torch.evaluate import evaluate_controller, output_dir, setting, summary
 from dhp_torch.figures import state_figure
 from dhp_torch.identification import identify_model
 from dhp_torch.plants import Plant, build_plant
+from dhp_torch.provenance import stamp
 from dhp_torch.trainer import ADPTrainer, TrainingDivergedError, log_iteration
 
 TAG_EVAL = "eval/{}"
@@ -57,9 +58,8 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
         controller = build_controller(cfg.algo, plant, eval_delay)
         metrics = evaluate_controller(plant, controller, eval_delay, out_dir)
         metrics.update(seed=seed, training=None, train_delay=None, training_diverged=False)
-        write_json(out_dir / "metrics.json", metrics)
-        return metrics
-    return _run_adp(cfg, plant, delay, eval_delay, seed, out_dir)
+        return stamp(metrics, out_dir / "metrics.json")
+    return stamp(_run_adp(cfg, plant, delay, eval_delay, seed, out_dir), out_dir / "metrics.json")
 
 
 def _run_adp(
