@@ -144,20 +144,47 @@ def instantiate_checked(cfg: Any, group: str, **kwargs: Any) -> Any:
         raise
 
 
+ERROR_FILE = "error.json"
+"""A sweep job that failed on a config error leaves this file in its folder: {"key", "message"}."""
+
+
 def exit_on_config_error(fn):
-    """Wrap a Hydra ``main``: a :class:`ConfigError` prints its one line and exits with status 2."""
+    """Wrap a Hydra ``main``: a :class:`ConfigError` prints its one line and exits with status 2.
+
+    In a multirun, the job instead writes :data:`ERROR_FILE` into its own folder and returns, so
+    that the other jobs run; :class:`dhp_torch.sweeps.ConfigErrorSummary` (a Hydra callback) then
+    lists the failed jobs and makes the sweep exit with status 2.
+    """
     import functools
     import sys
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        job_dir = _multirun_job_dir()
+        if job_dir is not None:
+            (job_dir / ERROR_FILE).unlink(missing_ok=True)  # from an earlier sweep into this folder
         try:
             return fn(*args, **kwargs)
         except ConfigError as exc:
             print(f"error: {exc}", file=sys.stderr)
-            raise SystemExit(2) from None
+            if job_dir is None:
+                raise SystemExit(2) from None
+            from dhp_torch.artifacts import write_json
+
+            write_json(job_dir / ERROR_FILE, {"key": exc.key, "message": str(exc)})
+            return None
 
     return wrapper
+
+
+def _multirun_job_dir() -> Path | None:
+    """The job's output folder in a Hydra multirun, else None (a single run, or no Hydra)."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    if not HydraConfig.initialized() or HydraConfig.get().mode != RunMode.MULTIRUN:
+        return None
+    return Path(HydraConfig.get().runtime.output_dir)
 
 
 def job_dirname(overrides: str, limit: int = 120) -> str:

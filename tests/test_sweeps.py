@@ -25,7 +25,7 @@ TINY = [
 ]
 
 
-def _sweep(tmp_path: Path, *overrides: str) -> Path:
+def _sweep(tmp_path: Path, *overrides: str, status: int = 0) -> Path:
     out = tmp_path / "sweep"
     cmd = [
         sys.executable,
@@ -40,7 +40,8 @@ def _sweep(tmp_path: Path, *overrides: str) -> Path:
     ]
     env = {**os.environ, "PYTHONPATH": str(REPO)}  # tests.helpers for plant.f, from a clean cwd
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.returncode == status, proc.stderr[-3000:]
+    (out / "stderr.txt").write_text(proc.stderr)
     return out
 
 
@@ -95,3 +96,42 @@ def test_submitit_local_sweep(tmp_path):
     assert report["cells"]["tau=1|lqr"]["t_s_median"] == next(
         j["settling_time"] for j in jobs if j["delay"] == "tau=1"
     )
+
+
+def _override(job: Path, key: str) -> str:
+    listed = (job / ".hydra" / "overrides.yaml").read_text().splitlines()
+    return next(line.split("=", 1)[1] for line in listed if line.startswith(f"- {key}="))
+
+
+def test_a_bad_config_does_not_stop_the_sweep(tmp_path):
+    """The joblib launcher of the experiments; the bad jobs come first. Exit status 2 at the end."""
+    root = _sweep(
+        tmp_path, "algo=lqr", "seed=0", "plant.gamma2=-1,0.1", "delay@eval.delay=tau1,tau2", status=2
+    )
+    errors = sorted(root.glob("*/error.json"))
+    assert sorted(_override(p.parent, "delay@eval.delay") for p in errors) == ["tau1", "tau2"]
+    for p in errors:
+        error = json.loads(p.read_text())
+        assert error["key"] == "plant.gamma2" and "must be ≥ 0" in error["message"]
+        assert _override(p.parent, "plant.gamma2") == "-1" and not (p.parent / "metrics.json").exists()
+    assert sorted(j["delay"] for j in _jobs(root)) == ["tau=1", "tau=2"]  # the good jobs ran
+    stderr = (root / "stderr.txt").read_text()
+    assert "error: 2 job(s) of the sweep" in stderr and "Traceback" not in stderr
+
+
+def test_every_job_has_its_own_folder(tmp_path):
+    """plant.name=a/b,a_b: two folders (the first a config error), not one shared by both."""
+    root = _sweep(
+        tmp_path,
+        "hydra/launcher=basic",
+        "algo=lqr",
+        "seed=0",
+        "delay@eval.delay=tau1",
+        "plant.name=a/b,a_b",
+        status=2,
+    )
+    jobs = {_override(p, "plant.name"): p for p in root.iterdir() if (p / ".hydra").is_dir()}
+    assert sorted(jobs) == ["a/b", "a_b"] and "a%2Fb" in jobs["a/b"].name
+    assert json.loads((jobs["a/b"] / "error.json").read_text())["key"] == "plant.name"
+    assert json.loads((jobs["a_b"] / "metrics.json").read_text())["plant"] == "a_b"
+    assert not (jobs["a/b"] / "metrics.json").exists()

@@ -11,3 +11,7 @@ job:
       kv_sep: "="
       item_sep: ","
       exclude_keys: [experiment, train_cache, threads, model.checkpoint, controller.run_dir, trainer.progress]
+callbacks:
+  # a job with a bad config writes error.json and the sweep goes on; then it exits with status 2
+  config_errors:
+    _target_: dhp_torch.sweeps.ConfigErrorSummary
