@@ -1,11 +1,18 @@
 """The paper's Tables 1-3 and figures from a run or a Hydra multirun directory.
 
 ``python -m dhp_torch.report outputs/multirun/train/2024-01-01/12-00-00`` finds every job directory
-below the root (one holding ``metrics.json`` or a ``.hydra/`` folder), groups the jobs by row (the
-evaluation delay, or ρ) and controller, and writes ``table.md``, ``table.csv`` and PNG figures into
-``root/report``. A cell holds t_s median (min–max) over the settled runs, the success rate k/n over all
-its runs (crashed and diverged ones count as failures, never dropped), e_ss and J medians over the
-non-diverged runs, and the paper's value where it has one (PAPER-NOTES, "The paper's own results").
+below the root (one holding ``metrics.json``, ``error.json`` or a ``.hydra/`` folder) and reads each
+into one record per run: its overrides (``.hydra/overrides.yaml``), seed, setting (plant, evaluation
+delay, ρ, training delay) and metrics; a seed ensemble's ``members`` are one record each. pandas
+groups the records by controller and by every override except those in :data:`NOT_SETTINGS`, so
+two different settings never share a cell and a new swept key needs no new code. A row is named by
+the evaluation delay (or ρ) and by every other setting that differs between jobs of one column.
+
+A cell holds t_s median (min–max) over the settled runs, the success rate k/n over all its runs
+(crashed and diverged ones count as failures, never dropped), e_ss and J medians over the
+non-diverged runs, and the paper's value where the row was run by the paper's protocol
+(:func:`in_protocol`). A job refused for a bad config (``error.json``) is listed apart, in no cell.
+Everything is written into ``root/report``: ``table.md``, ``table.csv`` and PNG figures.
 """
 
 from __future__ import annotations
@@ -15,17 +22,25 @@ import json
 import math
 import re
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from fnmatch import fnmatch
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
+from matplotlib.ticker import MaxNLocator
 from omegaconf import OmegaConf
 
 from dhp_torch.artifacts import read_json, save_figure, write_csv, write_text
+from dhp_torch.config import ERROR_FILE
 from dhp_torch.figures import curves_figure, delay_figure, state_figure
 from dhp_torch.paper import FAILED, PAPER, PAPER_OF_PLANT
+from dhp_torch.paths import child, slug
 
 UNKNOWN = "unknown"
+DEFAULT = "(default)"
+"""The value of an override a job did not set, beside jobs that did."""
+INVALID = "invalid config"
 ROW_MODES = ("auto", "delay", "rho")
 PAPER_CHOICES = ("auto", *PAPER, "none")
 CONTROLLER_ORDER = ("dhp", "hdp", "guaranteed_cost", "output_feedback", "lqr")
@@ -33,16 +48,27 @@ CONTROLLER_OF_CLASS = {
     "DHP": "dhp", "HDP": "hdp", "GuaranteedCost": "guaranteed_cost", "OutputFeedback": "output_feedback",
     "AugmentedLQR": "lqr", "ZeroController": "zero",
 }  # fmt: skip
-CSV_HEADER = (
-    "row", "controller", "runs", "settled", "success_rate", "t_s_median", "t_s_min", "t_s_max",
-    "e_ss_median", "J_median", "paper_t_s", "paper_e_ss", "seeds",
+NOT_SETTINGS = (
+    "seed", "threads", "train_cache", "trainer.progress", "logger", "logger.*", "hydra", "hydra.*", "hydra/*",
 )  # fmt: skip
+"""Override keys (fnmatch patterns) that never split a cell: ``seed``, which a cell aggregates over,
+and keys that cannot change a result: torch threads, the progress bar, where trainings are cached,
+TensorBoard logging, and Hydra's own settings (launcher, output folders)."""
+PAPER_KEYS = ("algo", "controller", "plant", "delay@eval.delay", "eval.delay.*", "delay", "delay.*")
+"""Overrides that keep a job within the paper's protocol: the algorithm, the paper's plant, the
+evaluation delay, and the training delay (checked to be τ = 2); besides, ``plant.rho`` for the
+reactor and ``experiment=table1|table2|table3`` (the paper's tables as this repository runs them)."""
+CHOOSERS = ("algo", "controller (override)")
+"""The records' columns of the overrides that choose the controller: a table's columns, not its rows."""
+SETTING = ("plant", "delay", "rho")
+"""The setting every job reports itself (metrics.json or .hydra/config.yaml), beside its overrides."""
+STATS = ("runs", "settled", "success_rate", "t_s_median", "t_s_min", "t_s_max", "e_ss_median", "J_median")
 LEGEND = "t_s median (min–max), success k/n, e_ss median %, J median"
 
 
 @dataclass
 class Job:
-    """One job directory; ``metrics`` is None for a job that crashed before writing metrics.json."""
+    """One job directory; ``metrics`` is None for a job that crashed or was refused (``error``)."""
 
     path: Path
     controller: str
@@ -51,21 +77,23 @@ class Job:
     rho: float | None = None
     seed: int | None = None
     metrics: dict | None = None
+    overrides: dict[str, str] | None = None  # None: no readable .hydra/overrides.yaml
+    train_delay: str | None = None
+    error: dict | None = None  # error.json of a job refused for a bad config
     row: str = UNKNOWN
+    members: list[dict] = field(default_factory=list)
 
     @property
-    def settled(self) -> bool:
-        m = self.metrics
-        return bool(
-            m
-            and not m.get("diverged")
-            and m.get("settled", True)
-            and _num(m.get("settling_time")) is not None
-        )
+    def status(self) -> str:
+        return "ok" if self.metrics is not None else INVALID if self.error is not None else "failed"
 
-    def value(self, key: str) -> float | None:
-        """A finite metric of a non-diverged run, else None."""
-        return None if not self.metrics or self.metrics.get("diverged") else _num(self.metrics.get(key))
+    def runs(self) -> list[dict]:
+        """One record per run: the job itself, or each member of a seed ensemble."""
+        if self.metrics is None:
+            return [{"seed": self.seed, **_outcome(None)}]
+        if self.members:
+            return [{"seed": _int(m.get("seed"), self.seed), **_outcome(m)} for m in self.members]
+        return [{"seed": self.seed, **_outcome(self.metrics)}]
 
 
 def _num(v: object) -> float | None:
@@ -76,10 +104,30 @@ def _num(v: object) -> float | None:
     return v if math.isfinite(v) else None
 
 
+def _int(v: object, default: int | None = None) -> int | None:
+    v = _num(v)
+    return default if v is None else int(v)
+
+
+def _outcome(m: dict | None) -> dict:
+    """settled, t_s (settled runs), e_ss and J (non-diverged runs) of one run's metrics; NaN = none."""
+    diverged = m is None or bool(m.get("diverged"))
+    t_s = None if diverged else _num(m.get("settling_time"))
+    settled = t_s is not None and bool(m.get("settled", True))
+    value = {k: None if diverged else _num(m.get(k)) for k in ("steady_state_error_pct", "cost")}
+    nan = float("nan")
+    return {
+        "settled": settled,
+        "t_s": t_s if settled else nan,
+        "e_ss": nan if value["steady_state_error_pct"] is None else value["steady_state_error_pct"],
+        "J": nan if value["cost"] is None else value["cost"],
+    }
+
+
 # ---------------------------------------------------------------------------------------- finding jobs
 def find_jobs(root: Path, exclude: Path | None = None) -> list[Path]:
-    """Job directories under ``root`` (itself included): those with metrics.json or ``.hydra/``."""
-    found = {p.parent for p in root.rglob("metrics.json")} | {p.parent for p in root.rglob(".hydra")}
+    """Job directories under ``root`` (itself included): with metrics.json, error.json or ``.hydra/``."""
+    found = {p.parent for name in ("metrics.json", ERROR_FILE, ".hydra") for p in root.rglob(name)}
     skip = exclude.resolve() if exclude is not None else None
     return sorted(
         p for p in found if skip is None or not (p.resolve() == skip or skip in p.resolve().parents)
@@ -87,25 +135,34 @@ def find_jobs(root: Path, exclude: Path | None = None) -> list[Path]:
 
 
 def load_job(path: Path) -> Job:
-    """Read a job's metrics.json; a crashed job's setting is recovered from ``.hydra/``."""
-    try:
-        m = read_json(path / "metrics.json")
-    except (OSError, ValueError):
-        m = None
+    """Read a job's metrics.json (or error.json); the setting of a job without one is from ``.hydra/``."""
+    m = _read_dict(path / "metrics.json")
     hydra = _setting_from_hydra(path)
     if m is None:
-        return Job(path, **hydra)
-    info = m.get("plant_info") or {}
-    seed = m.get("seed", hydra["seed"])
+        return Job(path, **hydra, error=_read_dict(path / ERROR_FILE))
+    info = m.get("plant_info") if isinstance(m.get("plant_info"), dict) else {}
+    members = m.get("members") if isinstance(m.get("members"), list) else []
+    name = m.get("controller")
     return Job(
         path,
-        controller=CONTROLLER_OF_CLASS.get(m.get("controller"), m.get("controller")) or hydra["controller"],
+        controller=str(CONTROLLER_OF_CLASS.get(name, name) or hydra["controller"]),
         delay=m.get("delay") or hydra["delay"],
         plant=m.get("plant") or info.get("name") or hydra["plant"],
         rho=_num(info.get("rho")) if "rho" in info else hydra["rho"],
-        seed=None if seed is None else int(seed),
+        seed=_int(m.get("seed"), hydra["seed"]),
         metrics=m,
+        overrides=hydra["overrides"],
+        train_delay=m.get("train_delay") if "train_delay" in m else hydra["train_delay"],
+        members=[x for x in members if isinstance(x, dict)],
     )
+
+
+def _read_dict(path: Path) -> dict | None:
+    try:
+        data = read_json(path)
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
 
 
 def _load_yaml(path: Path) -> object:
@@ -116,25 +173,55 @@ def _load_yaml(path: Path) -> object:
 
 
 def _setting_from_hydra(job: Path) -> dict:
-    """controller, delay, plant, rho, seed from ``.hydra/config.yaml`` (then overrides.yaml)."""
+    """controller, delay, plant, rho, seed, training delay and overrides from ``.hydra/``."""
     cfg = _load_yaml(job / ".hydra" / "config.yaml")
     cfg = cfg if isinstance(cfg, dict) else {}
     listed = _load_yaml(job / ".hydra" / "overrides.yaml")
-    overrides = dict(o.lstrip("+~").split("=", 1) for o in listed or [] if isinstance(o, str) and "=" in o)
+    overrides = _parse_overrides(listed) if isinstance(listed, list) else None
+    given = overrides or {}
     plant = cfg.get("plant") if isinstance(cfg.get("plant"), dict) else {}
     eval_cfg = cfg.get("eval") if isinstance(cfg.get("eval"), dict) else {}
+    dt = _num(plant.get("dt"))
     delay = eval_cfg.get("delay") or cfg.get("delay")
-    seed = _num(cfg.get("seed", overrides.get("seed")))
     return {
         "controller": _controller_of(cfg.get("algo") or cfg.get("controller"))
-        or overrides.get("algo")
-        or overrides.get("controller")
+        or given.get("algo")
+        or given.get("controller")
         or UNKNOWN,
-        "delay": _delay_label(delay, _num(plant.get("dt"))) or UNKNOWN,
-        "plant": plant.get("name") or overrides.get("plant"),
-        "rho": _num(plant.get("rho", overrides.get("plant.rho"))),
-        "seed": None if seed is None else int(seed),
+        "delay": _delay_label(delay, dt) or UNKNOWN,
+        "plant": plant.get("name") or given.get("plant"),
+        "rho": _num(plant.get("rho", given.get("plant.rho"))),
+        "seed": _int(cfg.get("seed", given.get("seed"))),
+        "overrides": overrides,
+        "train_delay": _delay_label(cfg.get("delay"), dt) if _trains(cfg.get("algo")) else None,
     }
+
+
+def _parse_overrides(listed: list) -> dict[str, str]:
+    """{key: value} of Hydra override strings, parsed as Hydra does (``0.10`` and ``0.1`` are one value).
+
+    ``delay@eval.delay=tau1`` has the key ``delay@eval.delay``; ``+key=v`` the key ``key``; a deletion
+    ``~key`` the key ``~key``. A value reads as typed for a string, else as JSON (``false``, ``[1, 2]``).
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parser, parsed = OverridesParser.create(), {}
+    for text in (o for o in listed if isinstance(o, str)):
+        try:
+            (o,) = parser.parse_overrides([text])
+        except Exception:  # not Hydra's syntax (a hand-written file): key=value as it stands
+            key, _, value = text.partition("=")
+            parsed[key.lstrip("+")] = value
+            continue
+        key = o.key_or_group + (f"@{o.package}" if o.package else "")
+        value = o.value()
+        parsed[f"~{key}" if o.is_delete() else key] = value if isinstance(value, str) else json.dumps(value)
+    return parsed
+
+
+def _trains(algo: object) -> bool:
+    """Whether an ``algo`` config trains networks (DHP, HDP: it has a critic), so has a training delay."""
+    return isinstance(algo, dict) and "critic" in algo
 
 
 def _controller_of(cfg: object) -> str | None:
@@ -143,10 +230,8 @@ def _controller_of(cfg: object) -> str | None:
         return None
     name = cfg["_target_"].rsplit(".", 1)[-1]
     if name == "trained_controller" and cfg.get("run_dir"):  # re-evaluation of a training run
-        try:
-            return read_json(Path(cfg["run_dir"]) / "metrics.json").get("controller")
-        except (OSError, ValueError):
-            return None
+        trained = _read_dict(Path(cfg["run_dir"]) / "metrics.json")
+        return None if trained is None else trained.get("controller")
     return CONTROLLER_OF_CLASS.get(name, re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower())
 
 
@@ -168,22 +253,69 @@ def _delay_label(cfg: object, dt: float | None) -> str | None:
     return f"{prefix}[{a},{b}]" if prefix and a is not None and b is not None else None
 
 
+# ---------------------------------------------------------------------------------------------- records
+def is_setting(key: str) -> bool:
+    """Whether an override key can change a result (is not in :data:`NOT_SETTINGS`)."""
+    return not any(fnmatch(key, pattern) for pattern in NOT_SETTINGS)
+
+
+def _column(key: str) -> str:
+    """The records' column of an override key (``plant`` the group choice, beside ``plant`` the name)."""
+    return f"{key} (override)" if key in (*SETTING, "controller", "seed") else key
+
+
+def in_protocol(job: Job, table: str) -> bool:
+    """Whether a job ran the paper's protocol for ``table``: its plant, training delay τ = 2, and no
+    result-changing override beyond :data:`PAPER_KEYS` (the evaluation delay is checked per row)."""
+    if job.overrides is None or PAPER_OF_PLANT.get(job.plant or "") != table:
+        return False
+    if job.train_delay not in (None, "tau=2"):
+        return False
+    for key, value in job.overrides.items():
+        allowed = (
+            not is_setting(key)
+            or any(fnmatch(key, p) for p in PAPER_KEYS)
+            or (key == "plant.rho" and table == "table3")
+            or (key == "experiment" and value in PAPER)
+        )
+        if not allowed:
+            return False
+    return True
+
+
+def records(jobs: list[Job], table: str | None = None) -> pd.DataFrame:
+    """One row per run: ``job`` (index into ``jobs``), ``status``, ``controller``, the setting
+    columns (``df.attrs["settings"]``: :data:`SETTING`, then one per override key, as strings with
+    "" or :data:`DEFAULT` where unset), ``seed``, ``settled``, ``t_s``, ``e_ss``, ``J``, ``protocol``."""
+    keys = sorted({k for j in jobs for k in (j.overrides or {}) if is_setting(k)})
+    rows = []
+    for i, j in enumerate(jobs):
+        setting = {
+            "plant": j.plant or "",
+            "delay": j.delay,
+            "rho": "" if j.rho is None else f"{j.rho:g}",
+        }
+        setting |= {_column(k): (j.overrides or {}).get(k, DEFAULT) for k in keys}
+        protocol = table is not None and in_protocol(j, table)
+        head = {"job": i, "status": j.status, "controller": j.controller, **setting, "protocol": protocol}
+        rows += [{**head, **run} for run in j.runs()]
+    df = pd.DataFrame(rows)
+    df.attrs["settings"] = [*SETTING, *map(_column, keys)]
+    return df
+
+
 # ------------------------------------------------------------------------------------------ the table
-def rho_label(rho: float) -> str:
-    return f"ρ={rho:g}"
+def rho_label(rho: float | str) -> str:
+    return f"ρ={float(rho):g}"
 
 
 def row_key(row: str) -> tuple:
-    """Sort key: ρ ascending; "tau=N" by N, then "Rand[a,b]", then other delays; "unknown" last.
-
-    A row of a report over several plants is "<plant> <label>" and sorts by plant first.
-    """
-    plant, _, label = row.rpartition(" ")
-    if match := re.fullmatch(r"ρ=(.+)", label):
-        return (plant, 0, float(match[1]), label)
-    if match := re.fullmatch(r"tau=(\d+)", label):
-        return (plant, 1, int(match[1]), label)
-    return (plant, 2 if label.startswith("Rand[") else 3 if label != UNKNOWN else 4, 0, label)
+    """Sort key of a row's first part: ρ ascending; "tau=N" by N; "Rand[a,b]"; other delays; "unknown"."""
+    if match := re.fullmatch(r"ρ=(.+)", row):
+        return (0, float(match[1]), row)
+    if match := re.fullmatch(r"tau=(\d+)", row):
+        return (1, int(match[1]), row)
+    return (2 if row.startswith("Rand[") else 3 if row != UNKNOWN else 4, 0, row)
 
 
 def controller_key(controller: str) -> tuple:
@@ -191,26 +323,36 @@ def controller_key(controller: str) -> tuple:
     return (order + (controller == UNKNOWN), controller)
 
 
-def cell_stats(jobs: list[Job]) -> dict:
-    """runs, settled, success_rate, t_s median/min/max (settled runs), e_ss and J medians, seeds."""
-    t_s = [j.value("settling_time") for j in jobs if j.settled]
-    e_ss = [v for j in jobs if (v := j.value("steady_state_error_pct")) is not None]
-    J = [v for j in jobs if (v := j.value("cost")) is not None]
-    return {
-        "runs": len(jobs),
-        "settled": len(t_s),
-        "success_rate": len(t_s) / len(jobs),
-        "t_s_median": _median(t_s),
-        "t_s_min": min(t_s, default=None),
-        "t_s_max": max(t_s, default=None),
-        "e_ss_median": _median(e_ss),
-        "J_median": _median(J),
-        "seeds": len({j.seed for j in jobs}),
-    }
+def _natural(value: str) -> tuple:
+    number = _num(value)
+    return (0, number, "") if number is not None else (1, 0.0, value)
 
 
-def _median(values: list) -> float | None:
-    return float(np.median(values)) if values else None
+def _text(column: str, value: str) -> str:
+    """How a setting reads in a row's name: ``tau=1``, ``ρ=0.1``, ``key=value``."""
+    if column == "delay":
+        return value
+    if column == "rho":
+        return rho_label(value) if value else ""
+    return f"{column.removesuffix(' (override)')}={value}"
+
+
+def varying(df: pd.DataFrame, columns: list[str], within: list[str]) -> list[str]:
+    """The columns that take more than one value inside some group of ``within``."""
+    if df.empty:
+        return []
+    counts = df.groupby(within, sort=False)[columns].nunique()
+    return [c for c in columns if (counts[c] > 1).any()]
+
+
+def paper_value(table: str | None, controller: str, delay: str, rho: str) -> tuple:
+    """(t_s, e_ss) of the paper's row for this evaluation delay (tables 1-2) or ρ at τ = 2 (table 3)."""
+    values = PAPER.get(table or "", {}).get(controller, {})
+    if table == "table3":
+        found = values.get(rho_label(rho)) if rho and delay == "tau=2" else None
+    else:
+        found = None if rho else values.get(delay)
+    return found or (None, None)
 
 
 def _paper_table(jobs: list[Job], paper: str) -> str | None:
@@ -218,6 +360,60 @@ def _paper_table(jobs: list[Job], paper: str) -> str | None:
         plants = {j.plant for j in jobs if j.plant}
         return PAPER_OF_PLANT.get(plants.pop()) if len(plants) == 1 else None
     return None if paper == "none" else paper
+
+
+def table_cells(df: pd.DataFrame, by_rho: bool, table: str | None) -> pd.DataFrame:
+    """One row per (controller, setting): the statistics, its row name and order, the paper's value.
+
+    Invalid-config runs are left out. A row is one setting, its cells the controllers run in it:
+    the row name lists the plant (if several), the evaluation delay or ρ, then every other setting
+    that differs between runs of that plant and delay/ρ (the override choosing the controller,
+    ``algo`` or ``controller``, only where it differs for one controller name), so that two cells
+    of one column never share a name.
+    """
+    valid = df[df.status != INVALID]
+    settings = df.attrs["settings"]
+    base = "rho" if by_rho else "delay"
+    others = [c for c in settings if c not in ("plant", base)]
+    chooser = [c for c in others if c in CHOOSERS]
+    extras = varying(valid, [c for c in others if c not in CHOOSERS], ["plant", base])
+    extras = [c for c in others if c in extras or c in varying(valid, chooser, ["plant", base, "controller"])]
+    several_plants = valid.plant[valid.plant != ""].nunique() > 1
+    cells = (
+        valid.groupby(["controller", *settings], sort=False)
+        .agg(
+            runs=("settled", "size"),
+            settled=("settled", "sum"),
+            t_s_median=("t_s", "median"),
+            t_s_min=("t_s", "min"),
+            t_s_max=("t_s", "max"),
+            e_ss_median=("e_ss", "median"),
+            J_median=("J", "median"),
+            seeds=("seed", lambda s: s.nunique(dropna=False)),
+            protocol=("protocol", "all"),
+            jobs=("job", lambda s: sorted(set(s))),
+        )
+        .reset_index()
+    )
+    cells["success_rate"] = cells.settled / cells.runs
+    first = cells[base].map(lambda v: v if base == "delay" else rho_label(v) if v else UNKNOWN)
+    parts = cells.apply(lambda r: [_text(c, r[c]) for c in extras], axis=1)
+    cells["first"] = first
+    cells["row"] = [
+        " ".join(p for p in [plant if several_plants else "", f, *ps] if p)
+        for plant, f, ps in zip(cells.plant, first, parts, strict=True)
+    ]
+    cells["order"] = [
+        (plant if several_plants else "", row_key(f), tuple(_natural(r[c]) for c in extras))
+        for plant, f, (_, r) in zip(cells.plant, first, cells.iterrows(), strict=True)
+    ]
+    paper = [
+        paper_value(table, r.controller, r.delay, r.rho) if r.protocol else (None, None)
+        for r in cells.itertuples()
+    ]
+    cells["paper_t_s"], cells["paper_e_ss"] = [p[0] for p in paper], [p[1] for p in paper]
+    cells.attrs["extras"] = extras
+    return cells.astype(object).where(cells.notna(), None)
 
 
 def _fmt(v: float | None, spec: str = "g") -> str:
@@ -251,13 +447,11 @@ def markdown_table(cells: dict, rows: list[str], controllers: list[str], paper: 
         for c, with_paper in groups:
             cell = cells.get(f"{row}|{c}")
             if cell is None:
-                line += [""] * 5
-            else:
-                success = f"{cell['settled']}/{cell['runs']}"
-                line += [_t_s_text(cell), success, _fmt(cell["e_ss_median"], ".3g")]
-                line += [_fmt(cell["J_median"], ".4g"), str(cell["seeds"])]
-            if with_paper:
-                line.append(_paper_text(*PAPER[paper][c].get(row, (None, None))))
+                line += [""] * (5 + with_paper)
+                continue
+            line += [_t_s_text(cell), f"{cell['settled']}/{cell['runs']}", _fmt(cell["e_ss_median"], ".3g")]
+            line += [_fmt(cell["J_median"], ".4g"), str(cell["seeds"])]
+            line += [_paper_text(cell["paper_t_s"], cell["paper_e_ss"])] if with_paper else []
         lines.append("| " + " | ".join(line) + " |")
     return "\n".join(lines) + "\n"
 
@@ -272,8 +466,11 @@ def read_trajectory(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _representative(jobs: list[Job]) -> tuple[Job, np.ndarray, np.ndarray] | None:
-    """The finished job with the smallest seed whose trajectory.csv reads, with its x and τ."""
-    for j in sorted(jobs, key=lambda j: (-1 if j.seed is None else j.seed, str(j.path))):
+    """The finished job with the smallest seed whose trajectory.csv reads, with its x and τ.
+
+    A seed ensemble's trajectory.csv is its first member's; its seed is that member's.
+    """
+    for j in sorted(jobs, key=lambda j: (-1 if _shown_seed(j) is None else _shown_seed(j), str(j.path))):
         try:
             if j.metrics:
                 return (j, *read_trajectory(j.path / "trajectory.csv"))
@@ -282,64 +479,106 @@ def _representative(jobs: list[Job]) -> tuple[Job, np.ndarray, np.ndarray] | Non
     return None
 
 
-def _slug(row: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._\-]", "", row.replace("ρ", "rho").replace(",", "-").replace(" ", "_"))
+def _shown_seed(j: Job) -> int | None:
+    return _int(j.members[0].get("seed"), j.seed) if j.members else j.seed
+
+
+def _integer_ticks(fig):
+    """Integer ticks on the x axis (steps k, iterations i) of every axes of ``fig``."""
+    for ax in fig.axes:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    return fig
+
+
+def _seeds_text(counts: list[int]) -> str:
+    low, high = min(counts, default=0), max(counts, default=0)
+    n = f"{low}" if low == high else f"{low}–{high}"
+    return f"{n} seed{'s' if high != 1 else ''}"
+
+
+def _unique_name(name: str, label: str, taken: set[str]) -> str:
+    """``name``, or ``name`` with a hash of ``label`` if two different rows slug to the same file."""
+    if name in taken:
+        stem, _, ext = name.rpartition(".")
+        name = f"{stem}-{slug(label + '#', limit=200)[-8:]}.{ext}"
+    taken.add(name)
+    return name
 
 
 def convergence_curves(jobs: list[Job]) -> dict[str, np.ndarray]:
     """Median over seeds of V_model and V_true per iteration i, from training.json histories.
 
-    Jobs sharing one training (same controller, seed and history, e.g. restored from ``train_cache``)
-    count once; at iteration i the median is over the runs that reached i.
+    One curve per controller and training setting (every setting but the evaluation delay); jobs
+    sharing one training (same seed and history, e.g. restored from ``train_cache``) count once; at
+    iteration i the median is over the runs that reached i.
     """
-    several_plants = len({j.plant for j in jobs if j.plant}) > 1
-    histories: dict[tuple, tuple[tuple, list]] = {}
-    for j in sorted(jobs, key=lambda j: str(j.path)):
-        try:
-            training = read_json(j.path / "training.json")
-        except (OSError, ValueError):
+    return _convergence(jobs, records(jobs))[0]
+
+
+def _convergence(jobs: list[Job], df: pd.DataFrame) -> tuple[dict[str, np.ndarray], list[int]]:
+    """:func:`convergence_curves` and the number of distinct trainings behind each curve."""
+    evaluation = ("delay", "delay@eval.delay", "eval.delay.*")
+    training = [c for c in df.attrs["settings"] if not any(fnmatch(c, e) for e in evaluation)]
+    per_job = df.drop_duplicates("job").set_index("job")
+    histories: dict[tuple, list] = {}
+    for i, j in sorted(enumerate(jobs), key=lambda ij: str(ij[1].path)):
+        training_json = _read_dict(j.path / "training.json")
+        if training_json is None or j.status != "ok":
             continue
-        group = (j.plant or UNKNOWN if several_plants else "", training.get("algo") or j.controller)
-        history = training.get("history") or []
-        key = (*group, j.seed if j.seed is not None else str(j.path), json.dumps(history, sort_keys=True))
-        histories.setdefault(key, (group, history))
-    curves = {}
-    for plant, c in sorted({g for g, _ in histories.values()}, key=lambda g: (g[0], controller_key(g[1]))):
-        runs = [h for g, h in histories.values() if g == (plant, c)]
+        group = (training_json.get("algo") or j.controller, *per_job.loc[i, training])
+        history = training_json.get("history") or []
+        key = (group, j.seed if j.seed is not None else str(j.path), json.dumps(history, sort_keys=True))
+        histories.setdefault(key, history)
+    groups = pd.DataFrame([g for g, _, _ in histories], columns=["controller", *training]).drop_duplicates()
+    shown = [c for c in training if c == "plant" or c in varying(groups, training, ["controller"])]
+    several_plants = groups.plant[groups.plant != ""].nunique() > 1 if len(groups) else False
+    curves, seed_counts = {}, []
+    for g in sorted(map(tuple, groups.itertuples(index=False)), key=lambda g: (g[1:], controller_key(g[0]))):
+        runs = [h for (group, _, _), h in histories.items() if group == g]
+        seed_counts.append(len(runs))
+        setting = dict(zip(training, g[1:], strict=True))
+        words = [setting["plant"] if several_plants else "", g[0]]
+        words += [_text(c, setting[c]) for c in shown if c != "plant"]
         for v in ("V_model", "V_true"):
             y = np.full(max(map(len, runs), default=0), np.nan)
             for i in range(len(y)):
-                reached = [_num(h[i].get(v)) for h in runs if len(h) > i]
+                reached = [_num(h[i].get(v)) for h in runs if len(h) > i and isinstance(h[i], dict)]
                 if finite := [r for r in reached if r is not None]:
                     y[i] = np.median(finite)
             if np.isfinite(y).any():
-                curves[f"{plant} {c} {v}".lstrip()] = y
-    return curves
+                curves[" ".join(w for w in [*words, v] if w)] = y
+    return curves, seed_counts
 
 
-def write_figures(jobs: list[Job], rows: list[str], controllers: list[str], out: Path) -> list[str]:
+def write_figures(jobs: list[Job], df: pd.DataFrame, cells: pd.DataFrame, out: Path) -> list[str]:
     """states_<controller>_<row>.png, delay_draw.png, convergence.png; returns the file names."""
-    names = []
-    label = {r: r.rpartition(" ")[2] for r in rows}  # without the plant of a several-plant report
-    shown = [r for r in rows if label[r] == "tau=2"] or rows[:1]
-    shown += [r for r in rows if label[r].startswith("Rand[")]
-    for row in dict.fromkeys(shown):
-        for c in controllers:
-            if found := _representative([j for j in jobs if j.row == row and j.controller == c]):
-                rep, x, _ = found
-                name = f"states_{c}_{_slug(row)}.png"
-                save_figure(state_figure(x, f"{rep.plant}, {c}, {label[row]} (seed {rep.seed})"), out / name)
-                names.append(name)
-    rand = sorted({j.delay for j in jobs if j.delay.startswith("Rand[")}, key=row_key)
-    if rand and (found := _representative([j for j in jobs if j.delay == rand[0]])):
-        save_figure(delay_figure(found[2], f"one draw of τ(k): {rand[0]}"), out / "delay_draw.png")
+    names: list[str] = []
+    shown = cells[cells["first"] == "tau=2"]
+    if shown.empty and len(cells):
+        shown = cells[cells["first"] == min(cells["first"], key=row_key)]
+    shown = pd.concat([shown, cells[cells["first"].str.startswith("Rand[")]])
+    for cell in shown.sort_values("order").itertuples():
+        if found := _representative([jobs[i] for i in cell.jobs]):
+            rep, x, _ = found
+            seeds = f"seed {_shown_seed(rep)}" + (f", one of {cell.seeds} seeds" if cell.seeds > 1 else "")
+            title = f"{rep.plant}, {cell.controller}, {cell.row} ({seeds})"
+            name = _unique_name(f"states_{slug(cell.controller)}_{slug(cell.row)}.png", cell.row, set(names))
+            save_figure(_integer_ticks(state_figure(x, title)), child(out, name, key="controller"))
+            names.append(name)
+    ok = [j for j in jobs if j.status == "ok"]
+    rand = sorted({j.delay for j in ok if j.delay.startswith("Rand[")}, key=row_key)
+    if rand and (found := _representative([j for j in ok if j.delay == rand[0]])):
+        title = f"one draw of τ(k): {rand[0]} ({found[0].path.name})"
+        save_figure(_integer_ticks(delay_figure(found[2], title)), child(out, "delay_draw.png", key="out"))
         names.append("delay_draw.png")
-    if curves := convergence_curves(jobs):
+    curves, seed_counts = _convergence(jobs, df)
+    if curves:
+        title = f"$V_i(x_0)$: median over {_seeds_text(seed_counts)} per curve, at i over those reaching i"
         values = np.concatenate(list(curves.values()))
         values = values[np.isfinite(values)]
         logy = bool(values.min() > 0 and values.max() > 100 * values.min())  # spans decades
-        fig = curves_figure(curves, "$V_i(x_0)$", "V_i convergence: median over seeds", logy=logy)
-        save_figure(fig, out / "convergence.png")
+        fig = _integer_ticks(curves_figure(curves, "$V_i(x_0)$", title, logy=logy))
+        save_figure(fig, child(out, "convergence.png", key="out"))
         names.append("convergence.png")
     return names
 
@@ -360,7 +599,9 @@ def build_report(root: Path, out: Path | None = None, rows: str = "auto", paper:
     dict
         ``cells``: {"<row>|<controller>": the CSV fields}, where ``success_rate`` is settled / runs and
         ``paper_t_s`` is a number, "—" (the paper's failure) or None; ``rows``, ``controllers``,
-        ``jobs`` (count), ``failed`` (paths of crashed jobs), ``paper`` (table or None), ``figures``, ``out``.
+        ``jobs`` (count), ``failed`` (paths of crashed jobs), ``invalid`` (paths of jobs refused for
+        a bad config), ``settings`` (the swept keys and their values), ``paper`` (table or None),
+        ``figures``, ``out``.
     """
     root = Path(root)
     out = Path(out) if out is not None else root / "report"
@@ -373,52 +614,77 @@ def build_report(root: Path, out: Path | None = None, rows: str = "auto", paper:
     if not jobs:
         raise ValueError(f"root: no job directories (metrics.json or .hydra/) under {root}")
 
+    table = _paper_table(jobs, paper)
     by_rho = rows == "rho" or (rows == "auto" and len({j.rho for j in jobs if j.rho is not None}) > 1)
-    several_plants = len({j.plant for j in jobs if j.plant}) > 1  # then never pool two plants in a cell
-    for j in jobs:
-        j.row = (rho_label(j.rho) if j.rho is not None else UNKNOWN) if by_rho else j.delay
-        j.row = f"{j.plant or UNKNOWN} {j.row}" if several_plants else j.row
+    df = records(jobs, table)
+    cells = table_cells(df, by_rho, table)
+    for cell in cells.itertuples():
+        for i in cell.jobs:
+            jobs[i].row = cell.row
+    ordered = cells.sort_values("order", kind="stable")
     report = {
-        "rows": sorted({j.row for j in jobs}, key=row_key),
-        "controllers": sorted({j.controller for j in jobs}, key=controller_key),
+        "rows": list(dict.fromkeys(ordered.row)),
+        "controllers": sorted(set(cells.controller), key=controller_key),
         "jobs": len(jobs),
-        "failed": [str(j.path) for j in jobs if j.metrics is None],
-        "paper": _paper_table(jobs, paper),
+        "failed": [str(j.path) for j in jobs if j.status == "failed"],
+        "invalid": [str(j.path) for j in jobs if j.status == INVALID],
+        "settings": _settings(df),
+        "paper": table,
         "out": str(out),
     }
-    report["cells"] = cells = {}
-    for row in report["rows"]:
-        for c in report["controllers"]:
-            if group := [j for j in jobs if j.row == row and j.controller == c]:
-                cells[f"{row}|{c}"] = cell = {"row": row, "controller": c, **cell_stats(group)}
-                paper_value = PAPER.get(report["paper"], {}).get(c, {}).get(row, (None, None))
-                cell["paper_t_s"], cell["paper_e_ss"] = paper_value
-    csv_rows = [["" if c[k] is None else c[k] for k in CSV_HEADER] for c in cells.values()]
-    write_csv(out / "table.csv", CSV_HEADER, csv_rows)
-    report["figures"] = write_figures(jobs, report["rows"], report["controllers"], out)
-    write_text(out / "table.md", _document(root, jobs, report, by_rho))
+    columns = ["row", "controller", *df.attrs["settings"], *STATS, "seeds", "paper_t_s", "paper_e_ss"]
+    report["cells"] = {f"{c['row']}|{c['controller']}": c for c in ordered[columns].to_dict("records")}
+    csv_rows = [["" if v is None else v for v in c.values()] for c in report["cells"].values()]
+    write_csv(child(out, "table.csv", key="out"), columns, csv_rows)
+    report["figures"] = write_figures(jobs, df, cells, out)
+    write_text(child(out, "table.md", key="out"), _document(root, jobs, report))
     return report
 
 
-def _document(root: Path, jobs: list[Job], report: dict, by_rho: bool) -> str:
-    """table.md: where it came from, the legend, the table, the failed jobs and the figures."""
-    failed, table = [j for j in jobs if j.metrics is None], report["paper"]
+def _settings(df: pd.DataFrame) -> dict[str, list[str]]:
+    """{setting column: its values} over the jobs that ran, for the settings that vary."""
+    ran = df[df.status != INVALID]
+    return {c: sorted(set(ran[c]), key=_natural) for c in df.attrs["settings"] if ran[c].nunique() > 1}
+
+
+def _document(root: Path, jobs: list[Job], report: dict) -> str:
+    """table.md: where it came from, what was grouped, the legend, the table, failed jobs, figures."""
+    failed = [j for j in jobs if j.status == "failed"]
+    invalid = [j for j in jobs if j.status == INVALID]
     plants = ", ".join(sorted({j.plant for j in jobs if j.plant})) or UNKNOWN
+    table = report["paper"]
+    swept = "; ".join(
+        f"`{k.removesuffix(' (override)')}`: {', '.join(v)}" for k, v in report["settings"].items()
+    )
+    ignored = ", ".join(f"`{k}`" for k in NOT_SETTINGS if k != "seed")
     md = [
         f"# Results from `{root}`",
         "",
-        f"{len(jobs)} jobs ({len(failed)} failed), plant {plants}, rows by {'ρ' if by_rho else 'delay'}.",
+        f"{len(jobs)} jobs ({len(failed)} failed, {len(invalid)} invalid config), plant {plants}.",
+        "",
+        f"Cells: one per controller and setting; a setting is every override but `seed` and {ignored} "
+        f"(they cannot change a result), with the plant, evaluation delay and ρ each "
+        f"job reports. Differing here: {swept or 'nothing but the controller and seed'}.",
         "",
         f"Legend: {LEGEND}. Medians over seeds; t_s over the settled runs, e_ss and J over the "
         f"non-diverged runs; success counts crashed and diverged runs as failures; "
         f"{FAILED} = no run settled within the horizon.",
     ]
     if table:
-        md += ["", f"paper: its Table {table[-1]}, one run per row ({FAILED}: failed to settle)."]
+        md += [
+            "",
+            f"paper: its Table {table[-1]}, one run per row ({FAILED}: failed to settle), shown only in "
+            "rows run by its protocol (its plant, training delay τ = 2, its evaluation delay, no "
+            "override but the algorithm, seed, evaluation delay and, for the reactor, ρ).",
+        ]
     md += ["", markdown_table(report["cells"], report["rows"], report["controllers"], table)]
     if failed:
         md += ["## Failed jobs", "", "Crashed or unfinished (`.hydra/`, no metrics.json); not settled:", ""]
         md += [f"- `{j.path.relative_to(root)}`: {j.row}, {j.controller}" for j in failed] + [""]
+    if invalid:
+        md += ["## Invalid config", "", "Refused before running (error.json); in no cell:", ""]
+        md += [f"- `{j.path.relative_to(root)}`: {(j.error or {}).get('message', '')}" for j in invalid]
+        md += [""]
     if report["figures"]:
         md += ["## Figures", ""] + [f"![{name[:-4]}]({name})\n" for name in report["figures"]]
     return "\n".join(md)
@@ -440,7 +706,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"{report['jobs']} jobs ({len(report['failed'])} failed) → {Path(report['out']) / 'table.md'}")
+    invalid = f", {len(report['invalid'])} invalid config" if report["invalid"] else ""
+    counts = f"{report['jobs']} jobs ({len(report['failed'])} failed{invalid})"
+    print(f"{counts} → {Path(report['out']) / 'table.md'}")
     return 0
 
 

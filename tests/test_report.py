@@ -15,6 +15,7 @@ TARGET = {
     "dhp": "dhp_torch.algorithms.dhp.DHP",
     "hdp": "dhp_torch.algorithms.hdp.HDP",
     "output_feedback": "dhp_torch.algorithms.classical.OutputFeedback",
+    "lqr": "dhp_torch.algorithms.classical.AugmentedLQR",
 }
 
 
@@ -25,7 +26,9 @@ def delay_cfg(label: str) -> dict:
     return {"_target_": "dhp_torch.delays.RandomDelay", "a": int(a), "b": int(b), "seed": 0, "unit": "steps"}
 
 
-def write_hydra(job: Path, controller: str, delay: str, seed: int, plant: str = "example1", rho=None) -> None:
+def write_hydra(
+    job: Path, controller: str, delay: str, seed: int, plant: str = "example1", rho=None, overrides=()
+) -> None:
     """A .hydra/ folder as Hydra writes it: the composed config (training delay τ=2) and overrides."""
     (job / ".hydra").mkdir(parents=True)
     plant_cfg = {"name": plant, "dt": 0.05 if plant == "reactor" else None}
@@ -39,7 +42,8 @@ def write_hydra(job: Path, controller: str, delay: str, seed: int, plant: str = 
         "seed": seed,
     }
     (job / ".hydra" / "config.yaml").write_text(json.dumps(cfg))  # JSON is YAML
-    (job / ".hydra" / "overrides.yaml").write_text(f"- algo={controller}\n- seed={seed}\n")
+    listed = [f"algo={controller}", f"seed={seed}", *overrides]
+    (job / ".hydra" / "overrides.yaml").write_text("".join(f"- {o}\n" for o in listed))
 
 
 def write_job(
@@ -54,10 +58,12 @@ def write_job(
     plant: str = "example1",
     rho: float | None = None,
     history: list[dict] | None = None,
+    overrides: tuple[str, ...] = (),
+    **extra,
 ) -> Path:
     """A finished job: .hydra/, metrics.json, trajectory.csv and (for dhp/hdp) training.json."""
-    job = root / f"{controller},{delay},rho={rho},seed={seed}"
-    write_hydra(job, controller, delay, seed, plant, rho)
+    job = root / ",".join((controller, delay, f"rho={rho}", f"seed={seed}", *overrides)).replace("/", "_")
+    write_hydra(job, controller, delay, seed, plant, rho, overrides)
     plant_info = {"name": plant, "n": 2, "m": 1, "dt": None, **({"rho": rho} if rho is not None else {})}
     metrics = {
         "settling_time": t_s,
@@ -71,6 +77,7 @@ def write_job(
         "delay": delay,
         "plant_info": plant_info,
         "seed": seed,
+        **extra,
     }
     (job / "metrics.json").write_text(json.dumps(metrics))
     taus = [seed % 3 + 1] * 10 if delay.startswith("Rand[") else [int(delay[4:])] * 10
@@ -171,8 +178,10 @@ def test_rows_by_rho(tmp_path):
     assert (c["runs"], c["settled"], c["t_s_median"], c["paper_t_s"]) == (2, 1, 33.0, 31)
     assert report["cells"]["ρ=0.3|output_feedback"]["paper_t_s"] == "—"
     assert (root / "report" / "table.md").exists() and (root / "report" / "states_dhp_rho0.1.png").exists()
-    by_delay = build_report(root, tmp_path / "by_delay", rows="delay")
-    assert by_delay["rows"] == ["tau=2"] and by_delay["cells"]["tau=2|dhp"]["runs"] == 4
+    by_delay = build_report(root, tmp_path / "by_delay", rows="delay")  # ρ still splits the rows
+    assert by_delay["rows"] == ["tau=2 ρ=0.1", "tau=2 ρ=0.2", "tau=2 ρ=0.3"]
+    c = by_delay["cells"]["tau=2 ρ=0.2|dhp"]
+    assert (c["runs"], c["settled"], c["paper_t_s"]) == (2, 1, 31)
 
 
 def test_several_plants_are_never_pooled(tmp_path):
@@ -230,11 +239,16 @@ def test_convergence_median_over_seeds_counts_shared_training_once(tmp_path):
     curves = convergence_curves([load_job(p) for p in find_jobs(root)])
     assert list(curves) == ["dhp V_model"]  # V_true is all null: no series
     np.testing.assert_allclose(curves["dhp V_model"], [4.0, 3.0, 1.0])
-    h2 = [{"i": 0, "V_model": 10.0, "V_true": 1.0}]  # same seed, another training (e.g. another ρ)
+    h2 = [{"i": 0, "V_model": 10.0, "V_true": 1.0}]  # same seed, another training (another ρ)
     write_job(root, "dhp", "tau=1", 0, t_s=20, rho=0.3, history=h2)
     curves = convergence_curves([load_job(p) for p in find_jobs(root)])
-    np.testing.assert_allclose(curves["dhp V_model"], [5.0, 3.0, 1.0])
-    np.testing.assert_allclose(curves["dhp V_true"], [1.0, np.nan, np.nan])  # runs reaching i
+    assert list(curves) == ["dhp V_model", "dhp ρ=0.3 V_model", "dhp ρ=0.3 V_true"]  # never pooled
+    np.testing.assert_allclose(curves["dhp V_model"], [4.0, 3.0, 1.0])
+    np.testing.assert_allclose(curves["dhp ρ=0.3 V_true"], [1.0])
+    h3 = [{"i": 0, "V_model": 6.0, "V_true": 2.0}, {"i": 1, "V_model": 5.0, "V_true": 1.0}]
+    write_job(root / "more", "dhp", "tau=1", 1, t_s=20, rho=0.3, history=h3)
+    curves = convergence_curves([load_job(p) for p in find_jobs(root)])
+    np.testing.assert_allclose(curves["dhp ρ=0.3 V_true"], [1.5, 1.0])  # at i, the runs reaching i
 
 
 def test_cli_writes_table_and_figures(example1, tmp_path, capsys):
@@ -260,3 +274,164 @@ def test_cli_errors(tmp_path, capsys):
         main([str(tmp_path), "--rows", "seed"])
     with pytest.raises(ValueError, match="--paper"):
         build_report(tmp_path, paper="table9")
+
+
+# ------------------------------------------------------------------ grouping by every swept override
+def test_a_swept_setting_is_never_pooled(tmp_path):
+    """-m algo=lqr plant.gamma2=0.05,0.5 is two rows, not one median of both."""
+    root = tmp_path / "runs"
+    write_job(root, "lqr", "tau=2", 0, t_s=12, J=7.54, overrides=("plant.gamma2=0.05",))
+    write_job(root, "lqr", "tau=2", 0, t_s=12, J=1.26, overrides=("plant.gamma2=0.5",))
+    report = build_report(root)
+    assert report["rows"] == ["tau=2 plant.gamma2=0.05", "tau=2 plant.gamma2=0.5"]
+    assert report["cells"]["tau=2 plant.gamma2=0.05|lqr"]["J_median"] == 7.54
+    assert report["cells"]["tau=2 plant.gamma2=0.5|lqr"]["J_median"] == 1.26
+    assert report["settings"] == {"plant.gamma2": ["0.05", "0.5"]}
+    md = (root / "report" / "table.md").read_text()
+    assert md_cell(md, "tau=2 plant.gamma2=0.5", "lqr J") == "1.26" and "`plant.gamma2`: 0.05, 0.5" in md
+
+
+def test_new_keys_need_no_new_code(tmp_path):
+    """Keys the package does not know yet split rows; they read in the row name, sorted naturally."""
+    root = tmp_path / "runs"
+    for seed in (0, 1):
+        for state in ("current", "window"):
+            for sampling in ("box", "trajectory", "mixed"):
+                o = (f"algo.state={state}", f"trainer.sampling={sampling}", "algo.uncertainty=10")
+                write_job(root, "dhp", "tau=2", seed, t_s=20 + seed, overrides=o)
+        write_job(root, "dhp", "tau=2", seed, t_s=40, overrides=("algo.state=current", "algo.uncertainty=9"))
+    report = build_report(root)
+    assert len(report["rows"]) == 7 and all(c["runs"] == 2 for c in report["cells"].values())
+    assert report["rows"][0] == "tau=2 algo.state=current algo.uncertainty=9 trainer.sampling=(default)"
+    assert "tau=2 algo.state=window algo.uncertainty=10 trainer.sampling=mixed" in report["rows"]
+    c = report["cells"]["tau=2 algo.state=current algo.uncertainty=9 trainer.sampling=(default)|dhp"]
+    assert (c["t_s_median"], c["seeds"]) == (40.0, 2)
+
+
+def test_keys_that_cannot_change_a_result_do_not_split(tmp_path):
+    root = tmp_path / "runs"
+    write_job(root, "dhp", "tau=2", 0, t_s=20, overrides=("threads=1", "trainer.progress=false"))
+    write_job(root, "dhp", "tau=2", 1, t_s=30, overrides=("threads=2", "logger.enabled=false"))
+    write_job(root, "dhp", "tau=2", 2, t_s=40, overrides=("train_cache=/c", "hydra/launcher=basic"))
+    report = build_report(root)
+    assert report["rows"] == ["tau=2"] and report["cells"]["tau=2|dhp"]["runs"] == 3
+
+
+def test_paper_only_where_the_protocol_is_the_papers(tmp_path):
+    root = tmp_path / "runs"
+    write_job(root, "dhp", "tau=2", 0, t_s=20, overrides=("experiment=table1",))
+    write_job(root, "dhp", "tau=2", 0, t_s=21, overrides=("trainer.i_max=2",))  # not the paper's training
+    write_job(root, "dhp", "tau=1", 0, t_s=22, overrides=("experiment=mine",))  # who knows what it sets
+    write_job(root, "hdp", "tau=1", 0, t_s=23, train_delay="tau=3")  # trained at τ = 3
+    write_job(root, "hdp", "tau=2", 0, t_s=24, train_delay="tau=2")
+    write_job(root, "hdp", "tau=3", 0, t_s=25, train_delay="tau=2")  # the paper has no τ = 3 row
+    report = build_report(root)
+    paper = {k: c["paper_t_s"] for k, c in report["cells"].items()}
+    assert report["paper"] == "table1" and paper == {
+        "tau=1 experiment=(default) trainer.i_max=(default)|hdp": None,
+        "tau=1 experiment=mine trainer.i_max=(default)|dhp": None,
+        "tau=2 experiment=(default) trainer.i_max=(default)|hdp": 40,
+        "tau=2 experiment=(default) trainer.i_max=2|dhp": None,
+        "tau=2 experiment=table1 trainer.i_max=(default)|dhp": 24,
+        "tau=3 experiment=(default) trainer.i_max=(default)|hdp": None,
+    }
+    md = (root / "report" / "table.md").read_text()
+    assert md_cell(md, "tau=2 experiment=(default) trainer.i_max=2", "dhp paper t_s / e_ss") == ""
+    assert md_cell(md, "tau=2 experiment=table1 trainer.i_max=(default)", "dhp paper t_s / e_ss") == "24 / 0"
+
+
+def test_rows_compare_controllers_in_one_setting(tmp_path):
+    """algo=dhp,lqr × plant.gamma2: a row per γ², holding both controllers."""
+    root = tmp_path / "runs"
+    for g in ("0.05", "0.5"):
+        for c in ("dhp", "lqr"):
+            write_job(root, c, "tau=2", 0, t_s=10, overrides=(f"plant.gamma2={g}",))
+    report = build_report(root)
+    assert report["rows"] == ["tau=2 plant.gamma2=0.05", "tau=2 plant.gamma2=0.5"]
+    assert len(report["cells"]) == 4 and report["controllers"] == ["dhp", "lqr"]
+
+
+def test_paper_for_the_reactor_needs_tau2(tmp_path):
+    root = tmp_path / "runs"
+    write_job(root, "dhp", "tau=2", 0, t_s=30, plant="reactor", rho=0.2, overrides=("plant.rho=0.2",))
+    write_job(root, "dhp", "tau=3", 0, t_s=30, plant="reactor", rho=0.1, overrides=("plant.rho=0.1",))
+    cells = build_report(root, rows="rho")["cells"]
+    assert cells["ρ=0.2|dhp"]["paper_t_s"] == 31 and cells["ρ=0.1|dhp"]["paper_t_s"] is None
+
+
+def test_invalid_config_is_listed_not_failed(tmp_path):
+    root = tmp_path / "runs"
+    write_job(root, "lqr", "tau=2", 0, t_s=12, overrides=("plant.gamma2=0.1",))
+    bad = root / "bad"
+    write_hydra(bad, "lqr", "tau=2", 0, overrides=("plant.gamma2=-1",))
+    message = "config key 'plant.gamma2': must be ≥ 0.0, got -1.0"
+    (bad / "error.json").write_text(json.dumps({"key": "plant.gamma2", "message": message}))
+    report = build_report(root)
+    assert report["invalid"] == [str(bad)] and report["failed"] == []
+    assert report["rows"] == ["tau=2"] and report["cells"]["tau=2|lqr"]["runs"] == 1  # in no cell
+    md = (root / "report" / "table.md").read_text()
+    assert "## Invalid config" in md and f"- `bad`: {message}" in md and "## Failed jobs" not in md
+    assert "2 jobs (0 failed, 1 invalid config)" in md
+
+
+def test_seed_ensemble_members_are_runs(tmp_path):
+    """metrics.json of an ensemble job: members beside the setting; each member is one seed's run."""
+    root = tmp_path / "runs"
+    job = write_job(root, "dhp", "tau=2", 0, t_s=None)
+    metrics = json.loads((job / "metrics.json").read_text())
+    metrics.pop("seed")
+    metrics["members"] = [
+        {"seed": 0, "settling_time": 14, "steady_state_error_pct": 0.0, "cost": 9.0, "diverged": False,
+         "settled": True},
+        {"seed": 1, "settling_time": 20, "steady_state_error_pct": 0.1, "cost": 11.0, "diverged": False,
+         "settled": True},
+        {"seed": 2, "settling_time": None, "steady_state_error_pct": None, "cost": None, "diverged": True,
+         "settled": False},
+    ]  # fmt: skip
+    (job / "metrics.json").write_text(json.dumps(metrics))
+    write_job(root, "dhp", "tau=2", 3, t_s=16, J=10.0)  # a single run of another seed, beside it
+    c = build_report(root)["cells"]["tau=2|dhp"]
+    assert (c["runs"], c["settled"], c["seeds"]) == (4, 3, 4)
+    assert (c["t_s_median"], c["t_s_min"], c["t_s_max"], c["J_median"]) == (16.0, 14.0, 20.0, 10.0)
+
+
+def test_figure_titles_say_what_was_aggregated(example1, tmp_path, monkeypatch):
+    from matplotlib.ticker import MaxNLocator
+
+    from dhp_torch import report as report_module
+
+    seen = {}
+    real = report_module.save_figure
+
+    def spy(fig, path):
+        ax = fig.axes[0]
+        locator = ax.xaxis.get_major_locator()
+        seen[Path(path).name] = (ax.get_title(), isinstance(locator, MaxNLocator) and locator._integer)
+        return real(fig, path)
+
+    monkeypatch.setattr(report_module, "save_figure", spy)
+    build_report(example1, tmp_path / "out")
+    assert seen["states_dhp_tau2.png"][0] == "example1, dhp, tau=2 (seed 0, one of 4 seeds)"
+    assert "median over 2–3 seeds per curve" in seen["convergence.png"][0]
+    assert all(integer for _, integer in seen.values()), seen
+
+
+def test_checkpoint_names_cannot_lead_a_figure_out(compose_cfg, tmp_path):
+    """A crafted networks.pt (meta.algo='dhp/../../x') evaluated, then reported: every file stays inside."""
+    from dhp_torch import evaluate
+    from dhp_torch.checkpoint import save_networks
+    from dhp_torch.networks import ActionNet
+
+    run = tmp_path / "crafted"
+    save_networks(
+        run / "networks.pt", action=ActionNet(2, 1, 4), meta={"algo": "dhp/../../x", "plant": "example1"}
+    )
+    sweep = tmp_path / "a" / "b" / "sweep"
+    cfg = compose_cfg("evaluate", ["controller=trained", f"controller.run_dir={run}"])
+    metrics = evaluate.run(cfg, out_dir=sweep / "job")
+    assert metrics["controller"] == "dhp/../../x"
+    before = {p for p in tmp_path.rglob("*")}
+    report = build_report(sweep)
+    created = {p for p in tmp_path.rglob("*")} - before
+    assert created and all((sweep / "report") in p.parents or p == sweep / "report" for p in created)
+    assert any(name.startswith("states_dhp") for name in report["figures"])

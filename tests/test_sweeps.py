@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -65,18 +66,27 @@ def test_tiny_sweep_table_matches_its_runs(tmp_path):
     assert len(list((tmp_path / "cache").glob("example1-dhp-*/key"))) == 4
     assert sum("reused_from" in j["training"] for j in jobs) == 4
     report = build_report(root)
+    assert report["settings"]["plant.f"] == ["tests.helpers:nan_nonlinearity", "zero"]
+    assert len(report["rows"]) == 4  # never pooled: a row per (delay, f)
     for delay in ("tau=1", "tau=2"):
-        runs = [j for j in jobs if j["delay"] == delay]
-        cell = report["cells"][f"{delay}|dhp"]
-        settled = [j["settling_time"] for j in runs if j["settled"]]
-        assert cell["runs"] == 4 and cell["settled"] == len(settled)
-        assert sum(j["diverged"] for j in runs) == 2  # the nan_nonlinearity runs count, as failures
-        assert cell["success_rate"] == len(settled) / 4 <= 0.5
-        if settled:
+        for f in ("zero", "tests.helpers:nan_nonlinearity"):
+            runs = [
+                json.loads((p.parent / "metrics.json").read_text())
+                for p in root.glob("*/.hydra")
+                if _override(p.parent, "plant.f") == f
+            ]
+            runs = [j for j in runs if j["delay"] == delay]
+            assert len(runs) == 2
+            cell = report["cells"][f"{delay} plant.f={f}|dhp"]
+            settled = [j["settling_time"] for j in runs if j["settled"]]
+            assert cell["runs"] == 2 and cell["settled"] == len(settled) and cell["seeds"] == 2
+            assert cell["success_rate"] == len(settled) / 2
+            if f != "zero":  # identification fails: diverged runs, counted as failures
+                assert all(j["diverged"] for j in runs) and cell["settled"] == 0
+                continue
             assert cell["t_s_median"] == statistics.median(settled)
             assert (cell["t_s_min"], cell["t_s_max"]) == (min(settled), max(settled))
-        costs = [j["cost"] for j in runs if not j["diverged"]]
-        assert cell["J_median"] == statistics.median(costs)
+            assert cell["J_median"] == statistics.median(j["cost"] for j in runs)
     assert (root / "report" / "table.md").exists() and (root / "report" / "table.csv").exists()
 
 
@@ -99,8 +109,10 @@ def test_submitit_local_sweep(tmp_path):
 
 
 def _override(job: Path, key: str) -> str:
+    """A job's override value, unescaped (Hydra writes ``a\\:b`` for ``a:b``)."""
     listed = (job / ".hydra" / "overrides.yaml").read_text().splitlines()
-    return next(line.split("=", 1)[1] for line in listed if line.startswith(f"- {key}="))
+    value = next(line.split("=", 1)[1] for line in listed if line.startswith(f"- {key}="))
+    return re.sub(r"\\(.)", r"\1", value)
 
 
 def test_a_bad_config_does_not_stop_the_sweep(tmp_path):
