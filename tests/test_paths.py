@@ -75,7 +75,7 @@ def test_job_dirname_is_one_to_one_and_readable():
     names = ["plant.name=a/b", "plant.name=a_b", "plant.name=a%2Fb", "plant.name=a%252Fb", "x=~y", "x=%7Ey"]
     assert len({job_dirname(n) for n in names}) == len(names)
     long = ["plant.rho=0.1," + "trainer.i_max=" + "9" * 300 + s for s in ("0", "1")]
-    long += ["ρ" * 200, "ρ" * 199 + "p"]
+    long += ["ρ" * 200, "ρ" * 199 + "p", "ρ" * 100]  # 2 bytes each
     dirs = [job_dirname(n) for n in long]
     assert len(set(dirs)) == len(dirs) and all(len(d.encode()) <= 120 for d in dirs)
     assert dirs[0].startswith("plant.rho=0.1,trainer.i_max=999")

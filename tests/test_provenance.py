@@ -52,6 +52,9 @@ def test_not_a_checkout_is_none(tmp_path):
     assert provenance.git_state(tmp_path) == (None, None)
     # a copy inside another repository, not tracked by it (a venv inside a project): not its commit
     _git(tmp_path, "init", "-q")
+    (tmp_path / "README").write_text("a project\n")
+    _git(tmp_path, "add", "README")
+    _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "x")
     (tmp_path / "venv" / "pkg").mkdir(parents=True)
     (tmp_path / "venv" / "pkg" / "__init__.py").write_text("")
     assert provenance.git_state(tmp_path / "venv" / "pkg") == (None, None)

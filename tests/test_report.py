@@ -349,6 +349,11 @@ def test_rows_compare_controllers_in_one_setting(tmp_path):
     report = build_report(root)
     assert report["rows"] == ["tau=2 plant.gamma2=0.05", "tau=2 plant.gamma2=0.5"]
     assert len(report["cells"]) == 4 and report["controllers"] == ["dhp", "lqr"]
+    # a setting only one controller ran with is its own row, not beside the other's default
+    root = tmp_path / "mixed"
+    write_job(root, "dhp", "tau=2", 0, t_s=10, overrides=("trainer.i_max=2",))
+    write_job(root, "lqr", "tau=2", 0, t_s=10)
+    assert build_report(root)["rows"] == ["tau=2 trainer.i_max=(default)", "tau=2 trainer.i_max=2"]
 
 
 def test_paper_for_the_reactor_needs_tau2(tmp_path):
