@@ -139,7 +139,10 @@ def load_job(path: Path) -> Job:
     m = _read_dict(path / "metrics.json")
     hydra = _setting_from_hydra(path)
     if m is None:
-        return Job(path, **hydra, error=_read_dict(path / ERROR_FILE))
+        error = _read_dict(path / ERROR_FILE)
+        if error is None and (path / ERROR_FILE).exists():
+            error = {"message": f"unreadable {ERROR_FILE}"}
+        return Job(path, **hydra, error=error)
     info = m.get("plant_info") if isinstance(m.get("plant_info"), dict) else {}
     members = m.get("members") if isinstance(m.get("members"), list) else []
     name = m.get("controller")
@@ -654,7 +657,9 @@ def _document(root: Path, jobs: list[Job], report: dict) -> str:
     plants = ", ".join(sorted({j.plant for j in jobs if j.plant})) or UNKNOWN
     table = report["paper"]
     swept = "; ".join(
-        f"`{k.removesuffix(' (override)')}`: {', '.join(v)}" for k, v in report["settings"].items()
+        f"`{k.removesuffix(' (override)')}`: {', '.join(v)}"
+        for k, v in report["settings"].items()
+        if k not in CHOOSERS  # the table's columns
     )
     ignored = ", ".join(f"`{k}`" for k in NOT_SETTINGS if k != "seed")
     md = [

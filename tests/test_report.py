@@ -353,7 +353,7 @@ def test_rows_compare_controllers_in_one_setting(tmp_path):
     root = tmp_path / "mixed"
     write_job(root, "dhp", "tau=2", 0, t_s=10, overrides=("trainer.i_max=2",))
     write_job(root, "lqr", "tau=2", 0, t_s=10)
-    assert build_report(root)["rows"] == ["tau=2 trainer.i_max=(default)", "tau=2 trainer.i_max=2"]
+    assert build_report(root)["rows"] == ["tau=2 trainer.i_max=2", "tau=2 trainer.i_max=(default)"]
 
 
 def test_paper_for_the_reactor_needs_tau2(tmp_path):
@@ -440,3 +440,16 @@ def test_checkpoint_names_cannot_lead_a_figure_out(compose_cfg, tmp_path):
     created = {p for p in tmp_path.rglob("*")} - before
     assert created and all((sweep / "report") in p.parents or p == sweep / "report" for p in created)
     assert any(name.startswith("states_dhp") for name in report["figures"])
+
+
+def test_damaged_files_are_failures_not_tracebacks(tmp_path):
+    root = tmp_path / "runs"
+    write_job(root, "dhp", "tau=2", 0, t_s=20)
+    for name, text in (("list", "[1, 2]"), ("truncated", '{"settling_time": 1')):
+        job = write_job(root / name, "dhp", "tau=2", 1, t_s=20)
+        (job / "metrics.json").write_text(text)
+    (root / "refused").mkdir()
+    (root / "refused" / "error.json").write_text("{half")
+    report = build_report(root)
+    assert len(report["failed"]) == 2 and report["invalid"] == [str(root / "refused")]
+    assert report["cells"]["tau=2|dhp"]["runs"] == 3 and report["cells"]["tau=2|dhp"]["settled"] == 1

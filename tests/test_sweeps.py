@@ -147,3 +147,18 @@ def test_every_job_has_its_own_folder(tmp_path):
     assert json.loads((jobs["a/b"] / "error.json").read_text())["key"] == "plant.name"
     assert json.loads((jobs["a_b"] / "metrics.json").read_text())["plant"] == "a_b"
     assert not (jobs["a/b"] / "metrics.json").exists()
+
+
+def test_an_earlier_sweeps_error_file_does_not_fail_this_one(tmp_path):
+    """A job that now runs removes its old error.json; an old one elsewhere in the folder is not counted."""
+    out = tmp_path / "sweep"
+    for name in ("algo=lqr,plant.gamma2=0.1", "algo=lqr,plant.gamma2=-1"):
+        (out / name).mkdir(parents=True)
+        (out / name / "error.json").write_text('{"key": "plant.gamma2", "message": "old"}')
+        os.utime(out / name / "error.json", (1e9, 1e9))  # 2001
+    cmd = [sys.executable, "-m", "dhp_torch.train", "-m", "hydra/launcher=basic", "algo=lqr"]
+    cmd += ["plant.gamma2=0.1", f"hydra.sweep.dir={out}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert not (out / "algo=lqr,plant.gamma2=0.1" / "error.json").exists()
+    assert (out / "algo=lqr,plant.gamma2=0.1" / "metrics.json").exists()
