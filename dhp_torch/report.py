@@ -446,7 +446,7 @@ def markdown_table(cells: dict, rows: list[str], controllers: list[str], paper: 
         header += [f"{c} paper t_s / e_ss"] if with_paper else []
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for row in rows:
-        line = [row]
+        line = [row.replace("|", "\\|")]
         for c, with_paper in groups:
             cell = cells.get(f"{row}|{c}")
             if cell is None:

@@ -162,3 +162,15 @@ def test_an_earlier_sweeps_error_file_does_not_fail_this_one(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert not (out / "algo=lqr,plant.gamma2=0.1" / "error.json").exists()
     assert (out / "algo=lqr,plant.gamma2=0.1" / "metrics.json").exists()
+
+
+def test_run_directories_name_their_folders(tmp_path):
+    """evaluate -m controller.run_dir=A,B: two jobs, two folders (both refused: no networks.pt there)."""
+    out = tmp_path / "sweep"
+    runs = ",".join(str(tmp_path / name) for name in ("A", "B"))
+    cmd = [sys.executable, "-m", "dhp_torch.evaluate", "-m", "hydra/launcher=basic", "controller=trained"]
+    cmd += [f"controller.run_dir={runs}", f"hydra.sweep.dir={out}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    errors = sorted(out.glob("*/error.json"))
+    assert len(errors) == 2 and all(json.loads(p.read_text())["key"] == "controller.run_dir" for p in errors)

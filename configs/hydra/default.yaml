@@ -10,7 +10,8 @@ job:
     override_dirname:
       kv_sep: "="
       item_sep: ","
-      exclude_keys: [experiment, train_cache, threads, model.checkpoint, controller.run_dir, trainer.progress]
+      # keys that cannot change a result; a run directory or checkpoint does, so it names the folder
+      exclude_keys: [experiment, train_cache, threads, trainer.progress]
 callbacks:
   # a job with a bad config writes error.json and the sweep goes on; then it exits with status 2
   config_errors:
