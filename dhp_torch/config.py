@@ -216,18 +216,35 @@ def target_class(target: object, key: str, base: type) -> type:
     return cls
 
 
+ERROR_FILE = "error.json"
+"""A sweep job that failed on a config error leaves this file in its folder: {"key", "message"}."""
+
+
 def exit_on_config_error(fn):
-    """Wrap a Hydra ``main``: a :class:`ConfigError` prints its one line and exits with status 2."""
+    """Wrap a Hydra ``main``: a :class:`ConfigError` prints its one line and exits with status 2.
+
+    In a multirun, the job instead writes :data:`ERROR_FILE` into its own folder and returns, so
+    that the other jobs run; :class:`dhp_torch.sweeps.ConfigErrorSummary` (a Hydra callback) then
+    lists the failed jobs and makes the sweep exit with status 2.
+    """
     import functools
     import sys
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        job_dir = _multirun_job_dir()
+        if job_dir is not None:
+            (job_dir / ERROR_FILE).unlink(missing_ok=True)  # from an earlier sweep into this folder
         try:
             return fn(*args, **kwargs)
         except ConfigError as exc:
             print(f"error: {exc}", file=sys.stderr)
-            raise SystemExit(2) from None
+            if job_dir is None:
+                raise SystemExit(2) from None
+            from dhp_torch.artifacts import write_json
+
+            write_json(job_dir / ERROR_FILE, {"key": exc.key, "message": str(exc)})
+            return None
 
     return wrapper
 
@@ -323,17 +340,30 @@ def hydra_error_line(exc: BaseException) -> str | None:
     return None
 
 
-def job_dirname(overrides: str, limit: int = 120) -> str:
-    """A sweep job's folder name from ``hydra.job.override_dirname``, safe for a file system.
+def _multirun_job_dir() -> Path | None:
+    """The job's output folder in a Hydra multirun, else None (a single run, or no Hydra)."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
 
-    Slashes become ``_``; a name longer than ``limit`` is cut and ends in a hash of the whole,
-    so that it stays unique and below the usual 255-byte limit.
+    if not HydraConfig.initialized() or HydraConfig.get().mode != RunMode.MULTIRUN:
+        return None
+    return Path(HydraConfig.get().runtime.output_dir)
+
+
+def job_dirname(overrides: str, limit: int = 120) -> str:
+    """A sweep job's folder name from ``hydra.job.override_dirname``: readable, one-to-one, ≤ ``limit`` bytes.
+
+    ``delay.tau=4`` stays as it is; ``%``, ``/`` and ``~`` are percent-encoded (``a/b`` → ``a%2Fb``,
+    so that it differs from ``a_b``). A name longer than ``limit`` bytes (UTF-8) is cut and ends in
+    ``~`` and a hash of the whole; since a literal ``~`` is encoded, a cut name never equals an uncut one.
     """
     import hashlib
 
-    name = overrides.replace("/", "_") or "defaults"
-    if len(name) > limit:
-        name = f"{name[: limit - 9]}~{hashlib.sha1(overrides.encode()).hexdigest()[:8]}"
+    name = overrides.replace("%", "%25").replace("/", "%2F").replace("~", "%7E") or "defaults"
+    if len(name.encode()) > limit:
+        digest = hashlib.sha256(overrides.encode()).hexdigest()[:16]
+        head = name.encode()[: limit - len(digest) - 1].decode(errors="ignore")
+        name = f"{head}~{digest}"
     return name
 
 

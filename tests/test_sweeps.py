@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -25,7 +26,7 @@ TINY = [
 ]
 
 
-def _sweep(tmp_path: Path, *overrides: str) -> Path:
+def _sweep(tmp_path: Path, *overrides: str, status: int = 0) -> Path:
     out = tmp_path / "sweep"
     cmd = [
         sys.executable,
@@ -40,7 +41,8 @@ def _sweep(tmp_path: Path, *overrides: str) -> Path:
     ]
     env = {**os.environ, "PYTHONPATH": str(REPO)}  # tests.helpers for plant.f, from a clean cwd
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.returncode == status, proc.stderr[-3000:]
+    (out / "stderr.txt").write_text(proc.stderr)
     return out
 
 
@@ -64,18 +66,27 @@ def test_tiny_sweep_table_matches_its_runs(tmp_path):
     assert len(list((tmp_path / "cache").glob("example1-dhp-*/key"))) == 4
     assert sum("reused_from" in j["training"] for j in jobs) == 4
     report = build_report(root)
+    assert report["settings"]["plant.f"] == ["tests.helpers:nan_nonlinearity", "zero"]
+    assert len(report["rows"]) == 4  # never pooled: a row per (delay, f)
     for delay in ("tau=1", "tau=2"):
-        runs = [j for j in jobs if j["delay"] == delay]
-        cell = report["cells"][f"{delay}|dhp"]
-        settled = [j["settling_time"] for j in runs if j["settled"]]
-        assert cell["runs"] == 4 and cell["settled"] == len(settled)
-        assert sum(j["diverged"] for j in runs) == 2  # the nan_nonlinearity runs count, as failures
-        assert cell["success_rate"] == len(settled) / 4 <= 0.5
-        if settled:
+        for f in ("zero", "tests.helpers:nan_nonlinearity"):
+            runs = [
+                json.loads((p.parent / "metrics.json").read_text())
+                for p in root.glob("*/.hydra")
+                if _override(p.parent, "plant.f") == f
+            ]
+            runs = [j for j in runs if j["delay"] == delay]
+            assert len(runs) == 2
+            cell = report["cells"][f"{delay} plant.f={f}|dhp"]
+            settled = [j["settling_time"] for j in runs if j["settled"]]
+            assert cell["runs"] == 2 and cell["settled"] == len(settled) and cell["seeds"] == 2
+            assert cell["success_rate"] == len(settled) / 2
+            if f != "zero":  # identification fails: diverged runs, counted as failures
+                assert all(j["diverged"] for j in runs) and cell["settled"] == 0
+                continue
             assert cell["t_s_median"] == statistics.median(settled)
             assert (cell["t_s_min"], cell["t_s_max"]) == (min(settled), max(settled))
-        costs = [j["cost"] for j in runs if not j["diverged"]]
-        assert cell["J_median"] == statistics.median(costs)
+            assert cell["J_median"] == statistics.median(j["cost"] for j in runs)
     assert (root / "report" / "table.md").exists() and (root / "report" / "table.csv").exists()
 
 
@@ -95,3 +106,71 @@ def test_submitit_local_sweep(tmp_path):
     assert report["cells"]["tau=1|lqr"]["t_s_median"] == next(
         j["settling_time"] for j in jobs if j["delay"] == "tau=1"
     )
+
+
+def _override(job: Path, key: str) -> str:
+    """A job's override value, unescaped (Hydra writes ``a\\:b`` for ``a:b``)."""
+    listed = (job / ".hydra" / "overrides.yaml").read_text().splitlines()
+    value = next(line.split("=", 1)[1] for line in listed if line.startswith(f"- {key}="))
+    return re.sub(r"\\(.)", r"\1", value)
+
+
+def test_a_bad_config_does_not_stop_the_sweep(tmp_path):
+    """The joblib launcher of the experiments; the bad jobs come first. Exit status 2 at the end."""
+    root = _sweep(
+        tmp_path, "algo=lqr", "seed=0", "plant.gamma2=-1,0.1", "delay@eval.delay=tau1,tau2", status=2
+    )
+    errors = sorted(root.glob("*/error.json"))
+    assert sorted(_override(p.parent, "delay@eval.delay") for p in errors) == ["tau1", "tau2"]
+    for p in errors:
+        error = json.loads(p.read_text())
+        assert error["key"] == "plant.gamma2" and "must be ≥ 0" in error["message"]
+        assert _override(p.parent, "plant.gamma2") == "-1" and not (p.parent / "metrics.json").exists()
+    assert sorted(j["delay"] for j in _jobs(root)) == ["tau=1", "tau=2"]  # the good jobs ran
+    stderr = (root / "stderr.txt").read_text()
+    assert "error: 2 job(s) of the sweep" in stderr and "Traceback" not in stderr
+
+
+def test_every_job_has_its_own_folder(tmp_path):
+    """plant.name=a/b,a_b: two folders (the first a config error), not one shared by both."""
+    root = _sweep(
+        tmp_path,
+        "hydra/launcher=basic",
+        "algo=lqr",
+        "seed=0",
+        "delay@eval.delay=tau1",
+        "plant.name=a/b,a_b",
+        status=2,
+    )
+    jobs = {_override(p, "plant.name"): p for p in root.iterdir() if (p / ".hydra").is_dir()}
+    assert sorted(jobs) == ["a/b", "a_b"] and "a%2Fb" in jobs["a/b"].name
+    assert json.loads((jobs["a/b"] / "error.json").read_text())["key"] == "plant.name"
+    assert json.loads((jobs["a_b"] / "metrics.json").read_text())["plant"] == "a_b"
+    assert not (jobs["a/b"] / "metrics.json").exists()
+
+
+def test_an_earlier_sweeps_error_file_does_not_fail_this_one(tmp_path):
+    """A job that now runs removes its old error.json; an old one elsewhere in the folder is not counted."""
+    out = tmp_path / "sweep"
+    for name in ("algo=lqr,plant.gamma2=0.1", "algo=lqr,plant.gamma2=-1"):
+        (out / name).mkdir(parents=True)
+        (out / name / "error.json").write_text('{"key": "plant.gamma2", "message": "old"}')
+        os.utime(out / name / "error.json", (1e9, 1e9))  # 2001
+    cmd = [sys.executable, "-m", "dhp_torch.train", "-m", "hydra/launcher=basic", "algo=lqr"]
+    cmd += ["plant.gamma2=0.1", f"hydra.sweep.dir={out}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert not (out / "algo=lqr,plant.gamma2=0.1" / "error.json").exists()
+    assert (out / "algo=lqr,plant.gamma2=0.1" / "metrics.json").exists()
+
+
+def test_run_directories_name_their_folders(tmp_path):
+    """evaluate -m controller.run_dir=A,B: two jobs, two folders (both refused: no networks.pt there)."""
+    out = tmp_path / "sweep"
+    runs = ",".join(str(tmp_path / name) for name in ("A", "B"))
+    cmd = [sys.executable, "-m", "dhp_torch.evaluate", "-m", "hydra/launcher=basic", "controller=trained"]
+    cmd += [f"controller.run_dir={runs}", f"hydra.sweep.dir={out}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    errors = sorted(out.glob("*/error.json"))
+    assert len(errors) == 2 and all(json.loads(p.read_text())["key"] == "controller.run_dir" for p in errors)

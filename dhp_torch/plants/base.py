@@ -9,6 +9,7 @@ import torch
 
 from dhp_torch.config import ConfigError, affordable, integer, matrix, number, positive_definite, vector
 from dhp_torch.divergence import DIVERGENCE_LIMIT
+from dhp_torch.paths import check_name
 
 
 class Plant(ABC):
@@ -48,7 +49,7 @@ class Plant(ABC):
         history: Sequence[Sequence[float]] | None = None,
         box: dict | None = None,
     ) -> None:
-        self.name = str(name)
+        self.name = check_name(name, "plant.name")  # it names cache entries and report files
         self.n, self.m = n, m
         self.x0 = _within_limit(vector(x0, "plant.x0", n), "plant.x0")
         if not self.x0.any():
