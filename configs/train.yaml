@@ -15,5 +15,6 @@ defaults:
   - override hydra/help: train   # --help: this app's groups and options (overrides come last)
 
 seed: 0
+ensemble: 1          # train members seed … seed+ensemble−1 in one process, as batched networks
 threads: null        # torch threads per job (1 for parallel sweeps on a small machine)
 train_cache: null    # a folder: reuse a training across evaluation settings (see README, Sweeps)

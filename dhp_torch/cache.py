@@ -31,7 +31,7 @@ from dhp_torch.artifacts import atomic_write, temp_dir
 from dhp_torch.checkpoint import MODEL_FILE, NETWORKS_FILE
 from dhp_torch.paths import child
 
-TRAINING_KEYS = ("plant", "delay", "algo", "model", "trainer", "seed")
+TRAINING_KEYS = ("plant", "delay", "algo", "model", "trainer", "seed", "ensemble")
 FILES = (NETWORKS_FILE, MODEL_FILE, "training.json")
 KEY_FILE = "key"
 IGNORED = {"trainer": ("progress",)}  # settings that do not change the result

@@ -2,7 +2,8 @@
 
 The loop (:class:`~dhp_torch.trainer.ADPTrainer`) calls every callback at fixed points, as SB3's
 ``BaseCallback`` and Lightning's ``Callback`` are called: ``on_train_start``, ``on_iteration_end``
-with that iteration's :class:`~dhp_torch.trainer.IterationLog`, and ``on_train_end``.
+with that iteration's ``(member, IterationLog)`` pairs of the members still iterating, and
+``on_train_end``. An ensemble's TensorBoard curves are tagged per member: ``iter/V_model/seed3``.
 """
 
 from __future__ import annotations
@@ -36,29 +37,34 @@ class Callback:
     def on_train_start(self, trainer: ADPTrainer) -> None:
         pass
 
-    def on_iteration_end(self, trainer: ADPTrainer, row: IterationLog) -> None:
+    def on_iteration_end(self, trainer: ADPTrainer, rows: list[tuple[int, IterationLog]]) -> None:
         pass
 
     def on_train_end(self, trainer: ADPTrainer, result: TrainingResult) -> None:
         pass
 
 
-def log_iteration(writer: SummaryWriter, change_name: str, row: dict) -> None:
-    """One iteration's scalars (a row of training.json) to TensorBoard, at step i."""
+def log_iteration(writer: SummaryWriter, change_name: str, row: dict, suffix: str = "") -> None:
+    """One iteration's scalars (a row of training.json) to TensorBoard at step i; ``suffix``: the member."""
     i = row["i"]
-    writer.add_scalar(TAG_CHANGE.format(change_name), row["change"], i)
-    writer.add_scalar(TAG_CHANGE.format(f"relative_{change_name}"), row["relative_change"], i)
-    writer.add_scalar(TAG_CRITIC_LOSS, row["critic_loss"], i)
-    writer.add_scalar(TAG_ACTION_LOSS, row["action_loss"], i)
-    for tag, key in (
+    pairs = [
+        (TAG_CHANGE.format(change_name), "change"),
+        (TAG_CHANGE.format(f"relative_{change_name}"), "relative_change"),
+        (TAG_CRITIC_LOSS, "critic_loss"),
+        (TAG_ACTION_LOSS, "action_loss"),
         (TAG_V_MODEL, "V_model"),
         (TAG_V_TRUE, "V_true"),
         (TAG_V_CRITIC, "V_critic"),
         (TAG_STATES, "states_used"),
-    ):
+    ]
+    for tag, key in pairs:
         if row.get(key) is not None:
-            writer.add_scalar(tag, row[key], i)
-    writer.flush()
+            writer.add_scalar(tag + suffix, row[key], i)
+
+
+def member_suffix(trainer_members: int, seed: int | None, j: int) -> str:
+    """``""`` for a plain run, ``/seed<s>`` for an ensemble member."""
+    return "" if trainer_members == 1 else f"/seed{seed if seed is not None else j}"
 
 
 class TensorBoardCallback(Callback):
@@ -67,8 +73,11 @@ class TensorBoardCallback(Callback):
     def __init__(self, writer: SummaryWriter) -> None:
         self.writer = writer
 
-    def on_iteration_end(self, trainer: ADPTrainer, row: IterationLog) -> None:
-        log_iteration(self.writer, trainer.algo.change_name, vars(row))
+    def on_iteration_end(self, trainer: ADPTrainer, rows: list[tuple[int, IterationLog]]) -> None:
+        for j, row in rows:
+            suffix = member_suffix(trainer.members, trainer.result.members[j].seed, j)
+            log_iteration(self.writer, trainer.algo.change_name, vars(row), suffix)
+        self.writer.flush()
 
 
 class ProgressCallback(Callback):
@@ -85,8 +94,10 @@ class ProgressCallback(Callback):
             total=trainer.settings.i_max, desc=f"{trainer.algo.name} iterations", disable=disable, leave=False
         )
 
-    def on_iteration_end(self, trainer: ADPTrainer, row: IterationLog) -> None:
-        self.bar.set_postfix(change=f"{row.relative_change:.2e}", V=f"{row.V_model:.3f}")
+    def on_iteration_end(self, trainer: ADPTrainer, rows: list[tuple[int, IterationLog]]) -> None:
+        if rows:
+            change = max(row.relative_change for _, row in rows)
+            self.bar.set_postfix(change=f"{change:.2e}", running=int(trainer.active.sum()))
         self.bar.update(1)
 
     def on_train_end(self, trainer: ADPTrainer, result: TrainingResult) -> None:
@@ -96,38 +107,44 @@ class ProgressCallback(Callback):
 class LogCallback(Callback):
     """One line per iteration into the job log, the outcome, a warning when i_max ends the run unconverged."""
 
-    def on_iteration_end(self, trainer: ADPTrainer, row: IterationLog) -> None:
-        log.info(
-            "%s iteration %d: %s %.3e (relative %.3e), V_model %.4f, V_true %s, critic loss %.3e, "
-            "action loss %.3e, %.2f s",
-            trainer.algo.name,
-            row.i,
-            trainer.algo.change_name,
-            row.change,
-            row.relative_change,
-            row.V_model,
-            "n/a" if row.V_true is None else f"{row.V_true:.4f}",
-            row.critic_loss,
-            row.action_loss,
-            row.seconds,
-        )
+    def on_iteration_end(self, trainer: ADPTrainer, rows: list[tuple[int, IterationLog]]) -> None:
+        for j, row in rows:
+            log.info(
+                "%s%s iteration %d: %s %.3e (relative %.3e), V_model %s, V_true %s, critic loss %.3e, "
+                "action loss %.3e, %.2f s",
+                trainer.algo.name,
+                _who(trainer, j),
+                row.i,
+                trainer.algo.change_name,
+                row.change,
+                row.relative_change,
+                "n/a" if row.V_model is None else f"{row.V_model:.4f}",
+                "n/a" if row.V_true is None else f"{row.V_true:.4f}",
+                row.critic_loss,
+                row.action_loss,
+                row.seconds,
+            )
 
     def on_train_end(self, trainer: ADPTrainer, result: TrainingResult) -> None:
-        n = len(result.iterations)
-        if result.status == "stopped_at_i_max":
-            last = result.iterations[-1].relative_change if result.iterations else float("nan")
-            log.warning(
-                "%s stopped at i_max=%d without converging: the last relative change %.3e is above "
-                "eps=%g (raise trainer.i_max or trainer.eps)",
-                trainer.algo.name,
-                trainer.settings.i_max,
-                last,
-                trainer.settings.eps,
-            )
-        elif result.status == "diverged":
-            log.warning("%s diverged after %d iterations: %s", trainer.algo.name, n, result.reason)
-        else:
-            log.info("%s converged at iteration %d in %.1f s", trainer.algo.name, n - 1, result.seconds)
+        for j, member in enumerate(result.members):
+            n, who = len(member.iterations), _who(trainer, j)
+            if member.status == "stopped_at_i_max":
+                last = member.iterations[-1].relative_change if member.iterations else float("nan")
+                log.warning(
+                    "%s%s stopped at i_max=%d without converging: the last relative change %.3e is above "
+                    "eps=%g (raise trainer.i_max or trainer.eps)",
+                    trainer.algo.name,
+                    who,
+                    trainer.settings.i_max,
+                    last,
+                    trainer.settings.eps,
+                )
+            elif member.status == "diverged":
+                log.warning("%s%s diverged after %d iterations: %s", trainer.algo.name, who, n, member.reason)
+            elif member.status == "converged":
+                log.info(
+                    "%s%s converged at iteration %d in %.1f s", trainer.algo.name, who, n - 1, result.seconds
+                )
 
 
 class CheckpointCallback(Callback):
@@ -136,8 +153,12 @@ class CheckpointCallback(Callback):
     def __init__(self, out_dir: str | Path) -> None:
         self.out_dir = Path(out_dir)
 
-    def on_iteration_end(self, trainer: ADPTrainer, row: IterationLog) -> None:
+    def on_iteration_end(self, trainer: ADPTrainer, rows: list[tuple[int, IterationLog]]) -> None:
         trainer.save(self.out_dir)
 
     def on_train_end(self, trainer: ADPTrainer, result: TrainingResult) -> None:
         write_json(self.out_dir / TRAINING_FILE, trainer.summary())
+
+
+def _who(trainer: ADPTrainer, j: int) -> str:
+    return "" if trainer.members == 1 else f" (seed {trainer.result.members[j].seed})"

@@ -82,18 +82,24 @@ class NetworkController(Controller):
     """u(k) = û of a trained action network, eq. (27), on the input its view reads.
 
     The paper's view feeds [x(k), x(k−τ(k))]; the window view z(k) = [x(k), …, x(k−b)], so the
-    simulator keeps b past states (``history_len``).
+    simulator keeps b past states (``history_len``). An ensemble's batch is member-major: rows
+    j·B … (j+1)·B − 1 are member j's histories.
     """
 
     def __init__(self, action: ActionNet, view: StateView | None = None, name: str = "action_net") -> None:
         self.action = action
         self.view = view if view is not None else CurrentState(action.in_dim // 2)
         self.history_len = self.view.history_len
+        self.members = action.members
         self.name = name
 
     def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
+        E = self.members
         with torch.no_grad():
-            return self.action(self.view.action_input(window, x_del))
+            if E == 1:
+                return self.action(self.view.action_input(window, x_del))
+            inputs = self.view.action_input(window.unflatten(0, (E, -1)), x_del.unflatten(0, (E, -1)))
+            return self.action(inputs).flatten(0, 1)
 
 
 def trained_controller(

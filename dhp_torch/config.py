@@ -350,7 +350,7 @@ def _multirun_job_dir() -> Path | None:
     return Path(HydraConfig.get().runtime.output_dir)
 
 
-def job_dirname(overrides: str, limit: int = 120) -> str:
+def job_dirname(overrides: str, limit: int = 200) -> str:
     """A sweep job's folder name from ``hydra.job.override_dirname``: readable, one-to-one, ≤ ``limit`` bytes.
 
     ``delay.tau=4`` stays as it is; ``%``, ``/`` and ``~`` are percent-encoded (``a/b`` → ``a%2Fb``,

@@ -33,26 +33,69 @@ def evaluate_controller(
     delay: DelaySchedule,
     out_dir: str | Path,
     prefix: str = "",
+    seeds: list[int] | None = None,
 ) -> dict:
     """Simulate one closed loop from the plant's φ over its horizon and write its artifacts.
 
     Writes ``{prefix}metrics.json``, ``{prefix}trajectory.csv`` (k, tau, x_1…x_n, u_1…u_m),
     ``{prefix}states.png`` (x and u over k) and, only where τ(k) takes more than one value over the
     horizon, ``{prefix}delay.png`` into ``out_dir`` (a constant τ is in metrics.json and the CSV);
-    returns the metrics.
+    returns the metrics. An ensemble controller (``controller.members`` > 1) is simulated member by
+    member in one batch: the files show member 0, the metrics every member (:func:`ensemble_metrics`).
     """
     out_dir = Path(out_dir)
-    traj = simulate(plant, controller, delay)
-    metrics = traj.metrics(plant)
+    members = getattr(controller, "members", 1)
+    L = max(delay.bound, controller.history_len) + 1
+    traj = simulate(plant, controller, delay, phi=plant.initial_history(L - 1).expand(members, L, plant.n))
+    if members == 1:
+        metrics = traj.metrics(plant)
+    else:
+        metrics = ensemble_metrics([traj.metrics(plant, j) for j in range(members)], seeds)
     metrics.update(setting(plant, controller.name, delay, controller.info()))
     write_trajectory(out_dir / f"{prefix}trajectory.csv", traj)
-    title = f"{plant.name}, {controller.name}, {delay.label()}"
+    title = f"{plant.name}, {controller.name}, {delay.label()}" + (
+        "" if members == 1 else f" (seed {seeds[0]})"
+    )
     save_figure(state_figure(traj.x[0].numpy(), title, u=traj.u[0].numpy()), out_dir / f"{prefix}states.png")
     if np.unique(traj.tau).size > 1:
         fig = delay_figure(traj.tau, f"τ(k): {delay.label()}", dt=plant.dt)
         save_figure(fig, out_dir / f"{prefix}delay.png")
     write_json(out_dir / f"{prefix}metrics.json", metrics)
     return metrics
+
+
+SUMMARY_KEYS = ("settling_time", "steady_state_error_pct", "cost")
+
+
+def ensemble_metrics(members: list[dict], seeds: list[int] | None = None) -> dict:
+    """An ensemble's metrics: ``members`` (one metrics dict per seed, with its seed) and their summary.
+
+    The top-level ``settling_time``, ``steady_state_error_pct`` and ``cost`` are medians (t_s over the
+    members that settled, the others over those that did not diverge; ``None`` when there are none);
+    ``settled`` and ``diverged`` hold when they hold for every member; ``summary`` gives the median,
+    min and max of each and the counts.
+    """
+    seeds = list(range(len(members))) if seeds is None else list(seeds)
+    members = [{"seed": seed, **m} for seed, m in zip(seeds, members, strict=True)]
+    summary: dict = {"runs": len(members), "settled": sum(m["settled"] for m in members)}
+    summary["diverged"] = sum(m["diverged"] for m in members)
+    top: dict = {}
+    for key in SUMMARY_KEYS:
+        pool = [m for m in members if (m["settled"] if key == "settling_time" else not m["diverged"])]
+        values = [m[key] for m in pool if m[key] is not None]
+        stats = (
+            {"median": float(np.median(values)), "min": min(values), "max": max(values)} if values else None
+        )
+        summary[key] = stats
+        top[key] = None if stats is None else stats["median"]
+    return {
+        **top,
+        "diverged": summary["diverged"] == len(members),
+        "settled": summary["settled"] == len(members),
+        "horizon": members[0]["horizon"],
+        "summary": summary,
+        "members": members,
+    }
 
 
 def setting(plant: Plant, controller: str, delay: DelaySchedule, controller_info: dict | None = None) -> dict:

@@ -1,16 +1,21 @@
 """Model network identification (Section 4.1): sample the true plant, fit x̂(k+1), freeze.
 
-Sampling (documented in the README): x(k) and x(k−τ) independently uniform in the plant's
-operating box [−box.x, box.x]ⁿ, u(k) uniform in [−box.u, box.u]ᵐ, and the step k uniform in
-{0, …, k_max−1} so that F(k) (cos k, sin k, sin(k·dt)) sweeps its whole range. The model cannot
-see k: it learns the uncertain plant "on average" (PAPER-NOTES).
+Sampling: x(k) and x(k−τ) independently uniform in the plant's operating box [−box.x, box.x]ⁿ,
+u(k) uniform in [−box.u, box.u]ᵐ, and the step k uniform in {0, …, k_max−1} so that F(k) (cos k,
+sin k, sin(k·dt)) sweeps its whole range. The delay enters the model as an input, x(k−τ(k)), not
+through the sampling: independent x(k) and x(k−τ) cover the model's whole input space, where the
+rollouts of the iteration may go. The model cannot see k: it learns the uncertain plant "on average".
+
+The fit is weighted least squares by Levenberg–Marquardt (:mod:`dhp_torch.lm`) on the training share,
+keeping the weights with the lowest validation error; an ensemble identifies one model per member,
+each from its own samples (its own generator), in one batched computation.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 
 import torch
@@ -19,7 +24,8 @@ from torch.utils.tensorboard import SummaryWriter
 from dhp_torch import DTYPE
 from dhp_torch.config import ConfigError, affordable, integer, number
 from dhp_torch.errors import TrainingDivergedError
-from dhp_torch.networks import ModelNet
+from dhp_torch.lm import fit_least_squares
+from dhp_torch.networks import ModelNet, TanhNet
 from dhp_torch.plants import Plant
 
 TAG_TRAIN = "model/train_loss"
@@ -34,7 +40,7 @@ class Identification:
     train_mse: float
     val_mse: float
     val_rel_rmse: float
-    epochs: int
+    iterations: int
     seconds: float
     checkpoint: str | None = None
 
@@ -67,17 +73,15 @@ class IdentificationSettings:
         Transitions of the true uncertain plant (Section 4.1: 10 000).
     val_fraction
         Share held out for the validation error, in (0, 1).
-    epochs, batch_size, lr
-        Adam epochs, minibatch size and learning rate (cosine-annealed to 1 % of it).
+    iterations
+        Levenberg–Marquardt iterations at most.
     k_max
         The step k of each sample is uniform in {0, …, k_max − 1}, so F(k) sweeps its range.
     """
 
     samples: int = 10_000
     val_fraction: float = 0.2
-    epochs: int = 300
-    batch_size: int = 500
-    lr: float = 1e-2
+    iterations: int = 50
     k_max: int = 10_000
 
     def __post_init__(self) -> None:
@@ -85,14 +89,13 @@ class IdentificationSettings:
         self.val_fraction = number(self.val_fraction, "model.val_fraction", 0.0, strict=True)
         if self.val_fraction >= 1:
             raise ConfigError("model.val_fraction", f"must be in (0, 1), got {self.val_fraction}")
-        self.epochs = integer(self.epochs, "model.epochs", minimum=1)
-        self.batch_size = integer(self.batch_size, "model.batch_size", minimum=1)
-        self.lr = number(self.lr, "model.lr", 0.0, strict=True)
+        self.iterations = integer(self.iterations, "model.iterations", minimum=1)
         self.k_max = integer(self.k_max, "model.k_max", minimum=1)
 
-    def check_memory(self, plant: Plant) -> None:
-        """The samples (x, x(k−τ), u, x(k+1)) and their minibatch copies fit in memory."""
-        affordable(self.samples * (3 * plant.n + plant.m) * 3, "model.samples", "the identification data")
+    def check_memory(self, plant: Plant, members: int = 1) -> None:
+        """The samples and the fit's per-sample Jacobian pieces fit in memory."""
+        per_sample = 3 * plant.n + plant.m + (2 * plant.n + plant.m + 1) * 64
+        affordable(self.samples * members * per_sample, "model.samples", "the identification data")
 
     @classmethod
     def from_config(cls, cfg: Mapping) -> IdentificationSettings:
@@ -110,64 +113,57 @@ class IdentificationSettings:
 def identify_model(
     plant: Plant,
     net: ModelNet,
-    generator: torch.Generator,
+    generators: torch.Generator | Sequence[torch.Generator],
     settings: IdentificationSettings | None = None,
     writer: SummaryWriter | None = None,
     progress=None,
-) -> Identification:
-    """Fit ``net`` to sampled transitions with Adam (MSE), keep the best-on-validation weights, freeze."""
+) -> list[Identification]:
+    """Fit ``net`` (one model per member) to sampled transitions, keep the best on validation, freeze.
+
+    Member j draws its samples and its train/validation split from ``generators[j]``, as a run of its
+    own with that generator would. Returns one :class:`Identification` per member.
+    """
     s = settings or IdentificationSettings()
-    samples, val_fraction, epochs, batch_size, lr, k_max = (
-        s.samples,
-        s.val_fraction,
-        s.epochs,
-        s.batch_size,
-        s.lr,
-        s.k_max,
-    )
-    s.check_memory(plant)
+    gens = [generators] if isinstance(generators, torch.Generator) else list(generators)
+    s.check_memory(plant, len(gens))
     start = time.perf_counter()
-    x, x_del, u, x_next = sample_transitions(plant, samples, k_max, generator)
-    n_val = max(1, round(val_fraction * samples))
-    perm = torch.randperm(samples, generator=generator)
-    val, tr = perm[:n_val], perm[n_val:]
-    opt = torch.optim.Adam(net.parameters(), lr=lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs, eta_min=lr * 0.01)
+    n_val = max(1, round(s.val_fraction * s.samples))
+    parts = []
+    for g in gens:
+        x, x_del, u, x_next = sample_transitions(plant, s.samples, s.k_max, g)
+        perm = torch.randperm(s.samples, generator=g)
+        X = torch.cat((x, x_del, u), dim=-1)
+        parts.append((X[perm[n_val:]], x_next[perm[n_val:]], X[perm[:n_val]], x_next[perm[:n_val]]))
+    X_tr, T_tr, X_val, T_val = (torch.stack(p) for p in zip(*parts, strict=True))
 
-    def mse(idx: torch.Tensor) -> torch.Tensor:
-        return ((net(x[idx], x_del[idx], u[idx]) - x_next[idx]) ** 2).mean()
-
-    best = (float("inf"), None)
-    for epoch in range(epochs):
-        order = tr[torch.randperm(tr.numel(), generator=generator)]
-        for batch in order.split(batch_size):
-            opt.zero_grad()
-            loss = mse(batch)
-            loss.backward()
-            opt.step()
-        sched.step()
-        with torch.no_grad():
-            train_loss, val_loss = mse(tr).item(), mse(val).item()
-        if not (math.isfinite(train_loss) and math.isfinite(val_loss)):
-            raise TrainingDivergedError(f"model identification: non-finite loss at epoch {epoch}")
-        if val_loss < best[0]:
-            best = (val_loss, {k: v.clone() for k, v in net.state_dict().items()})
+    def observe(i: int, train_loss: torch.Tensor, val_loss: torch.Tensor) -> None:
         if writer is not None:
-            writer.add_scalar(TAG_TRAIN, train_loss, epoch)
-            writer.add_scalar(TAG_VAL, val_loss, epoch)
+            writer.add_scalar(TAG_TRAIN, float(train_loss[0]) / plant.n, i)
+            writer.add_scalar(TAG_VAL, float(val_loss[0]), i)
         if progress is not None:
-            progress.set_postfix(model_val=f"{val_loss:.2e}")
+            progress.set_postfix(model_val=f"{float(val_loss.max()):.2e}")
             progress.update(1)
-    net.load_state_dict(best[1])
+
+    fit = fit_least_squares(net, X_tr, T_tr, max_iter=s.iterations, val=(X_val, T_val), on_iteration=observe)
     net.requires_grad_(False)
     with torch.no_grad():
-        train_mse, val_mse = mse(tr).item(), mse(val).item()
-        rel = (mse(val) / (x_next[val] ** 2).mean()).sqrt().item()
-    return Identification(
-        samples=samples,
-        train_mse=train_mse,
-        val_mse=val_mse,
-        val_rel_rmse=rel,
-        epochs=epochs,
-        seconds=time.perf_counter() - start,
-    )
+        predict = lambda X: TanhNet.forward(net, X)  # noqa: E731  (the model's stacked input [x, x_del, u])
+        train_mse = ((predict(X_tr) - T_tr) ** 2).mean((-1, -2))
+        val_mse = ((predict(X_val) - T_val) ** 2).mean((-1, -2))
+        rel = (val_mse / (T_val**2).mean((-1, -2))).sqrt()
+    seconds = time.perf_counter() - start
+    out = []
+    for j in range(len(gens)):
+        if not (math.isfinite(float(train_mse[j])) and math.isfinite(float(val_mse[j]))):
+            raise TrainingDivergedError(f"model identification: non-finite loss (member {j})")
+        out.append(
+            Identification(
+                samples=s.samples,
+                train_mse=float(train_mse[j]),
+                val_mse=float(val_mse[j]),
+                val_rel_rmse=float(rel[j]),
+                iterations=int(fit.steps[j]),
+                seconds=seconds,
+            )
+        )
+    return out

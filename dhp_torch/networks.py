@@ -18,6 +18,8 @@ members = 1; it also takes ``(batch, in)`` and returns ``(batch, out)``.
 
 from __future__ import annotations
 
+import copy
+
 import torch
 from torch import nn
 
@@ -59,17 +61,24 @@ class TanhNet(nn.Module):
 
     def forward(self, X: torch.Tensor) -> torch.Tensor:
         """``(members, batch, in)`` → ``(members, batch, out)``; a plain network maps ``(..., in)`` →
-        ``(..., out)``, and an ensemble takes ``(batch, in)`` too, for every member."""
-        if self.members == 1:
-            v, b, w = self.v[0], None if self.b is None else self.b[0, 0], self.w[0]
+        ``(..., out)``, and an ensemble takes ``(batch, in)`` too, for every member.
+
+        Every shape goes through the same batched matmul, so that member j of an ensemble computes
+        exactly what a plain network with its weights computes.
+        """
+        E = self.members
+        if E == 1:
+            shape = X.shape[:-1]
+            X = X.reshape(1, -1, X.shape[-1])
         else:
-            X = X.expand(self.members, *X.shape) if X.ndim == 2 else X
-            if X.ndim != 3 or X.shape[0] != self.members:
-                raise ValueError(f"expected (members={self.members}, batch, in), got {tuple(X.shape)}")
-            v, b, w = self.v, self.b, self.w
-        if b is None:
-            return torch.tanh(X @ v) @ w
-        return (torch.tanh(X @ v + b) - torch.tanh(b)) @ w  # anchored before w: F̂(0) = w·0 = 0 exactly
+            X = X.expand(E, *X.shape) if X.ndim == 2 else X
+            if X.ndim != 3 or X.shape[0] != E:
+                raise ValueError(f"expected (members={E}, batch, in), got {tuple(X.shape)}")
+        if self.b is None:
+            out = torch.tanh(X @ self.v) @ self.w
+        else:
+            out = (torch.tanh(X @ self.v + self.b) - torch.tanh(self.b)) @ self.w  # F̂(0) = w·0 = 0 exactly
+        return out.reshape(*shape, self.out_dim) if E == 1 else out
 
     def spec(self) -> dict:
         """Constructor arguments, stored in checkpoints."""
@@ -81,10 +90,23 @@ class TanhNet(nn.Module):
             "members": self.members,
         }
 
+    @classmethod
+    def stack(cls, nets: list[TanhNet]) -> TanhNet:
+        """One ensemble from plain networks of one class and size, member j = ``nets[j]`` (a copy)."""
+        first = nets[0]
+        net = copy.deepcopy(first)
+        net.members = len(nets)
+        for name, _ in first.named_parameters():
+            stacked = torch.cat([getattr(n, name).detach() for n in nets], dim=0)
+            setattr(net, name, nn.Parameter(stacked, requires_grad=getattr(first, name).requires_grad))
+        return net
+
     def member(self, j: int) -> TanhNet:
         """Member j as a plain network (members = 1), a copy."""
-        net = TanhNet(self.in_dim, self.hidden, self.out_dim, self.bias, self.init)
-        net.load_state_dict({k: v[j : j + 1].clone() for k, v in self.state_dict().items()})
+        net = copy.deepcopy(self)
+        net.members = 1
+        for name, p in self.named_parameters():
+            setattr(net, name, nn.Parameter(p.detach()[j : j + 1].clone(), requires_grad=p.requires_grad))
         return net
 
 

@@ -31,6 +31,7 @@ from dhp_torch.callbacks import (
     ProgressCallback,
     TensorBoardCallback,
     log_iteration,
+    member_suffix,
 )
 from dhp_torch.checkpoint import MODEL_FILE, NETWORKS_FILE, NetworkController, load_model, save_networks
 from dhp_torch.config import (
@@ -47,6 +48,7 @@ from dhp_torch.evaluate import evaluate_controller, output_dir, setting, summary
 from dhp_torch.figures import state_figure
 from dhp_torch.hparams import log_hparams
 from dhp_torch.identification import IdentificationSettings, identify_model
+from dhp_torch.networks import TanhNet
 from dhp_torch.plants import Plant, build_plant
 from dhp_torch.provenance import stamp
 from dhp_torch.state import check_window
@@ -85,30 +87,44 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
     return stamp(_run_adp(cfg, plant, delay, eval_delay, seed, out_dir), out_dir / "metrics.json")
 
 
+def _networks(cfg: DictConfig, plant: Plant, algorithm, seeds: list[int], checkpoint):
+    """(critic, action, model), member j initialised as a run with seed ``seeds[j]`` would be."""
+    view, nets = algorithm.view, []
+    for s in seeds:
+        torch.manual_seed(s)
+        critic = instantiate_checked(
+            cfg.algo.critic, "algo.critic", in_dim=view.critic_in, out_dim=algorithm.critic_dim
+        )
+        action = instantiate_checked(cfg.algo.action, "algo.action", in_dim=view.action_in, m=plant.m)
+        model = None if checkpoint else instantiate_checked(cfg.model.net, "model.net", n=plant.n, m=plant.m)
+        nets.append((critic, action, model))
+    critic, action, model = (
+        TanhNet.stack(list(group)) if len(seeds) > 1 else group[0] for group in zip(*nets, strict=True)
+    )
+    if checkpoint:
+        model = load_model(checkpoint, plant)
+        if model.members != len(seeds):  # one identified model for every member
+            model = TanhNet.stack([model.member(0)] * len(seeds)) if len(seeds) > 1 else model.member(0)
+    return critic, action, model
+
+
 def _run_adp(
     cfg: DictConfig, plant: Plant, delay: DelaySchedule, eval_delay: DelaySchedule, seed: int, out_dir: Path
 ) -> dict:
-    gen = torch.Generator().manual_seed(seed)
+    E = integer(cfg.get("ensemble", 1), "ensemble", minimum=1)
+    seeds = [random_seed(seed + j, "ensemble") for j in range(E)]  # seed … seed + E − 1
+    gens = [torch.Generator().manual_seed(s) for s in seeds]
     algo_cfg = {k: v for k, v in cfg.algo.items() if k not in ("critic", "action")}
     algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant, delay=delay)
     view = algorithm.view
     check_window(view, eval_delay, "eval.delay")
     settings = TrainerSettings.from_config(cfg.trainer)
-    model_cfg = dict(cfg.model)
-    checkpoint = model_cfg.pop("checkpoint", None)
-    net_cfg = model_cfg.pop("net")
+    model_cfg = {k: v for k, v in cfg.model.items() if k not in ("net", "checkpoint")}
+    checkpoint = cfg.model.get("checkpoint")
     identification_settings = IdentificationSettings.from_config(model_cfg)
-    critic = instantiate_checked(
-        cfg.algo.critic, "algo.critic", in_dim=view.critic_in, out_dim=algorithm.critic_dim
-    )
-    action = instantiate_checked(cfg.algo.action, "algo.action", in_dim=view.action_in, m=plant.m)
-    model = (
-        load_model(checkpoint, plant)
-        if checkpoint
-        else instantiate_checked(net_cfg, "model.net", n=plant.n, m=plant.m)
-    )
-    identification_settings.check_memory(plant)
-    trainer = ADPTrainer(algorithm, plant, model, critic, action, delay, gen, settings)
+    identification_settings.check_memory(plant, E)
+    critic, action, model = _networks(cfg, plant, algorithm, seeds, checkpoint)
+    trainer = ADPTrainer(algorithm, plant, model, critic, action, delay, gens, settings, seeds=seeds)
     cache = TrainingCache(cfg.train_cache, cfg, algorithm.name) if cfg.get("train_cache") else None
     # Everything is checked: only now does the run leave files behind.
     writer = SummaryWriter(log_dir=str(out_dir)) if cfg.logger.enabled else None
@@ -122,32 +138,31 @@ def _run_adp(
             training, identification = _restore(cache, out_dir, critic, action, writer, algorithm)
         else:
             training, identification = _train(
-                trainer, plant, model, gen, writer, identification_settings, checkpoint, out_dir
+                trainer, plant, model, gens, writer, identification_settings, checkpoint, out_dir
             )
             if cache is not None:
                 cache.store(out_dir)
-    reason = training.get("reason", "") if training.get("diverged") else ""
-    if reason:
-        print(f"training diverged: {reason}; checkpoints and logs so far are in {out_dir}", file=sys.stderr)
-        metrics = {
-            "settling_time": None,
-            "steady_state_error_pct": None,
-            "cost": None,
-            "diverged": True,
-            "settled": False,
-            "horizon": plant.horizon,
-            **setting(plant, algorithm.name, eval_delay),
-        }
+    statuses = [m["status"] for m in training.get("members", [training])]
+    controller = NetworkController(action, view, algorithm.name)
+    if all(status == "diverged" for status in statuses):
+        metrics = {**_diverged_metrics(plant), **setting(plant, algorithm.name, eval_delay)}
     else:
-        controller = NetworkController(action, view, algorithm.name)
-        metrics = evaluate_controller(plant, controller, eval_delay, out_dir)
+        metrics = evaluate_controller(plant, controller, eval_delay, out_dir, seeds=seeds)
+    for j, member in enumerate(training.get("members", [])):  # a diverged member is not evaluated
+        if member["status"] == "diverged":
+            metrics["members"][j] = {"seed": seeds[j], **_diverged_metrics(plant)}
+    reason = training.get("reason", "") if training.get("status") == "diverged" else ""
+    if reason and E == 1:
+        print(f"training diverged: {reason}; checkpoints and logs so far are in {out_dir}", file=sys.stderr)
     metrics.update(
         seed=seed,
         training=training,
         model=identification,
         train_delay=delay.label(),
-        training_diverged=bool(reason),
+        training_diverged=all(status == "diverged" for status in statuses),
     )
+    if E > 1:
+        metrics["ensemble"] = E
     if cache is not None:
         metrics["train_cache"] = str(cache.dir)
     write_json(out_dir / "metrics.json", metrics)
@@ -157,11 +172,16 @@ def _run_adp(
     return read_json(out_dir / "metrics.json")
 
 
+def _diverged_metrics(plant: Plant) -> dict:
+    keys = ("settling_time", "steady_state_error_pct", "cost")
+    return {**dict.fromkeys(keys), "diverged": True, "settled": False, "horizon": plant.horizon}
+
+
 def _train(
     trainer: ADPTrainer,
     plant: Plant,
     model,
-    gen,
+    gens,
     writer,
     settings: IdentificationSettings,
     checkpoint,
@@ -170,13 +190,15 @@ def _train(
     """Identification (unless a checkpoint is given), then the iteration; (training, identification).
 
     training.json keeps the identification beside the iteration's summary; the returned training
-    summary does not repeat it (metrics.json has it under ``model``).
+    summary does not repeat it (metrics.json has it under ``model``). An ensemble's identification is
+    a list, one entry per member.
     """
-    identification: dict = {"checkpoint": str(checkpoint)} if checkpoint else {}
+    identification: dict | list = {"checkpoint": str(checkpoint)} if checkpoint else {}
     reason = ""
     try:
         if not checkpoint:
-            identification = _identify(plant, model, gen, writer, settings, trainer.settings.progress)
+            found = _identify(plant, model, gens, writer, settings, trainer.settings.progress)
+            identification = found[0] if len(found) == 1 else found
             meta = {"identification": identification, "plant": plant.name}
             save_networks(out_dir / MODEL_FILE, model=model, meta=meta)
         model.requires_grad_(False)
@@ -184,9 +206,18 @@ def _train(
     except TrainingDivergedError as exc:  # identification; the iteration catches its own
         reason = str(exc)
     training = {k: v for k, v in trainer.summary().items() if k != "history"}
+    if "members" in training:
+        training["members"] = [{k: v for k, v in m.items() if k != "history"} for m in training["members"]]
     if reason:
         training.update(status="diverged", diverged=True, reason=reason)
-    write_json(out_dir / "training.json", {**trainer.summary(), **training, "identification": identification})
+        for member in training.get("members", []):
+            member.update(status="diverged", diverged=True, reason=reason)
+    full = trainer.summary()
+    if reason:
+        full.update(status="diverged", diverged=True, reason=reason)
+        for member in full.get("members", []):
+            member.update(status="diverged", diverged=True, reason=reason)
+    write_json(out_dir / "training.json", {**full, "identification": identification})
     return training, identification
 
 
@@ -196,35 +227,43 @@ def _restore(cache: TrainingCache, out_dir: Path, critic, action, writer, algori
 
     cache.restore(out_dir)
     summary = read_json(out_dir / "training.json")
-    if not summary.get("diverged"):
+    if (out_dir / NETWORKS_FILE).is_file():
         nets, _ = load_networks(out_dir / NETWORKS_FILE, key="train_cache")
         critic.load_state_dict(nets["critic"].state_dict())
         action.load_state_dict(nets["action"].state_dict())
     if writer is not None:
-        for row in summary.get("history", []):
-            log_iteration(writer, algorithm.change_name, row)
+        members = summary.get("members", [summary])
+        for j, member in enumerate(members):
+            suffix = member_suffix(len(members), member.get("seed"), j)
+            for row in member.get("history", []):
+                log_iteration(writer, algorithm.change_name, row, suffix)
     training = {k: v for k, v in summary.items() if k not in ("history", "identification")}
+    if "members" in training:
+        training["members"] = [{k: v for k, v in m.items() if k != "history"} for m in training["members"]]
     training["reused_from"] = str(cache.dir)
     return training, summary.get("identification", {})
 
 
 def _identify(
-    plant: Plant, model, gen, writer, settings: IdentificationSettings, progress: bool | None
-) -> dict:
+    plant: Plant, model, gens, writer, settings: IdentificationSettings, progress: bool | None
+) -> list[dict]:
     from tqdm.auto import tqdm
 
     disable = None if progress is None else not progress
-    with tqdm(total=settings.epochs, desc="model identification", disable=disable, leave=False) as bar:
-        result = identify_model(plant, model, gen, settings, writer=writer, progress=bar)
-    log.info(
-        "model identified on %d samples in %.1f s: train MSE %.3e, validation MSE %.3e (relative RMSE %.3e)",
-        result.samples,
-        result.seconds,
-        result.train_mse,
-        result.val_mse,
-        result.val_rel_rmse,
-    )
-    return result.as_dict()
+    with tqdm(total=settings.iterations, desc="model identification", disable=disable, leave=False) as bar:
+        results = identify_model(plant, model, gens, settings, writer=writer, progress=bar)
+    for j, r in enumerate(results):
+        log.info(
+            "model%s identified on %d samples in %.1f s: train MSE %.3e, validation MSE %.3e "
+            "(relative RMSE %.3e)",
+            "" if len(results) == 1 else f" {j}",
+            r.samples,
+            r.seconds,
+            r.train_mse,
+            r.val_mse,
+            r.val_rel_rmse,
+        )
+    return [r.as_dict() for r in results]
 
 
 def _log_evaluation(writer: SummaryWriter, cfg: DictConfig, metrics: dict, out_dir: Path) -> None:

@@ -1,18 +1,19 @@
 """Algorithm 1 with its neural implementation: the critic/action iteration on a frozen model.
 
 One loop serves DHP and HDP (:class:`~dhp_torch.algorithms.adp.ADPAlgorithm`) in either view of the
-state (:mod:`dhp_torch.state`). Iteration i:
+state (:mod:`dhp_torch.state`), for an ensemble of members at once (the networks' leading dimension;
+a plain run is one member). Iteration i:
 
 1. the training states: box samples, or the states visited by rollouts of the current policy on the
    model under the training delay (eqs. (10), (13); :mod:`dhp_torch.sampling`); at i = 0 the policy is
    u_0 = 0 (V_0 = 0, eq. (8)), later the action network as the previous iteration left it;
-2. action: regress û towards u_i = −½R⁻¹(∂x̂(k+1)/∂u)ᵀλ̂_i(x̂(k+1)), eqs. (11), (28), the target
-   recomputed at every minibatch from the current output;
-3. critic: regress towards the algorithm's target built from λ̂_i / V̂_i and u_i (DHP: eq. (26),
-   HDP: eq. (12)), giving critic_{i+1} (:mod:`dhp_torch.fits`);
+2. action: the per-state solutions u_i of eqs. (11), (28), u = −½R⁻¹(∂x̂(k+1)/∂u)ᵀλ̂_i(x̂(k+1)), by a
+   few Newton steps, then the action network fitted to them (:mod:`dhp_torch.fits`);
+3. critic: fitted to the algorithm's target built from λ̂_i / V̂_i and û (DHP: eq. (26), HDP: eq. (12)),
+   giving critic_{i+1};
 4. ‖critic_{i+1} − critic_i‖ on a fixed state set, V_i(x0) rolled out on the model and on the true
-   plant, the losses go to the callbacks (:mod:`dhp_torch.callbacks`: TensorBoard, progress, log,
-   checkpoint); stop when the change is below ε or at i_max.
+   plant, the losses go to the callbacks (:mod:`dhp_torch.callbacks`); a member stops when its change is
+   below ε (converged), when it diverges, or at i_max; the others go on.
 """
 
 from __future__ import annotations
@@ -28,21 +29,25 @@ from pathlib import Path
 import torch
 
 from dhp_torch.algorithms.adp import ADPAlgorithm
+from dhp_torch.algorithms.classical import ZeroController
 from dhp_torch.artifacts import write_json
 from dhp_torch.callbacks import TRAINING_FILE, Callback
 from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, save_networks
 from dhp_torch.config import ConfigError, affordable, integer, number, one_of
 from dhp_torch.delays import DelaySchedule
+from dhp_torch.divergence import DIVERGENCE_LIMIT
 from dhp_torch.errors import TrainingDivergedError
-from dhp_torch.fits import fit_action, fit_critic
+from dhp_torch.fits import fit_action, fit_critic, weighted_mse
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.plants import Plant
 from dhp_torch.plants.model import ModelPlant
 from dhp_torch.sampling import BoxStates, MixedStates, StateSource, TrajectoryStates
-from dhp_torch.simulate import DIVERGENCE_LIMIT, simulate
+from dhp_torch.simulate import simulate
 
 SAMPLING = ("box", "trajectory", "mixed")
 STATUSES = ("running", "converged", "stopped_at_i_max", "diverged", "interrupted")
+EXPLOSION = 1e3
+"""A member whose V_i(x0) on the model grows beyond this many times its first value has diverged."""
 
 __all__ = ["ADPTrainer", "IterationLog", "TrainerSettings", "TrainingDivergedError", "TrainingResult"]
 
@@ -62,11 +67,12 @@ class TrainerSettings:
         ``box``, ``trajectory`` (rollouts of ``rollout_steps`` steps) or ``mixed`` (a share
         ``box_fraction`` from the box); initial states and box samples within ``state_scale`` × the
         plant's box; ``resample`` draws new box states every iteration.
-    batch_size, action_epochs, action_lr
-        Adam minibatch size, epochs and learning rate of the action fit per iteration.
-    critic_optimizer, critic_max_iter, critic_epochs, critic_lr
-        ``lbfgs`` (default): full-batch L-BFGS with at most ``critic_max_iter`` iterations per fit;
-        ``adam``: ``critic_epochs`` epochs of minibatches at ``critic_lr``.
+    successor_scale
+        A state counts in the fits only while x̂(k+1) stays within this many times the training region.
+    newton_steps
+        Newton steps per state towards the solution of eq. (28).
+    fit_iterations
+        Levenberg–Marquardt iterations at most, per fit of the action and of the critic.
     eval_states
         Size of the fixed state set for the change criterion.
     progress
@@ -82,13 +88,9 @@ class TrainerSettings:
     rollout_steps: int = 32
     state_scale: float = 1.0
     resample: bool = False
-    batch_size: int = 2048
-    action_epochs: int = 200
-    action_lr: float = 1e-2
-    critic_optimizer: str = "lbfgs"
-    critic_max_iter: int = 200
-    critic_epochs: int = 20
-    critic_lr: float = 5e-3
+    successor_scale: float = 2.0
+    newton_steps: int = 5
+    fit_iterations: int = 30
     eval_states: int = 256
     progress: bool | None = None
 
@@ -105,13 +107,9 @@ class TrainerSettings:
         self.rollout_steps = integer(self.rollout_steps, k + "rollout_steps", minimum=1)
         self.state_scale = number(self.state_scale, k + "state_scale", 0.0, strict=True)
         self.resample = _boolean(self.resample, k + "resample")
-        self.batch_size = integer(self.batch_size, k + "batch_size", minimum=1)
-        self.action_epochs = integer(self.action_epochs, k + "action_epochs", minimum=1)
-        self.action_lr = number(self.action_lr, k + "action_lr", 0.0, strict=True)
-        self.critic_optimizer = one_of(self.critic_optimizer, k + "critic_optimizer", ("lbfgs", "adam"))
-        self.critic_max_iter = integer(self.critic_max_iter, k + "critic_max_iter", minimum=1)
-        self.critic_epochs = integer(self.critic_epochs, k + "critic_epochs", minimum=1)
-        self.critic_lr = number(self.critic_lr, k + "critic_lr", 0.0, strict=True)
+        self.successor_scale = number(self.successor_scale, k + "successor_scale", 1.0)
+        self.newton_steps = integer(self.newton_steps, k + "newton_steps", minimum=0)
+        self.fit_iterations = integer(self.fit_iterations, k + "fit_iterations", minimum=1)
         self.eval_states = integer(self.eval_states, k + "eval_states", minimum=1)
         if self.progress is not None:
             self.progress = _boolean(self.progress, k + "progress")
@@ -122,9 +120,8 @@ class TrainerSettings:
         names = [f.name for f in dataclasses.fields(cls)]
         for key in cfg:
             if key not in names:
-                raise ConfigError(
-                    f"trainer.{key}", f"is not a setting of the trainer; allowed: {', '.join(names)}"
-                )
+                allowed = ", ".join(names)
+                raise ConfigError(f"trainer.{key}", f"is not a setting of the trainer; allowed: {allowed}")
         return cls(**dict(cfg))
 
 
@@ -136,7 +133,7 @@ def _boolean(value: object, key: str) -> bool:
 
 @dataclass
 class IterationLog:
-    """What one iteration reports (a row of training.json)."""
+    """What one iteration reports for one member (a row of training.json)."""
 
     i: int
     change: float
@@ -151,11 +148,13 @@ class IterationLog:
 
 
 @dataclass
-class TrainingResult:
+class MemberResult:
+    """One member's iterations and outcome; ``seed`` is the member's seed."""
+
+    seed: int | None = None
     iterations: list[IterationLog] = field(default_factory=list)
     status: str = "running"
     reason: str = ""
-    seconds: float = 0.0
 
     @property
     def converged(self) -> bool:
@@ -164,6 +163,20 @@ class TrainingResult:
     @property
     def diverged(self) -> bool:
         return self.status == "diverged"
+
+
+@dataclass
+class TrainingResult:
+    """Every member's result; the plain-run attributes read member 0."""
+
+    members: list[MemberResult]
+    seconds: float = 0.0
+
+    iterations = property(lambda self: self.members[0].iterations)
+    status = property(lambda self: self.members[0].status)
+    reason = property(lambda self: self.members[0].reason)
+    converged = property(lambda self: self.members[0].converged)
+    diverged = property(lambda self: self.members[0].diverged)
 
 
 class ADPTrainer:
@@ -176,15 +189,18 @@ class ADPTrainer:
     plant
         The true plant: Q, R, γ², φ, the operating box, and V_true rollouts.
     model, critic, action
-        The frozen model network and the networks to train (inputs sized by the view).
+        The frozen model network and the networks to train (inputs sized by the view), all with the
+        same number of members.
     delay
         The training delay schedule: it drives the trajectory states and the V_i(x0) rollouts.
-    generator
-        The seeded stream of every random draw of the training.
+    generators
+        One seeded stream per member, for every random draw of its training.
     settings
         :class:`TrainerSettings` (default: its defaults).
     callbacks
         Observers called at fixed points (:mod:`dhp_torch.callbacks`).
+    seeds
+        The members' seeds, for the record.
     """
 
     def __init__(
@@ -195,29 +211,33 @@ class ADPTrainer:
         critic: CriticNet,
         action: ActionNet,
         delay: DelaySchedule,
-        generator: torch.Generator,
+        generators: torch.Generator | Sequence[torch.Generator],
         settings: TrainerSettings | None = None,
         callbacks: Sequence[Callback] = (),
+        seeds: Sequence[int] | None = None,
     ) -> None:
         self.algo, self.plant, self.model = algorithm, plant, model
         self.critic, self.action, self.delay = critic, action, delay
-        self.gen, self.callbacks = generator, list(callbacks)
+        self.gens = [generators] if isinstance(generators, torch.Generator) else list(generators)
+        self.members = E = critic.members
+        if not (len(self.gens) == E == action.members == model.members):
+            raise ValueError("critic, action, model and generators must have one entry per member")
+        self.callbacks = list(callbacks)
         self.settings = s = settings or TrainerSettings()
         self.view = algorithm.view
         L = algorithm.window_len
-        box = plant.box_x
-        per_state = L * plant.n * (2 + critic.members)  # windows, their gradient, the targets of each member
-        affordable(s.states * critic.members * per_state, "trainer.states", "the training states")
-        affordable(s.eval_states * L * plant.n, "trainer.eval_states", "the fixed state set")
-        eval_window = BoxStates(box, L, delay, s.eval_states, [generator]).draw().window
+        per_state = L * plant.n * 3 + critic.out_dim * 2  # window, its gradient, targets
+        affordable(s.states * E * per_state, "trainer.states", "the training states")
+        affordable(s.eval_states * E * L * plant.n, "trainer.eval_states", "the fixed state set")
+        eval_window = BoxStates(plant.box_x, L, delay, s.eval_states, self.gens).draw().window
         self.eval_inputs = self.view.critic_input(eval_window)
         self.source = self._state_source(L)
-        self.action_opt = torch.optim.Adam(action.parameters(), lr=s.action_lr)
         self.model_plant = ModelPlant(model, plant)
-        self.result = TrainingResult()
+        seeds = list(seeds) if seeds is not None else [None] * E
+        self.result = TrainingResult([MemberResult(seed) for seed in seeds])
 
     def _state_source(self, L: int) -> StateSource:
-        s, box, gens = self.settings, self.plant.box_x, [self.gen]
+        s, box, gens = self.settings, self.plant.box_x, self.gens
 
         def from_box(count: int) -> BoxStates:
             return BoxStates(box, L, self.delay, count, gens, s.state_scale, s.resample)
@@ -239,82 +259,87 @@ class ADPTrainer:
         with torch.no_grad():
             return self.action(self.view.action_input(window, x_del))
 
+    @property
+    def active(self) -> torch.Tensor:
+        """``(members,)``: the members still iterating."""
+        return torch.tensor([m.status == "running" for m in self.result.members])
+
     def run(self) -> TrainingResult:
-        """Iterate until convergence, i_max or divergence (:class:`TrainingDivergedError` is caught)."""
+        """Iterate until every member has converged, diverged or reached i_max."""
         s, algo, view = self.settings, self.algo, self.view
         start = time.perf_counter()
         critic_i: CriticNet | None = None  # V_0 = 0
+        first_V: list[float | None] = [None] * self.members
         for cb in self.callbacks:
             cb.on_train_start(self)
         try:
             for i in range(s.i_max):
                 t0 = time.perf_counter()
+                active = self.active
                 batch = self.source.sample(None if i == 0 else self.policy)
-                action_loss = self._finite(
-                    fit_action(
-                        self.action,
-                        view.action_input(batch.window, batch.x_del),
-                        batch.weight,
-                        lambda u, idx, critic_i=critic_i, batch=batch: algo.action_target(
-                            critic_i, self.model, batch[idx], u
-                        ),
-                        self.action_opt,
-                        s.action_epochs,
-                        s.batch_size,
-                        self.gen,
-                    ),
-                    "action loss",
-                )
-                target = algo.critic_target(critic_i, self.model, self.action, batch)
-                self._bounded(target, "critic target")
-                critic_loss = self._finite(
-                    fit_critic(
-                        self.critic,
-                        view.critic_input(batch.window),
-                        target,
-                        batch.weight,
-                        optimizer=s.critic_optimizer,
-                        max_iter=s.critic_max_iter,
-                        epochs=s.critic_epochs,
-                        lr=s.critic_lr,
-                        batch_size=s.batch_size,
-                        generator=self.gen,
-                        offset=algo.fit_offset,
-                    ),
-                    "critic loss",
+                inputs = view.action_input(batch.window, batch.x_del)
+                with torch.no_grad():
+                    u_now = self.action(inputs) if i > 0 else None
+                    weight = batch.weight * self._successor_inside(batch, u_now)
+                if i == 0:  # V_0 = 0: u_0 = 0 (eq. (8)); the action network is first fitted to u_1
+                    policy, action_loss = None, torch.zeros(self.members, dtype=weight.dtype)
+                else:
+                    u_target = algo.action_solution(critic_i, self.model, batch, u_now, s.newton_steps)
+                    self._check(u_target, "action target (28)", active)
+                    action_loss = fit_action(
+                        self.action, inputs, u_target, weight, self.active, s.fit_iterations
+                    ).loss
+                    policy = self.action
+                target = algo.critic_target(critic_i, self.model, policy, batch)
+                self._check(target, "critic target", self.active)
+                critic_fit = fit_critic(
+                    self.critic,
+                    view.critic_input(batch.window),
+                    target,
+                    weight,
+                    self.active,
+                    s.fit_iterations,
+                    offset=algo.fit_offset,
                 )
                 change, relative = self._change(critic_i)
                 critic_i = copy.deepcopy(self.critic).requires_grad_(False)
-                V_model, V_true = self.rollout_costs()
-                if V_model is None:
-                    raise TrainingDivergedError(
-                        f"the state of the policy's rollout on the model exploded "
-                        f"(> {DIVERGENCE_LIMIT:g} or non-finite) at iteration {i}"
+                V_model, V_true = self.rollout_costs(zero=i == 0)
+                V_critic = self._critic_values()
+                states_used = weight.sum(-1)
+                rows = []
+                for j, member in enumerate(self.result.members):
+                    if member.status != "running":
+                        continue
+                    row = IterationLog(
+                        i,
+                        float(change[j]),
+                        float(relative[j]),
+                        float(critic_fit.loss[j]),
+                        float(action_loss[j]),
+                        V_model[j],
+                        V_true[j],
+                        None if V_critic is None else V_critic[j],
+                        float(states_used[j]),
+                        time.perf_counter() - t0,
                     )
-                row = IterationLog(
-                    i,
-                    change,
-                    relative,
-                    critic_loss,
-                    action_loss,
-                    V_model,
-                    V_true,
-                    self._critic_value(),
-                    float(batch.weight.sum(-1).mean()),
-                    time.perf_counter() - t0,
-                )
-                self.result.iterations.append(row)
+                    member.iterations.append(row)
+                    rows.append((j, row))
+                    reason = self._diverged(row, first_V, j)
+                    if reason:
+                        member.status, member.reason = "diverged", reason
+                    elif (row.relative_change if s.criterion == "relative" else row.change) < s.eps:
+                        member.status = "converged"
                 for cb in self.callbacks:
-                    cb.on_iteration_end(self, row)
-                if (relative if s.criterion == "relative" else change) < s.eps:
-                    self.result.status = "converged"
+                    cb.on_iteration_end(self, rows)
+                if not self.active.any():
                     break
-            else:
-                self.result.status = "stopped_at_i_max"
-        except TrainingDivergedError as exc:
-            self.result.status, self.result.reason = "diverged", str(exc)
+            for member in self.result.members:
+                if member.status == "running":
+                    member.status = "stopped_at_i_max"
         except KeyboardInterrupt:
-            self.result.status, self.result.reason = "interrupted", "interrupted by the user"
+            for member in self.result.members:
+                if member.status == "running":
+                    member.status, member.reason = "interrupted", "interrupted by the user"
             raise
         finally:
             self.result.seconds = time.perf_counter() - start
@@ -322,25 +347,77 @@ class ADPTrainer:
                 cb.on_train_end(self, self.result)
         return self.result
 
-    def rollout_costs(self) -> tuple[float | None, float | None]:
-        """V_i(x0): the current policy's cost from φ over the horizon, on the model and the plant."""
-        policy = NetworkController(self.action, self.view)
-        V_model, V_true = (simulate(p, policy, self.delay).cost(p) for p in (self.model_plant, self.plant))
-        return V_model, V_true
+    def _successor_inside(self, batch, u: torch.Tensor) -> torch.Tensor:
+        """1 where x̂(k+1) under ``u`` stays within ``successor_scale`` × the training region, else 0.
 
-    def _change(self, critic_i: CriticNet | None) -> tuple[float, float]:
-        """(‖critic_{i+1} − critic_i‖, the same relative to ‖critic_{i+1}‖), RMS over the fixed set."""
+        Far beyond the states it was fitted on, λ̂_i is extrapolation, and the targets (26), (28) would
+        feed it back into the critic's own next target (measured: 1 in 4 seeds of Example 2 diverged
+        without this). Such states do not count. The margin is wide (2× by default) because excluding
+        states correlates x(k−τ) with x(k) among those kept, which moves the paper's critic's fixed point.
+        """
+        if u is None:
+            u = batch.x.new_zeros(*batch.x.shape[:-1], self.model.m)
+        x_next = self.model(batch.x, batch.x_del, u)
+        half = self.settings.successor_scale * self.settings.state_scale * self.plant.box_x
+        return (torch.isfinite(x_next) & (x_next.abs() <= half)).all(-1).to(batch.weight.dtype)
+
+    def _check(self, t: torch.Tensor, what: str, active: torch.Tensor) -> None:
+        """A member whose ``t`` is non-finite or beyond the divergence limit has diverged (and stops)."""
+        bad = ~(torch.isfinite(t) & (t.abs() <= DIVERGENCE_LIMIT)).flatten(1).all(-1)
+        for j in torch.nonzero(bad & active).flatten().tolist():
+            member = self.result.members[j]
+            member.status = "diverged"
+            at = len(member.iterations)
+            member.reason = f"exploding {what} (> {DIVERGENCE_LIMIT:g} or non-finite) at iteration {at}"
+        if bad.any():
+            t.nan_to_num_(0.0, 0.0, 0.0)  # a diverged member's values must not reach the others' sums
+
+    def _diverged(self, row: IterationLog, first_V: list[float | None], j: int) -> str:
+        """Why member j diverged at this row ('' if not); the open loop u_0 = 0 of i = 0 may explode."""
+        if row.i == 0:
+            return ""
+        if row.V_model is None:
+            return (
+                f"the state of the policy's rollout on the model exploded "
+                f"(> {DIVERGENCE_LIMIT:g} or non-finite) at iteration {row.i}"
+            )
+        for name in ("critic_loss", "action_loss", "change"):
+            if not math.isfinite(getattr(row, name)):
+                return f"non-finite {name.replace('_', ' ')} at iteration {row.i}"
+        if first_V[j] is None:
+            first_V[j] = row.V_model
+        elif abs(row.V_model) > EXPLOSION * max(abs(first_V[j]), 1e-3):
+            return (
+                f"V_i(x0) on the model exploded: {row.V_model:.3g} at iteration {row.i} against "
+                f"{first_V[j]:.3g} at the first (more than {EXPLOSION:g}×)"
+            )
+        return ""
+
+    def rollout_costs(self, zero: bool = False) -> tuple[list[float | None], list[float | None]]:
+        """V_i(x0) of every member: its policy's cost from φ over the horizon, on its model and the plant
+        (``zero``: the policy u_0 = 0 of the first iteration)."""
+        controller = ZeroController(self.plant) if zero else NetworkController(self.action, self.view)
+        L = max(self.delay.bound, controller.history_len) + 1
+        phi = self.plant.initial_history(L - 1).expand(self.members, L, self.plant.n)
+        costs = []
+        for p in (self.model_plant, self.plant):
+            traj = simulate(p, controller, self.delay, phi=phi)
+            costs.append([traj.cost(p, j) for j in range(self.members)])
+        return costs[0], costs[1]
+
+    def _change(self, critic_i: CriticNet | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per member (‖critic_{i+1} − critic_i‖, the same relative to ‖critic_{i+1}‖), RMS over the set."""
         with torch.no_grad():
             new = self.critic(self.eval_inputs)
             old = torch.zeros_like(new) if critic_i is None else critic_i(self.eval_inputs)
-        change = self._finite(((new - old) ** 2).sum(-1).mean().sqrt().item(), "critic change")
-        scale = (new**2).sum(-1).mean().sqrt().item()
-        return change, change / scale if scale > 0 else math.inf
+        change = weighted_mse(new, old, torch.ones(new.shape[:-1], dtype=new.dtype)).sqrt()
+        scale = weighted_mse(new, torch.zeros_like(new), torch.ones(new.shape[:-1], dtype=new.dtype)).sqrt()
+        return change, torch.where(scale > 0, change / scale, torch.full_like(change, math.inf))
 
-    def _critic_value(self) -> float | None:
-        phi = self.plant.initial_history(self.algo.window_len - 1).unsqueeze(0)
+    def _critic_values(self) -> list[float] | None:
+        phi = self.plant.initial_history(self.algo.window_len - 1).expand(self.members, 1, -1, -1)
         V = self.algo.value(self.critic, self.view.critic_input(phi))
-        return None if V is None else float(V.flatten()[0])
+        return None if V is None else V.reshape(self.members).tolist()
 
     def save(self, out_dir: str | Path) -> None:
         """networks.pt and training.json as they stand (atomic: a crash leaves the last good ones)."""
@@ -348,41 +425,41 @@ class ADPTrainer:
         meta = {
             "algo": self.algo.name,
             "plant": self.plant.name,
-            "iterations": len(self.result.iterations),
+            "iterations": [len(m.iterations) for m in self.result.members],
             "state": self.view.info(),
+            "seeds": [m.seed for m in self.result.members],
         }
         save_networks(
             out_dir / NETWORKS_FILE, model=self.model, critic=self.critic, action=self.action, meta=meta
         )
         write_json(out_dir / TRAINING_FILE, self.summary())
 
-    def summary(self) -> dict:
-        r = self.result
-        last = r.iterations[-1] if r.iterations else None
+    def member_summary(self, j: int) -> dict:
+        m = self.result.members[j]
+        last = m.iterations[-1] if m.iterations else None
         return {
-            "algo": self.algo.name,
-            "state": self.view.info(),
-            "sampling": self.settings.sampling,
-            "iterations": len(r.iterations),
-            "status": r.status,
-            "converged": r.converged,
-            "diverged": r.diverged,
-            "reason": r.reason,
-            "seconds": r.seconds,
+            "seed": m.seed,
+            "iterations": len(m.iterations),
+            "status": m.status,
+            "converged": m.converged,
+            "diverged": m.diverged,
+            "reason": m.reason,
             "final_change": None if last is None else last.change,
             "final_relative_change": None if last is None else last.relative_change,
             "V_model": None if last is None else last.V_model,
             "V_true": None if last is None else last.V_true,
-            "history": [vars(it) for it in r.iterations],
+            "history": [vars(it) for it in m.iterations],
         }
 
-    @staticmethod
-    def _finite(v: float, what: str) -> float:
-        if not math.isfinite(v):
-            raise TrainingDivergedError(f"non-finite {what}")
-        return v
-
-    @staticmethod
-    def _bounded(t: torch.Tensor, what: str) -> None:
-        if not torch.isfinite(t).all() or t.abs().max() > DIVERGENCE_LIMIT:
-            raise TrainingDivergedError(f"exploding {what} (> {DIVERGENCE_LIMIT:g} or non-finite)")
+    def summary(self) -> dict:
+        """training.json: member 0's record at the top (a plain run), every member under ``members``."""
+        out = {
+            "algo": self.algo.name,
+            "state": self.view.info(),
+            "sampling": self.settings.sampling,
+            "seconds": self.result.seconds,
+            **self.member_summary(0),
+        }
+        if self.members > 1:
+            out["members"] = [self.member_summary(j) for j in range(self.members)]
+        return out

@@ -18,7 +18,7 @@ from dhp_torch.config import SEED_MAX, ConfigError, affordable
 from dhp_torch.plants import build_plant
 
 REPO = config.CONFIG_DIR.parent
-TINY = ["model.samples=300", "model.epochs=2", "trainer.i_max=1", "trainer.progress=false"]
+TINY = ["model.samples=300", "model.iterations=2", "trainer.i_max=1", "trainer.progress=false"]
 
 CASES = [
     # (overrides, key named in the error, a word of what is allowed)

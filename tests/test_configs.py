@@ -60,12 +60,11 @@ def test_algo_configs(compose_cfg, tmp_path, name):
 
     tiny = [
         "model.samples=200",
-        "model.epochs=1",
+        "model.iterations=1",
         "trainer.i_max=1",
         "trainer.states=16",
-        "trainer.batch_size=16",
-        "trainer.action_epochs=1",
-        "trainer.critic_max_iter=2",
+        "trainer.newton_steps=2",
+        "trainer.fit_iterations=2",
         "trainer.eval_states=4",
         "trainer.progress=false",
         "logger.enabled=false",

@@ -26,11 +26,36 @@ def test_identifies_a_linear_plant_accurately_and_freezes():
     plant = known_answer_plant()
     torch.manual_seed(0)
     net = ModelNet(2, 1, hidden=8)
-    report = identify_model(plant, net, torch.Generator().manual_seed(0))  # the defaults: 10 000, 300
-    assert report.val_rel_rmse < 0.01  # measured 0.6 % of the signal's RMS
+    (report,) = identify_model(plant, net, torch.Generator().manual_seed(0))  # the defaults: 10 000, 50
+    assert report.val_rel_rmse < 0.01  # measured 0.2 % of the signal's RMS
     assert report.samples == 10_000 and report.val_mse > 0
     assert not any(p.requires_grad for p in net.parameters())
     A, Ad, B = plant.nominal_linear()
     x = torch.tensor([[0.5, -0.3]], dtype=torch.float64)
     u = torch.tensor([[0.7]], dtype=torch.float64)
     torch.testing.assert_close(net(x, x, u), x @ A.T + x @ Ad.T + u @ B.T, atol=0.02, rtol=0)
+
+
+def test_ensemble_identifies_each_member_as_its_own_run():
+    """Member j of an ensemble identification equals a plain identification with member j's stream."""
+    from dhp_torch.identification import IdentificationSettings
+    from dhp_torch.networks import TanhNet
+
+    plant = known_answer_plant(uncertainty={"kind": "cos"}, H=[[0.1], [0.3]], E1=[[1.0, 0.0]])
+    settings = IdentificationSettings(samples=600, iterations=8)
+    singles, seeds = [], [3, 4, 5]
+    for seed in seeds:
+        torch.manual_seed(seed)
+        net = ModelNet(2, 1, hidden=6)
+        singles.append((net, identify_model(plant, net, torch.Generator().manual_seed(seed), settings)[0]))
+    ensemble = TanhNet.stack([ModelNet(2, 1, hidden=6) for _ in seeds])
+    for j, seed in enumerate(seeds):  # the same initial weights as the plain runs
+        torch.manual_seed(seed)
+        for name, p in ModelNet(2, 1, hidden=6).named_parameters():
+            getattr(ensemble, name).data[j] = p.data[0]
+    reports = identify_model(plant, ensemble, [torch.Generator().manual_seed(s) for s in seeds], settings)
+    for j, (net, single) in enumerate(singles):
+        assert abs(reports[j].val_mse - single.val_mse) <= 1e-9 * single.val_mse
+        for name, p in net.named_parameters():
+            torch.testing.assert_close(getattr(ensemble, name)[j], p[0], rtol=1e-7, atol=1e-9)
+    assert len({r.val_mse for r in reports}) == 3  # three different models, not one copied

@@ -77,7 +77,7 @@ def test_job_dirname_is_one_to_one_and_readable():
     long = ["plant.rho=0.1," + "trainer.i_max=" + "9" * 300 + s for s in ("0", "1")]
     long += ["ρ" * 200, "ρ" * 199 + "p", "ρ" * 100]  # 2 bytes each
     dirs = [job_dirname(n) for n in long]
-    assert len(set(dirs)) == len(dirs) and all(len(d.encode()) <= 120 for d in dirs)
+    assert len(set(dirs)) == len(dirs) and all(len(d.encode()) <= 200 for d in dirs)
     assert dirs[0].startswith("plant.rho=0.1,trainer.i_max=999")
     # a cut name (ends in ~hash) never equals an uncut one
     assert job_dirname(dirs[0]) != dirs[0] and "/" not in "".join(dirs)

@@ -15,12 +15,11 @@ from dhp_torch.report import build_report
 REPO = Path(__file__).resolve().parent.parent
 TINY = [
     "model.samples=300",
-    "model.epochs=2",
+    "model.iterations=2",
     "trainer.i_max=2",
     "trainer.states=32",
-    "trainer.batch_size=32",
-    "trainer.action_epochs=2",
-    "trainer.critic_max_iter=3",
+    "trainer.newton_steps=2",
+    "trainer.fit_iterations=3",
     "trainer.eval_states=8",
     "logger.enabled=false",
 ]

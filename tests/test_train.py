@@ -14,12 +14,11 @@ from dhp_torch.config import ConfigError
 
 TINY = [
     "model.samples=400",
-    "model.epochs=3",
+    "model.iterations=3",
     "trainer.i_max=2",
     "trainer.states=64",
-    "trainer.batch_size=64",
-    "trainer.action_epochs=3",
-    "trainer.critic_max_iter=5",
+    "trainer.newton_steps=2",
+    "trainer.fit_iterations=5",
     "trainer.eval_states=16",
     "trainer.progress=false",
 ]
@@ -158,7 +157,7 @@ def test_diverging_training_stops_and_keeps_its_work(compose_cfg, tmp_path, caps
     training = json.loads((tmp_path / "training.json").read_text())
     assert training["diverged"] and training["iterations"] == 2
     nets, meta = load_networks(tmp_path / "networks.pt")  # the last good iteration's networks
-    assert meta["iterations"] == 2 and all(torch.isfinite(p).all() for p in nets["critic"].parameters())
+    assert meta["iterations"] == [2] and all(torch.isfinite(p).all() for p in nets["critic"].parameters())
     assert list(tmp_path.glob("events.out.tfevents.*")) and (tmp_path / "model.pt").exists()
 
 

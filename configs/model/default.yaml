@@ -6,8 +6,6 @@ net:
   init: 0.5
 samples: 10000       # transitions of the true uncertain plant
 val_fraction: 0.2    # held out for the validation error
-epochs: 300
-batch_size: 500
-lr: 0.01             # Adam, cosine-annealed to 1 % of it
+iterations: 50       # Levenberg–Marquardt iterations at most (the best on validation is kept)
 k_max: 10000         # the step k of each sample is uniform in {0, …, k_max − 1}, so F(k) varies
 checkpoint: null     # a model.pt or networks.pt to reuse instead of identifying anew

@@ -9,12 +9,8 @@ box_fraction: 0.25      # mixed only: the share of box states
 rollout_steps: 32       # trajectory/mixed: steps per rollout (⌈states/rollout_steps⌉ rollouts from φ(s) = x0 in the box)
 state_scale: 1.0        # box states and initial x0 within state_scale × the plant's operating box
 resample: false         # box states: false = one fixed set; true = new states every iteration
-batch_size: 2048        # action minibatch (2048 = full batch: deterministic steps)
-action_epochs: 200      # Adam passes per iteration towards eq. (28), target recomputed every step
-action_lr: 0.01
-critic_optimizer: lbfgs # lbfgs: full-batch least squares to convergence; adam: epochs of minibatches
-critic_max_iter: 200    # L-BFGS iterations per fit
-critic_epochs: 20       # adam only
-critic_lr: 0.005        # adam only
+successor_scale: 2.0    # a state counts only while x̂(k+1) stays within this many times the training region
+newton_steps: 5         # Newton steps per state towards the solution u_i of eq. (28)
+fit_iterations: 30      # Levenberg–Marquardt iterations at most per fit (action towards u_i, critic towards (26)/(12))
 eval_states: 256        # fixed states for the change criterion
 progress: null          # tqdm progress bar: null = only on a terminal, true = always, false = never

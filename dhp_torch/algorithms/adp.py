@@ -81,6 +81,7 @@ class ADPAlgorithm(ABC):
         self.Q, self.R, self.gamma2 = plant.Q, plant.R, plant.gamma2
         self.R_inv = torch.linalg.inv(plant.R)
         self.stage_cost = plant.cost_terms  # U(k) of eq. (2): the one place that computes it
+        self.box_u = plant.box_u
         self.view = build_state(state, plant.n, delay.bound, window)
         self.derivative = one_of(derivative, "algo.derivative", ("partial", "total"))
         self.window_len = max(self.view.history_len, delay.bound) + 1
@@ -104,16 +105,62 @@ class ADPAlgorithm(ABC):
         return None
 
     def step(
-        self, model: ModelNet, action: ActionNet, window: torch.Tensor, tau: torch.Tensor, u=None
+        self, model: ModelNet, action: ActionNet | None, window: torch.Tensor, tau: torch.Tensor, u=None
     ) -> Step:
-        """x(k), x(k−τ(k)), u(k) = û (or the given ``u``), x̂(k+1) and the critic's next input."""
+        """x(k), x(k−τ(k)), u(k) = û (or the given ``u``; u_0 = 0 for ``action=None``), x̂(k+1) and the
+        critic's next input."""
         x, x_del = window[..., 0, :], delayed(window, tau)
-        if u is None:
+        if u is None and action is None:
+            u = x.new_zeros(*x.shape[:-1], model.m)
+        elif u is None:
             u = action(self.view.action_input(window, x_del))
             if self.derivative == "partial":
                 u = u.detach()
         x_next = model(x, x_del, u)
         return Step(x, x_del, u, x_next, self.view.critic_input(shift(window, x_next)))
+
+    def costate_graph(self, critic: CriticNet, f: torch.Tensor) -> torch.Tensor:
+        """λ̂_i(f) as a differentiable function of f (for Newton steps on eq. (28)); DHP: the critic."""
+        return critic(f)
+
+    def action_solution(
+        self, critic: CriticNet | None, model: ModelNet, batch, u: torch.Tensor, steps: int = 5
+    ) -> torch.Tensor:
+        """u_i(k) solving eq. (28) at every state: u = −½ R⁻¹ (∂x̂(k+1)/∂u)ᵀ λ̂_i(x̂(k+1; u)).
+
+        The right-hand side depends on u through x̂(k+1), so u_i is the root of
+        g(u) = u + ½ R⁻¹ (∂x̂/∂u)ᵀ λ̂_i(x̂(k+1; u)), the stationarity condition of
+        uᵀRu + V̂_i(x̂(k+1; u)) (eq. (11)). ``steps`` Newton steps from ``u`` (the action network's
+        output), batched over members and states: each state's m × m Jacobian of g comes from m
+        backward passes. Where that Jacobian is not safely invertible (a non-convex V̂_i) the step
+        is the plain fixed-point step u ← u − g(u). The solution is kept in the input box
+        ±``plant.box_u`` where the model network was identified: beyond it x̂(k+1) is extrapolation, and
+        a step that leaves it would feed the critic and the action from states the model never saw.
+        V_0 = 0 gives u_0 = 0 (eq. (8)).
+        """
+        if critic is None:
+            return torch.zeros_like(u)
+        window, tau = batch.window.detach(), batch.tau
+        u = u.detach()
+        m = u.shape[-1]
+        eye = torch.eye(m, dtype=u.dtype)
+        for _ in range(steps):
+            u = u.requires_grad_(True)
+            with torch.enable_grad():
+                s = self.step(model, None, window, tau, u=u)
+                lam_next = self.costate_graph(critic, s.next_input)
+                (dxdu_T_lam,) = torch.autograd.grad(s.next_input, u, grad_outputs=lam_next, create_graph=True)
+                g = u + 0.5 * dxdu_T_lam @ self.R_inv.T
+                rows = [torch.autograd.grad(g[..., j].sum(), u, retain_graph=j < m - 1)[0] for j in range(m)]
+            Jg = torch.stack(rows, dim=-2).detach()  # (…, m, m): ∂g_j/∂u
+            g = g.detach()
+            if m == 1:
+                step = g / Jg[..., 0].clamp_min(1.0)  # Jg ≥ 1 where V̂_i is convex
+            else:
+                step = torch.linalg.solve(Jg + 1e-9 * eye, g.unsqueeze(-1)).squeeze(-1)
+                step = torch.where(torch.isfinite(step).all(-1, keepdim=True), step, g)
+            u = torch.maximum(torch.minimum(u - step, self.box_u), -self.box_u).detach()
+        return u
 
     def action_target(
         self, critic: CriticNet | None, model: ModelNet, batch, u: torch.Tensor

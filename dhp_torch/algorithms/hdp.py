@@ -56,6 +56,10 @@ class HDP(ADPAlgorithm):
             (lam,) = torch.autograd.grad(critic(f).sum(), f)
         return lam.detach()
 
+    def costate_graph(self, critic: CriticNet, f: torch.Tensor) -> torch.Tensor:
+        (lam,) = torch.autograd.grad(critic(f).sum(), f, create_graph=True)
+        return lam
+
     def critic_target(
         self, critic: CriticNet | None, model: ModelNet, action: ActionNet, batch
     ) -> torch.Tensor:
