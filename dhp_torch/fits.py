@@ -27,9 +27,10 @@ def fit_action(
     weight: torch.Tensor,
     active: torch.Tensor,
     iterations: int,
+    rows: int | None = None,
 ) -> Fit:
     """û(inputs) towards the per-state solutions u_i of eq. (28), ``(members, batch, m)``."""
-    return fit_least_squares(action, inputs, u_target, weight, max_iter=iterations, active=active)
+    return fit_least_squares(action, inputs, u_target, weight, max_iter=iterations, active=active, rows=rows)
 
 
 def fit_critic(
@@ -40,6 +41,7 @@ def fit_critic(
     active: torch.Tensor,
     iterations: int,
     offset: bool = False,
+    rows: int | None = None,
 ) -> Fit:
     """The critic towards this iteration's fixed targets, warm-started from critic_i's weights.
 
@@ -48,5 +50,5 @@ def fit_critic(
     iteration).
     """
     return fit_least_squares(
-        critic, inputs, target, weight, max_iter=iterations, offset=offset, active=active
+        critic, inputs, target, weight, max_iter=iterations, offset=offset, active=active, rows=rows
     )

@@ -75,6 +75,8 @@ class IdentificationSettings:
         Share held out for the validation error, in (0, 1).
     iterations
         Levenberg–Marquardt iterations at most.
+    gn_samples
+        Samples the Gauss–Newton matrix is built from (the gradient and the loss use all of them).
     k_max
         The step k of each sample is uniform in {0, …, k_max − 1}, so F(k) sweeps its range.
     """
@@ -82,6 +84,7 @@ class IdentificationSettings:
     samples: int = 10_000
     val_fraction: float = 0.2
     iterations: int = 50
+    gn_samples: int = 2000
     k_max: int = 10_000
 
     def __post_init__(self) -> None:
@@ -90,6 +93,7 @@ class IdentificationSettings:
         if self.val_fraction >= 1:
             raise ConfigError("model.val_fraction", f"must be in (0, 1), got {self.val_fraction}")
         self.iterations = integer(self.iterations, "model.iterations", minimum=1)
+        self.gn_samples = integer(self.gn_samples, "model.gn_samples", minimum=1)
         self.k_max = integer(self.k_max, "model.k_max", minimum=1)
 
     def check_memory(self, plant: Plant, members: int = 1) -> None:
@@ -144,7 +148,9 @@ def identify_model(
             progress.set_postfix(model_val=f"{float(val_loss.max()):.2e}")
             progress.update(1)
 
-    fit = fit_least_squares(net, X_tr, T_tr, max_iter=s.iterations, val=(X_val, T_val), on_iteration=observe)
+    fit = fit_least_squares(
+        net, X_tr, T_tr, max_iter=s.iterations, val=(X_val, T_val), on_iteration=observe, rows=s.gn_samples
+    )
     net.requires_grad_(False)
     with torch.no_grad():
         predict = lambda X: TanhNet.forward(net, X)  # noqa: E731  (the model's stacked input [x, x_del, u])

@@ -43,19 +43,16 @@ class Fit:
     val_loss: torch.Tensor | None = None
 
 
-def _features(net: TanhNet, X: torch.Tensor, V: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(h ``(E, N, hidden)``, g ``(E, N, d, hidden)``) at the stacked input weights V = [v; b]."""
-    if net.bias:
-        v, b = V[:, :-1], V[:, -1:]
-        t = torch.tanh(X @ v + b)
-        h = t - torch.tanh(b)
-        Xt = torch.cat((X, torch.ones_like(X[..., :1])), dim=-1)
-        g = (1 - t * t).unsqueeze(-2) * Xt.unsqueeze(-1)
-        g[..., -1, :] -= 1 - torch.tanh(b) ** 2  # ∂(−tanh(b))/∂b
-    else:
-        t = torch.tanh(X @ V)
-        h, g = t, (1 - t * t).unsqueeze(-2) * X.unsqueeze(-1)
-    return h, g
+def _inputs(net: TanhNet, X: torch.Tensor) -> torch.Tensor:
+    """X̃ = [X, 1] for a biased network (so that X̃ V = Xv + b), else X."""
+    return torch.cat((X, torch.ones_like(X[..., :1])), dim=-1) if net.bias else X
+
+
+def _forward(net: TanhNet, Xt: torch.Tensor, V: torch.Tensor, W: torch.Tensor, c) -> tuple[torch.Tensor, ...]:
+    """(tanh(a), h, y) at X̃: a = X̃V, h = tanh(a) − tanh(b) (anchored) or tanh(a), y = hW (+ c)."""
+    t = torch.tanh(Xt @ V)
+    h = t - torch.tanh(V[:, -1:]) if net.bias else t
+    return t, h, h @ W + (0.0 if c is None else c)
 
 
 def _loss(y: torch.Tensor, T: torch.Tensor, omega: torch.Tensor) -> torch.Tensor:
@@ -63,46 +60,80 @@ def _loss(y: torch.Tensor, T: torch.Tensor, omega: torch.Tensor) -> torch.Tensor
 
 
 def gauss_newton(
-    net: TanhNet, X: torch.Tensor, T: torch.Tensor, omega: torch.Tensor, V: torch.Tensor, W: torch.Tensor, c
+    net: TanhNet,
+    X: torch.Tensor,
+    T: torch.Tensor,
+    omega: torch.Tensor,
+    V: torch.Tensor,
+    W: torch.Tensor,
+    c,
+    rows: int | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(A = JᵀΩJ ``(E, P, P)``, the gradient JᵀΩr ``(E, P)``, the loss ``(E,)``) at (V, W, c).
 
     ``omega`` ``(E, N)`` are the normalised weights (Σ = 1 per member); the parameter order is
-    V (d × hidden, row-major), W (hidden × out, row-major), then c (out) when given.
+    V (d × hidden, row-major, the bias last), W (hidden × out, row-major), then c (out) when given.
+    ``rows``: see :func:`_normal_matrix`.
     """
-    E, N, _ = X.shape
-    h, g = _features(net, X, V)
-    d, hid, o = V.shape[1], V.shape[2], W.shape[2]
-    y = h @ W + (0.0 if c is None else c)
-    r = y - T
-    G = g.reshape(E, N, d * hid)
-    wG = G * omega.unsqueeze(-1)
+    Xt = _inputs(net, X)
+    t, h, y = _forward(net, Xt, V, W, c)
+    A, grad = _normal_matrix(net, Xt, omega, V, W, c, t, h, y - T, rows)
+    return A, grad, _loss(y, T, omega)
+
+
+def _normal_matrix(net, Xt, omega, V, W, c, t, h, r, rows):
+    """JᵀΩJ and JᵀΩr from the layer's values (t, h) and residuals r at X̃.
+
+    The one large array is √ω·g ``(E, N', d·hidden)``; every sum over the states is a batched matmul.
+    ``rows``: build A from every ``N // rows``-th state only (renormalised), the gradient from all of
+    them: an inexact Gauss–Newton matrix, still positive semi-definite, that costs a fraction of the
+    exact one; the accept test on the full loss keeps the fit at the full-data optimum.
+    """
+    E, N, d = Xt.shape
+    hid, o = V.shape[2], W.shape[2]
+    S = 1 - t * t
+    s0 = 1 - torch.tanh(V[:, -1:]) ** 2 if net.bias else None
+    pick = slice(None) if rows is None or rows >= N else slice(None, None, N // rows)
+    om = omega[:, pick] / omega[:, pick].sum(-1, keepdim=True).clamp_min(1e-300)
+    sw = om.sqrt().unsqueeze(-1)  # (E, N', 1)
+    Xs, Ss, hs = Xt[:, pick], S[:, pick], h[:, pick]
+    Gw = ((Xs * sw).unsqueeze(-1) * Ss.unsqueeze(-2)).reshape(E, -1, d, hid)
+    if s0 is not None:
+        Gw[:, :, -1, :] -= sw * s0  # ∂(−tanh(b))/∂b in the bias row
+    Gw = Gw.reshape(E, -1, d * hid)
+    Hw = hs * sw
     WWt = W @ W.transpose(1, 2)  # (E, hid, hid)
-    A_VV = (wG.transpose(1, 2) @ G) * WWt.repeat(1, d, d)
-    wH = h * omega.unsqueeze(-1)
-    HtH = wH.transpose(1, 2) @ h  # (E, hid, hid)
-    eye_o = torch.eye(o, dtype=X.dtype, device=X.device)
-    A_WW = torch.einsum("ekl,ij->ekilj", HtH, eye_o).reshape(E, hid * o, hid * o)
-    Tm = torch.einsum("enik,enl->eikl", wG.reshape(E, N, d, hid), h)  # Σ ω g_ik h_l
-    A_VW = torch.einsum("eikl,ekj->eiklj", Tm, W).reshape(E, d * hid, hid * o)
-    grad_V = torch.einsum("enik,enk->eik", wG.reshape(E, N, d, hid), r @ W.transpose(1, 2))
-    grad_W = wH.transpose(1, 2) @ r
+    A_VV = (Gw.transpose(1, 2) @ Gw) * WWt.repeat(1, d, d)
+    eye_o = torch.eye(o, dtype=Xt.dtype, device=Xt.device)
+    HtH = Hw.transpose(1, 2) @ Hw  # (E, hid, hid)
+    A_WW = (HtH[:, :, None, :, None] * eye_o[None, None, :, None, :]).reshape(E, hid * o, hid * o)
+    Tm = (Gw.transpose(1, 2) @ Hw).reshape(E, d, hid, hid, 1)  # Σ ω g_ik h_l
+    A_VW = (Tm * W.reshape(E, 1, hid, 1, o)).reshape(E, d * hid, hid * o)
+    wr = r * omega.unsqueeze(-1)
+    wR = wr @ W.transpose(1, 2)  # ω (r Wᵀ), (E, N, hid)
+    grad_V = Xt.transpose(1, 2) @ (S * wR)
+    if s0 is not None:
+        grad_V[:, -1, :] -= s0[:, 0] * wR.sum(1)
+    grad_W = h.transpose(1, 2) @ wr
     blocks = [[A_VV, A_VW], [A_VW.transpose(1, 2), A_WW]]
     grads = [grad_V.reshape(E, -1), grad_W.reshape(E, -1)]
     if c is not None:
-        sum_h = wH.sum(1)  # (E, hid)
-        sum_g = wG.reshape(E, N, d, hid).sum(1)  # (E, d, hid)
+        w1 = om.unsqueeze(-1)
+        sum_h = (hs * w1).sum(1)  # (E, hid)
+        sum_g = Xs.transpose(1, 2) @ (Ss * w1)  # (E, d, hid)
+        if s0 is not None:
+            sum_g[:, -1, :] -= s0[:, 0] * om.sum(-1, keepdim=True)
         A_Vc = (sum_g.unsqueeze(-1) * W.unsqueeze(1)).reshape(E, d * hid, o)
-        A_Wc = torch.einsum("ek,ij->ekij", sum_h, eye_o).reshape(E, hid * o, o)
-        A_cc = eye_o.expand(E, o, o) * omega.sum(-1).view(E, 1, 1)
+        A_Wc = (sum_h[:, :, None, None] * eye_o[None, None]).reshape(E, hid * o, o)
+        A_cc = eye_o.expand(E, o, o) * om.sum(-1).view(E, 1, 1)
         blocks = [
             [A_VV, A_VW, A_Vc],
             [A_VW.transpose(1, 2), A_WW, A_Wc],
             [A_Vc.transpose(1, 2), A_Wc.transpose(1, 2), A_cc],
         ]
-        grads.append((r * omega.unsqueeze(-1)).sum(1))
+        grads.append(wr.sum(1))
     A = torch.cat([torch.cat(row, dim=2) for row in blocks], dim=1)
-    return A, torch.cat(grads, dim=1), _loss(y, T, omega)
+    return A, torch.cat(grads, dim=1)
 
 
 def _split(theta: torch.Tensor, shapes: list[tuple[int, ...]]) -> list[torch.Tensor]:
@@ -120,12 +151,13 @@ def fit_least_squares(
     T: torch.Tensor,
     weight: torch.Tensor | None = None,
     max_iter: int = 30,
-    tol: float = 1e-9,
+    tol: float = 1e-7,
     offset: bool = False,
     active: torch.Tensor | None = None,
     val: tuple[torch.Tensor, torch.Tensor] | None = None,
     on_iteration=None,
     ridge: float = RIDGE,
+    rows: int | None = None,
 ) -> Fit:
     """Fit ``net`` (in place) to targets T ``(E, N, out)`` at inputs X ``(E, N, in)`` by Levenberg–Marquardt.
 
@@ -147,6 +179,8 @@ def fit_least_squares(
         ``on_iteration(i, loss, val_loss)`` after every iteration (``val_loss`` None without ``val``).
     ridge
         Weight of ‖θ‖² added to each member's loss (:data:`RIDGE`); the returned loss is the MSE alone.
+    rows
+        States the Gauss–Newton matrix is built from (:func:`_normal_matrix`); default all.
     """
     E = net.members
     with torch.no_grad():
@@ -170,25 +204,30 @@ def fit_least_squares(
             parts = _split(th, shapes)
             return parts[0], parts[1], (parts[2] if offset else None)
 
-        def predict(th: torch.Tensor, Xs: torch.Tensor) -> torch.Tensor:
-            Vs, Ws, cs = unpack(th)
-            return _hidden(net, Xs, Vs) @ Ws + (0.0 if cs is None else cs)
+        Xt = _inputs(net, X)
+        Xt_val = _inputs(net, val[0]) if val is not None else None
 
         def val_loss(th: torch.Tensor) -> torch.Tensor:
-            return ((predict(th, val[0]) - val[1]) ** 2).mean((-1, -2))
+            return ((_forward(net, Xt_val, *unpack(th))[2] - val[1]) ** 2).mean((-1, -2))
 
         best_val = val_loss(theta) if val is not None else None
         best_theta = theta.clone()
+        eye = None
 
-        def objective(th: torch.Tensor) -> torch.Tensor:
-            return _loss(predict(th, X), T, omega) + ridge * (th * th).sum(-1)
+        def evaluate(th: torch.Tensor):
+            """(t, h, r, objective) at th: one forward pass over every state."""
+            t, h, y = _forward(net, Xt, *unpack(th))
+            r = y - T
+            return t, h, r, (((r * r).sum(-1) * omega).sum(-1)) + ridge * (th * th).sum(-1)
 
-        def normal_equations(th: torch.Tensor):
-            A_, g_, _ = gauss_newton(net, X, T, omega, *unpack(th))
-            eye = torch.eye(A_.shape[-1], dtype=A_.dtype)
-            return A_ + ridge * eye, g_ + ridge * th, objective(th)
+        def normal_equations(th: torch.Tensor, t, h, r):
+            nonlocal eye
+            A_, g_ = _normal_matrix(net, Xt, omega, *unpack(th), t, h, r, rows)
+            eye = torch.eye(A_.shape[-1], dtype=A_.dtype) if eye is None else eye
+            return A_ + ridge * eye, g_ + ridge * th
 
-        A, grad, loss = normal_equations(theta)
+        t, h, r, loss = evaluate(theta)
+        A, grad = normal_equations(theta, t, h, r)
         for i in range(max_iter):
             if not running.any():
                 break
@@ -198,33 +237,37 @@ def fit_least_squares(
             )
             L, info = torch.linalg.cholesky_ex(damped)
             ok = info == 0  # a member whose damped matrix is not positive definite takes no step
-            L = torch.where(ok.view(E, 1, 1), L, torch.eye(L.shape[-1], dtype=L.dtype))
+            L = torch.where(ok.view(E, 1, 1), L, eye)
             delta = -torch.cholesky_solve(grad.unsqueeze(-1), L).squeeze(-1) * ok.unsqueeze(-1)
             candidate = theta + delta
-            new_loss = objective(candidate)
+            t_c, h_c, r_c, new_loss = evaluate(candidate)
             accept = running & ok & torch.isfinite(new_loss) & (new_loss < loss)
             relative = (loss - new_loss) / loss.clamp_min(1e-300)
-            theta = torch.where(accept.unsqueeze(-1), candidate, theta)
             steps += accept.long()
             mu = torch.where(accept, (mu / MU_DOWN).clamp_min(MU_MIN), mu * MU_UP)
             running &= ~(accept & (relative < tol)) & (mu < MU_MAX)
+            if accept.any():
+                if bool(accept.all()):
+                    theta, t, h, r, loss = candidate, t_c, h_c, r_c, new_loss
+                else:
+                    a1, a3 = accept.unsqueeze(-1), accept.view(E, 1, 1)
+                    theta = torch.where(a1, candidate, theta)
+                    t, h, r = (torch.where(a3, new, old) for new, old in ((t_c, t), (h_c, h), (r_c, r)))
+                    loss = torch.where(accept, new_loss, loss)
+                A_new, grad_new = normal_equations(theta, t, h, r)
+                A = torch.where(accept.view(E, 1, 1), A_new, A)
+                grad = torch.where(accept.unsqueeze(-1), grad_new, grad)
             v_now = None
             if val is not None:
                 v_now = val_loss(theta)
                 better = accept & (v_now < best_val)
                 best_val = torch.where(better, v_now, best_val)
                 best_theta = torch.where(better.unsqueeze(-1), theta, best_theta)
-            if accept.any():
-                A_new, grad_new, loss_new = normal_equations(theta)
-                keep = accept.view(E, 1, 1)
-                A = torch.where(keep, A_new, A)
-                grad = torch.where(accept.unsqueeze(-1), grad_new, grad)
-                loss = torch.where(accept, loss_new, loss)
             if on_iteration is not None:
                 on_iteration(i, loss, v_now)
         if val is not None:
             theta = best_theta
-        loss = _loss(predict(theta, X), T, omega)
+        loss = _loss(_forward(net, Xt, *unpack(theta))[2], T, omega)
         V_fit, W_fit, c_fit = unpack(theta)
         if net.bias:
             net.v.copy_(V_fit[:, :-1])
@@ -233,10 +276,3 @@ def fit_least_squares(
             net.v.copy_(V_fit)
         net.w.copy_(W_fit)
     return Fit(loss, steps, c_fit, best_val)
-
-
-def _hidden(net: TanhNet, X: torch.Tensor, V: torch.Tensor) -> torch.Tensor:
-    if net.bias:
-        v, b = V[:, :-1], V[:, -1:]
-        return torch.tanh(X @ v + b) - torch.tanh(b)
-    return torch.tanh(X @ V)

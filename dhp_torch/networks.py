@@ -101,13 +101,25 @@ class TanhNet(nn.Module):
             setattr(net, name, nn.Parameter(stacked, requires_grad=getattr(first, name).requires_grad))
         return net
 
+    def select(self, index: torch.Tensor | list[int]) -> TanhNet:
+        """The members ``index`` as an ensemble of their own (a copy)."""
+        index = torch.as_tensor(index, dtype=torch.long)
+        net = copy.deepcopy(self)
+        net.members = len(index)
+        for name, p in self.named_parameters():
+            setattr(net, name, nn.Parameter(p.detach()[index].clone(), requires_grad=p.requires_grad))
+        return net
+
+    def assign(self, index: torch.Tensor | list[int], other: TanhNet) -> None:
+        """Write ``other``'s members into members ``index`` of this network (the inverse of select)."""
+        index = torch.as_tensor(index, dtype=torch.long)
+        with torch.no_grad():
+            for name, p in self.named_parameters():
+                p[index] = getattr(other, name)
+
     def member(self, j: int) -> TanhNet:
         """Member j as a plain network (members = 1), a copy."""
-        net = copy.deepcopy(self)
-        net.members = 1
-        for name, p in self.named_parameters():
-            setattr(net, name, nn.Parameter(p.detach()[j : j + 1].clone(), requires_grad=p.requires_grad))
-        return net
+        return self.select([j])
 
 
 class ModelNet(TanhNet):

@@ -66,6 +66,10 @@ class StateBatch:
         """The states ``index`` ``(batch',)`` of every member."""
         return StateBatch(self.window[:, index], self.tau[:, index], self.weight[:, index])
 
+    def members(self, index: torch.Tensor) -> StateBatch:
+        """The states of members ``index`` only."""
+        return StateBatch(self.window[index], self.tau[index], self.weight[index])
+
     @staticmethod
     def cat(parts: Sequence[StateBatch]) -> StateBatch:
         return StateBatch(

@@ -73,6 +73,9 @@ class TrainerSettings:
         Newton steps per state towards the solution of eq. (28).
     fit_iterations
         Levenberg–Marquardt iterations at most, per fit of the action and of the critic.
+    gn_states
+        States the fits' Gauss–Newton matrices are built from (every (states / gn_states)-th); the
+        gradient and the loss always use all of them (:func:`dhp_torch.lm.gauss_newton`).
     eval_states
         Size of the fixed state set for the change criterion.
     progress
@@ -90,7 +93,8 @@ class TrainerSettings:
     resample: bool = False
     successor_scale: float = 2.0
     newton_steps: int = 5
-    fit_iterations: int = 30
+    fit_iterations: int = 15
+    gn_states: int = 512
     eval_states: int = 256
     progress: bool | None = None
 
@@ -110,6 +114,7 @@ class TrainerSettings:
         self.successor_scale = number(self.successor_scale, k + "successor_scale", 1.0)
         self.newton_steps = integer(self.newton_steps, k + "newton_steps", minimum=0)
         self.fit_iterations = integer(self.fit_iterations, k + "fit_iterations", minimum=1)
+        self.gn_states = integer(self.gn_states, k + "gn_states", minimum=1)
         self.eval_states = integer(self.eval_states, k + "eval_states", minimum=1)
         if self.progress is not None:
             self.progress = _boolean(self.progress, k + "progress")
@@ -266,7 +271,7 @@ class ADPTrainer:
 
     def run(self) -> TrainingResult:
         """Iterate until every member has converged, diverged or reached i_max."""
-        s, algo, view = self.settings, self.algo, self.view
+        s = self.settings
         start = time.perf_counter()
         critic_i: CriticNet | None = None  # V_0 = 0
         first_V: list[float | None] = [None] * self.members
@@ -277,35 +282,12 @@ class ADPTrainer:
                 t0 = time.perf_counter()
                 active = self.active
                 batch = self.source.sample(None if i == 0 else self.policy)
-                inputs = view.action_input(batch.window, batch.x_del)
-                with torch.no_grad():
-                    u_now = self.action(inputs) if i > 0 else None
-                    weight = batch.weight * self._successor_inside(batch, u_now)
-                if i == 0:  # V_0 = 0: u_0 = 0 (eq. (8)); the action network is first fitted to u_1
-                    policy, action_loss = None, torch.zeros(self.members, dtype=weight.dtype)
-                else:
-                    u_target = algo.action_solution(critic_i, self.model, batch, u_now, s.newton_steps)
-                    self._check(u_target, "action target (28)", active)
-                    action_loss = fit_action(
-                        self.action, inputs, u_target, weight, self.active, s.fit_iterations
-                    ).loss
-                    policy = self.action
-                target = algo.critic_target(critic_i, self.model, policy, batch)
-                self._check(target, "critic target", self.active)
-                critic_fit = fit_critic(
-                    self.critic,
-                    view.critic_input(batch.window),
-                    target,
-                    weight,
-                    self.active,
-                    s.fit_iterations,
-                    offset=algo.fit_offset,
-                )
+                idx = torch.nonzero(active).flatten()
+                action_loss, critic_loss, states_used = self._fit(i, idx, batch.members(idx), critic_i)
                 change, relative = self._change(critic_i)
                 critic_i = copy.deepcopy(self.critic).requires_grad_(False)
                 V_model, V_true = self.rollout_costs(zero=i == 0)
                 V_critic = self._critic_values()
-                states_used = weight.sum(-1)
                 rows = []
                 for j, member in enumerate(self.result.members):
                     if member.status != "running":
@@ -314,7 +296,7 @@ class ADPTrainer:
                         i,
                         float(change[j]),
                         float(relative[j]),
-                        float(critic_fit.loss[j]),
+                        float(critic_loss[j]),
                         float(action_loss[j]),
                         V_model[j],
                         V_true[j],
@@ -347,7 +329,56 @@ class ADPTrainer:
                 cb.on_train_end(self, self.result)
         return self.result
 
-    def _successor_inside(self, batch, u: torch.Tensor) -> torch.Tensor:
+    def _fit(self, i: int, idx: torch.Tensor, batch, critic_i: CriticNet | None):
+        """Steps 2-3 of iteration i for the members ``idx`` (the running ones) on their ``batch``.
+
+        The members that have stopped are left out of the computation: their networks are selected
+        away and the fitted ones written back. Returns per member ``(members,)`` tensors: the action and
+        critic losses and the states that counted (0 for the members left out).
+        """
+        s, algo, view, E = self.settings, self.algo, self.view, self.members
+        everyone = len(idx) == E
+        pick = (lambda net: net) if everyone else (lambda net: net.select(idx))
+        model, critic, action = pick(self.model), pick(self.critic), pick(self.action)
+        critic_i = None if critic_i is None else pick(critic_i)
+        inputs = view.action_input(batch.window, batch.x_del)
+        with torch.no_grad():
+            u_now = action(inputs) if i > 0 else None
+            weight = batch.weight * self._successor_inside(model, batch, u_now)
+        action_loss = torch.zeros(len(idx), dtype=weight.dtype)
+        if i == 0:  # V_0 = 0: u_0 = 0 (eq. (8)); the action network is first fitted to u_1
+            policy = None
+        else:
+            u_target = algo.action_solution(critic_i, model, batch, u_now, s.newton_steps)
+            running = self._check(u_target, "action target (28)", idx)
+            action_loss = fit_action(
+                action, inputs, u_target, weight, running, s.fit_iterations, s.gn_states
+            ).loss
+            policy = action
+        target = algo.critic_target(critic_i, model, policy, batch)
+        running = self._check(target, "critic target", idx)
+        critic_fit = fit_critic(
+            critic,
+            view.critic_input(batch.window),
+            target,
+            weight,
+            running,
+            s.fit_iterations,
+            offset=algo.fit_offset,
+            rows=s.gn_states,
+        )
+        if not everyone:
+            self.critic.assign(idx, critic)
+            self.action.assign(idx, action)
+
+        def spread(values: torch.Tensor) -> torch.Tensor:
+            out = torch.zeros(E, dtype=values.dtype)
+            out[idx] = values
+            return out
+
+        return spread(action_loss), spread(critic_fit.loss), spread(weight.sum(-1))
+
+    def _successor_inside(self, model: ModelNet, batch, u: torch.Tensor | None) -> torch.Tensor:
         """1 where x̂(k+1) under ``u`` stays within ``successor_scale`` × the training region, else 0.
 
         Far beyond the states it was fitted on, λ̂_i is extrapolation, and the targets (26), (28) would
@@ -356,21 +387,24 @@ class ADPTrainer:
         states correlates x(k−τ) with x(k) among those kept, which moves the paper's critic's fixed point.
         """
         if u is None:
-            u = batch.x.new_zeros(*batch.x.shape[:-1], self.model.m)
-        x_next = self.model(batch.x, batch.x_del, u)
+            u = batch.x.new_zeros(*batch.x.shape[:-1], model.m)
+        x_next = model(batch.x, batch.x_del, u)
         half = self.settings.successor_scale * self.settings.state_scale * self.plant.box_x
         return (torch.isfinite(x_next) & (x_next.abs() <= half)).all(-1).to(batch.weight.dtype)
 
-    def _check(self, t: torch.Tensor, what: str, active: torch.Tensor) -> None:
-        """A member whose ``t`` is non-finite or beyond the divergence limit has diverged (and stops)."""
+    def _check(self, t: torch.Tensor, what: str, idx: torch.Tensor) -> torch.Tensor:
+        """Members ``idx`` whose ``t`` (their rows) is non-finite or beyond the divergence limit have
+        diverged and stop; returns which of ``idx`` are still running."""
         bad = ~(torch.isfinite(t) & (t.abs() <= DIVERGENCE_LIMIT)).flatten(1).all(-1)
-        for j in torch.nonzero(bad & active).flatten().tolist():
-            member = self.result.members[j]
-            member.status = "diverged"
-            at = len(member.iterations)
-            member.reason = f"exploding {what} (> {DIVERGENCE_LIMIT:g} or non-finite) at iteration {at}"
+        for row in torch.nonzero(bad).flatten().tolist():
+            member = self.result.members[int(idx[row])]
+            if member.status == "running":
+                at = len(member.iterations)
+                member.status = "diverged"
+                member.reason = f"exploding {what} (> {DIVERGENCE_LIMIT:g} or non-finite) at iteration {at}"
         if bad.any():
             t.nan_to_num_(0.0, 0.0, 0.0)  # a diverged member's values must not reach the others' sums
+        return torch.tensor([self.result.members[int(j)].status == "running" for j in idx])
 
     def _diverged(self, row: IterationLog, first_V: list[float | None], j: int) -> str:
         """Why member j diverged at this row ('' if not); the open loop u_0 = 0 of i = 0 may explode."""
