@@ -1,0 +1,363 @@
+"""Gymnasium environments of the plants, and adapters between RL policies and controllers.
+
+``import dhp_torch.envs`` registers ``dhp_torch/Example1-v0``, ``dhp_torch/Example2-v0`` and
+``dhp_torch/Reactor-v0``; each takes any plant and delay at ``gymnasium.make``::
+
+    env = gymnasium.make("dhp_torch/Example2-v0", delay={"_target_": "dhp_torch.delays.RandomDelay"})
+
+One step of the env is one step k of the simulator (:func:`dhp_torch.simulate.simulate`): the same
+plant, delay schedule and history buffer, the reward is −U(k) of eq. (2). Two adapters connect the
+two worlds: :class:`ControllerPolicy` runs any :class:`Controller` on the env with an SB3-like
+``predict``, :class:`PolicyController` runs an SB3 model (or any object with ``predict``) as a
+Controller, so that RL agents are evaluated by ``simulate`` + ``Trajectory.metrics`` like DHP.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from dhp_torch import DTYPE
+from dhp_torch.algorithms.base import Controller
+from dhp_torch.config import CONFIG_DIR, ConfigError, integer, one_of
+from dhp_torch.delays import ConstantDelay, DelaySchedule, HistoryBuffer, build_delay
+from dhp_torch.plants import Plant, build_plant
+from dhp_torch.simulate import DIVERGENCE_LIMIT
+
+OBSERVATIONS = ("window", "current")
+INITIAL = ("paper", "random")
+ENV_IDS = {
+    "dhp_torch/Example1-v0": "example1",
+    "dhp_torch/Example2-v0": "example2",
+    "dhp_torch/Reactor-v0": "reactor",
+}
+
+
+def load_plant(plant: str | Mapping | DictConfig | Plant) -> Plant:
+    """A plant from a ``configs/plant/`` file name, a plant config (with ``_target_``) or itself."""
+    if isinstance(plant, Plant):
+        return plant
+    if isinstance(plant, str):
+        plant = _config_file("plant", plant)
+    if isinstance(plant, Mapping):  # a DictConfig is a Mapping too
+        built = build_plant(plant if isinstance(plant, DictConfig) else OmegaConf.create(dict(plant)))
+        if isinstance(built, Plant):
+            return built
+    raise ConfigError("plant", f"expected a configs/plant/ name, a plant config or a Plant, got {plant!r}")
+
+
+def load_delay(delay: str | Mapping | DictConfig | DelaySchedule | None, plant: Plant) -> DelaySchedule:
+    """τ(k) from a ``configs/delay/`` file name, a delay config or itself; ``None``: constant τ = 2."""
+    if delay is None:
+        return ConstantDelay(2)
+    if isinstance(delay, DelaySchedule):
+        return delay
+    if isinstance(delay, str):
+        delay = _config_file("delay", delay)
+    if isinstance(delay, Mapping):
+        built = build_delay(delay, dt=plant.dt)
+        if isinstance(built, DelaySchedule):
+            return built
+    raise ConfigError("delay", f"expected a configs/delay/ name, a delay config or a schedule, got {delay!r}")
+
+
+def _config_file(group: str, name: str) -> DictConfig:
+    path = CONFIG_DIR / group / f"{name}.yaml"
+    if not path.is_file():
+        names = ", ".join(sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml")))
+        raise ConfigError(group, f"no file {group}/{name}.yaml; available: {names}")
+    return OmegaConf.load(path)
+
+
+def observation(window: torch.Tensor, x_del: torch.Tensor, kind: str, length: int) -> np.ndarray:
+    """The observation of each batch member, ``(batch, obs_dim)`` float32.
+
+    ``window`` ``(batch, ≥length, n)`` newest first, ``x_del`` ``(batch, n)``. ``kind="window"``:
+    [x(k), x(k−1), …, x(k−length+1)] flattened; ``kind="current"``: [x(k), x(k−τ(k))].
+    """
+    if kind == "window":
+        obs = window[:, :length].flatten(1)
+    else:
+        obs = torch.cat((window[:, 0], x_del), dim=1)
+    obs = np.nan_to_num(obs.numpy(), nan=DIVERGENCE_LIMIT, posinf=DIVERGENCE_LIMIT, neginf=-DIVERGENCE_LIMIT)
+    return np.clip(obs, -DIVERGENCE_LIMIT, DIVERGENCE_LIMIT).astype(np.float32)
+
+
+class DelayedPlantEnv(gym.Env):
+    """A plant with state delay under a delay schedule, as a Gymnasium env.
+
+    Step k applies u(k) to x(k+1) = plant.step(x(k), x(k−τ(k)), u(k), k), the simulator's update;
+    the reward is −U(k) = −(x(k)ᵀQx(k) + u(k)ᵀRu(k) − γ² x(k−τ(k))ᵀx(k−τ(k))) of eq. (2), so the
+    return of an episode from φ is −J. k restarts at 0 on every reset (F(k) and τ(k) are functions
+    of k). An episode is truncated at the plant's horizon N and terminated when a state becomes
+    non-finite or exceeds :data:`~dhp_torch.simulate.DIVERGENCE_LIMIT` in magnitude.
+
+    Parameters
+    ----------
+    plant
+        A ``configs/plant/`` name (``"example2"``), a plant config with ``_target_``, or a Plant.
+    delay
+        A ``configs/delay/`` name (``"rand1_5"``), a delay config, a :class:`DelaySchedule`, or
+        ``None`` for the paper's constant τ = 2.
+    obs
+        ``"window"``: the observation is [x(k), x(k−1), …, x(k−w)] flattened, ``(w+1)·n`` floats;
+        ``"current"``: [x(k), x(k−τ(k))], ``2n`` floats.
+    window
+        w, the number of past states in a window observation: at least the delay's bound b
+        (default b).
+    initial
+        ``"paper"``: reset to the plant's history φ (``plant.initial_history``); ``"random"``: a
+        constant history φ(s) = x0 with x0 uniform in the operating box ±``plant.box_x``, drawn from
+        the env's seeded ``np_random``. ``reset(options={"initial": ...})`` overrides it per episode.
+
+    Notes
+    -----
+    The action is u(k) itself, a Box over the plant's input box [−box_u, box_u] (float32); an action
+    outside it is clipped to it before it is applied (``info["u"]`` is the applied one), and the
+    reward uses the clipped u. Gymnasium's checker recommends a [−1, 1] action box and warns about
+    this one; it is kept on purpose, so that an action is the u of eq. (2) and a controller's output
+    is an action as it is (SAC and TD3 of SB3 rescale a Box internally; wrap the env in
+    ``gymnasium.wrappers.RescaleAction`` for a normalised box).
+
+    Observations are float32 inside ±DIVERGENCE_LIMIT. The last observation of a diverged episode
+    is clipped into that box (NaN read as the limit); ``info["window"]`` keeps the float64 states.
+
+    ``info`` (reset and step): ``k``, the step the next action is applied at; ``tau``, τ(k) of that
+    step; ``x_del``, x(k−τ(k)) of that step (float64); ``window``, x(k−j) for j = 0 … L−1, newest
+    first, ``(w+1, n)`` float64. After a step also ``u``, the applied action.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+
+    def __init__(
+        self,
+        plant: str | Mapping | DictConfig | Plant = "example1",
+        delay: str | Mapping | DictConfig | DelaySchedule | None = None,
+        obs: str = "window",
+        window: int | None = None,
+        initial: str = "paper",
+    ) -> None:
+        self.plant = load_plant(plant)
+        self.delay = load_delay(delay, self.plant)
+        self.obs = one_of(obs, "obs", OBSERVATIONS)
+        b = self.delay.bound
+        self.window = b if window is None else integer(window, "window", minimum=b)
+        self.initial = one_of(initial, "initial", INITIAL)
+        self.length = self.window + 1  # L: the buffer also serves x(k−τ(k)), τ ≤ b ≤ w
+        self.plant.initial_history(self.length - 1)  # a too short plant.history fails here, not in reset
+        n, box_u = self.plant.n, self.plant.box_u.numpy().astype(np.float32)
+        dim = (self.window + 1) * n if self.obs == "window" else 2 * n
+        self.observation_space = gym.spaces.Box(-DIVERGENCE_LIMIT, DIVERGENCE_LIMIT, (dim,), np.float32)
+        self.action_space = gym.spaces.Box(-box_u, box_u, dtype=np.float32)
+        self.k = 0
+        self.buffer: HistoryBuffer | None = None
+        self._done = False
+
+    @property
+    def horizon(self) -> int:
+        """N, the episode length (the plant's horizon)."""
+        return self.plant.horizon
+
+    @property
+    def tau(self) -> int:
+        """τ(k) of the next step."""
+        return self.delay(self.k)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        initial = one_of(dict(options or {}).get("initial", self.initial), "initial", INITIAL)
+        if initial == "random":
+            box = self.plant.box_x.numpy()
+            x0 = torch.as_tensor(self.np_random.uniform(-box, box), dtype=DTYPE)
+            phi = x0.expand(self.length, self.plant.n)
+        else:
+            phi = self.plant.initial_history(self.length - 1)
+        self.buffer = HistoryBuffer(phi)
+        self.k = 0
+        self._done = False
+        return self._observation(), self._info()
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        if self.buffer is None or self._done:
+            raise RuntimeError("call reset() first: the episode has not started or is over")
+        low, high = self.action_space.low, self.action_space.high
+        u = torch.as_tensor(np.clip(np.asarray(action, dtype=np.float64).reshape(low.shape), low, high))
+        u = u.to(DTYPE).unsqueeze(0)
+        x, x_del = self.buffer.current(), self.buffer.delayed(self.tau)
+        with torch.no_grad():
+            x_next = self.plant.step(x, x_del, u, torch.full((1,), self.k))
+        reward = -float(self.plant.cost_terms(x, u, x_del)[0])  # −U(k), eq. (2)
+        self.buffer.push(x_next)
+        self.k += 1
+        terminated = not bool(torch.isfinite(x_next).all() and (x_next.abs() <= DIVERGENCE_LIMIT).all())
+        truncated = not terminated and self.k >= self.horizon
+        self._done = terminated or truncated
+        info = self._info()
+        info["u"] = u[0].numpy()
+        return self._observation(), reward, terminated, truncated, info
+
+    def _observation(self) -> np.ndarray:
+        return observation(self.buffer.window, self.buffer.delayed(self.tau), self.obs, self.length)[0]
+
+    def _info(self) -> dict:
+        tau = self.tau
+        return {
+            "k": self.k,
+            "tau": tau,
+            "x_del": self.buffer.delayed(tau)[0].numpy().copy(),
+            "window": self.buffer.window[0].numpy().copy(),
+        }
+
+
+class ControllerPolicy:
+    """A :class:`Controller` as an SB3-like policy of a :class:`DelayedPlantEnv`.
+
+    ``predict(obs)`` rebuilds the window (or x(k) and x(k−τ(k))) from the observation in float64 and
+    reads k and τ(k) from the env, which an observation does not carry. The controller sees the
+    float32-rounded states of the observation; :func:`rollout` gives it the env's float64 states.
+    """
+
+    def __init__(self, controller: Controller, env: gym.Env) -> None:
+        self.controller = controller
+        self.env: DelayedPlantEnv = env.unwrapped
+        if self.env.obs == "current" and controller.history_len > 0:
+            raise ValueError(
+                f"{controller.name} reads {controller.history_len} past states; "
+                "an obs='current' observation holds only x(k) and x(k−τ(k))"
+            )
+        if self.env.obs == "window" and controller.history_len > self.env.window:
+            raise ValueError(
+                f"{controller.name} reads {controller.history_len} past states; the window holds "
+                f"{self.env.window}: make the env with window ≥ {controller.history_len}"
+            )
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """(action, state) for an observation ``(obs_dim,)`` or a batch ``(batch, obs_dim)``."""
+        obs = torch.as_tensor(np.asarray(observation), dtype=DTYPE)
+        single = obs.ndim == 1
+        obs = obs.reshape(-1, obs.shape[-1])
+        n, tau = self.env.plant.n, self.env.tau
+        if self.env.obs == "window":
+            window = obs.reshape(obs.shape[0], -1, n)
+            x_del = window[:, tau]
+        else:
+            window, x_del = obs[:, None, :n], obs[:, n:]
+        with torch.no_grad():
+            u = self.controller(self.env.k, x_del, window).numpy()
+        u = np.clip(u, self.env.action_space.low, self.env.action_space.high).astype(np.float32)
+        return (u[0] if single else u), state
+
+
+class PolicyController(Controller):
+    """A policy with an SB3 ``predict`` (e.g. a trained SAC) as a :class:`Controller`.
+
+    The observation is built from the simulator's window exactly as ``env`` builds it, the action is
+    the deterministic ``predict`` clipped to the plant's input box as the env clips it, so that
+    ``simulate(plant, PolicyController(model, env), delay)`` reproduces an episode of the env from
+    the same history.
+
+    Parameters
+    ----------
+    model
+        Anything with ``predict(obs, deterministic=True) -> (action, state)``; SB3 models qualify.
+    env
+        The env (or a wrapper of it) the policy acts on: its observation kind and window length.
+    name
+        The label in tables and metrics.json.
+    """
+
+    def __init__(self, model: Any, env: gym.Env, name: str = "rl_policy") -> None:
+        env = env.unwrapped
+        space = getattr(model, "observation_space", None)
+        if space is not None and tuple(space.shape) != tuple(env.observation_space.shape):
+            raise ValueError(
+                f"the model observes shape {tuple(space.shape)}, the env gives "
+                f"{tuple(env.observation_space.shape)} (obs={env.obs!r}, window={env.window})"
+            )
+        self.model = model
+        self.name = name
+        self.obs, self.length = env.obs, env.window + 1
+        self.history_len = env.window if env.obs == "window" else 0
+        self.low, self.high = env.action_space.low, env.action_space.high
+
+    def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
+        obs = observation(window, x_del, self.obs, self.length)
+        action, _ = self.model.predict(obs, deterministic=True)
+        action = np.clip(np.asarray(action, dtype=np.float64).reshape(obs.shape[0], -1), self.low, self.high)
+        return torch.as_tensor(action, dtype=DTYPE)
+
+
+@dataclass
+class Rollout:
+    """One episode of an env.
+
+    Attributes
+    ----------
+    x : (T+1, n)
+        x(0) … x(T) in float64 (from ``info["window"]``), T the number of steps taken.
+    u : (T, m)
+        The applied actions.
+    rewards : (T,)
+        −U(0) … −U(T−1).
+    terminated, truncated : bool
+        How the episode ended.
+    """
+
+    x: np.ndarray
+    u: np.ndarray
+    rewards: np.ndarray
+    terminated: bool
+    truncated: bool
+
+    @property
+    def episode_return(self) -> float:
+        """Σ rewards, = −J of eq. (2) over the episode."""
+        return float(self.rewards.sum())
+
+
+def rollout(
+    env: gym.Env, policy: Controller | Any, seed: int | None = None, options: dict | None = None
+) -> Rollout:
+    """Run one episode of ``env`` under ``policy`` from ``reset(seed=seed, options=options)``.
+
+    A :class:`Controller` gets u(k) = controller(k, x(k−τ(k)), window) from the env's float64 ``info``,
+    the very arguments :func:`~dhp_torch.simulate.simulate` passes; anything else is asked
+    ``predict(obs, deterministic=True)`` on the float32 observation.
+    """
+    obs, info = env.reset(seed=seed, options=options)
+    xs, us, rewards = [info["window"][0]], [], []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        if isinstance(policy, Controller):
+            window = torch.as_tensor(info["window"]).unsqueeze(0)
+            with torch.no_grad():
+                action = policy(info["k"], torch.as_tensor(info["x_del"]).unsqueeze(0), window)[0].numpy()
+        else:
+            action, _ = policy.predict(obs, deterministic=True)
+        obs, reward, terminated, truncated, info = env.step(action)
+        xs.append(info["window"][0])
+        us.append(info["u"])
+        rewards.append(reward)
+    return Rollout(np.array(xs), np.array(us), np.array(rewards), terminated, truncated)
+
+
+def register_envs() -> None:
+    """Register the three envs with Gymnasium; a second call (a re-import) changes nothing."""
+    for env_id, plant in ENV_IDS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point="dhp_torch.envs:DelayedPlantEnv", kwargs={"plant": plant})
+
+
+register_envs()
