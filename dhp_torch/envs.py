@@ -68,11 +68,20 @@ def load_delay(delay: str | Mapping | DictConfig | DelaySchedule | None, plant: 
 
 
 def _config_file(group: str, name: str) -> DictConfig:
+    """``configs/<group>/<name>.yaml``, with its defaults list of files of the same group merged in.
+
+    The presets (``delay/tau2.yaml``: ``defaults: [constant, _self_]``) are what Hydra would compose.
+    """
     path = CONFIG_DIR / group / f"{name}.yaml"
     if not path.is_file():
         names = ", ".join(sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml")))
         raise ConfigError(group, f"no file {group}/{name}.yaml; available: {names}")
-    return OmegaConf.load(path)
+    cfg = OmegaConf.load(path)
+    defaults = cfg.pop("defaults", ["_self_"])
+    if "_self_" not in defaults:
+        defaults = [*defaults, "_self_"]
+    parts = [cfg if entry == "_self_" else _config_file(group, str(entry)) for entry in defaults]
+    return OmegaConf.merge(*parts)
 
 
 def observation(window: torch.Tensor, x_del: torch.Tensor, kind: str, length: int) -> np.ndarray:
