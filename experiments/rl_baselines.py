@@ -182,7 +182,7 @@ def table(root: Path, plants, methods) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plants", nargs="+", default=list(PLANTS), choices=PLANTS)
-    ap.add_argument("--only", nargs="+", default=[*RL_ALGOS, "dhp"], choices=[*RL_ALGOS, "dhp"])
+    ap.add_argument("--only", nargs="+", default=["dhp", *RL_ALGOS[::-1]], choices=["dhp", *RL_ALGOS])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--steps", type=int, default=None, help="env steps of every SB3 run (default: STEPS)")
     ap.add_argument("--out", default="outputs/experiments/rl_baselines")
@@ -193,26 +193,26 @@ def main() -> None:
     root = Path(args.out)
     dhp_name = "dhp" if not args.overrides else f"dhp+{job_dirname(','.join(args.overrides))}"
     methods = [dhp_name if m == "dhp" else m for m in args.only]
-    if not args.table:
-        for plant in args.plants:
-            for method in methods:
-                for seed in range(args.seeds):
-                    out = root / plant / method / f"seed{seed}"
-                    if (out / RESULT).exists():
-                        print(f"skip {out} (finished)", flush=True)
-                        continue
-                    t0 = time.perf_counter()
-                    if method in RL_ALGOS:
-                        result = rl_run(plant, method, seed, args.steps or STEPS[method], out)
-                    else:
-                        result = dhp_run(plant, seed, list(args.overrides), out)
-                    result["wall_seconds"] = time.perf_counter() - t0
-                    write_json(out / RESULT, result)
-                    print(
-                        f"{out}: J={_fmt(result['cost'])} settled={result['settled']} "
-                        f"{result['wall_seconds']:.0f} s",
-                        flush=True,
-                    )
+    # Seed-major, cheap methods first: an interrupted comparison has every method at some seeds.
+    jobs = [
+        (seed, plant, method) for seed in range(args.seeds) for plant in args.plants for method in methods
+    ]
+    for seed, plant, method in [] if args.table else jobs:
+        out = root / plant / method / f"seed{seed}"
+        if (out / RESULT).exists():
+            print(f"skip {out} (finished)", flush=True)
+            continue
+        t0 = time.perf_counter()
+        if method in RL_ALGOS:
+            result = rl_run(plant, method, seed, args.steps or STEPS[method], out)
+        else:
+            result = dhp_run(plant, seed, list(args.overrides), out)
+        result["wall_seconds"] = time.perf_counter() - t0
+        write_json(out / RESULT, result)
+        print(
+            f"{out}: J={_fmt(result['cost'])} settled={result['settled']} {result['wall_seconds']:.0f} s",
+            flush=True,
+        )
     print(table(root, args.plants, methods))
 
 

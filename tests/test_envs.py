@@ -151,16 +151,25 @@ class _HalfCurrent(Controller):
         return -0.5 * (window[:, 0, :1] + x_del[:, 2:3])
 
 
-def test_controller_policy_on_the_current_observation() -> None:
+@pytest.mark.parametrize("obs", ["window", "current"])
+def test_controller_policy_reads_x_del_from_the_observation(obs: str) -> None:
     delay = RandomDelay(1, 4, seed=0)
-    env = DelayedPlantEnv("example2", delay, obs="current")
+    env = DelayedPlantEnv("example2", delay, obs=obs)
     ctrl = _HalfCurrent()
     traj = simulate(env.plant, ctrl, delay)
     ep = rollout(env, ControllerPolicy(ctrl, env))
     assert not ep.terminated
     np.testing.assert_allclose(ep.x, traj.x[0].numpy(), rtol=0, atol=1e-5)  # float32 observations
+
+
+def test_controller_policy_refuses_a_law_that_needs_more_history() -> None:
+    delay = ConstantDelay(2)
     with pytest.raises(ValueError, match="past states"):
+        env = DelayedPlantEnv("example2", delay, obs="current")
         ControllerPolicy(AugmentedLQR(env.plant, delay), env)
+    env = DelayedPlantEnv("example2", delay, obs="window")
+    with pytest.raises(ValueError, match="window ≥ 3"):
+        ControllerPolicy(AugmentedLQR(env.plant, tau=3), env)
 
 
 def test_truncation_at_the_horizon() -> None:
