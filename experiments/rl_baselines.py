@@ -144,10 +144,11 @@ def _fmt(v, spec: str = ".3f") -> str:
 
 
 def table(root: Path, plants, methods) -> str:
-    """The markdown table of every finished run under ``root``."""
+    """The markdown table of every finished run under ``root``; medians over the runs where defined."""
     lines = [
-        "| plant | method | J median | J per seed | t_s median | settled | plant samples | wall s per run |",
-        "|---|---|---|---|---|---|---|---|",
+        "| plant | method | J median | J per seed | t_s median | e_ss % median | settled | plant samples "
+        "| wall s per run |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for plant in plants:
         for method in methods:
@@ -158,6 +159,8 @@ def table(root: Path, plants, methods) -> str:
             J = [r["cost"] for r in rows]
             per_seed = ", ".join(_fmt(j) for j in J)
             settled = f"{sum(r['settled'] for r in rows)}/{len(rows)}"
+            if diverged := sum(r["diverged"] for r in rows):
+                settled += f" ({diverged} diverged)"
             if rows[0]["method"] == "dhp":
                 mon = sorted({r["monitoring_steps"] for r in rows})
                 samples = (
@@ -167,14 +170,16 @@ def table(root: Path, plants, methods) -> str:
                 samples = f"{rows[0]['env_steps']} env steps"
             walls = ", ".join(f"{r['wall_seconds']:.0f}" for r in rows)
             t_s = _fmt(_median(r["settling_time"] for r in rows), "g")
+            e_ss = _fmt(_median(r["steady_state_error_pct"] for r in rows), ".2g")
             lines.append(
-                f"| {plant} | {method} | {_fmt(_median(J))} | {per_seed} | {t_s} | {settled} "
+                f"| {plant} | {method} | {_fmt(_median(J))} | {per_seed} | {t_s} | {e_ss} | {settled} "
                 f"| {samples} | {walls} |"
             )
         ref = lqr_reference(plant)
         lines.append(
             f"| {plant} | lqr (exact model, reference) | {_fmt(ref['cost'])} | | "
-            f"{_fmt(ref['settling_time'], 'g')} | {int(ref['settled'])}/1 | none (knows A, Ad, B) | |"
+            f"{_fmt(ref['settling_time'], 'g')} | {_fmt(ref['steady_state_error_pct'], '.2g')} "
+            f"| {int(ref['settled'])}/1 | none (knows A, Ad, B) | |"
         )
     return "\n".join(lines)
 
