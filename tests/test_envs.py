@@ -182,7 +182,9 @@ def test_truncation_at_the_horizon() -> None:
 
 
 def test_termination_on_divergence_beyond_the_limit() -> None:
-    plant = known_answer_plant(A=[[3.0, 0.0], [0.0, 3.0]], Ad=[[0.0, 0.0], [0.0, 0.0]], x0=[1.0, 1.0], horizon=100)
+    plant = known_answer_plant(
+        A=[[3.0, 0.0], [0.0, 3.0]], Ad=[[0.0, 0.0], [0.0, 0.0]], x0=[1.0, 1.0], horizon=100
+    )
     env = DelayedPlantEnv(plant, ConstantDelay(0))
     traj = simulate(plant, _Zero(), ConstantDelay(0))
     first_out = int(np.argmax(np.isnan(traj.x[0].numpy()).any(-1)))  # the simulator NaNs it
