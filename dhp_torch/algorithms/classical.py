@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import control
 import numpy as np
 import torch
 
@@ -95,6 +94,8 @@ class AugmentedLQR(Controller):
         Qz = np.zeros((N, N))
         Qz[:n, :n] = Q_eff
         self.Qz = Qz
+        import control  # python-control (and SciPy) only where an LQR is designed: off the training path
+
         K, P, _ = control.dlqr(self.Phi, self.Gamma, Qz, plant.R.numpy())
         self.K = torch.as_tensor(np.asarray(K), dtype=DTYPE)
         self.P = torch.as_tensor(np.asarray(P), dtype=DTYPE)
