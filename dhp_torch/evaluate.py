@@ -22,6 +22,7 @@ from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.figures import delay_figure, state_figure
 from dhp_torch.plants import Plant, build_plant
 from dhp_torch.provenance import stamp
+from dhp_torch.runtime import configure
 from dhp_torch.simulate import Trajectory, simulate
 
 log = logging.getLogger(__name__)
@@ -56,7 +57,8 @@ def evaluate_controller(
     title = f"{plant.name}, {controller.name}, {delay.label()}" + (
         "" if members == 1 else f" (seed {seeds[0]})"
     )
-    save_figure(state_figure(traj.x[0].numpy(), title, u=traj.u[0].numpy()), out_dir / f"{prefix}states.png")
+    figure = state_figure(traj.x[0].cpu().numpy(), title, u=traj.u[0].cpu().numpy())
+    save_figure(figure, out_dir / f"{prefix}states.png")
     if np.unique(traj.tau).size > 1:
         fig = delay_figure(traj.tau, f"τ(k): {delay.label()}", dt=plant.dt)
         save_figure(fig, out_dir / f"{prefix}delay.png")
@@ -112,8 +114,8 @@ def setting(plant: Plant, controller: str, delay: DelaySchedule, controller_info
 
 def write_trajectory(path: Path, traj: Trajectory, member: int = 0) -> None:
     """trajectory.csv: one row per step k = 0 … N; τ and u are empty at k = N (no u(N) is applied)."""
-    x = traj.x[member].numpy()
-    u = traj.u[member].numpy()
+    x = traj.x[member].cpu().numpy()
+    u = traj.u[member].cpu().numpy()
     N, n, m = u.shape[0], x.shape[1], u.shape[1]
     rows = [[k, int(traj.tau[k]), *x[k], *u[k]] for k in range(N)]
     rows.append([N, "", *x[N], *([""] * m)])
@@ -175,6 +177,7 @@ def _shown_path(path: str | Path) -> str:
 
 def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
     """Build plant, delay and controller from ``cfg``, evaluate, return the metrics dict."""
+    configure(cfg.get("threads"), cfg.get("device", "cpu"))
     plant = build_plant(cfg.plant)
     delay = build_delay(cfg.delay, dt=plant.dt, n=plant.n)
     controller = build_controller(cfg.controller, plant, delay)

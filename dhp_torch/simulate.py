@@ -41,11 +41,11 @@ class Trajectory:
     def metrics(self, plant: Plant, member: int = 0) -> dict:
         """Settling time, e_ss, J, diverged, horizon of one batch member (:func:`metrics.summarize`)."""
         return summarize(
-            self.x[member].numpy(),
-            self.u[member].numpy(),
-            self.x_del[member].numpy(),
-            plant.Q.numpy(),
-            plant.R.numpy(),
+            self.x[member].cpu().numpy(),
+            self.u[member].cpu().numpy(),
+            self.x_del[member].cpu().numpy(),
+            plant.Q.cpu().numpy(),
+            plant.R.cpu().numpy(),
             plant.gamma2,
             bool(self.diverged[member]),
         )

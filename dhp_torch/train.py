@@ -44,13 +44,14 @@ from dhp_torch.config import (
 )
 from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.errors import TrainingDivergedError
-from dhp_torch.evaluate import evaluate_controller, output_dir, setting, summary_line
+from dhp_torch.evaluate import ensemble_metrics, evaluate_controller, output_dir, setting, summary_line
 from dhp_torch.figures import state_figure
 from dhp_torch.hparams import log_hparams
 from dhp_torch.identification import IdentificationSettings, identify_model
 from dhp_torch.networks import TanhNet
 from dhp_torch.plants import Plant, build_plant
 from dhp_torch.provenance import stamp
+from dhp_torch.runtime import configure
 from dhp_torch.state import check_window
 from dhp_torch.trainer import ADPTrainer, TrainerSettings
 
@@ -64,8 +65,7 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
     """Identify (or load) the model, train, evaluate; returns the metrics dict (also metrics.json)."""
     out_dir = output_dir(out_dir)
     seed = random_seed(cfg.seed, "seed")  # what torch.manual_seed accepts, before anything else
-    if cfg.get("threads"):
-        torch.set_num_threads(integer(cfg.threads, "threads", minimum=1))
+    configure(cfg.get("threads"), cfg.get("device", "cpu"))
     torch.manual_seed(seed)
 
     # Everything a user can get wrong is built (and so validated) before any training.
@@ -144,13 +144,20 @@ def _run_adp(
                 cache.store(out_dir)
     statuses = [m["status"] for m in training.get("members", [training])]
     controller = NetworkController(action, view, algorithm.name)
-    if all(status == "diverged" for status in statuses):
-        metrics = {**_diverged_metrics(plant), **setting(plant, algorithm.name, eval_delay)}
+    if all(status == "diverged" for status in statuses):  # nothing to evaluate
+        failed = _diverged_metrics(plant)
+        metrics = failed if E == 1 else ensemble_metrics([failed] * E, seeds)
+        metrics.update(setting(plant, algorithm.name, eval_delay))
     else:
         metrics = evaluate_controller(plant, controller, eval_delay, out_dir, seeds=seeds)
-    for j, member in enumerate(training.get("members", [])):  # a diverged member is not evaluated
-        if member["status"] == "diverged":
-            metrics["members"][j] = {"seed": seeds[j], **_diverged_metrics(plant)}
+        if E > 1 and "diverged" in statuses:  # a diverged member counts as a failure, not as evaluated
+            members = [
+                _diverged_metrics(plant)
+                if status == "diverged"
+                else {k: v for k, v in m.items() if k != "seed"}
+                for status, m in zip(statuses, metrics["members"], strict=True)
+            ]
+            metrics.update(ensemble_metrics(members, seeds))
     reason = training.get("reason", "") if training.get("status") == "diverged" else ""
     if reason and E == 1:
         print(f"training diverged: {reason}; checkpoints and logs so far are in {out_dir}", file=sys.stderr)

@@ -92,7 +92,7 @@ class TrainerSettings:
     state_scale: float = 1.0
     resample: bool = False
     successor_scale: float = 2.0
-    newton_steps: int = 5
+    newton_steps: int = 3
     fit_iterations: int = 15
     gn_states: int = 512
     eval_states: int = 256

@@ -69,8 +69,8 @@ def test_help_lists_the_apps_own_groups_and_options(tmp_path, app, selected):
 
 def test_option_description_is_the_first_sentence_of_the_header_comment():
     assert description("experiment", "table1") == (  # after "# @package _global_", over two lines
-        "Table 1 (Example 1): DHP and HDP trained at τ = 2, evaluated at τ = 1…4 and Rand[1,5], "
-        "5 seeds, beside the exact-delay LQR."
+        "Table 1 (Example 1), the paper's protocol: DHP and HDP in the paper's view trained at τ = 2, "
+        "evaluated at τ = 1…4 and Rand[1,5], beside the exact-delay LQR."
     )
     assert description("algo", "dhp").endswith("target eq. (26); action target eq. (28).")  # not cut at "eq."
     assert description("plant", "no_such_plant") == ""

@@ -71,7 +71,9 @@ def test_algo_configs(compose_cfg, tmp_path, name):
         "plant=example2",
     ]
     metrics = train.run(compose_cfg("train", [f"algo={name}", *tiny]), out_dir=tmp_path)
-    assert metrics["controller"] == name
+    assert metrics["controller"] == name.removesuffix("_window")  # dhp_window is DHP in the window view
+    if name.endswith("_window"):
+        assert metrics["training"]["state"]["kind"] == "window"
 
 
 @pytest.mark.parametrize("group", ["model", "trainer", "logger"])
@@ -85,13 +87,13 @@ def test_single_file_groups(compose_cfg, group):
 def test_experiment_configs(compose_cfg, name):
     cfg = compose_cfg("train", [f"experiment={name}"], return_hydra_config=True)
     params = cfg.hydra.sweeper.params
-    assert "seed" in params and "algo" in params
+    assert cfg.ensemble == 5 and "seed" not in params and "algo" in params  # 5 seeds as one ensemble
     assert cfg.hydra.launcher._target_.endswith("JoblibLauncher")
     for algo in params["algo"].split(","):
         assert algo in _options("algo")
-    key = "delay@eval.delay" if "delay@eval.delay" in params else "plant.rho"
+    key = next(k for k in ("delay@eval.delay", "delay", "plant.rho") if k in params)
     assert params[key]
-    if key == "delay@eval.delay":
+    if key in ("delay@eval.delay", "delay"):
         for d in params[key].split(","):
             assert d in _options("delay")
             build_delay(compose_cfg("train", [f"delay@eval.delay={d}"]).eval.delay)

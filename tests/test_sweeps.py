@@ -14,6 +14,7 @@ from dhp_torch.report import build_report
 
 REPO = Path(__file__).resolve().parent.parent
 TINY = [
+    "ensemble=1",  # one job per seed here (the experiments train 5 seeds as one ensemble)
     "model.samples=300",
     "model.iterations=2",
     "trainer.i_max=2",

@@ -10,7 +10,7 @@ rollout_steps: 32       # trajectory/mixed: steps per rollout (⌈states/rollout
 state_scale: 1.0        # box states and initial x0 within state_scale × the plant's operating box
 resample: false         # box states: false = one fixed set; true = new states every iteration
 successor_scale: 2.0    # a state counts only while x̂(k+1) stays within this many times the training region
-newton_steps: 5         # Newton steps per state towards the solution u_i of eq. (28)
+newton_steps: 3         # Newton steps per state towards the solution u_i of eq. (28)
 fit_iterations: 15      # Levenberg–Marquardt iterations at most per fit (action towards u_i, critic towards (26)/(12))
 gn_states: 512          # states the fits' Gauss–Newton matrices are built from (gradient and loss: all of them)
 eval_states: 256        # fixed states for the change criterion

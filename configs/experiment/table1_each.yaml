@@ -1,0 +1,19 @@
+# @package _global_
+# Table 1 (Example 1), each delay trained for: DHP and HDP in both views trained and evaluated at the same
+# τ = 1…4 and under Rand[1,5] (the window then spans the schedule's bound).
+defaults:
+  - override /plant: example1
+  - override /hydra/launcher: joblib   # a job per core, 1 thread each (threads: null); hydra/launcher=slurm or submitit_local also work
+
+ensemble: 5          # seeds 0 … 4 as one batched training per setting
+train_cache: ${hydra:runtime.cwd}/outputs/cache
+trainer:
+  progress: false
+
+hydra:
+  sweep:
+    dir: outputs/multirun/table1/${now:%Y-%m-%d_%H-%M-%S}/table1_each
+  sweeper:
+    params:
+      algo: dhp,dhp_window,hdp,hdp_window
+      delay: tau1,tau2,tau3,tau4,rand1_5
