@@ -87,6 +87,13 @@ class StateSource(ABC):
     @abstractmethod
     def sample(self, policy: Policy | None) -> StateBatch: ...
 
+    def state_dict(self) -> dict:
+        """What a resumed training needs besides the generators' states (default: nothing)."""
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:  # noqa: B027  (most sources keep nothing)
+        """Restore :meth:`state_dict`."""
+
 
 class DelayDraws:
     """τ(k) of a schedule at random steps k, per member generator."""
@@ -129,6 +136,13 @@ class BoxStates(StateSource):
         if self.resample or self._fixed is None:
             self._fixed = self.draw()
         return self._fixed
+
+    def state_dict(self) -> dict:
+        b = self._fixed
+        return {} if b is None or self.resample else {"window": b.window, "tau": b.tau, "weight": b.weight}
+
+    def load_state_dict(self, state: dict) -> None:
+        self._fixed = StateBatch(state["window"], state["tau"], state["weight"]) if state else None
 
 
 class TrajectoryStates(StateSource):
@@ -200,3 +214,9 @@ class MixedStates(StateSource):
 
     def sample(self, policy: Policy | None) -> StateBatch:
         return StateBatch.cat([self.box.sample(policy), self.trajectory.sample(policy)])
+
+    def state_dict(self) -> dict:
+        return {"box": self.box.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.box.load_state_dict(state["box"])

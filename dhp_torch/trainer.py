@@ -30,7 +30,7 @@ import torch
 
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.algorithms.classical import ZeroController
-from dhp_torch.artifacts import write_json
+from dhp_torch.artifacts import atomic_write, write_json
 from dhp_torch.callbacks import TRAINING_FILE, Callback
 from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, save_networks
 from dhp_torch.config import ConfigError, affordable, integer, number, one_of
@@ -45,6 +45,8 @@ from dhp_torch.sampling import BoxStates, MixedStates, StateSource, TrajectorySt
 from dhp_torch.simulate import simulate
 
 SAMPLING = ("box", "trajectory", "mixed")
+RESUME_FILE = "resume.pt"
+"""The state after the last complete iteration (:meth:`ADPTrainer.state_dict`), rewritten after each."""
 STATUSES = ("running", "converged", "stopped_at_i_max", "diverged", "interrupted")
 EXPLOSION = 1e3
 """A member whose V_i(x0) on the model grows beyond this many times its first value has diverged."""
@@ -269,23 +271,30 @@ class ADPTrainer:
         """``(members,)``: the members still iterating."""
         return torch.tensor([m.status == "running" for m in self.result.members])
 
-    def run(self) -> TrainingResult:
-        """Iterate until every member has converged, diverged or reached i_max."""
+    def run(self, resume: dict | None = None) -> TrainingResult:
+        """Iterate until every member has converged, diverged or reached i_max.
+
+        ``resume``: a :meth:`state_dict` of an interrupted run of this same training; the iteration goes
+        on from the iteration after the last complete one, as if it had never stopped.
+        """
         s = self.settings
         start = time.perf_counter()
-        critic_i: CriticNet | None = None  # V_0 = 0
-        first_V: list[float | None] = [None] * self.members
+        self.critic_i: CriticNet | None = None  # V_0 = 0
+        self.first_V: list[float | None] = [None] * self.members
+        first_i, spent = 0, 0.0
+        if resume is not None:
+            first_i, spent = self.load_state_dict(resume), resume["seconds"]
         for cb in self.callbacks:
             cb.on_train_start(self)
         try:
-            for i in range(s.i_max):
+            for i in range(first_i, s.i_max):
                 t0 = time.perf_counter()
                 active = self.active
                 batch = self.source.sample(None if i == 0 else self.policy)
                 idx = torch.nonzero(active).flatten()
-                action_loss, critic_loss, states_used = self._fit(i, idx, batch.members(idx), critic_i)
-                change, relative = self._change(critic_i)
-                critic_i = copy.deepcopy(self.critic).requires_grad_(False)
+                action_loss, critic_loss, states_used = self._fit(i, idx, batch.members(idx), self.critic_i)
+                change, relative = self._change(self.critic_i)
+                self.critic_i = copy.deepcopy(self.critic).requires_grad_(False)
                 V_model, V_true = self.rollout_costs(zero=i == 0)
                 V_critic = self._critic_values()
                 rows = []
@@ -306,11 +315,13 @@ class ADPTrainer:
                     )
                     member.iterations.append(row)
                     rows.append((j, row))
-                    reason = self._diverged(row, first_V, j)
+                    reason = self._diverged(row, self.first_V, j)
                     if reason:
                         member.status, member.reason = "diverged", reason
                     elif (row.relative_change if s.criterion == "relative" else row.change) < s.eps:
                         member.status = "converged"
+                self.completed = i
+                self.result.seconds = spent + time.perf_counter() - start
                 for cb in self.callbacks:
                     cb.on_iteration_end(self, rows)
                 if not self.active.any():
@@ -324,10 +335,48 @@ class ADPTrainer:
                     member.status, member.reason = "interrupted", "interrupted by the user"
             raise
         finally:
-            self.result.seconds = time.perf_counter() - start
+            self.result.seconds = spent + time.perf_counter() - start
             for cb in self.callbacks:
                 cb.on_train_end(self, self.result)
         return self.result
+
+    def state_dict(self) -> dict:
+        """Everything the iteration needs to go on after iteration ``self.completed``: the networks,
+        critic_i, every member's generator state, the fixed training states, every member's record."""
+        return {
+            "completed": self.completed,
+            "critic": self.critic.state_dict(),
+            "action": self.action.state_dict(),
+            "critic_i": None if self.critic_i is None else self.critic_i.state_dict(),
+            "generators": [g.get_state() for g in self.gens],
+            "source": self.source.state_dict(),
+            "members": [
+                {**dataclasses.asdict(m), "status": "running" if m.status == "interrupted" else m.status}
+                for m in self.result.members
+            ],
+            "first_V": list(self.first_V),
+            "seconds": self.result.seconds,
+        }
+
+    def load_state_dict(self, state: dict) -> int:
+        """Restore :meth:`state_dict`; returns the first iteration still to run."""
+        self.critic.load_state_dict(state["critic"])
+        self.action.load_state_dict(state["action"])
+        if state["critic_i"] is not None:
+            self.critic_i = copy.deepcopy(self.critic).requires_grad_(False)
+            self.critic_i.load_state_dict(state["critic_i"])
+        for g, g_state in zip(self.gens, state["generators"], strict=True):
+            g.set_state(g_state)
+        self.source.load_state_dict(state["source"])
+        self.result.members = [
+            MemberResult(
+                m["seed"], [IterationLog(**row) for row in m["iterations"]], m["status"], m["reason"]
+            )
+            for m in state["members"]
+        ]
+        self.first_V = list(state["first_V"])
+        self.completed = state["completed"]
+        return state["completed"] + 1
 
     def _fit(self, i: int, idx: torch.Tensor, batch, critic_i: CriticNet | None):
         """Steps 2-3 of iteration i for the members ``idx`` (the running ones) on their ``batch``.
@@ -454,7 +503,8 @@ class ADPTrainer:
         return None if V is None else V.reshape(self.members).tolist()
 
     def save(self, out_dir: str | Path) -> None:
-        """networks.pt and training.json as they stand (atomic: a crash leaves the last good ones)."""
+        """networks.pt, resume.pt and training.json as they stand (atomic: a crash leaves the last good
+        ones; resume.pt lets ``resume=true`` go on from here)."""
         out_dir = Path(out_dir)
         meta = {
             "algo": self.algo.name,
@@ -466,6 +516,7 @@ class ADPTrainer:
         save_networks(
             out_dir / NETWORKS_FILE, model=self.model, critic=self.critic, action=self.action, meta=meta
         )
+        atomic_write(out_dir / RESUME_FILE, lambda p: torch.save(self.state_dict(), p))
         write_json(out_dir / TRAINING_FILE, self.summary())
 
     def member_summary(self, j: int) -> dict:
