@@ -103,8 +103,8 @@ def code_identity(part: object) -> dict:
     return {"version": dhp_torch.__version__, "source": package_source_hash(), "user": user_code(part)}
 
 
-def training_key(cfg: DictConfig) -> str:
-    """sha256 of the resolved training-relevant config and of :func:`code_identity`."""
+def training_config(cfg: DictConfig) -> dict:
+    """The resolved part of ``cfg`` that determines a training (:data:`TRAINING_KEYS` but :data:`IGNORED`)."""
     part = {
         k: OmegaConf.to_container(cfg[k], resolve=True) if isinstance(cfg[k], DictConfig) else cfg[k]
         for k in TRAINING_KEYS
@@ -113,6 +113,12 @@ def training_key(cfg: DictConfig) -> str:
     for k, names in IGNORED.items():
         for name in names:
             part.get(k, {}).pop(name, None)
+    return part
+
+
+def training_key(cfg: DictConfig) -> str:
+    """sha256 of the resolved training-relevant config and of :func:`code_identity`."""
+    part = training_config(cfg)
     text = json.dumps({"config": part, "code": code_identity(part)}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()
 

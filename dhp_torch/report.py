@@ -49,7 +49,8 @@ CONTROLLER_OF_CLASS = {
     "AugmentedLQR": "lqr", "ZeroController": "zero",
 }  # fmt: skip
 NOT_SETTINGS = (
-    "seed", "threads", "device", "train_cache", "trainer.progress", "logger", "logger.*", "hydra", "hydra.*",
+    "seed", "threads", "device", "resume", "train_cache", "trainer.progress", "logger", "logger.*", "hydra",
+    "hydra.*",
     "hydra/*",
 )  # fmt: skip
 """Override keys (fnmatch patterns) that never split a cell: ``seed``, which a cell aggregates over,

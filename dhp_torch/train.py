@@ -33,7 +33,14 @@ from dhp_torch.callbacks import (
     log_iteration,
     member_suffix,
 )
-from dhp_torch.checkpoint import MODEL_FILE, NETWORKS_FILE, NetworkController, load_model, save_networks
+from dhp_torch.checkpoint import (
+    MODEL_FILE,
+    NETWORKS_FILE,
+    NetworkController,
+    load_model,
+    load_networks,
+    save_networks,
+)
 from dhp_torch.config import (
     ConfigError,
     exit_on_config_error,
@@ -51,6 +58,8 @@ from dhp_torch.identification import IdentificationSettings, identify_model
 from dhp_torch.networks import TanhNet
 from dhp_torch.plants import Plant, build_plant
 from dhp_torch.provenance import stamp
+from dhp_torch.resume import Resume, record_config
+from dhp_torch.resume import load as load_resume
 from dhp_torch.runtime import configure
 from dhp_torch.state import check_window
 from dhp_torch.trainer import ADPTrainer, TrainerSettings
@@ -125,7 +134,17 @@ def _run_adp(
     identification_settings.check_memory(plant, E)
     critic, action, model = _networks(cfg, plant, algorithm, seeds, checkpoint)
     trainer = ADPTrainer(algorithm, plant, model, critic, action, delay, gens, settings, seeds=seeds)
-    cache = TrainingCache(cfg.train_cache, cfg, algorithm.name) if cfg.get("train_cache") else None
+    resume = load_resume(cfg, out_dir) if cfg.get("resume") else None
+    if resume is not None and resume.finished and (out_dir / "metrics.json").is_file():
+        statuses = sorted({m["status"] for m in resume.training.get("members", [resume.training])})
+        print(
+            f"{out_dir}: this training already finished ({', '.join(statuses)}); nothing to resume",
+            file=sys.stderr,
+        )
+        return read_json(out_dir / "metrics.json")
+    cache = (
+        None if resume or not cfg.get("train_cache") else TrainingCache(cfg.train_cache, cfg, algorithm.name)
+    )
     # Everything is checked: only now does the run leave files behind.
     writer = SummaryWriter(log_dir=str(out_dir)) if cfg.logger.enabled else None
     trainer.callbacks += [ProgressCallback(settings.progress), LogCallback(), CheckpointCallback(out_dir)]
@@ -137,8 +156,10 @@ def _run_adp(
         if cache is not None and cache.hit():
             training, identification = _restore(cache, out_dir, critic, action, writer, algorithm)
         else:
+            if resume is None:
+                record_config(cfg, out_dir)
             training, identification = _train(
-                trainer, plant, model, gens, writer, identification_settings, checkpoint, out_dir
+                trainer, plant, model, gens, writer, identification_settings, checkpoint, out_dir, resume
             )
             if cache is not None:
                 cache.store(out_dir)
@@ -193,8 +214,12 @@ def _train(
     settings: IdentificationSettings,
     checkpoint,
     out_dir: Path,
+    resume: Resume | None = None,
 ):
     """Identification (unless a checkpoint is given), then the iteration; (training, identification).
+
+    A ``resume`` takes the identified model from model.pt and goes on from its state (a finished
+    training only loads its networks).
 
     training.json keeps the identification beside the iteration's summary; the returned training
     summary does not repeat it (metrics.json has it under ``model``). An ensemble's identification is
@@ -202,14 +227,24 @@ def _train(
     """
     identification: dict | list = {"checkpoint": str(checkpoint)} if checkpoint else {}
     reason = ""
+    if resume is not None and (resume.finished or resume.state is not None):
+        identification = resume.training.get("identification", identification)
+        model.load_state_dict(load_networks(out_dir / MODEL_FILE, key="resume")[0]["model"].state_dict())
+        if resume.finished:
+            nets, _ = load_networks(out_dir / NETWORKS_FILE, key="resume")
+            trainer.critic.load_state_dict(nets["critic"].state_dict())
+            trainer.action.load_state_dict(nets["action"].state_dict())
+            return {
+                k: v for k, v in resume.training.items() if k not in ("history", "identification")
+            }, identification
     try:
-        if not checkpoint:
+        if not checkpoint and (resume is None or resume.state is None):
             found = _identify(plant, model, gens, writer, settings, trainer.settings.progress)
             identification = found[0] if len(found) == 1 else found
             meta = {"identification": identification, "plant": plant.name}
             save_networks(out_dir / MODEL_FILE, model=model, meta=meta)
         model.requires_grad_(False)
-        trainer.run()
+        trainer.run(resume=None if resume is None else resume.state)
     except TrainingDivergedError as exc:  # identification; the iteration catches its own
         reason = str(exc)
     training = {k: v for k, v in trainer.summary().items() if k != "history"}
@@ -230,7 +265,6 @@ def _train(
 
 def _restore(cache: TrainingCache, out_dir: Path, critic, action, writer, algorithm):
     """Load a cached training into the networks and the run directory; replay its curves to TensorBoard."""
-    from dhp_torch.checkpoint import load_networks
 
     cache.restore(out_dir)
     summary = read_json(out_dir / "training.json")

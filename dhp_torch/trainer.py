@@ -41,12 +41,11 @@ from dhp_torch.fits import fit_action, fit_critic, weighted_mse
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.plants import Plant
 from dhp_torch.plants.model import ModelPlant
+from dhp_torch.resume import RESUME_FILE
 from dhp_torch.sampling import BoxStates, MixedStates, StateSource, TrajectoryStates
 from dhp_torch.simulate import simulate
 
 SAMPLING = ("box", "trajectory", "mixed")
-RESUME_FILE = "resume.pt"
-"""The state after the last complete iteration (:meth:`ADPTrainer.state_dict`), rewritten after each."""
 STATUSES = ("running", "converged", "stopped_at_i_max", "diverged", "interrupted")
 EXPLOSION = 1e3
 """A member whose V_i(x0) on the model grows beyond this many times its first value has diverged."""
@@ -341,13 +340,13 @@ class ADPTrainer:
         return self.result
 
     def state_dict(self) -> dict:
-        """Everything the iteration needs to go on after iteration ``self.completed``: the networks,
-        critic_i, every member's generator state, the fixed training states, every member's record."""
+        """Everything the iteration needs to go on after iteration ``self.completed``: the networks
+        (critic_i is the critic as that iteration left it), every member's generator state, the fixed
+        training states, every member's record."""
         return {
             "completed": self.completed,
             "critic": self.critic.state_dict(),
             "action": self.action.state_dict(),
-            "critic_i": None if self.critic_i is None else self.critic_i.state_dict(),
             "generators": [g.get_state() for g in self.gens],
             "source": self.source.state_dict(),
             "members": [
@@ -362,9 +361,7 @@ class ADPTrainer:
         """Restore :meth:`state_dict`; returns the first iteration still to run."""
         self.critic.load_state_dict(state["critic"])
         self.action.load_state_dict(state["action"])
-        if state["critic_i"] is not None:
-            self.critic_i = copy.deepcopy(self.critic).requires_grad_(False)
-            self.critic_i.load_state_dict(state["critic_i"])
+        self.critic_i = copy.deepcopy(self.critic).requires_grad_(False)
         for g, g_state in zip(self.gens, state["generators"], strict=True):
             g.set_state(g_state)
         self.source.load_state_dict(state["source"])

@@ -325,3 +325,45 @@ def test_a_fault_in_the_app_keeps_hydras_short_traceback(tmp_path):
     assert "Set the environment variable HYDRA_FULL_ERROR=1" in proc.stderr
     assert "_run_hydra" not in proc.stderr  # Hydra's own frames are dropped
     assert 'evaluate.py", line' in proc.stderr  # the app's are kept
+
+
+TRAIN_CASES = [
+    # (overrides, key named in the error, a word of what is allowed): train-only settings
+    (["+trainer.foo=1"], "trainer.foo", "allowed: i_max"),
+    (["+model.foo=1"], "model.foo", "allowed: net, checkpoint"),
+    (["trainer.states=1e9"], "trainer.states", "memory"),
+    (["model.samples=1e9"], "model.samples", "memory"),
+    (["trainer.sampling=rollouts"], "trainer.sampling", "allowed: box, trajectory, mixed"),
+    (["trainer.box_fraction=1.0"], "trainer.box_fraction", "(0, 1)"),
+    (["algo.state=windows"], "algo.state", "allowed: current, window"),
+    (["algo.state=window", "algo.window=1"], "algo.window", "≥ 2"),
+    (["algo.state=window", "delay@eval.delay=tau4"], "eval.delay", "algo.window ≥ 4"),
+    (["ensemble=0"], "ensemble", "≥ 1"),
+    (["threads=64"], "threads", "cores"),
+    (["device=tpu"], "device", "allowed: cpu, cuda"),
+]
+
+
+@pytest.mark.parametrize(("overrides", "key", "allowed"), TRAIN_CASES, ids=[c[1] for c in TRAIN_CASES])
+def test_bad_training_setting_names_its_key_and_writes_nothing(
+    compose_cfg, tmp_path, overrides, key, allowed
+):
+    """Refused before the identification: no model, no networks, no TensorBoard event file."""
+    from dhp_torch import train
+
+    with pytest.raises(ConfigError) as info:
+        train.run(compose_cfg("train", [*TINY, *overrides]), out_dir=tmp_path)
+    assert info.value.key == key and allowed in str(info.value) and "\n" not in str(info.value)
+    assert not list(tmp_path.iterdir())
+
+
+def test_cuda_without_a_gpu_is_refused(compose_cfg, tmp_path):
+    import torch
+
+    from dhp_torch import train
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    with pytest.raises(ConfigError, match="sees no GPU") as info:
+        train.run(compose_cfg("train", [*TINY, "device=cuda"]), out_dir=tmp_path)
+    assert info.value.key == "device" and not list(tmp_path.iterdir())

@@ -198,3 +198,20 @@ def test_classical_algorithms_through_train(compose_cfg, tmp_path, algo):
     )
     assert m["controller"] == algo and m["training"] is None
     assert m["cost"] == e["cost"] and m["settling_time"] == e["settling_time"]
+
+
+def test_an_exploding_value_is_a_divergence_even_below_the_state_limit(compose_cfg, tmp_path, monkeypatch):
+    """V_i(x0) on the model 10⁴ times its first value (states still under 1e6): diverged, with a reason."""
+    from dhp_torch.trainer import ADPTrainer
+
+    real, calls = ADPTrainer.rollout_costs, {"n": 0}
+
+    def exploding(self, zero=False):
+        V_model, V_true = real(self, zero)
+        calls["n"] += 1
+        return ([v * 1e4 for v in V_model] if calls["n"] == 4 else V_model), V_true
+
+    monkeypatch.setattr(ADPTrainer, "rollout_costs", exploding)
+    m = train.run(compose_cfg("train", [*TINY, "trainer.i_max=6", "trainer.eps=0"]), out_dir=tmp_path)
+    assert m["training"]["status"] == "diverged" and m["training"]["iterations"] == 4
+    assert "V_i(x0) on the model exploded" in m["training"]["reason"] and m["diverged"]

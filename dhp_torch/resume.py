@@ -1,0 +1,88 @@
+"""``resume=true``: go on with a killed or interrupted training in its run directory.
+
+A training writes, after every complete iteration, ``resume.pt`` (the trainer's state: networks,
+critic_i, every member's generator state, the fixed training states, the records; see
+:meth:`~dhp_torch.trainer.ADPTrainer.state_dict`) beside ``networks.pt`` and ``training.json``, whose
+``status`` is ``running`` until the training ends (``converged``, ``stopped_at_i_max``, ``diverged``) or is
+interrupted (``interrupted``). At its start it records the configuration that determines it in
+``run_config.json``. Resuming checks that configuration against the new one (a difference is an error
+naming the keys), loads the identified model from ``model.pt`` and the state from ``resume.pt``, and
+iterates on from the iteration after the last complete one: with the same threads the finished run's
+numbers are those of a run that was never stopped. A finished run is not trained again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig
+
+from dhp_torch.artifacts import read_json, write_json
+from dhp_torch.cache import training_config
+from dhp_torch.config import ConfigError
+
+RUN_CONFIG = "run_config.json"
+RESUME_FILE = "resume.pt"
+FINISHED = ("converged", "stopped_at_i_max", "diverged")
+
+
+@dataclass
+class Resume:
+    """What a resumed run starts from: the trainer's ``state`` (None before the first iteration ended),
+    the ``training`` record as it was left, and whether the training had already ``finished``."""
+
+    state: dict | None
+    training: dict
+    finished: bool
+
+
+def record_config(cfg: DictConfig, out_dir: Path) -> None:
+    """Keep the configuration this training is determined by, for a later ``resume=true``."""
+    write_json(out_dir / RUN_CONFIG, training_config(cfg))
+
+
+def _flat(tree: object, prefix: str = "") -> dict:
+    if isinstance(tree, dict):
+        out: dict = {}
+        for k, v in tree.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: tree}
+
+
+def differences(before: dict, now: dict) -> list[str]:
+    """``key (before → now)`` for every dotted key whose value differs."""
+    a, b = _flat(before), _flat(now)
+    return [
+        f"{k} ({a.get(k, '—')} → {b.get(k, '—')})" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)
+    ]
+
+
+def load(cfg: DictConfig, out_dir: Path) -> Resume:
+    """Check that ``out_dir`` holds a training of this same configuration and read where it stopped."""
+    if not (out_dir / "training.json").is_file() or not (out_dir / RUN_CONFIG).is_file():
+        raise ConfigError(
+            "resume",
+            f"{out_dir} holds no training to resume (no training.json or {RUN_CONFIG}); point "
+            f"hydra.run.dir at the run directory, or start a training without resume=true",
+        )
+    try:
+        training, recorded = read_json(out_dir / "training.json"), read_json(out_dir / RUN_CONFIG)
+    except ValueError as exc:
+        raise ConfigError("resume", f"cannot read the run in {out_dir}: {exc}") from None
+    changed = differences(recorded, training_config(cfg))
+    if changed:
+        raise ConfigError(
+            "resume", f"the run in {out_dir} was trained with another configuration: {'; '.join(changed)}"
+        )
+    statuses = [m["status"] for m in training.get("members", [training])]
+    finished = all(status in FINISHED for status in statuses)
+    state = None
+    if not finished and (out_dir / RESUME_FILE).is_file():
+        try:
+            state = torch.load(out_dir / RESUME_FILE, weights_only=True)
+        except Exception as exc:  # a file cut short by the kill: the last good one was replaced atomically
+            raise ConfigError("resume", f"cannot read {out_dir / RESUME_FILE}: {exc}") from None
+    return Resume(state, training, finished)

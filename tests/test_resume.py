@@ -1,0 +1,110 @@
+"""resume=true: a killed or interrupted training goes on to the numbers of a run that never stopped."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from dhp_torch import train
+from dhp_torch.callbacks import LogCallback
+from dhp_torch.config import ConfigError
+
+REPO = Path(__file__).resolve().parent.parent
+SETTINGS = [
+    "model.samples=800",
+    "model.iterations=10",
+    "trainer.i_max=8",
+    "trainer.eps=0",  # never converged: all 8 iterations run
+    "trainer.states=256",
+    "trainer.fit_iterations=8",
+    "trainer.eval_states=32",
+    "trainer.progress=false",
+    "logger.enabled=false",
+    "threads=1",
+]
+
+
+def _numbers(metrics: dict) -> list:
+    return [metrics["cost"], metrics["settling_time"], metrics["training"]["iterations"]]
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [[], ["trainer.resample=true"], ["ensemble=2", "trainer.sampling=trajectory", "algo.state=window"]],
+)
+def test_interrupted_training_resumes_to_the_uninterrupted_numbers(compose_cfg, tmp_path, monkeypatch, extra):
+    whole = train.run(compose_cfg("train", [*SETTINGS, *extra]), out_dir=tmp_path / "whole")
+    real = LogCallback.on_iteration_end
+
+    def stop_after_three(self, trainer, rows):
+        real(self, trainer, rows)
+        if trainer.completed == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(LogCallback, "on_iteration_end", stop_after_three)
+    with pytest.raises(KeyboardInterrupt):
+        train.run(compose_cfg("train", [*SETTINGS, *extra]), out_dir=tmp_path / "run")
+    left = json.loads((tmp_path / "run" / "training.json").read_text())
+    assert left["status"] == "interrupted" and left["iterations"] == 3
+    monkeypatch.setattr(LogCallback, "on_iteration_end", real)
+    resumed = train.run(compose_cfg("train", [*SETTINGS, *extra, "resume=true"]), out_dir=tmp_path / "run")
+    assert _numbers(resumed) == pytest.approx(_numbers(whole), rel=1e-9, abs=0)
+    history = json.loads((tmp_path / "run" / "training.json").read_text())["history"]
+    assert [h["i"] for h in history] == list(range(8))  # no iteration lost or repeated
+
+
+def test_killed_process_resumes(tmp_path):
+    """SIGKILL in the middle of the iteration: training.json still says 'running'; resume finishes it."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    args = [*SETTINGS, "trainer.i_max=12"]
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "dhp_torch.train", *args, f"hydra.run.dir={run}"]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        training = run / "training.json"
+        if training.is_file() and json.loads(training.read_text() or "{}").get("iterations", 0) >= 3:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    left = json.loads((run / "training.json").read_text())
+    assert left["status"] == "running" and 3 <= left["iterations"] < 12
+    done = subprocess.run([*cmd, "resume=true"], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    whole = subprocess.run(
+        [sys.executable, "-m", "dhp_torch.train", *args, f"hydra.run.dir={tmp_path / 'whole'}"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+    )
+    assert whole.returncode == 0
+    a = json.loads((run / "metrics.json").read_text())
+    b = json.loads((tmp_path / "whole" / "metrics.json").read_text())
+    assert _numbers(a) == pytest.approx(_numbers(b), rel=1e-9, abs=0)
+
+
+def test_resuming_a_finished_run_says_so(compose_cfg, tmp_path, capsys):
+    first = train.run(compose_cfg("train", SETTINGS), out_dir=tmp_path)
+    again = train.run(compose_cfg("train", [*SETTINGS, "resume=true"]), out_dir=tmp_path)
+    assert again == first
+    assert "already finished (stopped_at_i_max); nothing to resume" in capsys.readouterr().err
+
+
+def test_resuming_with_another_config_names_the_keys(compose_cfg, tmp_path):
+    train.run(compose_cfg("train", SETTINGS), out_dir=tmp_path)
+    with pytest.raises(ConfigError, match=r"trainer\.i_max \(8 → 9\)") as info:
+        train.run(compose_cfg("train", [*SETTINGS, "trainer.i_max=9", "resume=true"]), out_dir=tmp_path)
+    assert info.value.key == "resume"
+
+
+def test_resuming_an_empty_folder_is_an_error(compose_cfg, tmp_path):
+    with pytest.raises(ConfigError, match="holds no training to resume"):
+        train.run(compose_cfg("train", [*SETTINGS, "resume=true"]), out_dir=tmp_path)
