@@ -86,9 +86,9 @@ class TrainerSettings:
     i_max: int = 40
     eps: float = 5e-3
     criterion: str = "relative"
-    sampling: str = "box"
+    sampling: str = "mixed"
     states: int = 2048
-    box_fraction: float = 0.25
+    box_fraction: float = 0.5
     rollout_steps: int = 32
     state_scale: float = 1.0
     resample: bool = False

@@ -65,15 +65,19 @@ def test_ensemble_metrics_hold_every_member_and_their_summary(compose_cfg, tmp_p
 
 def test_stopped_members_keep_their_weights_while_the_others_go_on(compose_cfg, tmp_path):
     """With i_max large and eps loose, members converge at different iterations; a stopped member's
-    networks are not touched by the later iterations of the others."""
-    cfg = compose_cfg("train", [*SMALL, "ensemble=4", "seed=4", "trainer.i_max=15", "trainer.eps=0.05"])
+    networks are not touched by the later iterations of the others. All members converge here: a
+    training that oscillates unconverged to i_max amplifies the rounding of batched products about
+    100-fold per iteration (measured with trajectory states: 1e-13 at i = 1, 2e-6 at i = 5, 1e-2 at
+    i = 6), so only converged members can be compared with separate runs."""
+    cfg = compose_cfg("train", [*SMALL, "ensemble=4", "seed=0", "trainer.i_max=15", "trainer.eps=0.1"])
     m = train.run(cfg, out_dir=tmp_path / "ens")
     iterations = [x["iterations"] for x in m["training"]["members"]]
     assert len(set(iterations)) > 1, iterations  # they did stop at different iterations
+    assert all(x["status"] == "converged" for x in m["training"]["members"])
     nets, _ = load_networks(tmp_path / "ens" / "networks.pt")
     first, last = iterations.index(min(iterations)), iterations.index(max(iterations))
     for j in (first, last):  # the one that stopped first, and one that went on after it
-        cfg = compose_cfg("train", [*SMALL, f"seed={4 + j}", "trainer.i_max=15", "trainer.eps=0.05"])
+        cfg = compose_cfg("train", [*SMALL, f"seed={j}", "trainer.i_max=15", "trainer.eps=0.1"])
         single = train.run(cfg, out_dir=tmp_path / f"alone{j}")
         assert single["training"]["iterations"] == iterations[j]
         assert single["training"]["status"] == m["training"]["members"][j]["status"]

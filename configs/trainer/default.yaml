@@ -2,10 +2,11 @@
 i_max: 40               # at most this many iterations
 eps: 0.005              # stop when the critic change (below) is < eps
 criterion: relative     # relative: RMS‖λ_{i+1} − λ_i‖ / RMS‖λ_{i+1}‖ over eval_states; absolute: the numerator
-sampling: box           # box: x(k), x(k−τ) independent in the box; trajectory: rollouts of u_i on the model under
-                        # the training delay (Algorithm 1, eqs. (10), (13)); mixed: box_fraction of box, the rest trajectory
+sampling: mixed         # box: x(k), x(k−τ) independent in the box; trajectory: rollouts of u_i on the model under
+                        # the training delay (Algorithm 1, eqs. (10), (13)); mixed: box_fraction of box, the rest
+                        # trajectory (default, by measurement over Tables 1-2: see docs/results.md)
 states: 2048            # training states per iteration
-box_fraction: 0.25      # mixed only: the share of box states
+box_fraction: 0.5       # mixed only: the share of box states
 rollout_steps: 32       # trajectory/mixed: steps per rollout (⌈states/rollout_steps⌉ rollouts from φ(s) = x0 in the box)
 state_scale: 1.0        # box states and initial x0 within state_scale × the plant's operating box
 resample: false         # box states: false = one fixed set; true = new states every iteration
