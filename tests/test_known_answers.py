@@ -41,7 +41,10 @@ def _train(algo_cls, tau, state="current", hidden=8, plant=None, algo_kw=None, s
     # the fits to full precision (an exact Gauss–Newton matrix, 30 iterations): the claims are about
     # the fixed point of the iteration, not about a cheap solver
     exact = {"fit_iterations": 30, "gn_states": 10**9}
-    s = TrainerSettings(**{"i_max": 30, "eps": 1e-4, "progress": False, **exact, **settings})
+    # box states unless a test asks for others: for the window view they cover z-space independently,
+    # for the paper's view they are what makes it learn the delay-free solution (a claim tested below)
+    base = {"i_max": 30, "eps": 1e-4, "progress": False, "sampling": "box"}
+    s = TrainerSettings(**{**base, **exact, **settings})
     trainer = ADPTrainer(algo, plant, model, critic, action, delay, torch.Generator().manual_seed(seed), s)
     return plant, delay, algo, critic, action, trainer.run()
 
