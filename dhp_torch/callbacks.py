@@ -143,7 +143,12 @@ class LogCallback(Callback):
                 log.warning("%s%s diverged after %d iterations: %s", trainer.algo.name, who, n, member.reason)
             elif member.status == "converged":
                 log.info(
-                    "%s%s converged at iteration %d in %.1f s", trainer.algo.name, who, n - 1, result.seconds
+                    "%s%s converged after %d iterations (i = 0 … %d) in %.1f s",
+                    trainer.algo.name,
+                    who,
+                    n,
+                    n - 1,
+                    result.seconds,
                 )
 
 

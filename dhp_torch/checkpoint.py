@@ -12,7 +12,7 @@ import torch
 
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.artifacts import atomic_write
-from dhp_torch.config import ConfigError
+from dhp_torch.config import ConfigError, short_reason
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet
 from dhp_torch.plants import Plant
@@ -38,7 +38,9 @@ def load_payload(path: str | Path, key: str) -> dict:
     try:
         return torch.load(path, weights_only=True)
     except Exception as exc:  # a truncated or foreign file
-        raise ConfigError(key, f"cannot read {path} as a dhp_torch checkpoint: {exc}") from None
+        raise ConfigError(
+            key, f"cannot read {path} as a dhp_torch checkpoint (damaged or not one): {short_reason(exc)}"
+        ) from None
 
 
 def _net(cls: type[TanhNet], entry: dict) -> TanhNet:

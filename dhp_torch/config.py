@@ -24,7 +24,13 @@ class ConfigError(ValueError):
 
     def __init__(self, key: str, problem: str) -> None:
         self.key = key
-        super().__init__(f"config key '{key}': {problem}")
+        super().__init__(f"config key '{key}': {' '.join(problem.split())}")  # always one line
+
+
+def short_reason(exc: BaseException, limit: int = 160) -> str:
+    """The first line of a library's exception, cut to ``limit`` characters, for a one-line error."""
+    first = next((line.strip() for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
+    return first if len(first) <= limit else first[: limit - 1] + "…"
 
 
 def matrix(value: Any, key: str, shape: tuple[int | None, int | None] | None = None) -> torch.Tensor:

@@ -127,7 +127,7 @@ def summary_line(m: dict, out_dir: str | Path | None = None) -> str:
     """One line: plant | controller | delays | t_s e_ss J | training status | run directory.
 
     E.g. ``example1 | dhp | train tau=2 → eval tau=2 | t_s=15 e_ss=0.0000% J=9.0123 |
-    converged at i=8 | outputs/train/…`` (one line). The training part is there for a trained
+    converged after 8 iterations | outputs/train/…`` (one line). The training part is there for a trained
     controller (``m["training"]``), the directory when ``out_dir`` is given.
     """
     ts = "n/a" if m["settling_time"] is None else f"{m['settling_time']:g}"
@@ -144,7 +144,8 @@ def summary_line(m: dict, out_dir: str | Path | None = None) -> str:
 
 
 def training_status(training: dict) -> str:
-    """``converged at i=8``, ``stopped at i_max (i=40)`` or ``diverged at i=3: <reason>``.
+    """``converged after 8 iterations``, ``stopped at i_max=40, not converged`` or
+    ``diverged after 3 iterations: <reason>``.
 
     Reads ``status`` (converged, stopped_at_i_max, diverged) and ``iterations``; a summary without
     ``status`` falls back on its ``converged`` and ``diverged`` flags. Adds ``(reused from cache)``
@@ -154,15 +155,15 @@ def training_status(training: dict) -> str:
     if status is None:  # a summary written before ``status`` existed
         status = "converged" if training.get("converged") else "stopped_at_i_max"
         status = "diverged" if training.get("diverged") else status
-    i = training.get("iterations")
-    at = "" if i is None else f" at i={i}"
+    n = training.get("iterations")  # iterations run: i = 0 … n − 1, as training.json and the log number them
+    after = "" if n is None else f" after {n} iteration{'s' * (n != 1)}"
     if status == "diverged":
         reason = " ".join(str(training.get("reason") or "").split())  # one line
-        text = f"diverged{at}" + (f": {reason}" if reason else "")
+        text = f"diverged{after}" + (f": {reason}" if reason else "")
     elif status == "stopped_at_i_max":
-        text = "stopped at i_max" + ("" if i is None else f" (i={i})")
+        text = "stopped at i_max" + ("" if n is None else f"={n}, not converged")
     else:
-        text = f"{status}{at}"
+        text = f"{status}{after}"
     return text + (" (reused from cache)" if training.get("reused_from") else "")
 
 

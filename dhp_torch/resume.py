@@ -21,7 +21,7 @@ from omegaconf import DictConfig
 
 from dhp_torch.artifacts import read_json, write_json
 from dhp_torch.cache import training_config
-from dhp_torch.config import ConfigError
+from dhp_torch.config import ConfigError, short_reason
 
 RUN_CONFIG = "run_config.json"
 RESUME_FILE = "resume.pt"
@@ -84,5 +84,5 @@ def load(cfg: DictConfig, out_dir: Path) -> Resume:
         try:
             state = torch.load(out_dir / RESUME_FILE, weights_only=True)
         except Exception as exc:  # a file cut short by the kill: the last good one was replaced atomically
-            raise ConfigError("resume", f"cannot read {out_dir / RESUME_FILE}: {exc}") from None
+            raise ConfigError("resume", f"cannot read {out_dir / RESUME_FILE}: {short_reason(exc)}") from None
     return Resume(state, training, finished)

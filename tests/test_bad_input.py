@@ -149,6 +149,21 @@ def test_cli_prints_one_line_for_a_seed_out_of_range(tmp_path):
     )
 
 
+def test_a_corrupt_checkpoint_is_one_line(tmp_path):
+    """torch.load's own report of a damaged file is many lines; the user gets one, naming the key."""
+    bad = tmp_path / "model.pt"
+    bad.write_bytes(b"not a checkpoint\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "dhp_torch.train", f"model.checkpoint={bad}", f"hydra.run.dir={tmp_path}/run"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert proc.stderr.startswith(f"error: config key 'model.checkpoint': cannot read {bad}")
+
+
 @pytest.mark.parametrize(
     ("overrides", "key"),
     [

@@ -92,15 +92,21 @@ def test_summary_line_of_a_classical_controller():
 @pytest.mark.parametrize(
     ("training", "status"),
     [
-        ({"status": "converged", "iterations": 8}, "converged at i=8"),
-        ({"status": "stopped_at_i_max", "iterations": 40}, "stopped at i_max (i=40)"),
+        ({"status": "converged", "iterations": 8}, "converged after 8 iterations"),
+        ({"status": "stopped_at_i_max", "iterations": 40}, "stopped at i_max=40, not converged"),
         ({"status": "diverged", "iterations": 3, "reason": "non-finite\ncritic loss"}, None),
-        ({"converged": True, "diverged": False, "iterations": 8}, "converged at i=8"),  # no status yet
-        ({"converged": False, "diverged": False, "iterations": 40}, "stopped at i_max (i=40)"),
-        ({"converged": False, "diverged": True, "iterations": 3, "reason": "x"}, "diverged at i=3: x"),
+        (
+            {"converged": True, "diverged": False, "iterations": 8},
+            "converged after 8 iterations",
+        ),  # no status yet
+        ({"converged": False, "diverged": False, "iterations": 40}, "stopped at i_max=40, not converged"),
+        (
+            {"converged": False, "diverged": True, "iterations": 3, "reason": "x"},
+            "diverged after 3 iterations: x",
+        ),
         (
             {"status": "converged", "iterations": 8, "reused_from": "c"},
-            "converged at i=8 (reused from cache)",
+            "converged after 8 iterations (reused from cache)",
         ),
     ],
 )
@@ -109,7 +115,7 @@ def test_summary_line_of_a_trained_controller(tmp_path, monkeypatch, training, s
     run_dir = tmp_path / "outputs" / "train" / "2024-01-01" / "12-00-00"
     m = {**EVAL, "training": training, "train_delay": "tau=2"}
     line = evaluate.summary_line(m, run_dir)
-    status = status or "diverged at i=3: non-finite critic loss"
+    status = status or "diverged after 3 iterations: non-finite critic loss"
     assert line == (
         "example1 | dhp | train tau=2 → eval tau=3 | t_s=15 e_ss=0.0000% J=9.0123 | "
         f"{status} | {Path('outputs/train/2024-01-01/12-00-00')}"
