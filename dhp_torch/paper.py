@@ -1,4 +1,4 @@
-"""The paper's own results, the numbers this project's tables are set beside (PAPER-NOTES).
+"""The paper's own results, the numbers this project's tables are set beside (its Tables 1-3).
 
 Tables 1 (Example 1), 2 (Example 2) and 3 (reactor): (t_s, e_ss %) of the paper's single run per
 row, keyed by table, controller and row label; FAILED where the paper reports no settling within

@@ -9,7 +9,7 @@ E1: [[1.0, 1.0], [0.0, 0.0], [0.0, 0.0]]
 E2: [[0.0], [1.0], [0.0]]
 Ed: [[0.0, 0.0], [0.0, 0.0], [1.0, 1.0]]
 uncertainty: {kind: cos, value: 1.0, seed: 0}   # cos | sin | zero | constant | random
-f: zero                  # the paper gives no f (PAPER-NOTES); a name or 'package.module:function'
+f: zero                  # the paper gives no f; a name or 'package.module:function'
 x0: [1.0, -1.0]
 history: null            # null: φ(s) = x0 for −b ≤ s ≤ 0; else a list of states, oldest first
 horizon: 100

@@ -9,7 +9,7 @@ R1: 0.5
 R2: 0.5
 V1: 1.0
 V2: 1.0
-G: 1.0                   # feed rate: not in the paper, fixed here (PAPER-NOTES)
+G: 1.0                   # feed rate: not in the paper, fixed here (docs/assumptions.md)
 rho: 0.1                 # uncertainty amplitude ρ ≥ 0 (Table 3: 0.1 … 0.5)
 dt: 0.05                 # Euler step; t = k·dt
 x0: [1.0, -1.0]

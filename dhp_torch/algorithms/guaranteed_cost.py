@@ -1,6 +1,6 @@
 r"""Guaranteed-cost state feedback u = K x(k) by an LMI, the Table 2 comparator of [8].
 
-The text of [8] is not available; PAPER-NOTES fixes a standard delay-independent design for the
+The text of [8] is not available; this project uses a standard delay-independent design for the
 linear part of eq. (1) with norm-bounded uncertainty (f is ignored). For a constant delay d and
 ξ(k) = [x(k); x(k−d)] the closed loop is
 

@@ -17,7 +17,7 @@ class DelayedLinearPlant(Plant):
     """x(k+1) = (A+ΔA)x(k) + (Ad+ΔAd)x(k−τ(k)) + (B+ΔB)u(k) + f(x(k), x(k−τ(k))), eq. (1).
 
     The uncertainty is ΔA = H F(k) E1, ΔB = H F(k) E2, ΔAd = H F(k) Ed with a scalar F(k)
-    (PAPER-NOTES: only E2 ↔ B and Ed ↔ Ad fit the examples' sizes).
+    (only E2 ↔ B and Ed ↔ Ad fit the examples' sizes).
 
     Shapes: A, Ad (n, n); B (n, m); H (n, p); E1 (p, n); E2 (p, m); Ed (p, n). ``step`` maps
     ``(batch, n), (batch, n), (batch, m), (batch,)`` to ``(batch, n)``; dt is ``None``.

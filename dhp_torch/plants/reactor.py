@@ -9,7 +9,7 @@ from dhp_torch.plants.base import Plant
 
 
 class ReactorPlant(Plant):
-    """Two-stage reactor, forward-Euler with step dt and t = k·dt (PAPER-NOTES, Example 3).
+    """Two-stage reactor, forward-Euler with step dt and t = k·dt (Example 3; docs/assumptions.md).
 
     Continuous time, with x_d = x(t−τ)::
 
