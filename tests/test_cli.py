@@ -85,3 +85,24 @@ def test_report_help_describes_with_an_example(tmp_path):
     assert "Tables 1-3" in text and "table.md" in text
     examples = text.split("examples:\n")[1].splitlines()
     assert any(e.strip().startswith("python -m dhp_torch.report outputs/multirun/") for e in examples)
+
+
+def test_a_run_off_a_terminal_prints_the_summary_once_and_logs_the_rest(tmp_path):
+    """No progress bar and no log lines on a pipe: stdout is the one summary line, stderr only warnings;
+    the job log gets the identification, every iteration and the summary."""
+    tiny = ["model.samples=300", "model.iterations=2", "trainer.i_max=2", "trainer.states=64"]
+    proc = subprocess.run(
+        [sys.executable, "-m", "dhp_torch.train", *tiny, f"hydra.run.dir={tmp_path}/run"],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("example1 | dhp | train tau=2"), proc.stdout
+    assert "stopped at i_max=2, not converged" in lines[0]
+    assert "\r" not in proc.stderr and len(proc.stderr) < 5000
+    assert "stopped at i_max=2 without converging" in proc.stderr  # the warning reaches the terminal
+    log = (tmp_path / "run" / "train.log").read_text()
+    assert "model identified on" in log and "dhp iteration 1:" in log and lines[0] in log
