@@ -104,5 +104,6 @@ def test_a_run_off_a_terminal_prints_the_summary_once_and_logs_the_rest(tmp_path
     assert "stopped at i_max=2, not converged" in lines[0]
     assert "\r" not in proc.stderr and len(proc.stderr) < 5000
     assert "stopped at i_max=2 without converging" in proc.stderr  # the warning reaches the terminal
+    assert "dhp iteration" not in proc.stderr and "model identified" not in proc.stderr  # the rest does not
     log = (tmp_path / "run" / "train.log").read_text()
     assert "model identified on" in log and "dhp iteration 1:" in log and lines[0] in log
