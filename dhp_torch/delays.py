@@ -35,6 +35,8 @@ class DelaySchedule(ABC):
     bound: int
     key: str = "delay"
     bound_name: str = "b"
+    config: dict | None = None
+    """The config the schedule was built from (:func:`build_delay`), else ``None``."""
 
     @property
     def bound_key(self) -> str:
@@ -128,11 +130,14 @@ def build_delay(cfg, dt: float | None = None, key: str = "delay", n: int = 1) ->
     plant's state dimension, sizes the history of b+1 states the delay needs, checked against the
     machine's memory.
     """
-    cfg = dict(cfg)
+    from omegaconf import DictConfig, OmegaConf
+
+    cfg = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
     unit = one_of(cfg.pop("unit", "steps"), f"{key}.unit", ("steps", "time"))
     if "_target_" not in cfg:
         cfg["_target_"] = _infer_schedule(cfg, key)
     target_class(cfg["_target_"], f"{key}._target_", DelaySchedule)
+    record = {**cfg, "unit": unit}
     if unit == "time":
         if dt is None:
             raise ConfigError(f"{key}.unit", "'time' needs a plant with a sampling time dt; use 'steps'")
@@ -146,6 +151,7 @@ def build_delay(cfg, dt: float | None = None, key: str = "delay", n: int = 1) ->
             raise ConfigError(key + exc.key[len("delay") :], str(exc).split(": ", 1)[1]) from None
         raise
     schedule.key = key
+    schedule.config = record
     b = schedule.bound
     affordable((b + 1) * n, schedule.bound_key, f"a history of b+1={b + 1} states of n={n}")
     return schedule

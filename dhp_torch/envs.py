@@ -21,13 +21,15 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from dhp_torch import DTYPE
 from dhp_torch.algorithms.base import Controller
-from dhp_torch.config import CONFIG_DIR, ConfigError, integer, one_of
-from dhp_torch.delays import ConstantDelay, DelaySchedule, HistoryBuffer, build_delay
-from dhp_torch.plants import Plant, build_plant
+from dhp_torch.builders import config_file as _config_file  # noqa: F401  (the names envs had)
+from dhp_torch.builders import load_delay, load_plant
+from dhp_torch.config import integer, one_of
+from dhp_torch.delays import DelaySchedule, HistoryBuffer
+from dhp_torch.plants import Plant
 from dhp_torch.simulate import DIVERGENCE_LIMIT
 
 OBSERVATIONS = ("window", "current")
@@ -37,51 +39,6 @@ ENV_IDS = {
     "dhp_torch/Example2-v0": "example2",
     "dhp_torch/Reactor-v0": "reactor",
 }
-
-
-def load_plant(plant: str | Mapping | DictConfig | Plant) -> Plant:
-    """A plant from a ``configs/plant/`` file name, a plant config (with ``_target_``) or itself."""
-    if isinstance(plant, Plant):
-        return plant
-    if isinstance(plant, str):
-        plant = _config_file("plant", plant)
-    if isinstance(plant, Mapping):  # a DictConfig is a Mapping too
-        built = build_plant(plant if isinstance(plant, DictConfig) else OmegaConf.create(dict(plant)))
-        if isinstance(built, Plant):
-            return built
-    raise ConfigError("plant", f"expected a configs/plant/ name, a plant config or a Plant, got {plant!r}")
-
-
-def load_delay(delay: str | Mapping | DictConfig | DelaySchedule | None, plant: Plant) -> DelaySchedule:
-    """τ(k) from a ``configs/delay/`` file name, a delay config or itself; ``None``: constant τ = 2."""
-    if delay is None:
-        return ConstantDelay(2)
-    if isinstance(delay, DelaySchedule):
-        return delay
-    if isinstance(delay, str):
-        delay = _config_file("delay", delay)
-    if isinstance(delay, Mapping):
-        built = build_delay(delay, dt=plant.dt)
-        if isinstance(built, DelaySchedule):
-            return built
-    raise ConfigError("delay", f"expected a configs/delay/ name, a delay config or a schedule, got {delay!r}")
-
-
-def _config_file(group: str, name: str) -> DictConfig:
-    """``configs/<group>/<name>.yaml``, with its defaults list of files of the same group merged in.
-
-    The presets (``delay/tau2.yaml``: ``defaults: [constant, _self_]``) are what Hydra would compose.
-    """
-    path = CONFIG_DIR / group / f"{name}.yaml"
-    if not path.is_file():
-        names = ", ".join(sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml")))
-        raise ConfigError(group, f"no file {group}/{name}.yaml; available: {names}")
-    cfg = OmegaConf.load(path)
-    defaults = cfg.pop("defaults", ["_self_"])
-    if "_self_" not in defaults:
-        defaults = [*defaults, "_self_"]
-    parts = [cfg if entry == "_self_" else _config_file(group, str(entry)) for entry in defaults]
-    return OmegaConf.merge(*parts)
 
 
 def observation(window: torch.Tensor, x_del: torch.Tensor, kind: str, length: int) -> np.ndarray:

@@ -7,6 +7,7 @@ from omegaconf import DictConfig
 from dhp_torch.config import ConfigError, instantiate_checked, target_class
 from dhp_torch.plants.base import Plant
 from dhp_torch.plants.delayed_linear import DelayedLinearPlant
+from dhp_torch.plants.nonlinearities import callable_spec
 from dhp_torch.plants.reactor import ReactorPlant
 
 __all__ = ["DelayedLinearPlant", "Plant", "ReactorPlant", "build_plant"]
@@ -17,12 +18,17 @@ EQ1_TARGET = "dhp_torch.plants.DelayedLinearPlant"
 EQ1_FIELDS = ("A", "Ad", "B")
 
 
-def build_plant(cfg: DictConfig) -> Plant:
+def build_plant(cfg: DictConfig, **objects: object) -> Plant:
     """Instantiate a ``plant/`` config; validation happens in __init__.
 
     ``_target_`` must name a :class:`Plant` subclass; without it, a config with any of eq. (1)'s
-    fields A, Ad, B is a :class:`DelayedLinearPlant`.
+    fields A, Ad, B is a :class:`DelayedLinearPlant`. ``objects`` are fields that a config cannot hold
+    (a Python callable ``f``). The plant keeps the resolved config it was built from as ``.config``
+    (a callable as its ``module:qualname``), which a saved run records in ``run_config.json``.
     """
+    from omegaconf import OmegaConf
+
+    record = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
     cfg = dict(cfg)
     if "_target_" not in cfg:
         if not any(name in cfg for name in EQ1_FIELDS):
@@ -33,4 +39,8 @@ def build_plant(cfg: DictConfig) -> Plant:
             )
         cfg["_target_"] = EQ1_TARGET
     target_class(cfg["_target_"], "plant._target_", Plant)
-    return instantiate_checked(cfg, "plant")
+    plant = instantiate_checked(cfg, "plant", **objects)
+    record = {"_target_": cfg["_target_"], **record}
+    record.update({k: callable_spec(v) if callable(v) else v for k, v in objects.items()})
+    plant.config = record
+    return plant

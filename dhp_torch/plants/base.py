@@ -35,6 +35,8 @@ class Plant(ABC):
     n: int
     m: int
     dt: float | None = None
+    config: dict | None = None
+    """The config the plant was built from (:func:`~dhp_torch.plants.build_plant`), else ``None``."""
 
     def __init__(
         self,

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import inspect
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import torch
 
 from dhp_torch.config import ConfigError, matrix
 from dhp_torch.plants.base import Plant
-from dhp_torch.plants.nonlinearities import resolve
+from dhp_torch.plants.nonlinearities import callable_spec, resolve
 from dhp_torch.plants.uncertainty import Uncertainty
 
 
@@ -33,7 +33,7 @@ class DelayedLinearPlant(Plant):
         E2: Sequence | None = None,
         Ed: Sequence | None = None,
         uncertainty: dict | None = None,
-        f: str | None = None,
+        f: str | Callable | None = None,
         name: str = "delayed_linear",
         **common,
     ) -> None:
@@ -52,7 +52,7 @@ class DelayedLinearPlant(Plant):
         self.Ed = self._uncertainty_gain(Ed, "plant.Ed", p, n)
         self.F = _uncertainty(uncertainty)
         self.f = resolve(f, n)
-        self.f_spec = f or "zero"
+        self.f_spec = callable_spec(f) if callable(f) else (f or "zero")
         super().__init__(name=name, n=n, m=m, **common)
 
     @staticmethod

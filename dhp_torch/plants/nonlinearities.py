@@ -31,11 +31,16 @@ def example2(x: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:
 NONLINEARITIES: dict[str, Nonlinearity] = {"zero": zero, "example2": example2}
 
 
-def resolve(spec: str | None, n: int | None = None) -> Nonlinearity:
-    """The function named by ``plant.f``; with ``n``, checked by :func:`check` on a tiny batch."""
-    fn = _lookup(spec)
+def callable_spec(fn: Callable) -> str:
+    """``module:qualname`` of a function, the form ``plant.f`` takes; what a saved run records."""
+    return f"{getattr(fn, '__module__', '?')}:{getattr(fn, '__qualname__', type(fn).__name__)}"
+
+
+def resolve(spec: str | Nonlinearity | None, n: int | None = None) -> Nonlinearity:
+    """The function named by ``plant.f`` (or a callable itself); with ``n``, checked by :func:`check`."""
+    fn = spec if callable(spec) else _lookup(spec)
     if n is not None:
-        check(fn, spec or "zero", n)
+        check(fn, getattr(spec, "__qualname__", None) or spec or "zero", n)
     return fn
 
 
