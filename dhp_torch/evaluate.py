@@ -15,7 +15,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
-from dhp_torch.algorithms.base import Controller, build_controller
+from dhp_torch.algorithms.base import Controller, as_controller, build_controller
 from dhp_torch.artifacts import save_figure, write_csv, write_json
 from dhp_torch.config import exit_on_config_error, exit_on_hydra_error
 from dhp_torch.delays import DelaySchedule, build_delay
@@ -44,7 +44,21 @@ def evaluate_controller(
     returns the metrics. An ensemble controller (``controller.members`` > 1) is simulated member by
     member in one batch: the files show member 0, the metrics every member (:func:`ensemble_metrics`).
     """
-    out_dir = Path(out_dir)
+    controller = as_controller(controller, plant.m)
+    metrics, traj = evaluation(plant, controller, delay, seeds)
+    write_evaluation(out_dir, plant, controller.name, delay, traj, metrics, prefix, seeds)
+    return metrics
+
+
+def evaluation(
+    plant: Plant, controller: Controller, delay: DelaySchedule, seeds: list[int] | None = None
+) -> tuple[dict, Trajectory]:
+    """(metrics, trajectory) of the closed loop from the plant's φ over its horizon; writes nothing.
+
+    The metrics are t_s, e_ss, J of eq. (2), diverged, settled, horizon (:func:`metrics.summarize`) and
+    the setting (:func:`setting`); an ensemble's are :func:`ensemble_metrics` of its members.
+    """
+    controller = as_controller(controller, plant.m)
     members = getattr(controller, "members", 1)
     L = max(delay.bound, controller.history_len) + 1
     traj = simulate(plant, controller, delay, phi=plant.initial_history(L - 1).expand(members, L, plant.n))
@@ -53,9 +67,24 @@ def evaluate_controller(
     else:
         metrics = ensemble_metrics([traj.metrics(plant, j) for j in range(members)], seeds)
     metrics.update(setting(plant, controller.name, delay, controller.info()))
+    return metrics, traj
+
+
+def write_evaluation(
+    out_dir: str | Path,
+    plant: Plant,
+    controller: str,
+    delay: DelaySchedule,
+    traj: Trajectory,
+    metrics: dict,
+    prefix: str = "",
+    seeds: list[int] | None = None,
+) -> None:
+    """The files of :func:`evaluate_controller`: trajectory CSV, state figure, delay figure, metrics."""
+    out_dir = Path(out_dir)
     write_trajectory(out_dir / f"{prefix}trajectory.csv", traj)
-    title = f"{plant.name}, {controller.name}, {delay.label()}" + (
-        "" if members == 1 else f" (seed {seeds[0]})"
+    title = f"{plant.name}, {controller}, {delay.label()}" + (
+        "" if traj.x.shape[0] == 1 or seeds is None else f" (seed {seeds[0]})"
     )
     figure = state_figure(traj.x[0].cpu().numpy(), title, u=traj.u[0].cpu().numpy())
     save_figure(figure, out_dir / f"{prefix}states.png")
@@ -63,7 +92,6 @@ def evaluate_controller(
         fig = delay_figure(traj.tau, f"τ(k): {delay.label()}", dt=plant.dt)
         save_figure(fig, out_dir / f"{prefix}delay.png")
     write_json(out_dir / f"{prefix}metrics.json", metrics)
-    return metrics
 
 
 SUMMARY_KEYS = ("settling_time", "steady_state_error_pct", "cost")

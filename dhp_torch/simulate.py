@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import sys
+import types
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from dhp_torch.algorithms.base import Controller
+from dhp_torch.algorithms.base import Controller, Policy, as_controller
 from dhp_torch.delays import DelaySchedule, HistoryBuffer
 from dhp_torch.divergence import DIVERGENCE_LIMIT  # re-exported: the plants' checks share it
 from dhp_torch.metrics import summarize
@@ -57,21 +60,64 @@ class Trajectory:
 
 def simulate(
     plant: Plant,
-    controller: Controller,
-    delay: DelaySchedule,
+    controller: Controller | Policy,
+    delay: DelaySchedule | int,
     horizon: int | None = None,
     phi: torch.Tensor | None = None,
+    *,
+    x0: Sequence[float] | torch.Tensor | None = None,
+    history: Sequence | torch.Tensor | None = None,
 ) -> Trajectory:
-    """Run u(k) = controller(k, x(k−τ(k)), window) on ``plant`` for ``horizon`` steps.
+    """Run the closed loop of eq. (1) under u(k) = controller(k, x(k−τ(k)), window) for ``horizon`` steps.
+
+    x(k+1) = plant.step(x(k), x(k−τ(k)), u(k), k) for k = 0 … N−1, from the initial history φ(s),
+    −b ≤ s ≤ 0 (Section 2); a state that becomes non-finite or exceeds :data:`DIVERGENCE_LIMIT` ends its
+    trajectory (NaN from there, ``diverged``).
 
     Parameters
     ----------
+    plant
+        The plant (:func:`dhp_torch.make_plant`, :func:`dhp_torch.linear_plant`).
+    controller
+        A :class:`Controller` (e.g. ``agent.controller``) or a plain function ``u = policy(k, x, x_del)``
+        of x(k), x(k−τ(k)) ``(batch, n)`` returning ``(batch, m)``, ``(m,)`` or a scalar
+        (:class:`~dhp_torch.algorithms.base.PolicyFunction`).
+    delay
+        τ(k): a :class:`DelaySchedule` or an int τ (constant).
+    horizon
+        N; default the plant's horizon.
     phi
         ``(batch, L, n)`` initial histories, newest first, L ≥ max(b, controller.history_len) + 1;
         default the plant's own φ (batch 1).
+    x0
+        Instead of ``phi``: start from φ(s) = x0 for every s (batch 1).
+    history
+        Instead of ``phi``: the states φ(−L+1) … φ(0), oldest first, as ``plant.history`` takes them.
+
+    Returns
+    -------
+    Trajectory
+        x ``(batch, N+1, n)``, u ``(batch, N, m)``, x(k−τ(k)), τ(k) and the divergence flags;
+        :meth:`Trajectory.metrics` gives t_s, e_ss and J of eq. (2).
     """
+    controller = as_controller(controller, plant.m)
+    if not isinstance(delay, DelaySchedule):
+        from dhp_torch.builders import make_delay
+
+        delay = make_delay(delay, plant)
     N = plant.horizon if horizon is None else horizon
     L = max(delay.bound, controller.history_len) + 1
+    if sum(v is not None for v in (phi, x0, history)) > 1:
+        raise ValueError("give at most one of phi, x0 and history")
+    if x0 is not None:
+        x0 = torch.as_tensor(x0, dtype=torch.float64).reshape(1, 1, plant.n)
+        phi = x0.expand(1, L, plant.n).clone()
+    if history is not None:
+        h = torch.as_tensor(history, dtype=torch.float64)
+        if h.ndim != 2 or h.shape[0] < L or h.shape[1] != plant.n:
+            shape = tuple(h.shape)
+            raise ValueError(f"history must hold ≥ {L} states of n={plant.n} (oldest first), got {shape}")
+        phi = h.flip(0)[:L].unsqueeze(0)
     if phi is None:
         phi = plant.initial_history(L - 1).unsqueeze(0)
     if phi.ndim != 3 or phi.shape[1] < L or phi.shape[2] != plant.n:
@@ -100,3 +146,14 @@ def simulate(
 
 def _bounded(x: torch.Tensor) -> torch.Tensor:
     return torch.isfinite(x).all(-1) & (x.abs() <= DIVERGENCE_LIMIT).all(-1)
+
+
+class _CallableModule(types.ModuleType):
+    """Once imported, ``dhp_torch.simulate`` (the package's attribute) is this module, not its function:
+    calling the module calls :func:`simulate`, so that ``from dhp_torch import simulate`` always runs."""
+
+    def __call__(self, *args, **kwargs) -> Trajectory:
+        return simulate(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

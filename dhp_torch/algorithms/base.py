@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 
 import torch
 from omegaconf import DictConfig
@@ -37,6 +38,47 @@ class Controller(ABC):
     def info(self) -> dict:
         """JSON-ready facts about the law (gain, bound, …) for metrics.json."""
         return {}
+
+
+Policy = Callable[[int, torch.Tensor, torch.Tensor], object]
+"""A plain control law ``u = policy(k, x, x_del)``: x(k) and x(k−τ(k)) as ``(batch, n)`` tensors."""
+
+
+class PolicyFunction(Controller):
+    """A plain function ``u = policy(k, x, x_del)`` as a :class:`Controller`.
+
+    The function gets the step k, x(k) and x(k−τ(k)) as ``(batch, n)`` float64 tensors (batch 1 for a
+    single closed loop) and returns u(k) as anything :func:`torch.as_tensor` takes that has shape
+    ``(batch, m)``, ``(m,)`` or is a scalar (m = 1): a tensor, a numpy array, a float. It reads no
+    state older than x(k−τ(k)) (``history_len`` = 0), like the paper's action network, eq. (27).
+    """
+
+    def __init__(self, policy: Policy, m: int, name: str | None = None) -> None:
+        if not callable(policy):
+            raise TypeError(f"a policy must be callable as policy(k, x, x_del), got {policy!r}")
+        self.policy, self.m = policy, m
+        self.name = name or getattr(policy, "__name__", type(policy).__name__)
+
+    def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
+        x = window[:, 0]
+        u = torch.as_tensor(self.policy(k, x, x_del), dtype=x.dtype)
+        batch = x.shape[0]
+        if u.numel() == self.m:
+            return u.reshape(1, self.m).expand(batch, self.m)
+        if tuple(u.shape) != (batch, self.m):
+            raise ValueError(
+                f"policy {self.name} returned u of shape {tuple(u.shape)}; expected ({batch}, {self.m}) "
+                f"or ({self.m},) for x of shape {tuple(x.shape)}"
+            )
+        return u
+
+
+def as_controller(controller: Controller | Policy, m: int) -> Controller:
+    """``controller`` itself if it is a :class:`Controller`, else a plain ``policy(k, x, x_del)``
+    wrapped as :class:`PolicyFunction` (for a plant with m inputs)."""
+    if isinstance(controller, Controller):
+        return controller
+    return PolicyFunction(controller, m)
 
 
 def build_controller(cfg: DictConfig, plant: Plant, delay: DelaySchedule) -> Controller:
