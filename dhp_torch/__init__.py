@@ -2,9 +2,18 @@
 
 The package follows Wang, Zhao, Alippi and Liu, "Dual Heuristic Dynamic Programming for Nonlinear
 Discrete-Time Uncertain Systems with State Delay"; equation numbers in docstrings are the paper's.
+
+The Python API (:mod:`dhp_torch.api`, docs/api.md) is importable from here::
+
+    from dhp_torch import DHP, load, make_plant, simulate
+
+Its names are imported on first use, so that ``import dhp_torch`` stays as cheap as importing torch.
 """
 
 from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
 
 import torch
 
@@ -12,3 +21,71 @@ __version__ = "0.1.0"
 
 DTYPE = torch.float64
 """Default dtype of plants, networks and simulations (control maths wants float64)."""
+
+_EXPORTS = {
+    "DHP": "dhp_torch.api",
+    "HDP": "dhp_torch.api",
+    "ADPAgent": "dhp_torch.api",
+    "Evaluation": "dhp_torch.api",
+    "load": "dhp_torch.api",
+    "make_plant": "dhp_torch.builders",
+    "linear_plant": "dhp_torch.builders",
+    "make_delay": "dhp_torch.builders",
+    "simulate": "dhp_torch.simulate",
+    "Trajectory": "dhp_torch.simulate",
+    "Controller": "dhp_torch.algorithms.base",
+    "PolicyFunction": "dhp_torch.algorithms.base",
+    "Plant": "dhp_torch.plants",
+    "DelaySchedule": "dhp_torch.delays",
+    "ConstantDelay": "dhp_torch.delays",
+    "RandomDelay": "dhp_torch.delays",
+    "TimeVaryingDelay": "dhp_torch.delays",
+    "ConfigError": "dhp_torch.config",
+}
+
+__all__ = [
+    "DHP",
+    "DTYPE",
+    "HDP",
+    "ADPAgent",
+    "ConfigError",
+    "ConstantDelay",
+    "Controller",
+    "DelaySchedule",
+    "Evaluation",
+    "Plant",
+    "PolicyFunction",
+    "RandomDelay",
+    "TimeVaryingDelay",
+    "Trajectory",
+    "__version__",
+    "linear_plant",
+    "load",
+    "make_delay",
+    "make_plant",
+    "simulate",
+]
+
+
+def __getattr__(name: str):
+    """The public API, imported lazily (PEP 562)."""
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'dhp_torch' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+if TYPE_CHECKING:
+    from dhp_torch.algorithms.base import Controller, PolicyFunction
+    from dhp_torch.api import DHP, HDP, ADPAgent, Evaluation, load
+    from dhp_torch.builders import linear_plant, make_delay, make_plant
+    from dhp_torch.config import ConfigError
+    from dhp_torch.delays import ConstantDelay, DelaySchedule, RandomDelay, TimeVaryingDelay
+    from dhp_torch.plants import Plant
+    from dhp_torch.simulate import Trajectory, simulate
