@@ -20,7 +20,7 @@ from omegaconf import DictConfig
 
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.algorithms.base import Controller, build_controller
-from dhp_torch.api import TAG_CONFIG, TAG_EVAL, ADPAgent  # noqa: F401  (the tags' old home)
+from dhp_torch.api import ADPAgent
 from dhp_torch.config import ConfigError, exit_on_config_error, exit_on_hydra_error, random_seed
 from dhp_torch.delays import build_delay
 from dhp_torch.evaluate import evaluate_controller, output_dir, summary_line

@@ -139,6 +139,20 @@ def test_window_view_predicts_from_the_window(tmp_path):
     np.testing.assert_array_equal(load(tmp_path).predict(window.numpy()), u)
 
 
+def test_an_ensemble_predicts_per_member_and_loads_back(tmp_path):
+    agent = HDP("example1", 2, seed=0, ensemble=2, **TINY).learn()
+    x, x_del = np.array([[1.0, -1.0], [0.5, 0.2]]), np.array([[1.0, -1.0], [0.1, 0.3]])
+    u = agent.predict(x, x_del)
+    assert u.shape == (2, 2, 1) and not np.allclose(u[0], u[1])  # members of seeds 0 and 1 differ
+    single = HDP("example1", 2, seed=1, **TINY).learn()  # member 1 is the run of seed 1
+    np.testing.assert_allclose(u[1], single.predict(x, x_del), rtol=1e-9, atol=1e-12)
+    loaded = load(agent.save(tmp_path / "ensemble"))
+    assert type(loaded) is HDP and loaded.members == 2
+    np.testing.assert_array_equal(loaded.predict(x, x_del), u)
+    metrics, _ = loaded.evaluate()
+    assert metrics["ensemble"] == 2 and [m["seed"] for m in metrics["members"]] == [0, 1]
+
+
 class LinearLaw(Controller):
     """u = K x(k) + K_del x(k−τ(k)) as a Controller."""
 
