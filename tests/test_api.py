@@ -225,6 +225,14 @@ def test_cli_and_api_train_the_same_networks(compose_cfg, tmp_path, algo, agent_
     assert {k: v for k, v in metrics["training"].items() if k not in wall} == {
         k: v for k, v in cli["training"].items() if k not in wall
     }
+    from_cli = load(tmp_path / "cli")  # a CLI run directory loads as an agent
+    assert type(from_cli) is agent_cls and from_cli.view.kind == agent.view.kind
+    window = np.array([[1.0, -1.0], [0.5, 0.5], [0.2, -0.1]])
+    if agent.view.kind == "window":
+        np.testing.assert_array_equal(from_cli.predict(window), agent.predict(window))
+    else:
+        x, x_del = window[0], window[2]
+        np.testing.assert_array_equal(from_cli.predict(x, x_del), agent.predict(x, x_del))
     recorded = json.loads((tmp_path / "cli" / "run_config.json").read_text())
     saved = agent.save(tmp_path / "api")
     assert json.loads((saved / "run_config.json").read_text()) == recorded  # the same configuration
