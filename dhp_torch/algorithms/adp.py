@@ -9,6 +9,11 @@ Both work on a :class:`~dhp_torch.sampling.StateBatch` (windows of the trajector
 x(k) / [x(k), x(k−τ(k))], or the delay window z(k) = [x(k), …, x(k−b)]. Inside the targets the next
 state is x̂(k+1) = model(x(k), x(k−τ(k)), u(k)) shifted into the window (eq. (24)). Every tensor has a
 leading member dimension (``(members, batch, …)``) so that an ensemble is one batched computation.
+
+With ``algo.uncertainty=expected|worst_case`` (:mod:`dhp_torch.algorithms.uncertainty`) the next state
+inside the targets adds the plant's structured term H F g(x(k), x(k−τ), u(k)) to the model's, with F
+drawn (expected: the targets are averaged over M values of F per state) or chosen by an adversary
+(worst case); ``none`` is the paper's certainty equivalence.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from typing import NamedTuple
 
 import torch
 
+from dhp_torch.algorithms.uncertainty import PlanningUncertainty, average
 from dhp_torch.config import one_of
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet
@@ -34,6 +40,13 @@ class Step(NamedTuple):
     x_next: torch.Tensor
     next_input: torch.Tensor
     """The critic's input at the next state, read off z(k+1) = [x̂(k+1), x(k), …]."""
+    weights: torch.Tensor | None = None
+    """With F: the M weights of the next states, which are folded into the batch, ``(members, batch·M, ·)``
+    (state-major); ``None``: one next state per state."""
+
+    def mean(self, values: torch.Tensor) -> torch.Tensor:
+        """The weighted mean over the M next states of each state, ``(E, B·M, …)`` → ``(E, B, …)``."""
+        return values if self.weights is None else average(values, self.weights)
 
 
 class ADPAlgorithm(ABC):
@@ -52,6 +65,10 @@ class ADPAlgorithm(ABC):
     derivative
         ``partial`` (eq. (26) as printed: u_i held fixed, exact when u_i minimises the Hamiltonian) or
         ``total`` (adds the path through u_i = û(x(k)) into U and the model).
+    uncertainty, draws, distribution, adversary_steps, draw_seed
+        Planning with the plant's uncertainty structure (:class:`PlanningUncertainty`): ``none`` (the
+        paper), ``expected`` (targets averaged over ``draws`` values of F from ``distribution``) or
+        ``worst_case`` (F maximises V̂_i(x̂(k+1)) by ``adversary_steps`` conditional-gradient steps).
 
     Required
     --------
@@ -77,11 +94,19 @@ class ADPAlgorithm(ABC):
         state: str = "current",
         window: int | None = None,
         derivative: str = "partial",
+        uncertainty: str = "none",
+        draws: int = 8,
+        distribution: str = "scalar",
+        adversary_steps: int = 3,
+        draw_seed: int = 0,
     ) -> None:
+        self.planning = PlanningUncertainty(
+            plant, uncertainty, draws, distribution, adversary_steps, draw_seed
+        )
         self.Q, self.R, self.gamma2 = plant.Q, plant.R, plant.gamma2
         self.R_inv = torch.linalg.inv(plant.R)
         self.stage_cost = plant.cost_terms  # U(k) of eq. (2): the one place that computes it
-        self.box_u = plant.box_u
+        self.box_u, self.m = plant.box_u, plant.m
         self.view = build_state(state, plant.n, delay.bound, window)
         self.derivative = one_of(derivative, "algo.derivative", ("partial", "total"))
         self.window_len = max(self.view.history_len, delay.bound) + 1
@@ -105,19 +130,61 @@ class ADPAlgorithm(ABC):
         return None
 
     def step(
-        self, model: ModelNet, action: ActionNet | None, window: torch.Tensor, tau: torch.Tensor, u=None
+        self,
+        model: ModelNet,
+        action: ActionNet | None,
+        window: torch.Tensor,
+        tau: torch.Tensor,
+        u=None,
+        F=None,
+        weights=None,
     ) -> Step:
         """x(k), x(k−τ(k)), u(k) = û (or the given ``u``; u_0 = 0 for ``action=None``), x̂(k+1) and the
-        critic's next input."""
+        critic's next input.
+
+        With ``F`` ``(..., M, p, p)`` and its ``weights`` ``(M,)``: the M next states
+        x̂(k+1; F_j) = model + H F_j g(x(k), x(k−τ), u(k)) of each state, folded into the batch.
+        """
         x, x_del = window[..., 0, :], delayed(window, tau)
-        if u is None and action is None:
-            u = x.new_zeros(*x.shape[:-1], model.m)
-        elif u is None:
-            u = action(self.view.action_input(window, x_del))
-            if self.derivative == "partial":
-                u = u.detach()
+        u = self.policy(action, window, x_del) if u is None else u
         x_next = model(x, x_del, u)
-        return Step(x, x_del, u, x_next, self.view.critic_input(shift(window, x_next)))
+        if F is None:
+            return Step(x, x_del, u, x_next, self.view.critic_input(shift(window, x_next)))
+        x_next = (x_next.unsqueeze(-2) + self.planning.delta(F, x, x_del, u)).flatten(1, 2)
+        windows = window.repeat_interleave(weights.numel(), dim=1)
+        return Step(x, x_del, u, x_next, self.view.critic_input(shift(windows, x_next)), weights)
+
+    def policy(self, action: ActionNet | None, window: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:
+        """u_i(k) = û(action input) (detached for ``derivative=partial``); u_0 = 0 for ``action=None``."""
+        if action is None:
+            return window.new_zeros(*window.shape[:-2], self.m)
+        u = action(self.view.action_input(window, x_del))
+        return u.detach() if self.derivative == "partial" else u
+
+    def plan(
+        self, critic: CriticNet | None, model: ModelNet, window: torch.Tensor, tau: torch.Tensor, u
+    ) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        """F and its weights for the targets at these states under ``u``: ``(None, None)`` for ``none``;
+        the M draws of E_F for ``expected``; the adversary's F (weight 1) for ``worst_case``."""
+        if not self.planning.active:
+            return None, None
+        if self.planning.mode == "expected":
+            return self.planning.sample(window.shape[0], window.shape[1])
+        window, u = window.detach(), u.detach()
+        x, x_del = window[..., 0, :], delayed(window, tau)
+
+        def next_costate(x_next: torch.Tensor) -> torch.Tensor:  # ∂V̂_i/∂x(k+1)
+            x_next = x_next.detach().requires_grad_(True)
+            with torch.enable_grad():
+                f = self.view.critic_input(shift(window, x_next))
+                lam = self.costate(critic, f.detach())
+                (grad,) = torch.autograd.grad(f, x_next, grad_outputs=lam)
+            return grad
+
+        with torch.no_grad():
+            x_nominal = model(x, x_del, u)
+        F = self.planning.worst(next_costate, x, x_del, u, x_nominal)
+        return F, torch.ones(1, dtype=F.dtype)
 
     def costate_graph(self, critic: CriticNet, f: torch.Tensor) -> torch.Tensor:
         """λ̂_i(f) as a differentiable function of f (for Newton steps on eq. (28)); DHP: the critic."""
@@ -132,8 +199,12 @@ class ADPAlgorithm(ABC):
         g(u) = u + ½ R⁻¹ (∂x̂/∂u)ᵀ λ̂_i(x̂(k+1; u)), the stationarity condition of
         uᵀRu + V̂_i(x̂(k+1; u)) (eq. (11)). ``steps`` Newton steps from ``u`` (the action network's
         output), batched over members and states: each state's m × m Jacobian of g comes from m
-        backward passes. Where that Jacobian is not safely invertible (a non-convex V̂_i) the step
-        is the plain fixed-point step u ← u − g(u). The solution is kept in the input box
+        backward passes. With ``algo.uncertainty=expected`` the right-hand side is the mean over the
+        M draws of F (drawn once per call, the same at every Newton step); with ``worst_case`` the
+        adversary's F is chosen again at every step's u and held fixed in it (Danskin: the gradient of
+        max_F is the gradient at the maximiser), so that u_i is the minimax action. Where that
+        Jacobian is not safely invertible (a non-convex V̂_i) the step is the plain fixed-point step
+        u ← u − g(u). The solution is kept in the input box
         ±``plant.box_u`` where the model network was identified: beyond it x̂(k+1) is extrapolation, and
         a step that leaves it would feed the critic and the action from states the model never saw.
         V_0 = 0 gives u_0 = 0 (eq. (8)).
@@ -144,11 +215,14 @@ class ADPAlgorithm(ABC):
         u = u.detach()
         m = u.shape[-1]
         eye = torch.eye(m, dtype=u.dtype)
-        for _ in range(steps):
+        F, weights = self.plan(critic, model, window, tau, u)
+        for step_j in range(steps):
+            if self.planning.mode == "worst_case" and step_j > 0:
+                F, weights = self.plan(critic, model, window, tau, u)
             u = u.requires_grad_(True)
             with torch.enable_grad():
-                s = self.step(model, None, window, tau, u=u)
-                lam_next = self.costate_graph(critic, s.next_input)
+                s = self.step(model, None, window, tau, u=u, F=F, weights=weights)
+                lam_next = self._weighted(s, self.costate_graph(critic, s.next_input))
                 (dxdu_T_lam,) = torch.autograd.grad(s.next_input, u, grad_outputs=lam_next, create_graph=True)
                 g = u + 0.5 * dxdu_T_lam @ self.R_inv.T
                 rows = [torch.autograd.grad(g[..., j].sum(), u, retain_graph=j < m - 1)[0] for j in range(m)]
@@ -171,9 +245,19 @@ class ADPAlgorithm(ABC):
         vector-Jacobian product, at the action's current output ``u``. In the window view only the
         newest block of z(k+1) depends on u(k).
         """
+        window = batch.window.detach()
+        F, weights = self.plan(critic, model, window, batch.tau, u)
         u = u.detach().requires_grad_(True)
         with torch.enable_grad():
-            s = self.step(model, None, batch.window.detach(), batch.tau, u=u)
-            lam_next = self.costate(critic, s.next_input.detach())
+            s = self.step(model, None, window, batch.tau, u=u, F=F, weights=weights)
+            lam_next = self._weighted(s, self.costate(critic, s.next_input.detach()))
             (dxdu_T_lam,) = torch.autograd.grad(s.next_input, u, grad_outputs=lam_next)
-        return (-0.5 * dxdu_T_lam @ self.R_inv.T).detach()  # eq. (28)
+        return (-0.5 * dxdu_T_lam @ self.R_inv.T).detach()  # eq. (28), E_F[…] with F
+
+    @staticmethod
+    def _weighted(s: Step, lam: torch.Tensor) -> torch.Tensor:
+        """λ̂ at the next states times their weights: a VJP with it sums to the weighted mean over F."""
+        if s.weights is None:
+            return lam
+        M = s.weights.numel()
+        return lam * s.weights.repeat(lam.shape[1] // M)[:, None]

@@ -6,6 +6,7 @@ import torch
 
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet
+from dhp_torch.state import delayed
 
 
 class DHP(ADPAlgorithm):
@@ -22,6 +23,10 @@ class DHP(ADPAlgorithm):
     where ∂U/∂z holds 2Q x(k) in block 0 and −2γ² x(k−τ(k)) in block τ(k), and z(k+1) is the shifted
     window. Both are one batched vector-Jacobian product through the frozen model: the gradient of
     U + ⟨z(k+1), λ̂_i(z(k+1))⟩ (λ̂_i held fixed) with respect to the window.
+
+    With ``uncertainty=expected`` the second term is E_F[(∂z(k+1)/∂z(k))ᵀ λ̂_i(z(k+1; F))], the weighted
+    mean over the M next states z(k+1; F_j) (the VJP of U + Σ_j w_j ⟨z_j(k+1), λ̂_i(z_j(k+1))⟩); with
+    ``worst_case`` it is taken at the adversary's F, held fixed (the envelope theorem).
     """
 
     name = "dhp"
@@ -42,8 +47,12 @@ class DHP(ADPAlgorithm):
     ) -> torch.Tensor:
         window = batch.window.detach().requires_grad_(True)
         with torch.enable_grad():
-            s = self.step(model, action, window, batch.tau)
+            u = self.policy(action, window, delayed(window, batch.tau))
+            F, weights = self.plan(critic, model, window, batch.tau, u)
+            s = self.step(model, action, window, batch.tau, u=u, F=F, weights=weights)
             lam_next = self.costate(critic, s.next_input.detach())
-            total = self.stage_cost(s.x, s.u, s.x_del).sum() + (s.next_input * lam_next).sum()
+            inner = s.next_input * lam_next
+            inner = inner.sum() if s.weights is None else s.mean(inner.sum(-1)).sum()
+            total = self.stage_cost(s.x, s.u, s.x_del).sum() + inner
             (grad,) = torch.autograd.grad(total, window)
         return self.view.critic_input(grad).detach()  # eq. (26)

@@ -8,6 +8,7 @@ from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.plants import Plant
+from dhp_torch.state import delayed
 
 
 class HDP(ADPAlgorithm):
@@ -27,6 +28,10 @@ class HDP(ADPAlgorithm):
     ----------
     offset
         Fit a free output constant (relative value iteration); ``False`` is the plain regression.
+    planning
+        ``uncertainty``, ``draws``, ``distribution``, ``adversary_steps``, ``draw_seed`` of
+        :class:`~dhp_torch.algorithms.adp.ADPAlgorithm`: with ``expected`` the target is
+        U + E_F[V̂_i(x̂(k+1; F))], with ``worst_case`` U + V̂_i(x̂(k+1; F*)) at the adversary's F*.
     """
 
     name = "hdp"
@@ -40,8 +45,9 @@ class HDP(ADPAlgorithm):
         window: int | None = None,
         derivative: str = "partial",
         offset: bool = True,
+        **planning,
     ) -> None:
-        super().__init__(plant, delay, state, window, derivative)
+        super().__init__(plant, delay, state, window, derivative, **planning)
         self.fit_offset = bool(offset)
 
     @property
@@ -64,8 +70,10 @@ class HDP(ADPAlgorithm):
         self, critic: CriticNet | None, model: ModelNet, action: ActionNet, batch
     ) -> torch.Tensor:
         with torch.no_grad():
-            s = self.step(model, action, batch.window, batch.tau)
-            V_next = 0.0 if critic is None else critic(s.next_input).squeeze(-1)
+            u = self.policy(action, batch.window, delayed(batch.window, batch.tau))
+            F, weights = self.plan(critic, model, batch.window, batch.tau, u)
+            s = self.step(model, action, batch.window, batch.tau, u=u, F=F, weights=weights)
+            V_next = 0.0 if critic is None else s.mean(critic(s.next_input).squeeze(-1))
             return (self.stage_cost(s.x, s.u, s.x_del) + V_next).unsqueeze(-1)  # eq. (12)
 
     def value(self, critic: CriticNet, f: torch.Tensor) -> torch.Tensor:

@@ -3,13 +3,31 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 
 import torch
 
 from dhp_torch.config import ConfigError, affordable, integer, matrix, number, positive_definite, vector
 from dhp_torch.divergence import DIVERGENCE_LIMIT
 from dhp_torch.paths import check_name
+
+
+@dataclass(frozen=True)
+class UncertaintyStructure:
+    """The known shape of a plant's uncertainty: x(k+1) = nominal + H F(k) g(x(k), x(k−τ(k)), u(k)).
+
+    Eq. (1): g = E1 x(k) + Ed x(k−τ) + E2 u(k), so that H F g = ΔA x(k) + ΔAd x(k−τ) + ΔB u(k); the
+    admissible F(k) are the p × p matrices with F(k)ᵀF(k) ≤ I. ``H`` is ``(n, p)``; ``term`` maps
+    ``(..., n), (..., n), (..., m)`` to g ``(..., p)`` and must be differentiable.
+    """
+
+    H: torch.Tensor
+    term: Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+
+    @property
+    def p(self) -> int:
+        return self.H.shape[1]
 
 
 class Plant(ABC):
@@ -96,6 +114,11 @@ class Plant(ABC):
     @abstractmethod
     def nominal_linear(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(A, Ad, B) of the nominal linear part: F = 0, f dropped (its Jacobian at 0)."""
+
+    def uncertainty_structure(self) -> UncertaintyStructure | None:
+        """H and g of the plant's uncertainty (:class:`UncertaintyStructure`), ``None`` where the plant
+        declares none: then only ``algo.uncertainty=none`` applies."""
+        return None
 
     def initial_history(self, b: int) -> torch.Tensor:
         """φ(s) for s = 0, −1, …, −b as a ``(b+1, n)`` tensor, newest first.

@@ -8,7 +8,7 @@ from collections.abc import Mapping, Sequence
 import torch
 
 from dhp_torch.config import ConfigError, matrix
-from dhp_torch.plants.base import Plant
+from dhp_torch.plants.base import Plant, UncertaintyStructure
 from dhp_torch.plants.nonlinearities import resolve
 from dhp_torch.plants.uncertainty import Uncertainty
 
@@ -44,7 +44,8 @@ class DelayedLinearPlant(Plant):
         self.Ad = matrix(Ad, "plant.Ad", (n, n))
         self.B = matrix(B, "plant.B", (n, None))
         m = self.B.shape[1]
-        # no H: no uncertainty (p = 1, all gains zero)
+        # no H: no uncertainty (p = 1, all gains zero) and no declared structure
+        self.declared = H is not None
         self.H = torch.zeros(n, 1, dtype=torch.float64) if H is None else matrix(H, "plant.H", (n, None))
         p = self.H.shape[1]
         self.E1 = self._uncertainty_gain(E1, "plant.E1", p, n)
@@ -70,6 +71,13 @@ class DelayedLinearPlant(Plant):
 
     def info(self) -> dict:
         return {**super().info(), "uncertainty": self.F.kind, "f": self.f_spec}
+
+    def uncertainty_structure(self) -> UncertaintyStructure | None:
+        """H and g = E1 x(k) + Ed x(k−τ) + E2 u(k) of eq. (1); ``None`` for a plant without ``H``."""
+        if not self.declared:
+            return None
+        E1, Ed, E2 = self.E1, self.Ed, self.E2
+        return UncertaintyStructure(self.H, lambda x, x_del, u: x @ E1.T + x_del @ Ed.T + u @ E2.T)
 
     def nominal_linear(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         return self.A, self.Ad, self.B

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 
 from dhp_torch.config import number
-from dhp_torch.plants.base import Plant
+from dhp_torch.plants.base import Plant, UncertaintyStructure
 
 
 class ReactorPlant(Plant):
@@ -63,6 +63,12 @@ class ReactorPlant(Plant):
 
     def info(self) -> dict:
         return {**super().info(), "rho": self.rho}
+
+    def uncertainty_structure(self) -> UncertaintyStructure:
+        """The ρ sin(t) x_d² terms as H F(k) g with F(k) = sin(k·dt) I₂ (|F| ≤ 1): H = dt·ρ·I₂ and
+        g = [x_d2², x_d1²], the same form as eq. (1) with a nonlinear g."""
+        H = self.dt * self.rho * torch.eye(2, dtype=torch.float64)
+        return UncertaintyStructure(H, lambda x, x_del, u: x_del.flip(-1) ** 2)
 
     def nominal_linear(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         eye = torch.eye(2, dtype=torch.float64)

@@ -1,0 +1,119 @@
+"""algo.uncertainty=none|expected|worst_case beside the LQR and the LMI controller, and under constant F.
+
+Reads a sweep of ``experiment=uncertainty1`` (Example 1) or ``uncertainty2`` (Example 2): one trained
+ensemble per mode (every job of a mode holds the same networks, from the train cache). Prints one table
+of J (median over the seeds, min–max) per evaluation delay under the plant's own F(k), and a row per
+constant F = +1, F = −1 held over the horizon at τ = 2, and the worse of the two, beside the
+exact-delay LQR and the LMI guaranteed-cost controller; then the training time of each mode.
+
+    python -m dhp_torch.train -m experiment=uncertainty1 hydra.sweep.dir=outputs/multirun/uncertainty1/run1
+    python experiments/uncertainty.py outputs/multirun/uncertainty1/run1
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+
+from dhp_torch.algorithms.base import build_controller
+from dhp_torch.checkpoint import trained_controller
+from dhp_torch.config import CONFIG_DIR, ConfigError
+from dhp_torch.delays import build_delay
+from dhp_torch.plants import build_plant
+from dhp_torch.simulate import simulate
+
+MODES = ("none", "expected", "worst_case")
+EVAL_DELAYS = {
+    "example1": ("tau1", "tau2", "tau3", "tau4", "rand1_5"),
+    "example2": ("tau1", "tau2", "tau3", "tau4", "rand4_8"),
+}
+
+
+def costs(plant, controller, delay) -> list[float]:
+    """J of every member of ``controller`` from the plant's φ over its horizon."""
+    members = getattr(controller, "members", 1)
+    L = max(delay.bound, controller.history_len) + 1
+    traj = simulate(plant, controller, delay, phi=plant.initial_history(L - 1).expand(members, L, plant.n))
+    return [float(traj.metrics(plant, j)["cost"]) for j in range(members)]
+
+
+def cell(values: list[float] | None) -> str:
+    if values is None:
+        return "infeasible"
+    med = statistics.median(values)
+    if len(values) == 1:
+        return f"{med:.4g}"
+    return f"{med:.4g} ({min(values):.4g}–{max(values):.4g})"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "sweep", type=Path, help="the sweep folder of experiment=uncertainty1 or uncertainty2"
+    )
+    args = parser.parse_args()
+    runs = {}
+    for metrics_file in sorted(args.sweep.glob("*/metrics.json")):
+        mode = metrics_file.parent.name.split("algo.uncertainty=")[1].split(",")[0]
+        runs.setdefault(mode, metrics_file.parent)
+    first = json.loads(next(iter(runs.values())).joinpath("metrics.json").read_text())
+    plant_name = first["plant"]
+    torch.set_num_threads(1)
+    with initialize_config_dir(str(CONFIG_DIR), version_base=None):
+
+        def load(delay_name: str, extra=()):
+            cfg = compose("evaluate", overrides=[f"plant={plant_name}", f"delay={delay_name}", *extra])
+            plant = build_plant(cfg.plant)
+            return cfg, plant, build_delay(cfg.delay, dt=plant.dt, n=plant.n)
+
+        rows: dict[str, dict[str, list[float] | None]] = {}
+        infeasible: dict[str, str] = {}
+        settings = [(d, d, ()) for d in EVAL_DELAYS[plant_name]] + [
+            ("F=+1 held, tau2", "tau2", ("plant.uncertainty.kind=constant", "plant.uncertainty.value=1.0")),
+            ("F=-1 held, tau2", "tau2", ("plant.uncertainty.kind=constant", "plant.uncertainty.value=-1.0")),
+        ]
+        for label, delay_name, extra in settings:
+            _, plant, delay = load(delay_name, extra)
+            row = rows.setdefault(label, {})
+            for mode in MODES:
+                if mode in runs:
+                    row[mode] = costs(plant, trained_controller(plant, delay, str(runs[mode])), delay)
+            for name in ("lqr", "guaranteed_cost"):
+                ccfg = compose(
+                    "evaluate",
+                    overrides=[f"plant={plant_name}", f"delay={delay_name}", f"controller={name}", *extra],
+                )
+                try:
+                    row[name] = costs(plant, build_controller(ccfg.controller, plant, delay), delay)
+                except ConfigError as exc:  # the LMI is infeasible for Example 1
+                    row[name] = None
+                    infeasible[name] = str(exc)
+        plus, minus = rows["F=+1 held, tau2"], rows["F=-1 held, tau2"]
+        rows["worst constant F, tau2"] = {
+            k: None if plus[k] is None else [max(a, b) for a, b in zip(plus[k], minus[k], strict=True)]
+            for k in plus
+        }
+    columns = [m for m in MODES if m in runs] + ["lqr", "guaranteed_cost"]
+    print(f"# {plant_name}: J median over seeds (min–max), trained at tau=2, window critic")
+    print("| row | " + " | ".join(columns) + " |")
+    print("|---" * (len(columns) + 1) + "|")
+    for label, row in rows.items():
+        print(f"| {label} | " + " | ".join(cell(row[c]) for c in columns) + " |")
+    for name, why in infeasible.items():
+        print(f"\n{name}: {why}")
+    print()
+    print("| mode | training s | iterations (per seed) | s per iteration |")
+    print("|---|---|---|---|")
+    for mode, run in runs.items():
+        t = json.loads((run / "metrics.json").read_text())["training"]
+        its = [m["iterations"] for m in t["members"]]
+        print(f"| {mode} | {t['seconds']:.2f} | {its} | {t['seconds'] / max(its):.3f} |")
+
+
+if __name__ == "__main__":
+    main()
