@@ -30,9 +30,20 @@ from dhp_torch.delays import ConstantDelay
 from dhp_torch.networks import ActionNet, CriticNet
 from dhp_torch.plants import DelayedLinearPlant, ReactorPlant
 from dhp_torch.trainer import ADPTrainer, TrainerSettings
-from tests.helpers import box_batch, exact_linear_model, known_answer_plant, linear_net
+from tests.helpers import Quadratic, box_batch, exact_linear_model, known_answer_plant, linear_net
 
 TOL = 0.01
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """One torch thread: these small problems run 10× slower with two threads on a busy machine."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 A, B, Q, R = 1.2, 1.0, 1.0, 1.0
 
 
@@ -119,6 +130,25 @@ def test_worst_case_matches_the_minimax_riccati():
 
 
 # ------------------------------------------------------------------ the targets as formulas
+@pytest.mark.parametrize("algo_cls", [DHP, HDP])
+def test_minimax_action_solves_the_game_from_a_neutral_start(algo_cls):
+    """With the exact V̂ = P x² of the game, eq. (28)'s Newton steps from u = 0 reach the minimax
+    u = −a(b − s)P x / (r + (b − s)²P): at u = 0 every F is as bad (F = 0), the next steps must choose
+    F again at their u (Danskin), where F = −1 is the worst."""
+    s_gain = math.sqrt(3.0) * 0.3
+    P, K = riccati((B - s_gain) ** 2)
+    plant, delay = scalar_plant(0.3), ConstantDelay(1)
+    algo = algo_cls(plant, delay, uncertainty="worst_case")
+    critic = Quadratic(torch.tensor([[P]], dtype=torch.float64)) if algo_cls is HDP else None
+    critic = critic or linear_net(CriticNet, torch.tensor([[2 * P]], dtype=torch.float64))
+    model = exact_linear_model(*plant.nominal_linear())
+    batch = box_batch(plant, delay, algo.window_len, count=64, seed=2)
+    u = algo.action_solution(critic, model, batch, torch.zeros(1, 64, 1, dtype=torch.float64), steps=3)
+    torch.testing.assert_close(u, -K * batch.x, rtol=1e-6, atol=1e-8)
+    K_certain = A * B * P / (R + B * B * P)  # F = 0 at the same V̂: where a stale F ends
+    assert abs(K - K_certain) > 0.1 * K
+
+
 def _example1_structure(tau: int):
     """Example 1's nominal part with its H, E1, E2, Ed (Ad ≠ 0, γ² = 0.1): every term of g is on."""
     return known_answer_plant(

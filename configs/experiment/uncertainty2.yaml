@@ -1,19 +1,18 @@
 # @package _global_
-# Example 2 with the uncertainty structure in the targets: the delay-window DHP critic (b = 8) trained at τ = 2
+# Example 2 with the uncertainty structure in the targets: the paper's DHP critic (algo=dhp; its window critic with
+# b = 8 fails on Example 2 in every mode, see docs/uncertainty.md: add algo=dhp_window algo.window=8) trained at τ = 2
 # under algo.uncertainty=none|expected|worst_case, evaluated at τ = 1…4 and Rand[4,8]; 5 seeds each.
 # The comparators (LQR, LMI) and the worst constant F row: python experiments/uncertainty.py (docs/uncertainty.md).
 #   python -m dhp_torch.train -m experiment=uncertainty2
 defaults:
   - override /plant: example2
-  - override /algo: dhp_window
+  - override /algo: dhp
 
 ensemble: 5          # seeds 0 … 4 as one batched training per setting
 threads: 1           # one core: the sweep runs its jobs one after another (basic launcher)
 train_cache: ${hydra:runtime.cwd}/outputs/cache
 trainer:
   progress: false
-algo:
-  window: 8
 
 hydra:
   sweep:
