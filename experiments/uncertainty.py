@@ -8,13 +8,22 @@ exact-delay LQR and the LMI guaranteed-cost controller; then the training time o
 
     python -m dhp_torch.train -m experiment=uncertainty1 hydra.sweep.dir=outputs/multirun/uncertainty1/run1
     python experiments/uncertainty.py outputs/multirun/uncertainty1/run1
+    python experiments/uncertainty.py --time plant=example1 algo=dhp_window algo.window=5
+
+``--time OVERRIDES…``: the training time of ``expected`` (``algo.draws``, default 8) against ``none``:
+trainings of a fixed 10 iterations (``trainer.eps=0``), 5 seeds, one thread, interleaved
+none/expected ``--repeat`` times; prints each run's seconds and the ratio of the medians.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 import torch
@@ -39,24 +48,49 @@ def costs(plant, controller, delay) -> list[float]:
     members = getattr(controller, "members", 1)
     L = max(delay.bound, controller.history_len) + 1
     traj = simulate(plant, controller, delay, phi=plant.initial_history(L - 1).expand(members, L, plant.n))
-    return [float(traj.metrics(plant, j)["cost"]) for j in range(members)]
+    values = [traj.metrics(plant, j)["cost"] for j in range(members)]
+    return [math.inf if v is None else float(v) for v in values]  # None: the member diverged
 
 
 def cell(values: list[float] | None) -> str:
     if values is None:
         return "infeasible"
     med = statistics.median(values)
+    diverged = sum(math.isinf(v) for v in values)
+    note = f", {diverged} diverged" if diverged else ""
     if len(values) == 1:
-        return f"{med:.4g}"
-    return f"{med:.4g} ({min(values):.4g}–{max(values):.4g})"
+        return f"{med:.4g}{note}"
+    return f"{med:.4g} ({min(values):.4g}–{max(values):.4g}{note})"
+
+
+def timing(overrides: list[str], repeat: int) -> None:
+    """Seconds of the ADP loop (training.json) for none and expected, interleaved, and their ratio."""
+    fixed = ["ensemble=5", "threads=1", "trainer.i_max=10", "trainer.eps=0", "trainer.progress=false"]
+    seconds: dict[str, list[float]] = {"none": [], "expected": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(repeat):
+            for mode in seconds:
+                run = Path(tmp) / f"{mode}{r}"
+                cmd = [sys.executable, "-m", "dhp_torch.train", *fixed, *overrides]
+                cmd += [f"algo.uncertainty={mode}", f"hydra.run.dir={run}"]
+                subprocess.run(cmd, check=True, capture_output=True)
+                t = json.loads((run / "metrics.json").read_text())["training"]
+                seconds[mode].append(t["seconds"])
+                print(f"{mode} run {r}: {t['seconds']:.2f} s", flush=True)
+    ratio = statistics.median(seconds["expected"]) / statistics.median(seconds["none"])
+    print(f"expected / none (medians of {repeat}): {ratio:.2f}")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "sweep", type=Path, help="the sweep folder of experiment=uncertainty1 or uncertainty2"
-    )
+    parser.add_argument("sweep", type=Path, nargs="?", help="a sweep folder of experiment=uncertainty1|2")
+    parser.add_argument("--time", nargs="*", metavar="OVERRIDE", help="measure training time instead")
+    parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
+    if args.time is not None:
+        return timing(args.time, args.repeat)
+    if args.sweep is None:
+        parser.error("give a sweep folder, or --time")
     runs = {}
     for metrics_file in sorted(args.sweep.glob("*/metrics.json")):
         mode = metrics_file.parent.name.split("algo.uncertainty=")[1].split(",")[0]

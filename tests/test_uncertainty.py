@@ -1,17 +1,19 @@
 """``algo.uncertainty=expected|worst_case``: the targets against closed forms, and known answers.
 
-The scalar plant x(k+1) = a x(k) + (b + s F) u(k) with s = √3 σ and F uniform in [−1, 1]
-(``distribution=scalar``): E[F] = 0, E[F²] = 1/3, so the input gain b + sF has mean b and variance σ².
-Its known answers, with an exact model of the mean plant (a x + b u):
+The scalar plant x(k+1) = a x(k) + (b + s F) u(k) (H = s, E2 = 1), a = 1.2, b = q = r = 1, with an
+exact model of the mean plant (a x + b u). Its known answers:
 
-- ``expected``: V = P x² with the stochastic Riccati equation
-  P = q + a²P − a²b²P² / (r + (b² + σ²)P), u = −K x, K = abP / (r + (b² + σ²)P). Only E[F] and E[F²]
-  enter (the targets are polynomials of degree 2 in F for a quadratic V), so the claim holds for any
-  zero-mean F of variance 1/3 under this scaling; the default 8-point Gauss–Legendre rule is exact.
-- ``worst_case`` with |F| ≤ 1 and V = P x²: max_F r u² + P(ax + (b + sF)u)² = r u² + P(|ax + bu| + s|u|)²
-  (the maximiser F = sign((ax + bu) s u) is an end point). With 0 < s < b, the minimising u has the
-  sign of −ax and |bu| ≤ |ax| when P(b − s)s < r: then |ax + bu| + s|u| = |ax + (b − s)u|, the
-  adversary holds F = −1, and the minimax problem is the LQR of the plant with input gain b − s:
+- ``expected`` with F uniform in [−1, 1] (``distribution=scalar``): E[F] = 0, E[F²] = 1/3, so
+  s = √3 σ makes the input gain b + sF of mean b and variance σ² (σ = 0.5 here). V = P x² with the
+  stochastic Riccati equation P = q + a²P − a²b²P² / (r + (b² + σ²)P), u = −K x,
+  K = abP / (r + (b² + σ²)P). Only E[F] and E[F²] enter (the targets are polynomials of degree 2
+  in F for a quadratic V), so the claim holds for any zero-mean F of variance 1/3 under this
+  scaling; the default 8-point Gauss–Legendre rule is exact.
+- ``worst_case`` (s = 0.3) with |F| ≤ 1 and V = P x²:
+  max_F r u² + P(ax + (b + sF)u)² = r u² + P(|ax + bu| + s|u|)², the maximiser
+  F = sign((ax + bu) s u) being an end point. With 0 < s < b, the minimising u has the sign of −ax,
+  and |bu| ≤ |ax| when P(b − s)s < r: then |ax + bu| + s|u| = |ax + (b − s)u|, the adversary holds
+  F = −1, and the minimax problem is the LQR of the plant with input gain b − s:
   P = q + a²P − a²(b − s)²P² / (r + (b − s)²P), K = a(b − s)P / (r + (b − s)²P).
 """
 
@@ -47,13 +49,13 @@ def _one_thread():
 A, B, Q, R = 1.2, 1.0, 1.0, 1.0
 
 
-def scalar_plant(sigma: float) -> DelayedLinearPlant:
-    """x(k+1) = a x + (b + √3σ F) u: H = √3σ, E2 = 1, E1 = Ed = 0; Ad = 0 and γ² = 0."""
+def scalar_plant(s: float) -> DelayedLinearPlant:
+    """x(k+1) = a x + (b + s F) u: H = s, E2 = 1, E1 = Ed = 0; Ad = 0 and γ² = 0."""
     return DelayedLinearPlant(
         A=[[A]],
         Ad=[[0.0]],
         B=[[B]],
-        H=[[math.sqrt(3.0) * sigma]],
+        H=[[s]],
         E1=0,
         E2=[[1.0]],
         Ed=0,
@@ -109,7 +111,9 @@ def test_expected_matches_the_stochastic_riccati(algo_cls, state):
     P, K = riccati(B * B, sigma**2)
     P_ce, _ = riccati(B * B)
     assert abs(P - P_ce) > 0.15 * P  # the claim is about the variance term
-    result, P_hat, K_hat, fit = _train(algo_cls, scalar_plant(sigma), "expected", state=state)
+    result, P_hat, K_hat, fit = _train(
+        algo_cls, scalar_plant(math.sqrt(3.0) * sigma), "expected", state=state
+    )
     assert result.status == "converged"
     assert fit < TOL  # λ̂ is linear in x
     assert abs(P_hat - P) < TOL * P
@@ -117,12 +121,12 @@ def test_expected_matches_the_stochastic_riccati(algo_cls, state):
 
 
 def test_worst_case_matches_the_minimax_riccati():
-    """σ = 0.3, s = 0.52: the game is the LQR of gain b − s, P = 2.664 (nominal 1.952, F = +1: 1.513);
-    P(b − s)s = 0.66 < r, the condition of the derivation."""
-    s = math.sqrt(3.0) * 0.3
+    """s = 0.3: the game is the LQR of gain b − s, P = 2.664 (nominal 1.952); P(b − s)s = 0.56 < r,
+    the condition of the derivation, with a margin (K = 0.971 against the kink's a/b = 1.2)."""
+    s = 0.3
     P, K = riccati((B - s) ** 2)
     assert P * (B - s) * s < R
-    result, P_hat, K_hat, fit = _train(DHP, scalar_plant(0.3), "worst_case")
+    result, P_hat, K_hat, fit = _train(DHP, scalar_plant(s), "worst_case")
     assert result.status == "converged"
     assert fit < TOL
     assert abs(P_hat - P) < TOL * P
@@ -135,8 +139,7 @@ def test_minimax_action_solves_the_game_from_a_neutral_start(algo_cls):
     """With the exact V̂ = P x² of the game, eq. (28)'s Newton steps from u = 0 reach the minimax
     u = −a(b − s)P x / (r + (b − s)²P): at u = 0 every F is as bad (F = 0), the next steps must choose
     F again at their u (Danskin), where F = −1 is the worst."""
-    s_gain = math.sqrt(3.0) * 0.3
-    P, K = riccati((B - s_gain) ** 2)
+    P, K = riccati((B - 0.3) ** 2)
     plant, delay = scalar_plant(0.3), ConstantDelay(1)
     algo = algo_cls(plant, delay, uncertainty="worst_case")
     critic = Quadratic(torch.tensor([[P]], dtype=torch.float64)) if algo_cls is HDP else None
