@@ -133,7 +133,9 @@ def main() -> None:
             for k in plus
         }
     columns = [m for m in MODES if m in runs] + ["lqr", "guaranteed_cost"]
-    print(f"# {plant_name}: J median over seeds (min–max), trained at tau=2, window critic")
+    view = first["training"]["state"]
+    critic = f"window critic (b = {view['b']})" if view["kind"] == "window" else "the paper's critic"
+    print(f"# {plant_name}: J median over seeds (min–max), trained at tau=2, {critic}")
     print("| row | " + " | ".join(columns) + " |")
     print("|---" * (len(columns) + 1) + "|")
     for label, row in rows.items():
