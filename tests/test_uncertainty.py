@@ -297,3 +297,34 @@ def test_reactor_structure_is_its_uncertain_terms():
     torch.testing.assert_close(
         plant.step(x, x_del, u, k), nominal + f * structure.term(x, x_del, u) @ structure.H.T
     )
+
+
+@pytest.mark.parametrize(
+    ("overrides", "key", "words"),
+    [
+        (["algo.uncertainty=robust"], "algo.uncertainty", "allowed: none, expected, worst_case"),
+        (["algo=hdp_window", "algo.uncertainty=expected", "algo.draws=0"], "algo.draws", "≥ 1"),
+        (["algo.uncertainty=worst_case", "algo.distribution=box"], "algo.distribution", "scalar, diagonal"),
+        (
+            ["algo.uncertainty=expected", *(f"plant.{k}=null" for k in ("H", "E1", "E2", "Ed"))],
+            "algo.uncertainty",
+            "declares none",
+        ),
+    ],
+)
+def test_train_refuses_bad_uncertainty_settings_in_one_line(compose_cfg, tmp_path, overrides, key, words):
+    """Through the CLI's config path, before identification starts (nothing written)."""
+    from dhp_torch import train
+
+    tiny = ["model.samples=300", "model.iterations=2", "trainer.i_max=1", "trainer.progress=false"]
+    with pytest.raises(ConfigError) as info:
+        train.run(compose_cfg("train", [*overrides, *tiny]), out_dir=tmp_path)
+    assert info.value.key == key and words in str(info.value) and "\n" not in str(info.value)
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("algo", ["dhp", "dhp_window", "hdp", "hdp_window"])
+def test_every_adp_config_defaults_to_the_paper(compose_cfg, algo):
+    cfg = compose_cfg("train", [f"algo={algo}"])
+    assert cfg.algo.uncertainty == "none"
+    assert (cfg.algo.draws, cfg.algo.distribution, cfg.algo.adversary_steps) == (8, "scalar", 3)
