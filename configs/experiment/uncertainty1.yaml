@@ -5,10 +5,10 @@
 #   python -m dhp_torch.train -m experiment=uncertainty1
 defaults:
   - override /plant: example1
-  - override /algo: dhp_window
+  - override /hydra/launcher: joblib   # as every experiment; n_jobs: 1 below (a shared machine: one job at a time)
 
 ensemble: 5          # seeds 0 … 4 as one batched training per setting
-threads: 1           # one core: the sweep runs its jobs one after another (basic launcher)
+threads: 1           # one core per job
 train_cache: ${hydra:runtime.cwd}/outputs/cache
 trainer:
   progress: false
@@ -16,9 +16,12 @@ algo:
   window: 5
 
 hydra:
+  launcher:
+    n_jobs: 1        # one job at a time (the trainings reuse each other through train_cache)
   sweep:
     dir: outputs/multirun/uncertainty1/${now:%Y-%m-%d_%H-%M-%S}
   sweeper:
     params:
+      algo: dhp_window
       algo.uncertainty: none,expected,worst_case
       delay@eval.delay: tau1,tau2,tau3,tau4,rand1_5

@@ -6,18 +6,21 @@
 #   python -m dhp_torch.train -m experiment=uncertainty2
 defaults:
   - override /plant: example2
-  - override /algo: dhp
+  - override /hydra/launcher: joblib   # as every experiment; n_jobs: 1 below (a shared machine: one job at a time)
 
 ensemble: 5          # seeds 0 … 4 as one batched training per setting
-threads: 1           # one core: the sweep runs its jobs one after another (basic launcher)
+threads: 1           # one core per job
 train_cache: ${hydra:runtime.cwd}/outputs/cache
 trainer:
   progress: false
 
 hydra:
+  launcher:
+    n_jobs: 1        # one job at a time (the trainings reuse each other through train_cache)
   sweep:
     dir: outputs/multirun/uncertainty2/${now:%Y-%m-%d_%H-%M-%S}
   sweeper:
     params:
+      algo: dhp
       algo.uncertainty: none,expected,worst_case
       delay@eval.delay: tau1,tau2,tau3,tau4,rand4_8
