@@ -1,0 +1,21 @@
+# @package _global_
+# Table 2 (example2) with the uncertainty structure in the targets: DHP and HDP in the paper's view trained at
+# τ = 2 under algo.uncertainty=expected and worst_case (the table's own sweep is the paper's none), 5 seeds each.
+#   python -m dhp_torch.train -m experiment=table2_uncertainty    (or: bash experiments/tables.sh table2)
+defaults:
+  - override /plant: example2
+  - override /hydra/launcher: joblib   # a job per core, 1 thread each (threads: null)
+
+ensemble: 5          # seeds 0 … 4 as one batched training per setting
+train_cache: ${hydra:runtime.cwd}/outputs/cache
+trainer:
+  progress: false
+
+hydra:
+  sweep:
+    dir: outputs/multirun/table2/${now:%Y-%m-%d_%H-%M-%S}/table2_uncertainty
+  sweeper:
+    params:
+      algo: dhp,hdp
+      algo.uncertainty: expected,worst_case
+      delay@eval.delay: tau1,tau2,tau3,tau4,rand4_8
