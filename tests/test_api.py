@@ -25,6 +25,7 @@ from dhp_torch import (
     train,
 )
 from dhp_torch.checkpoint import load_networks
+from tests.test_train import TINY as TINY_CLI
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = {  # the budget of tests/test_train.py, as agent settings
@@ -37,16 +38,7 @@ TINY = {  # the budget of tests/test_train.py, as agent settings
     "eval_states": 16,
     "progress": False,
 }
-TINY_OVERRIDES = [
-    "model.samples=400",
-    "model.iterations=3",
-    "trainer.i_max=2",
-    "trainer.states=64",
-    "trainer.newton_steps=2",
-    "trainer.fit_iterations=5",
-    "trainer.eval_states=16",
-    "trainer.progress=false",
-]
+TINY_OVERRIDES = TINY_CLI  # the same budget as TINY above, as CLI overrides
 K = torch.tensor([[-0.4, 0.4]], dtype=torch.float64)
 K_DEL = torch.tensor([[0.1, -0.2]], dtype=torch.float64)
 
