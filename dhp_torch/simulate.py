@@ -32,7 +32,7 @@ class Trajectory:
     tau : (N,)
         τ(0) … τ(N−1), shared by the batch.
     diverged : (batch,)
-        True where a state became non-finite or exceeded :data:`DIVERGENCE_LIMIT`.
+        True where a state became non-finite or exceeded the divergence limit (:func:`divergence_limit`).
     """
 
     x: torch.Tensor
@@ -71,8 +71,8 @@ def simulate(
     """Run the closed loop of eq. (1) under u(k) = controller(k, x(k−τ(k)), window) for ``horizon`` steps.
 
     x(k+1) = plant.step(x(k), x(k−τ(k)), u(k), k) for k = 0 … N−1, from the initial history φ(s),
-    −b ≤ s ≤ 0 (Section 2); a state that becomes non-finite or exceeds :data:`DIVERGENCE_LIMIT` ends its
-    trajectory (NaN from there, ``diverged``).
+    −b ≤ s ≤ 0 (Section 2); a state that becomes non-finite or exceeds the divergence limit
+    (:func:`divergence_limit`: 1e6 × ‖φ‖∞, at most 1e6) ends its trajectory (NaN from there, ``diverged``).
 
     Parameters
     ----------
@@ -129,7 +129,8 @@ def simulate(
     xds = torch.full((batch, N, plant.n), float("nan"), dtype=phi.dtype)
     taus = delay.sequence(N)
     xs[:, 0] = buf.current()
-    diverged = ~_bounded(buf.current())
+    limit = divergence_limit(phi[:, :L])
+    diverged = ~_bounded(buf.current(), limit)
     with torch.no_grad():
         for k in range(N):
             if bool(diverged.all()):
@@ -137,15 +138,24 @@ def simulate(
             x_del = buf.delayed(int(taus[k]))
             u = controller(k, x_del, buf.window)
             x_next = plant.step(buf.current(), x_del, u, torch.full((batch,), k))
-            diverged |= ~_bounded(x_next)
+            diverged |= ~_bounded(x_next, limit)
             x_next = torch.where(diverged.unsqueeze(-1), torch.nan, x_next)
             us[:, k], xds[:, k], xs[:, k + 1] = u, x_del, x_next
             buf.push(x_next)
     return Trajectory(x=xs, u=us, x_del=xds, tau=taus, diverged=diverged)
 
 
-def _bounded(x: torch.Tensor) -> torch.Tensor:
-    return torch.isfinite(x).all(-1) & (x.abs() <= DIVERGENCE_LIMIT).all(-1)
+def divergence_limit(phi: torch.Tensor) -> torch.Tensor:
+    """Per initial history ``(batch, L, n)``: the magnitude beyond which its run has diverged,
+    :data:`DIVERGENCE_LIMIT` × ‖φ‖∞ relative to the start's scale, at most :data:`DIVERGENCE_LIMIT` itself
+    (a start of scale 1e-3 diverges at 1e3; for ‖φ‖∞ ≥ 1, as the paper's examples, the limit is 1e6).
+    A zero history keeps the absolute limit."""
+    scale = phi.abs().flatten(1).amax(-1)
+    return DIVERGENCE_LIMIT * torch.where(scale > 0, scale.clamp(max=1.0), torch.ones_like(scale))
+
+
+def _bounded(x: torch.Tensor, limit: torch.Tensor) -> torch.Tensor:
+    return torch.isfinite(x).all(-1) & (x.abs() <= limit.unsqueeze(-1)).all(-1)
 
 
 class _CallableModule(types.ModuleType):

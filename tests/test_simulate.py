@@ -49,6 +49,23 @@ def test_simulator_flags_divergence(compose_cfg):
     assert not bool(stable.diverged[0])
 
 
+def test_the_divergence_limit_is_relative_to_the_start(compose_cfg):
+    """From x0 of scale 1e-3 a run has diverged once a state is 1e6 times its start (1e3), not only at
+    the absolute 1e6; from the paper's x0 (scale 1) the limit is 1e6 as before. Open loop u = 0 on
+    x(k+1) = 2 x(k): 1e-3 · 2^k passes 1e3 at k = 20 and 1e6 only at k = 30."""
+    overrides = ["plant=example1", "plant.A=[[2.0, 0.0], [0.0, 2.0]]", "plant.Ad=[[0.0, 0.0], [0.0, 0.0]]"]
+    cfg = compose_cfg("evaluate", [*overrides, "plant.uncertainty.kind=zero", "plant.x0=[0.001, 0.001]"])
+    plant = build_plant(cfg.plant)
+    traj = simulate(plant, ZeroController(plant), ConstantDelay(1), horizon=25)
+    assert bool(traj.diverged[0])
+    assert not torch.isnan(traj.x[0, 19]).any() and torch.isnan(traj.x[0, 20]).all()
+    big = build_plant(compose_cfg("evaluate", [*overrides, "plant.uncertainty.kind=zero"]).plant)
+    assert not bool(
+        simulate(big, ZeroController(big), ConstantDelay(1), horizon=19).diverged[0]
+    )  # 2^19 < 1e6
+    assert bool(simulate(big, ZeroController(big), ConstantDelay(1), horizon=20).diverged[0])  # 2^20 > 1e6
+
+
 def test_augment_shapes_and_tau_zero():
     A, Ad, B = np.eye(2), 0.5 * np.eye(2), np.ones((2, 1))
     Phi, Gamma = augment(A, Ad, B, 3)
