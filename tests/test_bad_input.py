@@ -261,8 +261,8 @@ HYDRA_CASES = [
     ),
     (
         ["+experiment=tabel1"],
-        "error: config key 'experiment': unknown option 'tabel1'; allowed: table1, table1_each, "
-        "table1_window, table2, table2_each, table2_window, table3, table3_window",
+        "error: config key 'experiment': unknown option 'tabel1'; allowed: "
+        + ", ".join(sorted(p.stem for p in (config.CONFIG_DIR / "experiment").glob("*.yaml"))),
     ),
     (
         ["plant.Aq=1"],
