@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from dhp_torch.artifacts import read_json, write_json
+from dhp_torch.artifacts import atomic_write, read_json, write_json
 from dhp_torch.builders import (
     DelaySpec,
     PlantSpec,
@@ -527,7 +527,7 @@ class ADPAgent:
         elif path.resolve() != self.out_dir.resolve():
             for name in TRAINING_FILES:
                 if (self.out_dir / name).is_file():
-                    shutil.copy2(self.out_dir / name, path / name)
+                    atomic_write(path / name, lambda p, src=self.out_dir / name: shutil.copyfile(src, p))
         from dhp_torch.provenance import stamp
 
         stamp(self._finish(path), path / "metrics.json")
