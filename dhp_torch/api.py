@@ -56,6 +56,7 @@ from dhp_torch.checkpoint import (
 )
 from dhp_torch.config import ConfigError, instantiate_checked, integer, random_seed
 from dhp_torch.delays import DelaySchedule, build_delay
+from dhp_torch.ensemble import ModelEnsemble
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.evaluate import ensemble_metrics, evaluation, setting, write_evaluation
 from dhp_torch.identification import IdentificationSettings
@@ -700,10 +701,22 @@ def _networks(cfg: DictConfig, plant: Plant, algorithm, seeds: list[int], checkp
     critic, action, model = (
         TanhNet.stack(list(group)) if len(seeds) > 1 else group[0] for group in zip(*nets, strict=True)
     )
+    K = algorithm.planning.K if algorithm.planning.mode == "ensemble" else None
     if checkpoint:
         model = load_model(checkpoint, plant)
         if model.members != len(seeds):  # one identified model for every member
-            model = TanhNet.stack([model.member(0)] * len(seeds)) if len(seeds) > 1 else model.member(0)
+            model = type(model).stack([model.member(0)] * len(seeds)) if len(seeds) > 1 else model.member(0)
+        have = model.K if isinstance(model, ModelEnsemble) else None
+        if K is not None and have != K:
+            raise ConfigError(
+                "model.checkpoint",
+                f"algo.uncertainty=ensemble with algo.models={K} needs a model ensemble of {K} members; "
+                f"{checkpoint} holds {'a plain model network' if have is None else f'{have} members'}",
+            )
+        if K is None and have is not None:
+            model = model.nominal  # the ensemble's nominal model is the paper's model network
+    elif K is not None:
+        model = ModelEnsemble.around(model, K)
     return critic, action, model
 
 

@@ -14,6 +14,7 @@ from dhp_torch.algorithms.base import Controller
 from dhp_torch.artifacts import atomic_write
 from dhp_torch.config import ConfigError, short_reason
 from dhp_torch.delays import DelaySchedule
+from dhp_torch.ensemble import ModelEnsemble
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet
 from dhp_torch.plants import Plant
 from dhp_torch.state import CurrentState, StateView, check_window, from_info
@@ -22,10 +23,10 @@ NETWORKS_FILE = "networks.pt"
 MODEL_FILE = "model.pt"
 
 
-def save_networks(path: str | Path, **nets: TanhNet | dict) -> Path:
+def save_networks(path: str | Path, **nets: TanhNet | ModelEnsemble | dict) -> Path:
     """``torch.save`` of {name: {"spec", "state"}} (and plain dict extras), atomically."""
     payload = {
-        k: ({"spec": v.spec(), "state": v.state_dict()} if isinstance(v, TanhNet) else v)
+        k: ({"spec": v.spec(), "state": v.state_dict()} if isinstance(v, TanhNet | ModelEnsemble) else v)
         for k, v in nets.items()
     }
     return atomic_write(path, lambda p: torch.save(payload, p))
@@ -43,12 +44,11 @@ def load_payload(path: str | Path, key: str) -> dict:
         ) from None
 
 
-def _net(cls: type[TanhNet], entry: dict) -> TanhNet:
+def _net(cls: type[TanhNet], entry: dict) -> TanhNet | ModelEnsemble:
     spec = dict(entry["spec"])
     common = {"hidden": spec["hidden"], "bias": spec["bias"], "members": spec.get("members", 1)}
     if cls is ModelNet:
-        n = spec["out_dim"]
-        net = ModelNet(n, spec["in_dim"] - 2 * n, **common)
+        net = ModelEnsemble.from_spec(spec) if spec.get("kind") == "ensemble" else ModelNet.from_spec(spec)
     else:
         net = cls(spec["in_dim"], spec["out_dim"], **common)
     net.load_state_dict(entry["state"])
@@ -56,8 +56,8 @@ def _net(cls: type[TanhNet], entry: dict) -> TanhNet:
     return net
 
 
-def load_model(path: str | Path, plant: Plant, key: str = "model.checkpoint") -> ModelNet:
-    """The model network of ``model.pt`` or ``networks.pt``; its sizes must fit ``plant``."""
+def load_model(path: str | Path, plant: Plant, key: str = "model.checkpoint") -> ModelNet | ModelEnsemble:
+    """The model network (or model ensemble) of ``model.pt`` or ``networks.pt``; its sizes must fit ``plant``."""
     payload = load_payload(path, key)
     if "model" not in payload:
         raise ConfigError(key, f"{path} holds no model network")

@@ -23,6 +23,7 @@ from torch.utils.tensorboard import SummaryWriter
 
 from dhp_torch import DTYPE
 from dhp_torch.config import ConfigError, affordable, integer, number
+from dhp_torch.ensemble import ModelEnsemble, fit_members
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.lm import fit_least_squares
 from dhp_torch.networks import ModelNet, TanhNet
@@ -43,6 +44,8 @@ class Identification:
     iterations: int
     seconds: float
     checkpoint: str | None = None
+    ensemble: dict | None = None
+    """``algo.uncertainty=ensemble``: the K members' validation errors (:func:`dhp_torch.ensemble.fit_members`)."""
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -116,7 +119,7 @@ class IdentificationSettings:
 
 def identify_model(
     plant: Plant,
-    net: ModelNet,
+    net: ModelNet | ModelEnsemble,
     generators: torch.Generator | Sequence[torch.Generator],
     settings: IdentificationSettings | None = None,
     writer: SummaryWriter | None = None,
@@ -126,10 +129,16 @@ def identify_model(
 
     Member j draws its samples and its train/validation split from ``generators[j]``, as a run of its
     own with that generator would. Returns one :class:`Identification` per member.
+
+    A :class:`~dhp_torch.ensemble.ModelEnsemble` has its nominal model identified so, then its K
+    probabilistic members on bootstrap resamples of the same training share
+    (:func:`~dhp_torch.ensemble.fit_members`).
     """
     s = settings or IdentificationSettings()
     gens = [generators] if isinstance(generators, torch.Generator) else list(generators)
-    s.check_memory(plant, len(gens))
+    ensemble = net if isinstance(net, ModelEnsemble) else None
+    net = net.nominal if ensemble is not None else net
+    s.check_memory(plant, len(gens) * (1 + (ensemble.K if ensemble else 0)))
     start = time.perf_counter()
     n_val = max(1, round(s.val_fraction * s.samples))
     parts = []
@@ -157,11 +166,19 @@ def identify_model(
         train_mse = ((predict(X_tr) - T_tr) ** 2).mean((-1, -2))
         val_mse = ((predict(X_val) - T_val) ** 2).mean((-1, -2))
         rel = (val_mse / (T_val**2).mean((-1, -2))).sqrt()
+    members = [None] * len(gens)
+    if ensemble is not None:
+        bar = None if progress is None else lambda *_: progress.update(1)
+        members = fit_members(ensemble, (X_tr, T_tr, X_val, T_val), gens, s.iterations, s.gn_samples, bar)
     seconds = time.perf_counter() - start
     out = []
     for j in range(len(gens)):
         if not (math.isfinite(float(train_mse[j])) and math.isfinite(float(val_mse[j]))):
             raise TrainingDivergedError(f"model identification: non-finite loss (member {j})")
+        if members[j] is not None and not all(
+            math.isfinite(v) for key in ("mean_val_mse", "covariance_val_rel_rmse") for v in members[j][key]
+        ):
+            raise TrainingDivergedError(f"model ensemble identification: non-finite loss (member {j})")
         out.append(
             Identification(
                 samples=s.samples,
@@ -170,6 +187,7 @@ def identify_model(
                 val_rel_rmse=float(rel[j]),
                 iterations=int(fit.steps[j]),
                 seconds=seconds,
+                ensemble=members[j],
             )
         )
     return out

@@ -92,10 +92,10 @@ class TanhNet(nn.Module):
 
     @classmethod
     def stack(cls, nets: list[TanhNet]) -> TanhNet:
-        """One ensemble from plain networks of one class and size, member j = ``nets[j]`` (a copy)."""
+        """One ensemble from networks of one class and size, their members in order (a copy)."""
         first = nets[0]
         net = copy.deepcopy(first)
-        net.members = len(nets)
+        net.members = sum(n.members for n in nets)
         for name, _ in first.named_parameters():
             stacked = torch.cat([getattr(n, name).detach() for n in nets], dim=0)
             setattr(net, name, nn.Parameter(stacked, requires_grad=getattr(first, name).requires_grad))
@@ -136,6 +136,12 @@ class ModelNet(TanhNet):
 
     def forward(self, x: torch.Tensor, x_del: torch.Tensor, u: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
         return super().forward(torch.cat((x, x_del, u), dim=-1))
+
+    @classmethod
+    def from_spec(cls, spec: dict) -> ModelNet:
+        """The structure a :meth:`spec` describes (weights to be loaded)."""
+        n = spec["out_dim"]
+        return cls(n, spec["in_dim"] - 2 * n, spec["hidden"], spec["bias"], members=spec.get("members", 1))
 
 
 class CriticNet(TanhNet):

@@ -4,12 +4,14 @@ state: current        # current: the paper (critic λ̂(x(k)), action û(x(k), x
 window: null          # b of the window view; null = the training delay's bound
 derivative: partial   # partial: eq. (26) as printed (u_i fixed); total: adds the ∂u/∂x(k) path
 uncertainty: none     # none: the paper (certainty equivalence); expected: targets (26)/(12), (28) averaged over F
-                      # with x(k+1) = model + H F (E1 x + Ed x(k−τ) + E2 u); worst_case: F maximises V̂_i(x(k+1))
+                      # with x(k+1) = model + H F (E1 x + Ed x(k−τ) + E2 u); worst_case: F maximises V̂_i(x(k+1));
+                      # ensemble: H, E unknown, averaged over a probabilistic model ensemble learnt from the samples
 draws: 8              # expected: M values of F per training state (scalar: an M-point Gauss–Legendre rule)
 distribution: scalar  # scalar: F = f·I, f uniform in [−1, 1] (the examples); diagonal: independent diagonal
                       # entries uniform in [−1, 1]; ball: random in the unit spectral ball (FᵀF ≤ I)
 adversary_steps: 3    # worst_case: conditional-gradient steps of the adversary on F (from F = 0)
 draw_seed: 0          # seed of the Monte Carlo draws (diagonal, ball; scalar is deterministic)
+models: 5             # ensemble: K members (bootstrap resamples, each with a mean and a covariance head)
 critic:               # F̂(X) = wᵀ tanh(vᵀX), eq. (23); Example 1: 2-8-2 (window view: 2(b+1)-8-2(b+1))
   _target_: dhp_torch.networks.CriticNet
   hidden: 8

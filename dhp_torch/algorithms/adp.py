@@ -13,7 +13,8 @@ leading member dimension (``(members, batch, …)``) so that an ensemble is one 
 With ``algo.uncertainty=expected|worst_case`` (:mod:`dhp_torch.algorithms.uncertainty`) the next state
 inside the targets adds the plant's structured term H F g(x(k), x(k−τ), u(k)) to the model's, with F
 drawn (expected: the targets are averaged over M values of F per state) or chosen by an adversary
-(worst case); ``none`` is the paper's certainty equivalence.
+(worst case); ``none`` is the paper's certainty equivalence. With ``ensemble`` the next states are the
+sigma points of the model ensemble's predictive law (:mod:`dhp_torch.ensemble`), averaged as F's are.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import torch
 from dhp_torch.algorithms.uncertainty import PlanningUncertainty, average
 from dhp_torch.config import one_of
 from dhp_torch.delays import DelaySchedule
+from dhp_torch.ensemble import ModelEnsemble
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.plants import Plant
 from dhp_torch.state import build_state, delayed, shift
@@ -65,10 +67,12 @@ class ADPAlgorithm(ABC):
     derivative
         ``partial`` (eq. (26) as printed: u_i held fixed, exact when u_i minimises the Hamiltonian) or
         ``total`` (adds the path through u_i = û(x(k)) into U and the model).
-    uncertainty, draws, distribution, adversary_steps, draw_seed
-        Planning with the plant's uncertainty structure (:class:`PlanningUncertainty`): ``none`` (the
-        paper), ``expected`` (targets averaged over ``draws`` values of F from ``distribution``) or
-        ``worst_case`` (F maximises V̂_i(x̂(k+1)) by ``adversary_steps`` conditional-gradient steps).
+    uncertainty, draws, distribution, adversary_steps, draw_seed, models
+        Planning under uncertainty (:class:`PlanningUncertainty`): ``none`` (the paper), ``expected``
+        (targets averaged over ``draws`` values of F from ``distribution``), ``worst_case`` (F
+        maximises V̂_i(x̂(k+1)) by ``adversary_steps`` conditional-gradient steps), both with the
+        plant's structure H, E, or ``ensemble`` (targets averaged over the sigma points of a model
+        ensemble of ``models`` members; the model must be a :class:`~dhp_torch.ensemble.ModelEnsemble`).
 
     Required
     --------
@@ -99,9 +103,10 @@ class ADPAlgorithm(ABC):
         distribution: str = "scalar",
         adversary_steps: int = 3,
         draw_seed: int = 0,
+        models: int = 5,
     ) -> None:
         self.planning = PlanningUncertainty(
-            plant, uncertainty, draws, distribution, adversary_steps, draw_seed
+            plant, uncertainty, draws, distribution, adversary_steps, draw_seed, models
         )
         self.Q, self.R, self.gamma2 = plant.Q, plant.R, plant.gamma2
         self.R_inv = torch.linalg.inv(plant.R)
@@ -144,13 +149,17 @@ class ADPAlgorithm(ABC):
 
         With ``F`` ``(..., M, p, p)`` and its ``weights`` ``(M,)``: the M next states
         x̂(k+1; F_j) = model + H F_j g(x(k), x(k−τ), u(k)) of each state, folded into the batch.
+        With ``weights`` alone (``ensemble``): the model ensemble's sigma points, folded so.
         """
         x, x_del = window[..., 0, :], delayed(window, tau)
         u = self.policy(action, window, x_del) if u is None else u
-        x_next = model(x, x_del, u)
-        if F is None:
+        if weights is None:
+            x_next = model(x, x_del, u)
             return Step(x, x_del, u, x_next, self.view.critic_input(shift(window, x_next)))
-        x_next = (x_next.unsqueeze(-2) + self.planning.delta(F, x, x_del, u)).flatten(1, 2)
+        if F is None:
+            x_next = model.draws(x, x_del, u).flatten(1, 2)
+        else:
+            x_next = (model(x, x_del, u).unsqueeze(-2) + self.planning.delta(F, x, x_del, u)).flatten(1, 2)
         windows = window.repeat_interleave(weights.numel(), dim=1)
         return Step(x, x_del, u, x_next, self.view.critic_input(shift(windows, x_next)), weights)
 
@@ -165,9 +174,14 @@ class ADPAlgorithm(ABC):
         self, critic: CriticNet | None, model: ModelNet, window: torch.Tensor, tau: torch.Tensor, u
     ) -> tuple[torch.Tensor | None, torch.Tensor | None]:
         """F and its weights for the targets at these states under ``u``: ``(None, None)`` for ``none``;
-        the M draws of E_F for ``expected``; the adversary's F (weight 1) for ``worst_case``."""
+        the M draws of E_F for ``expected``; the adversary's F (weight 1) for ``worst_case``; no F and the
+        sigma points' weights for ``ensemble``."""
         if not self.planning.active:
             return None, None
+        if self.planning.mode == "ensemble":
+            if not isinstance(model, ModelEnsemble):
+                raise TypeError("algo.uncertainty=ensemble plans on a ModelEnsemble, got a plain model network")
+            return None, model.weights()
         if self.planning.mode == "expected":
             return self.planning.sample(window.shape[0], window.shape[1])
         window, u = window.detach(), u.detach()

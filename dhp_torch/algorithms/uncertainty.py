@@ -1,4 +1,4 @@
-"""Planning with the known uncertainty structure of eq. (1): ``algo.uncertainty=none|expected|worst_case``.
+"""Planning under uncertainty: ``algo.uncertainty=none|expected|worst_case|ensemble``.
 
 The plant says how its uncertainty enters (:meth:`~dhp_torch.plants.Plant.uncertainty_structure`):
 x(k+1) = nominal + H F(k) g(x(k), x(k−τ), u(k)) with F(k)ᵀF(k) ≤ I; for eq. (1)
@@ -13,6 +13,9 @@ the model network standing for the mean plant and F for what the data cannot pin
   state (a weighted rule, see :class:`PlanningUncertainty`).
 - ``worst_case``: F maximises the next value V̂_i(x̂(k+1; F)) (a zero-sum game: u minimises, F
   maximises), by conditional-gradient ascent (:meth:`PlanningUncertainty.worst`).
+- ``ensemble``, the data-driven alternative for a plant whose H, E are unknown: the next states are
+  the sigma points of a probabilistic model ensemble identified on the same transitions
+  (:mod:`dhp_torch.ensemble`), the targets their weighted mean, as for ``expected``.
 
 Shapes: states ``(members, batch, ·)``; F ``(..., M, p, p)`` broadcast to ``(members, batch, M, p, p)``;
 the M next states of a state are folded into the batch, ``(members, batch·M, ·)``, state-major.
@@ -27,7 +30,9 @@ from dhp_torch import DTYPE
 from dhp_torch.config import ConfigError, integer, one_of, random_seed
 from dhp_torch.plants import Plant
 
-MODES = ("none", "expected", "worst_case")
+MODES = ("none", "expected", "worst_case", "ensemble")
+STRUCTURED = ("expected", "worst_case")
+"""The modes that need the plant's declared structure (H, g)."""
 DISTRIBUTIONS = ("scalar", "diagonal", "ball")
 
 
@@ -39,7 +44,7 @@ class PlanningUncertainty:
     plant
         Must declare its structure (H, g) unless ``mode`` is ``none``.
     mode
-        ``none``, ``expected`` or ``worst_case`` (module docstring).
+        ``none``, ``expected``, ``worst_case`` or ``ensemble`` (module docstring).
     draws
         M, the values of F per training state in ``expected``.
     distribution
@@ -55,6 +60,8 @@ class PlanningUncertainty:
         Conditional-gradient steps of the adversary in ``worst_case``.
     seed
         ``algo.draw_seed``: seed of the Monte Carlo draws (``diagonal``, ``ball``), fresh at every target.
+    models
+        ``algo.models``: K, the members of the model ensemble of ``ensemble`` (for each seed member).
     """
 
     def __init__(
@@ -65,18 +72,21 @@ class PlanningUncertainty:
         distribution: str = "scalar",
         adversary_steps: int = 3,
         seed: int = 0,
+        models: int = 5,
     ) -> None:
         self.mode = one_of(mode, "algo.uncertainty", MODES)
+        self.K = integer(models, "algo.models", minimum=1)
         self.M = integer(draws, "algo.draws", minimum=1)
         self.distribution = one_of(distribution, "algo.distribution", DISTRIBUTIONS)
         self.adversary_steps = integer(adversary_steps, "algo.adversary_steps", minimum=1)
         self.seed = random_seed(seed, "algo.draw_seed")
         self.structure = plant.uncertainty_structure()
-        if self.mode != "none" and self.structure is None:
+        if self.mode in STRUCTURED and self.structure is None:
             raise ConfigError(
                 "algo.uncertainty",
                 f"{self.mode!r} needs the plant's uncertainty structure, but plant {plant.name!r} declares "
-                "none (eq. (1): give plant.H, E1, E2, Ed); use algo.uncertainty=none",
+                "none (eq. (1): give plant.H, E1, E2, Ed); use algo.uncertainty=ensemble (learnt from data) "
+                "or none",
             )
         self.generator = torch.Generator().manual_seed(self.seed)
         if self.structure is not None:
