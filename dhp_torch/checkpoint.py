@@ -57,7 +57,7 @@ def _net(cls: type[TanhNet], entry: dict) -> TanhNet | ModelEnsemble:
 
 
 def load_model(path: str | Path, plant: Plant, key: str = "model.checkpoint") -> ModelNet | ModelEnsemble:
-    """The model network (or model ensemble) of ``model.pt`` or ``networks.pt``; its sizes must fit ``plant``."""
+    """The model network (or ensemble) of ``model.pt`` or ``networks.pt``; its sizes must fit ``plant``."""
     payload = load_payload(path, key)
     if "model" not in payload:
         raise ConfigError(key, f"{path} holds no model network")

@@ -1,4 +1,4 @@
-"""A probabilistic model ensemble, the data-driven alternative to a known H, E (``algo.uncertainty=ensemble``).
+"""A probabilistic model ensemble: the data-driven alternative to a known H, E (``uncertainty=ensemble``).
 
 When a plant's uncertainty structure is unknown, the spread of x(k+1) is learnt from the transitions
 the model network is identified on (Section 4.1). Beside the paper's model network (the *nominal*,
@@ -77,7 +77,9 @@ class ModelEnsemble(nn.Module):
         self.nominal, self.means, self.covariance = nominal, means, covariance
         self.K = means.members // E
         o = n * (n + 1) // 2
-        self.register_buffer("offset", torch.zeros(E * self.K, 1, o, dtype=DTYPE) if offset is None else offset)
+        self.register_buffer(
+            "offset", torch.zeros(E * self.K, 1, o, dtype=DTYPE) if offset is None else offset
+        )
         self.register_buffer("scale", torch.ones(E * self.K, 1, 1, dtype=DTYPE) if scale is None else scale)
         rows, cols = torch.tril_indices(n, n)
         self._rows, self._cols = rows, cols
@@ -198,7 +200,6 @@ class ModelEnsemble(nn.Module):
         return torch.full((count,), 1.0 / count, dtype=DTYPE)
 
 
-
 def bootstrap_generator(generator: torch.Generator) -> torch.Generator:
     """The generator of a member's bootstrap draws and head initial weights, derived from its run's
     generator without drawing from it (the nominal fit and the training states stay those of
@@ -233,7 +234,9 @@ def fit_members(
             counts.append(torch.bincount(torch.randint(0, N, (N,), generator=gen), minlength=N).to(DTYPE))
             for name, p in _heads(ensemble):
                 shape = p.shape[1:]
-                inits[name].append((2 * torch.rand(shape, generator=gen, dtype=DTYPE) - 1) * _init(ensemble, name))
+                inits[name].append(
+                    (2 * torch.rand(shape, generator=gen, dtype=DTYPE) - 1) * _init(ensemble, name)
+                )
     with torch.no_grad():
         for name, p in _heads(ensemble):
             p.copy_(torch.stack(inits[name]))
@@ -242,7 +245,14 @@ def fit_members(
     X_tr, T_tr, X_val, T_val = (per_model(t) for t in (X_tr, T_tr, X_val, T_val))
     means, covariance = ensemble.means, ensemble.covariance
     mean_fit = fit_least_squares(
-        means, X_tr, T_tr, weight, max_iter=iterations, val=(X_val, T_val), rows=rows, on_iteration=on_iteration
+        means,
+        X_tr,
+        T_tr,
+        weight,
+        max_iter=iterations,
+        val=(X_val, T_val),
+        rows=rows,
+        on_iteration=on_iteration,
     )
     with torch.no_grad():
         r_tr, r_val = T_tr - TanhNet.forward(means, X_tr), T_val - TanhNet.forward(means, X_val)
@@ -265,7 +275,9 @@ def fit_members(
         ensemble.scale.copy_(scale)
         ensemble.requires_grad_(False)
         fitted = ensemble.scale * (TanhNet.forward(covariance, X_val) + ensemble.offset)
-        cov_rel = (((fitted - S_val) ** 2).mean((-1, -2)) / (S_val**2).mean((-1, -2)).clamp_min(1e-300)).sqrt()
+        cov_rel = (
+            ((fitted - S_val) ** 2).mean((-1, -2)) / (S_val**2).mean((-1, -2)).clamp_min(1e-300)
+        ).sqrt()
         spread = (r_val**2).sum(-1).mean(-1)  # E‖x(k+1) − μ_k‖² on validation
     out = []
     for j in range(E):

@@ -45,7 +45,7 @@ class Identification:
     seconds: float
     checkpoint: str | None = None
     ensemble: dict | None = None
-    """``algo.uncertainty=ensemble``: the K members' validation errors (:func:`dhp_torch.ensemble.fit_members`)."""
+    """``algo.uncertainty=ensemble``: its K members' errors (:func:`dhp_torch.ensemble.fit_members`)."""
 
     def as_dict(self) -> dict:
         return asdict(self)

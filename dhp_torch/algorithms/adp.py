@@ -180,7 +180,9 @@ class ADPAlgorithm(ABC):
             return None, None
         if self.planning.mode == "ensemble":
             if not isinstance(model, ModelEnsemble):
-                raise TypeError("algo.uncertainty=ensemble plans on a ModelEnsemble, got a plain model network")
+                raise TypeError(
+                    "algo.uncertainty=ensemble plans on a ModelEnsemble, got a plain model network"
+                )
             return None, model.weights()
         if self.planning.mode == "expected":
             return self.planning.sample(window.shape[0], window.shape[1])
