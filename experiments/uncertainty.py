@@ -1,4 +1,4 @@
-"""algo.uncertainty=none|expected|worst_case beside the LQR and the LMI controller, and under constant F.
+"""algo.uncertainty=none|expected|worst_case|ensemble beside the LQR and the LMI controller; constant F.
 
 Reads a sweep of ``experiment=uncertainty1`` (Example 1) or ``uncertainty2`` (Example 2): one trained
 ensemble per mode (every job of a mode holds the same networks, from the train cache). Prints one table
@@ -10,9 +10,10 @@ exact-delay LQR and the LMI guaranteed-cost controller; then the training time o
     python experiments/uncertainty.py outputs/multirun/uncertainty1/run1
     python experiments/uncertainty.py --time plant=example1 algo=dhp_window algo.window=5
 
-``--time OVERRIDES…``: the training time of ``expected`` (``algo.draws``, default 8) against ``none``:
-trainings of a fixed 10 iterations (``trainer.eps=0``), 5 seeds, one thread, interleaved
-none/expected ``--repeat`` times; prints each run's seconds and the ratio of the medians.
+``--time OVERRIDES…``: the training time of ``expected`` (``algo.draws``, default 8) and ``ensemble``
+(``algo.models``, default 5) against ``none``: trainings of a fixed 10 iterations (``trainer.eps=0``),
+5 seeds, one thread, interleaved none/expected/ensemble ``--repeat`` times; prints each run's seconds
+(the ADP loop, and the model identification beside it) and the ratios of the medians.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from dhp_torch.delays import build_delay
 from dhp_torch.plants import build_plant
 from dhp_torch.simulate import simulate
 
-MODES = ("none", "expected", "worst_case")
+MODES = ("none", "expected", "worst_case", "ensemble")
 EVAL_DELAYS = {
     "example1": ("tau1", "tau2", "tau3", "tau4", "rand1_5"),
     "example2": ("tau1", "tau2", "tau3", "tau4", "rand4_8"),
@@ -64,9 +65,10 @@ def cell(values: list[float] | None) -> str:
 
 
 def timing(overrides: list[str], repeat: int) -> None:
-    """Seconds of the ADP loop (training.json) for none and expected, interleaved, and their ratio."""
+    """Seconds of the ADP loop and of the identification (training.json) per mode, interleaved; ratios."""
     fixed = ["ensemble=5", "threads=1", "trainer.i_max=10", "trainer.eps=0", "trainer.progress=false"]
-    seconds: dict[str, list[float]] = {"none": [], "expected": []}
+    seconds: dict[str, list[float]] = {"none": [], "expected": [], "ensemble": []}
+    identification: dict[str, list[float]] = {mode: [] for mode in seconds}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(repeat):
             for mode in seconds:
@@ -75,10 +77,18 @@ def timing(overrides: list[str], repeat: int) -> None:
                 cmd += [f"algo.uncertainty={mode}", f"hydra.run.dir={run}"]
                 subprocess.run(cmd, check=True, capture_output=True)
                 t = json.loads((run / "metrics.json").read_text())["training"]
+                ident = json.loads((run / "training.json").read_text())["identification"]
+                ident = ident[0] if isinstance(ident, list) else ident
                 seconds[mode].append(t["seconds"])
-                print(f"{mode} run {r}: {t['seconds']:.2f} s", flush=True)
-    ratio = statistics.median(seconds["expected"]) / statistics.median(seconds["none"])
-    print(f"expected / none (medians of {repeat}): {ratio:.2f}")
+                identification[mode].append(ident["seconds"])
+                took = f"{t['seconds']:.2f} s, identification {ident['seconds']:.2f} s"
+                print(f"{mode} run {r}: {took}", flush=True)
+    for mode in ("expected", "ensemble"):
+        ratio = statistics.median(seconds[mode]) / statistics.median(seconds["none"])
+        both = [a + b for a, b in zip(seconds[mode], identification[mode], strict=True)]
+        base = [a + b for a, b in zip(seconds["none"], identification["none"], strict=True)]
+        total = statistics.median(both) / statistics.median(base)
+        print(f"{mode} / none (medians of {repeat}): ADP loop {ratio:.2f}, with identification {total:.2f}")
 
 
 def main() -> None:

@@ -1,6 +1,7 @@
 # @package _global_
 # Table 1 (example1) with the uncertainty structure in the targets: DHP and HDP in the paper's view trained at
-# τ = 2 under algo.uncertainty=expected and worst_case (the table's own sweep is the paper's none), 5 seeds each.
+# τ = 2 under algo.uncertainty=expected, worst_case and
+# ensemble (H, E learnt from the samples instead) (the table's own sweep is the paper's none), 5 seeds each.
 #   python -m dhp_torch.train -m experiment=table1_uncertainty    (or: bash experiments/tables.sh table1)
 defaults:
   - override /plant: example1
@@ -17,5 +18,5 @@ hydra:
   sweeper:
     params:
       algo: dhp,hdp
-      algo.uncertainty: expected,worst_case
+      algo.uncertainty: expected,worst_case,ensemble
       delay@eval.delay: tau1,tau2,tau3,tau4,rand1_5

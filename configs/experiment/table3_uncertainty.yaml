@@ -1,6 +1,7 @@
 # @package _global_
 # Table 3 (reactor) with the uncertainty structure in the targets: DHP and HDP in the paper's view trained at
-# τ = 2 under algo.uncertainty=expected and worst_case (the table's own sweep is the paper's none), 5 seeds each.
+# τ = 2 under algo.uncertainty=expected, worst_case and
+# ensemble (H, E learnt from the samples instead) (the table's own sweep is the paper's none), 5 seeds each.
 #   python -m dhp_torch.train -m experiment=table3_uncertainty    (or: bash experiments/tables.sh table3)
 defaults:
   - override /plant: reactor
@@ -17,5 +18,5 @@ hydra:
   sweeper:
     params:
       algo: dhp,hdp
-      algo.uncertainty: expected,worst_case
+      algo.uncertainty: expected,worst_case,ensemble
       plant.rho: 0.1,0.2,0.3,0.4,0.5

@@ -1,6 +1,6 @@
 # @package _global_
 # Example 1 with the uncertainty structure in the targets: the delay-window DHP critic (b = 5) trained at τ = 2
-# under algo.uncertainty=none|expected|worst_case, evaluated at τ = 1…4 and Rand[1,5]; 5 seeds each.
+# under algo.uncertainty=none|expected|worst_case|ensemble, evaluated at τ = 1…4 and Rand[1,5]; 5 seeds each.
 # The comparators (LQR, LMI) and the worst constant F row: python experiments/uncertainty.py (docs/uncertainty.md).
 #   python -m dhp_torch.train -m experiment=uncertainty1
 defaults:
@@ -23,5 +23,5 @@ hydra:
   sweeper:
     params:
       algo: dhp_window
-      algo.uncertainty: none,expected,worst_case
+      algo.uncertainty: none,expected,worst_case,ensemble
       delay@eval.delay: tau1,tau2,tau3,tau4,rand1_5

@@ -1,7 +1,7 @@
 # @package _global_
 # Example 2 with the uncertainty structure in the targets: the paper's DHP critic (algo=dhp; its window critic with
 # b = 8 fails on Example 2 in every mode, see docs/uncertainty.md: add algo=dhp_window algo.window=8) trained at τ = 2
-# under algo.uncertainty=none|expected|worst_case, evaluated at τ = 1…4 and Rand[4,8]; 5 seeds each.
+# under algo.uncertainty=none|expected|worst_case|ensemble, evaluated at τ = 1…4 and Rand[4,8]; 5 seeds each.
 # The comparators (LQR, LMI) and the worst constant F row: python experiments/uncertainty.py (docs/uncertainty.md).
 #   python -m dhp_torch.train -m experiment=uncertainty2
 defaults:
@@ -22,5 +22,5 @@ hydra:
   sweeper:
     params:
       algo: dhp
-      algo.uncertainty: none,expected,worst_case
+      algo.uncertainty: none,expected,worst_case,ensemble
       delay@eval.delay: tau1,tau2,tau3,tau4,rand4_8
