@@ -46,11 +46,11 @@ def load_payload(path: str | Path, key: str) -> dict:
 
 def _net(cls: type[TanhNet], entry: dict) -> TanhNet | ModelEnsemble:
     spec = dict(entry["spec"])
-    common = {"hidden": spec["hidden"], "bias": spec["bias"], "members": spec.get("members", 1)}
     if cls is ModelNet:
         net = ModelEnsemble.from_spec(spec) if spec.get("kind") == "ensemble" else ModelNet.from_spec(spec)
     else:
-        net = cls(spec["in_dim"], spec["out_dim"], **common)
+        sizes = spec["in_dim"], spec["out_dim"], spec["hidden"], spec["bias"]
+        net = cls(*sizes, members=spec.get("members", 1))
     net.load_state_dict(entry["state"])
     net.requires_grad_(False)
     return net

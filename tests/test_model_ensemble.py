@@ -1,0 +1,250 @@
+"""``algo.uncertainty=ensemble``: the probabilistic model ensemble against closed forms and a known answer.
+
+- The sigma points of member k have its mean μ_k and covariance Σ_k exactly.
+- With a linear critic λ̂ = 2N z (DHP) or V̂ = zᵀN z (HDP), the targets averaged over the sigma points
+  equal the mixture expectation in closed form, for any mean and covariance heads: with
+  ẑ_k(k+1) = the window shifted with μ_k and N₁₁ the block of x(k+1),
+
+      E_k E[z(k+1)ᵀ N z(k+1)] = (1/K) Σ_k ẑ_kᵀ N ẑ_k + tr(N₁₁ Σ_k),
+
+  so DHP's critic target is ∂/∂z(k) of U + that (u held fixed), its action target
+  −½R⁻¹ ∂/∂u of it, and HDP's critic target U + it. Every feature is on: Ad ≠ 0, γ² > 0, τ = 2,
+  random nonlinear heads, two seed members of three models each.
+- Known answer through the identification: x(k+1) = a x + (b + sF(k)) u with F(k) uniform in
+  [−1, 1] (random per step, invisible to the model), s = √3σ: the identified ensemble must carry
+  Var = σ²u², and DHP/HDP reach the stochastic Riccati P = 2.3725 (certainty equivalence: 1.952).
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from dhp_torch.algorithms.dhp import DHP
+from dhp_torch.algorithms.hdp import HDP
+from dhp_torch.delays import ConstantDelay
+from dhp_torch.ensemble import FLOOR, ModelEnsemble
+from dhp_torch.identification import IdentificationSettings, identify_model
+from dhp_torch.networks import ActionNet, CriticNet, ModelNet
+from dhp_torch.plants import DelayedLinearPlant
+from dhp_torch.state import delayed, shift
+from dhp_torch.trainer import ADPTrainer, TrainerSettings
+from tests.helpers import Quadratic, box_batch, known_answer_plant, linear_net
+from tests.test_uncertainty import A, B, Q, R, riccati
+
+E, K, TAU = 2, 3, 2
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def random_ensemble(n: int, m: int, seed: int = 0) -> ModelEnsemble:
+    """Random nonlinear mean heads and covariance heads that stay positive definite on the box:
+    Σ_k(z) = 0.05 (head(z) + c_k I) with small head weights, c_k ∈ [0.5, 1]."""
+    torch.manual_seed(seed)
+    ens = ModelEnsemble.around(ModelNet(n, m, hidden=6, members=E), K)
+    with torch.no_grad():
+        for p in ens.covariance.parameters():
+            p.mul_(0.3)
+        rows, cols = torch.tril_indices(n, n)
+        diagonal = (rows == cols).to(torch.float64)
+        ens.offset.copy_((0.5 + 0.5 * torch.rand(E * K, 1, 1, dtype=torch.float64)) * diagonal)
+        ens.scale.fill_(0.05)
+    return ens.requires_grad_(False)
+
+
+def _setting():
+    plant, delay = known_answer_plant(), ConstantDelay(TAU)
+    ens = random_ensemble(plant.n, plant.m)
+    batch = box_batch(plant, delay, TAU + 1, count=24, seed=4)
+    window = batch.window.expand(E, *batch.window.shape[1:]).clone()
+    tau = batch.tau.expand(E, *batch.tau.shape[1:]).clone()
+    return plant, delay, ens, window, tau
+
+
+def test_sigma_points_have_each_members_mean_and_covariance():
+    plant, _, ens, window, tau = _setting()
+    x, x_del = window[..., 0, :], delayed(window, tau)
+    u = 0.7 * torch.randn(E, x.shape[1], plant.m, dtype=torch.float64)
+    points = ens.draws(x, x_del, u)  # (E, B, K·2n, n)
+    assert points.shape == (E, x.shape[1], K * 2 * plant.n, plant.n)
+    Z = ens.head_inputs(x, x_del, u)
+    mu, S = ens.mean(Z), ens.covariance_matrix(Z)
+    assert torch.linalg.eigvalsh(S)[..., 0].min() > 100 * FLOOR  # the shift is not what is tested here
+    per_model = points.unflatten(2, (K, 2 * plant.n)).transpose(1, 2).flatten(0, 1)  # (E·K, B, 2n, n)
+    torch.testing.assert_close(per_model.mean(-2), mu, rtol=0, atol=1e-12)
+    centred = per_model - mu.unsqueeze(-2)
+    floor = FLOOR * 0.05 * torch.eye(plant.n, dtype=torch.float64)  # δ of the positive-definite shift
+    covariance = centred.transpose(-1, -2) @ centred / (2 * plant.n)
+    torch.testing.assert_close(covariance, S + floor, rtol=1e-10, atol=1e-14)
+    assert ens.weights().sum().item() == pytest.approx(1.0)
+
+
+def _closed_form(view, ens, window, tau, u, N):
+    """(1/K) Σ_k ẑ_kᵀ N ẑ_k + tr(N₁₁ Σ_k) per state, ``(E, B)``, differentiable in window and u."""
+    n = ens.n
+    x, x_del = window[..., 0, :], delayed(window, tau)
+    Z = ens.head_inputs(x, x_del, u)
+    mu, S = ens.mean(Z), ens.covariance_matrix(Z)  # (E·K, B, ·)
+    windows = window.repeat_interleave(K, dim=0)
+    z_hat = view.critic_input(shift(windows, mu))
+    quad = ((z_hat @ N) * z_hat).sum(-1) + torch.einsum("ij,kbji->kb", N[:n, :n], S)
+    return quad.unflatten(0, (E, K)).mean(1)
+
+
+@pytest.mark.parametrize("state", ["current", "window"])
+def test_dhp_targets_are_the_mixture_expectation(state):
+    plant, delay, ens, window, tau = _setting()
+    algo = DHP(plant, delay, state=state, uncertainty="ensemble", models=K)
+    d = algo.view.critic_in
+    torch.manual_seed(1)
+    N = torch.randn(d, d, dtype=torch.float64)
+    N = N @ N.T / d
+    G = 0.3 * torch.randn(plant.m, algo.view.action_in, dtype=torch.float64)
+    critic, action = linear_net(CriticNet, 2 * N), linear_net(ActionNet, -G)
+    batch = type("Batch", (), {"window": window, "tau": tau})()
+    target = algo.critic_target(critic, ens, action, batch)
+
+    w = window.clone().requires_grad_(True)
+    x_del = delayed(w, tau)
+    u = action(algo.view.action_input(w, x_del)).detach()
+    total = algo.stage_cost(w[..., 0, :], u, x_del).sum() + _closed_form(algo.view, ens, w, tau, u, N).sum()
+    (grad,) = torch.autograd.grad(total, w)
+    torch.testing.assert_close(target, algo.view.critic_input(grad), rtol=1e-7, atol=1e-9)
+
+    u0 = (0.5 * torch.randn(E, window.shape[1], plant.m, dtype=torch.float64)).requires_grad_(True)
+    (du,) = torch.autograd.grad(_closed_form(algo.view, ens, window, tau, u0, N).sum(), u0)
+    expected_u = -0.5 * du @ torch.linalg.inv(plant.R).T
+    u_target = algo.action_target(critic, ens, batch, u0.detach())
+    torch.testing.assert_close(u_target, expected_u, rtol=1e-7, atol=1e-9)
+
+
+def test_hdp_critic_target_is_the_mixture_expectation():
+    plant, delay, ens, window, tau = _setting()
+    algo = HDP(plant, delay, state="window", uncertainty="ensemble", models=K)
+    d = algo.view.critic_in
+    torch.manual_seed(2)
+    N = torch.randn(d, d, dtype=torch.float64)
+    N = N @ N.T / d
+    G = 0.3 * torch.randn(plant.m, algo.view.action_in, dtype=torch.float64)
+    action = linear_net(ActionNet, -G)
+    batch = type("Batch", (), {"window": window, "tau": tau})()
+    target = algo.critic_target(Quadratic(N), ens, action, batch)
+    x_del = delayed(window, tau)
+    u = action(algo.view.action_input(window, x_del))
+    expected = algo.stage_cost(window[..., 0, :], u, x_del) + _closed_form(algo.view, ens, window, tau, u, N)
+    torch.testing.assert_close(target, expected.unsqueeze(-1), rtol=1e-9, atol=1e-12)
+
+
+def test_an_indefinite_fitted_covariance_is_shifted_to_positive_definite():
+    """A fit can dip below zero where the true Σ is singular: the factor is still real and
+    L Lᵀ = Σ + (−λ_min + δ) I."""
+    ens = random_ensemble(2, 1)
+    with torch.no_grad():
+        ens.offset.copy_(torch.tensor([0.2, 0.5, -0.4], dtype=torch.float64).expand_as(ens.offset))
+        ens.covariance.w.zero_()
+    Z = torch.zeros(E * K, 4, 5, dtype=torch.float64)
+    S = ens.covariance_matrix(Z)
+    lowest = torch.linalg.eigvalsh(S)[..., 0]
+    assert (lowest < 0).all()
+    L = ens.factor(Z)
+    shifted = S + (-lowest + FLOOR * 0.05)[..., None, None] * torch.eye(2, dtype=torch.float64)
+    torch.testing.assert_close(L @ L.transpose(-1, -2), shifted, rtol=1e-9, atol=1e-12)
+
+
+def test_select_stack_and_member_keep_the_models_of_a_seed_member():
+    ens = random_ensemble(2, 1)
+    x = torch.randn(E, 5, 2, dtype=torch.float64)
+    u = torch.randn(E, 5, 1, dtype=torch.float64)
+    points = ens.draws(x, x, u)
+    one = ens.member(1)
+    assert one.members == 1 and one.K == K
+    torch.testing.assert_close(one.draws(x[1:], x[1:], u[1:]), points[1:], rtol=0, atol=0)
+    again = ModelEnsemble.stack([ens.member(0), ens.member(1)])
+    torch.testing.assert_close(again.draws(x, x, u), points, rtol=0, atol=0)
+
+
+# ------------------------------------------------------------------ known answer, identified from data
+SIGMA = 0.5
+
+
+def noisy_gain_plant(seed: int = 3) -> DelayedLinearPlant:
+    """x(k+1) = a x + (b + √3σ F(k)) u, F(k) uniform in [−1, 1] drawn per step (Var(√3σF) = σ²); the
+    box covers the inputs the optimal policy uses (|u| ≤ 1.5), where the variance must be learnt."""
+    return DelayedLinearPlant(
+        A=[[A]],
+        Ad=[[0.0]],
+        B=[[B]],
+        H=[[math.sqrt(3.0) * SIGMA]],
+        E1=0,
+        E2=[[1.0]],
+        Ed=0,
+        uncertainty={"kind": "random", "seed": seed},
+        x0=[1.0],
+        Q=[[Q]],
+        R=[[R]],
+        gamma2=0.0,
+        horizon=100,
+        box={"x": 1.5, "u": 1.5},
+        name="noisy_gain",
+    )
+
+
+@pytest.fixture(scope="module")
+def identified():
+    plant = noisy_gain_plant()
+    torch.manual_seed(0)
+    ens = ModelEnsemble.around(ModelNet(1, 1, hidden=8), 5)
+    found = identify_model(plant, ens, [torch.Generator().manual_seed(3)], IdentificationSettings())
+    return plant, ens, found[0]
+
+
+def test_the_identified_ensemble_carries_the_input_gain_variance(identified):
+    """Σ(z) ≈ σ²u² and μ(z) ≈ a x + b u where the policy acts; the members differ (bootstrap)."""
+    _, ens, found = identified
+    assert found.ensemble["models"] == 5 and len(set(found.ensemble["mean_val_mse"])) == 5
+    u = torch.linspace(0.5, 1.5, 5, dtype=torch.float64)
+    z = torch.stack((0.3 * torch.ones_like(u), torch.zeros_like(u), u), -1)[None]
+    Z = ens.head_inputs(z[..., :1], z[..., 1:2], z[..., 2:])
+    variance = ens.covariance_matrix(Z)[..., 0, 0].mean(0)
+    mean = ens.mean(Z)[..., 0].mean(0)
+    assert ((variance / (SIGMA**2 * u**2) - 1).abs() < 0.2).all()  # measured within 9 %
+    assert ((mean - (A * 0.3 + B * u)).abs() < 0.05).all()  # measured within 0.02
+
+
+@pytest.mark.parametrize("algo_cls", [DHP, HDP])
+def test_ensemble_learns_the_stochastic_riccati_from_data(identified, algo_cls):
+    """P̂, K̂ within 5 % of the stochastic Riccati solution: the tolerance is the identification's
+    statistical error (10 000 noisy samples; over six data seeds P̂ fell within −4.3 … +0.7 % and K̂
+    within 2 %), while certainty equivalence is 17.7 % below P."""
+    plant, ens, _ = identified
+    P, gain = riccati(B * B, SIGMA**2)
+    P_ce, _ = riccati(B * B)
+    assert P - P_ce > 0.15 * P
+    delay = ConstantDelay(1)
+    torch.manual_seed(0)
+    algo = algo_cls(plant, delay, uncertainty="ensemble", models=5)
+    critic = CriticNet(algo.view.critic_in, algo.critic_dim, hidden=8)
+    action = ActionNet(algo.view.action_in, plant.m, hidden=8)
+    s = TrainerSettings(
+        i_max=30, eps=1e-4, progress=False, sampling="box", states=512, fit_iterations=20, gn_states=10**9
+    )
+    result = ADPTrainer(algo, plant, ens, critic, action, delay, torch.Generator().manual_seed(0), s).run()
+    assert result.status == "converged"
+    batch = box_batch(plant, delay, algo.window_len, count=256, seed=5)
+    x = algo.view.critic_input(batch.window)
+    with torch.no_grad():
+        lam = algo.costate(critic, x) if algo_cls is HDP else critic(x)
+        u = action(algo.view.action_input(batch.window, batch.x_del))
+    xk = batch.x
+    P_hat = ((lam * xk).sum() / (2 * (xk * xk).sum())).item()
+    K_hat = -((u * xk).sum() / (xk * xk).sum()).item()
+    assert abs(P_hat - P) < 0.05 * P
+    assert abs(K_hat - gain) < 0.05 * gain
