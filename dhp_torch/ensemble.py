@@ -21,7 +21,8 @@ the sigma points give μ_uᵀ λ̂(μ) + 2 tr(L_uᵀ P L) for λ̂ = 2P x, as E 
 
 A fitted Σ_k can be slightly indefinite where the true one is singular (no noise at z = 0, or a
 rank-one H F g): it is shifted by its negative part, Σ_k + (max(0, −λ_min) + δ) I, δ = 10⁻⁹ of the
-member's residual scale, before the factorisation.
+member's residual scale, before the factorisation (a batched, elementwise Cholesky, :func:`cholesky`;
+λ_min only where Σ_k + δI is not positive definite).
 
 Shapes: the ensemble has the nominal's ``members`` E (seed ensemble) and K models for each; the
 heads hold E·K weight sets, member-major (rows j·K … j·K + K − 1 belong to seed member j).
@@ -179,10 +180,16 @@ class ModelEnsemble(nn.Module):
     def factor(self, Z: torch.Tensor) -> torch.Tensor:
         """L_k(z) with L Lᵀ = Σ_k(z) shifted to positive definite (module docstring), ``(E·K, B, n, n)``."""
         S = self.covariance_matrix(Z)
-        lowest = torch.linalg.eigvalsh(S)[..., 0]
-        shift = torch.relu(-lowest) + FLOOR * self.scale[..., 0]
         eye = torch.eye(self.n, dtype=S.dtype)
-        return torch.linalg.cholesky(S + shift[..., None, None] * eye)
+        floor = (FLOOR * self.scale[..., 0]).expand(S.shape[:-2])
+        shifted = S + floor[..., None, None] * eye
+        L, ok = cholesky(shifted)
+        if not bool(ok.all()):  # λ_min + δ ≤ 0: only there the (costly) eigenvalue is needed
+            bad = ~ok
+            lowest = lowest_eigenvalue(S[bad])
+            fixed = S[bad] + (torch.relu(-lowest) + floor[bad])[..., None, None] * eye
+            L, _ = cholesky(shifted.index_put((bad,), fixed))
+        return L
 
     def draws(self, x: torch.Tensor, x_del: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """The K·2n sigma points of x(k+1) for each state, ``(E, B, K·2n, n)`` (model-major), differentiable
@@ -198,6 +205,38 @@ class ModelEnsemble(nn.Module):
         """The weights of :meth:`draws`, ``(K·2n,)``, summing to 1."""
         count = self.K * 2 * self.n
         return torch.full((count,), 1.0 / count, dtype=DTYPE)
+
+
+def cholesky(A: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(L, ok): the Cholesky factor of each symmetric ``(…, n, n)`` matrix, column by column in batched
+    elementwise operations, and whether it was positive definite (``ok``; elsewhere L is not used).
+
+    The same numbers as ``torch.linalg.cholesky``; for the many tiny matrices here (n ≤ a few, 10⁴-10⁵ of
+    them) its per-matrix LAPACK calls and their backward cost about 15× this (measured for n = 2).
+    """
+    n = A.shape[-1]
+    zero = A.new_zeros(A.shape[:-2])
+    L = [[zero] * n for _ in range(n)]
+    ok = torch.ones(A.shape[:-2], dtype=torch.bool)
+    for j in range(n):
+        d = A[..., j, j] - sum((L[j][k] ** 2 for k in range(j)), zero)
+        ok &= d > 0
+        L[j][j] = d.clamp_min(1e-300).sqrt()
+        for i in range(j + 1, n):
+            L[i][j] = (A[..., i, j] - sum((L[i][k] * L[j][k] for k in range(j)), zero)) / L[j][j]
+    return torch.stack([torch.stack(row, -1) for row in L], -2), ok
+
+
+def lowest_eigenvalue(S: torch.Tensor) -> torch.Tensor:
+    """λ_min of symmetric ``(…, n, n)`` matrices: closed form for n ≤ 2 (the plants here), else
+    ``torch.linalg.eigvalsh``, whose batched calls on tiny matrices, and their backward, are slow."""
+    n = S.shape[-1]
+    if n == 1:
+        return S[..., 0, 0]
+    if n == 2:
+        a, b, d = S[..., 0, 0], S[..., 1, 0], S[..., 1, 1]
+        return (a + d) / 2 - torch.sqrt((((a - d) / 2) ** 2 + b**2).clamp_min(1e-300))  # finite gradient at 0
+    return torch.linalg.eigvalsh(S)[..., 0]
 
 
 def bootstrap_generator(generator: torch.Generator) -> torch.Generator:

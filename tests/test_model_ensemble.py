@@ -25,7 +25,7 @@ import torch
 from dhp_torch.algorithms.dhp import DHP
 from dhp_torch.algorithms.hdp import HDP
 from dhp_torch.delays import ConstantDelay
-from dhp_torch.ensemble import FLOOR, ModelEnsemble
+from dhp_torch.ensemble import FLOOR, ModelEnsemble, cholesky, lowest_eigenvalue
 from dhp_torch.identification import IdentificationSettings, identify_model
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.plants import DelayedLinearPlant
@@ -157,6 +157,18 @@ def test_an_indefinite_fitted_covariance_is_shifted_to_positive_definite():
     L = ens.factor(Z)
     shifted = S + (-lowest + FLOOR * 0.05)[..., None, None] * torch.eye(2, dtype=torch.float64)
     torch.testing.assert_close(L @ L.transpose(-1, -2), shifted, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_batched_cholesky_and_lowest_eigenvalue_agree_with_lapack(n):
+    torch.manual_seed(n)
+    M = torch.randn(200, n, n, dtype=torch.float64)
+    S = M @ M.mT - 0.3 * torch.eye(n, dtype=torch.float64)  # some indefinite
+    torch.testing.assert_close(lowest_eigenvalue(S), torch.linalg.eigvalsh(S)[..., 0], rtol=1e-10, atol=1e-12)
+    L, ok = cholesky(S)
+    torch.testing.assert_close(ok, torch.linalg.cholesky_ex(S).info == 0)
+    assert 0 < int(ok.sum()) < 200
+    torch.testing.assert_close(L[ok], torch.linalg.cholesky(S[ok]), rtol=1e-10, atol=1e-12)
 
 
 def test_select_stack_and_member_keep_the_models_of_a_seed_member():
