@@ -17,6 +17,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
@@ -260,3 +261,81 @@ def test_ensemble_learns_the_stochastic_riccati_from_data(identified, algo_cls):
     K_hat = -((u * xk).sum() / (xk * xk).sum()).item()
     assert abs(P_hat - P) < 0.05 * P
     assert abs(K_hat - gain) < 0.05 * gain
+
+
+# ------------------------------------------------------------------ the pipeline: CLI, API, checkpoints
+ENSEMBLE = ["algo.uncertainty=ensemble", "algo.models=2"]
+
+
+def test_a_run_identifies_saves_and_reuses_the_ensemble(compose_cfg, tmp_path):
+    from dhp_torch import train
+    from dhp_torch.checkpoint import load_model, load_networks
+    from dhp_torch.config import ConfigError
+    from tests.test_train import TINY
+
+    train.run(compose_cfg("train", [*TINY, *ENSEMBLE]), out_dir=tmp_path / "a")
+    record = json.loads((tmp_path / "a" / "training.json").read_text())["identification"]
+    assert record["ensemble"]["models"] == 2 and len(record["ensemble"]["mean_val_mse"]) == 2
+    model = load_networks(tmp_path / "a" / "networks.pt")[0]["model"]
+    assert isinstance(model, ModelEnsemble) and model.K == 2
+    saved = load_model(tmp_path / "a" / "model.pt", known_answer_plant())
+    x, u = torch.randn(1, 7, 2, dtype=torch.float64), torch.randn(1, 7, 1, dtype=torch.float64)
+    torch.testing.assert_close(saved.draws(x, x, u), model.draws(x, x, u), rtol=0, atol=0)
+    reuse = [*TINY, *ENSEMBLE, f"model.checkpoint={tmp_path / 'a' / 'model.pt'}"]
+    train.run(compose_cfg("train", reuse), out_dir=tmp_path / "b")
+    again = load_networks(tmp_path / "b" / "networks.pt")[0]["model"]
+    torch.testing.assert_close(again.draws(x, x, u), model.draws(x, x, u), rtol=0, atol=0)
+    train.run(compose_cfg("train", TINY), out_dir=tmp_path / "plain")
+    plain = load_networks(tmp_path / "plain" / "networks.pt")[0]["model"]
+    torch.testing.assert_close(model(x, x, u), plain(x, x, u), rtol=0, atol=0)  # the nominal is none's model
+    with pytest.raises(ConfigError) as info:  # a plain model network cannot stand for the ensemble
+        wrong = [*reuse[:-1], f"model.checkpoint={tmp_path / 'plain' / 'model.pt'}"]
+        train.run(compose_cfg("train", wrong), out_dir=tmp_path / "wrong")
+    assert info.value.key == "model.checkpoint" and "a plain model network" in str(info.value)
+    train.run(compose_cfg("train", [*TINY, reuse[-1]]), out_dir=tmp_path / "c")  # none takes the nominal
+    nominal = load_networks(tmp_path / "c" / "networks.pt")[0]["model"]
+    assert not isinstance(nominal, ModelEnsemble)
+    torch.testing.assert_close(nominal(x, x, u), plain(x, x, u), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [("algo.models=0", "algo.models"), ("algo.uncertainty=ensembles", "algo.uncertainty")],
+)
+def test_a_bad_ensemble_setting_names_its_key(compose_cfg, tmp_path, override, key):
+    from dhp_torch import train
+    from dhp_torch.config import ConfigError
+    from tests.test_train import TINY
+
+    with pytest.raises(ConfigError) as info:
+        train.run(compose_cfg("train", [*TINY, "algo.uncertainty=ensemble", override]), out_dir=tmp_path)
+    assert info.value.key == key and "\n" not in str(info.value)
+    assert not list(tmp_path.iterdir())
+
+
+def test_ensemble_members_are_the_runs_with_their_seeds(compose_cfg, tmp_path):
+    from dhp_torch import train
+    from tests.test_ensemble import SMALL
+
+    ens = train.run(compose_cfg("train", [*SMALL, *ENSEMBLE, "ensemble=2"]), out_dir=tmp_path / "ens")
+    single = train.run(compose_cfg("train", [*SMALL, *ENSEMBLE, "seed=1"]), out_dir=tmp_path / "s1")
+    assert ens["members"][1]["cost"] == pytest.approx(single["cost"], rel=1e-6)
+    assert ens["training"]["members"][1]["iterations"] == single["training"]["iterations"]
+
+
+def test_a_plant_without_structure_learns_with_the_ensemble(tmp_path):
+    """No H, E: ``expected`` is refused, ``ensemble`` trains; save and load give the same actions."""
+    import numpy as np
+
+    from dhp_torch import DHP, ConfigError, linear_plant, load
+    from tests.test_api import TINY
+
+    plant = linear_plant([[0.0, 1.0], [-1.0, 1.0]], [[0.3, 0.2], [0.2, 0.3]], [[0.0], [1.0]], x0=[1.0, -1.0])
+    with pytest.raises(ConfigError, match=r"algo\.uncertainty=ensemble"):
+        DHP(plant, 2, uncertainty="expected", **TINY)
+    agent = DHP(plant, 2, uncertainty="ensemble", models=2, **TINY).learn()
+    assert isinstance(agent.model, ModelEnsemble)
+    x, x_del = np.array([[1.0, -1.0]]), np.array([[0.5, 0.2]])
+    loaded = load(agent.save(tmp_path / "run"), plant=plant)
+    np.testing.assert_array_equal(loaded.predict(x, x_del), agent.predict(x, x_del))
+    assert isinstance(loaded.model, ModelEnsemble) and loaded.model.K == 2

@@ -37,7 +37,12 @@ def _numbers(metrics: dict) -> list:
 
 @pytest.mark.parametrize(
     "extra",
-    [[], ["trainer.resample=true"], ["ensemble=2", "trainer.sampling=trajectory", "algo.state=window"]],
+    [
+        [],
+        ["trainer.resample=true"],
+        ["ensemble=2", "trainer.sampling=trajectory", "algo.state=window"],
+        ["ensemble=2", "algo.uncertainty=ensemble", "algo.models=2"],  # model.pt holds the model ensemble
+    ],
 )
 def test_interrupted_training_resumes_to_the_uninterrupted_numbers(compose_cfg, tmp_path, monkeypatch, extra):
     whole = train.run(compose_cfg("train", [*SETTINGS, *extra]), out_dir=tmp_path / "whole")
