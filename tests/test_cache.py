@@ -72,6 +72,16 @@ def test_intact_entry_is_reused(stored, tmp_path):
     assert second["cost"] == first["cost"]
 
 
+def test_a_model_ensemble_is_reused_from_the_cache(tmp_path):
+    """algo.uncertainty=ensemble: the entry's networks.pt holds the model ensemble, and it loads."""
+    overrides = [*TINY, "algo.uncertainty=ensemble", "algo.models=2", f"train_cache={tmp_path / 'cache'}"]
+    first = train.run(_cfg(overrides), out_dir=tmp_path / "first")
+    second = train.run(_cfg(overrides), out_dir=tmp_path / "second")
+    assert second["training"]["reused_from"] == str(_entry(tmp_path / "cache"))
+    assert second["cost"] == first["cost"]
+    assert load_networks(tmp_path / "second" / "networks.pt")[0]["model"].K == 2
+
+
 @pytest.mark.parametrize("damage", list(CORRUPTIONS))
 def test_damaged_entry_is_discarded_and_trained_again(stored, tmp_path, caplog, damage):
     root, first = stored
