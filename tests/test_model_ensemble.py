@@ -33,17 +33,10 @@ from dhp_torch.plants import DelayedLinearPlant
 from dhp_torch.state import delayed, shift
 from dhp_torch.trainer import ADPTrainer, TrainerSettings
 from tests.helpers import Quadratic, box_batch, known_answer_plant, linear_net
-from tests.test_uncertainty import A, B, Q, R, riccati
+from tests.test_uncertainty import _one_thread  # noqa: F401  (one torch thread, autouse)
+from tests.test_uncertainty import A, B, riccati, scalar_plant
 
 E, K, TAU = 2, 3, 2
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 def random_ensemble(n: int, m: int, seed: int = 0) -> ModelEnsemble:
@@ -191,23 +184,7 @@ SIGMA = 0.5
 def noisy_gain_plant(seed: int = 3) -> DelayedLinearPlant:
     """x(k+1) = a x + (b + √3σ F(k)) u, F(k) uniform in [−1, 1] drawn per step (Var(√3σF) = σ²); the
     box covers the inputs the optimal policy uses (|u| ≤ 1.5), where the variance must be learnt."""
-    return DelayedLinearPlant(
-        A=[[A]],
-        Ad=[[0.0]],
-        B=[[B]],
-        H=[[math.sqrt(3.0) * SIGMA]],
-        E1=0,
-        E2=[[1.0]],
-        Ed=0,
-        uncertainty={"kind": "random", "seed": seed},
-        x0=[1.0],
-        Q=[[Q]],
-        R=[[R]],
-        gamma2=0.0,
-        horizon=100,
-        box={"x": 1.5, "u": 1.5},
-        name="noisy_gain",
-    )
+    return scalar_plant(math.sqrt(3.0) * SIGMA, {"kind": "random", "seed": seed}, box_u=1.5)
 
 
 @pytest.fixture(scope="module")

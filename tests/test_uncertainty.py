@@ -49,8 +49,9 @@ def _one_thread():
 A, B, Q, R = 1.2, 1.0, 1.0, 1.0
 
 
-def scalar_plant(s: float) -> DelayedLinearPlant:
-    """x(k+1) = a x + (b + s F) u: H = s, E2 = 1, E1 = Ed = 0; Ad = 0 and γ² = 0."""
+def scalar_plant(s: float, uncertainty: dict | None = None, box_u: float = 5.0) -> DelayedLinearPlant:
+    """x(k+1) = a x + (b + s F) u: H = s, E2 = 1, E1 = Ed = 0; Ad = 0 and γ² = 0; F(k) = 0 unless
+    ``uncertainty`` says otherwise (the exact-model tests here need no F in the data)."""
     return DelayedLinearPlant(
         A=[[A]],
         Ad=[[0.0]],
@@ -59,13 +60,13 @@ def scalar_plant(s: float) -> DelayedLinearPlant:
         E1=0,
         E2=[[1.0]],
         Ed=0,
-        uncertainty={"kind": "zero"},
+        uncertainty=uncertainty or {"kind": "zero"},
         x0=[1.0],
         Q=[[Q]],
         R=[[R]],
         gamma2=0.0,
         horizon=100,
-        box={"x": 1.5, "u": 5.0},
+        box={"x": 1.5, "u": box_u},
         name="scalar",
     )
 
