@@ -33,8 +33,13 @@ from dhp_torch.plants import DelayedLinearPlant
 from dhp_torch.state import delayed, shift
 from dhp_torch.trainer import ADPTrainer, TrainerSettings
 from tests.helpers import Quadratic, box_batch, known_answer_plant, linear_net
-from tests.test_uncertainty import _one_thread  # noqa: F401  (one torch thread, autouse)
-from tests.test_uncertainty import A, B, riccati, scalar_plant
+from tests.test_uncertainty import (
+    A,
+    B,
+    _one_thread,  # noqa: F401  (one torch thread, autouse)
+    riccati,
+    scalar_plant,
+)
 
 E, K, TAU = 2, 3, 2
 
