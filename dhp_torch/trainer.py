@@ -341,13 +341,14 @@ class ADPTrainer:
 
     def state_dict(self) -> dict:
         """Everything the iteration needs to go on after iteration ``self.completed``: the networks
-        (critic_i is the critic as that iteration left it), every member's generator state, the fixed
-        training states, every member's record."""
+        (critic_i is the critic as that iteration left it), every member's generator state and that of
+        the Monte Carlo draws of F, the fixed training states, every member's record."""
         return {
             "completed": self.completed,
             "critic": self.critic.state_dict(),
             "action": self.action.state_dict(),
             "generators": [g.get_state() for g in self.gens],
+            "draws": self.algo.planning.generator.get_state(),  # algo.distribution=diagonal|ball
             "source": self.source.state_dict(),
             "members": [
                 {**dataclasses.asdict(m), "status": "running" if m.status == "interrupted" else m.status}
@@ -364,6 +365,8 @@ class ADPTrainer:
         self.critic_i = copy.deepcopy(self.critic).requires_grad_(False)
         for g, g_state in zip(self.gens, state["generators"], strict=True):
             g.set_state(g_state)
+        if "draws" in state:  # resume.pt files written before the draws' generator was kept lack it
+            self.algo.planning.generator.set_state(state["draws"])
         self.source.load_state_dict(state["source"])
         self.result.members = [
             MemberResult(

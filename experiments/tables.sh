@@ -3,7 +3,7 @@
 # each sweep's wall time. Each table is four sweeps into one folder: the paper's protocol (the paper's
 # critic trained at τ = 2; the classical comparators), the delay-window critic trained at τ = 2, and both
 # critics trained at each delay (Table 3: the paper's protocol and the window critic at each ρ), and the
-# paper's critic with algo.uncertainty=expected,worst_case (docs/uncertainty.md).
+# paper's critic with algo.uncertainty=expected,worst_case,ensemble (docs/uncertainty.md).
 #   bash experiments/tables.sh            (all three)    bash experiments/tables.sh table2   (one)
 set -euo pipefail
 cd "$(dirname "$0")/.."

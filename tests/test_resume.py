@@ -42,6 +42,7 @@ def _numbers(metrics: dict) -> list:
         ["trainer.resample=true"],
         ["ensemble=2", "trainer.sampling=trajectory", "algo.state=window"],
         ["ensemble=2", "algo.uncertainty=ensemble", "algo.models=2"],  # model.pt holds the model ensemble
+        ["algo.uncertainty=expected", "algo.distribution=ball", "algo.draws=4"],  # the draws' generator
     ],
 )
 def test_interrupted_training_resumes_to_the_uninterrupted_numbers(compose_cfg, tmp_path, monkeypatch, extra):
