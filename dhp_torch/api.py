@@ -733,7 +733,9 @@ def _identify(
     from dhp_torch.identification import identify_model
 
     disable = None if progress is None else not progress
-    with tqdm(total=settings.iterations, desc="model identification", disable=disable, leave=False) as bar:
+    fits = 3 if isinstance(model, ModelEnsemble) else 1  # the nominal model, then mean and covariance heads
+    total = fits * settings.iterations
+    with tqdm(total=total, desc="model identification", disable=disable, leave=False) as bar:
         results = identify_model(plant, model, gens, settings, writer=writer, progress=bar)
     for j, r in enumerate(results):
         log.info(
@@ -746,6 +748,16 @@ def _identify(
             r.val_mse,
             r.val_rel_rmse,
         )
+        if r.ensemble is not None:
+            log.info(
+                "model ensemble%s: %d members, validation MSE of the means %s; variance per state: "
+                "aleatoric (tr Σ/n) %s, epistemic (across the means) %.3e",
+                "" if len(results) == 1 else f" {j}",
+                r.ensemble["models"],
+                " ".join(f"{v:.3e}" for v in r.ensemble["mean_val_mse"]),
+                " ".join(f"{v:.3e}" for v in r.ensemble["aleatoric_variance"]),
+                r.ensemble["epistemic_variance"],
+            )
     return [r.as_dict() for r in results]
 
 

@@ -260,7 +260,9 @@ def fit_members(
     seed member j draws N indices with replacement from ``bootstrap_generator(generators[j])`` (their
     counts are its weights) and its initial head weights from the same generator; the mean head is fit
     first, then the covariance head on that member's residuals, each by Levenberg–Marquardt keeping
-    the weights with the lowest validation loss. Returns one summary per seed member.
+    the weights with the lowest validation loss. Returns one summary per seed member: the models'
+    validation MSE, the covariance heads' relative error on the noisy r rᵀ of the validation share,
+    their mean tr Σ_k / n there (aleatoric) and the variance of μ_k across the models (epistemic).
     """
     from dhp_torch.lm import fit_least_squares
 
@@ -317,7 +319,11 @@ def fit_members(
         cov_rel = (
             ((fitted - S_val) ** 2).mean((-1, -2)) / (S_val**2).mean((-1, -2)).clamp_min(1e-300)
         ).sqrt()
-        spread = (r_val**2).sum(-1).mean(-1)  # E‖x(k+1) − μ_k‖² on validation
+        n = ensemble.n
+        rows, cols = ensemble._rows, ensemble._cols
+        aleatoric = fitted[..., rows == cols].sum(-1).mean(-1) / n  # tr Σ_k / n on validation
+        mu = TanhNet.forward(means, X_val).unflatten(0, (E, K))  # (E, K, N_val, n)
+        epistemic = mu.var(1, unbiased=False).mean((-1, -2)) if K > 1 else torch.zeros(E, dtype=DTYPE)
     out = []
     for j in range(E):
         rows_j = slice(j * K, (j + 1) * K)
@@ -325,8 +331,9 @@ def fit_members(
             {
                 "models": K,
                 "mean_val_mse": [float(v) for v in mean_fit.val_loss[rows_j]],
-                "residual_variance": [float(v) for v in spread[rows_j] / ensemble.n],
                 "covariance_val_rel_rmse": [float(v) for v in cov_rel[rows_j]],
+                "aleatoric_variance": [float(v) for v in aleatoric[rows_j]],
+                "epistemic_variance": float(epistemic[j]),
             }
         )
     return out
