@@ -30,7 +30,7 @@ from dhp_torch.builders import load_delay, load_plant
 from dhp_torch.config import integer, one_of
 from dhp_torch.delays import DelaySchedule, HistoryBuffer
 from dhp_torch.plants import Plant
-from dhp_torch.simulate import DIVERGENCE_LIMIT
+from dhp_torch.simulate import DIVERGENCE_LIMIT, divergence_limit
 
 OBSERVATIONS = ("window", "current")
 INITIAL = ("paper", "random")
@@ -62,7 +62,9 @@ class DelayedPlantEnv(gym.Env):
     the reward is −U(k) = −(x(k)ᵀQx(k) + u(k)ᵀRu(k) − γ² x(k−τ(k))ᵀx(k−τ(k))) of eq. (2), so the
     return of an episode from φ is −J. k restarts at 0 on every reset (F(k) and τ(k) are functions
     of k). An episode is truncated at the plant's horizon N and terminated when a state becomes
-    non-finite or exceeds :data:`~dhp_torch.simulate.DIVERGENCE_LIMIT` in magnitude.
+    non-finite or exceeds the simulator's divergence limit of its start,
+    :func:`~dhp_torch.simulate.divergence_limit` (1e6 × ‖φ‖∞, at most
+    :data:`~dhp_torch.simulate.DIVERGENCE_LIMIT`), in magnitude: the step where a simulation diverges.
 
     Parameters
     ----------
@@ -145,6 +147,7 @@ class DelayedPlantEnv(gym.Env):
         else:
             phi = self.plant.initial_history(self.length - 1)
         self.buffer = HistoryBuffer(phi)
+        self.limit = float(divergence_limit(phi.unsqueeze(0))[0])  # the simulator's, relative to φ
         self.k = 0
         self._done = False
         return self._observation(), self._info()
@@ -161,7 +164,7 @@ class DelayedPlantEnv(gym.Env):
         reward = -float(self.plant.cost_terms(x, u, x_del)[0])  # −U(k), eq. (2)
         self.buffer.push(x_next)
         self.k += 1
-        terminated = not bool(torch.isfinite(x_next).all() and (x_next.abs() <= DIVERGENCE_LIMIT).all())
+        terminated = not bool(torch.isfinite(x_next).all() and (x_next.abs() <= self.limit).all())
         truncated = not terminated and self.k >= self.horizon
         self._done = terminated or truncated
         info = self._info()

@@ -199,6 +199,19 @@ def test_termination_on_divergence_beyond_the_limit() -> None:
     assert env.observation_space.contains(obs)  # the last observation is clipped into the box
 
 
+def test_a_small_start_terminates_where_the_simulator_diverges() -> None:
+    """‖φ‖∞ = 1e-3: the limit is 1e6 × 1e-3 = 1e3 in both, a growth of 1e6, so 3ᵏ ends at step 13
+    (3¹² < 1e6 < 3¹³), where the absolute limit 1e6 would wait until step 20 (3¹⁹ < 1e9 < 3²⁰)."""
+    plant = known_answer_plant(
+        A=[[3.0, 0.0], [0.0, 3.0]], Ad=[[0.0, 0.0], [0.0, 0.0]], x0=[1e-3, 1e-3], horizon=100
+    )
+    traj = simulate(plant, _Zero(), ConstantDelay(0))
+    first_out = int(np.argmax(np.isnan(traj.x[0].numpy()).any(-1)))
+    ep = rollout(DelayedPlantEnv(plant, ConstantDelay(0)), _Zero())
+    assert ep.terminated and bool(traj.diverged[0])
+    assert len(ep.rewards) == first_out == 13
+
+
 def test_termination_on_a_non_finite_state() -> None:
     plant = known_answer_plant(x0=[1.2, 0.0])
     plant.f = nan_nonlinearity  # NaN as soon as x1 > 1
