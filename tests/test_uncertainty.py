@@ -121,6 +121,31 @@ def test_expected_matches_the_stochastic_riccati(algo_cls, state):
     assert abs(K_hat - K) < TOL * K
 
 
+def test_expected_with_the_arcsine_law_matches_the_stochastic_riccati():
+    """``distribution=arcsine``: E f² = 1/2, so s = √2 σ gives the same variance σ² and the same
+    P = 2.372; the Gauss–Chebyshev rule is exact (a uniform rule on these nodes would not be)."""
+    sigma = 0.5
+    P, K = riccati(B * B, sigma**2)
+    result, P_hat, K_hat, fit = _train(
+        DHP, scalar_plant(math.sqrt(2.0) * sigma), "expected", distribution="arcsine"
+    )
+    assert result.status == "converged" and fit < TOL
+    assert abs(P_hat - P) < TOL * P
+    assert abs(K_hat - K) < TOL * K
+
+
+@pytest.mark.parametrize("M", [3, 4])
+def test_arcsine_rule_has_the_moments_of_cos_theta(M):
+    """E cos^{2j} θ = C(2j, j)/4^j (1/2, 3/8, 5/16) for every degree the M-point rule covers (≤ 2M − 1),
+    odd moments 0; F stays in the admissible set |f| ≤ 1."""
+    F, w = PlanningUncertainty(scalar_plant(0.5), "expected", M, "arcsine").sample(1, 1)
+    f = F[:, 0, 0]
+    assert w.sum().item() == pytest.approx(1.0) and bool((f.abs() <= 1).all())
+    for j in range(1, M):
+        assert (w * f ** (2 * j)).sum().item() == pytest.approx(math.comb(2 * j, j) / 4**j, abs=1e-12)
+        assert (w * f ** (2 * j - 1)).sum().item() == pytest.approx(0.0, abs=1e-12)
+
+
 def test_worst_case_matches_the_minimax_riccati():
     """s = 0.3: the game is the LQR of gain b − s, P = 2.664 (nominal 1.952); P(b − s)s = 0.56 < r,
     the condition of the derivation, with a margin (K = 0.971 against the kink's a/b = 1.2)."""
@@ -305,7 +330,11 @@ def test_reactor_structure_is_its_uncertain_terms():
     [
         (["algo.uncertainty=robust"], "algo.uncertainty", "allowed: none, expected, worst_case"),
         (["algo=hdp_window", "algo.uncertainty=expected", "algo.draws=0"], "algo.draws", "≥ 1"),
-        (["algo.uncertainty=worst_case", "algo.distribution=box"], "algo.distribution", "scalar, diagonal"),
+        (
+            ["algo.uncertainty=worst_case", "algo.distribution=box"],
+            "algo.distribution",
+            "scalar, arcsine, diagonal",
+        ),
         (
             ["algo.uncertainty=expected", *(f"plant.{k}=null" for k in ("H", "E1", "E2", "Ed"))],
             "algo.uncertainty",

@@ -7,7 +7,8 @@ uncertainty: none     # none: the paper (certainty equivalence); expected: targe
                       # with x(k+1) = model + H F (E1 x + Ed x(k−τ) + E2 u); worst_case: F maximises V̂_i(x(k+1));
                       # ensemble: H, E unknown, averaged over a probabilistic model ensemble learnt from the samples
 draws: 8              # expected: M values of F per training state (scalar: an M-point Gauss–Legendre rule)
-distribution: scalar  # scalar: F = f·I, f uniform in [−1, 1] (the examples); diagonal: independent diagonal
+distribution: scalar  # scalar: F = f·I, f uniform in [−1, 1] (the examples); arcsine: F = f·I, f = cos θ with θ
+                      # uniform (the law of cos k, sin k over k, variance 1/2); diagonal: independent diagonal
                       # entries uniform in [−1, 1]; ball: random in the unit spectral ball (FᵀF ≤ I)
 adversary_steps: 3    # worst_case: conditional-gradient steps of the adversary on F (from F = 0)
 draw_seed: 0          # seed of the Monte Carlo draws (diagonal, ball; scalar is deterministic)

@@ -33,7 +33,9 @@ from dhp_torch.plants import Plant
 MODES = ("none", "expected", "worst_case", "ensemble")
 STRUCTURED = ("expected", "worst_case")
 """The modes that need the plant's declared structure (H, g)."""
-DISTRIBUTIONS = ("scalar", "diagonal", "ball")
+DISTRIBUTIONS = ("scalar", "arcsine", "diagonal", "ball")
+SCALAR = ("scalar", "arcsine")
+"""The laws of F = f I: the same admissible set, |f| ≤ 1, and deterministic quadrature rules."""
 
 
 class PlanningUncertainty:
@@ -52,6 +54,9 @@ class PlanningUncertainty:
 
         - ``scalar``: F = f I_p with f uniform in [−1, 1] (the examples' form); E_F is the M-point
           Gauss–Legendre rule, deterministic and exact for targets polynomial of degree ≤ 2M − 1 in f.
+        - ``arcsine``: F = f I_p with f = cos θ, θ uniform: the law of cos k or sin k over the steps k
+          (density 1/(π√(1 − f²)), variance 1/2); E_F is the M-point Gauss–Chebyshev rule, nodes
+          cos((2j − 1)π / 2M) with weights 1/M, exact to the same degree.
         - ``diagonal``: F = diag(f_1, …, f_p), independent f_j uniform in [−1, 1] (a full matrix with
           independent entries would leave FᵀF ≤ I); M Monte Carlo draws in antithetic pairs (F, −F).
         - ``ball``: F in the unit spectral-norm ball, F = U diag(s) Vᵀ with Haar-random U, V and
@@ -92,8 +97,12 @@ class PlanningUncertainty:
         if self.structure is not None:
             self.H = self.structure.H
             self.p = self.structure.p
-        if self.mode == "expected" and self.distribution == "scalar":
-            nodes, weights = np.polynomial.legendre.leggauss(self.M)
+        if self.mode == "expected" and self.distribution in SCALAR:
+            if self.distribution == "scalar":
+                nodes, weights = np.polynomial.legendre.leggauss(self.M)
+            else:
+                nodes, weights = np.polynomial.chebyshev.chebgauss(self.M)
+                weights = 2 * weights / np.pi  # Σ = π → 2, as Gauss–Legendre's
             eye = torch.eye(self.p, dtype=DTYPE)
             self._nodes = torch.as_tensor(nodes, dtype=DTYPE)[:, None, None] * eye  # (M, p, p)
             self._weights = torch.as_tensor(weights / 2, dtype=DTYPE)  # Σ = 1
@@ -109,7 +118,7 @@ class PlanningUncertainty:
 
     def sample(self, E: int, B: int) -> tuple[torch.Tensor, torch.Tensor]:
         """F ``(M, p, p)`` or ``(E, B, M, p, p)`` and its weights ``(M,)`` (sum 1) for E_F."""
-        if self.distribution == "scalar":
+        if self.distribution in SCALAR:
             return self._nodes, self._weights
         half = (self.M + 1) // 2
         shape = (E, B, half, self.p)
@@ -127,10 +136,10 @@ class PlanningUncertainty:
     def maximiser(self, a: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
         """argmax over admissible F of aᵀ F g = ⟨a gᵀ, F⟩ (linear maximisation), ``(E, B, 1, p, p)``.
 
-        ``scalar``: sign(aᵀg) I; ``diagonal``: diag(sign(a_j g_j)); ``ball``: a gᵀ / (‖a‖ ‖g‖), the
-        maximiser of a linear function over the spectral-norm ball (its dual norm is the nuclear norm).
+        ``scalar``, ``arcsine``: sign(aᵀg) I; ``diagonal``: diag(sign(a_j g_j)); ``ball``: a gᵀ / (‖a‖ ‖g‖),
+        the maximiser of a linear function over the spectral-norm ball (its dual norm is the nuclear norm).
         """
-        if self.distribution == "scalar":
+        if self.distribution in SCALAR:
             F = torch.sign((a * g).sum(-1))[..., None, None] * torch.eye(self.p, dtype=a.dtype)
         elif self.distribution == "diagonal":
             F = torch.diag_embed(torch.sign(a * g))
