@@ -168,9 +168,13 @@ class ModelEnsemble(nn.Module):
         """μ_k(z) ``(E·K, B, n)``."""
         return TanhNet.forward(self.means, Z)
 
+    def packed_covariance(self, Z: torch.Tensor) -> torch.Tensor:
+        """Σ_k(z)'s packed lower triangle as fitted, ``(E·K, B, n(n+1)/2)``."""
+        return self.scale * (TanhNet.forward(self.covariance, Z) + self.offset)
+
     def covariance_matrix(self, Z: torch.Tensor) -> torch.Tensor:
         """Σ_k(z) as fitted ``(E·K, B, n, n)`` (symmetric, possibly slightly indefinite)."""
-        packed = self.scale * (TanhNet.forward(self.covariance, Z) + self.offset)
+        packed = self.packed_covariance(Z)
         n = self.n
         S = packed.new_zeros(*packed.shape[:-1], n, n)
         S[..., self._rows, self._cols] = packed
@@ -315,14 +319,14 @@ def fit_members(
         ensemble.offset.copy_(cov_fit.offset)
         ensemble.scale.copy_(scale)
         ensemble.requires_grad_(False)
-        fitted = ensemble.scale * (TanhNet.forward(covariance, X_val) + ensemble.offset)
+        fitted = ensemble.packed_covariance(X_val)
         cov_rel = (
             ((fitted - S_val) ** 2).mean((-1, -2)) / (S_val**2).mean((-1, -2)).clamp_min(1e-300)
         ).sqrt()
         n = ensemble.n
         rows, cols = ensemble._rows, ensemble._cols
         aleatoric = fitted[..., rows == cols].sum(-1).mean(-1) / n  # tr Σ_k / n on validation
-        mu = TanhNet.forward(means, X_val).unflatten(0, (E, K))  # (E, K, N_val, n)
+        mu = (T_val - r_val).unflatten(0, (E, K))  # μ_k on validation, (E, K, N_val, n)
         epistemic = mu.var(1, unbiased=False).mean((-1, -2)) if K > 1 else torch.zeros(E, dtype=DTYPE)
     out = []
     for j in range(E):
