@@ -1,6 +1,6 @@
 # python -m dhp_torch.train plant=reactor algo=dhp
 # The defaults list is the architecture: plant, training delay, evaluation delay, algorithm,
-# model identification, trainer, logger, Hydra output folders, then an optional experiment.
+# model identification, trainer, verification, logger, Hydra output folders, then an optional experiment.
 defaults:
   - plant: example1
   - delay: constant          # training delay (the paper trains at τ = 2)
@@ -8,6 +8,7 @@ defaults:
   - algo: dhp
   - model: default
   - trainer: default
+  - verify: default
   - logger: tensorboard
   - hydra: default
   - _self_

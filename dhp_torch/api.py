@@ -68,6 +68,7 @@ from dhp_torch.runtime import configure
 from dhp_torch.simulate import Trajectory, simulate
 from dhp_torch.state import check_window
 from dhp_torch.trainer import ADPTrainer, TrainerSettings
+from dhp_torch.verify import VerifySettings
 
 __all__ = [
     "DHP",
@@ -85,7 +86,7 @@ log = logging.getLogger(__name__)
 
 TAG_EVAL = "eval/{}"
 TAG_CONFIG = "config"
-GROUPS = ("algo", "model", "trainer")
+GROUPS = ("algo", "model", "trainer", "verify")
 """The config groups whose keys an agent takes as settings (``trainer.*``, ``model.*``, ``algo.*``)."""
 TOP_LEVEL = ("ensemble", "threads", "device", "train_cache", "resume", "logger")
 """Top-level keys of ``configs/train.yaml`` an agent takes as settings (seed is an argument)."""
@@ -213,6 +214,7 @@ class ADPAgent:
         self.view = self.algorithm.view
         check_window(self.view, eval_delay, "eval.delay")
         self.settings = TrainerSettings.from_config(cfg.trainer)
+        self.verify_settings = VerifySettings.from_config(cfg.get("verify"))
         model_cfg = {k: v for k, v in cfg.model.items() if k not in ("net", "checkpoint")}
         self.checkpoint = cfg.model.get("checkpoint")
         self.identification_settings = IdentificationSettings.from_config(model_cfg)
@@ -229,6 +231,7 @@ class ADPAgent:
             self.gens,
             self.settings,
             seeds=self.seeds,
+            verify=self.verify_settings,
         )
         self.training: dict | None = None
         self.identification: dict | list | None = None
@@ -475,20 +478,20 @@ class ADPAgent:
     def _evaluate(self, delay: DelaySchedule) -> tuple[dict, Trajectory | None]:
         E, plant = self.members, self.plant
         training = self.training or {}
-        statuses = [m["status"] for m in training.get("members", [training])] if training else []
+        records = training.get("members", [training]) if training else []
+        # a diverged member that kept a verified iterate has a controller to evaluate; the others do not
+        failed = [_failed(m) for m in records]
         traj = None
-        if statuses and all(status == "diverged" for status in statuses):  # nothing to evaluate
+        if failed and all(failed):  # nothing to evaluate
             failed = _diverged_metrics(plant)
             metrics = failed if E == 1 else ensemble_metrics([failed] * E, self.seeds)
             metrics.update(setting(plant, self.algorithm.name, delay))
         else:
             metrics, traj = evaluation(plant, self.controller, delay, seeds=self.seeds)
-            if E > 1 and "diverged" in statuses:  # a diverged member counts as a failure, not as evaluated
+            if E > 1 and any(failed):  # a diverged member counts as a failure, not as evaluated
                 members = [
-                    _diverged_metrics(plant)
-                    if status == "diverged"
-                    else {k: v for k, v in m.items() if k != "seed"}
-                    for status, m in zip(statuses, metrics["members"], strict=True)
+                    _diverged_metrics(plant) if fail else {k: v for k, v in m.items() if k != "seed"}
+                    for fail, m in zip(failed, metrics["members"], strict=True)
                 ]
                 metrics.update(ensemble_metrics(members, self.seeds))
         metrics.update(
@@ -496,13 +499,25 @@ class ADPAgent:
             training=self.training,
             model=self.identification,
             train_delay=self.delay.label(),
-            training_diverged=bool(statuses) and all(status == "diverged" for status in statuses),
+            training_diverged=bool(failed) and all(failed),
         )
         if E > 1:
             metrics["ensemble"] = E
         if self._cache is not None:
             metrics["train_cache"] = str(self._cache.dir)
         return metrics, traj
+
+    def analyze(self, out_dir: str | Path | None = None, **settings: Any) -> dict:
+        """Stability, robustness and the gap to the clairvoyant bound of the trained controller.
+
+        The record ``python -m dhp_torch.analyze run=…`` writes as analysis.json
+        (:func:`dhp_torch.analysis.analyze`; keys ``linearization``, ``spectral_radius``, ``robustness``,
+        ``bound``, ``gap``); ``settings`` are :class:`~dhp_torch.analysis.AnalysisSettings` fields
+        (``histories=16``, ``restarts=8``, …); with ``out_dir`` also analysis.json, .png and .md there.
+        """
+        from dhp_torch.analysis import AnalysisSettings, analyze
+
+        return analyze(self, AnalysisSettings(**settings), out_dir=out_dir)
 
     # ----------------------------------------------------------------------------------------------
     # files
@@ -650,6 +665,7 @@ def compose_settings(algo: str, settings: dict, owner: str = "ADPAgent") -> Dict
             "algo": config_file("algo", algo),
             "model": config_file("model", "default"),
             "trainer": config_file("trainer", "default"),
+            "verify": config_file("verify", "default"),
             "logger": {"enabled": False},
         }
     )
@@ -718,6 +734,11 @@ def _networks(cfg: DictConfig, plant: Plant, algorithm, seeds: list[int], checkp
     elif K is not None:
         model = ModelEnsemble.around(model, K)
     return critic, action, model
+
+
+def _failed(member: dict) -> bool:
+    """A member's training diverged and left no verified controller behind."""
+    return member.get("status") == "diverged" and not member.get("verified")
 
 
 def _diverged_metrics(plant: Plant) -> dict:

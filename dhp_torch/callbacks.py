@@ -162,7 +162,11 @@ class CheckpointCallback(Callback):
         trainer.save(self.out_dir)
 
     def on_train_end(self, trainer: ADPTrainer, result: TrainingResult) -> None:
-        write_json(self.out_dir / TRAINING_FILE, trainer.summary())
+        if any(m.status in ("interrupted", "running") for m in result.members):
+            # stopped inside an iteration: the networks may be half-fitted; the last checkpoint stands
+            write_json(self.out_dir / TRAINING_FILE, trainer.summary())
+        else:  # every member ends with its kept (best verified) iterate
+            trainer.save(self.out_dir)
 
 
 def _who(trainer: ADPTrainer, j: int) -> str:

@@ -24,6 +24,7 @@ from dhp_torch.plants import Plant, build_plant
 from dhp_torch.provenance import stamp
 from dhp_torch.runtime import configure
 from dhp_torch.simulate import Trajectory, simulate
+from dhp_torch.verdict import training_status
 
 log = logging.getLogger(__name__)
 
@@ -165,34 +166,10 @@ def summary_line(m: dict, out_dir: str | Path | None = None) -> str:
     result = f"t_s={ts} e_ss={ess} J={J}" + (" diverged" if m["diverged"] else "")
     parts = [m["plant"], m["controller"], delays, result]
     if m.get("training"):
-        parts.append(training_status(m["training"]))
+        parts.append(training_status(m["training"], m))
     if out_dir is not None:
         parts.append(_shown_path(out_dir))
     return " | ".join(parts)
-
-
-def training_status(training: dict) -> str:
-    """``converged after 8 iterations``, ``stopped at i_max=40, not converged`` or
-    ``diverged after 3 iterations: <reason>``.
-
-    Reads ``status`` (converged, stopped_at_i_max, diverged) and ``iterations``; a summary without
-    ``status`` falls back on its ``converged`` and ``diverged`` flags. Adds ``(reused from cache)``
-    for a training restored from ``train_cache``.
-    """
-    status = training.get("status")
-    if status is None:  # a summary written before ``status`` existed
-        status = "converged" if training.get("converged") else "stopped_at_i_max"
-        status = "diverged" if training.get("diverged") else status
-    n = training.get("iterations")  # iterations run: i = 0 … n − 1, as training.json and the log number them
-    after = "" if n is None else f" after {n} iteration{'s' * (n != 1)}"
-    if status == "diverged":
-        reason = " ".join(str(training.get("reason") or "").split())  # one line
-        text = f"diverged{after}" + (f": {reason}" if reason else "")
-    elif status == "stopped_at_i_max":
-        text = "stopped at i_max" + ("" if n is None else f"={n}, not converged")
-    else:
-        text = f"{status}{after}"
-    return text + (" (reused from cache)" if training.get("reused_from") else "")
 
 
 def _shown_path(path: str | Path) -> str:

@@ -44,9 +44,23 @@ from dhp_torch.plants.model import ModelPlant
 from dhp_torch.resume import RESUME_FILE
 from dhp_torch.sampling import BoxStates, MixedStates, StateSource, TrajectoryStates
 from dhp_torch.simulate import simulate
+from dhp_torch.verdict import ensemble_verdict
+from dhp_torch.verify import Verifier, VerifySettings
 
 SAMPLING = ("box", "trajectory", "mixed")
-STATUSES = ("running", "converged", "stopped_at_i_max", "diverged", "interrupted")
+STATUSES = (
+    "running",
+    "converged",
+    "unstable_on_model",
+    "unverified",
+    "stopped_at_i_max",
+    "diverged",
+    "interrupted",
+)
+"""How a member's iteration ended. ``converged``: the critic change fell below ε *and* that iterate's
+controller passed the verification on the model (:mod:`dhp_torch.verify`); ``unstable_on_model``: the
+critic stopped changing but its controller fails the verification; ``unverified``: the critic stopped
+changing with the verification switched off; ``stopped_at_i_max``, ``diverged``, ``interrupted``."""
 EXPLOSION = 1e3
 """A member whose V_i(x0) on the model grows beyond this many times its first value has diverged."""
 
@@ -151,6 +165,10 @@ class IterationLog:
     V_critic: float | None = None
     states_used: float | None = None
     seconds: float = 0.0
+    verified: bool | None = None
+    settled: int | None = None
+    u_max_ratio: float | None = None
+    V_verify: float | None = None
 
 
 @dataclass
@@ -161,6 +179,15 @@ class MemberResult:
     iterations: list[IterationLog] = field(default_factory=list)
     status: str = "running"
     reason: str = ""
+    kept: int | None = None
+    """The iteration whose networks the member ends with: its verified iterate of least model cost
+    (:mod:`dhp_torch.verify`), else the last."""
+    verification: dict | None = None
+    """The kept iterate's :class:`~dhp_torch.verify.Verification` (``None`` if never verified)."""
+
+    @property
+    def verified(self) -> bool:
+        return bool(self.verification and self.verification.get("verified"))
 
     @property
     def converged(self) -> bool:
@@ -221,6 +248,7 @@ class ADPTrainer:
         settings: TrainerSettings | None = None,
         callbacks: Sequence[Callback] = (),
         seeds: Sequence[int] | None = None,
+        verify: VerifySettings | None = None,
     ) -> None:
         self.algo, self.plant, self.model = algorithm, plant, model
         self.critic, self.action, self.delay = critic, action, delay
@@ -241,6 +269,18 @@ class ADPTrainer:
         self.model_plant = ModelPlant(model, plant)
         seeds = list(seeds) if seeds is not None else [None] * E
         self.result = TrainingResult([MemberResult(seed) for seed in seeds])
+        self.verify = verify or VerifySettings()
+        self.verifier = Verifier(self.model_plant, delay, self.view.history_len, seeds, self.verify)
+        self._reset_best()
+
+    def _reset_best(self) -> None:
+        """No verified iterate yet: per member its model cost (inf), iteration and verification."""
+        E = self.members
+        self.best_V = [math.inf] * E
+        self.best_i: list[int | None] = [None] * E
+        self.best_check: list[dict | None] = [None] * E
+        self.best_action = copy.deepcopy(self.action).requires_grad_(False)
+        self.best_critic = copy.deepcopy(self.critic).requires_grad_(False)
 
     def _state_source(self, L: int) -> StateSource:
         s, box, gens = self.settings, self.plant.box_x, self.gens
@@ -296,6 +336,7 @@ class ADPTrainer:
                 self.critic_i = copy.deepcopy(self.critic).requires_grad_(False)
                 V_model, V_true = self.rollout_costs(zero=i == 0)
                 V_critic = self._critic_values()
+                checks = self._verify(i)
                 rows = []
                 for j, member in enumerate(self.result.members):
                     if member.status != "running":
@@ -312,13 +353,32 @@ class ADPTrainer:
                         float(states_used[j]),
                         time.perf_counter() - t0,
                     )
+                    check = None if checks is None else checks[j]
+                    if check is not None:
+                        row.verified, row.settled = check.verified, check.settled
+                        row.u_max_ratio, row.V_verify = check.as_dict()["u_max_ratio"], check.as_dict()["V_mean"]
                     member.iterations.append(row)
                     rows.append((j, row))
                     reason = self._diverged(row, self.first_V, j)
                     if reason:
                         member.status, member.reason = "diverged", reason
-                    elif (row.relative_change if s.criterion == "relative" else row.change) < s.eps:
-                        member.status = "converged"
+                        continue
+                    if check is not None and check.verified:
+                        if check.V_mean < self.best_V[j] or self.verify.keep == "last":
+                            self._keep(j, i, check)
+                    # at i = 0 the action network has not been fitted (u_0 = 0): nothing has converged yet
+                    if i > 0 and (row.relative_change if s.criterion == "relative" else row.change) < s.eps:
+                        if check is None:
+                            member.status = "unverified"
+                            member.reason = "the critic stopped changing; its controller was not verified (verify.enabled=false)"
+                        elif check.verified:
+                            member.status = "converged"
+                        else:
+                            member.status = "unstable_on_model"
+                            member.reason = (
+                                f"the critic stopped changing at iteration {i}, but its controller fails on the "
+                                f"model: {check.reason}"
+                            )
                 self.completed = i
                 self.result.seconds = spent + time.perf_counter() - start
                 for cb in self.callbacks:
@@ -328,6 +388,7 @@ class ADPTrainer:
             for member in self.result.members:
                 if member.status == "running":
                     member.status = "stopped_at_i_max"
+            self._finish()
         except KeyboardInterrupt:
             for member in self.result.members:
                 if member.status == "running":
@@ -338,6 +399,42 @@ class ADPTrainer:
             for cb in self.callbacks:
                 cb.on_train_end(self, self.result)
         return self.result
+
+    def _verify(self, i: int) -> list | None:
+        """The verification of every member's current controller (``None`` when off, and at i = 0, where
+        the action network has not been fitted yet: u_0 = 0)."""
+        if not self.verify.enabled or i == 0:
+            return None
+        return self.verifier.check(NetworkController(self.action, self.view))
+
+    def _keep(self, j: int, i: int, check) -> None:
+        """Iterate i is member j's best verified one so far: keep a copy of its networks."""
+        index = torch.tensor([j])
+        self.best_action.assign(index, self.action.select(index))
+        self.best_critic.assign(index, self.critic.select(index))
+        self.best_V[j], self.best_i[j], self.best_check[j] = check.V_mean, i, check.as_dict()
+
+    def _finish(self) -> None:
+        """Every member ends with its best verified iterate, or its last when none was verified."""
+        for j, member in enumerate(self.result.members):
+            last = member.iterations[-1] if member.iterations else None
+            if self.best_i[j] is None:
+                member.kept = None if last is None else last.i
+                member.verification = None
+                if self.verify.enabled and member.status == "stopped_at_i_max" and last is not None:
+                    member.reason = (
+                        "no iterate's controller passed the verification on the model (the last: "
+                        f"{last.settled}/{self.verifier.phi.shape[1]} rollouts settle)"
+                    )
+                continue
+            index = torch.tensor([j])
+            self.action.assign(index, self.best_action.select(index))
+            self.critic.assign(index, self.best_critic.select(index))
+            member.kept, member.verification = self.best_i[j], self.best_check[j]
+            if last is not None and member.kept != last.i:
+                which = "of least model cost" if self.verify.keep == "best" else "last"
+                note = f"kept iterate {member.kept}, the {which} verified one"
+                member.reason = f"{member.reason}; {note}" if member.reason else note
 
     def state_dict(self) -> dict:
         """Everything the iteration needs to go on after iteration ``self.completed``: the networks
@@ -356,6 +453,13 @@ class ADPTrainer:
             ],
             "first_V": list(self.first_V),
             "seconds": self.result.seconds,
+            "best": {
+                "V": list(self.best_V),
+                "i": list(self.best_i),
+                "check": list(self.best_check),
+                "action": self.best_action.state_dict(),
+                "critic": self.best_critic.state_dict(),
+            },
         }
 
     def load_state_dict(self, state: dict) -> int:
@@ -370,11 +474,21 @@ class ADPTrainer:
         self.source.load_state_dict(state["source"])
         self.result.members = [
             MemberResult(
-                m["seed"], [IterationLog(**row) for row in m["iterations"]], m["status"], m["reason"]
+                m["seed"],
+                [IterationLog(**row) for row in m["iterations"]],
+                m["status"],
+                m["reason"],
+                m.get("kept"),
+                m.get("verification"),
             )
             for m in state["members"]
         ]
         self.first_V = list(state["first_V"])
+        if "best" in state:  # resume.pt files written before the verification stage lack it
+            best = state["best"]
+            self.best_V, self.best_i, self.best_check = list(best["V"]), list(best["i"]), list(best["check"])
+            self.best_action.load_state_dict(best["action"])
+            self.best_critic.load_state_dict(best["critic"])
         self.completed = state["completed"]
         return state["completed"] + 1
 
@@ -520,8 +634,10 @@ class ADPTrainer:
         write_json(out_dir / TRAINING_FILE, self.summary())
 
     def member_summary(self, j: int) -> dict:
+        """One member's record: how the iteration ended, the kept iterate, its verification, V_i(x0)."""
         m = self.result.members[j]
         last = m.iterations[-1] if m.iterations else None
+        kept = next((it for it in m.iterations if it.i == m.kept), last)
         return {
             "seed": m.seed,
             "iterations": len(m.iterations),
@@ -529,22 +645,40 @@ class ADPTrainer:
             "converged": m.converged,
             "diverged": m.diverged,
             "reason": m.reason,
+            "verified": m.verified,
+            "kept_iteration": m.kept,
+            "verification": m.verification,
             "final_change": None if last is None else last.change,
             "final_relative_change": None if last is None else last.relative_change,
-            "V_model": None if last is None else last.V_model,
-            "V_true": None if last is None else last.V_true,
+            "V_model": None if kept is None else kept.V_model,
+            "V_true": None if kept is None else kept.V_true,
             "history": [vars(it) for it in m.iterations],
         }
 
     def summary(self) -> dict:
-        """training.json: member 0's record at the top (a plain run), every member under ``members``."""
+        """training.json: a plain run's record at the top; an ensemble's verdict at the top
+        (:func:`~dhp_torch.verdict.ensemble_verdict`: ``status``, ``verdict``, the counts) and every
+        member's record under ``members``."""
         out = {
             "algo": self.algo.name,
             "state": self.view.info(),
             "sampling": self.settings.sampling,
             "seconds": self.result.seconds,
-            **self.member_summary(0),
         }
-        if self.members > 1:
-            out["members"] = [self.member_summary(j) for j in range(self.members)]
-        return out
+        if self.members == 1:
+            return {**out, **self.member_summary(0)}
+        members = [self.member_summary(j) for j in range(self.members)]
+        verdict = ensemble_verdict(members)
+        return {
+            **out,
+            "status": verdict["status"],
+            "verdict": verdict["text"],
+            "converged": verdict["converged"] == self.members,
+            "diverged": all(m["diverged"] for m in members),
+            "verified": verdict["verified"] == self.members,
+            "counts": verdict["counts"],
+            "runs": self.members,
+            "iterations": max(m["iterations"] for m in members),
+            "reason": "; ".join(f"seed {m['seed']}: {m['reason']}" for m in members if m["reason"]),
+            "members": members,
+        }

@@ -1,0 +1,172 @@
+"""The verification stage (dhp_torch/verify.py) and the verdicts built on it (dhp_torch/verdict.py)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from dhp_torch import make_plant, train
+from dhp_torch.algorithms.base import PolicyFunction
+from dhp_torch.checkpoint import load_networks
+from dhp_torch.config import ConfigError
+from dhp_torch.delays import ConstantDelay, RandomDelay
+from dhp_torch.verdict import ensemble_verdict, training_status
+from dhp_torch.verify import Verifier, VerifySettings
+from tests.test_train import TINY
+
+SEED4_GAIN = [-1.26, -4.21, 0.52]
+"""The linearised gain on x(k) of the destabilising Example 2 controller (seed 4 of ensemble=5): its
+linear closed loop has spectral radius 0.97 < 1 on the nominal plant, so no linear check catches it."""
+GOOD_GAIN = [-0.04, -0.23, -0.38]
+
+
+def _linear(K: list[float]) -> PolicyFunction:
+    gain = torch.tensor([K], dtype=torch.float64)
+    return PolicyFunction(lambda k, x, x_del: x @ gain.T, 1)
+
+
+def _stand_in_model(**overrides):
+    """Example 2 with F = 0 (its nominal dynamics, f included) standing in for an exact model network."""
+    return make_plant("example2", uncertainty={"kind": "zero"}, **overrides)
+
+
+def test_planted_destabilising_controller_is_caught():
+    verifier = Verifier(_stand_in_model(), ConstantDelay(2), 0, [0], VerifySettings())
+    bad = verifier.check(_linear(SEED4_GAIN))[0]
+    good = verifier.check(_linear(GOOD_GAIN))[0]
+    assert good.verified and good.settled == good.rollouts == 33 and good.reason == ""
+    assert not bad.verified and bad.settled < 11 and "rollouts on the model settle" in bad.reason
+    assert bad.V_mean == float("inf") and bad.diverged > 0
+
+
+def test_verification_uses_the_delayed_state():
+    """A controller that reads x(k−τ) is verified on the plant's delayed dynamics: with the rollouts fed
+    zeros for x(k−τ) the model would be another plant, and the answer changes."""
+    plant = _stand_in_model()
+    # u = −0.9 x3(k−τ): the linear closed loop's spectral radius is 0.63 at τ = 0 and 1.04 at τ = 3
+    K_del = torch.tensor([[0.0, 0.0, -0.9]], dtype=torch.float64)
+    policy = PolicyFunction(lambda k, x, x_del: x_del @ K_del.T, 1)
+    at = {tau: Verifier(plant, ConstantDelay(tau), 0, [0], VerifySettings()).check(policy)[0] for tau in (0, 3)}
+    assert at[0].verified and not at[3].verified
+
+
+def test_histories_are_a_members_own_fixed_set():
+    plant = _stand_in_model()
+    alone = Verifier(plant, ConstantDelay(2), 0, [7], VerifySettings(histories=5))
+    inside = Verifier(plant, ConstantDelay(2), 0, [3, 7], VerifySettings(histories=5))
+    torch.testing.assert_close(alone.phi[0], inside.phi[1], rtol=0, atol=0)  # the same alone as in an ensemble
+    assert not torch.equal(inside.phi[0], inside.phi[1])
+    assert (alone.phi[0, 1:].abs() <= plant.box_x).all() and torch.equal(alone.phi[0, 0], plant.initial_history(2))
+
+
+def test_u_margin_flags_saturating_controllers():
+    strict = Verifier(_stand_in_model(), ConstantDelay(2), 0, [0], VerifySettings(u_margin=0.0))
+    result = strict.check(_linear([-0.1, -0.6, -1.4]))[0]
+    assert result.u_max_ratio > 1 and "max |u|" in result.reason and not result.verified
+
+
+@pytest.mark.parametrize(
+    ("key", "value"), [("histories", -1), ("min_settled", 1.5), ("box_scale", 0.5), ("keep", "first")]
+)
+def test_bad_settings_name_their_key(key, value):
+    with pytest.raises(ConfigError, match=f"verify.{key}"):
+        VerifySettings(**{key: value})
+    with pytest.raises(ConfigError, match="verify.nope"):
+        VerifySettings.from_config({"nope": 1})
+
+
+def test_random_delay_rollouts_follow_the_schedule():
+    """Under Rand[a, b] the rollouts see τ(k) as the simulator draws it, not its first value frozen."""
+    plant = _stand_in_model()
+    K_del = torch.tensor([[0.0, 0.0, -0.9]], dtype=torch.float64)
+    policy = PolicyFunction(lambda k, x, x_del: x_del @ K_del.T, 1)
+    frozen = Verifier(plant, ConstantDelay(1), 0, [0], VerifySettings()).check(policy)[0]
+    varying = Verifier(plant, RandomDelay(1, 4, seed=0), 0, [0], VerifySettings()).check(policy)[0]
+    assert frozen.V_mean != varying.V_mean
+
+
+# ------------------------------------------------------------------------------------------------
+# the trainer keeps the best verified iterate
+
+
+def _scripted_checks(monkeypatch, verified_at: set[int]):
+    """Verifier.check answers "verified" only at the iterations in ``verified_at`` (cost = 10 − i)."""
+    from dhp_torch.verify import Verification
+
+    calls = {"i": 0}
+
+    def check(self, controller):
+        calls["i"] += 1
+        i = calls["i"]
+        ok = i in verified_at
+        v = Verification(ok, 33, 33 if ok else 0, 33, 0, 0.5, 10.0 - i, 1.0, "" if ok else "0/33 settle")
+        return [v] * self.members
+
+    monkeypatch.setattr(Verifier, "check", check)
+
+
+def test_member_ends_with_its_best_verified_iterate(compose_cfg, tmp_path, monkeypatch):
+    snapshots = {}
+    from dhp_torch.trainer import ADPTrainer
+
+    real = ADPTrainer._verify
+
+    def spy(self, i):
+        snapshots[i] = [p.detach().clone() for p in self.action.parameters()]
+        return real(self, i)
+
+    monkeypatch.setattr(ADPTrainer, "_verify", spy)
+    _scripted_checks(monkeypatch, verified_at={2})  # iteration 2 only (the checks start at i = 1)
+    m = train.run(compose_cfg("train", [*TINY, "trainer.i_max=4", "trainer.eps=0"]), out_dir=tmp_path)
+    t = m["training"]
+    assert t["kept_iteration"] == 2 and t["verified"] and t["status"] == "stopped_at_i_max"
+    assert "kept iterate 2" in t["reason"]
+    nets, _ = load_networks(tmp_path / "networks.pt")
+    for p, q in zip(nets["action"].parameters(), snapshots[2], strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)  # networks.pt holds the kept iterate
+    assert not torch.equal(snapshots[2][0], snapshots[3][0])
+
+
+def test_a_critic_that_stops_changing_is_not_converged_unless_verified(compose_cfg, tmp_path, monkeypatch):
+    _scripted_checks(monkeypatch, verified_at=set())
+    m = train.run(compose_cfg("train", [*TINY, "trainer.i_max=4", "trainer.eps=1e9"]), out_dir=tmp_path)
+    t = m["training"]
+    assert t["status"] == "unstable_on_model" and not t["verified"]
+    assert "fails on the model: 0/33 settle" in t["reason"]
+    assert "converged" not in training_status(t, m)
+
+
+def test_verification_off_says_unverified(compose_cfg, tmp_path):
+    cfg = compose_cfg("train", [*TINY, "trainer.i_max=3", "trainer.eps=1e9", "verify.enabled=false"])
+    t = train.run(cfg, out_dir=tmp_path)["training"]
+    assert t["status"] == "unverified" and t["kept_iteration"] == 1
+
+
+def test_ensemble_top_level_is_the_ensemble_verdict(compose_cfg, tmp_path):
+    cfg = compose_cfg("train", [*TINY, "ensemble=2", "trainer.i_max=3"])
+    m = train.run(cfg, out_dir=tmp_path)
+    t = m["training"]
+    assert t["verdict"] == ensemble_verdict(t["members"])["text"]
+    assert [x["seed"] for x in t["members"]] == [0, 1]
+    on_disk = json.loads((tmp_path / "training.json").read_text())
+    assert on_disk["verdict"] == t["verdict"] and "history" in on_disk["members"][0]
+    assert "final_change" not in t  # not member 0's record standing for the ensemble
+
+
+def test_ensemble_verdict_text():
+    members = [{"seed": s, "status": "converged", "verified": True} for s in range(4)]
+    members.append({"seed": 4, "status": "unstable_on_model", "verified": False})
+    v = ensemble_verdict(members)
+    assert v["text"] == "converged 4/5 (seed 4: unstable on model)" and v["status"] == "mixed"
+    assert v["verified"] == 4 and v["counts"] == {"converged": 4, "unstable_on_model": 1}
+    evaluation = {"members": [{"settled": True}] * 3 + [{"settled": False}] * 2}
+    assert training_status({"members": members}, evaluation).endswith("; 3/5 settle on the plant")
+
+
+def test_converged_is_never_printed_for_a_loop_that_does_not_settle():
+    t = {"status": "converged", "iterations": 23}
+    assert training_status(t, {"settled": True}) == "converged after 23 iterations"
+    text = training_status(t, {"settled": False})
+    assert "does not settle on the plant" in text and not text.startswith("converged")
