@@ -51,8 +51,9 @@ LAWS = ("uniform", "arcsine", "scalar")
 """``controller.distribution``; ``scalar`` is the package's name (``algo.distribution``) of ``uniform``."""
 VARIANCE = {"uniform": 1.0 / 3.0, "scalar": 1.0 / 3.0, "arcsine": 0.5}
 """σ² = E f²: 1/3 for f uniform in [−1, 1], 1/2 for f = cos θ with θ uniform."""
-VALUE_ITERATIONS = 100_000
-"""Riccati-map steps allowed before a mean-square stabilising gain must have appeared."""
+VALUE_ITERATIONS = 20_000
+"""Riccati-map steps allowed before a mean-square stabilising gain must have appeared (about 3 s; a
+plant just inside the boundary, ρ_ms = 1 − 1e-5 at the solution, has one after 512 steps)."""
 DIVERGED = 1e12
 """tr P / tr Qz above this: the value iteration is taken to diverge (no finite mean cost)."""
 NEWTON_ITERATIONS = 100
@@ -155,7 +156,10 @@ def solve(system: NoisySystem, max_iter: int = VALUE_ITERATIONS) -> Solution:
             if system.ms_radius(K) < 1:
                 break
     else:
-        raise NoSolutionError(f"no mean-square stabilising gain after {max_iter} Riccati steps from P = Qz")
+        raise NoSolutionError(
+            f"no mean-square stabilising gain after {max_iter} Riccati steps from P = Qz "
+            f"(tr P / tr Qz = {np.trace(P) / scale:.3g}, non-decreasing)"
+        )
     value_iterations = j
     newton = 0
     while newton < NEWTON_ITERATIONS:  # policy iteration: the cost of K, then the gain of that cost
