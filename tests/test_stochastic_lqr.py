@@ -134,7 +134,8 @@ def test_no_mean_square_stabilising_gain():
 
 
 def test_refusals():
-    """No uncertainty structure → 'controller'; an unknown law → 'controller.distribution'."""
+    """No uncertainty structure → 'controller'; an unknown law → 'controller.distribution'; a delay
+    whose augmented state does not fit in memory → the delay's key."""
     plant = known_answer_plant()
     assert plant.uncertainty_structure() is None
     with pytest.raises(ConfigError, match=r"'controller'.*uncertainty structure"):
@@ -143,6 +144,9 @@ def test_refusals():
         StochasticLQR(plant, tau=2, distribution="gaussian")
     with pytest.raises(ConfigError, match=r"controller\.tau"):
         StochasticLQR(plant)
+    declared = known_answer_plant(H=[[0.1], [0.0]], E1=[[1.0, 1.0]], E2=[[0.5]], Ed=[[0.0, 1.0]])
+    with pytest.raises(ConfigError, match=r"controller\.tau.*n\(τ\+1\) = 20002 states.*memory"):
+        StochasticLQR(declared, tau=10_000)  # N⁴ numbers of ρ_ms and the Lyapunov solve: refused at once
 
 
 def test_scalar_is_uniform_and_info(compose_cfg):
