@@ -1,0 +1,379 @@
+"""The clairvoyant bound J*: the best open-loop input sequence for the true plant, from one history.
+
+For a given plant of eq. (1) (its A, Ad, B, H, E, the true F(k), the true f), a delay schedule τ(k),
+an initial history φ and a horizon N, the bound is
+
+    J* = min over u(0), …, u(N−1) of  J = Σ_{k=0}^{N−1} x(k)ᵀQx(k) + u(k)ᵀRu(k) − γ² x(k−τ(k))ᵀx(k−τ(k)),
+
+the cost of eq. (2) as :meth:`~dhp_torch.simulate.Trajectory.cost` evaluates it (φ where k−τ < 0).
+Every feedback controller, run from that φ on that plant under that τ(k), produces some input
+sequence, so its J is ≥ J*: J/J* − 1 is its gap to the best any controller could do (it knows
+nothing a feedback law could not learn, except the future F(k) and τ(k): hence "clairvoyant").
+The bound is computed locally (L-BFGS from several starts), so on a nonlinear plant it is the best
+local optimum found, an upper estimate of the true J*; on a linear plant the problem is convex and
+the optimum is global.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from dhp_torch import DTYPE
+from dhp_torch.algorithms.base import Controller
+from dhp_torch.config import ConfigError, integer, random_seed
+from dhp_torch.delays import DelaySchedule
+from dhp_torch.plants import Plant
+
+RESTARTS = 4
+"""Default number of starts: the LQR's closed loop, u = 0, then the LQR's loop with seeded input noise."""
+ITERATIONS = 200
+"""Default L-BFGS iteration budget (one batched optimisation over all starts)."""
+TOLERANCE = 1e-6
+"""Converged when ‖∂J/∂u‖∞ ≤ TOLERANCE · max(1, |J|) at the best start."""
+PERTURBATION = 0.5
+"""Random starts: the LQR's inputs plus Gaussian noise of this multiple of their RMS (1 if they are 0)."""
+
+
+@dataclass
+class Bound:
+    """The clairvoyant bound of one plant, delay schedule, history φ and horizon N.
+
+    Attributes
+    ----------
+    J : float
+        J* as :func:`~dhp_torch.simulate.simulate` evaluates the optimal inputs (``inf`` if they diverge).
+    u : (N, m)
+        The optimal inputs u(0) … u(N−1).
+    x : (N+1, n)
+        The optimal trajectory x(0) … x(N).
+    x_del : (N, n)
+        x(k−τ(k)) along it, from φ where k−τ < 0.
+    tau : (N,)
+        τ(0) … τ(N−1), as the simulator draws them for every controller.
+    phi : (b+1, n)
+        The initial history, newest first (φ(0), φ(−1), …, φ(−b)).
+    restarts : int
+        Number of starts.
+    starts : list of str
+        Their names: ``lqr``, ``zero``, ``lqr+noise1``, …
+    costs : list of float
+        J of each start after optimisation (the optimiser's own rollout; ``inf`` if it diverged).
+    gradient : float
+        ‖∂J/∂u‖∞ at the best start.
+    converged : bool
+        ``gradient`` ≤ :data:`TOLERANCE` · max(1, |J|): the optimiser reached its tolerance.
+    iterations : int
+        L-BFGS iterations run.
+    seconds : float
+        Wall-clock time of the whole computation.
+    """
+
+    J: float
+    u: torch.Tensor
+    x: torch.Tensor
+    x_del: torch.Tensor
+    tau: np.ndarray
+    phi: torch.Tensor
+    restarts: int
+    starts: list[str]
+    costs: list[float]
+    gradient: float
+    converged: bool
+    iterations: int
+    seconds: float
+
+    def gap(self, J: float | None) -> float | None:
+        """J/J* − 1 of a controller's cost J from the same φ, plant and τ(k) (``None`` if J is)."""
+        return None if J is None else J / self.J - 1.0
+
+
+class OpenLoop(Controller):
+    """u(k) = u[k]: a fixed input sequence ``(N, m)``, played whatever the state (steps 0 … N−1)."""
+
+    name = "open_loop"
+
+    def __init__(self, u: torch.Tensor) -> None:
+        self.u = torch.as_tensor(u, dtype=DTYPE)
+
+    def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
+        if not 0 <= k < self.u.shape[0]:
+            raise ValueError(f"an open-loop sequence of {self.u.shape[0]} inputs has no u({k})")
+        return self.u[k].expand(window.shape[0], -1)
+
+
+def clairvoyant_bound(
+    plant: Plant,
+    delay: DelaySchedule | int,
+    phi: torch.Tensor | None = None,
+    horizon: int | None = None,
+    restarts: int = RESTARTS,
+    iterations: int = ITERATIONS,
+    seed: int = 0,
+) -> Bound:
+    """J* = min over u(0…N−1) of the cost (2) of the true plant from φ (module docstring).
+
+    The rollout x(k+1) = plant.step(x(k), x(k−τ(k)), u(k), k) of eq. (1) is differentiated by torch
+    autograd (float64) and minimised by ``torch.optim.LBFGS`` with a strong-Wolfe line search, all
+    starts at once as the batch dimension of one rollout. The inputs are written u(k) = v(k) − K z(k)
+    with the gain K of the exact-delay LQR (:class:`~dhp_torch.algorithms.classical.AugmentedLQR`,
+    designed for τ, or for the bound b of a varying delay) and v is optimised: every sequence u has
+    exactly one v, but the cost is far better conditioned in v (:func:`rollout`). The starts are the
+    LQR's closed loop (v = 0), u = 0, then the LQR's loop with seeded input noise. The best u is
+    evaluated by :func:`~dhp_torch.simulate.simulate` (an open-loop controller), so that J* is computed
+    by the code that computes every controller's J. Inputs are not clamped: neither is any
+    controller's in the simulator.
+
+    Parameters
+    ----------
+    plant
+        The true plant.
+    delay
+        τ(k): a :class:`DelaySchedule` (a seeded random one gives the same τ(k) as in any simulation)
+        or an int τ (constant).
+    phi
+        ``(L, n)`` or ``(1, L, n)`` initial history, newest first, L ≥ b+1; default the plant's own φ.
+    horizon
+        N; default the plant's horizon.
+    restarts
+        Number of starts (≥ 1; 1 is the LQR start alone).
+    iterations
+        L-BFGS iteration budget (≥ 1).
+    seed
+        Seed of the perturbed starts.
+
+    Returns
+    -------
+    Bound
+        J*, the optimal u and x, τ(k), the per-start costs, time and convergence.
+    """
+    from dhp_torch.simulate import simulate
+
+    started = time.perf_counter()
+    restarts = integer(restarts, "controller.restarts", minimum=1)
+    iterations = integer(iterations, "controller.iterations", minimum=1)
+    seed = random_seed(seed, "controller.seed")
+    if not isinstance(delay, DelaySchedule):
+        from dhp_torch.builders import make_delay
+
+        delay = make_delay(delay, plant)
+    N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=1)
+    phi = _history(plant, delay, phi)
+    tau = delay.sequence(N)  # the simulator's own draw: simulate() calls the same method
+
+    from dhp_torch.algorithms.classical import AugmentedLQR
+
+    K = AugmentedLQR(plant, delay).K  # for a varying delay: designed at its bound b
+    v0, starts = _starts(plant, phi, tau, K, restarts, seed)
+    v = v0.clone().requires_grad_(True)
+    optimiser = torch.optim.LBFGS(
+        [v],
+        lr=1.0,
+        max_iter=iterations,
+        max_eval=2 * iterations,
+        tolerance_grad=TOLERANCE,
+        tolerance_change=1e-15,
+        history_size=50,
+        line_search_fn="strong_wolfe",
+    )
+
+    def closure() -> torch.Tensor:
+        optimiser.zero_grad()
+        total = rollout(plant, v, phi, tau, K)[0].sum()  # starts are independent: ∂Σ/∂v_r = ∂J_r/∂v_r
+        total.backward()
+        return total
+
+    optimiser.step(closure)
+    iterations_run = int(optimiser.state[v].get("n_iter", 0))
+    with torch.no_grad():
+        costs, u = rollout(plant, v.detach(), phi, tau, K)
+        costs = torch.where(torch.isfinite(costs), costs, torch.inf)
+    best = int(torch.argmin(costs))
+    u_best = u[best].clone()
+    grad = _gradient(plant, u_best, phi, tau)
+
+    traj = simulate(plant, OpenLoop(u_best), delay, horizon=N, phi=phi.unsqueeze(0))
+    J = traj.cost(plant)
+    J = float("inf") if J is None else J
+    return Bound(
+        J=J,
+        u=u_best,
+        x=traj.x[0],
+        x_del=traj.x_del[0],
+        tau=traj.tau,
+        phi=phi,
+        restarts=restarts,
+        starts=starts,
+        costs=[float(c) for c in costs],
+        gradient=grad,
+        converged=bool(np.isfinite(J) and grad <= TOLERANCE * max(1.0, abs(J))),
+        iterations=iterations_run,
+        seconds=time.perf_counter() - started,
+    )
+
+
+def rollout(
+    plant: Plant,
+    v: torch.Tensor,
+    phi: torch.Tensor,
+    tau: np.ndarray,
+    K: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """J of eq. (2) and the inputs of each sequence ``v`` ``(R, N, m)`` from φ ``(L, n)`` under τ(k).
+
+    The differentiable twin of the simulator's loop: x(k+1) = plant.step(x(k), x(k−τ(k)), u(k), k) and
+    the stage cost :meth:`Plant.cost_terms`, summed over k = 0 … N−1 (x(N) carries no cost). Without
+    ``K`` the inputs are u(k) = v(k); with a gain K ``(m, n(τ_K+1))`` they are u(k) = v(k) − K z(k),
+    z(k) = [x(k), …, x(k−τ_K)]: the same set of sequences, but v ↦ x goes through the stabilised loop,
+    so the cost is well conditioned in v even where the open loop is unstable (Example 1 at τ = 3 has a
+    Hessian in u of condition number 1e7 over 100 steps). Returns J ``(R,)`` and u ``(R, N, m)``.
+    """
+    R, N, _ = v.shape
+    b = phi.shape[0] - 1
+    states = list(phi.flip(0).unsqueeze(1).expand(-1, R, -1))  # x(−b) … x(0): states[k + b] = x(k)
+    span = 0 if K is None else K.shape[1] // plant.n  # τ_K + 1 states in z(k)
+    J = v.new_zeros(R)
+    inputs = []
+    for k in range(N):
+        x, x_del = states[k + b], states[k + b - int(tau[k])]
+        u = v[:, k]
+        if K is not None:
+            z = torch.cat(states[k + b - span + 1 : k + b + 1][::-1], dim=-1)  # [x(k), …, x(k−τ_K)]
+            u = u - z @ K.T
+        inputs.append(u)
+        J = J + plant.cost_terms(x, u, x_del)  # eq. (2)
+        states.append(plant.step(x, x_del, u, torch.full((R,), k)))  # eq. (1)
+    return J, torch.stack(inputs, dim=1)
+
+
+def _gradient(plant: Plant, u: torch.Tensor, phi: torch.Tensor, tau: np.ndarray) -> float:
+    """‖∂J/∂u‖∞ of one input sequence ``(N, m)`` (in u itself, not in the stabilised v)."""
+    u = u.unsqueeze(0).clone().requires_grad_(True)
+    (g,) = torch.autograd.grad(rollout(plant, u, phi, tau)[0].sum(), u)
+    return float(g.abs().max())
+
+
+def _history(plant: Plant, delay: DelaySchedule, phi: torch.Tensor | None) -> torch.Tensor:
+    """φ(0), φ(−1), …, φ(−b) ``(b+1, n)``: the plant's own, or the first b+1 states of ``phi``."""
+    L = delay.bound + 1
+    if phi is None:
+        return plant.initial_history(delay.bound)
+    phi = torch.as_tensor(phi, dtype=DTYPE)
+    if phi.ndim == 3 and phi.shape[0] == 1:
+        phi = phi[0]
+    if phi.ndim != 2 or phi.shape[0] < L or phi.shape[1] != plant.n:
+        raise ValueError(f"phi must be (≥{L}, {plant.n}) or (1, ≥{L}, {plant.n}), got {tuple(phi.shape)}")
+    return phi[:L].clone()
+
+
+def _starts(
+    plant: Plant, phi: torch.Tensor, tau: np.ndarray, K: torch.Tensor, restarts: int, seed: int
+) -> tuple[torch.Tensor, list[str]]:
+    """The ``(restarts, N, m)`` starting v of :func:`rollout` with gain K, and their names.
+
+    ``lqr``: v = 0, the LQR's closed loop on the true plant; ``zero``: the v that reproduces u = 0;
+    ``lqr+noise<j>``: the LQR's closed loop with seeded input noise of :data:`PERTURBATION` times the
+    RMS of the LQR's inputs.
+    """
+    N = tau.shape[0]
+    with torch.no_grad():
+        v_lqr = torch.zeros(1, N, plant.m, dtype=DTYPE)
+        u_lqr = rollout(plant, v_lqr, phi, tau, K)[1][0]
+        v_zero = -_feedback(plant, torch.zeros_like(v_lqr), phi, tau, K)
+    starts, names = [v_lqr[0], v_zero[0]], ["lqr", "zero"]
+    rms = float(torch.nan_to_num(u_lqr).pow(2).mean().sqrt()) or 1.0
+    gen = torch.Generator().manual_seed(seed)
+    for j in range(1, restarts - 1):
+        starts.append(PERTURBATION * rms * torch.randn(N, plant.m, generator=gen, dtype=DTYPE))
+        names.append(f"lqr+noise{j}")
+    return torch.nan_to_num(torch.stack(starts[:restarts])), names[:restarts]
+
+
+def _feedback(
+    plant: Plant, u: torch.Tensor, phi: torch.Tensor, tau: np.ndarray, K: torch.Tensor
+) -> torch.Tensor:
+    """−K z(k) along the open-loop run of inputs u ``(R, N, m)``.
+
+    v = u + K z reproduces u in :func:`rollout` (its feedback −K z(k) then cancels).
+    """
+    R, N, _ = u.shape
+    b = phi.shape[0] - 1
+    span = K.shape[1] // plant.n
+    states = list(phi.flip(0).unsqueeze(1).expand(-1, R, -1))
+    out = []
+    for k in range(N):
+        x, x_del = states[k + b], states[k + b - int(tau[k])]
+        z = torch.cat(states[k + b - span + 1 : k + b + 1][::-1], dim=-1)
+        out.append(-z @ K.T)
+        states.append(plant.step(x, x_del, u[:, k], torch.full((R,), k)))
+    return torch.stack(out, dim=1)
+
+
+class Clairvoyant(Controller):
+    """The clairvoyant bound as a comparator: plays the optimal open-loop u(k) of :func:`clairvoyant_bound`.
+
+    Computed at construction for the plant's own φ, its horizon and ``delay``; its J in an evaluation
+    is J*. The sequence is valid only for that run: an evaluation from another history, on another
+    plant or under another τ(k) (any x(k) or x(k−τ(k)) off the bound's trajectory) raises ValueError.
+
+    Parameters
+    ----------
+    plant, delay
+        The true plant and the evaluation delay schedule.
+    restarts, iterations, seed
+        Settings of :func:`clairvoyant_bound` (``controller.restarts`` ≥ 1, ``controller.iterations`` ≥ 1,
+        ``controller.seed``).
+    """
+
+    name = "clairvoyant"
+
+    def __init__(
+        self,
+        plant: Plant,
+        delay: DelaySchedule | None = None,
+        restarts: int = RESTARTS,
+        iterations: int = ITERATIONS,
+        seed: int = 0,
+    ) -> None:
+        if delay is None:
+            raise ConfigError("controller.delay", "the clairvoyant bound needs the evaluation delay schedule")
+        self.bound = clairvoyant_bound(plant, delay, restarts=restarts, iterations=iterations, seed=seed)
+        self.history_len = delay.bound
+
+    def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
+        b = self.bound
+        N = b.u.shape[0]
+        if not 0 <= k < N:
+            raise ValueError(f"the clairvoyant bound was computed for k = 0 … {N - 1}, not k = {k}")
+        if k == 0:
+            L = b.phi.shape[0]
+            _same(window[:, :L], b.phi, "its initial history φ")
+        _same(window[:, 0], b.x[k], f"its x({k})")
+        _same(x_del, b.x_del[k], f"its x({k}−τ({k}))")
+        return b.u[k].expand(window.shape[0], -1)
+
+    def info(self) -> dict:
+        b = self.bound
+        return {
+            "J_star": b.J,
+            "restarts": b.restarts,
+            "starts": b.starts,
+            "costs": b.costs,
+            "seconds": b.seconds,
+            "converged": b.converged,
+            "gradient": b.gradient,
+            "iterations": b.iterations,
+        }
+
+
+def _same(actual: torch.Tensor, expected: torch.Tensor, what: str) -> None:
+    if actual.shape[-expected.ndim :] != expected.shape or not torch.allclose(
+        actual, expected.expand_as(actual), rtol=1e-9, atol=1e-12
+    ):
+        raise ValueError(
+            f"the clairvoyant input sequence is valid only from the run it was computed for; this "
+            f"evaluation differs in {what} (another history φ, plant or delay schedule τ(k))"
+        )

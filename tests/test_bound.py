@@ -1,0 +1,136 @@
+"""The clairvoyant bound J*: a known answer on a linear plant, ≤ every controller, the simulator's τ(k)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from dhp_torch import make_plant
+from dhp_torch.algorithms.classical import AugmentedLQR, ZeroController
+from dhp_torch.bound import Clairvoyant, clairvoyant_bound
+from dhp_torch.config import ConfigError
+from dhp_torch.delays import ConstantDelay, RandomDelay
+from dhp_torch.evaluate import evaluation
+from dhp_torch.simulate import simulate
+
+# φ oldest first, φ(0) = x0 of Example 1: distinct states, so that an error in their order shows
+HISTORY = [[0.4, 0.9], [-0.7, 0.2], [0.5, -0.3], [1.0, -1.0]]
+
+
+def riccati_bound(plant, tau: int, phi: np.ndarray, N: int) -> float:
+    """min over u(0…N−1) of eq. (2) for Example 1 (f = 0, F(k) = cos k) under a constant τ ≥ 1.
+
+    A time-varying LQ problem on z(k) = [x(k), …, x(k−τ)]: z(k+1) = Φ(k) z(k) + Γ(k) u(k) with
+    Φ(k)'s first block row [A + F(k)HE1, 0, …, 0, Ad + F(k)HEd], Γ(k) = [B + F(k)HE2; 0], stage weight
+    blkdiag(Q, 0, …, 0, −γ²I) (the −γ² x(k−τ)ᵀx(k−τ) term, φ's where k−τ < 0) and R; backward
+    Riccati recursion from P(N) = 0, J* = z(0)ᵀP(0)z(0). ``phi`` is φ(0), φ(−1), … newest first.
+    """
+    A, Ad, B, H, E1, E2, Ed = (
+        M.numpy() for M in (plant.A, plant.Ad, plant.B, plant.H, plant.E1, plant.E2, plant.Ed)
+    )
+    Q, R, gamma2 = plant.Q.numpy(), plant.R.numpy(), plant.gamma2
+    n, m = B.shape
+    nz = n * (tau + 1)
+    Qz = np.zeros((nz, nz))
+    Qz[:n, :n] = Q
+    Qz[-n:, -n:] -= gamma2 * np.eye(n)
+    P = np.zeros((nz, nz))
+    for k in reversed(range(N)):
+        F = np.cos(k)
+        Phi = np.zeros((nz, nz))
+        Phi[:n, :n] = A + F * H @ E1
+        Phi[:n, -n:] = Ad + F * H @ Ed
+        Phi[n:, :-n] = np.eye(n * tau)
+        Gamma = np.zeros((nz, m))
+        Gamma[:n] = B + F * H @ E2
+        K = np.linalg.solve(R + Gamma.T @ P @ Gamma, Gamma.T @ P @ Phi)
+        P = Qz + Phi.T @ P @ Phi - Phi.T @ P @ Gamma @ K
+    z0 = phi[: tau + 1].reshape(-1)
+    return float(z0 @ P @ z0)
+
+
+@pytest.mark.parametrize("tau", [1, 3])
+def test_bound_is_the_time_varying_riccati_optimum(tau):
+    """Example 1 (Ad ≠ 0, γ² = 0.1, F(k) = cos k ≠ 0) from a non-constant φ: J* is the exact optimum."""
+    plant = make_plant("example1", horizon=20, history=HISTORY)
+    bound = clairvoyant_bound(plant, ConstantDelay(tau))
+    phi = np.array(HISTORY[::-1])
+    J_ref = riccati_bound(plant, tau, phi, 20)
+    assert bound.converged
+    assert bound.J == pytest.approx(J_ref, rel=1e-6)
+    assert J_ref < simulate(plant, AugmentedLQR(plant, ConstantDelay(tau)), tau).cost(plant)  # F matters
+
+
+def test_bound_is_below_lqr_and_zero_on_the_nonlinear_plant():
+    """Example 2 (f ≠ 0, F(k) = sin k, τ = 2): J* ≤ J of the LQR and of u = 0; J* is the rollout's J."""
+    plant = make_plant("example2", horizon=40)
+    delay = ConstantDelay(2)
+    bound = clairvoyant_bound(plant, delay, restarts=3)
+    J_lqr = simulate(plant, AugmentedLQR(plant, delay), delay).cost(plant)
+    J_zero = simulate(plant, ZeroController(plant), delay).cost(plant)
+    assert bound.J < J_lqr < J_zero
+    # the optimiser's differentiable rollout and the simulator agree on the cost of the optimum
+    assert bound.J == pytest.approx(min(bound.costs), rel=1e-12)
+    assert bound.converged and len(bound.costs) == bound.restarts == 3
+
+
+def test_random_schedule_is_the_simulators():
+    """Rand[1,5]: the bound sees the τ(k) a closed-loop evaluation sees, and its J is the evaluation's."""
+    plant = make_plant("example1", horizon=30, history=[[0.2, 0.1]] * 5 + [[1.0, -1.0]])
+    delay = RandomDelay(1, 5, seed=3)
+    controller = Clairvoyant(plant, delay, restarts=2)
+    bound = controller.bound
+    closed = simulate(plant, AugmentedLQR(plant, delay), delay)
+    assert np.unique(bound.tau).size > 1
+    np.testing.assert_array_equal(bound.tau, closed.tau)
+    assert bound.J == pytest.approx(min(bound.costs), rel=1e-12)  # the rollout used the same τ(k)
+    assert bound.J < closed.cost(plant)
+    metrics, _ = evaluation(plant, controller, delay)
+    assert metrics["cost"] == bound.J == metrics["controller_info"]["J_star"]
+
+
+def test_clairvoyant_refuses_another_run():
+    plant = make_plant("example1", horizon=20)
+    delay = ConstantDelay(2)
+    controller = Clairvoyant(plant, delay, restarts=1, iterations=20)
+    with pytest.raises(ValueError, match="initial history"):
+        simulate(plant, controller, delay, x0=[1.0, 1.0])
+    with pytest.raises(ValueError, match="valid only"):
+        simulate(plant, controller, RandomDelay(0, 2, seed=1))
+    with pytest.raises(ValueError, match="valid only"):
+        simulate(make_plant("example1", horizon=20, uncertainty={"kind": "zero"}), controller, delay)
+    with pytest.raises(ValueError, match="k = 0 … 19"):
+        simulate(plant, controller, delay, horizon=21)
+    assert simulate(plant, controller, delay).cost(plant) == controller.bound.J
+
+
+@pytest.mark.parametrize("key", ["restarts", "iterations"])
+def test_settings_are_checked(key):
+    with pytest.raises(ConfigError, match=rf"controller\.{key}"):
+        Clairvoyant(make_plant("example1", horizon=5), ConstantDelay(1), **{key: 0})
+
+
+def test_evaluate_app_reports_the_bound(compose_cfg, tmp_path):
+    from dhp_torch import evaluate
+
+    cfg = compose_cfg(
+        "evaluate", ["controller=clairvoyant", "plant=example1", "delay=tau2", "plant.horizon=20"]
+    )
+    metrics = evaluate.run(cfg, out_dir=tmp_path)
+    plant = make_plant("example1", horizon=20)
+    assert metrics["controller"] == "clairvoyant"
+    assert metrics["cost"] == pytest.approx(
+        riccati_bound(plant, 2, plant.initial_history(2).numpy(), 20), rel=1e-6
+    )
+    assert (tmp_path / "metrics.json").is_file()
+
+
+def test_open_loop_inputs_are_the_bounds():
+    """The played u(k) is the optimum's (batch of two identical histories)."""
+    plant = make_plant("example2", horizon=10)
+    delay = ConstantDelay(1)
+    controller = Clairvoyant(plant, delay, restarts=1)
+    phi = plant.initial_history(1).expand(2, 2, 3)
+    traj = simulate(plant, controller, delay, phi=phi)
+    torch.testing.assert_close(traj.u[1], controller.bound.u, rtol=0, atol=0)
