@@ -8,7 +8,7 @@ import torch
 
 from dhp_torch import make_plant
 from dhp_torch.algorithms.classical import AugmentedLQR, ZeroController
-from dhp_torch.bound import Clairvoyant, clairvoyant_bound
+from dhp_torch.bound import Clairvoyant, _starts, clairvoyant_bound, rollout
 from dhp_torch.config import ConfigError
 from dhp_torch.delays import ConstantDelay, RandomDelay
 from dhp_torch.evaluate import evaluation
@@ -50,16 +50,43 @@ def riccati_bound(plant, tau: int, phi: np.ndarray, N: int) -> float:
     return float(z0 @ P @ z0)
 
 
-@pytest.mark.parametrize("tau", [1, 3])
-def test_bound_is_the_time_varying_riccati_optimum(tau):
-    """Example 1 (Ad ≠ 0, γ² = 0.1, F(k) = cos k ≠ 0) from a non-constant φ: J* is the exact optimum."""
-    plant = make_plant("example1", horizon=20, history=HISTORY)
-    bound = clairvoyant_bound(plant, ConstantDelay(tau))
-    phi = np.array(HISTORY[::-1])
+AD_ASYMMETRIC = [[0.3, 0.2], [-0.1, 0.3]]  # Example 1's Ad is symmetric: this one shows a transpose
+
+
+@pytest.mark.parametrize(("tau", "Ad"), [(1, None), (3, AD_ASYMMETRIC)])
+def test_bound_is_the_time_varying_riccati_optimum(tau, Ad):
+    """Example 1 (Ad ≠ 0, γ² = 0.1, F(k) = cos k ≠ 0) from a non-constant φ: J* is the exact optimum.
+
+    τ = 1 takes φ from the plant's history, τ = 3 (with an asymmetric Ad) from the ``phi`` argument.
+    """
+    phi = np.array(HISTORY[::-1])  # newest first
+    if Ad is None:
+        plant = make_plant("example1", horizon=20, history=HISTORY)
+        bound = clairvoyant_bound(plant, ConstantDelay(tau))
+    else:
+        plant = make_plant("example1", horizon=20, Ad=Ad)
+        bound = clairvoyant_bound(plant, ConstantDelay(tau), phi=torch.as_tensor(phi))
     J_ref = riccati_bound(plant, tau, phi, 20)
     assert bound.converged
     assert bound.J == pytest.approx(J_ref, rel=1e-6)
-    assert J_ref < simulate(plant, AugmentedLQR(plant, ConstantDelay(tau)), tau).cost(plant)  # F matters
+    torch.testing.assert_close(bound.phi, torch.as_tensor(phi[: tau + 1]), rtol=0, atol=0)
+
+
+def test_the_starts_and_the_best_of_them():
+    """Starts: the LQR's closed loop and u = 0 exactly; J* is the best start's J, also when they differ."""
+    plant = make_plant("example2", horizon=20)
+    delay = ConstantDelay(2)
+    lqr = AugmentedLQR(plant, delay)
+    phi, tau = plant.initial_history(2), delay.sequence(20)
+    v0, names = _starts(plant, phi, tau, lqr.K, 4, 0)
+    u = rollout(plant, v0, phi, tau, lqr.K)[1]
+    assert names == ["lqr", "zero", "lqr+noise1", "lqr+noise2"]
+    torch.testing.assert_close(u[0], simulate(plant, lqr, delay, horizon=20).u[0])
+    torch.testing.assert_close(u[1], torch.zeros(20, 1, dtype=torch.float64), rtol=0, atol=1e-12)
+    bound = clairvoyant_bound(plant, delay, horizon=20, iterations=1)
+    assert np.ptp(bound.costs) > 1e-3  # one iteration: the starts have not met
+    assert bound.J == pytest.approx(min(bound.costs), rel=1e-12)
+    assert not bound.converged
 
 
 def test_bound_is_below_lqr_and_zero_on_the_nonlinear_plant():
