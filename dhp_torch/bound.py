@@ -29,7 +29,7 @@ from dhp_torch.delays import DelaySchedule
 from dhp_torch.plants import Plant
 
 RESTARTS = 4
-"""Default number of starts: the LQR's closed loop, u = 0, then the LQR's loop with seeded input noise."""
+"""Default number of starts: the LQR's closed-loop inputs, u = 0, then seeded perturbations of them."""
 ITERATIONS = 200
 """Default L-BFGS iteration budget (one batched optimisation over all starts)."""
 TOLERANCE = 1e-6
@@ -121,8 +121,9 @@ def clairvoyant_bound(
     starts at once as the batch dimension of one rollout. The inputs are written u(k) = v(k) − K z(k)
     with the gain K of the exact-delay LQR (:class:`~dhp_torch.algorithms.classical.AugmentedLQR`,
     designed for τ, or for the bound b of a varying delay) and v is optimised: every sequence u has
-    exactly one v, but the cost is far better conditioned in v (:func:`rollout`). The starts are the
-    LQR's closed loop (v = 0), u = 0, then the LQR's loop with seeded input noise. The best u is
+    exactly one v, but the cost is far better conditioned in v (:func:`rollout`); where the LQR's own
+    loop diverges on the true plant from φ, u itself is optimised. The starts are the LQR's closed-loop
+    inputs, u = 0, then the LQR's inputs with seeded Gaussian noise (:func:`_starts`). The best u is
     evaluated by :func:`~dhp_torch.simulate.simulate` (an open-loop controller), so that J* is computed
     by the code that computes every controller's J. Inputs are not clamped: neither is any
     controller's in the simulator.
@@ -150,6 +151,7 @@ def clairvoyant_bound(
     Bound
         J*, the optimal u and x, τ(k), the per-start costs, time and convergence.
     """
+    from dhp_torch.algorithms.classical import AugmentedLQR
     from dhp_torch.simulate import simulate
 
     started = time.perf_counter()
@@ -163,34 +165,43 @@ def clairvoyant_bound(
     N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=1)
     phi = _history(plant, delay, phi)
     tau = delay.sequence(N)  # the simulator's own draw: simulate() calls the same method
-
-    from dhp_torch.algorithms.classical import AugmentedLQR
-
-    K = AugmentedLQR(plant, delay).K  # for a varying delay: designed at its bound b
-    v0, starts = _starts(plant, phi, tau, K, restarts, seed)
-    v = v0.clone().requires_grad_(True)
-    optimiser = torch.optim.LBFGS(
-        [v],
-        lr=1.0,
-        max_iter=iterations,
-        max_eval=2 * iterations,
-        tolerance_grad=TOLERANCE,
-        tolerance_change=1e-15,
-        history_size=50,
-        line_search_fn="strong_wolfe",
-    )
-
-    def closure() -> torch.Tensor:
-        optimiser.zero_grad()
-        total = rollout(plant, v, phi, tau, K)[0].sum()  # starts are independent: ∂Σ/∂v_r = ∂J_r/∂v_r
-        total.backward()
-        return total
-
-    optimiser.step(closure)
-    iterations_run = int(optimiser.state[v].get("n_iter", 0))
+    lqr = AugmentedLQR(plant, delay)  # for a varying delay: designed at its bound b
+    closed = simulate(plant, lqr, delay, horizon=N, phi=phi.unsqueeze(0))
+    # The LQR's gain stabilises the parametrisation only where its loop stays bounded on the true plant.
+    K = None if bool(closed.diverged[0]) else lqr.K
+    u0, starts = _starts(closed.u[0], restarts, seed)
+    v0 = u0 if K is None else u0 - _feedback(plant, u0, phi, tau, K)  # the v that plays u0
     with torch.no_grad():
-        costs, u = rollout(plant, v.detach(), phi, tau, K)
-        costs = torch.where(torch.isfinite(costs), costs, torch.inf)
+        J0, _, diverged0 = rollout(plant, v0, phi, tau, K)
+    # A start that diverges would dominate the summed cost at the clamp: it is dropped (cost inf).
+    kept = torch.isfinite(J0) & ~diverged0
+    v = v0[kept].clone().requires_grad_(True)
+    iterations_run = 0
+    if kept.any():
+        optimiser = torch.optim.LBFGS(
+            [v],
+            lr=1.0,
+            max_iter=iterations,
+            max_eval=2 * iterations,
+            tolerance_grad=TOLERANCE,
+            tolerance_change=1e-15,
+            history_size=50,
+            line_search_fn="strong_wolfe",
+        )
+
+        def closure() -> torch.Tensor:
+            optimiser.zero_grad()
+            total = rollout(plant, v, phi, tau, K)[0].sum()  # starts are independent: ∂Σ/∂v_r = ∂J_r/∂v_r
+            total.backward()
+            return total
+
+        optimiser.step(closure)
+        iterations_run = int(optimiser.state[v].get("n_iter", 0))
+    v_all = v0.clone()
+    v_all[kept] = v.detach()
+    with torch.no_grad():
+        costs, u, diverged = rollout(plant, v_all, phi, tau, K)
+        costs = torch.where(torch.isfinite(costs) & ~diverged, costs, torch.inf)
     best = int(torch.argmin(costs))
     u_best = u[best].clone()
     grad = _gradient(plant, u_best, phi, tau)
@@ -221,7 +232,7 @@ def rollout(
     phi: torch.Tensor,
     tau: np.ndarray,
     K: torch.Tensor | None = None,
-) -> tuple[torch.Tensor, torch.Tensor]:
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """J of eq. (2) and the inputs of each sequence ``v`` ``(R, N, m)`` from φ ``(L, n)`` under τ(k).
 
     The differentiable twin of the simulator's loop: x(k+1) = plant.step(x(k), x(k−τ(k)), u(k), k) and
@@ -229,13 +240,20 @@ def rollout(
     ``K`` the inputs are u(k) = v(k); with a gain K ``(m, n(τ_K+1))`` they are u(k) = v(k) − K z(k),
     z(k) = [x(k), …, x(k−τ_K)]: the same set of sequences, but v ↦ x goes through the stabilised loop,
     so the cost is well conditioned in v even where the open loop is unstable (Example 1 at τ = 3 has a
-    Hessian in u of condition number 1e7 over 100 steps). Returns J ``(R,)`` and u ``(R, N, m)``.
+    Hessian in u of condition number 1e7 over 100 steps). States are clamped at the simulator's
+    divergence limit (:func:`~dhp_torch.simulate.divergence_limit`), below which the rollout is the
+    simulator's run exactly. Returns J ``(R,)``, u ``(R, N, m)`` and ``(R,)`` flags of the runs that
+    passed the limit (the simulator's ``diverged``).
     """
+    from dhp_torch.simulate import divergence_limit
+
     R, N, _ = v.shape
     b = phi.shape[0] - 1
+    limit = float(divergence_limit(phi.unsqueeze(0)))
     states = list(phi.flip(0).unsqueeze(1).expand(-1, R, -1))  # x(−b) … x(0): states[k + b] = x(k)
     span = 0 if K is None else K.shape[1] // plant.n  # τ_K + 1 states in z(k)
     J = v.new_zeros(R)
+    diverged = torch.zeros(R, dtype=torch.bool)
     inputs = []
     for k in range(N):
         x, x_del = states[k + b], states[k + b - int(tau[k])]
@@ -245,8 +263,12 @@ def rollout(
             u = u - z @ K.T
         inputs.append(u)
         J = J + plant.cost_terms(x, u, x_del)  # eq. (2)
-        states.append(plant.step(x, x_del, u, torch.full((R,), k)))  # eq. (1)
-    return J, torch.stack(inputs, dim=1)
+        # eq. (1); beyond the simulator's divergence limit a run has diverged anyway: clamped there, its
+        # cost stays finite (a diverging start or line-search trial cannot turn the sum into NaN)
+        x_next = plant.step(x, x_del, u, torch.full((R,), k))
+        diverged |= ~(x_next.abs() <= limit).all(-1)
+        states.append(x_next.clamp(-limit, limit))
+    return J, torch.stack(inputs, dim=1), diverged
 
 
 def _gradient(plant: Plant, u: torch.Tensor, phi: torch.Tensor, tau: np.ndarray) -> float:
@@ -269,27 +291,21 @@ def _history(plant: Plant, delay: DelaySchedule, phi: torch.Tensor | None) -> to
     return phi[:L].clone()
 
 
-def _starts(
-    plant: Plant, phi: torch.Tensor, tau: np.ndarray, K: torch.Tensor, restarts: int, seed: int
-) -> tuple[torch.Tensor, list[str]]:
-    """The ``(restarts, N, m)`` starting v of :func:`rollout` with gain K, and their names.
+def _starts(u_lqr: torch.Tensor, restarts: int, seed: int) -> tuple[torch.Tensor, list[str]]:
+    """The ``(restarts, N, m)`` starting inputs and their names (:func:`clairvoyant_bound`).
 
-    ``lqr``: v = 0, the LQR's closed loop on the true plant; ``zero``: the v that reproduces u = 0;
-    ``lqr+noise<j>``: the LQR's closed loop with seeded input noise of :data:`PERTURBATION` times the
-    RMS of the LQR's inputs.
+    ``lqr``: the LQR's closed-loop inputs on the true plant ``(N, m)`` (0 after a divergence);
+    ``zero``: u = 0; ``lqr+noise<j>``: the LQR's inputs plus seeded Gaussian noise of
+    :data:`PERTURBATION` times their RMS.
     """
-    N = tau.shape[0]
-    with torch.no_grad():
-        v_lqr = torch.zeros(1, N, plant.m, dtype=DTYPE)
-        u_lqr = rollout(plant, v_lqr, phi, tau, K)[1][0]
-        v_zero = -_feedback(plant, torch.zeros_like(v_lqr), phi, tau, K)
-    starts, names = [v_lqr[0], v_zero[0]], ["lqr", "zero"]
-    rms = float(torch.nan_to_num(u_lqr).pow(2).mean().sqrt()) or 1.0
+    u_lqr = torch.nan_to_num(u_lqr, nan=0.0)
+    starts, names = [u_lqr, torch.zeros_like(u_lqr)], ["lqr", "zero"]
+    rms = float(u_lqr.pow(2).mean().sqrt()) or 1.0
     gen = torch.Generator().manual_seed(seed)
     for j in range(1, restarts - 1):
-        starts.append(PERTURBATION * rms * torch.randn(N, plant.m, generator=gen, dtype=DTYPE))
+        starts.append(u_lqr + PERTURBATION * rms * torch.randn(u_lqr.shape, generator=gen, dtype=DTYPE))
         names.append(f"lqr+noise{j}")
-    return torch.nan_to_num(torch.stack(starts[:restarts])), names[:restarts]
+    return torch.stack(starts[:restarts]), names[:restarts]
 
 
 def _feedback(
@@ -299,16 +315,20 @@ def _feedback(
 
     v = u + K z reproduces u in :func:`rollout` (its feedback −K z(k) then cancels).
     """
+    from dhp_torch.simulate import divergence_limit
+
     R, N, _ = u.shape
     b = phi.shape[0] - 1
+    limit = float(divergence_limit(phi.unsqueeze(0)))
     span = K.shape[1] // plant.n
     states = list(phi.flip(0).unsqueeze(1).expand(-1, R, -1))
     out = []
-    for k in range(N):
-        x, x_del = states[k + b], states[k + b - int(tau[k])]
-        z = torch.cat(states[k + b - span + 1 : k + b + 1][::-1], dim=-1)
-        out.append(-z @ K.T)
-        states.append(plant.step(x, x_del, u[:, k], torch.full((R,), k)))
+    with torch.no_grad():
+        for k in range(N):
+            x, x_del = states[k + b], states[k + b - int(tau[k])]
+            z = torch.cat(states[k + b - span + 1 : k + b + 1][::-1], dim=-1)
+            out.append(-z @ K.T)
+            states.append(plant.step(x, x_del, u[:, k], torch.full((R,), k)).clamp(-limit, limit))
     return torch.stack(out, dim=1)
 
 
@@ -358,7 +378,7 @@ class Clairvoyant(Controller):
     def info(self) -> dict:
         b = self.bound
         return {
-            "J_star": b.J,
+            "J_star": b.J if np.isfinite(b.J) else None,  # None: every start diverged
             "restarts": b.restarts,
             "starts": b.starts,
             "costs": b.costs,

@@ -8,7 +8,7 @@ import torch
 
 from dhp_torch import make_plant
 from dhp_torch.algorithms.classical import AugmentedLQR, ZeroController
-from dhp_torch.bound import Clairvoyant, _starts, clairvoyant_bound, rollout
+from dhp_torch.bound import Clairvoyant, _feedback, _starts, clairvoyant_bound, rollout
 from dhp_torch.config import ConfigError
 from dhp_torch.delays import ConstantDelay, RandomDelay
 from dhp_torch.evaluate import evaluation
@@ -78,11 +78,18 @@ def test_the_starts_and_the_best_of_them():
     delay = ConstantDelay(2)
     lqr = AugmentedLQR(plant, delay)
     phi, tau = plant.initial_history(2), delay.sequence(20)
-    v0, names = _starts(plant, phi, tau, lqr.K, 4, 0)
-    u = rollout(plant, v0, phi, tau, lqr.K)[1]
+    closed = simulate(plant, lqr, delay, horizon=20)
+    u0, names = _starts(closed.u[0], 4, 0)
     assert names == ["lqr", "zero", "lqr+noise1", "lqr+noise2"]
-    torch.testing.assert_close(u[0], simulate(plant, lqr, delay, horizon=20).u[0])
-    torch.testing.assert_close(u[1], torch.zeros(20, 1, dtype=torch.float64), rtol=0, atol=1e-12)
+    torch.testing.assert_close(u0[1], torch.zeros(20, 1, dtype=torch.float64), rtol=0, atol=0)
+    # the stabilised parametrisation plays exactly the starts' inputs
+    v0 = u0 - _feedback(plant, u0, phi, tau, lqr.K)
+    u, J = rollout(plant, v0, phi, tau, lqr.K)[1], rollout(plant, u0, phi, tau)[0]
+    torch.testing.assert_close(u, u0, rtol=0, atol=1e-12)
+    assert J[0] == pytest.approx(closed.cost(plant), rel=1e-12)
+    assert J[1] == pytest.approx(
+        simulate(plant, ZeroController(plant), delay, horizon=20).cost(plant), rel=1e-12
+    )
     bound = clairvoyant_bound(plant, delay, horizon=20, iterations=1)
     assert np.ptp(bound.costs) > 1e-3  # one iteration: the starts have not met
     assert bound.J == pytest.approx(min(bound.costs), rel=1e-12)
@@ -100,6 +107,18 @@ def test_bound_is_below_lqr_and_zero_on_the_nonlinear_plant():
     # the optimiser's differentiable rollout and the simulator agree on the cost of the optimum
     assert bound.J == pytest.approx(min(bound.costs), rel=1e-12)
     assert bound.converged and len(bound.costs) == bound.restarts == 3
+
+
+def test_diverging_starts_are_dropped():
+    """Example 2 from 2·x0: u = 0 diverges (its cost is inf) yet J* is found, below the LQR's J;
+    from 3·x0 every start diverges and the bound says so (inf, not converged) at once."""
+    plant = make_plant("example2", horizon=45, x0=[2.0, -2.0, 2.0])
+    delay = ConstantDelay(2)
+    bound = clairvoyant_bound(plant, delay, restarts=2)
+    assert bound.costs[1] == np.inf and np.isfinite(bound.J) and bound.converged
+    assert bound.J < simulate(plant, AugmentedLQR(plant, delay), delay).cost(plant)
+    hopeless = clairvoyant_bound(make_plant("example2", horizon=45, x0=[3.0, -3.0, 3.0]), delay, restarts=2)
+    assert hopeless.J == np.inf and not hopeless.converged and hopeless.iterations == 0
 
 
 def test_random_schedule_is_the_simulators():

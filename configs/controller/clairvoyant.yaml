@@ -2,6 +2,6 @@
 # No feedback controller does better from that history: J/J* − 1 is a controller's gap. Computed by
 # L-BFGS through the plant's own step from `restarts` starts (the LQR's inputs, u = 0, perturbations).
 _target_: dhp_torch.bound.Clairvoyant
-restarts: 4        # ≥ 1: the LQR's closed loop, u = 0, then that loop with seeded input noise
+restarts: 4        # ≥ 1: the LQR's closed-loop inputs, u = 0, then seeded perturbations of them
 iterations: 200    # ≥ 1: the L-BFGS iteration budget
 seed: 0            # seed of the perturbed starts
