@@ -170,7 +170,7 @@ def clairvoyant_bound(
     # The LQR's gain stabilises the parametrisation only where its loop stays bounded on the true plant.
     K = None if bool(closed.diverged[0]) else lqr.K
     u0, starts = _starts(closed.u[0], restarts, seed)
-    v0 = u0 if K is None else u0 - _feedback(plant, u0, phi, tau, K)  # the v that plays u0
+    v0 = stabilised(plant, u0, phi, tau, K)
     with torch.no_grad():
         J0, _, diverged0 = rollout(plant, v0, phi, tau, K)
     # A start that diverges would dominate the summed cost at the clamp: it is dropped (cost inf).
@@ -308,13 +308,15 @@ def _starts(u_lqr: torch.Tensor, restarts: int, seed: int) -> tuple[torch.Tensor
     return torch.stack(starts[:restarts]), names[:restarts]
 
 
-def _feedback(
-    plant: Plant, u: torch.Tensor, phi: torch.Tensor, tau: np.ndarray, K: torch.Tensor
+def stabilised(
+    plant: Plant, u: torch.Tensor, phi: torch.Tensor, tau: np.ndarray, K: torch.Tensor | None
 ) -> torch.Tensor:
-    """−K z(k) along the open-loop run of inputs u ``(R, N, m)``.
+    """The v ``(R, N, m)`` for which :func:`rollout` with gain K plays the inputs u ``(R, N, m)``.
 
-    v = u + K z reproduces u in :func:`rollout` (its feedback −K z(k) then cancels).
+    v(k) = u(k) + K z(k) along the run of u (its feedback −K z(k) then cancels); v = u without K.
     """
+    if K is None:
+        return u.clone()
     from dhp_torch.simulate import divergence_limit
 
     R, N, _ = u.shape
@@ -322,14 +324,14 @@ def _feedback(
     limit = float(divergence_limit(phi.unsqueeze(0)))
     span = K.shape[1] // plant.n
     states = list(phi.flip(0).unsqueeze(1).expand(-1, R, -1))
-    out = []
+    v = []
     with torch.no_grad():
         for k in range(N):
             x, x_del = states[k + b], states[k + b - int(tau[k])]
             z = torch.cat(states[k + b - span + 1 : k + b + 1][::-1], dim=-1)
-            out.append(-z @ K.T)
+            v.append(u[:, k] + z @ K.T)
             states.append(plant.step(x, x_del, u[:, k], torch.full((R,), k)).clamp(-limit, limit))
-    return torch.stack(out, dim=1)
+    return torch.stack(v, dim=1)
 
 
 class Clairvoyant(Controller):

@@ -8,7 +8,7 @@ import torch
 
 from dhp_torch import make_plant
 from dhp_torch.algorithms.classical import AugmentedLQR, ZeroController
-from dhp_torch.bound import Clairvoyant, _feedback, _starts, clairvoyant_bound, rollout
+from dhp_torch.bound import Clairvoyant, _starts, clairvoyant_bound, rollout, stabilised
 from dhp_torch.config import ConfigError
 from dhp_torch.delays import ConstantDelay, RandomDelay
 from dhp_torch.evaluate import evaluation
@@ -83,7 +83,7 @@ def test_the_starts_and_the_best_of_them():
     assert names == ["lqr", "zero", "lqr+noise1", "lqr+noise2"]
     torch.testing.assert_close(u0[1], torch.zeros(20, 1, dtype=torch.float64), rtol=0, atol=0)
     # the stabilised parametrisation plays exactly the starts' inputs
-    v0 = u0 - _feedback(plant, u0, phi, tau, lqr.K)
+    v0 = stabilised(plant, u0, phi, tau, lqr.K)
     u, J = rollout(plant, v0, phi, tau, lqr.K)[1], rollout(plant, u0, phi, tau)[0]
     torch.testing.assert_close(u, u0, rtol=0, atol=1e-12)
     assert J[0] == pytest.approx(closed.cost(plant), rel=1e-12)
@@ -117,6 +117,10 @@ def test_diverging_starts_are_dropped():
     bound = clairvoyant_bound(plant, delay, restarts=2)
     assert bound.costs[1] == np.inf and np.isfinite(bound.J) and bound.converged
     assert bound.J < simulate(plant, AugmentedLQR(plant, delay), delay).cost(plant)
+    # the rollout stays finite past the divergence limit (clamped there) and flags the run
+    phi, tau = plant.initial_history(2), delay.sequence(80)
+    J, _, diverged = rollout(plant, torch.zeros(1, 80, 1, dtype=torch.float64), phi, tau)
+    assert bool(diverged[0]) and bool(torch.isfinite(J).all())
     hopeless = clairvoyant_bound(make_plant("example2", horizon=45, x0=[3.0, -3.0, 3.0]), delay, restarts=2)
     assert hopeless.J == np.inf and not hopeless.converged and hopeless.iterations == 0
 
