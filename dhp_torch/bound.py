@@ -30,7 +30,7 @@ from dhp_torch.plants import Plant
 
 RESTARTS = 4
 """Default number of starts: the LQR's closed-loop inputs, u = 0, then seeded perturbations of them."""
-ITERATIONS = 200
+ITERATIONS = 500
 """Default L-BFGS iteration budget (one batched optimisation over all starts)."""
 TOLERANCE = 1e-6
 """Converged when ‖∂J/∂u‖∞ ≤ TOLERANCE · max(1, |J|) at the best start."""

@@ -81,7 +81,7 @@ def show(title: str, plant: Plant, delay: DelaySchedule, restarts: int, iteratio
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--restarts", type=int, default=4)
-    parser.add_argument("--iterations", type=int, default=200)
+    parser.add_argument("--iterations", type=int, default=500)
     parser.add_argument(
         "--random", action="store_true", help="add Rand[1,5] (Example 1) and Rand[4,8] (Example 2)"
     )

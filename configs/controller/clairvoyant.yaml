@@ -3,5 +3,5 @@
 # L-BFGS through the plant's own step from `restarts` starts (the LQR's inputs, u = 0, perturbations).
 _target_: dhp_torch.bound.Clairvoyant
 restarts: 4        # ≥ 1: the LQR's closed-loop inputs, u = 0, then seeded perturbations of them
-iterations: 200    # ≥ 1: the L-BFGS iteration budget
+iterations: 500    # ≥ 1: the L-BFGS iteration budget (Example 1 under Rand[1,5] needs 183)
 seed: 0            # seed of the perturbed starts
