@@ -10,8 +10,9 @@ Every feedback controller, run from that φ on that plant under that τ(k), prod
 sequence, so its J is ≥ J*: J/J* − 1 is its gap to the best any controller could do (it knows
 nothing a feedback law could not learn, except the future F(k) and τ(k): hence "clairvoyant").
 The bound is computed locally (L-BFGS from several starts), so on a nonlinear plant it is the best
-local optimum found, an upper estimate of the true J*; on a linear plant the problem is convex and
-the optimum is global.
+local optimum found, an upper estimate of the true J* (a controller could in principle come out
+below it); on a linear plant under a constant τ the cost is a convex quadratic in u (each x(j) then
+carries Q or Q − γ²I ≻ 0) and the optimum is global.
 """
 
 from __future__ import annotations
