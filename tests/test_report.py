@@ -403,7 +403,7 @@ def test_seed_ensemble_members_are_runs(tmp_path):
 def test_figure_titles_say_what_was_aggregated(example1, tmp_path, monkeypatch):
     from matplotlib.ticker import MaxNLocator
 
-    from dhp_torch import report as report_module
+    from dhp_torch.report import figures as report_module
 
     seen = {}
     real = report_module.save_figure

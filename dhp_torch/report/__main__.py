@@ -1,0 +1,5 @@
+"""``python -m dhp_torch.report``: see :mod:`dhp_torch.report.cli`."""
+
+from dhp_torch.report.cli import main
+
+raise SystemExit(main())

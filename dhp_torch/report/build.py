@@ -1,0 +1,73 @@
+"""build_report: find the jobs, aggregate them into cells, write table.md, table.csv and the figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from dhp_torch.artifacts import write_csv, write_text
+from dhp_torch.paper import PAPER
+from dhp_torch.paths import child
+from dhp_torch.report.figures import write_figures
+from dhp_torch.report.jobs import INVALID, find_jobs, load_job
+from dhp_torch.report.markdown import _document
+from dhp_torch.report.records import STATS, _paper_table, _settings, controller_key, records, table_cells
+
+ROW_MODES = ("auto", "delay", "rho")
+PAPER_CHOICES = ("auto", *PAPER, "none")
+
+
+def build_report(root: Path, out: Path | None = None, rows: str = "auto", paper: str = "auto") -> dict:
+    """Write ``table.md``, ``table.csv`` and the figures into ``out`` (default ``root / "report"``).
+
+    Parameters
+    ----------
+    root : a run or multirun directory, searched recursively for job directories.
+    out : the output folder; excluded from the search.
+    rows : "auto" (by ρ if the jobs have more than one ρ, else by evaluation delay), "delay" or "rho".
+    paper : "auto" (by plant: example1 → table1, example2 → table2, reactor → table3), a table, "none".
+
+    Returns
+    -------
+    dict
+        ``cells``: {"<row>|<controller>": the CSV fields}, where ``success_rate`` is settled / runs and
+        ``paper_t_s`` is a number, "—" (the paper's failure) or None; ``rows``, ``controllers``,
+        ``jobs`` (count), ``failed`` (paths of crashed jobs), ``invalid`` (paths of jobs refused for
+        a bad config), ``settings`` (the swept keys and their values), ``paper`` (table or None),
+        ``figures``, ``out``.
+    """
+    root = Path(root)
+    out = Path(out) if out is not None else root / "report"
+    for key, value, allowed in (("--rows", rows, ROW_MODES), ("--paper", paper, PAPER_CHOICES)):
+        if value not in allowed:
+            raise ValueError(f"{key}: expected one of {', '.join(allowed)}, got {value!r}")
+    if not root.is_dir():
+        raise ValueError(f"root: {root} is not a directory")
+    jobs = [load_job(p) for p in find_jobs(root, exclude=out)]
+    if not jobs:
+        raise ValueError(f"root: no job directories (metrics.json or .hydra/) under {root}")
+
+    table = _paper_table(jobs, paper)
+    by_rho = rows == "rho" or (rows == "auto" and len({j.rho for j in jobs if j.rho is not None}) > 1)
+    df = records(jobs, table)
+    cells = table_cells(df, by_rho, table)
+    for cell in cells.itertuples():
+        for i in cell.jobs:
+            jobs[i].row = cell.row
+    ordered = cells.sort_values("order", kind="stable")
+    report = {
+        "rows": list(dict.fromkeys(ordered.row)),
+        "controllers": sorted(set(cells.controller), key=controller_key),
+        "jobs": len(jobs),
+        "failed": [str(j.path) for j in jobs if j.status == "failed"],
+        "invalid": [str(j.path) for j in jobs if j.status == INVALID],
+        "settings": _settings(df),
+        "paper": table,
+        "out": str(out),
+    }
+    columns = ["row", "controller", *df.attrs["settings"], *STATS, "seeds", "paper_t_s", "paper_e_ss"]
+    report["cells"] = {f"{c['row']}|{c['controller']}": c for c in ordered[columns].to_dict("records")}
+    csv_rows = [["" if v is None else v for v in c.values()] for c in report["cells"].values()]
+    write_csv(child(out, "table.csv", key="out"), columns, csv_rows)
+    report["figures"] = write_figures(jobs, df, cells, out)
+    write_text(child(out, "table.md", key="out"), _document(root, jobs, report))
+    return report
