@@ -79,14 +79,14 @@ def write_job(
         "seed": seed,
         **extra,
     }
+    if controller in ("dhp", "hdp"):  # before metrics.json, as a run writes them
+        hist = history or [{"i": i, "V_model": 3.0 - i, "V_true": 4.0 - i} for i in range(3)]
+        (job / "training.json").write_text(json.dumps({"algo": controller, "history": hist}))
     (job / "metrics.json").write_text(json.dumps(metrics))
     taus = [seed % 3 + 1] * 10 if delay.startswith("Rand[") else [int(delay[4:])] * 10
     lines = ["k,tau,x_1,x_2,u_1"]
     lines += [f"{k},{taus[k]},{0.5**k},{-(0.5**k)},{-0.1 * k}" for k in range(10)] + ["10,,0.0,0.0,"]
     (job / "trajectory.csv").write_text("\n".join(lines) + "\n")
-    if controller in ("dhp", "hdp"):
-        hist = history or [{"i": i, "V_model": 3.0 - i, "V_true": 4.0 - i} for i in range(3)]
-        (job / "training.json").write_text(json.dumps({"algo": controller, "history": hist}))
     return job
 
 

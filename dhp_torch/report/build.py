@@ -8,9 +8,17 @@ from dhp_torch.artifacts import write_csv, write_text
 from dhp_torch.paper import PAPER
 from dhp_torch.paths import child
 from dhp_torch.report.figures import write_figures
-from dhp_torch.report.jobs import INVALID, find_jobs, load_job
+from dhp_torch.report.jobs import INCOMPLETE, INVALID, find_jobs, load_job
 from dhp_torch.report.markdown import _document
-from dhp_torch.report.records import STATS, _paper_table, _settings, controller_key, records, table_cells
+from dhp_torch.report.records import (
+    HONEST,
+    STATS,
+    _paper_table,
+    _settings,
+    controller_key,
+    records,
+    table_cells,
+)
 
 ROW_MODES = ("auto", "delay", "rho")
 PAPER_CHOICES = ("auto", *PAPER, "none")
@@ -29,11 +37,12 @@ def build_report(root: Path, out: Path | None = None, rows: str = "auto", paper:
     Returns
     -------
     dict
-        ``cells``: {"<row>|<controller>": the CSV fields}, where ``success_rate`` is settled / runs and
+        ``cells``: {"<row>|<controller>": the CSV fields and the runs' ``J_values``, ``gap_values``},
+        where ``success_rate`` is success / n (:data:`~dhp_torch.report.records.HONEST`) and
         ``paper_t_s`` is a number, "—" (the paper's failure) or None; ``rows``, ``controllers``,
-        ``jobs`` (count), ``failed`` (paths of crashed jobs), ``invalid`` (paths of jobs refused for
-        a bad config), ``settings`` (the swept keys and their values), ``paper`` (table or None),
-        ``figures``, ``out``.
+        ``jobs`` (count), ``failed`` (paths of crashed jobs), ``incomplete`` (paths of jobs whose
+        training has not finished), ``invalid`` (paths of jobs refused for a bad config),
+        ``settings`` (the swept keys and their values), ``paper`` (table or None), ``figures``, ``out``.
     """
     root = Path(root)
     out = Path(out) if out is not None else root / "report"
@@ -59,15 +68,26 @@ def build_report(root: Path, out: Path | None = None, rows: str = "auto", paper:
         "controllers": sorted(set(cells.controller), key=controller_key),
         "jobs": len(jobs),
         "failed": [str(j.path) for j in jobs if j.status == "failed"],
+        "incomplete": [str(j.path) for j in jobs if j.status == INCOMPLETE],
         "invalid": [str(j.path) for j in jobs if j.status == INVALID],
         "settings": _settings(df),
         "paper": table,
         "out": str(out),
     }
-    columns = ["row", "controller", *df.attrs["settings"], *STATS, "seeds", "paper_t_s", "paper_e_ss"]
-    report["cells"] = {f"{c['row']}|{c['controller']}": c for c in ordered[columns].to_dict("records")}
-    csv_rows = [["" if v is None else v for v in c.values()] for c in report["cells"].values()]
+    columns = [
+        "row",
+        "controller",
+        *df.attrs["settings"],
+        *STATS,
+        "seeds",
+        "paper_t_s",
+        "paper_e_ss",
+        *HONEST,
+    ]
+    shown = [*columns, "J_values", "gap_values"]
+    report["cells"] = {f"{c['row']}|{c['controller']}": c for c in ordered[shown].to_dict("records")}
+    csv_rows = [["" if c[k] is None else c[k] for k in columns] for c in report["cells"].values()]
     write_csv(child(out, "table.csv", key="out"), columns, csv_rows)
     report["figures"] = write_figures(jobs, df, cells, out)
-    write_text(child(out, "table.md", key="out"), _document(root, jobs, report))
+    write_text(child(out, "table.md", key="out"), _document(root, jobs, report, ordered))
     return report

@@ -42,6 +42,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     invalid = f", {len(report['invalid'])} invalid config" if report["invalid"] else ""
+    invalid += f", {len(report['incomplete'])} incomplete" if report["incomplete"] else ""
     counts = f"{report['jobs']} jobs ({len(report['failed'])} failed{invalid})"
     print(f"{counts} → {Path(report['out']) / 'table.md'}")
     return 0

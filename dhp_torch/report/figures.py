@@ -32,7 +32,7 @@ def _representative(jobs: list[Job]) -> tuple[Job, np.ndarray, np.ndarray] | Non
     """
     for j in sorted(jobs, key=lambda j: (-1 if _shown_seed(j) is None else _shown_seed(j), str(j.path))):
         try:
-            if j.metrics:
+            if j.metrics and j.status == "ok":  # an incomplete job's trajectory is of an older training
                 return (j, *read_trajectory(j.path / "trajectory.csv"))
         except (OSError, ValueError, KeyError):  # missing or malformed: try the next seed
             continue

@@ -1,12 +1,20 @@
 """Job folders of a run or multirun directory, each read into one :class:`Job`.
 
-A job folder holds ``metrics.json``, ``error.json`` (refused for a bad config) or a ``.hydra/`` folder;
-its setting (controller, plant, evaluation delay, ρ, seed, training delay, overrides) comes from its
-metrics.json, else from ``.hydra/config.yaml`` and ``.hydra/overrides.yaml``.
+A job folder holds a ``.hydra/`` folder, ``error.json`` (refused for a bad config), a ``metrics.json``
+that names its setting (a plant or a controller: a stray ``{"cost": 1}`` is no job), or a
+``training.json`` beside ``run_config.json`` (a run directory of the Python API). Its setting
+(controller, plant, evaluation delay, ρ, seed, training delay, overrides) comes from its metrics.json,
+else from ``.hydra/config.yaml`` and ``.hydra/overrides.yaml``.
+
+A job is *incomplete* (:data:`INCOMPLETE`) when its training has not finished: training.json exists
+but metrics.json does not, metrics.json is older than training.json (a training resumed or rerun after
+the evaluation: the metrics are of an older network), or a member's training status is ``running`` or
+``interrupted`` (:data:`UNFINISHED`). Such a member has no result: it is never a success.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import re
@@ -20,9 +28,15 @@ from dhp_torch.config import ERROR_FILE
 
 UNKNOWN = "unknown"
 INVALID = "invalid config"
+INCOMPLETE = "incomplete"
+UNFINISHED = ("running", "interrupted")
+"""Training statuses (trainer.py) of a member whose training has not finished."""
+TRAINING_FILE = "training.json"
+RUN_CONFIG = "run_config.json"
 CONTROLLER_OF_CLASS = {
     "DHP": "dhp", "HDP": "hdp", "GuaranteedCost": "guaranteed_cost", "OutputFeedback": "output_feedback",
-    "AugmentedLQR": "lqr", "ZeroController": "zero",
+    "AugmentedLQR": "lqr", "ZeroController": "zero", "StochasticLQR": "stochastic_lqr",
+    "Clairvoyant": "clairvoyant",
 }  # fmt: skip
 
 
@@ -42,18 +56,65 @@ class Job:
     error: dict | None = None  # error.json of a job refused for a bad config
     row: str = UNKNOWN
     members: list[dict] = field(default_factory=list)
+    incomplete: str | None = None  # why the job's training has not finished, else None
+    stale: bool = False  # metrics.json missing or older than training.json: no member has a result
+    training: list[list[dict]] = field(default_factory=list)  # per source: [{seed, status}] per member
+    plant_config: str = ""  # short hash of the resolved plant config ("" when unknown)
+    eval_delay_config: str = ""  # short hash of the resolved evaluation delay config
+    uncertainty: str | None = None  # algo.uncertainty of a trained controller
+    distribution: str | None = None  # the law of F a controller assumes (algo/controller.distribution)
+    ensemble: int = 1  # members the job was to train (the runs of a crashed ensemble job)
 
     @property
     def status(self) -> str:
+        if self.incomplete is not None:
+            return INCOMPLETE
         return "ok" if self.metrics is not None else INVALID if self.error is not None else "failed"
 
     def runs(self) -> list[dict]:
-        """One record per run: the job itself, or each member of a seed ensemble."""
-        if self.metrics is None:
-            return [{"seed": self.seed, **_outcome(None)}]
+        """One record per run: the job itself, or each member of a seed ensemble.
+
+        Besides :func:`_outcome`'s fields: ``training`` (the member's training status, "" if none),
+        ``incomplete`` (its training has not finished), ``success`` (settled on the true plant, hence
+        did not diverge, and not incomplete) and ``J_all`` (J of a success, +∞ for any other run).
+        """
+        if self.metrics is None or self.stale:  # one run per member it was to train, none with a result
+            listed = next((t for t in self.training if t), None)
+            seeds = (
+                [t.get("seed") for t in listed]
+                if listed
+                else [None if self.seed is None else self.seed + j for j in range(self.ensemble)]
+            )
+            return [self._run(i, _int(s, self.seed), None) for i, s in enumerate(seeds)]
         if self.members:
-            return [{"seed": _int(m.get("seed"), self.seed), **_outcome(m)} for m in self.members]
-        return [{"seed": self.seed, **_outcome(self.metrics)}]
+            return [self._run(i, _int(m.get("seed"), self.seed), m) for i, m in enumerate(self.members)]
+        return [self._run(0, self.seed, self.metrics)]
+
+    def _run(self, i: int, seed: int | None, m: dict | None) -> dict:
+        training = self.training_status(i, seed)
+        unfinished = self.status == INCOMPLETE and (self.stale or training in UNFINISHED)
+        outcome = _outcome(None if unfinished else m)
+        success = outcome["settled"] and not unfinished
+        J_all = outcome["J"] if success and math.isfinite(outcome["J"]) else math.inf
+        return {
+            "seed": seed,
+            **outcome,
+            "training": training or "",
+            "incomplete": unfinished,
+            "success": success,
+            "J_all": J_all,
+        }
+
+    def training_status(self, i: int, seed: int | None) -> str | None:
+        """Member i's training status (matched by seed where the records have seeds), the unfinished
+        one if training.json and metrics.json disagree; None for a controller that is not trained."""
+        found = []
+        for records in self.training:
+            by_seed = [r for r in records if seed is not None and _int(r.get("seed")) == seed]
+            record = by_seed[0] if by_seed else records[i] if i < len(records) else None
+            if record is not None and isinstance(record.get("status"), str):
+                found.append(record["status"])
+        return next((s for s in found if s in UNFINISHED), found[0] if found else None)
 
 
 def _num(v: object) -> float | None:
@@ -85,26 +146,39 @@ def _outcome(m: dict | None) -> dict:
 
 
 def find_jobs(root: Path, exclude: Path | None = None) -> list[Path]:
-    """Job directories under ``root`` (itself included): with metrics.json, error.json or ``.hydra/``."""
-    found = {p.parent for name in ("metrics.json", ERROR_FILE, ".hydra") for p in root.rglob(name)}
+    """Job directories under ``root`` (itself included): with ``.hydra/``, error.json, a metrics.json
+    that names a plant or a controller, or training.json beside run_config.json."""
+    found = {p.parent for name in (ERROR_FILE, ".hydra") for p in root.rglob(name)}
+    found |= {p.parent for p in root.rglob("metrics.json") if _names_a_setting(p)}
+    found |= {p.parent for p in root.rglob(TRAINING_FILE) if (p.parent / RUN_CONFIG).is_file()}
     skip = exclude.resolve() if exclude is not None else None
     return sorted(
         p for p in found if skip is None or not (p.resolve() == skip or skip in p.resolve().parents)
     )
 
 
+def _names_a_setting(path: Path) -> bool:
+    """Whether a metrics.json is a job's: a damaged one counts (its folder's .hydra/ says which job)."""
+    m = _read_dict(path)
+    return m is None or any(m.get(k) for k in ("controller", "plant", "plant_info"))
+
+
 def load_job(path: Path) -> Job:
     """Read a job's metrics.json (or error.json); the setting of a job without one is from ``.hydra/``."""
     m = _read_dict(path / "metrics.json")
     hydra = _setting_from_hydra(path)
+    training_json = _read_dict(path / TRAINING_FILE)
+    incomplete, stale = _incomplete(path, training_json, m)
+    training = [_training_records(training_json), _training_records((m or {}).get("training"))]
     if m is None:
         error = _read_dict(path / ERROR_FILE)
         if error is None and (path / ERROR_FILE).exists():
             error = {"message": f"unreadable {ERROR_FILE}"}
-        return Job(path, **hydra, error=error)
+        return Job(path, **hydra, error=error, incomplete=incomplete, stale=stale, training=training)
     info = m.get("plant_info") if isinstance(m.get("plant_info"), dict) else {}
     members = m.get("members") if isinstance(m.get("members"), list) else []
     name = m.get("controller")
+    controller_info = m.get("controller_info") if isinstance(m.get("controller_info"), dict) else {}
     return Job(
         path,
         controller=str(CONTROLLER_OF_CLASS.get(name, name) or hydra["controller"]),
@@ -116,7 +190,48 @@ def load_job(path: Path) -> Job:
         overrides=hydra["overrides"],
         train_delay=m.get("train_delay") if "train_delay" in m else hydra["train_delay"],
         members=[x for x in members if isinstance(x, dict)],
+        incomplete=incomplete,
+        stale=stale,
+        training=training,
+        plant_config=hydra["plant_config"],
+        eval_delay_config=hydra["eval_delay_config"],
+        uncertainty=hydra["uncertainty"],
+        distribution=hydra["distribution"] or controller_info.get("distribution"),
+        ensemble=hydra["ensemble"],
     )
+
+
+def _incomplete(path: Path, training: dict | None, metrics: dict | None) -> tuple[str | None, bool]:
+    """(why the job's training has not finished or None, whether metrics.json is stale or missing)."""
+    if not (path / TRAINING_FILE).is_file():
+        return None, False
+    if not (path / "metrics.json").exists():
+        return f"{TRAINING_FILE} but no metrics.json: still running, or killed", True
+    sources = [_training_records(training), _training_records((metrics or {}).get("training"))]
+    older = (path / "metrics.json").stat().st_mtime_ns < (path / TRAINING_FILE).stat().st_mtime_ns
+    if older and (not sources[1] or _facts(sources[0]) != _facts(sources[1])):
+        # metrics.json's own copy of the training record, where it has one, decides: a folder copied
+        # without its timestamps (cp -r) stays complete; a training resumed after the evaluation does not
+        return f"metrics.json is older than {TRAINING_FILE}: the evaluation is of an earlier training", True
+    statuses = sorted({r.get("status") for records in sources for r in records} & set(UNFINISHED))
+    if statuses:
+        return f"training {' and '.join(statuses)}", False
+    return None, False
+
+
+def _facts(records: list[dict]) -> list[tuple]:
+    """What identifies a training's state per member: seed, status and iterations run."""
+    return [tuple(r.get(k) for k in ("seed", "status", "iterations")) for r in records]
+
+
+def _training_records(training: object) -> list[dict]:
+    """[{seed, status, …}] per member of a training record (training.json or metrics.json's)."""
+    if not isinstance(training, dict):
+        return []
+    members = training.get("members")
+    if isinstance(members, list) and members:
+        return [m for m in members if isinstance(m, dict)]
+    return [training] if "status" in training else []
 
 
 def _read_dict(path: Path) -> dict | None:
@@ -145,6 +260,13 @@ def _setting_from_hydra(job: Path) -> dict:
     eval_cfg = cfg.get("eval") if isinstance(cfg.get("eval"), dict) else {}
     dt = _num(plant.get("dt"))
     delay = eval_cfg.get("delay") or cfg.get("delay")
+    law = cfg.get("algo") if isinstance(cfg.get("algo"), dict) else cfg.get("controller")
+    law = law if isinstance(law, dict) else {}
+    distribution = given.get("algo.distribution", given.get("controller.distribution"))
+    resolved = _resolved(job / ".hydra" / "config.yaml", ("plant", "eval.delay", "delay"))
+    if not resolved.get("plant"):  # a run directory of the Python API
+        recorded = _read_dict(job / RUN_CONFIG) or {}
+        resolved = {k: recorded.get(k) for k in ("plant", "delay")}
     return {
         "controller": _controller_of(cfg.get("algo") or cfg.get("controller"))
         or given.get("algo")
@@ -156,7 +278,40 @@ def _setting_from_hydra(job: Path) -> dict:
         "seed": _int(cfg.get("seed", given.get("seed"))),
         "overrides": overrides,
         "train_delay": _delay_label(cfg.get("delay"), dt) if _trains(cfg.get("algo")) else None,
+        "plant_config": _short_hash(resolved.get("plant")),
+        "eval_delay_config": _short_hash(resolved.get("eval.delay") or resolved.get("delay")),
+        "uncertainty": law.get("uncertainty", given.get("algo.uncertainty")) if _trains(law) else None,
+        "distribution": law.get("distribution", distribution),
+        "ensemble": max(_int(cfg.get("ensemble"), 1) or 1, 1) if _trains(cfg.get("algo")) else 1,
     }
+
+
+def _resolved(path: Path, keys: tuple[str, ...]) -> dict:
+    """{key: the resolved subtree at ``key``} of a Hydra config.yaml, unresolved where it cannot be
+    (an interpolation such as ``${hydra:…}`` needs Hydra's resolvers); {} for a missing file."""
+    try:
+        cfg = OmegaConf.load(path)
+    except Exception:  # missing or broken: the hashes stay unknown
+        return {}
+    out = {}
+    for key in keys:
+        node = OmegaConf.select(cfg, key, default=None, throw_on_resolution_failure=False)
+        if not OmegaConf.is_config(node):
+            out[key] = node
+            continue
+        try:
+            out[key] = OmegaConf.to_container(node, resolve=True)
+        except Exception:  # an unresolvable interpolation: its text identifies the config just as well
+            out[key] = OmegaConf.to_container(node, resolve=False)
+    return out
+
+
+def _short_hash(cfg: object) -> str:
+    """8 hex digits of the sha256 of a config as canonical JSON; "" for none."""
+    if not cfg:
+        return ""
+    text = json.dumps(cfg, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 
 def _parse_overrides(listed: list) -> dict[str, str]:

@@ -4,6 +4,13 @@
 ensemble); :func:`table_cells` groups it by controller and by every setting (every override except
 those in :data:`NOT_SETTINGS`), so two different settings never share a cell and a new swept key
 needs no new code.
+
+Every aggregate counts every run. A run is a *success* when its evaluation on the true plant settled
+(so did not diverge) and its training finished; any other run (diverged, not settled, crashed,
+incomplete) enters the cost statistics as J = +∞ (:mod:`dhp_torch.report.stats`): the interquartile
+mean with its bootstrap interval, and the median over all runs. Where the folder holds the
+clairvoyant bound J* for the same plant and evaluation delay, every run also has a gap J/J* − 1,
+aggregated the same way. Each controller is labelled with what it knows about the plant (:func:`knows`).
 """
 
 from __future__ import annotations
@@ -11,14 +18,43 @@ from __future__ import annotations
 import re
 from fnmatch import fnmatch
 
+import numpy as np
 import pandas as pd
 
 from dhp_torch.paper import PAPER, PAPER_OF_PLANT
 from dhp_torch.report.jobs import INVALID, UNKNOWN, Job, _num
+from dhp_torch.report.stats import iqm, iqm_interval, median_all
 
 DEFAULT = "(default)"
 """The value of an override a job did not set, beside jobs that did."""
-CONTROLLER_ORDER = ("dhp", "hdp", "guaranteed_cost", "output_feedback", "lqr")
+CONTROLLER_ORDER = (
+    "dhp",
+    "hdp",
+    "stochastic_lqr",
+    "guaranteed_cost",
+    "output_feedback",
+    "lqr",
+    "clairvoyant",
+)
+BOUND = "clairvoyant"
+"""The controller whose cost is the bound J*: the open-loop optimum on the true plant."""
+BOUND_LABEL = "clairvoyant bound J* (knows F(k), f, τ(k))"
+SAMPLES_ONLY = "samples of the plant only"
+SAMPLES_AND_STRUCTURE = "samples + H, E (+ law of F)"
+KNOWS = {
+    "dhp": SAMPLES_ONLY,
+    "hdp": SAMPLES_ONLY,
+    "lqr": "nominal A, Ad, B",
+    "stochastic_lqr": "nominal A, Ad, B + H, E + law of F",
+    "guaranteed_cost": "nominal A, Ad, B + H, E (norm bound)",
+    "output_feedback": "a fixed output gain (no model)",
+    "zero": "nothing (u = 0)",
+    BOUND: "everything, incl. F(k), f, τ(k)",
+}
+"""What each comparator knows about the true plant; a trained one by ``algo.uncertainty`` (:func:`knows`)."""
+KNOWLEDGE_ORDER = (SAMPLES_ONLY, SAMPLES_AND_STRUCTURE, *(KNOWS[c] for c in ("stochastic_lqr",
+    "guaranteed_cost", "lqr", "output_feedback", "zero", BOUND)))  # fmt: skip
+"""Order of the comparison table: learned from samples, then with H, E, then the model-based designs."""
 NOT_SETTINGS = (
     "seed", "threads", "device", "resume", "train_cache", "trainer.progress", "logger", "logger.*", "hydra",
     "hydra.*",
@@ -36,6 +72,31 @@ CHOOSERS = ("algo", "controller (override)")
 SETTING = ("plant", "delay", "rho")
 """The setting every job reports itself (metrics.json or .hydra/config.yaml), beside its overrides."""
 STATS = ("runs", "settled", "success_rate", "t_s_median", "t_s_min", "t_s_max", "e_ss_median", "J_median")
+HONEST = (
+    "n", "success", "incomplete", "J_iqm", "J_iqm_lo", "J_iqm_hi", "J_median_all", "J_star", "gap_iqm",
+    "gap_iqm_lo", "gap_iqm_hi", "gap_median_all", "knows",
+)  # fmt: skip
+"""The CSV columns over all runs: n runs, successes, incomplete ones; J's IQM and its 95 % interval (empty
+for n < 3) and median with failures as +∞; the bound J* and the gap J/J* − 1 aggregated alike."""
+BOUND_KEY = ("plant", "plant_config", "delay", "rho", "eval_delay_config")
+"""What a run shares with the bound it is compared with: the true plant and the evaluation delay."""
+
+
+def knows(controller: str, uncertainty: str | None = None) -> str:
+    """What ``controller`` knows about the plant: a trained one (dhp, hdp) learns from samples, and
+    with ``algo.uncertainty`` expected or worst_case also uses the structure H, E (and the law of F)."""
+    if controller in ("dhp", "hdp") and uncertainty in ("expected", "worst_case"):
+        return SAMPLES_AND_STRUCTURE
+    return KNOWS.get(controller, UNKNOWN)
+
+
+def controller_label(controller: str, distribution: str | None = None) -> str:
+    """The comparison table's name of a controller: the bound says what it knows, stochastic_lqr its law."""
+    if controller == BOUND:
+        return BOUND_LABEL
+    if controller == "stochastic_lqr" and distribution:
+        return f"stochastic_lqr ({'uniform' if distribution == 'scalar' else distribution})"
+    return controller
 
 
 def is_setting(key: str) -> bool:
@@ -82,10 +143,25 @@ def records(jobs: list[Job], table: str | None = None) -> pd.DataFrame:
         setting |= {_column(k): (j.overrides or {}).get(k, DEFAULT) for k in keys}
         protocol = table is not None and in_protocol(j, table)
         head = {"job": i, "status": j.status, "controller": j.controller, **setting, "protocol": protocol}
+        head |= {"plant_config": j.plant_config, "eval_delay_config": j.eval_delay_config}
+        head |= {"knows": knows(j.controller, j.uncertainty), "distribution": j.distribution or ""}
         rows += [{**head, **run} for run in j.runs()]
     df = pd.DataFrame(rows)
     df.attrs["settings"] = [*SETTING, *map(_column, keys)]
+    if not df.empty:
+        df["gap"] = gaps(df)
     return df
+
+
+def gaps(df: pd.DataFrame) -> pd.Series:
+    """J/J* − 1 per run (+∞ for a failed run), J* the least cost of a :data:`BOUND` run sharing its
+    :data:`BOUND_KEY`; NaN where there is none or J* ≤ 0 (no ratio)."""
+    bound = df[(df.controller == BOUND) & (df.status != INVALID) & np.isfinite(df.J.astype(float))]
+    J_star = bound.groupby(list(BOUND_KEY)).J.min().rename("J_star")
+    joined = df.join(J_star, on=list(BOUND_KEY))
+    ratio = joined.J_all / joined.J_star.where(joined.J_star > 0) - 1.0
+    df["J_star"] = joined.J_star.to_numpy()
+    return ratio
 
 
 # ------------------------------------------------------------------------------------------ the table
@@ -162,9 +238,8 @@ def table_cells(df: pd.DataFrame, by_rho: bool, table: str | None) -> pd.DataFra
     chooser = [c for c in others if c in CHOOSERS]
     extras = varying(valid, [c for c in others if c not in CHOOSERS], ["plant", base])
     extras = [c for c in others if c in extras or c in varying(valid, chooser, ["plant", base, "controller"])]
-    several_plants = valid.plant[valid.plant != ""].nunique() > 1
     cells = (
-        valid.groupby(["controller", *settings], sort=False)
+        valid.groupby(["controller", *settings, "plant_config"], sort=False)
         .agg(
             runs=("settled", "size"),
             settled=("settled", "sum"),
@@ -176,20 +251,42 @@ def table_cells(df: pd.DataFrame, by_rho: bool, table: str | None) -> pd.DataFra
             seeds=("seed", lambda s: s.nunique(dropna=False)),
             protocol=("protocol", "all"),
             jobs=("job", lambda s: sorted(set(s))),
+            success=("success", "sum"),
+            incomplete=("incomplete", "sum"),
+            J_values=("J_all", list),
+            gap_values=("gap", list),
+            J_star=("J_star", "min"),
+            knows=("knows", lambda s: " / ".join(sorted(set(s)))),
+            distribution=("distribution", lambda s: ", ".join(sorted(set(s) - {""}))),
         )
         .reset_index()
     )
-    cells["success_rate"] = cells.settled / cells.runs
+    cells["n"] = cells.runs
+    cells["success_rate"] = cells.success / cells.runs
+    cells = cells.join(cells.apply(_cost_stats, axis=1, result_type="expand"))
+    cells["label"] = [
+        controller_label(c, d) for c, d in zip(cells.controller, cells.distribution, strict=True)
+    ]
     first = cells[base].map(lambda v: v if base == "delay" else rho_label(v) if v else UNKNOWN)
     parts = cells.apply(lambda r: [_text(c, r[c]) for c in extras], axis=1)
     cells["first"] = first
+    plant = _plant_labels(cells, first, parts)
+    several_plants = plant[plant != ""].nunique() > 1
     cells["row"] = [
-        " ".join(p for p in [plant if several_plants else "", f, *ps] if p)
-        for plant, f, ps in zip(cells.plant, first, parts, strict=True)
+        " ".join(p for p in [name if several_plants else "", f, *ps] if p)
+        for name, f, ps in zip(plant, first, parts, strict=True)
     ]
     cells["order"] = [
-        (plant if several_plants else "", row_key(f), tuple(_natural(r[c]) for c in extras))
-        for plant, f, (_, r) in zip(cells.plant, first, cells.iterrows(), strict=True)
+        (name if several_plants else "", row_key(f), tuple(_natural(r[c]) for c in extras))
+        for name, f, (_, r) in zip(plant, first, cells.iterrows(), strict=True)
+    ]
+    cells["setting"] = [  # the comparison table's setting: the true plant and the evaluation delay
+        " ".join(p for p in [name if several_plants else "", f, *ps] if p)
+        for name, f, ps in zip(plant, first, _plant_parts(cells, extras), strict=True)
+    ]
+    cells["variant"] = [  # … and what else differs: the controller's own settings
+        " ".join([label, *(_text(c, r[c]) for c in extras if not _is_plant_key(c))])
+        for label, (_, r) in zip(cells.label, cells.iterrows(), strict=True)
     ]
     paper = [
         paper_value(table, r.controller, r.delay, r.rho) if r.protocol else (None, None)
@@ -198,6 +295,47 @@ def table_cells(df: pd.DataFrame, by_rho: bool, table: str | None) -> pd.DataFra
     cells["paper_t_s"], cells["paper_e_ss"] = [p[0] for p in paper], [p[1] for p in paper]
     cells.attrs["extras"] = extras
     return cells.astype(object).where(cells.notna(), None)
+
+
+def _cost_stats(cell: pd.Series) -> dict:
+    """J and gap over all of a cell's runs (+∞ for a failure): IQM, its 95 % interval, the median."""
+    out = {}
+    for name, values in (("J", cell.J_values), ("gap", cell.gap_values)):
+        x = np.asarray(values, dtype=float)
+        if name == "gap" and (x.size == 0 or np.isnan(x).any()):  # no bound for some run: no gap
+            out |= {f"{name}_iqm": None, f"{name}_iqm_lo": None, f"{name}_iqm_hi": None}
+            out[f"{name}_median_all"] = None
+            continue
+        interval = iqm_interval(x)
+        out[f"{name}_iqm"] = iqm(x)
+        out[f"{name}_iqm_lo"], out[f"{name}_iqm_hi"] = interval if interval is not None else (None, None)
+        out[f"{name}_median_all"] = median_all(x)
+    return out
+
+
+def _is_plant_key(column: str) -> bool:
+    """Whether a setting column changes the true plant (a ``plant.*`` override or the plant choice)."""
+    key = column.removesuffix(" (override)")
+    return key == "plant" or key.startswith(("plant.", "+plant."))
+
+
+def _plant_parts(cells: pd.DataFrame, extras: list[str]) -> list[list[str]]:
+    return [[_text(c, r[c]) for c in extras if _is_plant_key(c)] for _, r in cells.iterrows()]
+
+
+def _plant_labels(cells: pd.DataFrame, first: pd.Series, parts: pd.Series) -> pd.Series:
+    """The plant name of each cell, with a short hash of its resolved config where two plants of one
+    name (different matrices, γ², …) would otherwise share a row."""
+    named = [" ".join([p, f, *ps]) for p, f, ps in zip(cells.plant, first, parts, strict=True)]
+    clash = cells.assign(named=named).groupby("named").plant_config.transform("nunique") > 1
+    shared = set(cells.plant[clash])
+    return pd.Series(
+        [
+            f"{p} [{h}]" if p in shared and h else p
+            for p, h in zip(cells.plant, cells.plant_config, strict=True)
+        ],
+        index=cells.index,
+    )
 
 
 def _settings(df: pd.DataFrame) -> dict[str, list[str]]:
