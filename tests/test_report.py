@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,8 @@ TARGET = {
     "hdp": "dhp_torch.algorithms.hdp.HDP",
     "output_feedback": "dhp_torch.algorithms.classical.OutputFeedback",
     "lqr": "dhp_torch.algorithms.classical.AugmentedLQR",
+    "clairvoyant": "dhp_torch.bound.Clairvoyant",
+    "stochastic_lqr": "dhp_torch.algorithms.stochastic_lqr.StochasticLQR",
 }
 
 
@@ -27,19 +30,32 @@ def delay_cfg(label: str) -> dict:
 
 
 def write_hydra(
-    job: Path, controller: str, delay: str, seed: int, plant: str = "example1", rho=None, overrides=()
+    job: Path,
+    controller: str,
+    delay: str,
+    seed: int,
+    plant: str = "example1",
+    rho=None,
+    overrides=(),
+    algo: dict | None = None,
+    plant_cfg: dict | None = None,
+    ensemble: int | None = None,
 ) -> None:
-    """A .hydra/ folder as Hydra writes it: the composed config (training delay τ=2) and overrides."""
+    """A .hydra/ folder as Hydra writes it: the composed config (training delay τ=2) and overrides.
+
+    ``algo`` adds keys to the algo config (a ``critic`` makes it a trained one), ``plant_cfg`` to the
+    plant config (its matrices), ``ensemble`` sets the members a training job trains."""
     (job / ".hydra").mkdir(parents=True)
-    plant_cfg = {"name": plant, "dt": 0.05 if plant == "reactor" else None}
+    plant_cfg = {"name": plant, "dt": 0.05 if plant == "reactor" else None, **(plant_cfg or {})}
     if rho is not None:
         plant_cfg["rho"] = rho
     cfg = {
         "plant": plant_cfg,
         "delay": delay_cfg("tau=2"),
         "eval": {"delay": delay_cfg(delay)},
-        "algo": {"_target_": TARGET[controller]},
+        "algo": {"_target_": TARGET[controller], **(algo or {})},
         "seed": seed,
+        **({"ensemble": ensemble} if ensemble is not None else {}),
     }
     (job / ".hydra" / "config.yaml").write_text(json.dumps(cfg))  # JSON is YAML
     listed = [f"algo={controller}", f"seed={seed}", *overrides]
@@ -59,11 +75,13 @@ def write_job(
     rho: float | None = None,
     history: list[dict] | None = None,
     overrides: tuple[str, ...] = (),
+    algo: dict | None = None,
+    plant_cfg: dict | None = None,
     **extra,
 ) -> Path:
     """A finished job: .hydra/, metrics.json, trajectory.csv and (for dhp/hdp) training.json."""
     job = root / ",".join((controller, delay, f"rho={rho}", f"seed={seed}", *overrides)).replace("/", "_")
-    write_hydra(job, controller, delay, seed, plant, rho, overrides)
+    write_hydra(job, controller, delay, seed, plant, rho, overrides, algo=algo, plant_cfg=plant_cfg)
     plant_info = {"name": plant, "n": 2, "m": 1, "dt": None, **({"rho": rho} if rho is not None else {})}
     metrics = {
         "settling_time": t_s,
@@ -453,3 +471,174 @@ def test_damaged_files_are_failures_not_tracebacks(tmp_path):
     report = build_report(root)
     assert len(report["failed"]) == 2 and report["invalid"] == [str(root / "refused")]
     assert report["cells"]["tau=2|dhp"]["runs"] == 3 and report["cells"]["tau=2|dhp"]["settled"] == 1
+
+
+# ------------------------------------------------------------------ honest tables: every run counts
+def write_ensemble(root: Path, controller: str, delay: str, runs: list[tuple], **kwargs) -> Path:
+    """An ensemble job whose members are ``runs``: (J, outcome) with outcome "settled", "unsettled"
+    (bounded but not settled: a failure with a finite cost) or "diverged"; seeds 0, 1, …"""
+    job = write_job(root, controller, delay, 0, t_s=None, **kwargs)
+    metrics = json.loads((job / "metrics.json").read_text())
+    metrics["members"] = [
+        {"seed": i, "settling_time": 10 + i if how == "settled" else None, "steady_state_error_pct": 0.0,
+         "cost": None if how == "diverged" else J, "diverged": how == "diverged", "settled": how == "settled"}
+        for i, (J, how) in enumerate(runs)
+    ]  # fmt: skip
+    (job / "metrics.json").write_text(json.dumps(metrics))
+    return job
+
+
+def test_failures_count_as_infinite_cost(tmp_path):
+    """IQM and median over ALL runs, a failure as +∞: the mean of the middle runs, by hand."""
+    root = tmp_path / "runs"
+    # tau=1: one diverged of five: sorted J = 1, 2, 3, 4, ∞; IQM cuts ⌊5/4⌋ = 1 each end: (2+3+4)/3
+    write_ensemble(root, "dhp", "tau=1", [(4.0, "settled"), (1.0, "settled"), (None, "diverged"),
+                                          (3.0, "settled"), (2.0, "settled")])  # fmt: skip
+    # tau=2: two failures of five (one merely unsettled, with a finite cost 0.5): 1, 2, 3, ∞, ∞ → IQM ∞
+    write_ensemble(root, "dhp", "tau=2", [(1.0, "settled"), (0.5, "unsettled"), (None, "diverged"),
+                                          (3.0, "settled"), (2.0, "settled")])  # fmt: skip
+    write_job(root, "lqr", "tau=2", 0, t_s=12, J=7.0)
+    report = build_report(root)
+    c = report["cells"]["tau=1|dhp"]
+    assert (c["n"], c["success"], c["success_rate"]) == (5, 4, 0.8)
+    assert c["J_iqm"] == pytest.approx(3.0) and c["J_median_all"] == 3.0
+    assert c["J_iqm_lo"] <= c["J_iqm"] <= c["J_iqm_hi"] and c["J_iqm_hi"] == np.inf  # resamples with 2 ∞
+    assert c["J_median"] == 2.5  # the old statistic over the non-diverged runs, kept beside
+    c = report["cells"]["tau=2|dhp"]
+    assert (c["n"], c["success"], c["settled"]) == (5, 3, 3)
+    assert c["J_iqm"] == np.inf and c["J_median_all"] == 3.0  # the unsettled 0.5 counts as ∞
+    assert report["cells"]["tau=2|lqr"]["J_iqm_lo"] is None  # one run: no interval, its value
+    md = (root / "report" / "table.md").read_text()
+    assert md_cell(md, "tau=2", "dhp J") == "3" and md_cell(md, "tau=2", "dhp success") == "3/5"
+    assert "| tau=1 | dhp | samples of the plant only | 4/5 | 3 [" in md and ", ∞] | 3 |" in md
+    assert "| tau=2 | lqr | nominal A, Ad, B | 1/1 | 7 | 7 |" in md and "counts as J = +∞" in md
+    with open(root / "report" / "table.csv") as fh:
+        rows = {(r["row"], r["controller"]): r for r in csv.DictReader(fh)}
+    assert {"J_iqm", "J_iqm_lo", "J_iqm_hi", "J_median_all", "success", "n"} <= set(rows["tau=1", "dhp"])
+    assert rows["tau=2", "dhp"]["J_iqm"] == "inf" and rows["tau=2", "lqr"]["J_iqm_lo"] == ""
+    again = build_report(root, tmp_path / "again")  # seeded bootstrap: the same interval twice
+    assert again["cells"]["tau=1|dhp"]["J_iqm_lo"] == report["cells"]["tau=1|dhp"]["J_iqm_lo"]
+
+
+def test_bootstrap_interval_brackets_the_iqm():
+    from dhp_torch.report.stats import iqm, iqm_interval
+
+    x = np.array([3.0, 1.0, 4.0, 1.0, 5.0, 9.0, 2.0, 6.0])
+    assert iqm(x) == pytest.approx((2 + 3 + 4 + 5) / 4)  # sorted 1 1 2 3 4 5 6 9, middle four
+    low, high = iqm_interval(x)
+    assert 1.0 <= low < iqm(x) < high <= 9.0
+    assert iqm_interval(np.array([2.0, 2.0, 2.0])) == (2.0, 2.0) and iqm_interval(x[:2]) is None
+
+
+def test_gap_to_the_clairvoyant_bound_of_the_same_plant_and_delay(tmp_path):
+    root = tmp_path / "runs"
+    write_job(root, "clairvoyant", "tau=2", 0, t_s=9, J=2.0)
+    write_job(root, "clairvoyant", "tau=1", 0, t_s=8, J=1.0)  # another delay: another bound
+    write_ensemble(root, "dhp", "tau=2", [(2.2, "settled"), (3.0, "settled"), (4.0, "settled"),
+                                          (None, "diverged")])  # fmt: skip
+    write_job(root, "dhp", "tau=1", 0, t_s=10, J=1.5)
+    # a run elsewhere in the folder (another experiment) is compared with the same bound
+    write_job(root / "other", "lqr", "tau=2", 0, t_s=12, J=2.5, overrides=("experiment=mine",))
+    # a second, poorer bound there (fewer restarts): J* is the least cost found for that plant and delay
+    write_job(root / "other", "clairvoyant", "tau=2", 0, t_s=9, J=2.4, overrides=("experiment=mine",))
+    cells = build_report(root)["cells"]
+    c = cells["tau=2 experiment=(default)|dhp"]
+    assert c["J_star"] == 2.0 and c["gap_values"] == pytest.approx([0.1, 0.5, 1.0, np.inf])
+    assert c["gap_iqm"] == pytest.approx(0.75) and c["gap_median_all"] == pytest.approx(0.75)
+    assert cells["tau=1 experiment=(default)|dhp"]["gap_median_all"] == pytest.approx(0.5)
+    assert cells["tau=2 experiment=mine|lqr"]["gap_median_all"] == pytest.approx(0.25)
+    assert cells["tau=2 experiment=(default)|clairvoyant"]["gap_median_all"] == 0.0
+    assert cells["tau=2 experiment=mine|clairvoyant"]["gap_median_all"] == pytest.approx(0.2)
+    md = (root / "report" / "table.md").read_text()
+    line = next(x for x in md.splitlines() if x.startswith("| tau=2 | dhp experiment=(default) |"))
+    assert line.split(" | ")[-1] == "75 % |"
+    bound = next(
+        x for x in md.splitlines() if x.startswith("| tau=2 | clairvoyant bound J* (knows F(k), f, τ(k))")
+    )
+    assert "everything, incl. F(k), f, τ(k)" in bound
+
+
+def test_comparators_say_what_they_know_and_stochastic_lqr_sits_beside_expected(tmp_path):
+    root = tmp_path / "runs"
+    trained = {"critic": {"hidden": 8}}
+    write_job(root, "dhp", "tau=2", 0, t_s=20, algo={**trained, "uncertainty": "none"})
+    write_job(root, "dhp", "tau=2", 0, t_s=21, algo={**trained, "uncertainty": "expected"},
+              overrides=("algo.uncertainty=expected",))  # fmt: skip
+    for law in ("uniform", "arcsine"):
+        write_job(root, "stochastic_lqr", "tau=2", 0, t_s=15, algo={"distribution": law},
+                  overrides=(f"algo.distribution={law}",))  # fmt: skip
+    write_job(root, "lqr", "tau=2", 0, t_s=12)
+    build_report(root)
+    md = (root / "report" / "table.md").read_text().split("## Cost over all runs")[1]
+    lines = [x.split(" | ")[1:3] for x in md.splitlines() if x.startswith("| tau=2 |")]
+    assert lines == [
+        ["dhp algo.distribution=(default) algo.uncertainty=(default)", "samples of the plant only"],
+        ["dhp algo.distribution=(default) algo.uncertainty=expected", "samples + H, E (+ law of F)"],
+        ["stochastic_lqr (arcsine) algo.distribution=arcsine algo.uncertainty=(default)",
+         "nominal A, Ad, B + H, E + law of F"],
+        ["stochastic_lqr (uniform) algo.distribution=uniform algo.uncertainty=(default)",
+         "nominal A, Ad, B + H, E + law of F"],
+        ["lqr algo.distribution=(default) algo.uncertainty=(default)", "nominal A, Ad, B"],
+    ]  # fmt: skip
+
+
+def test_unfinished_training_is_incomplete_never_a_success(tmp_path):
+    root = tmp_path / "runs"
+    write_job(root, "dhp", "tau=2", 0, t_s=20)
+    # still running (or killed): .hydra/ and training.json, no metrics.json; an ensemble of 3
+    running = root / "running"
+    write_hydra(running, "dhp", "tau=2", 1, algo={"critic": {}}, ensemble=3)
+    members = [{"seed": s, "status": "running", "iterations": 2} for s in (1, 2, 3)]
+    (running / "training.json").write_text(json.dumps({"status": "running", "members": members}))
+    report = build_report(root)
+    assert report["incomplete"] == [str(running)] and report["failed"] == []
+    c = report["cells"]["tau=2|dhp"]
+    assert (c["n"], c["success"], c["incomplete"], c["J_median_all"]) == (4, 1, 3, np.inf)
+    md = (root / "report" / "table.md").read_text()
+    assert "## Incomplete jobs" in md and "- `running`: tau=2, dhp: training.json but no metrics.json" in md
+    assert md_cell(md, "tau=2", "dhp success") == "1/4, 3 incomplete"
+
+
+def test_stale_metrics_are_incomplete_a_copied_folder_is_not(tmp_path):
+    root = tmp_path / "runs"
+    record = {"seed": 0, "status": "converged", "iterations": 5}
+    stale = write_job(root / "resumed", "dhp", "tau=2", 0, t_s=20, training={**record, "iterations": 3})
+    copied = write_job(root / "copied", "dhp", "tau=2", 0, t_s=20, training=record)
+    for job in (stale, copied):  # training.json rewritten after the evaluation (resume; cp -r)
+        (job / "training.json").write_text(json.dumps(record))
+        os.utime(job / "metrics.json", ns=(1_000_000_000, 1_000_000_000))
+    report = build_report(root)
+    assert report["incomplete"] == [str(stale)]
+    assert report["cells"]["tau=2|dhp"]["success"] == 1 and report["cells"]["tau=2|dhp"]["n"] == 2
+
+
+def test_an_interrupted_member_is_incomplete_its_siblings_count(tmp_path):
+    root = tmp_path / "runs"
+    training = {"status": "converged", "members": [{"seed": 0, "status": "converged"},
+                                                   {"seed": 1, "status": "interrupted"}]}  # fmt: skip
+    write_ensemble(root, "dhp", "tau=2", [(1.0, "settled"), (1.0, "settled")], training=training)
+    report = build_report(root)
+    c = report["cells"]["tau=2|dhp"]
+    assert (c["n"], c["success"], c["incomplete"], c["settled"]) == (2, 1, 1, 1)
+    assert len(report["incomplete"]) == 1
+
+
+def test_a_stray_metrics_file_is_not_a_job(tmp_path):
+    root = tmp_path / "runs"
+    write_job(root, "lqr", "tau=2", 0, t_s=12)
+    (root / "notes").mkdir()
+    (root / "notes" / "metrics.json").write_text(json.dumps({"cost": 1}))
+    report = build_report(root)
+    assert report["jobs"] == 1 and report["rows"] == ["tau=2"] and report["controllers"] == ["lqr"]
+
+
+def test_same_named_plants_with_different_matrices_are_not_pooled(tmp_path):
+    root = tmp_path / "runs"
+    for folder, A in (("a", [[0.5]]), ("b", [[0.9]]), ("c", [[0.9]])):
+        write_job(root / folder, "dhp", "tau=2", 0, t_s=20, plant="mine", plant_cfg={"A": A})
+    report = build_report(root)
+    assert len(report["rows"]) == 2 and all(r.startswith("mine [") for r in report["rows"])
+    assert sorted(c["runs"] for c in report["cells"].values()) == [1, 2]
+    one = tmp_path / "one"  # a single plant of that name: no hash in the row
+    write_job(one, "dhp", "tau=2", 0, t_s=20, plant="mine", plant_cfg={"A": [[0.5]]})
+    assert build_report(one)["rows"] == ["tau=2"]

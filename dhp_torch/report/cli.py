@@ -17,8 +17,10 @@ def main(argv: list[str] | None = None) -> int:
             "The paper's Tables 1-3 and figures from a run or a Hydra multirun directory.\n\n"
             "Reads every job below ROOT (a folder with metrics.json or .hydra/), groups the jobs by row\n"
             "(evaluation delay or ρ) and controller, and writes table.md, table.csv and PNG figures.\n"
-            "A cell: t_s median (min–max) over the settled runs · success k/n over all runs (crashed\n"
-            "and diverged ones count as failures) · e_ss and J medians; the paper's value beside it."
+            "A cell: t_s median (min–max) over the settled runs · success k/n over all runs (a success\n"
+            "settled on the true plant after a finished training) · e_ss median · J over all runs, a\n"
+            "failure as +inf: median, and IQM with a 95 % bootstrap interval · the gap J/J* - 1 to the\n"
+            "clairvoyant bound where the folder holds one; the paper's value beside it."
         ),
         epilog=(
             "examples:\n"

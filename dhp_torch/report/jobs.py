@@ -94,7 +94,7 @@ class Job:
         training = self.training_status(i, seed)
         unfinished = self.status == INCOMPLETE and (self.stale or training in UNFINISHED)
         outcome = _outcome(None if unfinished else m)
-        success = outcome["settled"] and not unfinished
+        success = outcome["settled"]  # an unfinished member has no outcome, so never settled
         J_all = outcome["J"] if success and math.isfinite(outcome["J"]) else math.inf
         return {
             "seed": seed,

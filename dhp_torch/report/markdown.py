@@ -22,7 +22,7 @@ COST_RULES = (
     f"seed 0); with fewer than {MIN_INTERVAL_RUNS} runs the values are listed instead. {INFINITE} = more "
     "than a quarter of the runs failed (IQM), half or more (median): no finite aggregate. gap = J/J* − 1 "
     "per run against the clairvoyant bound J* for the same plant and evaluation delay (the least cost of "
-    "its runs), aggregated the same way, in %."
+    "its runs), aggregated the same way, in %; a negative gap says that J* missed the optimum."
 )
 
 
