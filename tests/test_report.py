@@ -642,3 +642,11 @@ def test_same_named_plants_with_different_matrices_are_not_pooled(tmp_path):
     one = tmp_path / "one"  # a single plant of that name: no hash in the row
     write_job(one, "dhp", "tau=2", 0, t_s=20, plant="mine", plant_cfg={"A": [[0.5]]})
     assert build_report(one)["rows"] == ["tau=2"]
+
+
+def test_a_crashed_ensemble_job_fails_every_member(tmp_path):
+    root = tmp_path / "runs"
+    write_job(root, "lqr", "tau=2", 0, t_s=12)
+    write_hydra(root / "crashed", "dhp", "tau=2", 0, algo={"critic": {}}, ensemble=3)  # no training.json
+    c = build_report(root)["cells"]["tau=2|dhp"]
+    assert (c["n"], c["success"], c["seeds"], c["incomplete"]) == (3, 0, 3, 0)
