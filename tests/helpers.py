@@ -8,6 +8,7 @@ from torch import nn
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.plants import DelayedLinearPlant
 from dhp_torch.sampling import BoxStates, StateBatch
+from dhp_torch.verify import VerifySettings
 
 A_KA = [[0.0, 1.0], [-1.0, 1.0]]  # Example 1's A: not symmetric, so a transpose error shows
 AD_KA = [[0.3, 0.2], [0.2, 0.3]]  # Example 1's Ad
@@ -77,3 +78,8 @@ __all__ = ["ActionNet", "CriticNet", "Quadratic", "box_batch", "exact_linear_mod
 def nan_nonlinearity(x: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:
     """A user's f that returns NaN where x1 > 1 (a faulty plant, for the divergence path)."""
     return torch.where(x[..., :1] > 1.0, torch.nan, 0.0).expand_as(x)
+
+
+FIXED_POINT = VerifySettings(keep="last")
+"""Tests whose claim is the iteration's fixed point keep the last (verified) iterate, not the one of
+least model cost over the verification set (the training default, ``verify.keep=best``)."""

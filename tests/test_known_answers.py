@@ -25,7 +25,7 @@ from dhp_torch.delays import ConstantDelay
 from dhp_torch.networks import ActionNet, CriticNet
 from dhp_torch.simulate import simulate
 from dhp_torch.trainer import ADPTrainer, TrainerSettings
-from tests.helpers import box_batch, exact_linear_model, known_answer_plant
+from tests.helpers import FIXED_POINT, box_batch, exact_linear_model, known_answer_plant
 
 TOL = 0.01
 
@@ -45,7 +45,9 @@ def _train(algo_cls, tau, state="current", hidden=8, plant=None, algo_kw=None, s
     # for the paper's view they are what makes it learn the delay-free solution (a claim tested below)
     base = {"i_max": 30, "eps": 1e-4, "progress": False, "sampling": "box"}
     s = TrainerSettings(**{**base, **exact, **settings})
-    trainer = ADPTrainer(algo, plant, model, critic, action, delay, torch.Generator().manual_seed(seed), s)
+    trainer = ADPTrainer(
+        algo, plant, model, critic, action, delay, torch.Generator().manual_seed(seed), s, verify=FIXED_POINT
+    )
     return plant, delay, algo, critic, action, trainer.run()
 
 

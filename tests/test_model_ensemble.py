@@ -32,7 +32,7 @@ from dhp_torch.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.plants import DelayedLinearPlant
 from dhp_torch.state import delayed, shift
 from dhp_torch.trainer import ADPTrainer, TrainerSettings
-from tests.helpers import Quadratic, box_batch, known_answer_plant, linear_net
+from tests.helpers import FIXED_POINT, Quadratic, box_batch, known_answer_plant, linear_net
 from tests.test_uncertainty import (
     A,
     B,
@@ -231,7 +231,8 @@ def test_ensemble_learns_the_stochastic_riccati_from_data(identified, algo_cls):
     s = TrainerSettings(
         i_max=30, eps=1e-4, progress=False, sampling="box", states=512, fit_iterations=20, gn_states=10**9
     )
-    result = ADPTrainer(algo, plant, ens, critic, action, delay, torch.Generator().manual_seed(0), s).run()
+    gen = torch.Generator().manual_seed(0)
+    result = ADPTrainer(algo, plant, ens, critic, action, delay, gen, s, verify=FIXED_POINT).run()
     assert result.status == "converged"
     batch = box_batch(plant, delay, algo.window_len, count=256, seed=5)
     x = algo.view.critic_input(batch.window)

@@ -32,7 +32,14 @@ from dhp_torch.delays import ConstantDelay
 from dhp_torch.networks import ActionNet, CriticNet
 from dhp_torch.plants import DelayedLinearPlant, ReactorPlant
 from dhp_torch.trainer import ADPTrainer, TrainerSettings
-from tests.helpers import Quadratic, box_batch, exact_linear_model, known_answer_plant, linear_net
+from tests.helpers import (
+    FIXED_POINT,
+    Quadratic,
+    box_batch,
+    exact_linear_model,
+    known_answer_plant,
+    linear_net,
+)
 
 TOL = 0.01
 
@@ -89,7 +96,8 @@ def _train(algo_cls, plant, mode, hidden=8, **algo_kw):
     s = TrainerSettings(
         i_max=30, eps=1e-4, progress=False, sampling="box", states=512, fit_iterations=20, gn_states=10**9
     )
-    trainer = ADPTrainer(algo, plant, model, critic, action, delay, torch.Generator().manual_seed(0), s)
+    gen = torch.Generator().manual_seed(0)
+    trainer = ADPTrainer(algo, plant, model, critic, action, delay, gen, s, verify=FIXED_POINT)
     result = trainer.run()
     batch = box_batch(plant, delay, algo.window_len, count=256, seed=5)
     x = algo.view.critic_input(batch.window)
