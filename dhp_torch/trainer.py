@@ -356,7 +356,10 @@ class ADPTrainer:
                     check = None if checks is None else checks[j]
                     if check is not None:
                         row.verified, row.settled = check.verified, check.settled
-                        row.u_max_ratio, row.V_verify = check.as_dict()["u_max_ratio"], check.as_dict()["V_mean"]
+                        row.u_max_ratio, row.V_verify = (
+                            check.as_dict()["u_max_ratio"],
+                            check.as_dict()["V_mean"],
+                        )
                     member.iterations.append(row)
                     rows.append((j, row))
                     reason = self._diverged(row, self.first_V, j)
@@ -370,14 +373,17 @@ class ADPTrainer:
                     if i > 0 and (row.relative_change if s.criterion == "relative" else row.change) < s.eps:
                         if check is None:
                             member.status = "unverified"
-                            member.reason = "the critic stopped changing; its controller was not verified (verify.enabled=false)"
+                            member.reason = (
+                                "the critic stopped changing; its controller was not verified "
+                                "(verify.enabled=false)"
+                            )
                         elif check.verified:
                             member.status = "converged"
                         else:
                             member.status = "unstable_on_model"
                             member.reason = (
-                                f"the critic stopped changing at iteration {i}, but its controller fails on the "
-                                f"model: {check.reason}"
+                                f"the critic stopped changing at iteration {i}, but its controller fails "
+                                f"on the model: {check.reason}"
                             )
                 self.completed = i
                 self.result.seconds = spent + time.perf_counter() - start
@@ -432,8 +438,8 @@ class ADPTrainer:
             self.critic.assign(index, self.best_critic.select(index))
             member.kept, member.verification = self.best_i[j], self.best_check[j]
             if last is not None and member.kept != last.i:
-                which = "of least model cost" if self.verify.keep == "best" else "last"
-                note = f"kept iterate {member.kept}, the {which} verified one"
+                which = "verified one of least model cost" if self.verify.keep == "best" else "last verified one"
+                note = f"kept iterate {member.kept}, the {which}"
                 member.reason = f"{member.reason}; {note}" if member.reason else note
 
     def state_dict(self) -> dict:

@@ -77,5 +77,8 @@ def training_status(training: dict, evaluation: dict | None = None) -> str:
     else:
         text = f"{_words(status)}{after}"
     if status == WORKS and evaluation is not None and not evaluation.get("settled", True):
-        text = f"critic converged{after} and verified on the model, but the closed loop does not settle on the plant"
+        text = (
+            f"critic converged{after} and verified on the model, but the closed loop does not settle "
+            "on the plant"
+        )
     return text + (" (reused from cache)" if training.get("reused_from") else "")

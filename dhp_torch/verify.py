@@ -39,7 +39,7 @@ KEEP = ("best", "last")
 VERIFY_STREAM = 0x5E7F1ED
 """Mixed into a member's seed for its verification histories, so they are not its training states."""
 
-__all__ = ["Verification", "VerifySettings", "Verifier"]
+__all__ = ["Verification", "Verifier", "VerifySettings"]
 
 
 @dataclass
@@ -88,7 +88,9 @@ class VerifySettings:
         names = [f.name for f in dataclasses.fields(cls)]
         for key in cfg or {}:
             if key not in names:
-                raise ConfigError(f"verify.{key}", f"is not a setting of the verification; allowed: {', '.join(names)}")
+                raise ConfigError(
+                    f"verify.{key}", f"is not a setting of the verification; allowed: {', '.join(names)}"
+                )
         return cls(**dict(cfg or {}))
 
 
@@ -144,11 +146,21 @@ class Verifier:
         self.members = E = len(seeds)
         n = model_plant.n
         L = max(delay.bound, history_len) + 1
-        affordable(E * (s.histories + 1) * (model_plant.horizon + L) * n * 3, "verify.histories", "the verification rollouts")
+        affordable(
+            E * (s.histories + 1) * (model_plant.horizon + L) * n * 3,
+            "verify.histories",
+            "the verification rollouts",
+        )
         phi = model_plant.initial_history(L - 1)  # (L, n)
         sets = []
         for j, seed in enumerate(seeds):
-            g = torch.Generator().manual_seed(int(np.random.SeedSequence([seed if seed is not None else j, VERIFY_STREAM]).generate_state(1)[0]))
+            g = torch.Generator().manual_seed(
+                int(
+                    np.random.SeedSequence([seed if seed is not None else j, VERIFY_STREAM]).generate_state(
+                        1
+                    )[0]
+                )
+            )
             x0 = (2 * torch.rand(s.histories, n, generator=g, dtype=phi.dtype) - 1) * model_plant.box_x
             sets.append(torch.cat((phi.unsqueeze(0), x0.unsqueeze(1).expand(s.histories, L, n))))
         self.phi = torch.stack(sets)  # (members, 1 + histories, L, n)
@@ -164,9 +176,10 @@ class Verifier:
         diverged = traj.diverged.reshape(E, H1)
         inside = (torch.isfinite(x) & (x.abs() <= self.box)).flatten(2).all(-1) & ~diverged
         x_np = x.cpu().numpy()
-        settled = torch.tensor(
-            [[settling_time(x_np[j, h]) is not None for h in range(H1)] for j in range(E)]
-        ) & inside
+        settled = (
+            torch.tensor([[settling_time(x_np[j, h]) is not None for h in range(H1)] for j in range(E)])
+            & inside
+        )
         u_ratio = (u.abs() / self.box_u).nan_to_num(0.0).flatten(2).amax(-1)  # (E, H1), before any divergence
         costs = [[traj.cost(self.plant, j * H1 + h) for h in range(H1)] for j in range(E)]
         s, out = self.settings, []

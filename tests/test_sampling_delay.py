@@ -6,7 +6,7 @@ import torch
 
 from dhp_torch.delays import RandomDelay
 from dhp_torch.sampling import DelayDraws, TrajectoryStates, delayed
-from tests.helpers import AD_KA, A_KA, B_KA, exact_linear_model
+from tests.helpers import A_KA, AD_KA, B_KA, exact_linear_model
 
 
 def test_rollouts_follow_the_random_schedule_step_by_step():

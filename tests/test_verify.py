@@ -48,7 +48,9 @@ def test_verification_uses_the_delayed_state():
     # u = −0.9 x3(k−τ): the linear closed loop's spectral radius is 0.63 at τ = 0 and 1.04 at τ = 3
     K_del = torch.tensor([[0.0, 0.0, -0.9]], dtype=torch.float64)
     policy = PolicyFunction(lambda k, x, x_del: x_del @ K_del.T, 1)
-    at = {tau: Verifier(plant, ConstantDelay(tau), 0, [0], VerifySettings()).check(policy)[0] for tau in (0, 3)}
+    at = {
+        tau: Verifier(plant, ConstantDelay(tau), 0, [0], VerifySettings()).check(policy)[0] for tau in (0, 3)
+    }
     assert at[0].verified and not at[3].verified
 
 
@@ -56,9 +58,13 @@ def test_histories_are_a_members_own_fixed_set():
     plant = _stand_in_model()
     alone = Verifier(plant, ConstantDelay(2), 0, [7], VerifySettings(histories=5))
     inside = Verifier(plant, ConstantDelay(2), 0, [3, 7], VerifySettings(histories=5))
-    torch.testing.assert_close(alone.phi[0], inside.phi[1], rtol=0, atol=0)  # the same alone as in an ensemble
+    torch.testing.assert_close(
+        alone.phi[0], inside.phi[1], rtol=0, atol=0
+    )  # the same alone as in an ensemble
     assert not torch.equal(inside.phi[0], inside.phi[1])
-    assert (alone.phi[0, 1:].abs() <= plant.box_x).all() and torch.equal(alone.phi[0, 0], plant.initial_history(2))
+    assert (alone.phi[0, 1:].abs() <= plant.box_x).all() and torch.equal(
+        alone.phi[0, 0], plant.initial_history(2)
+    )
 
 
 def test_u_margin_flags_saturating_controllers():
@@ -71,9 +77,9 @@ def test_u_margin_flags_saturating_controllers():
     ("key", "value"), [("histories", -1), ("min_settled", 1.5), ("box_scale", 0.5), ("keep", "first")]
 )
 def test_bad_settings_name_their_key(key, value):
-    with pytest.raises(ConfigError, match=f"verify.{key}"):
+    with pytest.raises(ConfigError, match=rf"verify\.{key}"):
         VerifySettings(**{key: value})
-    with pytest.raises(ConfigError, match="verify.nope"):
+    with pytest.raises(ConfigError, match=r"verify\.nope"):
         VerifySettings.from_config({"nope": 1})
 
 
