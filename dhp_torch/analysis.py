@@ -1,0 +1,455 @@
+"""The analysis stage: what a control engineer asks of a trained controller, answered on its plant.
+
+For a trained run (:class:`~dhp_torch.api.ADPAgent`, every member of an ensemble):
+
+- **linearisation**: the action network's Jacobian at the origin, u ≈ K_x x(k) + K_d x(k−τ) (the paper's
+  view) or u ≈ Σ_j K_j x(k−j) (the window view), and the spectral radius of the delay-augmented closed
+  loop z(k+1) = (Φ + Γ K_z) z(k) for each constant delay, on the identified model's Jacobians and, where
+  the plant states them, on its nominal matrices (A, Ad, B); poles by python-control;
+- **robustness**: J of eq. (2), t_s and the share of runs that settle, over constant F across the
+  admissible set, random admissible sequences F(k), every constant delay up to the training bound,
+  random schedules Rand[1, b] and initial histories drawn in the operating box, each beside the
+  exact-delay LQR of the nominal plant (and the guaranteed-cost LMI controller where it is feasible) on
+  the same draws;
+- **the optimality gap**: J / J* − 1 against the clairvoyant bound J* (:mod:`dhp_torch.bound`), the best
+  open-loop input sequence on the true plant with its true F(k), f and τ(k), from φ and from the sampled
+  histories. No controller can do better from those histories on that plant.
+
+:func:`analyze` returns the JSON-ready record that ``python -m dhp_torch.analyze run=<run_dir>`` writes
+as analysis.json (keys ``linearization``, ``spectral_radius``, ``robustness``, ``bound``, ``gap``), with
+its figure and a markdown summary beside it.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dhp_torch.algorithms.base import Controller
+from dhp_torch.algorithms.classical import AugmentedLQR
+from dhp_torch.config import ConfigError, integer
+from dhp_torch.delays import ConstantDelay, DelaySchedule, RandomDelay
+from dhp_torch.plants import Plant
+from dhp_torch.plants.uncertainty import Uncertainty
+from dhp_torch.simulate import simulate
+
+ANALYSIS_FILE = "analysis.json"
+ANALYSIS_FIGURE = "analysis.png"
+ANALYSIS_SUMMARY = "analysis.md"
+
+__all__ = ["AnalysisSettings", "analyze", "closed_loop", "linearize", "spectral_radius"]
+
+
+@dataclass
+class AnalysisSettings:
+    """The settings of the analysis (``python -m dhp_torch.analyze`` keys), checked when built.
+
+    Attributes
+    ----------
+    histories
+        Initial histories φ(s) = x0 drawn uniformly in the operating box (robustness, gap).
+    F_values
+        Constant F values evenly across the admissible set [−1, 1].
+    F_sequences
+        Random admissible sequences F(k), independent uniform in [−1, 1] per step (seeds 0 …).
+    schedules
+        Random delay schedules Rand[1, b] (seeds 0 …), b the training delay's bound (at least 2).
+    restarts, iterations
+        Of the clairvoyant bound's optimiser (:func:`dhp_torch.bound.clairvoyant_bound`).
+    seed
+        Of the drawn histories.
+    """
+
+    histories: int = 8
+    F_values: int = 5
+    F_sequences: int = 4
+    schedules: int = 3
+    restarts: int = 4
+    iterations: int = 200
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            setattr(
+                self, f.name, integer(getattr(self, f.name), f.name, minimum=0 if f.name == "seed" else 1)
+            )
+
+    @classmethod
+    def from_config(cls, cfg: Mapping) -> AnalysisSettings:
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in dict(cfg).items() if k in names})
+
+
+# --------------------------------------------------------------------------------------------------
+# linearisation and spectral radius
+
+
+def linearize(action: torch.nn.Module, view, n: int) -> list[np.ndarray]:
+    """The action network's gains at the origin, one ``(m, L·n)`` matrix per member.
+
+    Columns are the lags j = 0 … L−1 of z(k) = [x(k), …, x(k−L+1)]: for the paper's view L = 2 with
+    block 0 = ∂u/∂x(k) and block 1 = ∂u/∂x(k−τ) (whatever τ is); for the window view L = b + 1.
+    """
+    E = action.members
+    L = view.history_len + 1
+
+    def u_of(window_and_delayed: torch.Tensor) -> torch.Tensor:
+        if view.history_len == 0:
+            x, x_del = window_and_delayed[:, :n], window_and_delayed[:, n:]
+            inputs = view.action_input(x.reshape(E, 1, 1, n), x_del.reshape(E, 1, n))
+        else:
+            w = window_and_delayed.reshape(E, 1, L, n)
+            inputs = view.action_input(w, w[:, :, 0])
+        return action(inputs).reshape(E, -1)
+
+    width = 2 * n if view.history_len == 0 else L * n
+    zero = torch.zeros(E, width, dtype=torch.float64)
+    J = torch.autograd.functional.jacobian(u_of, zero)  # (E, m, E, width)
+    return [J[j, :, j].detach().numpy() for j in range(E)]
+
+
+def closed_loop(
+    A: np.ndarray, Ad: np.ndarray, B: np.ndarray, K: np.ndarray, tau: int, window: bool
+) -> np.ndarray:
+    """Φ + Γ K_z of the delay-augmented closed loop for a constant τ, state z = [x(k), …, x(k−L+1)].
+
+    ``K`` is :func:`linearize`'s ``(m, ·)`` gain: the paper's view [K_x, K_d] acts on x(k) and x(k−τ);
+    the window view's K_j on x(k−j). L = max(τ, lags − 1) + 1.
+    """
+    n, m = B.shape
+    lags = K.shape[1] // n
+    L = max(tau, lags - 1 if window else 0) + 1
+    Kz = np.zeros((m, L * n))
+    if window:
+        Kz[:, : lags * n] = K
+    else:
+        Kz[:, :n] += K[:, :n]
+        Kz[:, tau * n : (tau + 1) * n] += K[:, n:]
+    Phi = np.zeros((L * n, L * n))
+    Phi[:n, :n] = A
+    Phi[:n, tau * n : (tau + 1) * n] += Ad
+    if L > 1:
+        Phi[n:, :-n] = np.eye((L - 1) * n)
+    Gamma = np.zeros((L * n, m))
+    Gamma[:n] = B
+    return Phi + Gamma @ Kz
+
+
+def spectral_radius(M: np.ndarray) -> float:
+    """max |pole| of the discrete-time system z(k+1) = M z(k) (python-control's poles)."""
+    import control
+
+    sys = control.ss(M, np.zeros((M.shape[0], 1)), np.zeros((1, M.shape[0])), 0, dt=True)
+    return float(np.abs(sys.poles()).max())
+
+
+def _radii(gains: list[np.ndarray], matrices, taus: list[int], window: bool) -> dict:
+    A, Ad, B = (np.asarray(M, dtype=np.float64) for M in matrices)
+    return {str(t): [spectral_radius(closed_loop(A, Ad, B, K, t, window)) for K in gains] for t in taus}
+
+
+# --------------------------------------------------------------------------------------------------
+# robustness
+
+
+def _with_F(plant: Plant, F: Uncertainty) -> Plant:
+    p = copy.copy(plant)
+    p.F = F
+    return p
+
+
+def _histories(plant: Plant, L: int, count: int, seed: int) -> torch.Tensor:
+    """φ of the plant first, then ``count`` constant histories uniform in the box: ``(1 + count, L, n)``."""
+    g = torch.Generator().manual_seed(seed)
+    x0 = (2 * torch.rand(count, plant.n, generator=g, dtype=torch.float64) - 1) * plant.box_x
+    phi = plant.initial_history(L - 1).unsqueeze(0)
+    return torch.cat((phi, x0.unsqueeze(1).expand(count, L, plant.n)))
+
+
+def _outcomes(plant: Plant, controller: Controller, delay: DelaySchedule, phi: torch.Tensor) -> list[dict]:
+    """J, t_s, settled of each member × history (member-major), one closed loop per row."""
+    E = getattr(controller, "members", 1)
+    traj = simulate(plant, controller, delay, phi=phi.repeat(E, 1, 1))
+    out = []
+    for r in range(traj.x.shape[0]):
+        m = traj.metrics(plant, r)
+        out.append({"cost": m["cost"], "settling_time": m["settling_time"], "settled": m["settled"]})
+    return out
+
+
+def _aggregate(rows: list[dict]) -> dict:
+    costs = [r["cost"] if r["cost"] is not None else math.inf for r in rows]
+    t_s = [r["settling_time"] for r in rows if r["settling_time"] is not None]
+    return {
+        "runs": len(rows),
+        "settled": sum(bool(r["settled"]) for r in rows),
+        "J_median": _finite(float(np.median(costs))) if costs else None,
+        "t_s_median": float(np.median(t_s)) if t_s else None,
+    }
+
+
+def _finite(v: float) -> float | None:
+    return v if math.isfinite(v) else None
+
+
+def _comparators(plant: Plant, delay: DelaySchedule) -> dict[str, Controller]:
+    """The exact-delay LQR of the nominal plant, and the guaranteed-cost LMI controller if feasible."""
+    out: dict[str, Controller] = {"lqr": AugmentedLQR(plant, delay)}
+    try:
+        from dhp_torch.algorithms.guaranteed_cost import GuaranteedCost
+
+        out["guaranteed_cost"] = GuaranteedCost(plant, delay)
+    except Exception:  # infeasible LMI, or a plant without H, E: the comparator does not exist here
+        pass
+    return out
+
+
+def robustness(agent, settings: AnalysisSettings, progress: Callable[[str], None] = lambda s: None) -> dict:
+    """J, t_s and success of the learned controller beside the comparators over the scenarios."""
+    plant, view = agent.plant, agent.view
+    train = agent.delay
+    b = max(train.bound, 2)
+    L = max(b, view.history_len) + 1
+    phi = plant.initial_history(L - 1).unsqueeze(0)
+    learned = agent.controller
+    scenarios: dict[str, list[tuple[str, Plant, DelaySchedule, torch.Tensor]]] = {}
+    if isinstance(getattr(plant, "F", None), Uncertainty):
+        F_cases = np.linspace(-1.0, 1.0, settings.F_values)
+        scenarios["constant_F"] = [
+            (f"F={f:+.2f}", _with_F(plant, Uncertainty("constant", value=float(f))), train, phi)
+            for f in F_cases
+        ]
+        scenarios["random_F"] = [
+            (f"seed={s}", _with_F(plant, Uncertainty("random", seed=s)), train, phi)
+            for s in range(settings.F_sequences)
+        ]
+    window_b = view.history_len if view.history_len else math.inf
+    scenarios["constant_delay"] = [
+        (f"tau={t}", plant, ConstantDelay(t), phi) for t in range(0, b + 1) if t <= window_b
+    ]
+    if b <= window_b:
+        scenarios["random_delay"] = [
+            (f"Rand[1,{b}] seed={s}", plant, RandomDelay(1, b, seed=s), phi)
+            for s in range(settings.schedules)
+        ]
+    scenarios["histories"] = [
+        ("box", plant, train, _histories(plant, L, settings.histories, settings.seed)[1:])
+    ]
+    out: dict = {}
+    for name, cases in scenarios.items():
+        progress(f"robustness: {name}")
+        rows: dict[str, list[dict]] = {}
+        detail = []
+        for label, p, delay, h in cases:
+            case = {"case": label}
+            controllers = {"learned": learned, **_comparators(p, delay)}
+            for who, ctrl in controllers.items():
+                results = _outcomes(p, ctrl, delay, h)
+                rows.setdefault(who, []).extend(results)
+                case[who] = _aggregate(results)
+            detail.append(case)
+        out[name] = {"summary": {who: _aggregate(r) for who, r in rows.items()}, "cases": detail}
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# the whole stage
+
+
+def analyze(
+    agent, settings: AnalysisSettings | None = None, out_dir: str | Path | None = None, progress=None
+) -> dict:
+    """The analysis record of a trained agent (module docstring); written into ``out_dir`` when given."""
+    from dhp_torch.bound import clairvoyant_bound
+    from dhp_torch.plants.model import ModelPlant
+
+    if agent.training is None:
+        raise RuntimeError("nothing to analyse: the agent has not learned (call learn() or load a run)")
+    s = settings or AnalysisSettings()
+    say = progress or (lambda text: None)
+    start = time.perf_counter()
+    plant, view, delay = agent.plant, agent.view, agent.delay
+    window = view.history_len > 0
+    say("linearisation")
+    gains = linearize(agent.action, view, plant.n)
+    taus = list(range(0, max(delay.bound, 2) + 1))
+    if window:
+        taus = [t for t in taus if t <= view.history_len]
+    model_matrices = ModelPlant(
+        agent.model.member(0) if agent.model.members > 1 else agent.model, plant
+    ).nominal_linear()
+    radius = {"model": _radii(gains, model_matrices, taus, window), "nominal": None}
+    try:
+        radius["nominal"] = _radii(gains, plant.nominal_linear(), taus, window)
+    except (NotImplementedError, AttributeError):
+        pass
+    lqr_radius = {}
+    for t in taus:
+        lqr = AugmentedLQR(plant, ConstantDelay(t))
+        lqr_radius[str(t)] = spectral_radius(lqr.Phi - lqr.Gamma @ lqr.K.numpy())
+    radius["lqr_nominal"] = lqr_radius
+    radius["tau"] = taus
+    radius["train_tau"] = delay.tau if isinstance(delay, ConstantDelay) else None
+
+    rob = robustness(agent, s, say)
+
+    say("clairvoyant bound")
+    L = max(max(delay.bound, 2), view.history_len) + 1
+    phis = _histories(plant, L, s.histories, s.seed)
+    bounds = [
+        clairvoyant_bound(plant, delay, phi=phis[h : h + 1], restarts=s.restarts, iterations=s.iterations).J
+        for h in range(phis.shape[0])
+    ]
+    learned = _outcomes(plant, agent.controller, delay, phis)
+    E, H1 = agent.members, phis.shape[0]
+    lqr_rows = _outcomes(plant, AugmentedLQR(plant, delay), delay, phis)
+
+    def gap(J: float | None, Jstar: float) -> float | None:
+        return None if J is None or Jstar <= 0 else J / Jstar - 1
+
+    gaps = {
+        "phi": [gap(learned[j * H1]["cost"], bounds[0]) for j in range(E)],
+        "histories": [[gap(learned[j * H1 + h]["cost"], bounds[h]) for h in range(1, H1)] for j in range(E)],
+        "lqr_phi": gap(lqr_rows[0]["cost"], bounds[0]),
+        "lqr_histories": [gap(lqr_rows[h]["cost"], bounds[h]) for h in range(1, H1)],
+    }
+    hist = [g for member in gaps["histories"] for g in member]
+    gaps["histories_median"] = (
+        _finite(float(np.median([math.inf if g is None else g for g in hist]))) if hist else None
+    )
+    record = {
+        "run": None if agent.out_dir is None else str(agent.out_dir),
+        "plant": plant.name,
+        "algo": agent.algorithm.name,
+        "train_delay": delay.label(),
+        "members": E,
+        "seeds": list(agent.seeds),
+        "training": {
+            k: agent.training.get(k) for k in ("status", "verdict", "iterations") if k in agent.training
+        },
+        "linearization": {
+            "lags": "x(k), x(k-tau)" if not window else f"x(k) ... x(k-{view.history_len})",
+            "gains": [K.tolist() for K in gains],
+        },
+        "spectral_radius": radius,
+        "robustness": rob,
+        "bound": {
+            "J_phi": bounds[0],
+            "J_histories": bounds[1:],
+            "knows": "the true plant: A, Ad, B, H, E, F(k), f and the delay schedule tau(k)",
+            "restarts": s.restarts,
+        },
+        "gap": gaps,
+        "settings": dataclasses.asdict(s),
+    }
+    record["seconds"] = time.perf_counter() - start
+    if out_dir is not None:
+        write_analysis(record, Path(out_dir))
+    return record
+
+
+def write_analysis(record: dict, out_dir: Path) -> None:
+    """analysis.json, analysis.png and analysis.md into ``out_dir`` (atomic writes)."""
+    from dhp_torch.artifacts import atomic_write, save_figure, write_json
+
+    write_json(out_dir / ANALYSIS_FILE, record)
+    save_figure(analysis_figure(record), out_dir / ANALYSIS_FIGURE)
+    text = summary_markdown(record)
+    atomic_write(out_dir / ANALYSIS_SUMMARY, lambda p: Path(p).write_text(text))
+
+
+def analysis_figure(record: dict):
+    """J per robustness case, learned (median over members) beside the LQR: one panel per scenario."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rob = record["robustness"]
+    names = [k for k in rob if k != "histories"]
+    fig, axes = plt.subplots(
+        1, len(names), figsize=(3.2 * len(names), 3.0), squeeze=False, constrained_layout=True
+    )
+    for ax, name in zip(axes[0], names, strict=True):
+        cases = rob[name]["cases"]
+        labels = [c["case"].replace("seed=", "s").replace("tau=", "τ=") for c in cases]
+        for who, marker in (("learned", "o"), ("lqr", "s"), ("guaranteed_cost", "^")):
+            if who not in cases[0]:
+                continue
+            y = [c[who]["J_median"] if c[who]["J_median"] is not None else np.nan for c in cases]
+            ax.plot(range(len(cases)), y, marker=marker, label=who.replace("_", " "))
+        ax.set_xticks(range(len(cases)), labels, rotation=45, ha="right", fontsize=7)
+        ax.set_title(name.replace("_", " "), fontsize=9)
+        ax.set_ylabel("J (median)", fontsize=8)
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(f"{record['plant']}, {record['algo']}: robustness", fontsize=10)
+    return fig
+
+
+def _pct(g: float | None) -> str:
+    return "n/a" if g is None else f"{100 * g:.1f} %"
+
+
+def summary_markdown(record: dict) -> str:
+    """A short markdown page: verdict, spectral radius, gap, robustness table."""
+    r = record["spectral_radius"]
+    t = str(r["train_tau"]) if r["train_tau"] is not None else str(r["tau"][-1])
+    lines = [
+        f"# Analysis: {record['plant']}, {record['algo']}, trained at {record['train_delay']}",
+        "",
+        f"Training: {record['training'].get('verdict') or record['training'].get('status')}; "
+        f"{record['members']} member(s), seeds {record['seeds']}. Took {record['seconds']:.1f} s.",
+        "",
+        "## Stability of the linearisation at the origin",
+        "",
+        f"Spectral radius of the delay-augmented closed loop at τ = {t} (< 1: locally stable):",
+        f"on the identified model {', '.join(f'{v:.3f}' for v in r['model'][t])}",
+    ]
+    if r["nominal"] is not None:
+        lines[-1] += (
+            f"; on the nominal plant (F = 0, f linearised) {', '.join(f'{v:.3f}' for v in r['nominal'][t])}"
+        )
+    lines[-1] += f"; the nominal LQR's {r['lqr_nominal'][t]:.3f}."
+    b, g = record["bound"], record["gap"]
+    lines += [
+        "",
+        "## Distance from the optimum",
+        "",
+        f"Clairvoyant bound J* from φ: {b['J_phi']:.4f} (it knows {b['knows']}). "
+        f"Gap J/J* − 1 from φ: {', '.join(_pct(x) for x in g['phi'])} (learned), {_pct(g['lqr_phi'])} (LQR); "
+        f"median over {len(b['J_histories'])} histories drawn in the box and every member: "
+        f"{_pct(g['histories_median'])}.",
+        "",
+        "## Robustness (true plant; each row beside the nominal LQR on the same draws)",
+        "",
+        "| scenario | controller | settled | J median | t_s median |",
+        "|---|---|---|---|---|",
+    ]
+    for name, res in record["robustness"].items():
+        for who, agg in res["summary"].items():
+            J = "∞" if agg["J_median"] is None else f"{agg['J_median']:.3f}"
+            ts = "n/a" if agg["t_s_median"] is None else f"{agg['t_s_median']:g}"
+            row = [name.replace("_", " "), who.replace("_", " "), f"{agg['settled']}/{agg['runs']}", J, ts]
+            lines.append("| " + " | ".join(row) + " |")
+    lines += ["", f"![robustness]({ANALYSIS_FIGURE})", ""]
+    return "\n".join(lines)
+
+
+def check_run_dir(run: object) -> Path:
+    """The run directory of ``analyze run=…``: it must hold a trained run."""
+    if run is None or str(run) in ("", "???"):
+        raise ConfigError(
+            "run", "set it to a training run directory: python -m dhp_torch.analyze run=<run_dir>"
+        )
+    path = Path(str(run))
+    if not (path / "networks.pt").is_file():
+        raise ConfigError("run", f"{path} holds no trained run (networks.pt)")
+    return path

@@ -1,0 +1,56 @@
+"""Analyse a trained run: ``python -m dhp_torch.analyze run=<run_dir>`` (:mod:`dhp_torch.analysis`).
+
+A thin Hydra layer: the run is loaded (:func:`dhp_torch.load`), the analysis stage runs, and
+analysis.json, analysis.png and analysis.md are written into the run directory; one summary line is
+printed.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import hydra
+from omegaconf import DictConfig
+
+from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
+from dhp_torch.analysis import AnalysisSettings, analyze, check_run_dir
+from dhp_torch.config import exit_on_config_error, exit_on_hydra_error
+from dhp_torch.runtime import configure
+
+log = logging.getLogger(__name__)
+
+
+def run(cfg: DictConfig) -> dict:
+    """Check the settings and the run, load it, analyse it into its directory; returns the record."""
+    from dhp_torch.api import load
+
+    settings = AnalysisSettings.from_config(cfg)
+    path = check_run_dir(cfg.run)
+    configure(cfg.get("threads"), "cpu")
+    agent = load(path)
+    return analyze(agent, settings, out_dir=path, progress=log.info)
+
+
+def summary(record: dict) -> str:
+    """One line: plant | algo | spectral radius at the training delay | gap from φ | seconds."""
+    r = record["spectral_radius"]
+    t = str(r["train_tau"]) if r["train_tau"] is not None else str(r["tau"][-1])
+    rho = ", ".join(f"{v:.3f}" for v in r["model"][t])
+    gaps = ", ".join("n/a" if g is None else f"{100 * g:.1f}%" for g in record["gap"]["phi"])
+    return (
+        f"{record['plant']} | {record['algo']} | spectral radius at tau={t} on the model {rho} | "
+        f"J*={record['bound']['J_phi']:.4f}, gap {gaps} | {record['seconds']:.1f} s | {record['run']}"
+    )
+
+
+@exit_on_hydra_error
+@hydra.main(config_path="../configs", config_name="analyze", version_base="1.3")
+@exit_on_config_error
+def main(cfg: DictConfig) -> None:
+    line = summary(run(cfg))
+    log.info(line)
+    print(line)
+
+
+if __name__ == "__main__":
+    main()
