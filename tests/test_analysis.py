@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import numpy.polynomial.polynomial as P
 import pytest
@@ -53,3 +55,52 @@ def test_window_gains_act_on_their_lags():
     np.testing.assert_allclose(gains[0], K.numpy(), rtol=1e-6, atol=1e-9)
     got = spectral_radius(closed_loop(A, Ad, B, gains[0], 2, window=True))
     assert got == pytest.approx(_radius_by_hand(A, Ad, B, Kx, Kd, 2), rel=1e-9)
+
+
+SMALL = dict(histories=1, F_values=2, F_sequences=1, schedules=1, restarts=1, iterations=30)
+
+
+def test_analysis_of_a_trained_run(tmp_path):
+    """A tiny DHP run on Example 1 at τ = 2: analysis.json's keys, the spectral radius from its own gains,
+    the gap as J/J* − 1 of the evaluation and the bound, the comparators on the same draws."""
+    from dhp_torch import DHP, load
+    from dhp_torch.bound import clairvoyant_bound
+    from tests.test_api import TINY
+
+    agent = DHP("example1", 2, seed=0, **TINY).learn(tmp_path)
+    agent.save(tmp_path)
+    record = load(tmp_path).analyze(out_dir=tmp_path, **SMALL)
+    on_disk = json.loads((tmp_path / "analysis.json").read_text())
+    assert {"bound", "gap", "spectral_radius", "robustness", "linearization"} <= set(on_disk)
+    assert (tmp_path / "analysis.png").is_file() and "Spectral radius" in (
+        tmp_path / "analysis.md"
+    ).read_text()
+    plant = agent.plant
+    A, Ad, B = (M.numpy() for M in plant.nominal_linear())
+    K = np.array(record["linearization"]["gains"][0])
+    hand = _radius_by_hand(A, Ad, B, K[:, :2], K[:, 2:], 2)
+    assert record["spectral_radius"]["nominal"]["2"][0] == pytest.approx(hand, rel=1e-9)
+    J = agent.evaluate()[0]["cost"]
+    J_star = clairvoyant_bound(plant, agent.delay, restarts=1, iterations=30).J
+    assert record["bound"]["J_phi"] == pytest.approx(J_star, rel=1e-9)
+    assert record["gap"]["phi"][0] == pytest.approx(J / J_star - 1, rel=1e-9)
+    assert record["gap"]["lqr_phi"] > 0  # no feedback law beats the clairvoyant bound
+    rob = record["robustness"]
+    assert set(rob) == {"constant_F", "random_F", "constant_delay", "random_delay", "histories"}
+    assert {"learned", "lqr"} <= set(rob["constant_delay"]["summary"])
+    assert [c["case"] for c in rob["constant_delay"]["cases"]] == ["tau=0", "tau=1", "tau=2"]
+
+
+def test_analyze_app_refuses_a_folder_without_a_run(tmp_path):
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "dhp_torch.analyze", f"run={tmp_path}"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 2 and proc.stderr.strip().count("\n") == 0
+    assert "run" in proc.stderr and "holds no trained run" in proc.stderr

@@ -17,6 +17,7 @@ GROUPS = {  # each group with the option selected by ``--help plant=reactor`` / 
         "algo": "dhp",
         "model": "default",
         "trainer": "default",
+        "verify": "default",
         "logger": "tensorboard",
         "experiment": None,
     },

@@ -26,6 +26,8 @@ template: |-
   ${dhp_options:model}
   trainer: the iteration of Algorithm 1 (i_max, eps, training states, optimisers)
   ${dhp_options:trainer}
+  verify: each iterate's controller checked on the model (rollouts that must settle); the kept iterate
+  ${dhp_options:verify}
   logger: TensorBoard (logger.enabled=false turns it off)
   ${dhp_options:logger}
   experiment: the sweeps behind the paper's tables (use with -m)
