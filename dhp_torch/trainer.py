@@ -438,8 +438,9 @@ class ADPTrainer:
             self.critic.assign(index, self.best_critic.select(index))
             member.kept, member.verification = self.best_i[j], self.best_check[j]
             if last is not None and member.kept != last.i:
-                which = "of least model cost" if self.verify.keep == "best" else "last"
-                note = f"kept iterate {member.kept}, the verified one {which}"
+                which = "the verified one of least model cost"
+                which = which if self.verify.keep == "best" else "the last verified one"
+                note = f"kept iterate {member.kept}, {which}"
                 member.reason = f"{member.reason}; {note}" if member.reason else note
 
     def state_dict(self) -> dict:
