@@ -62,7 +62,8 @@ def test_interrupted_training_resumes_to_the_uninterrupted_numbers(compose_cfg, 
     monkeypatch.setattr(LogCallback, "on_iteration_end", real)
     resumed = train.run(compose_cfg("train", [*SETTINGS, *extra, "resume=true"]), out_dir=tmp_path / "run")
     assert _numbers(resumed) == pytest.approx(_numbers(whole), rel=1e-9, abs=0)
-    history = json.loads((tmp_path / "run" / "training.json").read_text())["history"]
+    record = json.loads((tmp_path / "run" / "training.json").read_text())
+    history = record["members"][0]["history"] if "members" in record else record["history"]
     assert [h["i"] for h in history] == list(range(8))  # no iteration lost or repeated
 
 

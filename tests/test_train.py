@@ -149,7 +149,9 @@ def test_diverging_training_stops_and_keeps_its_work(compose_cfg, tmp_path, caps
         return target * float("inf") if calls["n"] == 3 else target
 
     monkeypatch.setattr(DHP, "critic_target", faulty)
-    metrics = train.run(compose_cfg("train", [*TINY, "trainer.i_max=5"]), out_dir=tmp_path)
+    # without the verification nothing earlier is kept: the run has no controller to evaluate
+    cfg = compose_cfg("train", [*TINY, "trainer.i_max=5", "verify.enabled=false"])
+    metrics = train.run(cfg, out_dir=tmp_path)
     assert metrics["diverged"] and metrics["training_diverged"] and calls["n"] == 3  # stopped at once
     assert metrics["settling_time"] is None and metrics["cost"] is None
     assert "exploding critic target" in metrics["training"]["reason"]
@@ -212,6 +214,30 @@ def test_an_exploding_value_is_a_divergence_even_below_the_state_limit(compose_c
         return ([v * 1e4 for v in V_model] if calls["n"] == 4 else V_model), V_true
 
     monkeypatch.setattr(ADPTrainer, "rollout_costs", exploding)
-    m = train.run(compose_cfg("train", [*TINY, "trainer.i_max=6", "trainer.eps=0"]), out_dir=tmp_path)
+    off = ["trainer.i_max=6", "trainer.eps=0", "verify.enabled=false"]
+    m = train.run(compose_cfg("train", [*TINY, *off]), out_dir=tmp_path)
     assert m["training"]["status"] == "diverged" and m["training"]["iterations"] == 4
     assert "V_i(x0) on the model exploded" in m["training"]["reason"] and m["diverged"]
+
+
+def test_a_diverged_member_ends_with_its_verified_iterate(compose_cfg, tmp_path, monkeypatch):
+    """The same explosion with the verification on: the member ends with its last verified iterate
+    before it, says so, and that controller is evaluated (a member with none would count as failed)."""
+    from dhp_torch.trainer import ADPTrainer
+
+    real, calls = ADPTrainer.rollout_costs, {"n": 0}
+
+    def exploding(self, zero=False):
+        V_model, V_true = real(self, zero)
+        calls["n"] += 1
+        return ([v * 1e4 for v in V_model] if calls["n"] == 4 else V_model), V_true
+
+    monkeypatch.setattr(ADPTrainer, "rollout_costs", exploding)
+    cfg = compose_cfg("train", [*TINY, "trainer.i_max=6", "trainer.eps=0", "verify.keep=last"])
+    m = train.run(cfg, out_dir=tmp_path)
+    t = m["training"]
+    assert t["status"] == "diverged" and t["iterations"] == 4 and t["verified"]
+    assert t["kept_iteration"] == 2 and "kept iterate 2" in t["reason"]
+    assert not m["training_diverged"] and m["cost"] is not None  # evaluated
+    nets, meta = load_networks(tmp_path / "networks.pt")
+    assert meta["iterations"] == [4]

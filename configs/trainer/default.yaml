@@ -4,7 +4,7 @@ eps: 0.005              # stop when the critic change (below) is < eps
 criterion: relative     # relative: RMS‖λ_{i+1} − λ_i‖ / RMS‖λ_{i+1}‖ over eval_states; absolute: the numerator
 sampling: mixed         # box: x(k), x(k−τ) independent in the box; trajectory: rollouts of u_i on the model under
                         # the training delay (Algorithm 1, eqs. (10), (13)); mixed: box_fraction of box, the rest
-                        # trajectory (default, by measurement over Tables 1-2: see docs/results.md)
+                        # trajectory (default; measured on Tables 1-2 and on held-out seeds: docs/results.md)
 states: 2048            # training states per iteration
 box_fraction: 0.5       # mixed only: the share of box states
 rollout_steps: 32       # trajectory/mixed: steps per rollout (⌈states/rollout_steps⌉ rollouts from φ(s) = x0 in the box)
