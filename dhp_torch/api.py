@@ -25,6 +25,7 @@ import difflib
 import logging
 import shutil
 import sys
+from collections.abc import Sequence
 from dataclasses import fields
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -54,7 +55,7 @@ from dhp_torch.checkpoint import (
     load_networks,
     save_networks,
 )
-from dhp_torch.config import ConfigError, instantiate_checked, integer, random_seed
+from dhp_torch.config import ConfigError, check_run_data, instantiate_checked, integer, random_seed
 from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.ensemble import ModelEnsemble
 from dhp_torch.errors import TrainingDivergedError
@@ -62,7 +63,7 @@ from dhp_torch.evaluate import ensemble_metrics, evaluation, setting, write_eval
 from dhp_torch.identification import IdentificationSettings
 from dhp_torch.networks import TanhNet
 from dhp_torch.plants import Plant, build_plant
-from dhp_torch.resume import RESUME_FILE, RUN_CONFIG, Resume, record_config
+from dhp_torch.resume import RESUME_FILE, RUN_CONFIG, Resume, read_record, record_config
 from dhp_torch.resume import load as load_resume
 from dhp_torch.runtime import configure
 from dhp_torch.simulate import Trajectory, simulate
@@ -364,7 +365,8 @@ class ADPAgent:
 
         out_dir = self.out_dir
         cache.restore(out_dir)
-        summary = read_json(out_dir / "training.json")
+        record_config(self.cfg, out_dir)  # the run folder stands alone: load() and resume=true read it
+        summary = read_record(out_dir / "training.json", "train_cache")
         if (out_dir / NETWORKS_FILE).is_file():
             nets, _ = load_networks(out_dir / NETWORKS_FILE, key="train_cache")
             self.critic.load_state_dict(nets["critic"].state_dict())
@@ -588,11 +590,23 @@ class HDP(ADPAgent):
 AGENTS = {"dhp": DHP, "hdp": HDP}
 
 
-def load(path: str | Path, plant: Plant | None = None, eval_delay: DelaySpec | None = None) -> ADPAgent:
+def load(
+    path: str | Path,
+    plant: Plant | None = None,
+    eval_delay: DelaySpec | None = None,
+    *,
+    trust: Sequence[str] = (),
+) -> ADPAgent:
     """The trained agent of a run directory (of :meth:`ADPAgent.save`, :meth:`ADPAgent.learn` or the CLI).
 
     The plant and the training delay are rebuilt from ``run_config.json``, the networks read from
     ``networks.pt`` and the training record from ``training.json``: no Plant object is needed.
+
+    A run folder is data (it may come from anyone): ``run_config.json`` is rebuilt only if every
+    ``_target_`` in it names one of dhp_torch's own classes at its place and ``plant.f`` is one of
+    dhp_torch's functions (:func:`~dhp_torch.config.check_run_data`), checked before anything is
+    built; anything else is a one-line :class:`ConfigError`. networks.pt is read with
+    ``weights_only=True`` and its sizes and weights checked.
 
     Parameters
     ----------
@@ -602,11 +616,20 @@ def load(path: str | Path, plant: Plant | None = None, eval_delay: DelaySpec | N
         Only for a plant that cannot be rebuilt from its config (one built in Python whose f is a lambda).
     eval_delay
         The evaluation delay; default the training delay.
+    trust
+        User code the run names that you vouch for: ``"module:function"`` of a ``plant.f`` or the
+        dotted name of a user class (``"mymodule.MyPlant"``).
     """
     path = Path(path)
     if not (path / RUN_CONFIG).is_file() or not (path / NETWORKS_FILE).is_file():
         raise ConfigError("path", f"{path} holds no trained run ({RUN_CONFIG} and {NETWORKS_FILE})")
-    cfg = OmegaConf.create(read_json(path / RUN_CONFIG))
+    recorded = read_record(path / RUN_CONFIG, "path")
+    record = read_record(path / "training.json", "path")
+    if plant is not None:  # the caller's plant is used as is: its recorded config is not rebuilt
+        name = (recorded.get("plant") or {}).get("name") if isinstance(recorded.get("plant"), dict) else None
+        recorded = {**recorded, "plant": {"name": name if isinstance(name, str) else plant.name}}
+    check_run_data(recorded, str(path / RUN_CONFIG), trust)
+    cfg = OmegaConf.create(recorded)
     cfg.update({"logger": {"enabled": False}, "resume": False, "train_cache": None})
     if plant is None:
         try:
@@ -625,7 +648,7 @@ def load(path: str | Path, plant: Plant | None = None, eval_delay: DelaySpec | N
     nets, _ = load_networks(path / NETWORKS_FILE, key="path")
     for name in ("model", "critic", "action"):
         getattr(agent, name).load_state_dict(nets[name].state_dict())
-    agent._record = read_json(path / "training.json")
+    agent._record = record
     agent.training = _summary(agent._record)
     agent.identification = agent._record.get("identification", {})
     agent.out_dir = path

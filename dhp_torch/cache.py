@@ -117,9 +117,15 @@ def training_config(cfg: DictConfig) -> dict:
 
 
 def training_key(cfg: DictConfig) -> str:
-    """sha256 of the resolved training-relevant config and of :func:`code_identity`."""
+    """sha256 of the resolved training-relevant config, of :func:`code_identity` and of the content of
+    ``model.checkpoint`` (a file replaced under the same path is another training)."""
     part = training_config(cfg)
-    text = json.dumps({"config": part, "code": code_identity(part)}, sort_keys=True, default=str)
+    inputs = {"config": part, "code": code_identity(part)}
+    checkpoint = (part.get("model") or {}).get("checkpoint")
+    if checkpoint:
+        path = Path(str(checkpoint)).expanduser()
+        inputs["checkpoint_sha256"] = _sha256(path) if path.is_file() else "missing"
+    text = json.dumps(inputs, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -175,6 +181,26 @@ class TrainingCache:
             return "training.json is not a JSON object"
         if not diverged and NETWORKS_FILE not in files:
             return f"it holds no {NETWORKS_FILE}"
+        return self._damage()
+
+    def _damage(self) -> str | None:
+        """Why the entry's files cannot be used as they are (a shared cache is data, like a run folder).
+
+        The checksums in ``key`` only show that the files are the ones stored with it; whoever can write
+        the cache can write both. So training.json must be a JSON object and every network must load
+        with ``weights_only=True`` and pass the checks of :func:`~dhp_torch.checkpoint.load_networks`.
+        """
+        from dhp_torch.checkpoint import load_networks
+        from dhp_torch.config import ConfigError
+        from dhp_torch.resume import read_record
+
+        try:
+            read_record(self.dir / "training.json", "train_cache")
+            for name in (NETWORKS_FILE, MODEL_FILE):
+                if (self.dir / name).is_file():
+                    load_networks(self.dir / name, key="train_cache")
+        except ConfigError as exc:
+            return str(exc).split(": ", 1)[1]
         return None
 
     def hit(self) -> bool:

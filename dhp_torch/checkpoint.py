@@ -12,7 +12,7 @@ import torch
 
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.artifacts import atomic_write
-from dhp_torch.config import ConfigError, short_reason
+from dhp_torch.config import ConfigError, affordable, short_reason
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.ensemble import ModelEnsemble
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet
@@ -33,25 +33,78 @@ def save_networks(path: str | Path, **nets: TanhNet | ModelEnsemble | dict) -> P
 
 
 def load_payload(path: str | Path, key: str) -> dict:
+    """The dict a checkpoint holds, read with ``weights_only=True`` (no code runs); else a ConfigError."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(key, f"no such file: {path}")
     try:
-        return torch.load(path, weights_only=True)
+        payload = torch.load(path, weights_only=True)
     except Exception as exc:  # a truncated or foreign file
         raise ConfigError(
             key, f"cannot read {path} as a dhp_torch checkpoint (damaged or not one): {short_reason(exc)}"
         ) from None
+    if not isinstance(payload, dict):
+        raise ConfigError(key, f"{path} is not a dhp_torch checkpoint (it holds a {type(payload).__name__})")
+    return payload
 
 
-def _net(cls: type[TanhNet], entry: dict) -> TanhNet | ModelEnsemble:
-    spec = dict(entry["spec"])
-    if cls is ModelNet:
-        net = ModelEnsemble.from_spec(spec) if spec.get("kind") == "ensemble" else ModelNet.from_spec(spec)
-    else:
-        sizes = spec["in_dim"], spec["out_dim"], spec["hidden"], spec["bias"]
-        net = cls(*sizes, members=spec.get("members", 1))
-    net.load_state_dict(entry["state"])
+SIZE_KEYS = ("in_dim", "hidden", "out_dim", "members")
+
+
+def _sizes(spec: object, where: str, key: str) -> dict:
+    """A network's spec from a checkpoint, its sizes checked: positive ints that fit in memory."""
+    if isinstance(spec, dict):
+        spec = {"members": 1, **spec}
+    if not isinstance(spec, dict) or any(k not in spec for k in SIZE_KEYS):
+        raise ConfigError(key, f"{where}: the network's spec is damaged (expected {', '.join(SIZE_KEYS)})")
+    for k in SIZE_KEYS:
+        value = spec[k]
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            problem = f"{where}: the network's {k} is {value!r}, not a positive integer (damaged)"
+            raise ConfigError(key, problem)
+    if not isinstance(spec.get("bias", True), bool):
+        problem = f"{where}: the network's bias is {spec['bias']!r}, not true or false (damaged)"
+        raise ConfigError(key, problem)
+    E, i, h, o = spec["members"], spec["in_dim"], spec["hidden"], spec["out_dim"]
+    affordable(E * h * (i + o + 1), key, f"{where}: a network of {E}×({i}-{h}-{o}) weights")
+    return spec
+
+
+def _net(cls: type[TanhNet], entry: dict, where: str = "", key: str = "controller.run_dir"):
+    """The network a checkpoint entry {"spec", "state"} describes; a damaged entry is a ConfigError.
+
+    The sizes are checked before anything is allocated, the weights must have exactly the shapes of
+    that structure, be float64 and finite.
+    """
+    if not isinstance(entry, dict) or not isinstance(entry.get("spec"), dict) or "state" not in entry:
+        raise ConfigError(key, f"{where}: the entry is damaged (expected a spec and a state)")
+    spec = {"members": 1, **entry["spec"]}  # a checkpoint from before ensembles holds one member
+    try:
+        if cls is ModelNet and spec.get("kind") == "ensemble":
+            for part in ("nominal", "means", "covariance"):
+                _sizes(spec.get(part), f"{where} ({part})", key)
+            net = ModelEnsemble.from_spec(spec)
+        else:
+            _sizes(spec, where, key)
+            if cls is ModelNet:
+                if spec["in_dim"] <= 2 * spec["out_dim"]:
+                    raise ConfigError(key, f"{where}: a model network's in_dim must exceed 2n (damaged)")
+                net = ModelNet.from_spec(spec)
+            else:
+                sizes = spec["in_dim"], spec["out_dim"], spec["hidden"], spec.get("bias", True)
+                net = cls(*sizes, members=spec["members"])
+        state = entry["state"]
+        if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+            raise ConfigError(key, f"{where}: the weights are damaged (not a dict of tensors)")
+        for name, value in state.items():
+            if value.dtype != torch.float64 or not bool(torch.isfinite(value).all()):
+                raise ConfigError(key, f"{where}: the weight {name} is not finite float64 (damaged)")
+        net.load_state_dict(state)
+    except ConfigError:
+        raise
+    except (RuntimeError, ValueError, TypeError, KeyError) as exc:
+        problem = f"{where}: the network does not match its spec (damaged): {short_reason(exc)}"
+        raise ConfigError(key, problem) from None
     net.requires_grad_(False)
     return net
 
@@ -61,7 +114,7 @@ def load_model(path: str | Path, plant: Plant, key: str = "model.checkpoint") ->
     payload = load_payload(path, key)
     if "model" not in payload:
         raise ConfigError(key, f"{path} holds no model network")
-    net = _net(ModelNet, payload["model"])
+    net = _net(ModelNet, payload["model"], f"{path} (model)", key)
     if (net.n, net.m) != (plant.n, plant.m):
         raise ConfigError(
             key,
@@ -76,8 +129,11 @@ def load_networks(path: str | Path, key: str = "controller.run_dir") -> tuple[di
     nets = {}
     for name, cls in (("model", ModelNet), ("critic", CriticNet), ("action", ActionNet)):
         if name in payload:
-            nets[name] = _net(cls, payload[name])
-    return nets, payload.get("meta", {})
+            nets[name] = _net(cls, payload[name], f"{path} ({name})", key)
+    meta = payload.get("meta", {})
+    if not isinstance(meta, dict):
+        raise ConfigError(key, f"{path}: its meta is a {type(meta).__name__}, not a dict (damaged)")
+    return nets, meta
 
 
 class NetworkController(Controller):
@@ -118,7 +174,12 @@ def trained_controller(
     if trained_on is not None and trained_on != plant.name:
         raise ConfigError("plant", f"{run} was trained on plant {trained_on!r}; add plant={trained_on}")
     action = nets["action"]
-    view = from_info(meta.get("state"), plant.n)
+    info = meta.get("state")
+    try:
+        view = from_info(info, plant.n)
+    except (TypeError, ValueError, KeyError, AttributeError, ConfigError):
+        problem = f"{run / NETWORKS_FILE}: its state view {info!r} is damaged"
+        raise ConfigError("controller.run_dir", problem) from None
     if (action.in_dim, action.out_dim) != (view.action_in, plant.m):
         raise ConfigError(
             "controller.run_dir",

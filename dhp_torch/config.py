@@ -222,6 +222,108 @@ def target_class(target: object, key: str, base: type) -> type:
     return cls
 
 
+RUN_TARGETS = {
+    "plant": ("dhp_torch.plants", "Plant"),
+    "delay": ("dhp_torch.delays", "DelaySchedule"),
+    "eval.delay": ("dhp_torch.delays", "DelaySchedule"),
+    "algo": ("dhp_torch.algorithms.adp", "ADPAlgorithm"),
+    "algo.critic": ("dhp_torch.networks", "CriticNet"),
+    "algo.action": ("dhp_torch.networks", "ActionNet"),
+    "model.net": ("dhp_torch.networks", "ModelNet"),
+}
+"""Where a config read from a run folder may hold a ``_target_``, and the base class it must name."""
+
+HYDRA_KEYS = ("_target_", "_args_", "_partial_", "_recursive_", "_convert_")
+
+
+def own_classes(module: str, base: str) -> frozenset[str]:
+    """Every dotted name under which dhp_torch exports a subclass of ``module.base`` it defines itself.
+
+    ``dhp_torch.plants.DelayedLinearPlant`` and ``dhp_torch.plants.delayed_linear.DelayedLinearPlant``
+    both name the same class. Only the package's own modules are imported here, never a name from
+    the config being checked.
+    """
+    import importlib
+    import sys
+
+    for name in ("plants", "delays", "algorithms.dhp", "algorithms.hdp"):
+        importlib.import_module(f"dhp_torch.{name}")
+    root = getattr(importlib.import_module(module), base)
+    found, todo = set(), [root]
+    while todo:
+        cls = todo.pop()
+        todo.extend(cls.__subclasses__())
+        if not cls.__module__.startswith("dhp_torch.") or getattr(cls, "__abstractmethods__", None):
+            continue
+        found.add(f"{cls.__module__}.{cls.__qualname__}")
+        parts = cls.__module__.split(".")
+        for i in range(1, len(parts)):
+            package = sys.modules.get(".".join(parts[:i]))
+            if package is not None and getattr(package, cls.__name__, None) is cls:
+                found.add(f"{'.'.join(parts[:i])}.{cls.__name__}")
+    return frozenset(found)
+
+
+def check_run_data(tree: Any, source: str, trusted: Sequence[str] = ()) -> None:
+    """Refuse a config read from a run folder unless it names only dhp_torch's own code.
+
+    A run folder is data: its ``run_config.json`` may have been written by anyone, and Hydra would
+    instantiate any nested ``_target_`` as it stands (``builtins.open`` truncates a file). So before
+    anything is built or written, every ``_target_`` must sit where the package puts one
+    (:data:`RUN_TARGETS`) and name one of the package's own classes of that kind; no other Hydra key
+    (``_args_``, ``_partial_``, …), no ``${…}`` interpolation (a resolver such as ``oc.create`` could
+    build a ``_target_`` after this check) and no ``plant.f`` outside dhp_torch. ``trusted`` names
+    user code the caller vouches for (``"mymodule:f"``, ``"mymodule.MyPlant"``). Raises
+    :class:`ConfigError` naming the key, in one line.
+    """
+    trusted = set(trusted)
+    why = "a run folder is data: only dhp_torch's own classes are rebuilt from it (nothing built or written)"
+
+    def walk(node: Any, path: str) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                key = f"{path}.{k}" if path else str(k)
+                if not isinstance(k, str):
+                    raise ConfigError(key, f"is not a config key ({source})")
+                if k in HYDRA_KEYS and k != "_target_":
+                    raise ConfigError(key, f"{source} uses Hydra's {k}; {why}")
+                if k == "_target_":
+                    if not isinstance(v, str):
+                        raise ConfigError(key, f"must name a class, got {v!r} ({source})")
+                    if v in trusted:
+                        continue
+                    if path not in RUN_TARGETS:
+                        raise ConfigError(key, f"{source} names {v!r} where no class belongs; {why}")
+                    allowed = own_classes(*RUN_TARGETS[path])
+                    if v not in allowed:
+                        hint = f"; if you trust {v!r}, pass trust=[{v!r}]" if path == "plant" else ""
+                        raise ConfigError(
+                            key, f"{source} names {v!r}; {why} (allowed: {', '.join(sorted(allowed))}){hint}"
+                        )
+                    continue
+                if key == "plant.f" and isinstance(v, str) and ":" in v:
+                    if v not in trusted and not v.startswith("dhp_torch."):
+                        raise ConfigError(
+                            key,
+                            f"{source} names the function {v!r}, which is not dhp_torch's own code; a run "
+                            f"folder is data, so nothing outside dhp_torch is imported from it; pass "
+                            f"load(path, plant=…), or trust=[{v!r}] if you trust it",
+                        )
+                    continue
+                walk(v, key)
+        elif isinstance(node, list):
+            for i, v in enumerate(node):
+                walk(v, f"{path}[{i}]")
+        elif isinstance(node, str) and "${" in node:
+            raise ConfigError(path or "config", f"{source} holds the interpolation {node!r}; {why}")
+        elif node is not None and not isinstance(node, bool | int | float | str):
+            raise ConfigError(path or "config", f"{source} holds a {type(node).__name__}, not JSON data")
+
+    if not isinstance(tree, dict):
+        raise ConfigError("path", f"{source} is not a JSON object (got a {type(tree).__name__})")
+    walk(tree, "")
+
+
 ERROR_FILE = "error.json"
 """A sweep job that failed on a config error leaves this file in its folder: {"key", "message"}."""
 

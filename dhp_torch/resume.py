@@ -20,8 +20,8 @@ import torch
 from omegaconf import DictConfig
 
 from dhp_torch.artifacts import read_json, write_json
-from dhp_torch.cache import training_config
-from dhp_torch.config import ConfigError, short_reason
+from dhp_torch.cache import training_config, user_code
+from dhp_torch.config import ConfigError, check_run_data, short_reason
 
 RUN_CONFIG = "run_config.json"
 RESUME_FILE = "resume.pt"
@@ -36,6 +36,25 @@ class Resume:
     state: dict | None
     training: dict
     finished: bool
+
+
+def read_record(path: Path, key: str) -> dict:
+    """A run folder's JSON file as a dict; a missing, damaged or non-object file is a :class:`ConfigError`."""
+    try:
+        data = read_json(path)
+    except FileNotFoundError:
+        raise ConfigError(key, f"no such file: {path}") from None
+    except (OSError, ValueError) as exc:
+        raise ConfigError(key, f"cannot read {path} as JSON (damaged?): {short_reason(exc)}") from None
+    if not isinstance(data, dict):
+        problem = f"{path} is not a JSON object (got a {type(data).__name__}): damaged or not a run's"
+        raise ConfigError(key, problem)
+    return data
+
+
+def trusted_code(part: dict) -> list[str]:
+    """The user code the caller's own config names (``plant.f=mymodule:f``): the user typed it."""
+    return list(user_code(part))
 
 
 def record_config(cfg: DictConfig, out_dir: Path) -> None:
@@ -68,16 +87,18 @@ def load(cfg: DictConfig, out_dir: Path) -> Resume:
             f"{out_dir} holds no training to resume (no training.json or {RUN_CONFIG}); point "
             f"hydra.run.dir at the run directory, or start a training without resume=true",
         )
-    try:
-        training, recorded = read_json(out_dir / "training.json"), read_json(out_dir / RUN_CONFIG)
-    except ValueError as exc:
-        raise ConfigError("resume", f"cannot read the run in {out_dir}: {exc}") from None
+    training = read_record(out_dir / "training.json", "resume")
+    recorded = read_record(out_dir / RUN_CONFIG, "resume")
+    check_run_data(recorded, str(out_dir / RUN_CONFIG), trusted_code(training_config(cfg)))
     changed = differences(recorded, training_config(cfg))
     if changed:
         raise ConfigError(
             "resume", f"the run in {out_dir} was trained with another configuration: {'; '.join(changed)}"
         )
-    statuses = [m["status"] for m in training.get("members", [training])]
+    try:
+        statuses = [str(m["status"]) for m in training.get("members", [training])]
+    except (TypeError, KeyError):
+        raise ConfigError("resume", f"{out_dir / 'training.json'} is damaged (no status)") from None
     finished = all(status in FINISHED for status in statuses)
     state = None
     if not finished and (out_dir / RESUME_FILE).is_file():

@@ -277,7 +277,11 @@ def test_plant_from_matrices_is_checked_trained_saved_and_rebuilt(tmp_path):
     plant = linear_plant(**matrices, **common, f=small_f, uncertainty={"kind": "cos"}, name="custom")
     assert plant.config["f"] == "tests.test_api:small_f"
     agent = DHP(plant, 2, seed=0, **TINY).learn()
-    loaded = load(agent.save(tmp_path / "custom"))
+    run = agent.save(tmp_path / "custom")
+    with pytest.raises(ConfigError, match=r"trust=\['tests.test_api:small_f'\]") as info:
+        load(run)  # a run folder is data: its user code is imported only when trusted
+    assert info.value.key == "plant.f"
+    loaded = load(run, trust=["tests.test_api:small_f"])
     batch = [torch.randn(8, 2, dtype=torch.float64), torch.randn(8, 2, dtype=torch.float64)]
     u, k = torch.randn(8, 1, dtype=torch.float64), torch.arange(8)
     torch.testing.assert_close(loaded.plant.step(*batch, u, k), plant.step(*batch, u, k), rtol=0, atol=0)
