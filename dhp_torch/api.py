@@ -34,7 +34,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from dhp_torch.artifacts import atomic_write, read_json, write_json
+from dhp_torch.artifacts import RunLock, atomic_write, begin_run, read_json, write_json
 from dhp_torch.builders import (
     DelaySpec,
     PlantSpec,
@@ -50,6 +50,7 @@ from dhp_torch.callbacks import CheckpointCallback, LogCallback, ProgressCallbac
 from dhp_torch.checkpoint import (
     MODEL_FILE,
     NETWORKS_FILE,
+    POLICY_0,
     NetworkController,
     load_model,
     load_networks,
@@ -238,6 +239,8 @@ class ADPAgent:
         self._finished_before = False
         self._writer = None
         self._cache = None
+        self._lock: RunLock | None = None  # the run folder's, while a training or run() writes into it
+        self._keep_lock = False
 
     # ----------------------------------------------------------------------------------------------
     # training
@@ -280,7 +283,25 @@ class ADPAgent:
 
             cache = TrainingCache(cfg.train_cache, cfg, self.algorithm.name)
         self._cache = cache
-        # Everything is checked: only now does the run leave files behind.
+        # Everything is checked: only now does the run leave files behind. It starts incomplete.
+        if out_dir is not None:
+            self._lock = RunLock(out_dir)
+        try:
+            if out_dir is not None:
+                begin_run(out_dir, fresh=state is None)
+            self._learn(cfg, out_dir, state, cache)
+        finally:
+            if not self._keep_lock:  # run() holds it through the evaluation
+                self._release()
+        return self
+
+    def _release(self) -> None:
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
+
+    def _learn(self, cfg: DictConfig, out_dir: Path | None, state: Resume | None, cache) -> None:
+        """The training itself, once everything is checked and the run folder is held and marked."""
         writer = None
         if out_dir is not None and cfg.logger.get("enabled"):
             from torch.utils.tensorboard import SummaryWriter
@@ -307,7 +328,8 @@ class ADPAgent:
         if reason and self.members == 1:
             where = f"checkpoints and logs so far are in {out_dir}" if out_dir else "nothing was saved"
             print(f"training diverged: {reason}; {where}", file=sys.stderr)
-        return self
+        elif not all(self.action_fitted()):
+            print(f"warning: the policy is {POLICY_0} (raise trainer.i_max to 2 or more)", file=sys.stderr)
 
     def _train(self, resume: Resume | None = None) -> None:
         """Identification (unless a checkpoint is given), then the iteration.
@@ -386,11 +408,26 @@ class ADPAgent:
     # ----------------------------------------------------------------------------------------------
     # using the trained controller
 
+    def _check_trained(self, what: str) -> None:
+        """Refuse to use the action network before it was trained (its weights are random)."""
+        if self.training is None:
+            raise RuntimeError(
+                f"{what}() needs a trained agent: call learn() first, or load() a trained run "
+                "(the action network still has its random initial weights)"
+            )
+
     @property
     def controller(self) -> NetworkController:
         """The action network as a :class:`~dhp_torch.algorithms.base.Controller`, u(k) = û of eq. (27)
         (for :func:`simulate`, :func:`~dhp_torch.evaluate.evaluate_controller`, the Gymnasium envs)."""
-        return NetworkController(self.action, self.view, self.algorithm.name)
+        return NetworkController(self.action, self.view, self.algorithm.name, self.action_fitted())
+
+    def action_fitted(self) -> list[bool]:
+        """Per member: was the action network fitted? Not when the training stopped after iteration 0
+        (which fits only the critic, u_0 = 0 by eq. (8)); such a member's policy is u = 0."""
+        training = self.training or {}
+        members = training.get("members", [training]) if training else [{}] * self.members
+        return [m.get("iterations") is None or int(m["iterations"]) >= 2 for m in members]
 
     def predict(self, x: Any, x_del: Any = None) -> np.ndarray:
         """u(k) = û of eq. (27) for one state or a batch, as a float64 array.
@@ -409,6 +446,7 @@ class ADPAgent:
         numpy.ndarray
             u(k), ``(m,)`` or ``(batch, m)``; an ensemble's is ``(members, …, m)``.
         """
+        self._check_trained("predict")
         n, b = self.plant.n, self.view.history_len
         x = torch.as_tensor(np.asarray(x, dtype=np.float64))
         if b == 0:  # [x(k), x(k−τ(k))]
@@ -460,6 +498,7 @@ class ADPAgent:
             settled, horizon, the setting, and the training record (metrics.json of a run);
             ``trajectory``: the :class:`Trajectory`.
         """
+        self._check_trained("evaluate")
         if delay is None:
             delay = self.eval_delay
         else:
@@ -493,7 +532,9 @@ class ADPAgent:
                     for status, m in zip(statuses, metrics["members"], strict=True)
                 ]
                 metrics.update(ensemble_metrics(members, self.seeds))
+        fitted = self.action_fitted()
         metrics.update(
+            action_fitted=fitted[0] if E == 1 else fitted,
             seed=self.seed,
             training=self.training,
             model=self.identification,
@@ -539,16 +580,21 @@ class ADPAgent:
     def run(self, out_dir: str | Path) -> dict:
         """The CLI's run: :meth:`learn` in ``out_dir``, evaluate, write metrics.json; returns the metrics."""
         out_dir = Path(out_dir)
-        self.learn(out_dir)
-        if self._finished_before:
-            training = self.training or {}
-            statuses = sorted({m["status"] for m in training.get("members", [training])})
-            print(
-                f"{out_dir}: this training already finished ({', '.join(statuses)}); nothing to resume",
-                file=sys.stderr,
-            )
-            return read_json(out_dir / "metrics.json")
-        return self._finish(out_dir)
+        self._keep_lock = True
+        try:
+            self.learn(out_dir)
+            if self._finished_before:
+                training = self.training or {}
+                statuses = sorted({m["status"] for m in training.get("members", [training])})
+                print(
+                    f"{out_dir}: this training already finished ({', '.join(statuses)}); nothing to resume",
+                    file=sys.stderr,
+                )
+                return read_json(out_dir / "metrics.json")
+            return self._finish(out_dir)
+        finally:
+            self._keep_lock = False
+            self._release()
 
     def _finish(self, out_dir: Path) -> dict:
         """Evaluate under ``eval_delay`` into ``out_dir``, write metrics.json and TensorBoard; the metrics."""

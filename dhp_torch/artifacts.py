@@ -111,3 +111,55 @@ def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
             import matplotlib.pyplot as plt
 
             plt.close(fig)
+
+
+RESULT_FILES = ("metrics.json", "trajectory.csv", "states.png", "delay.png")
+"""What an evaluation writes; ``metrics.json`` last, so that its presence means the run is complete."""
+TRAINING_FILES = ("networks.pt", "model.pt", "training.json", "run_config.json", "resume.pt")
+"""What a training writes; an earlier training's are stale once a new one starts in the same folder."""
+LOCK_FILE = ".lock"
+
+
+class RunLock:
+    """An exclusive, non-blocking lock on a run folder (``fcntl.flock`` on ``<folder>/.lock``).
+
+    Two trainings writing into one folder would interleave their checkpoints; the second is refused
+    in one line instead. The lock goes with the process (a killed run leaves no stale lock).
+    """
+
+    def __init__(self, folder: str | Path, key: str = "hydra.run.dir") -> None:
+        import fcntl
+
+        from dhp_torch.config import ConfigError
+
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        self._fh = open(folder / LOCK_FILE, "a")  # held until release()
+        try:
+            fcntl.flock(self._fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._fh.close()
+            holder = folder / LOCK_FILE
+            problem = f"another run is writing into {folder} (it holds {holder}); wait, or use another folder"
+            raise ConfigError(key, problem) from None
+
+    def release(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()  # closing drops the flock
+
+
+def begin_run(folder: str | Path, fresh: bool) -> None:
+    """Mark a run folder incomplete before a run writes anything else into it.
+
+    Every result of an earlier evaluation is removed (``metrics.json`` first), so that a run killed
+    before it ends never leaves an earlier run's numbers standing beside its own files. A ``fresh``
+    training (not a resume) also removes the earlier training's files and writes ``training.json``
+    with ``status: running`` at once, so that the folder says "incomplete" from the first moment.
+    """
+    folder = Path(folder)
+    for name in RESULT_FILES:
+        (folder / name).unlink(missing_ok=True)
+    if fresh:
+        for name in TRAINING_FILES:
+            (folder / name).unlink(missing_ok=True)
+        write_json(folder / "training.json", {"status": "running", "iterations": 0})

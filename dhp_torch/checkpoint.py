@@ -142,22 +142,44 @@ class NetworkController(Controller):
     The paper's view feeds [x(k), x(k−τ(k))]; the window view z(k) = [x(k), …, x(k−b)], so the
     simulator keeps b past states (``history_len``). An ensemble's batch is member-major: rows
     j·B … (j+1)·B − 1 are member j's histories.
+
+    ``fitted`` (one flag per member, default all) says whose action network was fitted: a training
+    that stopped after iteration 0 never fits it (iteration 0 has u_0 = 0, eq. (8), and fits only
+    the critic), so that member's policy is u_0 = 0, not the network's random initial weights.
     """
 
-    def __init__(self, action: ActionNet, view: StateView | None = None, name: str = "action_net") -> None:
+    def __init__(
+        self,
+        action: ActionNet,
+        view: StateView | None = None,
+        name: str = "action_net",
+        fitted: list[bool] | None = None,
+    ) -> None:
         self.action = action
         self.view = view if view is not None else CurrentState(action.in_dim // 2)
         self.history_len = self.view.history_len
         self.members = action.members
         self.name = name
+        self.fitted = [True] * self.members if fitted is None else [bool(f) for f in fitted]
+        assert len(self.fitted) == self.members
 
     def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
         E = self.members
         with torch.no_grad():
             if E == 1:
-                return self.action(self.view.action_input(window, x_del))
+                u = self.action(self.view.action_input(window, x_del))
+                return u if self.fitted[0] else torch.zeros_like(u)  # u_0 = 0, eq. (8)
             inputs = self.view.action_input(window.unflatten(0, (E, -1)), x_del.unflatten(0, (E, -1)))
-            return self.action(inputs).flatten(0, 1)
+            u = self.action(inputs)
+            if not all(self.fitted):
+                u = u * torch.tensor(self.fitted, dtype=u.dtype).reshape(E, 1, 1)
+            return u.flatten(0, 1)
+
+    def info(self) -> dict:
+        return {} if all(self.fitted) else {"action_fitted": self.fitted, "policy": POLICY_0}
+
+
+POLICY_0 = "u = 0 (eq. (8)): the training stopped after iteration 0, before the action network was fitted"
 
 
 def trained_controller(

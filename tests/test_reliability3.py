@@ -1,0 +1,106 @@
+"""Reliability, third wave: no stale result is counted, no untrained network is used unsaid, the cache
+follows content, a reused run stands alone, and every size is bounded before any work."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from dhp_torch import ConfigError, load, train
+from dhp_torch.api import DHP
+from dhp_torch.artifacts import RunLock
+from dhp_torch.cache import training_key
+from tests.test_security import TINY, TINY_CLI
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A tiny training saved as a run folder (module scope: one training for several tests)."""
+    agent = DHP("example1", 2, seed=0, **TINY).learn()
+    return agent, agent.save(tmp_path_factory.mktemp("trained") / "run")
+
+
+# Failed 2: the cache follows model.checkpoint's content, not its path -------------------------------
+def test_the_cache_key_follows_the_checkpoint_content(trained, tmp_path, compose_cfg):
+    _, run = trained
+    checkpoint = tmp_path / "model.pt"
+    shutil.copyfile(run / "model.pt", checkpoint)
+    cfg = compose_cfg("train", [*TINY_CLI, f"model.checkpoint={checkpoint}"])
+    before = training_key(cfg)
+    payload = torch.load(checkpoint, weights_only=True)
+    payload["model"]["state"]["w"] += 0.01  # another identified model under the same path
+    torch.save(payload, checkpoint)
+    assert training_key(cfg) != before
+
+
+# Failed 7: a run reused from the cache is a run folder of its own -----------------------------------
+def test_a_run_reused_from_the_cache_loads_and_resumes(tmp_path, compose_cfg, capsys):
+    overrides = [*TINY_CLI, f"train_cache={tmp_path / 'cache'}"]
+    first = train.run(compose_cfg("train", overrides), out_dir=tmp_path / "first")
+    second = train.run(compose_cfg("train", overrides), out_dir=tmp_path / "second")
+    assert "reused_from" in second["training"] and second["cost"] == first["cost"]
+    loaded = load(tmp_path / "second")
+    np.testing.assert_array_equal(
+        loaded.predict([1.0, -1.0], [1.0, -1.0]), load(tmp_path / "first").predict([1.0, -1.0], [1.0, -1.0])
+    )
+    again = train.run(compose_cfg("train", [*overrides, "resume=true"]), out_dir=tmp_path / "second")
+    assert "already finished" in capsys.readouterr().err and again["cost"] == second["cost"]
+
+
+# Failed 3: a new training into an old folder starts by marking itself incomplete ----------------------
+def test_a_killed_new_training_leaves_no_earlier_result_standing(trained, tmp_path, monkeypatch):
+    _, run = trained
+    folder = tmp_path / "run"
+    shutil.copytree(run, folder)  # a finished run of seed 0: metrics.json, networks.pt, training.json
+    assert json.loads((folder / "metrics.json").read_text())["seed"] == 0
+
+    def killed(*args, **kwargs):
+        raise KeyboardInterrupt  # the process dies during the identification of the new run
+
+    monkeypatch.setattr("dhp_torch.api._identify", killed)
+    with pytest.raises(KeyboardInterrupt):
+        DHP("example1", 2, seed=5, **TINY).learn(folder)
+    left = {p.name for p in folder.iterdir()}
+    assert not left & {"metrics.json", "trajectory.csv", "states.png", "networks.pt", "model.pt", "resume.pt"}
+    assert json.loads((folder / "training.json").read_text())["status"] == "running"
+    assert json.loads((folder / "run_config.json").read_text())["seed"] == 5  # the new run's, not the old
+
+
+def test_two_trainings_into_one_folder_are_refused(tmp_path):
+    holder = RunLock(tmp_path / "run")  # another process's training, as far as flock is concerned
+    try:
+        with pytest.raises(ConfigError) as info:
+            DHP("example1", 2, seed=0, **TINY).learn(tmp_path / "run")
+        assert info.value.key == "hydra.run.dir" and "another run is writing" in str(info.value)
+    finally:
+        holder.release()
+    DHP("example1", 2, seed=0, **TINY).learn(tmp_path / "run")  # free again: trains
+
+
+# Failed 5: a training stopped after iteration 0 never fitted its action network ---------------------
+def test_a_training_stopped_after_iteration_0_is_evaluated_as_u0_and_says_so():
+    agent = DHP("example1", 2, seed=0, **{**TINY, "i_max": 1}).learn()
+    metrics, traj = agent.evaluate()
+    assert metrics["action_fitted"] is False and "eq. (8)" in metrics["controller_info"]["policy"]
+    V_true = agent._record["history"][0]["V_true"]  # the iteration's value of u_0 = 0 on the true plant
+    assert metrics["cost"] == pytest.approx(V_true, rel=1e-12)
+    assert np.all(agent.predict([1.0, -1.0], [1.0, -1.0]) == 0.0) and bool((traj.u == 0).all())
+
+
+def test_a_fitted_action_network_is_evaluated_as_itself(trained):
+    agent, _ = trained
+    metrics, _ = agent.evaluate()
+    assert metrics["action_fitted"] is True and metrics["controller_info"] == {}
+    assert np.any(agent.predict([1.0, -1.0], [1.0, -1.0]) != 0.0)
+
+
+# Failed 6: evaluate() and predict() before learn() ---------------------------------------------------
+@pytest.mark.parametrize("call", ["evaluate", "predict"])
+def test_evaluate_and_predict_before_learn_are_errors(call):
+    agent = DHP("example1", 2, seed=0, **TINY)
+    with pytest.raises(RuntimeError, match=r"call learn\(\) first"):
+        agent.evaluate() if call == "evaluate" else agent.predict([1.0, -1.0], [1.0, -1.0])
