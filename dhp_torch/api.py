@@ -56,7 +56,15 @@ from dhp_torch.checkpoint import (
     load_networks,
     save_networks,
 )
-from dhp_torch.config import ConfigError, check_run_data, instantiate_checked, integer, random_seed
+from dhp_torch.config import (
+    SEED_MAX,
+    ConfigError,
+    affordable,
+    check_run_data,
+    instantiate_checked,
+    integer,
+    random_seed,
+)
 from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.ensemble import ModelEnsemble
 from dhp_torch.errors import TrainingDivergedError
@@ -208,17 +216,22 @@ class ADPAgent:
         torch.manual_seed(seed)
         plant.initial_history(max(delay.bound, eval_delay.bound))
         self.members = E = integer(cfg.get("ensemble", 1), "ensemble", minimum=1)
-        self.seeds = [random_seed(seed + j, "ensemble") for j in range(E)]  # seed … seed + E − 1
+        model_cfg = {k: v for k, v in cfg.model.items() if k not in ("net", "checkpoint")}
+        self.checkpoint = cfg.model.get("checkpoint")
+        self.identification_settings = IdentificationSettings.from_config(model_cfg)
+        _check_budget_of_members(self.identification_settings, plant, E)
+        if seed + E - 1 > SEED_MAX:
+            raise ConfigError(
+                "seed", f"must be ≤ {SEED_MAX - E + 1} with ensemble={E} (member j has seed + j ≤ {SEED_MAX})"
+            )
+        self.seeds = [seed + j for j in range(E)]  # seed … seed + E − 1
         self.gens = [torch.Generator().manual_seed(s) for s in self.seeds]
         algo_cfg = {k: v for k, v in cfg.algo.items() if k not in ("critic", "action")}
         self.algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant, delay=delay)
         self.view = self.algorithm.view
         check_window(self.view, eval_delay, "eval.delay")
         self.settings = TrainerSettings.from_config(cfg.trainer)
-        model_cfg = {k: v for k, v in cfg.model.items() if k not in ("net", "checkpoint")}
-        self.checkpoint = cfg.model.get("checkpoint")
-        self.identification_settings = IdentificationSettings.from_config(model_cfg)
-        self.identification_settings.check_memory(plant, E)
+        _check_sizes(cfg, self.settings, self.identification_settings, plant, self.algorithm, E)
         nets = _networks(cfg, plant, self.algorithm, self.seeds, self.checkpoint)
         self.critic, self.action, self.model = nets
         self.trainer = ADPTrainer(
@@ -787,6 +800,59 @@ def _networks(cfg: DictConfig, plant: Plant, algorithm, seeds: list[int], checkp
     elif K is not None:
         model = ModelEnsemble.around(model, K)
     return critic, action, model
+
+
+K_MAX = 2**53
+"""The largest ``model.k_max``: every step k below it is exact in float64, where F(k) = cos k is computed."""
+
+
+def _check_budget_of_members(settings: IdentificationSettings, plant: Plant, E: int) -> None:
+    """The identification data of E members fit in memory; one member's not fitting is ``model.samples``'."""
+    settings.check_memory(plant, 1)
+    try:
+        settings.check_memory(plant, E)
+    except ConfigError as exc:
+        raise ConfigError("ensemble", f"{E} members: {str(exc).split(': ', 1)[1]}") from None
+    if settings.k_max > K_MAX:
+        raise ConfigError(
+            "model.k_max", f"must be ≤ 2**53 = {K_MAX} (k exact in float64), got {settings.k_max}"
+        )
+
+
+def _check_sizes(
+    cfg: DictConfig, s: TrainerSettings, ident: IdentificationSettings, plant: Plant, algorithm, E: int
+) -> None:
+    """Every size a run allocates by, checked before any work (a size of 1e30 is one line, not a hang).
+
+    A rollout longer than the states an iteration keeps is cut (:mod:`dhp_torch.sampling`), so
+    ``trainer.rollout_steps`` ≤ ``trainer.states``. A network's fit builds, per member, a Gauss–Newton
+    matrix of P² numbers for its P weights (:mod:`dhp_torch.lm`) and Jacobian rows of P numbers for
+    its Gauss–Newton states; that must fit in memory for every member.
+    """
+    if s.rollout_steps > s.states:
+        raise ConfigError(
+            "trainer.rollout_steps",
+            f"must be ≤ trainer.states={s.states} (a rollout longer than the states an iteration keeps "
+            f"is cut), got {s.rollout_steps}",
+        )
+    view, n, m = algorithm.view, plant.n, plant.m
+    K = algorithm.planning.K if algorithm.planning.mode == "ensemble" else 1
+    rows = min(s.gn_states, s.states)
+    nets = [
+        ("algo.critic", cfg.algo.critic, view.critic_in, algorithm.critic_dim, E, rows),
+        ("algo.action", cfg.algo.action, view.action_in, m, E, rows),
+    ]
+    if not cfg.model.get("checkpoint"):
+        nets.append(("model.net", cfg.model.net, 2 * n + m, n, E * K, min(ident.gn_samples, ident.samples)))
+    for key, net, i, o, members, gn_rows in nets:
+        h = net.get("hidden", 8)
+        if isinstance(h, bool) or not isinstance(h, int | float) or h < 1 or h != int(h):
+            continue  # the network's own check names it
+        h = int(h)
+        P = h * (i + 1) + h * o + o
+        need = members * (P * P + gn_rows * P)
+        what = f"the fit of a {i}-{h}-{o} network ({P} weights, a {P}×{P} Gauss–Newton matrix) × {members}"
+        affordable(need, f"{key}.hidden", what)
 
 
 def _diverged_metrics(plant: Plant) -> dict:

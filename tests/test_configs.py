@@ -63,6 +63,7 @@ def test_algo_configs(compose_cfg, tmp_path, name):
         "model.iterations=1",
         "trainer.i_max=1",
         "trainer.states=16",
+        "trainer.rollout_steps=16",  # ≤ states: a longer rollout is cut
         "trainer.newton_steps=2",
         "trainer.fit_iterations=2",
         "trainer.eval_states=4",

@@ -104,3 +104,24 @@ def test_evaluate_and_predict_before_learn_are_errors(call):
     agent = DHP("example1", 2, seed=0, **TINY)
     with pytest.raises(RuntimeError, match=r"call learn\(\) first"):
         agent.evaluate() if call == "evaluate" else agent.predict([1.0, -1.0], [1.0, -1.0])
+
+
+# Failed 8 and the Loose sizes: every size is bounded before any work, naming its own key ------------
+@pytest.mark.parametrize(
+    ("settings", "key"),
+    [
+        ({"rollout_steps": 1e30}, "trainer.rollout_steps"),  # hung
+        ({"critic": {"hidden": 100_000_000}}, "algo.critic.hidden"),  # a memory traceback
+        ({"model": {"net": {"hidden": 1_000_000}}}, "model.net.hidden"),
+        ({"k_max": 1e30}, "model.k_max"),  # an overflow traceback
+        ({"samples": 2000, "ensemble": 10_000}, "ensemble"),  # blamed model.samples
+        ({"seed": 2**64 - 1, "ensemble": 2}, "seed"),  # blamed ensemble
+        ({"ensemble": 1e30}, "ensemble"),
+    ],
+)
+def test_every_size_is_bounded_in_one_line_naming_its_key(settings, key):
+    settings = {**TINY, **settings}
+    seed = settings.pop("seed", 0)
+    with pytest.raises(ConfigError) as info:
+        DHP("example1", 2, seed=seed, **settings)
+    assert info.value.key == key and "\n" not in str(info.value)

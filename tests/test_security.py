@@ -26,6 +26,7 @@ TINY = {
     "iterations": 1,
     "i_max": 2,
     "states": 16,
+    "rollout_steps": 16,
     "newton_steps": 1,
     "fit_iterations": 2,
     "eval_states": 4,
