@@ -434,7 +434,11 @@ def hydra_error_line(exc: BaseException) -> str | None:
         key = m.group(1).partition("=")[0] if m else "overrides"
         cause = exc.__cause__
         if m and message.startswith("Could not override") and "not in struct" in str(cause):
-            problem = f"is not in the config; to add it, write +{m.group(1)}=<value>"
+            near = near_keys(key)
+            if near:  # a typo: the API's advice, not Hydra's "+key" (which would add the typo)
+                problem = f"is not in the config; did you mean {', '.join(near)}?"
+            else:
+                problem = f"is not in the config; to add it, write +{m.group(1)}=<value>"
             return f"error: {ConfigError(key, problem)}"
         detail = "; ".join([flat(message), *str(cause or "").splitlines()[:1]])
         return f"error: {ConfigError(key, detail)}"
@@ -446,6 +450,28 @@ def hydra_error_line(exc: BaseException) -> str | None:
     if isinstance(exc, yaml.YAMLError):
         return f"error: a config file is not valid YAML: {flat(exc)}"
     return None
+
+
+def near_keys(key: str, n: int = 3) -> list[str]:
+    """The keys of ``configs/`` nearest to a mistyped dotted ``key`` (``trainer.i_maks`` → ``trainer.i_max``).
+
+    The candidates are the keys of every file of the key's group (``configs/trainer/*.yaml``), or the
+    top-level keys of the apps' configs for a key without a group.
+    """
+    import difflib
+
+    from omegaconf import OmegaConf
+
+    group, _, name = key.rpartition(".")
+    folder = CONFIG_DIR / group.replace(".", "/") if group else CONFIG_DIR
+    keys: set[str] = set()
+    for path in folder.glob("*.yaml"):
+        try:
+            keys.update(str(k) for k in OmegaConf.load(path) if k != "defaults")
+        except Exception:  # an unreadable file is not this key's concern
+            continue
+    found = difflib.get_close_matches(name, sorted(keys), n=n)
+    return [f"{group}.{k}" if group else k for k in found]
 
 
 def _multirun_job_dir() -> Path | None:

@@ -266,7 +266,7 @@ HYDRA_CASES = [
     ),
     (
         ["plant.Aq=1"],
-        "error: config key 'plant.Aq': is not in the config; to add it, write +plant.Aq=<value>",
+        "error: config key 'plant.Aq': is not in the config; did you mean plant.A",  # not Hydra's +key
     ),
     (
         ["plant.x0=[1,"],

@@ -125,3 +125,22 @@ def test_every_size_is_bounded_in_one_line_naming_its_key(settings, key):
     with pytest.raises(ConfigError) as info:
         DHP("example1", 2, seed=seed, **settings)
     assert info.value.key == key and "\n" not in str(info.value)
+
+
+# Loose: a mistyped key gets the API's advice, not Hydra's "+key" ------------------------------------
+@pytest.mark.parametrize(
+    ("override", "advice"),
+    [
+        ("trainer.i_maks=3", "did you mean trainer.i_max?"),
+        ("sed=3", "did you mean seed?"),
+        ("trainer.zzzq=3", "+"),
+    ],
+)
+def test_a_mistyped_key_is_one_line_with_the_nearest_keys(compose_cfg, override, advice):
+    from dhp_torch.config import hydra_error_line
+
+    with pytest.raises(Exception) as info:
+        compose_cfg("train", [override])
+    line = hydra_error_line(info.value)
+    assert line is not None and "\n" not in line and advice in line
+    assert ("+" in line) == (advice == "+")  # Hydra's "+key" would add the typo
