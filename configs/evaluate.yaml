@@ -6,3 +6,4 @@ defaults:
   - hydra: default
   - override hydra/help: evaluate   # --help: this app's groups and options
   - _self_
+threads: null        # torch threads, as train.yaml: null = every core alone

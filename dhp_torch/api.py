@@ -173,7 +173,7 @@ class ADPAgent:
         delay = make_delay(delay, plant)
         eval_delay = delay if eval_delay is None else make_delay(eval_delay, plant, key="eval.delay")
         cfg = compose_settings(self.algo_name, settings, type(self).__name__)
-        cfg.seed = seed
+        cfg.seed = random_seed(seed, "seed")  # an int: numpy's np.int64(3) is one too
         cfg.plant = plant_config(plant) or {"name": plant.name, "info": plant.info()}
         cfg.delay = delay_config(delay)
         if eval_delay is not delay:
@@ -461,7 +461,9 @@ class ADPAgent:
         """
         self._check_trained("predict")
         n, b = self.plant.n, self.view.history_len
-        x = torch.as_tensor(np.asarray(x, dtype=np.float64))
+        x = torch.as_tensor(_finite_array(x, "x"))
+        if x_del is not None:
+            x_del = _finite_array(x_del, "x_del")
         if b == 0:  # [x(k), x(k−τ(k))]
             if x_del is None:
                 if x.shape[-1] != 2 * n:
@@ -471,7 +473,7 @@ class ADPAgent:
                     )
                 x, x_del = x[..., :n], x[..., n:]
             x_del = torch.as_tensor(np.asarray(x_del, dtype=np.float64))
-            if x.shape[-1] != n or x_del.shape != x.shape:
+            if x.ndim not in (1, 2) or x.shape[-1] != n or x_del.shape != x.shape:
                 shapes = f"{tuple(x.shape)}, {tuple(x_del.shape)}"
                 raise ValueError(f"x and x_del must be (n={n},) or (batch, {n}), got {shapes}")
             window, single = x.unsqueeze(-2), x.ndim == 1
@@ -574,7 +576,14 @@ class ADPAgent:
         if self.training is None:
             raise RuntimeError("nothing to save: call learn() first")
         path = Path(path)
-        path.mkdir(parents=True, exist_ok=True)
+        if path.exists() and not path.is_dir():
+            raise ConfigError("path", f"{path} is a file, not a folder: save() writes a run folder")
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+            probe = atomic_write(path / ".write_test", lambda p: p.write_text(""))
+            probe.unlink()
+        except OSError as exc:
+            raise ConfigError("path", f"cannot write into {path}: {exc.strerror or exc}") from None
         if self.out_dir is None:
             self.trainer.save(path)  # networks.pt, resume.pt, training.json (summary)
             if not self.checkpoint:
@@ -802,12 +811,21 @@ def _networks(cfg: DictConfig, plant: Plant, algorithm, seeds: list[int], checkp
     return critic, action, model
 
 
+MIN_TRAIN_SAMPLES = 10
+"""The fewest identification samples the model network is fitted on (model.samples' own minimum)."""
 K_MAX = 2**53
 """The largest ``model.k_max``: every step k below it is exact in float64, where F(k) = cos k is computed."""
 
 
 def _check_budget_of_members(settings: IdentificationSettings, plant: Plant, E: int) -> None:
     """The identification data of E members fit in memory; one member's not fitting is ``model.samples``'."""
+    n_val = max(1, round(settings.val_fraction * settings.samples))  # as identification splits them
+    if settings.samples - n_val < MIN_TRAIN_SAMPLES:
+        raise ConfigError(
+            "model.val_fraction",
+            f"leaves {settings.samples - n_val} of model.samples={settings.samples} to train the model "
+            f"network on; at least {MIN_TRAIN_SAMPLES} are needed (lower it or raise model.samples)",
+        )
     settings.check_memory(plant, 1)
     try:
         settings.check_memory(plant, E)
@@ -853,6 +871,17 @@ def _check_sizes(
         need = members * (P * P + gn_rows * P)
         what = f"the fit of a {i}-{h}-{o} network ({P} weights, a {P}×{P} Gauss–Newton matrix) × {members}"
         affordable(need, f"{key}.hidden", what)
+
+
+def _finite_array(value: Any, name: str) -> np.ndarray:
+    """``value`` as a float64 array of finite numbers (a NaN state has no action); else ValueError."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be numbers, got {value!r}") from None
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} holds non-finite entries (NaN or inf): a state must be finite")
+    return arr
 
 
 def _diverged_metrics(plant: Plant) -> dict:

@@ -348,6 +348,7 @@ def exit_on_config_error(fn):
         except ConfigError as exc:
             print(f"error: {exc}", file=sys.stderr)
             if job_dir is None:
+                _remove_if_only_hydra(_run_dir())
                 raise SystemExit(2) from None
             from dhp_torch.artifacts import write_json
 
@@ -382,7 +383,7 @@ def exit_on_hydra_error(hydra_main):
         try:
             return hydra_main(*args, **kwargs)
         except Exception as exc:
-            line = hydra_error_line(exc)
+            line = hydra_error_line(exc) or os_error_line(exc)
             if line is not None:
                 print(line, file=sys.stderr)
                 raise SystemExit(2) from None
@@ -400,6 +401,27 @@ def exit_on_hydra_error(hydra_main):
                 os.environ["HYDRA_FULL_ERROR"] = previous
 
     return wrapper
+
+
+OS_ERRORS = ("ENOSPC", "EDQUOT", "EACCES", "EPERM", "EROFS", "ENAMETOOLONG", "EEXIST", "ENOTDIR", "EISDIR")
+"""Errors of the file system a run writes into (full, read-only, a name too long, a file in the way)."""
+
+
+def os_error_line(exc: BaseException) -> str | None:
+    """One line for a run folder that cannot be written (full disk, read-only, a too-long name, a file
+    where a folder should be), ``None`` for any other exception.
+
+    A training that stops this way leaves ``training.json`` with ``status: running`` and no
+    ``metrics.json``: the run folder says it is incomplete.
+    """
+    import errno
+
+    codes = {getattr(errno, name) for name in OS_ERRORS if hasattr(errno, name)}
+    if not isinstance(exc, OSError) or exc.errno not in codes:
+        return None
+    where = exc.filename or "the run folder"
+    reason = exc.strerror or errno.errorcode.get(exc.errno, "")
+    return f"error: {ConfigError('hydra.run.dir', f'cannot write {where}: {reason}')}"
 
 
 def hydra_error_line(exc: BaseException) -> str | None:
@@ -472,6 +494,32 @@ def near_keys(key: str, n: int = 3) -> list[str]:
             continue
     found = difflib.get_close_matches(name, sorted(keys), n=n)
     return [f"{group}.{k}" if group else k for k in found]
+
+
+HYDRA_ONLY = {".hydra"}
+"""What Hydra writes into a run folder before the app starts (and the job's log file, ``<job>.log``)."""
+
+
+def _run_dir() -> Path | None:
+    """The single run's output folder, else None (no Hydra)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    return Path(HydraConfig.get().runtime.output_dir) if HydraConfig.initialized() else None
+
+
+def _remove_if_only_hydra(folder: Path | None) -> None:
+    """Remove a run folder that a rejected config left holding nothing but Hydra's own files.
+
+    A folder with anything else in it (an earlier run's files) is left as it is.
+    """
+    import shutil
+
+    if folder is None or not folder.is_dir():
+        return
+    from hydra.core.hydra_config import HydraConfig
+
+    if {p.name for p in folder.iterdir()} <= HYDRA_ONLY | {f"{HydraConfig.get().job.name}.log"}:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _multirun_job_dir() -> Path | None:

@@ -55,6 +55,27 @@ def observation(window: torch.Tensor, x_del: torch.Tensor, kind: str, length: in
     return np.clip(obs, -DIVERGENCE_LIMIT, DIVERGENCE_LIMIT).astype(np.float32)
 
 
+def check_action(action: object, shape: tuple[int, ...]) -> np.ndarray:
+    """``action`` as a float64 array of ``shape``; None, NaN, inf or a wrong size is a ValueError.
+
+    A NaN action would give a NaN reward, and a wrong size numpy's reshape error; both are a bug of
+    the agent that the env names instead.
+    """
+    size = int(np.prod(shape))
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        a = None
+    if action is None or a is None or a.size != size:
+        got = "None" if action is None else (f"shape {a.shape}" if a is not None else repr(action))
+        raise ValueError(
+            f"the action must be {size} number{'s' * (size != 1)} (u of shape {shape}), got {got}"
+        )
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"the action must be finite, got {a.tolist()}")
+    return a.reshape(shape)
+
+
 class DelayedPlantEnv(gym.Env):
     """A plant with state delay under a delay schedule, as a Gymnasium env.
 
@@ -156,7 +177,7 @@ class DelayedPlantEnv(gym.Env):
         if self.buffer is None or self._done:
             raise RuntimeError("call reset() first: the episode has not started or is over")
         low, high = self.action_space.low, self.action_space.high
-        u = torch.as_tensor(np.clip(np.asarray(action, dtype=np.float64).reshape(low.shape), low, high))
+        u = torch.as_tensor(np.clip(check_action(action, low.shape), low, high))
         u = u.to(DTYPE).unsqueeze(0)
         x, x_del = self.buffer.current(), self.buffer.delayed(self.tau)
         with torch.no_grad():

@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from dhp_torch.algorithms.base import Controller, Policy, as_controller
+from dhp_torch.config import affordable, integer, vector
 from dhp_torch.delays import DelaySchedule, HistoryBuffer
 from dhp_torch.divergence import DIVERGENCE_LIMIT  # re-exported: the plants' checks share it
 from dhp_torch.metrics import summarize
@@ -105,12 +106,14 @@ def simulate(
         from dhp_torch.builders import make_delay
 
         delay = make_delay(delay, plant)
-    N = plant.horizon if horizon is None else horizon
+    N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=0)
+    if horizon is not None:
+        affordable((N + 1) * (2 * plant.n + plant.m), "horizon", f"a trajectory of {N} steps")
     L = max(delay.bound, controller.history_len) + 1
     if sum(v is not None for v in (phi, x0, history)) > 1:
         raise ValueError("give at most one of phi, x0 and history")
     if x0 is not None:
-        x0 = torch.as_tensor(x0, dtype=torch.float64).reshape(1, 1, plant.n)
+        x0 = vector(x0, "x0", plant.n).reshape(1, 1, plant.n)
         phi = x0.expand(1, L, plant.n).clone()
     if history is not None:
         h = torch.as_tensor(history, dtype=torch.float64)
@@ -136,13 +139,31 @@ def simulate(
             if bool(diverged.all()):
                 break
             x_del = buf.delayed(int(taus[k]))
-            u = controller(k, x_del, buf.window)
+            u = _action(controller, k, x_del, buf.window, plant.m)
             x_next = plant.step(buf.current(), x_del, u, torch.full((batch,), k))
             diverged |= ~_bounded(x_next, limit)
             x_next = torch.where(diverged.unsqueeze(-1), torch.nan, x_next)
             us[:, k], xds[:, k], xs[:, k + 1] = u, x_del, x_next
             buf.push(x_next)
     return Trajectory(x=xs, u=us, x_del=xds, tau=taus, diverged=diverged)
+
+
+def _action(
+    controller: Controller, k: int, x_del: torch.Tensor, window: torch.Tensor, m: int
+) -> torch.Tensor:
+    """u(k) of ``controller``, checked to be a ``(batch, m)`` tensor (a policy returning None is named)."""
+    name = getattr(controller, "name", type(controller).__name__)
+    try:
+        u = controller(k, x_del, window)
+    except RuntimeError as exc:
+        if "Could not infer dtype" not in str(exc):
+            raise
+        raise ValueError(f"controller {name} returned no numbers at k={k} ({exc})") from None
+    batch = window.shape[0]
+    if not isinstance(u, torch.Tensor) or tuple(u.shape) != (batch, m):
+        got = type(u).__name__ if not isinstance(u, torch.Tensor) else f"shape {tuple(u.shape)}"
+        raise ValueError(f"controller {name} must return u(k) of shape ({batch}, {m}) at k={k}, got {got}")
+    return u
 
 
 def divergence_limit(phi: torch.Tensor) -> torch.Tensor:
