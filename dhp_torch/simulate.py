@@ -155,8 +155,8 @@ def _action(
     name = getattr(controller, "name", type(controller).__name__)
     try:
         u = controller(k, x_del, window)
-    except RuntimeError as exc:
-        if "Could not infer dtype" not in str(exc):
+    except (RuntimeError, TypeError) as exc:  # torch.as_tensor of what a plain policy returned
+        if not any(words in str(exc) for words in ("Could not infer dtype", "must be real number")):
             raise
         raise ValueError(f"controller {name} returned no numbers at k={k} ({exc})") from None
     batch = window.shape[0]

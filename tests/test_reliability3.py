@@ -4,6 +4,7 @@ follows content, a reused run stands alone, and every size is bounded before any
 from __future__ import annotations
 
 import json
+import re
 import shutil
 
 import numpy as np
@@ -144,3 +145,97 @@ def test_a_mistyped_key_is_one_line_with_the_nearest_keys(compose_cfg, override,
     line = hydra_error_line(info.value)
     assert line is not None and "\n" not in line and advice in line
     assert ("+" in line) == (advice == "+")  # Hydra's "+key" would add the typo
+
+
+# Loose: every bad input is one line ------------------------------------------------------------------
+def test_save_onto_a_file_is_one_line(trained, tmp_path):
+    agent, _ = trained
+    (tmp_path / "taken").write_text("a file")
+    with pytest.raises(ConfigError, match="is a file, not a folder") as info:
+        agent.save(tmp_path / "taken")
+    assert info.value.key == "path" and (tmp_path / "taken").read_text() == "a file"
+
+
+@pytest.mark.parametrize(
+    ("x", "x_del", "words"),
+    [([np.nan, 1.0], [1.0, 1.0], "non-finite"), (np.ones((2, 2, 2)), np.ones((2, 2, 2)), "(batch, 2)")],
+)
+def test_predict_refuses_nan_and_a_3d_state(trained, x, x_del, words):
+    agent, _ = trained
+    with pytest.raises(ValueError, match=re.escape(words)):
+        agent.predict(x, x_del)
+
+
+def test_simulate_checks_its_inputs():
+    from dhp_torch import make_plant, simulate
+
+    plant = make_plant("example1")
+    with pytest.raises(ConfigError, match="≥ 0") as info:
+        simulate(plant, lambda k, x, x_del: 0.0, 2, horizon=-1)
+    assert info.value.key == "horizon"
+    with pytest.raises(ConfigError, match="expected 2 entries") as info:
+        simulate(plant, lambda k, x, x_del: 0.0, 2, x0=[1.0, 2.0, 3.0])
+    assert info.value.key == "x0"
+    with pytest.raises(ValueError, match="returned no numbers at k=0"):
+        simulate(plant, lambda k, x, x_del: None, 2, horizon=3)
+
+
+@pytest.mark.parametrize(
+    ("action", "words"), [(None, "got None"), ([np.nan], "finite"), ([1.0, 2.0], "shape (2,)")]
+)
+def test_an_env_refuses_a_bad_action(action, words):
+    from dhp_torch.envs import DelayedPlantEnv
+
+    env = DelayedPlantEnv("example1")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=re.escape(words)):
+        env.step(action)
+
+
+def test_a_val_fraction_that_leaves_nothing_to_train_on_is_refused():
+    with pytest.raises(ConfigError, match=r"leaves 0 of model\.samples=100") as info:
+        DHP("example1", 2, **{**TINY, "val_fraction": 0.995})
+    assert info.value.key == "model.val_fraction"
+
+
+def test_a_numpy_seed_is_a_seed():
+    agent = DHP("example1", 2, seed=np.int64(3), **TINY)
+    assert agent.seed == 3 and type(agent.cfg.seed) is int
+
+
+def test_a_rejected_config_leaves_no_run_folder(tmp_path, monkeypatch, capsys):
+    from tests.test_bad_input import _main
+
+    code, err, _ = _main(
+        "dhp_torch.train", ["trainer.i_max=-1", f"hydra.run.dir={tmp_path / 'run'}"], monkeypatch, capsys
+    )
+    assert (
+        code == 2 and err.startswith("error: config key 'trainer.i_max'") and not (tmp_path / "run").exists()
+    )
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "metrics.json").write_text("{}")  # an earlier run's folder is left as it is
+    code, _, _ = _main(
+        "dhp_torch.train", ["trainer.i_max=-1", f"hydra.run.dir={tmp_path / 'old'}"], monkeypatch, capsys
+    )
+    assert code == 2 and (tmp_path / "old" / "metrics.json").is_file()
+
+
+def test_a_run_folder_that_cannot_be_written_is_one_line(tmp_path, monkeypatch, capsys):
+    import errno
+
+    from dhp_torch.config import os_error_line
+    from tests.test_bad_input import _main
+
+    (tmp_path / "file").write_text("")
+    code, err, _ = _main("dhp_torch.train", [f"hydra.run.dir={tmp_path / 'file'}"], monkeypatch, capsys)
+    assert code == 2 and err.count("\n") == 1 and "cannot write" in err and "File exists" in err
+    full = OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "networks.pt"))
+    assert os_error_line(full).endswith("networks.pt: No space left on device")
+    assert os_error_line(OSError(errno.EIO, "I/O error")) is None  # not the user's folder: a traceback
+
+
+def test_evaluate_takes_threads(compose_cfg, tmp_path):
+    from dhp_torch import evaluate
+
+    metrics = evaluate.run(compose_cfg("evaluate", ["threads=1", "controller=zero"]), out_dir=tmp_path)
+    assert metrics["provenance"]["torch_threads"] == 1
