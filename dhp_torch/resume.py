@@ -107,3 +107,54 @@ def load(cfg: DictConfig, out_dir: Path) -> Resume:
         except Exception as exc:  # a file cut short by the kill: the last good one was replaced atomically
             raise ConfigError("resume", f"cannot read {out_dir / RESUME_FILE}: {short_reason(exc)}") from None
     return Resume(state, training, finished)
+
+
+def resumed_config(cfg: DictConfig, out_dir: Path, explicit: list[str] | None = None) -> DictConfig:
+    """``resume=true hydra.run.dir=<run>`` from the run folder alone: ``cfg`` with the run's own training.
+
+    The parts that determine the training (plant, delay, algo, model, trainer, seed, ensemble) are
+    replaced by those the run recorded in ``run_config.json`` (checked by
+    :func:`~dhp_torch.config.check_run_data` first, as a run folder is data), so that the original
+    overrides need not be repeated. An override the user gave (``explicit``, default Hydra's task
+    overrides) that contradicts the recorded run is still an error naming the keys; outside Hydra
+    with ``explicit=None`` the config is taken as complete and returned as it is. A folder without
+    ``run_config.json`` is left to :func:`load`'s message.
+    """
+    from omegaconf import OmegaConf, open_dict
+
+    if not cfg.get("resume"):
+        return cfg
+    if explicit is None:
+        from hydra.core.hydra_config import HydraConfig
+
+        if not HydraConfig.initialized():
+            return cfg
+        explicit = list(HydraConfig.get().overrides.task)
+    if not (out_dir / RUN_CONFIG).is_file():
+        return cfg
+    recorded = read_record(out_dir / RUN_CONFIG, "resume")
+    check_run_data(recorded, str(out_dir / RUN_CONFIG), trusted_code(training_config(cfg)))
+    given = training_config(cfg)
+    mine = _flat(given)
+    theirs = _flat(recorded)
+    named = {o.lstrip("+~").partition("=")[0] for o in explicit}
+    clash = [
+        f"{k} ({theirs.get(k, '—')} → {mine.get(k, '—')})"
+        for k in sorted(set(mine) | set(theirs))
+        if mine.get(k) != theirs.get(k) and any(k == n or k.startswith(n + ".") for n in named)
+    ]
+    if clash:
+        raise ConfigError(
+            "resume",
+            f"the run in {out_dir} was trained with another configuration: {'; '.join(clash)} "
+            "(resume=true goes on with the run's own; drop those overrides)",
+        )
+    out = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    with open_dict(out):
+        for key, value in recorded.items():
+            if isinstance(value, dict) and isinstance(out.get(key), DictConfig):
+                for ignored in ("progress",):  # settings that do not change the result stay the user's
+                    if ignored in out[key]:
+                        value = {**value, ignored: out[key][ignored]}
+            out[key] = value
+    return out

@@ -239,3 +239,34 @@ def test_evaluate_takes_threads(compose_cfg, tmp_path):
 
     metrics = evaluate.run(compose_cfg("evaluate", ["threads=1", "controller=zero"]), out_dir=tmp_path)
     assert metrics["provenance"]["torch_threads"] == 1
+
+
+# Resume from the run folder alone --------------------------------------------------------------------
+def test_resume_from_the_run_folder_alone_reads_its_own_config(compose_cfg, tmp_path, monkeypatch):
+    from dhp_torch.callbacks import LogCallback
+    from dhp_torch.resume import resumed_config
+
+    original = [*TINY_CLI, "seed=3", "trainer.i_max=3", "trainer.eps=0", "delay.tau=1"]
+    whole = train.run(compose_cfg("train", original), out_dir=tmp_path / "whole")
+    real = LogCallback.on_iteration_end
+
+    def stop_after_one(self, trainer, rows):
+        real(self, trainer, rows)
+        if trainer.completed == 1:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(LogCallback, "on_iteration_end", stop_after_one)
+    with pytest.raises(KeyboardInterrupt):
+        train.run(compose_cfg("train", original), out_dir=tmp_path / "run")
+    monkeypatch.setattr(LogCallback, "on_iteration_end", real)
+    bare = compose_cfg("train", ["resume=true", "logger.enabled=false", "threads=1"])  # no original override
+    with pytest.raises(ConfigError, match="another configuration"):
+        train.run(bare, out_dir=tmp_path / "run")  # what resume did without the run's own config
+    cfg = resumed_config(
+        bare, tmp_path / "run", explicit=["resume=true", "logger.enabled=false", "threads=1"]
+    )
+    resumed = train.run(cfg, out_dir=tmp_path / "run")
+    assert resumed["cost"] == pytest.approx(whole["cost"], rel=1e-9) and resumed["seed"] == 3
+    clashing = compose_cfg("train", ["resume=true", "seed=4"])
+    with pytest.raises(ConfigError, match=r"seed \(3 → 4\)"):
+        resumed_config(clashing, tmp_path / "run", explicit=["resume=true", "seed=4"])
