@@ -283,7 +283,7 @@ def check_run_data(tree: Any, source: str, trusted: Sequence[str] = ()) -> None:
         if isinstance(node, dict):
             for k, v in node.items():
                 key = f"{path}.{k}" if path else str(k)
-                if not isinstance(k, str):
+                if not isinstance(k, str) or not k.isidentifier():  # a config key is a name
                     raise ConfigError(key, f"is not a config key ({source})")
                 if k in HYDRA_KEYS and k != "_target_":
                     raise ConfigError(key, f"{source} uses Hydra's {k}; {why}")

@@ -89,6 +89,7 @@ ATTACKS = {  # the review's cases, and the ways around a naive check
     "environment read": ("plant.name", lambda v: "${oc.env:HOME}"),
     "foreign f": ("plant.f", lambda v: "os:getcwd"),
     "f from the folder": ("plant.f", lambda v: "evil:f"),
+    "a key that is not a name": ("algo.critic._target_ ", lambda v: "builtins.open"),
 }
 
 
