@@ -25,6 +25,7 @@ import difflib
 import logging
 import shutil
 import sys
+from collections.abc import Sequence
 from dataclasses import fields
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -33,7 +34,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from dhp_torch.artifacts import atomic_write, read_json, write_json
+from dhp_torch.artifacts import RunLock, atomic_write, begin_run, read_json, write_json
 from dhp_torch.builders import (
     DelaySpec,
     PlantSpec,
@@ -49,12 +50,21 @@ from dhp_torch.callbacks import CheckpointCallback, LogCallback, ProgressCallbac
 from dhp_torch.checkpoint import (
     MODEL_FILE,
     NETWORKS_FILE,
+    POLICY_0,
     NetworkController,
     load_model,
     load_networks,
     save_networks,
 )
-from dhp_torch.config import ConfigError, instantiate_checked, integer, random_seed
+from dhp_torch.config import (
+    SEED_MAX,
+    ConfigError,
+    affordable,
+    check_run_data,
+    instantiate_checked,
+    integer,
+    random_seed,
+)
 from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.ensemble import ModelEnsemble
 from dhp_torch.errors import TrainingDivergedError
@@ -62,7 +72,7 @@ from dhp_torch.evaluate import ensemble_metrics, evaluation, setting, write_eval
 from dhp_torch.identification import IdentificationSettings
 from dhp_torch.networks import TanhNet
 from dhp_torch.plants import Plant, build_plant
-from dhp_torch.resume import RESUME_FILE, RUN_CONFIG, Resume, record_config
+from dhp_torch.resume import RESUME_FILE, RUN_CONFIG, Resume, read_record, record_config
 from dhp_torch.resume import load as load_resume
 from dhp_torch.runtime import configure
 from dhp_torch.simulate import Trajectory, simulate
@@ -164,7 +174,7 @@ class ADPAgent:
         delay = make_delay(delay, plant)
         eval_delay = delay if eval_delay is None else make_delay(eval_delay, plant, key="eval.delay")
         cfg = compose_settings(self.algo_name, settings, type(self).__name__)
-        cfg.seed = seed
+        cfg.seed = random_seed(seed, "seed")  # an int: numpy's np.int64(3) is one too
         cfg.plant = plant_config(plant) or {"name": plant.name, "info": plant.info()}
         cfg.delay = delay_config(delay)
         if eval_delay is not delay:
@@ -207,7 +217,15 @@ class ADPAgent:
         torch.manual_seed(seed)
         plant.initial_history(max(delay.bound, eval_delay.bound))
         self.members = E = integer(cfg.get("ensemble", 1), "ensemble", minimum=1)
-        self.seeds = [random_seed(seed + j, "ensemble") for j in range(E)]  # seed … seed + E − 1
+        model_cfg = {k: v for k, v in cfg.model.items() if k not in ("net", "checkpoint")}
+        self.checkpoint = cfg.model.get("checkpoint")
+        self.identification_settings = IdentificationSettings.from_config(model_cfg)
+        _check_budget_of_members(self.identification_settings, plant, E)
+        if seed + E - 1 > SEED_MAX:
+            raise ConfigError(
+                "seed", f"must be ≤ {SEED_MAX - E + 1} with ensemble={E} (member j has seed + j ≤ {SEED_MAX})"
+            )
+        self.seeds = [seed + j for j in range(E)]  # seed … seed + E − 1
         self.gens = [torch.Generator().manual_seed(s) for s in self.seeds]
         algo_cfg = {k: v for k, v in cfg.algo.items() if k not in ("critic", "action")}
         self.algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant, delay=delay)
@@ -215,10 +233,7 @@ class ADPAgent:
         check_window(self.view, eval_delay, "eval.delay")
         self.settings = TrainerSettings.from_config(cfg.trainer)
         self.verify_settings = VerifySettings.from_config(cfg.get("verify"))
-        model_cfg = {k: v for k, v in cfg.model.items() if k not in ("net", "checkpoint")}
-        self.checkpoint = cfg.model.get("checkpoint")
-        self.identification_settings = IdentificationSettings.from_config(model_cfg)
-        self.identification_settings.check_memory(plant, E)
+        _check_sizes(cfg, self.settings, self.identification_settings, plant, self.algorithm, E)
         nets = _networks(cfg, plant, self.algorithm, self.seeds, self.checkpoint)
         self.critic, self.action, self.model = nets
         self.trainer = ADPTrainer(
@@ -240,6 +255,8 @@ class ADPAgent:
         self._finished_before = False
         self._writer = None
         self._cache = None
+        self._lock: RunLock | None = None  # the run folder's, while a training or run() writes into it
+        self._keep_lock = False
 
     # ----------------------------------------------------------------------------------------------
     # training
@@ -282,7 +299,25 @@ class ADPAgent:
 
             cache = TrainingCache(cfg.train_cache, cfg, self.algorithm.name)
         self._cache = cache
-        # Everything is checked: only now does the run leave files behind.
+        # Everything is checked: only now does the run leave files behind. It starts incomplete.
+        if out_dir is not None:
+            self._lock = RunLock(out_dir)
+        try:
+            if out_dir is not None:
+                begin_run(out_dir, fresh=state is None)
+            self._learn(cfg, out_dir, state, cache)
+        finally:
+            if not self._keep_lock:  # run() holds it through the evaluation
+                self._release()
+        return self
+
+    def _release(self) -> None:
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
+
+    def _learn(self, cfg: DictConfig, out_dir: Path | None, state: Resume | None, cache) -> None:
+        """The training itself, once everything is checked and the run folder is held and marked."""
         writer = None
         if out_dir is not None and cfg.logger.get("enabled"):
             from torch.utils.tensorboard import SummaryWriter
@@ -309,7 +344,8 @@ class ADPAgent:
         if reason and self.members == 1:
             where = f"checkpoints and logs so far are in {out_dir}" if out_dir else "nothing was saved"
             print(f"training diverged: {reason}; {where}", file=sys.stderr)
-        return self
+        elif not all(self.action_fitted()):
+            print(f"warning: the policy is {POLICY_0} (raise trainer.i_max to 2 or more)", file=sys.stderr)
 
     def _train(self, resume: Resume | None = None) -> None:
         """Identification (unless a checkpoint is given), then the iteration.
@@ -367,7 +403,8 @@ class ADPAgent:
 
         out_dir = self.out_dir
         cache.restore(out_dir)
-        summary = read_json(out_dir / "training.json")
+        record_config(self.cfg, out_dir)  # the run folder stands alone: load() and resume=true read it
+        summary = read_record(out_dir / "training.json", "train_cache")
         if (out_dir / NETWORKS_FILE).is_file():
             nets, _ = load_networks(out_dir / NETWORKS_FILE, key="train_cache")
             self.critic.load_state_dict(nets["critic"].state_dict())
@@ -387,11 +424,26 @@ class ADPAgent:
     # ----------------------------------------------------------------------------------------------
     # using the trained controller
 
+    def _check_trained(self, what: str) -> None:
+        """Refuse to use the action network before it was trained (its weights are random)."""
+        if self.training is None:
+            raise RuntimeError(
+                f"{what}() needs a trained agent: call learn() first, or load() a trained run "
+                "(the action network still has its random initial weights)"
+            )
+
     @property
     def controller(self) -> NetworkController:
         """The action network as a :class:`~dhp_torch.algorithms.base.Controller`, u(k) = û of eq. (27)
         (for :func:`simulate`, :func:`~dhp_torch.evaluate.evaluate_controller`, the Gymnasium envs)."""
-        return NetworkController(self.action, self.view, self.algorithm.name)
+        return NetworkController(self.action, self.view, self.algorithm.name, self.action_fitted())
+
+    def action_fitted(self) -> list[bool]:
+        """Per member: was the action network fitted? Not when the training stopped after iteration 0
+        (which fits only the critic, u_0 = 0 by eq. (8)); such a member's policy is u = 0."""
+        training = self.training or {}
+        members = training.get("members", [training]) if training else [{}] * self.members
+        return [m.get("iterations") is None or int(m["iterations"]) >= 2 for m in members]
 
     def predict(self, x: Any, x_del: Any = None) -> np.ndarray:
         """u(k) = û of eq. (27) for one state or a batch, as a float64 array.
@@ -410,8 +462,11 @@ class ADPAgent:
         numpy.ndarray
             u(k), ``(m,)`` or ``(batch, m)``; an ensemble's is ``(members, …, m)``.
         """
+        self._check_trained("predict")
         n, b = self.plant.n, self.view.history_len
-        x = torch.as_tensor(np.asarray(x, dtype=np.float64))
+        x = torch.as_tensor(_finite_array(x, "x"))
+        if x_del is not None:
+            x_del = _finite_array(x_del, "x_del")
         if b == 0:  # [x(k), x(k−τ(k))]
             if x_del is None:
                 if x.shape[-1] != 2 * n:
@@ -421,7 +476,7 @@ class ADPAgent:
                     )
                 x, x_del = x[..., :n], x[..., n:]
             x_del = torch.as_tensor(np.asarray(x_del, dtype=np.float64))
-            if x.shape[-1] != n or x_del.shape != x.shape:
+            if x.ndim not in (1, 2) or x.shape[-1] != n or x_del.shape != x.shape:
                 shapes = f"{tuple(x.shape)}, {tuple(x_del.shape)}"
                 raise ValueError(f"x and x_del must be (n={n},) or (batch, {n}), got {shapes}")
             window, single = x.unsqueeze(-2), x.ndim == 1
@@ -461,6 +516,7 @@ class ADPAgent:
             settled, horizon, the setting, and the training record (metrics.json of a run);
             ``trajectory``: the :class:`Trajectory`.
         """
+        self._check_trained("evaluate")
         if delay is None:
             delay = self.eval_delay
         else:
@@ -483,8 +539,8 @@ class ADPAgent:
         failed = [_failed(m) for m in records]
         traj = None
         if failed and all(failed):  # nothing to evaluate
-            failed = _diverged_metrics(plant)
-            metrics = failed if E == 1 else ensemble_metrics([failed] * E, self.seeds)
+            failure = _diverged_metrics(plant)
+            metrics = failure if E == 1 else ensemble_metrics([failure] * E, self.seeds)
             metrics.update(setting(plant, self.algorithm.name, delay))
         else:
             metrics, traj = evaluation(plant, self.controller, delay, seeds=self.seeds)
@@ -494,7 +550,9 @@ class ADPAgent:
                     for fail, m in zip(failed, metrics["members"], strict=True)
                 ]
                 metrics.update(ensemble_metrics(members, self.seeds))
+        fitted = self.action_fitted()
         metrics.update(
+            action_fitted=fitted[0] if E == 1 else fitted,
             seed=self.seed,
             training=self.training,
             model=self.identification,
@@ -533,7 +591,14 @@ class ADPAgent:
         if self.training is None:
             raise RuntimeError("nothing to save: call learn() first")
         path = Path(path)
-        path.mkdir(parents=True, exist_ok=True)
+        if path.exists() and not path.is_dir():
+            raise ConfigError("path", f"{path} is a file, not a folder: save() writes a run folder")
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+            probe = atomic_write(path / ".write_test", lambda p: p.write_text(""))
+            probe.unlink()
+        except OSError as exc:
+            raise ConfigError("path", f"cannot write into {path}: {exc.strerror or exc}") from None
         if self.out_dir is None:
             self.trainer.save(path)  # networks.pt, resume.pt, training.json (summary)
             if not self.checkpoint:
@@ -552,16 +617,21 @@ class ADPAgent:
     def run(self, out_dir: str | Path) -> dict:
         """The CLI's run: :meth:`learn` in ``out_dir``, evaluate, write metrics.json; returns the metrics."""
         out_dir = Path(out_dir)
-        self.learn(out_dir)
-        if self._finished_before:
-            training = self.training or {}
-            statuses = sorted({m["status"] for m in training.get("members", [training])})
-            print(
-                f"{out_dir}: this training already finished ({', '.join(statuses)}); nothing to resume",
-                file=sys.stderr,
-            )
-            return read_json(out_dir / "metrics.json")
-        return self._finish(out_dir)
+        self._keep_lock = True
+        try:
+            self.learn(out_dir)
+            if self._finished_before:
+                training = self.training or {}
+                statuses = sorted({m["status"] for m in training.get("members", [training])})
+                print(
+                    f"{out_dir}: this training already finished ({', '.join(statuses)}); nothing to resume",
+                    file=sys.stderr,
+                )
+                return read_json(out_dir / "metrics.json")
+            return self._finish(out_dir)
+        finally:
+            self._keep_lock = False
+            self._release()
 
     def _finish(self, out_dir: Path) -> dict:
         """Evaluate under ``eval_delay`` into ``out_dir``, write metrics.json and TensorBoard; the metrics."""
@@ -603,11 +673,23 @@ class HDP(ADPAgent):
 AGENTS = {"dhp": DHP, "hdp": HDP}
 
 
-def load(path: str | Path, plant: Plant | None = None, eval_delay: DelaySpec | None = None) -> ADPAgent:
+def load(
+    path: str | Path,
+    plant: Plant | None = None,
+    eval_delay: DelaySpec | None = None,
+    *,
+    trust: Sequence[str] = (),
+) -> ADPAgent:
     """The trained agent of a run directory (of :meth:`ADPAgent.save`, :meth:`ADPAgent.learn` or the CLI).
 
     The plant and the training delay are rebuilt from ``run_config.json``, the networks read from
     ``networks.pt`` and the training record from ``training.json``: no Plant object is needed.
+
+    A run folder is data (it may come from anyone): ``run_config.json`` is rebuilt only if every
+    ``_target_`` in it names one of dhp_torch's own classes at its place and ``plant.f`` is one of
+    dhp_torch's functions (:func:`~dhp_torch.config.check_run_data`), checked before anything is
+    built; anything else is a one-line :class:`ConfigError`. networks.pt is read with
+    ``weights_only=True`` and its sizes and weights checked.
 
     Parameters
     ----------
@@ -617,11 +699,20 @@ def load(path: str | Path, plant: Plant | None = None, eval_delay: DelaySpec | N
         Only for a plant that cannot be rebuilt from its config (one built in Python whose f is a lambda).
     eval_delay
         The evaluation delay; default the training delay.
+    trust
+        User code the run names that you vouch for: ``"module:function"`` of a ``plant.f`` or the
+        dotted name of a user class (``"mymodule.MyPlant"``).
     """
     path = Path(path)
     if not (path / RUN_CONFIG).is_file() or not (path / NETWORKS_FILE).is_file():
         raise ConfigError("path", f"{path} holds no trained run ({RUN_CONFIG} and {NETWORKS_FILE})")
-    cfg = OmegaConf.create(read_json(path / RUN_CONFIG))
+    recorded = read_record(path / RUN_CONFIG, "path")
+    record = read_record(path / "training.json", "path")
+    if plant is not None:  # the caller's plant is used as is: its recorded config is not rebuilt
+        name = (recorded.get("plant") or {}).get("name") if isinstance(recorded.get("plant"), dict) else None
+        recorded = {**recorded, "plant": {"name": name if isinstance(name, str) else plant.name}}
+    check_run_data(recorded, str(path / RUN_CONFIG), trust)
+    cfg = OmegaConf.create(recorded)
     cfg.update({"logger": {"enabled": False}, "resume": False, "train_cache": None})
     if plant is None:
         try:
@@ -640,7 +731,7 @@ def load(path: str | Path, plant: Plant | None = None, eval_delay: DelaySpec | N
     nets, _ = load_networks(path / NETWORKS_FILE, key="path")
     for name in ("model", "critic", "action"):
         getattr(agent, name).load_state_dict(nets[name].state_dict())
-    agent._record = read_json(path / "training.json")
+    agent._record = record
     agent.training = _summary(agent._record)
     agent.identification = agent._record.get("identification", {})
     agent.out_dir = path
@@ -739,6 +830,79 @@ def _networks(cfg: DictConfig, plant: Plant, algorithm, seeds: list[int], checkp
 def _failed(member: dict) -> bool:
     """A member's training diverged and left no verified controller behind."""
     return member.get("status") == "diverged" and not member.get("verified")
+
+
+MIN_TRAIN_SAMPLES = 10
+"""The fewest identification samples the model network is fitted on (model.samples' own minimum)."""
+K_MAX = 2**53
+"""The largest ``model.k_max``: every step k below it is exact in float64, where F(k) = cos k is computed."""
+
+
+def _check_budget_of_members(settings: IdentificationSettings, plant: Plant, E: int) -> None:
+    """The identification data of E members fit in memory; one member's not fitting is ``model.samples``'."""
+    n_val = max(1, round(settings.val_fraction * settings.samples))  # as identification splits them
+    if settings.samples - n_val < MIN_TRAIN_SAMPLES:
+        raise ConfigError(
+            "model.val_fraction",
+            f"leaves {settings.samples - n_val} of model.samples={settings.samples} to train the model "
+            f"network on; at least {MIN_TRAIN_SAMPLES} are needed (lower it or raise model.samples)",
+        )
+    settings.check_memory(plant, 1)
+    try:
+        settings.check_memory(plant, E)
+    except ConfigError as exc:
+        raise ConfigError("ensemble", f"{E} members: {str(exc).split(': ', 1)[1]}") from None
+    if settings.k_max > K_MAX:
+        raise ConfigError(
+            "model.k_max", f"must be ≤ 2**53 = {K_MAX} (k exact in float64), got {settings.k_max}"
+        )
+
+
+def _check_sizes(
+    cfg: DictConfig, s: TrainerSettings, ident: IdentificationSettings, plant: Plant, algorithm, E: int
+) -> None:
+    """Every size a run allocates by, checked before any work (a size of 1e30 is one line, not a hang).
+
+    A rollout longer than the states an iteration keeps is cut (:mod:`dhp_torch.sampling`), so
+    ``trainer.rollout_steps`` ≤ ``trainer.states``. A network's fit builds, per member, a Gauss–Newton
+    matrix of P² numbers for its P weights (:mod:`dhp_torch.lm`) and Jacobian rows of P numbers for
+    its Gauss–Newton states; that must fit in memory for every member.
+    """
+    if s.rollout_steps > s.states:
+        raise ConfigError(
+            "trainer.rollout_steps",
+            f"must be ≤ trainer.states={s.states} (a rollout longer than the states an iteration keeps "
+            f"is cut), got {s.rollout_steps}",
+        )
+    view, n, m = algorithm.view, plant.n, plant.m
+    K = algorithm.planning.K if algorithm.planning.mode == "ensemble" else 1
+    rows = min(s.gn_states, s.states)
+    nets = [
+        ("algo.critic", cfg.algo.critic, view.critic_in, algorithm.critic_dim, E, rows),
+        ("algo.action", cfg.algo.action, view.action_in, m, E, rows),
+    ]
+    if not cfg.model.get("checkpoint"):
+        nets.append(("model.net", cfg.model.net, 2 * n + m, n, E * K, min(ident.gn_samples, ident.samples)))
+    for key, net, i, o, members, gn_rows in nets:
+        h = net.get("hidden", 8)
+        if isinstance(h, bool) or not isinstance(h, int | float) or h < 1 or h != int(h):
+            continue  # the network's own check names it
+        h = int(h)
+        P = h * (i + 1) + h * o + o
+        need = members * (P * P + gn_rows * P)
+        what = f"the fit of a {i}-{h}-{o} network ({P} weights, a {P}×{P} Gauss–Newton matrix) × {members}"
+        affordable(need, f"{key}.hidden", what)
+
+
+def _finite_array(value: Any, name: str) -> np.ndarray:
+    """``value`` as a float64 array of finite numbers (a NaN state has no action); else ValueError."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be numbers, got {value!r}") from None
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} holds non-finite entries (NaN or inf): a state must be finite")
+    return arr
 
 
 def _diverged_metrics(plant: Plant) -> dict:

@@ -222,6 +222,108 @@ def target_class(target: object, key: str, base: type) -> type:
     return cls
 
 
+RUN_TARGETS = {
+    "plant": ("dhp_torch.plants", "Plant"),
+    "delay": ("dhp_torch.delays", "DelaySchedule"),
+    "eval.delay": ("dhp_torch.delays", "DelaySchedule"),
+    "algo": ("dhp_torch.algorithms.adp", "ADPAlgorithm"),
+    "algo.critic": ("dhp_torch.networks", "CriticNet"),
+    "algo.action": ("dhp_torch.networks", "ActionNet"),
+    "model.net": ("dhp_torch.networks", "ModelNet"),
+}
+"""Where a config read from a run folder may hold a ``_target_``, and the base class it must name."""
+
+HYDRA_KEYS = ("_target_", "_args_", "_partial_", "_recursive_", "_convert_")
+
+
+def own_classes(module: str, base: str) -> frozenset[str]:
+    """Every dotted name under which dhp_torch exports a subclass of ``module.base`` it defines itself.
+
+    ``dhp_torch.plants.DelayedLinearPlant`` and ``dhp_torch.plants.delayed_linear.DelayedLinearPlant``
+    both name the same class. Only the package's own modules are imported here, never a name from
+    the config being checked.
+    """
+    import importlib
+    import sys
+
+    for name in ("plants", "delays", "algorithms.dhp", "algorithms.hdp"):
+        importlib.import_module(f"dhp_torch.{name}")
+    root = getattr(importlib.import_module(module), base)
+    found, todo = set(), [root]
+    while todo:
+        cls = todo.pop()
+        todo.extend(cls.__subclasses__())
+        if not cls.__module__.startswith("dhp_torch.") or getattr(cls, "__abstractmethods__", None):
+            continue
+        found.add(f"{cls.__module__}.{cls.__qualname__}")
+        parts = cls.__module__.split(".")
+        for i in range(1, len(parts)):
+            package = sys.modules.get(".".join(parts[:i]))
+            if package is not None and getattr(package, cls.__name__, None) is cls:
+                found.add(f"{'.'.join(parts[:i])}.{cls.__name__}")
+    return frozenset(found)
+
+
+def check_run_data(tree: Any, source: str, trusted: Sequence[str] = ()) -> None:
+    """Refuse a config read from a run folder unless it names only dhp_torch's own code.
+
+    A run folder is data: its ``run_config.json`` may have been written by anyone, and Hydra would
+    instantiate any nested ``_target_`` as it stands (``builtins.open`` truncates a file). So before
+    anything is built or written, every ``_target_`` must sit where the package puts one
+    (:data:`RUN_TARGETS`) and name one of the package's own classes of that kind; no other Hydra key
+    (``_args_``, ``_partial_``, …), no ``${…}`` interpolation (a resolver such as ``oc.create`` could
+    build a ``_target_`` after this check) and no ``plant.f`` outside dhp_torch. ``trusted`` names
+    user code the caller vouches for (``"mymodule:f"``, ``"mymodule.MyPlant"``). Raises
+    :class:`ConfigError` naming the key, in one line.
+    """
+    trusted = set(trusted)
+    why = "a run folder is data: only dhp_torch's own classes are rebuilt from it (nothing built or written)"
+
+    def walk(node: Any, path: str) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                key = f"{path}.{k}" if path else str(k)
+                if not isinstance(k, str) or not k.isidentifier():  # a config key is a name
+                    raise ConfigError(key, f"is not a config key ({source})")
+                if k in HYDRA_KEYS and k != "_target_":
+                    raise ConfigError(key, f"{source} uses Hydra's {k}; {why}")
+                if k == "_target_":
+                    if not isinstance(v, str):
+                        raise ConfigError(key, f"must name a class, got {v!r} ({source})")
+                    if v in trusted:
+                        continue
+                    if path not in RUN_TARGETS:
+                        raise ConfigError(key, f"{source} names {v!r} where no class belongs; {why}")
+                    allowed = own_classes(*RUN_TARGETS[path])
+                    if v not in allowed:
+                        hint = f"; if you trust {v!r}, pass trust=[{v!r}]" if path == "plant" else ""
+                        raise ConfigError(
+                            key, f"{source} names {v!r}; {why} (allowed: {', '.join(sorted(allowed))}){hint}"
+                        )
+                    continue
+                if key == "plant.f" and isinstance(v, str) and ":" in v:
+                    if v not in trusted and not v.startswith("dhp_torch."):
+                        raise ConfigError(
+                            key,
+                            f"{source} names the function {v!r}, which is not dhp_torch's own code; a run "
+                            f"folder is data, so nothing outside dhp_torch is imported from it; pass "
+                            f"load(path, plant=…), or trust=[{v!r}] if you trust it",
+                        )
+                    continue
+                walk(v, key)
+        elif isinstance(node, list):
+            for i, v in enumerate(node):
+                walk(v, f"{path}[{i}]")
+        elif isinstance(node, str) and "${" in node:
+            raise ConfigError(path or "config", f"{source} holds the interpolation {node!r}; {why}")
+        elif node is not None and not isinstance(node, bool | int | float | str):
+            raise ConfigError(path or "config", f"{source} holds a {type(node).__name__}, not JSON data")
+
+    if not isinstance(tree, dict):
+        raise ConfigError("path", f"{source} is not a JSON object (got a {type(tree).__name__})")
+    walk(tree, "")
+
+
 ERROR_FILE = "error.json"
 """A sweep job that failed on a config error leaves this file in its folder: {"key", "message"}."""
 
@@ -246,6 +348,7 @@ def exit_on_config_error(fn):
         except ConfigError as exc:
             print(f"error: {exc}", file=sys.stderr)
             if job_dir is None:
+                _remove_if_only_hydra(_run_dir())
                 raise SystemExit(2) from None
             from dhp_torch.artifacts import write_json
 
@@ -280,7 +383,7 @@ def exit_on_hydra_error(hydra_main):
         try:
             return hydra_main(*args, **kwargs)
         except Exception as exc:
-            line = hydra_error_line(exc)
+            line = hydra_error_line(exc) or os_error_line(exc)
             if line is not None:
                 print(line, file=sys.stderr)
                 raise SystemExit(2) from None
@@ -298,6 +401,27 @@ def exit_on_hydra_error(hydra_main):
                 os.environ["HYDRA_FULL_ERROR"] = previous
 
     return wrapper
+
+
+OS_ERRORS = ("ENOSPC", "EDQUOT", "EACCES", "EPERM", "EROFS", "ENAMETOOLONG", "EEXIST", "ENOTDIR", "EISDIR")
+"""Errors of the file system a run writes into (full, read-only, a name too long, a file in the way)."""
+
+
+def os_error_line(exc: BaseException) -> str | None:
+    """One line for a run folder that cannot be written (full disk, read-only, a too-long name, a file
+    where a folder should be), ``None`` for any other exception.
+
+    A training that stops this way leaves ``training.json`` with ``status: running`` and no
+    ``metrics.json``: the run folder says it is incomplete.
+    """
+    import errno
+
+    codes = {getattr(errno, name) for name in OS_ERRORS if hasattr(errno, name)}
+    if not isinstance(exc, OSError) or exc.errno not in codes:
+        return None
+    where = exc.filename or "the run folder"
+    reason = exc.strerror or errno.errorcode.get(exc.errno, "")
+    return f"error: {ConfigError('hydra.run.dir', f'cannot write {where}: {reason}')}"
 
 
 def hydra_error_line(exc: BaseException) -> str | None:
@@ -332,7 +456,11 @@ def hydra_error_line(exc: BaseException) -> str | None:
         key = m.group(1).partition("=")[0] if m else "overrides"
         cause = exc.__cause__
         if m and message.startswith("Could not override") and "not in struct" in str(cause):
-            problem = f"is not in the config; to add it, write +{m.group(1)}=<value>"
+            near = near_keys(key)
+            if near:  # a typo: the API's advice, not Hydra's "+key" (which would add the typo)
+                problem = f"is not in the config; did you mean {', '.join(near)}?"
+            else:
+                problem = f"is not in the config; to add it, write +{m.group(1)}=<value>"
             return f"error: {ConfigError(key, problem)}"
         detail = "; ".join([flat(message), *str(cause or "").splitlines()[:1]])
         return f"error: {ConfigError(key, detail)}"
@@ -344,6 +472,54 @@ def hydra_error_line(exc: BaseException) -> str | None:
     if isinstance(exc, yaml.YAMLError):
         return f"error: a config file is not valid YAML: {flat(exc)}"
     return None
+
+
+def near_keys(key: str, n: int = 3) -> list[str]:
+    """The keys of ``configs/`` nearest to a mistyped dotted ``key`` (``trainer.i_maks`` → ``trainer.i_max``).
+
+    The candidates are the keys of every file of the key's group (``configs/trainer/*.yaml``), or the
+    top-level keys of the apps' configs for a key without a group.
+    """
+    import difflib
+
+    from omegaconf import OmegaConf
+
+    group, _, name = key.rpartition(".")
+    folder = CONFIG_DIR / group.replace(".", "/") if group else CONFIG_DIR
+    keys: set[str] = set()
+    for path in folder.glob("*.yaml"):
+        try:
+            keys.update(str(k) for k in OmegaConf.load(path) if k != "defaults")
+        except Exception:  # an unreadable file is not this key's concern
+            continue
+    found = difflib.get_close_matches(name, sorted(keys), n=n)
+    return [f"{group}.{k}" if group else k for k in found]
+
+
+HYDRA_ONLY = {".hydra"}
+"""What Hydra writes into a run folder before the app starts (and the job's log file, ``<job>.log``)."""
+
+
+def _run_dir() -> Path | None:
+    """The single run's output folder, else None (no Hydra)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    return Path(HydraConfig.get().runtime.output_dir) if HydraConfig.initialized() else None
+
+
+def _remove_if_only_hydra(folder: Path | None) -> None:
+    """Remove a run folder that a rejected config left holding nothing but Hydra's own files.
+
+    A folder with anything else in it (an earlier run's files) is left as it is.
+    """
+    import shutil
+
+    if folder is None or not folder.is_dir():
+        return
+    from hydra.core.hydra_config import HydraConfig
+
+    if {p.name for p in folder.iterdir()} <= HYDRA_ONLY | {f"{HydraConfig.get().job.name}.log"}:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _multirun_job_dir() -> Path | None:

@@ -21,11 +21,13 @@ from omegaconf import DictConfig
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.algorithms.base import Controller, build_controller
 from dhp_torch.api import ADPAgent
+from dhp_torch.artifacts import begin_run
 from dhp_torch.config import ConfigError, exit_on_config_error, exit_on_hydra_error, random_seed
 from dhp_torch.delays import build_delay
 from dhp_torch.evaluate import evaluate_controller, output_dir, summary_line
 from dhp_torch.plants import build_plant
 from dhp_torch.provenance import stamp
+from dhp_torch.resume import resumed_config
 from dhp_torch.runtime import configure
 
 log = logging.getLogger(__name__)
@@ -36,6 +38,8 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
     out_dir = output_dir(out_dir)
     seed = random_seed(cfg.seed, "seed")  # what torch.manual_seed accepts, before anything else
     configure(cfg.get("threads"), cfg.get("device", "cpu"))
+    cfg = resumed_config(cfg, out_dir)  # resume=true from the run folder alone: its own recorded training
+    seed = random_seed(cfg.seed, "seed")
     torch.manual_seed(seed)
 
     # Everything a user can get wrong is built (and so validated) before any training.
@@ -51,6 +55,7 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
         raise ConfigError("algo._target_", f"cannot import {cfg.algo.get('_target_')!r}") from exc
     if issubclass(target, Controller):
         controller = build_controller(cfg.algo, plant, eval_delay)
+        begin_run(out_dir, fresh=True)  # an earlier run's results in this folder are stale from here on
         metrics = evaluate_controller(plant, controller, eval_delay, out_dir)
         metrics.update(seed=seed, training=None, train_delay=None, training_diverged=False)
         return stamp(metrics, out_dir / "metrics.json")

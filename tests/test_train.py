@@ -239,5 +239,5 @@ def test_a_diverged_member_ends_with_its_verified_iterate(compose_cfg, tmp_path,
     assert t["status"] == "diverged" and t["iterations"] == 4 and t["verified"]
     assert t["kept_iteration"] == 2 and "kept iterate 2" in t["reason"]
     assert not m["training_diverged"] and m["cost"] is not None  # evaluated
-    nets, meta = load_networks(tmp_path / "networks.pt")
+    _, meta = load_networks(tmp_path / "networks.pt")
     assert meta["iterations"] == [4]
