@@ -156,13 +156,14 @@ class RunLock:
             self._fh.close()  # closing drops the flock
 
 
-def begin_run(folder: str | Path, fresh: bool) -> None:
+def begin_run(folder: str | Path, fresh: bool, trains: bool = True) -> None:
     """Mark a run folder incomplete before a run writes anything else into it.
 
     Every result of an earlier evaluation is removed (``metrics.json`` first), so that a run killed
     before it ends never leaves an earlier run's numbers standing beside its own files. A ``fresh``
-    training (not a resume) also removes the earlier training's files and writes ``training.json``
-    with ``status: running`` at once, so that the folder says "incomplete" from the first moment.
+    run (not a resume) also removes the earlier training's files and, when it ``trains`` (not a
+    classical design, which trains nothing), writes ``training.json`` with ``status: running`` at
+    once, so that the folder says "incomplete" from the first moment.
     """
     folder = Path(folder)
     for name in RESULT_FILES:
@@ -170,4 +171,5 @@ def begin_run(folder: str | Path, fresh: bool) -> None:
     if fresh:
         for name in TRAINING_FILES:
             (folder / name).unlink(missing_ok=True)
-        write_json(folder / "training.json", {"status": "running", "iterations": 0})
+        if trains:
+            write_json(folder / "training.json", {"status": "running", "iterations": 0})

@@ -25,7 +25,7 @@ from dhp_torch.config import ConfigError, check_run_data, short_reason
 
 RUN_CONFIG = "run_config.json"
 RESUME_FILE = "resume.pt"
-FINISHED = ("converged", "stopped_at_i_max", "diverged")
+FINISHED = ("converged", "unstable_on_model", "unverified", "stopped_at_i_max", "diverged")
 
 
 @dataclass

@@ -38,8 +38,6 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
     out_dir = output_dir(out_dir)
     seed = random_seed(cfg.seed, "seed")  # what torch.manual_seed accepts, before anything else
     configure(cfg.get("threads"), cfg.get("device", "cpu"))
-    cfg = resumed_config(cfg, out_dir)  # resume=true from the run folder alone: its own recorded training
-    seed = random_seed(cfg.seed, "seed")
     torch.manual_seed(seed)
 
     # Everything a user can get wrong is built (and so validated) before any training.
@@ -55,7 +53,7 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
         raise ConfigError("algo._target_", f"cannot import {cfg.algo.get('_target_')!r}") from exc
     if issubclass(target, Controller):
         controller = build_controller(cfg.algo, plant, eval_delay)
-        begin_run(out_dir, fresh=True)  # an earlier run's results in this folder are stale from here on
+        begin_run(out_dir, fresh=True, trains=False)  # an earlier run's files here are stale from now on
         metrics = evaluate_controller(plant, controller, eval_delay, out_dir)
         metrics.update(seed=seed, training=None, train_delay=None, training_diverged=False)
         return stamp(metrics, out_dir / "metrics.json")
@@ -68,7 +66,9 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
 @hydra.main(config_path="../configs", config_name="train", version_base="1.3")
 @exit_on_config_error
 def main(cfg: DictConfig) -> float:
-    metrics = run(cfg)
+    # resume=true hydra.run.dir=<run> from the run folder alone: the run's own recorded training, the
+    # overrides given on this command line checked against it (run(cfg) itself takes cfg as complete)
+    metrics = run(resumed_config(cfg, output_dir(None)))
     line = summary_line(metrics, output_dir(None))
     logging.getLogger(__name__).info(line)  # into the job's train.log
     print(line)

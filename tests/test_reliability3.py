@@ -270,3 +270,15 @@ def test_resume_from_the_run_folder_alone_reads_its_own_config(compose_cfg, tmp_
     clashing = compose_cfg("train", ["resume=true", "seed=4"])
     with pytest.raises(ConfigError, match=r"seed \(3 → 4\)"):
         resumed_config(clashing, tmp_path / "run", explicit=["resume=true", "seed=4"])
+
+
+def test_a_classical_design_into_a_used_folder_leaves_no_earlier_training(compose_cfg, tmp_path):
+    """algo=lqr into a folder that held a training: the old training's files and results go first, and
+    no training.json says "running" (a design trains nothing), so the report sees one complete job."""
+    from dhp_torch.report import build_report
+
+    train.run(compose_cfg("train", TINY_CLI), out_dir=tmp_path / "job")
+    train.run(compose_cfg("train", ["algo=lqr"]), out_dir=tmp_path / "job")
+    assert not (tmp_path / "job" / "training.json").exists() and not (tmp_path / "job" / "networks.pt").exists()
+    report = build_report(tmp_path)
+    assert not report["incomplete"] and any("lqr" in key for key in report["cells"])
