@@ -279,6 +279,6 @@ def test_a_classical_design_into_a_used_folder_leaves_no_earlier_training(compos
 
     train.run(compose_cfg("train", TINY_CLI), out_dir=tmp_path / "job")
     train.run(compose_cfg("train", ["algo=lqr"]), out_dir=tmp_path / "job")
-    assert not (tmp_path / "job" / "training.json").exists() and not (tmp_path / "job" / "networks.pt").exists()
+    assert not any((tmp_path / "job" / name).exists() for name in ("training.json", "networks.pt"))
     report = build_report(tmp_path)
     assert not report["incomplete"] and any("lqr" in key for key in report["cells"])
