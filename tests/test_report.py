@@ -650,3 +650,18 @@ def test_a_crashed_ensemble_job_fails_every_member(tmp_path):
     write_hydra(root / "crashed", "dhp", "tau=2", 0, algo={"critic": {}}, ensemble=3)  # no training.json
     c = build_report(root)["cells"]["tau=2|dhp"]
     assert (c["n"], c["success"], c["seeds"], c["incomplete"]) == (3, 0, 3, 0)
+
+
+def test_convergence_of_an_ensemble_job_is_drawn_from_every_member(tmp_path):
+    """An ensemble's training.json keeps each member's history under ``members`` (its top level is the
+    ensemble's verdict): the curve is the median over the members, not member 0's."""
+    root = tmp_path / "runs"
+    job = write_job(root, "dhp", "tau=1", 0, t_s=20)
+    members = [
+        {"seed": s, "status": "converged", "history": [{"i": 0, "V_model": v, "V_true": None}]}
+        for s, v in enumerate([1.0, 2.0, 9.0])
+    ]
+    (job / "training.json").write_text(json.dumps({"algo": "dhp", "status": "converged", "members": members}))
+    (job / "metrics.json").write_text((job / "metrics.json").read_text())  # written last, as a run does
+    curves = convergence_curves([load_job(p) for p in find_jobs(root)])
+    np.testing.assert_allclose(curves["dhp V_model"], [2.0])

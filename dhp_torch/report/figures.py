@@ -66,7 +66,8 @@ def _unique_name(name: str, label: str, taken: set[str]) -> str:
 
 
 def convergence_curves(jobs: list[Job]) -> dict[str, np.ndarray]:
-    """Median over seeds of V_model and V_true per iteration i, from training.json histories.
+    """Median over seeds of V_model and V_true per iteration i, from training.json histories (every
+    member of an ensemble job).
 
     One curve per controller and training setting (every setting but the evaluation delay); jobs
     sharing one training (same seed and history, e.g. restored from ``train_cache``) count once; at
@@ -86,9 +87,12 @@ def _convergence(jobs: list[Job], df: pd.DataFrame) -> tuple[dict[str, np.ndarra
         if training_json is None or j.status != "ok":
             continue
         group = (training_json.get("algo") or j.controller, *per_job.loc[i, training])
-        history = training_json.get("history") or []
-        key = (group, j.seed if j.seed is not None else str(j.path), json.dumps(history, sort_keys=True))
-        histories.setdefault(key, history)
+        # every member of an ensemble draws its own curve into the median, not member 0 alone
+        for r, member in enumerate(training_json.get("members") or [training_json]):
+            history = member.get("history") or []
+            seed = member.get("seed", j.seed)
+            who = seed if seed is not None else f"{j.path}#{r}"
+            histories.setdefault((group, who, json.dumps(history, sort_keys=True)), history)
     groups = pd.DataFrame([g for g, _, _ in histories], columns=["controller", *training]).drop_duplicates()
     shown = [c for c in training if c == "plant" or c in varying(groups, training, ["controller"])]
     several_plants = groups.plant[groups.plant != ""].nunique() > 1 if len(groups) else False
