@@ -15,12 +15,9 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING
 
-import torch
+from dhp_torch.constants import DTYPE, VERSION
 
-__version__ = "0.1.0"
-
-DTYPE = torch.float64
-"""Default dtype of plants, networks and simulations (control maths wants float64)."""
+__version__ = VERSION
 
 _EXPORTS = {
     "DHP": "dhp_torch.api",

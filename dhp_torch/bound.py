@@ -23,9 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from dhp_torch import DTYPE
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.config import ConfigError, integer, random_seed
+from dhp_torch.constants import DTYPE
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.plants import Plant
 

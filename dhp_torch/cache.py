@@ -26,9 +26,9 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-import dhp_torch
 from dhp_torch.artifacts import atomic_write, temp_dir
 from dhp_torch.checkpoint import MODEL_FILE, NETWORKS_FILE
+from dhp_torch.constants import PACKAGE_DIR, VERSION
 from dhp_torch.paths import child
 
 TRAINING_KEYS = ("plant", "delay", "algo", "model", "trainer", "verify", "seed", "ensemble")
@@ -48,7 +48,7 @@ def package_source_hash(root: Path | None = None) -> str:
     The source itself rather than a git commit: it works the same for a wheel, an sdist or a
     checkout, and an uncommitted edit or a new untracked module changes it without asking git.
     """
-    root = Path(root or Path(dhp_torch.__file__).parent)
+    root = Path(root or PACKAGE_DIR)
     digest = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
         digest.update(path.relative_to(root).as_posix().encode() + b"\0")
@@ -100,7 +100,7 @@ def user_code(part: object) -> dict[str, str]:
 
 def code_identity(part: object) -> dict:
     """The code a training depends on: dhp_torch's version and source hash, and the user's code."""
-    return {"version": dhp_torch.__version__, "source": package_source_hash(), "user": user_code(part)}
+    return {"version": VERSION, "source": package_source_hash(), "user": user_code(part)}
 
 
 def training_config(cfg: DictConfig) -> dict:

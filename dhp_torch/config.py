@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from dhp_torch import DTYPE
+from dhp_torch.constants import DTYPE
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 """The ``configs/`` folder, found by package location (editable install), never by cwd."""

@@ -2,5 +2,6 @@
 
 from __future__ import annotations
 
-DIVERGENCE_LIMIT = 1e6
-"""A state beyond this magnitude (or non-finite) marks a run as diverged (see README, Metrics)."""
+from dhp_torch.constants import DIVERGENCE_LIMIT
+
+__all__ = ["DIVERGENCE_LIMIT"]

@@ -36,7 +36,7 @@ import math
 import torch
 from torch import nn
 
-from dhp_torch import DTYPE
+from dhp_torch.constants import DTYPE
 from dhp_torch.networks import ModelNet, TanhNet
 
 FLOOR = 1e-9

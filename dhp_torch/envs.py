@@ -23,11 +23,11 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from dhp_torch import DTYPE
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.builders import config_file as _config_file  # noqa: F401  (the names envs had)
 from dhp_torch.builders import load_delay, load_plant
 from dhp_torch.config import integer, one_of
+from dhp_torch.constants import DTYPE
 from dhp_torch.delays import DelaySchedule, HistoryBuffer
 from dhp_torch.plants import Plant
 from dhp_torch.simulate import DIVERGENCE_LIMIT, divergence_limit

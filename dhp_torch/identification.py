@@ -21,8 +21,8 @@ from dataclasses import asdict, dataclass, fields
 import torch
 from torch.utils.tensorboard import SummaryWriter
 
-from dhp_torch import DTYPE
 from dhp_torch.config import ConfigError, affordable, integer, number
+from dhp_torch.constants import DTYPE
 from dhp_torch.ensemble import ModelEnsemble, fit_members
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.lm import fit_least_squares

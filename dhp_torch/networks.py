@@ -23,8 +23,8 @@ import copy
 import torch
 from torch import nn
 
-from dhp_torch import DTYPE
 from dhp_torch.config import ConfigError, integer, number
+from dhp_torch.constants import DTYPE
 
 
 class TanhNet(nn.Module):

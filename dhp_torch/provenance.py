@@ -15,7 +15,7 @@ import numpy as np
 import omegaconf
 import torch
 
-import dhp_torch
+from dhp_torch.constants import PACKAGE_DIR, VERSION
 
 GIT_TIMEOUT = 10.0  # seconds; a hung git (a network file system) must not hang a run
 
@@ -50,9 +50,9 @@ def git_state(source: Path) -> tuple[str | None, bool | None]:
 
 def provenance() -> dict:
     """Versions of dhp_torch, torch, numpy, hydra, omegaconf, Python; git commit and dirty; threads."""
-    commit, dirty = git_state(Path(dhp_torch.__file__).resolve().parent)
+    commit, dirty = git_state(PACKAGE_DIR)
     return {
-        "dhp_torch": dhp_torch.__version__,
+        "dhp_torch": VERSION,
         "torch": torch.__version__,
         "numpy": np.__version__,
         "hydra": hydra.__version__,

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import torch
 
-from dhp_torch import DTYPE
+from dhp_torch.constants import DTYPE
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.networks import ModelNet
 from dhp_torch.state import delayed, shift

@@ -109,7 +109,7 @@ def test_key_changes_with_the_package_source(monkeypatch):
     monkeypatch.setattr(cache, "package_source_hash", lambda: "another source tree")
     assert cache.training_key(cfg) != before
     monkeypatch.undo()
-    monkeypatch.setattr(cache.dhp_torch, "__version__", "9.9.9")
+    monkeypatch.setattr(cache, "VERSION", "9.9.9")
     assert cache.training_key(cfg) != before
 
 

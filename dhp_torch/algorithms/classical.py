@@ -7,9 +7,9 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from dhp_torch import DTYPE
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.config import ConfigError, affordable, integer, matrix
+from dhp_torch.constants import DTYPE
 from dhp_torch.delays import ConstantDelay, DelaySchedule
 from dhp_torch.plants import Plant
 

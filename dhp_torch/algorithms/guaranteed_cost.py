@@ -73,9 +73,9 @@ import cvxpy as cp
 import numpy as np
 import torch
 
-from dhp_torch import DTYPE
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.config import ConfigError, integer, number, one_of
+from dhp_torch.constants import DTYPE
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.plants import Plant
 

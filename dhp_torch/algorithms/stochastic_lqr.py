@@ -40,10 +40,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from dhp_torch import DTYPE
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.algorithms.classical import augment
 from dhp_torch.config import ConfigError, affordable, integer, one_of
+from dhp_torch.constants import DTYPE
 from dhp_torch.delays import ConstantDelay, DelaySchedule
 from dhp_torch.plants import Plant
 

@@ -26,8 +26,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from dhp_torch import DTYPE
 from dhp_torch.config import ConfigError, integer, one_of, random_seed
+from dhp_torch.constants import DTYPE
 from dhp_torch.plants import Plant
 
 MODES = ("none", "expected", "worst_case", "ensemble")

@@ -11,8 +11,8 @@ from collections.abc import Callable
 
 import torch
 
-from dhp_torch import DTYPE
 from dhp_torch.config import ConfigError
+from dhp_torch.constants import DTYPE
 
 Nonlinearity = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from dhp_torch import DTYPE
 from dhp_torch.config import ConfigError, number, one_of, random_seed
+from dhp_torch.constants import DTYPE
 
 KINDS = ("cos", "sin", "zero", "constant", "random")
 

@@ -1,0 +1,23 @@
+"""Package-wide constants: a leaf module that imports nothing of the package.
+
+Lower modules import their constants from here, never from :mod:`dhp_torch` itself, whose
+``__init__`` is the package's face (it re-exports :data:`DTYPE` and ``__version__`` for users).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+VERSION = "0.1.0"
+"""The package's version (``dhp_torch.__version__``; pyproject.toml states the same)."""
+
+DTYPE = torch.float64
+"""Default dtype of plants, networks and simulations (control maths wants float64)."""
+
+DIVERGENCE_LIMIT = 1e6
+"""A state beyond this magnitude (or non-finite) marks a run as diverged (see README, Metrics)."""
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+"""The installed package's folder (its source is hashed into the cache key and the provenance)."""
