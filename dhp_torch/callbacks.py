@@ -1,9 +1,9 @@
 """Observers of the iteration: TensorBoard, the progress bar, the job log, checkpoints.
 
-The loop (:class:`~dhp_torch.trainer.ADPTrainer`) calls every callback at fixed points, as SB3's
-``BaseCallback`` and Lightning's ``Callback`` are called: ``on_train_start``, ``on_iteration_end``
-with that iteration's ``(member, IterationLog)`` pairs of the members still iterating, and
-``on_train_end``. An ensemble's TensorBoard curves are tagged per member: ``iter/V_model/seed3``.
+The loop calls every callback at fixed points (:mod:`dhp_torch.observers`: ``on_train_start``,
+``on_iteration_end`` with that iteration's ``(member, row)`` pairs, ``on_train_end``) and hands it
+itself as a :class:`~dhp_torch.observers.Loop`; this module never imports the loop, nor the loop
+this module. An ensemble's TensorBoard curves are tagged per member: ``iter/V_model/seed3``.
 """
 
 from __future__ import annotations
@@ -13,11 +13,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from dhp_torch.artifacts import write_json
+from dhp_torch.observers import TRAINING_FILE, Callback, IterationRow, Loop, RunRecord
 
 if TYPE_CHECKING:
     from torch.utils.tensorboard import SummaryWriter
-
-    from dhp_torch.trainer import ADPTrainer, IterationLog, TrainingResult
 
 log = logging.getLogger("dhp_torch.trainer")
 
@@ -28,20 +27,6 @@ TAG_V_MODEL = "iter/V_model"
 TAG_V_TRUE = "iter/V_true"
 TAG_V_CRITIC = "iter/V_critic"
 TAG_STATES = "iter/states_used"
-TRAINING_FILE = "training.json"
-
-
-class Callback:
-    """Does nothing; subclasses override the hooks they need."""
-
-    def on_train_start(self, trainer: ADPTrainer) -> None:
-        pass
-
-    def on_iteration_end(self, trainer: ADPTrainer, rows: list[tuple[int, IterationLog]]) -> None:
-        pass
-
-    def on_train_end(self, trainer: ADPTrainer, result: TrainingResult) -> None:
-        pass
 
 
 def log_iteration(writer: SummaryWriter, change_name: str, row: dict, suffix: str = "") -> None:
@@ -73,7 +58,7 @@ class TensorBoardCallback(Callback):
     def __init__(self, writer: SummaryWriter) -> None:
         self.writer = writer
 
-    def on_iteration_end(self, trainer: ADPTrainer, rows: list[tuple[int, IterationLog]]) -> None:
+    def on_iteration_end(self, trainer: Loop, rows: list[tuple[int, IterationRow]]) -> None:
         for j, row in rows:
             suffix = member_suffix(trainer.members, trainer.result.members[j].seed, j)
             log_iteration(self.writer, trainer.algo.change_name, vars(row), suffix)
@@ -86,7 +71,7 @@ class ProgressCallback(Callback):
     def __init__(self, enabled: bool | None = None) -> None:
         self.enabled, self.bar = enabled, None
 
-    def on_train_start(self, trainer: ADPTrainer) -> None:
+    def on_train_start(self, trainer: Loop) -> None:
         from tqdm.auto import tqdm
 
         disable = None if self.enabled is None else not self.enabled
@@ -94,20 +79,20 @@ class ProgressCallback(Callback):
             total=trainer.settings.i_max, desc=f"{trainer.algo.name} iterations", disable=disable, leave=False
         )
 
-    def on_iteration_end(self, trainer: ADPTrainer, rows: list[tuple[int, IterationLog]]) -> None:
+    def on_iteration_end(self, trainer: Loop, rows: list[tuple[int, IterationRow]]) -> None:
         if rows:
             change = max(row.relative_change for _, row in rows)
             self.bar.set_postfix(change=f"{change:.2e}", running=int(trainer.active.sum()))
         self.bar.update(1)
 
-    def on_train_end(self, trainer: ADPTrainer, result: TrainingResult) -> None:
+    def on_train_end(self, trainer: Loop, result: RunRecord) -> None:
         self.bar.close()
 
 
 class LogCallback(Callback):
     """One line per iteration into the job log, the outcome, a warning when i_max ends the run unconverged."""
 
-    def on_iteration_end(self, trainer: ADPTrainer, rows: list[tuple[int, IterationLog]]) -> None:
+    def on_iteration_end(self, trainer: Loop, rows: list[tuple[int, IterationRow]]) -> None:
         for j, row in rows:
             log.info(
                 "%s%s iteration %d: %s %.3e (relative %.3e), V_model %s, V_true %s, critic loss %.3e, "
@@ -125,7 +110,7 @@ class LogCallback(Callback):
                 row.seconds,
             )
 
-    def on_train_end(self, trainer: ADPTrainer, result: TrainingResult) -> None:
+    def on_train_end(self, trainer: Loop, result: RunRecord) -> None:
         for j, member in enumerate(result.members):
             n, who = len(member.iterations), _who(trainer, j)
             if member.status == "stopped_at_i_max":
@@ -158,10 +143,10 @@ class CheckpointCallback(Callback):
     def __init__(self, out_dir: str | Path) -> None:
         self.out_dir = Path(out_dir)
 
-    def on_iteration_end(self, trainer: ADPTrainer, rows: list[tuple[int, IterationLog]]) -> None:
+    def on_iteration_end(self, trainer: Loop, rows: list[tuple[int, IterationRow]]) -> None:
         trainer.save(self.out_dir)
 
-    def on_train_end(self, trainer: ADPTrainer, result: TrainingResult) -> None:
+    def on_train_end(self, trainer: Loop, result: RunRecord) -> None:
         if any(m.status in ("interrupted", "running") for m in result.members):
             # stopped inside an iteration: the networks may be half-fitted; the last checkpoint stands
             write_json(self.out_dir / TRAINING_FILE, trainer.summary())
@@ -169,5 +154,5 @@ class CheckpointCallback(Callback):
             trainer.save(self.out_dir)
 
 
-def _who(trainer: ADPTrainer, j: int) -> str:
+def _who(trainer: Loop, j: int) -> str:
     return "" if trainer.members == 1 else f" (seed {trainer.result.members[j].seed})"

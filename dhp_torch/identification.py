@@ -105,16 +105,16 @@ class IdentificationSettings:
         affordable(self.samples * members * per_sample, "model.samples", "the identification data")
 
     @classmethod
-    def from_config(cls, cfg: Mapping) -> IdentificationSettings:
+    def from_config(cls, section: Mapping) -> IdentificationSettings:
         """From a ``model:`` config without ``net`` and ``checkpoint``; an unknown key names itself."""
         names = [f.name for f in fields(cls)]
-        for key in cfg:
+        for key in section:
             if key not in names:
                 raise ConfigError(
                     f"model.{key}",
                     f"is not a setting of the identification; allowed: net, checkpoint, {', '.join(names)}",
                 )
-        return cls(**dict(cfg))
+        return cls(**dict(section))
 
 
 def identify_model(

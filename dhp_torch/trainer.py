@@ -31,7 +31,6 @@ import torch
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.algorithms.classical import ZeroController
 from dhp_torch.artifacts import atomic_write, write_json
-from dhp_torch.callbacks import TRAINING_FILE, Callback
 from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, save_networks
 from dhp_torch.config import ConfigError, affordable, integer, number, one_of
 from dhp_torch.delays import DelaySchedule
@@ -39,6 +38,7 @@ from dhp_torch.divergence import DIVERGENCE_LIMIT
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.fits import fit_action, fit_critic, weighted_mse
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet
+from dhp_torch.observers import TRAINING_FILE, Callback
 from dhp_torch.plants import Plant
 from dhp_torch.plants.model import ModelPlant
 from dhp_torch.resume import RESUME_FILE
@@ -135,14 +135,14 @@ class TrainerSettings:
             self.progress = _boolean(self.progress, k + "progress")
 
     @classmethod
-    def from_config(cls, cfg: Mapping) -> TrainerSettings:
+    def from_config(cls, section: Mapping) -> TrainerSettings:
         """From a ``trainer:`` config; an unknown key is a :class:`ConfigError` naming it."""
         names = [f.name for f in dataclasses.fields(cls)]
-        for key in cfg:
+        for key in section:
             if key not in names:
                 allowed = ", ".join(names)
                 raise ConfigError(f"trainer.{key}", f"is not a setting of the trainer; allowed: {allowed}")
-        return cls(**dict(cfg))
+        return cls(**dict(section))
 
 
 def _boolean(value: object, key: str) -> bool:
