@@ -23,7 +23,7 @@ import dataclasses
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -34,9 +34,16 @@ from dhp_torch.artifacts import atomic_write, write_json
 from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, save_networks
 from dhp_torch.config import ConfigError, affordable, integer, number, one_of
 from dhp_torch.delays import DelaySchedule
-from dhp_torch.divergence import DIVERGENCE_LIMIT
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.fits import fit_action, fit_critic, weighted_mse
+from dhp_torch.members import (  # noqa: F401  (re-exported: the records had their home here)
+    EXPLOSION,
+    STATUSES,
+    IterationLog,
+    MemberBook,
+    MemberResult,
+    TrainingResult,
+)
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.observers import TRAINING_FILE, Callback
 from dhp_torch.plants import Plant
@@ -44,26 +51,9 @@ from dhp_torch.plants.model import ModelPlant
 from dhp_torch.resume import RESUME_FILE
 from dhp_torch.sampling import BoxStates, MixedStates, StateSource, TrajectoryStates
 from dhp_torch.simulate import simulate
-from dhp_torch.verdict import ensemble_verdict
 from dhp_torch.verify import Verifier, VerifySettings
 
 SAMPLING = ("box", "trajectory", "mixed")
-STATUSES = (
-    "running",
-    "converged",
-    "unstable_on_model",
-    "unverified",
-    "stopped_at_i_max",
-    "diverged",
-    "interrupted",
-)
-"""How a member's iteration ended. ``converged``: the critic change fell below ε *and* that iterate's
-controller passed the verification on the model (:mod:`dhp_torch.verify`); ``unstable_on_model``: the
-critic stopped changing but its controller fails the verification; ``unverified``: the critic stopped
-changing with the verification switched off; ``stopped_at_i_max``, ``diverged``, ``interrupted``."""
-EXPLOSION = 1e3
-"""A member whose V_i(x0) on the model grows beyond this many times its first value has diverged."""
-
 __all__ = ["ADPTrainer", "IterationLog", "TrainerSettings", "TrainingDivergedError", "TrainingResult"]
 
 
@@ -151,67 +141,6 @@ def _boolean(value: object, key: str) -> bool:
     return value
 
 
-@dataclass
-class IterationLog:
-    """What one iteration reports for one member (a row of training.json)."""
-
-    i: int
-    change: float
-    relative_change: float
-    critic_loss: float
-    action_loss: float
-    V_model: float | None
-    V_true: float | None
-    V_critic: float | None = None
-    states_used: float | None = None
-    seconds: float = 0.0
-    verified: bool | None = None
-    settled: int | None = None
-    u_max_ratio: float | None = None
-    V_verify: float | None = None
-
-
-@dataclass
-class MemberResult:
-    """One member's iterations and outcome; ``seed`` is the member's seed."""
-
-    seed: int | None = None
-    iterations: list[IterationLog] = field(default_factory=list)
-    status: str = "running"
-    reason: str = ""
-    kept: int | None = None
-    """The iteration whose networks the member ends with: its verified iterate of least model cost
-    (:mod:`dhp_torch.verify`), else the last."""
-    verification: dict | None = None
-    """The kept iterate's :class:`~dhp_torch.verify.Verification` (``None`` if never verified)."""
-
-    @property
-    def verified(self) -> bool:
-        return bool(self.verification and self.verification.get("verified"))
-
-    @property
-    def converged(self) -> bool:
-        return self.status == "converged"
-
-    @property
-    def diverged(self) -> bool:
-        return self.status == "diverged"
-
-
-@dataclass
-class TrainingResult:
-    """Every member's result; the plain-run attributes read member 0."""
-
-    members: list[MemberResult]
-    seconds: float = 0.0
-
-    iterations = property(lambda self: self.members[0].iterations)
-    status = property(lambda self: self.members[0].status)
-    reason = property(lambda self: self.members[0].reason)
-    converged = property(lambda self: self.members[0].converged)
-    diverged = property(lambda self: self.members[0].diverged)
-
-
 class ADPTrainer:
     """The iteration of Algorithm 1 for one algorithm, plant, frozen model and pair of networks.
 
@@ -268,19 +197,9 @@ class ADPTrainer:
         self.source = self._state_source(L)
         self.model_plant = ModelPlant(model, plant)
         seeds = list(seeds) if seeds is not None else [None] * E
-        self.result = TrainingResult([MemberResult(seed) for seed in seeds])
         self.verify = verify or VerifySettings()
         self.verifier = Verifier(self.model_plant, delay, self.view.history_len, seeds, self.verify)
-        self._reset_best()
-
-    def _reset_best(self) -> None:
-        """No verified iterate yet: per member its model cost (inf), iteration and verification."""
-        E = self.members
-        self.best_V = [math.inf] * E
-        self.best_i: list[int | None] = [None] * E
-        self.best_check: list[dict | None] = [None] * E
-        self.best_action = copy.deepcopy(self.action).requires_grad_(False)
-        self.best_critic = copy.deepcopy(self.critic).requires_grad_(False)
+        self.book = MemberBook(action, critic, seeds, self.verify)
 
     def _state_source(self, L: int) -> StateSource:
         s, box, gens = self.settings, self.plant.box_x, self.gens
@@ -308,7 +227,12 @@ class ADPTrainer:
     @property
     def active(self) -> torch.Tensor:
         """``(members,)``: the members still iterating."""
-        return torch.tensor([m.status == "running" for m in self.result.members])
+        return self.book.active
+
+    @property
+    def result(self) -> TrainingResult:
+        """Every member's record so far."""
+        return self.book.result
 
     def run(self, resume: dict | None = None) -> TrainingResult:
         """Iterate until every member has converged, diverged or reached i_max.
@@ -319,7 +243,7 @@ class ADPTrainer:
         s = self.settings
         start = time.perf_counter()
         self.critic_i: CriticNet | None = None  # V_0 = 0
-        self.first_V: list[float | None] = [None] * self.members
+        self.book.first_V = [None] * self.members
         first_i, spent = 0, 0.0
         if resume is not None:
             first_i, spent = self.load_state_dict(resume), resume["seconds"]
@@ -362,29 +286,8 @@ class ADPTrainer:
                         )
                     member.iterations.append(row)
                     rows.append((j, row))
-                    reason = self._diverged(row, self.first_V, j)
-                    if reason:
-                        member.status, member.reason = "diverged", reason
-                        continue
-                    if check is not None and check.verified:
-                        if check.V_mean < self.best_V[j] or self.verify.keep == "last":
-                            self._keep(j, i, check)
-                    # at i = 0 the action network has not been fitted (u_0 = 0): nothing has converged yet
-                    if i > 0 and (row.relative_change if s.criterion == "relative" else row.change) < s.eps:
-                        if check is None:
-                            member.status = "unverified"
-                            member.reason = (
-                                "the critic stopped changing; its controller was not verified "
-                                "(verify.enabled=false)"
-                            )
-                        elif check.verified:
-                            member.status = "converged"
-                        else:
-                            member.status = "unstable_on_model"
-                            member.reason = (
-                                f"the critic stopped changing at iteration {i}, but its controller fails "
-                                f"on the model: {check.reason}"
-                            )
+                    small = (row.relative_change if s.criterion == "relative" else row.change) < s.eps
+                    self.book.judge(j, row, check, small, self.action, self.critic)
                 self.completed = i
                 self.result.seconds = spent + time.perf_counter() - start
                 for cb in self.callbacks:
@@ -394,7 +297,7 @@ class ADPTrainer:
             for member in self.result.members:
                 if member.status == "running":
                     member.status = "stopped_at_i_max"
-            self._finish()
+            self.book.finish(self.action, self.critic, self.verifier.phi.shape[1])
         except KeyboardInterrupt:
             for member in self.result.members:
                 if member.status == "running":
@@ -413,40 +316,10 @@ class ADPTrainer:
             return None
         return self.verifier.check(NetworkController(self.action, self.view))
 
-    def _keep(self, j: int, i: int, check) -> None:
-        """Iterate i is member j's best verified one so far: keep a copy of its networks."""
-        index = torch.tensor([j])
-        self.best_action.assign(index, self.action.select(index))
-        self.best_critic.assign(index, self.critic.select(index))
-        self.best_V[j], self.best_i[j], self.best_check[j] = check.V_mean, i, check.as_dict()
-
-    def _finish(self) -> None:
-        """Every member ends with its best verified iterate, or its last when none was verified."""
-        for j, member in enumerate(self.result.members):
-            last = member.iterations[-1] if member.iterations else None
-            if self.best_i[j] is None:
-                member.kept = None if last is None else last.i
-                member.verification = None
-                if self.verify.enabled and member.status == "stopped_at_i_max" and last is not None:
-                    member.reason = (
-                        "no iterate's controller passed the verification on the model (the last: "
-                        f"{last.settled}/{self.verifier.phi.shape[1]} rollouts settle)"
-                    )
-                continue
-            index = torch.tensor([j])
-            self.action.assign(index, self.best_action.select(index))
-            self.critic.assign(index, self.best_critic.select(index))
-            member.kept, member.verification = self.best_i[j], self.best_check[j]
-            if last is not None and member.kept != last.i:
-                which = "the verified one of least model cost"
-                which = which if self.verify.keep == "best" else "the last verified one"
-                note = f"kept iterate {member.kept}, {which}"
-                member.reason = f"{member.reason}; {note}" if member.reason else note
-
     def state_dict(self) -> dict:
         """Everything the iteration needs to go on after iteration ``self.completed``: the networks
         (critic_i is the critic as that iteration left it), every member's generator state and that of
-        the Monte Carlo draws of F, the fixed training states, every member's record."""
+        the Monte Carlo draws of F, the fixed training states, every member's record and best iterate."""
         return {
             "completed": self.completed,
             "critic": self.critic.state_dict(),
@@ -454,19 +327,7 @@ class ADPTrainer:
             "generators": [g.get_state() for g in self.gens],
             "draws": self.algo.planning.generator.get_state(),  # algo.distribution=diagonal|ball
             "source": self.source.state_dict(),
-            "members": [
-                {**dataclasses.asdict(m), "status": "running" if m.status == "interrupted" else m.status}
-                for m in self.result.members
-            ],
-            "first_V": list(self.first_V),
-            "seconds": self.result.seconds,
-            "best": {
-                "V": list(self.best_V),
-                "i": list(self.best_i),
-                "check": list(self.best_check),
-                "action": self.best_action.state_dict(),
-                "critic": self.best_critic.state_dict(),
-            },
+            **self.book.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> int:
@@ -479,23 +340,7 @@ class ADPTrainer:
         if "draws" in state:  # resume.pt files written before the draws' generator was kept lack it
             self.algo.planning.generator.set_state(state["draws"])
         self.source.load_state_dict(state["source"])
-        self.result.members = [
-            MemberResult(
-                m["seed"],
-                [IterationLog(**row) for row in m["iterations"]],
-                m["status"],
-                m["reason"],
-                m.get("kept"),
-                m.get("verification"),
-            )
-            for m in state["members"]
-        ]
-        self.first_V = list(state["first_V"])
-        if "best" in state:  # resume.pt files written before the verification stage lack it
-            best = state["best"]
-            self.best_V, self.best_i, self.best_check = list(best["V"]), list(best["i"]), list(best["check"])
-            self.best_action.load_state_dict(best["action"])
-            self.best_critic.load_state_dict(best["critic"])
+        self.book.load_state_dict(state)
         self.completed = state["completed"]
         return state["completed"] + 1
 
@@ -520,13 +365,13 @@ class ADPTrainer:
             policy = None
         else:
             u_target = algo.action_solution(critic_i, model, batch, u_now, s.newton_steps)
-            running = self._check(u_target, "action target (28)", idx)
+            running = self.book.exploding(u_target, "action target (28)", idx)
             action_loss = fit_action(
                 action, inputs, u_target, weight, running, s.fit_iterations, s.gn_states
             ).loss
             policy = action
         target = algo.critic_target(critic_i, model, policy, batch)
-        running = self._check(target, "critic target", idx)
+        running = self.book.exploding(target, "critic target", idx)
         critic_fit = fit_critic(
             critic,
             view.critic_input(batch.window),
@@ -561,41 +406,6 @@ class ADPTrainer:
         x_next = model(batch.x, batch.x_del, u)
         half = self.settings.successor_scale * self.settings.state_scale * self.plant.box_x
         return (torch.isfinite(x_next) & (x_next.abs() <= half)).all(-1).to(batch.weight.dtype)
-
-    def _check(self, t: torch.Tensor, what: str, idx: torch.Tensor) -> torch.Tensor:
-        """Members ``idx`` whose ``t`` (their rows) is non-finite or beyond the divergence limit have
-        diverged and stop; returns which of ``idx`` are still running."""
-        bad = ~(torch.isfinite(t) & (t.abs() <= DIVERGENCE_LIMIT)).flatten(1).all(-1)
-        for row in torch.nonzero(bad).flatten().tolist():
-            member = self.result.members[int(idx[row])]
-            if member.status == "running":
-                at = len(member.iterations)
-                member.status = "diverged"
-                member.reason = f"exploding {what} (> {DIVERGENCE_LIMIT:g} or non-finite) at iteration {at}"
-        if bad.any():
-            t.nan_to_num_(0.0, 0.0, 0.0)  # a diverged member's values must not reach the others' sums
-        return torch.tensor([self.result.members[int(j)].status == "running" for j in idx])
-
-    def _diverged(self, row: IterationLog, first_V: list[float | None], j: int) -> str:
-        """Why member j diverged at this row ('' if not); the open loop u_0 = 0 of i = 0 may explode."""
-        if row.i == 0:
-            return ""
-        if row.V_model is None:
-            return (
-                f"the state of the policy's rollout on the model exploded "
-                f"(> {DIVERGENCE_LIMIT:g} or non-finite) at iteration {row.i}"
-            )
-        for name in ("critic_loss", "action_loss", "change"):
-            if not math.isfinite(getattr(row, name)):
-                return f"non-finite {name.replace('_', ' ')} at iteration {row.i}"
-        if first_V[j] is None:
-            first_V[j] = row.V_model
-        elif abs(row.V_model) > EXPLOSION * max(abs(first_V[j]), 1e-3):
-            return (
-                f"V_i(x0) on the model exploded: {row.V_model:.3g} at iteration {row.i} against "
-                f"{first_V[j]:.3g} at the first (more than {EXPLOSION:g}×)"
-            )
-        return ""
 
     def rollout_costs(self, zero: bool = False) -> tuple[list[float | None], list[float | None]]:
         """V_i(x0) of every member: its policy's cost from φ over the horizon, on its model and the plant
@@ -641,51 +451,15 @@ class ADPTrainer:
         write_json(out_dir / TRAINING_FILE, self.summary())
 
     def member_summary(self, j: int) -> dict:
-        """One member's record: how the iteration ended, the kept iterate, its verification, V_i(x0)."""
-        m = self.result.members[j]
-        last = m.iterations[-1] if m.iterations else None
-        kept = next((it for it in m.iterations if it.i == m.kept), last)
-        return {
-            "seed": m.seed,
-            "iterations": len(m.iterations),
-            "status": m.status,
-            "converged": m.converged,
-            "diverged": m.diverged,
-            "reason": m.reason,
-            "verified": m.verified,
-            "kept_iteration": m.kept,
-            "verification": m.verification,
-            "final_change": None if last is None else last.change,
-            "final_relative_change": None if last is None else last.relative_change,
-            "V_model": None if kept is None else kept.V_model,
-            "V_true": None if kept is None else kept.V_true,
-            "history": [vars(it) for it in m.iterations],
-        }
+        """One member's record (:meth:`~dhp_torch.members.MemberBook.member_summary`)."""
+        return self.book.member_summary(j)
 
     def summary(self) -> dict:
-        """training.json: a plain run's record at the top; an ensemble's verdict at the top
-        (:func:`~dhp_torch.verdict.ensemble_verdict`: ``status``, ``verdict``, the counts) and every
-        member's record under ``members``."""
+        """training.json (:meth:`~dhp_torch.members.MemberBook.summary`)."""
         out = {
             "algo": self.algo.name,
             "state": self.view.info(),
             "sampling": self.settings.sampling,
             "seconds": self.result.seconds,
         }
-        if self.members == 1:
-            return {**out, **self.member_summary(0)}
-        members = [self.member_summary(j) for j in range(self.members)]
-        verdict = ensemble_verdict(members)
-        return {
-            **out,
-            "status": verdict["status"],
-            "verdict": verdict["text"],
-            "converged": verdict["converged"] == self.members,
-            "diverged": all(m["diverged"] for m in members),
-            "verified": verdict["verified"] == self.members,
-            "counts": verdict["counts"],
-            "runs": self.members,
-            "iterations": max(m["iterations"] for m in members),
-            "reason": "; ".join(f"seed {m['seed']}: {m['reason']}" for m in members if m["reason"]),
-            "members": members,
-        }
+        return self.book.summary(out)

@@ -198,7 +198,12 @@ def test_x0_and_history_set_the_initial_history():
 
 @pytest.mark.parametrize(
     ("algo", "agent_cls", "extra", "settings"),
-    [("dhp", DHP, [], {}), ("hdp", HDP, ["algo.state=window"], {"state": "window"})],
+    [
+        ("dhp", DHP, [], {}),
+        ("hdp", HDP, ["algo.state=window"], {"state": "window"}),
+        ("dhp", DHP, ["algo.state=window", "ensemble=2"], {"state": "window", "ensemble": 2}),
+    ],
+    ids=["dhp", "hdp-window", "dhp-window-ensemble"],
 )
 def test_cli_and_api_train_the_same_networks(compose_cfg, tmp_path, algo, agent_cls, extra, settings):
     cfg = compose_cfg("train", [f"algo={algo}", "seed=4", "logger.enabled=false", *TINY_OVERRIDES, *extra])

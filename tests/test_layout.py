@@ -51,7 +51,7 @@ FLOORS: dict[int, tuple[str, ...]] = {
         "figures",
     ),
     # The loop of Algorithm 1 and its observers.
-    4: ("trainer", "callbacks"),
+    4: ("trainer", "members", "callbacks"),
     # The run's stages.
     5: ("pipeline",),
     # The faces: the package root, the Python API, the Hydra apps, the report.
@@ -196,7 +196,7 @@ def test_few_arrows_run_up_the_floors(in_functions: bool) -> None:
     assert len(arrows) <= MAX_UPWARD, arrows
 
 
-@pytest.mark.xfail(strict=True, reason="ADPAgent and ADPTrainer are split into stages next")
+@pytest.mark.xfail(strict=True, reason="ADPAgent (535 lines), ADPTrainer (322): not split yet")
 def test_no_class_over_250_lines() -> None:
     big = [(n, c) for n, c in class_sizes() if n > MAX_CLASS_LINES]
     assert big == []
