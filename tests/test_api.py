@@ -218,7 +218,11 @@ def test_cli_and_api_train_the_same_networks(compose_cfg, tmp_path, algo, agent_
         for key in expected:
             torch.testing.assert_close(got[key], expected[key], rtol=0, atol=0, msg=f"{name}.{key}")
     wall = ("seconds",)
-    assert metrics["cost"] == cli["cost"] and metrics["model"]["val_mse"] == cli["model"]["val_mse"]
+
+    def val_mse(model: dict | list) -> float | list:  # an ensemble's identification is one per member
+        return [m["val_mse"] for m in model] if isinstance(model, list) else model["val_mse"]
+
+    assert metrics["cost"] == cli["cost"] and val_mse(metrics["model"]) == val_mse(cli["model"])
     assert {k: v for k, v in metrics["training"].items() if k not in wall} == {
         k: v for k, v in cli["training"].items() if k not in wall
     }

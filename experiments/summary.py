@@ -1,0 +1,88 @@
+"""One compact table per report: rows the controllers, columns the evaluation delay (or ρ), each cell
+"success k/n · J median over all runs (a failure as ∞) · gap to the clairvoyant bound J*".
+
+    python experiments/summary.py outputs/multirun/table1/<date>/report/table.csv
+
+Prints markdown; the numbers are the report's own (table.csv), regrouped for a screen.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import pandas as pd
+
+LABELS = [  # (label, selector on table.csv rows)
+    ("DHP, paper's critic, trained at τ=2", dict(algo="dhp", uncertainty="(default)", experiment="table1")),
+    ("DHP, paper's critic, trained at each", dict(algo="dhp", uncertainty="(default)", experiment="each")),
+    ("DHP, window, trained at τ=2", dict(algo="dhp_window", uncertainty="(default)", experiment="window")),
+    ("DHP, window, trained at each", dict(algo="dhp_window", uncertainty="(default)", experiment="each")),
+    ("HDP, paper's critic, trained at τ=2", dict(algo="hdp", uncertainty="(default)", experiment="table1")),
+    ("HDP, window, trained at each", dict(algo="hdp_window", uncertainty="(default)", experiment="each")),
+    ("DHP, `uncertainty=ensemble` (samples only)", dict(algo="dhp", uncertainty="ensemble")),
+    ("DHP, `uncertainty=expected` (H, E, uniform law)", dict(algo="dhp", uncertainty="expected")),
+    ("DHP, `uncertainty=worst_case` (H, E)", dict(algo="dhp", uncertainty="worst_case")),
+    (
+        "stochastic LQR, uniform law (nominal + H, E + law)",
+        dict(algo="stochastic_lqr", distribution="uniform"),
+    ),
+    (
+        "stochastic LQR, arcsine law (the true law: prior knowledge)",
+        dict(algo="stochastic_lqr", distribution="arcsine"),
+    ),
+    ("exact-delay LQR (nominal A, Ad, B)", dict(algo="lqr")),
+    ("guaranteed cost LMI (nominal + H, E)", dict(algo="guaranteed_cost")),
+    ("output feedback u = −4 x1", dict(algo="output_feedback")),
+    ("clairvoyant bound J* (knows F(k), f, τ(k))", dict(algo="clairvoyant")),
+]
+
+
+def _pick(df: pd.DataFrame, algo, uncertainty=None, experiment=None, distribution=None) -> pd.DataFrame:
+    rows = df[df["algo"] == algo]
+    if uncertainty is not None and "algo.uncertainty" in df:
+        rows = rows[rows["algo.uncertainty"] == uncertainty]
+    if distribution is not None:
+        rows = rows[rows["algo.distribution"] == distribution]
+    if experiment is not None:
+        rows = rows[rows["experiment"].astype(str).str.contains(experiment)]
+        if experiment == "table1":  # the paper's protocol: table1 / table2 / table3 sweep files
+            rows = rows[~rows["experiment"].astype(str).str.contains("_")]
+    return rows
+
+
+def _cell(r) -> str:
+    J = r["J_median_all"]
+    J = "∞" if J is None or (isinstance(J, float) and math.isinf(J)) else f"{J:.3f}"
+    gap = r.get("gap_median_all")
+    gap_text = (
+        "" if gap is None or pd.isna(gap) else (" (∞)" if math.isinf(gap) else f" ({100 * gap:+.0f} %)")
+    )
+    return f"{int(r['success'])}/{int(r['n'])} · {J}{gap_text}"
+
+
+def main(path: str) -> None:
+    df = pd.read_csv(path)
+    df["algo"] = df["algo"].astype(str)
+    df["experiment"] = (
+        df["experiment"].astype(str).str.replace("table2", "table1").str.replace("table3", "table1")
+    )
+    by = "rho" if df["rho"].notna().any() and df["rho"].nunique() > 1 else "delay"
+    columns = list(dict.fromkeys(df.sort_values(by)[by].astype(str)))
+    if by == "delay":
+        columns = sorted(columns, key=lambda c: (not c.startswith("tau"), c))
+    print("| controller | " + " | ".join(f"{by}={c}" if by == "rho" else c for c in columns) + " |")
+    print("|---|" + "---|" * len(columns))
+    for label, sel in LABELS:
+        rows = _pick(df, **sel)
+        if rows.empty:
+            continue
+        cells = []
+        for c in columns:
+            hit = rows[rows[by].astype(str) == c]
+            cells.append(_cell(hit.iloc[0]) if len(hit) else "")
+        print(f"| {label} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
