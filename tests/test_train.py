@@ -202,8 +202,8 @@ def test_classical_algorithms_through_train(compose_cfg, tmp_path, algo):
     assert m["cost"] == e["cost"] and m["settling_time"] == e["settling_time"]
 
 
-def test_an_exploding_value_is_a_divergence_even_below_the_state_limit(compose_cfg, tmp_path, monkeypatch):
-    """V_i(x0) on the model 10⁴ times its first value (states still under 1e6): diverged, with a reason."""
+def _explode_V_model_at_iteration_3(monkeypatch) -> None:
+    """Fault injection: V_i(x0) on the model is reported 10⁴ times larger at iteration 3."""
     from dhp_torch.trainer import ADPTrainer
 
     real, calls = ADPTrainer.rollout_costs, {"n": 0}
@@ -214,6 +214,11 @@ def test_an_exploding_value_is_a_divergence_even_below_the_state_limit(compose_c
         return ([v * 1e4 for v in V_model] if calls["n"] == 4 else V_model), V_true
 
     monkeypatch.setattr(ADPTrainer, "rollout_costs", exploding)
+
+
+def test_an_exploding_value_is_a_divergence_even_below_the_state_limit(compose_cfg, tmp_path, monkeypatch):
+    """V_i(x0) on the model 10⁴ times its first value (states still under 1e6): diverged, with a reason."""
+    _explode_V_model_at_iteration_3(monkeypatch)
     off = ["trainer.i_max=6", "trainer.eps=0", "verify.enabled=false"]
     m = train.run(compose_cfg("train", [*TINY, *off]), out_dir=tmp_path)
     assert m["training"]["status"] == "diverged" and m["training"]["iterations"] == 4
@@ -223,16 +228,7 @@ def test_an_exploding_value_is_a_divergence_even_below_the_state_limit(compose_c
 def test_a_diverged_member_ends_with_its_verified_iterate(compose_cfg, tmp_path, monkeypatch):
     """The same explosion with the verification on: the member ends with its last verified iterate
     before it, says so, and that controller is evaluated (a member with none would count as failed)."""
-    from dhp_torch.trainer import ADPTrainer
-
-    real, calls = ADPTrainer.rollout_costs, {"n": 0}
-
-    def exploding(self, zero=False):
-        V_model, V_true = real(self, zero)
-        calls["n"] += 1
-        return ([v * 1e4 for v in V_model] if calls["n"] == 4 else V_model), V_true
-
-    monkeypatch.setattr(ADPTrainer, "rollout_costs", exploding)
+    _explode_V_model_at_iteration_3(monkeypatch)
     cfg = compose_cfg("train", [*TINY, "trainer.i_max=6", "trainer.eps=0", "verify.keep=last"])
     m = train.run(cfg, out_dir=tmp_path)
     t = m["training"]

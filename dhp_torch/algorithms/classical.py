@@ -59,7 +59,31 @@ class OutputFeedback(Controller):
         return {"F": self.F.tolist(), "outputs": self.outputs}
 
 
-class AugmentedLQR(Controller):
+class AugmentedGain(Controller):
+    """u = −K z(k) on the delay-augmented state z = [x(k), …, x(k−τ)], with the quadratic value
+    z0ᵀPz0 − γ² Σ φᵀφ of its design (the LQRs below); subclasses set ``tau``, ``K``, ``P``, ``gamma2``."""
+
+    tau: int
+    K: torch.Tensor
+    P: torch.Tensor
+    gamma2: float
+
+    def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
+        return -self.z(window) @ self.K.T
+
+    def z(self, window: torch.Tensor) -> torch.Tensor:
+        """z(k) = [x(k), …, x(k−τ)] ``(batch, n(τ+1))`` from a newest-first window."""
+        return window[:, : self.tau + 1].flatten(1)
+
+    def value(self, window: torch.Tensor) -> torch.Tensor:
+        """J predicted from the window at k = 0: z0ᵀPz0 − γ² Σ_{s=−τ}^{−1} φ(s)ᵀφ(s), ``(batch,)``
+        (the mean J for a design under multiplicative noise)."""
+        z = self.z(window)
+        hist = window[:, 1 : self.tau + 1]
+        return ((z @ self.P) * z).sum(-1) - self.gamma2 * (hist * hist).sum((-1, -2))
+
+
+class AugmentedLQR(AugmentedGain):
     """Exact LQR of the nominal linear plant with constant delay τ, on z = [x(k), …, x(k−τ)].
 
     z(k+1) = Φ z(k) + Γ u(k) with Φ's first block row [A, 0, …, 0, Ad] and shifts below, Γ = [B; 0].
@@ -100,19 +124,6 @@ class AugmentedLQR(Controller):
         self.K = torch.as_tensor(np.asarray(K), dtype=DTYPE)
         self.P = torch.as_tensor(np.asarray(P), dtype=DTYPE)
         self.gamma2 = plant.gamma2
-
-    def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
-        return -self.z(window) @ self.K.T
-
-    def z(self, window: torch.Tensor) -> torch.Tensor:
-        """z(k) = [x(k), …, x(k−τ)] ``(batch, n(τ+1))`` from a newest-first window."""
-        return window[:, : self.tau + 1].flatten(1)
-
-    def value(self, window: torch.Tensor) -> torch.Tensor:
-        """J predicted from the window at k = 0: z0ᵀPz0 − γ² Σ_{s=−τ}^{−1} φ(s)ᵀφ(s), ``(batch,)``."""
-        z = self.z(window)
-        hist = window[:, 1 : self.tau + 1]
-        return ((z @ self.P) * z).sum(-1) - self.gamma2 * (hist * hist).sum((-1, -2))
 
     def info(self) -> dict:
         return {"tau": self.tau, "K": self.K.tolist()}

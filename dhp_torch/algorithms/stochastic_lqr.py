@@ -40,8 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from dhp_torch.algorithms.base import Controller
-from dhp_torch.algorithms.classical import augment
+from dhp_torch.algorithms.classical import AugmentedGain, augment
 from dhp_torch.config import ConfigError, affordable, integer, one_of
 from dhp_torch.constants import DTYPE
 from dhp_torch.delays import ConstantDelay, DelaySchedule
@@ -230,7 +229,7 @@ def stochastic_lqr_exists(plant: Plant, tau: int, distribution: str) -> tuple[bo
     return True, ""
 
 
-class StochasticLQR(Controller):
+class StochasticLQR(AugmentedGain):
     """u = −K z, the LQR of the delay-augmented nominal plant with multiplicative noise (module docstring).
 
     Parameters
@@ -294,19 +293,6 @@ class StochasticLQR(Controller):
         self.K = torch.as_tensor(sol.K, dtype=DTYPE)
         self.ms_radius = sol.ms_radius
         self.gamma2 = plant.gamma2
-
-    def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
-        return -self.z(window) @ self.K.T
-
-    def z(self, window: torch.Tensor) -> torch.Tensor:
-        """z(k) = [x(k), …, x(k−τ)] ``(batch, n(τ+1))`` from a newest-first window."""
-        return window[:, : self.tau + 1].flatten(1)
-
-    def value(self, window: torch.Tensor) -> torch.Tensor:
-        """Mean J predicted from the window at k = 0: z0ᵀPz0 − γ² Σ_{s=−τ}^{−1} φ(s)ᵀφ(s), ``(batch,)``."""
-        z = self.z(window)
-        hist = window[:, 1 : self.tau + 1]
-        return ((z @ self.P) * z).sum(-1) - self.gamma2 * (hist * hist).sum((-1, -2))
 
     def info(self) -> dict:
         law = "uniform" if self.distribution == "scalar" else self.distribution
