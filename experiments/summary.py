@@ -43,6 +43,8 @@ def _pick(df: pd.DataFrame, algo, uncertainty=None, experiment=None, distributio
     if uncertainty is not None and "algo.uncertainty" in df:
         rows = rows[rows["algo.uncertainty"] == uncertainty]
     if distribution is not None:
+        if "algo.distribution" not in df:
+            return rows.iloc[0:0]
         rows = rows[rows["algo.distribution"] == distribution]
     if experiment is not None:
         rows = rows[rows["experiment"].astype(str).str.contains(experiment)]
