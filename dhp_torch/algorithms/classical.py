@@ -68,6 +68,17 @@ class AugmentedGain(Controller):
     P: torch.Tensor
     gamma2: float
 
+    @staticmethod
+    def design_delay(delay: DelaySchedule | None, tau: int | None) -> tuple[int, str]:
+        """(τ the gain is designed for, the key that set it): ``controller.tau`` if given, else the
+        evaluation delay when it is constant, else its bound b."""
+        if tau is not None:
+            return integer(tau, "controller.tau", minimum=0), "controller.tau"
+        if delay is None:
+            raise ConfigError("controller.tau", "set controller.tau or pass an evaluation delay")
+        tau = delay.tau if isinstance(delay, ConstantDelay) else delay.bound
+        return integer(tau, delay.bound_key, minimum=0), delay.bound_key
+
     def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
         return -self.z(window) @ self.K.T
 
@@ -100,13 +111,7 @@ class AugmentedLQR(AugmentedGain):
     name = "lqr"
 
     def __init__(self, plant: Plant, delay: DelaySchedule | None = None, tau: int | None = None) -> None:
-        key = "controller.tau"
-        if tau is None:
-            if delay is None:
-                raise ConfigError("controller.tau", "set controller.tau or pass an evaluation delay")
-            tau = delay.tau if isinstance(delay, ConstantDelay) else delay.bound
-            key = delay.bound_key
-        self.tau = integer(tau, key, minimum=0)
+        self.tau, key = self.design_delay(delay, tau)
         self.history_len = self.tau
         A, Ad, B = (M.numpy() for M in plant.nominal_linear())
         n = B.shape[0]

@@ -43,7 +43,7 @@ import torch
 from dhp_torch.algorithms.classical import AugmentedGain, augment
 from dhp_torch.config import ConfigError, affordable, integer, one_of
 from dhp_torch.constants import DTYPE
-from dhp_torch.delays import ConstantDelay, DelaySchedule
+from dhp_torch.delays import DelaySchedule
 from dhp_torch.plants import Plant
 
 LAWS = ("uniform", "arcsine", "scalar")
@@ -268,13 +268,7 @@ class StochasticLQR(AugmentedGain):
         tau: int | None = None,
         distribution: str = "uniform",
     ) -> None:
-        key = "controller.tau"
-        if tau is None:
-            if delay is None:
-                raise ConfigError("controller.tau", "set controller.tau or pass an evaluation delay")
-            tau = delay.tau if isinstance(delay, ConstantDelay) else delay.bound
-            key = delay.bound_key
-        self.tau = integer(tau, key, minimum=0)
+        self.tau, key = self.design_delay(delay, tau)
         self.history_len = self.tau
         self.distribution = one_of(distribution, "controller.distribution", LAWS)
         _affordable(plant.n, self.tau, key)
