@@ -31,7 +31,6 @@ import torch
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.config import ConfigError, affordable, integer, number, one_of
 from dhp_torch.delays import DelaySchedule
-from dhp_torch.metrics import settling_time
 from dhp_torch.plants import Plant
 from dhp_torch.simulate import simulate
 
@@ -175,13 +174,11 @@ class Verifier:
         u = traj.u.reshape(E, H1, *traj.u.shape[1:])
         diverged = traj.diverged.reshape(E, H1)
         inside = (torch.isfinite(x) & (x.abs() <= self.box)).flatten(2).all(-1) & ~diverged
-        x_np = x.cpu().numpy()
-        settled = (
-            torch.tensor([[settling_time(x_np[j, h]) is not None for h in range(H1)] for j in range(E)])
-            & inside
-        )
+        # one metrics pass per rollout (t_s of the metrics' criterion and J of eq. (2) together)
+        rows = [[traj.metrics(self.plant, j * H1 + h) for h in range(H1)] for j in range(E)]
+        settled = torch.tensor([[m["settling_time"] is not None for m in r] for r in rows]) & inside
         u_ratio = (u.abs() / self.box_u).nan_to_num(0.0).flatten(2).amax(-1)  # (E, H1), before any divergence
-        costs = [[traj.cost(self.plant, j * H1 + h) for h in range(H1)] for j in range(E)]
+        costs = [[m["cost"] for m in r] for r in rows]
         s, out = self.settings, []
         for j in range(E):
             ok = int(settled[j].sum())
