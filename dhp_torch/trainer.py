@@ -35,7 +35,8 @@ from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, save_networks
 from dhp_torch.config import ConfigError, affordable, integer, number, one_of
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.errors import TrainingDivergedError
-from dhp_torch.fits import fit_action, fit_critic, weighted_mse
+from dhp_torch.fit_step import FitStep, state_source
+from dhp_torch.fits import weighted_mse
 from dhp_torch.members import (  # noqa: F401  (re-exported: the records had their home here)
     EXPLOSION,
     STATUSES,
@@ -49,7 +50,7 @@ from dhp_torch.observers import TRAINING_FILE, Callback
 from dhp_torch.plants import Plant
 from dhp_torch.plants.model import ModelPlant
 from dhp_torch.resume import RESUME_FILE
-from dhp_torch.sampling import BoxStates, MixedStates, StateSource, TrajectoryStates
+from dhp_torch.sampling import BoxStates
 from dhp_torch.simulate import simulate
 from dhp_torch.verify import Verifier, VerifySettings
 
@@ -194,30 +195,13 @@ class ADPTrainer:
         affordable(s.eval_states * E * L * plant.n, "trainer.eval_states", "the fixed state set")
         eval_window = BoxStates(plant.box_x, L, delay, s.eval_states, self.gens).draw().window
         self.eval_inputs = self.view.critic_input(eval_window)
-        self.source = self._state_source(L)
+        self.source = state_source(s, model, plant.box_x, L, delay, self.gens)
         self.model_plant = ModelPlant(model, plant)
         seeds = list(seeds) if seeds is not None else [None] * E
         self.verify = verify or VerifySettings()
         self.verifier = Verifier(self.model_plant, delay, self.view.history_len, seeds, self.verify)
         self.book = MemberBook(action, critic, seeds, self.verify)
-
-    def _state_source(self, L: int) -> StateSource:
-        s, box, gens = self.settings, self.plant.box_x, self.gens
-
-        def from_box(count: int) -> BoxStates:
-            return BoxStates(box, L, self.delay, count, gens, s.state_scale, s.resample)
-
-        def from_rollouts(count: int) -> TrajectoryStates:
-            return TrajectoryStates(
-                self.model, box, L, self.delay, count, s.rollout_steps, gens, s.state_scale
-            )
-
-        if s.sampling == "box":
-            return from_box(s.states)
-        if s.sampling == "trajectory":
-            return from_rollouts(s.states)
-        n_box = min(max(1, round(s.box_fraction * s.states)), s.states - 1)
-        return MixedStates(from_box(n_box), from_rollouts(s.states - n_box))
+        self.fit_step = FitStep(algorithm, plant.box_x, s, self.book)
 
     def policy(self, window: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:
         """The current action network as u(k) of a window (the rollouts of the trajectory states)."""
@@ -255,7 +239,10 @@ class ADPTrainer:
                 active = self.active
                 batch = self.source.sample(None if i == 0 else self.policy)
                 idx = torch.nonzero(active).flatten()
-                action_loss, critic_loss, states_used = self._fit(i, idx, batch.members(idx), self.critic_i)
+                nets = (self.model, self.critic, self.action)
+                action_loss, critic_loss, states_used = self.fit_step(
+                    i, idx, batch.members(idx), nets, self.critic_i
+                )
                 change, relative = self._change(self.critic_i)
                 self.critic_i = copy.deepcopy(self.critic).requires_grad_(False)
                 V_model, V_true = self.rollout_costs(zero=i == 0)
@@ -343,69 +330,6 @@ class ADPTrainer:
         self.book.load_state_dict(state)
         self.completed = state["completed"]
         return state["completed"] + 1
-
-    def _fit(self, i: int, idx: torch.Tensor, batch, critic_i: CriticNet | None):
-        """Steps 2-3 of iteration i for the members ``idx`` (the running ones) on their ``batch``.
-
-        The members that have stopped are left out of the computation: their networks are selected
-        away and the fitted ones written back. Returns per member ``(members,)`` tensors: the action and
-        critic losses and the states that counted (0 for the members left out).
-        """
-        s, algo, view, E = self.settings, self.algo, self.view, self.members
-        everyone = len(idx) == E
-        pick = (lambda net: net) if everyone else (lambda net: net.select(idx))
-        model, critic, action = pick(self.model), pick(self.critic), pick(self.action)
-        critic_i = None if critic_i is None else pick(critic_i)
-        inputs = view.action_input(batch.window, batch.x_del)
-        with torch.no_grad():
-            u_now = action(inputs) if i > 0 else None
-            weight = batch.weight * self._successor_inside(model, batch, u_now)
-        action_loss = torch.zeros(len(idx), dtype=weight.dtype)
-        if i == 0:  # V_0 = 0: u_0 = 0 (eq. (8)); the action network is first fitted to u_1
-            policy = None
-        else:
-            u_target = algo.action_solution(critic_i, model, batch, u_now, s.newton_steps)
-            running = self.book.exploding(u_target, "action target (28)", idx)
-            action_loss = fit_action(
-                action, inputs, u_target, weight, running, s.fit_iterations, s.gn_states
-            ).loss
-            policy = action
-        target = algo.critic_target(critic_i, model, policy, batch)
-        running = self.book.exploding(target, "critic target", idx)
-        critic_fit = fit_critic(
-            critic,
-            view.critic_input(batch.window),
-            target,
-            weight,
-            running,
-            s.fit_iterations,
-            offset=algo.fit_offset,
-            rows=s.gn_states,
-        )
-        if not everyone:
-            self.critic.assign(idx, critic)
-            self.action.assign(idx, action)
-
-        def spread(values: torch.Tensor) -> torch.Tensor:
-            out = torch.zeros(E, dtype=values.dtype)
-            out[idx] = values
-            return out
-
-        return spread(action_loss), spread(critic_fit.loss), spread(weight.sum(-1))
-
-    def _successor_inside(self, model: ModelNet, batch, u: torch.Tensor | None) -> torch.Tensor:
-        """1 where x̂(k+1) under ``u`` stays within ``successor_scale`` × the training region, else 0.
-
-        Far beyond the states it was fitted on, λ̂_i is extrapolation, and the targets (26), (28) would
-        feed it back into the critic's own next target (measured: 1 in 4 seeds of Example 2 diverged
-        without this). Such states do not count. The margin is wide (2× by default) because excluding
-        states correlates x(k−τ) with x(k) among those kept, which moves the paper's critic's fixed point.
-        """
-        if u is None:
-            u = batch.x.new_zeros(*batch.x.shape[:-1], model.m)
-        x_next = model(batch.x, batch.x_del, u)
-        half = self.settings.successor_scale * self.settings.state_scale * self.plant.box_x
-        return (torch.isfinite(x_next) & (x_next.abs() <= half)).all(-1).to(batch.weight.dtype)
 
     def rollout_costs(self, zero: bool = False) -> tuple[list[float | None], list[float | None]]:
         """V_i(x0) of every member: its policy's cost from φ over the horizon, on its model and the plant

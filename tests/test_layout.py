@@ -51,7 +51,7 @@ FLOORS: dict[int, tuple[str, ...]] = {
         "figures",
     ),
     # The loop of Algorithm 1 and its observers.
-    4: ("trainer", "members", "callbacks"),
+    4: ("trainer", "fit_step", "members", "callbacks"),
     # The run's stages.
     5: ("pipeline",),
     # The faces: the package root, the Python API, the Hydra apps, the report.
