@@ -1,0 +1,216 @@
+"""The evaluate stage: a controller's closed loop on the true plant, from its φ over its horizon.
+
+Input: the plant, a controller (the trained action network, :class:`~dhp_torch.checkpoint.NetworkController`,
+or any :class:`~dhp_torch.algorithms.base.Controller`), the evaluation delay and, for a trained one,
+the train stage's records. Output: an :class:`Evaluation`, the metrics (t_s, e_ss, J of eq. (2),
+diverged, settled, the setting, the training record: metrics.json) and the trajectory. Writing them
+is the save stage's (:mod:`dhp_torch.pipeline.save`).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+
+from dhp_torch.algorithms.base import Controller, as_controller
+from dhp_torch.delays import DelaySchedule
+from dhp_torch.plants import Plant
+from dhp_torch.simulate import Trajectory, simulate
+
+SUMMARY_KEYS = ("settling_time", "steady_state_error_pct", "cost")
+
+
+class Evaluation(NamedTuple):
+    """What :meth:`~dhp_torch.api.ADPAgent.evaluate` returns: ``metrics, trajectory = agent.evaluate()``."""
+
+    metrics: dict
+    """t_s, e_ss, J of eq. (2), diverged, settled, horizon, the setting and the training record: the
+    content of metrics.json."""
+    trajectory: Trajectory | None
+    """The closed loop from the plant's φ (``None`` when every member's training diverged)."""
+
+
+def evaluation(
+    plant: Plant, controller: Controller, delay: DelaySchedule, seeds: list[int] | None = None
+) -> tuple[dict, Trajectory]:
+    """(metrics, trajectory) of the closed loop from the plant's φ over its horizon; writes nothing.
+
+    The metrics are t_s, e_ss, J of eq. (2), diverged, settled, horizon (:func:`metrics.summarize`) and
+    the setting (:func:`setting`); an ensemble's are :func:`ensemble_metrics` of its members.
+    """
+    controller = as_controller(controller, plant.m)
+    members = getattr(controller, "members", 1)
+    L = max(delay.bound, controller.history_len) + 1
+    traj = simulate(plant, controller, delay, phi=plant.initial_history(L - 1).expand(members, L, plant.n))
+    if members == 1:
+        metrics = traj.metrics(plant)
+    else:
+        metrics = ensemble_metrics([traj.metrics(plant, j) for j in range(members)], seeds)
+    metrics.update(setting(plant, controller.name, delay, controller.info()))
+    return metrics, traj
+
+
+def ensemble_metrics(members: list[dict], seeds: list[int] | None = None) -> dict:
+    """An ensemble's metrics: ``members`` (one metrics dict per seed, with its seed) and their summary.
+
+    The top-level ``settling_time``, ``steady_state_error_pct`` and ``cost`` are medians (t_s over the
+    members that settled, the others over those that did not diverge; ``None`` when there are none);
+    ``settled`` and ``diverged`` hold when they hold for every member; ``summary`` gives the median,
+    min and max of each and the counts.
+    """
+    seeds = list(range(len(members))) if seeds is None else list(seeds)
+    members = [{"seed": seed, **m} for seed, m in zip(seeds, members, strict=True)]
+    summary: dict = {"runs": len(members), "settled": sum(m["settled"] for m in members)}
+    summary["diverged"] = sum(m["diverged"] for m in members)
+    top: dict = {}
+    for key in SUMMARY_KEYS:
+        pool = [m for m in members if (m["settled"] if key == "settling_time" else not m["diverged"])]
+        values = [m[key] for m in pool if m[key] is not None]
+        stats = (
+            {"median": float(np.median(values)), "min": min(values), "max": max(values)} if values else None
+        )
+        summary[key] = stats
+        top[key] = None if stats is None else stats["median"]
+    return {
+        **top,
+        "diverged": summary["diverged"] == len(members),
+        "settled": summary["settled"] == len(members),
+        "horizon": members[0]["horizon"],
+        "summary": summary,
+        "members": members,
+    }
+
+
+def setting(plant: Plant, controller: str, delay: DelaySchedule, controller_info: dict | None = None) -> dict:
+    """What a run was: plant, controller, evaluation delay (the keys a report groups by)."""
+    return {
+        "plant": plant.name,
+        "controller": controller,
+        "delay": delay.label(),
+        "delay_bound": delay.bound,
+        "controller_info": controller_info or {},
+        "plant_info": plant.info(),
+    }
+
+
+def diverged_metrics(plant: Plant) -> dict:
+    """The metrics of a member with no controller to evaluate (its training diverged)."""
+    keys = ("settling_time", "steady_state_error_pct", "cost")
+    return {**dict.fromkeys(keys), "diverged": True, "settled": False, "horizon": plant.horizon}
+
+
+def failed(member: dict) -> bool:
+    """A member's training diverged and left no verified controller behind."""
+    return member.get("status") == "diverged" and not member.get("verified")
+
+
+def action_fitted(training: dict | None, members: int) -> list[bool]:
+    """Per member: was the action network fitted? Not when the training stopped after iteration 0
+    (which fits only the critic, u_0 = 0 by eq. (8)); such a member's policy is u = 0."""
+    training = training or {}
+    records = training.get("members", [training]) if training else [{}] * members
+    return [m.get("iterations") is None or int(m["iterations"]) >= 2 for m in records]
+
+
+def evaluate_trained(
+    plant: Plant,
+    controller: Controller,
+    delay: DelaySchedule,
+    seeds: list[int],
+    training: dict | None,
+    identification: dict | list | None,
+    train_delay: str,
+) -> Evaluation:
+    """A trained run's evaluation: its members that kept a controller on the plant, the others as
+    failures (a diverged member counts as one, not as evaluated), with its training record."""
+    E = len(seeds)
+    record = training or {}
+    records = record.get("members", [record]) if record else []
+    # a diverged member that kept a verified iterate has a controller to evaluate; the others do not
+    fails = [failed(m) for m in records]
+    traj = None
+    if fails and all(fails):  # nothing to evaluate
+        failure = diverged_metrics(plant)
+        metrics = failure if E == 1 else ensemble_metrics([failure] * E, seeds)
+        metrics.update(setting(plant, controller.name, delay))
+    else:
+        metrics, traj = evaluation(plant, controller, delay, seeds=seeds)
+        if E > 1 and any(fails):
+            members = [
+                diverged_metrics(plant) if fail else {k: v for k, v in m.items() if k != "seed"}
+                for fail, m in zip(fails, metrics["members"], strict=True)
+            ]
+            metrics.update(ensemble_metrics(members, seeds))
+    fitted = action_fitted(training, E)
+    metrics.update(
+        action_fitted=fitted[0] if E == 1 else fitted,
+        seed=seeds[0],
+        training=training,
+        model=identification,
+        train_delay=train_delay,
+        training_diverged=bool(fails) and all(fails),
+    )
+    if E > 1:
+        metrics["ensemble"] = E
+    return Evaluation(metrics, traj)
+
+
+def policy_inputs(
+    x: Any, x_del: Any, n: int, b: int, members: int
+) -> tuple[torch.Tensor, torch.Tensor, bool]:
+    """A state or a batch as the controller's (window, x_del) batch, and whether it was one state.
+
+    The paper's view (``b = 0``): x(k) ``(n,)`` or ``(batch, n)`` with ``x_del`` = x(k−τ(k)) of the same
+    shape, or, without ``x_del``, [x(k), x(k−τ(k))] ``(2n,)``. The window view: z(k) = [x(k), …, x(k−b)]
+    ``(b+1, n)`` newest first or flattened ``((b+1)·n,)``, or a batch of either. An ensemble's
+    ``members`` each see the whole batch. A non-finite or misshapen input is a ValueError.
+    """
+    x = torch.as_tensor(_finite_array(x, "x"))
+    if x_del is not None:
+        x_del = _finite_array(x_del, "x_del")
+    if b == 0:  # [x(k), x(k−τ(k))]
+        if x_del is None:
+            if x.shape[-1] != 2 * n:
+                shape = tuple(x.shape)
+                raise ValueError(f"expected [x(k), x(k−τ)] of {2 * n} entries or x and x_del, got {shape}")
+            x, x_del = x[..., :n], x[..., n:]
+        x_del = torch.as_tensor(np.asarray(x_del, dtype=np.float64))
+        if x.ndim not in (1, 2) or x.shape[-1] != n or x_del.shape != x.shape:
+            shapes = f"{tuple(x.shape)}, {tuple(x_del.shape)}"
+            raise ValueError(f"x and x_del must be (n={n},) or (batch, {n}), got {shapes}")
+        window, single = x.unsqueeze(-2), x.ndim == 1
+    else:
+        L = b + 1
+        if x.shape[-1] == L * n and (x.ndim == 1 or x.shape[-2] != L):
+            x = x.unflatten(-1, (L, n))
+        if x.ndim not in (2, 3) or tuple(x.shape[-2:]) != (L, n):
+            want = f"z(k) = [x(k), …, x(k−{b})]: ({L}, {n}) or ({L * n},)"
+            raise ValueError(f"the window view reads {want}, got {tuple(x.shape)}")
+        window, single = x, x.ndim == 2
+        x_del = window[..., 0, :]  # unread by the window view
+    window, x_del = window.reshape(-1, *window.shape[-2:]), x_del.reshape(-1, n)
+    if members > 1:
+        window, x_del = window.repeat(members, 1, 1), x_del.repeat(members, 1)
+    return window, x_del, single
+
+
+def per_member(u: np.ndarray, members: int, single: bool) -> np.ndarray:
+    """The controller's output for :func:`policy_inputs`: ``(m,)``/``(batch, m)``, an ensemble's
+    ``(members, …, m)``."""
+    if members > 1:
+        u = u.reshape(members, -1, u.shape[-1])
+        return u[:, 0] if single else u
+    return u[0] if single else u
+
+
+def _finite_array(value: Any, name: str) -> np.ndarray:
+    """``value`` as a float64 array of finite numbers (a NaN state has no action); else ValueError."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be numbers, got {value!r}") from None
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} holds non-finite entries (NaN or inf): a state must be finite")
+    return arr

@@ -1,0 +1,180 @@
+"""The save stage: the run folder (networks, records, metrics, the evaluation's files) and the logging.
+
+A run folder holds networks.pt, model.pt, training.json, run_config.json, resume.pt (the training's,
+:data:`~dhp_torch.artifacts.TRAINING_FILES`), metrics.json, trajectory.csv, states.png (delay.png
+where τ(k) varies) and, with the logger on, the TensorBoard events. Every file is written atomically
+(:mod:`dhp_torch.artifacts`); the run's configuration is recorded as data (:mod:`dhp_torch.resume`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import shutil
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+
+import numpy as np
+
+from dhp_torch.artifacts import (
+    TRAINING_FILES,
+    RunLock,
+    atomic_write,
+    begin_run,
+    save_figure,
+    write_csv,
+    write_json,
+)
+from dhp_torch.checkpoint import MODEL_FILE, save_networks
+from dhp_torch.config import ConfigError
+from dhp_torch.delays import DelaySchedule
+from dhp_torch.figures import delay_figure, state_figure
+from dhp_torch.observers import TRAINING_FILE
+from dhp_torch.plants import Plant
+from dhp_torch.simulate import Trajectory
+
+TAG_EVAL = "eval/{}"
+TAG_CONFIG = "config"
+
+
+@contextlib.contextmanager
+def held(run_dir: Path | None, fresh: bool) -> Iterator[None]:
+    """Hold ``run_dir`` while a run writes into it (a lock: a second writer is one line) and mark it
+    incomplete first (:func:`~dhp_torch.artifacts.begin_run`; ``fresh``: not a resume). ``None``: nothing."""
+    if run_dir is None:
+        yield
+        return
+    lock = RunLock(run_dir)
+    try:
+        begin_run(run_dir, fresh=fresh)
+        yield
+    finally:
+        lock.release()
+
+
+def save_model(run_dir: Path, model, identification: dict | list, plant: str) -> None:
+    """model.pt: the identified model network with its identification record."""
+    save_networks(run_dir / MODEL_FILE, model=model, meta={"identification": identification, "plant": plant})
+
+
+def write_record(run_dir: Path, record: dict) -> None:
+    """training.json: the train stage's record (with the identification)."""
+    write_json(run_dir / TRAINING_FILE, record)
+
+
+def save_training(
+    run_dir: Path, trainer, record: dict, identification: dict | list | None, plant: str
+) -> None:
+    """A training held in memory into ``run_dir``: networks.pt, resume.pt, training.json (``record``),
+    and model.pt unless the model came from a checkpoint (``identification`` ``None``)."""
+    trainer.save(run_dir)  # networks.pt, resume.pt, training.json (the loop's summary)
+    if identification is not None:
+        save_model(run_dir, trainer.model, identification, plant)
+    write_record(run_dir, record)
+
+
+def writable(path: Path) -> Path:
+    """``path`` as a run folder that can be written (made if missing); else a :class:`ConfigError`."""
+    if path.exists() and not path.is_dir():
+        raise ConfigError("path", f"{path} is a file, not a folder: save() writes a run folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = atomic_write(path / ".write_test", lambda p: p.write_text(""))
+        probe.unlink()
+    except OSError as exc:
+        raise ConfigError("path", f"cannot write into {path}: {exc.strerror or exc}") from None
+    return path
+
+
+def copy_training(src: Path, dst: Path) -> None:
+    """The training's files of run folder ``src`` into ``dst`` (atomically, one by one)."""
+    for name in TRAINING_FILES:
+        if (src / name).is_file():
+            atomic_write(dst / name, lambda p, s=src / name: shutil.copyfile(s, p))
+
+
+def write_evaluation(
+    out_dir: str | Path,
+    plant: Plant,
+    controller: str,
+    delay: DelaySchedule,
+    traj: Trajectory,
+    metrics: dict,
+    prefix: str = "",
+    seeds: list[int] | None = None,
+) -> None:
+    """An evaluation's files: trajectory CSV, state figure, delay figure (where τ(k) varies), metrics."""
+    out_dir = Path(out_dir)
+    write_trajectory(out_dir / f"{prefix}trajectory.csv", traj)
+    title = f"{plant.name}, {controller}, {delay.label()}" + (
+        "" if traj.x.shape[0] == 1 or seeds is None else f" (seed {seeds[0]})"
+    )
+    figure = state_figure(traj.x[0].cpu().numpy(), title, u=traj.u[0].cpu().numpy())
+    save_figure(figure, out_dir / f"{prefix}states.png")
+    if np.unique(traj.tau).size > 1:
+        fig = delay_figure(traj.tau, f"τ(k): {delay.label()}", dt=plant.dt)
+        save_figure(fig, out_dir / f"{prefix}delay.png")
+    write_json(out_dir / f"{prefix}metrics.json", metrics)
+
+
+def write_metrics(
+    out_dir: str | Path, plant: Plant, controller: str, delay: DelaySchedule, evaluation, seeds
+) -> None:
+    """An :class:`~dhp_torch.pipeline.evaluate.Evaluation` into ``out_dir``: its files when it has a
+    trajectory (:func:`write_evaluation`), metrics.json always."""
+    metrics, traj = evaluation
+    if traj is not None:
+        write_evaluation(out_dir, plant, controller, delay, traj, metrics, seeds=seeds)
+    write_json(Path(out_dir) / "metrics.json", metrics)
+
+
+def write_trajectory(path: Path, traj: Trajectory, member: int = 0) -> None:
+    """trajectory.csv: one row per step k = 0 … N; τ and u are empty at k = N (no u(N) is applied)."""
+    x = traj.x[member].cpu().numpy()
+    u = traj.u[member].cpu().numpy()
+    N, n, m = u.shape[0], x.shape[1], u.shape[1]
+    rows = [[k, int(traj.tau[k]), *x[k], *u[k]] for k in range(N)]
+    rows.append([N, "", *x[N], *([""] * m)])
+    header = ["k", "tau", *(f"x_{i + 1}" for i in range(n)), *(f"u_{j + 1}" for j in range(m))]
+    write_csv(path, header, rows)
+
+
+# ------------------------------------------------------------------------------------------------
+# TensorBoard
+
+
+def open_writer(run_dir: Path, config_yaml: str):
+    """A TensorBoard writer into ``run_dir``, the run's configuration as its first text."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(log_dir=str(run_dir))
+    writer.add_text(TAG_CONFIG, "```yaml\n" + config_yaml + "\n```")
+    return writer
+
+
+def replay_curves(writer, record: dict, change_name: str) -> None:
+    """A cached training's per-iteration curves into ``writer``, as if it had run here."""
+    from dhp_torch.callbacks import log_iteration, member_suffix
+
+    members = record.get("members", [record])
+    for j, member in enumerate(members):
+        suffix = member_suffix(len(members), member.get("seed"), j)
+        for row in member.get("history", []):
+            log_iteration(writer, change_name, row, suffix)
+
+
+def log_evaluation(writer, config: Mapping, metrics: dict, out_dir: Path) -> None:
+    """eval/* scalars, the evaluation's state figure, and the HParams entry of this run."""
+    from dhp_torch.hparams import log_hparams
+
+    for key in ("settling_time", "steady_state_error_pct", "cost"):
+        if metrics.get(key) is not None:
+            writer.add_scalar(TAG_EVAL.format(key), metrics[key], 0)
+    writer.add_scalar(TAG_EVAL.format("diverged"), float(metrics["diverged"]), 0)
+    csv = out_dir / "trajectory.csv"
+    if csv.exists():
+        data = np.genfromtxt(csv, delimiter=",", names=True)
+        column = lambda prefix: np.stack([data[c] for c in data.dtype.names if c.startswith(prefix)], 1)  # noqa: E731
+        title = f"{metrics['plant']}, {metrics['controller']}, {metrics['delay']}"
+        writer.add_figure("eval/states", state_figure(column("x_"), title, u=column("u_")[:-1]), 0)
+    log_hparams(writer, config, metrics)
+    writer.flush()

@@ -1,0 +1,268 @@
+"""The run's settings, built once from the composed ``train`` config at the edge, and their checks.
+
+A Hydra config (or an agent's keyword settings, :func:`compose_settings`) becomes one
+:class:`RunSettings`: the trainer's, the identification's and the verification's settings
+(:class:`~dhp_torch.trainer.TrainerSettings`, :class:`~dhp_torch.identification.IdentificationSettings`,
+:class:`~dhp_torch.verify.VerifySettings`), the members' seeds, the networks' specifications as plain
+mappings, and the run-folder switches. The stages below it take these, never the config. Everything a
+user can get wrong is checked here, before any work, naming its key (:class:`ConfigError`).
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from dhp_torch.algorithms.adp import ADPAlgorithm
+from dhp_torch.builders import config_file, delay_config, plant_config
+from dhp_torch.config import SEED_MAX, ConfigError, affordable, instantiate_checked, integer, random_seed
+from dhp_torch.identification import IdentificationSettings
+from dhp_torch.pipeline.source import Source
+from dhp_torch.plants import Plant
+from dhp_torch.state import check_window
+from dhp_torch.trainer import TrainerSettings
+from dhp_torch.verify import VerifySettings
+
+GROUPS = ("algo", "model", "trainer", "verify")
+"""The config groups whose keys an agent takes as settings (``trainer.*``, ``model.*``, ``algo.*``)."""
+TOP_LEVEL = ("ensemble", "threads", "device", "train_cache", "resume", "logger")
+"""Top-level keys of ``configs/train.yaml`` an agent takes as settings (seed is an argument)."""
+MIN_TRAIN_SAMPLES = 10
+"""The fewest identification samples the model network is fitted on (model.samples' own minimum)."""
+K_MAX = 2**53
+"""The largest ``model.k_max``: every step k below it is exact in float64, where F(k) = cos k is computed."""
+
+
+@dataclass(frozen=True)
+class NetworkSpecs:
+    """The ``_target_`` mappings the networks are built from (plain dicts, resolved): ``algo.critic``,
+    ``algo.action`` and ``model.net``."""
+
+    critic: dict
+    action: dict
+    model: dict | None
+
+
+@dataclass
+class RunSettings:
+    """Everything a run's stages take from the config, checked (:func:`run_settings`).
+
+    Attributes
+    ----------
+    seed, seeds, members
+        The run's seed; member j of an ensemble of ``members`` is the run of seed ``seeds[j] = seed + j``.
+    identification, trainer, verify
+        The settings of the identification (``model.*``), the iteration (``trainer.*``) and the
+        verification (``verify.*``).
+    checkpoint
+        ``model.checkpoint``: a model.pt to load instead of identifying, or ``None``.
+    networks
+        The networks' specifications.
+    train_cache, resume, logger
+        The content-keyed cache folder (or ``None``), ``resume``, and whether TensorBoard is on.
+    """
+
+    seed: int
+    seeds: list[int]
+    members: int
+    identification: IdentificationSettings
+    trainer: TrainerSettings
+    verify: VerifySettings
+    checkpoint: str | None
+    networks: NetworkSpecs
+    train_cache: str | None = None
+    resume: bool = False
+    logger: bool = False
+
+    def generators(self) -> list[torch.Generator]:
+        """One seeded stream per member, for every random draw of its identification and training."""
+        return [torch.Generator().manual_seed(s) for s in self.seeds]
+
+
+def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgorithm]:
+    """The :class:`RunSettings` and the algorithm of a composed ``train`` config, in the order a run
+    checks them (the first mistake is the one reported). Seeds torch's global stream with ``seed``."""
+    plant = source.plant
+    seed = random_seed(cfg.seed, "seed")
+    torch.manual_seed(seed)
+    source.prepare()
+    E = integer(cfg.get("ensemble", 1), "ensemble", minimum=1)
+    model_cfg = {k: v for k, v in cfg.model.items() if k not in ("net", "checkpoint")}
+    checkpoint = cfg.model.get("checkpoint")
+    identification = IdentificationSettings.from_config(model_cfg)
+    _check_budget_of_members(identification, plant, E)
+    if seed + E - 1 > SEED_MAX:
+        raise ConfigError(
+            "seed", f"must be ≤ {SEED_MAX - E + 1} with ensemble={E} (member j has seed + j ≤ {SEED_MAX})"
+        )
+    algo_cfg = {k: v for k, v in cfg.algo.items() if k not in ("critic", "action")}
+    algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant, delay=source.delay)
+    check_window(algorithm.view, source.eval_delay, "eval.delay")
+    trainer = TrainerSettings.from_config(cfg.trainer)
+    verify = VerifySettings.from_config(cfg.get("verify"))
+    networks = NetworkSpecs(*(_plain(net) for net in (cfg.algo.critic, cfg.algo.action, cfg.model.net)))
+    _check_sizes(networks, checkpoint, trainer, identification, plant, algorithm, E)
+    settings = RunSettings(
+        seed=seed,
+        seeds=[seed + j for j in range(E)],  # seed … seed + E − 1
+        members=E,
+        identification=identification,
+        trainer=trainer,
+        verify=verify,
+        checkpoint=checkpoint,
+        networks=networks,
+        train_cache=cfg.get("train_cache"),
+        resume=bool(cfg.get("resume")),
+        logger=bool(cfg.logger.get("enabled")),
+    )
+    return settings, algorithm
+
+
+def agent_config(algo: str, owner: str, source: Source, seed: Any, settings: dict) -> DictConfig:
+    """The ``train`` config of an agent (:class:`~dhp_torch.api.ADPAgent`): :func:`compose_settings`
+    with the seed, and the plant and delays of ``source`` recorded as their configs."""
+    cfg = compose_settings(algo, settings, owner)
+    cfg.seed = random_seed(seed, "seed")  # an int: numpy's np.int64(3) is one too
+    cfg.plant = plant_config(source.plant) or {"name": source.plant.name, "info": source.plant.info()}
+    cfg.delay = delay_config(source.delay)
+    if source.eval_delay is not source.delay:
+        cfg.eval = {"delay": delay_config(source.eval_delay)}
+    if plant_config(source.plant) is None and cfg.get("train_cache"):
+        raise ConfigError(
+            "train_cache", "needs a plant built from a config (make_plant, linear_plant) to key entries"
+        )
+    return cfg
+
+
+def check_run_dir(settings: RunSettings, run_dir: Path | None, resume: bool) -> None:
+    """What needs a run directory has one: ``resume``, ``train_cache``, ``logger.enabled``."""
+    if resume and run_dir is None:
+        raise ConfigError("resume", "needs the run directory: agent.learn(run_dir, resume=True)")
+    if run_dir is None and settings.train_cache:
+        raise ConfigError("train_cache", "needs a run directory to restore into: agent.learn(run_dir)")
+    if run_dir is None and settings.logger:
+        raise ConfigError("logger.enabled", "TensorBoard needs a run directory: agent.learn(run_dir)")
+
+
+def _plain(section: Any) -> dict | None:
+    """A config section as a plain mapping, resolved (the networks' builders never see the config)."""
+    if isinstance(section, DictConfig):
+        return OmegaConf.to_container(section, resolve=True)
+    return None if section is None else dict(section)
+
+
+def compose_settings(algo: str, settings: dict, owner: str = "ADPAgent") -> DictConfig:
+    """The ``train`` config of an agent: ``configs/`` defaults of the groups, the settings merged in.
+
+    A key of a group (``i_max``) goes into that group (every group key is unique across algo, model,
+    trainer); a dotted key (``trainer.i_max``) or a group's mapping (``trainer={…}``) as written; an
+    unknown key is a :class:`ConfigError` naming it, with the nearest settings.
+    """
+    cfg = OmegaConf.create(
+        {
+            "seed": 0,
+            "ensemble": 1,
+            "threads": None,
+            "device": "cpu",
+            "train_cache": None,
+            "resume": False,
+            "algo": config_file("algo", algo),
+            "model": config_file("model", "default"),
+            "trainer": config_file("trainer", "default"),
+            "verify": config_file("verify", "default"),
+            "logger": {"enabled": False},
+        }
+    )
+    owners = {key: group for group in GROUPS for key in cfg[group]}
+    owners.update({f.name: "trainer" for f in fields(TrainerSettings)})
+    for key, value in settings.items():
+        value = str(value) if isinstance(value, Path) else value
+        if isinstance(value, dict | DictConfig) and key in (*GROUPS, "logger"):
+            for sub, v in value.items():
+                OmegaConf.update(cfg, f"{key}.{sub}", v, merge=True, force_add=True)
+        elif key in TOP_LEVEL:
+            cfg[key] = value
+        elif "." in key and key.partition(".")[0] in (*GROUPS, "logger"):
+            OmegaConf.update(cfg, key, value, merge=True, force_add=True)
+        elif key in owners:
+            OmegaConf.update(cfg, f"{owners[key]}.{key}", value, merge=True, force_add=True)
+        else:
+            known = sorted(owners) + list(TOP_LEVEL)
+            near = difflib.get_close_matches(key.rpartition(".")[2], known, n=3)
+            named = [f"{k} ({owners[k]}.{k})" if k in owners else k for k in near]
+            hint = f"; did you mean {', '.join(named)}?" if near else ""
+            raise ConfigError(
+                key,
+                f"is not a setting of {owner}{hint or '.'} Settings are the keys of trainer.*, model.*, "
+                f"algo.* (e.g. i_max, samples, state) and {', '.join(TOP_LEVEL)}",
+            )
+    return cfg
+
+
+def _check_budget_of_members(settings: IdentificationSettings, plant: Plant, E: int) -> None:
+    """The identification data of E members fit in memory; one member's not fitting is ``model.samples``'."""
+    n_val = max(1, round(settings.val_fraction * settings.samples))  # as identification splits them
+    if settings.samples - n_val < MIN_TRAIN_SAMPLES:
+        raise ConfigError(
+            "model.val_fraction",
+            f"leaves {settings.samples - n_val} of model.samples={settings.samples} to train the model "
+            f"network on; at least {MIN_TRAIN_SAMPLES} are needed (lower it or raise model.samples)",
+        )
+    settings.check_memory(plant, 1)
+    try:
+        settings.check_memory(plant, E)
+    except ConfigError as exc:
+        raise ConfigError("ensemble", f"{E} members: {str(exc).split(': ', 1)[1]}") from None
+    if settings.k_max > K_MAX:
+        raise ConfigError(
+            "model.k_max", f"must be ≤ 2**53 = {K_MAX} (k exact in float64), got {settings.k_max}"
+        )
+
+
+def _check_sizes(
+    networks: NetworkSpecs,
+    checkpoint: str | None,
+    s: TrainerSettings,
+    ident: IdentificationSettings,
+    plant: Plant,
+    algorithm: ADPAlgorithm,
+    E: int,
+) -> None:
+    """Every size a run allocates by, checked before any work (a size of 1e30 is one line, not a hang).
+
+    A rollout longer than the states an iteration keeps is cut (:mod:`dhp_torch.sampling`), so
+    ``trainer.rollout_steps`` ≤ ``trainer.states``. A network's fit builds, per member, a Gauss–Newton
+    matrix of P² numbers for its P weights (:mod:`dhp_torch.lm`) and Jacobian rows of P numbers for
+    its Gauss–Newton states; that must fit in memory for every member.
+    """
+    if s.rollout_steps > s.states:
+        raise ConfigError(
+            "trainer.rollout_steps",
+            f"must be ≤ trainer.states={s.states} (a rollout longer than the states an iteration keeps "
+            f"is cut), got {s.rollout_steps}",
+        )
+    view, n, m = algorithm.view, plant.n, plant.m
+    K = algorithm.planning.K if algorithm.planning.mode == "ensemble" else 1
+    rows = min(s.gn_states, s.states)
+    nets: list[tuple[str, Mapping, int, int, int, int]] = [
+        ("algo.critic", networks.critic, view.critic_in, algorithm.critic_dim, E, rows),
+        ("algo.action", networks.action, view.action_in, m, E, rows),
+    ]
+    if not checkpoint:
+        gn_rows = min(ident.gn_samples, ident.samples)
+        nets.append(("model.net", networks.model, 2 * n + m, n, E * K, gn_rows))
+    for key, net, i, o, members, gn_rows in nets:
+        h = net.get("hidden", 8)
+        if isinstance(h, bool) or not isinstance(h, int | float) or h < 1 or h != int(h):
+            continue  # the network's own check names it
+        h = int(h)
+        P = h * (i + 1) + h * o + o
+        need = members * (P * P + gn_rows * P)
+        what = f"the fit of a {i}-{h}-{o} network ({P} weights, a {P}×{P} Gauss–Newton matrix) × {members}"
+        affordable(need, f"{key}.hidden", what)

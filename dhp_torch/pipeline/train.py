@@ -1,0 +1,174 @@
+"""The train stage: the iteration of Algorithm 1 on the identified model, fresh or resumed.
+
+Input: the algorithm, the :class:`~dhp_torch.pipeline.source.Source`, the
+:class:`~dhp_torch.pipeline.identify.Networks`, the members' generators and the
+:class:`~dhp_torch.pipeline.settings.RunSettings`; the identify stage as a step to run first (its
+failure is the training's: a model that diverges leaves ``status: diverged``). Output: a
+:class:`Trained`, the records training.json and metrics.json keep. The loop itself is
+:class:`~dhp_torch.trainer.ADPTrainer`; its observers (:mod:`dhp_torch.callbacks`) are chosen here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from dhp_torch.algorithms.adp import ADPAlgorithm
+from dhp_torch.callbacks import CheckpointCallback, LogCallback, ProgressCallback, TensorBoardCallback
+from dhp_torch.errors import TrainingDivergedError
+from dhp_torch.observers import Callback
+from dhp_torch.pipeline.identify import IdentifiedModel, Networks, load_trained, restore_model
+from dhp_torch.pipeline.save import write_record
+from dhp_torch.pipeline.settings import RunSettings
+from dhp_torch.pipeline.source import Source
+from dhp_torch.resume import Resume
+from dhp_torch.trainer import ADPTrainer
+
+
+@dataclass
+class Trained:
+    """The outcome of the train stage.
+
+    Attributes
+    ----------
+    record
+        training.json: the iteration's summary with every member's history, and ``identification``.
+    training
+        The record without history and identification (metrics.json's ``training``).
+    identification
+        The identify stage's record (metrics.json's ``model``).
+    """
+
+    record: dict
+    training: dict
+    identification: dict | list
+
+    @classmethod
+    def from_record(cls, record: dict, identification: dict | list | None = None, **extra) -> Trained:
+        """A finished training's record (of a run folder, a cache entry) as an outcome."""
+        if identification is None:
+            identification = record.get("identification", {})
+        return cls(record, {**summary(record), **extra}, identification)
+
+
+def summary(record: dict) -> dict:
+    """The training record without its history and identification (what metrics.json keeps)."""
+    training = {k: v for k, v in record.items() if k not in ("history", "identification")}
+    if "members" in training:
+        training["members"] = [{k: v for k, v in m.items() if k != "history"} for m in training["members"]]
+    return training
+
+
+def build_trainer(
+    algorithm: ADPAlgorithm,
+    source: Source,
+    networks: Networks,
+    generators: Sequence[torch.Generator],
+    settings: RunSettings,
+) -> ADPTrainer:
+    """The loop of Algorithm 1 for these networks under the training delay (draws its fixed state set)."""
+    return ADPTrainer(
+        algorithm,
+        source.plant,
+        networks.model,
+        networks.critic,
+        networks.action,
+        source.delay,
+        generators,
+        settings.trainer,
+        seeds=settings.seeds,
+        verify=settings.verify,
+    )
+
+
+def observers(progress: bool | None, run_dir: Path | None = None, writer=None) -> list[Callback]:
+    """The loop's observers: the progress bar, the job log, checkpoints into ``run_dir`` after every
+    iteration, TensorBoard scalars into ``writer``."""
+    callbacks: list[Callback] = [ProgressCallback(progress), LogCallback()]
+    if run_dir is not None:
+        callbacks.append(CheckpointCallback(run_dir))
+    if writer is not None:
+        callbacks.append(TensorBoardCallback(writer))
+    return callbacks
+
+
+def train(
+    trainer: ADPTrainer,
+    identification: dict | list,
+    identify: Callable[[], IdentifiedModel] | None = None,
+    resume: dict | None = None,
+) -> Trained:
+    """Run ``identify`` (unless the model is there already: a checkpoint, a resumed run), freeze the model,
+    and iterate (from ``resume``, a :meth:`~dhp_torch.trainer.ADPTrainer.state_dict`, when given).
+
+    A :class:`~dhp_torch.errors.TrainingDivergedError` of the identification marks every member
+    diverged with its reason (the iteration catches its own).
+    """
+    reason = ""
+    try:
+        if identify is not None:
+            identification = identify().record
+        trainer.model.requires_grad_(False)
+        trainer.run(resume=resume)
+    except TrainingDivergedError as exc:
+        reason = str(exc)
+    full = trainer.summary()
+    if reason:
+        full.update(status="diverged", diverged=True, reason=reason)
+        for member in full.get("members", []):
+            member.update(status="diverged", diverged=True, reason=reason)
+    return Trained({**full, "identification": identification}, summary(full), identification)
+
+
+def learn(
+    trainer: ADPTrainer,
+    networks: Networks,
+    checkpoint: str | None,
+    run_dir: Path | None,
+    resume: Resume | None,
+    identify: Callable[[], IdentifiedModel],
+) -> Trained:
+    """The identify stage (unless ``checkpoint`` gives the model or a resumed run has it), then the
+    iteration; training.json into ``run_dir`` when given.
+
+    A ``resume`` takes the identified model from model.pt and goes on from its state (a finished
+    training only loads its networks). training.json keeps the identification beside the
+    iteration's summary (an ensemble's is a list, one entry per member).
+    """
+    identification: dict | list = {"checkpoint": str(checkpoint)} if checkpoint else {}
+    step = None
+    if resume is not None and (resume.finished or resume.state is not None):
+        recorded = resume.training.get("identification", identification)
+        identification = restore_model(run_dir, networks.model, recorded).record
+        if resume.finished:
+            load_trained(run_dir, networks, key="resume")
+            return Trained.from_record(resume.training, identification)
+    elif not checkpoint:
+        step = identify
+    trained = train(trainer, identification, step, None if resume is None else resume.state)
+    if run_dir is not None:
+        write_record(run_dir, trained.record)
+    return trained
+
+
+def outcome_note(training: dict, members: int, run_dir: Path | None, fitted: list[bool]) -> str | None:
+    """What a user is told on stderr after a training: a single run's divergence and where its files
+    are, or a policy that is still u_0 = 0 (``None``: nothing to tell)."""
+    from dhp_torch.checkpoint import POLICY_0
+
+    reason = training.get("reason", "") if training.get("status") == "diverged" else ""
+    if reason and members == 1:
+        where = f"checkpoints and logs so far are in {run_dir}" if run_dir else "nothing was saved"
+        return f"training diverged: {reason}; {where}"
+    if not all(fitted):
+        return f"warning: the policy is {POLICY_0} (raise trainer.i_max to 2 or more)"
+    return None
+
+
+def finished_note(run_dir: Path, training: dict) -> str:
+    """``resume=true`` of a training that had finished: there is nothing to resume."""
+    statuses = sorted({m["status"] for m in training.get("members", [training])})
+    return f"{run_dir}: this training already finished ({', '.join(statuses)}); nothing to resume"
