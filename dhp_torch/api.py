@@ -20,7 +20,6 @@ states.png; TensorBoard events when ``logger.enabled``).
 
 from __future__ import annotations
 
-import contextlib
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -34,26 +33,37 @@ from dhp_torch.builders import DelaySpec, PlantSpec, linear_plant, make_delay, m
 from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, load_networks
 from dhp_torch.config import ConfigError, check_run_data
 from dhp_torch.delays import DelaySchedule, build_delay
-from dhp_torch.pipeline.evaluate import Evaluation, action_fitted, evaluate_trained, per_member, policy_inputs
-from dhp_torch.pipeline.identify import IdentifiedModel, build_networks, identify, restore_cached
+from dhp_torch.pipeline.evaluate import (
+    Evaluation,
+    action_fitted,
+    evaluate_trained,
+    per_member,
+    policy_inputs,
+    require_trained,
+)
+from dhp_torch.pipeline.identify import IdentifiedModel, build_networks, identify
 from dhp_torch.pipeline.save import (
+    RunFolder,
     copy_training,
     held,
-    log_evaluation,
-    open_writer,
-    replay_curves,
-    save_model,
     save_training,
     writable,
     write_metrics,
 )
-from dhp_torch.pipeline.settings import agent_config, check_run_dir, compose_settings, run_settings
+from dhp_torch.pipeline.settings import agent_config, compose_settings, run_settings
 from dhp_torch.pipeline.source import Source
-from dhp_torch.pipeline.train import Trained, build_trainer, finished_note, learn, observers, outcome_note
+from dhp_torch.pipeline.train import (
+    Trained,
+    build_trainer,
+    finished_note,
+    learn,
+    learn_in,
+    observers,
+    outcome_note,
+)
 from dhp_torch.plants import Plant, build_plant
 from dhp_torch.provenance import stamp
-from dhp_torch.resume import RUN_CONFIG, Resume, read_record, record_config
-from dhp_torch.resume import load as load_resume
+from dhp_torch.resume import RUN_CONFIG, read_record
 from dhp_torch.runtime import configure
 from dhp_torch.simulate import simulate
 
@@ -93,15 +103,12 @@ class ADPAgent:
     eval_delay
         The evaluation delay (``eval.delay``); default the training delay.
     **settings
-        The keys of the config groups, as the CLI takes them: a group's key by itself (``i_max=10``,
-        ``samples=2000``, ``state="window"``, ``critic={"hidden": 16}``), a dotted key
-        (``**{"trainer.i_max": 10}``), or a whole group (``trainer={"i_max": 10}``); and the top-level
-        ``ensemble``, ``threads``, ``device``, ``train_cache``, ``resume``, ``logger``
-        (``logger={"enabled": True}`` writes TensorBoard events into the run directory of
-        :meth:`learn`). Defaults are those of ``configs/``, but the logger is off. Every key and value
-        is checked before any work, with the CLI's checks: a mistake raises :class:`ConfigError`
-        naming the key. ``threads``/``device``, when given, set torch's thread count and device as
-        the CLI does; otherwise they are left as they are.
+        The keys of the config groups as the CLI takes them (:func:`compose_settings`): ``i_max=10``,
+        ``**{"trainer.i_max": 10}`` or ``trainer={"i_max": 10}``; and the top-level ``ensemble``,
+        ``threads``, ``device``, ``train_cache``, ``resume``, ``logger`` (``logger={"enabled": True}``:
+        TensorBoard events in :meth:`learn`'s run directory). Defaults are ``configs/``'s, the logger
+        off. Every key and value is checked before any work with the CLI's checks (a mistake raises
+        :class:`ConfigError` naming the key); ``threads``/``device``, when given, are set as the CLI does.
 
     Attributes
     ----------
@@ -113,10 +120,8 @@ class ADPAgent:
         The networks (``(members, …)`` weights for an ensemble).
     training
         The training record (status, iterations, final change, V_i(x0)) once learned, else ``None``.
-    run_settings
-        The :class:`~dhp_torch.pipeline.settings.RunSettings` the stages take.
-    cfg
-        The full configuration, as ``configs/train.yaml`` composes it.
+    run_settings, cfg
+        The :class:`~dhp_torch.pipeline.settings.RunSettings` the stages take; the full configuration.
     """
 
     algo_name: str = "dhp"
@@ -163,20 +168,13 @@ class ADPAgent:
         self.networks = build_networks(rs.networks, source.plant, self.algorithm, rs.seeds, rs.checkpoint)
         self.critic, self.action, self.model = self.networks.critic, self.networks.action, self.networks.model
         self.trainer = build_trainer(self.algorithm, source, self.networks, self.gens, rs)
-        self.training: dict | None = None
-        self.identification: dict | list | None = None
-        self._record: dict | None = None  # training.json as a run writes it
-        self.out_dir: Path | None = None
-        self._finished_before, self._writer, self._cache = False, None, None
+        self.folder, self.out_dir = RunFolder(None, cfg), None
+        self._take(Trained(None, None, None))  # training.json's record, its summary, the identification
 
     def _take(self, trained: Trained) -> None:
-        self._record, self.training, self.identification = (
-            trained.record,
-            trained.training,
-            trained.identification,
-        )
+        self._record, self.training = trained.record, trained.training
+        self.identification = trained.identification
 
-    # ----------------------------------------------------------------------------------------------
     # the stages: identify → train (→ verify, inside the loop) → evaluate → analyze → save
 
     def learn(self, run_dir: str | Path | None = None, resume: bool | None = None) -> ADPAgent:
@@ -194,65 +192,38 @@ class ADPAgent:
 
         A diverged training does not raise: :attr:`training` says ``status: diverged`` and why.
         """
-        state = self._prepare(run_dir, resume)
-        if not self._finished_before:
-            with held(self.out_dir, fresh=state is None):  # only now does the run leave files behind
-                self._learn(state)
+        self._open(run_dir, resume)
+        if not self.folder.finished:
+            with held(self.out_dir, fresh=self.folder.state is None):  # only now are files written
+                self._learn()
         return self
 
-    def _prepare(self, run_dir: str | Path | None, resume: bool | None) -> Resume | None:
+    def _open(self, run_dir: str | Path | None, resume: bool | None) -> None:
         """Everything checked before a training writes a file; a finished resumed run is loaded."""
         if self.training is not None:
             raise RuntimeError("this agent has learned already; build a new one to train again")
-        out_dir = self.out_dir = None if run_dir is None else Path(run_dir)
-        resume = self.run_settings.resume if resume is None else bool(resume)
-        check_run_dir(self.run_settings, out_dir, resume)
-        state = load_resume(self.cfg, out_dir) if resume else None
-        if state is not None and state.finished and (out_dir / "metrics.json").is_file():
-            self._finished_before = True
-            self._take(learn(self.trainer, self.networks, None, out_dir, state, self._identify))
-        elif state is None and self.run_settings.train_cache:
-            from dhp_torch.cache import TrainingCache
+        rs = self.run_settings
+        resume = rs.resume if resume is None else bool(resume)
+        folder = self.folder = RunFolder.open(self.cfg, rs, run_dir, resume, self.algorithm.name)
+        self.out_dir = folder.path
+        if folder.finished:
+            self._take(learn(self.trainer, self.networks, None, folder.path, folder.state, self._identify))
 
-            self._cache = TrainingCache(self.run_settings.train_cache, self.cfg, self.algorithm.name)
-        return state
-
-    def _learn(self, state: Resume | None) -> None:
+    def _learn(self) -> None:
         """The training itself, once everything is checked and the run folder is held and marked."""
-        out_dir, cache, rs = self.out_dir, self._cache, self.run_settings
-        if out_dir is not None and rs.logger:
-            self._writer = open_writer(out_dir, OmegaConf.to_yaml(self.cfg, resolve=True))
-        self.trainer.callbacks = observers(rs.trainer.progress, out_dir, self._writer)
-        with cache.lock() if cache else contextlib.nullcontext():
-            if cache is not None and cache.hit():
-                record = restore_cached(cache, out_dir, self.networks)
-                record_config(self.cfg, out_dir)  # the run folder stands alone: load(), resume=true
-                if self._writer is not None:
-                    replay_curves(self._writer, record, self.algorithm.change_name)
-                self._take(Trained.from_record(record, reused_from=str(cache.dir)))
-            else:
-                if state is None and out_dir is not None:
-                    record_config(self.cfg, out_dir)
-                self._take(learn(self.trainer, self.networks, rs.checkpoint, out_dir, state, self._identify))
-                if cache is not None:
-                    cache.store(out_dir)
-        if note := outcome_note(self.training, self.members, out_dir, self.action_fitted()):
+        rs = self.run_settings
+        writer = self.folder.open_writer(rs.logger)
+        self.trainer.callbacks = observers(rs.trainer.progress, self.out_dir, writer)
+        self._take(learn_in(self.folder, self.trainer, self.networks, rs, self._identify))
+        if note := outcome_note(self.training, self.members, self.out_dir, self.action_fitted()):
             print(note, file=sys.stderr)
 
     def _identify(self) -> IdentifiedModel:
         """The identify stage of a fresh run (its model.pt into the run folder)."""
-        s = self.run_settings
-        found = identify(
-            self.plant,
-            self.model,
-            self.gens,
-            s.identification,
-            writer=self._writer,
-            progress=s.trainer.progress,
+        s, where = self.run_settings, {"writer": self.folder.writer, "run_dir": self.out_dir}
+        return identify(
+            self.plant, self.model, self.gens, s.identification, progress=s.trainer.progress, **where
         )
-        if self.out_dir is not None:
-            save_model(self.out_dir, self.model, found.record, self.plant.name)
-        return found
 
     @property
     def controller(self) -> NetworkController:
@@ -270,19 +241,18 @@ class ADPAgent:
 
         Parameters
         ----------
-        x
-            The paper's view (``algo.state=current``): x(k), ``(n,)`` or ``(batch, n)``, with
-            ``x_del`` = x(k−τ(k)) of the same shape; or, without ``x_del``, the observation
-            [x(k), x(k−τ(k))] ``(2n,)`` of the ``current`` env. The window view: z(k) = [x(k), …, x(k−b)]
-            as ``(b+1, n)`` newest first or flattened ``((b+1)·n,)`` (the ``window`` env's observation),
-            or a batch of either.
+        x, x_del
+            The paper's view (``algo.state=current``): x(k) ``(n,)`` or ``(batch, n)`` with ``x_del`` =
+            x(k−τ(k)), or [x(k), x(k−τ(k))] ``(2n,)`` alone (the ``current`` env's observation). The
+            window view: z(k) = [x(k), …, x(k−b)] ``(b+1, n)`` newest first or flattened (the
+            ``window`` env's observation), or a batch of either.
 
         Returns
         -------
         numpy.ndarray
             u(k), ``(m,)`` or ``(batch, m)``; an ensemble's is ``(members, …, m)``.
         """
-        self._check_trained("predict")
+        require_trained(self.training, "predict")
         window, x_del, single = policy_inputs(x, x_del, self.plant.n, self.view.history_len, self.members)
         return per_member(self.controller(0, x_del, window).numpy(), self.members, single)
 
@@ -299,35 +269,22 @@ class ADPAgent:
         Returns
         -------
         Evaluation
-            ``metrics``: settling time t_s, steady-state error e_ss, the cost J of eq. (2), diverged,
-            settled, horizon, the setting, and the training record (metrics.json of a run);
-            ``trajectory``: the :class:`Trajectory`.
+            ``metrics``: t_s, e_ss, the cost J of eq. (2), diverged, settled, horizon, the setting and
+            the training record (metrics.json of a run); ``trajectory``: the :class:`Trajectory`.
         """
-        self._check_trained("evaluate")
+        require_trained(self.training, "evaluate")
         delay = self.eval_delay if delay is None else self.source.evaluation_delay(delay, self.view)
-        found = evaluate_trained(
-            self.plant,
-            self.controller,
-            delay,
-            self.seeds,
-            self.training,
-            self.identification,
-            self.delay.label(),
-        )
-        if self._cache is not None:
-            found.metrics["train_cache"] = str(self._cache.dir)
+        records = (self.training, self.identification, self.delay.label())
+        found = evaluate_trained(self.plant, self.controller, delay, self.seeds, *records, self.folder.cache)
         if out_dir is not None:
             write_metrics(out_dir, self.plant, self.algorithm.name, delay, found, self.seeds)
         return found
 
     def analyze(self, out_dir: str | Path | None = None, **settings: Any) -> dict:
-        """Stability, robustness and the gap to the clairvoyant bound of the trained controller.
-
-        The record ``python -m dhp_torch.analyze run=…`` writes as analysis.json
-        (:func:`dhp_torch.analysis.analyze`; keys ``linearization``, ``spectral_radius``, ``robustness``,
-        ``bound``, ``gap``); ``settings`` are :class:`~dhp_torch.analysis.AnalysisSettings` fields
-        (``histories=16``, ``restarts=8``, …); with ``out_dir`` also analysis.json, .png and .md there.
-        """
+        """Stability, robustness and the gap to the clairvoyant bound of the trained controller: the
+        analysis.json record of ``python -m dhp_torch.analyze`` (:func:`dhp_torch.analysis.analyze`);
+        ``settings``: :class:`~dhp_torch.analysis.AnalysisSettings` fields; with ``out_dir`` also
+        analysis.json, .png and .md there."""
         from dhp_torch.analysis import AnalysisSettings, analyze
 
         return analyze(self, AnalysisSettings(**settings), out_dir=out_dir)
@@ -346,7 +303,7 @@ class ADPAgent:
         if self.out_dir is None:
             ident = None if self.run_settings.checkpoint else self.identification
             save_training(path, self.trainer, self._record, ident, self.plant.name)
-            record_config(self.cfg, path)
+            RunFolder(path, self.cfg).record_config()
         elif path.resolve() != self.out_dir.resolve():
             copy_training(self.out_dir, path)
         stamp(self._finish(path), path / "metrics.json")
@@ -354,30 +311,19 @@ class ADPAgent:
 
     def run(self, out_dir: str | Path) -> dict:
         """The CLI's run: :meth:`learn` in ``out_dir``, evaluate, write metrics.json; returns the metrics."""
-        state = self._prepare(out_dir, None)
-        if self._finished_before:
+        self._open(out_dir, None)
+        if self.folder.finished:
             print(finished_note(self.out_dir, self.training or {}), file=sys.stderr)
             return read_json(self.out_dir / "metrics.json")
-        with held(self.out_dir, fresh=state is None):  # through the evaluation
-            self._learn(state)
+        with held(self.out_dir, fresh=self.folder.state is None):  # through the evaluation
+            self._learn()
             return self._finish(self.out_dir)
 
     def _finish(self, out_dir: Path) -> dict:
         """Evaluate under ``eval_delay`` into ``out_dir``, write metrics.json and TensorBoard; the metrics."""
         metrics, _ = self.evaluate(out_dir=out_dir)
-        if self._writer is not None:
-            log_evaluation(self._writer, self.cfg, metrics, out_dir)
-            self._writer.close()
-            self._writer = None
+        self.folder.close(metrics, out_dir)
         return read_json(out_dir / "metrics.json")
-
-    def _check_trained(self, what: str) -> None:
-        """Refuse to use the action network before it was trained (its weights are random)."""
-        if self.training is None:
-            raise RuntimeError(
-                f"{what}() needs a trained agent: call learn() first, or load() a trained run "
-                "(the action network still has its random initial weights)"
-            )
 
     def __repr__(self) -> str:
         status = "not trained" if self.training is None else self.training.get("status")

@@ -196,10 +196,27 @@ def test_few_arrows_run_up_the_floors(in_functions: bool) -> None:
     assert len(arrows) <= MAX_UPWARD, arrows
 
 
-@pytest.mark.xfail(strict=True, reason="ADPAgent (535 lines), ADPTrainer (322): not split yet")
 def test_no_class_over_250_lines() -> None:
     big = [(n, c) for n, c in class_sizes() if n > MAX_CLASS_LINES]
     assert big == []
+
+
+def test_the_run_reads_as_a_list_of_stages_each_in_its_file() -> None:
+    """dhp_torch/pipeline/__init__.py names the stages in run order, each a module that exists."""
+    tree = ast.parse((PACKAGE / "pipeline" / "__init__.py").read_text(encoding="utf-8"))
+    doc = ast.get_docstring(tree) or ""
+    stages = next(
+        ast.literal_eval(node.value)
+        for node in tree.body
+        if isinstance(node, ast.AnnAssign) and ast.unparse(node.target) == "STAGES"
+    )
+    names = [name for name, _ in stages]
+    assert names == ["source", "identify", "train", "verify", "evaluate", "analyze", "save"]
+    assert " → ".join(names) in doc
+    modules = _modules()
+    for name, module in stages:
+        assert module in modules, (name, module)
+        assert f"``{modules[module].relative_to(PACKAGE.parent)}``" in doc, module
 
 
 def test_lower_modules_never_import_the_package_root() -> None:
@@ -214,11 +231,15 @@ def test_the_trainer_never_imports_its_observers() -> None:
 
 
 def test_the_config_stays_at_the_edge() -> None:
-    """The trainer, sampling, ensemble and identification take settings, never the Hydra config.
+    """The trainer, sampling, ensemble, identification and the pipeline's identify, train and evaluate
+    stages take settings, never the Hydra config.
 
-    Their settings classes are built from one plain mapping (a config section) at the edge.
+    Their settings classes are built from one plain mapping (a config section) at the edge
+    (:mod:`dhp_torch.pipeline.settings`).
     """
-    for name in ("trainer.py", "sampling.py", "ensemble.py", "identification.py"):
+    lower = ("trainer.py", "fit_step.py", "sampling.py", "ensemble.py", "identification.py")
+    stages = ("pipeline/identify.py", "pipeline/train.py", "pipeline/evaluate.py")
+    for name in (*lower, *stages):
         source = (PACKAGE / name).read_text(encoding="utf-8")
         assert "DictConfig" not in source and "omegaconf" not in source, name
         tree = ast.parse(source)

@@ -122,9 +122,11 @@ def evaluate_trained(
     training: dict | None,
     identification: dict | list | None,
     train_delay: str,
+    cache=None,
 ) -> Evaluation:
     """A trained run's evaluation: its members that kept a controller on the plant, the others as
-    failures (a diverged member counts as one, not as evaluated), with its training record."""
+    failures (a diverged member counts as one, not as evaluated), with its training record (and the
+    ``train_cache`` entry it was restored from, if any)."""
     E = len(seeds)
     record = training or {}
     records = record.get("members", [record]) if record else []
@@ -154,7 +156,18 @@ def evaluate_trained(
     )
     if E > 1:
         metrics["ensemble"] = E
+    if cache is not None:
+        metrics["train_cache"] = str(cache.dir)
     return Evaluation(metrics, traj)
+
+
+def require_trained(training: dict | None, what: str) -> None:
+    """Refuse to use an action network before it was trained (its weights are random)."""
+    if training is None:
+        raise RuntimeError(
+            f"{what}() needs a trained agent: call learn() first, or load() a trained run "
+            "(the action network still has its random initial weights)"
+        )
 
 
 def policy_inputs(

@@ -24,6 +24,7 @@ from dhp_torch.config import ConfigError, instantiate_checked
 from dhp_torch.ensemble import ModelEnsemble
 from dhp_torch.identification import IdentificationSettings
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet
+from dhp_torch.pipeline.save import save_model
 from dhp_torch.plants import Plant
 
 log = logging.getLogger(__name__)
@@ -96,11 +97,13 @@ def identify(
     checkpoint: str | None = None,
     writer=None,
     progress: bool | None = None,
+    run_dir: Path | None = None,
 ) -> IdentifiedModel:
     """Identify ``model`` in place on samples of ``plant`` (Section 4.1), member j from ``generators[j]``;
     with a ``checkpoint`` it was loaded already (:func:`build_networks`) and only its origin is recorded.
 
-    ``writer``: TensorBoard losses; ``progress``: the bar (``None`` on a terminal only).
+    ``writer``: TensorBoard losses; ``progress``: the bar (``None`` on a terminal only); ``run_dir``:
+    model.pt written there (:func:`~dhp_torch.pipeline.save.save_model`).
     """
     if checkpoint:
         return IdentifiedModel(model, {"checkpoint": str(checkpoint)})
@@ -135,7 +138,10 @@ def identify(
                 r.ensemble["epistemic_variance"],
             )
     found = [r.as_dict() for r in results]
-    return IdentifiedModel(model, found[0] if len(found) == 1 else found)
+    identified = IdentifiedModel(model, found[0] if len(found) == 1 else found)
+    if run_dir is not None:
+        save_model(run_dir, model, identified.record, plant.name)
+    return identified
 
 
 def restore_model(run_dir: Path, model: ModelNet | ModelEnsemble, record: dict | list) -> IdentifiedModel:
@@ -154,12 +160,11 @@ def load_trained(path: Path, networks: Networks, key: str, model: bool = False) 
         networks.model.load_state_dict(nets["model"].state_dict())
 
 
-def restore_cached(cache, run_dir: Path, networks: Networks) -> dict:
-    """A cached training (``train_cache``) copied into ``run_dir`` and loaded into ``networks`` (with the
+def load_cached(run_dir: Path, networks: Networks) -> dict:
+    """A cached training (``train_cache``), copied into ``run_dir``, loaded into ``networks`` (with the
     model it was trained on); returns its training.json record."""
     from dhp_torch.resume import read_record
 
-    cache.restore(run_dir)
     record = read_record(run_dir / "training.json", "train_cache")
     if (run_dir / NETWORKS_FILE).is_file():
         load_trained(run_dir, networks, key="train_cache", model=True)

@@ -29,11 +29,79 @@ from dhp_torch.config import ConfigError
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.figures import delay_figure, state_figure
 from dhp_torch.observers import TRAINING_FILE
+from dhp_torch.pipeline.settings import RunSettings, check_run_dir
 from dhp_torch.plants import Plant
+from dhp_torch.resume import Resume, record_config
+from dhp_torch.resume import load as load_resume
 from dhp_torch.simulate import Trajectory
 
 TAG_EVAL = "eval/{}"
 TAG_CONFIG = "config"
+
+
+class RunFolder:
+    """The run folder a training writes into, with what it keeps there besides the stages' files.
+
+    Parameters
+    ----------
+    path
+        The folder, or ``None`` for a training in memory (:meth:`~dhp_torch.api.ADPAgent.save` writes
+        one later).
+    config
+        The run's composed configuration, recorded as run_config.json (:func:`record_config`), the
+        cache's key and the TensorBoard text: data here, never read for settings.
+    state
+        The state of an interrupted training to go on from (``resume=true``), else ``None``.
+    cache
+        The content-keyed training cache (``train_cache``), else ``None``.
+
+    Attributes
+    ----------
+    finished
+        A resumed training that had finished and was evaluated: nothing to train.
+    writer
+        The TensorBoard writer once :meth:`open_writer` made one.
+    """
+
+    def __init__(self, path: Path | None, config, state: Resume | None = None, cache=None) -> None:
+        self.path, self.config, self.state, self.cache = path, config, state, cache
+        self.finished = state is not None and state.finished and (path / "metrics.json").is_file()
+        self.writer = None
+
+    @classmethod
+    def open(
+        cls, config, settings: RunSettings, run_dir: str | Path | None, resume: bool, algo: str
+    ) -> RunFolder:
+        """The run folder of a training about to start, checked: what needs one has one, a resumed
+        run's state is read and matches ``config``, the cache entry is found (nothing is written)."""
+        path = None if run_dir is None else Path(run_dir)
+        check_run_dir(settings, path, resume)
+        state = load_resume(config, path) if resume else None
+        folder = cls(path, config, state)
+        if not folder.finished and state is None and settings.train_cache:
+            from dhp_torch.cache import TrainingCache
+
+            folder.cache = TrainingCache(settings.train_cache, config, algo)
+        return folder
+
+    def record_config(self) -> None:
+        """run_config.json: the folder stands alone (load() and resume=true read it)."""
+        record_config(self.config, self.path)
+
+    def open_writer(self, enabled: bool):
+        """The TensorBoard writer of a run with the logger on and a folder to write into, else ``None``."""
+        if self.path is not None and enabled:
+            from omegaconf import OmegaConf
+
+            self.writer = open_writer(self.path, OmegaConf.to_yaml(self.config, resolve=True))
+        return self.writer
+
+    def close(self, metrics: dict, out_dir: Path) -> None:
+        """The evaluation's TensorBoard entries (:func:`log_evaluation`), then the writer closed."""
+        if self.writer is not None:
+            log_evaluation(self.writer, self.config, metrics, out_dir)
+            self.writer.close()
+            self.writer = None
 
 
 @contextlib.contextmanager

@@ -10,6 +10,7 @@ failure is the training's: a model that diverges leaves ``status: diverged``). O
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,8 +21,8 @@ from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.callbacks import CheckpointCallback, LogCallback, ProgressCallback, TensorBoardCallback
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.observers import Callback
-from dhp_torch.pipeline.identify import IdentifiedModel, Networks, load_trained, restore_model
-from dhp_torch.pipeline.save import write_record
+from dhp_torch.pipeline.identify import IdentifiedModel, Networks, load_cached, load_trained, restore_model
+from dhp_torch.pipeline.save import RunFolder, replay_curves, write_record
 from dhp_torch.pipeline.settings import RunSettings
 from dhp_torch.pipeline.source import Source
 from dhp_torch.resume import Resume
@@ -35,16 +36,17 @@ class Trained:
     Attributes
     ----------
     record
-        training.json: the iteration's summary with every member's history, and ``identification``.
+        training.json: the iteration's summary with every member's history, and ``identification``
+        (``None`` for all three: not trained yet).
     training
         The record without history and identification (metrics.json's ``training``).
     identification
         The identify stage's record (metrics.json's ``model``).
     """
 
-    record: dict
-    training: dict
-    identification: dict | list
+    record: dict | None
+    training: dict | None
+    identification: dict | list | None
 
     @classmethod
     def from_record(cls, record: dict, identification: dict | list | None = None, **extra) -> Trained:
@@ -152,6 +154,32 @@ def learn(
     if run_dir is not None:
         write_record(run_dir, trained.record)
     return trained
+
+
+def learn_in(
+    folder: RunFolder,
+    trainer: ADPTrainer,
+    networks: Networks,
+    settings: RunSettings,
+    identify: Callable[[], IdentifiedModel],
+) -> Trained:
+    """The train stage in its run folder: a cached training restored (its curves replayed into
+    TensorBoard), else :func:`learn`, stored in the cache when there is one."""
+    cache, path = folder.cache, folder.path
+    with cache.lock() if cache else contextlib.nullcontext():
+        if cache is not None and cache.hit():
+            cache.restore(path)
+            folder.record_config()
+            record = load_cached(path, networks)
+            if folder.writer is not None:
+                replay_curves(folder.writer, record, trainer.algo.change_name)
+            return Trained.from_record(record, reused_from=str(cache.dir))
+        if folder.state is None and path is not None:
+            folder.record_config()
+        trained = learn(trainer, networks, settings.checkpoint, path, folder.state, identify)
+        if cache is not None:
+            cache.store(path)
+        return trained
 
 
 def outcome_note(training: dict, members: int, run_dir: Path | None, fitted: list[bool]) -> str | None:
