@@ -41,7 +41,7 @@ from dhp_torch.pipeline.evaluate import (
     policy_inputs,
     require_trained,
 )
-from dhp_torch.pipeline.identify import IdentifiedModel, build_networks, identify
+from dhp_torch.pipeline.identify import build_networks
 from dhp_torch.pipeline.save import (
     RunFolder,
     copy_training,
@@ -207,23 +207,16 @@ class ADPAgent:
         folder = self.folder = RunFolder.open(self.cfg, rs, run_dir, resume, self.algorithm.name)
         self.out_dir = folder.path
         if folder.finished:
-            self._take(learn(self.trainer, self.networks, None, folder.path, folder.state, self._identify))
+            self._take(learn(self.trainer, self.networks, None, folder.path, folder.state))
 
     def _learn(self) -> None:
         """The training itself, once everything is checked and the run folder is held and marked."""
         rs = self.run_settings
         writer = self.folder.open_writer(rs.logger)
         self.trainer.callbacks = observers(rs.trainer.progress, self.out_dir, writer)
-        self._take(learn_in(self.folder, self.trainer, self.networks, rs, self._identify))
+        self._take(learn_in(self.folder, self.trainer, self.networks, rs))
         if note := outcome_note(self.training, self.members, self.out_dir, self.action_fitted()):
             print(note, file=sys.stderr)
-
-    def _identify(self) -> IdentifiedModel:
-        """The identify stage of a fresh run (its model.pt into the run folder)."""
-        s, where = self.run_settings, {"writer": self.folder.writer, "run_dir": self.out_dir}
-        return identify(
-            self.plant, self.model, self.gens, s.identification, progress=s.trainer.progress, **where
-        )
 
     @property
     def controller(self) -> NetworkController:

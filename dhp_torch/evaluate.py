@@ -2,7 +2,9 @@
 
 ``python -m dhp_torch.evaluate plant=example2 controller=lqr delay=constant delay.tau=2`` prints a
 one-line summary (also to the job's log) and writes ``metrics.json``, ``trajectory.csv``,
-``states.png`` and, where τ(k) varies, ``delay.png`` into its Hydra run directory.
+``states.png`` and, where τ(k) varies, ``delay.png`` into its Hydra run directory. The app is the
+edge over two stages: :mod:`dhp_torch.pipeline.evaluate` (the closed loop, its metrics) and
+:mod:`dhp_torch.pipeline.save` (the files).
 """
 
 from __future__ import annotations
@@ -11,19 +13,22 @@ import logging
 from pathlib import Path
 
 import hydra
-import numpy as np
 from omegaconf import DictConfig
 
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.algorithms.base import Controller, as_controller, build_controller
-from dhp_torch.artifacts import save_figure, write_csv, write_json
 from dhp_torch.config import exit_on_config_error, exit_on_hydra_error
 from dhp_torch.delays import DelaySchedule, build_delay
-from dhp_torch.figures import delay_figure, state_figure
+from dhp_torch.pipeline.evaluate import (  # noqa: F401  (re-exported: they had their home here)
+    SUMMARY_KEYS,
+    ensemble_metrics,
+    evaluation,
+    setting,
+)
+from dhp_torch.pipeline.save import write_evaluation, write_trajectory  # noqa: F401  (re-exported)
 from dhp_torch.plants import Plant, build_plant
 from dhp_torch.provenance import stamp
 from dhp_torch.runtime import configure
-from dhp_torch.simulate import Trajectory, simulate
 from dhp_torch.verdict import training_status
 
 log = logging.getLogger(__name__)
@@ -49,107 +54,6 @@ def evaluate_controller(
     metrics, traj = evaluation(plant, controller, delay, seeds)
     write_evaluation(out_dir, plant, controller.name, delay, traj, metrics, prefix, seeds)
     return metrics
-
-
-def evaluation(
-    plant: Plant, controller: Controller, delay: DelaySchedule, seeds: list[int] | None = None
-) -> tuple[dict, Trajectory]:
-    """(metrics, trajectory) of the closed loop from the plant's φ over its horizon; writes nothing.
-
-    The metrics are t_s, e_ss, J of eq. (2), diverged, settled, horizon (:func:`metrics.summarize`) and
-    the setting (:func:`setting`); an ensemble's are :func:`ensemble_metrics` of its members.
-    """
-    controller = as_controller(controller, plant.m)
-    members = getattr(controller, "members", 1)
-    L = max(delay.bound, controller.history_len) + 1
-    traj = simulate(plant, controller, delay, phi=plant.initial_history(L - 1).expand(members, L, plant.n))
-    if members == 1:
-        metrics = traj.metrics(plant)
-    else:
-        metrics = ensemble_metrics([traj.metrics(plant, j) for j in range(members)], seeds)
-    metrics.update(setting(plant, controller.name, delay, controller.info()))
-    return metrics, traj
-
-
-def write_evaluation(
-    out_dir: str | Path,
-    plant: Plant,
-    controller: str,
-    delay: DelaySchedule,
-    traj: Trajectory,
-    metrics: dict,
-    prefix: str = "",
-    seeds: list[int] | None = None,
-) -> None:
-    """The files of :func:`evaluate_controller`: trajectory CSV, state figure, delay figure, metrics."""
-    out_dir = Path(out_dir)
-    write_trajectory(out_dir / f"{prefix}trajectory.csv", traj)
-    title = f"{plant.name}, {controller}, {delay.label()}" + (
-        "" if traj.x.shape[0] == 1 or seeds is None else f" (seed {seeds[0]})"
-    )
-    figure = state_figure(traj.x[0].cpu().numpy(), title, u=traj.u[0].cpu().numpy())
-    save_figure(figure, out_dir / f"{prefix}states.png")
-    if np.unique(traj.tau).size > 1:
-        fig = delay_figure(traj.tau, f"τ(k): {delay.label()}", dt=plant.dt)
-        save_figure(fig, out_dir / f"{prefix}delay.png")
-    write_json(out_dir / f"{prefix}metrics.json", metrics)
-
-
-SUMMARY_KEYS = ("settling_time", "steady_state_error_pct", "cost")
-
-
-def ensemble_metrics(members: list[dict], seeds: list[int] | None = None) -> dict:
-    """An ensemble's metrics: ``members`` (one metrics dict per seed, with its seed) and their summary.
-
-    The top-level ``settling_time``, ``steady_state_error_pct`` and ``cost`` are medians (t_s over the
-    members that settled, the others over those that did not diverge; ``None`` when there are none);
-    ``settled`` and ``diverged`` hold when they hold for every member; ``summary`` gives the median,
-    min and max of each and the counts.
-    """
-    seeds = list(range(len(members))) if seeds is None else list(seeds)
-    members = [{"seed": seed, **m} for seed, m in zip(seeds, members, strict=True)]
-    summary: dict = {"runs": len(members), "settled": sum(m["settled"] for m in members)}
-    summary["diverged"] = sum(m["diverged"] for m in members)
-    top: dict = {}
-    for key in SUMMARY_KEYS:
-        pool = [m for m in members if (m["settled"] if key == "settling_time" else not m["diverged"])]
-        values = [m[key] for m in pool if m[key] is not None]
-        stats = (
-            {"median": float(np.median(values)), "min": min(values), "max": max(values)} if values else None
-        )
-        summary[key] = stats
-        top[key] = None if stats is None else stats["median"]
-    return {
-        **top,
-        "diverged": summary["diverged"] == len(members),
-        "settled": summary["settled"] == len(members),
-        "horizon": members[0]["horizon"],
-        "summary": summary,
-        "members": members,
-    }
-
-
-def setting(plant: Plant, controller: str, delay: DelaySchedule, controller_info: dict | None = None) -> dict:
-    """What a run was: plant, controller, evaluation delay (the keys a report groups by)."""
-    return {
-        "plant": plant.name,
-        "controller": controller,
-        "delay": delay.label(),
-        "delay_bound": delay.bound,
-        "controller_info": controller_info or {},
-        "plant_info": plant.info(),
-    }
-
-
-def write_trajectory(path: Path, traj: Trajectory, member: int = 0) -> None:
-    """trajectory.csv: one row per step k = 0 … N; τ and u are empty at k = N (no u(N) is applied)."""
-    x = traj.x[member].cpu().numpy()
-    u = traj.u[member].cpu().numpy()
-    N, n, m = u.shape[0], x.shape[1], u.shape[1]
-    rows = [[k, int(traj.tau[k]), *x[k], *u[k]] for k in range(N)]
-    rows.append([N, "", *x[N], *([""] * m)])
-    header = ["k", "tau", *(f"x_{i + 1}" for i in range(n)), *(f"u_{j + 1}" for j in range(m))]
-    write_csv(path, header, rows)
 
 
 def summary_line(m: dict, out_dir: str | Path | None = None) -> str:

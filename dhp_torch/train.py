@@ -23,9 +23,8 @@ from dhp_torch.algorithms.base import Controller, build_controller
 from dhp_torch.api import ADPAgent
 from dhp_torch.artifacts import begin_run
 from dhp_torch.config import ConfigError, exit_on_config_error, exit_on_hydra_error, random_seed
-from dhp_torch.delays import build_delay
 from dhp_torch.evaluate import evaluate_controller, output_dir, summary_line
-from dhp_torch.plants import build_plant
+from dhp_torch.pipeline.source import Source
 from dhp_torch.provenance import stamp
 from dhp_torch.resume import resumed_config
 from dhp_torch.runtime import configure
@@ -41,12 +40,9 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
     torch.manual_seed(seed)
 
     # Everything a user can get wrong is built (and so validated) before any training.
-    plant = build_plant(cfg.plant)
-    delay = build_delay(cfg.delay, dt=plant.dt, n=plant.n)
-    eval_delay = (
-        build_delay(cfg.eval.delay, dt=plant.dt, key="eval.delay", n=plant.n) if cfg.get("eval") else delay
-    )
-    plant.initial_history(max(delay.bound, eval_delay.bound))
+    source = Source.from_config(cfg)  # the source stage: the plant, the training and evaluation delays
+    source.prepare()
+    plant, eval_delay = source.plant, source.eval_delay
     try:
         target = get_class(cfg.algo._target_)
     except Exception as exc:
@@ -57,8 +53,9 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
         metrics = evaluate_controller(plant, controller, eval_delay, out_dir)
         metrics.update(seed=seed, training=None, train_delay=None, training_diverged=False)
         return stamp(metrics, out_dir / "metrics.json")
-    # The Python API's code path: DHP(plant, delay, …).learn() is the same agent (dhp_torch.api).
-    agent = ADPAgent.from_config(cfg, plant, delay, eval_delay)
+    # The Python API's code path: DHP(plant, delay, …).learn() is the same agent (dhp_torch.api), which
+    # runs the stages of dhp_torch.pipeline: identify → train (verify) → evaluate → save.
+    agent = ADPAgent.from_config(cfg, plant, source.delay, eval_delay)
     return stamp(agent.run(out_dir), out_dir / "metrics.json")
 
 

@@ -11,6 +11,7 @@ failure is the training's: a model that diverges leaves ``status: diverged``). O
 from __future__ import annotations
 
 import contextlib
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +22,14 @@ from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.callbacks import CheckpointCallback, LogCallback, ProgressCallback, TensorBoardCallback
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.observers import Callback
-from dhp_torch.pipeline.identify import IdentifiedModel, Networks, load_cached, load_trained, restore_model
+from dhp_torch.pipeline.identify import (
+    IdentifiedModel,
+    Networks,
+    identify,
+    load_cached,
+    load_trained,
+    restore_model,
+)
 from dhp_torch.pipeline.save import RunFolder, replay_curves, write_record
 from dhp_torch.pipeline.settings import RunSettings
 from dhp_torch.pipeline.source import Source
@@ -100,19 +108,19 @@ def observers(progress: bool | None, run_dir: Path | None = None, writer=None) -
 def train(
     trainer: ADPTrainer,
     identification: dict | list,
-    identify: Callable[[], IdentifiedModel] | None = None,
+    identify_step: Callable[[], IdentifiedModel] | None = None,
     resume: dict | None = None,
 ) -> Trained:
-    """Run ``identify`` (unless the model is there already: a checkpoint, a resumed run), freeze the model,
-    and iterate (from ``resume``, a :meth:`~dhp_torch.trainer.ADPTrainer.state_dict`, when given).
+    """Run ``identify_step`` (unless the model is there already: a checkpoint, a resumed run), freeze the
+    model, and iterate (from ``resume``, a :meth:`~dhp_torch.trainer.ADPTrainer.state_dict`, when given).
 
     A :class:`~dhp_torch.errors.TrainingDivergedError` of the identification marks every member
     diverged with its reason (the iteration catches its own).
     """
     reason = ""
     try:
-        if identify is not None:
-            identification = identify().record
+        if identify_step is not None:
+            identification = identify_step().record
         trainer.model.requires_grad_(False)
         trainer.run(resume=resume)
     except TrainingDivergedError as exc:
@@ -131,7 +139,7 @@ def learn(
     checkpoint: str | None,
     run_dir: Path | None,
     resume: Resume | None,
-    identify: Callable[[], IdentifiedModel],
+    identify_step: Callable[[], IdentifiedModel] | None = None,
 ) -> Trained:
     """The identify stage (unless ``checkpoint`` gives the model or a resumed run has it), then the
     iteration; training.json into ``run_dir`` when given.
@@ -149,23 +157,29 @@ def learn(
             load_trained(run_dir, networks, key="resume")
             return Trained.from_record(resume.training, identification)
     elif not checkpoint:
-        step = identify
+        step = identify_step
     trained = train(trainer, identification, step, None if resume is None else resume.state)
     if run_dir is not None:
         write_record(run_dir, trained.record)
     return trained
 
 
-def learn_in(
-    folder: RunFolder,
-    trainer: ADPTrainer,
-    networks: Networks,
-    settings: RunSettings,
-    identify: Callable[[], IdentifiedModel],
-) -> Trained:
+def learn_in(folder: RunFolder, trainer: ADPTrainer, networks: Networks, settings: RunSettings) -> Trained:
     """The train stage in its run folder: a cached training restored (its curves replayed into
-    TensorBoard), else :func:`learn`, stored in the cache when there is one."""
+    TensorBoard), else :func:`learn` after the identify stage (its model.pt into the folder), stored
+    in the cache when there is one."""
     cache, path = folder.cache, folder.path
+    s = settings
+    identify_step = functools.partial(
+        identify,
+        trainer.plant,
+        networks.model,
+        trainer.gens,
+        s.identification,
+        writer=folder.writer,
+        progress=s.trainer.progress,
+        run_dir=path,
+    )
     with cache.lock() if cache else contextlib.nullcontext():
         if cache is not None and cache.hit():
             cache.restore(path)
@@ -176,7 +190,7 @@ def learn_in(
             return Trained.from_record(record, reused_from=str(cache.dir))
         if folder.state is None and path is not None:
             folder.record_config()
-        trained = learn(trainer, networks, settings.checkpoint, path, folder.state, identify)
+        trained = learn(trainer, networks, s.checkpoint, path, folder.state, identify_step)
         if cache is not None:
             cache.store(path)
         return trained
