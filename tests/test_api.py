@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -115,6 +116,17 @@ def test_save_writes_the_clis_artifacts_and_load_reproduces_the_actions(trained)
     on_disk.pop("provenance")
     assert on_disk == json.loads(json.dumps(metrics)) and again["cost"] == metrics["cost"]
     assert again["training"] == metrics["training"]
+
+
+def test_a_finished_training_whose_evaluation_was_killed_is_evaluated_on_resume(trained, tmp_path):
+    """training.json says finished but metrics.json is missing (killed in the evaluation): resume=true
+    evaluates the trained networks instead of reporting a finished run."""
+    _, run = trained
+    folder = shutil.copytree(run, tmp_path / "run")
+    expected = json.loads((folder / "metrics.json").read_text())
+    (folder / "metrics.json").unlink()
+    metrics = DHP(make_plant("example1"), 2, seed=3, resume=True, **TINY).run(folder)
+    assert metrics["cost"] == expected["cost"] and (folder / "metrics.json").is_file()
 
 
 def test_window_view_predicts_from_the_window(tmp_path):
