@@ -11,11 +11,13 @@
     agent = load("runs/example1")            # no Plant needed: the run knows its plant
     u = agent.predict([1.0, -1.0], [1.0, -1.0])
 
-:class:`ADPAgent` is also the CLI's code path: ``python -m dhp_torch.train`` builds the plant and the
-delays from its config and calls :meth:`ADPAgent.from_config` and :meth:`ADPAgent.run`, so that an agent
-and a CLI run with the same settings and seed train the same networks and write the same artifacts
-(networks.pt, model.pt, training.json, run_config.json, resume.pt, metrics.json, trajectory.csv,
-states.png; TensorBoard events when ``logger.enabled``).
+:class:`ADPAgent` is a facade over the run's stages (:mod:`dhp_torch.pipeline`: source → identify →
+train → verify → evaluate → analyze → save), and it is also the CLI's code path: ``python -m
+dhp_torch.train`` builds the plant and the delays from its config and calls
+:meth:`ADPAgent.from_config` and :meth:`ADPAgent.run`, so that an agent and a CLI run with the same
+settings and seed train the same networks and write the same artifacts (networks.pt, model.pt,
+training.json, run_config.json, resume.pt, metrics.json, trajectory.csv, states.png; TensorBoard
+events when ``logger.enabled``).
 """
 
 from __future__ import annotations
