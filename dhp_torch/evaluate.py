@@ -20,6 +20,7 @@ from dhp_torch.artifacts import save_figure, write_csv, write_json
 from dhp_torch.config import exit_on_config_error, exit_on_hydra_error
 from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.figures import delay_figure, state_figure
+from dhp_torch.labels import run_label
 from dhp_torch.plants import Plant, build_plant
 from dhp_torch.provenance import stamp
 from dhp_torch.runtime import configure
@@ -84,7 +85,7 @@ def write_evaluation(
     """The files of :func:`evaluate_controller`: trajectory CSV, state figure, delay figure, metrics."""
     out_dir = Path(out_dir)
     write_trajectory(out_dir / f"{prefix}trajectory.csv", traj)
-    title = f"{plant.name}, {controller}, {delay.label()}" + (
+    title = f"{plant.name}, {run_label({**metrics, 'controller': controller})}, {delay.label()}" + (
         "" if traj.x.shape[0] == 1 or seeds is None else f" (seed {seeds[0]})"
     )
     figure = state_figure(traj.x[0].cpu().numpy(), title, u=traj.u[0].cpu().numpy())
@@ -152,19 +153,20 @@ def write_trajectory(path: Path, traj: Trajectory, member: int = 0) -> None:
     write_csv(path, header, rows)
 
 
-def summary_line(m: dict, out_dir: str | Path | None = None) -> str:
+def summary_line(m: dict, out_dir: str | Path | None = None, uncertainty: str | None = None) -> str:
     """One line: plant | controller | delays | t_s e_ss J | training status | run directory.
 
     E.g. ``example1 | dhp | train tau=2 → eval tau=2 | t_s=15 e_ss=0.0000% J=9.0123 |
     converged after 8 iterations | outputs/train/…`` (one line). The training part is there for a trained
-    controller (``m["training"]``), the directory when ``out_dir`` is given.
+    controller (``m["training"]``), the directory when ``out_dir`` is given. The controller is named
+    with its critic view and ``uncertainty`` mode (:func:`dhp_torch.labels.run_label`: ``dhp/window``).
     """
     ts = "n/a" if m["settling_time"] is None else f"{m['settling_time']:g}"
     ess = "n/a" if m["steady_state_error_pct"] is None else f"{m['steady_state_error_pct']:.4f}%"
     J = "n/a" if m["cost"] is None else f"{m['cost']:.4f}"
     delays = f"train {m['train_delay']} → eval {m['delay']}" if m.get("train_delay") else f"eval {m['delay']}"
     result = f"t_s={ts} e_ss={ess} J={J}" + (" diverged" if m["diverged"] else "")
-    parts = [m["plant"], m["controller"], delays, result]
+    parts = [m["plant"], run_label(m, uncertainty), delays, result]
     if m.get("training"):
         parts.append(training_status(m["training"], m))
     if out_dir is not None:

@@ -7,6 +7,8 @@ the package never selects or changes a backend (a notebook's inline backend surv
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from matplotlib.figure import Figure
 
@@ -14,6 +16,8 @@ from dhp_torch.metrics import SETTLING_BAND, settling_band, settling_time
 
 BAND_LABEL = f"±{SETTLING_BAND:.0%} band"
 """Legend label of the settling band: ‖x(j)‖∞ ≤ 2 % of ‖x(0)‖∞ (:func:`metrics.settling_time`)."""
+OUTSIDE = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "fontsize": 8, "borderaxespad": 0.0}
+"""A legend to the right of its axes, never over the curves (constrained layout makes room for it)."""
 
 
 def state_figure(
@@ -56,13 +60,13 @@ def state_figure(
     ax.axhline(0.0, color="0.6", linewidth=0.6)
     ax.set_ylabel("state $x$")
     ax.set_title(title, fontsize=10)
-    ax.legend(loc="upper right", fontsize=9)
+    ax.legend(**OUTSIDE)
     if u is not None:
         for j in range(u.shape[1]):
             ax_u.step(k[: len(u)], u[:, j], where="post", linewidth=1.2, label=f"$u_{j + 1}$")
         ax_u.axhline(0.0, color="0.6", linewidth=0.6)
         ax_u.set_ylabel("control $u$")
-        ax_u.legend(loc="upper right", fontsize=9)
+        ax_u.legend(**OUTSIDE)
     for a in axes:
         a.grid(alpha=0.3)
     axes[-1].set_xlabel("time steps $k$")
@@ -101,6 +105,176 @@ def curves_figure(curves: dict[str, np.ndarray], ylabel: str, title: str = "", l
     if logy:
         ax.set_yscale("log")
     ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=9)
+    ax.legend(**OUTSIDE)
     ax.grid(alpha=0.3)
+    return fig
+
+
+def overlay_figure(runs: dict[str, tuple[np.ndarray, np.ndarray | None]], title: str = "") -> Figure:
+    """Several controllers' runs in one setting: one panel per state x_i(k), u(k) under them.
+
+    Parameters
+    ----------
+    runs
+        {controller label: (x ``(N+1, n)``, u ``(N, m)`` or None)}; one colour per controller, the
+        same in every panel, and one legend for the figure, right of the panels.
+    title
+        A short figure title; the full settings belong in the caption.
+
+    The shaded band is ±2 % of the largest ‖x(0)‖∞ (the settling band, :func:`metrics.settling_band`).
+    """
+    n = max(x.shape[1] for x, _ in runs.values())
+    with_u = any(u is not None for _, u in runs.values())
+    fig = Figure(figsize=(7.5, 1.6 * n + (1.4 if with_u else 0.0) + 0.6), layout="constrained")
+    axes = fig.subplots(n + with_u, 1, sharex=True, squeeze=False)[:, 0]
+    half = max(settling_band(x) for x, _ in runs.values())
+    for c, (label, (x, u)) in enumerate(runs.items()):
+        color = f"C{c % 10}"
+        k = np.arange(x.shape[0])
+        for i in range(x.shape[1]):
+            axes[i].plot(k, x[:, i], color=color, linewidth=1.2, label=label if i == 0 else None)
+        if u is not None:
+            for j in range(u.shape[1]):
+                style = ("-", "--", ":")[j % 3]
+                axes[-1].step(k[: len(u)], u[:, j], where="post", color=color, linestyle=style, linewidth=1.0)
+    for i in range(n):
+        axes[i].axhspan(
+            -half, half, color="tab:green", alpha=0.2, linewidth=0, label=BAND_LABEL if i == 0 else None
+        )
+        axes[i].set_ylabel(f"$x_{i + 1}(k)$")
+    if with_u:
+        axes[-1].set_ylabel("$u(k)$")
+    for a in axes:
+        a.axhline(0.0, color="0.6", linewidth=0.6)
+        a.grid(alpha=0.3)
+    horizon = max(x.shape[0] for x, _ in runs.values()) - 1
+    axes[-1].set_xlim(0, horizon)
+    axes[-1].set_xlabel("time steps $k$")
+    axes[0].legend(**OUTSIDE)
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def interval_figure(
+    panels: dict[str, dict[str, tuple[list[float], list[float], list[float]]]],
+    columns: list[str],
+    xlabel: str,
+    ylabel: str,
+    title: str = "",
+    reference: list[float] | None = None,
+    reference_label: str = "",
+    joined: list[bool] | None = None,
+) -> Figure:
+    """A value with its interval against a swept setting, one line per controller, one panel per sweep.
+
+    Parameters
+    ----------
+    panels
+        {panel title: {controller label: (centre, low, high) per column}}; NaN where a controller
+        was not run at a column. A centre of +∞ (too many failed runs for a finite aggregate) is drawn
+        as an open triangle at the top of its panel, an upper end of +∞ as an arrow up.
+    columns
+        The swept values (x tick labels, in order).
+    reference
+        A dashed line drawn in every panel (the bound J* per column), with ``reference_label``.
+    joined
+        Whether column k and k + 1 are joined by a line (default: all); a constant delay is not
+        joined to a random one.
+    """
+    rows = len(panels)
+    fig = Figure(figsize=(8.0, 2.4 * rows + 0.6), layout="constrained")
+    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+    x = np.arange(len(columns), dtype=float)
+    finite = [v for p in panels.values() for c, lo, hi in p.values() for v in (*c, *lo, *hi)]
+    finite = np.array([v for v in finite if np.isfinite(v)] + (list(reference or []) or [1.0]))
+    finite = finite[np.isfinite(finite)]
+    logy = bool(finite.size and finite.min() > 0 and finite.max() > 30 * finite.min())
+    top = finite.max() * (1.6 if logy else 1.08) if finite.size else 1.0
+    for ax, (name, series) in zip(axes, panels.items(), strict=True):
+        width = 0.6 / max(len(series), 1)
+        for s, (label, (centre, low, high)) in enumerate(series.items()):
+            color = f"C{s % 10}"
+            dx = x + (s - (len(series) - 1) / 2) * width
+            c, lo, hi = (np.asarray(v, dtype=float) for v in (centre, low, high))
+            line = np.where(np.isfinite(c), c, np.nan)  # a line breaks at a missing or infinite point
+            for start, stop in _runs(len(columns), joined):
+                ax.plot(dx[start:stop], line[start:stop], color=color, linewidth=1.0)
+            ax.plot(dx, line, marker="o", markersize=4, color=color, linestyle="none", label=label)
+            for xi, ci, li, hi_ in zip(dx, c, lo, hi, strict=True):
+                if np.isfinite(li):
+                    ax.vlines(xi, li, hi_ if np.isfinite(hi_) else top, color=color, linewidth=1.2)
+                if np.isposinf(hi_):
+                    ax.plot([xi], [top], marker="^", color=color, markersize=5)
+                if np.isposinf(ci):
+                    ax.plot([xi], [top], marker="^", color=color, markersize=7, markerfacecolor="none")
+        if reference is not None:
+            ref = np.asarray(reference, dtype=float)
+            for start, stop in _runs(len(columns), joined):
+                ax.plot(x[start:stop], ref[start:stop], linestyle="--", color="black", linewidth=1.0)
+            ax.plot(x, ref, marker="_", markersize=12, color="black", linestyle="none", label=reference_label)
+        if logy:
+            ax.set_yscale("log")
+        ax.set_ylim(top=top * (1.15 if logy else 1.03))
+        ax.set_title(name, fontsize=9)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend(**OUTSIDE)
+    axes[-1].set_xticks(x, columns)
+    axes[-1].set_xlabel(xlabel)
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def _runs(count: int, joined: list[bool] | None) -> list[tuple[int, int]]:
+    """[start, stop) index ranges of the columns joined by lines."""
+    out, start = [], 0
+    for k in range(count - 1):
+        if joined is not None and not joined[k]:
+            out.append((start, k + 1))
+            start = k + 1
+    return [*out, (start, count)]
+
+
+def band_figure(
+    panels: dict[str, dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]],
+    ylabel: str,
+    title: str = "",
+    logy: bool | Callable[[dict], bool] = False,
+    columns: int = 4,
+) -> Figure:
+    """Small multiples over the iteration index i: per panel, a median curve and a band per series.
+
+    Parameters
+    ----------
+    panels
+        {panel title: {series: (median, low, high) over i}} (V_model, V_true of one training setting).
+    logy
+        A log y axis on every panel, or a test of a panel's series (values spanning decades) for each.
+    columns
+        Panels per row.
+    """
+    count = len(panels)
+    cols = min(columns, count)
+    rows = -(-count // cols)
+    fig = Figure(figsize=(2.6 * cols + 0.4, 2.1 * rows + 0.9), layout="constrained")
+    axes = fig.subplots(rows, cols, sharex=True, squeeze=False).ravel()
+    labels: dict[str, object] = {}
+    for ax, (name, series) in zip(axes, panels.items(), strict=False):
+        for s, (label, (median, low, high)) in enumerate(series.items()):
+            i = np.arange(len(median))
+            (line,) = ax.plot(i, median, color=f"C{s % 10}", linewidth=1.2)
+            ax.fill_between(i, low, high, color=f"C{s % 10}", alpha=0.25, linewidth=0)
+            labels.setdefault(label, line)
+        if logy is True or (callable(logy) and logy(series)):
+            ax.set_yscale("log")
+        ax.set_title(name, fontsize=8)
+        ax.grid(alpha=0.3)
+    for ax in axes[count:]:
+        ax.set_visible(False)
+    for ax in axes[:count][-cols:]:
+        ax.set_xlabel("iteration $i$", fontsize=8)
+    for r in range(rows):
+        axes[r * cols].set_ylabel(ylabel, fontsize=8)
+    fig.legend(list(labels.values()), list(labels), loc="outside lower center", ncols=len(labels), fontsize=8)
+    fig.suptitle(title, fontsize=10)
     return fig

@@ -69,7 +69,7 @@ def main(cfg: DictConfig) -> float:
     # resume=true hydra.run.dir=<run> from the run folder alone: the run's own recorded training, the
     # overrides given on this command line checked against it (run(cfg) itself takes cfg as complete)
     metrics = run(resumed_config(cfg, output_dir(None)))
-    line = summary_line(metrics, output_dir(None))
+    line = summary_line(metrics, output_dir(None), uncertainty=cfg.algo.get("uncertainty"))
     logging.getLogger(__name__).info(line)  # into the job's train.log
     print(line)
     return float("inf") if metrics["cost"] is None else metrics["cost"]

@@ -27,6 +27,7 @@ FLOORS: dict[int, tuple[str, ...]] = {
         "verdict",
         "hparams",
         "observers",
+        "labels",
     ),
     # The config's validation helpers and the run-folder plumbing built on them.
     1: ("config", "paths", "runtime", "sweeps", "cli_help", "provenance"),

@@ -195,7 +195,7 @@ def test_rows_by_rho(tmp_path):
     c = report["cells"]["ρ=0.2|dhp"]
     assert (c["runs"], c["settled"], c["t_s_median"], c["paper_t_s"]) == (2, 1, 33.0, 31)
     assert report["cells"]["ρ=0.3|output_feedback"]["paper_t_s"] == "—"
-    assert (root / "report" / "table.md").exists() and (root / "report" / "states_dhp_rho0.1.png").exists()
+    assert (root / "report" / "table.md").exists() and (root / "report" / "states_rho0.1.png").exists()
     by_delay = build_report(root, tmp_path / "by_delay", rows="delay")  # ρ still splits the rows
     assert by_delay["rows"] == ["tau=2 ρ=0.1", "tau=2 ρ=0.2", "tau=2 ρ=0.3"]
     c = by_delay["cells"]["tau=2 ρ=0.2|dhp"]
@@ -209,7 +209,7 @@ def test_several_plants_are_never_pooled(tmp_path):
     report = build_report(root)
     assert report["rows"] == ["example1 tau=2", "example2 tau=2"] and report["paper"] is None
     assert report["cells"]["example2 tau=2|dhp"]["t_s_median"] == 30.0
-    assert (root / "report" / "states_dhp_example2_tau2.png").exists()
+    assert (root / "report" / "states_example2_tau2.png").exists()
 
 
 def test_unrecoverable_crash_is_unknown(tmp_path):
@@ -273,14 +273,14 @@ def test_cli_writes_table_and_figures(example1, tmp_path, capsys):
     out = tmp_path / "out"
     assert main([str(example1), "--out", str(out)]) == 0
     assert "9 jobs (1 failed)" in capsys.readouterr().out
-    pngs = {"states_dhp_tau2.png", "states_dhp_Rand1-5.png", "states_hdp_Rand1-5.png"}
-    pngs |= {"delay_draw.png", "convergence.png"}
-    md = (out / "table.md").read_text()
+    pngs = {"states_tau2.png", "states_Rand1-5.png", "cost.png", "delay_draw.png", "convergence.png"}
+    assert {name for name, _ in build_report(example1, tmp_path / "again")["figures"]} == pngs
+    md = (out / "report.md").read_text()
     for name in pngs:
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert f"]({name})" in md
     assert (out / "table.csv").exists() and f"`{example1}`" in md
-    assert "t_s median (min–max), success k/n, e_ss median %, J median" in md
+    assert "t_s median (min–max), success k/n, e_ss median %, J median" in (out / "table.md").read_text()
     # a second report into the default folder ignores the first one's output
     assert main([str(example1)]) == 0 and build_report(example1)["jobs"] == 9
 
@@ -429,14 +429,19 @@ def test_figure_titles_say_what_was_aggregated(example1, tmp_path, monkeypatch):
     def spy(fig, path):
         ax = fig.axes[0]
         locator = ax.xaxis.get_major_locator()
-        seen[Path(path).name] = (ax.get_title(), isinstance(locator, MaxNLocator) and locator._integer)
+        integer = isinstance(locator, MaxNLocator) and locator._integer
+        seen[Path(path).name] = (fig.get_suptitle() or ax.get_title(), integer)
         return real(fig, path)
 
     monkeypatch.setattr(report_module, "save_figure", spy)
-    build_report(example1, tmp_path / "out")
-    assert seen["states_dhp_tau2.png"][0] == "example1, dhp, tau=2 (seed 0, one of 4 seeds)"
-    assert "median over 2–3 seeds per curve" in seen["convergence.png"][0]
-    assert all(integer for _, integer in seen.values()), seen
+    report = build_report(example1, tmp_path / "out")
+    assert seen["states_tau2.png"][0] == "example1, tau=2: one run per controller"
+    captions = dict(report["figures"])
+    assert "dhp seed 0 of 4" in captions["states_tau2.png"]  # the crashed seed 3 is a run too
+    # dhp trained with seeds 0, 1 (τ=1), 0, 1, 2 (τ=2): the τ=1 and τ=2 histories are one training
+    assert "median and range over 2–3 members per panel" in seen["convergence.png"][0]
+    assert "over its 1–4 runs" in captions["cost.png"]
+    assert all(integer for name, (_, integer) in seen.items() if name != "cost.png"), seen
 
 
 def test_checkpoint_names_cannot_lead_a_figure_out(compose_cfg, tmp_path):
@@ -457,7 +462,7 @@ def test_checkpoint_names_cannot_lead_a_figure_out(compose_cfg, tmp_path):
     report = build_report(sweep)
     created = {p for p in tmp_path.rglob("*")} - before
     assert created and all((sweep / "report") in p.parents or p == sweep / "report" for p in created)
-    assert any(name.startswith("states_dhp") for name in report["figures"])
+    assert any(name.startswith("states_") for name, _ in report["figures"])
 
 
 def test_damaged_files_are_failures_not_tracebacks(tmp_path):

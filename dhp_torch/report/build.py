@@ -10,6 +10,7 @@ from dhp_torch.paths import child
 from dhp_torch.report.figures import write_figures
 from dhp_torch.report.jobs import INCOMPLETE, INVALID, find_jobs, load_job
 from dhp_torch.report.markdown import _document
+from dhp_torch.report.page import page
 from dhp_torch.report.records import (
     HONEST,
     STATS,
@@ -25,7 +26,7 @@ PAPER_CHOICES = ("auto", *PAPER, "none")
 
 
 def build_report(root: Path, out: Path | None = None, rows: str = "auto", paper: str = "auto") -> dict:
-    """Write ``table.md``, ``table.csv`` and the figures into ``out`` (default ``root / "report"``).
+    """Write report.md, table.md, table.csv and the figures into ``out`` (default ``root / "report"``).
 
     Parameters
     ----------
@@ -42,7 +43,8 @@ def build_report(root: Path, out: Path | None = None, rows: str = "auto", paper:
         ``paper_t_s`` is a number, "—" (the paper's failure) or None; ``rows``, ``controllers``,
         ``jobs`` (count), ``failed`` (paths of crashed jobs), ``incomplete`` (paths of jobs whose
         training has not finished), ``invalid`` (paths of jobs refused for a bad config),
-        ``settings`` (the swept keys and their values), ``paper`` (table or None), ``figures``, ``out``.
+        ``settings`` (the swept keys and their values), ``paper`` (table or None), ``figures``
+        ((file name, caption) per figure), ``out``.
     """
     root = Path(root)
     out = Path(out) if out is not None else root / "report"
@@ -90,4 +92,5 @@ def build_report(root: Path, out: Path | None = None, rows: str = "auto", paper:
     write_csv(child(out, "table.csv", key="out"), columns, csv_rows)
     report["figures"] = write_figures(jobs, df, cells, out)
     write_text(child(out, "table.md", key="out"), _document(root, jobs, report, ordered))
+    write_text(child(out, "report.md", key="out"), page(root, jobs, report, ordered))
     return report

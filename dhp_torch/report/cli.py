@@ -16,7 +16,8 @@ def main(argv: list[str] | None = None) -> int:
         description=(
             "The paper's Tables 1-3 and figures from a run or a Hydra multirun directory.\n\n"
             "Reads every job below ROOT (a folder with metrics.json or .hydra/), groups the jobs by row\n"
-            "(evaluation delay or ρ) and controller, and writes table.md, table.csv and PNG figures.\n"
+            "(evaluation delay or ρ) and controller, and writes report.md (one page: a compact table per\n"
+            "sweep, figures with captions), table.md and table.csv (every statistic) and PNG figures.\n"
             "A cell: t_s median (min–max) over the settled runs · success k/n over all runs (a success\n"
             "settled on the true plant after a finished training) · e_ss median · J over all runs, a\n"
             "failure as +inf: median, and IQM with a 95 % bootstrap interval · the gap J/J* - 1 to the\n"
@@ -46,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     invalid = f", {len(report['invalid'])} invalid config" if report["invalid"] else ""
     invalid += f", {len(report['incomplete'])} incomplete" if report["incomplete"] else ""
     counts = f"{report['jobs']} jobs ({len(report['failed'])} failed{invalid})"
-    print(f"{counts} → {Path(report['out']) / 'table.md'}")
+    print(f"{counts} → {Path(report['out']) / 'report.md'}")
     return 0
 
 

@@ -62,6 +62,7 @@ class Job:
     plant_config: str = ""  # short hash of the resolved plant config ("" when unknown)
     eval_delay_config: str = ""  # short hash of the resolved evaluation delay config
     uncertainty: str | None = None  # algo.uncertainty of a trained controller
+    state: str | None = None  # algo.state (the critic view: current, window) of a trained controller
     distribution: str | None = None  # the law of F a controller assumes (algo/controller.distribution)
     ensemble: int = 1  # members the job was to train (the runs of a crashed ensemble job)
 
@@ -196,6 +197,7 @@ def load_job(path: Path) -> Job:
         plant_config=hydra["plant_config"],
         eval_delay_config=hydra["eval_delay_config"],
         uncertainty=hydra["uncertainty"],
+        state=_state_of(m.get("training")) or hydra["state"],
         distribution=hydra["distribution"] or controller_info.get("distribution"),
         ensemble=hydra["ensemble"],
     )
@@ -281,9 +283,17 @@ def _setting_from_hydra(job: Path) -> dict:
         "plant_config": _short_hash(resolved.get("plant")),
         "eval_delay_config": _short_hash(resolved.get("eval.delay") or resolved.get("delay")),
         "uncertainty": law.get("uncertainty", given.get("algo.uncertainty")) if _trains(law) else None,
+        "state": law.get("state", given.get("algo.state")) if _trains(law) else None,
         "distribution": law.get("distribution", distribution),
         "ensemble": max(_int(cfg.get("ensemble"), 1) or 1, 1) if _trains(cfg.get("algo")) else 1,
     }
+
+
+def _state_of(training: object) -> str | None:
+    """The critic view (``state.kind``: current, window) a training record names, else None."""
+    state = training.get("state") if isinstance(training, dict) else None
+    kind = state.get("kind") if isinstance(state, dict) else None
+    return kind if isinstance(kind, str) else None
 
 
 def _resolved(path: Path, keys: tuple[str, ...]) -> dict:

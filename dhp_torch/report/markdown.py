@@ -153,6 +153,17 @@ def _document(root: Path, jobs: list[Job], report: dict, cells: pd.DataFrame) ->
     md += ["## Cost over all runs, and what each controller knows", ""]
     md += [f"Rows by setting (the true plant and the evaluation delay); `{BOUND_LABEL}` is the bound.", ""]
     md += [comparison_table(cells)]
+    md += job_lists(root, jobs)
+    md += ["The page with the compact tables and the figures: [report.md](report.md).", ""]
+    return "\n".join(md)
+
+
+def job_lists(root: Path, jobs: list[Job]) -> list[str]:
+    """The incomplete, failed and invalid jobs, each under its heading (nothing when there are none)."""
+    failed = [j for j in jobs if j.status == "failed"]
+    invalid = [j for j in jobs if j.status == INVALID]
+    incomplete = [j for j in jobs if j.status == INCOMPLETE]
+    md: list[str] = []
     if incomplete:
         md += [
             "## Incomplete jobs",
@@ -169,6 +180,4 @@ def _document(root: Path, jobs: list[Job], report: dict, cells: pd.DataFrame) ->
         md += ["## Invalid config", "", "Refused before running (error.json); in no cell:", ""]
         md += [f"- `{j.path.relative_to(root)}`: {(j.error or {}).get('message', '')}" for j in invalid]
         md += [""]
-    if report["figures"]:
-        md += ["## Figures", ""] + [f"![{name[:-4]}]({name})\n" for name in report["figures"]]
-    return "\n".join(md)
+    return md

@@ -145,6 +145,11 @@ def records(jobs: list[Job], table: str | None = None) -> pd.DataFrame:
         head = {"job": i, "status": j.status, "controller": j.controller, **setting, "protocol": protocol}
         head |= {"plant_config": j.plant_config, "eval_delay_config": j.eval_delay_config}
         head |= {"knows": knows(j.controller, j.uncertainty), "distribution": j.distribution or ""}
+        head |= {
+            "state": j.state or "",
+            "uncertainty": j.uncertainty or "",
+            "train_delay": j.train_delay or "",
+        }
         rows += [{**head, **run} for run in j.runs()]
     df = pd.DataFrame(rows)
     df.attrs["settings"] = [*SETTING, *map(_column, keys)]
@@ -258,6 +263,9 @@ def table_cells(df: pd.DataFrame, by_rho: bool, table: str | None) -> pd.DataFra
             J_star=("J_star", "min"),
             knows=("knows", lambda s: " / ".join(sorted(set(s)))),
             distribution=("distribution", lambda s: ", ".join(sorted(set(s) - {""}))),
+            state=("state", _joined),
+            uncertainty=("uncertainty", _joined),
+            train_delay=("train_delay", _joined),
         )
         .reset_index()
     )
@@ -272,6 +280,7 @@ def table_cells(df: pd.DataFrame, by_rho: bool, table: str | None) -> pd.DataFra
     cells["first"] = first
     plant = _plant_labels(cells, first, parts)
     several_plants = plant[plant != ""].nunique() > 1
+    cells["plant_label"] = plant if several_plants else ""
     cells["row"] = [
         " ".join(p for p in [name if several_plants else "", f, *ps] if p)
         for name, f, ps in zip(plant, first, parts, strict=True)
@@ -295,6 +304,11 @@ def table_cells(df: pd.DataFrame, by_rho: bool, table: str | None) -> pd.DataFra
     cells["paper_t_s"], cells["paper_e_ss"] = [p[0] for p in paper], [p[1] for p in paper]
     cells.attrs["extras"] = extras
     return cells.astype(object).where(cells.notna(), None)
+
+
+def _joined(values: pd.Series) -> str:
+    """The distinct non-empty values of a cell's runs, "/"-joined ("" for none)."""
+    return "/".join(sorted(set(values) - {""}))
 
 
 def _cost_stats(cell: pd.Series) -> dict:

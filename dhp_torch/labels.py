@@ -1,0 +1,88 @@
+"""One name per run's method: the critic view, the uncertainty mode and the training delay schedule.
+
+The summary line of ``python -m dhp_torch.train``, the report's table rows and its figure titles all
+name a trained controller here, so that ``algo=dhp_window`` never reads as plain ``dhp``:
+
+- the *critic view* (``algo.state``): ``dhp`` for the paper's view (critic λ̂(x(k)), action
+  û(x(k), x(k−τ))), ``dhp/window`` for the delay window z(k) = [x(k), …, x(k−b)];
+- the *uncertainty mode* (``algo.uncertainty``): nothing for the paper's certainty equivalence
+  (``none``), else its name (``expected``, ``worst_case``, ``ensemble``);
+- the *training delay schedule*: ``trained tau=2`` for one training delay, ``trained at each`` when
+  every evaluation delay was also the training delay.
+
+Only plain strings in, plain strings out: the module imports nothing of the package.
+"""
+
+from __future__ import annotations
+
+WINDOW = "window"
+"""``algo.state`` of the delay-window view (configs/algo/dhp_window.yaml)."""
+NO_UNCERTAINTY = ("", "none", None)
+"""``algo.uncertainty`` values of the paper's certainty equivalence: not named in a label."""
+AT_EACH = "trained at each"
+"""The schedule of runs trained at the delay they are evaluated at (experiment=table1_each)."""
+SEP = ", "
+
+
+def critic_view(algo: str, state: str | None = None) -> str:
+    """The controller's name with its critic view: ``dhp``, ``dhp/window``, ``hdp/window``.
+
+    Parameters
+    ----------
+    algo
+        The controller name (``dhp``) or the algo config's name (``dhp_window``).
+    state
+        ``algo.state`` (``current`` or ``window``), or the training record's ``state.kind``.
+    """
+    if algo.endswith(f"_{WINDOW}"):  # the algo config's name, e.g. dhp_window
+        return f"{algo.removesuffix(f'_{WINDOW}')}/{WINDOW}"
+    return f"{algo}/{WINDOW}" if state == WINDOW else algo
+
+
+def uncertainty_text(uncertainty: str | None) -> str:
+    """``algo.uncertainty`` as a label part: "" for the paper's mode, else the mode's name."""
+    return "" if uncertainty in NO_UNCERTAINTY else str(uncertainty)
+
+
+def schedule_text(train_delays: list[str | None], eval_delays: list[str | None] | None = None) -> str:
+    """The training delay schedule of runs trained at ``train_delays`` and evaluated at ``eval_delays``.
+
+    ``trained tau=2`` when all were trained at one delay, :data:`AT_EACH` when each was trained at
+    its own evaluation delay (and there are several), "" for a controller that is not trained (no
+    training delay), else the training delays listed.
+    """
+    trained = [d for d in train_delays if d]
+    if not trained:
+        return ""
+    if eval_delays is not None and len(set(trained)) > 1:
+        pairs = [(t, e) for t, e in zip(train_delays, eval_delays, strict=True) if t]
+        if all(t == e for t, e in pairs):
+            return AT_EACH
+    unique = list(dict.fromkeys(trained))
+    return f"trained {'/'.join(unique)}"
+
+
+def method_label(
+    algo: str,
+    state: str | None = None,
+    uncertainty: str | None = None,
+    schedule: str = "",
+    sep: str = SEP,
+) -> str:
+    """``dhp/window, expected, trained tau=2``: the critic view, the uncertainty mode, the schedule.
+
+    Each part is left out where it is empty (a classical controller has only its name).
+    """
+    parts = [critic_view(algo, state), uncertainty_text(uncertainty), schedule]
+    return sep.join(p for p in parts if p)
+
+
+def run_label(metrics: dict, uncertainty: str | None = None) -> str:
+    """The method of one run from its metrics.json: the view from its training record's ``state``.
+
+    The training delay is not part of this label: the summary line prints it beside the evaluation
+    delay (``train tau=2 → eval tau=3``).
+    """
+    training = metrics.get("training") if isinstance(metrics.get("training"), dict) else {}
+    state = training.get("state") if isinstance(training.get("state"), dict) else {}
+    return method_label(str(metrics.get("controller")), state.get("kind"), uncertainty)
