@@ -7,6 +7,7 @@ the package never selects or changes a backend (a notebook's inline backend surv
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Callable
 
 import numpy as np
@@ -18,6 +19,13 @@ BAND_LABEL = f"±{SETTLING_BAND:.0%} band"
 """Legend label of the settling band: ‖x(j)‖∞ ≤ 2 % of ‖x(0)‖∞ (:func:`metrics.settling_time`)."""
 OUTSIDE = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "fontsize": 8, "borderaxespad": 0.0}
 """A legend to the right of its axes, never over the curves (constrained layout makes room for it)."""
+
+
+def fit(text: str, width: float, fontsize: float) -> str:
+    """``text`` wrapped onto lines that fit ``width`` inches at ``fontsize`` points (a title never
+    runs off its canvas: a character is taken as 0.6 of the font size wide, a wide glyph's share)."""
+    chars = max(int(width * 72 / (0.6 * fontsize)), 12)
+    return textwrap.fill(text, chars, break_long_words=True, break_on_hyphens=False)
 
 
 def state_figure(
@@ -59,7 +67,7 @@ def state_figure(
         ax.axvline(t_s, color="tab:green", linestyle="--", linewidth=1.0, label=f"$t_s$ = {t_s}")
     ax.axhline(0.0, color="0.6", linewidth=0.6)
     ax.set_ylabel("state $x$")
-    ax.set_title(title, fontsize=10)
+    ax.set_title(fit(title, 4.4, 10), fontsize=10)
     ax.legend(**OUTSIDE)
     if u is not None:
         for j in range(u.shape[1]):
@@ -89,7 +97,7 @@ def delay_figure(tau: np.ndarray, title: str = "time-varying delay", dt: float |
     if dt is not None:
         right = ax.secondary_yaxis("right", functions=(lambda s: s * dt, lambda t: t / dt))
         right.set_ylabel(rf"$\tau(k)\cdot dt$ (plant time, dt = {dt:g})")
-    ax.set_title(title, fontsize=10)
+    ax.set_title(fit(title, 5.0, 10), fontsize=10)
     ax.grid(alpha=0.3)
     return fig
 
@@ -104,7 +112,7 @@ def curves_figure(curves: dict[str, np.ndarray], ylabel: str, title: str = "", l
     ax.set_ylabel(ylabel)
     if logy:
         ax.set_yscale("log")
-    ax.set_title(title, fontsize=10)
+    ax.set_title(fit(title, 4.0, 10), fontsize=10)
     ax.legend(**OUTSIDE)
     ax.grid(alpha=0.3)
     return fig
@@ -151,7 +159,7 @@ def overlay_figure(runs: dict[str, tuple[np.ndarray, np.ndarray | None]], title:
     axes[-1].set_xlim(0, horizon)
     axes[-1].set_xlabel("time steps $k$")
     axes[0].legend(**OUTSIDE)
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(fit(title, 7.0, 10), fontsize=10)
     return fig
 
 
@@ -215,13 +223,13 @@ def interval_figure(
         if logy:
             ax.set_yscale("log")
         ax.set_ylim(top=top * (1.15 if logy else 1.03))
-        ax.set_title(name, fontsize=9)
+        ax.set_title(fit(name, 5.0, 9), fontsize=9)
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
         ax.legend(**OUTSIDE)
     axes[-1].set_xticks(x, columns)
     axes[-1].set_xlabel(xlabel)
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(fit(title, 7.5, 10), fontsize=10)
     return fig
 
 
@@ -267,7 +275,7 @@ def band_figure(
             labels.setdefault(label, line)
         if logy is True or (callable(logy) and logy(series)):
             ax.set_yscale("log")
-        ax.set_title(name, fontsize=8)
+        ax.set_title(fit(name, 2.3, 8), fontsize=8)
         ax.grid(alpha=0.3)
     for ax in axes[count:]:
         ax.set_visible(False)
@@ -276,5 +284,5 @@ def band_figure(
     for r in range(rows):
         axes[r * cols].set_ylabel(ylabel, fontsize=8)
     fig.legend(list(labels.values()), list(labels), loc="outside lower center", ncols=len(labels), fontsize=8)
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(fit(title, 2.6 * cols, 10), fontsize=10)
     return fig

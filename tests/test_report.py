@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 from pathlib import Path
 
@@ -670,3 +671,127 @@ def test_convergence_of_an_ensemble_job_is_drawn_from_every_member(tmp_path):
     (job / "metrics.json").write_text((job / "metrics.json").read_text())  # written last, as a run does
     curves = convergence_curves([load_job(p) for p in find_jobs(root)])
     np.testing.assert_allclose(curves["dhp V_model"], [2.0])
+
+
+# ------------------------------------------------------------------ report.md: compact tables, figures
+def _sweep_fixture(root: Path) -> None:
+    """Two sweeps (experiment=a, b) of five evaluation delays: the paper's critic and the window
+    critic with an uncertainty mode, 4 seeds each (one fails at τ=4), and an LQR."""
+    delays = ["tau=1", "tau=2", "tau=3", "tau=4", "Rand[1,5]"]
+    override = {"tau=1": "tau1", "tau=2": "tau2", "tau=3": "tau3", "tau=4": "tau4", "Rand[1,5]": "rand1_5"}
+    for d in delays:
+        for seed in range(4):
+            failed = d == "tau=4" and seed == 3
+            for algo, mode, sweep in (("dhp", "none", "a"), ("dhp_window", "worst_case", "b")):
+                given = (f"delay@eval.delay={override[d]}", f"experiment={sweep}", f"algo.uncertainty={mode}")
+                state = "window" if algo == "dhp_window" else "current"
+                write_job(
+                    root / sweep, "dhp", d, seed, t_s=None if failed else 10 + seed, J=5.0 + seed,
+                    overrides=given, algo={"critic": {}, "state": state, "uncertainty": mode},
+                )  # fmt: skip
+        write_job(
+            root / "a",
+            "lqr",
+            d,
+            0,
+            t_s=12,
+            J=9.0,
+            overrides=(f"delay@eval.delay={override[d]}", "experiment=a"),
+        )
+
+
+def test_compact_tables_fit_a_120_column_screen_and_keep_the_trust_aggregates(tmp_path):
+    from dhp_torch.report.page import WIDTH, compact_tables
+
+    root = tmp_path / "runs"
+    _sweep_fixture(root)
+    md = compact_tables(_cells(root)[1])  # what report.md shows, without drawing its figures
+    tables = [line for line in md.splitlines() if line.startswith("|")]
+    assert tables and max(map(len, tables)) <= WIDTH == 120
+    assert "### a" in md and "### b" in md  # one table per sweep
+    # a row per method, named by its critic view (never plain "dhp" for the window critic); what every
+    # trained row of a sweep shares (its uncertainty mode, its training delay) is said once, in the header
+    assert any(line.startswith("| dhp/window | 4/4 ") for line in tables)
+    assert any(line.startswith("| dhp | 4/4 ") for line in tables)
+    assert "every trained row uncertainty=worst_case, trained tau=2" in md
+    # success k/n, the IQM over all runs (a failure as ∞) and its 95 % interval, in one cell
+    values = [5.0, 6.0, 7.0, float("inf")]
+    from dhp_torch.report.stats import iqm, iqm_interval
+
+    lo, hi = iqm_interval(np.array(values))
+    expected = f"3/4 {iqm(np.array(values)):.2f} [{lo:.2f},{'∞' if math.isinf(hi) else f'{hi:.2f}'}]"
+    assert md_cell_in(md, "a", "dhp", "tau=4") == expected
+    assert md_cell_in(md, "a", "lqr", "tau=1") == "1/1 9"
+    assert "every trained row trained tau=2" in md and "tau=2 |" not in md.replace("| tau=2 |", "")
+
+
+def _cells(root: Path):
+    """The records and the report's cells of the jobs under ``root`` (no figure, no file written)."""
+    from dhp_torch.report.records import records, table_cells
+
+    jobs = [load_job(p) for p in find_jobs(root)]
+    df = records(jobs)
+    return df, table_cells(df, False, None).sort_values("order", kind="stable")
+
+
+def md_cell_in(md: str, sweep: str, row: str, column: str) -> str:
+    """The entry at (row, column) of the compact tables under ``### sweep`` (split tables searched)."""
+    part = md.split(f"### {sweep}\n", 1)[1].split("\n### ", 1)[0]
+    header: list[str] = []
+    for line in part.splitlines():
+        if not line.startswith("| "):
+            continue
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if cells[0] == "controller":
+            header = cells
+        elif cells[0] == row and column in header:
+            return cells[header.index(column)]
+    raise KeyError((sweep, row, column))
+
+
+def test_cost_figure_draws_each_cells_iqm_and_interval(tmp_path, monkeypatch):
+    from dhp_torch.report import figures as report_figures
+
+    root = tmp_path / "runs"
+    _sweep_fixture(root)
+    seen = {}
+    real = report_figures.interval_figure
+
+    def spy(panels, columns, *args, **kwargs):
+        seen.update(panels=panels, columns=columns)
+        return real(panels, columns, *args, **kwargs)
+
+    monkeypatch.setattr(report_figures, "interval_figure", spy)
+    _, cells = _cells(root)
+    _, caption = report_figures._cost_figure(report_figures.sweeps(cells))
+    assert (
+        seen["columns"] == ["tau=1", "tau=2", "tau=3", "tau=4", "Rand[1,5]"]
+        and "over its 1–4 runs" in caption
+    )
+    (cell,) = [c for c in cells.to_dict("records") if c["row"].startswith("tau=4") and c["row"].endswith(
+        "experiment=a") and c["controller"] == "dhp"]  # fmt: skip
+    centre, low, high = seen["panels"]["a (trained tau=2)"]["dhp"]
+    assert (centre[3], low[3], high[3]) == (cell["J_iqm"], cell["J_iqm_lo"], cell["J_iqm_hi"])
+    # what every trained row of sweep b shares is in its panel's title, the critic view in its legend
+    assert "dhp/window" in seen["panels"]["b (uncertainty=worst_case, trained tau=2)"]
+
+
+def test_convergence_band_spans_every_member(tmp_path):
+    from dhp_torch.report.figures import _series, _trainings
+    from dhp_torch.report.records import records
+
+    root = tmp_path / "runs"
+    job = write_job(root, "dhp", "tau=1", 0, t_s=20)
+    members = [
+        {"seed": s, "status": "converged", "history": [{"i": i, "V_model": v * (i + 1), "V_true": None}
+                                                       for i in range(n)]}
+        for s, (v, n) in enumerate([(1.0, 2), (2.0, 2), (9.0, 1)])
+    ]  # fmt: skip
+    (job / "training.json").write_text(json.dumps({"algo": "dhp", "status": "converged", "members": members}))
+    (job / "metrics.json").write_text((job / "metrics.json").read_text())
+    jobs = [load_job(p) for p in find_jobs(root)]
+    (training,) = _trainings(jobs, records(jobs))
+    median, low, high = _series(training["histories"], "V_model")
+    np.testing.assert_allclose(median, [2.0, 3.0])  # at i = 1 over the two members that reached it
+    np.testing.assert_allclose(low, [1.0, 2.0])
+    np.testing.assert_allclose(high, [9.0, 4.0])

@@ -309,7 +309,7 @@ def _cost_figure(tables: list[Sweep]):
                 if cell["J_star"] is not None:
                     bound[columns[k]] = np.nanmin([bound[columns[k]], float(cell["J_star"])])
             series[row] = (centre, low, high)
-        panels[t.name] = series
+        panels[t.name + (f" ({', '.join(t.common)})" if t.common else "")] = series
     reference = [bound[c] for c in columns]
     has_bound = bool(np.isfinite(reference).any())
     if has_bound:  # the bound is the dashed line of every panel, not a controller of one
