@@ -441,7 +441,7 @@ def test_figure_titles_say_what_was_aggregated(example1, tmp_path, monkeypatch):
     assert "dhp seed 0 of 4" in captions["states_tau2.png"]  # the crashed seed 3 is a run too
     # dhp trained with seeds 0, 1 (τ=1), 0, 1, 2 (τ=2): the τ=1 and τ=2 histories are one training
     assert "median and range over 2–3 members per panel" in seen["convergence.png"][0]
-    assert "over its 1–4 runs" in captions["cost.png"]
+    assert "over its 1–5 runs" in captions["cost.png"]
     assert all(integer for name, (_, integer) in seen.items() if name != "cost.png"), seen
 
 
@@ -676,17 +676,17 @@ def test_convergence_of_an_ensemble_job_is_drawn_from_every_member(tmp_path):
 # ------------------------------------------------------------------ report.md: compact tables, figures
 def _sweep_fixture(root: Path) -> None:
     """Two sweeps (experiment=a, b) of five evaluation delays: the paper's critic and the window
-    critic with an uncertainty mode, 4 seeds each (one fails at τ=4), and an LQR."""
+    critic with an uncertainty mode, 5 seeds each (one fails at τ=4; IQM ≠ median), and an LQR."""
     delays = ["tau=1", "tau=2", "tau=3", "tau=4", "Rand[1,5]"]
     override = {"tau=1": "tau1", "tau=2": "tau2", "tau=3": "tau3", "tau=4": "tau4", "Rand[1,5]": "rand1_5"}
     for d in delays:
-        for seed in range(4):
-            failed = d == "tau=4" and seed == 3
+        for seed in range(5):
+            failed = d == "tau=4" and seed == 4
             for algo, mode, sweep in (("dhp", "none", "a"), ("dhp_window", "worst_case", "b")):
                 given = (f"delay@eval.delay={override[d]}", f"experiment={sweep}", f"algo.uncertainty={mode}")
                 state = "window" if algo == "dhp_window" else "current"
                 write_job(
-                    root / sweep, "dhp", d, seed, t_s=None if failed else 10 + seed, J=5.0 + seed,
+                    root / sweep, "dhp", d, seed, t_s=None if failed else 10 + seed, J=5.0 + seed**2,
                     overrides=given, algo={"critic": {}, "state": state, "uncertainty": mode},
                 )  # fmt: skip
         write_job(
@@ -711,15 +711,15 @@ def test_compact_tables_fit_a_120_column_screen_and_keep_the_trust_aggregates(tm
     assert "### a" in md and "### b" in md  # one table per sweep
     # a row per method, named by its critic view (never plain "dhp" for the window critic); what every
     # trained row of a sweep shares (its uncertainty mode, its training delay) is said once, in the header
-    assert any(line.startswith("| dhp/window | 4/4 ") for line in tables)
-    assert any(line.startswith("| dhp | 4/4 ") for line in tables)
+    assert any(line.startswith("| dhp/window | 5/5 ") for line in tables)
+    assert any(line.startswith("| dhp | 5/5 ") for line in tables)
     assert "every trained row uncertainty=worst_case, trained tau=2" in md
     # success k/n, the IQM over all runs (a failure as ∞) and its 95 % interval, in one cell
-    values = [5.0, 6.0, 7.0, float("inf")]
+    values = [5.0, 6.0, 9.0, 14.0, float("inf")]
     from dhp_torch.report.stats import iqm, iqm_interval
 
     lo, hi = iqm_interval(np.array(values))
-    expected = f"3/4 {iqm(np.array(values)):.2f} [{lo:.2f},{'∞' if math.isinf(hi) else f'{hi:.2f}'}]"
+    expected = f"4/5 {iqm(np.array(values)):.2f} [{lo:.2f},{'∞' if math.isinf(hi) else f'{hi:.2f}'}]"
     assert md_cell_in(md, "a", "dhp", "tau=4") == expected
     assert md_cell_in(md, "a", "lqr", "tau=1") == "1/1 9"
     assert "every trained row trained tau=2" in md and "tau=2 |" not in md.replace("| tau=2 |", "")
@@ -766,7 +766,7 @@ def test_cost_figure_draws_each_cells_iqm_and_interval(tmp_path, monkeypatch):
     _, caption = report_figures._cost_figure(report_figures.sweeps(cells))
     assert (
         seen["columns"] == ["tau=1", "tau=2", "tau=3", "tau=4", "Rand[1,5]"]
-        and "over its 1–4 runs" in caption
+        and "over its 1–5 runs" in caption
     )
     (cell,) = [c for c in cells.to_dict("records") if c["row"].startswith("tau=4") and c["row"].endswith(
         "experiment=a") and c["controller"] == "dhp"]  # fmt: skip
