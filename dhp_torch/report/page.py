@@ -165,6 +165,8 @@ def cost_text(cell: dict, name: str = "J", scale: float = 1.0) -> str:
     text = _g(value * scale)
     if lo is not None:  # the interval's ends to the decimals of its centre (or lower end)
         d = _decimals(value * scale if math.isfinite(value) else lo * scale)
+        while d < 4 and math.isfinite(hi) and lo != hi and round(lo * scale, d) == round(hi * scale, d):
+            d += 1  # an interval that is not one point never reads as one
         text = f"{_g(value * scale, d)} [{_g(lo * scale, d)},{_g(hi * scale, d)}]"
     if name != "J":
         return text
