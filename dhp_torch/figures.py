@@ -12,6 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from dhp_torch.metrics import SETTLING_BAND, settling_band, settling_time
 
@@ -79,6 +80,7 @@ def state_figure(
         a.grid(alpha=0.3)
     axes[-1].set_xlabel("time steps $k$")
     axes[-1].set_xlim(0, x.shape[0] - 1)
+    _steady_ticks(axes)
     return fig
 
 
@@ -159,7 +161,10 @@ def overlay_figure(runs: dict[str, tuple[np.ndarray, np.ndarray | None]], title:
     axes[-1].set_xlim(0, horizon)
     axes[-1].set_xlabel("time steps $k$")
     axes[0].legend(**OUTSIDE)
-    fig.suptitle(fit(title, 7.0, 10), fontsize=10)
+    _steady_ticks(axes)
+    # an axes title from the axes' left edge, not fig.suptitle: with a suptitle and a narrow legend,
+    # constrained layout left the u(k) label past the canvas edge (Table 1's runs under Rand[1,5])
+    axes[0].set_title(fit(title, 4.0, 10), fontsize=10, loc="left")
     return fig
 
 
@@ -227,10 +232,22 @@ def interval_figure(
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
         ax.legend(**OUTSIDE)
+    _steady_ticks(axes)
     axes[-1].set_xticks(x, columns)
     axes[-1].set_xlabel(xlabel)
     fig.suptitle(fit(title, 7.5, 10), fontsize=10)
     return fig
+
+
+def _steady_ticks(axes) -> None:
+    """y ticks that do not depend on the axes' size (5 bins, not matplotlib's "auto").
+
+    Constrained layout measures the tick labels once, then resizes the axes; an "auto" locator then
+    picks other ticks with wider labels, and a y label ended past the canvas edge (Table 2's states).
+    """
+    for ax in axes:
+        if ax.get_yscale() == "linear":
+            ax.yaxis.set_major_locator(MaxNLocator(5))
 
 
 def _runs(count: int, joined: list[bool] | None) -> list[tuple[int, int]]:
@@ -277,6 +294,7 @@ def band_figure(
             ax.set_yscale("log")
         ax.set_title(fit(name, 2.3, 8), fontsize=8)
         ax.grid(alpha=0.3)
+    _steady_ticks(axes)
     for ax in axes[count:]:
         ax.set_visible(False)
     for ax in axes[:count][-cols:]:

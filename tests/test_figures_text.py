@@ -93,10 +93,34 @@ def test_state_figure_of_the_apps():
     assert outside(state_figure(x, title)) == []
 
 
-def test_overlay_of_many_controllers():
-    runs = {label: _decay(2, 0.5 + 0.05 * i) for i, label in enumerate(LONG)}
-    runs[LONG[2]] = (runs[LONG[2]][0], None)  # a run without u
-    assert outside(overlay_figure(runs, "example1, tau=2: one run per controller (table1_uncertainty)")) == []
+@pytest.mark.parametrize("names", [LONG, ["c0", "c1", "c2", "c3", "c4", "c5"]])
+def test_overlay_of_many_controllers(names):
+    """Long legend entries, and short ones (a narrow legend once left the u(k) label off the canvas)."""
+    k = np.arange(101)[:, None]
+    runs = {}
+    for i, label in enumerate(names):
+        r = 0.5 + 0.05 * i
+        x = np.hstack([(-r) ** k, -2.0 * (-r) ** k]) * (1.0 + i)  # as Table 1's runs under Rand[1,5]
+        runs[label] = (x, 1.4 * (-r) ** k[:-1] - 0.5 * (i == 5))
+    runs[names[2]] = (runs[names[2]][0], None)  # a run without u
+    assert (
+        outside(overlay_figure(runs, "example1, Rand[1,5]: one run per controller (table1_uncertainty)"))
+        == []
+    )
+
+
+def test_overlay_of_three_states():
+    """Example 2's shape (n = 3, seven controllers): an "auto" tick locator once re-ticked a panel
+    after constrained layout had measured it, and the x_2(k) label ended past the canvas edge."""
+    k = np.arange(101)[:, None]
+    runs = {}
+    for i, (dip1, dip3, u0) in enumerate([(-1.35, -0.9, -0.3), (-1.39, -0.91, -0.24), (-1.35, -1.51, -0.4),
+                                          (-1.35, -1.51, -0.4), (-1.13, -1.06, -0.6), (-1.36, -1.51, -0.4),
+                                          (-1.39, -0.84, -0.26)]):  # fmt: skip
+        r = (0.6 + 0.03 * i) ** k
+        x = np.hstack([r + dip1 * np.sin(k / 3.0) * r, -r, r + dip3 * np.sin(k / 3.0) * r])
+        runs[LONG[i % len(LONG)][:20] + f" {i}"] = (x, u0 * r[:-1])
+    assert outside(overlay_figure(runs, "example2, tau=2: one run per controller (table2)")) == []
 
 
 def test_cost_against_the_swept_value():

@@ -431,7 +431,7 @@ def test_figure_titles_say_what_was_aggregated(example1, tmp_path, monkeypatch):
         ax = fig.axes[0]
         locator = ax.xaxis.get_major_locator()
         integer = isinstance(locator, MaxNLocator) and locator._integer
-        seen[Path(path).name] = (fig.get_suptitle() or ax.get_title(), integer)
+        seen[Path(path).name] = (fig.get_suptitle() or ax.get_title() or ax.get_title(loc="left"), integer)
         return real(fig, path)
 
     monkeypatch.setattr(report_module, "save_figure", spy)

@@ -19,8 +19,11 @@ delay, the gap J/J* − 1 aggregated alike; what the controller knows about the 
 value where the row was run by the paper's protocol (:func:`in_protocol`). A job refused for a bad
 config (``error.json``) is listed apart, in no cell; a job whose training has not finished is listed as
 incomplete and none of its unfinished members is a success.
-Everything is written into ``root/report`` (:mod:`~dhp_torch.report.markdown`,
-:mod:`~dhp_torch.report.figures`): ``table.md``, ``table.csv`` and PNG figures.
+Everything is written into ``root/report``: ``report.md`` (:mod:`~dhp_torch.report.page`: one page,
+a compact table per sweep that fits a 120-character screen, rows the methods named by
+:mod:`dhp_torch.labels`, and the figures of :mod:`~dhp_torch.report.figures` with their captions),
+``table.md`` (:mod:`~dhp_torch.report.markdown`: every statistic of every cell), ``table.csv`` and the
+PNG figures.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from dhp_torch.report.cli import main
 from dhp_torch.report.figures import convergence_curves, read_trajectory, write_figures
 from dhp_torch.report.jobs import Job, find_jobs, load_job
 from dhp_torch.report.markdown import comparison_table, markdown_table
+from dhp_torch.report.page import compact_tables, sweeps
 from dhp_torch.report.records import (
     NOT_SETTINGS,
     controller_key,
@@ -47,6 +51,7 @@ __all__ = [
     "ROW_MODES",
     "Job",
     "build_report",
+    "compact_tables",
     "comparison_table",
     "controller_key",
     "convergence_curves",
@@ -60,6 +65,7 @@ __all__ = [
     "read_trajectory",
     "records",
     "row_key",
+    "sweeps",
     "table_cells",
     "write_figures",
 ]
