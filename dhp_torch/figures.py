@@ -162,8 +162,7 @@ def overlay_figure(runs: dict[str, tuple[np.ndarray, np.ndarray | None]], title:
     axes[-1].set_xlabel("time steps $k$")
     axes[0].legend(**OUTSIDE)
     _steady_ticks(axes)
-    # an axes title from the axes' left edge, not fig.suptitle: with a suptitle and a narrow legend,
-    # constrained layout left the u(k) label past the canvas edge (Table 1's runs under Rand[1,5])
+    # the title from the top panel's left edge: it never runs over the legend's column
     axes[0].set_title(fit(title, 4.0, 10), fontsize=10, loc="left")
     return fig
 
