@@ -441,7 +441,7 @@ def test_figure_titles_say_what_was_aggregated(example1, tmp_path, monkeypatch):
     assert "dhp seed 0 of 4" in captions["states_tau2.png"]  # the crashed seed 3 is a run too
     # dhp trained with seeds 0, 1 (τ=1), 0, 1, 2 (τ=2): the τ=1 and τ=2 histories are one training
     assert "median and range over 2–3 members per panel" in seen["convergence.png"][0]
-    assert "over its 1–5 runs" in captions["cost.png"]
+    assert "over its 1–4 runs" in captions["cost.png"]
     assert all(integer for name, (_, integer) in seen.items() if name != "cost.png"), seen
 
 
