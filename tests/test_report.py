@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 from pathlib import Path
 
@@ -195,7 +196,7 @@ def test_rows_by_rho(tmp_path):
     c = report["cells"]["ρ=0.2|dhp"]
     assert (c["runs"], c["settled"], c["t_s_median"], c["paper_t_s"]) == (2, 1, 33.0, 31)
     assert report["cells"]["ρ=0.3|output_feedback"]["paper_t_s"] == "—"
-    assert (root / "report" / "table.md").exists() and (root / "report" / "states_dhp_rho0.1.png").exists()
+    assert (root / "report" / "table.md").exists() and (root / "report" / "states_rho0.1.png").exists()
     by_delay = build_report(root, tmp_path / "by_delay", rows="delay")  # ρ still splits the rows
     assert by_delay["rows"] == ["tau=2 ρ=0.1", "tau=2 ρ=0.2", "tau=2 ρ=0.3"]
     c = by_delay["cells"]["tau=2 ρ=0.2|dhp"]
@@ -209,7 +210,7 @@ def test_several_plants_are_never_pooled(tmp_path):
     report = build_report(root)
     assert report["rows"] == ["example1 tau=2", "example2 tau=2"] and report["paper"] is None
     assert report["cells"]["example2 tau=2|dhp"]["t_s_median"] == 30.0
-    assert (root / "report" / "states_dhp_example2_tau2.png").exists()
+    assert (root / "report" / "states_example2_tau2.png").exists()
 
 
 def test_unrecoverable_crash_is_unknown(tmp_path):
@@ -273,14 +274,14 @@ def test_cli_writes_table_and_figures(example1, tmp_path, capsys):
     out = tmp_path / "out"
     assert main([str(example1), "--out", str(out)]) == 0
     assert "9 jobs (1 failed)" in capsys.readouterr().out
-    pngs = {"states_dhp_tau2.png", "states_dhp_Rand1-5.png", "states_hdp_Rand1-5.png"}
-    pngs |= {"delay_draw.png", "convergence.png"}
-    md = (out / "table.md").read_text()
+    pngs = {"states_tau2.png", "states_Rand1-5.png", "cost.png", "delay_draw.png", "convergence.png"}
+    assert {name for name, _ in build_report(example1, tmp_path / "again")["figures"]} == pngs
+    md = (out / "report.md").read_text()
     for name in pngs:
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert f"]({name})" in md
     assert (out / "table.csv").exists() and f"`{example1}`" in md
-    assert "t_s median (min–max), success k/n, e_ss median %, J median" in md
+    assert "t_s median (min–max), success k/n, e_ss median %, J median" in (out / "table.md").read_text()
     # a second report into the default folder ignores the first one's output
     assert main([str(example1)]) == 0 and build_report(example1)["jobs"] == 9
 
@@ -429,14 +430,19 @@ def test_figure_titles_say_what_was_aggregated(example1, tmp_path, monkeypatch):
     def spy(fig, path):
         ax = fig.axes[0]
         locator = ax.xaxis.get_major_locator()
-        seen[Path(path).name] = (ax.get_title(), isinstance(locator, MaxNLocator) and locator._integer)
+        integer = isinstance(locator, MaxNLocator) and locator._integer
+        seen[Path(path).name] = (fig.get_suptitle() or ax.get_title() or ax.get_title(loc="left"), integer)
         return real(fig, path)
 
     monkeypatch.setattr(report_module, "save_figure", spy)
-    build_report(example1, tmp_path / "out")
-    assert seen["states_dhp_tau2.png"][0] == "example1, dhp, tau=2 (seed 0, one of 4 seeds)"
-    assert "median over 2–3 seeds per curve" in seen["convergence.png"][0]
-    assert all(integer for _, integer in seen.values()), seen
+    report = build_report(example1, tmp_path / "out")
+    assert seen["states_tau2.png"][0] == "example1, tau=2: one run per controller"
+    captions = dict(report["figures"])
+    assert "dhp seed 0 of 4" in captions["states_tau2.png"]  # the crashed seed 3 is a run too
+    # dhp trained with seeds 0, 1 (τ=1), 0, 1, 2 (τ=2): the τ=1 and τ=2 histories are one training
+    assert "median and range over 2–3 members per panel" in seen["convergence.png"][0]
+    assert "over its 1–4 runs" in captions["cost.png"]
+    assert all(integer for name, (_, integer) in seen.items() if name != "cost.png"), seen
 
 
 def test_checkpoint_names_cannot_lead_a_figure_out(compose_cfg, tmp_path):
@@ -457,7 +463,7 @@ def test_checkpoint_names_cannot_lead_a_figure_out(compose_cfg, tmp_path):
     report = build_report(sweep)
     created = {p for p in tmp_path.rglob("*")} - before
     assert created and all((sweep / "report") in p.parents or p == sweep / "report" for p in created)
-    assert any(name.startswith("states_dhp") for name in report["figures"])
+    assert any(name.startswith("states_") for name, _ in report["figures"])
 
 
 def test_damaged_files_are_failures_not_tracebacks(tmp_path):
@@ -665,3 +671,127 @@ def test_convergence_of_an_ensemble_job_is_drawn_from_every_member(tmp_path):
     (job / "metrics.json").write_text((job / "metrics.json").read_text())  # written last, as a run does
     curves = convergence_curves([load_job(p) for p in find_jobs(root)])
     np.testing.assert_allclose(curves["dhp V_model"], [2.0])
+
+
+# ------------------------------------------------------------------ report.md: compact tables, figures
+def _sweep_fixture(root: Path) -> None:
+    """Two sweeps (experiment=a, b) of five evaluation delays: the paper's critic and the window
+    critic with an uncertainty mode, 5 seeds each (one fails at τ=4; IQM ≠ median), and an LQR."""
+    delays = ["tau=1", "tau=2", "tau=3", "tau=4", "Rand[1,5]"]
+    override = {"tau=1": "tau1", "tau=2": "tau2", "tau=3": "tau3", "tau=4": "tau4", "Rand[1,5]": "rand1_5"}
+    for d in delays:
+        for seed in range(5):
+            failed = d == "tau=4" and seed == 4
+            for algo, mode, sweep in (("dhp", "none", "a"), ("dhp_window", "worst_case", "b")):
+                given = (f"delay@eval.delay={override[d]}", f"experiment={sweep}", f"algo.uncertainty={mode}")
+                state = "window" if algo == "dhp_window" else "current"
+                write_job(
+                    root / sweep, "dhp", d, seed, t_s=None if failed else 10 + seed, J=5.0 + seed**2,
+                    overrides=given, algo={"critic": {}, "state": state, "uncertainty": mode},
+                )  # fmt: skip
+        write_job(
+            root / "a",
+            "lqr",
+            d,
+            0,
+            t_s=12,
+            J=9.0,
+            overrides=(f"delay@eval.delay={override[d]}", "experiment=a"),
+        )
+
+
+def test_compact_tables_fit_a_120_column_screen_and_keep_the_trust_aggregates(tmp_path):
+    from dhp_torch.report.page import WIDTH, compact_tables
+
+    root = tmp_path / "runs"
+    _sweep_fixture(root)
+    md = compact_tables(_cells(root)[1])  # what report.md shows, without drawing its figures
+    tables = [line for line in md.splitlines() if line.startswith("|")]
+    assert tables and max(map(len, tables)) <= WIDTH == 120
+    assert "### a" in md and "### b" in md  # one table per sweep
+    # a row per method, named by its critic view (never plain "dhp" for the window critic); what every
+    # trained row of a sweep shares (its uncertainty mode, its training delay) is said once, in the header
+    assert any(line.startswith("| dhp/window | 5/5 ") for line in tables)
+    assert any(line.startswith("| dhp | 5/5 ") for line in tables)
+    assert "every trained row uncertainty=worst_case, trained tau=2" in md
+    # success k/n, the IQM over all runs (a failure as ∞) and its 95 % interval, in one cell
+    values = [5.0, 6.0, 9.0, 14.0, float("inf")]
+    from dhp_torch.report.stats import iqm, iqm_interval
+
+    lo, hi = iqm_interval(np.array(values))
+    expected = f"4/5 {iqm(np.array(values)):.2f} [{lo:.2f},{'∞' if math.isinf(hi) else f'{hi:.2f}'}]"
+    assert md_cell_in(md, "a", "dhp", "tau=4") == expected
+    assert md_cell_in(md, "a", "lqr", "tau=1") == "1/1 9"
+    assert "every trained row trained tau=2" in md and "tau=2 |" not in md.replace("| tau=2 |", "")
+
+
+def _cells(root: Path):
+    """The records and the report's cells of the jobs under ``root`` (no figure, no file written)."""
+    from dhp_torch.report.records import records, table_cells
+
+    jobs = [load_job(p) for p in find_jobs(root)]
+    df = records(jobs)
+    return df, table_cells(df, False, None).sort_values("order", kind="stable")
+
+
+def md_cell_in(md: str, sweep: str, row: str, column: str) -> str:
+    """The entry at (row, column) of the compact tables under ``### sweep`` (split tables searched)."""
+    part = md.split(f"### {sweep}\n", 1)[1].split("\n### ", 1)[0]
+    header: list[str] = []
+    for line in part.splitlines():
+        if not line.startswith("| "):
+            continue
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if cells[0] == "controller":
+            header = cells
+        elif cells[0] == row and column in header:
+            return cells[header.index(column)]
+    raise KeyError((sweep, row, column))
+
+
+def test_cost_figure_draws_each_cells_iqm_and_interval(tmp_path, monkeypatch):
+    from dhp_torch.report import figures as report_figures
+
+    root = tmp_path / "runs"
+    _sweep_fixture(root)
+    seen = {}
+    real = report_figures.interval_figure
+
+    def spy(panels, columns, *args, **kwargs):
+        seen.update(panels=panels, columns=columns)
+        return real(panels, columns, *args, **kwargs)
+
+    monkeypatch.setattr(report_figures, "interval_figure", spy)
+    _, cells = _cells(root)
+    _, caption = report_figures._cost_figure(report_figures.sweeps(cells))
+    assert (
+        seen["columns"] == ["tau=1", "tau=2", "tau=3", "tau=4", "Rand[1,5]"]
+        and "over its 1–5 runs" in caption
+    )
+    (cell,) = [c for c in cells.to_dict("records") if c["row"].startswith("tau=4") and c["row"].endswith(
+        "experiment=a") and c["controller"] == "dhp"]  # fmt: skip
+    centre, low, high = seen["panels"]["a (trained tau=2)"]["dhp"]
+    assert (centre[3], low[3], high[3]) == (cell["J_iqm"], cell["J_iqm_lo"], cell["J_iqm_hi"])
+    # what every trained row of sweep b shares is in its panel's title, the critic view in its legend
+    assert "dhp/window" in seen["panels"]["b (uncertainty=worst_case, trained tau=2)"]
+
+
+def test_convergence_band_spans_every_member(tmp_path):
+    from dhp_torch.report.figures import _series, _trainings
+    from dhp_torch.report.records import records
+
+    root = tmp_path / "runs"
+    job = write_job(root, "dhp", "tau=1", 0, t_s=20)
+    members = [
+        {"seed": s, "status": "converged", "history": [{"i": i, "V_model": v * (i + 1), "V_true": None}
+                                                       for i in range(n)]}
+        for s, (v, n) in enumerate([(1.0, 2), (2.0, 2), (9.0, 1)])
+    ]  # fmt: skip
+    (job / "training.json").write_text(json.dumps({"algo": "dhp", "status": "converged", "members": members}))
+    (job / "metrics.json").write_text((job / "metrics.json").read_text())
+    jobs = [load_job(p) for p in find_jobs(root)]
+    (training,) = _trainings(jobs, records(jobs))
+    median, low, high = _series(training["histories"], "V_model")
+    np.testing.assert_allclose(median, [2.0, 3.0])  # at i = 1 over the two members that reached it
+    np.testing.assert_allclose(low, [1.0, 2.0])
+    np.testing.assert_allclose(high, [9.0, 4.0])

@@ -28,6 +28,7 @@ from dhp_torch.checkpoint import MODEL_FILE, save_networks
 from dhp_torch.config import ConfigError
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.figures import delay_figure, state_figure
+from dhp_torch.labels import run_label
 from dhp_torch.observers import TRAINING_FILE
 from dhp_torch.pipeline.settings import RunSettings, check_run_dir
 from dhp_torch.plants import Plant
@@ -173,7 +174,7 @@ def write_evaluation(
     """An evaluation's files: trajectory CSV, state figure, delay figure (where τ(k) varies), metrics."""
     out_dir = Path(out_dir)
     write_trajectory(out_dir / f"{prefix}trajectory.csv", traj)
-    title = f"{plant.name}, {controller}, {delay.label()}" + (
+    title = f"{plant.name}, {run_label({**metrics, 'controller': controller})}, {delay.label()}" + (
         "" if traj.x.shape[0] == 1 or seeds is None else f" (seed {seeds[0]})"
     )
     figure = state_figure(traj.x[0].cpu().numpy(), title, u=traj.u[0].cpu().numpy())
@@ -242,7 +243,7 @@ def log_evaluation(writer, config: Mapping, metrics: dict, out_dir: Path) -> Non
     if csv.exists():
         data = np.genfromtxt(csv, delimiter=",", names=True)
         column = lambda prefix: np.stack([data[c] for c in data.dtype.names if c.startswith(prefix)], 1)  # noqa: E731
-        title = f"{metrics['plant']}, {metrics['controller']}, {metrics['delay']}"
+        title = f"{metrics['plant']}, {run_label(metrics)}, {metrics['delay']}"
         writer.add_figure("eval/states", state_figure(column("x_"), title, u=column("u_")[:-1]), 0)
     log_hparams(writer, config, metrics)
     writer.flush()
