@@ -35,7 +35,7 @@ import torch
 
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.algorithms.classical import AugmentedLQR
-from dhp_torch.config import ConfigError, integer
+from dhp_torch.config import ConfigError, integer, one_of
 from dhp_torch.delays import ConstantDelay, DelaySchedule, RandomDelay
 from dhp_torch.plants import Plant
 from dhp_torch.plants.uncertainty import Uncertainty
@@ -45,7 +45,16 @@ ANALYSIS_FILE = "analysis.json"
 ANALYSIS_FIGURE = "analysis.png"
 ANALYSIS_SUMMARY = "analysis.md"
 
-__all__ = ["AnalysisSettings", "analyze", "closed_loop", "linearize", "spectral_radius"]
+__all__ = [
+    "AnalysisSettings",
+    "agent_closed_loop",
+    "analyze",
+    "closed_loop",
+    "closed_loop_system",
+    "linearize",
+    "loop_transfer",
+    "spectral_radius",
+]
 
 
 @dataclass
@@ -116,13 +125,14 @@ def linearize(action: torch.nn.Module, view, n: int) -> list[np.ndarray]:
     return [J[j, :, j].detach().numpy() for j in range(E)]
 
 
-def closed_loop(
+def augmented(
     A: np.ndarray, Ad: np.ndarray, B: np.ndarray, K: np.ndarray, tau: int, window: bool
-) -> np.ndarray:
-    """Φ + Γ K_z of the delay-augmented closed loop for a constant τ, state z = [x(k), …, x(k−L+1)].
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Φ, Γ, K_z) of the delay-augmented loop for a constant τ, state z = [x(k), …, x(k−L+1)].
 
-    ``K`` is :func:`linearize`'s ``(m, ·)`` gain: the paper's view [K_x, K_d] acts on x(k) and x(k−τ);
-    the window view's K_j on x(k−j). L = max(τ, lags − 1) + 1.
+    z(k+1) = Φ z(k) + Γ u(k) is eq. (1) with F = 0 and f linearised, u(k) = K_z z(k) the linearised
+    action. ``K`` is :func:`linearize`'s ``(m, ·)`` gain: the paper's view [K_x, K_d] acts on x(k)
+    and x(k−τ); the window view's K_j on x(k−j). L = max(τ, lags − 1) + 1.
     """
     n, m = B.shape
     lags = K.shape[1] // n
@@ -140,7 +150,126 @@ def closed_loop(
         Phi[n:, :-n] = np.eye((L - 1) * n)
     Gamma = np.zeros((L * n, m))
     Gamma[:n] = B
+    return Phi, Gamma, Kz
+
+
+def closed_loop(
+    A: np.ndarray, Ad: np.ndarray, B: np.ndarray, K: np.ndarray, tau: int, window: bool
+) -> np.ndarray:
+    """Φ + Γ K_z of the delay-augmented closed loop for a constant τ (:func:`augmented`)."""
+    Phi, Gamma, Kz = augmented(A, Ad, B, K, tau, window)
     return Phi + Gamma @ Kz
+
+
+def closed_loop_system(
+    A: np.ndarray,
+    Ad: np.ndarray,
+    B: np.ndarray,
+    K: np.ndarray,
+    tau: int,
+    window: bool,
+    dt: float | bool = True,
+):
+    """The delay-augmented closed loop as a discrete-time ``control.StateSpace``.
+
+    z(k+1) = (Φ + Γ K_z) z(k) + Γ d(k), y(k) = z(k): the input d is a disturbance added to the
+    controller's u(k) (so u = K_z z + d reaches the plant), the output the whole augmented state
+    z = [x(k), x(k−1), …, x(k−L+1)] (C = I, D = 0). Its poles are those of :func:`closed_loop`;
+    ``control.step_response`` gives the response of every lag of x to a step in d, and the margins
+    of the loop broken at u are those of ``-K_z (zI − Φ)⁻¹ Γ`` (:func:`loop_transfer`).
+    """
+    import control
+
+    Phi, Gamma, Kz = augmented(A, Ad, B, K, tau, window)
+    n, m = B.shape
+    L = Phi.shape[0] // n
+    states = [f"x{i + 1}(k)" if j == 0 else f"x{i + 1}(k-{j})" for j in range(L) for i in range(n)]
+    return control.ss(
+        Phi + Gamma @ Kz,
+        Gamma,
+        np.eye(L * n),
+        np.zeros((L * n, m)),
+        dt=dt,
+        states=states,
+        outputs=states,
+        inputs=[f"d{j + 1}" for j in range(m)],
+    )
+
+
+def loop_transfer(
+    A: np.ndarray,
+    Ad: np.ndarray,
+    B: np.ndarray,
+    K: np.ndarray,
+    tau: int,
+    window: bool,
+    dt: float | bool = True,
+):
+    """L(z) = −K_z (zI − Φ)⁻¹ Γ, the loop broken at the plant's input, as a ``control.StateSpace``.
+
+    python-control's convention is negative feedback, so the controller u = K_z z enters with its
+    sign flipped: det(I + L(z)) = det(zI − Φ − Γ K_z) / det(zI − Φ) vanishes exactly at the poles of
+    :func:`closed_loop_system`, and ``control.margin`` (m = 1) gives the gain and phase margins.
+    """
+    import control
+
+    Phi, Gamma, Kz = augmented(A, Ad, B, K, tau, window)
+    return control.ss(Phi, Gamma, -Kz, np.zeros((Kz.shape[0], Gamma.shape[1])), dt=dt)
+
+
+LINEARIZE_ON = ("model", "nominal")
+
+
+def agent_closed_loop(
+    agent, on: str = "model", tau: int | None = None, member: int = 0, loop: str = "closed"
+):
+    """The trained agent's delay-augmented loop at the origin, as a ``control.StateSpace``.
+
+    Parameters
+    ----------
+    agent
+        A trained :class:`~dhp_torch.api.ADPAgent`.
+    on
+        ``"model"``: the identified model network's Jacobians (∂x̂/∂x, ∂x̂/∂x_del, ∂x̂/∂u) at 0;
+        ``"nominal"``: the plant's nominal (A, Ad, B) (F = 0, f linearised), where the plant states it.
+    tau
+        The constant delay of the loop; default the agent's training delay when it is constant.
+    member
+        The ensemble member (its action network and its own model network).
+    loop
+        ``"closed"``: :func:`closed_loop_system`; ``"open"``: :func:`loop_transfer` (for margins).
+
+    The sample time is the plant's ``dt`` where it has one, else ``True`` (discrete, unspecified).
+    """
+    from dhp_torch.plants.model import ModelPlant
+
+    on = one_of(on, "on", LINEARIZE_ON)
+    loop = one_of(loop, "loop", ("closed", "open"))
+    plant, view, E = agent.plant, agent.view, agent.members
+    member = integer(member, "member", minimum=0, maximum=E - 1)
+    if tau is None:
+        if not isinstance(agent.delay, ConstantDelay):
+            raise ConfigError("tau", f"the training delay {agent.delay.label()} is not constant: give tau=")
+        tau = agent.delay.tau
+    tau = integer(tau, "tau", minimum=0)
+    window = view.history_len > 0
+    if window and tau > view.history_len:
+        raise ConfigError("tau", f"must be ≤ {view.history_len}: the window controller sees x(k) … x(k−b)")
+    if on == "model":
+        model = agent.model.member(member) if agent.model.members > 1 else agent.model
+        matrices = ModelPlant(model, plant).nominal_linear()
+    else:
+        try:
+            matrices = plant.nominal_linear()
+        except (NotImplementedError, AttributeError):
+            raise ConfigError(
+                "on", f"plant {plant.name} states no nominal (A, Ad, B); use on='model'"
+            ) from None
+    A, Ad, B = (np.asarray(M, dtype=np.float64) for M in matrices)
+    K = linearize(agent.action, view, plant.n)[member]
+    dt = plant.dt if plant.dt else True
+    build = closed_loop_system if loop == "closed" else loop_transfer
+    return build(A, Ad, B, K, tau, window, dt=dt)
 
 
 def spectral_radius(M: np.ndarray) -> float:
@@ -153,7 +282,12 @@ def spectral_radius(M: np.ndarray) -> float:
 
 def _radii(gains: list[np.ndarray], matrices, taus: list[int], window: bool) -> dict:
     A, Ad, B = (np.asarray(M, dtype=np.float64) for M in matrices)
-    return {str(t): [spectral_radius(closed_loop(A, Ad, B, K, t, window)) for K in gains] for t in taus}
+    return {str(t): [_radius(closed_loop_system(A, Ad, B, K, t, window)) for K in gains] for t in taus}
+
+
+def _radius(sys) -> float:
+    """max |pole| of a discrete-time ``control.StateSpace``."""
+    return float(np.abs(sys.poles()).max())
 
 
 # --------------------------------------------------------------------------------------------------

@@ -499,13 +499,19 @@ class ADPAgent:
             return u[:, 0] if single else u
         return u[0] if single else u
 
-    def evaluate(self, delay: DelaySpec | None = None, out_dir: str | Path | None = None) -> Evaluation:
+    def evaluate(
+        self, delay: DelaySpec | Any | None = None, out_dir: str | Path | None = None, **env_options: Any
+    ) -> Evaluation:
         """Simulate the closed loop on the true plant from its φ over its horizon; (metrics, trajectory).
 
         Parameters
         ----------
         delay
-            The evaluation delay; default ``eval_delay`` (the training delay unless given).
+            The evaluation delay; default ``eval_delay`` (the training delay unless given). Or a
+            Gymnasium env whose observation is x(k) (or a DelayedPlantEnv in any observation mode):
+            ``agent.evaluate(env, seed=…, options=…, horizon=…)`` rolls the controller out on it, one
+            episode per member, keeping the history itself (:func:`dhp_torch.envs.evaluate_on_env`);
+            the metrics say ``evaluated_on: "env"`` and give the env's own return as ``env_return``.
         out_dir
             Also write trajectory.csv, states.png (delay.png where τ(k) varies) and metrics.json there.
 
@@ -517,6 +523,21 @@ class ADPAgent:
             ``trajectory``: the :class:`Trajectory`.
         """
         self._check_trained("evaluate")
+        if hasattr(delay, "step") and hasattr(delay, "reset"):  # a Gymnasium env (issue 21)
+            from dhp_torch.envs import evaluate_on_env
+
+            c, name = self.controller, self.algorithm.name
+            each = [NetworkController(c.action.member(j), c.view, name, [f]) for j, f in enumerate(c.fitted)]
+            runs = [evaluate_on_env(m, self.plant, self.eval_delay, delay, **env_options) for m in each]
+            metrics = runs[0][0] if self.members == 1 else ensemble_metrics([r[0] for r in runs], self.seeds)
+            metrics.update(evaluated_on="env", env=runs[0][0]["env"], seed=self.seed, training=self.training)
+            if out_dir is not None:
+                write_json(Path(out_dir) / "metrics.json", metrics)
+            return Evaluation(metrics, runs[0][1])
+        if env_options:
+            raise TypeError(
+                f"{', '.join(env_options)}: options of evaluate(env), not of the plant's evaluation"
+            )
         if delay is None:
             delay = self.eval_delay
         else:
@@ -641,6 +662,26 @@ class ADPAgent:
             self._writer.close()
             self._writer = None
         return read_json(out_dir / "metrics.json")
+
+    def export(self, path: str | Path, format: str = "onnx", **options: Any) -> dict:
+        """Write the action network as ONNX (input ``obs``, output ``u``) or TorchScript; the record.
+
+        ``options``: ``member`` (int, or ``"all"`` for an extra leading member axis), ``dtype``
+        (``"float64"`` or ``"float32"``), ``check`` (compare with :meth:`predict`, default True).
+        See :func:`dhp_torch.export.export_agent`.
+        """
+        from dhp_torch.export import export_agent
+
+        return export_agent(self, path, format=format, **options)
+
+    def linearize(self, on: str = "model", tau: int | None = None, member: int = 0, loop: str = "closed"):
+        """The delay-augmented closed loop at the origin as a ``control.StateSpace`` (input: a disturbance
+        added to u; output: the augmented state). ``on="model"`` or ``"nominal"``; ``loop="open"`` for
+        margins. See :func:`dhp_torch.analysis.agent_closed_loop`."""
+        from dhp_torch.analysis import agent_closed_loop
+
+        self._check_trained("linearize")
+        return agent_closed_loop(self, on=on, tau=tau, member=member, loop=loop)
 
     def __repr__(self) -> str:
         status = "not trained" if self.training is None else self.training.get("status")

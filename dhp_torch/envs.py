@@ -26,11 +26,11 @@ from omegaconf import DictConfig
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.builders import config_file as _config_file  # noqa: F401  (the names envs had)
 from dhp_torch.builders import load_delay, load_plant
-from dhp_torch.config import integer, one_of
+from dhp_torch.config import ConfigError, integer, one_of
 from dhp_torch.constants import DTYPE
 from dhp_torch.delays import DelaySchedule, HistoryBuffer
 from dhp_torch.plants import Plant
-from dhp_torch.simulate import DIVERGENCE_LIMIT, divergence_limit
+from dhp_torch.simulate import DIVERGENCE_LIMIT, Trajectory, divergence_limit
 
 OBSERVATIONS = ("window", "current")
 INITIAL = ("paper", "random")
@@ -341,6 +341,154 @@ def rollout(
         us.append(info["u"])
         rewards.append(reward)
     return Rollout(np.array(xs), np.array(us), np.array(rewards), terminated, truncated)
+
+
+class HistoryController:
+    """A :class:`Controller` fed one state x(k) at a time: it keeps the history it reads itself.
+
+    An env whose observation is x(k) alone does not hand a controller x(k−τ(k)) or the window
+    z(k) = [x(k), …, x(k−b)]. This adapter keeps the last L = max(b, history_len) + 1 states in a
+    :class:`~dhp_torch.delays.HistoryBuffer` and takes τ(k) from ``delay`` (the delay the controller
+    assumes, not one the env reveals). Before the history fills, the episode's first state stands
+    for the states before it: φ(s) = x(0) for −b ≤ s ≤ 0, the paper's initial history.
+
+    Parameters
+    ----------
+    controller
+        One controller (one ensemble member: ``controller.members`` == 1).
+    delay
+        τ(k) the controller assumes.
+    n
+        The state dimension.
+    """
+
+    def __init__(self, controller: Controller, delay: DelaySchedule, n: int) -> None:
+        assert getattr(controller, "members", 1) == 1, "one member at a time"
+        self.controller, self.delay, self.n = controller, delay, n
+        self.length = max(delay.bound, controller.history_len) + 1
+        self.buffer: HistoryBuffer | None = None
+        self.k = 0
+
+    def reset(self, x0: torch.Tensor) -> None:
+        """Start an episode at x(0) ``(n,)``, the history φ(s) = x(0)."""
+        self.buffer = HistoryBuffer(x0.reshape(1, 1, self.n).expand(1, self.length, self.n))
+        self.k = 0
+
+    def act(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(u(k), x(k−τ(k))), each ``(1, ·)``, for the newest state."""
+        x_del = self.buffer.delayed(int(self.delay(self.k)))
+        with torch.no_grad():
+            u = self.controller(self.k, x_del, self.buffer.window)
+        return u, x_del
+
+    def observe(self, x_next: torch.Tensor) -> None:
+        """Shift in x(k+1) ``(n,)`` after a step."""
+        self.buffer.push(x_next.reshape(1, self.n))
+        self.k += 1
+
+
+def env_state(env: gym.Env, obs: Any, info: dict, n: int) -> torch.Tensor:
+    """x(k) ``(n,)`` float64 of an env step: a :class:`DelayedPlantEnv`'s own float64 state
+    (``info["window"][0]``, in any observation mode), else the observation itself, which must be n
+    numbers."""
+    if isinstance(env.unwrapped, DelayedPlantEnv):
+        return torch.as_tensor(info["window"][0], dtype=DTYPE)
+    x = np.asarray(obs, dtype=np.float64)
+    if x.size != n:
+        raise ConfigError(
+            "env",
+            f"its observation has shape {x.shape}; evaluate(env) needs an env whose observation is "
+            f"x(k), n={n} numbers (or a DelayedPlantEnv in any observation mode)",
+        )
+    return torch.as_tensor(x.reshape(n), dtype=DTYPE)
+
+
+def evaluate_on_env(
+    controller: Controller,
+    plant: Plant,
+    delay: DelaySchedule,
+    env: gym.Env,
+    *,
+    seed: int | None = None,
+    options: dict | None = None,
+    horizon: int | None = None,
+) -> tuple[dict, Trajectory]:
+    """Roll ``controller`` out for one episode of ``env``; (metrics, trajectory) as the simulator's.
+
+    The controller acts through :class:`HistoryController`. The action is u(k) itself, clipped into
+    a Box action space; the metrics use the applied u (``info["u"]`` where the env reports it).
+    The episode ends when the env terminates or truncates, after ``horizon`` steps (default the
+    plant's horizon N), or when the state diverges as the simulator judges it
+    (:func:`~dhp_torch.simulate.divergence_limit` of x(0)).
+
+    Returns
+    -------
+    metrics
+        t_s, e_ss and J of eq. (2) with the plant's Q, R, γ² and the assumed x(k−τ(k))
+        (:func:`~dhp_torch.metrics.summarize`), ``evaluated_on: "env"``, ``env_return`` (the sum of
+        the env's own rewards), ``steps``, ``terminated``, ``truncated``, the env's id, the delay.
+    trajectory
+        x ``(1, T+1, n)``, u ``(1, T, m)``, x(k−τ(k)) ``(1, T, n)``, τ(0 … T−1).
+    """
+    from dhp_torch.metrics import summarize
+
+    N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=1)
+    space = env.action_space
+    if getattr(space, "shape", None) != (plant.m,):
+        raise ConfigError("env", f"its action space is {space}; the controller gives u of shape ({plant.m},)")
+    box = isinstance(space, gym.spaces.Box)
+    agent = HistoryController(controller, delay, plant.n)
+    obs, info = env.reset(seed=seed, options=options)
+    x = env_state(env, obs, info, plant.n)
+    agent.reset(x)
+    limit = float(divergence_limit(x.reshape(1, 1, -1))[0])
+    xs, us, x_dels, rewards = [x], [], [], []
+    terminated = truncated = diverged = False
+    while len(us) < N and not (terminated or truncated or diverged):
+        u, x_del = agent.act()
+        action = u[0].numpy()
+        if box:
+            action = np.clip(action, space.low, space.high)
+        obs, reward, terminated, truncated, info = env.step(action)
+        x = env_state(env, obs, info, plant.n)
+        applied = np.asarray(info.get("u", action), dtype=np.float64).reshape(plant.m)
+        xs.append(x)
+        us.append(torch.as_tensor(applied, dtype=DTYPE))
+        x_dels.append(x_del[0])
+        rewards.append(float(reward))
+        diverged = not bool(torch.isfinite(x).all() and (x.abs() <= limit).all())
+        agent.observe(x)
+    T = len(us)
+    traj = Trajectory(
+        x=torch.stack(xs).unsqueeze(0),
+        u=torch.stack(us).reshape(1, T, plant.m),
+        x_del=torch.stack(x_dels).reshape(1, T, plant.n),
+        tau=delay.sequence(T),
+        diverged=torch.tensor([diverged]),
+    )
+    metrics = summarize(
+        traj.x[0].numpy(),
+        traj.u[0].numpy(),
+        traj.x_del[0].numpy(),
+        plant.Q.numpy(),
+        plant.R.numpy(),
+        plant.gamma2,
+        diverged,
+    )
+    spec = getattr(env, "spec", None)
+    metrics.update(
+        evaluated_on="env",
+        env=getattr(spec, "id", None) or type(env.unwrapped).__name__,
+        env_return=float(np.sum(rewards)),
+        steps=T,
+        terminated=bool(terminated),
+        truncated=bool(truncated),
+        plant=plant.name,
+        controller=getattr(controller, "name", type(controller).__name__),
+        delay=delay.label(),
+        delay_bound=delay.bound,
+    )
+    return metrics, traj
 
 
 def register_envs() -> None:

@@ -55,7 +55,7 @@ FLOORS: dict[int, tuple[str, ...]] = {
     # The run's stages.
     5: ("pipeline",),
     # The faces: the package root, the Python API, the Hydra apps, the report.
-    6: ("__init__", "api", "train", "evaluate", "analyze", "report"),
+    6: ("__init__", "api", "train", "evaluate", "analyze", "export", "report"),
 }
 
 MAX_UPWARD = 5

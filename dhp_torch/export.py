@@ -1,0 +1,340 @@
+"""Export a trained controller: ``python -m dhp_torch.export run=<run_dir> out=<file>`` (issue 21).
+
+The action network û of eq. (27) leaves the tool as one file a deployment reads without dhp_torch:
+
+- **ONNX** (``format=onnx``, default): input ``obs`` of shape ``(batch, 2n)`` for the paper's view
+  [x(k), x(k−τ(k))], or ``(batch, (b+1)n)`` for the window view [x(k), x(k−1), …, x(k−b)] (newest
+  first, flattened: the observations of :class:`dhp_torch.envs.DelayedPlantEnv` in its ``current``
+  and ``window`` modes); output ``u`` of shape ``(batch, m)``; the batch axis is dynamic. The
+  file's metadata (``metadata_props``) records the view, n, m, b, the plant, the algorithm and the
+  training delay. Written by torch's ONNX exporter (``torch.onnx.export(dynamo=True)``, which needs
+  ``onnxscript``) and checked with ``onnxruntime`` against :meth:`~dhp_torch.api.ADPAgent.predict`.
+- **TorchScript** (``format=torchscript``): the same module by ``torch.jit.trace``, for libtorch.
+  torch deprecates TorchScript in favour of ``torch.export``; it is kept because it is cheap.
+
+An ensemble exports one member (``member=j``, default 0), or every member with an extra leading axis:
+``member=all`` gives ``u`` of shape ``(members, batch, m)``. A member whose training stopped after
+iteration 0 exports u = 0, as :meth:`predict` gives (eq. (8)).
+
+The run folder is read as data (:func:`dhp_torch.api.load`, :func:`dhp_torch.config.check_run_data`);
+``out`` is written atomically with the user's umask, and only after the check passed. A missing or
+damaged run, or a bad ``out``, ``format``, ``member`` or ``dtype``, is one line and exit status 2.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import logging
+import warnings
+from pathlib import Path
+from typing import Any
+
+import hydra
+import numpy as np
+import torch
+from omegaconf import DictConfig
+
+from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
+from dhp_torch.artifacts import atomic_write
+from dhp_torch.config import ConfigError, exit_on_config_error, exit_on_hydra_error, integer, one_of
+from dhp_torch.runtime import configure
+
+log = logging.getLogger(__name__)
+
+FORMATS = ("onnx", "torchscript")
+DTYPES = {"float64": torch.float64, "float32": torch.float32}
+INPUT, OUTPUT = "obs", "u"
+CHECK_STATES = 256
+"""States drawn in the operating box on which the exported file is compared with ``predict``."""
+TOLERANCE = {"float64": 1e-10, "float32": 1e-5}
+"""The largest |Δu| the check accepts: float64 agrees to rounding, float32 to its precision."""
+
+
+class ActionPolicy(torch.nn.Module):
+    """u = û(obs) of eq. (27) on the flat observation ``(batch, D)``: what the exported file computes.
+
+    The observation is split as the view reads it (paper's view: x(k) = obs[:, :n], x(k−τ(k)) =
+    obs[:, n:]; window view: z(k) = obs as ``(b+1, n)`` newest first) and handed to the view's
+    ``action_input``, so that the file computes exactly what :class:`NetworkController` does.
+
+    Parameters
+    ----------
+    action
+        The action network, one member or an ensemble (then ``u`` is ``(members, batch, m)``).
+    view
+        Its :class:`~dhp_torch.state.StateView`.
+    fitted
+        Per member: was its action network fitted? An unfitted member's u is 0 (eq. (8)).
+    """
+
+    def __init__(self, action: torch.nn.Module, view, fitted: list[bool]) -> None:
+        super().__init__()
+        self.action, self.view, self.n = action, view, view.n
+        self.members = action.members
+        mask = torch.tensor(fitted, dtype=torch.float64).reshape(-1, 1, 1) if self.members > 1 else None
+        self.register_buffer("mask", mask if mask is not None else torch.tensor(float(fitted[0])))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        n = self.n
+        if self.view.history_len == 0:
+            window, x_del = obs[:, None, :n], obs[:, n:]
+        else:
+            window = obs.reshape(obs.shape[0], self.view.history_len + 1, n)
+            x_del = window[:, 0]  # unread by the window view
+        return self.action(self.view.action_input(window, x_del)) * self.mask
+
+
+def policy_of(agent, member: int | str = 0) -> tuple[ActionPolicy, int | None]:
+    """(the module to export, the member index or ``None`` for all) of a trained agent."""
+    fitted = agent.action_fitted()
+    if member == "all":
+        return ActionPolicy(agent.action, agent.view, fitted), None
+    j = integer(member, "member", minimum=0, maximum=agent.members - 1)
+    net = agent.action.member(j) if agent.members > 1 else agent.action
+    return ActionPolicy(net, agent.view, [fitted[j]]), j
+
+
+def layout(view) -> str:
+    """The order of ``obs``'s entries, in words."""
+    if view.history_len == 0:
+        return "[x(k), x(k-tau(k))]"
+    return f"[x(k), x(k-1), ..., x(k-{view.history_len})] newest first"
+
+
+def check_states(agent, count: int = CHECK_STATES, seed: int = 0) -> np.ndarray:
+    """``(count, D)`` observations uniform in the operating box ±``plant.box_x`` (seeded)."""
+    n, L = agent.plant.n, agent.view.history_len + 1
+    width = 2 * n if agent.view.history_len == 0 else L * n
+    box = np.tile(agent.plant.box_x.numpy(), width // n)
+    return np.random.default_rng(seed).uniform(-box, box, size=(count, width))
+
+
+def export_agent(
+    agent,
+    path: str | Path,
+    format: str = "onnx",
+    member: int | str = 0,
+    dtype: str = "float64",
+    check: bool = True,
+) -> dict:
+    """Write the agent's action network to ``path`` (atomically) and return what was written.
+
+    Parameters
+    ----------
+    agent
+        A trained :class:`~dhp_torch.api.ADPAgent` (``learn()`` or ``load()``).
+    path
+        The file to write (any folder; made if missing).
+    format
+        ``"onnx"`` or ``"torchscript"``.
+    member
+        The ensemble member to export, or ``"all"`` (an extra leading axis of ``u``).
+    dtype
+        ``"float64"`` (the package's) or ``"float32"``: the dtype of ``obs``, the weights and ``u``.
+    check
+        Run the written file (onnxruntime, or ``torch.jit.load``) on :data:`CHECK_STATES` states of the
+        operating box and compare with ``agent.predict``; a difference above :data:`TOLERANCE` raises
+        and nothing is written.
+
+    Returns
+    -------
+    dict
+        ``path``, ``format``, ``input`` (name, shape with ``"batch"``, layout), ``output``, ``member``,
+        ``dtype``, ``view``, and ``max_abs_error`` of the check (``None`` without it).
+    """
+    agent._check_trained("export")
+    format = one_of(format, "format", FORMATS)
+    dtype = one_of(dtype, "dtype", tuple(DTYPES))
+    path = _output(path)
+    policy, j = policy_of(agent, member)
+    policy = copy.deepcopy(policy).to(DTYPES[dtype]).eval()  # the agent's own network stays float64
+    D = policy.view.action_in
+    example = torch.zeros(2, D, dtype=DTYPES[dtype])
+    record: dict[str, Any] = {
+        "path": str(path),
+        "format": format,
+        "input": {"name": INPUT, "shape": ["batch", D], "layout": layout(agent.view)},
+        "output": {
+            "name": OUTPUT,
+            "shape": ["batch", agent.plant.m] if j is not None else [agent.members, "batch", agent.plant.m],
+        },
+        "member": "all" if j is None else j,
+        "dtype": dtype,
+        "view": agent.view.info(),
+        "max_abs_error": None,
+    }
+    meta = _metadata(agent, record)
+
+    def write(tmp: Path) -> None:
+        if format == "onnx":
+            _write_onnx(policy, example, tmp, meta)
+        else:
+            _write_torchscript(policy, example, tmp)
+        if check:
+            record["max_abs_error"] = _check(agent, tmp, format, j, dtype)
+
+    try:
+        atomic_write(path, write)
+    except OSError as exc:
+        raise ConfigError("out", f"cannot write {path}: {exc.strerror or exc}") from None
+    return record
+
+
+def _output(path: str | Path) -> Path:
+    if path is None or str(path) in ("", "???"):
+        raise ConfigError(
+            "out", "set it to the file to write: python -m dhp_torch.export run=<run> out=<file>"
+        )
+    path = Path(str(path))
+    if path.is_dir():
+        raise ConfigError("out", f"{path} is a folder; give the file to write, e.g. {path / 'policy.onnx'}")
+    return path
+
+
+def _metadata(agent, record: dict) -> dict[str, str]:
+    training = agent.training or {}
+    return {
+        "producer": "dhp_torch",
+        "view": agent.view.kind,
+        "n": str(agent.plant.n),
+        "m": str(agent.plant.m),
+        "b": str(agent.view.history_len),
+        "obs_layout": record["input"]["layout"],
+        "plant": agent.plant.name,
+        "algo": agent.algorithm.name,
+        "train_delay": agent.delay.label(),
+        "member": str(record["member"]),
+        "status": str(training.get("status")),
+    }
+
+
+@contextlib.contextmanager
+def _quiet():
+    """torch's exporters warn about their own internals (deprecations, torchvision's absence)."""
+    logger = logging.getLogger("torch.onnx")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", (DeprecationWarning, FutureWarning, UserWarning))
+            yield
+    finally:
+        logger.setLevel(level)
+
+
+def _needs(module: str) -> None:
+    import importlib.util
+
+    if importlib.util.find_spec(module) is None:
+        raise ConfigError("format", f"ONNX export needs {module}: pip install 'dhp_torch[export]'")
+
+
+def _write_onnx(policy: ActionPolicy, example: torch.Tensor, path: Path, meta: dict[str, str]) -> None:
+    """torch's ONNX exporter (dynamo), the batch axis dynamic, the metadata set, one self-contained file."""
+    for module in ("onnx", "onnxscript"):
+        _needs(module)
+    import onnx
+
+    with _quiet():
+        program = torch.onnx.export(
+            policy,
+            (example,),
+            dynamo=True,
+            input_names=[INPUT],
+            output_names=[OUTPUT],
+            dynamic_shapes={"obs": {0: torch.export.Dim("batch")}},
+            verbose=False,
+        )
+    proto = program.model_proto
+    for key, value in meta.items():
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = key, value
+    onnx.checker.check_model(proto)
+    onnx.save(proto, str(path))
+
+
+def _write_torchscript(policy: ActionPolicy, example: torch.Tensor, path: Path) -> None:
+    with _quiet():
+        traced = torch.jit.trace(policy, (example,))
+        torch.jit.save(traced, str(path))
+
+
+def _check(agent, path: Path, format: str, member: int | None, dtype: str) -> float:
+    """max |u_file − u_predict| over the check states; above :data:`TOLERANCE` it raises."""
+    obs = check_states(agent)
+    want = np.asarray(agent.predict(obs))
+    if agent.members > 1 and member is not None:
+        want = want[member]
+    x = obs.astype(np.float32 if dtype == "float32" else np.float64)
+    if format == "onnx":
+        _needs("onnxruntime")
+        import onnxruntime
+
+        session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        got = session.run([OUTPUT], {INPUT: x})[0]
+    else:
+        with _quiet():
+            module = torch.jit.load(str(path))
+        with torch.no_grad():
+            got = module(torch.as_tensor(x)).numpy()
+    error = float(np.abs(np.asarray(got, dtype=np.float64) - want).max())
+    if not error <= TOLERANCE[dtype]:
+        raise RuntimeError(
+            f"the exported {format} file gives u differing from predict() by {error:.3e} "
+            f"(> {TOLERANCE[dtype]:g}); nothing was written"
+        )
+    return error
+
+
+# --------------------------------------------------------------------------------------------------
+# the app
+
+
+def run(cfg: DictConfig) -> dict:
+    """Check the settings and the run, load it, export; returns :func:`export_agent`'s record."""
+    from dhp_torch.analysis import check_run_dir
+    from dhp_torch.api import load
+
+    format = one_of(cfg.get("format", "onnx"), "format", FORMATS)
+    dtype = one_of(cfg.get("dtype", "float64"), "dtype", tuple(DTYPES))
+    check = cfg.get("check", True)
+    if not isinstance(check, bool):
+        raise ConfigError("check", f"expected true or false, got {check!r}")
+    out = _output(cfg.get("out"))
+    path = check_run_dir(cfg.get("run"))
+    configure(cfg.get("threads"), "cpu")
+    agent = load(path)
+    member = cfg.get("member", 0)
+    member = "all" if member == "all" else member
+    record = export_agent(agent, out, format=format, member=member, dtype=dtype, check=check)
+    record["run"] = str(path)
+    return record
+
+
+def summary(record: dict) -> str:
+    """One line: file | format, dtype | input → output | the check."""
+    shape = lambda s: "(" + ", ".join(map(str, s)) + ")"  # noqa: E731
+    checked = (
+        "not checked"
+        if record["max_abs_error"] is None
+        else f"max |u - predict()| = {record['max_abs_error']:.1e} on {CHECK_STATES} states"
+    )
+    return (
+        f"{record['path']} | {record['format']}, {record['dtype']}, member {record['member']} | "
+        f"{record['input']['name']} {shape(record['input']['shape'])} {record['input']['layout']} -> "
+        f"{record['output']['name']} {shape(record['output']['shape'])} | {checked}"
+    )
+
+
+@exit_on_hydra_error
+@hydra.main(config_path="../configs", config_name="export", version_base="1.3")
+@exit_on_config_error
+def main(cfg: DictConfig) -> None:
+    line = summary(run(cfg))
+    log.info(line)
+    print(line)
+
+
+if __name__ == "__main__":
+    main()
