@@ -5,11 +5,18 @@
 
     env = gymnasium.make("dhp_torch/Example2-v0", delay={"_target_": "dhp_torch.delays.RandomDelay"})
 
+Without importing dhp_torch first, Gymnasium's own ``"module:id"`` form imports this module and so
+registers the ids: ``gymnasium.make("dhp_torch.envs:dhp_torch/Example1-v0")`` works in a fresh
+interpreter. (Gymnasium 1.x reads no ``gymnasium.envs`` entry points: it dropped its plugin system, so
+a bare ``"dhp_torch/Example1-v0"`` needs the import.)
+
 One step of the env is one step k of the simulator (:func:`dhp_torch.simulate.simulate`): the same
 plant, delay schedule and history buffer, the reward is −U(k) of eq. (2). Two adapters connect the
 two worlds: :class:`ControllerPolicy` runs any :class:`Controller` on the env with an SB3-like
 ``predict``, :class:`PolicyController` runs an SB3 model (or any object with ``predict``) as a
-Controller, so that RL agents are evaluated by ``simulate`` + ``Trajectory.metrics`` like DHP.
+Controller, so that RL agents are evaluated by ``simulate`` + ``Trajectory.metrics`` like DHP. The other
+way round, :class:`HistoryController` and :func:`evaluate_on_env` run a controller on any env whose
+observation is x(k) (``agent.evaluate(env)``), keeping the history it reads itself.
 """
 
 from __future__ import annotations
