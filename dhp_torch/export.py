@@ -217,7 +217,9 @@ def _quiet():
     logger.setLevel(logging.ERROR)
     try:
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", (DeprecationWarning, FutureWarning, UserWarning))
+            warnings.simplefilter(
+                "ignore", (DeprecationWarning, FutureWarning, UserWarning, torch.jit.TracerWarning)
+            )
             yield
     finally:
         logger.setLevel(level)
