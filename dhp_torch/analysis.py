@@ -5,7 +5,8 @@ For a trained run (:class:`~dhp_torch.api.ADPAgent`, every member of an ensemble
 - **linearisation**: the action network's Jacobian at the origin, u ≈ K_x x(k) + K_d x(k−τ) (the paper's
   view) or u ≈ Σ_j K_j x(k−j) (the window view), and the spectral radius of the delay-augmented closed
   loop z(k+1) = (Φ + Γ K_z) z(k) for each constant delay, on the identified model's Jacobians and, where
-  the plant states them, on its nominal matrices (A, Ad, B); poles by python-control;
+  the plant states them, on its nominal matrices (A, Ad, B); the loop is a python-control
+  ``StateSpace`` (:func:`closed_loop_system`, ``agent.linearize()``), its poles python-control's;
 - **robustness**: J of eq. (2), t_s and the share of runs that settle, over constant F across the
   admissible set, random admissible sequences F(k), every constant delay up to the training bound,
   random schedules Rand[1, b] and initial histories drawn in the operating box, each beside the
