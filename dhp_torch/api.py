@@ -38,6 +38,7 @@ from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.pipeline.evaluate import (
     Evaluation,
     action_fitted,
+    evaluate_env,
     evaluate_trained,
     per_member,
     policy_inputs,
@@ -251,13 +252,19 @@ class ADPAgent:
         window, x_del, single = policy_inputs(x, x_del, self.plant.n, self.view.history_len, self.members)
         return per_member(self.controller(0, x_del, window).numpy(), self.members, single)
 
-    def evaluate(self, delay: DelaySpec | None = None, out_dir: str | Path | None = None) -> Evaluation:
+    def evaluate(
+        self, delay: DelaySpec | Any | None = None, out_dir: str | Path | None = None, **env_options: Any
+    ) -> Evaluation:
         """Simulate the closed loop on the true plant from its φ over its horizon; (metrics, trajectory).
 
         Parameters
         ----------
         delay
-            The evaluation delay; default ``eval_delay`` (the training delay unless given).
+            The evaluation delay; default ``eval_delay`` (the training delay unless given). Or a
+            Gymnasium env whose observation is x(k) (or a DelayedPlantEnv in any observation mode):
+            ``agent.evaluate(env, seed=…, options=…, horizon=…)`` rolls the controller out on it, one
+            episode per member, keeping the history itself (:func:`dhp_torch.envs.evaluate_on_env`);
+            the metrics say ``evaluated_on: "env"`` and give the env's own return as ``env_return``.
         out_dir
             Also write trajectory.csv, states.png (delay.png where τ(k) varies) and metrics.json there.
 
@@ -268,6 +275,11 @@ class ADPAgent:
             the training record (metrics.json of a run); ``trajectory``: the :class:`Trajectory`.
         """
         require_trained(self.training, "evaluate")
+        if hasattr(delay, "step") and hasattr(delay, "reset"):  # a Gymnasium env
+            on_env = (self.controller, self.plant, self.eval_delay, delay, self.seeds, self.training)
+            return evaluate_env(*on_env, out_dir, **env_options)
+        if env_options:
+            raise TypeError(f"{', '.join(env_options)}: options of evaluate(env), not of the plant's")
         delay = self.eval_delay if delay is None else self.source.evaluation_delay(delay, self.view)
         records = (self.training, self.identification, self.delay.label())
         found = evaluate_trained(self.plant, self.controller, delay, self.seeds, *records, self.folder.cache)
@@ -319,6 +331,26 @@ class ADPAgent:
         metrics, _ = self.evaluate(out_dir=out_dir)
         self.folder.close(metrics, out_dir)
         return read_json(out_dir / "metrics.json")
+
+    def export(self, path: str | Path, format: str = "onnx", **options: Any) -> dict:
+        """Write the action network as ONNX (input ``obs``, output ``u``) or TorchScript; the record.
+
+        ``options``: ``member`` (int, or ``"all"`` for an extra leading member axis), ``dtype``
+        (``"float64"`` or ``"float32"``), ``check`` (compare with :meth:`predict`, default True).
+        See :func:`dhp_torch.export.export_agent`.
+        """
+        from dhp_torch.export import export_agent
+
+        return export_agent(self, path, format=format, **options)
+
+    def linearize(self, on: str = "model", tau: int | None = None, member: int = 0, loop: str = "closed"):
+        """The delay-augmented closed loop at the origin as a ``control.StateSpace`` (input: a disturbance
+        added to u; output: the augmented state). ``on="model"`` or ``"nominal"``; ``loop="open"`` for
+        margins. See :func:`dhp_torch.analysis.agent_closed_loop`."""
+        from dhp_torch.analysis import agent_closed_loop
+
+        require_trained(self.training, "linearize")
+        return agent_closed_loop(self, on=on, tau=tau, member=member, loop=loop)
 
     def __repr__(self) -> str:
         status = "not trained" if self.training is None else self.training.get("status")

@@ -9,12 +9,15 @@ is the save stage's (:mod:`dhp_torch.pipeline.save`).
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 import torch
 
 from dhp_torch.algorithms.base import Controller, as_controller
+from dhp_torch.artifacts import write_json
+from dhp_torch.checkpoint import NetworkController
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.plants import Plant
 from dhp_torch.simulate import Trajectory, simulate
@@ -227,3 +230,29 @@ def _finite_array(value: Any, name: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} holds non-finite entries (NaN or inf): a state must be finite")
     return arr
+
+
+def evaluate_env(
+    controller: NetworkController,
+    plant: Plant,
+    delay: DelaySchedule,
+    env,
+    seeds: list[int],
+    training: dict | None,
+    out_dir: str | Path | None = None,
+    **options,
+) -> Evaluation:
+    """The trained controller rolled out on a Gymnasium env, one episode per member
+    (:func:`dhp_torch.envs.evaluate_on_env`: the controller keeps its own history of x(k)); the
+    metrics say ``evaluated_on: "env"`` and give the env's own return; with ``out_dir`` also its
+    metrics.json."""
+    from dhp_torch.envs import evaluate_on_env
+
+    c = controller
+    each = [NetworkController(c.action.member(j), c.view, c.name, [f]) for j, f in enumerate(c.fitted)]
+    runs = [evaluate_on_env(member, plant, delay, env, **options) for member in each]
+    metrics = runs[0][0] if len(runs) == 1 else ensemble_metrics([r[0] for r in runs], seeds)
+    metrics.update(evaluated_on="env", env=runs[0][0]["env"], seed=seeds[0], training=training)
+    if out_dir is not None:
+        write_json(Path(out_dir) / "metrics.json", metrics)
+    return Evaluation(metrics, runs[0][1])
