@@ -65,13 +65,14 @@ from dhp_torch.config import (
     integer,
     random_seed,
 )
+from dhp_torch.delay_estimate import prepare_recorded
 from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.ensemble import ModelEnsemble
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.evaluate import ensemble_metrics, evaluation, setting, write_evaluation
 from dhp_torch.identification import IdentificationSettings
 from dhp_torch.networks import TanhNet
-from dhp_torch.plants import Plant, build_plant
+from dhp_torch.plants import DataPlant, Plant, build_plant
 from dhp_torch.resume import RESUME_FILE, RUN_CONFIG, Resume, read_record, record_config
 from dhp_torch.resume import load as load_resume
 from dhp_torch.runtime import configure
@@ -210,11 +211,34 @@ class ADPAgent:
         agent._setup(cfg, plant, delay, eval_delay)
         return agent
 
+    @classmethod
+    def from_env(
+        cls,
+        env: Any,
+        delay: DelaySpec = 2,
+        *,
+        seed: int = 0,
+        box: Any = None,
+        samples: int = 10_000,
+        steps: int | None = None,
+        **settings: Any,
+    ) -> ADPAgent:
+        """An agent trained on random-input data of a Gymnasium env whose observation is x(k).
+
+        Collects ``samples`` steps, then identifies, trains and verifies on the model as
+        ``plant=from_data`` does; see :func:`dhp_torch.data.from_env` for the parameters.
+        """
+        from dhp_torch.data import from_env
+
+        return from_env(cls, env, delay, seed=seed, box=box, samples=samples, steps=steps, **settings)
+
     def _setup(self, cfg: DictConfig, plant: Plant, delay: DelaySchedule, eval_delay: DelaySchedule) -> None:
         """Build (and so validate) algorithm, settings, networks and trainer: all a run checks first."""
         self.cfg, self.plant, self.delay, self.eval_delay = cfg, plant, delay, eval_delay
         self.seed = seed = random_seed(cfg.seed, "seed")
         torch.manual_seed(seed)
+        # recorded data (plant=from_data, from_env): τ estimated if asked, transitions made and checked
+        self._data_model, self._data_metrics = prepare_recorded(cfg, plant, delay, seed)
         plant.initial_history(max(delay.bound, eval_delay.bound))
         self.members = E = integer(cfg.get("ensemble", 1), "ensemble", minimum=1)
         model_cfg = {k: v for k, v in cfg.model.items() if k not in ("net", "checkpoint")}
@@ -236,6 +260,8 @@ class ADPAgent:
         _check_sizes(cfg, self.settings, self.identification_settings, plant, self.algorithm, E)
         nets = _networks(cfg, plant, self.algorithm, self.seeds, self.checkpoint)
         self.critic, self.action, self.model = nets
+        if isinstance(plant, DataPlant):
+            plant.attach(self.model)  # its dynamics are the model network (unless a simulator is given)
         self.trainer = ADPTrainer(
             self.algorithm,
             plant,
@@ -375,6 +401,7 @@ class ADPAgent:
                 found = _identify(
                     self.plant, model, self.gens, self._writer, self.identification_settings, progress
                 )
+                found = [{**f, **self._data_model} for f in found]
                 identification = found[0] if len(found) == 1 else found
                 if out_dir is not None:
                     self._save_model(out_dir, identification)
@@ -558,6 +585,7 @@ class ADPAgent:
             model=self.identification,
             train_delay=self.delay.label(),
             training_diverged=bool(failed) and all(failed),
+            **self._data_metrics,
         )
         if E > 1:
             metrics["ensemble"] = E
@@ -921,7 +949,8 @@ def _identify(
     fits = 3 if isinstance(model, ModelEnsemble) else 1  # the nominal model, then mean and covariance heads
     total = fits * settings.iterations
     with tqdm(total=total, desc="model identification", disable=disable, leave=False) as bar:
-        results = identify_model(plant, model, gens, settings, writer=writer, progress=bar)
+        data = plant.transitions.as_tuple() if isinstance(plant, DataPlant) else None
+        results = identify_model(plant, model, gens, settings, writer=writer, progress=bar, transitions=data)
     for j, r in enumerate(results):
         log.info(
             "model%s identified on %d samples in %.1f s: train MSE %.3e, validation MSE %.3e "

@@ -301,7 +301,7 @@ def check_run_data(tree: Any, source: str, trusted: Sequence[str] = ()) -> None:
                             key, f"{source} names {v!r}; {why} (allowed: {', '.join(sorted(allowed))}){hint}"
                         )
                     continue
-                if key == "plant.f" and isinstance(v, str) and ":" in v:
+                if key in ("plant.f", "plant.simulator") and isinstance(v, str) and ":" in v:
                     if v not in trusted and not v.startswith("dhp_torch."):
                         raise ConfigError(
                             key,

@@ -118,6 +118,42 @@ class TimeVaryingDelay(DelaySchedule):
         return f"sin[{self.a},{self.bound}]"
 
 
+class EstimatedDelay(ConstantDelay):
+    """``delay=estimate``: a constant τ chosen from recorded data (:mod:`dhp_torch.delay_estimate`).
+
+    Until estimated, b = ``max`` (every candidate τ = 0 … max fits the history) and τ(k) is not
+    defined; :meth:`choose` fixes τ. A given ``tau`` skips the estimate (a run folder's record).
+    """
+
+    bound_name = "max"
+
+    def __init__(self, max: int = 5, tolerance: float = 0.1, tau: int | None = None) -> None:
+        self.max = integer(max, "delay.max", minimum=0)
+        self.tolerance = number(tolerance, "delay.tolerance", minimum=0.0)
+        self.tau = None
+        self.bound = self.max
+        self.scores: list[float] | None = None
+        self.identifiable: bool | None = None
+        if tau is not None:
+            self.choose(integer(tau, "delay.tau", minimum=0, maximum=self.max))
+
+    def choose(self, tau: int, scores: list[float] | None = None, identifiable: bool | None = None) -> None:
+        """Fix τ (and b = τ) from the estimate; the candidates' validation errors are kept."""
+        self.tau, self.bound = int(tau), int(tau)
+        self.bound_name = "tau"
+        self.scores, self.identifiable = scores, identifiable
+        if self.config is not None:
+            self.config = {**self.config, "tau": self.tau}
+
+    def __call__(self, k: int) -> int:
+        if self.tau is None:
+            raise RuntimeError("delay=estimate: τ is not estimated yet (it needs recorded data)")
+        return self.tau
+
+    def label(self) -> str:
+        return f"tau={self.tau}" if self.tau is not None else f"estimate[0,{self.max}]"
+
+
 SCHEDULES: tuple[type[DelaySchedule], ...] = (ConstantDelay, RandomDelay, TimeVaryingDelay)
 """The schedules a ``delay/`` config without ``_target_`` may mean, told apart by their fields."""
 

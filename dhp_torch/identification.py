@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 
 import torch
 from torch.utils.tensorboard import SummaryWriter
@@ -124,6 +124,7 @@ def identify_model(
     settings: IdentificationSettings | None = None,
     writer: SummaryWriter | None = None,
     progress=None,
+    transitions: tuple[torch.Tensor, ...] | None = None,
 ) -> list[Identification]:
     """Fit ``net`` (one model per member) to sampled transitions, keep the best on validation, freeze.
 
@@ -133,8 +134,14 @@ def identify_model(
     A :class:`~dhp_torch.ensemble.ModelEnsemble` has its nominal model identified so, then its K
     probabilistic members on bootstrap resamples of the same training share
     (:func:`~dhp_torch.ensemble.fit_members`).
+
+    ``transitions``: given (x, x_del, u, x_next), each ``(N, ·)`` (recorded data,
+    :mod:`dhp_torch.data`), every member fits those N instead of sampling the plant (``model.samples``
+    is then N); member j still draws its own train/validation split from ``generators[j]``.
     """
     s = settings or IdentificationSettings()
+    if transitions is not None:
+        s = replace(s, samples=int(transitions[0].shape[0]))
     gens = [generators] if isinstance(generators, torch.Generator) else list(generators)
     ensemble = net if isinstance(net, ModelEnsemble) else None
     net = net.nominal if ensemble is not None else net
@@ -143,7 +150,10 @@ def identify_model(
     n_val = max(1, round(s.val_fraction * s.samples))
     parts = []
     for g in gens:
-        x, x_del, u, x_next = sample_transitions(plant, s.samples, s.k_max, g)
+        if transitions is None:
+            x, x_del, u, x_next = sample_transitions(plant, s.samples, s.k_max, g)
+        else:
+            x, x_del, u, x_next = transitions
         perm = torch.randperm(s.samples, generator=g)
         X = torch.cat((x, x_del, u), dim=-1)
         parts.append((X[perm[n_val:]], x_next[perm[n_val:]], X[perm[:n_val]], x_next[perm[:n_val]]))

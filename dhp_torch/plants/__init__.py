@@ -7,10 +7,11 @@ from omegaconf import DictConfig
 from dhp_torch.config import ConfigError, instantiate_checked, target_class
 from dhp_torch.plants.base import Plant, UncertaintyStructure
 from dhp_torch.plants.delayed_linear import DelayedLinearPlant
+from dhp_torch.plants.from_data import DataPlant
 from dhp_torch.plants.nonlinearities import callable_spec
 from dhp_torch.plants.reactor import ReactorPlant
 
-__all__ = ["DelayedLinearPlant", "Plant", "ReactorPlant", "UncertaintyStructure", "build_plant"]
+__all__ = ["DataPlant", "DelayedLinearPlant", "Plant", "ReactorPlant", "UncertaintyStructure", "build_plant"]
 
 EQ1_TARGET = "dhp_torch.plants.DelayedLinearPlant"
 """The class of eq. (1), the default ``_target_`` of a plant config that has its fields A, Ad, B."""

@@ -1,0 +1,216 @@
+"""A plant known only from recorded trajectories (``plant=from_data plant.data=<file>``).
+
+Its dynamics are the identified model network x̂(k+1) (Section 4.1), or a simulator the user names;
+the cost (2), φ, the horizon and the operating box are settings as for any plant, n and m come from
+the data.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import torch
+
+from dhp_torch.config import ConfigError
+from dhp_torch.data import MIN_TRANSITIONS, Recording, Transitions, load_recording, transitions
+from dhp_torch.plants.base import Plant
+
+
+class DataPlant(Plant):
+    """x(k+1) = x̂(k+1) of the identified model, or ``simulator.step``; n, m, box from a recording.
+
+    Shapes as every plant: ``(batch, n), (batch, n), (batch, m), (batch,)`` → ``(batch, n)``; dt
+    ``None``. Until a model is attached (:meth:`attach`) and without a simulator, ``step`` raises: the
+    plant's equations are unknown.
+
+    Parameters
+    ----------
+    data
+        A CSV, Parquet or NPZ file (absolute or relative to the working directory), one row per step,
+        or a :class:`~dhp_torch.data.Recording`; ``None`` for a plant rebuilt from a run folder (its
+        model is then loaded, never identified, and ``n``, ``m``, ``box`` must be given).
+    columns
+        ``{episode, k, state: [...], input: [...]}``; default ``episode``, ``k``, every ``x<i>`` and ``u<i>``.
+    x0
+        x(0) of the evaluation; default the first state of the first episode.
+    Q, R, gamma2
+        Weights of eq. (2); default I, I, 0.1.
+    box
+        ``{x, u}`` half-widths of the operating box; default the data's range (per state max |x|,
+        per input max |u|).
+    n, m, source
+        Only for a plant rebuilt from a run folder without its data: the sizes and the file it was
+        recorded in (informative).
+    simulator
+        Evaluate on a plant of equations instead of the model: a ``configs/plant/`` name
+        (``example2``) or ``"module:function"`` returning a :class:`Plant` with the same n and m.
+    """
+
+    def __init__(
+        self,
+        data: str | Recording | None = None,
+        columns: Mapping[str, Any] | None = None,
+        x0: Sequence[float] | None = None,
+        Q: Sequence | None = None,
+        R: Sequence | None = None,
+        gamma2: float = 0.1,
+        horizon: int = 100,
+        history: Sequence[Sequence[float]] | None = None,
+        box: Mapping | None = None,
+        simulator: str | None = None,
+        name: str = "from_data",
+        n: int | None = None,
+        m: int | None = None,
+        source: str | None = None,
+    ) -> None:
+        if isinstance(data, Recording):
+            self.recording: Recording | None = data
+        elif data is None:
+            self.recording = None
+            if n is None or m is None or box is None:
+                raise ConfigError("plant.data", "is required (a CSV, Parquet or NPZ file of recorded steps)")
+        else:
+            self.recording = load_recording(str(data), columns)
+        rec = self.recording
+        if rec is not None:
+            for key, value, have in (("plant.n", n, rec.n), ("plant.m", m, rec.m)):
+                if value is not None and int(value) != have:
+                    raise ConfigError(key, f"is {value} but {rec.source} has {have} columns")
+            n, m = rec.n, rec.m
+        n, m = int(n), int(m)
+        eye = lambda d: torch.eye(d, dtype=torch.float64).tolist()  # noqa: E731
+        box = dict(box or {})
+        if rec is not None:
+            import numpy as np
+
+            box.setdefault("x", np.abs(rec.x).max(0).clip(min=1e-12).tolist())
+            box.setdefault("u", np.nanmax(np.abs(rec.u), 0).clip(min=1e-12).tolist())
+        if x0 is None:
+            if rec is None:
+                raise ConfigError("plant.x0", "is required for a plant rebuilt without its data")
+            x0 = rec.x[0].tolist()
+        super().__init__(
+            name=name,
+            n=n,
+            m=m,
+            x0=x0,
+            Q=eye(n) if Q is None else Q,
+            R=eye(m) if R is None else R,
+            gamma2=gamma2,
+            horizon=horizon,
+            history=history,
+            box=box,
+        )
+        self.simulator_spec = simulator
+        self.source = source if rec is None else f"{rec.source} (sha256 {rec.digest()[:16]})"
+        self.simulator = None if simulator is None else load_simulator(simulator, n, m)
+        self.model = None
+        self._transitions: Transitions | None = None
+        self.reward_record: dict = {}
+
+    # the data
+    def make_transitions(self, tau, min_count: int = MIN_TRANSITIONS) -> Transitions:
+        """The model samples at the training delay (checked: one line naming the file if too few)."""
+        if self.recording is None:
+            raise ConfigError("plant.data", "this plant was rebuilt without its data: nothing to identify on")
+        self._transitions = transitions(self.recording, tau, min_count)
+        return self._transitions
+
+    @property
+    def transitions(self) -> Transitions | None:
+        """The samples of the last :meth:`make_transitions` (the identification's data)."""
+        return self._transitions
+
+    def attach(self, model: torch.nn.Module) -> None:
+        """x(k+1) = model(x(k), x(k−τ), u(k)) from now on (without a simulator)."""
+        self.model = model
+
+    @property
+    def evaluated_on(self) -> str:
+        return "model" if self.simulator is None else "simulator"
+
+    def step(self, x: torch.Tensor, x_del: torch.Tensor, u: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+        if self.simulator is not None:
+            return self.simulator.step(x, x_del, u, k)
+        if self.model is None:
+            raise RuntimeError("a plant from data has no equations: identify its model network first")
+        from dhp_torch.plants.model import ModelPlant
+
+        return ModelPlant(self.model, self).step(x, x_del, u, k)
+
+    def nominal_linear(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The simulator's (A, Ad, B), else the model's Jacobians at 0 (:class:`ModelPlant`)."""
+        if self.simulator is not None:
+            return self.simulator.nominal_linear()
+        if self.model is None:
+            raise RuntimeError("a plant from data has no equations: identify its model network first")
+        from dhp_torch.plants.model import ModelPlant
+
+        return ModelPlant(self.model, self).nominal_linear()
+
+    def info(self) -> dict:
+        info = {**super().info(), "evaluated_on": self.evaluated_on}
+        if self.recording is not None:
+            info["data"] = self.recording.source
+        if self.simulator_spec is not None:
+            info["simulator"] = self.simulator_spec
+        return info
+
+    def data_record(self) -> dict:
+        """metrics.json's ``data``: the recording's facts and the transitions used and dropped."""
+        out = {} if self.recording is None else self.recording.summary()
+        if self._transitions is not None:
+            out.update(transitions=len(self._transitions), dropped=self._transitions.dropped)
+        return {**out, **self.reward_record}
+
+    def rebuild_config(self) -> dict:
+        """The config a run folder records: every derived setting written out, the data named, not read.
+
+        A run folder's plant is rebuilt from it without the data file (``data`` null): its model
+        comes from networks.pt; nothing is read from outside the run folder.
+        """
+        return {
+            "_target_": "dhp_torch.plants.DataPlant",
+            "name": self.name,
+            "data": None,
+            "source": self.source,
+            "n": self.n,
+            "m": self.m,
+            "x0": self.x0.tolist(),
+            "history": None if self.history is None else self.history.tolist(),
+            "horizon": self.horizon,
+            "Q": self.Q.tolist(),
+            "R": self.R.tolist(),
+            "gamma2": self.gamma2,
+            "box": {"x": self.box_x.tolist(), "u": self.box_u.tolist()},
+            "simulator": self.simulator_spec,
+        }
+
+
+def load_simulator(spec: str, n: int, m: int) -> Plant:
+    """``plant.simulator``: a ``configs/plant/`` name, or ``module:function`` returning a Plant (checked)."""
+    key = "plant.simulator"
+    if not isinstance(spec, str) or not spec:
+        raise ConfigError(key, f"expected a configs/plant/ name or 'module:function', got {spec!r}")
+    if ":" in spec:
+        module, _, name = spec.partition(":")
+        try:
+            fn = getattr(importlib.import_module(module), name)
+        except (ImportError, AttributeError, ValueError) as exc:
+            raise ConfigError(key, f"cannot import {spec!r} ({type(exc).__name__}: {exc})") from None
+        if not callable(fn):
+            raise ConfigError(key, f"{spec!r} is not a function")
+        plant = fn()
+    else:
+        from dhp_torch.builders import make_plant
+
+        if spec == "from_data":
+            raise ConfigError(key, "a simulator must be a plant of equations, not from_data")
+        plant = make_plant(spec)
+    if not isinstance(plant, Plant):
+        raise ConfigError(key, f"{spec!r} returned a {type(plant).__name__}, not a dhp_torch Plant")
+    if (plant.n, plant.m) != (n, m):
+        raise ConfigError(key, f"{spec!r} has n={plant.n}, m={plant.m}; the data has n={n}, m={m}")
+    return plant
