@@ -14,26 +14,50 @@ def _options(group: str) -> list[str]:
     return sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml"))
 
 
+RECORDED = "from_data"
+"""The plant of recorded data: it needs a file (tested below and in tests/test_data.py)."""
+
+
+def _equations() -> list[str]:
+    return [p for p in _options("plant") if p != RECORDED]
+
+
 def test_groups_are_not_empty():
-    assert _options("plant") == ["example1", "example2", "reactor"]
+    assert _options("plant") == ["example1", "example2", "from_data", "reactor"]
     assert {"constant", "random", "time_varying"} <= set(_options("delay"))
     assert {"zero", "output_feedback", "lqr"} <= set(_options("controller"))
 
 
-@pytest.mark.parametrize("name", _options("plant"))
+@pytest.mark.parametrize("name", _equations())
 def test_plant_configs(compose_cfg, name):
     plant = build_plant(compose_cfg("evaluate", [f"plant={name}"]).plant)
     assert plant.name == name and plant.x0.shape == (plant.n,)
 
 
+def test_from_data_config(compose_cfg, tmp_path):
+    """plant=from_data builds from a file; without plant.data it names the key."""
+    from dhp_torch.builders import make_delay, make_plant
+    from dhp_torch.data import record_plant, to_table, write_table
+
+    rec = record_plant(make_plant("example1"), make_delay(1), episodes=4, steps=6, seed=0)
+    path = write_table(to_table(rec), tmp_path / "rec.csv")
+    plant = build_plant(compose_cfg("evaluate", [f"plant={RECORDED}", f"plant.data={path}"]).plant)
+    assert plant.name == RECORDED and (plant.n, plant.m) == (2, 1) and plant.x0.tolist() == rec.x[0].tolist()
+    with pytest.raises(Exception, match="plant.data"):
+        build_plant(compose_cfg("evaluate", [f"plant={RECORDED}"]).plant)
+
+
 @pytest.mark.parametrize("name", _options("delay"))
 def test_delay_configs(compose_cfg, name):
     delay = build_delay(compose_cfg("evaluate", [f"delay={name}"]).delay)
+    if name == "estimate":  # τ is chosen from recorded data; until then b = max
+        assert delay.bound == delay.max and delay.tau is None
+        delay.choose(1)
     assert all(0 <= delay(k) <= delay.bound for k in range(100))
 
 
 @pytest.mark.parametrize("name", _options("controller"))
-@pytest.mark.parametrize("plant_name", _options("plant"))
+@pytest.mark.parametrize("plant_name", _equations())
 def test_controller_configs(compose_cfg, name, plant_name):
     cfg = compose_cfg("evaluate", [f"controller={name}", f"plant={plant_name}"])
     plant = build_plant(cfg.plant)

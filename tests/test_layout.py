@@ -31,7 +31,7 @@ FLOORS: dict[int, tuple[str, ...]] = {
     # The config's validation helpers and the run-folder plumbing built on them.
     1: ("config", "paths", "runtime", "sweeps", "cli_help", "provenance"),
     # The objects of the maths: plants, delays, networks, the state X.
-    2: ("plants", "delays", "networks", "state", "lm", "ensemble"),
+    2: ("plants", "delays", "networks", "state", "lm", "ensemble", "data"),
     # What is built from them: algorithms, state sources, fits, identification, simulation,
     # verification, checkpoints, and the analysis and bound computations.
     3: (
@@ -49,6 +49,7 @@ FLOORS: dict[int, tuple[str, ...]] = {
         "cache",
         "resume",
         "figures",
+        "delay_estimate",
     ),
     # The loop of Algorithm 1 and its observers.
     4: ("trainer", "members", "callbacks"),

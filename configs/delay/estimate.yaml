@@ -1,5 +1,5 @@
-# The constant delay τ chosen from recorded data (plant=from_data, DHP.from_env): the model network's
-# validation error at every τ = 0 … max, the smallest τ within `tolerance` of the best one.
+# The constant delay chosen from recorded data by the model network's validation error over τ = 0 … max.
+# plant=from_data or DHP.from_env only; the smallest τ within `tolerance` of the best error is used.
 _target_: dhp_torch.delays.EstimatedDelay
 max: 5
 tolerance: 0.1           # relative: candidates within (1 + tolerance) × the best error tie

@@ -85,8 +85,10 @@ class DataPlant(Plant):
         if rec is not None:
             import numpy as np
 
-            box.setdefault("x", np.abs(rec.x).max(0).clip(min=1e-12).tolist())
-            box.setdefault("u", np.nanmax(np.abs(rec.u), 0).clip(min=1e-12).tolist())
+            if box.get("x") is None:
+                box["x"] = np.abs(rec.x).max(0).clip(min=1e-12).tolist()
+            if box.get("u") is None:
+                box["u"] = np.nanmax(np.abs(rec.u), 0).clip(min=1e-12).tolist()
         if x0 is None:
             if rec is None:
                 raise ConfigError("plant.x0", "is required for a plant rebuilt without its data")
