@@ -408,8 +408,9 @@ def collect_env(env, samples: int, seed: int = 0, box: Any = None, steps: int | 
             u = np.full(lo.size, np.nan)
             r = np.nan
         else:
-            u = rng.uniform(lo, hi).reshape(-1)
-            obs, r, terminated, truncated, _ = env.step(u.reshape(space_shape).astype(space.dtype))
+            action = rng.uniform(lo, hi).reshape(space_shape).astype(space.dtype)
+            u = action.astype(np.float64).reshape(-1)  # the u the env applies, in its dtype
+            obs, r, terminated, truncated, _ = env.step(action)
             total += 1
         rows["episode"].append(episode)
         rows["k"].append(k)

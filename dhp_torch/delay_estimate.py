@@ -3,14 +3,18 @@
 The model network of Section 4.1 sees x(k−τ) only through its input: fitted at the wrong τ it cannot
 explain the Ad x(k−τ) and f(·, x(k−τ)) parts of eq. (1), and its validation error stays high. For
 every candidate τ = 0 … B one model network is fitted (the same initial weights, the same rows, the
-same train/validation split: only the delayed input differs), all B+1 in one batched
-Levenberg–Marquardt fit. The estimate is the smallest τ whose validation MSE is within
-(1 + tolerance) of the best.
+same train/validation split: only the delayed input differs), and beside them a baseline whose
+delayed input is 0, all B+2 in one batched Levenberg–Marquardt fit. The estimate is the smallest τ
+whose validation MSE is within (1 + tolerance) of the best.
 
-When it cannot tell: if x(k−τ) does not enter the plant (Ad = 0 and f free of x(k−τ)), every τ
-explains the data equally and the scores agree within noise. Then more than one candidate lies
-within the tolerance, the estimate is the smallest of them and ``identifiable`` is False (logged as
-a warning; metrics.json ``delay_identifiable: false``).
+When it cannot tell: if x(k−τ) does not enter the plant (Ad = 0 and f free of x(k−τ)), no candidate
+explains the data better than the baseline that sees no delayed state (the fits' own noise then
+decides their order: at τ = 0 the input [x(k), x(k), u(k)] is collinear and fits worse). The
+estimate is then ``identifiable: false`` (logged as a warning; metrics.json ``delay_identifiable``):
+the best candidate is not (1 + tolerance) times better than the baseline, or explains less than
+:data:`MIN_GAIN` of the targets' mean square more than it, or several candidates tie.
+With a time-varying uncertainty F(k) a past state also reveals something of F, and so of the step
+k the model cannot see: candidates τ ≥ 1 may then beat the baseline without a delayed term.
 """
 
 from __future__ import annotations
@@ -29,6 +33,10 @@ from dhp_torch.networks import TanhNet
 
 log = logging.getLogger(__name__)
 
+MIN_GAIN = 1e-3
+"""The least share of the targets' mean square Σx(k+1)²/N the delayed state must explain (baseline MSE −
+the best MSE) to count: below it the difference is the fits' own noise."""
+
 
 @dataclass
 class DelayEstimate:
@@ -38,6 +46,10 @@ class DelayEstimate:
     scores: list[float]
     identifiable: bool
     samples: int
+    baseline: float
+    """The validation MSE of the model without a delayed input (x(k−τ) = 0)."""
+    gain: float
+    """(baseline − the chosen τ's MSE) / the targets' mean square: what x(k−τ) explains."""
 
     def as_dict(self) -> dict:
         return {
@@ -45,6 +57,8 @@ class DelayEstimate:
             "delay_scores": self.scores,
             "delay_identifiable": self.identifiable,
             "delay_samples": self.samples,
+            "delay_baseline": self.baseline,
+            "delay_gain": self.gain,
         }
 
 
@@ -87,9 +101,12 @@ def estimate_delay(
     with torch.random.fork_rng():
         torch.manual_seed(int(seed))
         net = instantiate_checked(net_cfg, "model.net", n=rec.n, m=rec.m)
-    candidates = TanhNet.stack([net] * (max_tau + 1))  # the same initial weights for every τ
-    X = torch.stack([torch.cat((d.x, d.x_del, d.u), -1) for d in data])
-    T = torch.stack([d.x_next for d in data])
+    candidates = TanhNet.stack([net] * (max_tau + 2))  # the same initial weights for every τ
+    d0 = data[0]
+    inputs = [torch.cat((d.x, d.x_del, d.u), -1) for d in data]
+    inputs.append(torch.cat((d0.x, torch.zeros_like(d0.x_del), d0.u), -1))  # the baseline: no x(k−τ)
+    X = torch.stack(inputs)
+    T = torch.stack([d.x_next for d in data] + [d0.x_next])
     perm = torch.randperm(N, generator=g)
     n_val = max(1, round(s.val_fraction * N))
     val, train = perm[:n_val], perm[n_val:]
@@ -102,19 +119,27 @@ def estimate_delay(
         rows=s.gn_samples,
     )
     with torch.no_grad():
-        scores = ((TanhNet.forward(candidates, X[:, val]) - T[:, val]) ** 2).mean((-1, -2)).tolist()
+        errors = ((TanhNet.forward(candidates, X[:, val]) - T[:, val]) ** 2).mean((-1, -2)).tolist()
+    scores, baseline = errors[:-1], errors[-1]
     tau, unique = choose(scores, tolerance)
+    scale = float((T[-1, val] ** 2).mean())  # the targets' mean square
+    gain = (baseline - scores[tau]) / scale  # the share of it that x(k−τ) explains
+    informative = scores[tau] * (1 + tolerance) < baseline and gain > MIN_GAIN
+    unique = unique and informative
     line = ", ".join(f"τ={t}: {v:.3e}" for t, v in enumerate(scores))
+    line += f"; without x(k−τ): {baseline:.3e}"
     log.info("delay estimate from %d transitions: τ = %d (validation MSE %s)", N, tau, line)
     if not unique:
+        why = "several τ fit within" if informative else "no τ fits better than the model without x(k−τ), by"
         log.warning(
-            "delay=estimate cannot tell the delay from this data: several τ fit within %.0f %% of the best "
-            "(%s); the smallest, τ = %d, is used (x(k−τ) may not enter the plant, e.g. Ad = 0)",
+            "delay=estimate cannot tell the delay from this data: %s %.0f %% (%s); τ = %d is used "
+            "(x(k−τ) may not enter the plant, e.g. Ad = 0)",
+            why,
             100 * tolerance,
             line,
             tau,
         )
-    return DelayEstimate(tau, scores, unique, N)
+    return DelayEstimate(tau, scores, unique, N, baseline, gain)
 
 
 def prepare_recorded(cfg, plant, delay, seed: int) -> tuple[dict, dict]:
@@ -145,7 +170,12 @@ def prepare_recorded(cfg, plant, delay, seed: int) -> tuple[dict, dict]:
             delay.choose(est.tau, est.scores, est.identifiable)
             with open_dict(cfg):
                 cfg.delay.tau = est.tau  # the run folder records the choice: load() does not estimate again
-            model_extra = {"delay_scores": est.scores, "delay_samples": est.samples}
+            model_extra = {
+                "delay_scores": est.scores,
+                "delay_baseline": est.baseline,
+                "delay_gain": est.gain,
+                "delay_samples": est.samples,
+            }
             metrics_extra["delay_identifiable"] = est.identifiable
         metrics_extra["delay_estimate"] = delay.tau
     if recorded:

@@ -43,7 +43,7 @@ def test_from_data_config(compose_cfg, tmp_path):
     path = write_table(to_table(rec), tmp_path / "rec.csv")
     plant = build_plant(compose_cfg("evaluate", [f"plant={RECORDED}", f"plant.data={path}"]).plant)
     assert plant.name == RECORDED and (plant.n, plant.m) == (2, 1) and plant.x0.tolist() == rec.x[0].tolist()
-    with pytest.raises(Exception, match="plant.data"):
+    with pytest.raises(Exception, match=r"plant\.data"):
         build_plant(compose_cfg("evaluate", [f"plant={RECORDED}"]).plant)
 
 
