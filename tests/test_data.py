@@ -87,6 +87,7 @@ def _bad(tmp_path, table, name="bad.csv"):
         (lambda t: t["u1"].__setitem__(1, np.nan), "only an episode's last row may have no input"),
         (lambda t: t["k"].__setitem__(2, 7), "ragged episode 0: k goes 1 → 3"),
         (lambda t: t["k"].__setitem__(2, 1), "ragged episode 0"),
+        (lambda t: t["k"].__setitem__(5, 4), "ragged episode 0: k goes 4 → 4"),  # a repeated step
         (lambda t: t["episode"].__setitem__(0, 0.5), "whole numbers"),
     ],
 )
@@ -169,3 +170,29 @@ def test_the_recorded_config_needs_no_data_file():
     assert cfg["data"] is None and cfg["n"] == 2 and cfg["x0"] == [1.0, -1.0]
     again = DataPlant(**{k: v for k, v in cfg.items() if k != "_target_"})
     assert again.recording is None and again.box_x.tolist() == cfg["box"]["x"]
+
+
+def test_the_model_is_identified_on_the_given_transitions():
+    """Linear Example 2 (F = 0, f = 0, Ad ≠ 0) at τ = 2: a model fitted on the recorded transitions
+    explains them, x(k−2) included; the same fit without the delayed state does not."""
+    from omegaconf import OmegaConf
+
+    from dhp_torch.builders import config_file
+    from dhp_torch.identification import IdentificationSettings, identify_model
+    from dhp_torch.networks import ModelNet
+
+    plant = make_plant("example2", f="zero", uncertainty={"kind": "zero"})
+    rec = record_plant(plant, make_delay(2), episodes=60, steps=12, seed=5, box_x=0.5)
+    t = transitions(rec, 2)
+    data = DataPlant(rec)
+    settings = IdentificationSettings(iterations=15)
+    net_cfg = OmegaConf.create(config_file("model", "default").net)
+    errors = []
+    for x_del in (t.x_del, torch.zeros_like(t.x_del)):
+        torch.manual_seed(0)
+        net = ModelNet(3, 1, hidden=net_cfg.hidden)
+        gen = torch.Generator().manual_seed(0)
+        (fit,) = identify_model(data, net, gen, settings, transitions=(t.x, x_del, t.u, t.x_next))
+        assert fit.samples == len(t) == 60 * 10
+        errors.append(fit.val_rel_rmse)
+    assert errors[0] < 0.02 < errors[1]
