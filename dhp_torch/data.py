@@ -446,7 +446,7 @@ def collect_env(env, samples: int, seed: int = 0, box: Any = None, steps: int | 
     return rec
 
 
-PLANT_SETTINGS = ("x0", "Q", "R", "gamma2", "horizon", "history", "simulator", "name")
+PLANT_SETTINGS = ("x0", "Q", "R", "gamma2", "horizon", "history", "simulator", "name", "plant_box")
 """Settings of :func:`from_env` that belong to the plant (the cost (2), φ, the horizon, a simulator)."""
 
 
@@ -482,8 +482,9 @@ def from_env(
         Steps per episode at most (default: until the env ends the episode).
     **settings
         ``x0``, ``Q``, ``R``, ``gamma2`` (defaults I, I, 0.1: the cost U of eq. (2) the controller is
-        trained on), ``horizon``, ``history``, ``simulator``, ``name`` of the plant; everything else
-        is a setting of the agent (``i_max=10``, ``algo.uncertainty="ensemble"``, …).
+        trained on), ``horizon``, ``history``, ``simulator``, ``name`` and ``plant_box`` (the operating
+        box ``{x, u}`` of training and verification, ``plant.box``; default the data's range) of the
+        plant; everything else is a setting of the agent (``i_max=10``, ``algo.uncertainty="ensemble"``).
     """
     from dhp_torch.config import integer
     from dhp_torch.plants.from_data import DataPlant
@@ -493,6 +494,8 @@ def from_env(
         steps = integer(steps, "steps", minimum=1)
     plant_settings = {k: settings.pop(k) for k in PLANT_SETTINGS if k in settings}
     plant_settings.setdefault("name", "from_env")
+    if "plant_box" in plant_settings:
+        plant_settings["box"] = plant_settings.pop("plant_box")
     rec = collect_env(env, samples, seed=seed, box=box, steps=steps)
     plant = DataPlant(rec, **plant_settings)
     return cls(plant, delay, seed=seed, **settings)
