@@ -257,7 +257,8 @@ def _main(module: str, args: list[str], monkeypatch, capsys) -> tuple[int, str, 
 HYDRA_CASES = [
     (
         ["plant=exampel1"],
-        "error: config key 'plant': unknown option 'exampel1'; allowed: example1, example2, reactor",
+        "error: config key 'plant': unknown option 'exampel1'; "
+        "allowed: example1, example2, from_data, reactor",
     ),
     (
         ["+experiment=tabel1"],

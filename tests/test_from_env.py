@@ -98,3 +98,24 @@ def test_from_env_estimates_the_delay():
     agent = DHP.from_env(_env(2), delay=estimate, seed=0, samples=1000, steps=10, **settings)
     assert agent.delay.tau == 2 and agent._data_metrics["delay_identifiable"] is True
     assert agent.cfg.delay.tau == 2 and len(agent._data_model["delay_scores"]) == 4
+
+
+def test_the_uncertainty_ensemble_trains_from_env_data():
+    """algo.uncertainty=ensemble identifies its K members on the same recorded transitions."""
+    agent = DHP.from_env(
+        _env(2), delay=2, seed=0, samples=300, steps=15, uncertainty="ensemble", models=2, **TINY
+    ).learn()
+    metrics, _ = agent.evaluate()
+    assert metrics["model"]["ensemble"]["models"] == 2 and metrics["model"]["samples"] == 20 * 13
+    assert metrics["evaluated_on"] == "model" and metrics["cost"] is not None
+
+
+def test_bad_data_on_the_command_line_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys):
+    from tests.test_bad_input import _main
+
+    bad = tmp_path / "bad.csv"
+    bad.write_text("episode,k,x1,u1\n0,0,1.0,0.1\n0,1,nan,0.2\n")
+    args = ["plant=from_data", f"plant.data={bad}", f"hydra.run.dir={tmp_path}/r"]
+    code, err, _ = _main("dhp_torch.train", args, monkeypatch, capsys)
+    assert code == 2 and err.count("\n") == 1, err
+    assert "plant.data" in err and str(bad) in err and "NaN or inf in the states" in err
