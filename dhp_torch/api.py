@@ -949,7 +949,7 @@ def _identify(
     fits = 3 if isinstance(model, ModelEnsemble) else 1  # the nominal model, then mean and covariance heads
     total = fits * settings.iterations
     with tqdm(total=total, desc="model identification", disable=disable, leave=False) as bar:
-        data = plant.transitions.as_tuple() if isinstance(plant, DataPlant) else None
+        data = plant.identification_data() if isinstance(plant, DataPlant) else None
         results = identify_model(plant, model, gens, settings, writer=writer, progress=bar, transitions=data)
     for j, r in enumerate(results):
         log.info(

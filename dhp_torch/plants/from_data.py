@@ -125,6 +125,16 @@ class DataPlant(Plant):
         """The samples of the last :meth:`make_transitions` (the identification's data)."""
         return self._transitions
 
+    def identification_data(self) -> tuple[torch.Tensor, ...]:
+        """(x, x_del, u, x_next) of :meth:`make_transitions`: what the model network is fitted on."""
+        if self._transitions is None:
+            raise ConfigError(
+                "plant.data",
+                "this plant holds no transitions to identify on (rebuilt from a run folder without its "
+                "data: give plant.data to train anew)",
+            )
+        return self._transitions.as_tuple()
+
     def attach(self, model: torch.nn.Module) -> None:
         """x(k+1) = model(x(k), x(k−τ), u(k)) from now on (without a simulator)."""
         self.model = model
