@@ -130,7 +130,7 @@ def test_plant_from_data_box_x0_and_dynamics(tmp_path):
     assert plant.Q.equal(torch.eye(3, dtype=torch.float64))
     assert plant.evaluated_on == "model"
     x = torch.zeros(1, 3, dtype=torch.float64)
-    with pytest.raises(RuntimeError, match=r"no equations"):
+    with pytest.raises(ConfigError, match=r"plant.simulator.*no equations"):
         plant.step(x, x, torch.zeros(1, 1, dtype=torch.float64), torch.zeros(1))
     sim = DataPlant(rec, simulator="example2", box={"x": 1.5})
     true = make_plant("example2")

@@ -147,7 +147,11 @@ class DataPlant(Plant):
         if self.simulator is not None:
             return self.simulator.step(x, x_del, u, k)
         if self.model is None:
-            raise RuntimeError("a plant from data has no equations: identify its model network first")
+            raise ConfigError(
+                "plant.simulator",
+                "a plant from data has no equations: its model network is identified by a training "
+                "(load(run) evaluates on it), or name a plant of equations to simulate it",
+            )
         from dhp_torch.plants.model import ModelPlant
 
         return ModelPlant(self.model, self).step(x, x_del, u, k)
