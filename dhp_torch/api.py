@@ -69,6 +69,7 @@ from dhp_torch.provenance import stamp
 from dhp_torch.resume import RUN_CONFIG, read_record
 from dhp_torch.runtime import configure
 from dhp_torch.simulate import simulate
+from dhp_torch.tools import ControllerTools
 
 __all__ = [
     "DHP",
@@ -84,7 +85,7 @@ __all__ = [
 ]
 
 
-class ADPAgent:
+class ADPAgent(ControllerTools):
     """An iterative ADP controller for a plant with state delay: identify, iterate, evaluate (Algorithm 1).
 
     The model network x̂(k+1) is identified on samples of the true plant (Section 4.1), then the critic
@@ -160,6 +161,15 @@ class ADPAgent:
         agent._setup(cfg, source)
         return agent
 
+    @classmethod
+    def from_env(cls, env: Any, delay: DelaySpec = 2, *, seed: int = 0, **settings: Any) -> ADPAgent:
+        """An agent that learns from random-input data of a Gymnasium env whose observation is x(k):
+        the steps collected, then identified, trained and verified on the model as ``plant=from_data``
+        does (:func:`dhp_torch.data.from_env`: ``box``, ``samples``, ``steps``, ``plant_box``, …)."""
+        from dhp_torch.data import from_env
+
+        return from_env(cls, env, delay, seed=seed, **settings)
+
     def _setup(self, cfg: DictConfig, source: Source) -> None:
         """Settings, algorithm, networks and trainer, built (and so validated) before any work."""
         self.cfg, self.source = cfg, source
@@ -169,6 +179,7 @@ class ADPAgent:
         self.seed, self.seeds, self.members, self.view = rs.seed, rs.seeds, rs.members, self.algorithm.view
         self.gens = rs.generators()
         self.networks = build_networks(rs.networks, source.plant, self.algorithm, rs.seeds, rs.checkpoint)
+        source.attach(self.networks.model)  # recorded data: its dynamics are the model (or its simulator)
         self.critic, self.action, self.model = self.networks.critic, self.networks.action, self.networks.model
         self.trainer = build_trainer(self.algorithm, source, self.networks, self.gens, rs)
         self.folder, self.out_dir = RunFolder(None, cfg), None
@@ -223,8 +234,7 @@ class ADPAgent:
 
     @property
     def controller(self) -> NetworkController:
-        """The action network as a :class:`~dhp_torch.algorithms.base.Controller`, u(k) = û of eq. (27)
-        (for :func:`simulate`, :func:`~dhp_torch.evaluate.evaluate_controller`, the Gymnasium envs)."""
+        """The action network as a Controller, u(k) = û of eq. (27), for :func:`simulate` and the envs."""
         return NetworkController(self.action, self.view, self.algorithm.name, self.action_fitted())
 
     def action_fitted(self) -> list[bool]:
@@ -261,10 +271,8 @@ class ADPAgent:
         ----------
         delay
             The evaluation delay; default ``eval_delay`` (the training delay unless given). Or a
-            Gymnasium env whose observation is x(k) (or a DelayedPlantEnv in any observation mode):
-            ``agent.evaluate(env, seed=…, options=…, horizon=…)`` rolls the controller out on it, one
-            episode per member, keeping the history itself (:func:`dhp_torch.envs.evaluate_on_env`);
-            the metrics say ``evaluated_on: "env"`` and give the env's own return as ``env_return``.
+            Gymnasium env that observes x(k): ``evaluate(env, seed=…, options=…, horizon=…)``, one
+            episode per member (:func:`~dhp_torch.pipeline.evaluate.evaluate_env`).
         out_dir
             Also write trajectory.csv, states.png (delay.png where τ(k) varies) and metrics.json there.
 
@@ -281,29 +289,18 @@ class ADPAgent:
         if env_options:
             raise TypeError(f"{', '.join(env_options)}: options of evaluate(env), not of the plant's")
         delay = self.eval_delay if delay is None else self.source.evaluation_delay(delay, self.view)
-        records = (self.training, self.identification, self.delay.label())
-        found = evaluate_trained(self.plant, self.controller, delay, self.seeds, *records, self.folder.cache)
+        records = (self.training, self.identification, self.delay.label(), self.folder.cache)
+        found = evaluate_trained(
+            self.plant, self.controller, delay, self.seeds, *records, self.run_settings.data_metrics
+        )
         if out_dir is not None:
             write_metrics(out_dir, self.plant, self.algorithm.name, delay, found, self.seeds)
         return found
 
-    def analyze(self, out_dir: str | Path | None = None, **settings: Any) -> dict:
-        """Stability, robustness and the gap to the clairvoyant bound of the trained controller: the
-        analysis.json record of ``python -m dhp_torch.analyze`` (:func:`dhp_torch.analysis.analyze`);
-        ``settings``: :class:`~dhp_torch.analysis.AnalysisSettings` fields; with ``out_dir`` also
-        analysis.json, .png and .md there."""
-        from dhp_torch.analysis import AnalysisSettings, analyze
-
-        return analyze(self, AnalysisSettings(**settings), out_dir=out_dir)
-
     def save(self, path: str | Path) -> Path:
-        """Write the run directory the CLI writes: the training's files and the evaluation's.
-
-        networks.pt, model.pt, training.json, run_config.json, resume.pt (those of :meth:`learn`'s run
-        directory, copied when it was another one) and the evaluation under ``eval_delay``:
-        metrics.json, trajectory.csv, states.png (delay.png where τ(k) varies). :func:`load` reads it
-        back. Returns the directory.
-        """
+        """Write the run directory the CLI writes (:func:`load` reads it back); returns it: the training's
+        files (networks.pt, model.pt, training.json, run_config.json, resume.pt; copied from :meth:`learn`'s
+        run directory) and the evaluation under ``eval_delay`` (metrics.json, trajectory.csv, states.png)."""
         if self.training is None:
             raise RuntimeError("nothing to save: call learn() first")
         path = writable(Path(path))
@@ -331,26 +328,6 @@ class ADPAgent:
         metrics, _ = self.evaluate(out_dir=out_dir)
         self.folder.close(metrics, out_dir)
         return read_json(out_dir / "metrics.json")
-
-    def export(self, path: str | Path, format: str = "onnx", **options: Any) -> dict:
-        """Write the action network as ONNX (input ``obs``, output ``u``) or TorchScript; the record.
-
-        ``options``: ``member`` (int, or ``"all"`` for an extra leading member axis), ``dtype``
-        (``"float64"`` or ``"float32"``), ``check`` (compare with :meth:`predict`, default True).
-        See :func:`dhp_torch.export.export_agent`.
-        """
-        from dhp_torch.export import export_agent
-
-        return export_agent(self, path, format=format, **options)
-
-    def linearize(self, on: str = "model", tau: int | None = None, member: int = 0, loop: str = "closed"):
-        """The delay-augmented closed loop at the origin as a ``control.StateSpace`` (input: a disturbance
-        added to u; output: the augmented state). ``on="model"`` or ``"nominal"``; ``loop="open"`` for
-        margins. See :func:`dhp_torch.analysis.agent_closed_loop`."""
-        from dhp_torch.analysis import agent_closed_loop
-
-        require_trained(self.training, "linearize")
-        return agent_closed_loop(self, on=on, tau=tau, member=member, loop=loop)
 
     def __repr__(self) -> str:
         status = "not trained" if self.training is None else self.training.get("status")

@@ -38,6 +38,7 @@ from omegaconf import DictConfig
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.artifacts import atomic_write
 from dhp_torch.config import ConfigError, exit_on_config_error, exit_on_hydra_error, integer, one_of
+from dhp_torch.pipeline.evaluate import require_trained
 from dhp_torch.runtime import configure
 
 log = logging.getLogger(__name__)
@@ -143,7 +144,7 @@ def export_agent(
         ``path``, ``format``, ``input`` (name, shape with ``"batch"``, layout), ``output``, ``member``,
         ``dtype``, ``view``, and ``max_abs_error`` of the check (``None`` without it).
     """
-    agent._check_trained("export")
+    require_trained(agent.training, "export")
     format = one_of(format, "format", FORMATS)
     dtype = one_of(dtype, "dtype", tuple(DTYPES))
     path = _output(path)

@@ -9,6 +9,7 @@ is the save stage's (:mod:`dhp_torch.pipeline.save`).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -126,10 +127,12 @@ def evaluate_trained(
     identification: dict | list | None,
     train_delay: str,
     cache=None,
+    recorded: Mapping | None = None,
 ) -> Evaluation:
     """A trained run's evaluation: its members that kept a controller on the plant, the others as
     failures (a diverged member counts as one, not as evaluated), with its training record (and the
-    ``train_cache`` entry it was restored from, if any)."""
+    ``train_cache`` entry it was restored from, if any) and, on recorded data, ``recorded``
+    (:class:`~dhp_torch.pipeline.settings.RunSettings` ``data_metrics``: what it was evaluated on)."""
     E = len(seeds)
     record = training or {}
     records = record.get("members", [record]) if record else []
@@ -156,6 +159,7 @@ def evaluate_trained(
         model=identification,
         train_delay=train_delay,
         training_diverged=bool(fails) and all(fails),
+        **(recorded or {}),
     )
     if E > 1:
         metrics["ensemble"] = E

@@ -11,7 +11,7 @@ as a run of seed ``seeds[j]`` would be, since the model and they come from the s
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,7 +25,7 @@ from dhp_torch.ensemble import ModelEnsemble
 from dhp_torch.identification import IdentificationSettings
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet
 from dhp_torch.pipeline.save import save_model
-from dhp_torch.plants import Plant
+from dhp_torch.plants import DataPlant, Plant
 
 log = logging.getLogger(__name__)
 
@@ -98,12 +98,15 @@ def identify(
     writer=None,
     progress: bool | None = None,
     run_dir: Path | None = None,
+    recorded: Mapping | None = None,
 ) -> IdentifiedModel:
     """Identify ``model`` in place on samples of ``plant`` (Section 4.1), member j from ``generators[j]``;
     with a ``checkpoint`` it was loaded already (:func:`build_networks`) and only its origin is recorded.
 
     ``writer``: TensorBoard losses; ``progress``: the bar (``None`` on a terminal only); ``run_dir``:
-    model.pt written there (:func:`~dhp_torch.pipeline.save.save_model`).
+    model.pt written there (:func:`~dhp_torch.pipeline.save.save_model`). A plant of recorded data
+    (:class:`~dhp_torch.plants.DataPlant`) gives its transitions instead of being sampled, and
+    ``recorded`` (the delay estimate's scores, :class:`RunSettings` ``data_model``) joins each record.
     """
     if checkpoint:
         return IdentifiedModel(model, {"checkpoint": str(checkpoint)})
@@ -115,7 +118,10 @@ def identify(
     fits = 3 if isinstance(model, ModelEnsemble) else 1  # the nominal model, then mean and covariance heads
     total = fits * settings.iterations
     with tqdm(total=total, desc="model identification", disable=disable, leave=False) as bar:
-        results = identify_model(plant, model, generators, settings, writer=writer, progress=bar)
+        data = plant.identification_data() if isinstance(plant, DataPlant) else None
+        results = identify_model(
+            plant, model, generators, settings, writer=writer, progress=bar, transitions=data
+        )
     for j, r in enumerate(results):
         log.info(
             "model%s identified on %d samples in %.1f s: train MSE %.3e, validation MSE %.3e "
@@ -137,7 +143,7 @@ def identify(
                 " ".join(f"{v:.3e}" for v in r.ensemble["aleatoric_variance"]),
                 r.ensemble["epistemic_variance"],
             )
-    found = [r.as_dict() for r in results]
+    found = [{**r.as_dict(), **(recorded or {})} for r in results]
     identified = IdentifiedModel(model, found[0] if len(found) == 1 else found)
     if run_dir is not None:
         save_model(run_dir, model, identified.record, plant.name)

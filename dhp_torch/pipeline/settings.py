@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.builders import config_file, delay_config, plant_config
 from dhp_torch.config import SEED_MAX, ConfigError, affordable, instantiate_checked, integer, random_seed
+from dhp_torch.delay_estimate import prepare_recorded
 from dhp_torch.identification import IdentificationSettings
 from dhp_torch.pipeline.source import Source
 from dhp_torch.plants import Plant
@@ -66,6 +67,8 @@ class RunSettings:
         The networks' specifications.
     train_cache, resume, logger
         The content-keyed cache folder (or ``None``), ``resume``, and whether TensorBoard is on.
+    data_model, data_metrics
+        What a run on recorded data adds to its identification record and to its metrics.
     """
 
     seed: int
@@ -79,6 +82,10 @@ class RunSettings:
     train_cache: str | None = None
     resume: bool = False
     logger: bool = False
+    data_model: dict = field(default_factory=dict)
+    """Recorded data: what the identification record gains (the delay estimate's scores)."""
+    data_metrics: dict = field(default_factory=dict)
+    """Recorded data: what metrics.json gains (``evaluated_on``, ``data``, ``delay_estimate``)."""
 
     def generators(self) -> list[torch.Generator]:
         """One seeded stream per member, for every random draw of its identification and training."""
@@ -91,6 +98,8 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
     plant = source.plant
     seed = random_seed(cfg.seed, "seed")
     torch.manual_seed(seed)
+    # recorded data (plant=from_data, from_env): τ estimated if asked, the transitions made and checked
+    data_model, data_metrics = prepare_recorded(cfg, plant, source.delay, seed)
     source.prepare()
     E = integer(cfg.get("ensemble", 1), "ensemble", minimum=1)
     model_cfg = {k: v for k, v in cfg.model.items() if k not in ("net", "checkpoint")}
@@ -120,6 +129,8 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         train_cache=cfg.get("train_cache"),
         resume=bool(cfg.get("resume")),
         logger=bool(cfg.logger.get("enabled")),
+        data_model=data_model,
+        data_metrics=data_metrics,
     )
     return settings, algorithm
 

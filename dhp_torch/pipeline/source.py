@@ -73,3 +73,11 @@ class Source:
     def prepare(self) -> None:
         """The plant's initial history φ long enough for both delays' bounds (checked before any work)."""
         self.plant.initial_history(max(self.delay.bound, self.eval_delay.bound))
+
+    def attach(self, model) -> None:
+        """A plant of recorded data (:class:`~dhp_torch.plants.DataPlant`) steps by the identified
+        ``model`` from now on, unless it has a simulator; a plant of equations is left as it is."""
+        from dhp_torch.plants import DataPlant
+
+        if isinstance(self.plant, DataPlant):
+            self.plant.attach(model)

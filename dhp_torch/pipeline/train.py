@@ -179,6 +179,7 @@ def learn_in(folder: RunFolder, trainer: ADPTrainer, networks: Networks, setting
         writer=folder.writer,
         progress=s.trainer.progress,
         run_dir=path,
+        recorded=s.data_model,
     )
     with cache.lock() if cache else contextlib.nullcontext():
         if cache is not None and cache.hit():

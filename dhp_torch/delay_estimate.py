@@ -1,0 +1,204 @@
+"""``delay=estimate``: the constant delay τ chosen from recorded data by the model network's validation error.
+
+The model network of Section 4.1 sees x(k−τ) only through its input: fitted at the wrong τ it cannot
+explain the Ad x(k−τ) and f(·, x(k−τ)) parts of eq. (1), and its validation error stays high. For
+every candidate τ = 0 … B one model network is fitted (the same initial weights, the same rows, the
+same train/validation split: only the delayed input differs), and beside them a baseline whose
+delayed input is 0, all B+2 in one batched Levenberg–Marquardt fit. The estimate is the smallest τ
+whose validation MSE is within (1 + tolerance) of the best.
+
+When it cannot tell: if x(k−τ) does not enter the plant (Ad = 0 and f free of x(k−τ)), no candidate
+explains the data better than the baseline that sees no delayed state (the fits' own noise then
+decides their order: at τ = 0 the input [x(k), x(k), u(k)] is collinear and fits worse). The
+estimate is then ``identifiable: false`` (logged as a warning; metrics.json ``delay_identifiable``):
+the best candidate is not (1 + tolerance) times better than the baseline, or explains less than
+:data:`MIN_GAIN` of the targets' mean square more than it, or several candidates tie.
+With a time-varying uncertainty F(k) a past state also reveals something of F, and so of the step
+k the model cannot see: candidates τ ≥ 1 may then beat the baseline without a delayed term.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import torch
+from omegaconf import open_dict
+
+from dhp_torch.config import instantiate_checked
+from dhp_torch.data import MIN_TRANSITIONS, Recording, transitions
+from dhp_torch.identification import IdentificationSettings
+from dhp_torch.lm import fit_least_squares
+from dhp_torch.networks import TanhNet
+
+log = logging.getLogger(__name__)
+
+MIN_GAIN = 1e-3
+"""The least share of the targets' mean square Σx(k+1)²/N the delayed state must explain (baseline MSE −
+the best MSE) to count: below it the difference is the fits' own noise."""
+
+
+@dataclass
+class DelayEstimate:
+    """The chosen τ, every candidate's validation MSE (index τ), and whether the choice was unique."""
+
+    tau: int
+    scores: list[float]
+    identifiable: bool
+    samples: int
+    baseline: float
+    """The validation MSE of the model without a delayed input (x(k−τ) = 0)."""
+    gain: float
+    """(baseline − the chosen τ's MSE) / the targets' mean square: what x(k−τ) explains."""
+
+    def as_dict(self) -> dict:
+        return {
+            "delay_estimate": self.tau,
+            "delay_scores": self.scores,
+            "delay_identifiable": self.identifiable,
+            "delay_samples": self.samples,
+            "delay_baseline": self.baseline,
+            "delay_gain": self.gain,
+        }
+
+
+def choose(scores: list[float], tolerance: float) -> tuple[int, bool]:
+    """The smallest τ whose score is within (1 + tolerance) × the best; unique if no other one is."""
+    best = min(scores)
+    within = [t for t, s in enumerate(scores) if s <= best * (1 + tolerance)]
+    return within[0], len(within) == 1
+
+
+def estimate_delay(
+    rec: Recording,
+    max_tau: int,
+    net_cfg,
+    settings: IdentificationSettings | None = None,
+    seed: int = 0,
+    tolerance: float = 0.1,
+) -> DelayEstimate:
+    """Fit one model network per τ = 0 … ``max_tau`` on the rows that have x(k−max_tau); choose τ.
+
+    Parameters
+    ----------
+    rec
+        The recording (:func:`dhp_torch.data.load_recording`).
+    max_tau
+        B, the largest candidate.
+    net_cfg
+        The ``model.net`` config (its ``_target_`` a :class:`~dhp_torch.networks.ModelNet`).
+    settings
+        ``val_fraction``, ``iterations`` and ``gn_samples`` of the identification.
+    seed
+        Seeds the shared initial weights and the train/validation split.
+    tolerance
+        Relative width of a tie (see :func:`choose`).
+    """
+    s = settings or IdentificationSettings()
+    data = [transitions(rec, tau, MIN_TRANSITIONS, first=max_tau) for tau in range(max_tau + 1)]
+    N = len(data[0])
+    g = torch.Generator().manual_seed(int(seed))
+    with torch.random.fork_rng():
+        torch.manual_seed(int(seed))
+        net = instantiate_checked(net_cfg, "model.net", n=rec.n, m=rec.m)
+    candidates = TanhNet.stack([net] * (max_tau + 2))  # the same initial weights for every τ
+    d0 = data[0]
+    inputs = [torch.cat((d.x, d.x_del, d.u), -1) for d in data]
+    inputs.append(torch.cat((d0.x, torch.zeros_like(d0.x_del), d0.u), -1))  # the baseline: no x(k−τ)
+    X = torch.stack(inputs)
+    T = torch.stack([d.x_next for d in data] + [d0.x_next])
+    perm = torch.randperm(N, generator=g)
+    n_val = max(1, round(s.val_fraction * N))
+    val, train = perm[:n_val], perm[n_val:]
+    fit_least_squares(
+        candidates,
+        X[:, train],
+        T[:, train],
+        max_iter=s.iterations,
+        val=(X[:, val], T[:, val]),
+        rows=s.gn_samples,
+    )
+    with torch.no_grad():
+        errors = ((TanhNet.forward(candidates, X[:, val]) - T[:, val]) ** 2).mean((-1, -2)).tolist()
+    scores, baseline = errors[:-1], errors[-1]
+    tau, unique = choose(scores, tolerance)
+    scale = float((T[-1, val] ** 2).mean())  # the targets' mean square
+    gain = (baseline - scores[tau]) / scale  # the share of it that x(k−τ) explains
+    informative = scores[tau] * (1 + tolerance) < baseline and gain > MIN_GAIN
+    unique = unique and informative
+    line = ", ".join(f"τ={t}: {v:.3e}" for t, v in enumerate(scores))
+    line += f"; without x(k−τ): {baseline:.3e}"
+    log.info("delay estimate from %d transitions: τ = %d (validation MSE %s)", N, tau, line)
+    if not unique:
+        why = "several τ fit within" if informative else "no τ fits better than the model without x(k−τ), by"
+        log.warning(
+            "delay=estimate cannot tell the delay from this data: %s %.0f %% (%s); τ = %d is used "
+            "(x(k−τ) may not enter the plant, e.g. Ad = 0)",
+            why,
+            100 * tolerance,
+            line,
+            tau,
+        )
+    return DelayEstimate(tau, scores, unique, N, baseline, gain)
+
+
+def prepare_recorded(cfg, plant, delay, seed: int) -> tuple[dict, dict]:
+    """The data stage of a run on recorded data: estimate τ if asked, make and check the transitions.
+
+    Called while a run is set up, before any long work but the delay estimate itself (which needs
+    only the data). Returns (what metrics.json's ``model`` gains, what metrics.json gains): the
+    candidates' scores; ``evaluated_on`` (``model`` or ``simulator``), ``data`` (file, rows,
+    episodes, transitions used and dropped, the env's reward beside U of eq. (2)), ``delay_estimate``.
+    A plant of equations with ``delay=estimate`` is a :class:`ConfigError`.
+    """
+    from dhp_torch.config import ConfigError
+    from dhp_torch.delays import EstimatedDelay
+    from dhp_torch.plants.from_data import DataPlant
+
+    model_extra: dict = {}
+    metrics_extra: dict = {}
+    recorded = isinstance(plant, DataPlant)
+    if isinstance(delay, EstimatedDelay):
+        if delay.tau is None:
+            if not recorded or plant.recording is None:
+                raise ConfigError(
+                    "delay", "estimate needs recorded data (plant=from_data, or DHP.from_env); give delay.tau"
+                )
+            section = {k: v for k, v in cfg.model.items() if k not in ("net", "checkpoint")}
+            settings = IdentificationSettings.from_config(section)
+            est = estimate_delay(plant.recording, delay.max, cfg.model.net, settings, seed, delay.tolerance)
+            delay.choose(est.tau, est.scores, est.identifiable)
+            with open_dict(cfg):
+                cfg.delay.tau = est.tau  # the run folder records the choice: load() does not estimate again
+            model_extra = {
+                "delay_scores": est.scores,
+                "delay_baseline": est.baseline,
+                "delay_gain": est.gain,
+                "delay_samples": est.samples,
+            }
+            metrics_extra["delay_identifiable"] = est.identifiable
+        metrics_extra["delay_estimate"] = delay.tau
+    if recorded:
+        if plant.recording is not None:
+            t = plant.make_transitions(delay)
+            log.info(
+                "%s: %d transitions at %s; %d rows dropped (x(k−τ) before the episode's first row)",
+                plant.recording.source,
+                len(t),
+                delay.label(),
+                t.dropped,
+            )
+            rec = plant.recording
+            if (
+                rec.reward is not None
+            ):  # the env's own reward beside the cost U(k) of eq. (2) it is trained on
+                with torch.no_grad():
+                    U = plant.cost_terms(t.x, t.u, t.x_del)
+                plant.reward_record = {
+                    "env_reward_mean": float(torch.as_tensor(rec.reward[t.rows]).mean()),
+                    "cost_U_mean": float(U.mean()),
+                }
+        metrics_extra.update(evaluated_on=plant.evaluated_on, data=plant.data_record())
+        with open_dict(cfg):
+            cfg.plant = plant.rebuild_config()
+    return model_extra, metrics_extra
