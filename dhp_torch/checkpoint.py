@@ -92,7 +92,8 @@ def _net(cls: type[TanhNet], entry: dict, where: str = "", key: str = "controlle
                 net = ModelNet.from_spec(spec)
             else:
                 sizes = spec["in_dim"], spec["out_dim"], spec["hidden"], spec.get("bias", True)
-                net = cls(*sizes, members=spec["members"])
+                linear = {"linear": True} if spec.get("linear") is True else {}  # a critic's linear part
+                net = cls(*sizes, members=spec["members"], **linear)
         state = entry["state"]
         if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
             raise ConfigError(key, f"{where}: the weights are damaged (not a dict of tensors)")

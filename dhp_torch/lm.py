@@ -52,6 +52,8 @@ def _forward(net: TanhNet, Xt: torch.Tensor, V: torch.Tensor, W: torch.Tensor, c
     """(tanh(a), h, y) at X̃: a = X̃V, h = tanh(a) − tanh(b) (anchored) or tanh(a), y = hW (+ c)."""
     t = torch.tanh(Xt @ V)
     h = t - torch.tanh(V[:, -1:]) if net.bias else t
+    if net.linear:  # the output layer's features are [h, X]: W holds w over the L of the linear part
+        h = torch.cat((h, Xt[..., : net.in_dim]), dim=-1)
     return t, h, h @ W + (0.0 if c is None else c)
 
 
@@ -90,7 +92,8 @@ def _normal_matrix(net, Xt, omega, V, W, c, t, h, r, rows):
     exact one; the accept test on the full loss keeps the fit at the full-data optimum.
     """
     E, N, d = Xt.shape
-    hid, o = V.shape[2], W.shape[2]
+    hid, o, feats = V.shape[2], W.shape[2], W.shape[1]  # feats = hid (+ in_dim with the linear part)
+    Wh = W[:, :hid]  # the tanh units' output weights (the linear part's rows do not enter ∂/∂V)
     S = 1 - t * t
     s0 = 1 - torch.tanh(V[:, -1:]) ** 2 if net.bias else None
     pick = slice(None) if rows is None or rows >= N else slice(None, None, N // rows)
@@ -102,15 +105,15 @@ def _normal_matrix(net, Xt, omega, V, W, c, t, h, r, rows):
         Gw[:, :, -1, :] -= sw * s0  # ∂(−tanh(b))/∂b in the bias row
     Gw = Gw.reshape(E, -1, d * hid)
     Hw = hs * sw
-    WWt = W @ W.transpose(1, 2)  # (E, hid, hid)
+    WWt = Wh @ Wh.transpose(1, 2)  # (E, hid, hid)
     A_VV = (Gw.transpose(1, 2) @ Gw) * WWt.repeat(1, d, d)
     eye_o = torch.eye(o, dtype=Xt.dtype, device=Xt.device)
-    HtH = Hw.transpose(1, 2) @ Hw  # (E, hid, hid)
-    A_WW = (HtH[:, :, None, :, None] * eye_o[None, None, :, None, :]).reshape(E, hid * o, hid * o)
-    Tm = (Gw.transpose(1, 2) @ Hw).reshape(E, d, hid, hid, 1)  # Σ ω g_ik h_l
-    A_VW = (Tm * W.reshape(E, 1, hid, 1, o)).reshape(E, d * hid, hid * o)
+    HtH = Hw.transpose(1, 2) @ Hw  # (E, feats, feats)
+    A_WW = (HtH[:, :, None, :, None] * eye_o[None, None, :, None, :]).reshape(E, feats * o, feats * o)
+    Tm = (Gw.transpose(1, 2) @ Hw).reshape(E, d, hid, feats, 1)  # Σ ω g_ik h_l
+    A_VW = (Tm * Wh.reshape(E, 1, hid, 1, o)).reshape(E, d * hid, feats * o)
     wr = r * omega.unsqueeze(-1)
-    wR = wr @ W.transpose(1, 2)  # ω (r Wᵀ), (E, N, hid)
+    wR = wr @ Wh.transpose(1, 2)  # ω (r Wᵀ), (E, N, hid)
     grad_V = Xt.transpose(1, 2) @ (S * wR)
     if s0 is not None:
         grad_V[:, -1, :] -= s0[:, 0] * wR.sum(1)
@@ -123,8 +126,8 @@ def _normal_matrix(net, Xt, omega, V, W, c, t, h, r, rows):
         sum_g = Xs.transpose(1, 2) @ (Ss * w1)  # (E, d, hid)
         if s0 is not None:
             sum_g[:, -1, :] -= s0[:, 0] * om.sum(-1, keepdim=True)
-        A_Vc = (sum_g.unsqueeze(-1) * W.unsqueeze(1)).reshape(E, d * hid, o)
-        A_Wc = (sum_h[:, :, None, None] * eye_o[None, None]).reshape(E, hid * o, o)
+        A_Vc = (sum_g.unsqueeze(-1) * Wh.unsqueeze(1)).reshape(E, d * hid, o)
+        A_Wc = (sum_h[:, :, None, None] * eye_o[None, None]).reshape(E, feats * o, o)
         A_cc = eye_o.expand(E, o, o) * om.sum(-1).view(E, 1, 1)
         blocks = [
             [A_VV, A_VW, A_Vc],
@@ -189,7 +192,7 @@ def fit_least_squares(
         weight = torch.ones(X.shape[:2], dtype=X.dtype) if weight is None else weight
         omega = weight / weight.sum(-1, keepdim=True).clamp_min(1e-300)
         V = torch.cat((net.v, net.b), dim=1) if net.bias else net.v.clone()
-        W = net.w.clone()
+        W = torch.cat((net.w, net.l), dim=1) if net.linear else net.w.clone()
         o = W.shape[2]
         c = torch.zeros(E, 1, o, dtype=X.dtype) if offset else None
         shapes = [tuple(V.shape[1:]), tuple(W.shape[1:])] + ([(1, o)] if offset else [])
@@ -274,5 +277,7 @@ def fit_least_squares(
             net.b.copy_(V_fit[:, -1:])
         else:
             net.v.copy_(V_fit)
-        net.w.copy_(W_fit)
+        net.w.copy_(W_fit[:, : net.hidden])
+        if net.linear:
+            net.l.copy_(W_fit[:, net.hidden :])
     return Fit(loss, steps, c_fit, best_val)

@@ -40,16 +40,31 @@ class TanhNet(nn.Module):
         Initial weights uniform in [−init, init] (> 0).
     members
         Number of independent weight sets (ensemble members).
+    linear
+        Add a linear part X L beside the tanh layer, F̂(X) = Lᵀ X + (eq. (23) anchored), L
+        ``(members, in, out)`` starting at 0 (so the initial network is eq. (23)'s). For the critic of
+        a delay window: λ = ∂V/∂z of a linear plant is 2Pz, of rank up to n(b+1), which a tanh layer of
+        ``hidden`` < n(b+1) units cannot represent (its linearisation wᵀ diag(1 − tanh²(b)) vᵀ has rank
+        ≤ hidden); the linear part carries it and the tanh units the nonlinearity.
     """
 
     def __init__(
-        self, in_dim: int, hidden: int, out_dim: int, bias: bool = True, init: float = 0.5, members: int = 1
+        self,
+        in_dim: int,
+        hidden: int,
+        out_dim: int,
+        bias: bool = True,
+        init: float = 0.5,
+        members: int = 1,
+        linear: bool = False,
     ) -> None:
         super().__init__()
         hidden = integer(hidden, ".hidden", minimum=1)
         init = number(init, ".init", 0.0, strict=True)
         if not isinstance(bias, bool):
             raise ConfigError(".bias", f"expected true or false, got {bias!r}")
+        if not isinstance(linear, bool):
+            raise ConfigError(".linear", f"expected true or false, got {linear!r}")
         self.in_dim, self.hidden, self.out_dim = int(in_dim), hidden, int(out_dim)
         self.bias, self.init, self.members = bias, init, integer(members, "ensemble", minimum=1)
         E = self.members
@@ -58,6 +73,8 @@ class TanhNet(nn.Module):
         self.w = nn.Parameter(torch.empty(E, hidden, self.out_dim, dtype=DTYPE))
         for p in self.parameters():
             nn.init.uniform_(p, -init, init)
+        self.linear = linear
+        self.l = nn.Parameter(torch.zeros(E, self.in_dim, self.out_dim, dtype=DTYPE)) if linear else None
 
     def forward(self, X: torch.Tensor) -> torch.Tensor:
         """``(members, batch, in)`` → ``(members, batch, out)``; a plain network maps ``(..., in)`` →
@@ -78,6 +95,8 @@ class TanhNet(nn.Module):
             out = torch.tanh(X @ self.v) @ self.w
         else:
             out = (torch.tanh(X @ self.v + self.b) - torch.tanh(self.b)) @ self.w  # F̂(0) = w·0 = 0 exactly
+        if self.l is not None:
+            out = out + X @ self.l
         return out.reshape(*shape, self.out_dim) if E == 1 else out
 
     def spec(self) -> dict:
@@ -88,6 +107,7 @@ class TanhNet(nn.Module):
             "out_dim": self.out_dim,
             "bias": self.bias,
             "members": self.members,
+            **({"linear": True} if self.linear else {}),
         }
 
     @classmethod
@@ -148,6 +168,7 @@ class CriticNet(TanhNet):
     """λ̂ (DHP, out_dim = the input size, eq. (25)) or V̂ (HDP, out_dim = 1) of the critic's view.
 
     ``in_dim`` is what :mod:`dhp_torch.state` gives it: n for x(k) (the paper), n(b+1) for the window.
+    ``linear``: a linear part beside the tanh layer (:class:`TanhNet`; ``algo.critic.linear``).
     """
 
     def __init__(
@@ -158,8 +179,9 @@ class CriticNet(TanhNet):
         bias: bool = True,
         init: float = 0.5,
         members: int = 1,
+        linear: bool = False,
     ) -> None:
-        super().__init__(in_dim, hidden, out_dim, bias, init, members)
+        super().__init__(in_dim, hidden, out_dim, bias, init, members, linear)
 
 
 class ActionNet(TanhNet):
