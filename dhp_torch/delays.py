@@ -118,7 +118,33 @@ class TimeVaryingDelay(DelaySchedule):
         return f"sin[{self.a},{self.bound}]"
 
 
-SCHEDULES: tuple[type[DelaySchedule], ...] = (ConstantDelay, RandomDelay, TimeVaryingDelay)
+class ConstantDelays(DelaySchedule):
+    """Several constant delays at once, for training one controller over a delay range:
+
+    τ(k) = taus[⌊k / block⌋ mod len(taus)], constant over blocks of ``block`` steps; b = max(taus).
+
+    A training rollout of fewer than ``block`` steps from a random start then mostly sees one constant
+    delay, so that its states are those of a plant with that delay (unlike Rand[a, b], whose τ(k)
+    changes at every step), and the box states draw τ(k) uniformly from ``taus``.
+    """
+
+    bound_name = "taus"
+
+    def __init__(self, taus: list[int] | tuple[int, ...] = (1, 2, 3, 4), block: int = 64) -> None:
+        if isinstance(taus, str) or not hasattr(taus, "__len__") or len(taus) == 0:
+            raise ConfigError("delay.taus", f"expected a non-empty list of delays, got {taus!r}")
+        self.taus = [integer(t, "delay.taus", minimum=0) for t in taus]
+        self.block = integer(block, "delay.block", minimum=1)
+        self.bound = max(self.taus)
+
+    def __call__(self, k: int) -> int:
+        return self.taus[(k // self.block) % len(self.taus)]
+
+    def label(self) -> str:
+        return "tau∈{" + ",".join(map(str, self.taus)) + "}"
+
+
+SCHEDULES: tuple[type[DelaySchedule], ...] = (ConstantDelay, RandomDelay, TimeVaryingDelay, ConstantDelays)
 """The schedules a ``delay/`` config without ``_target_`` may mean, told apart by their fields."""
 
 
@@ -144,6 +170,8 @@ def build_delay(cfg, dt: float | None = None, key: str = "delay", n: int = 1) ->
         for name in ("tau", "a", "b"):
             if name in cfg:
                 cfg[name] = _samples(cfg[name], dt, f"{key}.{name}")
+        if isinstance(cfg.get("taus"), list):
+            cfg["taus"] = [_samples(t, dt, f"{key}.taus") for t in cfg["taus"]]
     try:
         schedule = instantiate_checked(cfg, key)
     except ConfigError as exc:

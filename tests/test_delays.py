@@ -119,3 +119,16 @@ def test_delay_seed_range():
 def test_bound_key_names_the_field_that_sets_b():
     assert build_delay({"tau": 2}).bound_key == "delay.tau"
     assert build_delay({"a": 1, "b": 5, "seed": 0}, key="eval.delay").bound_key == "eval.delay.b"
+
+
+def test_constant_delays_hold_each_delay_for_a_block():
+    from dhp_torch.delays import ConstantDelays
+
+    d = build_delay({"_target_": "dhp_torch.delays.ConstantDelays", "taus": [1, 4, 2], "block": 3})
+    assert isinstance(d, ConstantDelays) and d.bound == 4
+    assert d.sequence(10).tolist() == [1, 1, 1, 4, 4, 4, 2, 2, 2, 1]
+    assert type(build_delay({"taus": [2, 3], "unit": "steps"})) is ConstantDelays  # inferred by its fields
+    assert build_delay({"taus": [0.2, 0.4], "unit": "time"}, dt=0.1).taus == [2, 4]
+    for bad in ({"taus": []}, {"taus": [1, -1]}, {"taus": 3}, {"taus": [1], "block": 0}):
+        with pytest.raises(ConfigError, match=r"delay\.(taus|block)"):
+            build_delay({"_target_": "dhp_torch.delays.ConstantDelays", **bad})

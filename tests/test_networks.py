@@ -80,3 +80,81 @@ def test_bad_sizes_name_their_key(compose_cfg, tmp_path, key, value):
         train.run(cfg, out_dir=tmp_path)
     assert info.value.key == f"algo.critic.{key}"
     assert not list(tmp_path.iterdir())  # refused before identification, nothing written
+
+
+def _theta_jacobian(net, X, V, W, c=None):
+    """The network output at X as a function of the LM's flat parameter vector (V, W[, c]), member 0."""
+    from dhp_torch.lm import _forward, _inputs
+
+    Xt = _inputs(net, X)
+    shapes = [V.shape[1:], W.shape[1:]] + ([c.shape[1:]] if c is not None else [])
+    sizes = [a * b for a, b in shapes]
+
+    def f(theta):
+        parts = torch.split(theta, sizes)
+        V_, W_ = parts[0].reshape(1, *shapes[0]), parts[1].reshape(1, *shapes[1])
+        c_ = parts[2].reshape(1, *shapes[2]) if c is not None else None
+        return _forward(net, Xt, V_, W_, c_)[2].reshape(-1)
+
+    theta = torch.cat([V.reshape(-1), W.reshape(-1)] + ([c.reshape(-1)] if c is not None else []))
+    return torch.autograd.functional.jacobian(f, theta), f(theta)
+
+
+@pytest.mark.parametrize("offset", [False, True])
+def test_linear_part_gauss_newton_matrix_is_jt_omega_j(offset):
+    """The LM's normal equations with the linear part L z: A = JᵀΩJ and JᵀΩr from autograd's Jacobian."""
+    from dhp_torch.lm import gauss_newton
+
+    torch.manual_seed(0)
+    net = CriticNet(5, 5, hidden=3, linear=True)
+    with torch.no_grad():
+        net.l.uniform_(-0.5, 0.5)  # L = 0 at the start would hide a transposed or dropped L block
+    X = torch.rand(1, 40, 5, dtype=torch.float64) * 2 - 1
+    T = torch.randn(1, 40, 5, dtype=torch.float64)
+    omega = torch.rand(1, 40, dtype=torch.float64)
+    omega = omega / omega.sum()
+    V = torch.cat((net.v, net.b), dim=1).detach()
+    W = torch.cat((net.w, net.l), dim=1).detach()
+    c = torch.randn(1, 1, 5, dtype=torch.float64) * 0.1 if offset else None
+    A, grad, _ = gauss_newton(net, X, T, omega, V, W, c)
+    J, y = _theta_jacobian(net, X, V, W, c)
+    om = omega[0].repeat_interleave(5)  # one weight per output entry of a state
+    torch.testing.assert_close(A[0], J.T @ (om[:, None] * J), rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(grad[0], J.T @ (om * (y - T.reshape(-1))), rtol=1e-10, atol=1e-12)
+
+
+def test_linear_critic_reaches_the_full_rank_of_2pz():
+    """λ = 2Pz of a window (n(b+1) = 10 > hidden = 4): the linear part fits it, eq. (23) alone cannot."""
+    from dhp_torch.lm import fit_least_squares
+
+    g = torch.Generator().manual_seed(0)
+    M = torch.randn(10, 10, generator=g, dtype=torch.float64)
+    P = M @ M.T / 10 + torch.eye(10, dtype=torch.float64)  # full rank 10
+    z = (torch.rand(1, 512, 10, generator=g, dtype=torch.float64) * 2 - 1) * 1.5
+    lam = z @ (2 * P)
+    errors = {}
+    for linear in (False, True):
+        torch.manual_seed(0)
+        net = CriticNet(10, 10, hidden=4, linear=linear)
+        fit = fit_least_squares(net, z, lam, max_iter=15)
+        errors[linear] = float(fit.loss[0] / (lam**2).sum(-1).mean())
+        torch.testing.assert_close(((net(z[0]) - lam[0]) ** 2).sum(-1).mean(), fit.loss[0] * 1.0)
+    assert errors[True] < 1e-6 and errors[False] > 1e-2
+
+
+def test_linear_part_keeps_zero_and_round_trips(tmp_path):
+    from dhp_torch.checkpoint import load_networks, save_networks
+
+    torch.manual_seed(0)
+    critic = CriticNet(6, 6, hidden=8, members=2, linear=True)
+    with torch.no_grad():
+        critic.l.uniform_(-1, 1)
+    zero = torch.zeros(2, 3, 6, dtype=torch.float64)
+    assert torch.equal(critic(zero), zero)  # λ̂(0) = 0 with the linear part too
+    assert CriticNet(6, 6, linear=True).l.abs().max() == 0  # starts as eq. (23)
+    model, action = ModelNet(2, 1), ActionNet(6, 1, members=2)
+    path = save_networks(tmp_path / "networks.pt", model=model, critic=critic, action=action)
+    loaded = load_networks(path)[0]["critic"]
+    X = torch.randn(2, 4, 6, dtype=torch.float64)
+    torch.testing.assert_close(loaded(X), critic(X), rtol=0, atol=0)
+    torch.testing.assert_close(critic.member(1)(X[1]), critic(X)[1], rtol=0, atol=1e-15)
