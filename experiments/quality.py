@@ -1,4 +1,4 @@
-"""Control quality at the larger delays (issue 22): train once, evaluate at several delays, side by side.
+"""Control quality at the larger delays: train once, evaluate at several delays, side by side.
 
     OMP_NUM_THREADS=1 nice -n 10 python experiments/quality.py --plant example2 --delay tau4 \
         --eval tau4 --seed 0 --ensemble 5 algo=dhp_window algo.critic.hidden=16

@@ -291,5 +291,5 @@ def page(root: Path, jobs: list[Job], report: dict, cells: pd.DataFrame) -> str:
         for name, caption in report["figures"]:
             md += [f"![{name.removesuffix('.png')}]({name})", "", _wrap(f"*{caption}*"), ""]
     md += job_lists(root, jobs)
-    md += ["Every statistic of every cell: [table.md](table.md), table.csv.", ""]
+    md += ["Every statistic of every cell: [table.md](table.md), [table.csv](table.csv).", ""]
     return "\n".join(md)
