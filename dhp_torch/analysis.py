@@ -282,8 +282,22 @@ def spectral_radius(M: np.ndarray) -> float:
 
 
 def _radii(gains: list[np.ndarray], matrices, taus: list[int], window: bool) -> dict:
-    A, Ad, B = (np.asarray(M, dtype=np.float64) for M in matrices)
-    return {str(t): [_radius(closed_loop_system(A, Ad, B, K, t, window)) for K in gains] for t in taus}
+    """Spectral radius per τ and member: member j's gain with ``matrices`` (A, Ad, B), or with
+    ``matrices[j]`` when a list gives each member its own (its own model network)."""
+    each = matrices if isinstance(matrices, list) else [matrices] * len(gains)
+    each = [tuple(np.asarray(M, dtype=np.float64) for M in m) for m in each]
+    return {
+        str(t): [_radius(closed_loop_system(*m, K, t, window)) for K, m in zip(gains, each, strict=True)]
+        for t in taus
+    }
+
+
+def model_matrices(agent) -> list[tuple]:
+    """(A, Ad, B) of each member's identified model network at the origin (its Jacobians)."""
+    from dhp_torch.plants.model import ModelPlant
+
+    model, E = agent.model, agent.members
+    return [ModelPlant(model.member(j) if E > 1 else model, agent.plant).nominal_linear() for j in range(E)]
 
 
 def _radius(sys) -> float:
@@ -404,7 +418,6 @@ def analyze(
 ) -> dict:
     """The analysis record of a trained agent (module docstring); written into ``out_dir`` when given."""
     from dhp_torch.bound import clairvoyant_bound
-    from dhp_torch.plants.model import ModelPlant
 
     if agent.training is None:
         raise RuntimeError("nothing to analyse: the agent has not learned (call learn() or load a run)")
@@ -418,10 +431,7 @@ def analyze(
     taus = list(range(0, max(delay.bound, 2) + 1))
     if window:
         taus = [t for t in taus if t <= view.history_len]
-    model_matrices = ModelPlant(
-        agent.model.member(0) if agent.model.members > 1 else agent.model, plant
-    ).nominal_linear()
-    radius = {"model": _radii(gains, model_matrices, taus, window), "nominal": None}
+    radius = {"model": _radii(gains, model_matrices(agent), taus, window), "nominal": None}
     try:
         radius["nominal"] = _radii(gains, plant.nominal_linear(), taus, window)
     except (NotImplementedError, AttributeError):

@@ -13,7 +13,6 @@ from omegaconf import DictConfig
 
 from dhp_torch.config import CONFIG_DIR
 
-
 if os.environ.get("PYTEST_XDIST_WORKER"):  # `pytest -n 2`: one torch thread per worker, not one per core each
     torch.set_num_threads(1)
 

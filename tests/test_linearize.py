@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from dhp_torch.analysis import _radii, linearize
+from dhp_torch.analysis import _radii, linearize, model_matrices
 from dhp_torch.config import ConfigError
 from dhp_torch.plants.model import ModelPlant
 from tests.test_analysis import _radius_by_hand
@@ -59,6 +59,20 @@ def test_poles_equal_the_analysis_record(agents, view):
         for t in (0, 1, 2):
             radius = float(np.abs(agent.linearize(on=on, tau=t).poles()).max())
             assert radius == pytest.approx(record[str(t)][0], rel=1e-10, abs=1e-12)
+
+
+def test_each_member_is_analysed_with_its_own_model():
+    """An ensemble's members have their own model networks: member 1's radius in the analysis record
+    is its gain on its own model, the StateSpace that linearize(member=1) gives."""
+    from dhp_torch import DHP
+
+    agent = DHP("example1", 2, seed=0, ensemble=2, **TINY).learn()
+    gains = linearize(agent.action, agent.view, agent.plant.n)
+    record = _radii(gains, model_matrices(agent), [2], False)["2"]
+    for j in (0, 1):
+        radius = float(np.abs(agent.linearize(member=j).poles()).max())
+        assert record[j] == pytest.approx(radius, rel=1e-10)
+    assert record[0] != pytest.approx(record[1], rel=1e-6)  # the members differ: the check can fail
 
 
 def test_input_is_a_disturbance_on_u_and_the_output_the_augmented_state(agents):
