@@ -277,8 +277,7 @@ def spectral_radius(M: np.ndarray) -> float:
     """max |pole| of the discrete-time system z(k+1) = M z(k) (python-control's poles)."""
     import control
 
-    sys = control.ss(M, np.zeros((M.shape[0], 1)), np.zeros((1, M.shape[0])), 0, dt=True)
-    return float(np.abs(sys.poles()).max())
+    return _radius(control.ss(M, np.zeros((M.shape[0], 1)), np.zeros((1, M.shape[0])), 0, dt=True))
 
 
 def _radii(gains: list[np.ndarray], matrices, taus: list[int], window: bool) -> dict:
