@@ -93,6 +93,8 @@ def _net(cls: type[TanhNet], entry: dict, where: str = "", key: str = "controlle
             else:
                 sizes = spec["in_dim"], spec["out_dim"], spec["hidden"], spec.get("bias", True)
                 linear = {"linear": True} if spec.get("linear") is True else {}  # a critic's linear part
+                if cls is CriticNet and spec.get("per_delay") is True:  # … one per delay
+                    linear |= {"per_delay": True, "delays": spec.get("delays")}
                 net = cls(*sizes, members=spec["members"], **linear)
         state = entry["state"]
         if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
@@ -101,7 +103,9 @@ def _net(cls: type[TanhNet], entry: dict, where: str = "", key: str = "controlle
             if value.dtype != torch.float64 or not bool(torch.isfinite(value).all()):
                 raise ConfigError(key, f"{where}: the weight {name} is not finite float64 (damaged)")
         net.load_state_dict(state)
-    except ConfigError:
+    except ConfigError as exc:
+        if exc.key.startswith("."):  # a setting of the stored spec, not of the user's config
+            raise ConfigError(key, f"{where}: {str(exc).split(': ', 1)[-1]} (damaged)") from None
         raise
     except (RuntimeError, ValueError, TypeError, KeyError) as exc:
         problem = f"{where}: the network does not match its spec (damaged): {short_reason(exc)}"

@@ -19,5 +19,9 @@ DTYPE = torch.float64
 DIVERGENCE_LIMIT = 1e6
 """A state beyond this magnitude (or non-finite) marks a run as diverged (see README, Metrics)."""
 
+TAU_STEPS = 10_000
+"""Training draws τ(k) of a schedule at a step k uniform in {0, …, TAU_STEPS − 1}; its delays are the
+distinct values over those steps."""
+
 PACKAGE_DIR = Path(__file__).resolve().parent
 """The installed package's folder (its source is hashed into the cache key and the provenance)."""

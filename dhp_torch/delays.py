@@ -23,6 +23,7 @@ from dhp_torch.config import (
     random_seed,
     target_class,
 )
+from dhp_torch.constants import TAU_STEPS
 
 
 class DelaySchedule(ABC):
@@ -54,6 +55,10 @@ class DelaySchedule(ABC):
     def label(self) -> str:
         """Short name used in tables and figure titles."""
         return type(self).__name__
+
+    def values(self) -> list[int]:
+        """The distinct delays τ(k) takes over the training's steps k < TAU_STEPS, in increasing order."""
+        return sorted({int(t) for t in self.sequence(TAU_STEPS)})
 
 
 class ConstantDelay(DelaySchedule):

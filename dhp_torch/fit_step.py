@@ -95,6 +95,7 @@ class FitStep:
             s.fit_iterations,
             offset=algo.fit_offset,
             rows=s.gn_states,
+            tau=batch.tau,
         )
         if not everyone:
             all_critic.assign(idx, critic)

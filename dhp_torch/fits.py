@@ -42,13 +42,14 @@ def fit_critic(
     iterations: int,
     offset: bool = False,
     rows: int | None = None,
+    tau: torch.Tensor | None = None,
 ) -> Fit:
     """The critic towards this iteration's fixed targets, warm-started from critic_i's weights.
 
     A fit to convergence, so that the change criterion reflects the iteration rather than optimiser
     noise. ``offset`` adds a free output constant per member, dropped afterwards (HDP's relative value
-    iteration).
+    iteration). ``tau``: each state's τ(k), read by a critic with a linear part per delay.
     """
     return fit_least_squares(
-        critic, inputs, target, weight, max_iter=iterations, offset=offset, active=active, rows=rows
+        critic, inputs, target, weight, max_iter=iterations, offset=offset, active=active, rows=rows, tau=tau
     )

@@ -48,13 +48,24 @@ def _inputs(net: TanhNet, X: torch.Tensor) -> torch.Tensor:
     return torch.cat((X, torch.ones_like(X[..., :1])), dim=-1) if net.bias else X
 
 
-def _forward(net: TanhNet, Xt: torch.Tensor, V: torch.Tensor, W: torch.Tensor, c) -> tuple[torch.Tensor, ...]:
-    """(tanh(a), h, y) at X̃: a = X̃V, h = tanh(a) − tanh(b) (anchored) or tanh(a), y = hW (+ c)."""
+def _forward(
+    net: TanhNet, Xt: torch.Tensor, V: torch.Tensor, W: torch.Tensor, c, Phi: torch.Tensor | None = None
+) -> tuple[torch.Tensor, ...]:
+    """(tanh(a), h, y) at X̃: a = X̃V, h = tanh(a) − tanh(b) (anchored) or tanh(a), y = hW (+ c).
+
+    With a linear part the output layer's features are [h, Φ], Φ = ``net.linear_features`` (X itself,
+    or X in the block of its τ(k) for a linear part per delay): W holds w over the L of the linear part.
+    """
     t = torch.tanh(Xt @ V)
     h = t - torch.tanh(V[:, -1:]) if net.bias else t
-    if net.linear:  # the output layer's features are [h, X]: W holds w over the L of the linear part
-        h = torch.cat((h, Xt[..., : net.in_dim]), dim=-1)
+    if net.linear:
+        h = torch.cat((h, Xt[..., : net.in_dim] if Phi is None else Phi), dim=-1)
     return t, h, h @ W + (0.0 if c is None else c)
+
+
+def _features(net: TanhNet, X: torch.Tensor, tau: torch.Tensor | None) -> torch.Tensor | None:
+    """Φ of the linear part at X (``None``: no linear part, or X itself)."""
+    return net.linear_features(X, tau) if net.linear and net.delays is not None else None
 
 
 def _loss(y: torch.Tensor, T: torch.Tensor, omega: torch.Tensor) -> torch.Tensor:
@@ -70,15 +81,16 @@ def gauss_newton(
     W: torch.Tensor,
     c,
     rows: int | None = None,
+    tau: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(A = JᵀΩJ ``(E, P, P)``, the gradient JᵀΩr ``(E, P)``, the loss ``(E,)``) at (V, W, c).
 
     ``omega`` ``(E, N)`` are the normalised weights (Σ = 1 per member); the parameter order is
     V (d × hidden, row-major, the bias last), W (hidden × out, row-major), then c (out) when given.
-    ``rows``: see :func:`_normal_matrix`.
+    ``rows``: see :func:`_normal_matrix`. ``tau``: each state's τ(k), for a linear part per delay.
     """
     Xt = _inputs(net, X)
-    t, h, y = _forward(net, Xt, V, W, c)
+    t, h, y = _forward(net, Xt, V, W, c, _features(net, X, tau))
     A, grad = _normal_matrix(net, Xt, omega, V, W, c, t, h, y - T, rows)
     return A, grad, _loss(y, T, omega)
 
@@ -161,6 +173,7 @@ def fit_least_squares(
     on_iteration=None,
     ridge: float = RIDGE,
     rows: int | None = None,
+    tau: torch.Tensor | None = None,
 ) -> Fit:
     """Fit ``net`` (in place) to targets T ``(E, N, out)`` at inputs X ``(E, N, in)`` by Levenberg–Marquardt.
 
@@ -184,6 +197,8 @@ def fit_least_squares(
         Weight of ‖θ‖² added to each member's loss (:data:`RIDGE`); the returned loss is the MSE alone.
     rows
         States the Gauss–Newton matrix is built from (:func:`_normal_matrix`); default all.
+    tau
+        ``(E, N)`` τ(k) of each state, which a linear part per delay reads (``net.delays``).
     """
     E = net.members
     with torch.no_grad():
@@ -208,6 +223,9 @@ def fit_least_squares(
             return parts[0], parts[1], (parts[2] if offset else None)
 
         Xt = _inputs(net, X)
+        Phi = _features(net, X, tau)
+        if val is not None and Phi is not None:
+            raise ValueError("a validation set is not supported for a linear part per delay")
         Xt_val = _inputs(net, val[0]) if val is not None else None
 
         def val_loss(th: torch.Tensor) -> torch.Tensor:
@@ -219,7 +237,7 @@ def fit_least_squares(
 
         def evaluate(th: torch.Tensor):
             """(t, h, r, objective) at th: one forward pass over every state."""
-            t, h, y = _forward(net, Xt, *unpack(th))
+            t, h, y = _forward(net, Xt, *unpack(th), Phi)
             r = y - T
             return t, h, r, (((r * r).sum(-1) * omega).sum(-1)) + ridge * (th * th).sum(-1)
 
@@ -270,7 +288,7 @@ def fit_least_squares(
                 on_iteration(i, loss, v_now)
         if val is not None:
             theta = best_theta
-        loss = _loss(_forward(net, Xt, *unpack(theta))[2], T, omega)
+        loss = _loss(_forward(net, Xt, *unpack(theta), Phi)[2], T, omega)
         V_fit, W_fit, c_fit = unpack(theta)
         if net.bias:
             net.v.copy_(V_fit[:, :-1])

@@ -19,6 +19,7 @@ members = 1; it also takes ``(batch, in)`` and returns ``(batch, out)``.
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
 
 import torch
 from torch import nn
@@ -46,6 +47,11 @@ class TanhNet(nn.Module):
         a delay window: λ = ∂V/∂z of a linear plant is 2Pz, of rank up to n(b+1), which a tanh layer of
         ``hidden`` < n(b+1) units cannot represent (its linearisation wᵀ diag(1 − tanh²(b)) vᵀ has rank
         ≤ hidden); the linear part carries it and the tanh units the nonlinearity.
+    delays
+        With ``linear``: one linear part per delay of this list, F̂(X, τ) = L_τᵀ X + (eq. (23)
+        anchored), the tanh layer shared; :meth:`forward` then needs each row's τ(k). L is stored as
+        ``(members, len(delays)·in, out)``, the block of τ's position in ``delays``; a τ not in the list
+        takes the nearest listed one.
     """
 
     def __init__(
@@ -57,6 +63,7 @@ class TanhNet(nn.Module):
         init: float = 0.5,
         members: int = 1,
         linear: bool = False,
+        delays: Sequence[int] | None = None,
     ) -> None:
         super().__init__()
         hidden = integer(hidden, ".hidden", minimum=1)
@@ -74,11 +81,30 @@ class TanhNet(nn.Module):
         for p in self.parameters():
             nn.init.uniform_(p, -init, init)
         self.linear = linear
-        self.l = nn.Parameter(torch.zeros(E, self.in_dim, self.out_dim, dtype=DTYPE)) if linear else None
+        self.delays = _delay_list(delays, linear)
+        blocks = 1 if self.delays is None else len(self.delays)
+        self.l = (
+            nn.Parameter(torch.zeros(E, blocks * self.in_dim, self.out_dim, dtype=DTYPE)) if linear else None
+        )
 
-    def forward(self, X: torch.Tensor) -> torch.Tensor:
+    def linear_features(self, X: torch.Tensor, tau: torch.Tensor | None) -> torch.Tensor:
+        """What the linear part multiplies: X itself, or with ``delays`` the block vector that holds X
+        in τ(k)'s block and zeros elsewhere (``(..., in)``, ``(...)`` → ``(..., len(delays)·in)``)."""
+        if self.delays is None:
+            return X
+        if tau is None:
+            raise ValueError("a critic with a linear part per delay needs each state's tau(k)")
+        listed = torch.as_tensor(self.delays, dtype=torch.long)
+        slot = (tau.to(torch.long).unsqueeze(-1) - listed).abs().argmin(-1)  # nearest listed delay
+        if slot.ndim < X.ndim - 1:  # one τ per row of every member
+            slot = slot.expand(X.shape[:-1])
+        onehot = torch.nn.functional.one_hot(slot, len(self.delays)).to(X.dtype)
+        return (onehot.unsqueeze(-1) * X.unsqueeze(-2)).flatten(-2)
+
+    def forward(self, X: torch.Tensor, tau: torch.Tensor | None = None) -> torch.Tensor:
         """``(members, batch, in)`` → ``(members, batch, out)``; a plain network maps ``(..., in)`` →
-        ``(..., out)``, and an ensemble takes ``(batch, in)`` too, for every member.
+        ``(..., out)``, and an ensemble takes ``(batch, in)`` too, for every member. ``tau``
+        (the shape of X without its last axis): each row's τ(k), read only by a linear part per delay.
 
         Every shape goes through the same batched matmul, so that member j of an ensemble computes
         exactly what a plain network with its weights computes.
@@ -87,6 +113,7 @@ class TanhNet(nn.Module):
         if E == 1:
             shape = X.shape[:-1]
             X = X.reshape(1, -1, X.shape[-1])
+            tau = None if tau is None else tau.reshape(1, -1)
         else:
             X = X.expand(E, *X.shape) if X.ndim == 2 else X
             if X.ndim != 3 or X.shape[0] != E:
@@ -96,7 +123,7 @@ class TanhNet(nn.Module):
         else:
             out = (torch.tanh(X @ self.v + self.b) - torch.tanh(self.b)) @ self.w  # F̂(0) = w·0 = 0 exactly
         if self.l is not None:
-            out = out + X @ self.l
+            out = out + self.linear_features(X, tau) @ self.l
         return out.reshape(*shape, self.out_dim) if E == 1 else out
 
     def spec(self) -> dict:
@@ -108,6 +135,7 @@ class TanhNet(nn.Module):
             "bias": self.bias,
             "members": self.members,
             **({"linear": True} if self.linear else {}),
+            **({"delays": list(self.delays)} if self.delays is not None else {}),
         }
 
     @classmethod
@@ -142,6 +170,26 @@ class TanhNet(nn.Module):
         return self.select([j])
 
 
+def at_delay(critic: nn.Module, f: torch.Tensor, tau: torch.Tensor | None) -> torch.Tensor:
+    """critic(f), with each row's τ(k) for a critic whose linear part is per delay (any other critic,
+    a user's module included, is called on f alone)."""
+    return critic(f, tau) if getattr(critic, "delays", None) is not None else critic(f)
+
+
+def _delay_list(delays: Sequence[int] | None, linear: bool) -> tuple[int, ...] | None:
+    """The checked ``delays`` of a linear part per delay (``None``: one linear part)."""
+    if delays is None:
+        return None
+    if not linear:
+        raise ConfigError(".per_delay", "a linear part per delay needs .linear=true")
+    if isinstance(delays, str) or not hasattr(delays, "__len__") or len(delays) == 0:
+        raise ConfigError(".per_delay", f"expected a non-empty list of delays, got {delays!r}")
+    listed = tuple(integer(t, ".per_delay", minimum=0) for t in delays)
+    if len(set(listed)) != len(listed) or list(listed) != sorted(listed):
+        raise ConfigError(".per_delay", f"expected distinct delays in increasing order, got {list(listed)}")
+    return listed
+
+
 class ModelNet(TanhNet):
     """x̂(k+1) = F̂([x(k), x(k−τ(k)), u(k)]), eq. (24).
 
@@ -169,6 +217,9 @@ class CriticNet(TanhNet):
 
     ``in_dim`` is what :mod:`dhp_torch.state` gives it: n for x(k) (the paper), n(b+1) for the window.
     ``linear``: a linear part beside the tanh layer (:class:`TanhNet`; ``algo.critic.linear``).
+    ``per_delay``: one linear part per delay of the training schedule (``delays``, its distinct values,
+    given by the pipeline), so that λ̂(z, τ) is the costate of a plant whose delay stays τ: the critic
+    of a controller trained for a delay range (``algo.critic.per_delay``).
     """
 
     def __init__(
@@ -180,8 +231,17 @@ class CriticNet(TanhNet):
         init: float = 0.5,
         members: int = 1,
         linear: bool = False,
+        per_delay: bool = False,
+        delays: Sequence[int] | None = None,
     ) -> None:
-        super().__init__(in_dim, hidden, out_dim, bias, init, members, linear)
+        if not isinstance(per_delay, bool):
+            raise ConfigError(".per_delay", f"expected true or false, got {per_delay!r}")
+        if per_delay and delays is None:
+            raise ConfigError(".per_delay", "needs the training schedule's delays (built by the pipeline)")
+        super().__init__(in_dim, hidden, out_dim, bias, init, members, linear, delays if per_delay else None)
+
+    def spec(self) -> dict:
+        return {**super().spec(), **({"per_delay": True} if self.delays is not None else {})}
 
 
 class ActionNet(TanhNet):

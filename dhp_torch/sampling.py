@@ -29,13 +29,11 @@ from dataclasses import dataclass
 
 import torch
 
-from dhp_torch.constants import DTYPE
+from dhp_torch.constants import DTYPE, TAU_STEPS
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.networks import ModelNet
 from dhp_torch.state import delayed, shift
 
-TAU_STEPS = 10_000
-"""τ(k) is drawn from the schedule at a step k uniform in {0, …, TAU_STEPS − 1}."""
 Policy = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 """u(k) from a window ``(members, batch, L, n)`` and x(k−τ(k)) ``(members, batch, n)``."""
 

@@ -45,7 +45,7 @@ from dhp_torch.members import (  # noqa: F401  (re-exported: the records had the
     MemberResult,
     TrainingResult,
 )
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet
+from dhp_torch.networks import ActionNet, CriticNet, ModelNet, at_delay
 from dhp_torch.observers import TRAINING_FILE, Callback
 from dhp_torch.plants import Plant
 from dhp_torch.plants.model import ModelPlant
@@ -193,8 +193,8 @@ class ADPTrainer:
         per_state = L * plant.n * 3 + critic.out_dim * 2  # window, its gradient, targets
         affordable(s.states * E * per_state, "trainer.states", "the training states")
         affordable(s.eval_states * E * L * plant.n, "trainer.eval_states", "the fixed state set")
-        eval_window = BoxStates(plant.box_x, L, delay, s.eval_states, self.gens).draw().window
-        self.eval_inputs = self.view.critic_input(eval_window)
+        eval_states = BoxStates(plant.box_x, L, delay, s.eval_states, self.gens).draw()
+        self.eval_inputs, self.eval_tau = self.view.critic_input(eval_states.window), eval_states.tau
         self.source = state_source(s, model, plant.box_x, L, delay, self.gens)
         self.model_plant = ModelPlant(model, plant)
         seeds = list(seeds) if seeds is not None else [None] * E
@@ -346,8 +346,12 @@ class ADPTrainer:
     def _change(self, critic_i: CriticNet | None) -> tuple[torch.Tensor, torch.Tensor]:
         """Per member (‖critic_{i+1} − critic_i‖, the same relative to ‖critic_{i+1}‖), RMS over the set."""
         with torch.no_grad():
-            new = self.critic(self.eval_inputs)
-            old = torch.zeros_like(new) if critic_i is None else critic_i(self.eval_inputs)
+            new = at_delay(self.critic, self.eval_inputs, self.eval_tau)
+            old = (
+                torch.zeros_like(new)
+                if critic_i is None
+                else at_delay(critic_i, self.eval_inputs, self.eval_tau)
+            )
         change = weighted_mse(new, old, torch.ones(new.shape[:-1], dtype=new.dtype)).sqrt()
         scale = weighted_mse(new, torch.zeros_like(new), torch.ones(new.shape[:-1], dtype=new.dtype)).sqrt()
         return change, torch.where(scale > 0, change / scale, torch.full_like(change, math.inf))

@@ -20,6 +20,8 @@ critic:               # F̂(X) = wᵀ tanh(vᵀX), eq. (23); Example 1: 2-8-2 (w
   init: 0.5           # initial weights uniform in [−0.5, 0.5]
   linear: false       # true: a linear part L z beside the tanh layer (from L = 0), so that λ̂ can reach the
                       # full rank of 2Pz; the window view needs it (n(b+1) outputs > hidden; dhp_window sets it)
+  per_delay: false    # true (with linear): one linear part L_τ per delay of the training schedule, each
+                      # continued under its own τ in the targets: one controller for a delay range
 action:               # Example 1: 4-8-1
   _target_: dhp_torch.networks.ActionNet
   hidden: 8

@@ -28,7 +28,7 @@ from dhp_torch.algorithms.uncertainty import PlanningUncertainty, average
 from dhp_torch.config import one_of
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.ensemble import ModelEnsemble
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet
+from dhp_torch.networks import ActionNet, CriticNet, ModelNet, at_delay
 from dhp_torch.plants import Plant
 from dhp_torch.state import build_state, delayed, shift
 
@@ -45,6 +45,9 @@ class Step(NamedTuple):
     weights: torch.Tensor | None = None
     """With F: the M weights of the next states, which are folded into the batch, ``(members, batch·M, ·)``
     (state-major); ``None``: one next state per state."""
+    tau: torch.Tensor | None = None
+    """τ at the next states, ``(members, batch[·M])``: the state's own τ(k), the delay a critic with a
+    linear part per delay continues under (a plant whose delay stays what it is)."""
 
     def mean(self, values: torch.Tensor) -> torch.Tensor:
         """The weighted mean over the M next states of each state, ``(E, B·M, …)`` → ``(E, B, …)``."""
@@ -76,9 +79,10 @@ class ADPAlgorithm(ABC):
 
     Required
     --------
-    ``critic_dim``: the critic's output size. ``costate(critic, f)``: λ̂ = ∂V̂/∂f at critic inputs f,
-    detached. ``critic_target(critic, model, action, batch)``: the regression target of the next critic
-    from the current one (``critic=None`` stands for V_0 = 0).
+    ``critic_dim``: the critic's output size. ``costate(critic, f, tau)``: λ̂ = ∂V̂/∂f at critic inputs f
+    (under delays ``tau``, read by a critic with a linear part per delay), detached.
+    ``critic_target(critic, model, action, batch)``: the regression target of the next critic from the
+    current one (``critic=None`` stands for V_0 = 0).
 
     Optional
     --------
@@ -114,6 +118,8 @@ class ADPAlgorithm(ABC):
         self.box_u, self.m = plant.box_u, plant.m
         self.view = build_state(state, plant.n, delay.bound, window)
         self.derivative = one_of(derivative, "algo.derivative", ("partial", "total"))
+        self.delays = delay.values()
+        """The training schedule's distinct delays (a linear part per delay has one block per entry)."""
         self.window_len = max(self.view.history_len, delay.bound) + 1
         """L, the length of the training windows: the view's and x(k−τ(k))'s for every τ(k) ≤ b."""
 
@@ -122,7 +128,9 @@ class ADPAlgorithm(ABC):
     def critic_dim(self) -> int: ...
 
     @abstractmethod
-    def costate(self, critic: CriticNet | None, f: torch.Tensor) -> torch.Tensor:
+    def costate(
+        self, critic: CriticNet | None, f: torch.Tensor, tau: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """λ̂_i(f) ``(..., critic_in)``, detached; zero for ``critic=None`` (V_0 = 0)."""
 
     @abstractmethod
@@ -155,13 +163,14 @@ class ADPAlgorithm(ABC):
         u = self.policy(action, window, x_del) if u is None else u
         if weights is None:
             x_next = model(x, x_del, u)
-            return Step(x, x_del, u, x_next, self.view.critic_input(shift(window, x_next)))
+            return Step(x, x_del, u, x_next, self.view.critic_input(shift(window, x_next)), tau=tau)
         if F is None:
             x_next = model.draws(x, x_del, u).flatten(1, 2)
         else:
             x_next = (model(x, x_del, u).unsqueeze(-2) + self.planning.delta(F, x, x_del, u)).flatten(1, 2)
         windows = window.repeat_interleave(weights.numel(), dim=1)
-        return Step(x, x_del, u, x_next, self.view.critic_input(shift(windows, x_next)), weights)
+        taus = tau.repeat_interleave(weights.numel(), dim=1)
+        return Step(x, x_del, u, x_next, self.view.critic_input(shift(windows, x_next)), weights, taus)
 
     def policy(self, action: ActionNet | None, window: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:
         """u_i(k) = û(action input) (detached for ``derivative=partial``); u_0 = 0 for ``action=None``."""
@@ -193,7 +202,7 @@ class ADPAlgorithm(ABC):
             x_next = x_next.detach().requires_grad_(True)
             with torch.enable_grad():
                 f = self.view.critic_input(shift(window, x_next))
-                lam = self.costate(critic, f.detach())
+                lam = self.costate(critic, f.detach(), tau)
                 (grad,) = torch.autograd.grad(f, x_next, grad_outputs=lam)
             return grad
 
@@ -202,9 +211,11 @@ class ADPAlgorithm(ABC):
         F = self.planning.worst(next_costate, x, x_del, u, x_nominal)
         return F, torch.ones(1, dtype=F.dtype)
 
-    def costate_graph(self, critic: CriticNet, f: torch.Tensor) -> torch.Tensor:
+    def costate_graph(
+        self, critic: CriticNet, f: torch.Tensor, tau: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """λ̂_i(f) as a differentiable function of f (for Newton steps on eq. (28)); DHP: the critic."""
-        return critic(f)
+        return at_delay(critic, f, tau)
 
     def action_solution(
         self, critic: CriticNet | None, model: ModelNet, batch, u: torch.Tensor, steps: int = 5
@@ -227,18 +238,18 @@ class ADPAlgorithm(ABC):
         """
         if critic is None:
             return torch.zeros_like(u)
-        window, tau = batch.window.detach(), batch.tau
+        window, tau, T = self.over_delays(critic, batch.window.detach(), batch.tau)
         u = u.detach()
         m = u.shape[-1]
         eye = torch.eye(m, dtype=u.dtype)
-        F, weights = self.plan(critic, model, window, tau, u)
+        F, weights = self.plan(critic, model, window, tau, u.repeat_interleave(T, dim=1))
         for step_j in range(steps):
             if self.planning.mode == "worst_case" and step_j > 0:
-                F, weights = self.plan(critic, model, window, tau, u)
+                F, weights = self.plan(critic, model, window, tau, u.repeat_interleave(T, dim=1))
             u = u.requires_grad_(True)
             with torch.enable_grad():
-                s = self.step(model, None, window, tau, u=u, F=F, weights=weights)
-                lam_next = self._weighted(s, self.costate_graph(critic, s.next_input))
+                s = self.step(model, None, window, tau, u=u.repeat_interleave(T, dim=1), F=F, weights=weights)
+                lam_next = self._weighted(s, self.costate_graph(critic, s.next_input, s.tau)) / T
                 (dxdu_T_lam,) = torch.autograd.grad(s.next_input, u, grad_outputs=lam_next, create_graph=True)
                 g = u + 0.5 * dxdu_T_lam @ self.R_inv.T
                 rows = [torch.autograd.grad(g[..., j].sum(), u, retain_graph=j < m - 1)[0] for j in range(m)]
@@ -261,14 +272,28 @@ class ADPAlgorithm(ABC):
         vector-Jacobian product, at the action's current output ``u``. In the window view only the
         newest block of z(k+1) depends on u(k).
         """
-        window = batch.window.detach()
-        F, weights = self.plan(critic, model, window, batch.tau, u)
+        window, tau, T = self.over_delays(critic, batch.window.detach(), batch.tau)
+        F, weights = self.plan(critic, model, window, tau, u.repeat_interleave(T, dim=1))
         u = u.detach().requires_grad_(True)
         with torch.enable_grad():
-            s = self.step(model, None, window, batch.tau, u=u, F=F, weights=weights)
-            lam_next = self._weighted(s, self.costate(critic, s.next_input.detach()))
+            s = self.step(model, None, window, tau, u=u.repeat_interleave(T, dim=1), F=F, weights=weights)
+            lam_next = self._weighted(s, self.costate(critic, s.next_input.detach(), s.tau)) / T
             (dxdu_T_lam,) = torch.autograd.grad(s.next_input, u, grad_outputs=lam_next)
         return (-0.5 * dxdu_T_lam @ self.R_inv.T).detach()  # eq. (28), E_F[…] with F
+
+    def over_delays(
+        self, critic: CriticNet | None, window: torch.Tensor, tau: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, int]:
+        """(windows, delays, T) at which the action's u(k) is weighed: the states themselves (T = 1),
+        or, for a critic with a linear part per delay, each state under every one of its T delays
+        (state-major), so that u(k) minimises the mean over the delays of U + V̂_i(z(k+1); τ): one
+        action for a plant whose delay is any of them and which it does not know."""
+        delays = getattr(critic, "delays", None)
+        if delays is None:
+            return window, tau, 1
+        T, B = len(delays), tau.shape[1]
+        listed = torch.as_tensor(delays, dtype=tau.dtype).repeat(B).expand(tau.shape[0], -1)
+        return window.repeat_interleave(T, dim=1), listed, T
 
     @staticmethod
     def _weighted(s: Step, lam: torch.Tensor) -> torch.Tensor:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 
 from dhp_torch.algorithms.adp import ADPAlgorithm
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet
+from dhp_torch.networks import ActionNet, CriticNet, ModelNet, at_delay
 from dhp_torch.state import delayed
 
 
@@ -36,11 +36,13 @@ class DHP(ADPAlgorithm):
     def critic_dim(self) -> int:
         return self.view.critic_in
 
-    def costate(self, critic: CriticNet | None, f: torch.Tensor) -> torch.Tensor:
+    def costate(
+        self, critic: CriticNet | None, f: torch.Tensor, tau: torch.Tensor | None = None
+    ) -> torch.Tensor:
         if critic is None:
             return torch.zeros_like(f)
         with torch.no_grad():
-            return critic(f)
+            return at_delay(critic, f, tau)
 
     def critic_target(
         self, critic: CriticNet | None, model: ModelNet, action: ActionNet, batch
@@ -50,7 +52,7 @@ class DHP(ADPAlgorithm):
             u = self.policy(action, window, delayed(window, batch.tau))
             F, weights = self.plan(critic, model, window, batch.tau, u)
             s = self.step(model, action, window, batch.tau, u=u, F=F, weights=weights)
-            lam_next = self.costate(critic, s.next_input.detach())
+            lam_next = self.costate(critic, s.next_input.detach(), s.tau)
             inner = s.next_input * lam_next
             inner = inner.sum() if s.weights is None else s.mean(inner.sum(-1)).sum()
             total = self.stage_cost(s.x, s.u, s.x_del).sum() + inner

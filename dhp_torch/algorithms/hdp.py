@@ -6,7 +6,7 @@ import torch
 
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.delays import DelaySchedule
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet
+from dhp_torch.networks import ActionNet, CriticNet, ModelNet, at_delay
 from dhp_torch.plants import Plant
 from dhp_torch.state import delayed
 
@@ -54,16 +54,20 @@ class HDP(ADPAlgorithm):
     def critic_dim(self) -> int:
         return 1
 
-    def costate(self, critic: CriticNet | None, f: torch.Tensor) -> torch.Tensor:
+    def costate(
+        self, critic: CriticNet | None, f: torch.Tensor, tau: torch.Tensor | None = None
+    ) -> torch.Tensor:
         if critic is None:
             return torch.zeros_like(f)
         f = f.detach().requires_grad_(True)
         with torch.enable_grad():
-            (lam,) = torch.autograd.grad(critic(f).sum(), f)
+            (lam,) = torch.autograd.grad(at_delay(critic, f, tau).sum(), f)
         return lam.detach()
 
-    def costate_graph(self, critic: CriticNet, f: torch.Tensor) -> torch.Tensor:
-        (lam,) = torch.autograd.grad(critic(f).sum(), f, create_graph=True)
+    def costate_graph(
+        self, critic: CriticNet, f: torch.Tensor, tau: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        (lam,) = torch.autograd.grad(at_delay(critic, f, tau).sum(), f, create_graph=True)
         return lam
 
     def critic_target(
@@ -73,7 +77,7 @@ class HDP(ADPAlgorithm):
             u = self.policy(action, batch.window, delayed(batch.window, batch.tau))
             F, weights = self.plan(critic, model, batch.window, batch.tau, u)
             s = self.step(model, action, batch.window, batch.tau, u=u, F=F, weights=weights)
-            V_next = 0.0 if critic is None else s.mean(critic(s.next_input).squeeze(-1))
+            V_next = 0.0 if critic is None else s.mean(at_delay(critic, s.next_input, s.tau).squeeze(-1))
             return (self.stage_cost(s.x, s.u, s.x_del) + V_next).unsqueeze(-1)  # eq. (12)
 
     def value(self, critic: CriticNet, f: torch.Tensor) -> torch.Tensor:

@@ -58,10 +58,15 @@ def build_networks(
     identified model for every member), and checked against ``algo.uncertainty=ensemble``'s K.
     """
     view, nets = algorithm.view, []
+    per_delay = {}
+    if specs.critic.get("per_delay") is True:  # one linear part per delay of the training schedule
+        if algorithm.name != "dhp":
+            raise ConfigError("algo.critic.per_delay", f"is for DHP's critic (λ̂), not {algorithm.name}'s")
+        per_delay = {"delays": algorithm.delays}
     for s in seeds:
         torch.manual_seed(s)
         critic = instantiate_checked(
-            specs.critic, "algo.critic", in_dim=view.critic_in, out_dim=algorithm.critic_dim
+            specs.critic, "algo.critic", in_dim=view.critic_in, out_dim=algorithm.critic_dim, **per_delay
         )
         action = instantiate_checked(specs.action, "algo.action", in_dim=view.action_in, m=plant.m)
         model = None if checkpoint else instantiate_checked(specs.model, "model.net", n=plant.n, m=plant.m)
