@@ -3,7 +3,8 @@
 "The critic stopped changing" (‖critic_{i+1} − critic_i‖ < ε, Algorithm 1) says nothing about the
 controller: a critic can settle on a fixed point whose greedy policy destabilises the model. This stage
 checks the controller itself, on the identified model only (never the true plant, which a controller
-designer does not have), under the training delay schedule:
+designer does not have), under the training delay schedule (under each of its constant delays in turn
+for ``delay=taus1_4``-style schedules, :class:`~dhp_torch.delays.ConstantDelays`):
 
 - closed-loop rollouts u(k) = û(k) of eq. (27) on x(k+1) = x̂(k+1) from the plant's initial history φ
   and from ``histories`` constant histories φ(s) = x0 drawn uniformly in the operating box (a fixed set
@@ -30,7 +31,7 @@ import torch
 
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.config import ConfigError, affordable, integer, number, one_of
-from dhp_torch.delays import DelaySchedule
+from dhp_torch.delays import ConstantDelay, ConstantDelays, DelaySchedule
 from dhp_torch.plants import Plant
 from dhp_torch.simulate import simulate
 
@@ -166,16 +167,32 @@ class Verifier:
         self.box = s.box_scale * model_plant.box_x
         self.box_u = model_plant.box_u
 
+    def schedules(self) -> list[DelaySchedule]:
+        """The delays the rollouts run under: the training schedule, or each of the constant delays of
+        a :class:`~dhp_torch.delays.ConstantDelays` in turn (a controller for a delay range must work
+        at every one of them, not under the blocks one horizon happens to see)."""
+        if isinstance(self.delay, ConstantDelays):
+            return [ConstantDelay(tau) for tau in self.delay.taus]
+        return [self.delay]
+
     def check(self, controller: Controller) -> list[Verification]:
-        """Roll ``controller`` (``members`` members, member-major batch) out on the model; one result each."""
-        E, H1 = self.phi.shape[:2]
-        traj = simulate(self.plant, controller, self.delay, phi=self.phi.flatten(0, 1))
-        x = traj.x.reshape(E, H1, *traj.x.shape[1:])
-        u = traj.u.reshape(E, H1, *traj.u.shape[1:])
-        diverged = traj.diverged.reshape(E, H1)
+        """Roll ``controller`` (``members`` members, member-major batch) out on the model; one result each.
+
+        Under several schedules (:meth:`schedules`) every history is rolled out under each, and the
+        counts and the mean cost are over all those rollouts."""
+        E, H = self.phi.shape[:2]
+        xs, us, gone, rows = [], [], [], [[] for _ in range(E)]
+        for schedule in self.schedules():
+            traj = simulate(self.plant, controller, schedule, phi=self.phi.flatten(0, 1))
+            xs.append(traj.x.reshape(E, H, *traj.x.shape[1:]))
+            us.append(traj.u.reshape(E, H, *traj.u.shape[1:]))
+            gone.append(traj.diverged.reshape(E, H))
+            # one metrics pass per rollout (t_s of the metrics' criterion and J of eq. (2) together)
+            for j in range(E):
+                rows[j] += [traj.metrics(self.plant, j * H + h) for h in range(H)]
+        x, u, diverged = torch.cat(xs, 1), torch.cat(us, 1), torch.cat(gone, 1)
+        H1 = x.shape[1]
         inside = (torch.isfinite(x) & (x.abs() <= self.box)).flatten(2).all(-1) & ~diverged
-        # one metrics pass per rollout (t_s of the metrics' criterion and J of eq. (2) together)
-        rows = [[traj.metrics(self.plant, j * H1 + h) for h in range(H1)] for j in range(E)]
         settled = torch.tensor([[m["settling_time"] is not None for m in r] for r in rows]) & inside
         u_ratio = (u.abs() / self.box_u).nan_to_num(0.0).flatten(2).amax(-1)  # (E, H1), before any divergence
         costs = [[m["cost"] for m in r] for r in rows]
@@ -203,7 +220,7 @@ class Verifier:
                     diverged=int(diverged[j].sum()),
                     u_max_ratio=ratio,
                     V_mean=V_mean,
-                    V_phi=V[0],
+                    V_phi=V[0],  # φ under the (first) schedule
                     reason="; ".join(reasons),
                 )
             )

@@ -93,6 +93,27 @@ def test_random_delay_rollouts_follow_the_schedule():
     assert frozen.V_mean != varying.V_mean
 
 
+def test_several_constant_delays_are_each_verified():
+    """Under ConstantDelays {1, 4} (blocks longer than the horizon, so one rollout from k = 0 sees only
+    τ = 1) a controller that works at τ = 1 and not at τ = 4 fails: every listed delay is checked."""
+    from dhp_torch.algorithms.classical import AugmentedLQR
+    from dhp_torch.delays import ConstantDelays
+    from dhp_torch.simulate import simulate
+    from tests.helpers import known_answer_plant
+
+    plant = known_answer_plant()
+    lqr = AugmentedLQR(plant, ConstantDelay(1))  # designed for τ = 1: diverges at τ = 4 (radius 1.05)
+    assert not simulate(plant, lqr, ConstantDelay(4)).metrics(plant, 0)["settled"]
+    settings = VerifySettings(histories=4)
+    alone = Verifier(plant, ConstantDelay(1), 1, [0], settings).check(lqr)[0]
+    both = Verifier(plant, ConstantDelays([1, 4], block=1000), 1, [0], settings)
+    assert [type(d).__name__ for d in both.schedules()] == ["ConstantDelay", "ConstantDelay"]
+    result = both.check(lqr)[0]
+    assert alone.verified and alone.rollouts == 5
+    assert not result.verified and result.rollouts == 10 and result.settled == 5
+    assert "5/10 rollouts" in result.reason
+
+
 # ------------------------------------------------------------------------------------------------
 # the trainer keeps the best verified iterate
 
