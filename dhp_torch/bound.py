@@ -86,6 +86,14 @@ class Bound:
     converged: bool
     iterations: int
     seconds: float
+    settle_by: int | None = None
+    """With a settling constraint (:func:`settling_bound`): the step k_s by which the sequence settles."""
+    lower: float | None = None
+    """With a settling constraint: no sequence that settles by k_s has J below this (see
+    :func:`settling_bound`)."""
+    free: float | None = None
+    """With a settling constraint: J* without it (``free_settling_time``: its t_s)."""
+    free_settling_time: int | None = None
 
     def gap(self, J: float | None) -> float | None:
         """J/J* − 1 of a controller's cost J from the same φ, plant and τ(k) (``None`` if J is)."""
@@ -233,6 +241,7 @@ def rollout(
     phi: torch.Tensor,
     tau: np.ndarray,
     K: torch.Tensor | None = None,
+    band: tuple[int, float, float] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """J of eq. (2) and the inputs of each sequence ``v`` ``(R, N, m)`` from φ ``(L, n)`` under τ(k).
 
@@ -245,6 +254,9 @@ def rollout(
     divergence limit (:func:`~dhp_torch.simulate.divergence_limit`), below which the rollout is the
     simulator's run exactly. Returns J ``(R,)``, u ``(R, N, m)`` and ``(R,)`` flags of the runs that
     passed the limit (the simulator's ``diverged``).
+
+    ``band = (k_s, β, μ)`` adds μ Σ_{k=k_s}^{N} Σ_i max(0, |x_i(k)| − β)² to J: the quadratic penalty of
+    leaving the settling band |x_i(k)| ≤ β from step k_s on (:func:`settling_bound`).
     """
     from dhp_torch.simulate import divergence_limit
 
@@ -269,7 +281,107 @@ def rollout(
         x_next = plant.step(x, x_del, u, torch.full((R,), k))
         diverged |= ~(x_next.abs() <= limit).all(-1)
         states.append(x_next.clamp(-limit, limit))
+    if band is not None:
+        k_s, beta, mu = band
+        outside = (torch.stack(states[k_s + b :], dim=1).abs() - beta).clamp_min(0.0)
+        J = J + mu * (outside**2).sum((1, 2))
     return J, torch.stack(inputs, dim=1), diverged
+
+
+PENALTIES = (1e2, 1e4, 1e6, 1e8)
+"""The weights μ of the band penalty, in turn, each solve warm-started from the last
+(:func:`settling_bound`)."""
+
+
+def settling_bound(
+    plant: Plant,
+    delay: DelaySchedule | int,
+    settle_by: int,
+    phi: torch.Tensor | None = None,
+    horizon: int | None = None,
+    restarts: int = RESTARTS,
+    iterations: int = ITERATIONS,
+    seed: int = 0,
+    key: str = "settle_by",
+) -> Bound:
+    """The clairvoyant bound under a settling constraint: min J of eq. (2) over u(0…N−1) subject to
+    ‖x(k)‖∞ ≤ β·‖x(0)‖∞ for every k ≥ ``settle_by`` (β the settling band of
+    :func:`~dhp_torch.metrics.settling_time`), so that t_s ≤ ``settle_by``.
+
+    It answers whether a target "t_s ≤ k_s at J ≤ J_max" can be met by any controller: none can if
+    ``lower`` > J_max. Solved by quadratic penalties of weight μ ∈ :data:`PENALTIES` in turn, each by
+    L-BFGS from the last solution (the first from J*'s inputs), on a band 1 % inside β so that the
+    final sequence lies inside the band itself.
+
+    Returns the :class:`Bound` of the sequence found (``J`` = ``inf`` if it does not settle by k_s),
+    with ``settle_by``, ``lower`` (min of J + μ·penalty at the largest μ: at the global minimiser ≤
+    the constrained optimum, since the penalty is 0 on every sequence that settles in time; global on a
+    linear plant under a constant τ, where the problem is convex; the minimum found on a nonlinear
+    one), and J* and its t_s without the constraint (``free``, ``free_settling_time``).
+    """
+    from dhp_torch.metrics import SETTLING_BAND, settling_time
+    from dhp_torch.simulate import simulate
+
+    started = time.perf_counter()
+    N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=1)
+    settle_by = integer(settle_by, key, minimum=0)  # checked before the long work
+    if settle_by > N:
+        raise ConfigError(key, f"must be ≤ the horizon N = {N}, got {settle_by}")
+    free = clairvoyant_bound(plant, delay, phi, N, restarts, iterations, seed)
+    if not isinstance(delay, DelaySchedule):
+        from dhp_torch.builders import make_delay
+
+        delay = make_delay(delay, plant)
+    phi, tau = free.phi, free.tau
+    beta = 0.99 * SETTLING_BAND * float(phi[0].abs().max())
+    v = free.u.unsqueeze(0).clone().requires_grad_(True)
+    objective = float("nan")
+    for mu in PENALTIES:
+        optimiser = torch.optim.LBFGS(
+            [v],
+            lr=1.0,
+            max_iter=iterations,
+            max_eval=2 * iterations,
+            tolerance_grad=TOLERANCE,
+            tolerance_change=1e-15,
+            history_size=50,
+            line_search_fn="strong_wolfe",
+        )
+
+        def closure(mu=mu, optimiser=optimiser) -> torch.Tensor:
+            optimiser.zero_grad()
+            total = rollout(plant, v, phi, tau, band=(settle_by, beta, mu))[0].sum()
+            total.backward()
+            return total
+
+        optimiser.step(closure)
+        with torch.no_grad():
+            objective = float(rollout(plant, v, phi, tau, band=(settle_by, beta, mu))[0][0])
+    u = v.detach()[0]
+    traj = simulate(plant, OpenLoop(u), delay, horizon=N, phi=phi.unsqueeze(0))
+    t_s = settling_time(traj.x[0].numpy())
+    J = traj.cost(plant)
+    feasible = J is not None and t_s is not None and t_s <= settle_by
+    grad = _gradient(plant, u, phi, tau)
+    return Bound(
+        J=float(J) if feasible else float("inf"),
+        u=u,
+        x=traj.x[0],
+        x_del=traj.x_del[0],
+        tau=traj.tau,
+        phi=phi,
+        restarts=free.restarts,
+        starts=free.starts,
+        costs=free.costs,
+        gradient=grad,
+        converged=feasible,
+        iterations=free.iterations,
+        seconds=time.perf_counter() - started,
+        settle_by=settle_by,
+        lower=objective,
+        free=free.J,
+        free_settling_time=settling_time(free.x.numpy()),
+    )
 
 
 def _gradient(plant: Plant, u: torch.Tensor, phi: torch.Tensor, tau: np.ndarray) -> float:
@@ -349,6 +461,9 @@ class Clairvoyant(Controller):
     restarts, iterations, seed
         Settings of :func:`clairvoyant_bound` (``controller.restarts`` ≥ 1, ``controller.iterations`` ≥ 1,
         ``controller.seed``).
+    settle_by
+        ``controller.settle_by``: play the best sequence that settles by this step instead
+        (:func:`settling_bound`): its J is the least J of any controller with t_s ≤ settle_by.
     """
 
     name = "clairvoyant"
@@ -360,10 +475,22 @@ class Clairvoyant(Controller):
         restarts: int = RESTARTS,
         iterations: int = ITERATIONS,
         seed: int = 0,
+        settle_by: int | None = None,
     ) -> None:
         if delay is None:
             raise ConfigError("controller.delay", "the clairvoyant bound needs the evaluation delay schedule")
-        self.bound = clairvoyant_bound(plant, delay, restarts=restarts, iterations=iterations, seed=seed)
+        if settle_by is None:
+            self.bound = clairvoyant_bound(plant, delay, restarts=restarts, iterations=iterations, seed=seed)
+        else:
+            self.bound = settling_bound(
+                plant,
+                delay,
+                settle_by,
+                restarts=restarts,
+                iterations=iterations,
+                seed=seed,
+                key="controller.settle_by",
+            )
         self.history_len = delay.bound
 
     def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
@@ -389,6 +516,16 @@ class Clairvoyant(Controller):
             "converged": b.converged,
             "gradient": b.gradient,
             "iterations": b.iterations,
+            **(
+                {
+                    "settle_by": b.settle_by,
+                    "J_lower": b.lower,
+                    "J_star_free": b.free,
+                    "free_settling_time": b.free_settling_time,
+                }
+                if b.settle_by is not None
+                else {}
+            ),
         }
 
 

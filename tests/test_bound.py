@@ -184,3 +184,61 @@ def test_open_loop_inputs_are_the_bounds():
     phi = plant.initial_history(1).expand(2, 2, 3)
     traj = simulate(plant, controller, delay, phi=phi)
     torch.testing.assert_close(traj.u[1], controller.bound.u, rtol=0, atol=0)
+
+
+def _constrained_qp(plant, tau: int, phi: torch.Tensor, N: int, settle_by: int, beta: float) -> float:
+    """min J s.t. |x_i(k)| ≤ β for k ≥ settle_by, as a QP (cvxpy): on a linear plant x(u) is affine,
+    built here from N + 1 simulations of the plant's own step (u = 0 and each unit input)."""
+    import cvxpy as cp
+
+    L = tau + 1
+    basis = torch.cat((torch.zeros(1, N), torch.eye(N)), dim=0).to(torch.float64)  # (N+1, N)
+    states = list(phi.flip(0).unsqueeze(1).expand(-1, N + 1, -1))
+    xd_all = []
+    for k in range(N):
+        x, x_del = states[k + L - 1], states[k + L - 1 - tau]
+        xd_all.append(x_del)
+        states.append(plant.step(x, x_del, basis[:, k : k + 1], torch.full((N + 1,), k)))
+    X = torch.stack(states[L - 1 :], dim=1).numpy()  # (N+1 runs, N+1 steps, n)
+    Xd = torch.stack(xd_all, dim=1).numpy()
+    c, M = X[0], X[1:] - X[0]  # x(k) = c(k) + Σ_j u_j M[j, k]
+    cd, Md = Xd[0], Xd[1:] - Xd[0]
+    u = cp.Variable(N)
+    Q, R, g2 = plant.Q.numpy(), float(plant.R.numpy()[0, 0]), plant.gamma2
+    cons = [cp.abs(c[k] + M[:, k, :].T @ u) <= beta for k in range(settle_by, N + 1)]
+    # J(u) = ½uᵀHu + gᵀu + J0 exactly (a quadratic), from the affine maps of x(k) and x(k−τ)
+    H = np.zeros((N, N))
+    g = np.zeros(N)
+    J0 = 0.0
+    for k in range(N):
+        H += 2 * M[:, k, :] @ Q @ M[:, k, :].T - 2 * g2 * Md[:, k, :] @ Md[:, k, :].T
+        g += 2 * M[:, k, :] @ Q @ c[k] - 2 * g2 * Md[:, k, :] @ cd[k]
+        J0 += c[k] @ Q @ c[k] - g2 * cd[k] @ cd[k]
+    H += 2 * R * np.eye(N)
+    H = (H + H.T) / 2
+    problem = cp.Problem(cp.Minimize(0.5 * cp.quad_form(u, cp.psd_wrap(H)) + g @ u + J0), cons)
+    problem.solve(solver=cp.CLARABEL)
+    return float(problem.value)
+
+
+def test_settling_bound_is_the_constrained_optimum_on_a_linear_plant():
+    """Example 1 (F(k) = cos k, Ad ≠ 0, γ² > 0) at τ = 2 from a history of distinct states: settling by
+    k_s below the free optimum's own t_s costs J; the penalty solution equals an independent QP's."""
+    from dhp_torch.bound import settling_bound
+    from dhp_torch.metrics import SETTLING_BAND, settling_time
+
+    plant = make_plant("example1", horizon=40, history=HISTORY)
+    phi = plant.initial_history(3)
+    free = clairvoyant_bound(plant, 2, phi=phi)
+
+    t_free = settling_time(free.x.numpy())
+    settle_by = t_free - 4  # the band binds
+    result = settling_bound(plant, 2, settle_by, phi=phi)
+    beta = 0.99 * SETTLING_BAND * float(phi[0].abs().max())
+    exact = _constrained_qp(plant, 2, phi[:3], plant.horizon, settle_by, beta)
+    t_s = settling_time(result.x.numpy())
+    assert t_s is not None and t_s <= settle_by
+    assert exact > free.J * (1 + 1e-4)  # the constraint costs something: the test can see the band
+    assert result.J == pytest.approx(exact, rel=1e-4)
+    assert result.lower <= exact * (1 + 1e-6) and result.lower == pytest.approx(exact, rel=1e-4)
+    assert result.free == pytest.approx(free.J) and result.free_settling_time == t_free
