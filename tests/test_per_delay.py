@@ -210,3 +210,25 @@ def test_bad_per_delay_settings_name_their_key(compose_cfg, tmp_path, overrides,
 def test_a_constant_delay_has_one_block():
     assert ConstantDelay(4).values() == [4]
     assert ConstantDelays([1, 2, 3, 4], block=5).values() == [1, 2, 3, 4]
+
+
+def test_a_per_delay_training_runs_saves_and_loads(compose_cfg, tmp_path):
+    """End to end (tiny): the critic of a taus1_4 training holds one linear block per delay, its fit
+    read each state's τ (a fit that ignored it would refuse), and the run loads with the same blocks."""
+    from dhp_torch import train
+    from dhp_torch.api import load
+    from dhp_torch.checkpoint import load_networks
+    from tests.test_train import TINY
+
+    cfg = compose_cfg(
+        "train",
+        [*TINY, "algo=dhp_window", "delay=taus1_4", "algo.critic.per_delay=true", "verify.histories=2"],
+    )
+    train.run(cfg, out_dir=tmp_path)
+    critic = load_networks(tmp_path / "networks.pt")[0]["critic"]
+    assert critic.delays == (1, 2, 3, 4) and critic.l.shape == (1, 4 * 10, 10)
+    assert critic.l.abs().amax() > 0  # the linear parts were fitted
+    blocks = critic.l[0].reshape(4, 10, 10)
+    assert not torch.allclose(blocks[0], blocks[3])  # each delay its own
+    agent = load(tmp_path)
+    assert agent.networks.critic.delays == (1, 2, 3, 4)
