@@ -187,16 +187,7 @@ def clairvoyant_bound(
     v = v0[kept].clone().requires_grad_(True)
     iterations_run = 0
     if kept.any():
-        optimiser = torch.optim.LBFGS(
-            [v],
-            lr=1.0,
-            max_iter=iterations,
-            max_eval=2 * iterations,
-            tolerance_grad=TOLERANCE,
-            tolerance_change=1e-15,
-            history_size=50,
-            line_search_fn="strong_wolfe",
-        )
+        optimiser = _lbfgs(v, iterations)
 
         def closure() -> torch.Tensor:
             optimiser.zero_grad()
@@ -232,6 +223,21 @@ def clairvoyant_bound(
         converged=bool(np.isfinite(J) and grad <= TOLERANCE * max(1.0, abs(J))),
         iterations=iterations_run,
         seconds=time.perf_counter() - started,
+    )
+
+
+def _lbfgs(v: torch.Tensor, iterations: int) -> torch.optim.LBFGS:
+    """The optimiser of the bounds: L-BFGS on the inputs ``v``, strong-Wolfe line search, ``iterations``
+    at most, converged at ‖∂J/∂v‖∞ ≤ :data:`TOLERANCE`."""
+    return torch.optim.LBFGS(
+        [v],
+        lr=1.0,
+        max_iter=iterations,
+        max_eval=2 * iterations,
+        tolerance_grad=TOLERANCE,
+        tolerance_change=1e-15,
+        history_size=50,
+        line_search_fn="strong_wolfe",
     )
 
 
@@ -337,16 +343,7 @@ def settling_bound(
     v = free.u.unsqueeze(0).clone().requires_grad_(True)
     objective = float("nan")
     for mu in PENALTIES:
-        optimiser = torch.optim.LBFGS(
-            [v],
-            lr=1.0,
-            max_iter=iterations,
-            max_eval=2 * iterations,
-            tolerance_grad=TOLERANCE,
-            tolerance_change=1e-15,
-            history_size=50,
-            line_search_fn="strong_wolfe",
-        )
+        optimiser = _lbfgs(v, iterations)
 
         def closure(mu=mu, optimiser=optimiser) -> torch.Tensor:
             optimiser.zero_grad()

@@ -105,22 +105,27 @@ def test_per_delay_critic_holds_a_different_costate_per_delay():
     assert errors[True] < 1e-6 and errors[False] > 1e-2
 
 
-@pytest.mark.parametrize("uncertainty", ["none", "ensemble"])
-def test_targets_continue_under_each_states_own_delay(uncertainty):
-    """(26) at a state of delay τ equals the target of the critic whose only linear part is L_τ."""
+def _setting(uncertainty: str, count: int, seed: int, scale: float = 0.8):
+    """Example 1's nominal part under the constant delays {1, 3}: (plant, DHP, batch, model, action,
+    critic), the model a plain network or a 3-member ensemble around it."""
     plant = known_answer_plant()
     schedule = ConstantDelays(list(DELAYS), block=8)
     algo = DHP(plant, schedule, state="window", uncertainty=uncertainty, models=3)
-    assert algo.delays == list(DELAYS)
-    L = algo.window_len
-    batch = box_batch(plant, schedule, L, count=40, seed=3)
-    assert set(batch.tau.unique().tolist()) == set(DELAYS)  # both delays among the states
+    batch = box_batch(plant, schedule, algo.window_len, count=count, seed=seed, scale=scale)
     torch.manual_seed(1)
     model = ModelNet(plant.n, plant.m, hidden=6)
     if uncertainty == "ensemble":
         model = ModelEnsemble.around(model, 3)
     action = ActionNet(algo.view.action_in, plant.m)
-    critic = _critic(algo.view.critic_in, hidden=5, seed=2)
+    return plant, algo, batch, model, action, _critic(algo.view.critic_in, hidden=5, seed=2)
+
+
+@pytest.mark.parametrize("uncertainty", ["none", "ensemble"])
+def test_targets_continue_under_each_states_own_delay(uncertainty):
+    """(26) at a state of delay τ equals the target of the critic whose only linear part is L_τ."""
+    _, algo, batch, model, action, critic = _setting(uncertainty, count=40, seed=3)
+    assert algo.delays == list(DELAYS)
+    assert set(batch.tau.unique().tolist()) == set(DELAYS)  # both delays among the states
     target = algo.critic_target(critic, model, action, batch)
     for slot, tau in enumerate(DELAYS):
         rows = batch.tau == tau
@@ -140,16 +145,7 @@ def test_the_action_weighs_every_delay_at_every_state(uncertainty):
     """(28) with a per-delay critic: u(k) = −½R⁻¹ mean_τ (∂x̂_τ(k+1)/∂u)ᵀ λ̂(z_τ(k+1); τ) over the listed
     delays, whatever τ the state was drawn with; the Newton solution is its fixed point (the
     stationary point of the mean over τ of U + V̂_i)."""
-    plant = known_answer_plant()
-    schedule = ConstantDelays(list(DELAYS), block=8)
-    algo = DHP(plant, schedule, state="window", uncertainty=uncertainty, models=3)
-    batch = box_batch(plant, schedule, algo.window_len, count=30, seed=5, scale=0.3)
-    torch.manual_seed(1)
-    model = ModelNet(plant.n, plant.m, hidden=6)
-    if uncertainty == "ensemble":
-        model = ModelEnsemble.around(model, 3)
-    action = ActionNet(algo.view.action_in, plant.m)
-    critic = _critic(algo.view.critic_in, hidden=5, seed=2)
+    plant, algo, batch, model, action, critic = _setting(uncertainty, count=30, seed=5, scale=0.3)
     with torch.no_grad():
         critic.w.mul_(0.1)  # a near-quadratic V̂: the Newton iteration converges
         critic.l.mul_(0.3)

@@ -54,6 +54,12 @@ class Step(NamedTuple):
         return values if self.weights is None else average(values, self.weights)
 
 
+def _spread(u: torch.Tensor, T: int) -> torch.Tensor:
+    """u of each state repeated for its T delays (state-major); u itself for T = 1 (the same graph as
+    without :meth:`ADPAlgorithm.over_delays`, so that a run without it is bit-identical)."""
+    return u if T == 1 else u.repeat_interleave(T, dim=1)
+
+
 class ADPAlgorithm(ABC):
     """An iterative ADP algorithm on a frozen model network.
 
@@ -242,14 +248,14 @@ class ADPAlgorithm(ABC):
         u = u.detach()
         m = u.shape[-1]
         eye = torch.eye(m, dtype=u.dtype)
-        F, weights = self.plan(critic, model, window, tau, u.repeat_interleave(T, dim=1))
+        F, weights = self.plan(critic, model, window, tau, _spread(u, T))
         for step_j in range(steps):
             if self.planning.mode == "worst_case" and step_j > 0:
-                F, weights = self.plan(critic, model, window, tau, u.repeat_interleave(T, dim=1))
+                F, weights = self.plan(critic, model, window, tau, _spread(u, T))
             u = u.requires_grad_(True)
             with torch.enable_grad():
-                s = self.step(model, None, window, tau, u=u.repeat_interleave(T, dim=1), F=F, weights=weights)
-                lam_next = self._weighted(s, self.costate_graph(critic, s.next_input, s.tau)) / T
+                s = self.step(model, None, window, tau, u=_spread(u, T), F=F, weights=weights)
+                lam_next = self._weighted(s, self.costate_graph(critic, s.next_input, s.tau), T)
                 (dxdu_T_lam,) = torch.autograd.grad(s.next_input, u, grad_outputs=lam_next, create_graph=True)
                 g = u + 0.5 * dxdu_T_lam @ self.R_inv.T
                 rows = [torch.autograd.grad(g[..., j].sum(), u, retain_graph=j < m - 1)[0] for j in range(m)]
@@ -273,11 +279,11 @@ class ADPAlgorithm(ABC):
         newest block of z(k+1) depends on u(k).
         """
         window, tau, T = self.over_delays(critic, batch.window.detach(), batch.tau)
-        F, weights = self.plan(critic, model, window, tau, u.repeat_interleave(T, dim=1))
+        F, weights = self.plan(critic, model, window, tau, _spread(u, T))
         u = u.detach().requires_grad_(True)
         with torch.enable_grad():
-            s = self.step(model, None, window, tau, u=u.repeat_interleave(T, dim=1), F=F, weights=weights)
-            lam_next = self._weighted(s, self.costate(critic, s.next_input.detach(), s.tau)) / T
+            s = self.step(model, None, window, tau, u=_spread(u, T), F=F, weights=weights)
+            lam_next = self._weighted(s, self.costate(critic, s.next_input.detach(), s.tau), T)
             (dxdu_T_lam,) = torch.autograd.grad(s.next_input, u, grad_outputs=lam_next)
         return (-0.5 * dxdu_T_lam @ self.R_inv.T).detach()  # eq. (28), E_F[…] with F
 
@@ -296,9 +302,10 @@ class ADPAlgorithm(ABC):
         return window.repeat_interleave(T, dim=1), listed, T
 
     @staticmethod
-    def _weighted(s: Step, lam: torch.Tensor) -> torch.Tensor:
-        """λ̂ at the next states times their weights: a VJP with it sums to the weighted mean over F."""
-        if s.weights is None:
-            return lam
-        M = s.weights.numel()
-        return lam * s.weights.repeat(lam.shape[1] // M)[:, None]
+    def _weighted(s: Step, lam: torch.Tensor, T: int = 1) -> torch.Tensor:
+        """λ̂ at the next states times their weights (and 1/T over T delays per state): a VJP with it
+        sums to the weighted mean over F (and the mean over the delays)."""
+        if s.weights is not None:
+            M = s.weights.numel()
+            lam = lam * s.weights.repeat(lam.shape[1] // M)[:, None]
+        return lam if T == 1 else lam / T
