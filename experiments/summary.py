@@ -21,6 +21,26 @@ LABELS = [  # (label, selector on table.csv rows)
     ("HDP, paper's critic, trained at τ=2", dict(algo="hdp", uncertainty="(default)", experiment="table1")),
     ("HDP, window, trained at each", dict(algo="hdp_window", uncertainty="(default)", experiment="each")),
     ("DHP, `uncertainty=ensemble` (samples only)", dict(algo="dhp", uncertainty="ensemble")),
+    (
+        "DHP, window, `ensemble`, trained at each",
+        dict(algo="dhp_window", uncertainty="ensemble", experiment="each_ensemble"),
+    ),
+    (
+        "DHP, window, one controller for τ ∈ {1,…,4}",
+        dict(algo="dhp_window", uncertainty="none", experiment="range", per_delay=False),
+    ),
+    (
+        "… with `ensemble`",
+        dict(algo="dhp_window", uncertainty="ensemble", experiment="range", per_delay=False),
+    ),
+    (
+        "… with `per_delay`",
+        dict(algo="dhp_window", uncertainty="none", experiment="range", per_delay=True),
+    ),
+    (
+        "… with `per_delay` and `ensemble`",
+        dict(algo="dhp_window", uncertainty="ensemble", experiment="range", per_delay=True),
+    ),
     ("DHP, `uncertainty=expected` (H, E, uniform law)", dict(algo="dhp", uncertainty="expected")),
     ("DHP, `uncertainty=worst_case` (H, E)", dict(algo="dhp", uncertainty="worst_case")),
     (
@@ -38,8 +58,14 @@ LABELS = [  # (label, selector on table.csv rows)
 ]
 
 
-def _pick(df: pd.DataFrame, algo, uncertainty=None, experiment=None, distribution=None) -> pd.DataFrame:
+def _pick(
+    df: pd.DataFrame, algo, uncertainty=None, experiment=None, distribution=None, per_delay=None
+) -> pd.DataFrame:
     rows = df[df["algo"] == algo]
+    if per_delay is not None:
+        if "algo.critic.per_delay" not in df:
+            return rows.iloc[0:0]
+        rows = rows[rows["algo.critic.per_delay"].astype(str).str.lower() == str(per_delay).lower()]
     if uncertainty is not None and "algo.uncertainty" in df:
         rows = rows[rows["algo.uncertainty"] == uncertainty]
     if distribution is not None:
