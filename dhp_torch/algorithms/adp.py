@@ -19,6 +19,7 @@ sigma points of the model ensemble's predictive law (:mod:`dhp_torch.ensemble`),
 
 from __future__ import annotations
 
+import functools
 from abc import ABC, abstractmethod
 from typing import NamedTuple
 
@@ -54,9 +55,24 @@ class Step(NamedTuple):
         return values if self.weights is None else average(values, self.weights)
 
 
+def over_delays(
+    critic: CriticNet | None, window: torch.Tensor, tau: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, int]:
+    """(windows, delays, T) at which the action's u(k) is weighed: the states themselves (T = 1), or,
+    for a critic with a linear part per delay, each state under every one of its T delays
+    (state-major), so that u(k) minimises the mean over the delays of U + V̂_i(z(k+1); τ): one action
+    for a plant whose delay is any of them and which it does not know."""
+    delays = getattr(critic, "delays", None)
+    if delays is None:
+        return window, tau, 1
+    T, B = len(delays), tau.shape[1]
+    listed = torch.as_tensor(delays, dtype=tau.dtype).repeat(B).expand(tau.shape[0], -1)
+    return window.repeat_interleave(T, dim=1), listed, T
+
+
 def _spread(u: torch.Tensor, T: int) -> torch.Tensor:
     """u of each state repeated for its T delays (state-major); u itself for T = 1 (the same graph as
-    without :meth:`ADPAlgorithm.over_delays`, so that a run without it is bit-identical)."""
+    without :func:`over_delays`, so that a run without it is bit-identical)."""
     return u if T == 1 else u.repeat_interleave(T, dim=1)
 
 
@@ -124,10 +140,15 @@ class ADPAlgorithm(ABC):
         self.box_u, self.m = plant.box_u, plant.m
         self.view = build_state(state, plant.n, delay.bound, window)
         self.derivative = one_of(derivative, "algo.derivative", ("partial", "total"))
-        self.delays = delay.values()
-        """The training schedule's distinct delays (a linear part per delay has one block per entry)."""
+        self.schedule = delay
         self.window_len = max(self.view.history_len, delay.bound) + 1
         """L, the length of the training windows: the view's and x(k−τ(k))'s for every τ(k) ≤ b."""
+
+    @functools.cached_property
+    def delays(self) -> list[int]:
+        """The training schedule's distinct delays (a linear part per delay has one block per entry);
+        computed when a per-delay critic asks for them."""
+        return self.schedule.values()
 
     @property
     @abstractmethod
@@ -244,7 +265,7 @@ class ADPAlgorithm(ABC):
         """
         if critic is None:
             return torch.zeros_like(u)
-        window, tau, T = self.over_delays(critic, batch.window.detach(), batch.tau)
+        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau)
         u = u.detach()
         m = u.shape[-1]
         eye = torch.eye(m, dtype=u.dtype)
@@ -278,7 +299,7 @@ class ADPAlgorithm(ABC):
         vector-Jacobian product, at the action's current output ``u``. In the window view only the
         newest block of z(k+1) depends on u(k).
         """
-        window, tau, T = self.over_delays(critic, batch.window.detach(), batch.tau)
+        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau)
         F, weights = self.plan(critic, model, window, tau, _spread(u, T))
         u = u.detach().requires_grad_(True)
         with torch.enable_grad():
@@ -286,20 +307,6 @@ class ADPAlgorithm(ABC):
             lam_next = self._weighted(s, self.costate(critic, s.next_input.detach(), s.tau), T)
             (dxdu_T_lam,) = torch.autograd.grad(s.next_input, u, grad_outputs=lam_next)
         return (-0.5 * dxdu_T_lam @ self.R_inv.T).detach()  # eq. (28), E_F[…] with F
-
-    def over_delays(
-        self, critic: CriticNet | None, window: torch.Tensor, tau: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, int]:
-        """(windows, delays, T) at which the action's u(k) is weighed: the states themselves (T = 1),
-        or, for a critic with a linear part per delay, each state under every one of its T delays
-        (state-major), so that u(k) minimises the mean over the delays of U + V̂_i(z(k+1); τ): one
-        action for a plant whose delay is any of them and which it does not know."""
-        delays = getattr(critic, "delays", None)
-        if delays is None:
-            return window, tau, 1
-        T, B = len(delays), tau.shape[1]
-        listed = torch.as_tensor(delays, dtype=tau.dtype).repeat(B).expand(tau.shape[0], -1)
-        return window.repeat_interleave(T, dim=1), listed, T
 
     @staticmethod
     def _weighted(s: Step, lam: torch.Tensor, T: int = 1) -> torch.Tensor:
