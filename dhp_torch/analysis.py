@@ -102,11 +102,13 @@ class AnalysisSettings:
 # linearisation and spectral radius
 
 
-def linearize(action: torch.nn.Module, view, n: int) -> list[np.ndarray]:
+def linearize(action: torch.nn.Module, view, n: int, tau: int = 0) -> list[np.ndarray]:
     """The action network's gains at the origin, one ``(m, L·n)`` matrix per member.
 
     Columns are the lags j = 0 … L−1 of z(k) = [x(k), …, x(k−L+1)]: for the paper's view L = 2 with
-    block 0 = ∂u/∂x(k) and block 1 = ∂u/∂x(k−τ) (whatever τ is); for the window view L = b + 1.
+    block 0 = ∂u/∂x(k) and block 1 = ∂u/∂x(k−τ) (whatever τ is); for the window view L = b + 1. A
+    window action that also reads x(k−τ(k)) (``view.delayed``) has a gain for each constant delay
+    ``tau``: its delayed input's gain adds to block τ (both paths are in the Jacobian).
     """
     E = action.members
     L = view.history_len + 1
@@ -117,7 +119,7 @@ def linearize(action: torch.nn.Module, view, n: int) -> list[np.ndarray]:
             inputs = view.action_input(x.reshape(E, 1, 1, n), x_del.reshape(E, 1, n))
         else:
             w = window_and_delayed.reshape(E, 1, L, n)
-            inputs = view.action_input(w, w[:, :, 0])
+            inputs = view.action_input(w, w[:, :, tau])
         return action(inputs).reshape(E, -1)
 
     width = 2 * n if view.history_len == 0 else L * n
@@ -267,7 +269,7 @@ def agent_closed_loop(
                 "on", f"plant {plant.name} states no nominal (A, Ad, B); use on='model'"
             ) from None
     A, Ad, B = (np.asarray(M, dtype=np.float64) for M in matrices)
-    K = linearize(agent.action, view, plant.n)[member]
+    K = linearize(agent.action, view, plant.n, tau if window else 0)[member]
     dt = plant.dt if plant.dt else True
     build = closed_loop_system if loop == "closed" else loop_transfer
     return build(A, Ad, B, K, tau, window, dt=dt)
@@ -280,13 +282,15 @@ def spectral_radius(M: np.ndarray) -> float:
     return _radius(control.ss(M, np.zeros((M.shape[0], 1)), np.zeros((1, M.shape[0])), 0, dt=True))
 
 
-def _radii(gains: list[np.ndarray], matrices, taus: list[int], window: bool) -> dict:
+def _radii(gains: list[np.ndarray] | dict, matrices, taus: list[int], window: bool) -> dict:
     """Spectral radius per τ and member: member j's gain with ``matrices`` (A, Ad, B), or with
-    ``matrices[j]`` when a list gives each member its own (its own model network)."""
-    each = matrices if isinstance(matrices, list) else [matrices] * len(gains)
+    ``matrices[j]`` when a list gives each member its own (its own model network). ``gains``: one
+    list for every τ, or a dict with each τ's (an action that reads x(k−τ(k)))."""
+    at = gains if isinstance(gains, dict) else dict.fromkeys(taus, gains)
+    each = matrices if isinstance(matrices, list) else [matrices] * len(at[taus[0]])
     each = [tuple(np.asarray(M, dtype=np.float64) for M in m) for m in each]
     return {
-        str(t): [_radius(closed_loop_system(*m, K, t, window)) for K, m in zip(gains, each, strict=True)]
+        str(t): [_radius(closed_loop_system(*m, K, t, window)) for K, m in zip(at[t], each, strict=True)]
         for t in taus
     }
 
@@ -426,10 +430,12 @@ def analyze(
     plant, view, delay = agent.plant, agent.view, agent.delay
     window = view.history_len > 0
     say("linearisation")
-    gains = linearize(agent.action, view, plant.n)
     taus = list(range(0, max(delay.bound, 2) + 1))
     if window:
         taus = [t for t in taus if t <= view.history_len]
+    gains = linearize(agent.action, view, plant.n)
+    if view.delayed:  # the gain depends on the delay through x(k−τ)
+        gains = {t: linearize(agent.action, view, plant.n, t) for t in taus}
     radius = {"model": _radii(gains, model_matrices(agent), taus, window), "nominal": None}
     try:
         radius["nominal"] = _radii(gains, plant.nominal_linear(), taus, window)
@@ -481,7 +487,11 @@ def analyze(
         },
         "linearization": {
             "lags": "x(k), x(k-tau)" if not window else f"x(k) ... x(k-{view.history_len})",
-            "gains": [K.tolist() for K in gains],
+            "gains": (
+                {str(t): [K.tolist() for K in g] for t, g in gains.items()}
+                if isinstance(gains, dict)
+                else [K.tolist() for K in gains]
+            ),
         },
         "spectral_radius": radius,
         "robustness": rob,

@@ -250,8 +250,8 @@ class ADPAgent(ControllerTools):
         x, x_del
             The paper's view (``algo.state=current``): x(k) ``(n,)`` or ``(batch, n)`` with ``x_del`` =
             x(k−τ(k)), or [x(k), x(k−τ(k))] ``(2n,)`` alone (the ``current`` env's observation). The
-            window view: z(k) = [x(k), …, x(k−b)] ``(b+1, n)`` newest first or flattened (the
-            ``window`` env's observation), or a batch of either.
+            window view: z(k) = [x(k), …, x(k−b)] ``(b+1, n)`` newest first or flattened (the ``window``
+            env's observation), or a batch; ``action_delayed``: x(k−τ(k)) as ``x_del`` or appended.
 
         Returns
         -------
@@ -259,7 +259,7 @@ class ADPAgent(ControllerTools):
             u(k), ``(m,)`` or ``(batch, m)``; an ensemble's is ``(members, …, m)``.
         """
         require_trained(self.training, "predict")
-        window, x_del, single = policy_inputs(x, x_del, self.plant.n, self.view.history_len, self.members)
+        window, x_del, single = policy_inputs(x, x_del, self.plant.n, self.view, self.members)
         return per_member(self.controller(0, x_del, window).numpy(), self.members, single)
 
     def evaluate(

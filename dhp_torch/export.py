@@ -81,8 +81,10 @@ class ActionPolicy(torch.nn.Module):
         if self.view.history_len == 0:
             window, x_del = obs[:, None, :n], obs[:, n:]
         else:
-            window = obs.reshape(obs.shape[0], self.view.history_len + 1, n)
-            x_del = window[:, 0]  # unread by the window view
+            L = self.view.history_len + 1
+            window = obs[:, : L * n].reshape(obs.shape[0], L, n)
+            # x(k−τ(k)) after the window when the action reads it; else unread by the window view
+            x_del = obs[:, L * n :] if self.view.delayed else window[:, 0]
         return self.action(self.view.action_input(window, x_del)) * self.mask
 
 
@@ -100,13 +102,15 @@ def layout(view) -> str:
     """The order of ``obs``'s entries, in words."""
     if view.history_len == 0:
         return "[x(k), x(k-tau(k))]"
-    return f"[x(k), x(k-1), ..., x(k-{view.history_len})] newest first"
+    window = f"x(k), x(k-1), ..., x(k-{view.history_len})"
+    if view.delayed:
+        return f"[{window}, x(k-tau(k))] newest first, then the delayed state"
+    return f"[{window}] newest first"
 
 
 def check_states(agent, count: int = CHECK_STATES, seed: int = 0) -> np.ndarray:
     """``(count, D)`` observations uniform in the operating box ±``plant.box_x`` (seeded)."""
-    n, L = agent.plant.n, agent.view.history_len + 1
-    width = 2 * n if agent.view.history_len == 0 else L * n
+    n, width = agent.plant.n, agent.view.action_in
     box = np.tile(agent.plant.box_x.numpy(), width // n)
     return np.random.default_rng(seed).uniform(-box, box, size=(count, width))
 

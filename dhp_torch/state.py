@@ -8,6 +8,10 @@ A training state is a window of the trajectory, newest first, with the delay tha
 - :class:`WindowState`: both see z(k) = [x(k), x(k−1), …, x(k−b)]. For a constant delay the plant is
   Markov in z, so the value is a function of z; on a linear plant the exact critic is the delay-augmented
   LQR's λ = ∂V/∂z (see :mod:`dhp_torch.algorithms.classical`).
+  With ``delayed`` (``algo.action_delayed``) the action reads [z(k), x(k−τ(k))]: the window and the
+  state the delay picks from it, so it knows τ(k) at run time as the paper's action does. For one
+  controller serving several delays, that lets its gain on the window depend on the delay through
+  the delayed block (u = K z + M x(k−τ)): the critic still sees z alone.
 
 The next state inside the targets (26), (28) is the shifted window z(k+1) = [x̂(k+1), x(k), …, x(k−b+1)]
 with x̂(k+1) = model(x(k), x(k−τ(k)), u(k)); a view reads its own input off it. Shapes carry any leading
@@ -52,6 +56,8 @@ class StateView(ABC):
     n: int
 
     kind = "state"
+    delayed = False
+    """Whether the window action also reads x(k−τ(k)) (the paper's action always does)."""
 
     @property
     @abstractmethod
@@ -110,6 +116,7 @@ class WindowState(StateView):
     """The delay-window view: critic and action both see z(k) = [x(k), …, x(k−b)], ``n(b+1)`` inputs."""
 
     b: int = 0
+    delayed: bool = False
     kind = "window"
 
     @property
@@ -122,7 +129,7 @@ class WindowState(StateView):
 
     @property
     def action_in(self) -> int:
-        return self.critic_in
+        return self.critic_in + (self.n if self.delayed else 0)
 
     def critic_input(self, window: torch.Tensor) -> torch.Tensor:
         if window.shape[-2] < self.b + 1:
@@ -130,19 +137,30 @@ class WindowState(StateView):
         return window[..., : self.b + 1, :].flatten(-2)
 
     def action_input(self, window: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:
-        return self.critic_input(window)
+        z = self.critic_input(window)
+        return torch.cat((z, x_del), dim=-1) if self.delayed else z
 
     def info(self) -> dict:
-        return {**super().info(), "b": self.b}
+        return {**super().info(), "b": self.b, **({"delayed": True} if self.delayed else {})}
 
 
-def build_state(kind: str, n: int, delay_bound: int, window: int | None = None) -> StateView:
-    """The view ``algo.state`` names; ``algo.window`` (default: the training delay's bound b) sets b.
+def build_state(
+    kind: str, n: int, delay_bound: int, window: int | None = None, delayed: bool = False
+) -> StateView:
+    """The view ``algo.state`` names; ``algo.window`` (default: the training delay's bound b) sets b,
+    ``algo.action_delayed`` whether the window view's action also reads x(k−τ(k)).
 
     The window must hold x(k−τ(k)) for every τ(k) of the training schedule, so b ≥ its bound.
     """
     kind = one_of(kind, "algo.state", KINDS)
+    if not isinstance(delayed, bool):
+        raise ConfigError("algo.action_delayed", f"must be true or false, got {delayed!r}")
     if kind == "current":
+        if delayed:
+            raise ConfigError(
+                "algo.action_delayed",
+                "is for algo.state=window (the paper's action already reads x(k−τ(k)))",
+            )
         return CurrentState(n)
     b = delay_bound if window is None else integer(window, "algo.window", minimum=0)
     if b < delay_bound:
@@ -151,14 +169,17 @@ def build_state(kind: str, n: int, delay_bound: int, window: int | None = None) 
             f"b={b} is shorter than the training delay's bound {delay_bound}: the window must hold "
             f"x(k−τ(k)) for every τ(k); set algo.window ≥ {delay_bound} or null",
         )
-    return WindowState(n, b)
+    return WindowState(n, b, delayed)
 
 
 def from_info(info: dict | None, n: int) -> StateView:
     """The view a checkpoint recorded (``None``: a checkpoint from before views existed, the paper's)."""
     if not info or info.get("kind", "current") == "current":
         return CurrentState(n)
-    return WindowState(n, int(info["b"]))
+    delayed = info.get("delayed", False)
+    if not isinstance(delayed, bool):
+        raise ValueError(f"the view's 'delayed' must be a boolean, got {delayed!r}")
+    return WindowState(n, int(info["b"]), delayed)
 
 
 def check_window(view: StateView, delay, key: str) -> None:

@@ -2,6 +2,8 @@
 _target_: dhp_torch.algorithms.hdp.HDP
 state: current        # current: the paper (critic V̂(x(k))); window: critic and action see [x(k), …, x(k−b)]
 window: null          # b of the window view; null = the training delay's bound
+action_delayed: false # window view: true = the action also reads x(k−τ(k)), so it knows τ(k) at run time as the
+                      # paper's action does (one controller for several delays: u = K z + M x(k−τ))
 derivative: partial
 uncertainty: none     # none: the paper (certainty equivalence); expected: targets (26)/(12), (28) averaged over F
                       # with x(k+1) = model + H F (E1 x + Ed x(k−τ) + E2 u); worst_case: F maximises V̂_i(x(k+1));

@@ -56,14 +56,15 @@ class Step(NamedTuple):
 
 
 def over_delays(
-    critic: CriticNet | None, window: torch.Tensor, tau: torch.Tensor
+    critic: CriticNet | None, window: torch.Tensor, tau: torch.Tensor, knows_delay: bool = False
 ) -> tuple[torch.Tensor, torch.Tensor, int]:
     """(windows, delays, T) at which the action's u(k) is weighed: the states themselves (T = 1), or,
     for a critic with a linear part per delay, each state under every one of its T delays
     (state-major), so that u(k) minimises the mean over the delays of U + V̂_i(z(k+1); τ): one action
-    for a plant whose delay is any of them and which it does not know."""
+    for a plant whose delay is any of them and which it does not know. An action that reads
+    x(k−τ(k)) (``knows_delay``) is weighed at each state's own τ(k) only."""
     delays = getattr(critic, "delays", None)
-    if delays is None:
+    if delays is None or knows_delay:
         return window, tau, 1
     T, B = len(delays), tau.shape[1]
     listed = torch.as_tensor(delays, dtype=tau.dtype).repeat(B).expand(tau.shape[0], -1)
@@ -98,6 +99,9 @@ class ADPAlgorithm(ABC):
         maximises V̂_i(x̂(k+1)) by ``adversary_steps`` conditional-gradient steps), both with the
         plant's structure H, E, or ``ensemble`` (targets averaged over the sigma points of a model
         ensemble of ``models`` members; the model must be a :class:`~dhp_torch.ensemble.ModelEnsemble`).
+    action_delayed
+        The window view's action also reads x(k−τ(k)) (:mod:`dhp_torch.state`): it knows the delay at
+        run time, and eq. (28) is then solved at each state's own τ(k), also beside a per-delay critic.
 
     Required
     --------
@@ -130,6 +134,7 @@ class ADPAlgorithm(ABC):
         adversary_steps: int = 3,
         draw_seed: int = 0,
         models: int = 5,
+        action_delayed: bool = False,
     ) -> None:
         self.planning = PlanningUncertainty(
             plant, uncertainty, draws, distribution, adversary_steps, draw_seed, models
@@ -138,11 +143,16 @@ class ADPAlgorithm(ABC):
         self.R_inv = torch.linalg.inv(plant.R)
         self.stage_cost = plant.cost_terms  # U(k) of eq. (2): the one place that computes it
         self.box_u, self.m = plant.box_u, plant.m
-        self.view = build_state(state, plant.n, delay.bound, window)
+        self.view = build_state(state, plant.n, delay.bound, window, action_delayed)
         self.derivative = one_of(derivative, "algo.derivative", ("partial", "total"))
         self.schedule = delay
         self.window_len = max(self.view.history_len, delay.bound) + 1
         """L, the length of the training windows: the view's and x(k−τ(k))'s for every τ(k) ≤ b."""
+
+    @property
+    def knows_delay(self) -> bool:
+        """Whether the action reads x(k−τ(k)) beside the window (``algo.action_delayed``)."""
+        return self.view.delayed
 
     @functools.cached_property
     def delays(self) -> list[int]:
@@ -265,7 +275,7 @@ class ADPAlgorithm(ABC):
         """
         if critic is None:
             return torch.zeros_like(u)
-        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau)
+        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau, self.knows_delay)
         u = u.detach()
         m = u.shape[-1]
         eye = torch.eye(m, dtype=u.dtype)
@@ -299,7 +309,7 @@ class ADPAlgorithm(ABC):
         vector-Jacobian product, at the action's current output ``u``. In the window view only the
         newest block of z(k+1) depends on u(k).
         """
-        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau)
+        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau, self.knows_delay)
         F, weights = self.plan(critic, model, window, tau, _spread(u, T))
         u = u.detach().requires_grad_(True)
         with torch.enable_grad():
