@@ -4,11 +4,14 @@
 
 For each τ of the list the exact-delay LQR on the window z(k) = [x(k), …, x(k−b)] (b = max τ) gives the
 least box-averaged cost trace(P_τ Σ₀) of eq. (2) (Σ₀: z(0) uniform in the operating box), P_τ the
-closed loop's Lyapunov solution. One gain K for every τ is then searched (Adam on the smooth maximum of
-the ratios cost_τ(K)/cost_τ(LQR_τ), from the LQR of the largest τ, kept stabilising at every τ). The
-printed ratios say how much more a controller that must serve every delay pays than one built for
-each: a local optimum of a non-convex search (evidence, not a bound), on the nominal plant (F = 0, f = 0).
-One thread; deterministic.
+closed loop's Lyapunov solution. One gain for every τ is then searched (Adam on the smooth maximum of
+the ratios cost_τ(K)/cost_τ(LQR_τ), from the LQR of the largest τ, kept stabilising at every τ), in two
+structures: u = K z(k), a controller that does not know τ (``algo.state=window``), and
+u = K z(k) + M x(k−τ(k)), one that reads the delayed state and so knows τ at run time
+(``algo.action_delayed=true``: its gain at τ is K + M in block τ). The printed ratios say how much more
+a controller that must serve every delay pays than one built for each: a local optimum of a
+non-convex search (evidence, not a bound), on the nominal plant (F = 0, f = 0). One thread;
+deterministic.
 """
 
 from __future__ import annotations
@@ -50,15 +53,24 @@ def main() -> None:
     Sigma0 = torch.diag(torch.as_tensor(plant.box_x).repeat(b + 1) ** 2 / 3)
     R, eye = plant.R, torch.eye(N * N, dtype=torch.float64)
 
-    def cost(K: torch.Tensor, j: int) -> torch.Tensor:
+    def at(G: torch.Tensor, j: int) -> torch.Tensor:
+        """The window gain at τ_j of G = [K] or [K, M] (M acts on x(k−τ), block τ of z)."""
+        K = G[:, :N]
+        if G.shape[1] == N:
+            return K
+        tau = args.taus[j]
+        return K + torch.nn.functional.pad(G[:, N:], (tau * n, N - (tau + 1) * n))
+
+    def cost(G: torch.Tensor, j: int) -> torch.Tensor:
         Phi, Gamma, Qz = systems[j]
+        K = at(G, j)
         Acl = Phi - Gamma @ K
         P = torch.linalg.solve(eye - torch.kron(Acl.T, Acl.T), (Qz + K.T @ R @ K).reshape(-1))
         return torch.trace(P.reshape(N, N) @ Sigma0)
 
-    def radius(K: torch.Tensor, j: int) -> float:
+    def radius(G: torch.Tensor, j: int) -> float:
         Phi, Gamma, _ = systems[j]
-        return float(torch.linalg.eigvals(Phi - Gamma @ K).abs().max())
+        return float(torch.linalg.eigvals(Phi - Gamma @ at(G, j)).abs().max())
 
     own = []
     for tau in args.taus:
@@ -72,12 +84,22 @@ def main() -> None:
     for j, tau in enumerate(args.taus):
         radii = " ".join(f"{radius(own[j], i):.3f}" for i in T)
         print(f"  LQR(τ={tau}): box cost {base[j]:.3f}; spectral radius at τ = {args.taus}: {radii}")
-    K = own[-1].clone().requires_grad_(True)
+    for label, extra in (("u = K z (τ unknown)", 0), ("u = K z + M x(k−τ) (τ read at run time)", n)):
+        K = torch.cat((own[-1], torch.zeros(m, extra, dtype=torch.float64)), 1).requires_grad_(True)
+        K = search(K, cost, radius, base, T, args.steps)
+        ratios = " ".join(f"{float(cost(K, i)) / base[i] - 1:+.1%}" for i in T)
+        radii = " ".join(f"{radius(K, i):.3f}" for i in T)
+        print(f"one gain for every τ, {label}: box cost above each τ's own LQR {ratios}; ", end="")
+        print(f"spectral radius {radii}")
+
+
+def search(K: torch.Tensor, cost, radius, base: list[float], T: range, steps: int) -> torch.Tensor:
+    """The gain of least max_τ cost_τ/base_τ found by Adam from ``K``, among gains stabilising every τ."""
     if max(radius(K.detach(), i) for i in T) >= 1:
         raise SystemExit("the LQR of the largest τ does not stabilise every τ: no start for the search")
     optimiser = torch.optim.Adam([K], lr=3e-3)
     best = (np.inf, K.detach().clone())
-    for _ in range(args.steps):
+    for _ in range(steps):
         if max(radius(K.detach(), i) for i in T) >= 0.995:  # keep the search among stabilising gains
             with torch.no_grad():
                 K.copy_(best[1])
@@ -90,10 +112,7 @@ def main() -> None:
         optimiser.zero_grad()
         (torch.logsumexp(50 * ratios, 0) / 50).backward()
         optimiser.step()
-    K = best[1]
-    ratios = " ".join(f"{float(cost(K, i)) / base[i] - 1:+.1%}" for i in T)
-    radii = " ".join(f"{radius(K, i):.3f}" for i in T)
-    print(f"one gain for every τ: box cost above each τ's own LQR {ratios}; spectral radius {radii}")
+    return best[1]
 
 
 if __name__ == "__main__":
