@@ -4,7 +4,7 @@ The action sees [z(k), x(k−τ(k))], so it knows the delay at run time as the p
 linear action is u = K z + M x(k−τ): its gain on the window is K + M in block τ. The claims: the input
 is the window and the delayed state of each row's own τ; the linearisation at a constant τ puts M in
 block τ; eq. (28) is solved at each state's own τ (also beside a per-delay critic); the setting
-survives a save, a load, the predict API and an export, and a wrong setting names its key.
+survives a save, a load, the predict API and an export (a wrong setting: tests/test_per_delay.py).
 """
 
 from __future__ import annotations
@@ -91,24 +91,6 @@ def test_an_action_that_knows_the_delay_is_solved_at_each_states_own_delay():
     blind = DHP(plant, ConstantDelays(list(DELAYS), block=8), state="window")  # the mean over the delays
     parts = [blind.action_target(_plain(critic, j), model, _under(batch, t), u) for j, t in enumerate(DELAYS)]
     assert not torch.allclose(target, sum(parts) / len(parts), atol=1e-4)
-
-
-@pytest.mark.parametrize(
-    ("overrides", "problem"),
-    [
-        (["algo=dhp", "algo.action_delayed=true"], "is for algo.state=window"),
-        (["algo=dhp_window", "algo.action_delayed=maybe"], "true or false"),
-    ],
-)
-def test_bad_action_delayed_settings_name_their_key(compose_cfg, tmp_path, overrides, problem):
-    from dhp_torch import train
-    from dhp_torch.config import ConfigError
-
-    cfg = compose_cfg("train", [*overrides, "trainer.progress=false"])
-    with pytest.raises(ConfigError) as info:
-        train.run(cfg, out_dir=tmp_path)
-    assert info.value.key == "algo.action_delayed" and problem in str(info.value)
-    assert not list(tmp_path.iterdir())  # refused before identification, nothing written
 
 
 def test_a_range_training_with_the_delayed_action_saves_loads_predicts_and_exports(compose_cfg, tmp_path):

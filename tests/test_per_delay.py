@@ -185,21 +185,24 @@ def test_per_delay_round_trips_and_a_damaged_spec_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize(
-    ("overrides", "problem"),
+    ("overrides", "key", "problem"),
     [
-        (["algo=hdp_window", "+algo.critic.per_delay=true"], "is for DHP"),
-        (["algo=dhp", "algo.critic.per_delay=true"], "needs .linear=true"),
-        (["algo=dhp_window", "algo.critic.per_delay=maybe"], "true or false"),
+        (["algo=hdp_window", "+algo.critic.per_delay=true"], "algo.critic.per_delay", "is for DHP"),
+        (["algo=dhp", "algo.critic.per_delay=true"], "algo.critic.per_delay", "needs .linear=true"),
+        (["algo=dhp_window", "algo.critic.per_delay=maybe"], "algo.critic.per_delay", "true or false"),
+        (["algo=dhp", "algo.action_delayed=true"], "algo.action_delayed", "is for algo.state=window"),
+        (["algo=dhp_window", "algo.action_delayed=maybe"], "algo.action_delayed", "true or false"),
     ],
 )
-def test_bad_per_delay_settings_name_their_key(compose_cfg, tmp_path, overrides, problem):
+def test_bad_range_settings_name_their_key(compose_cfg, tmp_path, overrides, key, problem):
+    """The settings of a range controller (per-delay critic, delayed action) refused in one line."""
     from dhp_torch import train
     from dhp_torch.config import ConfigError
 
     cfg = compose_cfg("train", [*overrides, "trainer.progress=false"])
     with pytest.raises(ConfigError) as info:
         train.run(cfg, out_dir=tmp_path)
-    assert info.value.key == "algo.critic.per_delay" and problem in str(info.value)
+    assert info.value.key == key and problem in str(info.value)
     assert not list(tmp_path.iterdir())  # refused before identification, nothing written
 
 
