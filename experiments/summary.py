@@ -41,6 +41,10 @@ LABELS = [  # (label, selector on table.csv rows)
         "… with `per_delay` and `ensemble`",
         dict(algo="dhp_window", uncertainty="ensemble", experiment="range", per_delay=True),
     ),
+    (
+        "… with `ensemble`, the action reading x(k−τ(k))",
+        dict(algo="dhp_window", uncertainty="ensemble", experiment="range_delayed"),
+    ),
     ("DHP, `uncertainty=expected` (H, E, uniform law)", dict(algo="dhp", uncertainty="expected")),
     ("DHP, `uncertainty=worst_case` (H, E)", dict(algo="dhp", uncertainty="worst_case")),
     (
