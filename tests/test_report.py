@@ -725,6 +725,34 @@ def test_compact_tables_fit_a_120_column_screen_and_keep_the_trust_aggregates(tm
     assert "every trained row trained tau=2" in md and "tau=2 |" not in md.replace("| tau=2 |", "")
 
 
+def test_a_setting_every_trained_row_shares_is_in_the_header_and_one_that_varies_in_the_rows(tmp_path):
+    """A sweep whose every run reads x(k−τ(k)) says so once (the comparison says what each side knows);
+    a setting that varies within a sweep names the rows instead, and is not claimed for all."""
+    from dhp_torch.report.page import compact_tables
+
+    root = tmp_path / "runs"
+    for d, name in (("tau=1", "tau1"), ("tau=2", "tau2")):
+        for seed in range(2):
+            for sweep, extra in (
+                ("c", ("algo.action_delayed=true",)),
+                ("d", ("algo.critic.per_delay=false",)),
+                ("d", ("algo.critic.per_delay=true",)),
+            ):
+                given = (f"delay@eval.delay={name}", f"experiment={sweep}", *extra)
+                write_job(
+                    root / sweep, "dhp", d, seed, t_s=10, J=5.0 + seed, overrides=given,
+                    algo={"critic": {}, "state": "window"},
+                )  # fmt: skip
+    md = compact_tables(_cells(root)[1])
+    c, d = md.split("### d")
+    headers = [line for line in md.splitlines() if line.startswith("Columns:")]
+    assert headers[0].endswith("every trained row trained tau=2, algo.action_delayed=true.")
+    assert headers[1].endswith("every trained row trained tau=2.")  # per_delay varies: not claimed
+    assert "| dhp/window | 2/2 " in c and "per_delay" not in c and "action_delayed" not in d
+    assert "| dhp/window, algo.critic.per_delay=false | 2/2 " in d
+    assert "| dhp/window, algo.critic.per_delay=true | 2/2 " in d
+
+
 def _cells(root: Path):
     """The records and the report's cells of the jobs under ``root`` (no figure, no file written)."""
     from dhp_torch.report.records import records, table_cells

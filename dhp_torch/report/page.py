@@ -128,6 +128,10 @@ def _name_rows(sweep: Sweep, others: list[str]) -> None:
         if len(set(values)) == 1 and values[0]:
             sweep.common.append(values[0] if part == "schedule" else f"uncertainty={values[0]}")
             names.append(part)
+    for c in others:  # a setting every trained row shares (algo.action_delayed=true): said once
+        values = {str(records[i][c]) for i in trained}
+        if len(values) == 1 and (value := values.pop()) not in (DEFAULT, "", "nan", "None"):
+            sweep.common.append(_text(c, value))
     rows = []
     for i, (name, uncertainty, extra) in enumerate(base):
         parts = [name]
