@@ -45,6 +45,10 @@ LABELS = [  # (label, selector on table.csv rows)
         "… with `ensemble`, the action reading x(k−τ(k))",
         dict(algo="dhp_window", uncertainty="ensemble", experiment="range_delayed"),
     ),
+    (
+        "… the same, trained under Rand[1,5]",
+        dict(algo="dhp_window", uncertainty="ensemble", experiment="range_switching"),
+    ),
     ("DHP, `uncertainty=expected` (H, E, uniform law)", dict(algo="dhp", uncertainty="expected")),
     ("DHP, `uncertainty=worst_case` (H, E)", dict(algo="dhp", uncertainty="worst_case")),
     (
