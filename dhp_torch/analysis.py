@@ -433,9 +433,11 @@ def analyze(
     taus = list(range(0, max(delay.bound, 2) + 1))
     if window:
         taus = [t for t in taus if t <= view.history_len]
-    gains = linearize(agent.action, view, plant.n)
-    if view.delayed:  # the gain depends on the delay through x(k−τ)
-        gains = {t: linearize(agent.action, view, plant.n, t) for t in taus}
+    gains = (  # an action that reads x(k−τ) has a gain per delay
+        {t: linearize(agent.action, view, plant.n, t) for t in taus}
+        if view.delayed
+        else linearize(agent.action, view, plant.n)
+    )
     radius = {"model": _radii(gains, model_matrices(agent), taus, window), "nominal": None}
     try:
         radius["nominal"] = _radii(gains, plant.nominal_linear(), taus, window)

@@ -93,6 +93,13 @@ def one_of(value: Any, key: str, allowed: Sequence[str]) -> str:
     return str(value)
 
 
+def boolean(value: Any, key: str) -> bool:
+    """A YAML boolean (``true``/``false``), not a string or a number that reads as one."""
+    if not isinstance(value, bool):
+        raise ConfigError(key, f"expected true or false, got {value!r}")
+    return value
+
+
 def integer(value: Any, key: str, minimum: int | None = None, maximum: int | None = None) -> int:
     """An integer, optionally within [``minimum``, ``maximum``]."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):

@@ -37,7 +37,7 @@ from omegaconf import DictConfig
 
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.artifacts import atomic_write
-from dhp_torch.config import ConfigError, exit_on_config_error, exit_on_hydra_error, integer, one_of
+from dhp_torch.config import ConfigError, boolean, exit_on_config_error, exit_on_hydra_error, integer, one_of
 from dhp_torch.pipeline.evaluate import require_trained
 from dhp_torch.runtime import configure
 
@@ -305,9 +305,7 @@ def run(cfg: DictConfig) -> dict:
 
     format = one_of(cfg.get("format", "onnx"), "format", FORMATS)
     dtype = one_of(cfg.get("dtype", "float64"), "dtype", tuple(DTYPES))
-    check = cfg.get("check", True)
-    if not isinstance(check, bool):
-        raise ConfigError("check", f"expected true or false, got {check!r}")
+    check = boolean(cfg.get("check", True), "check")
     out = _output(cfg.get("out"))
     path = check_run_dir(cfg.get("run"))
     configure(cfg.get("threads"), "cpu")

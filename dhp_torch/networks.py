@@ -24,7 +24,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from dhp_torch.config import ConfigError, integer, number
+from dhp_torch.config import ConfigError, boolean, integer, number
 from dhp_torch.constants import DTYPE
 
 
@@ -68,10 +68,7 @@ class TanhNet(nn.Module):
         super().__init__()
         hidden = integer(hidden, ".hidden", minimum=1)
         init = number(init, ".init", 0.0, strict=True)
-        if not isinstance(bias, bool):
-            raise ConfigError(".bias", f"expected true or false, got {bias!r}")
-        if not isinstance(linear, bool):
-            raise ConfigError(".linear", f"expected true or false, got {linear!r}")
+        bias, linear = boolean(bias, ".bias"), boolean(linear, ".linear")
         self.in_dim, self.hidden, self.out_dim = int(in_dim), hidden, int(out_dim)
         self.bias, self.init, self.members = bias, init, integer(members, "ensemble", minimum=1)
         E = self.members
@@ -234,8 +231,7 @@ class CriticNet(TanhNet):
         per_delay: bool = False,
         delays: Sequence[int] | None = None,
     ) -> None:
-        if not isinstance(per_delay, bool):
-            raise ConfigError(".per_delay", f"expected true or false, got {per_delay!r}")
+        per_delay = boolean(per_delay, ".per_delay")
         if per_delay and delays is None:
             raise ConfigError(".per_delay", "needs the training schedule's delays (built by the pipeline)")
         super().__init__(in_dim, hidden, out_dim, bias, init, members, linear, delays if per_delay else None)

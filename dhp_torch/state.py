@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import torch
 
-from dhp_torch.config import ConfigError, integer, one_of
+from dhp_torch.config import ConfigError, boolean, integer, one_of
 
 KINDS = ("current", "window")
 
@@ -153,8 +153,7 @@ def build_state(
     The window must hold x(k−τ(k)) for every τ(k) of the training schedule, so b ≥ its bound.
     """
     kind = one_of(kind, "algo.state", KINDS)
-    if not isinstance(delayed, bool):
-        raise ConfigError("algo.action_delayed", f"must be true or false, got {delayed!r}")
+    delayed = boolean(delayed, "algo.action_delayed")
     if kind == "current":
         if delayed:
             raise ConfigError(

@@ -32,7 +32,7 @@ from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.algorithms.classical import ZeroController
 from dhp_torch.artifacts import atomic_write, write_json
 from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, save_networks
-from dhp_torch.config import ConfigError, affordable, integer, number, one_of
+from dhp_torch.config import ConfigError, affordable, boolean, integer, number, one_of
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.fit_step import FitStep, state_source
@@ -116,14 +116,14 @@ class TrainerSettings:
             raise ConfigError(k + "box_fraction", f"must be in (0, 1), got {self.box_fraction}")
         self.rollout_steps = integer(self.rollout_steps, k + "rollout_steps", minimum=1)
         self.state_scale = number(self.state_scale, k + "state_scale", 0.0, strict=True)
-        self.resample = _boolean(self.resample, k + "resample")
+        self.resample = boolean(self.resample, k + "resample")
         self.successor_scale = number(self.successor_scale, k + "successor_scale", 1.0)
         self.newton_steps = integer(self.newton_steps, k + "newton_steps", minimum=0)
         self.fit_iterations = integer(self.fit_iterations, k + "fit_iterations", minimum=1)
         self.gn_states = integer(self.gn_states, k + "gn_states", minimum=1)
         self.eval_states = integer(self.eval_states, k + "eval_states", minimum=1)
         if self.progress is not None:
-            self.progress = _boolean(self.progress, k + "progress")
+            self.progress = boolean(self.progress, k + "progress")
 
     @classmethod
     def from_config(cls, section: Mapping) -> TrainerSettings:
@@ -134,12 +134,6 @@ class TrainerSettings:
                 allowed = ", ".join(names)
                 raise ConfigError(f"trainer.{key}", f"is not a setting of the trainer; allowed: {allowed}")
         return cls(**dict(section))
-
-
-def _boolean(value: object, key: str) -> bool:
-    if not isinstance(value, bool):
-        raise ConfigError(key, f"expected true or false, got {value!r}")
-    return value
 
 
 class ADPTrainer:

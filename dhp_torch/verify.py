@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from dhp_torch.algorithms.base import Controller
-from dhp_torch.config import ConfigError, affordable, integer, number, one_of
+from dhp_torch.config import ConfigError, affordable, boolean, integer, number, one_of
 from dhp_torch.delays import ConstantDelay, ConstantDelays, DelaySchedule
 from dhp_torch.plants import Plant
 from dhp_torch.simulate import simulate
@@ -72,8 +72,7 @@ class VerifySettings:
 
     def __post_init__(self) -> None:
         k = "verify."
-        if not isinstance(self.enabled, bool):
-            raise ConfigError(k + "enabled", f"expected true or false, got {self.enabled!r}")
+        self.enabled = boolean(self.enabled, k + "enabled")
         self.histories = integer(self.histories, k + "histories", minimum=0)
         self.min_settled = number(self.min_settled, k + "min_settled", 0.0)
         if self.min_settled > 1:

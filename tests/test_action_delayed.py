@@ -78,7 +78,7 @@ def test_an_action_that_knows_the_delay_is_solved_at_each_states_own_delay():
     """Beside a per-delay critic, (28) at a state of delay τ is the target of τ's own block alone (not the
     mean over the delays, which an action blind to τ must take)."""
     plant, algo, batch, model, critic = _setting(count=40, seed=5, per_delay=True)
-    assert algo.knows_delay and set(batch.tau.unique().tolist()) == set(DELAYS)
+    assert algo.view.delayed and set(batch.tau.unique().tolist()) == set(DELAYS)
     u = torch.randn(1, 40, 1, dtype=torch.float64, generator=torch.Generator().manual_seed(0)) * 0.3
     target = algo.action_target(critic, model, batch, u)
     solution = algo.action_solution(critic, model, batch, u, steps=8)

@@ -149,11 +149,6 @@ class ADPAlgorithm(ABC):
         self.window_len = max(self.view.history_len, delay.bound) + 1
         """L, the length of the training windows: the view's and x(k−τ(k))'s for every τ(k) ≤ b."""
 
-    @property
-    def knows_delay(self) -> bool:
-        """Whether the action reads x(k−τ(k)) beside the window (``algo.action_delayed``)."""
-        return self.view.delayed
-
     @functools.cached_property
     def delays(self) -> list[int]:
         """The training schedule's distinct delays (a linear part per delay has one block per entry);
@@ -275,7 +270,7 @@ class ADPAlgorithm(ABC):
         """
         if critic is None:
             return torch.zeros_like(u)
-        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau, self.knows_delay)
+        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau, self.view.delayed)
         u = u.detach()
         m = u.shape[-1]
         eye = torch.eye(m, dtype=u.dtype)
@@ -309,7 +304,7 @@ class ADPAlgorithm(ABC):
         vector-Jacobian product, at the action's current output ``u``. In the window view only the
         newest block of z(k+1) depends on u(k).
         """
-        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau, self.knows_delay)
+        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau, self.view.delayed)
         F, weights = self.plan(critic, model, window, tau, _spread(u, T))
         u = u.detach().requires_grad_(True)
         with torch.enable_grad():
