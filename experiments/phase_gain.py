@@ -41,18 +41,32 @@ from dhp_torch.builders import make_delay
 from dhp_torch.constants import DTYPE
 
 
-def rollout(plant, K: torch.Tensor, tau: int, offsets: torch.Tensor) -> torch.Tensor:
-    """J of u = −K z(k) on the true plant from φ, one per phase shift k₀ of F(k + k₀), ``(P,)``."""
+def rollout(plant, K, tau: int, offsets: torch.Tensor) -> torch.Tensor:
+    """J of u = −K z(k) on the true plant from φ, one per phase shift k₀ of F(k + k₀), ``(P,)``.
+
+    ``K`` is one gain ``(m, n(τ+1))`` or a time-varying law ``K(k)`` that returns one.
+    """
+    gain_at = K if callable(K) else lambda k: K
     P = offsets.numel()
     window = plant.initial_history(tau).unsqueeze(0).expand(P, -1, -1)  # (P, τ+1, n), newest first
     J = torch.zeros(P, dtype=DTYPE)
     for k in range(plant.horizon):
-        u = -window.flatten(1) @ K.T
+        u = -window.flatten(1) @ gain_at(k).T
         x, x_del = window[:, 0], window[:, tau]
         J = J + plant.cost_terms(x, u, x_del)
         x_next = plant.step(x, x_del, u, offsets + k)
         window = torch.cat((x_next.unsqueeze(1), window[:, :-1]), dim=1)
     return J
+
+
+EVALUATION = torch.tensor([0])
+"""The evaluation's phase shift k₀ = 0: F(k) as the plant gives it."""
+
+
+def evaluated(plant, K, tau: int) -> float:
+    """J from φ at k₀ = 0 of a gain or a time-varying law (:func:`rollout`)."""
+    with torch.no_grad():
+        return float(rollout(plant, K, tau, EVALUATION)[0])
 
 
 def best_gain(plant, starts: list[torch.Tensor], tau: int, offsets: torch.Tensor) -> torch.Tensor:
@@ -119,16 +133,9 @@ def fourier(theta: torch.Tensor, h: int) -> torch.Tensor:
     return torch.stack(cols, 1)
 
 
-def scheduled_J(plant, tau: int, gain_at) -> float:
-    """J from φ at k₀ = 0 of the time-varying law u(k) = −gain_at(k) z(k)."""
-    window = plant.initial_history(tau).unsqueeze(0)
-    J = 0.0
-    for k in range(plant.horizon):
-        u = -window.flatten(1) @ gain_at(k).T
-        x, x_del = window[:, 0], window[:, tau]
-        J += float(plant.cost_terms(x, u, x_del)[0])
-        window = torch.cat((plant.step(x, x_del, u, torch.tensor([k])).unsqueeze(1), window[:, :-1]), dim=1)
-    return J
+def harmonic_gain(C: torch.Tensor, h: int, k: int, m: int = 1) -> torch.Tensor:
+    """K(θ) at θ = k mod 2π from the Fourier coefficients C ``(2h+1, m·N)``, ``(m, N)``."""
+    return (fourier(torch.tensor([k % (2 * np.pi)], dtype=DTYPE), h) @ C).reshape(m, -1)
 
 
 def main() -> None:
@@ -145,7 +152,6 @@ def main() -> None:
     if plant.uncertainty_structure() is None:
         raise SystemExit(f"plant {args.plant!r} declares no uncertainty structure H, E: nothing to measure")
     design = torch.arange(args.offset, args.offset + args.phases)
-    evaluation = torch.tensor([0])
     print(f"{args.plant}, true plant, J from φ (gap to the clairvoyant bound J*):")
     for tau in args.taus:
         delay = make_delay(tau, plant)
@@ -153,28 +159,18 @@ def main() -> None:
         cols = {"J*": J_star}
         lqr = AugmentedLQR(plant, delay).K
         slqr = StochasticLQR(plant, delay, distribution="arcsine").K
-        with torch.no_grad():
-            cols["LQR"] = float(rollout(plant, lqr, tau, evaluation)[0])
-            cols["stochastic LQR"] = float(rollout(plant, slqr, tau, evaluation)[0])
-            cols["best K, phase-averaged"] = float(
-                rollout(plant, best_gain(plant, [lqr, slqr], tau, design), tau, evaluation)[0]
-            )
-            cols["best K, tuned to k0=0"] = float(
-                rollout(plant, best_gain(plant, [lqr, slqr], tau, evaluation), tau, evaluation)[0]
-            )
+        cols["LQR"] = evaluated(plant, lqr, tau)
+        cols["stochastic LQR"] = evaluated(plant, slqr, tau)
+        cols["best K, phase-averaged"] = evaluated(plant, best_gain(plant, [lqr, slqr], tau, design), tau)
+        cols["best K, tuned to k0=0"] = evaluated(plant, best_gain(plant, [lqr, slqr], tau, EVALUATION), tau)
         gains = scheduled_gains(plant, tau, 2 * args.fit)[: args.fit]
-        cols["K_k, scheduled"] = scheduled_J(plant, tau, lambda k, gains=gains: gains[k])
+        cols["K_k, scheduled"] = evaluated(plant, lambda k, gains=gains: gains[k], tau)
         Y = torch.stack([K.flatten() for K in gains])
         theta = torch.remainder(torch.arange(args.fit, dtype=DTYPE), 2 * np.pi)
         for h in args.harmonics:
             C = torch.linalg.lstsq(fourier(theta, h), Y).solution
-            cols[f"K(θ), {h} harm."] = scheduled_J(
-                plant,
-                tau,
-                lambda k, C=C, h=h: (fourier(torch.tensor([k % (2 * np.pi)], dtype=DTYPE), h) @ C).reshape(
-                    plant.m, -1
-                ),
-            )
+            law = functools.partial(harmonic_gain, C, h, m=plant.m)
+            cols[f"K(θ), {h} harm."] = evaluated(plant, law, tau)
         row = " | ".join(f"{name} {J:.4f} ({J / J_star - 1:+.1%})" for name, J in cols.items())
         print(f"  τ={tau}: {row}", flush=True)
 
