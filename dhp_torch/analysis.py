@@ -37,6 +37,7 @@ import torch
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.config import ConfigError, integer, one_of
+from dhp_torch.constants import PHASE_GROWTH_STEPS
 from dhp_torch.delays import ConstantDelay, DelaySchedule, RandomDelay
 from dhp_torch.plants import Plant
 from dhp_torch.plants.uncertainty import Uncertainty
@@ -126,6 +127,78 @@ def linearize(action: torch.nn.Module, view, n: int, tau: int = 0) -> list[np.nd
     zero = torch.zeros(E, width, dtype=torch.float64)
     J = torch.autograd.functional.jacobian(u_of, zero)  # (E, m, E, width)
     return [J[j, :, j].detach().numpy() for j in range(E)]
+
+
+def linearize_along(
+    action: torch.nn.Module, view, n: int, steps: torch.Tensor, tau: int = 0
+) -> list[np.ndarray]:
+    """A phase-aware action's gains at the origin at each step k of ``steps`` ``(N,)``: one
+    ``(N, m, L·n)`` array per member, the columns as :func:`linearize`'s. The clock of step k is
+    appended to the input (:meth:`~dhp_torch.state.StateView.clocked`); u is differentiated with
+    respect to the state part only, by m backward passes over the batch of steps."""
+    E, N = action.members, steps.shape[0]
+    L = view.history_len + 1
+    width = 2 * n if view.history_len == 0 else L * n
+    z = torch.zeros(E, N, width, dtype=torch.float64, requires_grad=True)
+    with torch.enable_grad():
+        if view.history_len == 0:
+            window = view.clocked(z[..., :n].unsqueeze(-2), steps.expand(E, N))
+            inputs = view.action_input(window, z[..., n:])
+        else:
+            w = z.reshape(E, N, L, n)
+            inputs = view.action_input(view.clocked(w, steps.expand(E, N)), w[:, :, tau])
+        u = action(inputs).reshape(E, N, -1)
+        m = u.shape[-1]
+        rows = [torch.autograd.grad(u[..., i].sum(), z, retain_graph=i < m - 1)[0] for i in range(m)]
+    J = torch.stack(rows, dim=2)  # (E, N, m, width)
+    return [J[j].detach().numpy() for j in range(E)]
+
+
+def growth_rate(matrices: list[np.ndarray]) -> float:
+    """exp(λ_max) of the linear time-varying loop z(k+1) = M_k z(k), k = 0 … N−1: the largest
+    Lyapunov exponent from the QR recursion M_k Q_{k−1} = Q_k R_k, λ_i = (1/N) Σ_k log |R_k,ii|. Below 1
+    the loop's transition Π M_k decays at that rate per step over the N steps (for a time-invariant
+    M it tends to the spectral radius)."""
+    Q = np.eye(matrices[0].shape[0])
+    logs = np.zeros(Q.shape[0])
+    for M in matrices:
+        Q, R = np.linalg.qr(M @ Q)
+        logs += np.log(np.maximum(np.abs(np.diag(R)), 1e-300))
+    return float(np.exp(logs.max() / len(matrices)))
+
+
+def phase_growth(agent, taus: list[int], steps: int) -> dict:
+    """Per τ and member: :func:`growth_rate` of the phase-aware loop linearised at the origin along
+    k = 0 … ``steps``−1, on each member's identified model (its Jacobians at each k's clock) and, where
+    the plant states them, on the nominal (A, Ad, B) (F = 0: the clock then enters through the
+    controller alone)."""
+    from dhp_torch.plants.model import ModelPlant
+
+    plant, view, E = agent.plant, agent.view, agent.members
+    window = view.history_len > 0
+    k = torch.arange(steps)
+    models = [
+        ModelPlant(agent.model.member(j) if E > 1 else agent.model, plant).linear_at(k) for j in range(E)
+    ]
+    try:
+        nominal = tuple(np.asarray(M, dtype=np.float64) for M in plant.nominal_linear())
+    except (NotImplementedError, AttributeError):
+        nominal = None
+    out: dict = {"model": {}, "nominal": None if nominal is None else {}}
+    for t in taus:
+        gains = linearize_along(agent.action, view, plant.n, k, t if window else 0)
+        out["model"][str(t)], nominal_t = [], []
+        for j in range(E):
+            A, Ad, B = (M.detach().numpy() for M in models[j])
+            loop = [closed_loop(A[i], Ad[i], B[i], gains[j][i], t, window) for i in range(steps)]
+            out["model"][str(t)].append(growth_rate(loop))
+            if nominal is not None:
+                nominal_t.append(
+                    growth_rate([closed_loop(*nominal, gains[j][i], t, window) for i in range(steps)])
+                )
+        if nominal is not None:
+            out["nominal"][str(t)] = nominal_t
+    return out
 
 
 def augmented(
@@ -433,16 +506,21 @@ def analyze(
     taus = list(range(0, max(delay.bound, 2) + 1))
     if window:
         taus = [t for t in taus if t <= view.history_len]
-    gains = (  # an action that reads x(k−τ) has a gain per delay
-        {t: linearize(agent.action, view, plant.n, t) for t in taus}
-        if view.delayed
-        else linearize(agent.action, view, plant.n)
-    )
-    radius = {"model": _radii(gains, model_matrices(agent), taus, window), "nominal": None}
-    try:
-        radius["nominal"] = _radii(gains, plant.nominal_linear(), taus, window)
-    except (NotImplementedError, AttributeError):
-        pass
+    if view.phase:  # a time-varying loop: its growth rate along k, no time-invariant gain
+        gains = None
+        radius = {**phase_growth(agent, taus, PHASE_GROWTH_STEPS), "kind": "growth_rate"}
+        radius["steps"] = PHASE_GROWTH_STEPS
+    else:
+        gains = (  # an action that reads x(k−τ) has a gain per delay
+            {t: linearize(agent.action, view, plant.n, t) for t in taus}
+            if view.delayed
+            else linearize(agent.action, view, plant.n)
+        )
+        radius = {"model": _radii(gains, model_matrices(agent), taus, window), "nominal": None}
+        try:
+            radius["nominal"] = _radii(gains, plant.nominal_linear(), taus, window)
+        except (NotImplementedError, AttributeError):
+            pass
     lqr_radius = {}
     for t in taus:
         lqr = AugmentedLQR(plant, ConstantDelay(t))
@@ -490,7 +568,9 @@ def analyze(
         "linearization": {
             "lags": "x(k), x(k-tau)" if not window else f"x(k) ... x(k-{view.history_len})",
             "gains": (
-                {str(t): [K.tolist() for K in g] for t, g in gains.items()}
+                None
+                if gains is None  # phase-aware: one gain per step, summarised by the growth rate
+                else {str(t): [K.tolist() for K in g] for t, g in gains.items()}
                 if isinstance(gains, dict)
                 else [K.tolist() for K in gains]
             ),
@@ -558,6 +638,13 @@ def summary_markdown(record: dict) -> str:
     """A short markdown page: verdict, spectral radius, gap, robustness table."""
     r = record["spectral_radius"]
     t = str(r["train_tau"]) if r["train_tau"] is not None else str(r["tau"][-1])
+    growth = r.get("kind") == "growth_rate"
+    measure = (
+        f"Growth rate exp(λ_max) of the phase-aware closed loop linearised at the origin along "
+        f"k = 0 … {r.get('steps', 0) - 1}, at τ = {t} (< 1: the linearised loop decays over those steps):"
+        if growth
+        else f"Spectral radius of the delay-augmented closed loop at τ = {t} (< 1: locally stable):"
+    )
     lines = [
         f"# Analysis: {record['plant']}, {record['algo']}, trained at {record['train_delay']}",
         "",
@@ -566,7 +653,7 @@ def summary_markdown(record: dict) -> str:
         "",
         "## Stability of the linearisation at the origin",
         "",
-        f"Spectral radius of the delay-augmented closed loop at τ = {t} (< 1: locally stable):",
+        measure,
         f"on the identified model {', '.join(f'{v:.3f}' for v in r['model'][t])}",
     ]
     if r["nominal"] is not None:

@@ -37,8 +37,9 @@ def summary(record: dict) -> str:
     t = str(r["train_tau"]) if r["train_tau"] is not None else str(r["tau"][-1])
     rho = ", ".join(f"{v:.3f}" for v in r["model"][t])
     gaps = ", ".join("n/a" if g is None else f"{100 * g:.1f}%" for g in record["gap"]["phi"])
+    measure = "growth rate" if r.get("kind") == "growth_rate" else "spectral radius"
     return (
-        f"{record['plant']} | {record['algo']} | spectral radius at tau={t} on the model {rho} | "
+        f"{record['plant']} | {record['algo']} | {measure} at tau={t} on the model {rho} | "
         f"J*={record['bound']['J_phi']:.4f}, gap {gaps} | {record['seconds']:.1f} s | {record['run']}"
     )
 

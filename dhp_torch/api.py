@@ -33,7 +33,7 @@ from omegaconf import DictConfig, OmegaConf
 from dhp_torch.artifacts import read_json
 from dhp_torch.builders import DelaySpec, PlantSpec, linear_plant, make_delay, make_plant
 from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, load_networks
-from dhp_torch.config import ConfigError, check_run_data
+from dhp_torch.config import ConfigError, check_run_data, integer
 from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.pipeline.evaluate import (
     Evaluation,
@@ -44,7 +44,7 @@ from dhp_torch.pipeline.evaluate import (
     policy_inputs,
     require_trained,
 )
-from dhp_torch.pipeline.identify import build_networks
+from dhp_torch.pipeline.identify import build_networks, copy_model
 from dhp_torch.pipeline.save import (
     RunFolder,
     copy_training,
@@ -186,7 +186,7 @@ class ADPAgent(ControllerTools):
         self._take(Trained(None, None, None))  # training.json's record, its summary, the identification
 
     def _take(self, trained: Trained) -> None:
-        self._record, self.training = trained.record, trained.training
+        self._record, self.training, self.view = trained.record, trained.training, self.algorithm.view
         self.identification = trained.identification
 
     # the stages: identify → train (→ verify, inside the loop) → evaluate → analyze → save
@@ -242,16 +242,17 @@ class ADPAgent(ControllerTools):
         (which fits only the critic, u_0 = 0 by eq. (8)); such a member's policy is u = 0."""
         return action_fitted(self.training, self.members)
 
-    def predict(self, x: Any, x_del: Any = None) -> np.ndarray:
+    def predict(self, x: Any, x_del: Any = None, k: int = 0) -> np.ndarray:
         """u(k) = û of eq. (27) for one state or a batch, as a float64 array.
 
         Parameters
         ----------
-        x, x_del
+        x, x_del, k
             The paper's view (``algo.state=current``): x(k) ``(n,)`` or ``(batch, n)`` with ``x_del`` =
             x(k−τ(k)), or [x(k), x(k−τ(k))] ``(2n,)`` alone (the ``current`` env's observation). The
             window view: z(k) = [x(k), …, x(k−b)] ``(b+1, n)`` newest first or flattened (the ``window``
             env's observation), or a batch; ``action_delayed``: x(k−τ(k)) as ``x_del`` or appended.
+            The step k: a phase-aware controller (``algo.phase``) reads its clock; others ignore it.
 
         Returns
         -------
@@ -260,7 +261,7 @@ class ADPAgent(ControllerTools):
         """
         require_trained(self.training, "predict")
         window, x_del, single = policy_inputs(x, x_del, self.plant.n, self.view, self.members)
-        return per_member(self.controller(0, x_del, window).numpy(), self.members, single)
+        return per_member(self.controller(_step(k), x_del, window).numpy(), self.members, single)
 
     def evaluate(
         self, delay: DelaySpec | Any | None = None, out_dir: str | Path | None = None, **env_options: Any
@@ -331,10 +332,13 @@ class ADPAgent(ControllerTools):
 
     def __repr__(self) -> str:
         status = "not trained" if self.training is None else self.training.get("status")
-        return (
-            f"{type(self).__name__}(plant={self.plant.name!r}, delay={self.delay.label()!r}, "
-            f"seed={self.seed}, state={self.view.kind!r}, members={self.members}: {status})"
-        )
+        where = f"plant={self.plant.name!r}, delay={self.delay.label()!r}, seed={self.seed}"
+        return f"{type(self).__name__}({where}, state={self.view.kind!r}, members={self.members}: {status})"
+
+
+def _step(k: Any) -> int:
+    """The step k of :meth:`ADPAgent.predict`, checked (an integer ≥ 0)."""
+    return integer(k, "k", minimum=0)
 
 
 class DHP(ADPAgent):
@@ -416,8 +420,10 @@ def load(
     eval_schedule = None if eval_delay is None else make_delay(eval_delay, plant, key="eval.delay")
     agent = ADPAgent.from_config(cfg, plant, delay, eval_schedule)
     nets, _ = load_networks(path / NETWORKS_FILE, key="path")
-    for name in ("model", "critic", "action"):
+    for name in ("critic", "action"):
         getattr(agent, name).load_state_dict(nets[name].state_dict())
+    copy_model(agent.model, nets["model"])
+    agent.trainer.bind_clock()  # a phase-aware agent: its members' ω, as its model holds them
     agent._take(Trained.from_record(record))
     agent.out_dir = path
     return agent

@@ -95,6 +95,8 @@ def _net(cls: type[TanhNet], entry: dict, where: str = "", key: str = "controlle
                 linear = {"linear": True} if spec.get("linear") is True else {}  # a critic's linear part
                 if cls is CriticNet and spec.get("per_delay") is True:  # … one per delay
                     linear |= {"per_delay": True, "delays": spec.get("delays")}
+                if "phase" in spec:  # a phase-aware network: its scheduled linear part is implied
+                    linear = {"phase": spec["phase"]}
                 net = cls(*sizes, members=spec["members"], **linear)
         state = entry["state"]
         if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
@@ -145,8 +147,9 @@ class NetworkController(Controller):
     """u(k) = û of a trained action network, eq. (27), on the input its view reads.
 
     The paper's view feeds [x(k), x(k−τ(k))]; the window view z(k) = [x(k), …, x(k−b)], so the
-    simulator keeps b past states (``history_len``). An ensemble's batch is member-major: rows
-    j·B … (j+1)·B − 1 are member j's histories.
+    simulator keeps b past states (``history_len``); a phase-aware view adds the clock of the step k
+    the simulator passes. An ensemble's batch is member-major: rows j·B … (j+1)·B − 1 are member j's
+    histories.
 
     ``fitted`` (one flag per member, default all) says whose action network was fitted: a training
     that stopped after iteration 0 never fits it (iteration 0 has u_0 = 0, eq. (8), and fits only
@@ -170,6 +173,7 @@ class NetworkController(Controller):
 
     def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
         E = self.members
+        window = self.view.clocked(window, k)  # a phase-aware action reads the clock of step k
         with torch.no_grad():
             if E == 1:
                 u = self.action(self.view.action_input(window, x_del))

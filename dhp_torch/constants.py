@@ -25,3 +25,15 @@ distinct values over those steps."""
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 """The installed package's folder (its source is hashed into the cache key and the provenance)."""
+
+HARMONICS_MAX = 8
+"""The most harmonics ``algo.phase`` takes (three bring Example 1's phase-scheduled gain within 6 % of
+its time-varying optimum, ``experiments/phase_gain.py``)."""
+
+OMEGA_GRID = 8
+"""The frequency fit's coarse periodogram is zero-padded to OMEGA_GRID × the span of the samples' steps:
+its grid step 2π / (OMEGA_GRID · span) is a quarter of its peak's half-width 2π / span."""
+
+PHASE_GROWTH_STEPS = 500
+"""Steps k = 0 … 499 along which ``analyze`` measures a phase-aware loop's growth rate (ω = 1: about
+80 periods of the clock)."""

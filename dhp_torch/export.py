@@ -16,6 +16,10 @@ An ensemble exports one member (``member=j``, default 0), or every member with a
 ``member=all`` gives ``u`` of shape ``(members, batch, m)``. A member whose training stopped after
 iteration 0 exports u = 0, as :meth:`predict` gives (eq. (8)).
 
+A phase-aware controller (``algo.phase``) reads the clock of the step k too: ``obs`` ends with
+[cos ωk, sin ωk], which the deployment computes from k with the ω the metadata records (``omega``).
+Its members each learnt their own ω, so it exports one member at a time.
+
 The run folder is read as data (:func:`dhp_torch.api.load`, :func:`dhp_torch.config.check_run_data`);
 ``out`` is written atomically with the user's umask, and only after the check passed. A missing or
 damaged run, or a bad ``out``, ``format``, ``member`` or ``dtype``, is one line and exit status 2.
@@ -77,7 +81,9 @@ class ActionPolicy(torch.nn.Module):
         self.register_buffer("mask", mask if mask is not None else torch.tensor(float(fitted[0])))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        n = self.n
+        n, clock = self.n, self.view.clock
+        if clock:  # a phase-aware action: the clock of step k ends the observation
+            obs, c = obs[:, :-clock], obs[:, -clock:]
         if self.view.history_len == 0:
             window, x_del = obs[:, None, :n], obs[:, n:]
         else:
@@ -85,6 +91,8 @@ class ActionPolicy(torch.nn.Module):
             window = obs[:, : L * n].reshape(obs.shape[0], L, n)
             # x(k−τ(k)) after the window when the action reads it; else unread by the window view
             x_del = obs[:, L * n :] if self.view.delayed else window[:, 0]
+        if clock:  # the view reads the clock of x(k) only: every entry carries it here
+            window = torch.cat((window, c.unsqueeze(1).expand(-1, window.shape[1], clock)), dim=-1)
         return self.action(self.view.action_input(window, x_del)) * self.mask
 
 
@@ -92,6 +100,10 @@ def policy_of(agent, member: int | str = 0) -> tuple[ActionPolicy, int | None]:
     """(the module to export, the member index or ``None`` for all) of a trained agent."""
     fitted = agent.action_fitted()
     if member == "all":
+        if agent.view.phase and agent.members > 1:
+            raise ConfigError(
+                "member", "a phase-aware ensemble's members each have their own ω: export one (member=j)"
+            )
         return ActionPolicy(agent.action, agent.view, fitted), None
     j = integer(member, "member", minimum=0, maximum=agent.members - 1)
     net = agent.action.member(j) if agent.members > 1 else agent.action
@@ -101,18 +113,27 @@ def policy_of(agent, member: int | str = 0) -> tuple[ActionPolicy, int | None]:
 def layout(view) -> str:
     """The order of ``obs``'s entries, in words."""
     if view.history_len == 0:
-        return "[x(k), x(k-tau(k))]"
+        return "[x(k), x(k-tau(k))]" + _clock_words(view)
     window = f"x(k), x(k-1), ..., x(k-{view.history_len})"
     if view.delayed:
-        return f"[{window}, x(k-tau(k))] newest first, then the delayed state"
-    return f"[{window}] newest first"
+        return f"[{window}, x(k-tau(k))] newest first, then the delayed state" + _clock_words(view)
+    return f"[{window}] newest first" + _clock_words(view)
+
+
+def _clock_words(view) -> str:
+    return ", then the clock [cos(omega k), sin(omega k)]" if view.phase else ""
 
 
 def check_states(agent, count: int = CHECK_STATES, seed: int = 0) -> np.ndarray:
-    """``(count, D)`` observations uniform in the operating box ±``plant.box_x`` (seeded)."""
-    n, width = agent.plant.n, agent.view.action_in
+    """``(count, D)`` observations uniform in the operating box ±``plant.box_x`` (seeded); a
+    phase-aware controller's end with no clock (:func:`_check` appends the clock of each step)."""
+    n, width = agent.plant.n, agent.view.action_in - agent.view.clock
     box = np.tile(agent.plant.box_x.numpy(), width // n)
     return np.random.default_rng(seed).uniform(-box, box, size=(count, width))
+
+
+CHECK_STEPS = 8
+"""A phase-aware file is checked at the steps k = 0, 37, 74, …: the check states split among them."""
 
 
 def export_agent(
@@ -211,7 +232,16 @@ def _metadata(agent, record: dict) -> dict[str, str]:
         "train_delay": agent.delay.label(),
         "member": str(record["member"]),
         "status": str(training.get("status")),
+        **_phase_metadata(agent, record),
     }
+
+
+def _phase_metadata(agent, record: dict) -> dict[str, str]:
+    """A phase-aware file's clock: its harmonics and the exported member's ω (``repr``: exact)."""
+    if not agent.view.phase:
+        return {}
+    j = record["member"] if record["member"] != "all" else 0
+    return {"phase": str(agent.view.phase), "omega": repr(agent.view.omega[j])}
 
 
 @contextlib.contextmanager
@@ -270,7 +300,16 @@ def _write_torchscript(policy: ActionPolicy, example: torch.Tensor, path: Path) 
 def _check(agent, path: Path, format: str, member: int | None, dtype: str) -> float:
     """max |u_file − u_predict| over the check states; above :data:`TOLERANCE` it raises."""
     obs = check_states(agent)
-    want = np.asarray(agent.predict(obs))
+    if agent.view.phase:  # each share of the states at its own step k, the clock appended
+        steps = np.repeat(37 * np.arange(CHECK_STEPS), -(-len(obs) // CHECK_STEPS))[: len(obs)]
+        want = np.concatenate(
+            [np.asarray(agent.predict(obs[steps == k], k=int(k))) for k in np.unique(steps)], -2
+        )
+        j = 0 if member is None else member
+        omega = agent.view.omega[j]
+        obs = np.concatenate((obs, np.cos(omega * steps)[:, None], np.sin(omega * steps)[:, None]), axis=1)
+    else:
+        want = np.asarray(agent.predict(obs))
     if agent.members > 1 and member is not None:
         want = want[member]
     x = obs.astype(np.float32 if dtype == "float32" else np.float64)

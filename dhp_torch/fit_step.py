@@ -118,7 +118,7 @@ class FitStep:
         """
         if u is None:
             u = batch.x.new_zeros(*batch.x.shape[:-1], model.m)
-        x_next = model(batch.x, batch.x_del, u)
+        x_next = self.view.physical(model(batch.x, batch.x_del, u))  # a clock never leaves the circle
         half = self.settings.successor_scale * self.settings.state_scale * self.box_x
         return (torch.isfinite(x_next) & (x_next.abs() <= half)).all(-1).to(batch.weight.dtype)
 
@@ -130,16 +130,18 @@ def state_source(
     L: int,
     delay: DelaySchedule,
     generators: Sequence[torch.Generator],
+    phased: bool = False,
 ) -> StateSource:
     """The training states of every iteration (``trainer.sampling``): ``box`` samples, ``trajectory``
-    rollouts of the current policy on the model, or ``mixed`` (a share ``box_fraction`` from the box)."""
+    rollouts of the current policy on the model, or ``mixed`` (a share ``box_fraction`` from the box);
+    clocked for a phase-aware run (``phased``; ``box_x`` is the plant's, without the clock)."""
     s, gens = settings, list(generators)
 
     def from_box(count: int) -> BoxStates:
-        return BoxStates(box_x, L, delay, count, gens, s.state_scale, s.resample)
+        return BoxStates(box_x, L, delay, count, gens, s.state_scale, s.resample, phased)
 
     def from_rollouts(count: int) -> TrajectoryStates:
-        return TrajectoryStates(model, box_x, L, delay, count, s.rollout_steps, gens, s.state_scale)
+        return TrajectoryStates(model, box_x, L, delay, count, s.rollout_steps, gens, s.state_scale, phased)
 
     if s.sampling == "box":
         return from_box(s.states)

@@ -6,6 +6,11 @@ sin k, sin(k·dt)) sweeps its whole range. The delay enters the model as an inpu
 through the sampling: independent x(k) and x(k−τ) cover the model's whole input space, where the
 rollouts of the iteration may go. The model cannot see k: it learns the uncertain plant "on average".
 
+A phase-aware model (``algo.phase``, :mod:`dhp_torch.phase`) does see it, through the clock
+c(k) = [cos ωk, sin ωk]: each member learns ω from its own samples, which carry their k
+(:func:`~dhp_torch.phase.estimate_omega`; ``algo.omega`` gives it instead), and fits x(k+1) from
+[x(k), x(k−τ), u(k), c(k)].
+
 The fit is weighted least squares by Levenberg–Marquardt (:mod:`dhp_torch.lm`) on the training share,
 keeping the weights with the lowest validation error; an ensemble identifies one model per member,
 each from its own samples (its own generator), in one batched computation.
@@ -27,6 +32,7 @@ from dhp_torch.ensemble import ModelEnsemble, fit_members
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.lm import fit_least_squares
 from dhp_torch.networks import ModelNet, TanhNet
+from dhp_torch.phase import at_steps, estimate_omega
 from dhp_torch.plants import Plant
 
 TAG_TRAIN = "model/train_loss"
@@ -46,15 +52,18 @@ class Identification:
     checkpoint: str | None = None
     ensemble: dict | None = None
     """``algo.uncertainty=ensemble``: its K members' errors (:func:`dhp_torch.ensemble.fit_members`)."""
+    phase: dict | None = None
+    """A phase-aware model: its ω, learnt (with the frequency fit's residuals) or given."""
 
     def as_dict(self) -> dict:
         return asdict(self)
 
 
 def sample_transitions(
-    plant: Plant, samples: int, k_max: int, generator: torch.Generator
+    plant: Plant, samples: int, k_max: int, generator: torch.Generator, steps: bool = False
 ) -> tuple[torch.Tensor, ...]:
-    """``samples`` transitions (x, x_del, u, x_next) of the true plant from the operating box."""
+    """``samples`` transitions (x, x_del, u, x_next) of the true plant from the operating box (and
+    their steps k, with ``steps``)."""
 
     def box(half: torch.Tensor) -> torch.Tensor:
         return (2 * torch.rand(samples, half.numel(), generator=generator, dtype=DTYPE) - 1) * half
@@ -63,7 +72,7 @@ def sample_transitions(
     k = torch.randint(0, k_max, (samples,), generator=generator)
     with torch.no_grad():
         x_next = plant.step(x, x_del, u, k)
-    return x, x_del, u, x_next
+    return (x, x_del, u, x_next, k) if steps else (x, x_del, u, x_next)
 
 
 @dataclass
@@ -125,6 +134,7 @@ def identify_model(
     writer: SummaryWriter | None = None,
     progress=None,
     transitions: tuple[torch.Tensor, ...] | None = None,
+    omega: float | None = None,
 ) -> list[Identification]:
     """Fit ``net`` (one model per member) to sampled transitions, keep the best on validation, freeze.
 
@@ -138,6 +148,9 @@ def identify_model(
     ``transitions``: given (x, x_del, u, x_next), each ``(N, ·)`` (recorded data,
     :mod:`dhp_torch.data`), every member fits those N instead of sampling the plant (``model.samples``
     is then N); member j still draws its own train/validation split from ``generators[j]``.
+
+    A phase-aware ``net`` (``net.phase``): member j learns ω from its samples, or takes ``omega``;
+    the model holds them as ``net.omega`` afterwards.
     """
     s = settings or IdentificationSettings()
     if transitions is not None:
@@ -148,14 +161,23 @@ def identify_model(
     s.check_memory(plant, len(gens) * (1 + (ensemble.K if ensemble else 0)))
     start = time.perf_counter()
     n_val = max(1, round(s.val_fraction * s.samples))
-    parts = []
+    parts, clocks = [], []
+    phased = bool(getattr(net, "phase", 0))
+    if phased and transitions is not None:
+        raise ConfigError(
+            "algo.phase", "needs the step k of every transition; recorded data carry none (use algo.phase=0)"
+        )
     for g in gens:
         if transitions is None:
-            x, x_del, u, x_next = sample_transitions(plant, s.samples, s.k_max, g)
+            x, x_del, u, x_next, k = sample_transitions(plant, s.samples, s.k_max, g, steps=True)
         else:
             x, x_del, u, x_next = transitions
         perm = torch.randperm(s.samples, generator=g)
         X = torch.cat((x, x_del, u), dim=-1)
+        if phased:
+            w, record = (omega, {"omega": omega, "given": True}) if omega else estimate_omega(k, X, x_next)
+            clocks.append((w, record))
+            X = torch.cat((X, at_steps(w, k)), dim=-1)
         parts.append((X[perm[n_val:]], x_next[perm[n_val:]], X[perm[:n_val]], x_next[perm[:n_val]]))
     X_tr, T_tr, X_val, T_val = (torch.stack(p) for p in zip(*parts, strict=True))
 
@@ -171,6 +193,8 @@ def identify_model(
         net, X_tr, T_tr, max_iter=s.iterations, val=(X_val, T_val), on_iteration=observe, rows=s.gn_samples
     )
     net.requires_grad_(False)
+    if phased:
+        net.omega = tuple(w for w, _ in clocks)
     with torch.no_grad():
         predict = lambda X: TanhNet.forward(net, X)  # noqa: E731  (the model's stacked input [x, x_del, u])
         train_mse = ((predict(X_tr) - T_tr) ** 2).mean((-1, -2))
@@ -198,6 +222,7 @@ def identify_model(
                 iterations=int(fit.steps[j]),
                 seconds=seconds,
                 ensemble=members[j],
+                phase=clocks[j][1] if clocks else None,
             )
         )
     return out

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import torch
 
 from dhp_torch.networks import TanhNet
+from dhp_torch.phase import CLOCK
 
 MU_START, MU_MIN, MU_MAX = 1e-1, 1e-12, 1e12
 RIDGE = 1e-6
@@ -48,16 +49,39 @@ def _inputs(net: TanhNet, X: torch.Tensor) -> torch.Tensor:
     return torch.cat((X, torch.ones_like(X[..., :1])), dim=-1) if net.bias else X
 
 
+def _anchor_inputs(net: TanhNet, Xt: torch.Tensor) -> torch.Tensor | None:
+    """X̃₀ = [0, c, 1]: X̃ with its physical inputs zeroed, where a phase-aware network is anchored
+    (``None`` for any other network: its anchor is X = 0, tanh(b))."""
+    if not net.phase:
+        return None
+    X0t = torch.zeros_like(Xt)
+    clock = slice(net.in_dim - CLOCK, Xt.shape[-1])  # the clock and the bias column
+    X0t[..., clock] = Xt[..., clock]
+    return X0t
+
+
 def _forward(
-    net: TanhNet, Xt: torch.Tensor, V: torch.Tensor, W: torch.Tensor, c, Phi: torch.Tensor | None = None
+    net: TanhNet,
+    Xt: torch.Tensor,
+    V: torch.Tensor,
+    W: torch.Tensor,
+    c,
+    Phi: torch.Tensor | None = None,
+    X0t: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, ...]:
     """(tanh(a), h, y) at X̃: a = X̃V, h = tanh(a) − tanh(b) (anchored) or tanh(a), y = hW (+ c).
 
     With a linear part the output layer's features are [h, Φ], Φ = ``net.linear_features`` (X itself,
-    or X in the block of its τ(k) for a linear part per delay): W holds w over the L of the linear part.
+    or X in the block of its τ(k) for a linear part per delay, or φ(θ) ⊗ X_x for a phase-aware
+    network): W holds w over the L of the linear part. A phase-aware network (``X0t``, its anchor
+    inputs) has h = tanh(a) − tanh(a₀), a₀ = X̃₀V, and returns [tanh(a), tanh(a₀)] as its first value.
     """
     t = torch.tanh(Xt @ V)
-    h = t - torch.tanh(V[:, -1:]) if net.bias else t
+    if X0t is not None:
+        t0 = torch.tanh(X0t @ V)
+        h, t = t - t0, torch.cat((t, t0), dim=-1)
+    else:
+        h = t - torch.tanh(V[:, -1:]) if net.bias else t
     if net.linear:
         h = torch.cat((h, Xt[..., : net.in_dim] if Phi is None else Phi), dim=-1)
     return t, h, h @ W + (0.0 if c is None else c)
@@ -65,7 +89,7 @@ def _forward(
 
 def _features(net: TanhNet, X: torch.Tensor, tau: torch.Tensor | None) -> torch.Tensor | None:
     """Φ of the linear part at X (``None``: no linear part, or X itself)."""
-    return net.linear_features(X, tau) if net.linear and net.delays is not None else None
+    return net.linear_features(X, tau) if net.linear and (net.delays is not None or net.phase) else None
 
 
 def _loss(y: torch.Tensor, T: torch.Tensor, omega: torch.Tensor) -> torch.Tensor:
@@ -90,22 +114,27 @@ def gauss_newton(
     ``rows``: see :func:`_normal_matrix`. ``tau``: each state's τ(k), for a linear part per delay.
     """
     Xt = _inputs(net, X)
-    t, h, y = _forward(net, Xt, V, W, c, _features(net, X, tau))
-    A, grad = _normal_matrix(net, Xt, omega, V, W, c, t, h, y - T, rows)
+    X0t = _anchor_inputs(net, Xt)
+    t, h, y = _forward(net, Xt, V, W, c, _features(net, X, tau), X0t)
+    A, grad = _normal_matrix(net, Xt, omega, V, W, c, t, h, y - T, rows, X0t)
     return A, grad, _loss(y, T, omega)
 
 
-def _normal_matrix(net, Xt, omega, V, W, c, t, h, r, rows):
+def _normal_matrix(net, Xt, omega, V, W, c, t, h, r, rows, X0t=None):
     """JᵀΩJ and JᵀΩr from the layer's values (t, h) and residuals r at X̃.
 
     The one large array is √ω·g ``(E, N', d·hidden)``; every sum over the states is a batched matmul.
     ``rows``: build A from every ``N // rows``-th state only (renormalised), the gradient from all of
     them: an inexact Gauss–Newton matrix, still positive semi-definite, that costs a fraction of the
     exact one; the accept test on the full loss keeps the fit at the full-data optimum.
+    A phase-aware network (``X0t``) has g_ik = s_k x̃_ik − s⁰_k x̃⁰_ik, s⁰ = 1 − tanh²(a₀), per state.
     """
     E, N, d = Xt.shape
     hid, o, feats = V.shape[2], W.shape[2], W.shape[1]  # feats = hid (+ in_dim with the linear part)
     Wh = W[:, :hid]  # the tanh units' output weights (the linear part's rows do not enter ∂/∂V)
+    if X0t is not None:
+        t, t0 = t[..., :hid], t[..., hid:]
+        S0 = 1 - t0 * t0
     S = 1 - t * t
     s0 = 1 - torch.tanh(V[:, -1:]) ** 2 if net.bias else None
     pick = slice(None) if rows is None or rows >= N else slice(None, None, N // rows)
@@ -113,7 +142,9 @@ def _normal_matrix(net, Xt, omega, V, W, c, t, h, r, rows):
     sw = om.sqrt().unsqueeze(-1)  # (E, N', 1)
     Xs, Ss, hs = Xt[:, pick], S[:, pick], h[:, pick]
     Gw = ((Xs * sw).unsqueeze(-1) * Ss.unsqueeze(-2)).reshape(E, -1, d, hid)
-    if s0 is not None:
+    if X0t is not None:
+        Gw = Gw - (X0t[:, pick] * sw).unsqueeze(-1) * S0[:, pick].unsqueeze(-2)  # ∂(−tanh(a₀))/∂V
+    elif s0 is not None:
         Gw[:, :, -1, :] -= sw * s0  # ∂(−tanh(b))/∂b in the bias row
     Gw = Gw.reshape(E, -1, d * hid)
     Hw = hs * sw
@@ -127,7 +158,9 @@ def _normal_matrix(net, Xt, omega, V, W, c, t, h, r, rows):
     wr = r * omega.unsqueeze(-1)
     wR = wr @ Wh.transpose(1, 2)  # ω (r Wᵀ), (E, N, hid)
     grad_V = Xt.transpose(1, 2) @ (S * wR)
-    if s0 is not None:
+    if X0t is not None:
+        grad_V = grad_V - X0t.transpose(1, 2) @ (S0 * wR)
+    elif s0 is not None:
         grad_V[:, -1, :] -= s0[:, 0] * wR.sum(1)
     grad_W = h.transpose(1, 2) @ wr
     blocks = [[A_VV, A_VW], [A_VW.transpose(1, 2), A_WW]]
@@ -136,7 +169,9 @@ def _normal_matrix(net, Xt, omega, V, W, c, t, h, r, rows):
         w1 = om.unsqueeze(-1)
         sum_h = (hs * w1).sum(1)  # (E, hid)
         sum_g = Xs.transpose(1, 2) @ (Ss * w1)  # (E, d, hid)
-        if s0 is not None:
+        if X0t is not None:
+            sum_g = sum_g - X0t[:, pick].transpose(1, 2) @ (S0[:, pick] * w1)
+        elif s0 is not None:
             sum_g[:, -1, :] -= s0[:, 0] * om.sum(-1, keepdim=True)
         A_Vc = (sum_g.unsqueeze(-1) * Wh.unsqueeze(1)).reshape(E, d * hid, o)
         A_Wc = (sum_h[:, :, None, None] * eye_o[None, None]).reshape(E, feats * o, o)
@@ -223,13 +258,17 @@ def fit_least_squares(
             return parts[0], parts[1], (parts[2] if offset else None)
 
         Xt = _inputs(net, X)
+        X0t = _anchor_inputs(net, Xt)
         Phi = _features(net, X, tau)
-        if val is not None and Phi is not None:
+        if val is not None and net.delays is not None:
             raise ValueError("a validation set is not supported for a linear part per delay")
         Xt_val = _inputs(net, val[0]) if val is not None else None
+        Phi_val = _features(net, val[0], None) if val is not None else None
+        X0t_val = _anchor_inputs(net, Xt_val) if val is not None else None
 
         def val_loss(th: torch.Tensor) -> torch.Tensor:
-            return ((_forward(net, Xt_val, *unpack(th))[2] - val[1]) ** 2).mean((-1, -2))
+            y_val = _forward(net, Xt_val, *unpack(th), Phi_val, X0t_val)[2]
+            return ((y_val - val[1]) ** 2).mean((-1, -2))
 
         best_val = val_loss(theta) if val is not None else None
         best_theta = theta.clone()
@@ -237,13 +276,13 @@ def fit_least_squares(
 
         def evaluate(th: torch.Tensor):
             """(t, h, r, objective) at th: one forward pass over every state."""
-            t, h, y = _forward(net, Xt, *unpack(th), Phi)
+            t, h, y = _forward(net, Xt, *unpack(th), Phi, X0t)
             r = y - T
             return t, h, r, (((r * r).sum(-1) * omega).sum(-1)) + ridge * (th * th).sum(-1)
 
         def normal_equations(th: torch.Tensor, t, h, r):
             nonlocal eye
-            A_, g_ = _normal_matrix(net, Xt, omega, *unpack(th), t, h, r, rows)
+            A_, g_ = _normal_matrix(net, Xt, omega, *unpack(th), t, h, r, rows, X0t)
             eye = torch.eye(A_.shape[-1], dtype=A_.dtype) if eye is None else eye
             return A_ + ridge * eye, g_ + ridge * th
 
@@ -288,7 +327,7 @@ def fit_least_squares(
                 on_iteration(i, loss, v_now)
         if val is not None:
             theta = best_theta
-        loss = _loss(_forward(net, Xt, *unpack(theta), Phi)[2], T, omega)
+        loss = _loss(_forward(net, Xt, *unpack(theta), Phi, X0t)[2], T, omega)
         V_fit, W_fit, c_fit = unpack(theta)
         if net.bias:
             net.v.copy_(V_fit[:, :-1])

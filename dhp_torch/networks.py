@@ -19,6 +19,7 @@ members = 1; it also takes ``(batch, in)`` and returns ``(batch, out)``.
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Sequence
 
 import torch
@@ -26,6 +27,7 @@ from torch import nn
 
 from dhp_torch.config import ConfigError, boolean, integer, number
 from dhp_torch.constants import DTYPE
+from dhp_torch.phase import CLOCK, harmonics, per_member, rotate
 
 
 class TanhNet(nn.Module):
@@ -52,6 +54,12 @@ class TanhNet(nn.Module):
         anchored), the tanh layer shared; :meth:`forward` then needs each row's τ(k). L is stored as
         ``(members, len(delays)·in, out)``, the block of τ's position in ``delays``; a τ not in the list
         takes the nearest listed one.
+    phase
+        Harmonics h ≥ 1 of a phase-aware network (:mod:`dhp_torch.phase`; 0: none): the last two
+        inputs are the clock c = [cos θ, sin θ]; the network is anchored at the physical origin for
+        every θ, F̂(X) = wᵀ(tanh(vᵀX + b) − tanh(vᵀ[0, c] + b)), and its linear part (always present)
+        is scheduled on θ, Σ_j φ_j(θ) L_jᵀ X_x with X_x the inputs but the clock and φ the 2h + 1
+        harmonics; L is ``(members, (2h+1)·(in−2), out)``, the block of φ_0 = 1 first.
     """
 
     def __init__(
@@ -64,6 +72,7 @@ class TanhNet(nn.Module):
         members: int = 1,
         linear: bool = False,
         delays: Sequence[int] | None = None,
+        phase: int = 0,
     ) -> None:
         super().__init__()
         hidden = integer(hidden, ".hidden", minimum=1)
@@ -77,16 +86,24 @@ class TanhNet(nn.Module):
         self.w = nn.Parameter(torch.empty(E, hidden, self.out_dim, dtype=DTYPE))
         for p in self.parameters():
             nn.init.uniform_(p, -init, init)
-        self.linear = linear
+        self.phase = integer(phase, ".phase", minimum=0)
+        if self.phase and delays is not None:
+            raise ConfigError(".phase", "a phase-aware network has no linear part per delay (per_delay)")
+        if self.phase and self.in_dim <= CLOCK:
+            raise ConfigError(".phase", f"a phase-aware network needs inputs beside the clock, got {in_dim}")
+        self.linear = linear or self.phase > 0
         self.delays = _delay_list(delays, linear)
         blocks = 1 if self.delays is None else len(self.delays)
-        self.l = (
-            nn.Parameter(torch.zeros(E, blocks * self.in_dim, self.out_dim, dtype=DTYPE)) if linear else None
-        )
+        rows = blocks * self.in_dim if not self.phase else (2 * self.phase + 1) * (self.in_dim - CLOCK)
+        self.l = nn.Parameter(torch.zeros(E, rows, self.out_dim, dtype=DTYPE)) if self.linear else None
 
-    def linear_features(self, X: torch.Tensor, tau: torch.Tensor | None) -> torch.Tensor:
+    def linear_features(self, X: torch.Tensor, tau: torch.Tensor | None = None) -> torch.Tensor:
         """What the linear part multiplies: X itself, or with ``delays`` the block vector that holds X
-        in τ(k)'s block and zeros elsewhere (``(..., in)``, ``(...)`` → ``(..., len(delays)·in)``)."""
+        in τ(k)'s block and zeros elsewhere (``(..., in)``, ``(...)`` → ``(..., len(delays)·in)``), or for
+        a phase-aware network φ(θ) ⊗ X_x (``(..., (2h+1)·(in−2))``)."""
+        if self.phase:
+            phi = harmonics(X[..., -CLOCK:], self.phase)
+            return (phi.unsqueeze(-1) * X[..., :-CLOCK].unsqueeze(-2)).flatten(-2)
         if self.delays is None:
             return X
         if tau is None:
@@ -115,7 +132,11 @@ class TanhNet(nn.Module):
             X = X.expand(E, *X.shape) if X.ndim == 2 else X
             if X.ndim != 3 or X.shape[0] != E:
                 raise ValueError(f"expected (members={E}, batch, in), got {tuple(X.shape)}")
-        if self.b is None:
+        if self.phase:  # anchored at [0, c]: F̂(0, θ) = 0 for every θ
+            b = 0.0 if self.b is None else self.b
+            anchor = torch.tanh(X[..., -CLOCK:] @ self.v[:, -CLOCK:] + b)
+            out = (torch.tanh(X @ self.v + b) - anchor) @ self.w
+        elif self.b is None:
             out = torch.tanh(X @ self.v) @ self.w
         else:
             out = (torch.tanh(X @ self.v + self.b) - torch.tanh(self.b)) @ self.w  # F̂(0) = w·0 = 0 exactly
@@ -133,6 +154,7 @@ class TanhNet(nn.Module):
             "members": self.members,
             **({"linear": True} if self.linear else {}),
             **({"delays": list(self.delays)} if self.delays is not None else {}),
+            **({"phase": self.phase} if self.phase else {}),
         }
 
     @classmethod
@@ -141,6 +163,8 @@ class TanhNet(nn.Module):
         first = nets[0]
         net = copy.deepcopy(first)
         net.members = sum(n.members for n in nets)
+        if getattr(first, "omega", None) is not None:  # a phase-aware model: each member's ω
+            net.omega = tuple(w for n in nets for w in n.omega)
         for name, _ in first.named_parameters():
             stacked = torch.cat([getattr(n, name).detach() for n in nets], dim=0)
             setattr(net, name, nn.Parameter(stacked, requires_grad=getattr(first, name).requires_grad))
@@ -151,6 +175,8 @@ class TanhNet(nn.Module):
         index = torch.as_tensor(index, dtype=torch.long)
         net = copy.deepcopy(self)
         net.members = len(index)
+        if getattr(self, "omega", None) is not None:
+            net.omega = tuple(self.omega[int(i)] for i in index)
         for name, p in self.named_parameters():
             setattr(net, name, nn.Parameter(p.detach()[index].clone(), requires_grad=p.requires_grad))
         return net
@@ -158,6 +184,11 @@ class TanhNet(nn.Module):
     def assign(self, index: torch.Tensor | list[int], other: TanhNet) -> None:
         """Write ``other``'s members into members ``index`` of this network (the inverse of select)."""
         index = torch.as_tensor(index, dtype=torch.long)
+        if getattr(self, "omega", None) is not None:
+            omega = list(self.omega)
+            for i, w in zip(index.tolist(), other.omega, strict=True):
+                omega[i] = w
+            self.omega = tuple(omega)
         with torch.no_grad():
             for name, p in self.named_parameters():
                 p[index] = getattr(other, name)
@@ -171,6 +202,17 @@ def at_delay(critic: nn.Module, f: torch.Tensor, tau: torch.Tensor | None) -> to
     """critic(f), with each row's τ(k) for a critic whose linear part is per delay (any other critic,
     a user's module included, is called on f alone)."""
     return critic(f, tau) if getattr(critic, "delays", None) is not None else critic(f)
+
+
+def _omegas(omega, members: int) -> tuple[float, ...]:
+    """A phase-aware model's ω per member: one value for all, or a list of ``members`` in (0, π]."""
+    values = list(omega) if isinstance(omega, list | tuple) else [omega] * members
+    if len(values) != members:
+        raise ConfigError(".omega", f"expected one ω per member ({members}), got {len(values)}")
+    out = tuple(number(w, ".omega", 0.0, strict=True) for w in values)
+    if any(w > math.pi for w in out):
+        raise ConfigError(".omega", f"must be in (0, π], got {list(out)}")
+    return out
 
 
 def _delay_list(delays: Sequence[int] | None, linear: bool) -> tuple[int, ...] | None:
@@ -191,22 +233,58 @@ class ModelNet(TanhNet):
     """x̂(k+1) = F̂([x(k), x(k−τ(k)), u(k)]), eq. (24).
 
     ``(..., n), (..., n), (..., m)`` → ``(..., n)`` with the member dimension leading when members > 1.
+
+    ``phase`` (harmonics h ≥ 1, :mod:`dhp_torch.phase`): x̂(k+1) = F̂([x(k), x(k−τ(k)), u(k), c(k)])
+    with the clock c(k) of frequency ``omega`` (learnt by the identification). :meth:`forward` then
+    maps clocked states ``(..., n+2)`` (and u) to the clocked successor [x̂(k+1), R(ω) c(k)]: the
+    clock's step is exact, never learnt; x(k−τ(k))'s clock columns are not read.
     """
 
     def __init__(
-        self, n: int, m: int, hidden: int = 8, bias: bool = True, init: float = 0.5, members: int = 1
+        self,
+        n: int,
+        m: int,
+        hidden: int = 8,
+        bias: bool = True,
+        init: float = 0.5,
+        members: int = 1,
+        phase: int = 0,
+        omega: float | None = None,
     ) -> None:
-        super().__init__(2 * n + m, hidden, n, bias, init, members)
+        phase = integer(phase, ".phase", minimum=0)
+        super().__init__(2 * n + m + (CLOCK if phase else 0), hidden, n, bias, init, members, phase=phase)
         self.n, self.m = n, m
+        self.omega = None if omega is None else _omegas(omega, self.members)
 
     def forward(self, x: torch.Tensor, x_del: torch.Tensor, u: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
-        return super().forward(torch.cat((x, x_del, u), dim=-1))
+        if not self.phase:
+            return super().forward(torch.cat((x, x_del, u), dim=-1))
+        if self.omega is None:
+            raise ValueError("this phase-aware model network has no frequency ω yet: identify it first")
+        n, c = self.n, x[..., self.n :]
+        x_next = super().forward(torch.cat((x[..., :n], x_del[..., :n], u, c), dim=-1))
+        if c.ndim != 3 and self.members > 1:
+            raise ValueError("a phase-aware model ensemble steps (members, batch, n+2) states")
+        omega = per_member(self.omega, c.shape[:-1]) if c.ndim == 3 else float(self.omega[0])
+        return torch.cat((x_next, rotate(c, omega)), dim=-1)
+
+    def spec(self) -> dict:
+        return {**super().spec(), **({"omega": list(self.omega or [])} if self.phase else {})}
 
     @classmethod
     def from_spec(cls, spec: dict) -> ModelNet:
         """The structure a :meth:`spec` describes (weights to be loaded)."""
-        n = spec["out_dim"]
-        return cls(n, spec["in_dim"] - 2 * n, spec["hidden"], spec["bias"], members=spec.get("members", 1))
+        n, phase = spec["out_dim"], spec.get("phase", 0)
+        m = spec["in_dim"] - 2 * n - (CLOCK if phase else 0)
+        return cls(
+            n,
+            m,
+            spec["hidden"],
+            spec["bias"],
+            members=spec.get("members", 1),
+            phase=phase,
+            omega=spec.get("omega"),
+        )
 
 
 class CriticNet(TanhNet):
@@ -230,21 +308,33 @@ class CriticNet(TanhNet):
         linear: bool = False,
         per_delay: bool = False,
         delays: Sequence[int] | None = None,
+        phase: int = 0,
     ) -> None:
         per_delay = boolean(per_delay, ".per_delay")
         if per_delay and delays is None:
             raise ConfigError(".per_delay", "needs the training schedule's delays (built by the pipeline)")
-        super().__init__(in_dim, hidden, out_dim, bias, init, members, linear, delays if per_delay else None)
+        delays = delays if per_delay else None
+        super().__init__(in_dim, hidden, out_dim, bias, init, members, linear, delays, phase)
 
     def spec(self) -> dict:
         return {**super().spec(), **({"per_delay": True} if self.delays is not None else {})}
 
 
 class ActionNet(TanhNet):
-    """û(k) = F̂(X), eq. (27): X = [x(k), x(k−τ(k))] (the paper) or the window z(k); ``m`` outputs."""
+    """û(k) = F̂(X), eq. (27): X = [x(k), x(k−τ(k))] (the paper) or the window z(k); ``m`` outputs.
+
+    ``phase``: X ends with the clock c(k), and the action has a linear part scheduled on θ
+    (:class:`TanhNet`): a gain K(θ) of ``phase`` harmonics beside the tanh layer, û(0, θ) = 0."""
 
     def __init__(
-        self, in_dim: int, m: int, hidden: int = 8, bias: bool = True, init: float = 0.5, members: int = 1
+        self,
+        in_dim: int,
+        m: int,
+        hidden: int = 8,
+        bias: bool = True,
+        init: float = 0.5,
+        members: int = 1,
+        phase: int = 0,
     ) -> None:
-        super().__init__(in_dim, hidden, m, bias, init, members)
+        super().__init__(in_dim, hidden, m, bias, init, members, phase=phase)
         self.m = m

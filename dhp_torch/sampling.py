@@ -18,6 +18,12 @@ A training state is a window of L states, newest first, with the delay τ(k) tha
 
 Every tensor has a leading member dimension: an ensemble member draws from its own generator, as a
 separate run with its seed would.
+
+With ``phased`` (a phase-aware run, :mod:`dhp_torch.phase`) the windows are clocked: the state part
+is drawn as above, the clock at a phase θ uniform on the circle with entry j at θ − jω
+(:func:`~dhp_torch.phase.draw_phases`), and a rollout's clock steps on exactly with the model. The
+phases are drawn with everything else, when the source is built; ω, which the identification learns
+after that, is given by :meth:`StateSource.bind_clock` before the first sample.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ import torch
 from dhp_torch.constants import DTYPE, TAU_STEPS
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.networks import ModelNet
+from dhp_torch.phase import draw_phases, per_member, window_clocks
 from dhp_torch.state import delayed, shift
 
 Policy = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
@@ -92,6 +99,17 @@ class StateSource(ABC):
     def load_state_dict(self, state: dict) -> None:  # noqa: B027  (most sources keep nothing)
         """Restore :meth:`state_dict`."""
 
+    def bind_clock(self, omega: Sequence[float]) -> None:  # noqa: B027  (a source without a clock)
+        """A phased source's members' ω, once identified."""
+
+
+def _clocked(window: torch.Tensor, theta: torch.Tensor, omega: Sequence[float] | None) -> torch.Tensor:
+    """Windows ``(E, B, L, n)`` with the clocks of phases θ ``(E, B)`` at the members' ω appended."""
+    if omega is None:
+        raise ValueError("a phased state source needs its ω (bind_clock) before it is sampled")
+    clocks = window_clocks(theta, window.shape[-2], per_member(omega, theta.shape))
+    return torch.cat((window, clocks.expand(*window.shape[:-1], 2)), dim=-1)
+
 
 class DelayDraws:
     """τ(k) of a schedule at random steps k, per member generator."""
@@ -118,29 +136,51 @@ class BoxStates(StateSource):
         generators: Sequence[torch.Generator],
         scale: float = 1.0,
         resample: bool = False,
+        phased: bool = False,
     ) -> None:
         self.half, self.L, self.count = scale * box_x, L, count
         self.gens, self.resample = list(generators), resample
         self.taus = DelayDraws(delay)
+        self.phased, self.omega = phased, None
         self._fixed: StateBatch | None = None
+        self._theta: torch.Tensor | None = None
 
     def draw(self) -> StateBatch:
+        """A new set of windows (plain; a phased source draws their phases with them)."""
         n = self.half.numel()
         window = torch.stack([_uniform(g, (self.count, self.L, n), self.half) for g in self.gens])
         tau = torch.stack([self.taus.draw(g, (self.count,)) for g in self.gens])
+        if self.phased:
+            self._theta = torch.stack([draw_phases(g, (self.count,)) for g in self.gens])
         return StateBatch(window, tau, torch.ones(tau.shape, dtype=DTYPE))
+
+    def bind_clock(self, omega: Sequence[float]) -> None:
+        self.omega = list(omega)
+
+    def prepare(self) -> None:
+        """Draw the fixed set now, at this point of the members' streams (a phased one is clocked when
+        sampled)."""
+        if self._fixed is None:
+            self._fixed = self.draw()
 
     def sample(self, policy: Policy | None = None) -> StateBatch:
         if self.resample or self._fixed is None:
             self._fixed = self.draw()
-        return self._fixed
+        if not self.phased:
+            return self._fixed
+        b = self._fixed
+        return StateBatch(_clocked(b.window, self._theta, self.omega), b.tau, b.weight)
 
     def state_dict(self) -> dict:
         b = self._fixed
-        return {} if b is None or self.resample else {"window": b.window, "tau": b.tau, "weight": b.weight}
+        if b is None or self.resample:
+            return {}
+        phases = {"theta": self._theta} if self.phased else {}
+        return {"window": b.window, "tau": b.tau, "weight": b.weight, **phases}
 
     def load_state_dict(self, state: dict) -> None:
         self._fixed = StateBatch(state["window"], state["tau"], state["weight"]) if state else None
+        self._theta = state.get("theta") if state else None
 
 
 class TrajectoryStates(StateSource):
@@ -157,6 +197,8 @@ class TrajectoryStates(StateSource):
     box_x, scale
         x0 of the initial histories uniform in ``scale`` × box; a rollout stops counting once a state
         leaves that region.
+    phased
+        A phase-aware run: the histories are clocked from a drawn phase (:meth:`bind_clock`).
     """
 
     def __init__(
@@ -169,6 +211,7 @@ class TrajectoryStates(StateSource):
         steps: int,
         generators: Sequence[torch.Generator],
         scale: float = 1.0,
+        phased: bool = False,
     ) -> None:
         self.model, self.L, self.count, self.steps = model, L, count, steps
         self.half = scale * box_x
@@ -177,10 +220,17 @@ class TrajectoryStates(StateSource):
         n = box_x.numel()
         self.x0 = torch.stack([_uniform(g, (rollouts, n), self.half) for g in generators])  # (E, R, n)
         self.k0 = torch.stack([torch.randint(0, TAU_STEPS, (rollouts,), generator=g) for g in generators])
+        self.theta0 = torch.stack([draw_phases(g, (rollouts,)) for g in generators]) if phased else None
+        self.omega = None
+
+    def bind_clock(self, omega: Sequence[float]) -> None:
+        self.omega = list(omega)
 
     def sample(self, policy: Policy | None) -> StateBatch:
         E, R, n = self.x0.shape
         window = self.x0.unsqueeze(-2).expand(E, R, self.L, n).clone()  # φ(s) = x0
+        if self.theta0 is not None:
+            window = _clocked(window, self.theta0, self.omega)
         alive = torch.ones(E, R, dtype=torch.bool)
         windows, taus, weights = [], [], []
         with torch.no_grad():
@@ -192,7 +242,8 @@ class TrajectoryStates(StateSource):
                 x, x_del = window[..., 0, :], delayed(window, tau)
                 u = torch.zeros(E, R, self.model.m, dtype=DTYPE) if policy is None else policy(window, x_del)
                 x_next = self.model(x, x_del, u)
-                inside = torch.isfinite(x_next).all(-1) & (x_next.abs() <= self.half).all(-1)
+                state = x_next[..., :n]  # a clocked successor's clock never leaves the circle
+                inside = torch.isfinite(state).all(-1) & (state.abs() <= self.half).all(-1)
                 alive = alive & inside
                 window = shift(window, torch.where(alive.unsqueeze(-1), x_next, x))  # frozen once out
         # (steps, E, R, …) → (E, steps·R, …), newest rollout step last; cut to count
@@ -215,6 +266,10 @@ class MixedStates(StateSource):
 
     def state_dict(self) -> dict:
         return {"box": self.box.state_dict()}
+
+    def bind_clock(self, omega: Sequence[float]) -> None:
+        self.box.bind_clock(omega)
+        self.trajectory.bind_clock(omega)
 
     def load_state_dict(self, state: dict) -> None:
         self.box.load_state_dict(state["box"])

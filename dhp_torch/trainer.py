@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -31,12 +30,12 @@ import torch
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.algorithms.classical import ZeroController
 from dhp_torch.artifacts import atomic_write, write_json
+from dhp_torch.change import CriticChange
 from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, save_networks
 from dhp_torch.config import ConfigError, affordable, boolean, integer, number, one_of
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.fit_step import FitStep, state_source
-from dhp_torch.fits import weighted_mse
 from dhp_torch.members import (  # noqa: F401  (re-exported: the records had their home here)
     EXPLOSION,
     STATUSES,
@@ -45,12 +44,11 @@ from dhp_torch.members import (  # noqa: F401  (re-exported: the records had the
     MemberResult,
     TrainingResult,
 )
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet, at_delay
+from dhp_torch.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.observers import TRAINING_FILE, Callback
 from dhp_torch.plants import Plant
 from dhp_torch.plants.model import ModelPlant
 from dhp_torch.resume import RESUME_FILE
-from dhp_torch.sampling import BoxStates
 from dhp_torch.simulate import simulate
 from dhp_torch.verify import Verifier, VerifySettings
 
@@ -182,20 +180,31 @@ class ADPTrainer:
             raise ValueError("critic, action, model and generators must have one entry per member")
         self.callbacks = list(callbacks)
         self.settings = s = settings or TrainerSettings()
-        self.view = algorithm.view
+        self.view = view = algorithm.view
+        phased = bool(view.phase)
         L = algorithm.window_len
-        per_state = L * plant.n * 3 + critic.out_dim * 2  # window, its gradient, targets
+        per_state = L * view.width * 3 + critic.out_dim * 2  # window, its gradient, targets
         affordable(s.states * E * per_state, "trainer.states", "the training states")
-        affordable(s.eval_states * E * L * plant.n, "trainer.eval_states", "the fixed state set")
-        eval_states = BoxStates(plant.box_x, L, delay, s.eval_states, self.gens).draw()
-        self.eval_inputs, self.eval_tau = self.view.critic_input(eval_states.window), eval_states.tau
-        self.source = state_source(s, model, plant.box_x, L, delay, self.gens)
+        affordable(s.eval_states * E * L * view.width, "trainer.eval_states", "the fixed state set")
+        self.change = CriticChange(plant.box_x, L, delay, s.eval_states, self.gens, phased)
+        if not phased:
+            self.change.bind(view)
+        self.source = state_source(s, model, plant.box_x, L, delay, self.gens, phased)
         self.model_plant = ModelPlant(model, plant)
         seeds = list(seeds) if seeds is not None else [None] * E
         self.verify = verify or VerifySettings()
         self.verifier = Verifier(self.model_plant, delay, self.view.history_len, seeds, self.verify)
         self.book = MemberBook(action, critic, seeds, self.verify)
         self.fit_step = FitStep(algorithm, plant.box_x, s, self.book)
+
+    def bind_clock(self) -> None:
+        """A phase-aware run, once its model is identified: the view, the state sources and the fixed
+        state set take the members' ω the model holds (:mod:`dhp_torch.phase`)."""
+        if self.view.phase:
+            self.algo.bind_clock(getattr(self.model, "omega", None))
+            self.view = self.algo.view
+            self.source.bind_clock(self.view.omega)
+            self.change.bind(self.view)
 
     def policy(self, window: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:
         """The current action network as u(k) of a window (the rollouts of the trajectory states)."""
@@ -223,6 +232,7 @@ class ADPTrainer:
         self.critic_i: CriticNet | None = None  # V_0 = 0
         self.book.first_V = [None] * self.members
         first_i, spent = 0, 0.0
+        self.bind_clock()
         if resume is not None:
             first_i, spent = self.load_state_dict(resume), resume["seconds"]
         for cb in self.callbacks:
@@ -237,7 +247,7 @@ class ADPTrainer:
                 action_loss, critic_loss, states_used = self.fit_step(
                     i, idx, batch.members(idx), nets, self.critic_i
                 )
-                change, relative = self._change(self.critic_i)
+                change, relative = self.change(self.critic, self.critic_i)
                 self.critic_i = copy.deepcopy(self.critic).requires_grad_(False)
                 V_model, V_true = self.rollout_costs(zero=i == 0)
                 V_critic = self._critic_values()
@@ -337,22 +347,9 @@ class ADPTrainer:
             costs.append([traj.cost(p, j) for j in range(self.members)])
         return costs[0], costs[1]
 
-    def _change(self, critic_i: CriticNet | None) -> tuple[torch.Tensor, torch.Tensor]:
-        """Per member (‖critic_{i+1} − critic_i‖, the same relative to ‖critic_{i+1}‖), RMS over the set."""
-        with torch.no_grad():
-            new = at_delay(self.critic, self.eval_inputs, self.eval_tau)
-            old = (
-                torch.zeros_like(new)
-                if critic_i is None
-                else at_delay(critic_i, self.eval_inputs, self.eval_tau)
-            )
-        change = weighted_mse(new, old, torch.ones(new.shape[:-1], dtype=new.dtype)).sqrt()
-        scale = weighted_mse(new, torch.zeros_like(new), torch.ones(new.shape[:-1], dtype=new.dtype)).sqrt()
-        return change, torch.where(scale > 0, change / scale, torch.full_like(change, math.inf))
-
     def _critic_values(self) -> list[float] | None:
         phi = self.plant.initial_history(self.algo.window_len - 1).expand(self.members, 1, -1, -1)
-        V = self.algo.value(self.critic, self.view.critic_input(phi))
+        V = self.algo.value(self.critic, self.view.critic_input(self.view.clocked(phi, 0)))
         return None if V is None else V.reshape(self.members).tolist()
 
     def save(self, out_dir: str | Path) -> None:

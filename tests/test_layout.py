@@ -32,7 +32,7 @@ FLOORS: dict[int, tuple[str, ...]] = {
     # The config's validation helpers and the run-folder plumbing built on them.
     1: ("config", "paths", "runtime", "sweeps", "cli_help", "provenance"),
     # The objects of the maths: plants, delays, networks, the state X.
-    2: ("plants", "delays", "networks", "state", "lm", "ensemble", "data"),
+    2: ("plants", "delays", "networks", "state", "lm", "ensemble", "data", "phase"),
     # What is built from them: algorithms, state sources, fits, identification, simulation,
     # verification, checkpoints, and the analysis and bound computations.
     3: (
@@ -53,7 +53,7 @@ FLOORS: dict[int, tuple[str, ...]] = {
         "delay_estimate",
     ),
     # The loop of Algorithm 1 and its observers.
-    4: ("trainer", "fit_step", "members", "callbacks"),
+    4: ("trainer", "fit_step", "members", "callbacks", "change"),
     # The run's stages.
     5: ("pipeline",),
     # The faces: the package root, the Python API, the Hydra apps, the report.

@@ -15,6 +15,9 @@ distribution: scalar  # scalar: F = f·I, f uniform in [−1, 1] (the examples);
 adversary_steps: 3    # worst_case: conditional-gradient steps of the adversary on F (from F = 0)
 draw_seed: 0          # seed of the Monte Carlo draws (diagonal, ball; scalar is deterministic)
 models: 5             # ensemble: K members (bootstrap resamples, each with a mean and a covariance head)
+phase: 0              # ≥ 1: phase-aware (harmonics h): the model, critic and action read the clock [cos ωk, sin ωk] of a
+                      # periodic F(k), their linear parts scheduled on θ = ωk up to h harmonics (needs uncertainty=none)
+omega: null           # the clock's ω; null = learnt from the identification samples, which carry their step k
 critic:               # F̂(X) = wᵀ tanh(vᵀX), eq. (23); Example 1: 2-8-2 (window view: 2(b+1)-8-2(b+1))
   _target_: dhp_torch.networks.CriticNet
   hidden: 8

@@ -26,12 +26,12 @@ from typing import NamedTuple
 import torch
 
 from dhp_torch.algorithms.uncertainty import PlanningUncertainty, average
-from dhp_torch.config import one_of
+from dhp_torch.config import ConfigError, one_of
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.ensemble import ModelEnsemble
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet, at_delay
 from dhp_torch.plants import Plant
-from dhp_torch.state import build_state, delayed, shift
+from dhp_torch.state import build_state, delayed, given_omega, shift
 
 
 class Step(NamedTuple):
@@ -102,6 +102,9 @@ class ADPAlgorithm(ABC):
     action_delayed
         The window view's action also reads x(k−τ(k)) (:mod:`dhp_torch.state`): it knows the delay at
         run time, and eq. (28) is then solved at each state's own τ(k), also beside a per-delay critic.
+    phase, omega
+        A phase-aware run's harmonics and its clock's ω (``None``: learnt, then :meth:`bind_clock`):
+        its windows are clocked, U(k) is taken on their state part (:mod:`dhp_torch.phase`).
 
     Required
     --------
@@ -135,19 +138,26 @@ class ADPAlgorithm(ABC):
         draw_seed: int = 0,
         models: int = 5,
         action_delayed: bool = False,
+        phase: int = 0,
+        omega: float | None = None,
     ) -> None:
         self.planning = PlanningUncertainty(
             plant, uncertainty, draws, distribution, adversary_steps, draw_seed, models
         )
         self.Q, self.R, self.gamma2 = plant.Q, plant.R, plant.gamma2
         self.R_inv = torch.linalg.inv(plant.R)
-        self.stage_cost = plant.cost_terms  # U(k) of eq. (2): the one place that computes it
         self.box_u, self.m = plant.box_u, plant.m
-        self.view = build_state(state, plant.n, delay.bound, window, action_delayed)
+        self.view = build_state(state, plant.n, delay.bound, window, action_delayed, phase)
+        self.omega = given_omega(omega, self.view.phase)  # algo.omega, or None: the model learns it
+        self.stage_cost = stage_cost(plant, self.view, self.planning)  # U(k) of eq. (2)
         self.derivative = one_of(derivative, "algo.derivative", ("partial", "total"))
         self.schedule = delay
         self.window_len = max(self.view.history_len, delay.bound) + 1
         """L, the length of the training windows: the view's and x(k−τ(k))'s for every τ(k) ≤ b."""
+
+    def bind_clock(self, omega: tuple[float, ...] | None) -> None:
+        """The view with the members' ω the identified model holds (:meth:`StateView.with_clock`)."""
+        self.view = self.view.with_clock(omega)
 
     @functools.cached_property
     def delays(self) -> list[int]:
@@ -281,7 +291,7 @@ class ADPAlgorithm(ABC):
             u = u.requires_grad_(True)
             with torch.enable_grad():
                 s = self.step(model, None, window, tau, u=_spread(u, T), F=F, weights=weights)
-                lam_next = self._weighted(s, self.costate_graph(critic, s.next_input, s.tau), T)
+                lam_next = weighted(s, self.costate_graph(critic, s.next_input, s.tau), T)
                 (dxdu_T_lam,) = torch.autograd.grad(s.next_input, u, grad_outputs=lam_next, create_graph=True)
                 g = u + 0.5 * dxdu_T_lam @ self.R_inv.T
                 rows = [torch.autograd.grad(g[..., j].sum(), u, retain_graph=j < m - 1)[0] for j in range(m)]
@@ -309,15 +319,31 @@ class ADPAlgorithm(ABC):
         u = u.detach().requires_grad_(True)
         with torch.enable_grad():
             s = self.step(model, None, window, tau, u=_spread(u, T), F=F, weights=weights)
-            lam_next = self._weighted(s, self.costate(critic, s.next_input.detach(), s.tau), T)
+            lam_next = weighted(s, self.costate(critic, s.next_input.detach(), s.tau), T)
             (dxdu_T_lam,) = torch.autograd.grad(s.next_input, u, grad_outputs=lam_next)
         return (-0.5 * dxdu_T_lam @ self.R_inv.T).detach()  # eq. (28), E_F[…] with F
 
-    @staticmethod
-    def _weighted(s: Step, lam: torch.Tensor, T: int = 1) -> torch.Tensor:
-        """λ̂ at the next states times their weights (and 1/T over T delays per state): a VJP with it
-        sums to the weighted mean over F (and the mean over the delays)."""
-        if s.weights is not None:
-            M = s.weights.numel()
-            lam = lam * s.weights.repeat(lam.shape[1] // M)[:, None]
-        return lam if T == 1 else lam / T
+
+def weighted(s: Step, lam: torch.Tensor, T: int = 1) -> torch.Tensor:
+    """λ̂ at the next states times their weights (and 1/T over T delays per state): a VJP with it
+    sums to the weighted mean over F (and the mean over the delays)."""
+    if s.weights is not None:
+        M = s.weights.numel()
+        lam = lam * s.weights.repeat(lam.shape[1] // M)[:, None]
+    return lam if T == 1 else lam / T
+
+
+def stage_cost(plant: Plant, view, planning: PlanningUncertainty):
+    """U(k) of eq. (2) on the training windows' entries: the plant's own (the one place that computes
+    it), taken on the state part of a phase-aware view's clocked entries, which plans with
+    ``algo.uncertainty=none`` only (the plant's structured F term and the model ensemble know no clock)."""
+    if not view.phase:
+        return plant.cost_terms
+    if planning.active:
+        raise ConfigError(
+            "algo.phase",
+            f"a phase-aware run plans with algo.uncertainty=none (the clock carries F(k)'s phase); "
+            f"got {planning.mode}",
+        )
+    physical = view.physical
+    return lambda x, u, x_del: plant.cost_terms(physical(x), u, physical(x_del))

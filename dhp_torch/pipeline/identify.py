@@ -59,6 +59,7 @@ def build_networks(
     """
     view, nets = algorithm.view, []
     per_delay = {}
+    clock = {"phase": view.phase} if view.phase else {}  # phase-aware networks (algo.phase)
     if specs.critic.get("per_delay") is True:  # one linear part per delay of the training schedule
         if algorithm.name != "dhp":
             raise ConfigError("algo.critic.per_delay", f"is for DHP's critic (λ̂), not {algorithm.name}'s")
@@ -66,10 +67,19 @@ def build_networks(
     for s in seeds:
         torch.manual_seed(s)
         critic = instantiate_checked(
-            specs.critic, "algo.critic", in_dim=view.critic_in, out_dim=algorithm.critic_dim, **per_delay
+            specs.critic,
+            "algo.critic",
+            in_dim=view.critic_in,
+            out_dim=algorithm.critic_dim,
+            **per_delay,
+            **clock,
         )
-        action = instantiate_checked(specs.action, "algo.action", in_dim=view.action_in, m=plant.m)
-        model = None if checkpoint else instantiate_checked(specs.model, "model.net", n=plant.n, m=plant.m)
+        action = instantiate_checked(specs.action, "algo.action", in_dim=view.action_in, m=plant.m, **clock)
+        model = (
+            None
+            if checkpoint
+            else instantiate_checked(specs.model, "model.net", n=plant.n, m=plant.m, **clock)
+        )
         nets.append((critic, action, model))
     critic, action, model = (
         TanhNet.stack(list(group)) if len(seeds) > 1 else group[0] for group in zip(*nets, strict=True)
@@ -88,6 +98,12 @@ def build_networks(
             )
         if K is None and have is not None:
             model = model.nominal  # the ensemble's nominal model is the paper's model network
+        if getattr(model, "phase", 0) != view.phase:
+            raise ConfigError(
+                "model.checkpoint",
+                f"{checkpoint} holds a model with algo.phase={getattr(model, 'phase', 0)}; this run has "
+                f"algo.phase={view.phase} (the model must read the clock exactly when the run does)",
+            )
     elif K is not None:
         model = ModelEnsemble.around(model, K)
     return Networks(critic, action, model)
@@ -157,8 +173,15 @@ def identify(
 
 def restore_model(run_dir: Path, model: ModelNet | ModelEnsemble, record: dict | list) -> IdentifiedModel:
     """The model identified earlier in ``run_dir`` (its model.pt, ``resume=true``), with its ``record``."""
-    model.load_state_dict(load_networks(run_dir / MODEL_FILE, key="resume")[0]["model"].state_dict())
+    copy_model(model, load_networks(run_dir / MODEL_FILE, key="resume")[0]["model"])
     return IdentifiedModel(model, record)
+
+
+def copy_model(model: ModelNet | ModelEnsemble, stored: ModelNet | ModelEnsemble) -> None:
+    """``stored``'s weights into ``model``, and a phase-aware model's ω (not a weight)."""
+    model.load_state_dict(stored.state_dict())
+    if getattr(stored, "omega", None) is not None:
+        model.omega = stored.omega
 
 
 def load_trained(path: Path, networks: Networks, key: str, model: bool = False) -> None:
@@ -168,7 +191,7 @@ def load_trained(path: Path, networks: Networks, key: str, model: bool = False) 
     networks.critic.load_state_dict(nets["critic"].state_dict())
     networks.action.load_state_dict(nets["action"].state_dict())
     if model and "model" in nets:
-        networks.model.load_state_dict(nets["model"].state_dict())
+        copy_model(networks.model, nets["model"])
 
 
 def load_cached(run_dir: Path, networks: Networks) -> dict:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 
 from dhp_torch.networks import ModelNet
+from dhp_torch.phase import at_steps, per_row
 from dhp_torch.plants.base import Plant
 
 COPIED = ("n", "m", "dt", "x0", "Q", "R", "gamma2", "horizon", "history", "box_x", "box_u")
@@ -27,14 +28,36 @@ class ModelPlant(Plant):
 
     def step(self, x: torch.Tensor, x_del: torch.Tensor, u: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
         E = self.model.members
+        omega = getattr(self.model, "omega", None)
+        if omega is not None:  # a phase-aware model reads the clock of step k (its own is dropped)
+            x = torch.cat((x, at_steps(per_row(omega, x.shape[0]), k)), dim=-1)
         with torch.no_grad():
             if E == 1:
-                return self.model(x, x_del, u)
+                return self.model(x, x_del, u)[..., : self.n]
             split = lambda t: t.reshape(E, -1, t.shape[-1])  # noqa: E731
-            return self.model(split(x), split(x_del), split(u)).flatten(0, 1)
+            return self.model(split(x), split(x_del), split(u)).flatten(0, 1)[..., : self.n]
+
+    def linear_at(self, k: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """A phase-aware model's Jacobians at the origin at each step ``k`` ``(N,)`` (member 0):
+        (∂x̂/∂x, ∂x̂/∂x_del, ∂x̂/∂u), each ``(N, n, ·)``, by n backward passes over the batch of steps."""
+        N, n, m = k.shape[0], self.n, self.m
+        x = torch.zeros(N, n, dtype=torch.float64, requires_grad=True)
+        x_del = torch.zeros(N, n, dtype=torch.float64, requires_grad=True)
+        u = torch.zeros(N, m, dtype=torch.float64, requires_grad=True)
+        model = self.model.member(0) if self.model.members > 1 else self.model
+        with torch.enable_grad():
+            clocked = torch.cat((x, at_steps(model.omega[0], k)), dim=-1)
+            out = model(clocked, x_del, u)[..., :n]
+            rows = [
+                torch.autograd.grad(out[:, i].sum(), (x, x_del, u), retain_graph=i < n - 1) for i in range(n)
+            ]
+        return tuple(torch.stack([r[a] for r in rows], dim=1) for a in range(3))
 
     def nominal_linear(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The model's Jacobians at the origin, (∂x̂/∂x, ∂x̂/∂x_del, ∂x̂/∂u) (member 0)."""
+        """The model's Jacobians at the origin, (∂x̂/∂x, ∂x̂/∂x_del, ∂x̂/∂u) (member 0); a phase-aware
+        model has one per step instead (:meth:`linear_at`): its loop is not time-invariant."""
+        if getattr(self.model, "omega", None) is not None:
+            raise ValueError("a phase-aware model has no time-invariant linearisation: see linear_at(k)")
         zeros = (torch.zeros(self.n, dtype=torch.float64),) * 2 + (torch.zeros(self.m, dtype=torch.float64),)
         J = torch.autograd.functional.jacobian(
             lambda x, xd, u: self.model(x[None], xd[None], u[None]).reshape(-1, self.n)[0], zeros

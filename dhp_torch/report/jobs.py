@@ -65,6 +65,7 @@ class Job:
     state: str | None = None  # algo.state (the critic view: current, window) of a trained controller
     distribution: str | None = None  # the law of F a controller assumes (algo/controller.distribution)
     ensemble: int = 1  # members the job was to train (the runs of a crashed ensemble job)
+    phase: int = 0  # algo.phase of a trained controller (≥ 1: it reads the step k's clock)
 
     @property
     def status(self) -> str:
@@ -200,6 +201,7 @@ def load_job(path: Path) -> Job:
         state=_state_of(m.get("training")) or hydra["state"],
         distribution=hydra["distribution"] or controller_info.get("distribution"),
         ensemble=hydra["ensemble"],
+        phase=hydra["phase"],
     )
 
 
@@ -286,6 +288,7 @@ def _setting_from_hydra(job: Path) -> dict:
         "state": law.get("state", given.get("algo.state")) if _trains(law) else None,
         "distribution": law.get("distribution", distribution),
         "ensemble": max(_int(cfg.get("ensemble"), 1) or 1, 1) if _trains(cfg.get("algo")) else 1,
+        "phase": (_int(law.get("phase", given.get("algo.phase"))) or 0) if _trains(law) else 0,
     }
 
 

@@ -41,6 +41,8 @@ BOUND = "clairvoyant"
 BOUND_LABEL = "clairvoyant bound J* (knows F(k), f, τ(k))"
 SAMPLES_ONLY = "samples of the plant only"
 SAMPLES_AND_STRUCTURE = "samples + H, E (+ law of F)"
+SAMPLES_AND_CLOCK = "samples with their step k + k at run time"
+"""A phase-aware controller (``algo.phase``): it learns ω from the samples' steps and reads k's clock."""
 KNOWS = {
     "dhp": SAMPLES_ONLY,
     "hdp": SAMPLES_ONLY,
@@ -52,8 +54,8 @@ KNOWS = {
     BOUND: "everything, incl. F(k), f, τ(k)",
 }
 """What each comparator knows about the true plant; a trained one by ``algo.uncertainty`` (:func:`knows`)."""
-KNOWLEDGE_ORDER = (SAMPLES_ONLY, SAMPLES_AND_STRUCTURE, *(KNOWS[c] for c in ("stochastic_lqr",
-    "guaranteed_cost", "lqr", "output_feedback", "zero", BOUND)))  # fmt: skip
+KNOWLEDGE_ORDER = (SAMPLES_ONLY, SAMPLES_AND_CLOCK, SAMPLES_AND_STRUCTURE, *(KNOWS[c] for c in (
+    "stochastic_lqr", "guaranteed_cost", "lqr", "output_feedback", "zero", BOUND)))  # fmt: skip
 """Order of the comparison table: learned from samples, then with H, E, then the model-based designs."""
 NOT_SETTINGS = (
     "seed", "threads", "device", "resume", "train_cache", "trainer.progress", "logger", "logger.*", "hydra",
@@ -82,11 +84,14 @@ BOUND_KEY = ("plant", "plant_config", "delay", "rho", "eval_delay_config")
 """What a run shares with the bound it is compared with: the true plant and the evaluation delay."""
 
 
-def knows(controller: str, uncertainty: str | None = None) -> str:
-    """What ``controller`` knows about the plant: a trained one (dhp, hdp) learns from samples, and
-    with ``algo.uncertainty`` expected or worst_case also uses the structure H, E (and the law of F)."""
+def knows(controller: str, uncertainty: str | None = None, phase: int = 0) -> str:
+    """What ``controller`` knows about the plant: a trained one (dhp, hdp) learns from samples, with
+    ``algo.uncertainty`` expected or worst_case also uses the structure H, E (and the law of F), and
+    with ``algo.phase`` ≥ 1 the samples' steps k and the step k at run time."""
     if controller in ("dhp", "hdp") and uncertainty in ("expected", "worst_case"):
         return SAMPLES_AND_STRUCTURE
+    if controller in ("dhp", "hdp") and phase:
+        return SAMPLES_AND_CLOCK
     return KNOWS.get(controller, UNKNOWN)
 
 
@@ -144,7 +149,7 @@ def records(jobs: list[Job], table: str | None = None) -> pd.DataFrame:
         protocol = table is not None and in_protocol(j, table)
         head = {"job": i, "status": j.status, "controller": j.controller, **setting, "protocol": protocol}
         head |= {"plant_config": j.plant_config, "eval_delay_config": j.eval_delay_config}
-        head |= {"knows": knows(j.controller, j.uncertainty), "distribution": j.distribution or ""}
+        head |= {"knows": knows(j.controller, j.uncertainty, j.phase), "distribution": j.distribution or ""}
         head |= {
             "state": j.state or "",
             "uncertainty": j.uncertainty or "",
