@@ -26,6 +26,10 @@ LABELS = [  # (label, selector on table.csv rows)
         dict(algo="dhp_window", uncertainty="ensemble", experiment="each_ensemble"),
     ),
     (
+        "DHP, window, `phase=3`, trained at each (samples with their step k + k at run time)",
+        dict(algo="dhp_window", uncertainty="(default)", experiment="phase"),
+    ),
+    (
         "DHP, window, one controller for τ ∈ {1,…,4}",
         dict(algo="dhp_window", uncertainty="none", experiment="range", per_delay=False),
     ),

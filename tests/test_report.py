@@ -588,6 +588,25 @@ def test_comparators_say_what_they_know_and_stochastic_lqr_sits_beside_expected(
     ]  # fmt: skip
 
 
+def test_a_phase_aware_controller_says_it_knows_the_steps(tmp_path):
+    """algo.phase ≥ 1 reads the step k: its row of "what each controller knows" is its own, beside the
+    phase-blind row of the same algorithm (which knows samples only)."""
+    root = tmp_path / "runs"
+    trained = {"critic": {"hidden": 8}}
+    write_job(root, "dhp", "tau=2", 0, t_s=20, algo={**trained, "phase": 0})
+    write_job(root, "dhp", "tau=2", 0, t_s=13, algo={**trained, "phase": 3}, overrides=("algo.phase=3",))
+    build_report(root)
+    md = (root / "report" / "table.md").read_text().split("## Cost over all runs")[1]
+    lines = [x.split(" | ")[1:3] for x in md.splitlines() if x.startswith("| tau=2 |")]
+    assert lines == [
+        ["dhp algo.phase=(default)", "samples of the plant only"],
+        ["dhp algo.phase=3", "samples with their step k + k at run time"],
+    ]
+    page = (root / "report" / "report.md").read_text().split("## What each controller knows")[1]
+    assert "| dhp | samples of the plant only |" in page
+    assert "| dhp, algo.phase=3 | samples with their step k + k at run time |" in page
+
+
 def test_unfinished_training_is_incomplete_never_a_success(tmp_path):
     root = tmp_path / "runs"
     write_job(root, "dhp", "tau=2", 0, t_s=20)

@@ -269,8 +269,12 @@ def knows_table(cells: pd.DataFrame) -> str:
     """What each controller knows about the plant, once per short name."""
     rows = {}
     for cell in sorted(cells.to_dict("records"), key=lambda c: controller_key(c["controller"])):
-        rows.setdefault(short_name(cell) + ("" if cell.get("uncertainty") in NO_UNCERTAINTY else
-                                            f", {cell['uncertainty']}"), cell["knows"])  # fmt: skip
+        name = short_name(cell) + ("" if cell.get("uncertainty") in NO_UNCERTAINTY else
+                                   f", {cell['uncertainty']}")  # fmt: skip
+        phase = str(cell.get("algo.phase", DEFAULT))
+        if phase not in (DEFAULT, "0", "", "nan", "None"):  # it also knows the steps k (algo.phase)
+            name += f", algo.phase={phase}"
+        rows.setdefault(name, cell["knows"])
     return render([["controller", "knows"], *([k, v] for k, v in rows.items())])
 
 
