@@ -43,6 +43,7 @@ def _numbers(metrics: dict) -> list:
         ["ensemble=2", "trainer.sampling=trajectory", "algo.state=window"],
         ["ensemble=2", "algo.uncertainty=ensemble", "algo.models=2"],  # model.pt holds the model ensemble
         ["algo.uncertainty=expected", "algo.distribution=ball", "algo.draws=4"],  # the draws' generator
+        ["ensemble=2", "algo=dhp_window", "algo.phase=2"],  # each member's ω, the drawn phases
     ],
 )
 def test_interrupted_training_resumes_to_the_uninterrupted_numbers(compose_cfg, tmp_path, monkeypatch, extra):
