@@ -33,3 +33,13 @@ def compose_cfg() -> Callable[..., DictConfig]:
 @pytest.fixture(autouse=True)
 def _seeded() -> None:
     torch.manual_seed(0)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread_per_worker():
+    """A test that runs an app (``threads: null`` → every core) leaves torch at 2 threads in its
+    worker; under ``pytest -n 2`` the next tests there would run 2 × 2 threads on 2 cores, which
+    slowed single tests tenfold (a 9 s training took 142 s). Each test starts at one thread again."""
+    yield
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        torch.set_num_threads(1)
