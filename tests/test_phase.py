@@ -389,3 +389,14 @@ def test_recorded_data_without_steps_is_refused_for_a_phase_aware_model():
             plant, ModelNet(2, 1, phase=1), torch.Generator(), IdentificationSettings(), transitions=data
         )
     assert info.value.key == "algo.phase" and "step k" in str(info.value)
+
+
+def test_a_given_omega_is_the_clock_the_run_uses():
+    """``algo.omega`` is taken as given, not learnt: a deliberately wrong ω (0.9 for cos k) is what the
+    model, the view and the identification record hold."""
+    from dhp_torch import DHP
+
+    budget = dict(samples=400, iterations=2, i_max=2, states=64, eval_states=16, progress=False)
+    agent = DHP("example1", 2, seed=0, state="window", phase=1, omega=0.9, **budget).learn()
+    assert agent.model.omega == (0.9,) and agent.view.omega == (0.9,)
+    assert agent.identification["phase"] == {"omega": 0.9, "given": True}

@@ -120,6 +120,7 @@ def identify(
     progress: bool | None = None,
     run_dir: Path | None = None,
     recorded: Mapping | None = None,
+    omega: float | None = None,
 ) -> IdentifiedModel:
     """Identify ``model`` in place on samples of ``plant`` (Section 4.1), member j from ``generators[j]``;
     with a ``checkpoint`` it was loaded already (:func:`build_networks`) and only its origin is recorded.
@@ -128,6 +129,7 @@ def identify(
     model.pt written there (:func:`~dhp_torch.pipeline.save.save_model`). A plant of recorded data
     (:class:`~dhp_torch.plants.DataPlant`) gives its transitions instead of being sampled, and
     ``recorded`` (the delay estimate's scores, :class:`RunSettings` ``data_model``) joins each record.
+    ``omega``: a phase-aware model's given ω (``algo.omega``; ``None``: each member learns its own).
     """
     if checkpoint:
         return IdentifiedModel(model, {"checkpoint": str(checkpoint)})
@@ -141,7 +143,7 @@ def identify(
     with tqdm(total=total, desc="model identification", disable=disable, leave=False) as bar:
         data = plant.identification_data() if isinstance(plant, DataPlant) else None
         results = identify_model(
-            plant, model, generators, settings, writer=writer, progress=bar, transitions=data
+            plant, model, generators, settings, writer=writer, progress=bar, transitions=data, omega=omega
         )
     for j, r in enumerate(results):
         log.info(

@@ -180,6 +180,7 @@ def learn_in(folder: RunFolder, trainer: ADPTrainer, networks: Networks, setting
         progress=s.trainer.progress,
         run_dir=path,
         recorded=s.data_model,
+        omega=trainer.algo.omega,  # algo.omega: a phase-aware model's given ω (None: learnt)
     )
     with cache.lock() if cache else contextlib.nullcontext():
         if cache is not None and cache.hit():
