@@ -32,6 +32,12 @@ large output weight fits as well as a small unit with a moderate one); without t
 wander along them, so that rounding differences (an ensemble's batched products against a plain
 run's) grow into different weights, and large weights extrapolate wildly outside the fitted region."""
 MU_DOWN, MU_UP = 3.0, 4.0
+SCHUR_MIN = 1500
+"""From this many output-layer weights (hidden units and linear features, times outputs) on, a step is
+solved through the Schur complement of the output block, whose damped matrix is M ⊗ I (:func:`_solve`),
+instead of by one dense Cholesky factorisation: the same linear system, at O(P_V³ + F³) instead of
+O((P_V + F·o)³) (a phase-aware window critic, F·o in the thousands). Below it the dense solve is kept,
+so that the smaller networks' fits, and the numbers published from them, are unchanged."""
 
 
 @dataclass
@@ -120,8 +126,11 @@ def gauss_newton(
     return A, grad, _loss(y, T, omega)
 
 
-def _normal_matrix(net, Xt, omega, V, W, c, t, h, r, rows, X0t=None):
+def _normal_matrix(net, Xt, omega, V, W, c, t, h, r, rows, X0t=None, structured=False):
     """JᵀΩJ and JᵀΩr from the layer's values (t, h) and residuals r at X̃.
+
+    ``structured`` (no offset c): A as its blocks (A_VV, A_VW, HᵀΩH), A_WW = (HᵀΩH) ⊗ I never formed
+    (:func:`_solve`).
 
     The one large array is √ω·g ``(E, N', d·hidden)``; every sum over the states is a batched matmul.
     ``rows``: build A from every ``N // rows``-th state only (renormalised), the gradient from all of
@@ -152,7 +161,6 @@ def _normal_matrix(net, Xt, omega, V, W, c, t, h, r, rows, X0t=None):
     A_VV = (Gw.transpose(1, 2) @ Gw) * WWt.repeat(1, d, d)
     eye_o = torch.eye(o, dtype=Xt.dtype, device=Xt.device)
     HtH = Hw.transpose(1, 2) @ Hw  # (E, feats, feats)
-    A_WW = (HtH[:, :, None, :, None] * eye_o[None, None, :, None, :]).reshape(E, feats * o, feats * o)
     Tm = (Gw.transpose(1, 2) @ Hw).reshape(E, d, hid, feats, 1)  # Σ ω g_ik h_l
     A_VW = (Tm * Wh.reshape(E, 1, hid, 1, o)).reshape(E, d * hid, feats * o)
     wr = r * omega.unsqueeze(-1)
@@ -163,8 +171,12 @@ def _normal_matrix(net, Xt, omega, V, W, c, t, h, r, rows, X0t=None):
     elif s0 is not None:
         grad_V[:, -1, :] -= s0[:, 0] * wR.sum(1)
     grad_W = h.transpose(1, 2) @ wr
-    blocks = [[A_VV, A_VW], [A_VW.transpose(1, 2), A_WW]]
     grads = [grad_V.reshape(E, -1), grad_W.reshape(E, -1)]
+    if structured:
+        assert c is None, "the structured normal equations have no offset"
+        return (A_VV, A_VW, HtH), torch.cat(grads, dim=1)
+    A_WW = (HtH[:, :, None, :, None] * eye_o[None, None, :, None, :]).reshape(E, feats * o, feats * o)
+    blocks = [[A_VV, A_VW], [A_VW.transpose(1, 2), A_WW]]
     if c is not None:
         w1 = om.unsqueeze(-1)
         sum_h = (hs * w1).sum(1)  # (E, hid)
@@ -184,6 +196,47 @@ def _normal_matrix(net, Xt, omega, V, W, c, t, h, r, rows, X0t=None):
         grads.append(wr.sum(1))
     A = torch.cat([torch.cat(row, dim=2) for row in blocks], dim=1)
     return A, torch.cat(grads, dim=1)
+
+
+def _dense_step(A: torch.Tensor, grad: torch.Tensor, mu: torch.Tensor, eye: torch.Tensor):
+    """(δ, ok) with δ = −(A + μ·diag(A))⁻¹ g per member (Marquardt's scaling), by one Cholesky
+    factorisation; a member whose damped matrix is not positive definite takes no step (ok false)."""
+    E = A.shape[0]
+    diag = torch.diagonal(A, dim1=1, dim2=2)
+    damped = A + torch.diag_embed(mu.unsqueeze(-1) * (diag + 1e-12 * diag.amax(-1, keepdim=True) + 1e-300))
+    L, info = torch.linalg.cholesky_ex(damped)
+    ok = info == 0
+    L = torch.where(ok.view(E, 1, 1), L, eye)
+    return -torch.cholesky_solve(grad.unsqueeze(-1), L).squeeze(-1) * ok.unsqueeze(-1), ok
+
+
+def _schur_step(blocks: tuple[torch.Tensor, ...], grad: torch.Tensor, mu: torch.Tensor, o: int):
+    """:func:`_dense_step`'s δ and ok for A given as blocks (B = A_VV, C = A_VW, H = HᵀΩH), ridge included.
+
+    The damped matrix is [[B_μ, C], [Cᵀ, M ⊗ I_o]] with B_μ = B + μ·diag(B), M = H + μ·diag(H) (A_WW's
+    diagonal is H's repeated o times; the W parameters are ordered feature-major). It is positive
+    definite iff M and the Schur complement S = B_μ − C (M⁻¹ ⊗ I) Cᵀ are, and then
+    δ_V = −S⁻¹ (g_V − C (M⁻¹ ⊗ I) g_W), δ_W = −(M⁻¹ ⊗ I)(g_W − Cᵀ δ̃_V) with δ̃_V = −δ_V: two Cholesky
+    factorisations of sizes P_V and F instead of one of P_V + F·o."""
+    B, C, H = blocks
+    E, P, F = B.shape[0], B.shape[1], H.shape[1]
+    dB, dH = torch.diagonal(B, dim1=1, dim2=2), torch.diagonal(H, dim1=1, dim2=2)
+    tiny = 1e-12 * torch.maximum(dB.amax(-1), dH.amax(-1)).unsqueeze(-1) + 1e-300
+    M = H + torch.diag_embed(mu.unsqueeze(-1) * (dH + tiny))
+    LM, info_M = torch.linalg.cholesky_ex(M)
+    LM = torch.where((info_M == 0).view(E, 1, 1), LM, torch.eye(F, dtype=H.dtype))
+    C4 = C.reshape(E, P, F, o)
+    Z = torch.cholesky_solve(C4.transpose(1, 2).reshape(E, F, P * o), LM)  # (M⁻¹ ⊗ I) Cᵀ, F-major
+    Z = Z.reshape(E, F, P, o).transpose(1, 2).reshape(E, P, F * o)
+    S = B + torch.diag_embed(mu.unsqueeze(-1) * (dB + tiny)) - C @ Z.transpose(1, 2)
+    g_V, g_W = grad[:, :P], grad[:, P:].reshape(E, F, o)
+    y = torch.cholesky_solve(g_W, LM)  # (M⁻¹ ⊗ I) g_W
+    LS, info_S = torch.linalg.cholesky_ex(S)
+    ok = (info_M == 0) & (info_S == 0)
+    LS = torch.where(ok.view(E, 1, 1), LS, torch.eye(P, dtype=B.dtype))
+    a = torch.cholesky_solve((g_V - (C @ y.reshape(E, F * o, 1)).squeeze(-1)).unsqueeze(-1), LS)
+    b = torch.cholesky_solve(g_W - (C4 * a.unsqueeze(-1)).sum(1), LM)
+    return -torch.cat((a.squeeze(-1), b.reshape(E, -1)), dim=1) * ok.unsqueeze(-1), ok
 
 
 def _split(theta: torch.Tensor, shapes: list[tuple[int, ...]]) -> list[torch.Tensor]:
@@ -280,9 +333,15 @@ def fit_least_squares(
             r = y - T
             return t, h, r, (((r * r).sum(-1) * omega).sum(-1)) + ridge * (th * th).sum(-1)
 
+        structured = not offset and W.shape[1] * o >= SCHUR_MIN  # the output block's M ⊗ I solved apart
+
         def normal_equations(th: torch.Tensor, t, h, r):
             nonlocal eye
-            A_, g_ = _normal_matrix(net, Xt, omega, *unpack(th), t, h, r, rows, X0t)
+            A_, g_ = _normal_matrix(net, Xt, omega, *unpack(th), t, h, r, rows, X0t, structured)
+            if structured:
+                B, C, H = A_
+                eye_B, eye_H = (torch.eye(M.shape[-1], dtype=M.dtype) for M in (B, H))
+                return (B + ridge * eye_B, C, H + ridge * eye_H), g_ + ridge * th
             eye = torch.eye(A_.shape[-1], dtype=A_.dtype) if eye is None else eye
             return A_ + ridge * eye, g_ + ridge * th
 
@@ -291,14 +350,7 @@ def fit_least_squares(
         for i in range(max_iter):
             if not running.any():
                 break
-            diag = torch.diagonal(A, dim1=1, dim2=2)
-            damped = A + torch.diag_embed(
-                mu.unsqueeze(-1) * (diag + 1e-12 * diag.amax(-1, keepdim=True) + 1e-300)
-            )
-            L, info = torch.linalg.cholesky_ex(damped)
-            ok = info == 0  # a member whose damped matrix is not positive definite takes no step
-            L = torch.where(ok.view(E, 1, 1), L, eye)
-            delta = -torch.cholesky_solve(grad.unsqueeze(-1), L).squeeze(-1) * ok.unsqueeze(-1)
+            delta, ok = _schur_step(A, grad, mu, o) if structured else _dense_step(A, grad, mu, eye)
             candidate = theta + delta
             t_c, h_c, r_c, new_loss = evaluate(candidate)
             accept = running & ok & torch.isfinite(new_loss) & (new_loss < loss)
@@ -315,7 +367,11 @@ def fit_least_squares(
                     t, h, r = (torch.where(a3, new, old) for new, old in ((t_c, t), (h_c, h), (r_c, r)))
                     loss = torch.where(accept, new_loss, loss)
                 A_new, grad_new = normal_equations(theta, t, h, r)
-                A = torch.where(accept.view(E, 1, 1), A_new, A)
+                keep = accept.view(E, 1, 1)
+                if structured:  # per block: each member keeps its own system
+                    A = tuple(torch.where(keep, new, old) for new, old in zip(A_new, A, strict=True))
+                else:
+                    A = torch.where(keep, A_new, A)
                 grad = torch.where(accept.unsqueeze(-1), grad_new, grad)
             v_now = None
             if val is not None:

@@ -158,3 +158,71 @@ def test_linear_part_keeps_zero_and_round_trips(tmp_path):
     X = torch.randn(2, 4, 6, dtype=torch.float64)
     torch.testing.assert_close(loaded(X), critic(X), rtol=0, atol=0)
     torch.testing.assert_close(critic.member(1)(X[1]), critic(X)[1], rtol=0, atol=1e-15)
+
+
+def _wide_phase_critic(members: int = 2, seed: int = 0, phase: int = 3):
+    """A phase-aware critic with a linear part per delay (phase 3: F·o ≈ 2900 output-layer weights) and
+    its data."""
+    torch.manual_seed(seed)
+    d = 10
+    net = CriticNet(
+        d + 2, d, hidden=8, members=members, linear=True, per_delay=True, delays=(1, 2, 3, 4), phase=phase
+    )
+    with torch.no_grad():
+        net.l.uniform_(-0.3, 0.3)
+    g = torch.Generator().manual_seed(seed + 1)
+    theta = torch.rand(members, 300, 1, generator=g, dtype=torch.float64) * 6.28
+    X = torch.cat(
+        (torch.rand(members, 300, d, generator=g, dtype=torch.float64) * 2 - 1, theta.cos(), theta.sin()), -1
+    )
+    tau = torch.randint(1, 5, (members, 300), generator=g)
+    T = torch.randn(members, 300, d, generator=g, dtype=torch.float64) * 0.5
+    return net, X, T, tau
+
+
+def test_the_schur_step_is_the_dense_step():
+    """The output block's M ⊗ I solved apart gives the dense Cholesky step to rounding, at every damping."""
+    from dhp_torch import lm
+
+    net, X, T, tau = _wide_phase_critic()
+    E = net.members
+    omega = torch.rand(E, 300, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+    omega = omega / omega.sum(-1, keepdim=True)
+    V = torch.cat((net.v, net.b), 1).detach()
+    W = torch.cat((net.w, net.l), 1).detach()
+    assert W.shape[1] * W.shape[2] >= lm.SCHUR_MIN
+    Xt = lm._inputs(net, X)
+    X0t = lm._anchor_inputs(net, Xt)
+    t, h, y = lm._forward(net, Xt, V, W, None, net.linear_features(X, tau), X0t)
+    A, grad = lm._normal_matrix(net, Xt, omega, V, W, None, t, h, y - T, None, X0t)
+    (B, C, H), grad_s = lm._normal_matrix(net, Xt, omega, V, W, None, t, h, y - T, None, X0t, structured=True)
+    assert torch.equal(grad, grad_s)
+    eye = torch.eye(A.shape[-1], dtype=A.dtype)
+    blocks = (
+        B + 1e-6 * torch.eye(B.shape[-1], dtype=B.dtype),
+        C,
+        H + 1e-6 * torch.eye(H.shape[-1], dtype=H.dtype),
+    )
+    for mu in (1e3, 1e-1, 1e-6):
+        mus = torch.tensor([mu, 10 * mu], dtype=torch.float64)
+        dense, ok_dense = lm._dense_step(A + 1e-6 * eye, grad, mus, eye)
+        schur, ok_schur = lm._schur_step(blocks, grad, mus, W.shape[2])
+        assert ok_dense.all() and ok_schur.all()
+        torch.testing.assert_close(schur, dense, rtol=0, atol=1e-9 * float(dense.abs().max()))
+
+
+def test_a_wide_fit_through_the_schur_step_is_the_dense_fit(monkeypatch):
+    """fit_least_squares above :data:`SCHUR_MIN` (the structured step, its ridge, its per-member accept)
+    ends where the same fit with the dense step ends."""
+    from dhp_torch import lm
+
+    fits = []
+    for schur_min in (10**9, 1):
+        monkeypatch.setattr(lm, "SCHUR_MIN", schur_min)
+        net, X, T, tau = _wide_phase_critic(seed=4, phase=1)  # forced either way: a small one will do
+        fit = lm.fit_least_squares(net, X, T, max_iter=8, tau=tau)
+        fits.append((fit, torch.cat((net.v.flatten(1), net.w.flatten(1), net.l.flatten(1)), 1).detach()))
+    (dense, w_dense), (schur, w_schur) = fits
+    assert torch.equal(dense.steps, schur.steps) and (dense.steps > 3).all()
+    torch.testing.assert_close(schur.loss, dense.loss, rtol=1e-9, atol=0)
+    torch.testing.assert_close(w_schur, w_dense, rtol=0, atol=1e-7 * float(w_dense.abs().max()))
