@@ -39,6 +39,7 @@ from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.config import ConfigError, integer, one_of
 from dhp_torch.constants import PHASE_GROWTH_STEPS
 from dhp_torch.delays import ConstantDelay, DelaySchedule, RandomDelay
+from dhp_torch.networks import at_delay
 from dhp_torch.plants import Plant
 from dhp_torch.plants.uncertainty import Uncertainty
 from dhp_torch.simulate import simulate
@@ -109,7 +110,8 @@ def linearize(action: torch.nn.Module, view, n: int, tau: int = 0) -> list[np.nd
     Columns are the lags j = 0 … L−1 of z(k) = [x(k), …, x(k−L+1)]: for the paper's view L = 2 with
     block 0 = ∂u/∂x(k) and block 1 = ∂u/∂x(k−τ) (whatever τ is); for the window view L = b + 1. A
     window action that also reads x(k−τ(k)) (``view.delayed``) has a gain for each constant delay
-    ``tau``: its delayed input's gain adds to block τ (both paths are in the Jacobian).
+    ``tau``: its delayed input's gain adds to block τ (both paths are in the Jacobian); so has an action
+    scheduled on the delay (``algo.action.per_delay``): its gain K_τ.
     """
     E = action.members
     L = view.history_len + 1
@@ -121,7 +123,7 @@ def linearize(action: torch.nn.Module, view, n: int, tau: int = 0) -> list[np.nd
         else:
             w = window_and_delayed.reshape(E, 1, L, n)
             inputs = view.action_input(w, w[:, :, tau])
-        return action(inputs).reshape(E, -1)
+        return at_delay(action, inputs, torch.full(inputs.shape[:-1], tau)).reshape(E, -1)
 
     width = 2 * n if view.history_len == 0 else L * n
     zero = torch.zeros(E, width, dtype=torch.float64)
@@ -147,7 +149,7 @@ def linearize_along(
         else:
             w = z.reshape(E, N, L, n)
             inputs = view.action_input(view.clocked(w, steps.expand(E, N)), w[:, :, tau])
-        u = action(inputs).reshape(E, N, -1)
+        u = at_delay(action, inputs, torch.full(inputs.shape[:-1], tau)).reshape(E, N, -1)
         m = u.shape[-1]
         rows = [torch.autograd.grad(u[..., i].sum(), z, retain_graph=i < m - 1)[0] for i in range(m)]
     J = torch.stack(rows, dim=2)  # (E, N, m, width)

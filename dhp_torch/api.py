@@ -242,7 +242,7 @@ class ADPAgent(ControllerTools):
         (which fits only the critic, u_0 = 0 by eq. (8)); such a member's policy is u = 0."""
         return action_fitted(self.training, self.members)
 
-    def predict(self, x: Any, x_del: Any = None, k: int = 0) -> np.ndarray:
+    def predict(self, x: Any, x_del: Any = None, k: int = 0, tau: int | None = None) -> np.ndarray:
         """u(k) = û of eq. (27) for one state or a batch, as a float64 array.
 
         Parameters
@@ -253,6 +253,9 @@ class ADPAgent(ControllerTools):
             window view: z(k) = [x(k), …, x(k−b)] ``(b+1, n)`` newest first or flattened (the ``window``
             env's observation), or a batch; ``action_delayed``: x(k−τ(k)) as ``x_del`` or appended.
             The step k: a phase-aware controller (``algo.phase``) reads its clock; others ignore it.
+        tau
+            τ(k), needed by a controller scheduled on the delay (``algo.action.per_delay``); others
+            ignore it.
 
         Returns
         -------
@@ -261,7 +264,14 @@ class ADPAgent(ControllerTools):
         """
         require_trained(self.training, "predict")
         window, x_del, single = policy_inputs(x, x_del, self.plant.n, self.view, self.members)
-        return per_member(self.controller(_step(k), x_del, window).numpy(), self.members, single)
+        given = {}
+        if getattr(self.controller, "reads_delay", False):
+            if tau is None:
+                problem = "this controller is scheduled on the delay (algo.action.per_delay): give τ(k)"
+                raise ConfigError("tau", problem)
+            given = {"tau": integer(tau, "tau", minimum=0)}
+        u = self.controller(_step(k), x_del, window, **given)
+        return per_member(u.numpy(), self.members, single)
 
     def evaluate(
         self, delay: DelaySpec | Any | None = None, out_dir: str | Path | None = None, **env_options: Any

@@ -15,7 +15,7 @@ from dhp_torch.artifacts import atomic_write
 from dhp_torch.config import ConfigError, affordable, short_reason
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.ensemble import ModelEnsemble
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet
+from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet, at_delay
 from dhp_torch.plants import Plant
 from dhp_torch.state import CurrentState, StateView, check_window, from_info
 
@@ -92,11 +92,11 @@ def _net(cls: type[TanhNet], entry: dict, where: str = "", key: str = "controlle
                 net = ModelNet.from_spec(spec)
             else:
                 sizes = spec["in_dim"], spec["out_dim"], spec["hidden"], spec.get("bias", True)
-                linear = {"linear": True} if spec.get("linear") is True else {}  # a critic's linear part
-                if cls is CriticNet and spec.get("per_delay") is True:  # … one per delay
+                linear = {"linear": True} if spec.get("linear") is True else {}  # a linear part
+                if spec.get("per_delay") is True:  # … one per delay (a critic's or an action's)
                     linear |= {"per_delay": True, "delays": spec.get("delays")}
                 if "phase" in spec:  # a phase-aware network: its scheduled linear part is implied
-                    linear = {"phase": spec["phase"]}
+                    linear |= {"phase": spec["phase"]}
                 net = cls(*sizes, members=spec["members"], **linear)
         state = entry["state"]
         if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
@@ -170,22 +170,33 @@ class NetworkController(Controller):
         self.name = name
         self.fitted = [True] * self.members if fitted is None else [bool(f) for f in fitted]
         assert len(self.fitted) == self.members
+        self.reads_delay = action.delays is not None  # a gain scheduled on τ(k): the simulator passes it
 
-    def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
+    def __call__(
+        self, k: int, x_del: torch.Tensor, window: torch.Tensor, tau: int | None = None
+    ) -> torch.Tensor:
         E = self.members
         window = self.view.clocked(window, k)  # a phase-aware action reads the clock of step k
+        if self.reads_delay and tau is None:
+            raise ValueError(f"{self.name} is scheduled on the delay (algo.action.per_delay): give it τ(k)")
         with torch.no_grad():
             if E == 1:
-                u = self.action(self.view.action_input(window, x_del))
+                inputs = self.view.action_input(window, x_del)
+                u = at_delay(self.action, inputs, _taus(tau, inputs))
                 return u if self.fitted[0] else torch.zeros_like(u)  # u_0 = 0, eq. (8)
             inputs = self.view.action_input(window.unflatten(0, (E, -1)), x_del.unflatten(0, (E, -1)))
-            u = self.action(inputs)
+            u = at_delay(self.action, inputs, _taus(tau, inputs))
             if not all(self.fitted):
                 u = u * torch.tensor(self.fitted, dtype=u.dtype).reshape(E, 1, 1)
             return u.flatten(0, 1)
 
     def info(self) -> dict:
         return {} if all(self.fitted) else {"action_fitted": self.fitted, "policy": POLICY_0}
+
+
+def _taus(tau: int | None, inputs: torch.Tensor) -> torch.Tensor | None:
+    """τ(k) for every row of ``inputs`` (``None`` stays ``None``: a law that does not read it)."""
+    return None if tau is None else torch.full(inputs.shape[:-1], int(tau), dtype=torch.long)
 
 
 POLICY_0 = "u = 0 (eq. (8)): the training stopped after iteration 0, before the action network was fitted"

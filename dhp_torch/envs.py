@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from dhp_torch.algorithms.base import Controller
+from dhp_torch.algorithms.base import Controller, control
 from dhp_torch.builders import config_file as _config_file  # noqa: F401  (the names envs had)
 from dhp_torch.builders import load_delay, load_plant
 from dhp_torch.config import ConfigError, integer, one_of
@@ -252,7 +252,7 @@ class ControllerPolicy:
         else:
             window, x_del = obs[:, None, :n], obs[:, n:]
         with torch.no_grad():
-            u = self.controller(self.env.k, x_del, window).numpy()
+            u = control(self.controller, self.env.k, x_del, window, tau).numpy()
         u = np.clip(u, self.env.action_space.low, self.env.action_space.high).astype(np.float32)
         return (u[0] if single else u), state
 
@@ -339,8 +339,9 @@ def rollout(
     while not (terminated or truncated):
         if isinstance(policy, Controller):
             window = torch.as_tensor(info["window"]).unsqueeze(0)
+            x_del = torch.as_tensor(info["x_del"]).unsqueeze(0)
             with torch.no_grad():
-                action = policy(info["k"], torch.as_tensor(info["x_del"]).unsqueeze(0), window)[0].numpy()
+                action = control(policy, info["k"], x_del, window, info["tau"])[0].numpy()
         else:
             action, _ = policy.predict(obs, deterministic=True)
         obs, reward, terminated, truncated, info = env.step(action)
@@ -383,9 +384,10 @@ class HistoryController:
 
     def act(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(u(k), x(k−τ(k))), each ``(1, ·)``, for the newest state."""
-        x_del = self.buffer.delayed(int(self.delay(self.k)))
+        tau = int(self.delay(self.k))
+        x_del = self.buffer.delayed(tau)
         with torch.no_grad():
-            u = self.controller(self.k, x_del, self.buffer.window)
+            u = control(self.controller, self.k, x_del, self.buffer.window, tau)
         return u, x_del
 
     def observe(self, x_next: torch.Tensor) -> None:

@@ -99,6 +99,12 @@ class ActionPolicy(torch.nn.Module):
 def policy_of(agent, member: int | str = 0) -> tuple[ActionPolicy, int | None]:
     """(the module to export, the member index or ``None`` for all) of a trained agent."""
     fitted = agent.action_fitted()
+    if getattr(agent.action, "delays", None) is not None:
+        raise ConfigError(
+            "run",
+            "its action is scheduled on the delay (algo.action.per_delay): an exported file would need τ(k) "
+            "in obs; it is not supported (use the run through the Python API, predict(..., tau=...))",
+        )
     if member == "all":
         if agent.view.phase and agent.members > 1:
             raise ConfigError(

@@ -17,7 +17,7 @@ from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.fits import fit_action, fit_critic
 from dhp_torch.members import MemberBook
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet
+from dhp_torch.networks import ActionNet, CriticNet, ModelNet, at_delay
 from dhp_torch.sampling import BoxStates, MixedStates, StateSource, TrajectoryStates
 
 if TYPE_CHECKING:
@@ -72,7 +72,7 @@ class FitStep:
         critic_i = None if critic_i is None else pick(critic_i)
         inputs = view.action_input(batch.window, batch.x_del)
         with torch.no_grad():
-            u_now = action(inputs) if i > 0 else None
+            u_now = at_delay(action, inputs, batch.tau) if i > 0 else None
             weight = batch.weight * self.successor_inside(model, batch, u_now)
         action_loss = torch.zeros(len(idx), dtype=weight.dtype)
         if i == 0:  # V_0 = 0: u_0 = 0 (eq. (8)); the action network is first fitted to u_1
@@ -81,7 +81,7 @@ class FitStep:
             u_target = algo.action_solution(critic_i, model, batch, u_now, s.newton_steps)
             running = self.book.exploding(u_target, "action target (28)", idx)
             action_loss = fit_action(
-                action, inputs, u_target, weight, running, s.fit_iterations, s.gn_states
+                action, inputs, u_target, weight, running, s.fit_iterations, s.gn_states, batch.tau
             ).loss
             policy = action
         target = algo.critic_target(critic_i, model, policy, batch)

@@ -28,9 +28,13 @@ def fit_action(
     active: torch.Tensor,
     iterations: int,
     rows: int | None = None,
+    tau: torch.Tensor | None = None,
 ) -> Fit:
-    """û(inputs) towards the per-state solutions u_i of eq. (28), ``(members, batch, m)``."""
-    return fit_least_squares(action, inputs, u_target, weight, max_iter=iterations, active=active, rows=rows)
+    """û(inputs) towards the per-state solutions u_i of eq. (28), ``(members, batch, m)``; ``tau``: each
+    state's τ(k), read by an action with a linear part per delay."""
+    return fit_least_squares(
+        action, inputs, u_target, weight, max_iter=iterations, active=active, rows=rows, tau=tau
+    )
 
 
 def fit_critic(

@@ -87,14 +87,12 @@ class TanhNet(nn.Module):
         for p in self.parameters():
             nn.init.uniform_(p, -init, init)
         self.phase = integer(phase, ".phase", minimum=0)
-        if self.phase and delays is not None:
-            raise ConfigError(".phase", "a phase-aware network has no linear part per delay (per_delay)")
         if self.phase and self.in_dim <= CLOCK:
             raise ConfigError(".phase", f"a phase-aware network needs inputs beside the clock, got {in_dim}")
         self.linear = linear or self.phase > 0
-        self.delays = _delay_list(delays, linear)
+        self.delays = _delay_list(delays, self.linear)
         blocks = 1 if self.delays is None else len(self.delays)
-        rows = blocks * self.in_dim if not self.phase else (2 * self.phase + 1) * (self.in_dim - CLOCK)
+        rows = blocks * (self.in_dim if not self.phase else (2 * self.phase + 1) * (self.in_dim - CLOCK))
         self.l = nn.Parameter(torch.zeros(E, rows, self.out_dim, dtype=DTYPE)) if self.linear else None
 
     def linear_features(self, X: torch.Tensor, tau: torch.Tensor | None = None) -> torch.Tensor:
@@ -103,7 +101,7 @@ class TanhNet(nn.Module):
         a phase-aware network φ(θ) ⊗ X_x (``(..., (2h+1)·(in−2))``)."""
         if self.phase:
             phi = harmonics(X[..., -CLOCK:], self.phase)
-            return (phi.unsqueeze(-1) * X[..., :-CLOCK].unsqueeze(-2)).flatten(-2)
+            X = (phi.unsqueeze(-1) * X[..., :-CLOCK].unsqueeze(-2)).flatten(-2)
         if self.delays is None:
             return X
         if tau is None:
@@ -324,7 +322,11 @@ class ActionNet(TanhNet):
     """û(k) = F̂(X), eq. (27): X = [x(k), x(k−τ(k))] (the paper) or the window z(k); ``m`` outputs.
 
     ``phase``: X ends with the clock c(k), and the action has a linear part scheduled on θ
-    (:class:`TanhNet`): a gain K(θ) of ``phase`` harmonics beside the tanh layer, û(0, θ) = 0."""
+    (:class:`TanhNet`): a gain K(θ) of ``phase`` harmonics beside the tanh layer, û(0, θ) = 0.
+
+    ``per_delay`` (with ``linear`` or ``phase``): one linear part per delay of the training schedule
+    (``delays``, given by the pipeline), û(X, τ) = K_τᵀ X + (tanh layer, shared): a gain scheduled on
+    the delay τ(k), which the controller then reads at run time (``algo.action.per_delay``)."""
 
     def __init__(
         self,
@@ -335,6 +337,16 @@ class ActionNet(TanhNet):
         init: float = 0.5,
         members: int = 1,
         phase: int = 0,
+        linear: bool = False,
+        per_delay: bool = False,
+        delays: Sequence[int] | None = None,
     ) -> None:
-        super().__init__(in_dim, hidden, m, bias, init, members, phase=phase)
+        per_delay = boolean(per_delay, ".per_delay")
+        if per_delay and delays is None:
+            raise ConfigError(".per_delay", "needs the training schedule's delays (built by the pipeline)")
+        delays = delays if per_delay else None
+        super().__init__(in_dim, hidden, m, bias, init, members, linear, delays, phase)
         self.m = m
+
+    def spec(self) -> dict:
+        return {**super().spec(), **({"per_delay": True} if self.delays is not None else {})}

@@ -41,8 +41,9 @@ from dhp_torch.networks import ModelNet
 from dhp_torch.phase import draw_phases, per_member, window_clocks
 from dhp_torch.state import delayed, shift
 
-Policy = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
-"""u(k) from a window ``(members, batch, L, n)`` and x(k−τ(k)) ``(members, batch, n)``."""
+Policy = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+"""u(k) from a window ``(members, batch, L, n)``, x(k−τ(k)) ``(members, batch, n)`` and τ(k)
+``(members, batch)``."""
 
 
 @dataclass
@@ -240,7 +241,8 @@ class TrajectoryStates(StateSource):
                 taus.append(tau)
                 weights.append(alive.to(DTYPE))
                 x, x_del = window[..., 0, :], delayed(window, tau)
-                u = torch.zeros(E, R, self.model.m, dtype=DTYPE) if policy is None else policy(window, x_del)
+                zero = policy is None
+                u = torch.zeros(E, R, self.model.m, dtype=DTYPE) if zero else policy(window, x_del, tau)
                 x_next = self.model(x, x_del, u)
                 state = x_next[..., :n]  # a clocked successor's clock never leaves the circle
                 inside = torch.isfinite(state).all(-1) & (state.abs() <= self.half).all(-1)

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from dhp_torch.algorithms.base import Controller, Policy, as_controller
+from dhp_torch.algorithms.base import Controller, Policy, as_controller, control
 from dhp_torch.config import affordable, integer, vector
 from dhp_torch.delays import DelaySchedule, HistoryBuffer
 from dhp_torch.divergence import DIVERGENCE_LIMIT  # re-exported: the plants' checks share it
@@ -139,7 +139,7 @@ def simulate(
             if bool(diverged.all()):
                 break
             x_del = buf.delayed(int(taus[k]))
-            u = _action(controller, k, x_del, buf.window, plant.m)
+            u = _action(controller, k, x_del, buf.window, plant.m, int(taus[k]))
             x_next = plant.step(buf.current(), x_del, u, torch.full((batch,), k))
             diverged |= ~_bounded(x_next, limit)
             x_next = torch.where(diverged.unsqueeze(-1), torch.nan, x_next)
@@ -149,12 +149,13 @@ def simulate(
 
 
 def _action(
-    controller: Controller, k: int, x_del: torch.Tensor, window: torch.Tensor, m: int
+    controller: Controller, k: int, x_del: torch.Tensor, window: torch.Tensor, m: int, tau: int
 ) -> torch.Tensor:
-    """u(k) of ``controller``, checked to be a ``(batch, m)`` tensor (a policy returning None is named)."""
+    """u(k) of ``controller``, checked to be a ``(batch, m)`` tensor (a policy returning None is named);
+    a controller that ``reads_delay`` is given τ(k) too."""
     name = getattr(controller, "name", type(controller).__name__)
     try:
-        u = controller(k, x_del, window)
+        u = control(controller, k, x_del, window, tau)
     except (RuntimeError, TypeError) as exc:  # torch.as_tensor of what a plain policy returned
         if not any(words in str(exc) for words in ("Could not infer dtype", "must be real number")):
             raise

@@ -44,7 +44,7 @@ from dhp_torch.members import (  # noqa: F401  (re-exported: the records had the
     MemberResult,
     TrainingResult,
 )
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet
+from dhp_torch.networks import ActionNet, CriticNet, ModelNet, at_delay
 from dhp_torch.observers import TRAINING_FILE, Callback
 from dhp_torch.plants import Plant
 from dhp_torch.plants.model import ModelPlant
@@ -206,10 +206,10 @@ class ADPTrainer:
             self.source.bind_clock(self.view.omega)
             self.change.bind(self.view)
 
-    def policy(self, window: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:
-        """The current action network as u(k) of a window (the rollouts of the trajectory states)."""
+    def policy(self, window: torch.Tensor, x_del: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
+        """The current action network as u(k) of a window under τ(k) (the trajectory states' rollouts)."""
         with torch.no_grad():
-            return self.action(self.view.action_input(window, x_del))
+            return at_delay(self.action, self.view.action_input(window, x_del), tau)
 
     @property
     def active(self) -> torch.Tensor:

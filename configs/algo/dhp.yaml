@@ -32,3 +32,6 @@ action:               # Example 1: 4-8-1
   hidden: 8
   bias: true          # û(0, 0) = 0 exactly (admissibility)
   init: 0.5
+  linear: false       # true: a linear gain K z beside the tanh layer (a phase-aware action always has one)
+  per_delay: false    # true (with linear or phase): one gain K_τ per delay of the training schedule; the controller
+                      # reads τ(k) at run time (one controller for a delay range whose τ(k) is measured)

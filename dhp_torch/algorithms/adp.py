@@ -154,6 +154,14 @@ class ADPAlgorithm(ABC):
         self.schedule = delay
         self.window_len = max(self.view.history_len, delay.bound) + 1
         """L, the length of the training windows: the view's and x(k−τ(k))'s for every τ(k) ≤ b."""
+        self.action_per_delay = False
+        """The action has a linear part per delay (``algo.action.per_delay``, set by the pipeline)."""
+
+    @property
+    def knows_delay(self) -> bool:
+        """The action knows τ(k) at run time: it reads x(k−τ(k)) (``algo.action_delayed``) or is scheduled
+        on τ(k) (``algo.action.per_delay``); eq. (28) is then solved at each state's own τ(k)."""
+        return self.view.delayed or self.action_per_delay
 
     def bind_clock(self, omega: tuple[float, ...] | None) -> None:
         """The view with the members' ω the identified model holds (:meth:`StateView.with_clock`)."""
@@ -202,7 +210,7 @@ class ADPAlgorithm(ABC):
         With ``weights`` alone (``ensemble``): the model ensemble's sigma points, folded so.
         """
         x, x_del = window[..., 0, :], delayed(window, tau)
-        u = self.policy(action, window, x_del) if u is None else u
+        u = self.policy(action, window, x_del, tau) if u is None else u
         if weights is None:
             x_next = model(x, x_del, u)
             return Step(x, x_del, u, x_next, self.view.critic_input(shift(window, x_next)), tau=tau)
@@ -214,11 +222,14 @@ class ADPAlgorithm(ABC):
         taus = tau.repeat_interleave(weights.numel(), dim=1)
         return Step(x, x_del, u, x_next, self.view.critic_input(shift(windows, x_next)), weights, taus)
 
-    def policy(self, action: ActionNet | None, window: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:
-        """u_i(k) = û(action input) (detached for ``derivative=partial``); u_0 = 0 for ``action=None``."""
+    def policy(
+        self, action: ActionNet | None, window: torch.Tensor, x_del: torch.Tensor, tau: torch.Tensor
+    ) -> torch.Tensor:
+        """u_i(k) = û(action input) (detached for ``derivative=partial``); u_0 = 0 for ``action=None``.
+        ``tau``: each state's τ(k), read by an action scheduled on the delay (``algo.action.per_delay``)."""
         if action is None:
             return window.new_zeros(*window.shape[:-2], self.m)
-        u = action(self.view.action_input(window, x_del))
+        u = at_delay(action, self.view.action_input(window, x_del), tau)
         return u.detach() if self.derivative == "partial" else u
 
     def plan(
@@ -280,7 +291,7 @@ class ADPAlgorithm(ABC):
         """
         if critic is None:
             return torch.zeros_like(u)
-        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau, self.view.delayed)
+        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau, self.knows_delay)
         u = u.detach()
         m = u.shape[-1]
         eye = torch.eye(m, dtype=u.dtype)
@@ -314,7 +325,7 @@ class ADPAlgorithm(ABC):
         vector-Jacobian product, at the action's current output ``u``. In the window view only the
         newest block of z(k+1) depends on u(k).
         """
-        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau, self.view.delayed)
+        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau, self.knows_delay)
         F, weights = self.plan(critic, model, window, tau, _spread(u, T))
         u = u.detach().requires_grad_(True)
         with torch.enable_grad():

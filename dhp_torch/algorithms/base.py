@@ -25,11 +25,14 @@ class Controller(ABC):
     --------
     ``name``: the label in tables and metrics.json. ``history_len``: how many past states beyond
     x(k) the law reads (the augmented LQR reads τ); the simulator keeps at least that many.
+    ``reads_delay``: ``True`` for a law scheduled on the delay itself; the simulator then calls
+    ``__call__(k, x_del, window, tau=τ(k))`` with the step's delay as an int.
     ``info()``: gains and bounds for metrics.json.
     """
 
     name: str = "controller"
     history_len: int = 0
+    reads_delay: bool = False
 
     @abstractmethod
     def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
@@ -38,6 +41,16 @@ class Controller(ABC):
     def info(self) -> dict:
         """JSON-ready facts about the law (gain, bound, …) for metrics.json."""
         return {}
+
+
+def control(
+    controller: Controller, k: int, x_del: torch.Tensor, window: torch.Tensor, tau: int
+) -> torch.Tensor:
+    """u(k) of ``controller``: ``controller(k, x_del, window)``, with ``tau=τ(k)`` for a law that
+    ``reads_delay`` (every caller that runs a loop goes through here, so none withholds τ(k))."""
+    if getattr(controller, "reads_delay", False):
+        return controller(k, x_del, window, tau=int(tau))
+    return controller(k, x_del, window)
 
 
 Policy = Callable[[int, torch.Tensor, torch.Tensor], object]

@@ -49,7 +49,7 @@ class DHP(ADPAlgorithm):
     ) -> torch.Tensor:
         window = batch.window.detach().requires_grad_(True)
         with torch.enable_grad():
-            u = self.policy(action, window, delayed(window, batch.tau))
+            u = self.policy(action, window, delayed(window, batch.tau), batch.tau)
             F, weights = self.plan(critic, model, window, batch.tau, u)
             s = self.step(model, action, window, batch.tau, u=u, F=F, weights=weights)
             lam_next = self.costate(critic, s.next_input.detach(), s.tau)

@@ -74,7 +74,7 @@ class HDP(ADPAlgorithm):
         self, critic: CriticNet | None, model: ModelNet, action: ActionNet, batch
     ) -> torch.Tensor:
         with torch.no_grad():
-            u = self.policy(action, batch.window, delayed(batch.window, batch.tau))
+            u = self.policy(action, batch.window, delayed(batch.window, batch.tau), batch.tau)
             F, weights = self.plan(critic, model, batch.window, batch.tau, u)
             s = self.step(model, action, batch.window, batch.tau, u=u, F=F, weights=weights)
             V_next = 0.0 if critic is None else s.mean(at_delay(critic, s.next_input, s.tau).squeeze(-1))

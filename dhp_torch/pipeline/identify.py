@@ -64,6 +64,10 @@ def build_networks(
         if algorithm.name != "dhp":
             raise ConfigError("algo.critic.per_delay", f"is for DHP's critic (λ̂), not {algorithm.name}'s")
         per_delay = {"delays": algorithm.delays}
+    action_delays = {}
+    if specs.action.get("per_delay") is True:  # a gain scheduled on τ(k), read at run time
+        action_delays = {"delays": algorithm.delays}
+        algorithm.action_per_delay = True
     for s in seeds:
         torch.manual_seed(s)
         critic = instantiate_checked(
@@ -74,7 +78,9 @@ def build_networks(
             **per_delay,
             **clock,
         )
-        action = instantiate_checked(specs.action, "algo.action", in_dim=view.action_in, m=plant.m, **clock)
+        action = instantiate_checked(
+            specs.action, "algo.action", in_dim=view.action_in, m=plant.m, **action_delays, **clock
+        )
         model = (
             None
             if checkpoint
