@@ -607,6 +607,32 @@ def test_a_phase_aware_controller_says_it_knows_the_steps(tmp_path):
     assert "| dhp, algo.phase=3 | samples with their step k + k at run time |" in page
 
 
+def test_a_controller_scheduled_on_the_delay_says_it_knows_the_delay(tmp_path):
+    """algo.action.per_delay=true reads τ(k) at run time: a row of its own in "what each controller knows",
+    with the phase or without it."""
+    root = tmp_path / "runs"
+    phased = {"critic": {"hidden": 8}, "phase": 3}
+    write_job(root, "dhp", "tau=2", 0, t_s=13, algo=phased, overrides=("algo.phase=3",))
+    scheduled = {**phased, "action": {"hidden": 8, "per_delay": True}}
+    write_job(
+        root,
+        "dhp",
+        "tau=2",
+        0,
+        t_s=12,
+        algo=scheduled,
+        overrides=("algo.phase=3", "algo.action.per_delay=true"),
+    )
+    blind = {"critic": {"hidden": 8}, "phase": 0, "action": {"per_delay": True}}
+    write_job(root, "dhp", "tau=2", 0, t_s=14, algo=blind, overrides=("algo.action.per_delay=true",))
+    build_report(root)
+    page = (root / "report" / "report.md").read_text().split("## What each controller knows")[1]
+    assert "| dhp, algo.phase=3 | samples with their step k + k at run time |" in page
+    both = "samples with their step k + k and τ(k) at run time"
+    assert f"| dhp, algo.phase=3, algo.action.per_delay=true | {both} |" in page
+    assert "| dhp, algo.action.per_delay=true | samples + τ(k) at run time |" in page
+
+
 def test_unfinished_training_is_incomplete_never_a_success(tmp_path):
     root = tmp_path / "runs"
     write_job(root, "dhp", "tau=2", 0, t_s=20)

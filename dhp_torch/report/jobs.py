@@ -66,6 +66,7 @@ class Job:
     distribution: str | None = None  # the law of F a controller assumes (algo/controller.distribution)
     ensemble: int = 1  # members the job was to train (the runs of a crashed ensemble job)
     phase: int = 0  # algo.phase of a trained controller (≥ 1: it reads the step k's clock)
+    scheduled: bool = False  # algo.action.per_delay of a trained controller: it reads τ(k) at run time
 
     @property
     def status(self) -> str:
@@ -202,6 +203,7 @@ def load_job(path: Path) -> Job:
         distribution=hydra["distribution"] or controller_info.get("distribution"),
         ensemble=hydra["ensemble"],
         phase=hydra["phase"],
+        scheduled=hydra["scheduled"],
     )
 
 
@@ -289,7 +291,16 @@ def _setting_from_hydra(job: Path) -> dict:
         "distribution": law.get("distribution", distribution),
         "ensemble": max(_int(cfg.get("ensemble"), 1) or 1, 1) if _trains(cfg.get("algo")) else 1,
         "phase": (_int(law.get("phase", given.get("algo.phase"))) or 0) if _trains(law) else 0,
+        "scheduled": _trains(law) and _scheduled(law, given),
     }
+
+
+def _scheduled(law: dict, given: dict) -> bool:
+    """Whether a trained controller's action has a gain per delay (``algo.action.per_delay``)."""
+    action = law.get("action")
+    value = action.get("per_delay") if isinstance(action, dict) else None
+    value = given.get("algo.action.per_delay") if value is None else value
+    return value is True or str(value).lower() == "true"
 
 
 def _state_of(training: object) -> str | None:

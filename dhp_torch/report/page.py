@@ -274,6 +274,8 @@ def knows_table(cells: pd.DataFrame) -> str:
         phase = str(cell.get("algo.phase", DEFAULT))
         if phase not in (DEFAULT, "0", "", "nan", "None"):  # it also knows the steps k (algo.phase)
             name += f", algo.phase={phase}"
+        if str(cell.get("algo.action.per_delay", DEFAULT)).lower() == "true":  # … and τ(k) at run time
+            name += ", algo.action.per_delay=true"
         rows.setdefault(name, cell["knows"])
     return render([["controller", "knows"], *([k, v] for k, v in rows.items())])
 

@@ -43,6 +43,9 @@ SAMPLES_ONLY = "samples of the plant only"
 SAMPLES_AND_STRUCTURE = "samples + H, E (+ law of F)"
 SAMPLES_AND_CLOCK = "samples with their step k + k at run time"
 """A phase-aware controller (``algo.phase``): it learns ω from the samples' steps and reads k's clock."""
+SAMPLES_AND_DELAY = "samples + τ(k) at run time"
+SAMPLES_CLOCK_AND_DELAY = "samples with their step k + k and τ(k) at run time"
+"""A controller scheduled on the delay (``algo.action.per_delay``): it reads the measured τ(k) itself."""
 KNOWS = {
     "dhp": SAMPLES_ONLY,
     "hdp": SAMPLES_ONLY,
@@ -54,7 +57,8 @@ KNOWS = {
     BOUND: "everything, incl. F(k), f, τ(k)",
 }
 """What each comparator knows about the true plant; a trained one by ``algo.uncertainty`` (:func:`knows`)."""
-KNOWLEDGE_ORDER = (SAMPLES_ONLY, SAMPLES_AND_CLOCK, SAMPLES_AND_STRUCTURE, *(KNOWS[c] for c in (
+KNOWLEDGE_ORDER = (SAMPLES_ONLY, SAMPLES_AND_DELAY, SAMPLES_AND_CLOCK, SAMPLES_CLOCK_AND_DELAY,
+                   SAMPLES_AND_STRUCTURE, *(KNOWS[c] for c in (
     "stochastic_lqr", "guaranteed_cost", "lqr", "output_feedback", "zero", BOUND)))  # fmt: skip
 """Order of the comparison table: learned from samples, then with H, E, then the model-based designs."""
 NOT_SETTINGS = (
@@ -84,14 +88,17 @@ BOUND_KEY = ("plant", "plant_config", "delay", "rho", "eval_delay_config")
 """What a run shares with the bound it is compared with: the true plant and the evaluation delay."""
 
 
-def knows(controller: str, uncertainty: str | None = None, phase: int = 0) -> str:
+def knows(controller: str, uncertainty: str | None = None, phase: int = 0, scheduled: bool = False) -> str:
     """What ``controller`` knows about the plant: a trained one (dhp, hdp) learns from samples, with
-    ``algo.uncertainty`` expected or worst_case also uses the structure H, E (and the law of F), and
-    with ``algo.phase`` ≥ 1 the samples' steps k and the step k at run time."""
+    ``algo.uncertainty`` expected or worst_case also uses the structure H, E (and the law of F), with
+    ``algo.phase`` ≥ 1 the samples' steps k and the step k at run time, and with an action scheduled on
+    the delay (``scheduled``: ``algo.action.per_delay``) τ(k) at run time."""
     if controller in ("dhp", "hdp") and uncertainty in ("expected", "worst_case"):
         return SAMPLES_AND_STRUCTURE
-    if controller in ("dhp", "hdp") and phase:
-        return SAMPLES_AND_CLOCK
+    if controller in ("dhp", "hdp") and (phase or scheduled):
+        return {(True, False): SAMPLES_AND_CLOCK, (False, True): SAMPLES_AND_DELAY}.get(
+            (bool(phase), scheduled), SAMPLES_CLOCK_AND_DELAY
+        )
     return KNOWS.get(controller, UNKNOWN)
 
 
@@ -149,7 +156,10 @@ def records(jobs: list[Job], table: str | None = None) -> pd.DataFrame:
         protocol = table is not None and in_protocol(j, table)
         head = {"job": i, "status": j.status, "controller": j.controller, **setting, "protocol": protocol}
         head |= {"plant_config": j.plant_config, "eval_delay_config": j.eval_delay_config}
-        head |= {"knows": knows(j.controller, j.uncertainty, j.phase), "distribution": j.distribution or ""}
+        head |= {
+            "knows": knows(j.controller, j.uncertainty, j.phase, j.scheduled),
+            "distribution": j.distribution or "",
+        }
         head |= {
             "state": j.state or "",
             "uncertainty": j.uncertainty or "",
