@@ -26,6 +26,10 @@ LABELS = [  # (label, selector on table.csv rows)
         dict(algo="dhp_window", uncertainty="ensemble", experiment="each_ensemble"),
     ),
     (
+        "DHP, paper's critic, `phase=1`, trained at each (samples with their step k + k at run time)",
+        dict(algo="dhp", uncertainty="(default)", experiment="phase"),
+    ),
+    (
         "DHP, window, `phase=3`, trained at each (samples with their step k + k at run time)",
         dict(algo="dhp_window", uncertainty="(default)", experiment="phase"),
     ),
@@ -52,6 +56,10 @@ LABELS = [  # (label, selector on table.csv rows)
     (
         "… the same, trained under Rand[1,5]",
         dict(algo="dhp_window", uncertainty="ensemble", experiment="range_switching"),
+    ),
+    (
+        "… scheduled on τ(k): `phase=3`, a gain and a critic part per delay (+ k and τ(k) at run time)",
+        dict(algo="dhp_window", uncertainty="(default)", experiment="range_scheduled"),
     ),
     ("DHP, `uncertainty=expected` (H, E, uniform law)", dict(algo="dhp", uncertainty="expected")),
     ("DHP, `uncertainty=worst_case` (H, E)", dict(algo="dhp", uncertainty="worst_case")),
@@ -96,7 +104,9 @@ def _cell(r) -> str:
     J = "∞" if J is None or (isinstance(J, float) and math.isinf(J)) else f"{J:.3f}"
     gap = r.get("gap_median_all")
     gap_text = (
-        "" if gap is None or pd.isna(gap) else (" (∞)" if math.isinf(gap) else f" ({100 * gap:+.0f} %)")
+        ""
+        if gap is None or pd.isna(gap)
+        else (" (∞)" if math.isinf(gap) else f" ({100 * gap:+.{1 if abs(gap) < 0.1 else 0}f} %)")
     )
     return f"{int(r['success'])}/{int(r['n'])} · {J}{gap_text}"
 

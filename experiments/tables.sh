@@ -6,7 +6,9 @@
 # paper's critic with algo.uncertainty=expected,worst_case,ensemble (docs/uncertainty.md); Table 1 also the
 # window critic with ensemble at each delay and one controller for τ = 1…4 (table1_range; table1_range_delayed
 # with the action reading x(k−τ(k)); table1_range_switching, the same trained under Rand[1,5]); Table 1 the
-# phase-aware window controller at each delay (table1_phase: algo.phase=3). Tables 1-2 also
+# phase-aware window controller at each delay (table1_phase: algo.phase=3) and, scheduled on the measured τ(k),
+# one phase-aware controller for τ = 1…4 (table1_range_scheduled); Table 2 the phase-aware paper's critic at
+# each delay (table2_phase: algo=dhp algo.phase=1). Tables 1-2 also
 # get the clairvoyant bound J* (algo=clairvoyant: the report's gap J/J* − 1) and, beside the uncertainty
 # sweep, the multiplicative-noise LQR under both laws of F (algo=stochastic_lqr): both on the table's own
 # sweep file, whose algo list the command line's algo= replaces (its evaluation delays stay).
@@ -32,6 +34,7 @@ for table in ${@:-table1 table2 table3}; do
   [ -f "configs/experiment/${table}_range_delayed.yaml" ] && sweeps="$sweeps ${table}_range_delayed"
   [ -f "configs/experiment/${table}_range_switching.yaml" ] && sweeps="$sweeps ${table}_range_switching"
   [ -f "configs/experiment/${table}_phase.yaml" ] && sweeps="$sweeps ${table}_phase"
+  [ -f "configs/experiment/${table}_range_scheduled.yaml" ] && sweeps="$sweeps ${table}_range_scheduled"
   sweeps="$sweeps ${table}_uncertainty"
   for name in $sweeps; do
     sweep "$name" "experiment=$name"
