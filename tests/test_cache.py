@@ -82,6 +82,18 @@ def test_a_model_ensemble_is_reused_from_the_cache(tmp_path):
     assert load_networks(tmp_path / "second" / "networks.pt")[0]["model"].K == 2
 
 
+def test_a_phase_aware_training_is_reused_from_the_cache(tmp_path):
+    """algo.phase: the reused run's controller reads the clock of the cached model's ω (it was left
+    without one, and its evaluation stopped, when a sweep's jobs shared one training)."""
+    overrides = [*TINY, "algo=dhp_window", "algo.phase=1", f"train_cache={tmp_path / 'cache'}"]
+    first = train.run(_cfg(overrides), out_dir=tmp_path / "first")
+    second = train.run(_cfg([*overrides, "delay@eval.delay=tau1"]), out_dir=tmp_path / "second")
+    assert second["training"]["reused_from"] == str(_entry(tmp_path / "cache"))
+    assert second["cost"] is not None and second["cost"] != first["cost"]  # another evaluation delay
+    third = train.run(_cfg(overrides), out_dir=tmp_path / "third")
+    assert third["cost"] == first["cost"]
+
+
 @pytest.mark.parametrize("damage", list(CORRUPTIONS))
 def test_damaged_entry_is_discarded_and_trained_again(stored, tmp_path, caplog, damage):
     root, first = stored

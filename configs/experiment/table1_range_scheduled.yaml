@@ -2,10 +2,10 @@
 # Table 1 (Example 1), one controller for a range of measured delays, scheduled on τ(k): the phase-aware
 # window controller (algo.phase=3) trained on τ ∈ {1, 2, 3, 4} at once (delay=taus1_4), its critic with a
 # linear part per delay (algo.critic.per_delay) and its action with a gain per delay that reads τ(k) at run
-# time (algo.action.per_delay) beside x(k−τ(k)) (algo.action_delayed), evaluated at each constant
-# τ = 1…4 (its window, b = 4, cannot serve Rand[1,5]). It knows what experiment=table1_phase knows (the samples with their steps k,
-# k at run time) and τ(k) at run time; its comparator is that sweep, the phase-aware controller trained at
-# each τ (docs/guide.md, one controller for a range of delays).
+# time (algo.action.per_delay) beside x(k−τ(k)) (algo.action_delayed), evaluated at each constant τ = 1…4
+# (its window, b = 4, cannot serve Rand[1,5]). It knows what experiment=table1_phase knows (the samples with
+# their steps k, k at run time) and τ(k) at run time; its comparator is that sweep, the phase-aware
+# controller trained at each τ (docs/guide.md, one controller for a range of delays).
 #   python -m dhp_torch.train -m experiment=table1_range_scheduled      (or: bash experiments/tables.sh table1)
 defaults:
   - override /plant: example1

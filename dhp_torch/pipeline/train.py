@@ -155,6 +155,7 @@ def learn(
         identification = restore_model(run_dir, networks.model, recorded).record
         if resume.finished:
             load_trained(run_dir, networks, key="resume")
+            trainer.bind_clock()  # a phase-aware run: the view takes the loaded model's ω
             return Trained.from_record(resume.training, identification)
     elif not checkpoint:
         step = identify_step
@@ -187,6 +188,7 @@ def learn_in(folder: RunFolder, trainer: ADPTrainer, networks: Networks, setting
             cache.restore(path)
             folder.record_config()
             record = load_cached(path, networks)
+            trainer.bind_clock()  # a phase-aware run: the view takes the cached model's ω
             if folder.writer is not None:
                 replay_curves(folder.writer, record, trainer.algo.change_name)
             return Trained.from_record(record, reused_from=str(cache.dir))
