@@ -247,15 +247,13 @@ class ADPAgent(ControllerTools):
 
         Parameters
         ----------
-        x, x_del, k
+        x, x_del, k, tau
             The paper's view (``algo.state=current``): x(k) ``(n,)`` or ``(batch, n)`` with ``x_del`` =
             x(k−τ(k)), or [x(k), x(k−τ(k))] ``(2n,)`` alone (the ``current`` env's observation). The
             window view: z(k) = [x(k), …, x(k−b)] ``(b+1, n)`` newest first or flattened (the ``window``
             env's observation), or a batch; ``action_delayed``: x(k−τ(k)) as ``x_del`` or appended.
-            The step k: a phase-aware controller (``algo.phase``) reads its clock; others ignore it.
-        tau
-            τ(k), needed by a controller scheduled on the delay (``algo.action.per_delay``); others
-            ignore it.
+            The step k: a phase-aware controller (``algo.phase``) reads its clock, a controller
+            scheduled on the delay (``algo.action.per_delay``) needs τ(k); others ignore them.
 
         Returns
         -------
@@ -264,14 +262,7 @@ class ADPAgent(ControllerTools):
         """
         require_trained(self.training, "predict")
         window, x_del, single = policy_inputs(x, x_del, self.plant.n, self.view, self.members)
-        given = {}
-        if getattr(self.controller, "reads_delay", False):
-            if tau is None:
-                problem = "this controller is scheduled on the delay (algo.action.per_delay): give τ(k)"
-                raise ConfigError("tau", problem)
-            given = {"tau": integer(tau, "tau", minimum=0)}
-        u = self.controller(_step(k), x_del, window, **given)
-        return per_member(u.numpy(), self.members, single)
+        return per_member(_act(self.controller, k, x_del, window, tau), self.members, single)
 
     def evaluate(
         self, delay: DelaySpec | Any | None = None, out_dir: str | Path | None = None, **env_options: Any
@@ -344,6 +335,18 @@ class ADPAgent(ControllerTools):
         status = "not trained" if self.training is None else self.training.get("status")
         where = f"plant={self.plant.name!r}, delay={self.delay.label()!r}, seed={self.seed}"
         return f"{type(self).__name__}({where}, state={self.view.kind!r}, members={self.members}: {status})"
+
+
+def _act(controller, k: Any, x_del: Any, window: Any, tau: Any) -> np.ndarray:
+    """u(k) of :meth:`ADPAgent.predict`, k checked; τ(k) checked and given to a controller scheduled on
+    the delay (an integer ≥ 0, required), ignored by any other."""
+    given = {}
+    if getattr(controller, "reads_delay", False):
+        if tau is None:
+            problem = "this controller is scheduled on the delay (algo.action.per_delay): give τ(k)"
+            raise ConfigError("tau", problem)
+        given = {"tau": integer(tau, "tau", minimum=0)}
+    return controller(_step(k), x_del, window, **given).numpy()
 
 
 def _step(k: Any) -> int:

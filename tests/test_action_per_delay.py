@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 
+from dhp_torch.algorithms.adp import knows_delay
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.algorithms.dhp import DHP
 from dhp_torch.analysis import linearize
@@ -104,9 +105,9 @@ def test_an_action_scheduled_on_the_delay_is_solved_at_each_states_own_delay():
     plant = known_answer_plant()
     schedule = ConstantDelays(list(DELAYS), block=8)
     algo = DHP(plant, schedule, state="window")
-    assert not algo.knows_delay
+    assert not knows_delay(algo)
     algo.action_per_delay = True  # what the pipeline sets for algo.action.per_delay=true
-    assert algo.knows_delay
+    assert knows_delay(algo)
     batch = box_batch(plant, schedule, algo.window_len, count=40, seed=5, scale=0.3)
     torch.manual_seed(1)
     model = ModelNet(plant.n, plant.m, hidden=6)
@@ -231,4 +232,4 @@ def test_the_pipeline_builds_the_gains_per_delay_and_tells_the_algorithm():
     )
     nets = build_networks(specs, plant, algo, [0, 1])
     assert nets.action.delays == DELAYS and nets.action.l.shape == (2, len(DELAYS) * algo.view.action_in, 1)
-    assert nets.critic.delays is None and algo.knows_delay
+    assert nets.critic.delays is None and knows_delay(algo)

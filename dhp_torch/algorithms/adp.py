@@ -71,6 +71,12 @@ def over_delays(
     return window.repeat_interleave(T, dim=1), listed, T
 
 
+def knows_delay(algorithm: ADPAlgorithm) -> bool:
+    """Whether the action knows τ(k) at run time: it reads x(k−τ(k)) (``algo.action_delayed``) or is
+    scheduled on τ(k) (``algo.action.per_delay``); eq. (28) is then solved at each state's own τ(k)."""
+    return algorithm.view.delayed or algorithm.action_per_delay
+
+
 def _spread(u: torch.Tensor, T: int) -> torch.Tensor:
     """u of each state repeated for its T delays (state-major); u itself for T = 1 (the same graph as
     without :func:`over_delays`, so that a run without it is bit-identical)."""
@@ -154,14 +160,7 @@ class ADPAlgorithm(ABC):
         self.schedule = delay
         self.window_len = max(self.view.history_len, delay.bound) + 1
         """L, the length of the training windows: the view's and x(k−τ(k))'s for every τ(k) ≤ b."""
-        self.action_per_delay = False
-        """The action has a linear part per delay (``algo.action.per_delay``, set by the pipeline)."""
-
-    @property
-    def knows_delay(self) -> bool:
-        """The action knows τ(k) at run time: it reads x(k−τ(k)) (``algo.action_delayed``) or is scheduled
-        on τ(k) (``algo.action.per_delay``); eq. (28) is then solved at each state's own τ(k)."""
-        return self.view.delayed or self.action_per_delay
+        self.action_per_delay = False  # a gain per delay (algo.action.per_delay; set by the pipeline)
 
     def bind_clock(self, omega: tuple[float, ...] | None) -> None:
         """The view with the members' ω the identified model holds (:meth:`StateView.with_clock`)."""
@@ -225,8 +224,7 @@ class ADPAlgorithm(ABC):
     def policy(
         self, action: ActionNet | None, window: torch.Tensor, x_del: torch.Tensor, tau: torch.Tensor
     ) -> torch.Tensor:
-        """u_i(k) = û(action input) (detached for ``derivative=partial``); u_0 = 0 for ``action=None``.
-        ``tau``: each state's τ(k), read by an action scheduled on the delay (``algo.action.per_delay``)."""
+        """u_i(k) = û(input, τ(k)) (detached for ``derivative=partial``); u_0 = 0 for ``action=None``."""
         if action is None:
             return window.new_zeros(*window.shape[:-2], self.m)
         u = at_delay(action, self.view.action_input(window, x_del), tau)
@@ -291,7 +289,7 @@ class ADPAlgorithm(ABC):
         """
         if critic is None:
             return torch.zeros_like(u)
-        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau, self.knows_delay)
+        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau, knows_delay(self))
         u = u.detach()
         m = u.shape[-1]
         eye = torch.eye(m, dtype=u.dtype)
@@ -325,7 +323,7 @@ class ADPAlgorithm(ABC):
         vector-Jacobian product, at the action's current output ``u``. In the window view only the
         newest block of z(k+1) depends on u(k).
         """
-        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau, self.knows_delay)
+        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau, knows_delay(self))
         F, weights = self.plan(critic, model, window, tau, _spread(u, T))
         u = u.detach().requires_grad_(True)
         with torch.enable_grad():
