@@ -196,24 +196,6 @@ def test_a_range_training_with_a_delay_scheduled_action_saves_loads_predicts_and
     assert info.value.key == "run" and "per_delay" in str(info.value)
 
 
-@pytest.mark.parametrize(
-    ("overrides", "key", "problem"),
-    [
-        (["algo=dhp_window", "algo.action.per_delay=true"], "algo.action.per_delay", "needs .linear=true"),
-        (["algo=dhp_window", "algo.action.per_delay=maybe"], "algo.action.per_delay", "true or false"),
-    ],
-)
-def test_bad_action_per_delay_settings_name_their_key(compose_cfg, tmp_path, overrides, key, problem):
-    from dhp_torch import train
-    from dhp_torch.config import ConfigError
-
-    cfg = compose_cfg("train", [*overrides, "delay=taus1_4", "trainer.progress=false"])
-    with pytest.raises(ConfigError) as info:
-        train.run(cfg, out_dir=tmp_path)
-    assert info.value.key == key and problem in str(info.value)
-    assert not list(tmp_path.iterdir())
-
-
 def test_the_pipeline_builds_the_gains_per_delay_and_tells_the_algorithm():
     """algo.action.per_delay=true: one gain per delay of the schedule, and eq. (28) at each state's τ."""
     from types import SimpleNamespace

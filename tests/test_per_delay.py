@@ -192,10 +192,12 @@ def test_per_delay_round_trips_and_a_damaged_spec_is_refused(tmp_path):
         (["algo=dhp_window", "algo.critic.per_delay=maybe"], "algo.critic.per_delay", "true or false"),
         (["algo=dhp", "algo.action_delayed=true"], "algo.action_delayed", "is for algo.state=window"),
         (["algo=dhp_window", "algo.action_delayed=maybe"], "algo.action_delayed", "true or false"),
+        (["algo=dhp_window", "algo.action.per_delay=true"], "algo.action.per_delay", "needs .linear=true"),
+        (["algo=dhp_window", "algo.action.per_delay=maybe"], "algo.action.per_delay", "true or false"),
     ],
 )
 def test_bad_range_settings_name_their_key(compose_cfg, tmp_path, overrides, key, problem):
-    """The settings of a range controller (per-delay critic, delayed action) refused in one line."""
+    """A range controller's settings (per-delay critic and action, delayed action) refused in one line."""
     from dhp_torch import train
     from dhp_torch.config import ConfigError
 
