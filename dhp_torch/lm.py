@@ -34,7 +34,7 @@ run's) grow into different weights, and large weights extrapolate wildly outside
 MU_DOWN, MU_UP = 3.0, 4.0
 SCHUR_MIN = 1500
 """From this many output-layer weights (hidden units and linear features, times outputs) on, a step is
-solved through the Schur complement of the output block, whose damped matrix is M ⊗ I (:func:`_solve`),
+solved through the Schur complement of the output block, whose damped matrix is M ⊗ I (:func:`_schur_step`),
 instead of by one dense Cholesky factorisation: the same linear system, at O(P_V³ + F³) instead of
 O((P_V + F·o)³) (a phase-aware window critic, F·o in the thousands). Below it the dense solve is kept,
 so that the smaller networks' fits, and the numbers published from them, are unchanged."""
@@ -130,7 +130,7 @@ def _normal_matrix(net, Xt, omega, V, W, c, t, h, r, rows, X0t=None, structured=
     """JᵀΩJ and JᵀΩr from the layer's values (t, h) and residuals r at X̃.
 
     ``structured`` (no offset c): A as its blocks (A_VV, A_VW, HᵀΩH), A_WW = (HᵀΩH) ⊗ I never formed
-    (:func:`_solve`).
+    (:func:`_schur_step`).
 
     The one large array is √ω·g ``(E, N', d·hidden)``; every sum over the states is a batched matmul.
     ``rows``: build A from every ``N // rows``-th state only (renormalised), the gradient from all of

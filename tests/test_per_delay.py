@@ -194,6 +194,7 @@ def test_per_delay_round_trips_and_a_damaged_spec_is_refused(tmp_path):
         (["algo=dhp_window", "algo.action_delayed=maybe"], "algo.action_delayed", "true or false"),
         (["algo=dhp_window", "algo.action.per_delay=true"], "algo.action.per_delay", "needs .linear=true"),
         (["algo=dhp_window", "algo.action.per_delay=maybe"], "algo.action.per_delay", "true or false"),
+        (["algo=hdp_window", "+algo.action.per_delay=true"], "algo.action.per_delay", "is for DHP"),
     ],
 )
 def test_bad_range_settings_name_their_key(compose_cfg, tmp_path, overrides, key, problem):

@@ -66,6 +66,8 @@ def build_networks(
         per_delay = {"delays": algorithm.delays}
     action_delays = {}
     if specs.action.get("per_delay") is True:  # a gain scheduled on τ(k), read at run time
+        if algorithm.name != "dhp":
+            raise ConfigError("algo.action.per_delay", f"is for DHP's action, not {algorithm.name}'s")
         action_delays = {"delays": algorithm.delays}
         algorithm.action_per_delay = True
     for s in seeds:
