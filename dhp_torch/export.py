@@ -42,6 +42,7 @@ from omegaconf import DictConfig
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.artifacts import atomic_write
 from dhp_torch.config import ConfigError, boolean, exit_on_config_error, exit_on_hydra_error, integer, one_of
+from dhp_torch.networks import at_delay
 from dhp_torch.pipeline.evaluate import require_trained
 from dhp_torch.runtime import configure
 
@@ -77,11 +78,15 @@ class ActionPolicy(torch.nn.Module):
         super().__init__()
         self.action, self.view, self.n = action, view, view.n
         self.members = action.members
+        self.scheduled = getattr(action, "delays", None) is not None  # obs ends with τ(k)
         mask = torch.tensor(fitted, dtype=torch.float64).reshape(-1, 1, 1) if self.members > 1 else None
         self.register_buffer("mask", mask if mask is not None else torch.tensor(float(fitted[0])))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         n, clock = self.n, self.view.clock
+        tau = None
+        if self.scheduled:  # a gain per delay: τ(k) is obs's last entry, the nearest listed delay read
+            obs, tau = obs[:, :-1], torch.round(obs[:, -1]).to(torch.long)
         if clock:  # a phase-aware action: the clock of step k ends the observation
             obs, c = obs[:, :-clock], obs[:, -clock:]
         if self.view.history_len == 0:
@@ -93,18 +98,12 @@ class ActionPolicy(torch.nn.Module):
             x_del = obs[:, L * n :] if self.view.delayed else window[:, 0]
         if clock:  # the view reads the clock of x(k) only: every entry carries it here
             window = torch.cat((window, c.unsqueeze(1).expand(-1, window.shape[1], clock)), dim=-1)
-        return self.action(self.view.action_input(window, x_del)) * self.mask
+        return at_delay(self.action, self.view.action_input(window, x_del), tau) * self.mask
 
 
 def policy_of(agent, member: int | str = 0) -> tuple[ActionPolicy, int | None]:
     """(the module to export, the member index or ``None`` for all) of a trained agent."""
     fitted = agent.action_fitted()
-    if getattr(agent.action, "delays", None) is not None:
-        raise ConfigError(
-            "run",
-            "its action is scheduled on the delay (algo.action.per_delay): an exported file would need τ(k) "
-            "in obs; it is not supported (use the run through the Python API, predict(..., tau=...))",
-        )
     if member == "all":
         if agent.view.phase and agent.members > 1:
             raise ConfigError(
@@ -116,14 +115,15 @@ def policy_of(agent, member: int | str = 0) -> tuple[ActionPolicy, int | None]:
     return ActionPolicy(net, agent.view, [fitted[j]]), j
 
 
-def layout(view) -> str:
-    """The order of ``obs``'s entries, in words."""
+def layout(view, scheduled: bool = False) -> str:
+    """The order of ``obs``'s entries, in words (``scheduled``: a gain per delay, τ(k) last)."""
+    tail = _clock_words(view) + (", then tau(k)" if scheduled else "")
     if view.history_len == 0:
-        return "[x(k), x(k-tau(k))]" + _clock_words(view)
+        return "[x(k), x(k-tau(k))]" + tail
     window = f"x(k), x(k-1), ..., x(k-{view.history_len})"
     if view.delayed:
-        return f"[{window}, x(k-tau(k))] newest first, then the delayed state" + _clock_words(view)
-    return f"[{window}] newest first" + _clock_words(view)
+        return f"[{window}, x(k-tau(k))] newest first, then the delayed state" + tail
+    return f"[{window}] newest first" + tail
 
 
 def _clock_words(view) -> str:
@@ -181,12 +181,12 @@ def export_agent(
     path = _output(path)
     policy, j = policy_of(agent, member)
     policy = copy.deepcopy(policy).to(DTYPES[dtype]).eval()  # the agent's own network stays float64
-    D = policy.view.action_in
+    D = policy.view.action_in + policy.scheduled
     example = torch.zeros(2, D, dtype=DTYPES[dtype])
     record: dict[str, Any] = {
         "path": str(path),
         "format": format,
-        "input": {"name": INPUT, "shape": ["batch", D], "layout": layout(agent.view)},
+        "input": {"name": INPUT, "shape": ["batch", D], "layout": layout(agent.view, policy.scheduled)},
         "output": {
             "name": OUTPUT,
             "shape": ["batch", agent.plant.m] if j is not None else [agent.members, "batch", agent.plant.m],
@@ -239,6 +239,7 @@ def _metadata(agent, record: dict) -> dict[str, str]:
         "member": str(record["member"]),
         "status": str(training.get("status")),
         **_phase_metadata(agent, record),
+        **({"delays": ",".join(map(str, agent.action.delays))} if agent.action.delays is not None else {}),
     }
 
 
@@ -304,18 +305,25 @@ def _write_torchscript(policy: ActionPolicy, example: torch.Tensor, path: Path) 
 
 
 def _check(agent, path: Path, format: str, member: int | None, dtype: str) -> float:
-    """max |u_file − u_predict| over the check states; above :data:`TOLERANCE` it raises."""
+    """max |u_file − u_predict| over the check states; above :data:`TOLERANCE` it raises. A phase-aware
+    file's states are split among :data:`CHECK_STEPS` steps k (the clock appended), a file scheduled on
+    the delay's among the listed delays (τ(k) appended last)."""
     obs = check_states(agent)
-    if agent.view.phase:  # each share of the states at its own step k, the clock appended
+    steps = np.zeros(len(obs), dtype=int)
+    if agent.view.phase:  # each share of the states at its own step k
         steps = np.repeat(37 * np.arange(CHECK_STEPS), -(-len(obs) // CHECK_STEPS))[: len(obs)]
-        want = np.concatenate(
-            [np.asarray(agent.predict(obs[steps == k], k=int(k))) for k in np.unique(steps)], -2
-        )
-        j = 0 if member is None else member
-        omega = agent.view.omega[j]
+    delays = agent.action.delays
+    taus = np.resize(np.asarray(delays if delays is not None else [0]), len(obs))
+    want = np.asarray(agent.predict(obs[:1], k=0, tau=int(taus[0])))  # shape: (…, 1, m)
+    want = np.zeros((*want.shape[:-2], len(obs), want.shape[-1]))
+    for k, tau in sorted(set(zip(steps.tolist(), taus.tolist(), strict=True))):
+        rows = (steps == k) & (taus == tau)
+        want[..., rows, :] = agent.predict(obs[rows], k=int(k), tau=int(tau))
+    if agent.view.phase:
+        omega = agent.view.omega[0 if member is None else member]
         obs = np.concatenate((obs, np.cos(omega * steps)[:, None], np.sin(omega * steps)[:, None]), axis=1)
-    else:
-        want = np.asarray(agent.predict(obs))
+    if delays is not None:
+        obs = np.concatenate((obs, taus[:, None].astype(np.float64)), axis=1)
     if agent.members > 1 and member is not None:
         want = want[member]
     x = obs.astype(np.float32 if dtype == "float32" else np.float64)

@@ -110,7 +110,7 @@ class TanhNet(nn.Module):
         slot = (tau.to(torch.long).unsqueeze(-1) - listed).abs().argmin(-1)  # nearest listed delay
         if slot.ndim < X.ndim - 1:  # one τ per row of every member
             slot = slot.expand(X.shape[:-1])
-        onehot = torch.nn.functional.one_hot(slot, len(self.delays)).to(X.dtype)
+        onehot = (slot.unsqueeze(-1) == torch.arange(len(self.delays))).to(X.dtype)  # (ONNX-exportable)
         return (onehot.unsqueeze(-1) * X.unsqueeze(-2)).flatten(-2)
 
     def forward(self, X: torch.Tensor, tau: torch.Tensor | None = None) -> torch.Tensor:

@@ -5,7 +5,7 @@ schedule (for a phase-aware action one scheduled gain K_τ(θ) per delay). The c
 time: the simulator, the env rollout and ``predict(..., tau=…)`` hand it over. The claims: each row uses
 its own τ's gain (also beside the clock), the Levenberg–Marquardt normal matrix of that form is JᵀΩJ,
 eq. (28) is solved at each state's own τ, the simulator's τ(k) reaches the law, the linearisation at τ
-is K_τ, and a run saves, loads, predicts (only with τ), analyses, and refuses export in one line.
+is K_τ, and a run saves, loads, predicts (only with τ) and exports a file that reads τ(k) last.
 """
 
 from __future__ import annotations
@@ -154,16 +154,16 @@ def test_the_simulator_hands_the_controller_its_delay(tau):
     np.testing.assert_allclose(gains[0], K.numpy(), rtol=0, atol=1e-14)
 
 
-def test_a_range_training_with_a_delay_scheduled_action_saves_loads_predicts_and_refuses_export(
+def test_a_range_training_with_a_delay_scheduled_action_saves_loads_predicts_and_exports(
     compose_cfg, tmp_path
 ):
     """End to end (tiny, taus1_4, phase-aware): the loaded action holds a gain per delay, predict() needs τ(k)
-    and gives each delay its own u, an evaluation and an env rollout pass τ(k), export is refused."""
+    and gives each delay its own u, an evaluation and an env rollout pass τ(k), and the exported file
+    reads τ(k) after the clock."""
     from dhp_torch import train
     from dhp_torch.api import load
     from dhp_torch.config import ConfigError
     from dhp_torch.envs import ControllerPolicy, DelayedPlantEnv, rollout
-    from dhp_torch.export import policy_of
     from tests.test_train import TINY
 
     overrides = ["algo=dhp_window", "delay=taus1_4", "algo.action.per_delay=true", "verify.histories=2"]
@@ -191,9 +191,25 @@ def test_a_range_training_with_a_delay_scheduled_action_saves_loads_predicts_and
     policy = ControllerPolicy(agent.controller, env)  # through the SB3-like adapter: float32 obs
     np.testing.assert_allclose(rollout(env, policy).u[:until], u_sim[:until], rtol=1e-4, atol=1e-5)
     assert agent.networks.action.delays == (1, 2, 3, 4)
-    with pytest.raises(ConfigError) as info:
-        policy_of(agent)
-    assert info.value.key == "run" and "per_delay" in str(info.value)
+    record = agent.export(tmp_path / "policy.onnx")  # obs ends with the clock, then τ(k)
+    assert record["input"]["shape"] == ["batch", agent.view.action_in + 1] and record["max_abs_error"] < 1e-10
+    assert record["input"]["layout"].endswith("then the clock [cos(omega k), sin(omega k)], then tau(k)")
+    import onnxruntime
+
+    session = onnxruntime.InferenceSession(str(tmp_path / "policy.onnx"), providers=["CPUExecutionProvider"])
+    flat = z.reshape(6, 10)
+    omega = agent.view.omega[0]
+    for tau in (1, 4):
+        obs = np.hstack(
+            (
+                flat,
+                np.full((6, 1), np.cos(3 * omega)),
+                np.full((6, 1), np.sin(3 * omega)),
+                np.full((6, 1), tau),
+            )
+        )
+        u = session.run(["u"], {"obs": obs})[0]
+        np.testing.assert_allclose(u, agent.predict(z, k=3, tau=tau), rtol=0, atol=1e-10)
 
 
 def test_the_pipeline_builds_the_gains_per_delay_and_tells_the_algorithm():
