@@ -151,7 +151,7 @@ class TanhNet(nn.Module):
             "bias": self.bias,
             "members": self.members,
             **({"linear": True} if self.linear else {}),
-            **({"delays": list(self.delays)} if self.delays is not None else {}),
+            **({"delays": list(self.delays), "per_delay": True} if self.delays is not None else {}),
             **({"phase": self.phase} if self.phase else {}),
         }
 
@@ -211,6 +211,14 @@ def _omegas(omega, members: int) -> tuple[float, ...]:
     if any(w > math.pi for w in out):
         raise ConfigError(".omega", f"must be in (0, π], got {list(out)}")
     return out
+
+
+def _per_delay(per_delay: bool, delays: Sequence[int] | None) -> Sequence[int] | None:
+    """The ``delays`` of a critic's or an action's ``per_delay`` setting (``None`` when it is off)."""
+    per_delay = boolean(per_delay, ".per_delay")
+    if per_delay and delays is None:
+        raise ConfigError(".per_delay", "needs the training schedule's delays (built by the pipeline)")
+    return delays if per_delay else None
 
 
 def _delay_list(delays: Sequence[int] | None, linear: bool) -> tuple[int, ...] | None:
@@ -308,14 +316,8 @@ class CriticNet(TanhNet):
         delays: Sequence[int] | None = None,
         phase: int = 0,
     ) -> None:
-        per_delay = boolean(per_delay, ".per_delay")
-        if per_delay and delays is None:
-            raise ConfigError(".per_delay", "needs the training schedule's delays (built by the pipeline)")
-        delays = delays if per_delay else None
+        delays = _per_delay(per_delay, delays)
         super().__init__(in_dim, hidden, out_dim, bias, init, members, linear, delays, phase)
-
-    def spec(self) -> dict:
-        return {**super().spec(), **({"per_delay": True} if self.delays is not None else {})}
 
 
 class ActionNet(TanhNet):
@@ -341,12 +343,6 @@ class ActionNet(TanhNet):
         per_delay: bool = False,
         delays: Sequence[int] | None = None,
     ) -> None:
-        per_delay = boolean(per_delay, ".per_delay")
-        if per_delay and delays is None:
-            raise ConfigError(".per_delay", "needs the training schedule's delays (built by the pipeline)")
-        delays = delays if per_delay else None
+        delays = _per_delay(per_delay, delays)
         super().__init__(in_dim, hidden, m, bias, init, members, linear, delays, phase)
         self.m = m
-
-    def spec(self) -> dict:
-        return {**super().spec(), **({"per_delay": True} if self.delays is not None else {})}
