@@ -20,4 +20,7 @@ ensemble: 1          # train members seed … seed+ensemble−1 in one process, 
 threads: null        # torch threads: null = every core alone, cores // jobs in a joblib sweep (never oversubscribed)
 device: cpu          # cpu | cuda (every tensor on the GPU; an error on a machine without one)
 train_cache: null    # a folder: reuse a training across evaluation settings (see README, Sweeps)
+eval:
+  dual_mode: null    # {weight, radius, newton_steps}: evaluate the dual-mode law (configs/controller/dual_mode.yaml)
+                     # instead of the action alone, e.g. eval.dual_mode='{weight: 10, radius: 0.3}'
 resume: false        # true: go on with the killed or interrupted training in hydra.run.dir

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from dhp_torch.algorithms.base import Controller
 from dhp_torch.artifacts import read_json
 from dhp_torch.builders import DelaySpec, PlantSpec, linear_plant, make_delay, make_plant
 from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, load_networks
@@ -69,6 +70,7 @@ from dhp_torch.provenance import stamp
 from dhp_torch.resume import RUN_CONFIG, read_record
 from dhp_torch.runtime import configure
 from dhp_torch.simulate import simulate
+from dhp_torch.terminal import check_dual_mode, dual_mode
 from dhp_torch.tools import ControllerTools
 
 __all__ = [
@@ -293,7 +295,7 @@ class ADPAgent(ControllerTools):
         delay = self.eval_delay if delay is None else self.source.evaluation_delay(delay, self.view)
         records = (self.training, self.identification, self.delay.label(), self.folder.cache)
         found = evaluate_trained(
-            self.plant, self.controller, delay, self.seeds, *records, self.run_settings.data_metrics
+            self.plant, _evaluated(self, delay), delay, self.seeds, *records, self.run_settings.data_metrics
         )
         if out_dir is not None:
             write_metrics(out_dir, self.plant, self.algorithm.name, delay, found, self.seeds)
@@ -375,6 +377,17 @@ class HDP(ADPAgent):
 
 
 AGENTS = {"dhp": DHP, "hdp": HDP}
+
+
+def _evaluated(agent: ADPAgent, delay: DelaySchedule) -> Controller:
+    """The controller :meth:`ADPAgent.evaluate` plays: the action, or with ``eval.dual_mode`` the dual-mode
+    law (:mod:`dhp_torch.terminal`) of the action and the identified model at ``delay``'s τ."""
+    dual = agent.run_settings.dual_mode
+    if dual is None:
+        return agent.controller
+    per_delay = agent.algorithm.action_per_delay
+    tau = check_dual_mode(delay, agent.view.phase, per_delay, "delay", "eval.dual_mode")
+    return dual_mode(agent.controller, agent.model, agent.plant, tau, dual)
 
 
 def load(

@@ -62,7 +62,7 @@ def test_controller_configs(compose_cfg, name, plant_name):
     cfg = compose_cfg("evaluate", [f"controller={name}", f"plant={plant_name}"])
     plant = build_plant(cfg.plant)
     delay = build_delay(cfg.delay)
-    if name == "trained":  # needs a training run; tests/test_train.py evaluates one
+    if name in ("trained", "dual_mode"):  # need a training run (tests/test_train.py, test_terminal.py)
         with pytest.raises(ConfigError, match=r"controller\.run_dir"):
             build_controller(cfg.controller, plant, delay)
         return

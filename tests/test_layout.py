@@ -51,6 +51,7 @@ FLOORS: dict[int, tuple[str, ...]] = {
         "resume",
         "figures",
         "delay_estimate",
+        "terminal",
     ),
     # The loop of Algorithm 1 and its observers.
     4: ("trainer", "fit_step", "members", "callbacks", "change"),

@@ -27,6 +27,7 @@ from dhp_torch.identification import IdentificationSettings
 from dhp_torch.pipeline.source import Source
 from dhp_torch.plants import Plant
 from dhp_torch.state import check_window
+from dhp_torch.terminal import DualModeSettings, check_dual_mode
 from dhp_torch.trainer import TrainerSettings
 from dhp_torch.verify import VerifySettings
 
@@ -69,6 +70,9 @@ class RunSettings:
         The content-keyed cache folder (or ``None``), ``resume``, and whether TensorBoard is on.
     data_model, data_metrics
         What a run on recorded data adds to its identification record and to its metrics.
+    dual_mode
+        ``eval.dual_mode``: evaluate the dual-mode law of :mod:`dhp_torch.terminal` instead of the
+        action alone (``None``: the action alone).
     """
 
     seed: int
@@ -82,6 +86,7 @@ class RunSettings:
     train_cache: str | None = None
     resume: bool = False
     logger: bool = False
+    dual_mode: DualModeSettings | None = None
     data_model: dict = field(default_factory=dict)
     """Recorded data: what the identification record gains (the delay estimate's scores)."""
     data_metrics: dict = field(default_factory=dict)
@@ -113,6 +118,12 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
     algo_cfg = {k: v for k, v in cfg.algo.items() if k not in ("critic", "action")}
     algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant, delay=source.delay)
     check_window(algorithm.view, source.eval_delay, "eval.delay")
+    raw = (cfg.get("eval") or {}).get("dual_mode")
+    raw = OmegaConf.to_container(raw, resolve=True) if isinstance(raw, DictConfig) else raw
+    dual = DualModeSettings.from_config(raw, "eval.dual_mode")
+    if dual is not None:
+        per_delay = bool((cfg.algo.get("action") or {}).get("per_delay"))
+        check_dual_mode(source.eval_delay, algorithm.view.phase, per_delay, "eval.delay", "eval.dual_mode")
     trainer = TrainerSettings.from_config(cfg.trainer)
     verify = VerifySettings.from_config(cfg.get("verify"))
     networks = NetworkSpecs(*(_plain(net) for net in (cfg.algo.critic, cfg.algo.action, cfg.model.net)))
@@ -131,6 +142,7 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         logger=bool(cfg.logger.get("enabled")),
         data_model=data_model,
         data_metrics=data_metrics,
+        dual_mode=dual,
     )
     return settings, algorithm
 
@@ -143,7 +155,10 @@ def agent_config(algo: str, owner: str, source: Source, seed: Any, settings: dic
     cfg.plant = plant_config(source.plant) or {"name": source.plant.name, "info": source.plant.info()}
     cfg.delay = delay_config(source.delay)
     if source.eval_delay is not source.delay:
-        cfg.eval = {"delay": delay_config(source.eval_delay)}
+        cfg.eval = {
+            "delay": delay_config(source.eval_delay),
+            "dual_mode": (cfg.get("eval") or {}).get("dual_mode"),
+        }
     if plant_config(source.plant) is None and cfg.get("train_cache"):
         raise ConfigError(
             "train_cache", "needs a plant built from a config (make_plant, linear_plant) to key entries"
@@ -188,6 +203,7 @@ def compose_settings(algo: str, settings: dict, owner: str = "ADPAgent") -> Dict
             "trainer": config_file("trainer", "default"),
             "verify": config_file("verify", "default"),
             "logger": {"enabled": False},
+            "eval": {"dual_mode": None},
         }
     )
     owners = {key: group for group in GROUPS for key in cfg[group]}
@@ -199,6 +215,8 @@ def compose_settings(algo: str, settings: dict, owner: str = "ADPAgent") -> Dict
                 OmegaConf.update(cfg, f"{key}.{sub}", v, merge=True, force_add=True)
         elif key in TOP_LEVEL:
             cfg[key] = value
+        elif key == "eval.dual_mode":  # the evaluation's law (the evaluation delay is eval_delay)
+            cfg.eval.dual_mode = value
         elif "." in key and key.partition(".")[0] in (*GROUPS, "logger"):
             OmegaConf.update(cfg, key, value, merge=True, force_add=True)
         elif key in owners:
@@ -211,7 +229,7 @@ def compose_settings(algo: str, settings: dict, owner: str = "ADPAgent") -> Dict
             raise ConfigError(
                 key,
                 f"is not a setting of {owner}{hint or '.'} Settings are the keys of trainer.*, model.*, "
-                f"algo.* (e.g. i_max, samples, state) and {', '.join(TOP_LEVEL)}",
+                f"algo.* (e.g. i_max, samples, state), eval.dual_mode and {', '.join(TOP_LEVEL)}",
             )
     return cfg
 

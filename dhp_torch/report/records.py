@@ -30,6 +30,7 @@ DEFAULT = "(default)"
 CONTROLLER_ORDER = (
     "dhp",
     "hdp",
+    "dual_mode",
     "stochastic_lqr",
     "guaranteed_cost",
     "output_feedback",
@@ -49,6 +50,7 @@ SAMPLES_CLOCK_AND_DELAY = "samples with their step k + k and τ(k) at run time"
 KNOWS = {
     "dhp": SAMPLES_ONLY,
     "hdp": SAMPLES_ONLY,
+    "dual_mode": SAMPLES_ONLY,  # a trained run's action and its identified model; reads τ + 1 states
     "lqr": "nominal A, Ad, B",
     "stochastic_lqr": "nominal A, Ad, B + H, E + law of F",
     "guaranteed_cost": "nominal A, Ad, B + H, E (norm bound)",
