@@ -30,6 +30,10 @@ LABELS = [  # (label, selector on table.csv rows)
         dict(algo="dhp", uncertainty="(default)", experiment="phase"),
     ),
     (
+        "DHP, paper's critic, trained at each, with the dual-mode law near the origin (`eval.dual_mode`)",
+        dict(algo="dhp", uncertainty="(default)", experiment="dual_mode"),
+    ),
+    (
         "DHP, window, `phase=3`, trained at each (samples with their step k + k at run time)",
         dict(algo="dhp_window", uncertainty="(default)", experiment="phase"),
     ),

@@ -35,6 +35,7 @@ for table in ${@:-table1 table2 table3}; do
   [ -f "configs/experiment/${table}_range_switching.yaml" ] && sweeps="$sweeps ${table}_range_switching"
   [ -f "configs/experiment/${table}_phase.yaml" ] && sweeps="$sweeps ${table}_phase"
   [ -f "configs/experiment/${table}_range_scheduled.yaml" ] && sweeps="$sweeps ${table}_range_scheduled"
+  [ -f "configs/experiment/${table}_dual_mode.yaml" ] && sweeps="$sweeps ${table}_dual_mode"
   sweeps="$sweeps ${table}_uncertainty"
   for name in $sweeps; do
     sweep "$name" "experiment=$name"

@@ -633,6 +633,20 @@ def test_a_controller_scheduled_on_the_delay_says_it_knows_the_delay(tmp_path):
     assert "| dhp, algo.action.per_delay=true | samples + τ(k) at run time |" in page
 
 
+def test_a_dual_mode_evaluation_has_a_row_of_its_own_in_what_it_knows(tmp_path):
+    """A trained run evaluated with eval.dual_mode is the action plus its model's local law: its own row
+    of "what each controller knows" (samples only), beside the action's."""
+    root = tmp_path / "runs"
+    write_job(root, "dhp", "tau=2", 0, t_s=20)
+    job = write_job(root, "dhp", "tau=2", 0, t_s=12, overrides=("eval.dual_mode.weight=10",))
+    metrics = json.loads((job / "metrics.json").read_text())
+    (job / "metrics.json").write_text(json.dumps({**metrics, "controller": "dual_mode"}))
+    build_report(root)
+    page = (root / "report" / "report.md").read_text().split("## What each controller knows")[1]
+    assert "| dhp | samples of the plant only |" in page
+    assert "| dhp, eval.dual_mode | samples of the plant only |" in page
+
+
 def test_unfinished_training_is_incomplete_never_a_success(tmp_path):
     root = tmp_path / "runs"
     write_job(root, "dhp", "tau=2", 0, t_s=20)

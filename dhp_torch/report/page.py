@@ -276,6 +276,8 @@ def knows_table(cells: pd.DataFrame) -> str:
             name += f", algo.phase={phase}"
         if str(cell.get("algo.action.per_delay", DEFAULT)).lower() == "true":  # … and τ(k) at run time
             name += ", algo.action.per_delay=true"
+        if cell.get("controller") == "dual_mode" and not name.startswith("dual_mode"):  # a trained action
+            name += ", eval.dual_mode"  # … with its model's local law near the origin
         rows.setdefault(name, cell["knows"])
     return render([["controller", "knows"], *([k, v] for k, v in rows.items())])
 
