@@ -14,17 +14,8 @@ from dhp_torch.config import ConfigError
 from dhp_torch.delays import ConstantDelay
 from dhp_torch.networks import ModelNet
 from dhp_torch.terminal import DualMode, linearisation
+from tests.test_train import TINY
 
-TINY = [
-    "model.samples=400",
-    "model.iterations=3",
-    "trainer.i_max=2",
-    "trainer.states=64",
-    "trainer.newton_steps=2",
-    "trainer.fit_iterations=5",
-    "trainer.eval_states=16",
-    "trainer.progress=false",
-]
 EPS = 1e-5
 """tanh(εX)/ε = X − ε²X³/3: a model network this small inside is linear to about 1e-10."""
 
