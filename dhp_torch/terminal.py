@@ -128,7 +128,10 @@ class DualMode(Controller):
                 (g,) = torch.autograd.grad(value.sum(), u, create_graph=True)
                 rows = [torch.autograd.grad(g[..., i].sum(), u, retain_graph=i < m - 1)[0] for i in range(m)]
             H = torch.stack(rows, dim=-2).detach()
-            step = torch.linalg.solve(H, g.detach().unsqueeze(-1)).squeeze(-1)
+            step = torch.linalg.solve(
+                H + 1e-9 * torch.eye(m, dtype=H.dtype), g.detach().unsqueeze(-1)
+            ).squeeze(-1)
+            step = torch.where(torch.isfinite(step).all(-1, keepdim=True), step, 0.0)  # a singular H: stay
             u = torch.maximum(torch.minimum(u.detach() - step, self.box_u), -self.box_u)
         return u.flatten(0, 1)
 
