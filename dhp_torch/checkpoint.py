@@ -206,6 +206,13 @@ def trained_controller(
     plant: Plant, delay: DelaySchedule | None = None, run_dir: str | None = None
 ) -> Controller:
     """``controller=trained controller.run_dir=…``: the action network of a training run directory."""
+    return trained_run(plant, delay, run_dir)[0]
+
+
+def trained_run(
+    plant: Plant, delay: DelaySchedule | None, run_dir: str | None
+) -> tuple[NetworkController, dict[str, TanhNet]]:
+    """The action of a training run directory as a controller, checked, and every network it holds."""
     if not run_dir:
         raise ConfigError("controller.run_dir", "set it to a training run directory (holding networks.pt)")
     run = Path(run_dir)
@@ -230,4 +237,4 @@ def trained_controller(
         )
     if delay is not None:
         check_window(view, delay, "delay")
-    return NetworkController(action, view, name=str(meta.get("algo", "trained")))
+    return NetworkController(action, view, name=str(meta.get("algo", "trained"))), nets

@@ -29,7 +29,7 @@ import torch
 
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.algorithms.classical import augment
-from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, load_networks, trained_controller
+from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, trained_run
 from dhp_torch.config import ConfigError, integer, number
 from dhp_torch.constants import DTYPE
 from dhp_torch.delays import ConstantDelay, DelaySchedule
@@ -197,17 +197,16 @@ def dual_mode_controller(
     plant: Plant,
     delay: DelaySchedule | None = None,
     run_dir: str | None = None,
-    weight: float = 1.0,
-    radius: float = 0.3,
-    newton_steps: int = 4,
+    weight: float = DualModeSettings.weight,
+    radius: float = DualModeSettings.radius,
+    newton_steps: int = DualModeSettings.newton_steps,
 ) -> DualMode:
     """``controller=dual_mode``: :class:`DualMode` of a training run directory, its settings checked."""
     settings = DualModeSettings.from_config(
         {"weight": weight, "radius": radius, "newton_steps": newton_steps}, "controller"
     )
-    trained = trained_controller(plant, delay, run_dir)
+    trained, nets = trained_run(plant, delay, run_dir)
     tau = check_dual_mode(delay, trained.view.phase, trained.reads_delay, "delay", "controller.run_dir")
-    nets, _ = load_networks(Path(run_dir) / NETWORKS_FILE)
     if "model" not in nets:
         raise ConfigError("controller.run_dir", f"{Path(run_dir) / NETWORKS_FILE} holds no model network")
     return dual_mode(trained, nets["model"], plant, tau, settings)

@@ -29,20 +29,16 @@ import dhp_torch.api as api
 from dhp_torch import make_plant
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.builders import make_delay
-from dhp_torch.simulate import simulate
+from dhp_torch.pipeline.evaluate import evaluation
 from dhp_torch.terminal import DualMode
 
 
 def play(agent: api.ADPAgent, controller: Controller, tau: int) -> tuple[int, float | None, float]:
     """(settled members, median t_s of the settled, median J with a failed member as ∞) on the true plant."""
-    plant, E = agent.plant, agent.members
-    delay = make_delay(tau, plant)
-    L = max(controller.history_len, delay.bound) + 1
-    traj = simulate(plant, controller, delay, phi=plant.initial_history(L - 1).expand(E, L, plant.n))
-    metrics = [traj.metrics(plant, j) for j in range(E)]
-    ok = [bool(m["settled"]) and not m["diverged"] and m["cost"] is not None for m in metrics]
-    ts = [m["settling_time"] for m, good in zip(metrics, ok, strict=True) if good]
-    Js = [m["cost"] if good else math.inf for m, good in zip(metrics, ok, strict=True)]
+    metrics, _ = evaluation(agent.plant, controller, make_delay(tau, agent.plant))
+    ok = [bool(m["settled"]) and not m["diverged"] and m["cost"] is not None for m in metrics["members"]]
+    ts = [m["settling_time"] for m, good in zip(metrics["members"], ok, strict=True) if good]
+    Js = [m["cost"] if good else math.inf for m, good in zip(metrics["members"], ok, strict=True)]
     return sum(ok), (statistics.median(ts) if ts else None), statistics.median(Js)
 
 
