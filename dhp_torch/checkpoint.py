@@ -97,6 +97,8 @@ def _net(cls: type[TanhNet], entry: dict, where: str = "", key: str = "controlle
                     linear |= {"per_delay": True, "delays": spec.get("delays")}
                 if "phase" in spec:  # a phase-aware network: its scheduled linear part is implied
                     linear |= {"phase": spec["phase"]}
+                if "delayed_n" in spec:  # a critic whose tanh layer reads [x(k), x(k−τ(k))]
+                    linear |= {"hidden_input": "delayed", "n": spec["delayed_n"]}
                 net = cls(*sizes, members=spec["members"], **linear)
         state = entry["state"]
         if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):

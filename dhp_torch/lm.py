@@ -50,8 +50,10 @@ class Fit:
     val_loss: torch.Tensor | None = None
 
 
-def _inputs(net: TanhNet, X: torch.Tensor) -> torch.Tensor:
-    """X̃ = [X, 1] for a biased network (so that X̃ V = Xv + b), else X."""
+def _inputs(net: TanhNet, X: torch.Tensor, tau: torch.Tensor | None = None) -> torch.Tensor:
+    """X̃ = [X_h, 1] for a biased network (so that X̃ V = X_h v + b), else X_h: X_h what the tanh layer
+    reads (``net.hidden_features``: X, or [x(k), x(k−τ(k))] of a window)."""
+    X = net.hidden_features(X, tau)
     return torch.cat((X, torch.ones_like(X[..., :1])), dim=-1) if net.bias else X
 
 
@@ -94,8 +96,9 @@ def _forward(
 
 
 def _features(net: TanhNet, X: torch.Tensor, tau: torch.Tensor | None) -> torch.Tensor | None:
-    """Φ of the linear part at X (``None``: no linear part, or X itself)."""
-    return net.linear_features(X, tau) if net.linear and (net.delays is not None or net.phase) else None
+    """Φ of the linear part at X (``None``: no linear part, or X itself, which X̃ then begins with)."""
+    apart = net.delays is not None or net.phase or net.delayed_n  # Φ is not the head of X̃
+    return net.linear_features(X, tau) if net.linear and apart else None
 
 
 def _loss(y: torch.Tensor, T: torch.Tensor, omega: torch.Tensor) -> torch.Tensor:
@@ -117,9 +120,9 @@ def gauss_newton(
 
     ``omega`` ``(E, N)`` are the normalised weights (Σ = 1 per member); the parameter order is
     V (d × hidden, row-major, the bias last), W (hidden × out, row-major), then c (out) when given.
-    ``rows``: see :func:`_normal_matrix`. ``tau``: each state's τ(k), for a linear part per delay.
+    ``rows``: see :func:`_normal_matrix`. ``tau``: each state's τ(k), for a network that reads it.
     """
-    Xt = _inputs(net, X)
+    Xt = _inputs(net, X, tau)
     X0t = _anchor_inputs(net, Xt)
     t, h, y = _forward(net, Xt, V, W, c, _features(net, X, tau), X0t)
     A, grad = _normal_matrix(net, Xt, omega, V, W, c, t, h, y - T, rows, X0t)
@@ -286,7 +289,8 @@ def fit_least_squares(
     rows
         States the Gauss–Newton matrix is built from (:func:`_normal_matrix`); default all.
     tau
-        ``(E, N)`` τ(k) of each state, which a linear part per delay reads (``net.delays``).
+        ``(E, N)`` τ(k) of each state, which a linear part per delay (``net.delays``) or a tanh layer
+        on x(k−τ(k)) (``net.delayed_n``) reads.
     """
     E = net.members
     with torch.no_grad():
@@ -310,11 +314,11 @@ def fit_least_squares(
             parts = _split(th, shapes)
             return parts[0], parts[1], (parts[2] if offset else None)
 
-        Xt = _inputs(net, X)
+        Xt = _inputs(net, X, tau)
         X0t = _anchor_inputs(net, Xt)
         Phi = _features(net, X, tau)
-        if val is not None and net.delays is not None:
-            raise ValueError("a validation set is not supported for a linear part per delay")
+        if val is not None and net.reads_delay:
+            raise ValueError("a validation set is not supported for a network that reads τ(k)")
         Xt_val = _inputs(net, val[0]) if val is not None else None
         Phi_val = _features(net, val[0], None) if val is not None else None
         X0t_val = _anchor_inputs(net, Xt_val) if val is not None else None

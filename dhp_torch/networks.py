@@ -60,6 +60,12 @@ class TanhNet(nn.Module):
         every θ, F̂(X) = wᵀ(tanh(vᵀX + b) − tanh(vᵀ[0, c] + b)), and its linear part (always present)
         is scheduled on θ, Σ_j φ_j(θ) L_jᵀ X_x with X_x the inputs but the clock and φ the 2h + 1
         harmonics; L is ``(members, (2h+1)·(in−2), out)``, the block of φ_0 = 1 first.
+    delayed_n
+        0: the tanh layer reads all of X. n ≥ 1 (with ``linear``): X is a delay window z(k) =
+        [x(k), …, x(k−b)] of n-vectors and the tanh layer reads [x(k), x(k−τ(k))] only, what the
+        paper's action reads, while the linear part reads all of z; :meth:`forward` then needs each
+        row's τ(k). The structure of a delay system's value: quadratic in the window, non-quadratic
+        where the plant's nonlinearity acts, f(x(k−τ)) beside x(k) (``algo.critic.hidden_input``).
     """
 
     def __init__(
@@ -73,6 +79,7 @@ class TanhNet(nn.Module):
         linear: bool = False,
         delays: Sequence[int] | None = None,
         phase: int = 0,
+        delayed_n: int = 0,
     ) -> None:
         super().__init__()
         hidden = integer(hidden, ".hidden", minimum=1)
@@ -81,12 +88,14 @@ class TanhNet(nn.Module):
         self.in_dim, self.hidden, self.out_dim = int(in_dim), hidden, int(out_dim)
         self.bias, self.init, self.members = bias, init, integer(members, "ensemble", minimum=1)
         E = self.members
-        self.v = nn.Parameter(torch.empty(E, self.in_dim, hidden, dtype=DTYPE))
+        self.phase = integer(phase, ".phase", minimum=0)
+        self.delayed_n = _delayed_n(delayed_n, self.in_dim, linear, self.phase)
+        self.hidden_in = 2 * self.delayed_n if self.delayed_n else self.in_dim
+        self.v = nn.Parameter(torch.empty(E, self.hidden_in, hidden, dtype=DTYPE))
         self.b = nn.Parameter(torch.empty(E, 1, hidden, dtype=DTYPE)) if bias else None
         self.w = nn.Parameter(torch.empty(E, hidden, self.out_dim, dtype=DTYPE))
         for p in self.parameters():
             nn.init.uniform_(p, -init, init)
-        self.phase = integer(phase, ".phase", minimum=0)
         if self.phase and self.in_dim <= CLOCK:
             raise ConfigError(".phase", f"a phase-aware network needs inputs beside the clock, got {in_dim}")
         self.linear = linear or self.phase > 0
@@ -113,6 +122,24 @@ class TanhNet(nn.Module):
         onehot = (slot.unsqueeze(-1) == torch.arange(len(self.delays))).to(X.dtype)  # (ONNX-exportable)
         return (onehot.unsqueeze(-1) * X.unsqueeze(-2)).flatten(-2)
 
+    @property
+    def reads_delay(self) -> bool:
+        """Whether :meth:`forward` needs each row's τ(k) (a linear part per delay, or ``delayed_n``)."""
+        return self.delays is not None or self.delayed_n > 0
+
+    def hidden_features(self, X: torch.Tensor, tau: torch.Tensor | None = None) -> torch.Tensor:
+        """What the tanh layer reads: X, or with ``delayed_n`` = n the pair [x(k), x(k−τ(k))] of the
+        window X (``(..., n(b+1))``, ``(...)`` → ``(..., 2n)``; a τ(k) beyond b reads x(k−b))."""
+        if not self.delayed_n:
+            return X
+        if tau is None:
+            raise ValueError("a network whose tanh layer reads x(k−τ(k)) needs each state's tau(k)")
+        n = self.delayed_n
+        window = X.unflatten(-1, (self.in_dim // n, n))
+        lag = tau.to(torch.long).clamp(0, window.shape[-2] - 1).expand(X.shape[:-1])
+        x_del = torch.take_along_dim(window, lag[..., None, None].expand(*lag.shape, 1, n), dim=-2)
+        return torch.cat((X[..., :n], x_del[..., 0, :]), dim=-1)
+
     def forward(self, X: torch.Tensor, tau: torch.Tensor | None = None) -> torch.Tensor:
         """``(members, batch, in)`` → ``(members, batch, out)``; a plain network maps ``(..., in)`` →
         ``(..., out)``, and an ensemble takes ``(batch, in)`` too, for every member. ``tau``
@@ -134,10 +161,12 @@ class TanhNet(nn.Module):
             b = 0.0 if self.b is None else self.b
             anchor = torch.tanh(X[..., -CLOCK:] @ self.v[:, -CLOCK:] + b)
             out = (torch.tanh(X @ self.v + b) - anchor) @ self.w
-        elif self.b is None:
-            out = torch.tanh(X @ self.v) @ self.w
         else:
-            out = (torch.tanh(X @ self.v + self.b) - torch.tanh(self.b)) @ self.w  # F̂(0) = w·0 = 0 exactly
+            Xh = self.hidden_features(X, tau)
+            if self.b is None:
+                out = torch.tanh(Xh @ self.v) @ self.w
+            else:
+                out = (torch.tanh(Xh @ self.v + self.b) - torch.tanh(self.b)) @ self.w  # F̂(0) = 0 exactly
         if self.l is not None:
             out = out + self.linear_features(X, tau) @ self.l
         return out.reshape(*shape, self.out_dim) if E == 1 else out
@@ -153,6 +182,7 @@ class TanhNet(nn.Module):
             **({"linear": True} if self.linear else {}),
             **({"delays": list(self.delays), "per_delay": True} if self.delays is not None else {}),
             **({"phase": self.phase} if self.phase else {}),
+            **({"delayed_n": self.delayed_n} if self.delayed_n else {}),
         }
 
     @classmethod
@@ -197,9 +227,9 @@ class TanhNet(nn.Module):
 
 
 def at_delay(critic: nn.Module, f: torch.Tensor, tau: torch.Tensor | None) -> torch.Tensor:
-    """critic(f), with each row's τ(k) for a critic whose linear part is per delay (any other critic,
-    a user's module included, is called on f alone)."""
-    return critic(f, tau) if getattr(critic, "delays", None) is not None else critic(f)
+    """critic(f), with each row's τ(k) for a network that reads it (a linear part per delay, a tanh
+    layer on x(k−τ(k))); any other network, a user's module included, is called on f alone."""
+    return critic(f, tau) if getattr(critic, "reads_delay", False) else critic(f)
 
 
 def _omegas(omega, members: int) -> tuple[float, ...]:
@@ -219,6 +249,35 @@ def _per_delay(per_delay: bool, delays: Sequence[int] | None) -> Sequence[int] |
     if per_delay and delays is None:
         raise ConfigError(".per_delay", "needs the training schedule's delays (built by the pipeline)")
     return delays if per_delay else None
+
+
+HIDDEN_INPUTS = ("window", "delayed")
+
+
+def _hidden_input(hidden_input: str, n: int | None) -> int:
+    """``delayed_n`` of a critic's ``hidden_input`` setting: 0 (``window``) or the state size n."""
+    if hidden_input not in HIDDEN_INPUTS:
+        raise ConfigError(".hidden_input", f"must be one of {', '.join(HIDDEN_INPUTS)}, got {hidden_input!r}")
+    if hidden_input == "window":
+        return 0
+    if n is None:
+        raise ConfigError(".hidden_input", "delayed needs the state size n (given by the pipeline)")
+    return integer(n, ".hidden_input", minimum=1)
+
+
+def _delayed_n(delayed_n: int, in_dim: int, linear: bool, phase: int) -> int:
+    """The checked ``delayed_n`` of a tanh layer on [x(k), x(k−τ(k))] (0: it reads all inputs)."""
+    n = integer(delayed_n, ".hidden_input", minimum=0)
+    if not n:
+        return 0
+    if not linear:
+        raise ConfigError(".hidden_input", "delayed needs .linear=true (the linear part reads the window)")
+    if phase:
+        raise ConfigError(".hidden_input", "delayed is not built for a phase-aware network (algo.phase=0)")
+    if in_dim % n or in_dim < 2 * n:
+        problem = f"delayed needs a window of n={n}-vectors, b ≥ 1; got {in_dim} inputs"
+        raise ConfigError(".hidden_input", problem)
+    return n
 
 
 def _delay_list(delays: Sequence[int] | None, linear: bool) -> tuple[int, ...] | None:
@@ -301,6 +360,9 @@ class CriticNet(TanhNet):
     ``per_delay``: one linear part per delay of the training schedule (``delays``, its distinct values,
     given by the pipeline), so that λ̂(z, τ) is the costate of a plant whose delay stays τ: the critic
     of a controller trained for a delay range (``algo.critic.per_delay``).
+    ``hidden_input``: ``window`` (the tanh layer reads all of the input) or ``delayed`` (a window
+    critic with a linear part: the tanh layer reads [x(k), x(k−τ(k))] only, ``n`` the state size,
+    given by the pipeline; :class:`TanhNet`'s ``delayed_n``).
     """
 
     def __init__(
@@ -315,9 +377,12 @@ class CriticNet(TanhNet):
         per_delay: bool = False,
         delays: Sequence[int] | None = None,
         phase: int = 0,
+        hidden_input: str = "window",
+        n: int | None = None,
     ) -> None:
         delays = _per_delay(per_delay, delays)
-        super().__init__(in_dim, hidden, out_dim, bias, init, members, linear, delays, phase)
+        delayed_n = _hidden_input(hidden_input, n)
+        super().__init__(in_dim, hidden, out_dim, bias, init, members, linear, delays, phase, delayed_n)
 
 
 class ActionNet(TanhNet):

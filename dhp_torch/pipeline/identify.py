@@ -26,6 +26,7 @@ from dhp_torch.identification import IdentificationSettings
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet
 from dhp_torch.pipeline.save import save_model
 from dhp_torch.plants import DataPlant, Plant
+from dhp_torch.state import WindowState
 
 log = logging.getLogger(__name__)
 
@@ -58,12 +59,17 @@ def build_networks(
     identified model for every member), and checked against ``algo.uncertainty=ensemble``'s K.
     """
     view, nets = algorithm.view, []
-    per_delay = {}
+    critic_extra = {}
     clock = {"phase": view.phase} if view.phase else {}  # phase-aware networks (algo.phase)
     if specs.critic.get("per_delay") is True:  # one linear part per delay of the training schedule
         if algorithm.name != "dhp":
             raise ConfigError("algo.critic.per_delay", f"is for DHP's critic (λ̂), not {algorithm.name}'s")
-        per_delay = {"delays": algorithm.delays}
+        critic_extra = {"delays": algorithm.delays}
+    if specs.critic.get("hidden_input", "window") == "delayed":  # the tanh layer on [x(k), x(k−τ(k))]
+        if not isinstance(view, WindowState) or specs.critic.get("linear") is not True:
+            problem = "delayed is for a window critic with a linear part (algo.state=window, .linear=true)"
+            raise ConfigError("algo.critic.hidden_input", problem)
+        critic_extra["n"] = plant.n
     action_delays = {}
     if specs.action.get("per_delay") is True:  # a gain scheduled on τ(k), read at run time
         if algorithm.name != "dhp":
@@ -77,7 +83,7 @@ def build_networks(
             "algo.critic",
             in_dim=view.critic_in,
             out_dim=algorithm.critic_dim,
-            **per_delay,
+            **critic_extra,
             **clock,
         )
         action = instantiate_checked(
