@@ -18,6 +18,10 @@ LABELS = [  # (label, selector on table.csv rows)
     ("DHP, paper's critic, trained at each", dict(algo="dhp", uncertainty="(default)", experiment="each")),
     ("DHP, window, trained at τ=2", dict(algo="dhp_window", uncertainty="(default)", experiment="window")),
     ("DHP, window, trained at each", dict(algo="dhp_window", uncertainty="(default)", experiment="each")),
+    (
+        "DHP, window, tanh layer on [x(k), x(k−τ)] (`algo.critic.hidden_input=delayed`), trained at each",
+        dict(algo="dhp_window", uncertainty="(default)", experiment="window_delayed"),
+    ),
     ("HDP, paper's critic, trained at τ=2", dict(algo="hdp", uncertainty="(default)", experiment="table1")),
     ("HDP, window, trained at each", dict(algo="hdp_window", uncertainty="(default)", experiment="each")),
     ("DHP, `uncertainty=ensemble` (samples only)", dict(algo="dhp", uncertainty="ensemble")),

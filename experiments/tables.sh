@@ -8,7 +8,8 @@
 # with the action reading x(k−τ(k)); table1_range_switching, the same trained under Rand[1,5]); Table 1 the
 # phase-aware window controller at each delay (table1_phase: algo.phase=3) and, scheduled on the measured τ(k),
 # one phase-aware controller for τ = 1…4 (table1_range_scheduled); Table 2 the phase-aware paper's critic at
-# each delay (table2_phase: algo=dhp algo.phase=1). Tables 1-2 also
+# each delay (table2_phase: algo=dhp algo.phase=1) and the window critic with its tanh layer on
+# [x(k), x(k−τ(k))] at each delay (table2_window_delayed). Tables 1-2 also
 # get the clairvoyant bound J* (algo=clairvoyant: the report's gap J/J* − 1) and, beside the uncertainty
 # sweep, the multiplicative-noise LQR under both laws of F (algo=stochastic_lqr): both on the table's own
 # sweep file, whose algo list the command line's algo= replaces (its evaluation delays stay).
@@ -36,6 +37,7 @@ for table in ${@:-table1 table2 table3}; do
   [ -f "configs/experiment/${table}_phase.yaml" ] && sweeps="$sweeps ${table}_phase"
   [ -f "configs/experiment/${table}_range_scheduled.yaml" ] && sweeps="$sweeps ${table}_range_scheduled"
   [ -f "configs/experiment/${table}_dual_mode.yaml" ] && sweeps="$sweeps ${table}_dual_mode"
+  [ -f "configs/experiment/${table}_window_delayed.yaml" ] && sweeps="$sweeps ${table}_window_delayed"
   sweeps="$sweeps ${table}_uncertainty"
   for name in $sweeps; do
     sweep "$name" "experiment=$name"
