@@ -168,6 +168,7 @@ def test_it_round_trips_and_a_damaged_spec_is_refused(tmp_path):
         ),
         (["algo=dhp_window", "algo.critic.hidden_input=lags"], "must be one of window, delayed"),
         (["algo=dhp_window", "algo.critic.hidden_input=delayed", "algo.phase=1"], "phase"),
+        (["algo=hdp_window", "+algo.critic.linear=true", "+algo.critic.hidden_input=delayed"], "is for DHP"),
     ],
 )
 def test_bad_settings_name_their_key(compose_cfg, tmp_path, overrides, problem):

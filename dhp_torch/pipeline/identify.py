@@ -66,6 +66,8 @@ def build_networks(
             raise ConfigError("algo.critic.per_delay", f"is for DHP's critic (λ̂), not {algorithm.name}'s")
         critic_extra = {"delays": algorithm.delays}
     if specs.critic.get("hidden_input", "window") == "delayed":  # the tanh layer on [x(k), x(k−τ(k))]
+        if algorithm.name != "dhp":
+            raise ConfigError("algo.critic.hidden_input", f"is for DHP's critic (λ̂), not {algorithm.name}'s")
         if not isinstance(view, WindowState) or specs.critic.get("linear") is not True:
             problem = "delayed is for a window critic with a linear part (algo.state=window, .linear=true)"
             raise ConfigError("algo.critic.hidden_input", problem)
