@@ -72,7 +72,40 @@ def box_batch(plant, delay, L: int, count: int = 64, seed: int = 0, scale: float
     return BoxStates(plant.box_x, L, delay, count, [torch.Generator().manual_seed(seed)], scale).draw()
 
 
-__all__ = ["ActionNet", "CriticNet", "Quadratic", "box_batch", "exact_linear_model", "linear_net"]
+def assert_gauss_newton_is_jt_omega_j(net, X, T, omega, tau) -> None:
+    """The LM's normal equations of a critic with a linear part (member 0, no offset) at (X, τ(k)): A =
+    JᵀΩJ and the gradient JᵀΩr, J autograd's Jacobian of the LM's own forward pass, which must also be
+    the network's forward pass."""
+    from dhp_torch.lm import _features, _forward, _inputs, gauss_newton
+
+    d = T.shape[-1]
+    V = torch.cat((net.v, net.b), dim=1).detach()
+    W = torch.cat((net.w, net.l), dim=1).detach()
+    A, grad, _ = gauss_newton(net, X, T, omega, V, W, None, tau=tau)
+    Xt, Phi = _inputs(net, X, tau), _features(net, X, tau)
+    sizes = [V[0].numel(), W[0].numel()]
+
+    def f(theta):
+        v, w = torch.split(theta, sizes)
+        return _forward(net, Xt, v.reshape(V.shape), w.reshape(W.shape), None, Phi)[2].reshape(-1)
+
+    theta = torch.cat((V.reshape(-1), W.reshape(-1)))
+    J, y = torch.autograd.functional.jacobian(f, theta), f(theta)
+    torch.testing.assert_close(y.reshape(T.shape), net(X, tau), rtol=0, atol=1e-13)
+    om = omega[0].repeat_interleave(d)  # one weight per output entry of a state
+    torch.testing.assert_close(A[0], J.T @ (om[:, None] * J), rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(grad[0], J.T @ (om * (y - T.reshape(-1))), rtol=1e-10, atol=1e-12)
+
+
+__all__ = [
+    "ActionNet",
+    "CriticNet",
+    "Quadratic",
+    "assert_gauss_newton_is_jt_omega_j",
+    "box_batch",
+    "exact_linear_model",
+    "linear_net",
+]
 
 
 def nan_nonlinearity(x: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:

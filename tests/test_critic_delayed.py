@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet
-from tests.helpers import box_batch, known_answer_plant
+from tests.helpers import assert_gauss_newton_is_jt_omega_j, box_batch, known_answer_plant
 
 N = 2  # state size
 B = 3  # window bound: z(k) = [x(k), …, x(k−3)], 8 inputs
@@ -56,8 +56,6 @@ def test_the_tanh_layer_reads_each_rows_own_delayed_state():
 
 def test_the_gauss_newton_matrix_is_jt_omega_j():
     """A = JᵀΩJ and the gradient JᵀΩr from autograd's Jacobian of the LM's own forward pass."""
-    from dhp_torch.lm import _features, _forward, _inputs, gauss_newton
-
     critic = _critic()
     d = N * (B + 1)
     g = torch.Generator().manual_seed(2)
@@ -65,24 +63,7 @@ def test_the_gauss_newton_matrix_is_jt_omega_j():
     tau = torch.randint(1, B + 1, (1, 30), generator=g)
     T = torch.randn(1, 30, d, generator=g, dtype=torch.float64)
     omega = torch.rand(1, 30, generator=g, dtype=torch.float64)
-    omega = omega / omega.sum()
-    V = torch.cat((critic.v, critic.b), dim=1).detach()
-    W = torch.cat((critic.w, critic.l), dim=1).detach()
-    A, grad, _ = gauss_newton(critic, X, T, omega, V, W, None, tau=tau)
-    Xt, Phi = _inputs(critic, X, tau), _features(critic, X, tau)
-    sizes = [V[0].numel(), W[0].numel()]
-
-    def f(theta):
-        v, w = torch.split(theta, sizes)
-        return _forward(critic, Xt, v.reshape(V.shape), w.reshape(W.shape), None, Phi)[2].reshape(-1)
-
-    theta = torch.cat((V.reshape(-1), W.reshape(-1)))
-    J = torch.autograd.functional.jacobian(f, theta)
-    y = f(theta)
-    torch.testing.assert_close(y.reshape(1, 30, d), critic(X, tau), rtol=0, atol=1e-13)  # the same net
-    om = omega[0].repeat_interleave(d)
-    torch.testing.assert_close(A[0], J.T @ (om[:, None] * J), rtol=1e-10, atol=1e-12)
-    torch.testing.assert_close(grad[0], J.T @ (om * (y - T.reshape(-1))), rtol=1e-10, atol=1e-12)
+    assert_gauss_newton_is_jt_omega_j(critic, X, T, omega / omega.sum(), tau)
 
 
 def test_a_fit_reaches_a_costate_of_that_structure():

@@ -16,7 +16,7 @@ from dhp_torch.delays import ConstantDelay, ConstantDelays
 from dhp_torch.ensemble import ModelEnsemble
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.sampling import StateBatch
-from tests.helpers import box_batch, known_answer_plant
+from tests.helpers import assert_gauss_newton_is_jt_omega_j, box_batch, known_answer_plant
 
 DELAYS = (1, 3)
 
@@ -57,29 +57,12 @@ def test_forward_uses_each_rows_own_block_and_needs_tau():
 
 
 def test_per_delay_gauss_newton_matrix_is_jt_omega_j():
-    from dhp_torch.lm import _forward, _inputs, gauss_newton
-
     critic = _critic(4)
     X = torch.rand(1, 30, 4, dtype=torch.float64) * 2 - 1
     tau = torch.tensor(DELAYS).repeat(15).unsqueeze(0)
     T = torch.randn(1, 30, 4, dtype=torch.float64)
     omega = torch.rand(1, 30, dtype=torch.float64)
-    omega = omega / omega.sum()
-    V = torch.cat((critic.v, critic.b), dim=1).detach()
-    W = torch.cat((critic.w, critic.l), dim=1).detach()
-    A, grad, _ = gauss_newton(critic, X, T, omega, V, W, None, tau=tau)
-    Xt, Phi = _inputs(critic, X), critic.linear_features(X, tau)
-    sizes = [V[0].numel(), W[0].numel()]
-
-    def f(theta):
-        v, w = torch.split(theta, sizes)
-        return _forward(critic, Xt, v.reshape(V.shape), w.reshape(W.shape), None, Phi)[2].reshape(-1)
-
-    theta = torch.cat((V.reshape(-1), W.reshape(-1)))
-    J = torch.autograd.functional.jacobian(f, theta)
-    om = omega[0].repeat_interleave(4)
-    torch.testing.assert_close(A[0], J.T @ (om[:, None] * J), rtol=1e-10, atol=1e-12)
-    torch.testing.assert_close(grad[0], J.T @ (om * (f(theta) - T.reshape(-1))), rtol=1e-10, atol=1e-12)
+    assert_gauss_newton_is_jt_omega_j(critic, X, T, omega / omega.sum(), tau)
 
 
 def test_per_delay_critic_holds_a_different_costate_per_delay():
