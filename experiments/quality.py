@@ -44,6 +44,47 @@ def summarise(metrics: dict) -> tuple[list[tuple], int, float | None, float]:
     return rows, len(ts), (statistics.median(ts) if ts else None), statistics.median(Js)
 
 
+def train_and_evaluate(
+    plant_name: str,
+    delay_name: str,
+    seed: int,
+    ensemble: int,
+    overrides: list[str],
+    evals: list[str],
+    out: str,
+) -> tuple[float, dict]:
+    """Train ``ensemble`` members (seeds seed …) with ``overrides`` in one batched training, then evaluate
+    them on the true plant at every delay of ``evals``: (training wall time in s, {eval name: metrics})."""
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(
+            "train",
+            [
+                f"plant={plant_name}",
+                f"delay={delay_name}",
+                f"seed={seed}",
+                f"ensemble={ensemble}",
+                "threads=1",
+                "trainer.progress=false",
+                *overrides,
+            ],
+        )
+        configs = {
+            name: compose("train", [f"plant={plant_name}", f"delay@eval.delay={name}"]).eval.delay
+            for name in evals
+        }
+    configure(1, "cpu")
+    plant = build_plant(cfg.plant)
+    delay = build_delay(cfg.delay, dt=plant.dt, n=plant.n)
+    schedules = {k: build_delay(v, dt=plant.dt, key="eval.delay", n=plant.n) for k, v in configs.items()}
+    plant.initial_history(max([delay.bound, *(s.bound for s in schedules.values())]))
+    agent = ADPAgent.from_config(cfg, plant, delay, next(iter(schedules.values())))
+    t0 = time.perf_counter()
+    tag = "_".join([plant_name, delay_name, f"s{seed}", *overrides]).replace("/", "-")[:180]
+    agent.learn(Path(out) / tag)
+    wall = time.perf_counter() - t0
+    return wall, {name: agent.evaluate(schedule).metrics for name, schedule in schedules.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plant", default="example1")
@@ -55,41 +96,17 @@ def main() -> None:
     ap.add_argument("--out", default="outputs/experiments/quality")
     ap.add_argument("overrides", nargs="*", help="Hydra overrides of the train app, e.g. algo=dhp_window")
     args = ap.parse_args()
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose(
-            "train",
-            [
-                f"plant={args.plant}",
-                f"delay={args.delay}",
-                f"seed={args.seed}",
-                f"ensemble={args.ensemble}",
-                "threads=1",
-                "trainer.progress=false",
-                *args.overrides,
-            ],
-        )
-        evals = {
-            name: compose("train", [f"plant={args.plant}", f"delay@eval.delay={name}"]).eval.delay
-            for name in (args.eval or [args.delay])
-        }
-    configure(1, "cpu")
-    plant = build_plant(cfg.plant)
-    delay = build_delay(cfg.delay, dt=plant.dt, n=plant.n)
-    schedules = {k: build_delay(v, dt=plant.dt, key="eval.delay", n=plant.n) for k, v in evals.items()}
-    plant.initial_history(max([delay.bound, *(s.bound for s in schedules.values())]))
-    agent = ADPAgent.from_config(cfg, plant, delay, next(iter(schedules.values())))
-    t0 = time.perf_counter()
-    tag = "_".join([args.plant, args.delay, f"s{args.seed}", *args.overrides]).replace("/", "-")[:180]
-    agent.learn(Path(args.out) / tag)
-    wall = time.perf_counter() - t0
+    wall, metrics = train_and_evaluate(
+        args.plant, args.delay, args.seed, args.ensemble, args.overrides, args.eval or [args.delay], args.out
+    )
     print(
         f"\n### {args.plant}, trained on {args.delay}, seeds {args.seed}…{args.seed + args.ensemble - 1}: "
         f"{' '.join(args.overrides) or '(defaults)'}  [training {wall:.0f} s]"
     )
     print("| eval | success | t_s median | J median (failed = ∞) | per member (t_s / J) |")
     print("|---|---|---|---|---|")
-    for name, schedule in schedules.items():
-        rows, k, ts, J = summarise(agent.evaluate(schedule).metrics)
+    for name, m in metrics.items():
+        rows, k, ts, J = summarise(m)
         per = " ".join(f"{_fmt(t)}/{_fmt(c, '.3f')}{'' if ok else '✗'}" for _, t, c, ok in rows)
         print(f"| {name} | {k}/{len(rows)} | {_fmt(ts)} | {_fmt(J, '.3f')} | {per} |")
 
