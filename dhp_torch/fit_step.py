@@ -85,6 +85,9 @@ class FitStep:
             ).loss
             policy = action
         target = algo.critic_target(critic_i, model, policy, batch)
+        reach = algo.reach(model, policy, batch)
+        if reach is not None:  # a look-ahead target: its states too must stay where λ̂_i was fitted
+            weight = weight * self.inside(reach)
         running = self.book.exploding(target, "critic target", idx)
         critic_fit = fit_critic(
             critic,
@@ -118,9 +121,15 @@ class FitStep:
         """
         if u is None:
             u = batch.x.new_zeros(*batch.x.shape[:-1], model.m)
-        x_next = self.view.physical(model(batch.x, batch.x_del, u))  # a clock never leaves the circle
+        return self.inside(
+            self.view.physical(model(batch.x, batch.x_del, u))
+        )  # a clock never leaves the circle
+
+    def inside(self, x: torch.Tensor) -> torch.Tensor:
+        """1 where every entry of x ``(..., n)`` is finite and within ``successor_scale`` × the training
+        region, else 0."""
         half = self.settings.successor_scale * self.settings.state_scale * self.box_x
-        return (torch.isfinite(x_next) & (x_next.abs() <= half)).all(-1).to(batch.weight.dtype)
+        return (torch.isfinite(x) & (x.abs() <= half)).all(-1).to(x.dtype)
 
 
 def state_source(

@@ -121,9 +121,10 @@ class ADPAlgorithm(ABC):
 
     Optional
     --------
-    ``value(critic, f)``: V̂(f) where the critic gives it (HDP), else ``None``. ``change_name``: how the
-    trainer labels ‖critic_{i+1} − critic_i‖. ``fit_offset``: the critic fit has a free output constant
-    that the next iteration drops (relative value iteration, HDP).
+    ``value(critic, f)``: V̂(f) where the critic gives it (HDP), else ``None``. ``reach(model, action,
+    batch)``: how far a target that looks beyond x̂(k+1) goes (DHP's ``lookahead``). ``change_name``:
+    how the trainer labels ‖critic_{i+1} − critic_i‖. ``fit_offset``: the critic fit has a free output
+    constant that the next iteration drops (relative value iteration, HDP).
     """
 
     name: str
@@ -189,6 +190,12 @@ class ADPAlgorithm(ABC):
         """Target of critic_{i+1} at the batch's states, ``(members, batch, critic_dim)``, detached."""
 
     def value(self, critic: CriticNet, f: torch.Tensor) -> torch.Tensor | None:
+        return None
+
+    def reach(self, model: ModelNet, action: ActionNet | None, batch) -> torch.Tensor | None:
+        """The largest |x| ``(members, batch, n)`` that the critic target of each state visits beyond
+        x̂(k+1), which the trainer keeps within the training region as it keeps x̂(k+1); ``None``: the
+        target reads the model one step ahead only (eq. (26), (12))."""
         return None
 
     def step(

@@ -5,8 +5,11 @@ from __future__ import annotations
 import torch
 
 from dhp_torch.algorithms.adp import ADPAlgorithm
+from dhp_torch.config import ConfigError, boolean
+from dhp_torch.delays import DelaySchedule
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet, at_delay
-from dhp_torch.state import delayed
+from dhp_torch.plants import Plant
+from dhp_torch.state import delayed, shift
 
 
 class DHP(ADPAlgorithm):
@@ -27,14 +30,44 @@ class DHP(ADPAlgorithm):
     With ``uncertainty=expected`` the second term is E_F[(∂z(k+1)/∂z(k))ᵀ λ̂_i(z(k+1; F))], the weighted
     mean over the M next states z(k+1; F_j) (the VJP of U + Σ_j w_j ⟨z_j(k+1), λ̂_i(z_j(k+1))⟩); with
     ``worst_case`` it is taken at the adversary's F, held fixed (the envelope theorem).
+
+    ``lookahead`` (``algo.lookahead``): the critic outputs ∂V/∂x(k) only, in either view, and its target
+    adds what eq. (26) leaves out, x(k)'s later use as the delayed state of step m = k + τ(k):
+
+        λ_{i+1}(k) = (26) + [τ(k) ≥ 1] (−2γ² x(k) + (∂x̂(m+1)/∂x(m−τ))ᵀ λ̂_i(m+1)),
+
+    with z(m) from a τ(k)-step look-ahead of u_i on the model (the delay taken to stay τ(k), u_i and the
+    look-ahead's own states held fixed: the partial derivative of eq. (26)). In the window view this is
+    block 0 of the window's target above, its older blocks unrolled along the trajectory
+    (λ_j(z(k)) = λ_{j+1}(z(k+1)) for 1 ≤ j < τ) instead of learned: n outputs instead of n(b+1).
     """
 
     name = "dhp"
     change_name = "lambda_change"
 
+    def __init__(self, plant: Plant, delay: DelaySchedule, *, lookahead: bool = False, **settings) -> None:
+        super().__init__(plant, delay, **settings)
+        self.lookahead = boolean(lookahead, "algo.lookahead")
+        if not self.lookahead:
+            return
+        key = "algo.lookahead"
+        if self.planning.active:
+            mode = self.planning.mode
+            raise ConfigError(
+                key, f"looks ahead on the model network alone: needs algo.uncertainty=none, got {mode}"
+            )
+        if self.derivative != "partial":
+            raise ConfigError(
+                key, "holds u_i fixed along the look-ahead: needs algo.derivative=partial, got total"
+            )
+        if self.view.phase:
+            raise ConfigError(
+                key, f"needs algo.phase=0 (no clock along the look-ahead), got {self.view.phase}"
+            )
+
     @property
     def critic_dim(self) -> int:
-        return self.view.critic_in
+        return self.view.n if self.lookahead else self.view.critic_in
 
     def costate(
         self, critic: CriticNet | None, f: torch.Tensor, tau: torch.Tensor | None = None
@@ -42,11 +75,21 @@ class DHP(ADPAlgorithm):
         if critic is None:
             return torch.zeros_like(f)
         with torch.no_grad():
-            return at_delay(critic, f, tau)
+            return self.costate_graph(critic, f, tau)
+
+    def costate_graph(
+        self, critic: CriticNet, f: torch.Tensor, tau: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """λ̂_i(f) laid over the critic's input f: a look-ahead critic's ∂V/∂x(k) in f's first n entries and
+        zeros on the older states of a window, which u(k) does not move (eq. (28) reads block 0 only)."""
+        lam = at_delay(critic, f, tau)
+        return torch.nn.functional.pad(lam, (0, f.shape[-1] - lam.shape[-1]))
 
     def critic_target(
         self, critic: CriticNet | None, model: ModelNet, action: ActionNet, batch
     ) -> torch.Tensor:
+        if self.lookahead:
+            return self._lookahead_target(critic, model, action, batch)
         window = batch.window.detach().requires_grad_(True)
         with torch.enable_grad():
             u = self.policy(action, window, delayed(window, batch.tau), batch.tau)
@@ -58,3 +101,49 @@ class DHP(ADPAlgorithm):
             total = self.stage_cost(s.x, s.u, s.x_del).sum() + inner
             (grad,) = torch.autograd.grad(total, window)
         return self.view.critic_input(grad).detach()  # eq. (26)
+
+    def ahead(self, model: ModelNet, action: ActionNet | None, batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """The look-ahead of each state, τ(k) steps of u_i on the model under τ(k), detached:
+        its window z(k+τ(k)) ``(E, B, L, n)`` (where x(k) sits at entry τ(k)) and the largest |x| it
+        visits, over x̂(k+1) … x̂(k+τ(k)) ``(E, B, n)`` (zeros for τ(k) = 0)."""
+        window, tau = batch.window.detach(), batch.tau
+        with torch.no_grad():
+            w, at_m, peak = window, window, torch.zeros_like(window[..., 0, :])
+            for j in range(1, int(tau.max()) + 1):
+                x_next = self.step(model, action, w, tau).x_next
+                w = shift(w, x_next)
+                at_m = torch.where((tau == j)[..., None, None], w, at_m)
+                peak = torch.where((tau >= j)[..., None], torch.maximum(peak, x_next.abs()), peak)
+        return at_m, peak
+
+    def reach(self, model: ModelNet, action: ActionNet | None, batch) -> torch.Tensor | None:
+        if not self.lookahead:
+            return None
+        at_m, peak = self.ahead(model, action, batch)
+        with torch.no_grad():
+            x_end = self.step(model, action, at_m, batch.tau).x_next  # x̂(m+1), whose λ̂_i the target reads
+        return torch.maximum(peak, x_end.abs())
+
+    def _lookahead_target(
+        self, critic: CriticNet | None, model: ModelNet, action: ActionNet | None, batch
+    ) -> torch.Tensor:
+        """∂/∂x(k) of U(k) + ⟨z(k+1), λ̂_i⟩ + [τ ≥ 1](U(m) + ⟨z(m+1), λ̂_i⟩), x(k) held in its two places
+        (its own step's x(k), and the delayed state of step m = k + τ(k)) and everything else fixed."""
+        window, tau = batch.window.detach(), batch.tau
+        at_m, _ = self.ahead(model, action, batch)
+        x = window[..., 0, :].clone().requires_grad_(True)
+        slot = (torch.arange(window.shape[-2]) == tau[..., None]).to(x.dtype)[..., None]  # entry τ(k) of z(m)
+        later = (tau >= 1).to(x.dtype)  # τ(k) = 0: x(k) is its own step's delayed state, in (26) already
+        with torch.enable_grad():
+            total = x.new_zeros(())
+            for w, weight in (
+                (torch.cat((x.unsqueeze(-2), window[..., 1:, :]), dim=-2), torch.ones_like(later)),
+                (at_m + slot * (x - x.detach()).unsqueeze(-2), later),  # x(k) where z(m) holds it
+            ):
+                u = self.policy(action, w.detach(), delayed(w.detach(), tau), tau)  # u_i fixed (partial)
+                s = self.step(model, action, w, tau, u=u)
+                lam = self.costate(critic, s.next_input.detach(), tau)
+                use = self.stage_cost(s.x, s.u, s.x_del) + (s.next_input * lam).sum(-1)
+                total = total + (weight * use).sum()
+            (grad,) = torch.autograd.grad(total, x)
+        return grad.detach()

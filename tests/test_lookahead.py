@@ -1,0 +1,168 @@
+"""DHP's look-ahead critic (``algo.lookahead``): λ̂ ≈ ∂V/∂x(k), with x(k)'s later use as a delayed state.
+
+Eq. (26) as printed leaves out that x(k) is the delayed state x(m−τ) of step m = k + τ(k): it enters
+U(m) as −γ² x(k)ᵀx(k) and x(m+1) through the model's delayed input. The look-ahead target adds both,
+read from a τ(k)-step rollout of u_i on the model. The claims: the target is that formula, state by
+state under several delays at once (checked by hand on a linear plant, every feature on: Ad ≠ 0,
+γ² > 0, τ ≥ 1 and τ = 0); in the window view its fixed point is block 0 of the augmented LQR's
+costate, which a training reaches; a state whose look-ahead leaves the training region does not
+count; wrong settings are refused in one line before any work; a run saves and loads.
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from dhp_torch.algorithms.classical import AugmentedLQR
+from dhp_torch.algorithms.dhp import DHP
+from dhp_torch.delays import ConstantDelay, RandomDelay
+from dhp_torch.networks import ActionNet, CriticNet
+from tests.helpers import box_batch, exact_linear_model, known_answer_plant, linear_net
+from tests.test_known_answers import _rel, _train
+
+
+def _window_costate_block0(plant, tau: int) -> tuple[AugmentedLQR, torch.Tensor]:
+    """The augmented LQR and M with ∂V/∂x(k) = M z: block 0 of λ = 2(P − γ²S) z, whose older blocks
+    are zero in the first n columns (S holds only the older states), so M = 2 P[:, :n]ᵀ."""
+    lqr = AugmentedLQR(plant, ConstantDelay(tau))
+    return lqr, 2 * lqr.P[:, : plant.n].T
+
+
+def _by_hand(plant, batch, M: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
+    """2Qx + (A + [τ=0]Ad)ᵀ M x(k+1) + [τ ≥ 1](−2γ² x(k) + Adᵀ M x(m+1)), m = k + τ(k), on the linear
+    plant with λ̂(x) = M x and u = K [x, x(k−τ)], each state rolled out under its own τ(k)."""
+    A, Ad, B = plant.nominal_linear()
+    Q, g2 = plant.Q, plant.gamma2
+    out = []
+    for w, tau in zip(batch.window[0], batch.tau[0].tolist(), strict=True):
+        hist = list(w)  # hist[j] = x(k−j)
+        x = hist[0]
+
+        def step(h):  # x(j+1) from the window h of step j
+            u = K @ torch.cat((h[0], h[tau]))
+            return A @ h[0] + Ad @ h[tau] + B @ u
+
+        x1 = step(hist)
+        if tau == 0:
+            out.append(2 * Q @ x + (A + Ad).T @ (M @ x1) - 2 * g2 * x)
+            continue
+        h = hist
+        for _ in range(tau):
+            h = [step(h), *h[:-1]]
+        assert torch.equal(h[tau], x)  # x(k) is the delayed state of step m
+        out.append(2 * Q @ x + A.T @ (M @ x1) - 2 * g2 * x + Ad.T @ (M @ step(h)))
+    return torch.stack(out)
+
+
+def test_the_target_is_the_formula_state_by_state_under_several_delays():
+    plant = known_answer_plant()
+    delay = RandomDelay(0, 3, seed=1)
+    algo = DHP(plant, delay, lookahead=True)  # the paper's view: λ̂(x(k)), û(x(k), x(k−τ(k)))
+    g = torch.Generator().manual_seed(3)
+    M = torch.rand(2, 2, generator=g, dtype=torch.float64) - 0.5
+    K = torch.rand(1, 4, generator=g, dtype=torch.float64) - 0.5
+    critic, action = linear_net(CriticNet, M), linear_net(ActionNet, K)
+    batch = box_batch(plant, delay, algo.window_len, count=64, seed=2)
+    assert set(batch.tau[0].tolist()) == {0, 1, 2, 3}
+    T = algo.critic_target(critic, exact_linear_model(*plant.nominal_linear()), action, batch)[0]
+    want = _by_hand(plant, batch, M, K)
+    assert _rel(T, want) < 1e-6
+    # the later use is a real part of the answer, not a rounding of eq. (26)
+    printed = DHP(plant, delay).critic_target(critic, exact_linear_model(*plant.nominal_linear()), action, batch)
+    assert _rel(printed[0], want) > 0.05
+
+
+@pytest.mark.parametrize("tau", [1, 2, 3])
+def test_block0_of_the_augmented_lqr_is_its_fixed_point_in_the_window_view(tau):
+    plant = known_answer_plant()
+    lqr, M = _window_costate_block0(plant, tau)
+    algo = DHP(plant, ConstantDelay(tau), state="window", lookahead=True)
+    assert algo.critic_dim == plant.n  # n outputs, not n(τ+1)
+    critic, action = linear_net(CriticNet, M), linear_net(ActionNet, -lqr.K)
+    batch = box_batch(plant, ConstantDelay(tau), algo.window_len, count=256, seed=1)
+    z = algo.view.critic_input(batch.window)
+    T = algo.critic_target(critic, exact_linear_model(*plant.nominal_linear()), action, batch)
+    assert _rel(T, z @ M.T) < 1e-6
+
+
+def test_a_window_training_reaches_block0_of_the_augmented_lqr():
+    """λ̂ within 1 % of ∂V/∂x(k) of the exact window value, û within 1 % of −Kz, J within 1 %."""
+    plant, delay, algo, critic, action, result = _train(DHP, 2, "window", algo_kw={"lookahead": True})
+    assert result.status == "converged"
+    lqr, M = _window_costate_block0(plant, 2)
+    z = algo.view.critic_input(box_batch(plant, delay, algo.window_len, count=512, seed=5).window)
+    with torch.no_grad():
+        assert _rel(critic(z), z @ M.T) < 0.01
+        assert _rel(action(z), -z @ lqr.K.T) < 0.01
+    J_lqr = lqr.value(plant.initial_history(2).unsqueeze(0)).item()
+    assert abs(result.iterations[-1].V_true - J_lqr) < 0.01 * J_lqr
+
+
+def test_a_state_whose_look_ahead_leaves_the_region_does_not_count():
+    """On an unstable plant (A = 1.6 I, u = 0 at i = 0) the look-ahead of τ = 3 steps leaves twice the box
+    for states whose x̂(k+1) stays inside: the critic fit counts the states whose every look-ahead
+    state is inside, and reach() is the largest |x| of x̂(k+1) … x̂(m+1)."""
+    from dhp_torch.fit_step import FitStep
+    from dhp_torch.members import MemberBook
+    from dhp_torch.trainer import TrainerSettings
+    from dhp_torch.verify import VerifySettings
+
+    plant = known_answer_plant(A=[[1.6, 0.0], [0.0, 1.6]], Ad=[[0.1, 0.0], [0.0, 0.1]])
+    delay = ConstantDelay(3)
+    algo = DHP(plant, delay, lookahead=True)
+    model = exact_linear_model(*plant.nominal_linear())
+    batch = box_batch(plant, delay, algo.window_len, count=256, seed=4, scale=1.0)
+    A, Ad, _ = plant.nominal_linear()
+    xs, w = [], list(batch.window[0].unbind(1))  # u_0 = 0: x(j+1) = A x(j) + Ad x(j−3)
+    for _ in range(4):
+        xs.append(w[0] @ A.T + w[3] @ Ad.T)
+        w = [xs[-1], *w[:-1]]
+    peak = torch.stack(xs).abs().amax(0)
+    assert torch.allclose(algo.reach(model, None, batch)[0], peak)
+    settings = TrainerSettings(progress=False, states=256, fit_iterations=1)
+    critic, action = CriticNet(2, 2), ActionNet(4, 1)
+    book = MemberBook(action, critic, [0], VerifySettings())
+    fit = FitStep(algo, plant.box_x, settings, book)
+    _, _, used = fit(0, torch.tensor([0]), batch, (model, critic, action), None)
+    half = settings.successor_scale * plant.box_x
+    inside = (peak <= half).all(-1)
+    assert 0 < inside.sum() < (xs[0].abs() <= half).all(-1).sum()  # the look-ahead matters here
+    assert used.item() == inside.sum().item()
+
+
+@pytest.mark.parametrize(
+    ("overrides", "problem"),
+    [
+        (["algo.uncertainty=expected"], "algo.uncertainty=none"),
+        (["algo.derivative=total"], "algo.derivative=partial"),
+        (["algo.phase=1"], "algo.phase=0"),
+        (["algo.lookahead=sometimes"], "true or false"),
+    ],
+)
+def test_bad_settings_name_their_key(compose_cfg, tmp_path, overrides, problem):
+    from dhp_torch import train
+    from dhp_torch.config import ConfigError
+
+    lookahead = [] if "algo.lookahead=sometimes" in overrides else ["algo.lookahead=true"]
+    cfg = compose_cfg("train", [*lookahead, *overrides, "trainer.progress=false"])
+    with pytest.raises(ConfigError) as info:
+        train.run(cfg, out_dir=tmp_path)
+    assert info.value.key == "algo.lookahead" and problem in str(info.value)
+    assert not list(tmp_path.iterdir())  # refused before identification, nothing written
+
+
+def test_a_window_training_with_it_runs_saves_and_loads(compose_cfg, tmp_path):
+    from dhp_torch import train
+    from dhp_torch.api import load
+    from dhp_torch.checkpoint import load_networks
+    from tests.test_train import TINY
+
+    cfg = compose_cfg(
+        "train", [*TINY, "algo=dhp_window", "delay=tau2", "algo.lookahead=true", "verify.histories=2"]
+    )
+    train.run(cfg, out_dir=tmp_path)
+    critic = load_networks(tmp_path / "networks.pt")[0]["critic"]
+    assert critic.in_dim == 6 and critic.out_dim == 2  # Example 1: z(k) of 3 states in, ∂V/∂x(k) out
+    agent = load(tmp_path)
+    assert agent.algorithm.lookahead and torch.isfinite(torch.as_tensor(agent.evaluate().metrics["cost"]))
