@@ -122,9 +122,9 @@ class ADPAlgorithm(ABC):
     Optional
     --------
     ``value(critic, f)``: V̂(f) where the critic gives it (HDP), else ``None``. ``reach(model, action,
-    batch)``: how far a target that looks beyond x̂(k+1) goes (DHP's ``lookahead``). ``change_name``:
-    how the trainer labels ‖critic_{i+1} − critic_i‖. ``fit_offset``: the critic fit has a free output
-    constant that the next iteration drops (relative value iteration, HDP).
+    batch)``: per state the largest |x| ``(members, batch, n)`` its target reads beyond x̂(k+1), kept in
+    the training region as x̂(k+1) is (``None``: one step). ``change_name``: the label of the change
+    ‖critic_{i+1} − critic_i‖. ``fit_offset``: the critic fit's free output constant, dropped next (HDP).
     """
 
     name: str
@@ -159,8 +159,7 @@ class ADPAlgorithm(ABC):
         self.stage_cost = stage_cost(plant, self.view, self.planning)  # U(k) of eq. (2)
         self.derivative = one_of(derivative, "algo.derivative", ("partial", "total"))
         self.schedule = delay
-        self.window_len = max(self.view.history_len, delay.bound) + 1
-        """L, the length of the training windows: the view's and x(k−τ(k))'s for every τ(k) ≤ b."""
+        self.window_len = max(self.view.history_len, delay.bound) + 1  # L: the view's and x(k−τ(k))'s, τ ≤ b
         self.action_per_delay = False  # a gain per delay (algo.action.per_delay; set by the pipeline)
 
     def bind_clock(self, omega: tuple[float, ...] | None) -> None:
@@ -169,8 +168,7 @@ class ADPAlgorithm(ABC):
 
     @functools.cached_property
     def delays(self) -> list[int]:
-        """The training schedule's distinct delays (a linear part per delay has one block per entry);
-        computed when a per-delay critic asks for them."""
+        """The training schedule's distinct delays, one block each of a per-delay linear part (lazy)."""
         return self.schedule.values()
 
     @property
@@ -193,9 +191,6 @@ class ADPAlgorithm(ABC):
         return None
 
     def reach(self, model: ModelNet, action: ActionNet | None, batch) -> torch.Tensor | None:
-        """The largest |x| ``(members, batch, n)`` that the critic target of each state visits beyond
-        x̂(k+1), which the trainer keeps within the training region as it keeps x̂(k+1); ``None``: the
-        target reads the model one step ahead only (eq. (26), (12))."""
         return None
 
     def step(
