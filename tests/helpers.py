@@ -116,3 +116,31 @@ def nan_nonlinearity(x: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:
 FIXED_POINT = VerifySettings(keep="last")
 """Tests whose claim is the iteration's fixed point keep the last (verified) iterate, not the one of
 least model cost over the verification set (the training default, ``verify.keep=best``)."""
+
+
+def assert_refused_before_work(cfg, out_dir, key: str, problem: str) -> None:
+    """``train.run(cfg)`` raises a ConfigError naming ``key`` with ``problem`` in its line, and writes
+    nothing to ``out_dir`` (refused before identification)."""
+    import pytest
+
+    from dhp_torch import train
+    from dhp_torch.config import ConfigError
+
+    with pytest.raises(ConfigError) as info:
+        train.run(cfg, out_dir=out_dir)
+    assert info.value.key == key and problem in str(info.value)
+    assert not list(out_dir.iterdir())
+
+
+def train_and_load(cfg, out_dir):
+    """``train.run(cfg)`` into ``out_dir``: the saved critic (member 0's networks.pt entry) and the run
+    loaded back by the API, evaluated to a finite J."""
+    from dhp_torch import train
+    from dhp_torch.api import load
+    from dhp_torch.checkpoint import load_networks
+
+    train.run(cfg, out_dir=out_dir)
+    critic = load_networks(out_dir / "networks.pt")[0]["critic"]
+    agent = load(out_dir)
+    assert torch.isfinite(torch.as_tensor(agent.evaluate().metrics["cost"]))
+    return critic, agent

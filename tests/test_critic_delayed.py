@@ -13,7 +13,13 @@ import pytest
 import torch
 
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet
-from tests.helpers import assert_gauss_newton_is_jt_omega_j, box_batch, known_answer_plant
+from tests.helpers import (
+    assert_gauss_newton_is_jt_omega_j,
+    assert_refused_before_work,
+    box_batch,
+    known_answer_plant,
+    train_and_load,
+)
 
 N = 2  # state size
 B = 3  # window bound: z(k) = [x(k), …, x(k−3)], 8 inputs
@@ -153,28 +159,16 @@ def test_it_round_trips_and_a_damaged_spec_is_refused(tmp_path):
     ],
 )
 def test_bad_settings_name_their_key(compose_cfg, tmp_path, overrides, problem):
-    from dhp_torch import train
-    from dhp_torch.config import ConfigError
-
     cfg = compose_cfg("train", [*overrides, "trainer.progress=false"])
-    with pytest.raises(ConfigError) as info:
-        train.run(cfg, out_dir=tmp_path)
-    assert info.value.key == "algo.critic.hidden_input" and problem in str(info.value)
-    assert not list(tmp_path.iterdir())  # refused before identification, nothing written
+    assert_refused_before_work(cfg, tmp_path, "algo.critic.hidden_input", problem)
 
 
 def test_a_training_with_it_runs_saves_and_loads(compose_cfg, tmp_path):
-    from dhp_torch import train
-    from dhp_torch.api import load
-    from dhp_torch.checkpoint import load_networks
     from tests.test_train import TINY
 
     cfg = compose_cfg(
         "train",
         [*TINY, "algo=dhp_window", "delay=tau2", "algo.critic.hidden_input=delayed", "verify.histories=2"],
     )
-    train.run(cfg, out_dir=tmp_path)
-    critic = load_networks(tmp_path / "networks.pt")[0]["critic"]
+    critic, _ = train_and_load(cfg, tmp_path)
     assert critic.delayed_n == 2 and critic.v.shape[1] == 4  # Example 1: n = 2, the tanh layer reads 2n
-    agent = load(tmp_path)
-    assert torch.isfinite(torch.as_tensor(agent.evaluate().metrics["cost"]))

@@ -18,7 +18,14 @@ from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.algorithms.dhp import DHP
 from dhp_torch.delays import ConstantDelay, RandomDelay
 from dhp_torch.networks import ActionNet, CriticNet
-from tests.helpers import box_batch, exact_linear_model, known_answer_plant, linear_net
+from tests.helpers import (
+    assert_refused_before_work,
+    box_batch,
+    exact_linear_model,
+    known_answer_plant,
+    linear_net,
+    train_and_load,
+)
 from tests.test_known_answers import _rel, _train
 
 
@@ -39,7 +46,7 @@ def _by_hand(plant, batch, M: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
         hist = list(w)  # hist[j] = x(k−j)
         x = hist[0]
 
-        def step(h):  # x(j+1) from the window h of step j
+        def step(h, tau=tau):  # x(j+1) from the window h of step j
             u = K @ torch.cat((h[0], h[tau]))
             return A @ h[0] + Ad @ h[tau] + B @ u
 
@@ -65,11 +72,12 @@ def test_the_target_is_the_formula_state_by_state_under_several_delays():
     critic, action = linear_net(CriticNet, M), linear_net(ActionNet, K)
     batch = box_batch(plant, delay, algo.window_len, count=64, seed=2)
     assert set(batch.tau[0].tolist()) == {0, 1, 2, 3}
-    T = algo.critic_target(critic, exact_linear_model(*plant.nominal_linear()), action, batch)[0]
+    model = exact_linear_model(*plant.nominal_linear())
+    T = algo.critic_target(critic, model, action, batch)[0]
     want = _by_hand(plant, batch, M, K)
     assert _rel(T, want) < 1e-6
     # the later use is a real part of the answer, not a rounding of eq. (26)
-    printed = DHP(plant, delay).critic_target(critic, exact_linear_model(*plant.nominal_linear()), action, batch)
+    printed = DHP(plant, delay).critic_target(critic, model, action, batch)
     assert _rel(printed[0], want) > 0.05
 
 
@@ -141,28 +149,17 @@ def test_a_state_whose_look_ahead_leaves_the_region_does_not_count():
     ],
 )
 def test_bad_settings_name_their_key(compose_cfg, tmp_path, overrides, problem):
-    from dhp_torch import train
-    from dhp_torch.config import ConfigError
-
     lookahead = [] if "algo.lookahead=sometimes" in overrides else ["algo.lookahead=true"]
     cfg = compose_cfg("train", [*lookahead, *overrides, "trainer.progress=false"])
-    with pytest.raises(ConfigError) as info:
-        train.run(cfg, out_dir=tmp_path)
-    assert info.value.key == "algo.lookahead" and problem in str(info.value)
-    assert not list(tmp_path.iterdir())  # refused before identification, nothing written
+    assert_refused_before_work(cfg, tmp_path, "algo.lookahead", problem)
 
 
 def test_a_window_training_with_it_runs_saves_and_loads(compose_cfg, tmp_path):
-    from dhp_torch import train
-    from dhp_torch.api import load
-    from dhp_torch.checkpoint import load_networks
     from tests.test_train import TINY
 
     cfg = compose_cfg(
         "train", [*TINY, "algo=dhp_window", "delay=tau2", "algo.lookahead=true", "verify.histories=2"]
     )
-    train.run(cfg, out_dir=tmp_path)
-    critic = load_networks(tmp_path / "networks.pt")[0]["critic"]
+    critic, agent = train_and_load(cfg, tmp_path)
     assert critic.in_dim == 6 and critic.out_dim == 2  # Example 1: z(k) of 3 states in, ∂V/∂x(k) out
-    agent = load(tmp_path)
-    assert agent.algorithm.lookahead and torch.isfinite(torch.as_tensor(agent.evaluate().metrics["cost"]))
+    assert agent.algorithm.lookahead
