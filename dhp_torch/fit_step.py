@@ -121,9 +121,8 @@ class FitStep:
         """
         if u is None:
             u = batch.x.new_zeros(*batch.x.shape[:-1], model.m)
-        return self.inside(
-            self.view.physical(model(batch.x, batch.x_del, u))
-        )  # a clock never leaves the circle
+        x_next = self.view.physical(model(batch.x, batch.x_del, u))  # a clock never leaves the circle
+        return self.inside(x_next)
 
     def inside(self, x: torch.Tensor) -> torch.Tensor:
         """1 where every entry of x ``(..., n)`` is finite and within ``successor_scale`` × the training

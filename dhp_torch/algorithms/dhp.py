@@ -117,6 +117,7 @@ class DHP(ADPAlgorithm):
         return at_m, peak
 
     def reach(self, model: ModelNet, action: ActionNet | None, batch) -> torch.Tensor | None:
+        """The largest |x| of the look-ahead's x̂(k+1) … x̂(m+1) per state (``None`` without ``lookahead``)."""
         if not self.lookahead:
             return None
         at_m, peak = self.ahead(model, action, batch)
