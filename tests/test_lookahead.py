@@ -1,4 +1,7 @@
-"""DHP's look-ahead critic (``algo.lookahead``): λ̂ ≈ ∂V/∂x(k), with x(k)'s later use as a delayed state.
+"""What DHP's critic learns (``algo.costate``): ∂V/∂z(k), or ∂V/∂x(k) with or without x(k)'s later use.
+
+``current`` in the window view: the critic reads z(k) and learns ∂V/∂x(k) towards eq. (26) as printed.
+``lookahead``: ∂V/∂x(k) with x(k)'s later use as a delayed state.
 
 Eq. (26) as printed leaves out that x(k) is the delayed state x(m−τ) of step m = k + τ(k): it enters
 U(m) as −γ² x(k)ᵀx(k) and x(m+1) through the model's delayed input. The look-ahead target adds both,
@@ -65,7 +68,7 @@ def _by_hand(plant, batch, M: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
 def test_the_target_is_the_formula_state_by_state_under_several_delays():
     plant = known_answer_plant()
     delay = RandomDelay(0, 3, seed=1)
-    algo = DHP(plant, delay, lookahead=True)  # the paper's view: λ̂(x(k)), û(x(k), x(k−τ(k)))
+    algo = DHP(plant, delay, costate="lookahead")  # the paper's view: λ̂(x(k)), û(x(k), x(k−τ(k)))
     g = torch.Generator().manual_seed(3)
     M = torch.rand(2, 2, generator=g, dtype=torch.float64) - 0.5
     K = torch.rand(1, 4, generator=g, dtype=torch.float64) - 0.5
@@ -85,7 +88,7 @@ def test_the_target_is_the_formula_state_by_state_under_several_delays():
 def test_block0_of_the_augmented_lqr_is_its_fixed_point_in_the_window_view(tau):
     plant = known_answer_plant()
     lqr, M = _window_costate_block0(plant, tau)
-    algo = DHP(plant, ConstantDelay(tau), state="window", lookahead=True)
+    algo = DHP(plant, ConstantDelay(tau), state="window", costate="lookahead")
     assert algo.critic_dim == plant.n  # n outputs, not n(τ+1)
     critic, action = linear_net(CriticNet, M), linear_net(ActionNet, -lqr.K)
     batch = box_batch(plant, ConstantDelay(tau), algo.window_len, count=256, seed=1)
@@ -96,7 +99,7 @@ def test_block0_of_the_augmented_lqr_is_its_fixed_point_in_the_window_view(tau):
 
 def test_a_window_training_reaches_block0_of_the_augmented_lqr():
     """λ̂ within 1 % of ∂V/∂x(k) of the exact window value, û within 1 % of −Kz, J within 1 %."""
-    plant, delay, algo, critic, action, result = _train(DHP, 2, "window", algo_kw={"lookahead": True})
+    plant, delay, algo, critic, action, result = _train(DHP, 2, "window", algo_kw={"costate": "lookahead"})
     assert result.status == "converged"
     lqr, M = _window_costate_block0(plant, 2)
     z = algo.view.critic_input(box_batch(plant, delay, algo.window_len, count=512, seed=5).window)
@@ -118,7 +121,7 @@ def test_a_state_whose_look_ahead_leaves_the_region_does_not_count():
 
     plant = known_answer_plant(A=[[1.6, 0.0], [0.0, 1.6]], Ad=[[0.1, 0.0], [0.0, 0.1]])
     delay = ConstantDelay(3)
-    algo = DHP(plant, delay, lookahead=True)
+    algo = DHP(plant, delay, costate="lookahead")
     model = exact_linear_model(*plant.nominal_linear())
     batch = box_batch(plant, delay, algo.window_len, count=256, seed=4, scale=1.0)
     A, Ad, _ = plant.nominal_linear()
@@ -139,27 +142,71 @@ def test_a_state_whose_look_ahead_leaves_the_region_does_not_count():
     assert used.item() == inside.sum().item()
 
 
+def test_current_in_the_window_view_is_block0_of_26_by_hand():
+    """λ̂ = M z(k) of the whole window, u = K z(k), several delays at once: the target is
+    2Qx + (A + [τ=0]Ad)ᵀ M z(k+1) − [τ=0] 2γ² x, block 0 of the window target with λ̂ zero on the older
+    states; a critic that reads x(k) alone gets the paper's target."""
+    plant = known_answer_plant()
+    delay = RandomDelay(0, 3, seed=1)
+    algo = DHP(plant, delay, state="window", costate="current")
+    assert algo.critic_dim == plant.n
+    g = torch.Generator().manual_seed(7)
+    M = torch.rand(2, 8, generator=g, dtype=torch.float64) - 0.5
+    K = torch.rand(1, 8, generator=g, dtype=torch.float64) - 0.5
+    model = exact_linear_model(*plant.nominal_linear())
+    batch = box_batch(plant, delay, algo.window_len, count=64, seed=2)
+    T = algo.critic_target(linear_net(CriticNet, M), model, linear_net(ActionNet, K), batch)[0]
+    A, Ad, B = plant.nominal_linear()
+    want = []
+    for w, tau in zip(batch.window[0], batch.tau[0].tolist(), strict=True):
+        z = w[:4].flatten()
+        x_next = A @ w[0] + Ad @ w[tau] + B @ (K @ z)
+        lam = M @ torch.cat((x_next, z[:-2]))
+        t = 2 * plant.Q @ w[0] + A.T @ lam
+        want.append(t + (Ad.T @ lam - 2 * plant.gamma2 * w[0] if tau == 0 else 0))
+    assert _rel(T, torch.stack(want)) < 1e-6
+    M0 = torch.cat((M[:, :2], torch.zeros(2, 6, dtype=torch.float64)), dim=1)  # reads x(k) only
+    K0 = torch.cat((K[:, :2], torch.zeros(1, 6, dtype=torch.float64)), dim=1)
+    on_window = algo.critic_target(linear_net(CriticNet, M0), model, linear_net(ActionNet, K0), batch)
+    paper = DHP(plant, delay)
+    K_paper = torch.cat((K[:, :2], torch.zeros(1, 2, dtype=torch.float64)), dim=1)
+    printed = paper.critic_target(
+        linear_net(CriticNet, M[:, :2]), model, linear_net(ActionNet, K_paper), batch
+    )
+    assert _rel(on_window, printed) < 1e-9
+
+
+def test_the_defaults_are_the_paper_s_and_the_window_s_own():
+    """null: the paper's view learns ∂V/∂x(k) by eq. (26) as printed, the window view ∂V/∂z(k)."""
+    plant, delay = known_answer_plant(), ConstantDelay(2)
+    paper, window = DHP(plant, delay), DHP(plant, delay, state="window")
+    assert (paper.costate_of, paper.critic_dim) == ("current", 2)
+    assert (window.costate_of, window.critic_dim) == ("window", 6)
+
+
 @pytest.mark.parametrize(
     ("overrides", "problem"),
     [
-        (["algo.uncertainty=expected"], "algo.uncertainty=none"),
-        (["algo.derivative=total"], "algo.derivative=partial"),
-        (["algo.phase=1"], "algo.phase=0"),
-        (["algo.lookahead=sometimes"], "true or false"),
+        (["algo.costate=lookahead", "algo.uncertainty=expected"], "uncertainty=none"),
+        (["algo.costate=lookahead", "algo.derivative=total"], "derivative=partial"),
+        (["algo.costate=lookahead", "algo.phase=1"], "algo.phase=0"),
+        (["algo=dhp_window", "algo.costate=current", "algo.phase=1"], "algo.phase=0"),
+        (["algo.costate=window"], "window view"),
+        (["algo.costate=sometimes"], "allowed: window, current, lookahead"),
     ],
 )
 def test_bad_settings_name_their_key(compose_cfg, tmp_path, overrides, problem):
-    lookahead = [] if "algo.lookahead=sometimes" in overrides else ["algo.lookahead=true"]
-    cfg = compose_cfg("train", [*lookahead, *overrides, "trainer.progress=false"])
-    assert_refused_before_work(cfg, tmp_path, "algo.lookahead", problem)
+    cfg = compose_cfg("train", [*overrides, "trainer.progress=false"])
+    assert_refused_before_work(cfg, tmp_path, "algo.costate", problem)
 
 
-def test_a_window_training_with_it_runs_saves_and_loads(compose_cfg, tmp_path):
+@pytest.mark.parametrize("costate", ["current", "lookahead"])
+def test_a_window_training_with_it_runs_saves_and_loads(compose_cfg, tmp_path, costate):
     from tests.test_train import TINY
 
     cfg = compose_cfg(
-        "train", [*TINY, "algo=dhp_window", "delay=tau2", "algo.lookahead=true", "verify.histories=2"]
+        "train", [*TINY, "algo=dhp_window", "delay=tau2", f"algo.costate={costate}", "verify.histories=2"]
     )
     critic, agent = train_and_load(cfg, tmp_path)
     assert critic.in_dim == 6 and critic.out_dim == 2  # Example 1: z(k) of 3 states in, ∂V/∂x(k) out
-    assert agent.algorithm.lookahead
+    assert agent.algorithm.costate_of == costate

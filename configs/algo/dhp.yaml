@@ -5,9 +5,10 @@ window: null          # b of the window view; null = the training delay's bound
 action_delayed: false # window view: true = the action also reads x(k−τ(k)), so it knows τ(k) at run time as the
                       # paper's action does (one controller for several delays: u = K z + M x(k−τ))
 derivative: partial   # partial: eq. (26) as printed (u_i fixed); total: adds the ∂u/∂x(k) path
-lookahead: false      # true: the critic outputs ∂V/∂x(k) only (either view), its target (26) plus x(k)'s later use as
-                      # the delayed state of step k+τ(k), from a τ(k)-step look-ahead of u_i on the model (the window
-                      # view's older blocks unrolled, not learned); needs uncertainty=none, partial (docs/guide.md)
+costate: null         # what the critic learns: window (the window view's default): ∂V/∂z(k), all n(b+1) entries;
+                      # current (the paper's view's default): ∂V/∂x(k), eq. (26) as printed (in the window view the
+                      # critic still reads z(k)); lookahead: ∂V/∂x(k) with x(k)'s later use as the delayed state of
+                      # step k+τ(k), from a τ(k)-step look-ahead of u_i on the model (uncertainty=none, partial)
 uncertainty: none     # none: the paper (certainty equivalence); expected: targets (26)/(12), (28) averaged over F
                       # with x(k+1) = model + H F (E1 x + Ed x(k−τ) + E2 u); worst_case: F maximises V̂_i(x(k+1));
                       # ensemble: H, E unknown, averaged over a probabilistic model ensemble learnt from the samples

@@ -5,11 +5,11 @@ from __future__ import annotations
 import torch
 
 from dhp_torch.algorithms.adp import ADPAlgorithm
-from dhp_torch.config import ConfigError, boolean
+from dhp_torch.config import ConfigError, one_of
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet, at_delay
 from dhp_torch.plants import Plant
-from dhp_torch.state import delayed, shift
+from dhp_torch.state import WindowState, delayed, shift
 
 
 class DHP(ADPAlgorithm):
@@ -31,43 +31,57 @@ class DHP(ADPAlgorithm):
     mean over the M next states z(k+1; F_j) (the VJP of U + Σ_j w_j ⟨z_j(k+1), λ̂_i(z_j(k+1))⟩); with
     ``worst_case`` it is taken at the adversary's F, held fixed (the envelope theorem).
 
-    ``lookahead`` (``algo.lookahead``): the critic outputs ∂V/∂x(k) only, in either view, and its target
-    adds what eq. (26) leaves out, x(k)'s later use as the delayed state of step m = k + τ(k):
+    ``costate`` (``algo.costate``) says what the critic learns. ``window`` (the window view's default):
+    ∂V/∂z(k), all n(b+1) entries, by the window target above. ``current`` (the paper's view's, and an
+    option of the window view): ∂V/∂x(k) only, towards eq. (26) as printed; in the window view the critic
+    still reads z(k), and its target is block 0 of the window target with λ̂_i zero on the older states.
+    ``lookahead``: ∂V/∂x(k) with what eq. (26) leaves out, x(k)'s later use as the delayed state of step
+    m = k + τ(k):
 
         λ_{i+1}(k) = (26) + [τ(k) ≥ 1] (−2γ² x(k) + (∂x̂(m+1)/∂x(m−τ))ᵀ λ̂_i(m+1)),
 
     with z(m) from a τ(k)-step look-ahead of u_i on the model (the delay taken to stay τ(k), u_i and the
     look-ahead's own states held fixed: the partial derivative of eq. (26)). In the window view this is
-    block 0 of the window's target above, its older blocks unrolled along the trajectory
-    (λ_j(z(k)) = λ_{j+1}(z(k+1)) for 1 ≤ j < τ) instead of learned: n outputs instead of n(b+1).
+    block 0 of the window's exact target, its older blocks unrolled along the trajectory
+    (λ_j(z(k)) = λ_{j+1}(z(k+1)) for 1 ≤ j < τ) instead of learned.
     """
 
     name = "dhp"
     change_name = "lambda_change"
 
-    def __init__(self, plant: Plant, delay: DelaySchedule, *, lookahead: bool = False, **settings) -> None:
+    def __init__(self, plant: Plant, delay: DelaySchedule, *, costate: str | None = None, **settings) -> None:
         super().__init__(plant, delay, **settings)
-        self.lookahead = boolean(lookahead, "algo.lookahead")
-        if not self.lookahead:
-            return
-        key = "algo.lookahead"
-        if self.planning.active:
+        key, window_view = "algo.costate", isinstance(self.view, WindowState)
+        self.costate_of = one_of(
+            costate or ("window" if window_view else "current"), key, ("window", "current", "lookahead")
+        )
+        if self.costate_of == "window" and not window_view:
+            raise ConfigError(key, "window is the window view's costate (algo.state=window); use current")
+        if self.view.phase and self.costate_of != ("window" if window_view else "current"):
+            raise ConfigError(
+                key, f"needs algo.phase=0 (no clock in a costate of x(k)), got {self.view.phase}"
+            )
+        if self.lookahead:
             mode = self.planning.mode
-            raise ConfigError(
-                key, f"looks ahead on the model network alone: needs algo.uncertainty=none, got {mode}"
-            )
-        if self.derivative != "partial":
-            raise ConfigError(
-                key, "holds u_i fixed along the look-ahead: needs algo.derivative=partial, got total"
-            )
-        if self.view.phase:
-            raise ConfigError(
-                key, f"needs algo.phase=0 (no clock along the look-ahead), got {self.view.phase}"
-            )
+            if self.planning.active:
+                raise ConfigError(
+                    key, f"lookahead plans on the model network alone: needs uncertainty=none, got {mode}"
+                )
+            if self.derivative != "partial":
+                raise ConfigError(
+                    key, "lookahead holds u_i fixed along the look-ahead: needs derivative=partial"
+                )
+
+    @property
+    def lookahead(self) -> bool:
+        """Whether the target adds x(k)'s later use as a delayed state (``algo.costate=lookahead``)."""
+        return self.costate_of == "lookahead"
 
     @property
     def critic_dim(self) -> int:
-        return self.view.n if self.lookahead else self.view.critic_in
+        if self.costate_of != "window" and isinstance(self.view, WindowState):
+            return self.view.n  # ∂V/∂x(k), read off the window
+        return self.view.critic_in
 
     def costate(
         self, critic: CriticNet | None, f: torch.Tensor, tau: torch.Tensor | None = None
@@ -100,7 +114,7 @@ class DHP(ADPAlgorithm):
             inner = inner.sum() if s.weights is None else s.mean(inner.sum(-1)).sum()
             total = self.stage_cost(s.x, s.u, s.x_del).sum() + inner
             (grad,) = torch.autograd.grad(total, window)
-        return self.view.critic_input(grad).detach()  # eq. (26)
+        return self.view.critic_input(grad).detach()[..., : self.critic_dim]  # eq. (26); current: block 0
 
     def ahead(self, model: ModelNet, action: ActionNet | None, batch) -> tuple[torch.Tensor, torch.Tensor]:
         """The look-ahead of each state, τ(k) steps of u_i on the model under τ(k), detached:
@@ -117,7 +131,7 @@ class DHP(ADPAlgorithm):
         return at_m, peak
 
     def reach(self, model: ModelNet, action: ActionNet | None, batch) -> torch.Tensor | None:
-        """The largest |x| of the look-ahead's x̂(k+1) … x̂(m+1) per state (``None`` without ``lookahead``)."""
+        """The largest |x| of the look-ahead's x̂(k+1) … x̂(m+1) per state (``None`` without a look-ahead)."""
         if not self.lookahead:
             return None
         at_m, peak = self.ahead(model, action, batch)
