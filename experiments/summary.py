@@ -22,6 +22,10 @@ LABELS = [  # (label, selector on table.csv rows)
         "DHP, window, tanh layer on [x(k), x(k−τ)] (`algo.critic.hidden_input=delayed`), trained at each",
         dict(algo="dhp_window", uncertainty="(default)", experiment="window_delayed"),
     ),
+    (
+        "DHP, window, the same learning ∂V/∂x(k) alone (`algo.costate=current`), trained at each",
+        dict(algo="dhp_window", uncertainty="(default)", experiment="window_current"),
+    ),
     ("HDP, paper's critic, trained at τ=2", dict(algo="hdp", uncertainty="(default)", experiment="table1")),
     ("HDP, window, trained at each", dict(algo="hdp_window", uncertainty="(default)", experiment="each")),
     ("DHP, `uncertainty=ensemble` (samples only)", dict(algo="dhp", uncertainty="ensemble")),

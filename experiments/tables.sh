@@ -9,7 +9,8 @@
 # phase-aware window controller at each delay (table1_phase: algo.phase=3) and, scheduled on the measured τ(k),
 # one phase-aware controller for τ = 1…4 (table1_range_scheduled); Table 2 the phase-aware paper's critic at
 # each delay (table2_phase: algo=dhp algo.phase=1) and the window critic with its tanh layer on
-# [x(k), x(k−τ(k))] at each delay (table2_window_delayed). Tables 1-2 also
+# [x(k), x(k−τ(k))] at each delay (table2_window_delayed), and the same window critic learning ∂V/∂x(k)
+# alone (table2_window_current: algo.costate=current). Tables 1-2 also
 # get the clairvoyant bound J* (algo=clairvoyant: the report's gap J/J* − 1) and, beside the uncertainty
 # sweep, the multiplicative-noise LQR under both laws of F (algo=stochastic_lqr): both on the table's own
 # sweep file, whose algo list the command line's algo= replaces (its evaluation delays stay).
@@ -38,6 +39,7 @@ for table in ${@:-table1 table2 table3}; do
   [ -f "configs/experiment/${table}_range_scheduled.yaml" ] && sweeps="$sweeps ${table}_range_scheduled"
   [ -f "configs/experiment/${table}_dual_mode.yaml" ] && sweeps="$sweeps ${table}_dual_mode"
   [ -f "configs/experiment/${table}_window_delayed.yaml" ] && sweeps="$sweeps ${table}_window_delayed"
+  [ -f "configs/experiment/${table}_window_current.yaml" ] && sweeps="$sweeps ${table}_window_current"
   sweeps="$sweeps ${table}_uncertainty"
   for name in $sweeps; do
     sweep "$name" "experiment=$name"
