@@ -52,12 +52,11 @@ class DHP(ADPAlgorithm):
     def __init__(self, plant: Plant, delay: DelaySchedule, *, costate: str | None = None, **settings) -> None:
         super().__init__(plant, delay, **settings)
         key, window_view = "algo.costate", isinstance(self.view, WindowState)
-        self.costate_of = one_of(
-            costate or ("window" if window_view else "current"), key, ("window", "current", "lookahead")
-        )
+        own = "window" if window_view else "current"  # the view's own costate, the default
+        self.costate_of = one_of(costate or own, key, ("window", "current", "lookahead"))
         if self.costate_of == "window" and not window_view:
             raise ConfigError(key, "window is the window view's costate (algo.state=window); use current")
-        if self.view.phase and self.costate_of != ("window" if window_view else "current"):
+        if self.view.phase and self.costate_of != own:
             raise ConfigError(
                 key, f"needs algo.phase=0 (no clock in a costate of x(k)), got {self.view.phase}"
             )
