@@ -93,8 +93,9 @@ class DHP(ADPAlgorithm):
     def costate_graph(
         self, critic: CriticNet, f: torch.Tensor, tau: torch.Tensor | None = None
     ) -> torch.Tensor:
-        """λ̂_i(f) laid over the critic's input f: a look-ahead critic's ∂V/∂x(k) in f's first n entries and
-        zeros on the older states of a window, which u(k) does not move (eq. (28) reads block 0 only)."""
+        """λ̂_i(f) laid over the critic's input f: a window critic of ∂V/∂x(k) (``current``, ``lookahead``)
+        fills f's first n entries and zeros the older states, which u(k) does not move (eq. (28) reads
+        block 0 only)."""
         lam = at_delay(critic, f, tau)
         return torch.nn.functional.pad(lam, (0, f.shape[-1] - lam.shape[-1]))
 
