@@ -16,6 +16,7 @@ from dhp_torch.config import ConfigError, affordable, short_reason
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.ensemble import ModelEnsemble
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet, at_delay
+from dhp_torch.paths import existing_file
 from dhp_torch.plants import Plant
 from dhp_torch.state import CurrentState, StateView, check_window, from_info
 
@@ -34,9 +35,7 @@ def save_networks(path: str | Path, **nets: TanhNet | ModelEnsemble | dict) -> P
 
 def load_payload(path: str | Path, key: str) -> dict:
     """The dict a checkpoint holds, read with ``weights_only=True`` (no code runs); else a ConfigError."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(key, f"no such file: {path}")
+    path = existing_file(path, key)
     try:
         payload = torch.load(path, weights_only=True)
     except Exception as exc:  # a truncated or foreign file

@@ -14,17 +14,11 @@ import numpy as np
 import torch
 
 from dhp_torch.constants import DTYPE
+from dhp_torch.errors import ConfigError
+from dhp_torch.paths import check_name, config_name
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 """The ``configs/`` folder, found by package location (editable install), never by cwd."""
-
-
-class ConfigError(ValueError):
-    """A configuration value a user can get wrong; the message names the key."""
-
-    def __init__(self, key: str, problem: str) -> None:
-        self.key = key
-        super().__init__(f"config key '{key}': {' '.join(problem.split())}")  # always one line
 
 
 def short_reason(exc: BaseException, limit: int = 160) -> str:
@@ -271,6 +265,69 @@ def own_classes(module: str, base: str) -> frozenset[str]:
     return frozenset(found)
 
 
+CODE_KEYS = ("plant.f", "plant.simulator")
+"""Keys of a run folder's config whose value selects code or a file: a name or ``module:function``."""
+
+OWN_FUNCTIONS = ("dhp_torch.plants.nonlinearities", "dhp_torch.benchmarks")
+"""The modules (and their submodules) whose functions a run folder may name in :data:`CODE_KEYS`."""
+
+
+def check_code_name(value: Any, key: str, source: str, trusted: Sequence[str] = ()) -> None:
+    """``plant.f`` / ``plant.simulator`` from a run folder: a plain name or a dhp_torch plant function.
+
+    A plain name selects a ``configs/plant/`` file or a named nonlinearity: it must be a file name
+    (no ``/``, no ``..``; :func:`~dhp_torch.paths.check_name`), so it never reaches a YAML outside the
+    package. ``module:function`` must name a module-level function of :data:`OWN_FUNCTIONS` (any other
+    dhp_torch function, an app's ``main`` say, could do anything when called) unless ``trusted``.
+    """
+    if not isinstance(value, str):
+        raise ConfigError(key, f"{source}: must be a name or 'module:function', got a {type(value).__name__}")
+    if ":" not in value:
+        check_name(value, key)
+        return
+    if value in trusted:
+        return
+    module, _, name = value.partition(":")
+    own = any(module == m or module.startswith(m + ".") for m in OWN_FUNCTIONS)
+    if not own or not name.isidentifier() or not all(p.isidentifier() for p in module.split(".")):
+        raise ConfigError(
+            key,
+            f"{source} names the function {value!r}, which is not one of dhp_torch's plant functions "
+            f"({', '.join(OWN_FUNCTIONS)}); a run folder is data, so nothing else is imported from it; "
+            f"pass load(path, plant=…), or trust=[{value!r}] if you trust it",
+        )
+
+
+def check_choices(overrides: Sequence[str] | None = None) -> None:
+    """Every config group option of a run names a file inside its group's folder (``paths.config_name``).
+
+    Hydra joins an option to its group's folder as given, so ``experiment=../../x/evil`` would compose
+    a YAML from anywhere, whose ``_target_`` fields the app would build. ``overrides`` (the command line,
+    checked before Hydra composes anything): every ``group=option`` whose group is a folder of
+    ``configs/`` (a sweep's ``a,b`` each); without them, the options Hydra chose for this run (also
+    those a config file's defaults list names), read from its runtime choices.
+    """
+    if overrides is None:
+        from hydra.core.hydra_config import HydraConfig
+
+        if not HydraConfig.initialized():
+            return
+        for group, option in HydraConfig.get().runtime.choices.items():
+            if option is not None:
+                config_name(option, str(group))
+        return
+    for text in overrides:
+        if text.startswith("-") or "=" not in text:
+            continue
+        key, _, value = text.lstrip("+~").partition("=")
+        group = key.partition("@")[0]
+        if not group or not (CONFIG_DIR / group).is_dir() or "(" in value:
+            continue
+        for option in value.split(","):
+            if option not in ("", "null"):
+                config_name(option, key)
+
+
 def check_run_data(tree: Any, source: str, trusted: Sequence[str] = ()) -> None:
     """Refuse a config read from a run folder unless it names only dhp_torch's own code.
 
@@ -308,14 +365,8 @@ def check_run_data(tree: Any, source: str, trusted: Sequence[str] = ()) -> None:
                             key, f"{source} names {v!r}; {why} (allowed: {', '.join(sorted(allowed))}){hint}"
                         )
                     continue
-                if key in ("plant.f", "plant.simulator") and isinstance(v, str) and ":" in v:
-                    if v not in trusted and not v.startswith("dhp_torch."):
-                        raise ConfigError(
-                            key,
-                            f"{source} names the function {v!r}, which is not dhp_torch's own code; a run "
-                            f"folder is data, so nothing outside dhp_torch is imported from it; pass "
-                            f"load(path, plant=…), or trust=[{v!r}] if you trust it",
-                        )
+                if key in CODE_KEYS and v is not None:
+                    check_code_name(v, key, source, trusted)
                     continue
                 walk(v, key)
         elif isinstance(node, list):
@@ -351,6 +402,7 @@ def exit_on_config_error(fn):
         if job_dir is not None:
             (job_dir / ERROR_FILE).unlink(missing_ok=True)  # from an earlier sweep into this folder
         try:
+            check_choices()
             return fn(*args, **kwargs)
         except ConfigError as exc:
             print(f"error: {exc}", file=sys.stderr)
@@ -383,6 +435,11 @@ def exit_on_hydra_error(hydra_main):
 
     @functools.wraps(hydra_main)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            check_choices(sys.argv[1:])
+        except ConfigError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            raise SystemExit(2) from None
         if os.environ.get("HYDRA_FULL_ERROR") == "1":
             return hydra_main(*args, **kwargs)
         previous = os.environ.get("HYDRA_FULL_ERROR")

@@ -25,6 +25,7 @@ import torch
 
 from dhp_torch.config import ConfigError
 from dhp_torch.constants import DTYPE
+from dhp_torch.paths import existing_file
 
 KEY = "plant.data"
 FORMATS = (".csv", ".parquet", ".npz")
@@ -134,10 +135,8 @@ def _positions(episode: np.ndarray) -> np.ndarray:
 
 def read_table(path: str | Path) -> dict[str, np.ndarray]:
     """The columns of a CSV, Parquet or NPZ file as 1-D float arrays (a 2-D NPZ array ``x`` is x1 … xn)."""
-    p = Path(path)
+    p = existing_file(path, KEY)
     where = f"{p}"
-    if not p.is_file():
-        raise ConfigError(KEY, f"no such file: {where}")
     suffix = p.suffix.lower()
     if suffix not in FORMATS:
         raise ConfigError(KEY, f"{where}: unknown format {suffix or '(none)'}; expected {', '.join(FORMATS)}")

@@ -5,3 +5,11 @@ from __future__ import annotations
 
 class TrainingDivergedError(RuntimeError):
     """A non-finite loss, an exploding target or rollout: training stops at once, keeping its work."""
+
+
+class ConfigError(ValueError):
+    """A configuration value a user can get wrong; the message names the key."""
+
+    def __init__(self, key: str, problem: str) -> None:
+        self.key = key
+        super().__init__(f"config key '{key}': {' '.join(problem.split())}")  # always one line

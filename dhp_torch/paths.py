@@ -4,8 +4,12 @@ A name that becomes part of a path (``plant.name``, a controller's name in a che
 report) must match :data:`NAME_PATTERN`: a letter or digit, then letters, digits, ``.``, ``_`` or
 ``-``, with no ``..`` and at most :data:`NAME_MAX` characters. :func:`child` is the one place that
 joins such names to a root folder; it checks each name and that the result stays inside the root,
-and raises :class:`~dhp_torch.config.ConfigError` naming the config key otherwise. :func:`slug`
-turns free text (a table row such as ``Rand[1,5]``) into a name that passes.
+and raises :class:`~dhp_torch.errors.ConfigError` naming the config key otherwise. :func:`config_name`
+checks a name that selects a file of ``configs/`` (``plant.simulator=example2``, a Hydra group option
+such as ``experiment=table1``), and :func:`existing_file` a user's file that is read (``plant.data``,
+``model.checkpoint``): the one rule for every name that selects a file, whether typed or read back
+from a run folder. :func:`slug` turns free text (a table row such as ``Rand[1,5]``) into a name that
+passes.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ import hashlib
 import re
 from pathlib import Path
 
-from dhp_torch.config import ConfigError
+from dhp_torch.errors import ConfigError
 
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 """What a name may be: letters, digits, ``.``, ``_``, ``-``; not starting with ``.``, ``_`` or ``-``."""
@@ -43,6 +47,32 @@ def child(root: str | Path, *names: str, key: str) -> Path:
     if resolved != base and base not in resolved.parents:
         raise ConfigError(key, f"{path} leads outside {root}")
     return path
+
+
+def config_name(name: object, key: str) -> str:
+    """A name of a file of ``configs/``, possibly in a subgroup (``hydra/launcher``): each ``/`` part checked.
+
+    ``../../x``, ``/abs/x``, ``a//b`` and an empty name are refused, so no option reaches a YAML file
+    outside its group's folder.
+    """
+    text = str(name)
+    for part in text.split("/"):
+        check_name(part, key)
+    return text
+
+
+def existing_file(path: str | Path, key: str) -> Path:
+    """``path`` (``~`` expanded) if it is a regular file after following links, else a ConfigError on ``key``.
+
+    A folder, a device (``/dev/zero`` would be read for ever), a FIFO (a read would wait for ever) or
+    a socket is refused before any read.
+    """
+    p = Path(path).expanduser()
+    if not p.exists():
+        raise ConfigError(key, f"no such file: {p}")
+    if not p.is_file():
+        raise ConfigError(key, f"{p} is not a regular file (a folder, a device or a pipe)")
+    return p
 
 
 def slug(text: str, limit: int = 60) -> str:

@@ -159,7 +159,7 @@ def test_simulator_is_checked(spec, problem):
 
 def test_a_run_folder_never_names_a_simulator_outside_dhp_torch():
     tree = {"plant": {"_target_": "dhp_torch.plants.DataPlant", "simulator": "os:system"}}
-    with pytest.raises(ConfigError, match=r"plant.simulator.*not dhp_torch's own code"):
+    with pytest.raises(ConfigError, match=r"plant.simulator.*not one of dhp_torch's plant functions"):
         check_run_data(tree, "run_config.json")
     check_run_data({"plant": {"_target_": "dhp_torch.plants.DataPlant", "simulator": "example2"}}, "r")
 

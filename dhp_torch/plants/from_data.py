@@ -15,6 +15,7 @@ import torch
 
 from dhp_torch.config import ConfigError
 from dhp_torch.data import MIN_TRANSITIONS, Recording, Transitions, load_recording, transitions
+from dhp_torch.paths import check_name
 from dhp_torch.plants.base import Plant
 
 
@@ -222,7 +223,7 @@ def load_simulator(spec: str, n: int, m: int) -> Plant:
     else:
         from dhp_torch.builders import make_plant
 
-        if spec == "from_data":
+        if check_name(spec, key) == "from_data":
             raise ConfigError(key, "a simulator must be a plant of equations, not from_data")
         plant = make_plant(spec)
     if not isinstance(plant, Plant):
