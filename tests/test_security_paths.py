@@ -35,9 +35,12 @@ A: [[1.0, 0.0], [0.0, 1.0]]
 Ad: [[0.0, 0.0], [0.0, 0.0]]
 B: [[0.0], [1.0]]
 x0: [1.0, -1.0]
-history:
-  _target_: pathlib.Path.touch
-  self: {victim}
+Q: [[1.0, 0.0], [0.0, 1.0]]
+R: [[1.0]]
+gamma2: 0.1
+horizon:
+  _target_: builtins.len
+  _args_: [{{_target_: pathlib.Path.touch, self: {victim}}}]
 """
 """A plant file that writes ``victim`` when Hydra builds it (Hydra's blocklist lacks ``Path.touch``)."""
 
