@@ -12,6 +12,7 @@ format: onnx        # onnx | torchscript
 member: 0           # an ensemble's member, or all (u gets a leading member axis)
 dtype: float64      # float64 | float32: of obs, the weights and u
 check: true         # compare the written file with predict() on 256 states of the box first
+unverified: false   # true: export a member whose training never passed the verification on the model
 threads: null
 
 hydra:

@@ -72,6 +72,7 @@ from dhp_torch.runtime import configure
 from dhp_torch.simulate import simulate
 from dhp_torch.terminal import check_dual_mode, dual_mode
 from dhp_torch.tools import ControllerTools
+from dhp_torch.verdict import require_verified
 
 __all__ = [
     "DHP",
@@ -188,6 +189,7 @@ class ADPAgent(ControllerTools):
         self._take(Trained(None, None, None))  # training.json's record, its summary, the identification
 
     def _take(self, trained: Trained) -> None:
+        self._told: set[str] = set()  # the warnings of usable() said already
         self._record, self.training, self.view = trained.record, trained.training, self.algorithm.view
         self.identification = trained.identification
 
@@ -244,7 +246,19 @@ class ADPAgent(ControllerTools):
         (which fits only the critic, u_0 = 0 by eq. (8)); such a member's policy is u = 0."""
         return action_fitted(self.training, self.members)
 
-    def predict(self, x: Any, x_del: Any = None, k: int = 0, tau: int | None = None) -> np.ndarray:
+    def usable(self, what: str, unverified: bool = False) -> None:
+        """Refuse ``what`` on a training no iterate of which passed the verification on the model (a
+        diverged one, or one stopped at i_max unverified), unless ``unverified``: then say once on stderr
+        that the last iterate is used (:func:`~dhp_torch.verdict.require_verified`)."""
+        require_trained(self.training, what)
+        note = require_verified(self.training, f"{what}()", unverified)
+        if note and note not in self._told:
+            self._told.add(note)
+            print(note, file=sys.stderr)
+
+    def predict(
+        self, x: Any, x_del: Any = None, k: int = 0, tau: int | None = None, unverified: bool = False
+    ) -> np.ndarray:
         """u(k) = û of eq. (27) for one state or a batch, as a float64 array.
 
         Parameters
@@ -256,18 +270,25 @@ class ADPAgent(ControllerTools):
             env's observation), or a batch; ``action_delayed``: x(k−τ(k)) as ``x_del`` or appended.
             The step k: a phase-aware controller (``algo.phase``) reads its clock, a controller
             scheduled on the delay (``algo.action.per_delay``) needs τ(k); others ignore them.
+        unverified
+            Use a controller that never passed the verification on the model (a diverged training, or
+            one stopped at i_max): refused without it (:meth:`usable`).
 
         Returns
         -------
         numpy.ndarray
             u(k), ``(m,)`` or ``(batch, m)``; an ensemble's is ``(members, …, m)``.
         """
-        require_trained(self.training, "predict")
+        self.usable("predict", unverified)
         window, x_del, single = policy_inputs(x, x_del, self.plant.n, self.view, self.members)
         return per_member(_act(self.controller, k, x_del, window, tau), self.members, single)
 
     def evaluate(
-        self, delay: DelaySpec | Any | None = None, out_dir: str | Path | None = None, **env_options: Any
+        self,
+        delay: DelaySpec | Any | None = None,
+        out_dir: str | Path | None = None,
+        unverified: bool = False,
+        **env_options: Any,
     ) -> Evaluation:
         """Simulate the closed loop on the true plant from its φ over its horizon; (metrics, trajectory).
 
@@ -279,6 +300,9 @@ class ADPAgent(ControllerTools):
             episode per member (:func:`~dhp_torch.pipeline.evaluate.evaluate_env`).
         out_dir
             Also write trajectory.csv, states.png (delay.png where τ(k) varies) and metrics.json there.
+        unverified
+            Evaluate a controller that never passed the verification on the model (refused without it,
+            :meth:`usable`); the metrics keep the training's status either way.
 
         Returns
         -------
@@ -286,7 +310,7 @@ class ADPAgent(ControllerTools):
             ``metrics``: t_s, e_ss, the cost J of eq. (2), diverged, settled, horizon, the setting and
             the training record (metrics.json of a run); ``trajectory``: the :class:`Trajectory`.
         """
-        require_trained(self.training, "evaluate")
+        self.usable("evaluate", unverified)
         if hasattr(delay, "step") and hasattr(delay, "reset"):  # a Gymnasium env
             on_env = (self.controller, self.plant, self.eval_delay, delay, self.seeds, self.training)
             return evaluate_env(*on_env, out_dir, **env_options)
@@ -329,7 +353,7 @@ class ADPAgent(ControllerTools):
 
     def _finish(self, out_dir: Path) -> dict:
         """Evaluate under ``eval_delay`` into ``out_dir``, write metrics.json and TensorBoard; the metrics."""
-        metrics, _ = self.evaluate(out_dir=out_dir)
+        metrics, _ = self.evaluate(out_dir=out_dir, unverified=True)  # the run's record: its verdict says it
         self.folder.close(metrics, out_dir)
         return read_json(out_dir / "metrics.json")
 

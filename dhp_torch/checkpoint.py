@@ -6,22 +6,27 @@ iteration) and ``model.pt`` (the identified model alone, reusable as ``model.che
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import torch
 
 from dhp_torch.algorithms.base import Controller
-from dhp_torch.artifacts import atomic_write
+from dhp_torch.artifacts import atomic_write, read_json
 from dhp_torch.config import ConfigError, affordable, short_reason
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.ensemble import ModelEnsemble
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet, at_delay
+from dhp_torch.observers import TRAINING_FILE
 from dhp_torch.paths import existing_file
 from dhp_torch.plants import Plant
 from dhp_torch.state import CurrentState, StateView, check_window, from_info
+from dhp_torch.verdict import require_verified
 
 NETWORKS_FILE = "networks.pt"
 MODEL_FILE = "model.pt"
+
+log = logging.getLogger(__name__)
 
 
 def save_networks(path: str | Path, **nets: TanhNet | ModelEnsemble | dict) -> Path:
@@ -203,21 +208,39 @@ def _taus(tau: int | None, inputs: torch.Tensor) -> torch.Tensor | None:
 POLICY_0 = "u = 0 (eq. (8)): the training stopped after iteration 0, before the action network was fitted"
 
 
+def read_training(run: Path, key: str) -> dict:
+    """A run folder's training.json (its verdict), or a ConfigError on ``key`` if missing or damaged."""
+    try:
+        training = read_json(existing_file(run / TRAINING_FILE, key))
+    except (OSError, ValueError) as exc:
+        raise ConfigError(key, f"cannot read {run / TRAINING_FILE} (damaged?): {short_reason(exc)}") from None
+    if not isinstance(training, dict):
+        raise ConfigError(key, f"{run / TRAINING_FILE} is not a JSON object: damaged or not a run's")
+    return training
+
+
 def trained_controller(
-    plant: Plant, delay: DelaySchedule | None = None, run_dir: str | None = None
+    plant: Plant, delay: DelaySchedule | None = None, run_dir: str | None = None, unverified: bool = False
 ) -> Controller:
-    """``controller=trained controller.run_dir=…``: the action network of a training run directory."""
-    return trained_run(plant, delay, run_dir)[0]
+    """``controller=trained controller.run_dir=…``: the action network of a training run directory.
+
+    A training no iterate of which passed the verification on the model is refused unless
+    ``controller.unverified=true`` (:func:`~dhp_torch.verdict.require_verified`).
+    """
+    return trained_run(plant, delay, run_dir, unverified)[0]
 
 
 def trained_run(
-    plant: Plant, delay: DelaySchedule | None, run_dir: str | None
+    plant: Plant, delay: DelaySchedule | None, run_dir: str | None, unverified: bool = False
 ) -> tuple[NetworkController, dict[str, TanhNet]]:
     """The action of a training run directory as a controller, checked, and every network it holds."""
     if not run_dir:
         raise ConfigError("controller.run_dir", "set it to a training run directory (holding networks.pt)")
     run = Path(run_dir)
     nets, meta = load_networks(run / NETWORKS_FILE)
+    training = read_training(run, "controller.run_dir")
+    if note := require_verified(training, "controller=trained", bool(unverified), "controller.unverified"):
+        log.warning(note)
     if "action" not in nets:
         raise ConfigError("controller.run_dir", f"{run / NETWORKS_FILE} holds no action network")
     trained_on = meta.get("plant")

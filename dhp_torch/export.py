@@ -45,6 +45,7 @@ from dhp_torch.config import ConfigError, boolean, exit_on_config_error, exit_on
 from dhp_torch.networks import at_delay
 from dhp_torch.pipeline.evaluate import require_trained
 from dhp_torch.runtime import configure
+from dhp_torch.verdict import require_verified
 
 log = logging.getLogger(__name__)
 
@@ -149,6 +150,7 @@ def export_agent(
     member: int | str = 0,
     dtype: str = "float64",
     check: bool = True,
+    unverified: bool = False,
 ) -> dict:
     """Write the agent's action network to ``path`` (atomically) and return what was written.
 
@@ -168,6 +170,9 @@ def export_agent(
         Run the written file (onnxruntime, or ``torch.jit.load``) on :data:`CHECK_STATES` states of the
         operating box and compare with ``agent.predict``; a difference above :data:`TOLERANCE` raises
         and nothing is written.
+    unverified
+        Export a member whose training never passed the verification on the model (a diverged one,
+        one stopped at i_max): refused without it, before anything is written.
 
     Returns
     -------
@@ -180,6 +185,8 @@ def export_agent(
     dtype = one_of(dtype, "dtype", tuple(DTYPES))
     path = _output(path)
     policy, j = policy_of(agent, member)
+    if note := require_verified(agent.training, "export", unverified, member=j):
+        log.warning(note)
     policy = copy.deepcopy(policy).to(DTYPES[dtype]).eval()  # the agent's own network stays float64
     D = policy.view.action_in + policy.scheduled
     example = torch.zeros(2, D, dtype=DTYPES[dtype])
@@ -314,11 +321,11 @@ def _check(agent, path: Path, format: str, member: int | None, dtype: str) -> fl
         steps = np.repeat(37 * np.arange(CHECK_STEPS), -(-len(obs) // CHECK_STEPS))[: len(obs)]
     delays = agent.action.delays
     taus = np.resize(np.asarray(delays if delays is not None else [0]), len(obs))
-    want = np.asarray(agent.predict(obs[:1], k=0, tau=int(taus[0])))  # shape: (…, 1, m)
+    want = np.asarray(agent.predict(obs[:1], k=0, tau=int(taus[0]), unverified=True))  # shape: (…, 1, m)
     want = np.zeros((*want.shape[:-2], len(obs), want.shape[-1]))
     for k, tau in sorted(set(zip(steps.tolist(), taus.tolist(), strict=True))):
         rows = (steps == k) & (taus == tau)
-        want[..., rows, :] = agent.predict(obs[rows], k=int(k), tau=int(tau))
+        want[..., rows, :] = agent.predict(obs[rows], k=int(k), tau=int(tau), unverified=True)
     if agent.view.phase:
         omega = agent.view.omega[0 if member is None else member]
         obs = np.concatenate((obs, np.cos(omega * steps)[:, None], np.sin(omega * steps)[:, None]), axis=1)
@@ -365,7 +372,8 @@ def run(cfg: DictConfig) -> dict:
     agent = load(path)
     member = cfg.get("member", 0)
     member = "all" if member == "all" else member
-    record = export_agent(agent, out, format=format, member=member, dtype=dtype, check=check)
+    unverified = boolean(cfg.get("unverified", False), "unverified")
+    record = export_agent(agent, out, format, member, dtype, check, unverified)
     record["run"] = str(path)
     return record
 

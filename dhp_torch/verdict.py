@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from collections import Counter
 
+from dhp_torch.errors import ConfigError
+
 WORKS = "converged"
 
 
@@ -82,3 +84,44 @@ def training_status(training: dict, evaluation: dict | None = None) -> str:
             "on the plant"
         )
     return text + (" (reused from cache)" if training.get("reused_from") else "")
+
+
+def unverified_members(training: dict, member: int | None = None) -> list[str]:
+    """The members whose controller never passed the verification on the model, each as ``seed s: status``.
+
+    A member counts when its record says ``verified: false`` under a verification that was on (a
+    status ``unverified`` means the user switched it off: their choice, not a failure). Empty: every
+    member's kept iterate is a verified one. ``member``: that member of an ensemble only.
+    """
+    members = training.get("members", [training])
+    return [
+        f"seed {m.get('seed', j)}: {_words(str(m.get('status', 'running')))}"
+        for j, m in enumerate(members)
+        if (member is None or j == member) and not m.get("verified") and m.get("status") != "unverified"
+    ]
+
+
+def require_verified(
+    training: dict, what: str, unverified: bool = False, key: str = "unverified", member: int | None = None
+) -> str | None:
+    """Refuse to hand out a controller that no verification passed, unless ``unverified`` is asked for.
+
+    A training that diverged, or stopped with no iterate whose controller passed the verification on
+    the model, keeps its last iterate, which may not even stabilise the model. ``what`` (``predict``,
+    ``export``) is refused with a :class:`~dhp_torch.errors.ConfigError` on ``key`` naming the members
+    and the way out; with ``unverified`` the call goes on and the returned line says what it uses
+    (``None``: nothing to say). ``member``: only that member of an ensemble is handed out.
+    """
+    bad = unverified_members(training, member)
+    if not bad:
+        return None
+    which = "; ".join(bad)
+    if not unverified:
+        raise ConfigError(
+            key,
+            f"{what} refused: no iterate of this training passed the verification on the model ({which}); "
+            f"its last iterate may not stabilise the plant. Set {key}=true to use it anyway",
+        )
+    return (
+        f"warning: {what} uses the last iterate, which never passed the verification on the model ({which})"
+    )

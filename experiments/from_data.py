@@ -54,7 +54,7 @@ class StateOnly(gym.ObservationWrapper):
 def run(agent: DHP) -> dict:
     start = time.perf_counter()
     agent.learn()
-    metrics, _ = agent.evaluate()
+    metrics, _ = agent.evaluate(unverified=True)
     return {
         "J": metrics["cost"],
         "t_s": metrics["settling_time"],

@@ -61,7 +61,7 @@ def main() -> None:
         L = max(controller.history_len, delay.bound) + 1
         traj = simulate(plant, controller, delay, phi=plant.initial_history(L - 1).expand(E, L, plant.n))
         runs[i] = [traj.metrics(plant, j) for j in range(E)]
-    kept = agent.evaluate()[0]["members"]
+    kept = agent.evaluate(unverified=True)[0]["members"]
     print(
         f"{args.plant}, τ = {args.delay}, seeds {args.seed}…{args.seed + E - 1}, phase={args.phase}: "
         f"{len(runs)} iterates each; target t_s ≤ {args.t_max} at J ≤ {args.j_max}"

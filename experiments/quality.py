@@ -82,7 +82,9 @@ def train_and_evaluate(
     tag = "_".join([plant_name, delay_name, f"s{seed}", *overrides]).replace("/", "-")[:180]
     agent.learn(Path(out) / tag)
     wall = time.perf_counter() - t0
-    return wall, {name: agent.evaluate(schedule).metrics for name, schedule in schedules.items()}
+    return wall, {
+        name: agent.evaluate(schedule, unverified=True).metrics for name, schedule in schedules.items()
+    }
 
 
 def main() -> None:
