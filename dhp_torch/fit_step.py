@@ -72,10 +72,10 @@ class FitStep:
         critic_i = None if critic_i is None else pick(critic_i)
         inputs = view.action_input(batch.window, batch.x_del)
         with torch.no_grad():
-            u_now = at_delay(action, inputs, batch.tau) if i > 0 else None
+            u_now = at_delay(action, inputs, batch.tau) if critic_i is not None else None
             weight = batch.weight * self.successor_inside(model, batch, u_now)
         action_loss = torch.zeros(len(idx), dtype=weight.dtype)
-        if i == 0:  # V_0 = 0: u_0 = 0 (eq. (8)); the action network is first fitted to u_1
+        if critic_i is None:  # V_0 = 0: u_0 = 0 (eq. (8)); the action network is first fitted to u_1
             policy = None
         else:
             u_target = algo.action_solution(critic_i, model, batch, u_now, s.newton_steps)

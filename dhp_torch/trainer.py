@@ -51,6 +51,7 @@ from dhp_torch.plants.model import ModelPlant
 from dhp_torch.resume import RESUME_FILE
 from dhp_torch.simulate import simulate
 from dhp_torch.verify import Verifier, VerifySettings
+from dhp_torch.warm_start import check_start, lqr_start
 
 SAMPLING = ("box", "trajectory", "mixed")
 __all__ = ["ADPTrainer", "IterationLog", "TrainerSettings", "TrainingDivergedError", "TrainingResult"]
@@ -171,8 +172,11 @@ class ADPTrainer:
         callbacks: Sequence[Callback] = (),
         seeds: Sequence[int] | None = None,
         verify: VerifySettings | None = None,
+        start: str = "zero",
     ) -> None:
         self.algo, self.plant, self.model = algorithm, plant, model
+        self.start = check_start(start, algorithm, critic.linear, action.linear)
+        self.start_record: list[dict] | None = None
         self.critic, self.action, self.delay = critic, action, delay
         self.gens = [generators] if isinstance(generators, torch.Generator) else list(generators)
         self.members = E = critic.members
@@ -235,13 +239,17 @@ class ADPTrainer:
         self.bind_clock()
         if resume is not None:
             first_i, spent = self.load_state_dict(resume), resume["seconds"]
+        elif self.start == "lqr":  # V_0 = the identified model's LQR (dhp_torch.warm_start)
+            self.start_record = lqr_start(self.model, self.plant, self.view.b, self.critic, self.action)
+            self.critic_i = copy.deepcopy(self.critic).requires_grad_(False)
         for cb in self.callbacks:
             cb.on_train_start(self)
         try:
             for i in range(first_i, s.i_max):
                 t0 = time.perf_counter()
                 active = self.active
-                batch = self.source.sample(None if i == 0 else self.policy)
+                fresh = self.critic_i is None  # V_0 = 0: the policy is u_0 = 0 (eq. (8))
+                batch = self.source.sample(None if fresh else self.policy)
                 idx = torch.nonzero(active).flatten()
                 nets = (self.model, self.critic, self.action)
                 action_loss, critic_loss, states_used = self.fit_step(
@@ -249,9 +257,9 @@ class ADPTrainer:
                 )
                 change, relative = self.change(self.critic, self.critic_i)
                 self.critic_i = copy.deepcopy(self.critic).requires_grad_(False)
-                V_model, V_true = self.rollout_costs(zero=i == 0)
+                V_model, V_true = self.rollout_costs(zero=fresh)
                 V_critic = self._critic_values()
-                checks = self._verify(i)
+                checks = self._verify(fresh)
                 rows = []
                 for j, member in enumerate(self.result.members):
                     if member.status != "running":
@@ -300,10 +308,10 @@ class ADPTrainer:
                 cb.on_train_end(self, self.result)
         return self.result
 
-    def _verify(self, i: int) -> list | None:
-        """The verification of every member's current controller (``None`` when off, and at i = 0, where
-        the action network has not been fitted yet: u_0 = 0)."""
-        if not self.verify.enabled or i == 0:
+    def _verify(self, fresh: bool) -> list | None:
+        """The verification of every member's current controller (``None`` when off, and on the first
+        iteration from V_0 = 0 (``fresh``), where the action network has not been fitted yet: u_0 = 0)."""
+        if not self.verify.enabled or fresh:
             return None
         return self.verifier.check(NetworkController(self.action, self.view))
 
@@ -318,6 +326,7 @@ class ADPTrainer:
             "generators": [g.get_state() for g in self.gens],
             "draws": self.algo.planning.generator.get_state(),  # algo.distribution=diagonal|ball
             "source": self.source.state_dict(),
+            **({"start": self.start_record} if self.start_record is not None else {}),
             **self.book.state_dict(),
         }
 
@@ -332,6 +341,7 @@ class ADPTrainer:
             self.algo.planning.generator.set_state(state["draws"])
         self.source.load_state_dict(state["source"])
         self.book.load_state_dict(state)
+        self.start_record = state.get("start", self.start_record)
         self.completed = state["completed"]
         return state["completed"] + 1
 
@@ -381,4 +391,6 @@ class ADPTrainer:
             "sampling": self.settings.sampling,
             "seconds": self.result.seconds,
         }
+        if self.start != "zero":  # the paper's V_0 = 0 is the record without this key
+            out["start"] = self.start_record if self.start_record is not None else self.start
         return self.book.summary(out)

@@ -4,6 +4,8 @@ state: current        # current: the paper (critic λ̂(x(k)), action û(x(k), x
 window: null          # b of the window view; null = the training delay's bound
 action_delayed: false # window view: true = the action also reads x(k−τ(k)), so it knows τ(k) at run time as the
                       # paper's action does (one controller for several delays: u = K z + M x(k−τ))
+start: zero           # V_0 of the iteration: zero (Algorithm 1 as printed: u_0 = 0) | lqr: the identified model's
+                      # delay-augmented LQR in the linear parts (window view with linear parts; dhp_torch/warm_start.py)
 derivative: partial   # partial: eq. (26) as printed (u_i fixed); total: adds the ∂u/∂x(k) path
 costate: null         # what the critic learns: window (the window view's default): ∂V/∂z(k), all n(b+1) entries;
                       # current (the paper's view's default): ∂V/∂x(k), eq. (26) as printed (in the window view the

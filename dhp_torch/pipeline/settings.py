@@ -73,6 +73,9 @@ class RunSettings:
     dual_mode
         ``eval.dual_mode``: evaluate the dual-mode law of :mod:`dhp_torch.terminal` instead of the
         action alone (``None``: the action alone).
+    start
+        ``algo.start``: where the iteration starts, V_0 = 0 (``zero``) or the identified model's LQR
+        (``lqr``; :mod:`dhp_torch.warm_start`).
     """
 
     seed: int
@@ -87,6 +90,7 @@ class RunSettings:
     resume: bool = False
     logger: bool = False
     dual_mode: DualModeSettings | None = None
+    start: str = "zero"
     data_model: dict = field(default_factory=dict)
     """Recorded data: what the identification record gains (the delay estimate's scores)."""
     data_metrics: dict = field(default_factory=dict)
@@ -115,7 +119,7 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         raise ConfigError(
             "seed", f"must be ≤ {SEED_MAX - E + 1} with ensemble={E} (member j has seed + j ≤ {SEED_MAX})"
         )
-    algo_cfg = {k: v for k, v in cfg.algo.items() if k not in ("critic", "action")}
+    algo_cfg = {k: v for k, v in cfg.algo.items() if k not in ("critic", "action", "start")}
     algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant, delay=source.delay)
     check_window(algorithm.view, source.eval_delay, "eval.delay")
     raw = (cfg.get("eval") or {}).get("dual_mode")
@@ -143,6 +147,7 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         data_model=data_model,
         data_metrics=data_metrics,
         dual_mode=dual,
+        start=str(cfg.algo.get("start", "zero")),
     )
     return settings, algorithm
 

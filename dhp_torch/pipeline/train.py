@@ -91,6 +91,7 @@ def build_trainer(
         settings.trainer,
         seeds=settings.seeds,
         verify=settings.verify,
+        start=settings.start,
     )
 
 
