@@ -14,7 +14,7 @@ from omegaconf import DictConfig
 
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.analysis import AnalysisSettings, analyze, check_run_dir
-from dhp_torch.config import exit_on_config_error, exit_on_hydra_error
+from dhp_torch.config import CONFIG_DIR, exit_on_config_error, exit_on_hydra_error
 from dhp_torch.runtime import configure
 
 log = logging.getLogger(__name__)
@@ -45,7 +45,7 @@ def summary(record: dict) -> str:
 
 
 @exit_on_hydra_error
-@hydra.main(config_path="../configs", config_name="analyze", version_base="1.3")
+@hydra.main(config_path=str(CONFIG_DIR), config_name="analyze", version_base="1.3")
 @exit_on_config_error
 def main(cfg: DictConfig) -> None:
     line = summary(run(cfg))

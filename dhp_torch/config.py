@@ -6,6 +6,7 @@ key and says what is allowed, before any simulation or training starts.
 
 from __future__ import annotations
 
+import importlib.resources
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -15,8 +16,22 @@ import torch
 
 from dhp_torch.constants import DTYPE
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
-"""The ``configs/`` folder, found by package location (editable install), never by cwd."""
+
+def find_config_dir() -> Path:
+    """The ``configs/`` folder, found by package location, never by cwd.
+
+    A wheel carries it as the package data ``dhp_torch/configs`` (pyproject.toml maps the repository's
+    ``configs/`` there); a checkout (an editable install, or the repository on PYTHONPATH) has it
+    beside the package.
+    """
+    packaged = importlib.resources.files("dhp_torch") / "configs"
+    if isinstance(packaged, Path) and packaged.is_dir():
+        return packaged.resolve()
+    return Path(__file__).resolve().parent.parent / "configs"
+
+
+CONFIG_DIR = find_config_dir()
+"""The ``configs/`` folder the apps compose from and :func:`dhp_torch.builders.make_plant` reads."""
 
 
 class ConfigError(ValueError):

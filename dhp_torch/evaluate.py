@@ -17,7 +17,7 @@ from omegaconf import DictConfig
 
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.algorithms.base import Controller, as_controller, build_controller
-from dhp_torch.config import exit_on_config_error, exit_on_hydra_error
+from dhp_torch.config import CONFIG_DIR, exit_on_config_error, exit_on_hydra_error
 from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.labels import run_label
 from dhp_torch.pipeline.evaluate import (  # noqa: F401  (re-exported: they had their home here)
@@ -108,7 +108,7 @@ def output_dir(out_dir: str | Path | None) -> Path:
 
 
 @exit_on_hydra_error
-@hydra.main(config_path="../configs", config_name="evaluate", version_base="1.3")
+@hydra.main(config_path=str(CONFIG_DIR), config_name="evaluate", version_base="1.3")
 @exit_on_config_error
 def main(cfg: DictConfig) -> float | None:
     metrics = run(cfg)

@@ -41,7 +41,15 @@ from omegaconf import DictConfig
 
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.artifacts import atomic_write
-from dhp_torch.config import ConfigError, boolean, exit_on_config_error, exit_on_hydra_error, integer, one_of
+from dhp_torch.config import (
+    CONFIG_DIR,
+    ConfigError,
+    boolean,
+    exit_on_config_error,
+    exit_on_hydra_error,
+    integer,
+    one_of,
+)
 from dhp_torch.networks import at_delay
 from dhp_torch.pipeline.evaluate import require_trained
 from dhp_torch.runtime import configure
@@ -386,7 +394,7 @@ def summary(record: dict) -> str:
 
 
 @exit_on_hydra_error
-@hydra.main(config_path="../configs", config_name="export", version_base="1.3")
+@hydra.main(config_path=str(CONFIG_DIR), config_name="export", version_base="1.3")
 @exit_on_config_error
 def main(cfg: DictConfig) -> None:
     line = summary(run(cfg))

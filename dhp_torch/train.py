@@ -22,7 +22,7 @@ from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of -
 from dhp_torch.algorithms.base import Controller, build_controller
 from dhp_torch.api import ADPAgent
 from dhp_torch.artifacts import begin_run
-from dhp_torch.config import ConfigError, exit_on_config_error, exit_on_hydra_error, random_seed
+from dhp_torch.config import CONFIG_DIR, ConfigError, exit_on_config_error, exit_on_hydra_error, random_seed
 from dhp_torch.evaluate import evaluate_controller, output_dir, summary_line
 from dhp_torch.pipeline.source import Source
 from dhp_torch.provenance import stamp
@@ -60,7 +60,7 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
 
 
 @exit_on_hydra_error
-@hydra.main(config_path="../configs", config_name="train", version_base="1.3")
+@hydra.main(config_path=str(CONFIG_DIR), config_name="train", version_base="1.3")
 @exit_on_config_error
 def main(cfg: DictConfig) -> float:
     # resume=true hydra.run.dir=<run> from the run folder alone: the run's own recorded training, the
