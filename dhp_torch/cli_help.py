@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import re
 import textwrap
+from collections.abc import Sequence
 
+from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
 from dhp_torch.config import CONFIG_DIR
@@ -22,12 +24,15 @@ WIDTH = 100
 _NAME_WIDTH = 18
 
 
-def group_options(group: str) -> list[str]:
-    """The options of ``group`` on Hydra's config search path (``configs/`` when Hydra is not running)."""
-    from hydra.core.global_hydra import GlobalHydra
+def group_options(group: str, config_name: str | None = None, overrides: Sequence[str] = ()) -> list[str]:
+    """The options of ``group`` on Hydra's config search path (``configs/`` when Hydra is not running).
 
+    The search path is the app's (``configs/`` and ``--config-dir``) with the ``hydra.searchpath`` of
+    the primary config ``config_name`` or of ``overrides`` (a user's own config folder) added.
+    """
     if GlobalHydra.instance().is_initialized():
-        return sorted(GlobalHydra.instance().config_loader().get_group_options(group))
+        loader = GlobalHydra.instance().config_loader()
+        return sorted(loader.get_group_options(group, config_name=config_name, overrides=list(overrides)))
     return sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml"))
 
 
@@ -47,11 +52,12 @@ def description(group: str, option: str) -> str:
     return re.split(r"(?<=\.)\s+(?=[A-Za-z])", text, maxsplit=1)[0]  # not at "eq. (26)"
 
 
-def format_options(group: str, selected: str | None = None) -> str:
-    """One indented line per option of ``group``: name (``*`` when selected) and description."""
+def format_options(group: str, selected: str | None = None, options: Sequence[str] | None = None) -> str:
+    """One indented line per option of ``group`` (default: :func:`group_options`): name (``*`` when
+    selected) and description."""
     out = []
     indent = " " * (2 + _NAME_WIDTH)
-    for option in group_options(group):
+    for option in group_options(group) if options is None else options:
         name = f"{option} *" if option == selected else option
         first = f"  {name:<{_NAME_WIDTH - 1}} "
         out.append(
@@ -67,7 +73,10 @@ def format_options(group: str, selected: str | None = None) -> str:
 
 def _resolve_options(group: str, *, _root_) -> str:
     choices = OmegaConf.select(_root_, "hydra.runtime.choices", default=None) or {}
-    return format_options(group, choices.get(group))
+    config_name = OmegaConf.select(_root_, "hydra.job.config_name", default=None)
+    overrides = OmegaConf.select(_root_, "hydra.overrides.hydra", default=None) or []
+    options = group_options(group, config_name, [str(o) for o in overrides])
+    return format_options(group, choices.get(group), options)
 
 
 def register_resolver() -> None:

@@ -96,16 +96,20 @@ def test_the_installed_wheel_finds_its_configs_from_an_empty_folder(site, tmp_pa
 
 
 def test_the_installed_apps_help_and_train_with_a_users_config_folder(site, tmp_path):
-    proc = _run(site, tmp_path, "-m", "dhp_torch.train", "--help")
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.startswith("== python -m dhp_torch.train ==\n")
-    assert "Example 3 (Section 5.3): two-stage chemical reactor" in proc.stdout  # read from the wheel
-
     mine = tmp_path / "my_configs" / "plant"  # docs/extending.md: a plant of the user's own
     mine.mkdir(parents=True)
     text = (site / "dhp_torch" / "configs" / "plant" / "example1.yaml").read_text(encoding="utf-8")
     (mine / "mine.yaml").write_text(text.replace("name: example1", "name: mine"), encoding="utf-8")
-    args = ["hydra.searchpath=[file://my_configs]", "plant=mine", "hydra.run.dir=run", *TINY_CLI]
+    searchpath = "hydra.searchpath=[file://my_configs]"
+
+    proc = _run(site, tmp_path, "-m", "dhp_torch.train", "--help", searchpath)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("== python -m dhp_torch.train ==\n")
+    assert "Example 3 (Section 5.3): two-stage chemical reactor" in proc.stdout  # read from the wheel
+    plants = proc.stdout.split("\nplant: ")[1].split("\ndelay: ")[0]
+    assert "\n  mine " in plants and "\n  example1 *" in plants  # the user's folder is listed too
+
+    args = [searchpath, "plant=mine", "hydra.run.dir=run", *TINY_CLI]
     proc = _run(site, tmp_path, "-m", "dhp_torch.train", *args)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith("mine | dhp | train tau=2"), proc.stdout
