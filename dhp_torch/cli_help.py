@@ -5,6 +5,8 @@ Hydra's ``$APP_CONFIG_GROUPS`` lists every group of ``configs/``, which the two 
 ``configs/hydra/help/`` list their own groups instead, one ``${dhp_options:<group>}`` each; the
 resolver below expands it to the group's options, read from Hydra's config search path when it
 runs, each with the first sentence of its file's header comment, and the selected one starred.
+``${dhp_names:<group>}`` lists a group of many presets (``experiment``) by name in one wrapped list,
+with the selected one's sentence below it.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from omegaconf import OmegaConf
 from dhp_torch.config import CONFIG_DIR
 
 RESOLVER = "dhp_options"
+NAMES_RESOLVER = "dhp_names"
 WIDTH = 100
 """Help lines are wrapped to this many columns."""
 _NAME_WIDTH = 18
@@ -71,17 +74,47 @@ def format_options(group: str, selected: str | None = None, options: Sequence[st
     return "\n".join(out).replace("$", "$$")  # Hydra fills the template with string.Template
 
 
-def _resolve_options(group: str, *, _root_) -> str:
-    choices = OmegaConf.select(_root_, "hydra.runtime.choices", default=None) or {}
+def format_names(group: str, selected: str | None = None, options: Sequence[str] | None = None) -> str:
+    """The options of ``group`` (default: :func:`group_options`) as one comma-separated list wrapped to
+    :data:`WIDTH` (``*`` when selected), and below it the selected one's description: for a group of
+    many presets, which would take a screen at one line each."""
+    options = list(group_options(group) if options is None else options)
+    names = [f"{o} *" if o == selected else o for o in options]
+    lines = [" "]
+    for k, name in enumerate(names):
+        item = f" {name}" + ("," if k < len(names) - 1 else "")
+        if len(lines[-1]) + len(item) > WIDTH:
+            lines.append(" ")
+        lines[-1] += item
+    out = "\n".join(lines)
+    if selected in options:
+        text = f"{selected}: {description(group, selected) or '-'}"
+        out += "\n" + textwrap.fill(text, width=WIDTH, initial_indent=" " * 4, subsequent_indent=" " * 4)
+    return out.replace("$", "$$")
+
+
+def _search(_root_) -> tuple[str | None, list[str], dict]:
+    """The primary config's name, Hydra's own overrides (``hydra.searchpath``) and the chosen options."""
     config_name = OmegaConf.select(_root_, "hydra.job.config_name", default=None)
     overrides = OmegaConf.select(_root_, "hydra.overrides.hydra", default=None) or []
-    options = group_options(group, config_name, [str(o) for o in overrides])
-    return format_options(group, choices.get(group), options)
+    choices = OmegaConf.select(_root_, "hydra.runtime.choices", default=None) or {}
+    return config_name, [str(o) for o in overrides], choices
+
+
+def _resolve_options(group: str, *, _root_) -> str:
+    config_name, overrides, choices = _search(_root_)
+    return format_options(group, choices.get(group), group_options(group, config_name, overrides))
+
+
+def _resolve_names(group: str, *, _root_) -> str:
+    config_name, overrides, choices = _search(_root_)
+    return format_names(group, choices.get(group), group_options(group, config_name, overrides))
 
 
 def register_resolver() -> None:
-    """Register ``${dhp_options:<group>}`` (idempotent)."""
+    """Register ``${dhp_options:<group>}`` and ``${dhp_names:<group>}`` (idempotent)."""
     OmegaConf.register_new_resolver(RESOLVER, _resolve_options, replace=True)
+    OmegaConf.register_new_resolver(NAMES_RESOLVER, _resolve_names, replace=True)
 
 
 register_resolver()

@@ -38,6 +38,10 @@ def _help(tmp_path, app: str, *args: str) -> str:
     return proc.stdout
 
 
+NAMES_ONLY = {"experiment"}
+"""Groups listed by name alone, in one comma-separated list (wrapped), not one option a line."""
+
+
 def _groups(text: str) -> dict[str, list[str]]:
     """{group: [option, …]} from the "Config groups" section ("name *" marks the selected one)."""
     section = text.split("== Config groups")[1].split("\n== ")[0].splitlines()[1:]
@@ -45,6 +49,8 @@ def _groups(text: str) -> dict[str, list[str]]:
     for line in section:
         if line and not line.startswith(" "):
             groups[line.split(":")[0]] = []
+        elif line.startswith("  ") and not line.startswith("   ") and list(groups)[-1] in NAMES_ONLY:
+            groups[list(groups)[-1]] += [name.strip() for name in line.split(",") if name.strip()]
         elif line.startswith("  ") and not line.startswith("   "):
             name = line.split()[0] + (" *" if line.split()[1:2] == ["*"] else "")
             groups[list(groups)[-1]].append(name)
@@ -66,6 +72,14 @@ def test_help_lists_the_apps_own_groups_and_options(tmp_path, app, selected):
     examples = text.split("== Examples ==\n")[1].split("\n\n")[0].splitlines()
     assert len(examples) == 2 and all(e.startswith(f"python -m dhp_torch.{app} ") for e in examples)
     assert "--hydra-help" in text and "$" not in text
+    assert len(text.splitlines()) <= 100  # the experiment presets by name: 174 lines at one a line
+
+
+def test_train_help_describes_the_selected_experiment_below_the_names(tmp_path):
+    text = _help(tmp_path, "train", "experiment=table3")
+    assert _groups(text)["experiment"].count("table3 *") == 1
+    entry = text.split("\nexperiment: ")[1].split("\n\n")[0]
+    assert "\n    table3: Table 3 (reactor): DHP in the paper's view" in entry
 
 
 def test_option_description_is_the_first_sentence_of_the_header_comment():

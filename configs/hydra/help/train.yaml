@@ -1,5 +1,6 @@
 # --help of python -m dhp_torch.train: the groups this app accepts (not controller), with options.
-# ${dhp_options:<group>} lists a group's options (dhp_torch/cli_help.py); Hydra then fills $-names.
+# ${dhp_options:<group>} lists a group's options, ${dhp_names:<group>} its names alone
+# (dhp_torch/cli_help.py); Hydra then fills $-names.
 app_name: python -m dhp_torch.train
 header: |-
   == ${hydra.help.app_name} ==
@@ -30,8 +31,8 @@ template: |-
   ${dhp_options:verify}
   logger: TensorBoard (logger.enabled=false turns it off)
   ${dhp_options:logger}
-  experiment: the sweeps behind the paper's tables (use with -m)
-  ${dhp_options:experiment}
+  experiment: the sweeps behind the paper's tables (with -m; experiment=<name> --help describes one)
+  ${dhp_names:experiment}
 
   == Other keys (key=value) ==
   seed=0, threads=null (torch threads), train_cache=null (a folder: reuse a training across
