@@ -5,29 +5,37 @@ Hydra's ``$APP_CONFIG_GROUPS`` lists every group of ``configs/``, which the two 
 ``configs/hydra/help/`` list their own groups instead, one ``${dhp_options:<group>}`` each; the
 resolver below expands it to the group's options, read from Hydra's config search path when it
 runs, each with the first sentence of its file's header comment, and the selected one starred.
+``${dhp_names:<group>}`` lists a group of many presets (``experiment``) by name in one wrapped list,
+with the selected one's sentence below it.
 """
 
 from __future__ import annotations
 
 import re
 import textwrap
+from collections.abc import Sequence
 
+from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
 from dhp_torch.config import CONFIG_DIR
 
 RESOLVER = "dhp_options"
+NAMES_RESOLVER = "dhp_names"
 WIDTH = 100
 """Help lines are wrapped to this many columns."""
 _NAME_WIDTH = 18
 
 
-def group_options(group: str) -> list[str]:
-    """The options of ``group`` on Hydra's config search path (``configs/`` when Hydra is not running)."""
-    from hydra.core.global_hydra import GlobalHydra
+def group_options(group: str, config_name: str | None = None, overrides: Sequence[str] = ()) -> list[str]:
+    """The options of ``group`` on Hydra's config search path (``configs/`` when Hydra is not running).
 
+    The search path is the app's (``configs/`` and ``--config-dir``) with the ``hydra.searchpath`` of
+    the primary config ``config_name`` or of ``overrides`` (a user's own config folder) added.
+    """
     if GlobalHydra.instance().is_initialized():
-        return sorted(GlobalHydra.instance().config_loader().get_group_options(group))
+        loader = GlobalHydra.instance().config_loader()
+        return sorted(loader.get_group_options(group, config_name=config_name, overrides=list(overrides)))
     return sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml"))
 
 
@@ -47,11 +55,12 @@ def description(group: str, option: str) -> str:
     return re.split(r"(?<=\.)\s+(?=[A-Za-z])", text, maxsplit=1)[0]  # not at "eq. (26)"
 
 
-def format_options(group: str, selected: str | None = None) -> str:
-    """One indented line per option of ``group``: name (``*`` when selected) and description."""
+def format_options(group: str, selected: str | None = None, options: Sequence[str] | None = None) -> str:
+    """One indented line per option of ``group`` (default: :func:`group_options`): name (``*`` when
+    selected) and description."""
     out = []
     indent = " " * (2 + _NAME_WIDTH)
-    for option in group_options(group):
+    for option in group_options(group) if options is None else options:
         name = f"{option} *" if option == selected else option
         first = f"  {name:<{_NAME_WIDTH - 1}} "
         out.append(
@@ -65,14 +74,47 @@ def format_options(group: str, selected: str | None = None) -> str:
     return "\n".join(out).replace("$", "$$")  # Hydra fills the template with string.Template
 
 
-def _resolve_options(group: str, *, _root_) -> str:
+def format_names(group: str, selected: str | None = None, options: Sequence[str] | None = None) -> str:
+    """The options of ``group`` (default: :func:`group_options`) as one comma-separated list wrapped to
+    :data:`WIDTH` (``*`` when selected), and below it the selected one's description: for a group of
+    many presets, which would take a screen at one line each."""
+    options = list(group_options(group) if options is None else options)
+    names = [f"{o} *" if o == selected else o for o in options]
+    lines = [" "]
+    for k, name in enumerate(names):
+        item = f" {name}" + ("," if k < len(names) - 1 else "")
+        if len(lines[-1]) + len(item) > WIDTH:
+            lines.append(" ")
+        lines[-1] += item
+    out = "\n".join(lines)
+    if selected in options:
+        text = f"{selected}: {description(group, selected) or '-'}"
+        out += "\n" + textwrap.fill(text, width=WIDTH, initial_indent=" " * 4, subsequent_indent=" " * 4)
+    return out.replace("$", "$$")
+
+
+def _search(_root_) -> tuple[str | None, list[str], dict]:
+    """The primary config's name, Hydra's own overrides (``hydra.searchpath``) and the chosen options."""
+    config_name = OmegaConf.select(_root_, "hydra.job.config_name", default=None)
+    overrides = OmegaConf.select(_root_, "hydra.overrides.hydra", default=None) or []
     choices = OmegaConf.select(_root_, "hydra.runtime.choices", default=None) or {}
-    return format_options(group, choices.get(group))
+    return config_name, [str(o) for o in overrides], choices
+
+
+def _resolve_options(group: str, *, _root_) -> str:
+    config_name, overrides, choices = _search(_root_)
+    return format_options(group, choices.get(group), group_options(group, config_name, overrides))
+
+
+def _resolve_names(group: str, *, _root_) -> str:
+    config_name, overrides, choices = _search(_root_)
+    return format_names(group, choices.get(group), group_options(group, config_name, overrides))
 
 
 def register_resolver() -> None:
-    """Register ``${dhp_options:<group>}`` (idempotent)."""
+    """Register ``${dhp_options:<group>}`` and ``${dhp_names:<group>}`` (idempotent)."""
     OmegaConf.register_new_resolver(RESOLVER, _resolve_options, replace=True)
+    OmegaConf.register_new_resolver(NAMES_RESOLVER, _resolve_names, replace=True)
 
 
 register_resolver()

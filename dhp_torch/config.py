@@ -6,6 +6,7 @@ key and says what is allowed, before any simulation or training starts.
 
 from __future__ import annotations
 
+import importlib.resources
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -17,8 +18,22 @@ from dhp_torch.constants import DTYPE
 from dhp_torch.errors import ConfigError
 from dhp_torch.paths import check_name, config_name
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
-"""The ``configs/`` folder, found by package location (editable install), never by cwd."""
+
+def find_config_dir() -> Path:
+    """The ``configs/`` folder, found by package location, never by cwd.
+
+    A wheel carries it as the package data ``dhp_torch/configs`` (pyproject.toml maps the repository's
+    ``configs/`` there); a checkout (an editable install, or the repository on PYTHONPATH) has it
+    beside the package.
+    """
+    packaged = importlib.resources.files("dhp_torch") / "configs"
+    if isinstance(packaged, Path) and packaged.is_dir():
+        return packaged.resolve()
+    return Path(__file__).resolve().parent.parent / "configs"
+
+
+CONFIG_DIR = find_config_dir()
+"""The ``configs/`` folder the apps compose from and :func:`dhp_torch.builders.make_plant` reads."""
 
 
 def short_reason(exc: BaseException, limit: int = 160) -> str:
