@@ -1,0 +1,153 @@
+"""``python -m dhp_torch.benchmarks half=… seeds=3 out=<folder> [plants=…] [jobs=1] [algo=…] [key=value …]``.
+
+Runs every (plant, seed) cell of the chosen half with the given training settings, writes each cell
+to ``<out>/<settings-hash>/<plant>/seed<k>.json`` as it finishes (a re-run skips cells done), then
+prints the table and writes it to ``<out>/table.md`` (and ``<out>/<settings-hash>/table.md``). Any
+other ``key=value`` is a training setting as :class:`~dhp_torch.api.DHP` takes it (``trainer.i_max=120
+model.samples=20000``; values are read as YAML). A bad argument is one line naming the key, exit 2.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+
+import yaml
+
+from dhp_torch.artifacts import read_json, write_json, write_text
+from dhp_torch.benchmarks.plants import HALVES, SUITE
+from dhp_torch.benchmarks.suite import (
+    build_agent,
+    cell_path,
+    code_fingerprint,
+    do_cell,
+    reference_path,
+    settings_hash,
+)
+from dhp_torch.benchmarks.table import markdown
+from dhp_torch.builders import make_delay
+from dhp_torch.config import ConfigError
+
+OPTIONS = {
+    "half": "all",
+    "seeds": "3",
+    "plants": None,
+    "out": "outputs/benchmarks",
+    "jobs": "1",
+    "algo": None,
+}
+"""The command's own keys and their defaults; every other key is a training setting."""
+
+
+def parse(argv: list[str]) -> tuple[dict, dict]:
+    """(options, training settings) from ``key=value`` arguments; a :class:`ConfigError` names a bad key."""
+    options, settings = dict(OPTIONS), {}
+    for arg in argv:
+        key, eq, value = arg.partition("=")
+        if not eq or not key:
+            raise ConfigError(
+                arg, "expected key=value (half, seeds, plants, out, jobs, algo or a training setting)"
+            )
+        if key in options:
+            options[key] = value
+        else:
+            try:
+                settings[key] = yaml.safe_load(value) if value else value
+            except yaml.YAMLError:
+                raise ConfigError(key, f"cannot read {value!r} as a value") from None
+    half = options["half"]
+    if half not in (*HALVES, "all"):
+        raise ConfigError("half", f"must be development, held_out or all, got {half!r}")
+    options["names"] = [n for h, names in HALVES.items() if half in (h, "all") for n in names]
+    if options["plants"]:
+        chosen = [p for p in options["plants"].split(",") if p]
+        unknown = [p for p in chosen if p not in SUITE]
+        if unknown:
+            raise ConfigError("plants", f"unknown {', '.join(unknown)}; the suite has {', '.join(SUITE)}")
+        options["names"] = [n for n in options["names"] if n in chosen]
+        if not options["names"]:
+            raise ConfigError("plants", f"none of {options['plants']} is in half={half}")
+    for key in ("seeds", "jobs"):
+        try:
+            options[key] = int(options[key])
+        except ValueError:
+            raise ConfigError(key, f"must be a whole number ≥ 1, got {options[key]!r}") from None
+        if options[key] < 1:
+            raise ConfigError(key, f"must be ≥ 1, got {options[key]}")
+    return options, settings
+
+
+def check(names: list[str], algo: str | None, settings: dict) -> None:
+    """Build each plant's agent once (no training): every setting is checked before any long work."""
+    for name in names:
+        b = SUITE[name]
+        if b.kind == "equations":  # data and env agents take the same settings; building one is enough
+            build_agent(b, 0, algo, settings)
+            return
+    build_agent(SUITE[names[0]], 0, algo, settings)
+
+
+def collect(out: Path, folder: str, names: list[str], seeds: int) -> dict:
+    """The table's rows by half, from the records on disk."""
+    halves = {}
+    for half, members in HALVES.items():
+        rows = []
+        for name in (n for n in members if n in names):
+            ref_file = reference_path(out, name)
+            if not ref_file.is_file():
+                continue
+            cells = [read_json(p) for k in range(seeds) if (p := cell_path(out, folder, name, k)).is_file()]
+            b = SUITE[name]
+            plant, delay = b.build(), make_delay(b.delay)
+            shape = f"{plant.n}, {plant.m}, {delay.label()}"
+            rows.append(
+                (f"{name} ({b.kind})" if b.kind != "equations" else name, shape, read_json(ref_file), cells)
+            )
+        halves[half] = rows
+    return halves
+
+
+def main(argv: list[str]) -> int:
+    try:
+        options, settings = parse(argv)
+        check(options["names"], options["algo"], settings)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out, algo, seeds = Path(options["out"]), options["algo"], options["seeds"]
+    folder = settings_hash(algo, settings, code_fingerprint())
+    write_json(out / folder / "settings.json", {"algo": algo, "settings": settings, "command": argv})
+    jobs = [(str(out), folder, name, k, algo, settings) for name in options["names"] for k in range(seeds)]
+    start = time.perf_counter()
+    if options["jobs"] == 1:
+        for job in jobs:
+            _report(job, do_cell(*job), start)
+    else:
+        os.environ.setdefault("OMP_NUM_THREADS", "1")
+        with ProcessPoolExecutor(options["jobs"], mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(do_cell, *job): job for job in jobs}
+            for future in as_completed(futures):
+                _report(futures[future], future.result(), start)
+    command = "python -m dhp_torch.benchmarks " + " ".join(argv)
+    table = markdown(collect(out, folder, options["names"], seeds), seeds, command)
+    write_text(out / folder / "table.md", table + "\n")
+    write_text(out / "table.md", table + "\n")
+    print(table)
+    return 0
+
+
+def _report(job: tuple, cell: dict, start: float) -> None:
+    J = "—" if cell["J"] is None else f"{cell['J']:.4f}"
+    print(
+        f"{job[2]} seed{job[3]}: J={J} t_s={cell['settling_time']} {cell['status']} "
+        f"({cell['train_seconds']:.1f} s; {time.perf_counter() - start:.0f} s in all)",
+        flush=True,
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

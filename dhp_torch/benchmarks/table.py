@@ -1,0 +1,87 @@
+"""The suite's table: one row per plant from its cells' records, grouped by half (markdown).
+
+The target of issue 35 per plant: the median J is within 5 % of J* or within 1 % of the nominal LQR,
+whichever is larger; where the nominal LQR is more than 20 % above J*, within 5 % of J*
+(:func:`target_met`).
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Sequence
+
+TARGET_BOUND = 0.05
+"""Median J within 5 % of J* …"""
+TARGET_LQR = 0.01
+"""… or within 1 % of the nominal LQR, whichever allows more …"""
+LQR_FAR = 0.20
+"""… unless the nominal LQR is more than 20 % above J*: then within 5 % of J* only."""
+
+HEADER = (
+    "| plant | n, m, τ | J* | LQR J (/J*−1) | stoch. LQR J | DHP median J | /J*−1 | t_s (seeds) | settled | "
+    "converged | train s | target |"
+)
+
+
+def target_allowance(J_star: float, J_lqr: float | None) -> float:
+    """The largest median J that meets the target (module docstring); ``inf``-free inputs."""
+    by_bound = (1 + TARGET_BOUND) * J_star
+    if J_lqr is None or not math.isfinite(J_lqr) or J_lqr > (1 + LQR_FAR) * J_star:
+        return by_bound
+    return max(by_bound, (1 + TARGET_LQR) * J_lqr)
+
+
+def target_met(J: float | None, J_star: float, J_lqr: float | None) -> bool:
+    """Whether a median J meets the issue's target against J* and the nominal LQR's J."""
+    return J is not None and math.isfinite(J) and J <= target_allowance(J_star, J_lqr)
+
+
+def median_J(cells: Sequence[dict]) -> float | None:
+    """The median over seeds, a diverged seed counted as +inf (``None`` if the median is infinite)."""
+    if not cells:
+        return None
+    J = statistics.median(math.inf if c["J"] is None else c["J"] for c in cells)
+    return J if math.isfinite(J) else None
+
+
+def _num(v: float | None, digits: int = 3) -> str:
+    return "—" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
+
+
+def _gap(J: float | None, J_star: float) -> str:
+    return "—" if J is None or not math.isfinite(J) or J_star <= 0 else f"{100 * (J / J_star - 1):+.1f} %"
+
+
+def row(name: str, shape: str, ref: dict, cells: Sequence[dict], seeds: int) -> str:
+    """One markdown row of a plant: references, the trained controller over its seeds, the target."""
+    J_star, lqr = ref["J_star"], ref["lqr"]
+    s = ref["stochastic_lqr"]
+    stochastic = f"{_num(s['J'])} ({s['law']})" if s.get("exists") else "does not exist"
+    J = median_J(cells)
+    t_s = "/".join("—" if c["settling_time"] is None else str(c["settling_time"]) for c in cells)
+    settled = sum(c["settled"] for c in cells)
+    converged = sum(c["status"] == "converged" for c in cells)
+    seconds = statistics.median(c["train_seconds"] for c in cells) if cells else None
+    done = len(cells) == seeds
+    target = ("pass" if target_met(J, J_star, lqr["J"]) else "miss") if done else f"{len(cells)}/{seeds} done"
+    statuses = sorted({c["status"] for c in cells if c["status"] != "converged"})
+    verdict = f"{converged}/{len(cells)}" + (f" ({', '.join(statuses)})" if statuses else "")
+    return (
+        f"| {name} | {shape} | {_num(J_star)} | {_num(lqr['J'])} ({_gap(lqr['J'], J_star)}) | {stochastic} | "
+        f"{_num(J)} | {_gap(J, J_star)} | {t_s} (N={ref['horizon']}) | {settled}/{len(cells)} | {verdict} | "
+        f"{_num(seconds, 0)} | {target} |"
+    )
+
+
+def markdown(halves: dict[str, list[tuple[str, str, dict, list[dict]]]], seeds: int, command: str) -> str:
+    """The whole table: a section per half, a row per plant, and a count of targets met."""
+    lines = [f"`{command}`", ""]
+    for half, rows in halves.items():
+        if not rows:
+            continue
+        met = sum(target_met(median_J(c), r["J_star"], r["lqr"]["J"]) for _, _, r, c in rows)
+        lines += [f"**{half}** ({met}/{len(rows)} plants meet the target)", "", HEADER, "|---" * 12 + "|"]
+        lines += [row(name, shape, ref, cells, seeds) for name, shape, ref, cells in rows]
+        lines.append("")
+    return "\n".join(lines)
