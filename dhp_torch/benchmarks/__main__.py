@@ -91,13 +91,13 @@ def check(names: list[str], algo: str | None, settings: dict) -> None:
     build_agent(SUITE[names[0]], 0, algo, settings)
 
 
-def collect(out: Path, folder: str, names: list[str], seeds: int) -> dict:
+def collect(out: Path, folder: str, fingerprint: str, names: list[str], seeds: int) -> dict:
     """The table's rows by half, from the records on disk."""
     halves = {}
     for half, members in HALVES.items():
         rows = []
         for name in (n for n in members if n in names):
-            ref_file = reference_path(out, name)
+            ref_file = reference_path(out, name, fingerprint)
             if not ref_file.is_file():
                 continue
             cells = [read_json(p) for k in range(seeds) if (p := cell_path(out, folder, name, k)).is_file()]
@@ -119,9 +119,14 @@ def main(argv: list[str]) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out, algo, seeds = Path(options["out"]), options["algo"], options["seeds"]
-    folder = settings_hash(algo, settings, code_fingerprint())
+    fingerprint = code_fingerprint()
+    folder = settings_hash(algo, settings, fingerprint)
     write_json(out / folder / "settings.json", {"algo": algo, "settings": settings, "command": argv})
-    jobs = [(str(out), folder, name, k, algo, settings) for name in options["names"] for k in range(seeds)]
+    jobs = [
+        (str(out), folder, name, k, algo, settings, fingerprint)
+        for name in options["names"]
+        for k in range(seeds)
+    ]
     start = time.perf_counter()
     if options["jobs"] == 1:
         for job in jobs:
@@ -133,7 +138,7 @@ def main(argv: list[str]) -> int:
             for future in as_completed(futures):
                 _report(futures[future], future.result(), start)
     command = "python -m dhp_torch.benchmarks " + " ".join(argv)
-    table = markdown(collect(out, folder, options["names"], seeds), seeds, command)
+    table = markdown(collect(out, folder, fingerprint, options["names"], seeds), seeds, command)
     write_text(out / folder / "table.md", table + "\n")
     write_text(out / "table.md", table + "\n")
     print(table)

@@ -239,7 +239,7 @@ def random_delay_cos() -> Plant:
         uncertainty={"kind": "cos"},
         x0=[1.0, -1.0],
         gamma2=0.1,
-        horizon=60,
+        horizon=120,
         name="random_delay_cos",
     )
 

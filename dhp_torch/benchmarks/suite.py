@@ -183,13 +183,16 @@ def cell_path(out: Path, folder: str, plant: str, seed: int) -> Path:
     return out / folder / plant / f"seed{seed}.json"
 
 
-def reference_path(out: Path, plant: str) -> Path:
-    return out / "references" / f"{plant}.json"
+def reference_path(out: Path, plant: str, fingerprint: str) -> Path:
+    """The references of a plant, under the code that defines it (the plant functions are code)."""
+    return out / "references" / fingerprint[:12] / f"{plant}.json"
 
 
-def do_cell(out: str, folder: str, name: str, seed: int, algo: str | None, settings: dict) -> dict:
+def do_cell(
+    out: str, folder: str, name: str, seed: int, algo: str | None, settings: dict, fingerprint: str
+) -> dict:
     """One cell into its file (a worker's job: one torch thread), skipped when its file exists."""
     torch.set_num_threads(1)
     b = SUITE[name]
-    cached(reference_path(Path(out), name), references, b)
+    cached(reference_path(Path(out), name, fingerprint), references, b)
     return cached(cell_path(Path(out), folder, name, seed), run_cell, b, seed, algo, settings)

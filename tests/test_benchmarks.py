@@ -1,0 +1,167 @@
+"""The benchmark suite (issue 35): its plants are what they claim, its halves split it, its command
+writes and skips cells, and its target check is the issue's arithmetic."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dhp_torch.algorithms.classical import AugmentedLQR, augment
+from dhp_torch.benchmarks import suite, table
+from dhp_torch.benchmarks.__main__ import main
+from dhp_torch.benchmarks.plants import DEVELOPMENT, HALVES, HELD_OUT, SUITE
+from dhp_torch.builders import make_delay
+from dhp_torch.delays import RandomDelay
+from dhp_torch.simulate import simulate
+from tests.test_security import TINY
+
+EQUATIONS = [b for b in SUITE.values() if b.kind == "equations"]
+NAMED = {  # the issue's cases: (n, m, τ, F)
+    "slow_unstable4": (4, 1, 3, "random"),
+    "weak_pendulum": (2, 1, 2, "cos"),
+    "scalar_unstable_tau4": (1, 1, 4, "cos"),
+    "three_state_two_input": (3, 2, 2, "sin"),
+    "strong_bilinear_cubic": (2, 1, 2, "constant"),
+}
+
+
+def _radius(b) -> float:
+    """Spectral radius of the nominal delay-augmented open loop (at the bound of a varying delay)."""
+    plant, delay = b.build(), make_delay(b.delay)
+    Phi, _ = augment(*(M.numpy() for M in plant.nominal_linear()), delay.bound)
+    return float(np.abs(np.linalg.eigvals(Phi)).max())
+
+
+def _lqr(b):
+    plant, delay = b.build(), make_delay(b.delay)
+    return plant, simulate(plant, AugmentedLQR(plant, delay), delay)
+
+
+def _is_linear(plant) -> bool:
+    g = torch.Generator().manual_seed(0)
+    x, x_del = (torch.randn(8, plant.n, generator=g, dtype=torch.float64) for _ in range(2))
+    return bool(torch.allclose(plant.f(x, x_del), torch.zeros_like(x)))
+
+
+@pytest.mark.parametrize("b", list(SUITE.values()), ids=list(SUITE))
+def test_every_plant_builds_and_is_what_it_claims(b) -> None:
+    plant = b.build()
+    assert (_radius(b) < 1) == b.stable, (b.name, _radius(b))
+    assert plant.F.kind == b.F
+    assert _is_linear(plant) == (b.f == "linear")
+    assert b.description and "\n" not in b.description
+    assert b.simulator.endswith(f":{b.build.__name__}")
+
+
+def test_the_suite_covers_the_variety_the_issue_asks_for() -> None:
+    plants = {b.name: b.build() for b in EQUATIONS}
+    assert len(plants) >= 14
+    assert {p.n for p in plants.values()} == set(range(1, 7))
+    assert {p.m for p in plants.values()} == {1, 2, 3}
+    delays = [make_delay(b.delay) for b in EQUATIONS]
+    assert {d.tau for d in delays if not isinstance(d, RandomDelay)} == set(range(1, 7))
+    assert any(isinstance(d, RandomDelay) for d in delays)
+    assert {b.stable for b in EQUATIONS} == {True, False}
+    assert {b.F for b in EQUATIONS} == {"zero", "constant", "cos", "sin", "random"}
+    assert {"bilinear", "cubic", "tanh", "sin", "linear"} <= {k for b in EQUATIONS for k in b.f.split("+")}
+    gains = [float(p.B.abs().max()) for p in plants.values()]
+    assert min(gains) <= 0.1 and max(gains) >= 2.0  # weak and strong actuation
+    assert sum(p.gamma2 > 0 for p in plants.values()) > len(plants) / 2
+    assert {b.kind for b in SUITE.values()} == {"equations", "data", "env"}
+    assert sum(b.kind == "data" for b in SUITE.values()) >= 2
+
+
+def test_the_nominal_lqr_settles_fast_and_slow_within_half_the_horizon() -> None:
+    settling = {}
+    for b in EQUATIONS:
+        plant, trajectory = _lqr(b)
+        t_s = trajectory.metrics(plant)["settling_time"]
+        assert t_s is not None, b.name
+        assert plant.horizon >= 2 * t_s, (b.name, t_s, plant.horizon)
+        settling[b.name] = t_s
+    assert min(settling.values()) <= 6 and max(settling.values()) >= 60, settling
+
+
+def test_the_issue_s_named_cases() -> None:
+    for name, (n, m, tau, F) in NAMED.items():
+        b = SUITE[name]
+        plant = b.build()
+        assert (plant.n, plant.m, b.delay, b.F, b.named) == (n, m, tau, F, True)
+        assert not b.stable
+    A, Ad, B = (M.numpy() for M in SUITE["slow_unstable4"].build().nominal_linear())
+    eig = np.abs(np.linalg.eigvals(augment(A, Ad, B, 3)[0]))
+    assert (eig > 1).sum() == 1 and eig.max() < 1.05  # one slow unstable mode
+    plant, trajectory = _lqr(SUITE["weak_pendulum"])
+    assert plant.B.numpy().tolist() == [[0.0], [0.1]]
+    assert 2.5 < float(trajectory.u.abs().max()) < 3.2 > float(plant.box_u.max())  # beyond the ±2 box
+
+
+def test_the_halves_are_disjoint_cover_the_suite_and_each_holds_every_kind() -> None:
+    assert not set(DEVELOPMENT) & set(HELD_OUT)
+    assert sorted(DEVELOPMENT + HELD_OUT) == sorted(SUITE)
+    assert abs(len(DEVELOPMENT) - len(HELD_OUT)) <= 1
+    for half in HALVES.values():
+        assert {SUITE[n].kind for n in half} == {"equations", "data", "env"}
+        assert any(SUITE[n].named for n in half)
+        assert {SUITE[n].stable for n in half} == {True, False}
+
+
+@pytest.mark.parametrize(
+    ("J", "J_lqr", "met"),
+    [
+        (10.49, 10.3, True),  # within 5 % of J* = 10
+        (10.51, 10.3, False),
+        (10.55, 10.45, True),  # within 1 % of the LQR, which allows more than 5 % of J*
+        (10.56, 10.45, False),
+        (12.0, 11.9, True),  # the LQR 19 % above J*: 1 % of it
+        (10.6, 12.01, False),  # the LQR more than 20 % above J*: 5 % of J* only
+        (10.49, 12.01, True),
+        (None, 10.3, False),  # a diverged median
+    ],
+)
+def test_the_target_check_is_the_issue_s_rule(J, J_lqr, met) -> None:
+    assert table.target_met(J, 10.0, J_lqr) is met
+
+
+def test_the_median_counts_a_diverged_seed_as_infinite() -> None:
+    cells = [{"J": 3.0}, {"J": None}, {"J": 1.0}]
+    assert table.median_J(cells) == 3.0
+    assert table.median_J([{"J": None}, {"J": None}, {"J": 1.0}]) is None
+
+
+TINY_ARGS = [f"{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in TINY.items()]
+
+
+def test_the_command_writes_a_cell_and_skips_it_on_a_second_run(tmp_path, monkeypatch, capsys) -> None:
+    args = ["plants=fast_stable_tau1", "seeds=1", f"out={tmp_path}", *TINY_ARGS]
+    assert main(args) == 0
+    cells = list(tmp_path.glob("*/fast_stable_tau1/seed0.json"))
+    assert len(cells) == 1
+    record = json.loads(cells[0].read_text())
+    assert record["status"] and record["J"] is not None and record["settings"]["i_max"] == 2
+    assert len(list(tmp_path.glob("references/*/fast_stable_tau1.json"))) == 1
+    assert "fast_stable_tau1" in (tmp_path / "table.md").read_text()
+
+    def fail(*args, **kwargs):
+        raise AssertionError("a finished cell was computed again")
+
+    monkeypatch.setattr(suite, "run_cell", fail)
+    monkeypatch.setattr(suite, "references", fail)
+    assert main(args) == 0
+    assert "| fast_stable_tau1 |" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("arg", "key"),
+    [("half=train", "half"), ("plants=nope", "plants"), ("seeds=0", "seeds"), ("jobs=x", "jobs"),
+     ("i_maks=3", "i_maks"), ("trainer.i_max=0", "trainer.i_max"), ("algo=nope", "algo"),
+     ("algo=lqr", "algo")],
+)  # fmt: skip
+def test_a_bad_argument_is_one_line_naming_its_key_and_writes_nothing(tmp_path, capsys, arg, key) -> None:
+    assert main(["plants=fast_stable_tau1", f"out={tmp_path / 'out'}", arg]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"'{key}'" in err, err
+    assert not (tmp_path / "out").exists()
