@@ -58,7 +58,7 @@ FLOORS: dict[int, tuple[str, ...]] = {
     # The run's stages.
     5: ("pipeline",),
     # The faces: the package root, the Python API, the Hydra apps, the report.
-    6: ("__init__", "api", "tools", "train", "evaluate", "analyze", "export", "report"),
+    6: ("__init__", "api", "tools", "train", "evaluate", "analyze", "export", "report", "benchmarks"),
 }
 
 MAX_UPWARD = 5
