@@ -61,7 +61,7 @@ class Benchmark:
         """The first line of the plant function's docstring (data/env: what is recorded, and how)."""
         line = (self.build.__doc__ or "").strip().splitlines()[0]
         if self.kind == "data":
-            return f"{line} Trained from 300 recorded random-input episodes of 30 steps."
+            return f"{line} Trained from 500 recorded random-input episodes of 20 steps."
         if self.kind == "env":
             return f"{line} Trained by DHP.from_env on its DelayedPlantEnv (x(k) observed)."
         return line

@@ -37,9 +37,10 @@ from dhp_torch.plants import DataPlant, Plant
 from dhp_torch.simulate import simulate
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
-RECORDING = {"episodes": 300, "steps": 30, "seed": 0}
-"""The recordings of the data benchmarks: episodes from constant histories uniform in the plant's box,
-inputs uniform in its input box (:func:`dhp_torch.data.record_plant`); the same file for every seed."""
+RECORDING = {"episodes": 500, "steps": 20, "seed": 0}
+"""The recordings of the data benchmarks, as the issue's recorded-data target has them: episodes from
+constant histories uniform in the plant's box (±1.5), inputs uniform in its input box (±2)
+(:func:`dhp_torch.data.record_plant`); the same recording for every seed."""
 ENV_STEPS = 20
 """Steps per episode of ``DHP.from_env`` (its default ``samples``, resets uniform in the plant's box)."""
 LAWS = {"random": "uniform", "cos": "arcsine", "sin": "arcsine"}
