@@ -46,11 +46,16 @@ def median_J(cells: Sequence[dict]) -> float | None:
 
 
 def _num(v: float | None, digits: int = 3) -> str:
-    return "—" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
+    if v is None or not math.isfinite(v):
+        return "—"
+    return f"{v:.3g}" if abs(v) >= 1e4 else f"{v:.{digits}f}"
 
 
 def _gap(J: float | None, J_star: float) -> str:
-    return "—" if J is None or not math.isfinite(J) or J_star <= 0 else f"{100 * (J / J_star - 1):+.1f} %"
+    if J is None or not math.isfinite(J) or J_star <= 0:
+        return "—"
+    gap = 100 * (J / J_star - 1)
+    return "> +1000 %" if gap > 1000 else f"{gap:+.1f} %"
 
 
 def row(name: str, shape: str, ref: dict, cells: Sequence[dict], seeds: int) -> str:
