@@ -126,6 +126,14 @@ def test_the_target_check_is_the_issue_s_rule(J, J_lqr, met) -> None:
     assert table.target_met(J, 10.0, J_lqr) is met
 
 
+def test_every_seed_must_settle_and_converge() -> None:
+    good = {"settled": True, "status": "converged"}
+    assert table.all_seeds_good([good] * 3, 3)
+    assert not table.all_seeds_good([good] * 2, 3)  # a seed not run yet
+    assert not table.all_seeds_good([good, good, {**good, "settled": False}], 3)
+    assert not table.all_seeds_good([good, good, {**good, "status": "stopped_at_i_max"}], 3)
+
+
 def test_the_median_counts_a_diverged_seed_as_infinite() -> None:
     cells = [{"J": 3.0}, {"J": None}, {"J": 1.0}]
     assert table.median_J(cells) == 3.0

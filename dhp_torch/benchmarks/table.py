@@ -2,7 +2,8 @@
 
 The target of issue 35 per plant: the median J is within 5 % of J* or within 1 % of the nominal LQR,
 whichever is larger; where the nominal LQR is more than 20 % above J*, within 5 % of J*
-(:func:`target_met`).
+(:func:`target_met`); and every seed settles within the horizon and ends ``converged``
+(:func:`all_seeds_good`, counted per half).
 """
 
 from __future__ import annotations
@@ -35,6 +36,11 @@ def target_allowance(J_star: float, J_lqr: float | None) -> float:
 def target_met(J: float | None, J_star: float, J_lqr: float | None) -> bool:
     """Whether a median J meets the issue's target against J* and the nominal LQR's J."""
     return J is not None and math.isfinite(J) and J <= target_allowance(J_star, J_lqr)
+
+
+def all_seeds_good(cells: Sequence[dict], seeds: int) -> bool:
+    """The issue's other target: every seed settled within the horizon and ended ``converged``."""
+    return len(cells) == seeds and all(c["settled"] and c["status"] == "converged" for c in cells)
 
 
 def median_J(cells: Sequence[dict]) -> float | None:
@@ -86,7 +92,11 @@ def markdown(halves: dict[str, list[tuple[str, str, dict, list[dict]]]], seeds: 
         if not rows:
             continue
         met = sum(target_met(median_J(c), r["J_star"], r["lqr"]["J"]) for _, _, r, c in rows)
-        lines += [f"**{half}** ({met}/{len(rows)} plants meet the target)", "", HEADER, "|---" * 12 + "|"]
+        every = sum(all_seeds_good(c, seeds) for _, _, _, c in rows)
+        counts = (
+            f"{met}/{len(rows)} meet the J target, {every}/{len(rows)} have every seed settled and converged"
+        )
+        lines += [f"**{half}** ({counts})", "", HEADER, "|---" * 12 + "|"]
         lines += [row(name, shape, ref, cells, seeds) for name, shape, ref, cells in rows]
         lines.append("")
     return "\n".join(lines)
