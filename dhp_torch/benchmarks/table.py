@@ -79,7 +79,7 @@ def row(name: str, shape: str, ref: dict, cells: Sequence[dict], seeds: int) -> 
     statuses = sorted({c["status"] for c in cells if c["status"] != "converged"})
     verdict = f"{converged}/{len(cells)}" + (f" ({', '.join(statuses)})" if statuses else "")
     return (
-        f"| {name} | {shape} | {_num(J_star)} | {_num(lqr['J'])} ({_gap(lqr['J'], J_star)}) | {stochastic} | "
+        f"| {name} | {shape} | {_num(J_star)}{'' if ref.get('bound_converged') else ' †'} | {_num(lqr['J'])} ({_gap(lqr['J'], J_star)}) | {stochastic} | "
         f"{_num(J)} | {_gap(J, J_star)} | {t_s} (N={ref['horizon']}) | {settled}/{len(cells)} | {verdict} | "
         f"{_num(seconds, 0)} | {target} |"
     )
@@ -99,4 +99,5 @@ def markdown(halves: dict[str, list[tuple[str, str, dict, list[dict]]]], seeds: 
         lines += [f"**{half}** ({counts})", "", HEADER, "|---" * 12 + "|"]
         lines += [row(name, shape, ref, cells, seeds) for name, shape, ref, cells in rows]
         lines.append("")
+    lines.append("† the optimiser of J* stopped short of its gradient tolerance: J* may lie a little lower.")
     return "\n".join(lines)
