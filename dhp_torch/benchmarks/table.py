@@ -77,9 +77,11 @@ def row(name: str, shape: str, ref: dict, cells: Sequence[dict], seeds: int) -> 
     done = len(cells) == seeds
     target = ("pass" if target_met(J, J_star, lqr["J"]) else "miss") if done else f"{len(cells)}/{seeds} done"
     statuses = sorted({c["status"] for c in cells if c["status"] != "converged"})
+    mark = "" if ref.get("bound_converged") else " †"
     verdict = f"{converged}/{len(cells)}" + (f" ({', '.join(statuses)})" if statuses else "")
     return (
-        f"| {name} | {shape} | {_num(J_star)}{'' if ref.get('bound_converged') else ' †'} | {_num(lqr['J'])} ({_gap(lqr['J'], J_star)}) | {stochastic} | "
+        f"| {name} | {shape} | {_num(J_star)}{mark} | {_num(lqr['J'])} ({_gap(lqr['J'], J_star)}) | "
+        f"{stochastic} | "
         f"{_num(J)} | {_gap(J, J_star)} | {t_s} (N={ref['horizon']}) | {settled}/{len(cells)} | {verdict} | "
         f"{_num(seconds, 0)} | {target} |"
     )
