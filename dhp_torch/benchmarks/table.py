@@ -20,8 +20,8 @@ LQR_FAR = 0.20
 """… unless the nominal LQR is more than 20 % above J*: then within 5 % of J* only."""
 
 HEADER = (
-    "| plant | n, m, τ | J* | LQR J (/J*−1) | stoch. LQR J | trained median J | /J*−1 | t_s (seeds) | settled | "
-    "converged | train s | target |"
+    "| plant | n, m, τ | J* | LQR J (/J*−1) | stoch. LQR J | trained median J | /J*−1 | t_s (seeds) | "
+    "settled | converged | train s | target |"
 )
 
 
