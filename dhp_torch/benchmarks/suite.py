@@ -124,7 +124,7 @@ def run_cell(b: Benchmark, seed: int, algo: str | None, settings: dict) -> dict:
     agent = build_agent(b, seed, algo, settings)
     agent.learn()
     seconds = time.perf_counter() - start
-    metrics, _ = agent.evaluate()
+    metrics, _ = agent.evaluate(unverified=True)  # a failed training is a row of the table, with its verdict
     training = agent.training or {}
     return {
         "plant": b.name,
