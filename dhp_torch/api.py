@@ -33,17 +33,16 @@ from omegaconf import DictConfig, OmegaConf
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.artifacts import read_json
 from dhp_torch.builders import DelaySpec, PlantSpec, linear_plant, make_delay, make_plant
-from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, load_networks
+from dhp_torch.checkpoint import NETWORKS_FILE, load_networks
 from dhp_torch.config import ConfigError, check_run_data, integer
 from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.pipeline.evaluate import (
     Evaluation,
-    action_fitted,
     evaluate_env,
     evaluate_trained,
     per_member,
     policy_inputs,
-    require_trained,
+    usable,
 )
 from dhp_torch.pipeline.identify import build_networks, copy_model
 from dhp_torch.pipeline.save import (
@@ -72,7 +71,6 @@ from dhp_torch.runtime import configure
 from dhp_torch.simulate import simulate
 from dhp_torch.terminal import check_dual_mode, dual_mode
 from dhp_torch.tools import ControllerTools
-from dhp_torch.verdict import require_verified
 
 __all__ = [
     "DHP",
@@ -236,26 +234,6 @@ class ADPAgent(ControllerTools):
         if note := outcome_note(self.training, self.members, self.out_dir, self.action_fitted()):
             print(note, file=sys.stderr)
 
-    @property
-    def controller(self) -> NetworkController:
-        """The action network as a Controller, u(k) = û of eq. (27), for :func:`simulate` and the envs."""
-        return NetworkController(self.action, self.view, self.algorithm.name, self.action_fitted())
-
-    def action_fitted(self) -> list[bool]:
-        """Per member: was the action network fitted? Not when the training stopped after iteration 0
-        (which fits only the critic, u_0 = 0 by eq. (8)); such a member's policy is u = 0."""
-        return action_fitted(self.training, self.members)
-
-    def usable(self, what: str, unverified: bool = False) -> None:
-        """Refuse ``what`` on a training no iterate of which passed the verification on the model (a
-        diverged one, or one stopped at i_max unverified), unless ``unverified``: then say once on stderr
-        that the last iterate is used (:func:`~dhp_torch.verdict.require_verified`)."""
-        require_trained(self.training, what)
-        note = require_verified(self.training, f"{what}()", unverified)
-        if note and note not in self._told:
-            self._told.add(note)
-            print(note, file=sys.stderr)
-
     def predict(
         self, x: Any, x_del: Any = None, k: int = 0, tau: int | None = None, unverified: bool = False
     ) -> np.ndarray:
@@ -271,24 +249,19 @@ class ADPAgent(ControllerTools):
             The step k: a phase-aware controller (``algo.phase``) reads its clock, a controller
             scheduled on the delay (``algo.action.per_delay``) needs τ(k); others ignore them.
         unverified
-            Use a controller that never passed the verification on the model (a diverged training, or
-            one stopped at i_max): refused without it (:meth:`usable`).
+            Use a controller that never passed the verification (refused without: :func:`usable`).
 
         Returns
         -------
         numpy.ndarray
             u(k), ``(m,)`` or ``(batch, m)``; an ensemble's is ``(members, …, m)``.
         """
-        self.usable("predict", unverified)
+        usable(self.training, "predict", unverified, self._told)
         window, x_del, single = policy_inputs(x, x_del, self.plant.n, self.view, self.members)
         return per_member(_act(self.controller, k, x_del, window, tau), self.members, single)
 
     def evaluate(
-        self,
-        delay: DelaySpec | Any | None = None,
-        out_dir: str | Path | None = None,
-        unverified: bool = False,
-        **env_options: Any,
+        self, delay: Any = None, out_dir: str | Path | None = None, unverified: bool = False, **options: Any
     ) -> Evaluation:
         """Simulate the closed loop on the true plant from its φ over its horizon; (metrics, trajectory).
 
@@ -301,8 +274,7 @@ class ADPAgent(ControllerTools):
         out_dir
             Also write trajectory.csv, states.png (delay.png where τ(k) varies) and metrics.json there.
         unverified
-            Evaluate a controller that never passed the verification on the model (refused without it,
-            :meth:`usable`); the metrics keep the training's status either way.
+            Evaluate a controller that never passed the verification (refused without: :func:`usable`).
 
         Returns
         -------
@@ -310,12 +282,12 @@ class ADPAgent(ControllerTools):
             ``metrics``: t_s, e_ss, the cost J of eq. (2), diverged, settled, horizon, the setting and
             the training record (metrics.json of a run); ``trajectory``: the :class:`Trajectory`.
         """
-        self.usable("evaluate", unverified)
+        usable(self.training, "evaluate", unverified, self._told)
         if hasattr(delay, "step") and hasattr(delay, "reset"):  # a Gymnasium env
             on_env = (self.controller, self.plant, self.eval_delay, delay, self.seeds, self.training)
-            return evaluate_env(*on_env, out_dir, **env_options)
-        if env_options:
-            raise TypeError(f"{', '.join(env_options)}: options of evaluate(env), not of the plant's")
+            return evaluate_env(*on_env, out_dir, **options)
+        if options:
+            raise TypeError(f"{', '.join(options)}: options of evaluate(env), not of the plant's")
         delay = self.eval_delay if delay is None else self.source.evaluation_delay(delay, self.view)
         records = (self.training, self.identification, self.delay.label(), self.folder.cache)
         found = evaluate_trained(

@@ -11,13 +11,25 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from dhp_torch.pipeline.evaluate import require_trained
+from dhp_torch.checkpoint import NetworkController
+from dhp_torch.pipeline.evaluate import action_fitted, require_trained
 
 
 class ControllerTools:
-    """Analysis, export and linearization of a trained agent (a mixin of :class:`~dhp_torch.api.ADPAgent`)."""
+    """The trained controller, its analysis, export and linearization (a mixin of
+    :class:`~dhp_torch.api.ADPAgent`)."""
 
     training: dict | None
+
+    @property
+    def controller(self) -> NetworkController:
+        """The action network as a Controller, u(k) = û of eq. (27), for :func:`simulate` and the envs."""
+        return NetworkController(self.action, self.view, self.algorithm.name, self.action_fitted())
+
+    def action_fitted(self) -> list[bool]:
+        """Per member: was the action network fitted? Not when the training stopped after iteration 0
+        (which fits only the critic, u_0 = 0 by eq. (8)); such a member's policy is u = 0."""
+        return action_fitted(self.training, self.members)
 
     def analyze(self, out_dir: str | Path | None = None, **settings: Any) -> dict:
         """Stability, robustness and the gap to the clairvoyant bound of the trained controller: the

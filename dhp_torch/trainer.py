@@ -157,6 +157,8 @@ class ADPTrainer:
         Observers called at fixed points (:mod:`dhp_torch.callbacks`).
     seeds
         The members' seeds, for the record.
+    verify, start
+        :class:`~dhp_torch.verify.VerifySettings`; ``algo.start``, V_0 (:mod:`dhp_torch.warm_start`).
     """
 
     def __init__(
@@ -175,8 +177,7 @@ class ADPTrainer:
         start: str = "zero",
     ) -> None:
         self.algo, self.plant, self.model = algorithm, plant, model
-        self.start = check_start(start, algorithm, critic.linear, action.linear)
-        self.start_record: list[dict] | None = None
+        self.start, self.start_record = check_start(start, algorithm, critic.linear, action.linear), None
         self.critic, self.action, self.delay = critic, action, delay
         self.gens = [generators] if isinstance(generators, torch.Generator) else list(generators)
         self.members = E = critic.members
@@ -239,7 +240,7 @@ class ADPTrainer:
         self.bind_clock()
         if resume is not None:
             first_i, spent = self.load_state_dict(resume), resume["seconds"]
-        elif self.start == "lqr":  # V_0 = the identified model's LQR (dhp_torch.warm_start)
+        elif self.start == "lqr":  # V_0 = the identified model's LQR (dhp_torch.warm_start): λ̂_0 ≠ 0
             self.start_record = lqr_start(self.model, self.plant, self.view.b, self.critic, self.action)
             self.critic_i = copy.deepcopy(self.critic).requires_grad_(False)
         for cb in self.callbacks:
@@ -258,7 +259,7 @@ class ADPTrainer:
                 change, relative = self.change(self.critic, self.critic_i)
                 self.critic_i = copy.deepcopy(self.critic).requires_grad_(False)
                 V_model, V_true = self.rollout_costs(zero=fresh)
-                V_critic = self._critic_values()
+                V_critic = critic_values(self)
                 checks = self._verify(fresh)
                 rows = []
                 for j, member in enumerate(self.result.members):
@@ -357,11 +358,6 @@ class ADPTrainer:
             costs.append([traj.cost(p, j) for j in range(self.members)])
         return costs[0], costs[1]
 
-    def _critic_values(self) -> list[float] | None:
-        phi = self.plant.initial_history(self.algo.window_len - 1).expand(self.members, 1, -1, -1)
-        V = self.algo.value(self.critic, self.view.critic_input(self.view.clocked(phi, 0)))
-        return None if V is None else V.reshape(self.members).tolist()
-
     def save(self, out_dir: str | Path) -> None:
         """networks.pt, resume.pt and training.json as they stand (atomic: a crash leaves the last good
         ones; resume.pt lets ``resume=true`` go on from here)."""
@@ -379,10 +375,6 @@ class ADPTrainer:
         atomic_write(out_dir / RESUME_FILE, lambda p: torch.save(self.state_dict(), p))
         write_json(out_dir / TRAINING_FILE, self.summary())
 
-    def member_summary(self, j: int) -> dict:
-        """One member's record (:meth:`~dhp_torch.members.MemberBook.member_summary`)."""
-        return self.book.member_summary(j)
-
     def summary(self) -> dict:
         """training.json (:meth:`~dhp_torch.members.MemberBook.summary`)."""
         out = {
@@ -391,6 +383,12 @@ class ADPTrainer:
             "sampling": self.settings.sampling,
             "seconds": self.result.seconds,
         }
-        if self.start != "zero":  # the paper's V_0 = 0 is the record without this key
-            out["start"] = self.start_record if self.start_record is not None else self.start
+        out.update({"start": self.start_record} if self.start_record is not None else {})  # V_0 ≠ 0 only
         return self.book.summary(out)
+
+
+def critic_values(trainer: ADPTrainer) -> list[float] | None:
+    """V̂(x0) of every member's critic where the critic gives V (HDP), else ``None``."""
+    phi = trainer.plant.initial_history(trainer.algo.window_len - 1).expand(trainer.members, 1, -1, -1)
+    V = trainer.algo.value(trainer.critic, trainer.view.critic_input(trainer.view.clocked(phi, 0)))
+    return None if V is None else V.reshape(trainer.members).tolist()

@@ -52,6 +52,7 @@ FLOORS: dict[int, tuple[str, ...]] = {
         "figures",
         "delay_estimate",
         "terminal",
+        "warm_start",
     ),
     # The loop of Algorithm 1 and its observers.
     4: ("trainer", "fit_step", "members", "callbacks", "change"),

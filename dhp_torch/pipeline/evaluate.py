@@ -9,6 +9,7 @@ is the save stage's (:mod:`dhp_torch.pipeline.save`).
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -22,6 +23,7 @@ from dhp_torch.checkpoint import NetworkController
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.plants import Plant
 from dhp_torch.simulate import Trajectory, simulate
+from dhp_torch.verdict import require_verified
 
 SUMMARY_KEYS = ("settling_time", "steady_state_error_pct", "cost")
 
@@ -175,6 +177,18 @@ def require_trained(training: dict | None, what: str) -> None:
             f"{what}() needs a trained agent: call learn() first, or load() a trained run "
             "(the action network still has its random initial weights)"
         )
+
+
+def usable(training: dict | None, what: str, unverified: bool, told: set[str]) -> None:
+    """Refuse ``what`` (``predict``, ``evaluate``) before a training, and on a training no iterate of
+    which passed the verification on the model (a diverged one, one stopped at i_max unverified) unless
+    ``unverified``: then say once on stderr (``told``: the lines said already) that it is used anyway
+    (:func:`~dhp_torch.verdict.require_verified`)."""
+    require_trained(training, what)
+    note = require_verified(training, f"{what}()", unverified)
+    if note and note not in told:
+        told.add(note)
+        print(note, file=sys.stderr)
 
 
 def policy_inputs(x: Any, x_del: Any, n: int, view, members: int) -> tuple[torch.Tensor, torch.Tensor, bool]:
