@@ -19,3 +19,7 @@ hydra:
   run:
     dir: ${run}
   output_subdir: null   # the run directory keeps the training's .hydra/, untouched
+  job_logging:
+    handlers:
+      file:
+        delay: true         # analyze.log is made at its first line: a refused run writes nothing there

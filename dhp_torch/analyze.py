@@ -14,6 +14,7 @@ from omegaconf import DictConfig
 
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.analysis import AnalysisSettings, analyze, check_run_dir
+from dhp_torch.artifacts import RunLock
 from dhp_torch.config import exit_on_config_error, exit_on_hydra_error
 from dhp_torch.runtime import configure
 
@@ -27,8 +28,9 @@ def run(cfg: DictConfig) -> dict:
     settings = AnalysisSettings.from_config(cfg)
     path = check_run_dir(cfg.run)
     configure(cfg.get("threads"), "cpu")
-    agent = load(path)
-    return analyze(agent, settings, out_dir=path, progress=log.info)
+    with RunLock(path, key="run"):  # a training still writing there is refused, as a second one is
+        agent = load(path)
+        return analyze(agent, settings, out_dir=path, progress=log.info)
 
 
 def summary(record: dict) -> str:

@@ -31,7 +31,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from dhp_torch.algorithms.base import Controller
-from dhp_torch.artifacts import read_json
+from dhp_torch.artifacts import RunLock, read_json
 from dhp_torch.builders import DelaySpec, PlantSpec, linear_plant, make_delay, make_plant
 from dhp_torch.checkpoint import NETWORKS_FILE, NetworkController, load_networks
 from dhp_torch.config import ConfigError, check_run_data, integer
@@ -308,13 +308,14 @@ class ADPAgent(ControllerTools):
         if self.training is None:
             raise RuntimeError("nothing to save: call learn() first")
         path = writable(Path(path))
-        if self.out_dir is None:
-            ident = None if self.run_settings.checkpoint else self.identification
-            save_training(path, self.trainer, self._record, ident, self.plant.name)
-            RunFolder(path, self.cfg).record_config()
-        elif path.resolve() != self.out_dir.resolve():
-            copy_training(self.out_dir, path)
-        stamp(self._finish(path), path / "metrics.json")
+        with RunLock(path, key="path"):  # not into a folder another run is writing
+            if self.out_dir is None:
+                ident = None if self.run_settings.checkpoint else self.identification
+                save_training(path, self.trainer, self._record, ident, self.plant.name)
+                RunFolder(path, self.cfg).record_config()
+            elif path.resolve() != self.out_dir.resolve():
+                copy_training(self.out_dir, path)
+            stamp(self._finish(path), path / "metrics.json")
         return path
 
     def run(self, out_dir: str | Path) -> dict:

@@ -8,6 +8,7 @@ unlike :func:`tempfile.mkstemp`, which always creates 0600.
 from __future__ import annotations
 
 import csv
+import fcntl
 import io
 import json
 import math
@@ -126,34 +127,55 @@ RESULT_FILES = (
 TRAINING_FILES = ("networks.pt", "model.pt", "training.json", "run_config.json", "resume.pt")
 """What a training writes; an earlier training's are stale once a new one starts in the same folder."""
 LOCK_FILE = ".lock"
+_HELD: dict[Path, list] = {}  # run folder → [its open lock file, depth]: the locks this process holds
 
 
 class RunLock:
     """An exclusive, non-blocking lock on a run folder (``fcntl.flock`` on ``<folder>/.lock``).
 
     Two trainings writing into one folder would interleave their checkpoints; the second is refused
-    in one line instead. The lock goes with the process (a killed run leaves no stale lock).
+    in one line instead. The lock goes with the process (a killed run leaves no stale lock). Within
+    one process it is reentrant: the app holds the folder from a run's first write to its last (the
+    provenance stamp of metrics.json), and the stages inside take it again without a conflict with
+    themselves (``flock`` alone would refuse a second open file of the same process). Use it as a
+    context manager or call :meth:`release`.
     """
 
     def __init__(self, folder: str | Path, key: str = "hydra.run.dir") -> None:
-        import fcntl
-
-        from dhp_torch.config import ConfigError
-
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        self._fh = open(folder / LOCK_FILE, "a")  # held until release()
+        self.folder = folder.resolve()
+        self._released = False
+        if self.folder in _HELD:
+            _HELD[self.folder][1] += 1
+            return
+        holder = folder / LOCK_FILE
+        fh = open(holder, "a")  # held until the last release()
         try:
-            fcntl.flock(self._fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            self._fh.close()
-            holder = folder / LOCK_FILE
+            from dhp_torch.config import ConfigError  # a floor up: the lock is the one leaf that refuses
+
+            fh.close()
             problem = f"another run is writing into {folder} (it holds {holder}); wait, or use another folder"
             raise ConfigError(key, problem) from None
+        _HELD[self.folder] = [fh, 1]
 
     def release(self) -> None:
-        if not self._fh.closed:
-            self._fh.close()  # closing drops the flock
+        if self._released:
+            return
+        self._released = True
+        entry = _HELD[self.folder]
+        entry[1] -= 1
+        if entry[1] == 0:
+            del _HELD[self.folder]
+            entry[0].close()  # closing drops the flock
+
+    def __enter__(self) -> RunLock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
 
 
 def begin_run(folder: str | Path, fresh: bool, trains: bool = True) -> None:

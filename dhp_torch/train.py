@@ -21,7 +21,7 @@ from omegaconf import DictConfig
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.algorithms.base import Controller, build_controller
 from dhp_torch.api import ADPAgent
-from dhp_torch.artifacts import begin_run
+from dhp_torch.artifacts import RunLock, begin_run
 from dhp_torch.config import ConfigError, exit_on_config_error, exit_on_hydra_error, random_seed
 from dhp_torch.evaluate import evaluate_controller, output_dir, summary_line
 from dhp_torch.pipeline.source import Source
@@ -49,14 +49,16 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
         raise ConfigError("algo._target_", f"cannot import {cfg.algo.get('_target_')!r}") from exc
     if issubclass(target, Controller):
         controller = build_controller(cfg.algo, plant, eval_delay)
-        begin_run(out_dir, fresh=True, trains=False)  # an earlier run's files here are stale from now on
-        metrics = evaluate_controller(plant, controller, eval_delay, out_dir)
-        metrics.update(seed=seed, training=None, train_delay=None, training_diverged=False)
-        return stamp(metrics, out_dir / "metrics.json")
+        with RunLock(out_dir):  # one run per folder, from its first write to its last
+            begin_run(out_dir, fresh=True, trains=False)  # an earlier run's files here are stale from now on
+            metrics = evaluate_controller(plant, controller, eval_delay, out_dir)
+            metrics.update(seed=seed, training=None, train_delay=None, training_diverged=False)
+            return stamp(metrics, out_dir / "metrics.json")
     # The Python API's code path: DHP(plant, delay, …).learn() is the same agent (dhp_torch.api), which
     # runs the stages of dhp_torch.pipeline: identify → train (verify) → evaluate → save.
     agent = ADPAgent.from_config(cfg, plant, source.delay, eval_delay)
-    return stamp(agent.run(out_dir), out_dir / "metrics.json")
+    with RunLock(out_dir):  # held through the provenance stamp, the run's last write
+        return stamp(agent.run(out_dir), out_dir / "metrics.json")
 
 
 @exit_on_hydra_error

@@ -13,8 +13,8 @@ import torch
 
 from dhp_torch import ConfigError, load, train
 from dhp_torch.api import DHP
-from dhp_torch.artifacts import RunLock
 from dhp_torch.cache import training_key
+from tests.test_reliability4_lock import held_elsewhere
 from tests.test_security import TINY, TINY_CLI
 
 
@@ -72,13 +72,10 @@ def test_a_killed_new_training_leaves_no_earlier_result_standing(trained, tmp_pa
 
 
 def test_two_trainings_into_one_folder_are_refused(tmp_path):
-    holder = RunLock(tmp_path / "run")  # another process's training, as far as flock is concerned
-    try:
+    with held_elsewhere(tmp_path / "run"):  # another process's training, as far as flock is concerned
         with pytest.raises(ConfigError) as info:
             DHP("example1", 2, seed=0, **TINY).learn(tmp_path / "run")
         assert info.value.key == "hydra.run.dir" and "another run is writing" in str(info.value)
-    finally:
-        holder.release()
     DHP("example1", 2, seed=0, **TINY).learn(tmp_path / "run")  # free again: trains
 
 
