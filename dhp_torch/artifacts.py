@@ -124,7 +124,7 @@ RESULT_FILES = (
     "analysis.md",
 )
 """What an evaluation writes; ``metrics.json`` last, so that its presence means the run is complete."""
-TRAINING_FILES = ("networks.pt", "model.pt", "training.json", "run_config.json", "resume.pt")
+TRAINING_FILES = ("networks.pt", "model.pt", "training.json", "run_config.json", "source.json", "resume.pt")
 """What a training writes; an earlier training's are stale once a new one starts in the same folder."""
 LOCK_FILE = ".lock"
 _HELD: dict[Path, list] = {}  # run folder → [its open lock file, depth]: the locks this process holds

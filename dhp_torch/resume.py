@@ -13,6 +13,7 @@ numbers are those of a run that was never stopped. A finished run is not trained
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from omegaconf import DictConfig
 from dhp_torch.artifacts import read_json, write_json
 from dhp_torch.cache import training_config, user_code
 from dhp_torch.config import ConfigError, check_run_data, short_reason
+from dhp_torch.data import load_recording
 
 RUN_CONFIG = "run_config.json"
 RESUME_FILE = "resume.pt"
@@ -74,6 +76,11 @@ def _flat(tree: object, prefix: str = "") -> dict:
 def differences(before: dict, now: dict) -> list[str]:
     """``key (before → now)`` for every dotted key whose value differs."""
     a, b = _flat(before), _flat(now)
+    for flat in (a, b):  # the recorded data by its digest: the same file given under another path
+        if (
+            digest := _recorded_digest(flat.get("plant.source") and {"source": flat["plant.source"]})
+        ) is not None:
+            flat["plant.source"] = f"sha256 {digest}"
     return [
         f"{k} ({a.get(k, '—')} → {b.get(k, '—')})" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)
     ]
@@ -119,6 +126,12 @@ def resumed_config(cfg: DictConfig, out_dir: Path, explicit: list[str] | None = 
     overrides) that contradicts the recorded run is still an error naming the keys; outside Hydra
     with ``explicit=None`` the config is taken as complete and returned as it is. A folder without
     ``run_config.json`` is left to :func:`load`'s message.
+
+    A key the run derived at its start is not contradicted by the command that started it: a null
+    (``plant.box.x``, ``plant.Q``, ``delay.tau`` of ``delay=estimate``: "from the data") or absent
+    value, and ``plant.data`` (with ``plant.columns``) when it holds the data the run recorded (its
+    sha256). A run on recorded data stopped before its first iteration ended identifies its model
+    again, from the data given again on the command line (:func:`_data_again`).
     """
     from omegaconf import OmegaConf, open_dict
 
@@ -138,16 +151,27 @@ def resumed_config(cfg: DictConfig, out_dir: Path, explicit: list[str] | None = 
     mine = _flat(given)
     theirs = _flat(recorded)
     named = {o.lstrip("+~").partition("=")[0] for o in explicit}
-    clash = [
+    data, clash = _data_again(given, recorded, out_dir)
+    inputs = ("plant.data", "plant.columns.") if data is not None or clash else ()
+    clash += [
         f"{k} ({theirs.get(k, '—')} → {mine.get(k, '—')})"
         for k in sorted(set(mine) | set(theirs))
-        if mine.get(k) != theirs.get(k) and any(k == n or k.startswith(n + ".") for n in named)
+        if mine.get(k) != theirs.get(k)
+        and mine.get(k) is not None  # null or absent: derived at the run's start, recorded since
+        and not k.startswith(inputs)
+        and any(k == n or k.startswith(n + ".") for n in named)
     ]
     if clash:
         raise ConfigError(
             "resume",
             f"the run in {out_dir} was trained with another configuration: {'; '.join(clash)} "
             "(resume=true goes on with the run's own; drop those overrides)",
+        )
+    if data is None and _identifies_again(recorded, out_dir):
+        raise ConfigError(
+            "plant.data",
+            f"the run in {out_dir} stopped before its first iteration ended, so its model is identified "
+            f"again: give its data again (plant.data=<the file of {recorded['plant'].get('source')}>)",
         )
     out = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
     with open_dict(out):
@@ -157,4 +181,50 @@ def resumed_config(cfg: DictConfig, out_dir: Path, explicit: list[str] | None = 
                     if ignored in out[key]:
                         value = {**value, ignored: out[key][ignored]}
             out[key] = value
+        if data is not None and _identifies_again(recorded, out_dir):
+            out.plant.data, out.plant.columns = data
     return out
+
+
+def _digest(source: object) -> str | None:
+    """The sha256 prefix in a data plant's ``source`` (``run.csv (sha256 3263…)``), else None."""
+    found = re.search(r"\(sha256 ([0-9a-f]+)\)$", source) if isinstance(source, str) else None
+    return found.group(1) if found else None
+
+
+def _recorded_digest(plant: object) -> str | None:
+    """The digest a run on recorded data keeps of its data, rebuilt without it (``data`` null), else None."""
+    if not isinstance(plant, dict) or plant.get("data") is not None:
+        return None
+    return _digest(plant.get("source"))
+
+
+def _data_again(given: dict, recorded: dict, out_dir: Path) -> tuple[tuple | None, list[str]]:
+    """The data file the resume command names for a run on recorded data, checked against the run's:
+    ((plant.data, plant.columns), []) when it holds the same data, (None, [why]) when not, (None, [])
+    when the command names none or the run is not on recorded data."""
+    digest = _recorded_digest(recorded.get("plant"))
+    plant = given.get("plant") if isinstance(given.get("plant"), dict) else {}
+    if digest is None or plant.get("data") is None:
+        return None, []
+    columns = plant.get("columns")
+    try:
+        found = load_recording(str(plant["data"]), columns).digest()
+    except ConfigError as exc:
+        return None, [f"plant.data ({exc})"]
+    if not found.startswith(digest):
+        source = recorded["plant"].get("source")
+        return None, [f"plant.data ({source} → {plant['data']}, other data: sha256 {found[:16]})"]
+    return (plant["data"], columns), []
+
+
+def _identifies_again(recorded: dict, out_dir: Path) -> bool:
+    """A run on recorded data (rebuilt without it) that has to identify its model again: it stopped
+    before its first iteration ended (no resume.pt) and did not finish."""
+    if _recorded_digest(recorded.get("plant")) is None or (out_dir / RESUME_FILE).is_file():
+        return False
+    try:
+        training = read_record(out_dir / "training.json", "resume")
+        return not all(str(m.get("status")) in FINISHED for m in training.get("members", [training]))
+    except (ConfigError, AttributeError):
+        return False  # left to load()'s message

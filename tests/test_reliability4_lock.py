@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import json
 import os
 import shutil
 import subprocess
@@ -18,7 +19,10 @@ import dhp_torch.analyze as analyze_app
 from dhp_torch import train
 from dhp_torch.api import DHP
 from dhp_torch.artifacts import LOCK_FILE
+from dhp_torch.builders import make_delay, make_plant
 from dhp_torch.config import ConfigError
+from dhp_torch.data import record_plant, to_table, write_table
+from dhp_torch.resume import resumed_config
 from tests.test_security import TINY, TINY_CLI
 
 REPO = Path(__file__).resolve().parent.parent
@@ -135,3 +139,132 @@ def test_a_second_run_on_a_busy_folder_is_refused_in_one_line(trained_run, tmp_p
         assert {k: v for k, v in after.items() if k not in (".hydra", "train.log")} == {
             k: v for k, v in before.items() if k not in (".hydra", "train.log")
         }
+
+
+# Failed 3: a run killed at any moment resumes to the uninterrupted run's metrics.json ------------------
+KILL = """
+import os, runpy, signal, sys
+
+point = sys.argv.pop(1)
+kill = lambda *args, **kwargs: os.kill(os.getpid(), signal.SIGKILL)
+if point == "identification":
+    import dhp_torch.identification as module
+
+    module.identify_model = kill
+elif point == "evaluation":
+    import dhp_torch.pipeline.save as module
+
+    module.write_evaluation = kill
+else:  # right after the checkpoint of iteration `point`
+    from dhp_torch.callbacks import CheckpointCallback
+
+    saved = CheckpointCallback.on_iteration_end
+
+    def after(self, trainer, rows):
+        saved(self, trainer, rows)
+        if trainer.completed == int(point):
+            kill()
+
+    CheckpointCallback.on_iteration_end = after
+runpy.run_module("dhp_torch.train", run_name="__main__", alter_sys=True)
+"""
+LONGER = [*TINY_CLI, "trainer.i_max=4", "trainer.eps=0"]  # all 4 iterations run: a kill at 1 is mid-way
+WALL_CLOCK = ("seconds",)  # durations: the only keys a resumed run may change
+
+
+def killed(run: Path, point: str, overrides: list[str]) -> None:
+    """A training into ``run`` that SIGKILLs itself at ``point`` (an iteration, the identification, the
+    evaluation): a kill at a known moment, no race."""
+    cmd = [sys.executable, "-c", KILL, point, *overrides, f"hydra.run.dir={run}"]
+    proc = subprocess.run(cmd, cwd=run.parent, env=ENV, capture_output=True, text=True)
+    assert proc.returncode == -9, proc.stderr[-2000:]
+
+
+def resumed(compose_cfg, run: Path, overrides: list[str]) -> dict:
+    """``resume=true`` of the app on ``run`` with these overrides (the run folder gives the rest)."""
+    explicit = ["resume=true", "threads=1", *overrides]
+    return train.run(resumed_config(compose_cfg("train", explicit), run, explicit=explicit), out_dir=run)
+
+
+def timeless(tree):
+    """``tree`` without wall-clock times."""
+    if isinstance(tree, dict):
+        return {k: timeless(v) for k, v in tree.items() if k not in WALL_CLOCK}
+    if isinstance(tree, list):
+        return [timeless(v) for v in tree]
+    return tree
+
+
+def assert_same_metrics(run: Path, whole: Path) -> None:
+    a, b = (timeless(json.loads((p / "metrics.json").read_text())) for p in (run, whole))
+    assert list(a) == list(b)
+    for key in b:  # key by key, so that a failure names the key
+        assert (key, a[key]) == (key, b[key])
+
+
+@pytest.fixture(scope="module")
+def recorded_csv(tmp_path_factory) -> Path:
+    """Example 1 recorded under random inputs at τ = 2: 30 episodes of 12 steps."""
+    rec = record_plant(make_plant("example1"), make_delay(2), episodes=30, steps=12, seed=0, box_x=0.5)
+    return write_table(to_table(rec), tmp_path_factory.mktemp("data") / "run.csv")
+
+
+def data_run(csv: Path) -> list[str]:
+    return [*LONGER, "plant=from_data", f"plant.data={csv}", "delay=estimate", "delay.max=3"]
+
+
+@pytest.fixture(scope="module")
+def whole(tmp_path_factory, recorded_csv) -> dict[str, Path]:
+    """The uninterrupted runs, in the app's own process as ``python -m dhp_torch.train`` runs them."""
+    out = {}
+    runs = {"equation": LONGER, "ensemble": [*LONGER, "ensemble=2"], "data": data_run(recorded_csv)}
+    for name, overrides in runs.items():
+        out[name] = tmp_path_factory.mktemp("whole") / name
+        subprocess.run(
+            [sys.executable, "-m", "dhp_torch.train", *overrides, f"hydra.run.dir={out[name]}"],
+            env=ENV,
+            cwd=out[name].parent,
+            check=True,
+            capture_output=True,
+        )
+    return out
+
+
+@pytest.mark.parametrize(
+    "kind, point, command",
+    [
+        ("equation", "1", "alone"),
+        ("ensemble", "1", "alone"),
+        ("data", "1", "alone"),  # resume=true hydra.run.dir=<run>: the data file is not needed
+        ("data", "0", "original"),  # the command that started it, resume=true added
+        ("data", "evaluation", "alone"),  # trained, killed while it was being evaluated
+    ],
+)
+def test_a_killed_run_resumes_to_the_uninterrupted_metrics(
+    compose_cfg, whole, recorded_csv, tmp_path, kind, point, command
+):
+    overrides = {"equation": LONGER, "ensemble": [*LONGER, "ensemble=2"], "data": data_run(recorded_csv)}
+    run = tmp_path / "run"
+    killed(run, point, overrides[kind])
+    resumed(compose_cfg, run, overrides[kind] if command == "original" else ["logger.enabled=false"])
+    assert_same_metrics(run, whole[kind])
+
+
+def test_a_data_run_killed_in_its_identification_resumes_from_its_data_given_again(
+    compose_cfg, whole, recorded_csv, tmp_path
+):
+    run = tmp_path / "run"
+    killed(run, "identification", data_run(recorded_csv))
+    assert not (run / "model.pt").exists() and (run / "source.json").is_file()
+    with pytest.raises(ConfigError) as info:  # its model is identified again: from what?
+        resumed(compose_cfg, run, ["logger.enabled=false"])
+    assert info.value.key == "plant.data" and "give its data again" in str(info.value)
+    other = write_table(
+        to_table(record_plant(make_plant("example1"), make_delay(2), 30, 12, seed=1)), tmp_path / "o.csv"
+    )
+    with pytest.raises(ConfigError, match=r"plant\.data \(.* other data"):
+        resumed(compose_cfg, run, data_run(other))
+    same = tmp_path / "same.csv"  # the same data under another name
+    shutil.copyfile(recorded_csv, same)
+    resumed(compose_cfg, run, data_run(same))
+    assert_same_metrics(run, whole["data"])

@@ -190,8 +190,13 @@ def identify(
 
 
 def restore_model(run_dir: Path, model: ModelNet | ModelEnsemble, record: dict | list) -> IdentifiedModel:
-    """The model identified earlier in ``run_dir`` (its model.pt, ``resume=true``), with its ``record``."""
-    copy_model(model, load_networks(run_dir / MODEL_FILE, key="resume")[0]["model"])
+    """The model identified earlier in ``run_dir`` (its model.pt, ``resume=true``), with its ``record``:
+    training.json's once the training finished, else the one model.pt keeps (a killed training's
+    training.json is the loop's checkpoint, which has none)."""
+    nets, meta = load_networks(run_dir / MODEL_FILE, key="resume")
+    copy_model(model, nets["model"])
+    if not record and isinstance(meta.get("identification"), (dict, list)):
+        record = meta["identification"]
     return IdentifiedModel(model, record)
 
 

@@ -1,9 +1,10 @@
 """The save stage: the run folder (networks, records, metrics, the evaluation's files) and the logging.
 
-A run folder holds networks.pt, model.pt, training.json, run_config.json, resume.pt (the training's,
-:data:`~dhp_torch.artifacts.TRAINING_FILES`), metrics.json, trajectory.csv, states.png (delay.png
-where τ(k) varies) and, with the logger on, the TensorBoard events. Every file is written atomically
-(:mod:`dhp_torch.artifacts`); the run's configuration is recorded as data (:mod:`dhp_torch.resume`).
+A run folder holds networks.pt, model.pt, training.json, run_config.json, resume.pt and, on recorded
+data, source.json (the training's, :data:`~dhp_torch.artifacts.TRAINING_FILES`), metrics.json,
+trajectory.csv, states.png (delay.png where τ(k) varies) and, with the logger on, the TensorBoard
+events. Every file is written atomically (:mod:`dhp_torch.artifacts`); the run's configuration is
+recorded as data (:mod:`dhp_torch.resume`).
 """
 
 from __future__ import annotations
@@ -32,12 +33,14 @@ from dhp_torch.labels import run_label
 from dhp_torch.observers import TRAINING_FILE
 from dhp_torch.pipeline.settings import RunSettings, check_run_dir
 from dhp_torch.plants import Plant
-from dhp_torch.resume import Resume, record_config
+from dhp_torch.resume import Resume, read_record, record_config
 from dhp_torch.resume import load as load_resume
 from dhp_torch.simulate import Trajectory
 
 TAG_EVAL = "eval/{}"
 TAG_CONFIG = "config"
+SOURCE_FILE = "source.json"
+"""A run on recorded data: the facts of its data and delay estimate, recorded at its start."""
 
 
 class RunFolder:
@@ -64,8 +67,11 @@ class RunFolder:
         The TensorBoard writer once :meth:`open_writer` made one.
     """
 
-    def __init__(self, path: Path | None, config, state: Resume | None = None, cache=None) -> None:
+    def __init__(
+        self, path: Path | None, config, state: Resume | None = None, cache=None, facts: dict | None = None
+    ) -> None:
         self.path, self.config, self.state, self.cache = path, config, state, cache
+        self.facts = facts or {}
         self.finished = state is not None and state.finished and (path / "metrics.json").is_file()
         self.writer = None
 
@@ -78,7 +84,14 @@ class RunFolder:
         path = None if run_dir is None else Path(run_dir)
         check_run_dir(settings, path, resume)
         state = load_resume(config, path) if resume else None
-        folder = cls(path, config, state)
+        facts = (
+            {"model": settings.data_model, "metrics": settings.data_metrics} if settings.data_metrics else {}
+        )
+        if state is not None and (path / SOURCE_FILE).is_file():
+            # a resumed run on recorded data: its facts as the run found them (the data need not be here)
+            facts = read_facts(path / SOURCE_FILE)
+            settings.data_model, settings.data_metrics = facts["model"], facts["metrics"]
+        folder = cls(path, config, state, facts=facts)
         if not folder.finished and state is None and settings.train_cache:
             from dhp_torch.cache import TrainingCache
 
@@ -86,8 +99,11 @@ class RunFolder:
         return folder
 
     def record_config(self) -> None:
-        """run_config.json: the folder stands alone (load() and resume=true read it)."""
+        """run_config.json: the folder stands alone (load() and resume=true read it); on recorded data
+        also source.json, the data's facts (metrics.json's ``data``, ``delay_identifiable``, …)."""
         record_config(self.config, self.path)
+        if self.facts:
+            write_json(self.path / SOURCE_FILE, self.facts)
 
     def open_writer(self, enabled: bool):
         """The TensorBoard writer of a run with the logger on and a folder to write into, else ``None``."""
@@ -103,6 +119,14 @@ class RunFolder:
             log_evaluation(self.writer, self.config, metrics, out_dir)
             self.writer.close()
             self.writer = None
+
+
+def read_facts(path: Path) -> dict:
+    """source.json of a run folder: ``{"model": {…}, "metrics": {…}}``; anything else is a ConfigError."""
+    facts = read_record(path, "resume")
+    if not all(isinstance(facts.get(k), dict) for k in ("model", "metrics")):
+        raise ConfigError("resume", f"{path} is damaged (expected the objects 'model' and 'metrics')")
+    return facts
 
 
 @contextlib.contextmanager

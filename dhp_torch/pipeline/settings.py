@@ -90,7 +90,8 @@ class RunSettings:
     data_model: dict = field(default_factory=dict)
     """Recorded data: what the identification record gains (the delay estimate's scores)."""
     data_metrics: dict = field(default_factory=dict)
-    """Recorded data: what metrics.json gains (``evaluated_on``, ``data``, ``delay_estimate``)."""
+    """Recorded data: what metrics.json gains (``evaluated_on``, ``data``, ``delay_estimate``,
+    ``plant_info``)."""
 
     def generators(self) -> list[torch.Generator]:
         """One seeded stream per member, for every random draw of its identification and training."""
@@ -105,6 +106,8 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
     torch.manual_seed(seed)
     # recorded data (plant=from_data, from_env): τ estimated if asked, the transitions made and checked
     data_model, data_metrics = prepare_recorded(cfg, plant, source.delay, seed)
+    if data_metrics:  # the plant as its data made it (naming the file), kept for a resume without it
+        data_metrics["plant_info"] = plant.info()
     source.prepare()
     E = integer(cfg.get("ensemble", 1), "ensemble", minimum=1)
     model_cfg = {k: v for k, v in cfg.model.items() if k not in ("net", "checkpoint")}

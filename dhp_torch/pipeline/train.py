@@ -183,17 +183,16 @@ def learn_in(folder: RunFolder, trainer: ADPTrainer, networks: Networks, setting
         recorded=s.data_model,
         omega=trainer.algo.omega,  # algo.omega: a phase-aware model's given ω (None: learnt)
     )
+    if folder.state is None and path is not None:
+        folder.record_config()  # first: from here on a killed run can resume
     with cache.lock() if cache else contextlib.nullcontext():
         if cache is not None and cache.hit():
             cache.restore(path)
-            folder.record_config()
             record = load_cached(path, networks)
             trainer.bind_clock()  # a phase-aware run: the view takes the cached model's ω
             if folder.writer is not None:
                 replay_curves(folder.writer, record, trainer.algo.change_name)
             return Trained.from_record(record, reused_from=str(cache.dir))
-        if folder.state is None and path is not None:
-            folder.record_config()
         trained = learn(trainer, networks, s.checkpoint, path, folder.state, identify_step)
         if cache is not None:
             cache.store(path)
