@@ -8,6 +8,7 @@ printed.
 from __future__ import annotations
 
 import logging
+import sys
 
 import hydra
 from omegaconf import DictConfig
@@ -16,6 +17,7 @@ from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of -
 from dhp_torch.analysis import AnalysisSettings, analyze, check_run_dir
 from dhp_torch.artifacts import RunLock
 from dhp_torch.config import exit_on_config_error, exit_on_hydra_error
+from dhp_torch.resume import unfinished_note
 from dhp_torch.runtime import configure
 
 log = logging.getLogger(__name__)
@@ -29,6 +31,8 @@ def run(cfg: DictConfig) -> dict:
     path = check_run_dir(cfg.run)
     configure(cfg.get("threads"), "cpu")
     with RunLock(path, key="run"):  # a training still writing there is refused, as a second one is
+        if note := unfinished_note(path):
+            print(note, file=sys.stderr)  # an interrupted or killed one is read, with one warning line
         agent = load(path)
         return analyze(agent, settings, out_dir=path, progress=log.info)
 

@@ -517,7 +517,8 @@ def _run_dir() -> Path | None:
 def _remove_if_only_hydra(folder: Path | None) -> None:
     """Remove a run folder that a rejected config left holding nothing but Hydra's own files.
 
-    A folder with anything else in it (an earlier run's files) is left as it is.
+    A folder with anything else in it (an earlier run's files) is left as it is. The folders above it
+    that are empty then (``outputs/train/<date>/``) go too, up to the working directory, never above.
     """
     import shutil
 
@@ -526,7 +527,12 @@ def _remove_if_only_hydra(folder: Path | None) -> None:
     from hydra.core.hydra_config import HydraConfig
 
     if {p.name for p in folder.iterdir()} <= HYDRA_ONLY | {f"{HydraConfig.get().job.name}.log"}:
+        above, cwd = folder.resolve().parents, Path.cwd().resolve()
         shutil.rmtree(folder, ignore_errors=True)
+        for parent in above:  # outputs/train/<date>/ … while empty, below the working directory
+            if cwd not in parent.parents or any(parent.iterdir()):
+                break
+            parent.rmdir()
 
 
 def _multirun_job_dir() -> Path | None:

@@ -10,6 +10,7 @@ edge over two stages: :mod:`dhp_torch.pipeline.evaluate` (the closed loop, its m
 from __future__ import annotations
 
 import logging
+import sys
 from pathlib import Path
 
 import hydra
@@ -29,6 +30,7 @@ from dhp_torch.pipeline.evaluate import (  # noqa: F401  (re-exported: they had 
 from dhp_torch.pipeline.save import write_evaluation, write_trajectory  # noqa: F401  (re-exported)
 from dhp_torch.plants import Plant, build_plant
 from dhp_torch.provenance import stamp
+from dhp_torch.resume import unfinished_note
 from dhp_torch.runtime import configure
 from dhp_torch.verdict import training_status
 
@@ -94,6 +96,8 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
     delay = build_delay(cfg.delay, dt=plant.dt, n=plant.n)
     controller = build_controller(cfg.controller, plant, delay)
     plant.initial_history(max(delay.bound, controller.history_len))  # φ long enough, before simulating
+    if (run_dir := cfg.controller.get("run_dir")) and (note := unfinished_note(run_dir)):
+        print(note, file=sys.stderr)  # controller=trained of a training that never finished
     out_dir = output_dir(out_dir)
     return stamp(evaluate_controller(plant, controller, delay, out_dir), out_dir / "metrics.json")
 

@@ -30,6 +30,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import logging
+import sys
 import warnings
 from pathlib import Path
 from typing import Any
@@ -44,6 +45,7 @@ from dhp_torch.artifacts import atomic_write
 from dhp_torch.config import ConfigError, boolean, exit_on_config_error, exit_on_hydra_error, integer, one_of
 from dhp_torch.networks import at_delay
 from dhp_torch.pipeline.evaluate import require_trained
+from dhp_torch.resume import unfinished_note
 from dhp_torch.runtime import configure
 
 log = logging.getLogger(__name__)
@@ -363,6 +365,8 @@ def run(cfg: DictConfig) -> dict:
     path = check_run_dir(cfg.get("run"))
     configure(cfg.get("threads"), "cpu")
     agent = load(path)
+    if note := unfinished_note(path):
+        print(note, file=sys.stderr)
     member = cfg.get("member", 0)
     member = "all" if member == "all" else member
     record = export_agent(agent, out, format=format, member=member, dtype=dtype, check=check)

@@ -54,6 +54,24 @@ def read_record(path: Path, key: str) -> dict:
     return data
 
 
+def unfinished_note(run_dir: str | Path) -> str | None:
+    """One warning line for a tool that reads ``run_dir`` (export, evaluate, analyze) when its training
+    never finished (``running``: killed or still going; ``interrupted``), else ``None``. Its networks.pt is
+    then its last complete iteration's, usable (e.g. to look at a long run) but not the run's result."""
+    try:
+        training = read_json(Path(run_dir) / "training.json")
+        statuses = {str(m.get("status")) for m in training.get("members", [training])}
+    except (OSError, ValueError, AttributeError, TypeError):
+        return None  # no record to judge by: the tool's own checks speak
+    left = sorted(statuses - set(FINISHED))
+    if not left:
+        return None
+    return (
+        f"warning: the training in {run_dir} never finished (status {', '.join(left)}): these are the "
+        f"networks of its last complete iteration; resume=true hydra.run.dir={run_dir} finishes it"
+    )
+
+
 def trusted_code(part: dict) -> list[str]:
     """The user code the caller's own config names (``plant.f=mymodule:f``): the user typed it."""
     return list(user_code(part))

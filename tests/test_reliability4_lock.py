@@ -16,6 +16,8 @@ from pathlib import Path
 import pytest
 
 import dhp_torch.analyze as analyze_app
+import dhp_torch.evaluate as evaluate_app
+import dhp_torch.export as export_app
 from dhp_torch import train
 from dhp_torch.api import DHP
 from dhp_torch.artifacts import LOCK_FILE
@@ -268,3 +270,64 @@ def test_a_data_run_killed_in_its_identification_resumes_from_its_data_given_aga
     shutil.copyfile(recorded_csv, same)
     resumed(compose_cfg, run, data_run(same))
     assert_same_metrics(run, whole["data"])
+
+
+# Loose: folders and run state ------------------------------------------------------------------------
+def test_a_refused_train_leaves_no_folder_not_even_its_date(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "dhp_torch.train", "delay.tau=-3"], cwd=tmp_path, env=ENV, capture_output=True
+    )
+    assert proc.returncode == 2 and list(tmp_path.iterdir()) == []
+    (tmp_path / "outputs" / "train" / "mine").mkdir(parents=True)  # a folder that holds something stays
+    subprocess.run(
+        [sys.executable, "-m", "dhp_torch.train", "delay.tau=-3"], cwd=tmp_path, env=ENV, check=False
+    )
+    assert [p.relative_to(tmp_path).as_posix() for p in sorted(tmp_path.rglob("*"))] == [
+        "outputs",
+        "outputs/train",
+        "outputs/train/mine",
+    ]
+
+
+def test_analyze_on_a_foreign_folder_writes_nothing_there(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    proc = subprocess.run(
+        [sys.executable, "-m", "dhp_torch.analyze", f"run={tmp_path}"],
+        cwd=tmp_path,
+        env=ENV,
+        capture_output=True,
+    )
+    assert proc.returncode == 2 and [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
+
+
+def _interrupted(trained_run: Path, tmp_path: Path, status: str) -> Path:
+    run = tmp_path / "run"
+    shutil.copytree(trained_run, run)
+    record = json.loads((run / "training.json").read_text())
+    (run / "training.json").write_text(json.dumps({**record, "status": status}))
+    return run
+
+
+@pytest.mark.parametrize("tool", ["export", "evaluate", "analyze"])
+@pytest.mark.parametrize("status", ["interrupted", "stopped_at_i_max"])
+def test_tools_that_read_a_run_say_when_its_training_never_finished(
+    compose_cfg, trained_run, tmp_path, capsys, tool, status
+):
+    run = _interrupted(trained_run, tmp_path, status)
+    if tool == "export":
+        export_app.run(
+            compose_cfg("export", [f"run={run}", f"out={tmp_path / 'u.pt'}", "format=torchscript"])
+        )
+    elif tool == "evaluate":
+        overrides = ["controller=trained", f"controller.run_dir={run}", "threads=1"]
+        evaluate_app.run(compose_cfg("evaluate", overrides), out_dir=tmp_path / "eval")
+    else:
+        analyze_app.run(compose_cfg("analyze", [f"run={run}", *SMALL_ANALYSIS, "threads=1"]))
+    lines = [line for line in capsys.readouterr().err.splitlines() if "never finished" in line]
+    if status == "stopped_at_i_max":  # finished (not converged): its metrics say so, no warning here
+        assert lines == []
+    else:
+        assert lines == [
+            f"warning: the training in {run} never finished (status {status}): these are the networks of "
+            f"its last complete iteration; resume=true hydra.run.dir={run} finishes it"
+        ]
