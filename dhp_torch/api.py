@@ -307,8 +307,7 @@ class ADPAgent(ControllerTools):
         run directory) and the evaluation under ``eval_delay`` (metrics.json, trajectory.csv, states.png)."""
         if self.training is None:
             raise RuntimeError("nothing to save: call learn() first")
-        path = writable(Path(path))
-        with RunLock(path, key="path"):  # not into a folder another run is writing
+        with RunLock(path := writable(Path(path)), key="path"):  # not into a folder another run writes
             if self.out_dir is None:
                 ident = None if self.run_settings.checkpoint else self.identification
                 save_training(path, self.trainer, self._record, ident, self.plant.name)
