@@ -17,7 +17,7 @@ defaults:
 
 seed: 0
 ensemble: 1          # train members seed … seed+ensemble−1 in one process, as batched networks
-threads: null        # torch threads: null = every core alone, cores // jobs in a joblib sweep (never oversubscribed)
+threads: null        # torch threads: null = one per job, alone or in a sweep (fast on a busy machine; see README)
 device: cpu          # cpu | cuda (every tensor on the GPU; an error on a machine without one)
 train_cache: null    # a folder: reuse a training across evaluation settings (see README, Sweeps)
 eval:

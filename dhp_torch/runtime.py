@@ -1,9 +1,11 @@
 """Where a run computes: torch threads and device, checked against the machine and the launcher.
 
-``threads: null`` (default) takes every core for a run alone and ``cores // jobs`` for each of the
-jobs a joblib sweep runs at once, so that workers × threads never exceeds the cores (measured on 2 cores:
-one Example 2 training takes the same time with 1 and 2 threads, two at once with 1 thread each take half
-the time of the two in a row with 2 threads; an ensemble of 16 gains from the second thread). A ``threads``
+``threads: null`` (default) gives each run one torch thread, alone or as one of the jobs a joblib sweep
+runs at once: these plants are small (n ≤ 4, networks of a few dozen units), so a second thread gains
+nothing on a quiet machine and, on a machine where another job holds a core, makes every fit wait for
+the busy core (measured on 2 cores with one core kept busy: the default Example 1 training 3-5× slower
+with 2 threads than with 1; quiet, the same time; the same J to the last printed digit). An ensemble of
+16 or more members gains from a second thread on a quiet machine: ask for it (``threads=2``). A ``threads``
 that would oversubscribe the machine is an error. ``device: cuda`` runs every tensor on the GPU (the
 networks, the ensemble's batched fits, the plants and rollouts); asked on a machine without one it is an
 error, before any work.
@@ -46,14 +48,14 @@ def configure(threads: object = None, device: object = "cpu") -> torch.device:
     """Set torch's thread count and default device for this run; return the device."""
     n, jobs = cores(), parallel_jobs()
     if threads is None:
-        count = max(1, n // jobs)
+        count = 1  # see the module docstring: one thread per job is never slower on these plants
     else:
         count = integer(threads, "threads", minimum=1)
         if count * jobs > n:
             raise ConfigError(
                 "threads",
                 f"{count} threads × {jobs} jobs at once = {count * jobs} > the {n} cores of this machine; "
-                f"set threads={max(1, n // jobs)} (or null) or hydra.launcher.n_jobs={max(1, n // count)}",
+                f"set threads={max(1, n // jobs)} (or null: 1) or hydra.launcher.n_jobs={max(1, n // count)}",
             )
     kind = one_of(str(device), "device", DEVICES)
     if kind == "cuda" and not torch.cuda.is_available():
