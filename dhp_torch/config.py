@@ -463,8 +463,10 @@ def hydra_error_line(exc: BaseException) -> str | None:
         key = m.group(1).partition("=")[0] if m else "overrides"
         cause = exc.__cause__
         if m and message.startswith("Could not override") and "not in struct" in str(cause):
-            near = near_keys(key)
-            if near:  # a typo: the API's advice, not Hydra's "+key" (which would add the typo)
+            near, homes = near_keys(key), key_homes(key)
+            if homes:  # a real key, of another app or option: suggesting the key itself would contradict
+                problem = f"is not in this config; it is a key of {', '.join(homes)}"
+            elif near:  # a typo: the API's advice, not Hydra's "+key" (which would add the typo)
                 problem = f"is not in the config; did you mean {', '.join(near)}?"
             else:
                 problem = f"is not in the config; to add it, write +{m.group(1)}=<value>"
@@ -481,26 +483,43 @@ def hydra_error_line(exc: BaseException) -> str | None:
     return None
 
 
-def near_keys(key: str, n: int = 3) -> list[str]:
-    """The keys of ``configs/`` nearest to a mistyped dotted ``key`` (``trainer.i_maks`` → ``trainer.i_max``).
-
-    The candidates are the keys of every file of the key's group (``configs/trainer/*.yaml``), or the
-    top-level keys of the apps' configs for a key without a group.
-    """
-    import difflib
-
+def _group_keys(key: str) -> tuple[str, str, dict[str, set[str]]]:
+    """``key``'s group, its last part and the keys of every file of the group (``configs/trainer/*.yaml``,
+    or the apps' configs for a key without a group), by file stem."""
     from omegaconf import OmegaConf
 
     group, _, name = key.rpartition(".")
     folder = CONFIG_DIR / group.replace(".", "/") if group else CONFIG_DIR
-    keys: set[str] = set()
-    for path in folder.glob("*.yaml"):
+    keys: dict[str, set[str]] = {}
+    for path in sorted(folder.glob("*.yaml")):
         try:
-            keys.update(str(k) for k in OmegaConf.load(path) if k != "defaults")
+            keys[path.stem] = {str(k) for k in OmegaConf.load(path) if k != "defaults"}
         except Exception:  # an unreadable file is not this key's concern
             continue
-    found = difflib.get_close_matches(name, sorted(keys), n=n)
+    return group, name, keys
+
+
+def near_keys(key: str, n: int = 3) -> list[str]:
+    """The keys of ``configs/`` nearest to a mistyped dotted ``key`` (``trainer.i_maks`` → ``trainer.i_max``).
+
+    The candidates are the keys of every file of the key's group (``configs/trainer/*.yaml``), or the
+    top-level keys of the apps' configs for a key without a group; never ``key`` itself (a key refused
+    here that another file has is :func:`key_homes`'s case).
+    """
+    import difflib
+
+    group, name, keys = _group_keys(key)
+    candidates = sorted(set().union(*keys.values()) - {name})
+    found = difflib.get_close_matches(name, candidates, n=n)
     return [f"{group}.{k}" if group else k for k in found]
+
+
+def key_homes(key: str) -> list[str]:
+    """Where a key this config refuses is a key: ``run`` → ``the analyze app``, ``plant.data`` →
+    ``plant=from_data`` (the options of its group, or the apps, whose files have it)."""
+    group, name, keys = _group_keys(key)
+    homes = [stem for stem, names in keys.items() if name in names]
+    return [f"{group}={stem}" for stem in homes] if group else [f"the {stem} app" for stem in homes]
 
 
 HYDRA_ONLY = {".hydra"}
