@@ -6,4 +6,5 @@ defaults:
   - hydra: default
   - override hydra/help: evaluate   # --help: this app's groups and options
   - _self_
-threads: null        # torch threads, as train.yaml: null = every core alone
+threads: null        # torch threads, as train.yaml: null = one (never oversubscribed)
+run: null            # a training run's folder: evaluate its controller on its own plant (delay=…, plant.x0=… may change)

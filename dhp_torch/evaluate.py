@@ -2,8 +2,12 @@
 
 ``python -m dhp_torch.evaluate plant=example2 controller=lqr delay=constant delay.tau=2`` prints a
 one-line summary (also to the job's log) and writes ``metrics.json``, ``trajectory.csv``,
-``states.png`` and, where τ(k) varies, ``delay.png`` into its Hydra run directory. The app is the
-edge over two stages: :mod:`dhp_torch.pipeline.evaluate` (the closed loop, its metrics) and
+``states.png`` and, where τ(k) varies, ``delay.png`` into its Hydra run directory.
+
+``python -m dhp_torch.evaluate run=<dir> [delay=…] [plant.x0=…]`` evaluates a trained run from its folder
+alone (:func:`evaluate_run`): its plant, delays and networks are read back with :func:`dhp_torch.api.load`,
+which checks the folder as data; the files go into this app's own run directory, never into ``<dir>``.
+The app is the edge over two stages: :mod:`dhp_torch.pipeline.evaluate` (the closed loop, its metrics) and
 :mod:`dhp_torch.pipeline.save` (the files).
 """
 
@@ -13,11 +17,13 @@ import logging
 from pathlib import Path
 
 import hydra
-from omegaconf import DictConfig
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
 
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.algorithms.base import Controller, as_controller, build_controller
-from dhp_torch.config import exit_on_config_error, exit_on_hydra_error
+from dhp_torch.api import load
+from dhp_torch.config import ConfigError, exit_on_config_error, exit_on_hydra_error
 from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.labels import run_label
 from dhp_torch.pipeline.evaluate import (  # noqa: F401  (re-exported: they had their home here)
@@ -30,6 +36,7 @@ from dhp_torch.pipeline.save import write_evaluation, write_trajectory  # noqa: 
 from dhp_torch.plants import Plant, build_plant
 from dhp_torch.provenance import stamp
 from dhp_torch.runtime import configure
+from dhp_torch.state import check_window
 from dhp_torch.verdict import training_status
 
 log = logging.getLogger(__name__)
@@ -87,15 +94,87 @@ def _shown_path(path: str | Path) -> str:
         return str(path)
 
 
-def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
-    """Build plant, delay and controller from ``cfg``, evaluate, return the metrics dict."""
+RUN_KEYS = ("run", "delay", "plant", "threads", "device", "hydra")
+"""What ``run=<dir>`` takes from the command line: the evaluation delay, plant settings, where to compute."""
+
+
+def run(cfg: DictConfig, out_dir: str | Path | None = None, overrides: list[str] | None = None) -> dict:
+    """Build plant, delay and controller from ``cfg``, evaluate, return the metrics dict.
+
+    With ``run=<dir>``, :func:`evaluate_run` of the command line's ``overrides`` (default Hydra's).
+    """
     configure(cfg.get("threads"), cfg.get("device", "cpu"))
+    if cfg.get("run") is not None:
+        return evaluate_run(cfg, output_dir(out_dir), command_line_keys(overrides))
     plant = build_plant(cfg.plant)
     delay = build_delay(cfg.delay, dt=plant.dt, n=plant.n)
     controller = build_controller(cfg.controller, plant, delay)
     plant.initial_history(max(delay.bound, controller.history_len))  # φ long enough, before simulating
     out_dir = output_dir(out_dir)
     return stamp(evaluate_controller(plant, controller, delay, out_dir), out_dir / "metrics.json")
+
+
+def command_line_keys(overrides: list[str] | None = None) -> list[str]:
+    """The keys the command line set (``plant.x0=[1,2]`` → ``plant.x0``), from Hydra's task overrides."""
+    if overrides is None:
+        overrides = list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
+    return [o.lstrip("+~").partition("=")[0] for o in overrides]
+
+
+def evaluate_run(cfg: DictConfig, out_dir: Path, keys: list[str]) -> dict:
+    """``run=<dir>``: the run's controller on its own plant, from its folder alone; the metrics dict.
+
+    The plant, the delays and the networks are those the folder records (read and checked by
+    :func:`~dhp_torch.api.load`). Of the command line, ``delay``/``delay.*`` set the evaluation delay
+    (default: the run's evaluation delay) and ``plant.<key>`` changes one setting of the recorded plant
+    (``plant.x0``, ``plant.history``, ``plant.horizon``; for a run from recorded data
+    ``plant=from_data plant.simulator=<name>`` evaluates on a plant of equations instead of the model).
+    Anything else (another plant, ``controller=…``) is a :class:`ConfigError`. Writes metrics.json,
+    trajectory.csv and states.png into ``out_dir``, never into the run folder.
+    """
+    for key in keys:
+        group = key.partition(".")[0].partition("@")[0]
+        if group == "controller":
+            raise ConfigError(
+                key, "run=<dir> evaluates that run's action network; controller=… is for the others"
+            )
+        if group not in RUN_KEYS:
+            raise ConfigError(key, f"is not a setting of run=<dir>, which takes {', '.join(RUN_KEYS)}")
+    run_dir = Path(str(cfg.run))
+    if run_dir.resolve() == out_dir.resolve():
+        raise ConfigError(
+            "hydra.run.dir", f"is the run folder {run_dir}: evaluate writes into a folder of its own"
+        )
+    agent = _loaded(run_dir)
+    recorded = OmegaConf.create(OmegaConf.to_container(agent.cfg.plant))
+    if "plant" in keys and cfg.plant.get("name") != recorded.get("name"):
+        problem = (
+            f"{run_dir} was trained on plant {recorded.get('name')!r}: leave plant= out, or set plant.<key>"
+        )
+        raise ConfigError("plant", problem)
+    changed = [key for key in keys if key.startswith("plant.")]
+    for key in changed:
+        OmegaConf.update(
+            recorded, key.partition(".")[2], OmegaConf.select(cfg, key), merge=False, force_add=True
+        )
+    if changed:  # the recorded plant with the command line's settings; the rest of the folder as recorded
+        agent = _loaded(run_dir, build_plant(recorded))
+    delay = None
+    if any(key.partition(".")[0] == "delay" for key in keys):
+        delay = build_delay(cfg.delay, dt=agent.plant.dt, n=agent.plant.n)
+        check_window(agent.view, delay, "delay")
+    metrics, _ = agent.evaluate(delay, out_dir=out_dir)
+    return stamp(metrics, out_dir / "metrics.json")
+
+
+def _loaded(run_dir: Path, plant: Plant | None = None):
+    """:func:`~dhp_torch.api.load` of ``run_dir``, its errors naming the key ``run``."""
+    try:
+        return load(run_dir, plant)
+    except ConfigError as exc:
+        if exc.key != "path":
+            raise
+        raise ConfigError("run", str(exc).split(": ", 1)[1]) from None
 
 
 def output_dir(out_dir: str | Path | None) -> Path:
