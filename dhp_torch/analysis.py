@@ -40,6 +40,7 @@ from dhp_torch.config import ConfigError, integer, one_of
 from dhp_torch.constants import PHASE_GROWTH_STEPS
 from dhp_torch.delays import ConstantDelay, DelaySchedule, RandomDelay
 from dhp_torch.networks import at_delay
+from dhp_torch.observers import StepProgress
 from dhp_torch.plants import Plant
 from dhp_torch.plants.uncertainty import Uncertainty
 from dhp_torch.simulate import simulate
@@ -500,7 +501,7 @@ def analyze(
     if agent.training is None:
         raise RuntimeError("nothing to analyse: the agent has not learned (call learn() or load a run)")
     s = settings or AnalysisSettings()
-    say = progress or (lambda text: None)
+    say = _progress(progress, s)
     start = time.perf_counter()
     plant, view, delay = agent.plant, agent.view, agent.delay
     window = view.history_len > 0
@@ -557,6 +558,7 @@ def analyze(
     gaps["histories_median"] = (
         _finite(float(np.median([math.inf if g is None else g for g in hist]))) if hist else None
     )
+    say("writing analysis.json, analysis.png, analysis.md" if out_dir is not None else "done")
     record = {
         "run": None if agent.out_dir is None else str(agent.out_dir),
         "plant": plant.name,
@@ -565,7 +567,9 @@ def analyze(
         "members": E,
         "seeds": list(agent.seeds),
         "training": {
-            k: agent.training.get(k) for k in ("status", "verdict", "iterations") if k in agent.training
+            k: agent.training.get(k)
+            for k in ("status", "verdict", "iterations", "seconds")
+            if k in agent.training
         },
         "linearization": {
             "lags": "x(k), x(k-tau)" if not window else f"x(k) ... x(k-{view.history_len})",
@@ -592,6 +596,25 @@ def analyze(
     if out_dir is not None:
         write_analysis(record, Path(out_dir))
     return record
+
+
+USUALLY = "45-55 s on one core for Example 1 at these defaults, most of it the bound"
+"""How long the analysis usually takes (measured: ``analyze run=<the Quickstart's run>``, analyze.log)."""
+
+
+def _progress(progress: Callable[[str], None] | None, s: AnalysisSettings) -> Callable[[str], None]:
+    """The steps' progress: none without ``progress``; with it (the app's job log), also on stderr, a
+    first line of what will run and how long it usually takes (:class:`~dhp_torch.observers.StepProgress`)."""
+    if progress is None:
+        return lambda text: None
+    steps = progress if isinstance(progress, StepProgress) else StepProgress(log=progress)
+    plan = (
+        f"linearisation, robustness over {s.F_values} constant F, {s.F_sequences} F(k), the constant delays "
+        f"and {s.schedules} random schedules, then the clairvoyant bound J* from φ and {s.histories} "
+        f"histories ({s.restarts} restarts × {s.iterations} steps each)"
+    )
+    steps.start("analyze", plan, USUALLY)
+    return steps
 
 
 def write_analysis(record: dict, out_dir: Path) -> None:
@@ -636,6 +659,13 @@ def _pct(g: float | None) -> str:
     return "n/a" if g is None else f"{100 * g:.1f} %"
 
 
+def _took(record: dict) -> str:
+    """Both times, each named: ``training iterations took 9.0 s, this analysis took 46.2 s``."""
+    trained = record["training"].get("seconds")
+    training = "" if trained is None else f"the training's iterations took {trained:.1f} s, "
+    return f"{training}this analysis took {record['seconds']:.1f} s"
+
+
 def summary_markdown(record: dict) -> str:
     """A short markdown page: verdict, spectral radius, gap, robustness table."""
     r = record["spectral_radius"]
@@ -651,7 +681,7 @@ def summary_markdown(record: dict) -> str:
         f"# Analysis: {record['plant']}, {record['algo']}, trained at {record['train_delay']}",
         "",
         f"Training: {record['training'].get('verdict') or record['training'].get('status')}; "
-        f"{record['members']} member(s), seeds {record['seeds']}. Took {record['seconds']:.1f} s.",
+        f"{record['members']} member(s), seeds {record['seeds']}; {_took(record)}.",
         "",
         "## Stability of the linearisation at the origin",
         "",

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from dhp_torch.artifacts import write_json
-from dhp_torch.observers import TRAINING_FILE, Callback, IterationRow, Loop, RunRecord
+from dhp_torch.observers import TRAINING_FILE, Callback, IterationRow, Loop, RunRecord, StepProgress
 
 if TYPE_CHECKING:
     from torch.utils.tensorboard import SummaryWriter
@@ -27,6 +27,8 @@ TAG_V_MODEL = "iter/V_model"
 TAG_V_TRUE = "iter/V_true"
 TAG_V_CRITIC = "iter/V_critic"
 TAG_STATES = "iter/states_used"
+TAG_KEPT = "iter/kept"  # the kept iterate's i, at step i: where the kept networks are on the iter/ curves
+TAG_KEPT_TEXT = "iter/kept_iterate"  # the same in words, with its V_i(x0) and why it was kept
 
 
 def log_iteration(writer: SummaryWriter, change_name: str, row: dict, suffix: str = "") -> None:
@@ -64,9 +66,40 @@ class TensorBoardCallback(Callback):
             log_iteration(self.writer, trainer.algo.change_name, vars(row), suffix)
         self.writer.flush()
 
+    def on_train_end(self, trainer: Loop, result: RunRecord) -> None:
+        for j, member in enumerate(result.members):
+            suffix = member_suffix(trainer.members, member.seed, j)
+            log_kept(
+                self.writer, member.kept, [vars(row) for row in member.iterations], member.reason, suffix
+            )
+        self.writer.flush()
+
+
+def log_kept(
+    writer: SummaryWriter, kept: int | None, rows: list[dict], reason: str, suffix: str = ""
+) -> None:
+    """Mark the kept iterate: ``iter/kept`` = i at step i, and a line of text (``iter/kept_iterate``)."""
+    row = next((r for r in rows if r["i"] == kept), None)
+    if row is None:
+        return
+    writer.add_scalar(TAG_KEPT + suffix, kept, kept)
+    values = ", ".join(f"{k} {row[k]:.4f}" for k in ("V_model", "V_true") if row.get(k) is not None)
+    text = f"iteration {kept} of 0 … {rows[-1]['i']} is kept ({values})" + (f": {reason}" if reason else "")
+    writer.add_text(TAG_KEPT_TEXT + suffix, text, kept)
+
+
+ITERATION_USUALLY = (
+    "0.3-1 s each on one core for Example 1 at the defaults (a larger states or ensemble, more)"
+)
+"""How long an iteration usually takes (measured: the Quickstart's training, ``train.log``)."""
+
 
 class ProgressCallback(Callback):
-    """A tqdm bar over the iterations; ``enabled=None`` shows it only on a terminal."""
+    """A tqdm bar over the iterations; ``enabled=None`` shows it only on a terminal.
+
+    Unless ``enabled`` is ``False``, a first line on stderr (on a terminal or not) says what the loop
+    will do and how long an iteration usually takes (:class:`~dhp_torch.observers.StepProgress`).
+    """
 
     def __init__(self, enabled: bool | None = None) -> None:
         self.enabled, self.bar = enabled, None
@@ -74,6 +107,12 @@ class ProgressCallback(Callback):
     def on_train_start(self, trainer: Loop) -> None:
         from tqdm.auto import tqdm
 
+        if self.enabled is not False:
+            plan = (
+                f"up to i_max={trainer.settings.i_max} iterations on the model, each a critic fit, an "
+                f"action fit and a verification of the controller"
+            )
+            StepProgress().start(f"{trainer.algo.name} training", plan, ITERATION_USUALLY)
         disable = None if self.enabled is None else not self.enabled
         self.bar = tqdm(
             total=trainer.settings.i_max, desc=f"{trainer.algo.name} iterations", disable=disable, leave=False

@@ -9,9 +9,11 @@ read; :mod:`dhp_torch.callbacks` holds the observers themselves (TensorBoard, tq
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import sys
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TextIO
 
 TRAINING_FILE = "training.json"
 """The training record of a run folder (the loop's summary, rewritten at each checkpoint)."""
@@ -36,6 +38,7 @@ class MemberRecord(Protocol):
     seed: int | None
     status: str
     reason: str
+    kept: int | None  # the iteration whose networks the run keeps (None: none verified, or diverged)
     iterations: Sequence[IterationRow]
 
 
@@ -81,3 +84,31 @@ class Callback:
 
     def on_train_end(self, trainer: Loop, result: RunRecord) -> None:
         pass
+
+
+class StepProgress:
+    """Progress of a few long steps on stderr, for a user who would otherwise see a hang.
+
+    :meth:`start` prints one line saying what will run and how long it usually takes, on a terminal
+    or not (a log file shows it too); then each call ``progress("robustness")`` prints one line with the
+    time so far, on a terminal only, so that a sweep's log stays small. ``log`` (the job log) gets every
+    line.
+    """
+
+    def __init__(self, stream: TextIO | None = None, log: Callable[[str], Any] | None = None) -> None:
+        self.stream, self.log = stream if stream is not None else sys.stderr, log
+        self.what, self.began = "", time.perf_counter()
+
+    def start(self, what: str, plan: str, usually: str) -> None:
+        """``<what>: <plan>; usually <usually>`` (one line), always."""
+        self.what, self.began = what, time.perf_counter()
+        self._line(f"{what}: {plan}; usually {usually}", always=True)
+
+    def __call__(self, step: str) -> None:
+        self._line(f"{self.what}: {step} ({time.perf_counter() - self.began:.0f} s so far)", always=False)
+
+    def _line(self, text: str, always: bool) -> None:
+        if self.log is not None:
+            self.log(text)
+        if always or self.stream.isatty():
+            print(text, file=self.stream, flush=True)
