@@ -24,3 +24,6 @@ eval:
   dual_mode: null    # {weight, radius, newton_steps}: evaluate the dual-mode law (configs/controller/dual_mode.yaml)
                      # instead of the action alone, e.g. eval.dual_mode='{weight: 10, radius: 0.3}'
 resume: false        # true: go on with the killed or interrupted training in hydra.run.dir
+hydra:
+  run:   # a single training's folder, also its TensorBoard run's name: <time>_<plant>_<algo>_<delay>
+    dir: outputs/${hydra.job.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}_${run_name:${plant.name},${hydra:runtime.choices.algo},${delay}}

@@ -6,6 +6,7 @@ key and says what is allowed, before any simulation or training starts.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -575,10 +576,38 @@ def job_dirname(overrides: str, limit: int = 200) -> str:
     return name
 
 
+def run_name(plant: object, algo: object, delay: Any) -> str:
+    """A single training's folder name after its time: ``example1_dhp_tau2`` (plant, algorithm, delay).
+
+    ``${run_name:${plant.name},${hydra:runtime.choices.algo},${delay}}`` in ``hydra.run.dir``; the delay
+    reads ``tau2``, ``tau-estimate``, ``rand1-5`` (Rand[a, b]), ``tv1-4`` (time-varying) or
+    ``taus1-2-3-4``. Each part keeps letters, digits, ``.``, ``_`` and ``-`` only, so the name is one
+    valid path component.
+    """
+
+    def part(text: object) -> str:
+        return re.sub(r"\.{2,}", ".", re.sub(r"[^A-Za-z0-9._-]+", "-", str(text))).strip("._-")[:40] or "x"
+
+    delay = delay if delay is not None else {}
+    kind = str(delay.get("_target_", "")).rpartition(".")[2]
+    if delay.get("tau") is not None:
+        label = f"tau{delay.get('tau')}"
+    elif kind == "EstimatedDelay":
+        label = "tau-estimate"
+    elif delay.get("taus") is not None:
+        label = "taus" + "-".join(str(t) for t in delay.get("taus"))
+    elif delay.get("a") is not None and delay.get("b") is not None:
+        label = f"{'rand' if kind == 'RandomDelay' else 'tv'}{delay.get('a')}-{delay.get('b')}"
+    else:
+        label = kind or "delay"
+    return "_".join(part(x) for x in (plant, algo, label))
+
+
 def _register_resolvers() -> None:
     from omegaconf import OmegaConf
 
     OmegaConf.register_new_resolver("dirname", job_dirname, replace=True)
+    OmegaConf.register_new_resolver("run_name", run_name, replace=True)
 
 
 _register_resolvers()

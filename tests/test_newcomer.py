@@ -1,9 +1,11 @@
 """A newcomer's first hour (issue 37): one thread by default, a run evaluated from its folder alone,
-a refused key never suggested as its own fix."""
+a refused key never suggested as its own fix, steps that say what they do, runs named by what they are."""
 
 from __future__ import annotations
 
+import io
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -12,12 +14,18 @@ import pytest
 import torch
 
 from dhp_torch import evaluate, load
+from dhp_torch.analysis import AnalysisSettings, analyze
 from dhp_torch.api import DHP
 from dhp_torch.builders import make_delay, make_plant
-from dhp_torch.config import ConfigError, hydra_error_line
+from dhp_torch.config import ConfigError, hydra_error_line, run_name
 from dhp_torch.data import record_plant, to_table, write_table
+from dhp_torch.observers import StepProgress
+from dhp_torch.paths import check_name
 from dhp_torch.runtime import configure
-from tests.test_security import TINY, snapshot
+from tests.test_analysis import SMALL
+from tests.test_security import TINY, TINY_CLI, snapshot
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 
 @pytest.fixture(scope="module")
@@ -132,3 +140,94 @@ def test_evaluate_never_writes_into_the_run_folder(compose_cfg, runs):
     with pytest.raises(ConfigError, match="a folder of its own") as info:
         _evaluate(compose_cfg, runs["equations"], runs["equations"])
     assert info.value.key == "hydra.run.dir" and snapshot(runs["equations"]) == before
+
+
+class Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_off_a_terminal_only_the_first_line_shows():
+    stream, logged = io.StringIO(), []
+    steps = StepProgress(stream, logged.append)
+    steps.start("analyze", "a, b", "1 s")
+    steps("a")
+    assert stream.getvalue() == "analyze: a, b; usually 1 s\n" and logged[1].startswith("analyze: a (")
+    steps = StepProgress(Terminal())
+    steps.start("analyze", "a, b", "1 s")
+    steps("a")
+    assert steps.stream.getvalue().splitlines()[1] == "analyze: a (0 s so far)"
+
+
+def test_analysis_says_what_it_will_do_then_each_step(runs, tmp_path):
+    stream = Terminal()
+    logged: list[str] = []
+    record = analyze(
+        load(runs["equations"]), AnalysisSettings(**SMALL), tmp_path, StepProgress(stream, logged.append)
+    )
+    lines = stream.getvalue().splitlines()
+    assert (
+        lines[0].startswith("analyze: linearisation, robustness over 2 constant F")
+        and "; usually " in lines[0]
+    )
+    steps = [line for line in logged[1:] if re.fullmatch(r"analyze: .* \(\d+ s so far\)", line)]
+    assert len(steps) == len(logged) - 1 >= 6  # linearisation, 5 robustness scenarios, the bound, writing
+    assert lines[1:] == steps
+    text = (tmp_path / "analysis.md").read_text()
+    trained = json.loads((runs["equations"] / "training.json").read_text())["seconds"]
+    assert (
+        f"the training's iterations took {trained:.1f} s, this analysis took {record['seconds']:.1f} s"
+        in text
+    )
+    assert "Took" not in text
+
+
+@pytest.mark.parametrize(
+    ("delay", "name"),
+    [
+        ({"_target_": "dhp_torch.delays.ConstantDelay", "tau": 2}, "example1_dhp_tau2"),
+        ({"_target_": "dhp_torch.delays.EstimatedDelay", "max": 5, "tau": None}, "example1_dhp_tau-estimate"),
+        ({"_target_": "dhp_torch.delays.RandomDelay", "a": 1, "b": 5}, "example1_dhp_rand1-5"),
+        ({"_target_": "dhp_torch.delays.TimeVaryingDelay", "a": 1, "b": 4}, "example1_dhp_tv1-4"),
+        ({"_target_": "dhp_torch.delays.ConstantDelays", "taus": [1, 2]}, "example1_dhp_taus1-2"),
+    ],
+)
+def test_a_run_folder_is_named_by_plant_algorithm_and_delay(delay, name):
+    assert run_name("example1", "dhp", delay) == name
+
+
+def test_a_run_name_is_one_valid_path_component():
+    name = run_name("../my plant/ρ=1", "..", {"tau": "2/.."})
+    assert check_name(name, "name") == name and "/" not in name
+
+
+def test_the_cli_run_folder_and_tensorboard_mark_the_kept_iterate(tmp_path):
+    """One tiny training from the command line: its folder's name, the TensorBoard tags the guide lists."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    drop = ("logger.enabled=false", "trainer.progress=false")
+    args = [a for a in TINY_CLI if a not in drop] + ["trainer.i_max=4", "delay=tau3"]
+    proc = subprocess.run(
+        [sys.executable, "-m", "dhp_torch.train", *args], cwd=tmp_path, capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.startswith("dhp training: up to i_max=4 iterations") and "; usually " in proc.stderr
+    (run,) = (tmp_path / "outputs" / "train").glob("*/*")
+    assert re.fullmatch(r"\d\d-\d\d-\d\d_example1_dhp_tau3", run.name)
+    events = EventAccumulator(str(run))
+    events.Reload()
+    scalars = set(events.Tags()["scalars"])
+    kept = json.loads((run / "training.json").read_text())["kept_iteration"]
+    assert [(e.step, e.value) for e in events.Scalars("iter/kept")] == [(kept, kept)]
+    assert "iter/kept_iterate/text_summary" in events.Tags()["tensors"] and "iter/V_critic" not in scalars
+    guide = (DOCS / "guide.md").read_text()
+    listed = set(
+        re.findall(
+            r"`((?:iter|model|critic|action)/[A-Za-z_]+)`",
+            guide.split("## Logs, progress and TensorBoard")[1],
+        )
+    )
+    assert (
+        scalars & {t for t in scalars if t.split("/")[0] in ("iter", "model", "critic", "action")} <= listed
+    )
+    assert "iter/V_critic" in listed and "`iter/V_critic` (HDP only" in " ".join(guide.split())  # not DHP's
