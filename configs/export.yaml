@@ -10,7 +10,7 @@ run: ???            # a training run directory (python -m dhp_torch.train, agent
 out: ???            # the file to write, e.g. policy.onnx (any folder; made if missing)
 format: onnx        # onnx | torchscript
 member: 0           # an ensemble's member, or all (u gets a leading member axis)
-dtype: float64      # float64 | float32: of obs, the weights and u
+dtype: null         # float32 | float64: of obs, the weights and u; null = float32 for onnx, float64 for torchscript
 check: true         # compare the written file with predict() on 256 states of the box first
 threads: null
 

@@ -53,6 +53,9 @@ DTYPES = {"float64": torch.float64, "float32": torch.float32}
 INPUT, OUTPUT = "obs", "u"
 CHECK_STATES = 256
 """States drawn in the operating box on which the exported file is compared with ``predict``."""
+DEFAULT_DTYPE = {"onnx": "float32", "torchscript": "float64"}
+"""``dtype=None``: ONNX files take float32 as onnxruntime users and the envs' observations are; TorchScript
+keeps the package's float64. The dtype is also in an ONNX file's metadata (``dtype``)."""
 TOLERANCE = {"float64": 1e-10, "float32": 1e-5}
 """The largest |Δu| the check accepts: float64 agrees to rounding, float32 to its precision."""
 
@@ -147,7 +150,7 @@ def export_agent(
     path: str | Path,
     format: str = "onnx",
     member: int | str = 0,
-    dtype: str = "float64",
+    dtype: str | None = None,
     check: bool = True,
 ) -> dict:
     """Write the agent's action network to ``path`` (atomically) and return what was written.
@@ -163,7 +166,8 @@ def export_agent(
     member
         The ensemble member to export, or ``"all"`` (an extra leading axis of ``u``).
     dtype
-        ``"float64"`` (the package's) or ``"float32"``: the dtype of ``obs``, the weights and ``u``.
+        ``"float64"`` (the package's) or ``"float32"``: the dtype of ``obs``, the weights and ``u``;
+        ``None``: :data:`DEFAULT_DTYPE` (float32 for ONNX, float64 for TorchScript).
     check
         Run the written file (onnxruntime, or ``torch.jit.load``) on :data:`CHECK_STATES` states of the
         operating box and compare with ``agent.predict``; a difference above :data:`TOLERANCE` raises
@@ -177,7 +181,7 @@ def export_agent(
     """
     require_trained(agent.training, "export")
     format = one_of(format, "format", FORMATS)
-    dtype = one_of(dtype, "dtype", tuple(DTYPES))
+    dtype = one_of(DEFAULT_DTYPE[format] if dtype is None else dtype, "dtype", tuple(DTYPES))
     path = _output(path)
     policy, j = policy_of(agent, member)
     policy = copy.deepcopy(policy).to(DTYPES[dtype]).eval()  # the agent's own network stays float64
@@ -237,6 +241,7 @@ def _metadata(agent, record: dict) -> dict[str, str]:
         "algo": agent.algorithm.name,
         "train_delay": agent.delay.label(),
         "member": str(record["member"]),
+        "dtype": record["dtype"],  # of obs and u: what an onnxruntime caller must feed
         "status": str(training.get("status")),
         **_phase_metadata(agent, record),
         **({"delays": ",".join(map(str, agent.action.delays))} if agent.action.delays is not None else {}),
@@ -357,7 +362,8 @@ def run(cfg: DictConfig) -> dict:
     from dhp_torch.api import load
 
     format = one_of(cfg.get("format", "onnx"), "format", FORMATS)
-    dtype = one_of(cfg.get("dtype", "float64"), "dtype", tuple(DTYPES))
+    dtype = cfg.get("dtype")  # None: DEFAULT_DTYPE of the format
+    dtype = None if dtype is None else one_of(dtype, "dtype", tuple(DTYPES))
     check = boolean(cfg.get("check", True), "check")
     out = _output(cfg.get("out"))
     path = check_run_dir(cfg.get("run"))

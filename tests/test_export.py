@@ -47,7 +47,7 @@ def _session(path) -> onnxruntime.InferenceSession:
 
 def test_onnx_of_the_paper_view_is_predict(agent, tmp_path):
     """obs (batch, 2n) = [x(k), x(k−τ)], u (batch, m), any batch; u equals predict() to rounding."""
-    record = agent.export(tmp_path / "policy.onnx")
+    record = agent.export(tmp_path / "policy.onnx", dtype="float64")
     assert record["input"] == {"name": "obs", "shape": ["batch", 4], "layout": "[x(k), x(k-tau(k))]"}
     assert record["output"] == {"name": "u", "shape": ["batch", 1]} and record["max_abs_error"] <= 1e-10
     session = _session(tmp_path / "policy.onnx")
@@ -62,8 +62,22 @@ def test_onnx_of_the_paper_view_is_predict(agent, tmp_path):
     assert np.abs(agent.predict(x, x_del) - agent.predict(x_del, x)).max() > 1e-3  # the order matters
     meta = session.get_modelmeta().custom_metadata_map
     assert meta["view"] == "current" and meta["n"] == "2" and meta["b"] == "0"
-    assert meta["plant"] == "example1" and meta["train_delay"] == "tau=2"
+    assert meta["plant"] == "example1" and meta["train_delay"] == "tau=2" and meta["dtype"] == "float64"
     assert oct(os.stat(tmp_path / "policy.onnx").st_mode & 0o777) == oct(0o666 & ~_umask())
+
+
+def test_onnx_takes_a_float32_array_by_default(agent, tmp_path):
+    """An onnxruntime caller's float32 observations (the envs' dtype) run as they are; the file says so."""
+    record = agent.export(tmp_path / "policy.onnx")
+    session = _session(tmp_path / "policy.onnx")
+    assert record["dtype"] == "float32" and session.get_inputs()[0].type == "tensor(float)"
+    assert session.get_modelmeta().custom_metadata_map["dtype"] == "float32"
+    obs = _states(50, 4, seed=5).astype(np.float32)
+    u = session.run(["u"], {"obs": obs})[0]
+    assert u.dtype == np.float32 and record["max_abs_error"] <= 1e-5
+    np.testing.assert_allclose(u, agent.predict(obs.astype(np.float64)), rtol=0, atol=1e-5)
+    torchscript = agent.export(tmp_path / "policy.pt", format="torchscript")
+    assert torchscript["dtype"] == "float64"  # TorchScript keeps the package's precision
 
 
 def _umask() -> int:
