@@ -6,6 +6,7 @@ import csv
 import json
 import math
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -284,6 +285,36 @@ def test_cli_writes_table_and_figures(example1, tmp_path, capsys):
     assert "t_s median (min–max), success k/n, e_ss median %, J median" in (out / "table.md").read_text()
     # a second report into the default folder ignores the first one's output
     assert main([str(example1)]) == 0 and build_report(example1)["jobs"] == 9
+
+
+def test_cli_takes_key_value_as_the_other_apps(example1, tmp_path, capsys):
+    out = tmp_path / "kv"
+    assert main([f"root={example1}", f"out={out}", "rows=delay", "paper=none"]) == 0
+    assert f"→ {out / 'report.md'}" in capsys.readouterr().out and (out / "table.csv").exists()
+    assert main([f"root={example1}", f"out={tmp_path / 'x'}", "colour=red"]) == 2
+    err = capsys.readouterr().err
+    allowed = "allowed: root, out, rows, paper (key=value)"
+    assert err == f"error: config key 'colour': is not a setting of report; {allowed}\n"
+    assert not (tmp_path / "x").exists()
+
+
+def test_one_report_path_pattern_in_the_readme_the_guide_and_the_help(capsys):
+    from dhp_torch.report.cli import PATTERN
+
+    docs = Path(__file__).resolve().parents[1]
+    shown = {
+        page: re.findall(
+            r"python -m dhp_torch\.report (?:root=)?(outputs/multirun/table1/\S+)", (docs / page).read_text()
+        )
+        for page in ("README.md", "docs/guide.md")
+    }
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    shown["--help"] = re.findall(r"report root=(outputs/multirun/table1/\S+)", capsys.readouterr().out)
+    expected = PATTERN.replace("<experiment>", "table1")
+    assert all(found == [expected] for found in shown.values()), shown
+    sweep = (docs / "configs/experiment/table1.yaml").read_text()  # where the sweeps are written
+    assert "dir: outputs/multirun/table1/${now:%Y-%m-%d_%H-%M-%S}/table1" in sweep
 
 
 def test_cli_errors(tmp_path, capsys):
