@@ -913,3 +913,23 @@ def test_convergence_band_spans_every_member(tmp_path):
     np.testing.assert_allclose(median, [2.0, 3.0])  # at i = 1 over the two members that reached it
     np.testing.assert_allclose(low, [1.0, 2.0])
     np.testing.assert_allclose(high, [9.0, 4.0])
+
+
+def test_convergence_panels_share_one_y_scale(tmp_path):
+    """One panel whose V_i spans decades makes every panel logarithmic, never a mix of linear and log."""
+    from dhp_torch.report.figures import convergence_figure
+    from dhp_torch.report.records import records
+
+    root = tmp_path / "runs"
+    for algo, values in (("dhp", [1.0, 500.0, 2.0]), ("hdp", [3.0, 2.5, 2.4])):
+        job = write_job(root, algo, "tau=2", 0, t_s=20)
+        history = [{"i": i, "V_model": v, "V_true": v} for i, v in enumerate(values)]
+        member = {"seed": 0, "status": "converged", "history": history}
+        (job / "training.json").write_text(
+            json.dumps({"algo": algo, "status": "converged", "members": [member]})
+        )
+        (job / "metrics.json").write_text((job / "metrics.json").read_text())  # written after the training
+    jobs = [load_job(p) for p in find_jobs(root)]
+    fig, caption = convergence_figure(jobs, records(jobs))
+    scales = {ax.get_yscale() for ax in fig.axes if ax.has_data()}
+    assert scales == {"log"} and "a log y axis on every panel" in caption

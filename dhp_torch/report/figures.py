@@ -193,14 +193,16 @@ def convergence_figure(jobs: list[Job], df: pd.DataFrame):
     members = _seeds_text(counts).replace("seed", "member")
     title = f"$V_i(x_0)$: median and range over {members} per panel"
 
-    def decades(series: dict) -> bool:
-        return _spans_decades(np.concatenate([np.concatenate(s) for s in series.values()]))
-
-    fig = band_figure(panels, "$V_i(x_0)$", title, logy=decades)
+    # one y scale for every panel, so that small multiples compare: log if any panel spans decades
+    logy = any(
+        _spans_decades(np.concatenate([np.concatenate(s) for s in p.values()])) for p in panels.values()
+    )
+    fig = band_figure(panels, "$V_i(x_0)$", title, logy=logy)
     caption = (
         f"V_i(x0) over the iterations i, one panel per training setting; line: the median over its "
         f"{members} (every member of every ensemble, a training shared by several evaluations once), "
-        f"band: the least to the largest member, at i over the members that reached i."
+        f"band: the least to the largest member, at i over the members that reached i; "
+        f"{'a log' if logy else 'a linear'} y axis on every panel."
     )
     return _integer_ticks(fig), caption
 
