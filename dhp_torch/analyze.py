@@ -32,7 +32,7 @@ def run(cfg: DictConfig) -> dict:
 
 
 def summary(record: dict) -> str:
-    """One line: plant | algo | spectral radius at the training delay | gap from φ | seconds."""
+    """One line: plant | algo | spectral radius at the training delay | gap from φ | the analysis's time."""
     r = record["spectral_radius"]
     t = str(r["train_tau"]) if r["train_tau"] is not None else str(r["tau"][-1])
     rho = ", ".join(f"{v:.3f}" for v in r["model"][t])
@@ -40,7 +40,8 @@ def summary(record: dict) -> str:
     measure = "growth rate" if r.get("kind") == "growth_rate" else "spectral radius"
     return (
         f"{record['plant']} | {record['algo']} | {measure} at tau={t} on the model {rho} | "
-        f"J*={record['bound']['J_phi']:.4f}, gap {gaps} | {record['seconds']:.1f} s | {record['run']}"
+        f"J*={record['bound']['J_phi']:.4f}, gap {gaps} | analysis took {record['seconds']:.1f} s | "
+        f"{record['run']}"
     )
 
 

@@ -1,11 +1,11 @@
 """Where a run computes: torch threads and device, checked against the machine and the launcher.
 
 ``threads: null`` (default) gives each run one torch thread, alone or as one of the jobs a joblib sweep
-runs at once: these plants are small (n ≤ 4, networks of a few dozen units), so a second thread gains
-nothing on a quiet machine and, on a machine where another job holds a core, makes every fit wait for
-the busy core (measured on 2 cores with one core kept busy: the default Example 1 training 3-5× slower
-with 2 threads than with 1; quiet, the same time; the same J to the last printed digit). An ensemble of
-16 or more members gains from a second thread on a quiet machine: ask for it (``threads=2``). A ``threads``
+runs at once. These plants and networks are small: on a quiet machine a second thread gains almost
+nothing (the training loop 4.49 s against 4.70 s, docs/results.md), and where another job holds a core
+every fit waits for the busy one (measured on 2 cores with one core kept busy: the default Example 1
+training 5-9× slower with 2 threads than with 1; the same J = 8.7830). An ensemble of 16 or more
+members gains from a second thread on a quiet machine: ask for it (``threads=2``). A ``threads``
 that would oversubscribe the machine is an error. ``device: cuda`` runs every tensor on the GPU (the
 networks, the ensemble's batched fits, the plants and rollouts); asked on a machine without one it is an
 error, before any work.
