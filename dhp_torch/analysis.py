@@ -537,10 +537,15 @@ def analyze(
     say("clairvoyant bound")
     L = max(max(delay.bound, 2), view.history_len) + 1
     phis = _histories(plant, L, s.histories, s.seed)
-    bounds = [
-        clairvoyant_bound(plant, delay, phi=phis[h : h + 1], restarts=s.restarts, iterations=s.iterations).J
-        for h in range(phis.shape[0])
-    ]
+    bounds = []
+    for h in range(phis.shape[0]):  # the long step: one line per history on a terminal
+        if h:
+            say(f"clairvoyant bound: history {h + 1} of {phis.shape[0]}")
+        bounds.append(
+            clairvoyant_bound(
+                plant, delay, phi=phis[h : h + 1], restarts=s.restarts, iterations=s.iterations
+            ).J
+        )
     learned = _outcomes(plant, agent.controller, delay, phis)
     E, H1 = agent.members, phis.shape[0]
     lqr_rows = _outcomes(plant, AugmentedLQR(plant, delay), delay, phis)
@@ -598,7 +603,7 @@ def analyze(
     return record
 
 
-USUALLY = "45-55 s on one core for Example 1 at these defaults, most of it the bound"
+USUALLY = "45-100 s on one core for Example 1 at these defaults, 85 % of it the bound J*"
 """How long the analysis usually takes (measured: ``analyze run=<the Quickstart's run>``, analyze.log)."""
 
 
