@@ -58,6 +58,8 @@ def main(argv: list[str] | None = None) -> int:
             "  python -m dhp_torch.train -m experiment=table1      # the sweep behind Table 1\n"
             "  python -m dhp_torch.report root=outputs/multirun/table1/<date>_<time>\n"
             "  python -m dhp_torch.report root=outputs/multirun/train/<date>/<time> paper=none out=mine\n"
+            "  python -m dhp_torch.report outputs/multirun/train/<date>/<time> --paper none --out mine\n"
+            "(the last: the older ROOT --out form, still taken)\n"
             f"an experiment's sweeps are in {PATTERN}; a sweep of your own in\n"
             "outputs/multirun/<app>/<date>/<time>; the report goes into ROOT/report/ (report.md)"
         ),
