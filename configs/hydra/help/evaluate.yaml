@@ -23,9 +23,11 @@ template: |-
 
   == Other keys (key=value) ==
   any field of a group, e.g. plant.rho=0.3 delay.tau=4 controller.run_dir=outputs/train/<date>/<time>
+  run=<dir>: a training run evaluated from its folder alone (its own plant; delay=… and plant.x0=… may
+  change; a run from data: plant=from_data plant.simulator=<plant> for a plant of equations)
 
   == Examples ==
   python -m dhp_torch.evaluate plant=example2 controller=lqr delay=constant delay.tau=2
-  python -m dhp_torch.evaluate controller=trained controller.run_dir=outputs/train/<date>/<time> delay=random
+  python -m dhp_torch.evaluate run=outputs/train/<date>/<time>_example1_dhp_tau2 delay=tau3
 
   ${hydra.help.footer}
