@@ -26,4 +26,4 @@ eval:
 resume: false        # true: go on with the killed or interrupted training in hydra.run.dir
 hydra:
   run:   # a single training's folder, also its TensorBoard run's name: <time>_<plant>_<algo>_<delay>
-    dir: outputs/${hydra.job.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}_${run_name:${plant.name},${hydra:runtime.choices.algo},${delay}}
+    dir: outputs/${hydra.job.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}_${run_name:${oc.select:plant.name,plant},${hydra:runtime.choices.algo},${delay}}

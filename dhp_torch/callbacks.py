@@ -89,7 +89,7 @@ def log_kept(
 
 
 ITERATION_USUALLY = (
-    "0.3-1 s each on one core for Example 1 at the defaults (a larger states or ensemble, more)"
+    "0.3-1 s each on one core for Example 1 at the defaults (longer with more states or members)"
 )
 """How long an iteration usually takes (measured: the Quickstart's training, ``train.log``)."""
 
