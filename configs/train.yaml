@@ -17,10 +17,13 @@ defaults:
 
 seed: 0
 ensemble: 1          # train members seed … seed+ensemble−1 in one process, as batched networks
-threads: null        # torch threads: null = every core alone, cores // jobs in a joblib sweep (never oversubscribed)
+threads: null        # torch threads: null = one per job, alone or in a sweep (fast on a busy machine; see README)
 device: cpu          # cpu | cuda (every tensor on the GPU; an error on a machine without one)
 train_cache: null    # a folder: reuse a training across evaluation settings (see README, Sweeps)
 eval:
   dual_mode: null    # {weight, radius, newton_steps}: evaluate the dual-mode law (configs/controller/dual_mode.yaml)
                      # instead of the action alone, e.g. eval.dual_mode='{weight: 10, radius: 0.3}'
 resume: false        # true: go on with the killed or interrupted training in hydra.run.dir
+hydra:
+  run:   # a single training's folder, also its TensorBoard run's name: <time>_<plant>_<algo>_<delay>
+    dir: outputs/${hydra.job.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}_${run_name:${oc.select:plant.name,plant},${hydra:runtime.choices.algo},${delay}}
