@@ -42,6 +42,7 @@ from dhp_torch.pipeline.evaluate import (
     evaluate_trained,
     per_member,
     policy_inputs,
+    require_trained,
     usable,
 )
 from dhp_torch.pipeline.identify import build_networks, copy_model
@@ -256,8 +257,9 @@ class ADPAgent(ControllerTools):
         numpy.ndarray
             u(k), ``(m,)`` or ``(batch, m)``; an ensemble's is ``(members, …, m)``.
         """
-        usable(self.training, "predict", unverified, self._told)
+        require_trained(self.training, "predict")
         window, x_del, single = policy_inputs(x, x_del, self.plant.n, self.view, self.members)
+        usable(self.training, "predict", unverified, self._told)
         return per_member(_act(self.controller, k, x_del, window, tau), self.members, single)
 
     def evaluate(

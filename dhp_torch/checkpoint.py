@@ -238,9 +238,6 @@ def trained_run(
         raise ConfigError("controller.run_dir", "set it to a training run directory (holding networks.pt)")
     run = Path(run_dir)
     nets, meta = load_networks(run / NETWORKS_FILE)
-    training = read_training(run, "controller.run_dir")
-    if note := require_verified(training, "controller=trained", bool(unverified), "controller.unverified"):
-        log.warning(note)
     if "action" not in nets:
         raise ConfigError("controller.run_dir", f"{run / NETWORKS_FILE} holds no action network")
     trained_on = meta.get("plant")
@@ -261,4 +258,15 @@ def trained_run(
         )
     if delay is not None:
         check_window(view, delay, "delay")
+    if not (run / TRAINING_FILE).exists():  # networks.pt alone (written by hand, or an old run)
+        log.warning(
+            f"{run} holds no {TRAINING_FILE}: whether its training passed the verification is unknown"
+        )
+    elif note := require_verified(
+        read_training(run, "controller.run_dir"),
+        "controller=trained",
+        bool(unverified),
+        "controller.unverified",
+    ):
+        log.warning(note)
     return NetworkController(action, view, name=str(meta.get("algo", "trained"))), nets

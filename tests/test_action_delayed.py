@@ -111,14 +111,16 @@ def test_a_range_training_with_the_delayed_action_saves_loads_predicts_and_expor
     assert agent.view == WindowState(n=2, b=4, delayed=True) and agent.action.in_dim == 12
     rng = np.random.default_rng(0)
     z, x_del = rng.uniform(-1, 1, (6, 5, 2)), rng.uniform(-1, 1, (6, 2))
-    u = agent.predict(z, x_del)
+    u = agent.predict(z, x_del, unverified=True)
     with torch.no_grad():
         want = agent.action(torch.as_tensor(np.hstack((z.reshape(6, 10), x_del)))).numpy()
     np.testing.assert_allclose(u, want, rtol=0, atol=1e-14)
-    np.testing.assert_allclose(agent.predict(np.hstack((z.reshape(6, 10), x_del))), u, rtol=0, atol=0)
-    assert not np.allclose(agent.predict(z, np.zeros((6, 2))), u)  # x(k−τ) is read
+    np.testing.assert_allclose(
+        agent.predict(np.hstack((z.reshape(6, 10), x_del)), unverified=True), u, rtol=0, atol=0
+    )
+    assert not np.allclose(agent.predict(z, np.zeros((6, 2)), unverified=True), u)  # x(k−τ) is read
     with pytest.raises(ValueError, match="delayed state"):
-        agent.predict(z.reshape(6, 10))
+        agent.predict(z.reshape(6, 10), unverified=True)
     A, Ad, B = (M.numpy() for M in agent.plant.nominal_linear())
     analysis = agent.analyze(histories=1, F_values=2, F_sequences=1, schedules=1, restarts=1, iterations=5)
     for tau in (1, 4):  # the loop at τ has the gain of x(k−τ) in block τ
@@ -129,7 +131,7 @@ def test_a_range_training_with_the_delayed_action_saves_loads_predicts_and_expor
         np.testing.assert_allclose(analysis["linearization"]["gains"][str(tau)][0], K)
     K1, K4 = (np.array(analysis["linearization"]["gains"][t][0]) for t in ("1", "4"))
     assert not np.allclose(K1, K4)  # the gains differ with the delay: the test can tell
-    record = agent.export(tmp_path / "policy.onnx")
+    record = agent.export(tmp_path / "policy.onnx", dtype="float64", unverified=True)
     assert record["input"]["shape"] == ["batch", 12] and record["max_abs_error"] < 1e-9
     path = tmp_path / "run" / NETWORKS_FILE
     payload = torch.load(path, weights_only=False)

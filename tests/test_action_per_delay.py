@@ -175,11 +175,11 @@ def test_a_range_training_with_a_delay_scheduled_action_saves_loads_predicts_and
     assert (blocks.abs().amax(-1) > 0).all() and not torch.allclose(blocks[0], blocks[3])
     z = np.random.default_rng(0).uniform(-1, 1, (6, 5, 2))
     with pytest.raises(ConfigError) as info:
-        agent.predict(z, k=3)
+        agent.predict(z, k=3, unverified=True)
     assert info.value.key == "tau"
-    u1, u4 = agent.predict(z, k=3, tau=1), agent.predict(z, k=3, tau=4)
+    u1, u4 = agent.predict(z, k=3, tau=1, unverified=True), agent.predict(z, k=3, tau=4, unverified=True)
     assert not np.allclose(u1, u4)  # each delay its own gain
-    metrics, trajectory = agent.evaluate(delay=4)
+    metrics, trajectory = agent.evaluate(delay=4, unverified=True)
     assert metrics["cost"] is not None and trajectory.u.shape[1] == agent.plant.horizon
     env = DelayedPlantEnv(agent.plant, ConstantDelay(4), obs="window", window=4)
     u_sim = trajectory.u[0].numpy()
@@ -191,7 +191,9 @@ def test_a_range_training_with_a_delay_scheduled_action_saves_loads_predicts_and
     policy = ControllerPolicy(agent.controller, env)  # through the SB3-like adapter: float32 obs
     np.testing.assert_allclose(rollout(env, policy).u[:until], u_sim[:until], rtol=1e-4, atol=1e-5)
     assert agent.networks.action.delays == (1, 2, 3, 4)
-    record = agent.export(tmp_path / "policy.onnx")  # obs ends with the clock, then τ(k)
+    record = agent.export(
+        tmp_path / "policy.onnx", dtype="float64", unverified=True
+    )  # obs ends with the clock, then τ(k)
     assert record["input"]["shape"] == ["batch", agent.view.action_in + 1] and record["max_abs_error"] < 1e-10
     assert record["input"]["layout"].endswith("then the clock [cos(omega k), sin(omega k)], then tau(k)")
     import onnxruntime
@@ -209,7 +211,7 @@ def test_a_range_training_with_a_delay_scheduled_action_saves_loads_predicts_and
             )
         )
         u = session.run(["u"], {"obs": obs})[0]
-        np.testing.assert_allclose(u, agent.predict(z, k=3, tau=tau), rtol=0, atol=1e-10)
+        np.testing.assert_allclose(u, agent.predict(z, k=3, tau=tau, unverified=True), rtol=0, atol=1e-10)
 
 
 def test_the_pipeline_builds_the_gains_per_delay_and_tells_the_algorithm():

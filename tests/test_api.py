@@ -146,14 +146,14 @@ def test_window_view_predicts_from_the_window(tmp_path):
 def test_an_ensemble_predicts_per_member_and_loads_back(tmp_path):
     agent = HDP("example1", 2, seed=0, ensemble=2, **TINY).learn()
     x, x_del = np.array([[1.0, -1.0], [0.5, 0.2]]), np.array([[1.0, -1.0], [0.1, 0.3]])
-    u = agent.predict(x, x_del)
+    u = agent.predict(x, x_del, unverified=True)
     assert u.shape == (2, 2, 1) and not np.allclose(u[0], u[1])  # members of seeds 0 and 1 differ
     single = HDP("example1", 2, seed=1, **TINY).learn()  # member 1 is the run of seed 1
-    np.testing.assert_allclose(u[1], single.predict(x, x_del), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(u[1], single.predict(x, x_del, unverified=True), rtol=1e-9, atol=1e-12)
     loaded = load(agent.save(tmp_path / "ensemble"))
     assert type(loaded) is HDP and loaded.members == 2
-    np.testing.assert_array_equal(loaded.predict(x, x_del), u)
-    metrics, _ = loaded.evaluate()
+    np.testing.assert_array_equal(loaded.predict(x, x_del, unverified=True), u)
+    metrics, _ = loaded.evaluate(unverified=True)
     assert metrics["ensemble"] == 2 and [m["seed"] for m in metrics["members"]] == [0, 1]
 
 
@@ -221,7 +221,7 @@ def test_cli_and_api_train_the_same_networks(compose_cfg, tmp_path, algo, agent_
     cfg = compose_cfg("train", [f"algo={algo}", "seed=4", "logger.enabled=false", *TINY_OVERRIDES, *extra])
     cli = train.run(cfg, out_dir=tmp_path / "cli")
     agent = agent_cls("example1", 2, seed=4, **TINY, **settings).learn()
-    metrics, _ = agent.evaluate()
+    metrics, _ = agent.evaluate(unverified=True)
     nets, meta = load_networks(tmp_path / "cli" / "networks.pt")
     assert meta["algo"] == algo
     for name in ("model", "critic", "action"):
@@ -242,10 +242,14 @@ def test_cli_and_api_train_the_same_networks(compose_cfg, tmp_path, algo, agent_
     assert type(from_cli) is agent_cls and from_cli.view.kind == agent.view.kind
     window = np.array([[1.0, -1.0], [0.5, 0.5], [0.2, -0.1]])
     if agent.view.kind == "window":
-        np.testing.assert_array_equal(from_cli.predict(window), agent.predict(window))
+        np.testing.assert_array_equal(
+            from_cli.predict(window, unverified=True), agent.predict(window, unverified=True)
+        )
     else:
         x, x_del = window[0], window[2]
-        np.testing.assert_array_equal(from_cli.predict(x, x_del), agent.predict(x, x_del))
+        np.testing.assert_array_equal(
+            from_cli.predict(x, x_del, unverified=True), agent.predict(x, x_del, unverified=True)
+        )
     recorded = json.loads((tmp_path / "cli" / "run_config.json").read_text())
     saved = agent.save(tmp_path / "api")
     assert json.loads((saved / "run_config.json").read_text()) == recorded  # the same configuration

@@ -130,7 +130,7 @@ def test_a_policy_never_fitted_exports_u_0(tmp_path):
 
     unfitted = DHP("example1", 2, seed=0, **{**TINY, "i_max": 1}).learn()
     assert unfitted.action_fitted() == [False]
-    unfitted.export(tmp_path / "zero.pt", format="torchscript")
+    unfitted.export(tmp_path / "zero.pt", format="torchscript", unverified=True)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
         module = torch.jit.load(str(tmp_path / "zero.pt"))

@@ -77,7 +77,7 @@ def test_a_discrete_action_space_is_refused():
 @pytest.mark.parametrize("cls", [DHP, HDP])
 def test_from_env_trains_verifies_and_reports_the_env_reward(tmp_path, cls):
     agent = cls.from_env(_env(2), delay=2, seed=0, samples=400, steps=20, x0=[1.0, -1.0], **TINY).learn()
-    metrics, _ = agent.evaluate()
+    metrics, _ = agent.evaluate(unverified=True)
     assert metrics["evaluated_on"] == "model" and metrics["plant"] == "from_env"
     data = metrics["data"]
     assert data["transitions"] == 20 * (20 - 2) and data["dropped"] == 20 * 2
@@ -87,7 +87,7 @@ def test_from_env_trains_verifies_and_reports_the_env_reward(tmp_path, cls):
     agent.save(tmp_path / "run")
     again = load(tmp_path / "run")  # no data file and no env: the model comes from the run folder
     assert again.plant.recording is None
-    assert again.evaluate()[0]["cost"] == pytest.approx(metrics["cost"], rel=1e-12)
+    assert again.evaluate(unverified=True)[0]["cost"] == pytest.approx(metrics["cost"], rel=1e-12)
 
 
 def test_from_env_estimates_the_delay():
@@ -105,7 +105,7 @@ def test_the_uncertainty_ensemble_trains_from_env_data():
     agent = DHP.from_env(
         _env(2), delay=2, seed=0, samples=300, steps=15, uncertainty="ensemble", models=2, **TINY
     ).learn()
-    metrics, _ = agent.evaluate()
+    metrics, _ = agent.evaluate(unverified=True)
     assert metrics["model"]["ensemble"]["models"] == 2 and metrics["model"]["samples"] == 20 * 13
     assert metrics["evaluated_on"] == "model" and metrics["cost"] is not None
 

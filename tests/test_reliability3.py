@@ -46,7 +46,8 @@ def test_a_run_reused_from_the_cache_loads_and_resumes(tmp_path, compose_cfg, ca
     assert "reused_from" in second["training"] and second["cost"] == first["cost"]
     loaded = load(tmp_path / "second")
     np.testing.assert_array_equal(
-        loaded.predict([1.0, -1.0], [1.0, -1.0]), load(tmp_path / "first").predict([1.0, -1.0], [1.0, -1.0])
+        loaded.predict([1.0, -1.0], [1.0, -1.0], unverified=True),
+        load(tmp_path / "first").predict([1.0, -1.0], [1.0, -1.0], unverified=True),
     )
     again = train.run(compose_cfg("train", [*overrides, "resume=true"]), out_dir=tmp_path / "second")
     assert "already finished" in capsys.readouterr().err and again["cost"] == second["cost"]
@@ -82,18 +83,20 @@ def test_two_trainings_into_one_folder_are_refused(tmp_path):
 # Failed 5: a training stopped after iteration 0 never fitted its action network ---------------------
 def test_a_training_stopped_after_iteration_0_is_evaluated_as_u0_and_says_so():
     agent = DHP("example1", 2, seed=0, **{**TINY, "i_max": 1}).learn()
-    metrics, traj = agent.evaluate()
+    metrics, traj = agent.evaluate(unverified=True)
     assert metrics["action_fitted"] is False and "eq. (8)" in metrics["controller_info"]["policy"]
     V_true = agent._record["history"][0]["V_true"]  # the iteration's value of u_0 = 0 on the true plant
     assert metrics["cost"] == pytest.approx(V_true, rel=1e-12)
-    assert np.all(agent.predict([1.0, -1.0], [1.0, -1.0]) == 0.0) and bool((traj.u == 0).all())
+    assert np.all(agent.predict([1.0, -1.0], [1.0, -1.0], unverified=True) == 0.0) and bool(
+        (traj.u == 0).all()
+    )
 
 
 def test_a_fitted_action_network_is_evaluated_as_itself(trained):
     agent, _ = trained
-    metrics, _ = agent.evaluate()
+    metrics, _ = agent.evaluate(unverified=True)
     assert metrics["action_fitted"] is True and metrics["controller_info"] == {}
-    assert np.any(agent.predict([1.0, -1.0], [1.0, -1.0]) != 0.0)
+    assert np.any(agent.predict([1.0, -1.0], [1.0, -1.0], unverified=True) != 0.0)
 
 
 # Failed 6: evaluate() and predict() before learn() ---------------------------------------------------
