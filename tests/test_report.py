@@ -933,3 +933,17 @@ def test_convergence_panels_share_one_y_scale(tmp_path):
     fig, caption = convergence_figure(jobs, records(jobs))
     scales = {ax.get_yscale() for ax in fig.axes if ax.has_data()}
     assert scales == {"log"} and "a log y axis on every panel" in caption
+
+
+def test_the_t_s_table_shows_every_cell_of_the_sweep_and_the_papers_where_it_has_one(example1, tmp_path):
+    """A sweep the paper covers in part (Table 1 has DHP at τ = 1, 2 and Rand[1,5], not at τ = 3) shows
+    our t_s in every cell, with the paper's beside it only where the paper has the cell (issue 37: the
+    table showed the paper's cells alone, one filled cell of a 3-job sweep)."""
+    write_job(example1, "dhp", "tau=3", 0, t_s=40, J=6.0)
+    build_report(example1, tmp_path / "out")
+    section = (tmp_path / "out" / "report.md").read_text().split("t_s beside the paper's")[1]
+    lines = [line for line in section.split("\n\n#")[0].splitlines() if line.startswith("| ")]
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    table = {cells[0]: cells for cells in ([c.strip() for c in line.strip("|").split("|")] for line in lines)}
+    at = {column: table["dhp"][header.index(column)] for column in ("tau=2", "tau=3")}
+    assert at["tau=2"].endswith("· 24") and at["tau=3"] == "40 1/1"  # ours alone where the paper has none

@@ -38,7 +38,10 @@ ABSORBED_PREFIXES = ("delay.", "eval.delay.")
 INFINITE = "∞"
 BOUND_ROW = "clairvoyant J*"
 """The row name of the bound J* (it knows F(k), f and τ(k))."""
-T_S_LEGEND = "t_s median (min–max) over the settled runs, success k/n · the paper's t_s"
+T_S_LEGEND = (
+    "t_s median (min–max) over the settled runs, success k/n · the paper's t_s where the paper has the"
+    " cell (every cell of the sweep is shown, so that ours stand beside each other too)"
+)
 
 
 @dataclass
@@ -185,17 +188,18 @@ def t_s_text(cell: dict) -> str:
     else:
         spread = f" ({cell['t_s_min']:g}–{cell['t_s_max']:g})" if cell["t_s_min"] != cell["t_s_max"] else ""
         ours = f"{cell['t_s_median']:g}{spread}"
-    paper = cell["paper_t_s"]
-    return f"{ours} {cell['success']}/{cell['n']} · {paper if paper == FAILED else f'{paper:g}'}"
+    paper, mine = cell["paper_t_s"], f"{ours} {cell['success']}/{cell['n']}"
+    if paper is None:  # a cell the paper does not report: ours alone
+        return mine
+    return f"{mine} · {paper if paper == FAILED else f'{paper:g}'}"
 
 
-def _grid(sweep: Sweep, text, keep=lambda cell: True) -> list[list[str]]:
+def _grid(sweep: Sweep, text) -> list[list[str]]:
     """The table as text: a header row (controller, the columns), then one row per row name."""
     grid = {row: [""] * len(sweep.columns) for row in sweep.rows}
     for i, cell in sweep.cells.iterrows():
-        if keep(cell):
-            column = sweep.columns.index(_column_text(sweep.column, cell[sweep.column]))
-            grid[sweep.row_of[i]][column] = text(cell.to_dict())
+        column = sweep.columns.index(_column_text(sweep.column, cell[sweep.column]))
+        grid[sweep.row_of[i]][column] = text(cell.to_dict())
     rows = [[row, *values] for row, values in grid.items() if any(values)]
     return [["controller", *sweep.columns], *rows] if rows else []
 
@@ -240,7 +244,7 @@ def compact_tables(cells: pd.DataFrame, with_paper: bool = True) -> str:
             md += [render(_grid(sweep, lambda c: cost_text(c, "gap", 100.0)))]
         if with_paper and sweep.cells.paper_t_s.notna().any():
             md += [f"t_s beside the paper's (its protocol only): {T_S_LEGEND}.", ""]
-            md += [render(_grid(sweep, t_s_text, keep=lambda c: c["paper_t_s"] is not None))]
+            md += [render(_grid(sweep, t_s_text))]
     return "\n".join(md)
 
 
