@@ -52,6 +52,7 @@ from dhp_torch.config import (
     one_of,
 )
 from dhp_torch.networks import at_delay
+from dhp_torch.observers import StepProgress
 from dhp_torch.pipeline.evaluate import require_trained
 from dhp_torch.resume import unfinished_note
 from dhp_torch.runtime import configure
@@ -373,6 +374,13 @@ def _check(agent, path: Path, format: str, member: int | None, dtype: str) -> fl
 # the app
 
 
+USUALLY = {
+    "onnx": "about 20 s, most of it the ONNX exporter's start-up",
+    "torchscript": "a few seconds",
+}
+"""How long an export usually takes (measured on this project's 2-core machine)."""
+
+
 def run(cfg: DictConfig) -> dict:
     """Check the settings and the run, load it, export; returns :func:`export_agent`'s record."""
     from dhp_torch.analysis import check_run_dir
@@ -391,6 +399,9 @@ def run(cfg: DictConfig) -> dict:
     member = cfg.get("member", 0)
     member = "all" if member == "all" else member
     unverified = boolean(cfg.get("unverified", False), "unverified")
+    require_verified(agent.training, "export", unverified, member=None if member == "all" else member)
+    plan = f"{path} as {format} to {out}" + (", then checked against predict()" if check else "")
+    StepProgress(log=log.info).start("export", plan, USUALLY[format])
     record = export_agent(agent, out, format, member, dtype, check, unverified)
     record["run"] = str(path)
     return record

@@ -75,6 +75,11 @@ def test_the_export_app_refuses_in_one_line(never_verified, tmp_path):
     lines = [line for line in done.stderr.splitlines() if line.strip()]
     assert done.returncode == 2 and len(lines) == 1 and "export refused" in lines[0], done.stderr[-1500:]
     assert not out.exists()
+    # asked for, it exports, and says first what it will do and how long it usually takes (issue 37)
+    done = subprocess.run([*args, "unverified=true"], env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and out.exists(), done.stderr[-1500:]
+    first = done.stderr.splitlines()[0]
+    assert first.startswith("export: ") and "torchscript" in first and "usually a few seconds" in first
 
 
 def test_a_switched_off_verification_is_the_users_choice():
