@@ -68,7 +68,7 @@ def test_formats_round_trip(tmp_path, suffix):
 
 def test_npz_with_an_x_matrix_and_named_columns(tmp_path):
     path = tmp_path / "m.npz"
-    np.savez(path, run=np.zeros(4), step=np.arange(4), x=np.arange(8.0).reshape(4, 2), force=np.ones(4))
+    np.savez(path, run=np.zeros(4), step=np.arange(4), x=np.arange(8.0).reshape(4, 2), force=np.arange(4.0))
     cols = {"episode": "run", "k": "step", "input": ["force"]}
     rec = load_recording(path, cols)
     assert (rec.n, rec.m) == (2, 1) and rec.x[:, 1].tolist() == [1.0, 3.0, 5.0, 7.0]

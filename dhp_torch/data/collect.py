@@ -1,0 +1,178 @@
+"""Recordings made rather than read: a plant of equations under random inputs, or a Gymnasium env's
+rollouts (``DHP.from_env``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from dhp_torch.config import ConfigError
+from dhp_torch.constants import DTYPE
+from dhp_torch.data.columns import recording
+from dhp_torch.data.recording import MIN_TRANSITIONS, Recording
+
+
+def record_plant(
+    plant, delay, episodes: int, steps: int, seed: int = 0, box_x: Any = None, box_u: Any = None
+) -> Recording:
+    """Record a plant of equations under random inputs: what a user with a real plant would have.
+
+    Each episode starts from a constant history φ(s) = x0 with x0 uniform in ±``box_x`` (default the
+    plant's box), applies u(k) uniform in ±``box_u`` for ``steps`` steps and records x(0) … x(steps)
+    (``steps + 1`` rows, the last without input). The plant's step k runs 0 … steps−1 in every
+    episode (F(k), τ(k) are functions of k). All episodes are one batch (:meth:`Plant.step`).
+    """
+    from dhp_torch.delays import HistoryBuffer
+
+    g = torch.Generator().manual_seed(int(seed))
+    bx = plant.box_x if box_x is None else torch.as_tensor(box_x, dtype=DTYPE).expand(plant.n)
+    bu = plant.box_u if box_u is None else torch.as_tensor(box_u, dtype=DTYPE).expand(plant.m)
+    x0 = (2 * torch.rand(episodes, plant.n, generator=g, dtype=DTYPE) - 1) * bx
+    buffer = HistoryBuffer(x0.unsqueeze(1).expand(episodes, delay.bound + 1, plant.n))
+    xs, us = [buffer.current()], []
+    with torch.no_grad():
+        for k in range(steps):
+            u = (2 * torch.rand(episodes, plant.m, generator=g, dtype=DTYPE) - 1) * bu
+            x_next = plant.step(buffer.current(), buffer.delayed(delay(k)), u, torch.full((episodes,), k))
+            buffer.push(x_next)
+            xs.append(x_next)
+            us.append(u)
+    us.append(torch.full((episodes, plant.m), float("nan"), dtype=DTYPE))
+    x = torch.stack(xs, 1).reshape(-1, plant.n).numpy()
+    u = torch.stack(us, 1).reshape(-1, plant.m).numpy()
+    episode = np.repeat(np.arange(episodes), steps + 1)
+    k = np.tile(np.arange(steps + 1), episodes)
+    names = [f"x{i + 1}" for i in range(plant.n)], [f"u{i + 1}" for i in range(plant.m)]
+    return Recording(f"{plant.name} (recorded)", episode, k, x, u, *names)
+
+
+def collect_env(env, samples: int, seed: int = 0, box: Any = None, steps: int | None = None) -> Recording:
+    """Roll a Gymnasium env out under random inputs into a :class:`Recording` (``from_env``'s data).
+
+    The observation must be x(k) itself (``(n,)``). Inputs are uniform in the action box (or in
+    ±``box``, clipped to the action box); episodes start from the env's own resets, the first with
+    ``env.reset(seed=seed)``, the next with ``env.reset()`` (the env's generator goes on), and end at
+    its termination or truncation or after ``steps`` steps. Collection stops once ``samples`` steps
+    are recorded. The env's reward is kept beside each row.
+    """
+    import gymnasium as gym
+
+    space = env.action_space
+    if not isinstance(space, gym.spaces.Box):
+        raise ConfigError("env", f"needs a Box action space (continuous u), got {type(space).__name__}")
+    lo, hi = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+    if box is not None:
+        half = np.broadcast_to(np.asarray(box, dtype=np.float64), lo.shape)
+        lo, hi = np.maximum(lo, -half), np.minimum(hi, half)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ConfigError(
+            "box", "the action space is unbounded: give box= (the half-width of the random inputs)"
+        )
+    rng = np.random.default_rng(seed)
+    space_shape = space.shape
+    rows: dict[str, list] = {"episode": [], "k": [], "x": [], "u": [], "reward": []}
+    obs, _ = env.reset(seed=int(seed))
+    n = np.asarray(obs).size
+    episode, k, total = 0, 0, 0
+    while True:
+        x = np.asarray(obs, dtype=np.float64).reshape(-1)
+        if x.size != n:
+            raise ConfigError("env", f"the observation must be x(k) of {n} numbers, got {x.size}")
+        stop = total >= samples
+        if stop:
+            u = np.full(lo.size, np.nan)
+            r = np.nan
+        else:
+            action = rng.uniform(lo, hi).reshape(space_shape).astype(space.dtype)
+            u = action.astype(np.float64).reshape(-1)  # the u the env applies, in its dtype
+            obs, r, terminated, truncated, _ = env.step(action)
+            total += 1
+        rows["episode"].append(episode)
+        rows["k"].append(k)
+        rows["x"].append(x)
+        rows["u"].append(u)
+        rows["reward"].append(r)
+        if stop:
+            break
+        k += 1
+        if terminated or truncated or (steps is not None and k >= steps):
+            x_last = np.asarray(obs, dtype=np.float64).reshape(-1)
+            for key, v in (("episode", episode), ("k", k), ("x", x_last), ("u", np.full(lo.size, np.nan))):
+                rows[key].append(v)
+            rows["reward"].append(np.nan)
+            if not np.all(np.isfinite(x_last)):  # a diverged episode: its last state is no data
+                for key in rows:
+                    rows[key].pop()
+                rows["u"][-1] = np.full(lo.size, np.nan)
+            episode, k = episode + 1, 0
+            if total >= samples:
+                break
+            obs, _ = env.reset()
+    x, u = np.array(rows["x"]), np.array(rows["u"])
+    names = [f"x{i + 1}" for i in range(x.shape[1])], [f"u{i + 1}" for i in range(u.shape[1])]
+    table = {
+        "episode": np.array(rows["episode"], dtype=np.float64),
+        "k": np.array(rows["k"], dtype=np.float64),
+    }
+    table.update({a: x[:, i] for i, a in enumerate(names[0])})
+    table.update({a: u[:, i] for i, a in enumerate(names[1])})
+    rec = recording(table, f"env {(getattr(env, 'spec', None) and env.spec.id) or type(env).__name__}")
+    rec.reward = np.array(rows["reward"], dtype=np.float64)[np.lexsort((rows["k"], rows["episode"]))]
+    return rec
+
+
+PLANT_SETTINGS = ("x0", "Q", "R", "gamma2", "horizon", "history", "simulator", "name", "plant_box")
+"""Settings of :func:`from_env` that belong to the plant (the cost (2), φ, the horizon, a simulator)."""
+
+
+def from_env(
+    cls,
+    env,
+    delay=2,
+    *,
+    seed: int = 0,
+    box: Any = None,
+    samples: int = 10_000,
+    steps: int | None = None,
+    **settings: Any,
+):
+    """``DHP.from_env(env, …)``: collect random-input trajectories of ``env``, then train as on recorded data.
+
+    Parameters
+    ----------
+    cls
+        :class:`~dhp_torch.api.DHP` or :class:`~dhp_torch.api.HDP`.
+    env
+        A Gymnasium env whose observation is x(k) ``(n,)`` and whose action is u(k) in a Box.
+    delay
+        The training delay: an int τ, ``"estimate"`` (chosen from the collected data), or any
+        delay spec of :class:`~dhp_torch.api.ADPAgent`.
+    seed
+        Seeds the env's first reset, the random inputs, and the training.
+    box
+        Half-width of the random inputs (default the action box).
+    samples
+        Steps collected (each gives at most one transition).
+    steps
+        Steps per episode at most (default: until the env ends the episode).
+    **settings
+        ``x0``, ``Q``, ``R``, ``gamma2`` (defaults I, I, 0.1: the cost U of eq. (2) the controller is
+        trained on), ``horizon``, ``history``, ``simulator``, ``name`` and ``plant_box`` (the operating
+        box ``{x, u}`` of training and verification, ``plant.box``; default the data's range) of the
+        plant; everything else is a setting of the agent (``i_max=10``, ``algo.uncertainty="ensemble"``).
+    """
+    from dhp_torch.config import integer
+    from dhp_torch.plants.from_data import DataPlant
+
+    samples = integer(samples, "samples", minimum=MIN_TRANSITIONS)
+    if steps is not None:
+        steps = integer(steps, "steps", minimum=1)
+    plant_settings = {k: settings.pop(k) for k in PLANT_SETTINGS if k in settings}
+    plant_settings.setdefault("name", "from_env")
+    if "plant_box" in plant_settings:
+        plant_settings["box"] = plant_settings.pop("plant_box")
+    rec = collect_env(env, samples, seed=seed, box=box, steps=steps)
+    plant = DataPlant(rec, **plant_settings)
+    return cls(plant, delay, seed=seed, **settings)

@@ -1,0 +1,163 @@
+"""Reliability, fourth wave, data and inputs: a recording is read one way or refused, every mistake
+is one line naming its key before any work, and a message blames the right thing and quotes little."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from dhp_torch.config import ConfigError
+from dhp_torch.data import EXCERPT, MAX_STATES, load_recording, recording, transitions, write_table
+from dhp_torch.plants import DataPlant
+
+
+def _columns(episodes: int = 2, rows: int = 8, n: int = 2, seed: int = 0) -> dict[str, np.ndarray]:
+    """``episodes`` × ``rows`` steps of random states and inputs (every column varies)."""
+    g = np.random.default_rng(seed)
+    table = {"episode": np.repeat(np.arange(episodes), rows), "k": np.tile(np.arange(rows), episodes)}
+    table.update({f"x{i + 1}": g.normal(size=episodes * rows) for i in range(n)})
+    table["u1"] = g.normal(size=episodes * rows)
+    return table
+
+
+def _refused(path, match: str, key: str = "plant.data", columns=None) -> str:
+    with pytest.raises(ConfigError) as info:
+        load_recording(path, columns)
+    message = str(info.value)
+    assert info.value.key == key and "\n" not in message, message
+    assert match in message, message
+    return message
+
+
+# Failed 4: silent wrong data -------------------------------------------------------------------------
+def test_an_npz_column_that_reads_two_ways_is_refused(tmp_path):
+    """A 2-D ``x`` is read as x1, x2; a 1-D ``x1`` beside it is another x1: which one is meant?"""
+    t = _columns()
+    path = tmp_path / "two.npz"
+    np.savez(path, episode=t["episode"], k=t["k"], x=np.stack((t["x1"], t["x2"]), 1), x1=-t["x1"], u1=t["u1"])
+    message = _refused(path, "column 'x1' can be read two ways")
+    assert "2-D array 'x'" in message and "1-D array" in message and "renaming" in message
+
+
+def test_two_columns_numbered_alike_are_refused(tmp_path):
+    t = _columns()
+    t["x01"] = t.pop("x2")  # x1 and x01 both read as state 1
+    path = write_table(t, tmp_path / "alike.csv")
+    _refused(path, "columns 'x1' and 'x01' both read as x1", key="plant.columns.state")
+    rec = load_recording(path, {"state": ["x1", "x01"]})  # named, it is one reading
+    assert rec.state_names == ["x1", "x01"]
+
+
+def test_episode_labels_beyond_2_53_stay_apart(tmp_path):
+    """Two episodes labelled 2⁵³ and 2⁵³ + 1 whose k run on: as float64 they would be one episode,
+    and a transition would cross from one to the other."""
+    t = _columns(episodes=2, rows=6)
+    t["episode"] = np.repeat(np.array([2**53, 2**53 + 1], dtype=np.int64), 6)
+    t["k"] = np.arange(12)  # the second episode's k go on where the first's stop
+    path = tmp_path / "big.npz"
+    np.savez(path, **t)
+    rec = load_recording(path)
+    assert rec.episodes == 2 and rec.episode.tolist() == t["episode"].tolist()
+    samples = transitions(rec, 0, min_count=1)
+    assert len(samples) == 10  # 5 per episode; none from row 5 (episode 2⁵³'s last) to row 6
+    floats = {**t, "episode": t["episode"].astype(np.float64)}
+    with pytest.raises(ConfigError, match=r"2⁵³ = 9007199254740992 or more, .* store it as integers"):
+        recording(floats, "floats.csv")
+
+
+# Tracebacks that are now one line ----------------------------------------------------------------------
+def test_an_npz_of_ragged_columns_is_one_line(tmp_path):
+    t = _columns()
+    t["x2"] = t["x2"][:-3]
+    path = tmp_path / "ragged.npz"
+    np.savez(path, **t)
+    _refused(path, "columns of different lengths: 'episode' has 16 rows, 'x2' has 13")
+
+
+# Messages that blame the right thing and quote little ------------------------------------------------
+def test_an_error_quotes_at_most_an_excerpt_of_the_file(tmp_path):
+    """A link to a file of one long NUL-separated line (as /proc/self/environ is): the line names the
+    file and quotes a few of its column names, cut short, never the whole file."""
+    target = tmp_path / "environ"
+    target.write_bytes(b"".join(b"SECRET_%d=%s\x00" % (i, b"s" * 40) for i in range(200)) + b"\n1\n")
+    link = tmp_path / "link.csv"
+    link.symlink_to(target)
+    message = _refused(link, "missing columns")
+    assert len(message) < 4 * EXCERPT + 200 and "\x00" not in message and "SECRET_199" not in message
+    proc = tmp_path / "maps.csv"
+    proc.symlink_to("/proc/self/maps")  # a real /proc file: whatever it holds, an excerpt on one line
+    with pytest.raises(ConfigError) as info:
+        load_recording(proc)
+    assert len(str(info.value)) < 4 * EXCERPT + 200 and "\n" not in str(info.value)
+
+
+def test_datetimes_are_refused_as_the_datas_not_as_x0(tmp_path):
+    t = _columns()
+    path = tmp_path / "dates.npz"
+    np.savez(path, **{**t, "x2": np.datetime64("2024-01-01") + np.arange(16).astype("timedelta64[D]")})
+    _refused(path, "column 'x2' holds dates or times")
+
+
+def test_a_state_column_given_as_a_string_is_one_column(tmp_path):
+    t = _columns(n=1)
+    t["pos"] = t.pop("x1")
+    path = write_table(t, tmp_path / "one.csv")
+    rec = load_recording(path, {"state": "pos"})  # plant.columns.state=pos, not [p, o, s]
+    assert rec.state_names == ["pos"] and rec.n == 1
+    with pytest.raises(ConfigError, match=r"plant.columns.state.*a column name or a non-empty list"):
+        load_recording(path, {"state": 3})
+
+
+# Bad data that was accepted silently -------------------------------------------------------------------
+def test_a_repeated_column_name_is_refused(tmp_path):
+    t = _columns()
+    frame = pd.DataFrame(t)
+    frame.columns = ["episode", "k", "x1", "x1", "u1"]  # pandas would read the second as x1.1
+    path = tmp_path / "twice.csv"
+    frame.to_csv(path, index=False)
+    _refused(path, "column 'x1' appears twice")
+
+
+def test_complex_numbers_are_refused(tmp_path):
+    t = _columns()
+    path = tmp_path / "complex.npz"
+    np.savez(path, **{**t, "x1": t["x1"] + 1j})
+    _refused(path, "column 'x1' holds complex numbers")
+
+
+@pytest.mark.parametrize(
+    ("columns", "key", "match"),
+    [
+        ({"state": ["x1", "x1"]}, "plant.columns.state", "column 'x1' is used twice as a state"),
+        ({"state": ["x1", "k"]}, "plant.columns.state", "column 'k' is used as the k and as the state"),
+        ({"input": ["episode"]}, "plant.columns.input", "as the episode and as the input"),
+        ({"k": "episode"}, "plant.columns.k", "as the episode and as the k"),
+    ],
+)
+def test_a_column_in_two_parts_is_refused(tmp_path, columns, key, match):
+    path = write_table(_columns(), tmp_path / "parts.csv")
+    _refused(path, match, key=key, columns=columns)
+
+
+@pytest.mark.parametrize("column", ["x2", "u1"])
+def test_a_constant_state_or_input_is_refused(tmp_path, column):
+    t = _columns()
+    t[column] = np.full(16, 0.5)
+    path = write_table(t, tmp_path / "constant.csv")
+    what = "state" if column.startswith("x") else "input"
+    _refused(path, f"the {what} column '{column}' is constant (0.5 on every row)")
+
+
+def test_all_zero_data_is_refused_before_the_delay_estimate(tmp_path):
+    t = _columns()
+    t.update({c: np.zeros(16) for c in ("x1", "x2", "u1")})
+    path = write_table(t, tmp_path / "zeros.csv")
+    with pytest.raises(ConfigError, match=r"plant.data.*'x1' is constant \(0 on every row\)"):
+        DataPlant(str(path), x0=[1.0, 1.0])
+
+
+def test_more_states_than_the_limit_are_refused_by_their_count(tmp_path):
+    t = _columns(n=MAX_STATES + 1)
+    with pytest.raises(ConfigError, match=rf"plant.columns.state.*{MAX_STATES + 1} state columns; at most"):
+        recording(t, "wide.csv")
