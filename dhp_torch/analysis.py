@@ -36,7 +36,7 @@ import torch
 
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.algorithms.classical import AugmentedLQR
-from dhp_torch.config import ConfigError, integer, one_of
+from dhp_torch.config import ConfigError, integer, one_of, random_seed
 from dhp_torch.constants import PHASE_GROWTH_STEPS
 from dhp_torch.delays import ConstantDelay, DelaySchedule, RandomDelay
 from dhp_torch.networks import at_delay
@@ -89,10 +89,9 @@ class AnalysisSettings:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            setattr(
-                self, f.name, integer(getattr(self, f.name), f.name, minimum=0 if f.name == "seed" else 1)
-            )
+        for f in dataclasses.fields(self):  # the seed as torch's generators take it (0 … 2⁶⁴ − 1)
+            value, name = getattr(self, f.name), f.name
+            setattr(self, name, random_seed(value, name) if name == "seed" else integer(value, name, minimum=1))
 
     @classmethod
     def from_config(cls, cfg: Mapping) -> AnalysisSettings:

@@ -446,6 +446,7 @@ def load(
     eval_schedule = None if eval_delay is None else make_delay(eval_delay, plant, key="eval.delay")
     agent = ADPAgent.from_config(cfg, plant, delay, eval_schedule)
     nets, _ = load_networks(path / NETWORKS_FILE, key="path")
+    _check_sizes(agent, nets, path)
     for name in ("critic", "action"):
         getattr(agent, name).load_state_dict(nets[name].state_dict())
     copy_model(agent.model, nets["model"])
@@ -453,3 +454,19 @@ def load(
     agent._take(Trained.from_record(record))
     agent.out_dir = path
     return agent
+
+
+def _check_sizes(agent: ADPAgent, nets: dict, path: Path) -> None:
+    """networks.pt's networks have the sizes the run's config builds (a tampered or mixed-up folder)."""
+    for name in ("critic", "action", "model"):
+        built = {k: tuple(v.shape) for k, v in getattr(agent, name).state_dict().items()}
+        stored = {k: tuple(v.shape) for k, v in nets[name].state_dict().items()}
+        if built != stored:
+            k = next((k for k in built if built[k] != stored.get(k)), None) or next(iter(stored))
+            shape = lambda t: "×".join(map(str, t)) if t else "missing"  # noqa: E731
+            raise ConfigError(
+                "path",
+                f"{path}: the {name} network of {NETWORKS_FILE} does not fit its {RUN_CONFIG} (plant n="
+                f"{agent.plant.n}, m={agent.plant.m}): {k} is {shape(stored.get(k))} there, "
+                f"{shape(built.get(k))} as configured",
+            )

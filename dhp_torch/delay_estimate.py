@@ -22,14 +22,17 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from omegaconf import open_dict
 
-from dhp_torch.config import instantiate_checked
-from dhp_torch.data import MIN_TRANSITIONS, Recording, transitions
+from dhp_torch.config import ConfigError, instantiate_checked
+from dhp_torch.data import KEY, MIN_TRANSITIONS, Recording, transitions
+from dhp_torch.delays import EstimatedDelay
 from dhp_torch.identification import IdentificationSettings
 from dhp_torch.lm import fit_least_squares
 from dhp_torch.networks import TanhNet
+from dhp_torch.plants.from_data import DataPlant
 
 log = logging.getLogger(__name__)
 
@@ -95,6 +98,7 @@ def estimate_delay(
         Relative width of a tie (see :func:`choose`).
     """
     s = settings or IdentificationSettings()
+    _check_candidates(rec, max_tau)
     data = [transitions(rec, tau, MIN_TRANSITIONS, first=max_tau) for tau in range(max_tau + 1)]
     N = len(data[0])
     g = torch.Generator().manual_seed(int(seed))
@@ -123,6 +127,10 @@ def estimate_delay(
     scores, baseline = errors[:-1], errors[-1]
     tau, unique = choose(scores, tolerance)
     scale = float((T[-1, val] ** 2).mean())  # the targets' mean square
+    if not scale > 0:  # x(k+1) = 0 on every validation row: nothing for x(k−τ) to explain
+        raise ConfigError(
+            KEY, f"{rec.source}: x(k+1) is 0 on every validation row; the delay cannot be estimated from it"
+        )
     gain = (baseline - scores[tau]) / scale  # the share of it that x(k−τ) explains
     informative = scores[tau] * (1 + tolerance) < baseline and gain > MIN_GAIN
     unique = unique and informative
@@ -142,21 +150,38 @@ def estimate_delay(
     return DelayEstimate(tau, scores, unique, N, baseline, gain)
 
 
-def prepare_recorded(cfg, plant, delay, seed: int) -> tuple[dict, dict]:
+def _check_candidates(rec: Recording, max_tau: int) -> None:
+    """Every candidate τ ≤ B is compared on the rows with x(k−B) in their episode: an episode needs
+    B + 2 rows. Too large a B is ``delay.max``'s fault, not the data's, when a smaller one would do."""
+    lengths = np.unique(rec.episode, return_counts=True)[1]
+    shortest = int(lengths.min())
+    if max_tau + 2 > shortest >= 2:
+        raise ConfigError(
+            "delay.max",
+            f"is {max_tau}, but every τ ≤ delay.max is compared on rows with x(k−delay.max) in their "
+            f"episode, and the shortest episode of {rec.source} has {shortest} rows: delay.max ≤ "
+            f"{shortest - 2} for this data",
+        )
+
+
+def prepare_recorded(cfg, plant, delay, seed: int, eval_delay=None) -> tuple[dict, dict]:
     """The data stage of a run on recorded data: estimate τ if asked, make and check the transitions.
 
     Called while a run is set up, before any long work but the delay estimate itself (which needs
     only the data). Returns (what metrics.json's ``model`` gains, what metrics.json gains): the
     candidates' scores; ``evaluated_on`` (``model`` or ``simulator``), ``data`` (file, rows,
     episodes, transitions used and dropped, the env's reward beside U of eq. (2)), ``delay_estimate``.
-    A plant of equations with ``delay=estimate`` is a :class:`ConfigError`.
+    A plant of equations with ``delay=estimate``, or ``eval.delay=estimate`` (an estimate is of the
+    training delay; ``eval_delay``, when it is not the training delay itself), is a :class:`ConfigError`.
     """
-    from dhp_torch.config import ConfigError
-    from dhp_torch.delays import EstimatedDelay
-    from dhp_torch.plants.from_data import DataPlant
-
     model_extra: dict = {}
     metrics_extra: dict = {}
+    if isinstance(eval_delay, EstimatedDelay) and eval_delay is not delay and eval_delay.tau is None:
+        raise ConfigError(
+            "eval.delay",
+            "estimate is a training delay (τ chosen from the data before training); evaluate at a "
+            "delay of your own (delay@eval.delay=tau2), or leave eval.delay unset to use the estimate",
+        )
     recorded = isinstance(plant, DataPlant)
     if isinstance(delay, EstimatedDelay):
         if delay.tau is None:

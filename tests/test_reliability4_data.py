@@ -3,13 +3,30 @@ is one line naming its key before any work, and a message blames the right thing
 
 from __future__ import annotations
 
+import json
+import shutil
+
 import numpy as np
 import pandas as pd
 import pytest
+from omegaconf import OmegaConf
 
+from dhp_torch import analyze, export, load, train
+from dhp_torch.analysis import AnalysisSettings
+from dhp_torch.api import DHP
+from dhp_torch.builders import config_file
 from dhp_torch.config import ConfigError
 from dhp_torch.data import EXCERPT, MAX_STATES, load_recording, recording, transitions, write_table
+from dhp_torch.delay_estimate import estimate_delay
+from dhp_torch.identification import IdentificationSettings
 from dhp_torch.plants import DataPlant
+from tests.test_security import TINY, TINY_CLI, snapshot
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory):
+    """One tiny Example 1 training saved as a run folder (copied by every test that changes it)."""
+    return DHP("example1", 2, seed=0, **TINY).learn().save(tmp_path_factory.mktemp("trained") / "run")
 
 
 def _columns(episodes: int = 2, rows: int = 8, n: int = 2, seed: int = 0) -> dict[str, np.ndarray]:
@@ -73,6 +90,71 @@ def test_an_npz_of_ragged_columns_is_one_line(tmp_path):
     path = tmp_path / "ragged.npz"
     np.savez(path, **t)
     _refused(path, "columns of different lengths: 'episode' has 16 rows, 'x2' has 13")
+
+
+def test_from_data_without_its_file_is_one_line_and_writes_nothing(tmp_path, compose_cfg):
+    cfg = compose_cfg("train", ["plant=from_data", *TINY_CLI])
+    with pytest.raises(ConfigError, match=r"is required: plant.data=<a CSV") as info:
+        train.run(cfg, out_dir=tmp_path / "run")
+    assert info.value.key == "plant.data" and snapshot(tmp_path) == {}
+
+
+def _delay_estimate(table: dict, max_tau: int):
+    net = OmegaConf.create(config_file("model", "default").net)
+    return estimate_delay(recording(table, "rec.csv"), max_tau, net, IdentificationSettings(iterations=1))
+
+
+def test_next_states_all_zero_are_one_line_not_a_division_by_zero():
+    """x(k) ≠ 0 only at an episode's first row: every compared x(k+1) is 0, nothing to explain."""
+    t = _columns(episodes=4, rows=12)
+    for c in ("x1", "x2"):
+        t[c] = np.where(t["k"] == 0, t[c], 0.0)
+    with pytest.raises(ConfigError, match=r"plant.data.*x\(k\+1\) is 0 on every validation row"):
+        _delay_estimate(t, 2)
+
+
+def test_too_large_a_delay_max_is_blamed_on_delay_max():
+    with pytest.raises(ConfigError, match=r"delay.max.*is 100000000, .* has 12 rows: delay.max ≤ 10") as info:
+        _delay_estimate(_columns(episodes=4, rows=12), 10**8)
+    assert info.value.key == "delay.max"
+
+
+def test_an_estimated_evaluation_delay_is_refused_before_training(tmp_path, compose_cfg, monkeypatch):
+    data = write_table(_columns(episodes=4, rows=12), tmp_path / "rec.csv")
+
+    def never(*args, **kwargs):
+        raise AssertionError("trained before refusing")
+
+    monkeypatch.setattr("dhp_torch.identification.identify_model", never)
+    cfg = compose_cfg(
+        "train", ["plant=from_data", f"plant.data={data}", "delay@eval.delay=estimate", *TINY_CLI]
+    )
+    with pytest.raises(ConfigError, match=r"estimate is a training delay") as info:
+        train.run(cfg, out_dir=tmp_path / "run")
+    assert info.value.key == "eval.delay" and not (tmp_path / "run").exists()
+
+
+def test_a_huge_analysis_seed_is_one_line(compose_cfg, tmp_path):
+    with pytest.raises(ConfigError, match=r"seed.*must be ≤ 18446744073709551615"):
+        AnalysisSettings(seed=10**23)
+    with pytest.raises(ConfigError, match=r"seed"):
+        analyze.run(compose_cfg("analyze", [f"run={tmp_path}", f"seed={10**23}"]))
+
+
+def test_a_run_whose_config_disagrees_with_its_networks_is_one_line(trained_run, tmp_path, compose_cfg):
+    run = tmp_path / "run"
+    shutil.copytree(trained_run, run)
+    config = json.loads((run / "run_config.json").read_text())
+    config["algo"]["critic"]["hidden"] += 1  # the recorded size no longer that of networks.pt's critic
+    (run / "run_config.json").write_text(json.dumps(config))
+    before = snapshot(tmp_path)
+    with pytest.raises(ConfigError, match=r"the critic network of networks.pt does not fit its run_config"):
+        load(run)
+    out = tmp_path / "p.onnx"
+    for app, name in ((export, "export"), (analyze, "analyze")):
+        with pytest.raises(ConfigError, match=r"does not fit its run_config.json \(plant n=2, m=1\)"):
+            app.run(compose_cfg(name, [f"run={run}", f"out={out}"] if name == "export" else [f"run={run}"]))
+    assert snapshot(tmp_path) == before
 
 
 # Messages that blame the right thing and quote little ------------------------------------------------

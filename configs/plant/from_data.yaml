@@ -4,7 +4,7 @@
 # python -m dhp_torch.train plant=from_data plant.data=run.csv delay=estimate delay.max=5
 _target_: dhp_torch.plants.DataPlant
 name: from_data
-data: ???                # the file (absolute or relative to the working directory)
+data: null               # required: the file (absolute or relative to the working directory)
 columns: {episode: episode, k: k, state: null, input: null}   # null: every x<i> / u<i> column
 x0: null                 # x(0) of the evaluation; null: the first state of the first episode
 history: null            # null: φ(s) = x0; else a list of states, oldest first

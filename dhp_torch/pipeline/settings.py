@@ -104,7 +104,7 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
     seed = random_seed(cfg.seed, "seed")
     torch.manual_seed(seed)
     # recorded data (plant=from_data, from_env): τ estimated if asked, the transitions made and checked
-    data_model, data_metrics = prepare_recorded(cfg, plant, source.delay, seed)
+    data_model, data_metrics = prepare_recorded(cfg, plant, source.delay, seed, source.eval_delay)
     source.prepare()
     E = integer(cfg.get("ensemble", 1), "ensemble", minimum=1)
     model_cfg = {k: v for k, v in cfg.model.items() if k not in ("net", "checkpoint")}

@@ -70,7 +70,9 @@ class DataPlant(Plant):
         elif data is None:
             self.recording = None
             if n is None or m is None or box is None:
-                raise ConfigError("plant.data", "is required (a CSV, Parquet or NPZ file of recorded steps)")
+                raise ConfigError(
+                    "plant.data", "is required: plant.data=<a CSV, Parquet or NPZ file of recorded steps>"
+                )
         else:
             self.recording = load_recording(str(data), columns)
         rec = self.recording
