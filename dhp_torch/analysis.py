@@ -91,11 +91,19 @@ class AnalysisSettings:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):  # the seed as torch's generators take it (0 … 2⁶⁴ − 1)
             value, name = getattr(self, f.name), f.name
-            setattr(self, name, random_seed(value, name) if name == "seed" else integer(value, name, minimum=1))
+            setattr(
+                self, name, random_seed(value, name) if name == "seed" else integer(value, name, minimum=1)
+            )
 
     @classmethod
     def from_config(cls, cfg: Mapping) -> AnalysisSettings:
-        names = {f.name for f in dataclasses.fields(cls)}
+        """From ``analyze``'s config (its settings, ``run``, ``threads``); any other key is refused."""
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(cfg) - {*names, "run", "threads", "hydra"})
+        if unknown:
+            raise ConfigError(
+                unknown[0], f"is not a setting of analyze; allowed: run, {', '.join(names)}, threads"
+            )
         return cls(**{k: v for k, v in dict(cfg).items() if k in names})
 
 

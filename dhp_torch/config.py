@@ -464,7 +464,11 @@ def hydra_error_line(exc: BaseException) -> str | None:
         cause = exc.__cause__
         if m and message.startswith("Could not override") and "not in struct" in str(cause):
             near = near_keys(key)
-            if near:  # a typo: the API's advice, not Hydra's "+key" (which would add the typo)
+            if key in near:  # a key of another option of its group: suggesting it again would not help
+                group, _, name = key.rpartition(".")
+                owners = "|".join(options_with(key))
+                problem = f"is not a key of the chosen {group}; {name} is a key of {group}={owners}"
+            elif near:  # a typo: the API's advice, not Hydra's "+key" (which would add the typo)
                 problem = f"is not in the config; did you mean {', '.join(near)}?"
             else:
                 problem = f"is not in the config; to add it, write +{m.group(1)}=<value>"
@@ -501,6 +505,21 @@ def near_keys(key: str, n: int = 3) -> list[str]:
             continue
     found = difflib.get_close_matches(name, sorted(keys), n=n)
     return [f"{group}.{k}" if group else k for k in found]
+
+
+def options_with(key: str) -> list[str]:
+    """The options of a dotted ``key``'s group whose file has it (``algo.costate`` → dhp, dhp_window)."""
+    from omegaconf import OmegaConf
+
+    group, _, name = key.rpartition(".")
+    found = []
+    for path in sorted((CONFIG_DIR / group.replace(".", "/")).glob("*.yaml")):
+        try:
+            if name in OmegaConf.load(path):
+                found.append(path.stem)
+        except Exception:  # an unreadable file is not this key's concern
+            continue
+    return found
 
 
 HYDRA_ONLY = {".hydra"}

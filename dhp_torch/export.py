@@ -51,6 +51,8 @@ log = logging.getLogger(__name__)
 FORMATS = ("onnx", "torchscript")
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
 INPUT, OUTPUT = "obs", "u"
+APP_KEYS = ("run", "out", "format", "member", "dtype", "check", "threads")
+"""The settings of ``python -m dhp_torch.export`` (configs/export.yaml); any other key is refused."""
 CHECK_STATES = 256
 """States drawn in the operating box on which the exported file is compared with ``predict``."""
 TOLERANCE = {"float64": 1e-10, "float32": 1e-5}
@@ -221,6 +223,11 @@ def _output(path: str | Path) -> Path:
     path = Path(str(path))
     if path.is_dir():
         raise ConfigError("out", f"{path} is a folder; give the file to write, e.g. {path / 'policy.onnx'}")
+    for parent in path.parents:  # the nearest existing folder above it must be a folder
+        if parent.exists() or parent.is_symlink():
+            if not parent.is_dir():
+                raise ConfigError("out", f"{path}: {parent} is a file, not a folder to write into")
+            break
     return path
 
 
@@ -356,6 +363,9 @@ def run(cfg: DictConfig) -> dict:
     from dhp_torch.analysis import check_run_dir
     from dhp_torch.api import load
 
+    unknown = sorted(set(cfg) - set(APP_KEYS) - {"hydra"})
+    if unknown:
+        raise ConfigError(unknown[0], f"is not a setting of export; allowed: {', '.join(APP_KEYS)}")
     format = one_of(cfg.get("format", "onnx"), "format", FORMATS)
     dtype = one_of(cfg.get("dtype", "float64"), "dtype", tuple(DTYPES))
     check = boolean(cfg.get("check", True), "check")

@@ -18,6 +18,7 @@ each from its own samples (its own generator), in one batched computation.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Mapping, Sequence
@@ -34,6 +35,8 @@ from dhp_torch.lm import fit_least_squares
 from dhp_torch.networks import ModelNet, TanhNet
 from dhp_torch.phase import at_steps, estimate_omega
 from dhp_torch.plants import Plant
+
+log = logging.getLogger(__name__)
 
 TAG_TRAIN = "model/train_loss"
 TAG_VAL = "model/val_loss"
@@ -84,7 +87,8 @@ class IdentificationSettings:
     samples
         Transitions of the true uncertain plant (Section 4.1: 10 000).
     val_fraction
-        Share held out for the validation error, in (0, 1).
+        Share held out for the validation error, in (0, 1). A share that leaves fewer equations
+        (training samples × n) than the model network has weights is warned of in one line.
     iterations
         Levenberg–Marquardt iterations at most.
     gn_samples
@@ -126,6 +130,22 @@ class IdentificationSettings:
         return cls(**dict(section))
 
 
+def _warn_if_underdetermined(s: IdentificationSettings, train: int, net: TanhNet) -> None:
+    """One warning line when the training share gives fewer equations (samples × outputs) than the
+    model network has weights: the least-squares fit is then underdetermined (any such fit is exact)."""
+    weights = sum(p.numel() for p in net.parameters()) // max(1, getattr(net, "members", 1))
+    equations = train * int(net.out_dim)
+    if equations < weights:
+        log.warning(
+            "model.val_fraction=%g leaves %d training transitions (%d equations) for the model network's "
+            "%d weights: the fit is underdetermined; lower model.val_fraction or give more samples",
+            s.val_fraction,
+            train,
+            equations,
+            weights,
+        )
+
+
 def identify_model(
     plant: Plant,
     net: ModelNet | ModelEnsemble,
@@ -161,6 +181,7 @@ def identify_model(
     s.check_memory(plant, len(gens) * (1 + (ensemble.K if ensemble else 0)))
     start = time.perf_counter()
     n_val = max(1, round(s.val_fraction * s.samples))
+    _warn_if_underdetermined(s, s.samples - n_val, net)
     parts, clocks = [], []
     phased = bool(getattr(net, "phase", 0))
     if phased and transitions is not None:

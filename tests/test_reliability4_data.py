@@ -9,16 +9,19 @@ import shutil
 import numpy as np
 import pandas as pd
 import pytest
+import torch
+from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
 from dhp_torch import analyze, export, load, train
 from dhp_torch.analysis import AnalysisSettings
 from dhp_torch.api import DHP
-from dhp_torch.builders import config_file
-from dhp_torch.config import ConfigError
+from dhp_torch.builders import config_file, make_plant
+from dhp_torch.config import ConfigError, hydra_error_line
 from dhp_torch.data import EXCERPT, MAX_STATES, load_recording, recording, transitions, write_table
 from dhp_torch.delay_estimate import estimate_delay
-from dhp_torch.identification import IdentificationSettings
+from dhp_torch.identification import IdentificationSettings, identify_model
+from dhp_torch.networks import ModelNet
 from dhp_torch.plants import DataPlant
 from tests.test_security import TINY, TINY_CLI, snapshot
 
@@ -243,3 +246,43 @@ def test_more_states_than_the_limit_are_refused_by_their_count(tmp_path):
     t = _columns(n=MAX_STATES + 1)
     with pytest.raises(ConfigError, match=rf"plant.columns.state.*{MAX_STATES + 1} state columns; at most"):
         recording(t, "wide.csv")
+
+
+def test_a_validation_share_that_leaves_fewer_equations_than_weights_is_warned_of(caplog):
+    lines = {}
+    for fraction in (0.99, 0.2):
+        caplog.clear()
+        net = ModelNet(2, 1, hidden=8)  # v 5·8, its bias 8, w 8·2: 64 weights
+        settings = IdentificationSettings(samples=1000, val_fraction=fraction, iterations=1)
+        identify_model(make_plant("example1"), net, torch.Generator().manual_seed(0), settings)
+        lines[fraction] = [r.getMessage() for r in caplog.records if "underdetermined" in r.getMessage()]
+    assert lines[0.2] == [] and len(lines[0.99]) == 1
+    want = "leaves 10 training transitions (20 equations) for the model network's 64 weights"
+    assert want in lines[0.99][0]
+
+
+# The apps' own keys ------------------------------------------------------------------------------------
+def test_export_and_analyze_refuse_unknown_keys(trained_run, tmp_path, compose_cfg):
+    out = tmp_path / "p.onnx"
+    with pytest.raises(ConfigError, match=r"is not a setting of export; allowed: run, out") as info:
+        export.run(compose_cfg("export", [f"run={trained_run}", f"out={out}", "+foo=1"]))
+    assert info.value.key == "foo" and not out.exists()
+    with pytest.raises(ConfigError, match=r"is not a setting of analyze; allowed: run, histories") as info:
+        analyze.run(compose_cfg("analyze", [f"run={trained_run}", "+foo=1"]))
+    assert info.value.key == "foo"
+
+
+def test_export_into_a_file_as_if_it_were_a_folder_is_one_line(trained_run, tmp_path, compose_cfg):
+    (tmp_path / "afile").write_text("")
+    out = tmp_path / "afile" / "p.onnx"
+    with pytest.raises(ConfigError, match=r"afile is a file, not a folder to write into") as info:
+        export.run(compose_cfg("export", [f"run={trained_run}", f"out={out}"]))
+    assert info.value.key == "out"
+
+
+def test_a_key_of_another_option_is_not_suggested_as_its_own_fix(compose_cfg):
+    """``algo=hdp algo.costate=current``: HDP has no costate; "did you mean algo.costate" would not help."""
+    with pytest.raises(ConfigCompositionException) as info:
+        compose_cfg("train", ["algo=hdp", "algo.costate=current"])
+    line = hydra_error_line(info.value)
+    assert "costate is a key of algo=dhp" in line and "did you mean" not in line, line
