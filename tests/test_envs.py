@@ -319,3 +319,31 @@ def test_bad_reset_option_names_its_key() -> None:
     env = DelayedPlantEnv("example1")
     with pytest.raises(ConfigError, match="'initial'"):
         env.reset(options={"initial": "zero"})
+
+
+@pytest.mark.parametrize("options", [{"initial": "random", "seed": 3}, {"x0": [1.0, 0.0]}, "random"])
+def test_an_unknown_reset_option_is_refused(options) -> None:
+    env = DelayedPlantEnv("example1")
+    with pytest.raises(ConfigError) as exc:
+        env.reset(seed=0, options=options)
+    assert exc.value.key.startswith("options") and ("initial" in str(exc.value))
+
+
+@pytest.mark.parametrize("env_id", sorted(envs.ENV_IDS))
+def test_make_takes_gymnasiums_render_modes(env_id: str) -> None:
+    """``render_mode=None`` and ``"ansi"`` (listed in metadata["render_modes"]) work; any other mode
+    is refused by name, not a TypeError of an unknown keyword."""
+    env = gym.make(env_id, render_mode=None)
+    env.reset(seed=0)
+    assert env.render() is None
+    env = gym.make(env_id, render_mode="ansi")
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    text = env.render()
+    assert text.startswith("k=1 tau=2 x=[") and "\n" not in text
+    assert env.unwrapped.metadata["render_modes"] == ["ansi"]
+    for mode in ("human", "rgb_array"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # Gymnasium's own warning that the mode is not listed
+            with pytest.raises(ConfigError, match=r"render_mode.*allowed: None, ansi"):
+                gym.make(env_id, render_mode=mode)

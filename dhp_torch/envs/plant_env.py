@@ -11,7 +11,7 @@ import torch
 from omegaconf import DictConfig
 
 from dhp_torch.builders import load_delay, load_plant
-from dhp_torch.config import integer, one_of
+from dhp_torch.config import ConfigError, integer, one_of
 from dhp_torch.constants import DTYPE
 from dhp_torch.delays import DelaySchedule, HistoryBuffer
 from dhp_torch.plants import Plant
@@ -19,6 +19,8 @@ from dhp_torch.simulate import DIVERGENCE_LIMIT, divergence_limit
 
 OBSERVATIONS = ("window", "current")
 INITIAL = ("paper", "random")
+RESET_OPTIONS = ("initial",)
+"""The keys ``reset(options=…)`` reads; any other is refused."""
 
 
 def observation(window: torch.Tensor, x_del: torch.Tensor, kind: str, length: int) -> np.ndarray:
@@ -83,7 +85,11 @@ class DelayedPlantEnv(gym.Env):
     initial
         ``"paper"``: reset to the plant's history φ (``plant.initial_history``); ``"random"``: a
         constant history φ(s) = x0 with x0 uniform in the operating box ±``plant.box_x``, drawn from
-        the env's seeded ``np_random``. ``reset(options={"initial": ...})`` overrides it per episode.
+        the env's seeded ``np_random``. ``reset(options={"initial": ...})`` overrides it per episode
+        (``initial`` is the one reset option; any other key is refused).
+    render_mode
+        ``None`` or ``"ansi"`` (``render()`` gives k, τ(k) and x(k) as a line of text); any other
+        mode is refused, as Gymnasium's ``metadata["render_modes"]`` lists only these.
 
     Notes
     -----
@@ -102,7 +108,8 @@ class DelayedPlantEnv(gym.Env):
     first, ``(w+1, n)`` float64. After a step also ``u``, the applied action.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    # render_fps: Gymnasium's checker asks for one; a text line per step has no frame rate of its own
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["ansi"], "render_fps": 1}
 
     def __init__(
         self,
@@ -111,7 +118,14 @@ class DelayedPlantEnv(gym.Env):
         obs: str = "window",
         window: int | None = None,
         initial: str = "paper",
+        render_mode: str | None = None,
     ) -> None:
+        modes = self.metadata["render_modes"]
+        if render_mode is not None and render_mode not in modes:  # Gymnasium's convention
+            raise ConfigError(
+                "render_mode", f"unknown option {render_mode!r}; allowed: None, {', '.join(modes)}"
+            )
+        self.render_mode = render_mode
         self.plant = load_plant(plant)
         self.delay = load_delay(delay, self.plant)
         self.obs = one_of(obs, "obs", OBSERVATIONS)
@@ -140,6 +154,13 @@ class DelayedPlantEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, Mapping):
+            raise ConfigError("options", f"expected a dict such as {{'initial': 'random'}}, got {options!r}")
+        unknown = sorted(set(options or {}) - set(RESET_OPTIONS), key=str)
+        if unknown:
+            raise ConfigError(
+                f"options.{unknown[0]}", f"is not a reset option; allowed: {', '.join(RESET_OPTIONS)}"
+            )
         initial = one_of(dict(options or {}).get("initial", self.initial), "initial", INITIAL)
         if initial == "random":
             box = self.plant.box_x.numpy()
@@ -171,6 +192,13 @@ class DelayedPlantEnv(gym.Env):
         info = self._info()
         info["u"] = u[0].numpy()
         return self._observation(), reward, terminated, truncated, info
+
+    def render(self) -> str | None:
+        """``render_mode="ansi"``: the step k, τ(k) and x(k) as one line of text; else nothing."""
+        if self.render_mode != "ansi" or self.buffer is None:
+            return None
+        x = ", ".join(f"{v:.6g}" for v in self.buffer.current()[0].tolist())
+        return f"k={self.k} tau={self.tau} x=[{x}]"
 
     def _observation(self) -> np.ndarray:
         return observation(self.buffer.window, self.buffer.delayed(self.tau), self.obs, self.length)[0]
