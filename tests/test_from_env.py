@@ -119,3 +119,46 @@ def test_bad_data_on_the_command_line_is_one_line_and_exit_2(tmp_path, monkeypat
     code, err, _ = _main("dhp_torch.train", args, monkeypatch, capsys)
     assert code == 2 and err.count("\n") == 1, err
     assert "plant.data" in err and str(bad) in err and "NaN or inf in the states" in err
+
+
+class _OldGym:
+    """An env of the old Gym API: reset → obs, step → (obs, reward, done, info)."""
+
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,))
+    observation_space = gym.spaces.Box(-5.0, 5.0, (1,))
+
+    def reset(self, seed=None):
+        return np.zeros(1)
+
+    def step(self, action):
+        return np.ones(1), 0.0, False, {}
+
+
+class _OldStep(_OldGym):
+    """reset as Gymnasium's, step still of the old API."""
+
+    def reset(self, seed=None, options=None):
+        return np.zeros(1), {}
+
+
+class _DictObservation(gym.Env):
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,))
+    observation_space = gym.spaces.Dict({"x": gym.spaces.Box(-1.0, 1.0, (1,))})
+
+
+@pytest.mark.parametrize(
+    ("env", "settings", "key", "match"),
+    [
+        ("example1", {}, "env", "expected a Gymnasium env"),
+        (None, {}, "env", "expected a Gymnasium env"),
+        (_DictObservation(), {}, "env", "needs a Box observation space"),
+        (_OldGym(), {}, "env", r"reset\(\) must return \(observation, info\)"),
+        (_OldStep(), {}, "env", r"step\(\) must return \(observation, reward, terminated"),
+        (_env(), {"box": -1}, "box", "must be finite and > 0"),
+        (_env(), {"box": [1.0, 2.0, 3.0]}, "box", "one half-width or 1 of them"),
+    ],
+)
+def test_every_misuse_of_from_env_is_one_config_error(env, settings, key, match):
+    with pytest.raises(ConfigError, match=match) as info:
+        DHP.from_env(env, delay=2, samples=40, **settings)
+    assert info.value.key == key and "\n" not in str(info.value)

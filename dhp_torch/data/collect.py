@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from dhp_torch.config import ConfigError
+from dhp_torch.config import ConfigError, integer, random_seed
 from dhp_torch.constants import DTYPE
 from dhp_torch.data.columns import recording
 from dhp_torch.data.recording import MIN_TRANSITIONS, Recording
@@ -57,27 +57,24 @@ def collect_env(env, samples: int, seed: int = 0, box: Any = None, steps: int | 
     its termination or truncation or after ``steps`` steps. Collection stops once ``samples`` steps
     are recorded. The env's reward is kept beside each row.
     """
-    import gymnasium as gym
-
-    space = env.action_space
-    if not isinstance(space, gym.spaces.Box):
-        raise ConfigError("env", f"needs a Box action space (continuous u), got {type(space).__name__}")
+    space = _check_env(env)
     lo, hi = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
     if box is not None:
-        half = np.broadcast_to(np.asarray(box, dtype=np.float64), lo.shape)
+        half = _half_width(box, lo.shape)
         lo, hi = np.maximum(lo, -half), np.minimum(hi, half)
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
         raise ConfigError(
             "box", "the action space is unbounded: give box= (the half-width of the random inputs)"
         )
+    seed = random_seed(seed, "seed")
     rng = np.random.default_rng(seed)
     space_shape = space.shape
     rows: dict[str, list] = {"episode": [], "k": [], "x": [], "u": [], "reward": []}
-    obs, _ = env.reset(seed=int(seed))
-    n = np.asarray(obs).size
+    obs = _reset(env, seed)
+    n = _state(obs).size
     episode, k, total = 0, 0, 0
     while True:
-        x = np.asarray(obs, dtype=np.float64).reshape(-1)
+        x = _state(obs)
         if x.size != n:
             raise ConfigError("env", f"the observation must be x(k) of {n} numbers, got {x.size}")
         stop = total >= samples
@@ -87,7 +84,7 @@ def collect_env(env, samples: int, seed: int = 0, box: Any = None, steps: int | 
         else:
             action = rng.uniform(lo, hi).reshape(space_shape).astype(space.dtype)
             u = action.astype(np.float64).reshape(-1)  # the u the env applies, in its dtype
-            obs, r, terminated, truncated, _ = env.step(action)
+            obs, r, terminated, truncated = _step(env, action)
             total += 1
         rows["episode"].append(episode)
         rows["k"].append(k)
@@ -98,7 +95,7 @@ def collect_env(env, samples: int, seed: int = 0, box: Any = None, steps: int | 
             break
         k += 1
         if terminated or truncated or (steps is not None and k >= steps):
-            x_last = np.asarray(obs, dtype=np.float64).reshape(-1)
+            x_last = _state(obs)
             for key, v in (("episode", episode), ("k", k), ("x", x_last), ("u", np.full(lo.size, np.nan))):
                 rows[key].append(v)
             rows["reward"].append(np.nan)
@@ -109,7 +106,7 @@ def collect_env(env, samples: int, seed: int = 0, box: Any = None, steps: int | 
             episode, k = episode + 1, 0
             if total >= samples:
                 break
-            obs, _ = env.reset()
+            obs = _reset(env)
     x, u = np.array(rows["x"]), np.array(rows["u"])
     names = [f"x{i + 1}" for i in range(x.shape[1])], [f"u{i + 1}" for i in range(u.shape[1])]
     table = {
@@ -121,6 +118,71 @@ def collect_env(env, samples: int, seed: int = 0, box: Any = None, steps: int | 
     rec = recording(table, f"env {(getattr(env, 'spec', None) and env.spec.id) or type(env).__name__}")
     rec.reward = np.array(rows["reward"], dtype=np.float64)[np.lexsort((rows["k"], rows["episode"]))]
     return rec
+
+
+def _check_env(env: Any):
+    """``env`` is a Gymnasium env with a Box action space (and a Box observation space if it says one)."""
+    import gymnasium as gym
+
+    if not all(callable(getattr(env, name, None)) for name in ("reset", "step")) or not hasattr(
+        env, "action_space"
+    ):
+        raise ConfigError(
+            "env", f"expected a Gymnasium env (reset, step, action_space), got a {type(env).__name__}"
+        )
+    space = env.action_space
+    if not isinstance(space, gym.spaces.Box):
+        raise ConfigError("env", f"needs a Box action space (continuous u), got {type(space).__name__}")
+    seen = getattr(env, "observation_space", None)
+    if seen is not None and not isinstance(seen, gym.spaces.Box):
+        raise ConfigError(
+            "env", f"needs a Box observation space (x(k) as n numbers), got {type(seen).__name__}"
+        )
+    return space
+
+
+def _half_width(box: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """``box``: one positive finite half-width, or one per input."""
+    try:
+        half = np.broadcast_to(np.asarray(box, dtype=np.float64), shape)
+    except (TypeError, ValueError):
+        raise ConfigError("box", f"expected one half-width or {shape[0]} of them, got {box!r}") from None
+    if not np.all(np.isfinite(half) & (half > 0)):
+        raise ConfigError("box", f"half-widths must be finite and > 0, got {box!r}")
+    return half
+
+
+OLD_API = "as Gymnasium's API does (the old Gym API's reset → obs and step → 4 values is not read)"
+
+
+def _reset(env: Any, seed: int | None = None) -> Any:
+    out = env.reset() if seed is None else env.reset(seed=seed)
+    if not (isinstance(out, tuple) and len(out) == 2 and isinstance(out[1], dict)):
+        raise ConfigError("env", f"reset() must return (observation, info) {OLD_API}")
+    return out[0]
+
+
+def _step(env: Any, action: np.ndarray) -> tuple[Any, float, bool, bool]:
+    out = env.step(action)
+    if not (isinstance(out, tuple) and len(out) == 5):
+        raise ConfigError(
+            "env", f"step() must return (observation, reward, terminated, truncated, info) {OLD_API}"
+        )
+    obs, reward, terminated, truncated, _ = out
+    try:
+        return obs, float(reward), bool(terminated), bool(truncated)
+    except (TypeError, ValueError):
+        raise ConfigError("env", f"step()'s reward must be a number, got {reward!r}") from None
+
+
+def _state(obs: Any) -> np.ndarray:
+    """An observation as x(k), float64 ``(n,)``; anything but numbers is refused."""
+    try:
+        return np.asarray(obs, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise ConfigError(
+            "env", f"the observation must be x(k), numbers, got a {type(obs).__name__}"
+        ) from None
 
 
 PLANT_SETTINGS = ("x0", "Q", "R", "gamma2", "horizon", "history", "simulator", "name", "plant_box")
@@ -163,7 +225,6 @@ def from_env(
         box ``{x, u}`` of training and verification, ``plant.box``; default the data's range) of the
         plant; everything else is a setting of the agent (``i_max=10``, ``algo.uncertainty="ensemble"``).
     """
-    from dhp_torch.config import integer
     from dhp_torch.plants.from_data import DataPlant
 
     samples = integer(samples, "samples", minimum=MIN_TRANSITIONS)
