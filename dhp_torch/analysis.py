@@ -16,6 +16,10 @@ For a trained run (:class:`~dhp_torch.api.ADPAgent`, every member of an ensemble
   open-loop input sequence on the true plant with its true F(k), f and τ(k), from φ and from the sampled
   histories. No controller can do better from those histories on that plant.
 
+A plant known only from recorded data has no true plant here: its numbers are on the identified model
+(or on the simulator it names), and the record says so (``bound.on``, ``bound.knows``). An ensemble's
+diverged members are listed (``training.diverged_members``) and flagged in the summary.
+
 :func:`analyze` returns the JSON-ready record that ``python -m dhp_torch.analyze run=<run_dir>`` writes
 as analysis.json (keys ``linearization``, ``spectral_radius``, ``robustness``, ``bound``, ``gap``), with
 its figure and a markdown summary beside it.
@@ -572,7 +576,8 @@ def analyze(
         "members": E,
         "seeds": list(agent.seeds),
         "training": {
-            k: agent.training.get(k) for k in ("status", "verdict", "iterations") if k in agent.training
+            **{k: agent.training.get(k) for k in ("status", "verdict", "iterations") if k in agent.training},
+            **member_flags(agent.training),
         },
         "linearization": {
             "lags": "x(k), x(k-tau)" if not window else f"x(k) ... x(k-{view.history_len})",
@@ -589,8 +594,9 @@ def analyze(
         "bound": {
             "J_phi": bounds[0],
             "J_histories": bounds[1:],
-            "knows": "the true plant: A, Ad, B, H, E, F(k), f and the delay schedule tau(k)",
+            "knows": plant_known(plant),
             "restarts": s.restarts,
+            "on": plant_on(plant),
         },
         "gap": gaps,
         "settings": dataclasses.asdict(s),
@@ -659,6 +665,7 @@ def summary_markdown(record: dict) -> str:
         "",
         f"Training: {record['training'].get('verdict') or record['training'].get('status')}; "
         f"{record['members']} member(s), seeds {record['seeds']}. Took {record['seconds']:.1f} s.",
+        *[f"**Member {j} (seed {m['seed']}) diverged**: {m['reason']}." for j, m in diverged(record)],
         "",
         "## Stability of the linearisation at the origin",
         "",
@@ -680,7 +687,8 @@ def summary_markdown(record: dict) -> str:
         f"median over {len(b['J_histories'])} histories drawn in the box and every member: "
         f"{_pct(g['histories_median'])}.",
         "",
-        "## Robustness (true plant; each row beside the nominal LQR on the same draws)",
+        f"## Robustness ({record['bound'].get('on', 'true plant')}; each row beside the nominal LQR "
+        "on the same draws)",
         "",
         "| scenario | controller | settled | J median | t_s median |",
         "|---|---|---|---|---|",
@@ -693,6 +701,43 @@ def summary_markdown(record: dict) -> str:
             lines.append("| " + " | ".join(row) + " |")
     lines += ["", f"![robustness]({ANALYSIS_FIGURE})", ""]
     return "\n".join(lines)
+
+
+def plant_on(plant: Plant) -> str:
+    """What the analysis runs on: the true plant, or for recorded data the identified model (or the
+    simulator the run names)."""
+    if getattr(plant, "evaluated_on", None) == "model":
+        return "the identified model, not the true plant"
+    if getattr(plant, "evaluated_on", None) == "simulator":
+        return f"the simulator {plant.simulator_spec}"
+    return "true plant"
+
+
+def plant_known(plant: Plant) -> str:
+    """What the clairvoyant bound knows, said of the plant it is computed on."""
+    if getattr(plant, "evaluated_on", None) == "model":
+        return (
+            "the identified model x(k+1) = model(x(k), x(k-tau), u(k)) of the recorded data (not the true "
+            "plant, known only through its data) and the delay schedule tau(k)"
+        )
+    of = f"the simulator {plant.simulator_spec}" if getattr(plant, "simulator", None) else "the true plant"
+    return f"{of}: A, Ad, B, H, E, F(k), f and the delay schedule tau(k)"
+
+
+def member_flags(training: Mapping) -> dict:
+    """An ensemble's members (seed, status, reason) and ``diverged_members``: the indices that diverged."""
+    members = training.get("members") or []
+    if not members:
+        return {}
+    keep = ("seed", "status", "diverged", "reason")
+    rows = [{k: m.get(k) for k in keep} for m in members]
+    return {"members": rows, "diverged_members": [j for j, m in enumerate(rows) if m["diverged"]]}
+
+
+def diverged(record: Mapping) -> list[tuple[int, dict]]:
+    """(index, member) of each member of an analysis record whose training diverged."""
+    members = record["training"].get("members") or []
+    return [(j, members[j]) for j in record["training"].get("diverged_members", [])]
 
 
 def check_run_dir(run: object) -> Path:

@@ -13,7 +13,7 @@ import hydra
 from omegaconf import DictConfig
 
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
-from dhp_torch.analysis import AnalysisSettings, analyze, check_run_dir
+from dhp_torch.analysis import AnalysisSettings, analyze, check_run_dir, diverged
 from dhp_torch.config import exit_on_config_error, exit_on_hydra_error
 from dhp_torch.runtime import configure
 
@@ -38,9 +38,10 @@ def summary(record: dict) -> str:
     rho = ", ".join(f"{v:.3f}" for v in r["model"][t])
     gaps = ", ".join("n/a" if g is None else f"{100 * g:.1f}%" for g in record["gap"]["phi"])
     measure = "growth rate" if r.get("kind") == "growth_rate" else "spectral radius"
+    flags = "".join(f" | member {j} (seed {m['seed']}) diverged" for j, m in diverged(record))
     return (
         f"{record['plant']} | {record['algo']} | {measure} at tau={t} on the model {rho} | "
-        f"J*={record['bound']['J_phi']:.4f}, gap {gaps} | {record['seconds']:.1f} s | {record['run']}"
+        f"J*={record['bound']['J_phi']:.4f}, gap {gaps}{flags} | {record['seconds']:.1f} s | {record['run']}"
     )
 
 

@@ -6,8 +6,9 @@ The action network û of eq. (27) leaves the tool as one file a deployment reads
   [x(k), x(k−τ(k))], or ``(batch, (b+1)n)`` for the window view [x(k), x(k−1), …, x(k−b)] (newest
   first, flattened: the observations of :class:`dhp_torch.envs.DelayedPlantEnv` in its ``current``
   and ``window`` modes); output ``u`` of shape ``(batch, m)``; the batch axis is dynamic. The
-  file's metadata (``metadata_props``) records the view, n, m, b, the plant, the algorithm and the
-  training delay. Written by torch's ONNX exporter (``torch.onnx.export(dynamo=True)``, which needs
+  file's metadata (``metadata_props``) records the view, n, m, b, the plant, the algorithm, the
+  training delay, and the exported member's training status (``status``) beside the run's
+  (``run_status``). Written by torch's ONNX exporter (``torch.onnx.export(dynamo=True)``, which needs
   ``onnxscript``) and checked with ``onnxruntime`` against :meth:`~dhp_torch.api.ADPAgent.predict`.
 - **TorchScript** (``format=torchscript``): the same module by ``torch.jit.trace``, for libtorch.
   torch deprecates TorchScript in favour of ``torch.export``; it is kept because it is cheap.
@@ -194,11 +195,14 @@ def export_agent(
             "shape": ["batch", agent.plant.m] if j is not None else [agent.members, "batch", agent.plant.m],
         },
         "member": "all" if j is None else j,
+        "member_status": member_status(agent.training, j),
         "dtype": dtype,
         "view": agent.view.info(),
         "max_abs_error": None,
     }
     meta = _metadata(agent, record)
+    if record["member_status"].get("diverged"):
+        log.warning("%s", diverged_note(record))
 
     def write(tmp: Path) -> None:
         if format == "onnx":
@@ -231,6 +235,28 @@ def _output(path: str | Path) -> Path:
     return path
 
 
+def member_status(training: dict | None, member: int | None) -> dict:
+    """The exported member's ``status``, ``diverged`` and ``reason`` (``member=all``: the run's, with
+    every member's status); a single run's are the run's."""
+    training = training or {}
+    members = training.get("members") or []
+    own = members[member] if member is not None and member < len(members) else training
+    out = {k: own.get(k) for k in ("status", "diverged", "reason")}
+    if member is None and members:
+        out["members"] = [m.get("status") for m in members]
+    if member is not None and members:
+        out["seed"] = own.get("seed")
+    return out
+
+
+def diverged_note(record: dict) -> str:
+    """One line: the exported member diverged, and its last good networks are what was exported."""
+    status = record["member_status"]
+    who = "the run" if record["member"] == "all" else f"member {record['member']}"
+    reason = status.get("reason") or "no reason recorded"
+    return f"{who} diverged ({reason}); its last good networks are exported"
+
+
 def _metadata(agent, record: dict) -> dict[str, str]:
     training = agent.training or {}
     return {
@@ -244,7 +270,8 @@ def _metadata(agent, record: dict) -> dict[str, str]:
         "algo": agent.algorithm.name,
         "train_delay": agent.delay.label(),
         "member": str(record["member"]),
-        "status": str(training.get("status")),
+        "status": str(record["member_status"]["status"]),  # the exported member's, not the run's
+        "run_status": str(training.get("status")),
         **_phase_metadata(agent, record),
         **({"delays": ",".join(map(str, agent.action.delays))} if agent.action.delays is not None else {}),
     }
@@ -388,10 +415,11 @@ def summary(record: dict) -> str:
         if record["max_abs_error"] is None
         else f"max |u - predict()| = {record['max_abs_error']:.1e} on {CHECK_STATES} states"
     )
+    flag = f" | {diverged_note(record)}" if record.get("member_status", {}).get("diverged") else ""
     return (
         f"{record['path']} | {record['format']}, {record['dtype']}, member {record['member']} | "
         f"{record['input']['name']} {shape(record['input']['shape'])} {record['input']['layout']} -> "
-        f"{record['output']['name']} {shape(record['output']['shape'])} | {checked}"
+        f"{record['output']['name']} {shape(record['output']['shape'])} | {checked}{flag}"
     )
 
 

@@ -13,12 +13,20 @@ import torch
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
-from dhp_torch import analyze, export, load, train
+from dhp_torch import analysis, analyze, export, load, train
 from dhp_torch.analysis import AnalysisSettings
 from dhp_torch.api import DHP
-from dhp_torch.builders import config_file, make_plant
+from dhp_torch.builders import config_file, make_delay, make_plant
 from dhp_torch.config import ConfigError, hydra_error_line
-from dhp_torch.data import EXCERPT, MAX_STATES, load_recording, recording, transitions, write_table
+from dhp_torch.data import (
+    EXCERPT,
+    MAX_STATES,
+    load_recording,
+    record_plant,
+    recording,
+    transitions,
+    write_table,
+)
 from dhp_torch.delay_estimate import estimate_delay
 from dhp_torch.identification import IdentificationSettings, identify_model
 from dhp_torch.networks import ModelNet
@@ -286,3 +294,54 @@ def test_a_key_of_another_option_is_not_suggested_as_its_own_fix(compose_cfg):
         compose_cfg("train", ["algo=hdp", "algo.costate=current"])
     line = hydra_error_line(info.value)
     assert "costate is a key of algo=dhp" in line and "did you mean" not in line, line
+
+
+# Results that say what they are of --------------------------------------------------------------------
+QUICK = AnalysisSettings(histories=1, F_values=1, F_sequences=1, schedules=1, restarts=1, iterations=2)
+
+
+def test_the_bound_of_a_data_run_is_said_to_be_the_models_not_the_plants(tmp_path):
+    rec = record_plant(make_plant("example1"), make_delay(2), episodes=8, steps=12, seed=0)
+    agent = DHP(DataPlant(rec, x0=[1.0, -1.0]), 2, seed=0, **TINY).learn()
+    record = analysis.analyze(agent, QUICK)
+    knows = record["bound"]["knows"]
+    assert "identified model" in knows and "not the true plant" in knows and "A, Ad, B" not in knows
+    text = analysis.summary_markdown(record)
+    assert "## Robustness (the identified model, not the true plant;" in text
+
+
+@pytest.fixture(scope="module")
+def ensemble_run(tmp_path_factory):
+    """A tiny two-member training whose member 1 is recorded as diverged in training.json."""
+    run = DHP("example1", 2, seed=0, ensemble=2, **TINY).learn().save(tmp_path_factory.mktemp("ens") / "run")
+    training = json.loads((run / "training.json").read_text())
+    training["members"][1].update(status="diverged", diverged=True, reason="exploding critic target")
+    (run / "training.json").write_text(json.dumps(training))
+    return run
+
+
+def test_analyze_flags_a_diverged_member(ensemble_run):
+    record = analysis.analyze(load(ensemble_run), QUICK)
+    assert record["training"]["diverged_members"] == [1]
+    assert record["training"]["members"][1]["reason"] == "exploding critic target"
+    assert "**Member 1 (seed 1) diverged**: exploding critic target." in analysis.summary_markdown(record)
+    assert "| member 1 (seed 1) diverged |" in analyze.summary(record)
+
+
+def test_export_of_a_diverged_member_says_so_and_carries_its_own_status(ensemble_run, tmp_path, caplog):
+    onnx = pytest.importorskip("onnx")
+    agent = load(ensemble_run)
+    record = export.export_agent(agent, tmp_path / "m1.onnx", member=1)
+    assert record["member_status"] == {
+        "status": "diverged",
+        "diverged": True,
+        "reason": "exploding critic target",
+        "seed": 1,
+    }
+    meta = {p.key: p.value for p in onnx.load(str(tmp_path / "m1.onnx")).metadata_props}
+    assert meta["status"] == "diverged" and meta["run_status"] == agent.training["status"] != "diverged"
+    assert "member 1 diverged (exploding critic target)" in export.summary(record)
+    assert any("member 1 diverged" in r.getMessage() for r in caplog.records)
+    fine = export.export_agent(agent, tmp_path / "m0.onnx", member=0)
+    assert fine["member_status"]["status"] == agent.training["members"][0]["status"]
+    assert "member 0 diverged" not in export.summary(fine)
