@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from dhp_torch.config import ConfigError
+from dhp_torch.paths import existing_file
 
 KEY = "plant.data"
 FORMATS = (".csv", ".parquet", ".npz")
@@ -42,10 +43,8 @@ def read_table(path: str | Path) -> dict[str, np.ndarray]:
     both give (``x`` 2-D read as x1, x2 beside a 1-D ``x1``), complex numbers, dates or times, and
     anything that is not numbers.
     """
-    p = Path(path)
+    p = existing_file(path, KEY)  # a regular file: never a folder, a device or a pipe
     where = str(p)
-    if not p.is_file():
-        raise ConfigError(KEY, f"no such file: {where}")
     suffix = p.suffix.lower()
     if suffix not in FORMATS:
         raise ConfigError(KEY, f"{where}: unknown format {suffix or '(none)'}; expected {', '.join(FORMATS)}")
