@@ -200,6 +200,8 @@ def test_a_state_column_given_as_a_string_is_one_column(tmp_path):
     assert rec.state_names == ["pos"] and rec.n == 1
     with pytest.raises(ConfigError, match=r"plant.columns.state.*a column name or a non-empty list"):
         load_recording(path, {"state": 3})
+    with pytest.raises(ConfigError, match=r"plant.columns'.*a mapping\), got pos"):
+        load_recording(path, "pos")  # plant.columns=pos: the mapping itself a string
 
 
 # Bad data that was accepted silently -------------------------------------------------------------------

@@ -86,6 +86,10 @@ def recording(
     ``columns`` maps ``episode``, ``k`` to column names and ``state``, ``input`` to a name or a list
     of them (``None``: every ``x<i>`` / ``u<i>`` column).
     """
+    if columns is not None and not isinstance(columns, Mapping):
+        raise ConfigError(
+            "plant.columns", f"expected {{episode, k, state, input}} (a mapping), got {excerpt(columns)}"
+        )
     spec = {**DEFAULT_COLUMNS, **dict(columns or {})}
     unknown = set(spec) - set(DEFAULT_COLUMNS)
     if unknown:
