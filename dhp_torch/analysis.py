@@ -40,7 +40,7 @@ import torch
 
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.algorithms.classical import AugmentedLQR
-from dhp_torch.config import ConfigError, integer, one_of, random_seed
+from dhp_torch.config import ConfigError, affordable, integer, one_of, random_seed
 from dhp_torch.constants import PHASE_GROWTH_STEPS
 from dhp_torch.delays import ConstantDelay, DelaySchedule, RandomDelay
 from dhp_torch.networks import at_delay
@@ -515,6 +515,8 @@ def analyze(
     start = time.perf_counter()
     plant, view, delay = agent.plant, agent.view, agent.delay
     window = view.history_len > 0
+    runs = (s.histories + 1) * agent.members  # the closed loops of the gap, each a trajectory of N steps
+    affordable(runs * (plant.horizon + delay.bound + 2) * plant.n, "histories", f"{runs} closed loops")
     say("linearisation")
     taus = list(range(0, max(delay.bound, 2) + 1))
     if window:

@@ -152,6 +152,11 @@ def test_a_huge_analysis_seed_is_one_line(compose_cfg, tmp_path):
         analyze.run(compose_cfg("analyze", [f"run={tmp_path}", f"seed={10**23}"]))
 
 
+def test_more_analysis_histories_than_memory_holds_are_one_line(trained_run):
+    with pytest.raises(ConfigError, match=r"histories.*closed loops would take .* of memory"):
+        analysis.analyze(load(trained_run), AnalysisSettings(histories=10**12))
+
+
 def test_a_run_whose_config_disagrees_with_its_networks_is_one_line(trained_run, tmp_path, compose_cfg):
     run = tmp_path / "run"
     shutil.copytree(trained_run, run)
