@@ -65,7 +65,7 @@ def test_an_npz_column_that_reads_two_ways_is_refused(tmp_path):
     path = tmp_path / "two.npz"
     np.savez(path, episode=t["episode"], k=t["k"], x=np.stack((t["x1"], t["x2"]), 1), x1=-t["x1"], u1=t["u1"])
     message = _refused(path, "column 'x1' can be read two ways")
-    assert "2-D array 'x'" in message and "1-D array" in message and "renaming" in message
+    assert "as column 1 of the 2-D array 'x' and as the 1-D array 'x1'" in message and "renaming" in message
 
 
 def test_two_columns_numbered_alike_are_refused(tmp_path):

@@ -73,15 +73,17 @@ def _npz_columns(p: Path, where: str) -> dict[str, np.ndarray]:
     table: dict[str, np.ndarray] = {}
     origin: dict[str, str] = {}
     for name, arr in raw.items():
+        label = excerpt(name, 40)
         if arr.ndim == 2:
             columns = {f"{name}{i + 1}": arr[:, i] for i in range(arr.shape[1])}
-            how = f"column {{}} of the 2-D array {excerpt(name, 40)!r}"
         elif arr.ndim == 1:
-            columns, how = {name: arr}, "the 1-D array {}"
+            columns = {name: arr}
         else:
-            raise ConfigError(KEY, f"{where}: array {excerpt(name, 40)!r} has {arr.ndim} dimensions (1 or 2)")
+            raise ConfigError(KEY, f"{where}: array {label!r} has {arr.ndim} dimensions (1 or 2)")
         for i, (column, values) in enumerate(columns.items()):
-            read_as = how.format(i + 1)
+            read_as = (
+                f"column {i + 1} of the 2-D array {label!r}" if arr.ndim == 2 else f"the 1-D array {label!r}"
+            )
             if column in table:
                 raise ConfigError(
                     KEY,
