@@ -40,7 +40,7 @@ import torch
 
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.algorithms.classical import AugmentedLQR
-from dhp_torch.config import ConfigError, affordable, integer, one_of, random_seed
+from dhp_torch.config import ConfigError, affordable, app_keys, integer, one_of, random_seed
 from dhp_torch.constants import PHASE_GROWTH_STEPS
 from dhp_torch.delays import ConstantDelay, DelaySchedule, RandomDelay
 from dhp_torch.networks import at_delay
@@ -103,11 +103,10 @@ class AnalysisSettings:
     def from_config(cls, cfg: Mapping) -> AnalysisSettings:
         """From ``analyze``'s config (its settings, ``run``, ``threads``); any other key is refused."""
         names = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(cfg) - {*names, "run", "threads", "hydra"})
+        keys = app_keys("analyze")
+        unknown = sorted(set(cfg) - {*names, *keys, "hydra"})
         if unknown:
-            raise ConfigError(
-                unknown[0], f"is not a setting of analyze; allowed: run, {', '.join(names)}, threads"
-            )
+            raise ConfigError(unknown[0], f"is not a setting of analyze; allowed: {', '.join(keys)}")
         return cls(**{k: v for k, v in dict(cfg).items() if k in names})
 
 

@@ -42,18 +42,26 @@ from omegaconf import DictConfig
 
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.artifacts import atomic_write
-from dhp_torch.config import ConfigError, boolean, exit_on_config_error, exit_on_hydra_error, integer, one_of
+from dhp_torch.config import (
+    CONFIG_DIR,
+    ConfigError,
+    app_keys,
+    boolean,
+    exit_on_config_error,
+    exit_on_hydra_error,
+    integer,
+    one_of,
+)
 from dhp_torch.networks import at_delay
 from dhp_torch.pipeline.evaluate import require_trained
 from dhp_torch.runtime import configure
+from dhp_torch.verdict import require_verified
 
 log = logging.getLogger(__name__)
 
 FORMATS = ("onnx", "torchscript")
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
 INPUT, OUTPUT = "obs", "u"
-APP_KEYS = ("run", "out", "format", "member", "dtype", "check", "threads")
-"""The settings of ``python -m dhp_torch.export`` (configs/export.yaml); any other key is refused."""
 CHECK_STATES = 256
 """States drawn in the operating box on which the exported file is compared with ``predict``."""
 TOLERANCE = {"float64": 1e-10, "float32": 1e-5}
@@ -152,6 +160,7 @@ def export_agent(
     member: int | str = 0,
     dtype: str = "float64",
     check: bool = True,
+    unverified: bool = False,
 ) -> dict:
     """Write the agent's action network to ``path`` (atomically) and return what was written.
 
@@ -171,6 +180,9 @@ def export_agent(
         Run the written file (onnxruntime, or ``torch.jit.load``) on :data:`CHECK_STATES` states of the
         operating box and compare with ``agent.predict``; a difference above :data:`TOLERANCE` raises
         and nothing is written.
+    unverified
+        Export a member whose training never passed the verification on the model (a diverged one,
+        one stopped at i_max): refused without it, before anything is written.
 
     Returns
     -------
@@ -183,6 +195,8 @@ def export_agent(
     dtype = one_of(dtype, "dtype", tuple(DTYPES))
     path = _output(path)
     policy, j = policy_of(agent, member)
+    if note := require_verified(agent.training, "export", unverified, member=j):
+        log.warning(note)
     policy = copy.deepcopy(policy).to(DTYPES[dtype]).eval()  # the agent's own network stays float64
     D = policy.view.action_in + policy.scheduled
     example = torch.zeros(2, D, dtype=DTYPES[dtype])
@@ -348,11 +362,11 @@ def _check(agent, path: Path, format: str, member: int | None, dtype: str) -> fl
         steps = np.repeat(37 * np.arange(CHECK_STEPS), -(-len(obs) // CHECK_STEPS))[: len(obs)]
     delays = agent.action.delays
     taus = np.resize(np.asarray(delays if delays is not None else [0]), len(obs))
-    want = np.asarray(agent.predict(obs[:1], k=0, tau=int(taus[0])))  # shape: (…, 1, m)
+    want = np.asarray(agent.predict(obs[:1], k=0, tau=int(taus[0]), unverified=True))  # shape: (…, 1, m)
     want = np.zeros((*want.shape[:-2], len(obs), want.shape[-1]))
     for k, tau in sorted(set(zip(steps.tolist(), taus.tolist(), strict=True))):
         rows = (steps == k) & (taus == tau)
-        want[..., rows, :] = agent.predict(obs[rows], k=int(k), tau=int(tau))
+        want[..., rows, :] = agent.predict(obs[rows], k=int(k), tau=int(tau), unverified=True)
     if agent.view.phase:
         omega = agent.view.omega[0 if member is None else member]
         obs = np.concatenate((obs, np.cos(omega * steps)[:, None], np.sin(omega * steps)[:, None]), axis=1)
@@ -390,9 +404,10 @@ def run(cfg: DictConfig) -> dict:
     from dhp_torch.analysis import check_run_dir
     from dhp_torch.api import load
 
-    unknown = sorted(set(cfg) - set(APP_KEYS) - {"hydra"})
+    keys = app_keys("export")
+    unknown = sorted(set(cfg) - {*keys, "hydra"})
     if unknown:
-        raise ConfigError(unknown[0], f"is not a setting of export; allowed: {', '.join(APP_KEYS)}")
+        raise ConfigError(unknown[0], f"is not a setting of export; allowed: {', '.join(keys)}")
     format = one_of(cfg.get("format", "onnx"), "format", FORMATS)
     dtype = one_of(cfg.get("dtype", "float64"), "dtype", tuple(DTYPES))
     check = boolean(cfg.get("check", True), "check")
@@ -402,7 +417,8 @@ def run(cfg: DictConfig) -> dict:
     agent = load(path)
     member = cfg.get("member", 0)
     member = "all" if member == "all" else member
-    record = export_agent(agent, out, format=format, member=member, dtype=dtype, check=check)
+    unverified = boolean(cfg.get("unverified", False), "unverified")
+    record = export_agent(agent, out, format, member, dtype, check, unverified)
     record["run"] = str(path)
     return record
 
@@ -424,7 +440,7 @@ def summary(record: dict) -> str:
 
 
 @exit_on_hydra_error
-@hydra.main(config_path="../configs", config_name="export", version_base="1.3")
+@hydra.main(config_path=str(CONFIG_DIR), config_name="export", version_base="1.3")
 @exit_on_config_error
 def main(cfg: DictConfig) -> None:
     line = summary(run(cfg))

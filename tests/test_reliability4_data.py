@@ -349,6 +349,6 @@ def test_export_of_a_diverged_member_says_so_and_carries_its_own_status(ensemble
     assert meta["status"] == "diverged" and meta["run_status"] == agent.training["status"] != "diverged"
     assert "member 1 diverged (exploding critic target)" in export.summary(record)
     assert any("member 1 diverged" in r.getMessage() for r in caplog.records)
-    fine = export.export_agent(agent, tmp_path / "m0.onnx", member=0)
+    fine = export.export_agent(agent, tmp_path / "m0.onnx", member=0, unverified=True)  # seed 0: unverified
     assert fine["member_status"]["status"] == agent.training["members"][0]["status"]
     assert "member 0 diverged" not in export.summary(fine)
