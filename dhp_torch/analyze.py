@@ -8,13 +8,16 @@ printed.
 from __future__ import annotations
 
 import logging
+import sys
 
 import hydra
 from omegaconf import DictConfig
 
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.analysis import AnalysisSettings, analyze, check_run_dir, diverged
+from dhp_torch.artifacts import RunLock
 from dhp_torch.config import CONFIG_DIR, exit_on_config_error, exit_on_hydra_error
+from dhp_torch.resume import unfinished_note
 from dhp_torch.runtime import configure
 
 log = logging.getLogger(__name__)
@@ -27,8 +30,11 @@ def run(cfg: DictConfig) -> dict:
     settings = AnalysisSettings.from_config(cfg)
     path = check_run_dir(cfg.run)
     configure(cfg.get("threads"), "cpu")
-    agent = load(path)
-    return analyze(agent, settings, out_dir=path, progress=log.info)
+    with RunLock(path, key="run"):  # a training still writing there is refused, as a second one is
+        if note := unfinished_note(path):
+            print(note, file=sys.stderr)  # an interrupted or killed one is read, with one warning line
+        agent = load(path)
+        return analyze(agent, settings, out_dir=path, progress=log.info)
 
 
 def summary(record: dict) -> str:

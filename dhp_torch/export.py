@@ -31,6 +31,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import logging
+import sys
 import warnings
 from pathlib import Path
 from typing import Any
@@ -54,6 +55,7 @@ from dhp_torch.config import (
 )
 from dhp_torch.networks import at_delay
 from dhp_torch.pipeline.evaluate import require_trained
+from dhp_torch.resume import unfinished_note
 from dhp_torch.runtime import configure
 from dhp_torch.verdict import require_verified
 
@@ -415,6 +417,8 @@ def run(cfg: DictConfig) -> dict:
     path = check_run_dir(cfg.get("run"))
     configure(cfg.get("threads"), "cpu")
     agent = load(path)
+    if note := unfinished_note(path):
+        print(note, file=sys.stderr)
     member = cfg.get("member", 0)
     member = "all" if member == "all" else member
     unverified = boolean(cfg.get("unverified", False), "unverified")
