@@ -14,7 +14,7 @@ import hydra
 from omegaconf import DictConfig
 
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
-from dhp_torch.analysis import AnalysisSettings, analyze, check_run_dir
+from dhp_torch.analysis import AnalysisSettings, analyze, check_run_dir, diverged
 from dhp_torch.artifacts import RunLock
 from dhp_torch.config import CONFIG_DIR, exit_on_config_error, exit_on_hydra_error
 from dhp_torch.resume import unfinished_note
@@ -44,9 +44,10 @@ def summary(record: dict) -> str:
     rho = ", ".join(f"{v:.3f}" for v in r["model"][t])
     gaps = ", ".join("n/a" if g is None else f"{100 * g:.1f}%" for g in record["gap"]["phi"])
     measure = "growth rate" if r.get("kind") == "growth_rate" else "spectral radius"
+    flags = "".join(f" | member {j} (seed {m['seed']}) diverged" for j, m in diverged(record))
     return (
         f"{record['plant']} | {record['algo']} | {measure} at tau={t} on the model {rho} | "
-        f"J*={record['bound']['J_phi']:.4f}, gap {gaps} | analysis took {record['seconds']:.1f} s | "
+        f"J*={record['bound']['J_phi']:.4f}, gap {gaps}{flags} | analysis took {record['seconds']:.1f} s | "
         f"{record['run']}"
     )
 

@@ -595,6 +595,13 @@ def key_homes(key: str) -> list[str]:
     return [f"{group}={stem}" for stem in homes] if group else [f"the {stem} app" for stem in homes]
 
 
+def app_keys(app: str) -> list[str]:
+    """The settings of an app's config (``configs/<app>.yaml``: its keys but ``defaults`` and ``hydra``)."""
+    from omegaconf import OmegaConf
+
+    return [str(k) for k in OmegaConf.load(CONFIG_DIR / f"{app}.yaml") if k not in ("defaults", "hydra")]
+
+
 HYDRA_ONLY = {".hydra"}
 """What Hydra writes into a run folder before the app starts (and the job's log file, ``<job>.log``)."""
 

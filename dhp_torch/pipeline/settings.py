@@ -109,7 +109,7 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
     seed = random_seed(cfg.seed, "seed")
     torch.manual_seed(seed)
     # recorded data (plant=from_data, from_env): τ estimated if asked, the transitions made and checked
-    data_model, data_metrics = prepare_recorded(cfg, plant, source.delay, seed)
+    data_model, data_metrics = prepare_recorded(cfg, plant, source.delay, seed, source.eval_delay)
     if data_metrics:  # the plant as its data made it (naming the file), kept for a resume without it
         data_metrics["plant_info"] = plant.info()
     source.prepare()
