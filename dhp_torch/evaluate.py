@@ -24,7 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.algorithms.base import Controller, as_controller, build_controller
 from dhp_torch.api import load
-from dhp_torch.config import CONFIG_DIR, ConfigError, exit_on_config_error, exit_on_hydra_error
+from dhp_torch.config import CONFIG_DIR, ConfigError, boolean, exit_on_config_error, exit_on_hydra_error
 from dhp_torch.delays import DelaySchedule, build_delay
 from dhp_torch.labels import run_label
 from dhp_torch.pipeline.evaluate import (  # noqa: F401  (re-exported: they had their home here)
@@ -96,7 +96,7 @@ def _shown_path(path: str | Path) -> str:
         return str(path)
 
 
-RUN_KEYS = ("run", "delay", "plant", "threads", "device", "hydra")
+RUN_KEYS = ("run", "delay", "plant", "threads", "device", "hydra", "unverified")
 """What ``run=<dir>`` takes from the command line: the evaluation delay, plant settings, where to compute."""
 
 
@@ -167,7 +167,8 @@ def evaluate_run(cfg: DictConfig, out_dir: Path, keys: list[str]) -> dict:
     if any(key.partition(".")[0] == "delay" for key in keys):
         delay = build_delay(cfg.delay, dt=agent.plant.dt, n=agent.plant.n)
         check_window(agent.view, delay, "delay")
-    metrics, _ = agent.evaluate(delay, out_dir=out_dir)
+    unverified = boolean(cfg.get("unverified", False), "unverified")
+    metrics, _ = agent.evaluate(delay, out_dir=out_dir, unverified=unverified)
     return stamp(metrics, out_dir / "metrics.json")
 
 

@@ -43,8 +43,9 @@ def runs(tmp_path_factory) -> dict[str, Path]:
 
 
 def _evaluate(compose_cfg, out: Path, run: Path, *overrides: str) -> dict:
-    """``python -m dhp_torch.evaluate run=<run> <overrides>`` into ``out``, in this process."""
-    given = [f"run={run}", *overrides]
+    """``python -m dhp_torch.evaluate run=<run> <overrides>`` into ``out``, in this process (the tiny
+    trainings never pass the verification: ``unverified=true``)."""
+    given = [f"run={run}", "unverified=true", *overrides]
     return evaluate.run(compose_cfg("evaluate", [*given, "threads=1"]), out_dir=out, overrides=given)
 
 
@@ -59,7 +60,7 @@ def test_a_run_is_evaluated_from_its_folder_at_another_delay(compose_cfg, runs, 
     before = snapshot(runs["equations"])
     metrics = _evaluate(compose_cfg, tmp_path, runs["equations"], "delay=tau3")
     assert metrics["delay"] == "tau=3" and metrics["train_delay"] == "tau=2"
-    expected, _ = load(runs["equations"]).evaluate(3)
+    expected, _ = load(runs["equations"]).evaluate(3, unverified=True)
     assert metrics["cost"] == expected["cost"] and metrics["training"] == expected["training"]
     assert json.loads((tmp_path / "metrics.json").read_text())["cost"] == metrics["cost"]
     assert (tmp_path / "trajectory.csv").is_file() and snapshot(runs["equations"]) == before
@@ -67,13 +68,16 @@ def test_a_run_is_evaluated_from_its_folder_at_another_delay(compose_cfg, runs, 
 
 def test_without_a_delay_the_run_is_evaluated_as_trained(compose_cfg, runs, tmp_path):
     metrics = _evaluate(compose_cfg, tmp_path, runs["equations"])
-    assert metrics["delay"] == "tau=2" and metrics["cost"] == load(runs["equations"]).evaluate()[0]["cost"]
+    assert (
+        metrics["delay"] == "tau=2"
+        and metrics["cost"] == load(runs["equations"]).evaluate(unverified=True)[0]["cost"]
+    )
 
 
 def test_a_plant_setting_changes_the_recorded_plant(compose_cfg, runs, tmp_path):
     metrics = _evaluate(compose_cfg, tmp_path, runs["equations"], "plant.x0=[0.5,-0.5]")
-    on_x0 = load(runs["equations"], make_plant("example1", x0=[0.5, -0.5])).evaluate()[0]
-    assert metrics["cost"] == on_x0["cost"] != load(runs["equations"]).evaluate()[0]["cost"]
+    on_x0 = load(runs["equations"], make_plant("example1", x0=[0.5, -0.5])).evaluate(unverified=True)[0]
+    assert metrics["cost"] == on_x0["cost"] != load(runs["equations"]).evaluate(unverified=True)[0]["cost"]
 
 
 def test_an_ensemble_run_is_evaluated_member_by_member(compose_cfg, runs, tmp_path):

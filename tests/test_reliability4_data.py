@@ -300,7 +300,7 @@ def test_a_key_of_another_option_is_not_suggested_as_its_own_fix(compose_cfg):
     with pytest.raises(ConfigCompositionException) as info:
         compose_cfg("train", ["algo=hdp", "algo.costate=current"])
     line = hydra_error_line(info.value)
-    assert "costate is a key of algo=dhp" in line and "did you mean" not in line, line
+    assert "it is a key of algo=dhp" in line and "did you mean" not in line, line
 
 
 # Results that say what they are of --------------------------------------------------------------------

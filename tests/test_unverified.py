@@ -102,3 +102,14 @@ def test_which_members_count():
     assert require_verified({"members": members[:1]}, "predict()") is None
     note = require_verified(training, "predict()", unverified=True)
     assert note.startswith("warning:") and "seed 4" in note and "seed 3" not in note
+
+
+def test_evaluate_run_refuses_it_unless_asked(never_verified, compose_cfg, tmp_path):
+    from dhp_torch import evaluate
+
+    given = [f"run={never_verified}", "threads=1"]
+    with pytest.raises(ConfigError, match=r"'unverified': evaluate\(\) refused"):
+        evaluate.run(compose_cfg("evaluate", given), out_dir=tmp_path / "a", overrides=given)
+    given.append("unverified=true")
+    metrics = evaluate.run(compose_cfg("evaluate", given), out_dir=tmp_path / "b", overrides=given)
+    assert metrics["training"]["status"] == "stopped_at_i_max" and (tmp_path / "b" / "metrics.json").exists()
