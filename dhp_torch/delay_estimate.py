@@ -132,22 +132,47 @@ def estimate_delay(
             KEY, f"{rec.source}: x(k+1) is 0 on every validation row; the delay cannot be estimated from it"
         )
     gain = (baseline - scores[tau]) / scale  # the share of it that x(k−τ) explains
-    informative = scores[tau] * (1 + tolerance) < baseline and gain > MIN_GAIN
-    unique = unique and informative
+    better = scores[tau] * (1 + tolerance) < baseline
+    informative = better and gain > MIN_GAIN
     line = ", ".join(f"τ={t}: {v:.3e}" for t, v in enumerate(scores))
     line += f"; without x(k−τ): {baseline:.3e}"
     log.info("delay estimate from %d transitions: τ = %d (validation MSE %s)", N, tau, line)
-    if not unique:
-        why = "several τ fit within" if informative else "no τ fits better than the model without x(k−τ), by"
+    if not (unique and informative):
         log.warning(
-            "delay=estimate cannot tell the delay from this data: %s %.0f %% (%s); τ = %d is used "
-            "(x(k−τ) may not enter the plant, e.g. Ad = 0)",
-            why,
-            100 * tolerance,
-            line,
+            "delay=estimate cannot tell the delay from this data: %s; τ = %d is used (validation MSE %s)",
+            reason(tau, scores, baseline, scale, tolerance, unique, better),
             tau,
+            line,
         )
-    return DelayEstimate(tau, scores, unique, N, baseline, gain)
+    return DelayEstimate(tau, scores, unique and informative, N, baseline, gain)
+
+
+def reason(
+    tau: int, scores: list[float], baseline: float, scale: float, tolerance: float, unique: bool, better: bool
+) -> str:
+    """Why the estimate is not identifiable, with the numbers compared: the first test that failed.
+
+    ``better``: τ's validation MSE is below the model without x(k−τ) by ``tolerance``; then x(k−τ) must
+    also explain :data:`MIN_GAIN` of the targets' mean square ``scale`` (clean data can pass the
+    first by far and fail this one: x(k−τ) barely enters x(k+1)); ``unique``: no other τ within
+    ``tolerance`` of the best.
+    """
+    best, pct = scores[tau], 100 * tolerance
+    if not better:
+        return (
+            f"no τ fits better than the model without x(k−τ) by {pct:.0f} % (the best, τ = {tau}: "
+            f"{best:.3e} against {baseline:.3e}; x(k−τ) may not enter the plant, e.g. Ad = 0)"
+        )
+    gain = (baseline - best) / scale
+    if gain <= MIN_GAIN:
+        return (
+            f"τ = {tau} fits {baseline / best:.3g}× better than the model without x(k−τ) ({best:.3e} "
+            f"against {baseline:.3e}), but that difference is {100 * gain:.2g} % of the targets' mean "
+            f"square {scale:.3e}, below the {100 * MIN_GAIN:g} % x(k−τ) must explain (it barely enters "
+            "x(k+1))"
+        )
+    within = [t for t, v in enumerate(scores) if v <= min(scores) * (1 + tolerance)]  # as choose() does
+    return f"τ = {', '.join(map(str, within))} fit within {pct:.0f} % of the best ({min(scores):.3e})"
 
 
 def _check_candidates(rec: Recording, max_tau: int) -> None:

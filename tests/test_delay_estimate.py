@@ -73,3 +73,19 @@ def test_the_choice_is_recorded_and_fixes_the_schedule():
     assert cfg.plant.data is None  # the run folder records the plant without its file
     again = EstimatedDelay(**{k: v for k, v in delay.config.items() if k not in ("_target_", "unit")})
     assert again.tau == 3  # a run folder's record does not estimate again
+
+
+def test_the_warning_gives_the_test_that_failed_with_its_numbers():
+    """The issue's case: τ = 2 fits 250× better than the model without x(k−τ), and the estimate is still
+    refused because that difference is a tiny share of the targets' mean square: the warning says so,
+    not "no τ fits better" (issue 37)."""
+    from dhp_torch.delay_estimate import MIN_GAIN, reason
+
+    scores, baseline = [4.8e-3, 4.7e-3, 1.9e-5, 4.6e-3], 4.9e-3
+    small = reason(2, scores, baseline, scale=10.0, tolerance=0.1, unique=True, better=True)
+    assert "τ = 2 fits 258× better" in small and "1.900e-05 against 4.900e-03" in small
+    assert f"below the {100 * MIN_GAIN:g} %" in small and "no τ fits better" not in small
+    worse = reason(1, [5.0e-3, 4.8e-3], 4.9e-3, scale=1.0, tolerance=0.1, unique=True, better=False)
+    assert worse.startswith("no τ fits better than the model without x(k−τ) by 10 %") and "4.800e-03" in worse
+    tie = reason(1, [9e-3, 1.00e-3, 1.05e-3], 5e-2, scale=1.0, tolerance=0.1, unique=False, better=True)
+    assert tie.startswith("τ = 1, 2 fit within 10 % of the best")
