@@ -260,7 +260,7 @@ class ADPTrainer:
                 self.critic_i = copy.deepcopy(self.critic).requires_grad_(False)
                 V_model, V_true = self.rollout_costs(zero=fresh)
                 V_critic = critic_values(self)
-                checks = self._verify(fresh)
+                checks = None if fresh else self._verify(i)  # u_0 = 0 is not a fitted controller
                 rows = []
                 for j, member in enumerate(self.result.members):
                     if member.status != "running":
@@ -309,10 +309,9 @@ class ADPTrainer:
                 cb.on_train_end(self, self.result)
         return self.result
 
-    def _verify(self, fresh: bool) -> list | None:
-        """The verification of every member's current controller (``None`` when off, and on the first
-        iteration from V_0 = 0 (``fresh``), where the action network has not been fitted yet: u_0 = 0)."""
-        if not self.verify.enabled or fresh:
+    def _verify(self, i: int) -> list | None:
+        """The verification of every member's controller at iteration i (``None`` when off)."""
+        if not self.verify.enabled:
             return None
         return self.verifier.check(NetworkController(self.action, self.view))
 

@@ -134,7 +134,7 @@ def assert_refused_before_work(cfg, out_dir, key: str, problem: str) -> None:
 
 def train_and_load(cfg, out_dir):
     """``train.run(cfg)`` into ``out_dir``: the saved critic (member 0's networks.pt entry) and the run
-    loaded back by the API, evaluated to a finite J."""
+    loaded back by the API, evaluated to a finite J (a tiny training may pass no verification)."""
     from dhp_torch import train
     from dhp_torch.api import load
     from dhp_torch.checkpoint import load_networks
@@ -142,5 +142,7 @@ def train_and_load(cfg, out_dir):
     train.run(cfg, out_dir=out_dir)
     critic = load_networks(out_dir / "networks.pt")[0]["critic"]
     agent = load(out_dir)
-    assert torch.isfinite(torch.as_tensor(agent.evaluate().metrics["cost"]))
+    assert torch.isfinite(
+        torch.as_tensor(agent.evaluate(unverified=True).metrics["cost"])
+    )  # tiny: unverified
     return critic, agent

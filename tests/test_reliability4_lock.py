@@ -313,13 +313,20 @@ def _interrupted(trained_run: Path, tmp_path: Path, status: str) -> Path:
 def test_tools_that_read_a_run_say_when_its_training_never_finished(
     compose_cfg, trained_run, tmp_path, capsys, tool, status
 ):
-    run = _interrupted(trained_run, tmp_path, status)
+    run = _interrupted(trained_run, tmp_path, status)  # tiny: never verified, so unverified=true below
     if tool == "export":
         export_app.run(
-            compose_cfg("export", [f"run={run}", f"out={tmp_path / 'u.pt'}", "format=torchscript"])
+            compose_cfg(
+                "export", [f"run={run}", f"out={tmp_path / 'u.pt'}", "format=torchscript", "unverified=true"]
+            )
         )
     elif tool == "evaluate":
-        overrides = ["controller=trained", f"controller.run_dir={run}", "threads=1"]
+        overrides = [
+            "controller=trained",
+            f"controller.run_dir={run}",
+            "controller.unverified=true",
+            "threads=1",
+        ]
         evaluate_app.run(compose_cfg("evaluate", overrides), out_dir=tmp_path / "eval")
     else:
         analyze_app.run(compose_cfg("analyze", [f"run={run}", *SMALL_ANALYSIS, "threads=1"]))
