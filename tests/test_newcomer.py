@@ -215,7 +215,9 @@ def test_the_cli_run_folder_and_tensorboard_mark_the_kept_iterate(tmp_path):
         [sys.executable, "-m", "dhp_torch.train", *args], cwd=tmp_path, capture_output=True, text=True
     )
     assert proc.returncode == 0, proc.stderr
-    assert proc.stderr.startswith("dhp training: up to i_max=4 iterations") and "; usually " in proc.stderr
+    identification, training = proc.stderr.splitlines()[:2]  # what each long step will do, off a terminal
+    assert identification.startswith("model identification: the model network on 100 samples")
+    assert training.startswith("dhp training: up to i_max=4 iterations") and "; usually " in training
     (run,) = (tmp_path / "outputs" / "train").glob("*/*")
     assert re.fullmatch(r"\d\d-\d\d-\d\d_example1_dhp_tau3", run.name)
     events = EventAccumulator(str(run))

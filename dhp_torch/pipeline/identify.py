@@ -24,6 +24,7 @@ from dhp_torch.config import ConfigError, instantiate_checked
 from dhp_torch.ensemble import ModelEnsemble
 from dhp_torch.identification import IdentificationSettings
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet
+from dhp_torch.observers import StepProgress
 from dhp_torch.pipeline.save import save_model
 from dhp_torch.plants import DataPlant, Plant
 from dhp_torch.state import WindowState
@@ -125,6 +126,10 @@ def build_networks(
     return Networks(critic, action, model)
 
 
+IDENTIFICATION_USUALLY = "0.2-0.5 s on one core for Example 1 at the defaults (10 000 samples)"
+"""How long the identification usually takes (measured: the Quickstart's train.log, quiet and loaded)."""
+
+
 def identify(
     plant: Plant,
     model: ModelNet | ModelEnsemble,
@@ -156,6 +161,10 @@ def identify(
     disable = None if progress is None else not progress
     fits = 3 if isinstance(model, ModelEnsemble) else 1  # the nominal model, then mean and covariance heads
     total = fits * settings.iterations
+    if progress is not False:  # what will run, on a terminal or not (the training's first line likewise)
+        source = "the recorded transitions" if isinstance(plant, DataPlant) else f"{settings.samples} samples"
+        plan = f"the model network on {source}, up to {total} Levenberg–Marquardt iterations"
+        StepProgress().start("model identification", plan, IDENTIFICATION_USUALLY)
     with tqdm(total=total, desc="model identification", disable=disable, leave=False) as bar:
         data = plant.identification_data() if isinstance(plant, DataPlant) else None
         results = identify_model(
