@@ -15,9 +15,11 @@ at the window's delay b (:class:`~dhp_torch.algorithms.classical.AugmentedLQR`),
   it for the critic of ∂V/∂x(k));
 - both tanh layers' output weights are 0, so the networks are exactly those linear maps.
 
-Value iteration converges from any such start to the same fixed point; from this one the first
-iterate is already the model's LQR, and the iteration refines it for the nonlinearity, the uncertainty
-mode and the delay schedule. It needs the window view with linear parts (``algo=dhp_window``; the
+For a linear-quadratic problem value iteration reaches the same fixed point from V_0 = 0 and from
+this start (the known answer in tests/test_warm_start.py stays there); with the networks' fits that is
+not guaranteed, and the plant suite measures what it does (docs/results.md). From this start the first
+iterate is the model's LQR, and the iteration refines it for the nonlinearity, the uncertainty mode and
+the delay schedule. It needs the window view with linear parts (``algo=dhp_window``; the
 paper's critic of x(k) alone cannot hold 2Pz) and DHP's critic.
 """
 
