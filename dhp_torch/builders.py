@@ -144,7 +144,7 @@ def linear_plant(
         "Q": _plain(Q, "plant.Q") if Q is not None else np.eye(n).tolist(),
         "R": _plain(R, "plant.R") if R is not None else np.eye(m).tolist(),
         "gamma2": gamma2,
-        "box": _plain(box, "plant.box") or {"x": 1.5, "u": 2.0},
+        "box": _plain(box, "plant.box"),  # None: sized from the plant (dhp_torch.operating_box)
     }
     objects = {}
     if callable(f):

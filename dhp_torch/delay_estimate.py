@@ -32,6 +32,7 @@ from dhp_torch.delays import EstimatedDelay
 from dhp_torch.identification import IdentificationSettings
 from dhp_torch.lm import fit_least_squares
 from dhp_torch.networks import TanhNet
+from dhp_torch.operating_box import size_recorded
 from dhp_torch.plants.from_data import DataPlant
 
 log = logging.getLogger(__name__)
@@ -231,6 +232,9 @@ def prepare_recorded(cfg, plant, delay, seed: int, eval_delay=None) -> tuple[dic
     if recorded:
         if plant.recording is not None:
             t = plant.make_transitions(delay)
+            if plant.box_auto:  # no box.x given: sized from the data's closed loop, the data kept near it
+                metrics_extra["operating_box"] = size_recorded(plant, delay.bound)
+                t = plant.transitions
             log.info(
                 "%s: %d transitions at %s; %d rows dropped (x(k−τ) before the episode's first row)",
                 plant.recording.source,

@@ -53,6 +53,7 @@ FLOORS: dict[int, tuple[str, ...]] = {
         "delay_estimate",
         "terminal",
         "warm_start",
+        "operating_box",
     ),
     # The loop of Algorithm 1 and its observers.
     4: ("trainer", "fit_step", "members", "callbacks", "change"),

@@ -111,6 +111,16 @@ class Transitions:
     def as_tuple(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         return self.x, self.x_del, self.u, self.x_next
 
+    def radius(self) -> torch.Tensor:
+        """max(‖x(k)‖∞, ‖x(k−τ)‖∞) of every sample, ``(N,)``."""
+        return torch.maximum(self.x.abs().amax(1), self.x_del.abs().amax(1))
+
+    def within(self, near: float) -> Transitions:
+        """The samples whose x(k) and x(k−τ) lie within ±``near`` (``rows`` and ``dropped`` kept apace)."""
+        keep = self.radius() <= near
+        x, x_del, u, x_next = (t[keep] for t in self.as_tuple())
+        return Transitions(x, x_del, u, x_next, self.dropped, self.rows[keep.numpy()])
+
 
 def _positions(episode: np.ndarray) -> np.ndarray:
     """Position of each row within its run of equal episode labels (rows sorted by episode)."""

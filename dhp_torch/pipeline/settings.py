@@ -112,6 +112,8 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
     data_model, data_metrics = prepare_recorded(cfg, plant, source.delay, seed, source.eval_delay)
     if data_metrics:  # the plant as its data made it (naming the file), kept for a resume without it
         data_metrics["plant_info"] = plant.info()
+    if getattr(plant, "box_record", None) and "operating_box" not in data_metrics:
+        data_metrics["operating_box"] = plant.box_record  # a plant of equations' sized box
     source.prepare()
     E = integer(cfg.get("ensemble", 1), "ensemble", minimum=1)
     model_cfg = {k: v for k, v in cfg.model.items() if k not in ("net", "checkpoint")}

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 from dhp_torch.builders import DelaySpec, PlantSpec, load_plant, make_delay
 from dhp_torch.delays import DelaySchedule, build_delay
+from dhp_torch.operating_box import sized_plant
 from dhp_torch.plants import Plant, build_plant
 
 
@@ -40,7 +41,7 @@ class Source:
         plant = load_plant(plant)
         delay = make_delay(delay, plant)
         eval_delay = delay if eval_delay is None else make_delay(eval_delay, plant, key="eval.delay")
-        return cls(plant, delay, eval_delay)
+        return cls(sized_plant(plant, delay.bound), delay, eval_delay)
 
     @classmethod
     def from_config(
@@ -58,7 +59,7 @@ class Source:
             eval_delay = delay
             if eval_cfg:
                 eval_delay = build_delay(eval_cfg, dt=plant.dt, key="eval.delay", n=plant.n)
-        return cls(plant, delay, eval_delay)
+        return cls(sized_plant(plant, delay.bound), delay, eval_delay)
 
     def evaluation_delay(self, delay: DelaySpec, view) -> DelaySchedule:
         """Another evaluation delay (as ``eval.delay``), checked against the state ``view`` and with φ

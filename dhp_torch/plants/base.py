@@ -101,6 +101,8 @@ class Plant(ABC):
                 )
         if not isinstance(box, Mapping | None):
             raise ConfigError("plant.box", f"expected a mapping {{x: …, u: …}}, got {box!r}")
+        self.box_auto = box is None  # sized from the plant's closed loop by a run (dhp_torch.operating_box)
+        self.box_record: dict | None = None
         box = dict(box or {})
         self.box_x = _box(box.get("x", 1.5), "plant.box.x", n)
         self.box_u = _box(box.get("u", 2.0), "plant.box.u", m)

@@ -13,7 +13,7 @@ from typing import Any
 
 import torch
 
-from dhp_torch.config import ConfigError
+from dhp_torch.config import ConfigError, number
 from dhp_torch.data import MIN_TRANSITIONS, Recording, Transitions, load_recording, transitions
 from dhp_torch.paths import check_name
 from dhp_torch.plants.base import Plant
@@ -39,8 +39,12 @@ class DataPlant(Plant):
     Q, R, gamma2
         Weights of eq. (2); default I, I, 0.1.
     box
-        ``{x, u}`` half-widths of the operating box; default the data's range (per state max |x|,
-        per input max |u|).
+        ``{x, u}`` half-widths of the operating box. Without ``box.x`` it is sized from the data's own
+        closed loop when a run is set up (:mod:`dhp_torch.operating_box`), starting from the data's
+        range (per state max |x|, per input max |u|), which is also box.u's default.
+    near
+        Identify on the transitions whose x(k) and x(k−τ) lie within ±near only (``None``: all); the
+        box sizing sets it.
     n, m, source
         Only for a plant rebuilt from a run folder without its data: the sizes and the file it was
         recorded in (informative).
@@ -65,6 +69,7 @@ class DataPlant(Plant):
         n: int | None = None,
         m: int | None = None,
         source: str | None = None,
+        near: float | None = None,
     ) -> None:
         if isinstance(data, Recording):
             self.recording: Recording | None = data
@@ -85,6 +90,7 @@ class DataPlant(Plant):
         n, m = int(n), int(m)
         eye = lambda d: torch.eye(d, dtype=torch.float64).tolist()  # noqa: E731
         box = dict(box or {})
+        auto = box.get("x") is None  # sized from the data's closed loop (dhp_torch.operating_box)
         if rec is not None:
             import numpy as np
 
@@ -114,13 +120,18 @@ class DataPlant(Plant):
         self.model = None
         self._transitions: Transitions | None = None
         self.reward_record: dict = {}
+        self.box_auto = auto and rec is not None
+        self.near = None if near is None else number(near, "plant.near", minimum=0.0)
+        self.transitions_delay = None
 
     # the data
     def make_transitions(self, tau, min_count: int = MIN_TRANSITIONS) -> Transitions:
         """The model samples at the training delay (checked: one line naming the file if too few)."""
         if self.recording is None:
             raise ConfigError("plant.data", "this plant was rebuilt without its data: nothing to identify on")
-        self._transitions = transitions(self.recording, tau, min_count)
+        made = transitions(self.recording, tau, min_count)
+        self.transitions_delay = tau
+        self._transitions = made if self.near is None else made.within(self.near)
         return self._transitions
 
     @property
@@ -205,6 +216,7 @@ class DataPlant(Plant):
             "gamma2": self.gamma2,
             "box": {"x": self.box_x.tolist(), "u": self.box_u.tolist()},
             "simulator": self.simulator_spec,
+            "near": self.near,
         }
 
 

@@ -1,0 +1,100 @@
+"""The operating box sized from the plant's closed loop when the user gives none (issue 35)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from dhp_torch import operating_box as ob
+from dhp_torch.algorithms.classical import AugmentedLQR
+from dhp_torch.benchmarks.dynamics import bilinear_cubic
+from dhp_torch.builders import linear_plant
+from dhp_torch.data import record_plant
+from dhp_torch.delays import ConstantDelay
+from dhp_torch.pipeline.source import Source
+from dhp_torch.plants import DataPlant
+
+MATRICES = {
+    "A": [[0.9, 0.3], [-0.2, 1.05]],
+    "Ad": [[0.1, 0.0], [0.05, 0.2]],  # Ad ≠ 0: x(k−τ) matters
+    "B": [[0.0], [1.0]],
+    "x0": [1.0, -1.0],
+    "gamma2": 0.1,  # γ² > 0
+    "horizon": 60,
+}
+
+
+def _plant(**extra):
+    return linear_plant(**MATRICES, name="sized", **extra)
+
+
+def _peaks_of_the_true_lqr(plant, b: int) -> tuple[float, float]:
+    """The closed loop of the plant's own augmented LQR from φ, by AugmentedLQR (not the module's code)."""
+    lqr = AugmentedLQR(plant, tau=b)
+    Phi_cl = lqr.Phi - lqr.Gamma @ lqr.K.numpy()
+    z = plant.initial_history(b).numpy().reshape(-1)
+    xs, us = [z[:2]], []
+    for _ in range(plant.horizon):
+        us.append(-lqr.K.numpy() @ z)
+        z = Phi_cl @ z
+        xs.append(z[:2])
+    return float(np.abs(xs).max()), float(np.abs(us).max())
+
+
+def test_the_box_is_sized_from_the_closed_loop_of_the_fitted_linear_model():
+    """A linear plant (F = 0, f = 0) is fitted exactly by least squares: the sized box is the margins
+    times the peaks of its own delay-augmented LQR from φ at τ = 2."""
+    b = 2
+    plant = Source.from_specs(_plant(), delay=b).plant
+    peak_x, peak_u = _peaks_of_the_true_lqr(_plant(box={"x": 1.5, "u": 2.0}), b)
+    assert plant.box_record["peak_x"] == pytest.approx(peak_x, rel=1e-6)
+    assert plant.box_record["peak_u"] == pytest.approx(peak_u, rel=1e-6)
+    assert plant.box_x.tolist() == pytest.approx([ob.MARGIN_X * peak_x] * 2, rel=1e-6)
+    assert float(plant.box_u) == pytest.approx(max(2.0, ob.MARGIN_U * peak_u), rel=1e-6)
+
+
+def test_the_fit_reads_the_delayed_state():
+    """Zeros for x(k−τ) in the fit lose Ad: the peaks then differ from the true LQR's."""
+    plant = _plant(box={"x": 1.5, "u": 2.0})
+    g = torch.Generator().manual_seed(0)
+    x, x_del, u, x_next = ob.sample_transitions(plant, 500, 10, g)
+    A, Ad, _ = ob.linear_fit(x, x_del, u, x_next)
+    assert np.allclose(Ad, MATRICES["Ad"], atol=1e-9) and np.allclose(A, MATRICES["A"], atol=1e-9)
+    _, Ad0, _ = ob.linear_fit(x, torch.zeros_like(x_del), u, x_next)
+    assert not np.allclose(Ad0, MATRICES["Ad"], atol=1e-3)
+
+
+def test_a_users_box_is_kept_and_sizing_depends_only_on_the_plant_and_b():
+    given = Source.from_specs(_plant(box={"x": 0.7, "u": 3.0}), delay=2).plant
+    assert given.box_x.tolist() == [0.7, 0.7] and given.box_u.tolist() == [3.0] and given.box_record is None
+    plant = _plant(f=bilinear_cubic)  # nonlinear: the least-squares fit depends on the box it samples
+    torch.manual_seed(5)
+    before = torch.rand(3)
+    torch.manual_seed(5)
+    sized = Source.from_specs(plant, delay=2).plant
+    assert sized is plant  # the agent's plant is the user's object
+    assert torch.equal(torch.rand(3), before)  # the global stream is left untouched
+    box2 = plant.box_x.clone()
+    Source.from_specs(plant, delay=4)
+    assert plant.box_record["b"] == 4
+    Source.from_specs(plant, delay=2)  # again from the initial box, not from the last sized one
+    assert torch.equal(plant.box_x, box2)
+
+
+def test_recorded_data_keep_the_transitions_near_the_box():
+    plant = _plant(box={"x": 1.5, "u": 2.0})
+    rec = record_plant(plant, ConstantDelay(2), 500, 20, seed=0)  # unstable plant: runs far out
+    data = DataPlant(rec, x0=[1.0, -1.0], horizon=60)
+    assert data.box_auto
+    made = data.make_transitions(2)
+    record = ob.size_recorded(data, 2)
+    kept = data.transitions
+    assert record["of"] == len(made) and record["kept"] == len(kept)
+    assert len(kept) >= max(ob.NEAR_MIN, ob.NEAR_QUANTILE * len(made)) - 1
+    assert float(kept.radius().max()) <= record["near"] < float(made.radius().max())
+    assert not data.box_auto and data.box_x.tolist() == [record["x"]] * 2
+    config = data.rebuild_config()
+    assert config["near"] == record["near"] and config["box"]["x"] == [record["x"]] * 2
+    again = DataPlant(rec, **{k: config[k] for k in ("x0", "horizon", "box", "near")})
+    assert not again.box_auto and len(again.make_transitions(2)) == len(kept)
