@@ -10,7 +10,8 @@ Sizing, from samples only (never the plant's matrices):
 
 1. a least-squares linear model x(k+1) ≈ A x(k) + Ad x(k−τ) + B u(k) of transitions in the initial
    box (a plant of equations: :data:`SIZING_SAMPLES` samples drawn as the identification draws them,
-   on a fixed stream; recorded data: its transitions);
+   on a fixed stream; recorded data: the share of its transitions nearest the origin that
+   :func:`near_radius` keeps, since a linear model is a model at the origin);
 2. that model's delay-augmented LQR at the window's delay b (the cost of eq. (2)) and its closed loop
    from the plant's φ over the horizon;
 3. box.x = :data:`MARGIN_X` × the largest |x_i(k)| of that path (one half-width for every state),
@@ -77,7 +78,8 @@ class SizedBox:
             ""
             if self.near is None
             else (
-                f"; identification on the {self.kept} of {self.of} recorded transitions within ±{self.near:.3g}"
+                f"; identification on the {self.kept} of {self.of} recorded transitions"
+                f" within ±{self.near:.3g}"
             )
         )
         return (
@@ -166,9 +168,15 @@ def near_radius(transitions: Transitions, box_x: float) -> float:
 
 def size_recorded(plant: DataPlant, b: int) -> dict:
     """A plant of recorded data with no box.x of its own: its box sized and its transitions kept near
-    it (:meth:`DataPlant.make_transitions` made them already); the record (metrics.json)."""
+    it (:meth:`DataPlant.make_transitions` made them already); the record (metrics.json).
+
+    The linear model is a model at the origin: it is fitted on the nearest transitions (the share of
+    :func:`near_radius`), not on a random-input run far outside, where a strong nonlinearity or an
+    unstable mode has taken the recording.
+    """
     made = plant.transitions
-    box = size_box(plant, made.as_tuple(), b)
+    nearest = made.within(near_radius(made, 0.0))
+    box = size_box(plant, nearest.as_tuple(), b)
     near = near_radius(made, box.x)
     plant.box_x = torch.full((plant.n,), box.x, dtype=DTYPE)
     plant.box_u = torch.full((plant.m,), box.u, dtype=DTYPE)
