@@ -12,8 +12,10 @@ from dhp_torch.benchmarks.dynamics import bilinear_cubic
 from dhp_torch.builders import linear_plant
 from dhp_torch.data import record_plant
 from dhp_torch.delays import ConstantDelay
+from dhp_torch.pipeline.evaluate import box_use
 from dhp_torch.pipeline.source import Source
 from dhp_torch.plants import DataPlant
+from dhp_torch.simulate import Trajectory
 
 MATRICES = {
     "A": [[0.9, 0.3], [-0.2, 1.05]],
@@ -98,3 +100,15 @@ def test_recorded_data_keep_the_transitions_near_the_box():
     assert config["near"] == record["near"] and config["box"]["x"] == [record["x"]] * 2
     again = DataPlant(rec, **{k: config[k] for k in ("x0", "horizon", "box", "near")})
     assert not again.box_auto and len(again.make_transitions(2)) == len(kept)
+
+
+def test_a_closed_loop_outside_the_box_is_said_in_one_line(capsys):
+    plant = _plant(box={"x": 0.5, "u": 2.0})
+    x = torch.tensor([[[1.0, -1.0], [0.2, float("nan")]]])  # a diverged member's NaN is left out
+    u = torch.tensor([[[1.0]]])
+    traj = Trajectory(x, u, torch.zeros(1, 1, 2), np.zeros(1, dtype=int), torch.tensor([False]))
+    assert box_use(plant, traj) == {"x": 2.0, "u": 0.5}
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "|x| reaches 2.00× box.x" in err[0] and "|u|" not in err[0]
+    inside = Trajectory(x / 4, u, torch.zeros(1, 1, 2), np.zeros(1, dtype=int), torch.tensor([False]))
+    assert box_use(plant, inside)["x"] == 0.5 and capsys.readouterr().err == ""

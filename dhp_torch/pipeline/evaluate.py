@@ -58,6 +58,23 @@ def evaluation(
     return metrics, traj
 
 
+def box_use(plant: Plant, traj: Trajectory) -> dict:
+    """The closed loop's largest |x_i| and |u_j| as shares of the operating box (over every member);
+    one warning line when it leaves the box the model was identified and the controller trained in."""
+    finite = lambda t: t[torch.isfinite(t)]  # noqa: E731  (a diverged member's tail is NaN)
+    x = finite((traj.x / plant.box_x).abs())
+    u = finite((traj.u / plant.box_u).abs())
+    share = {"x": float(x.max()) if x.numel() else 0.0, "u": float(u.max()) if u.numel() else 0.0}
+    if share["x"] > 1 or share["u"] > 1:
+        what = ", ".join(f"|{k}| reaches {v:.2f}× box.{k}" for k, v in share.items() if v > 1)
+        print(
+            f"warning: the closed loop on {plant.name} leaves the operating box ({what}): the model was "
+            "identified and the controller trained inside it; give plant.box to widen it",
+            file=sys.stderr,
+        )
+    return share
+
+
 def ensemble_metrics(members: list[dict], seeds: list[int] | None = None) -> dict:
     """An ensemble's metrics: ``members`` (one metrics dict per seed, with its seed) and their summary.
 
@@ -147,6 +164,7 @@ def evaluate_trained(
         metrics.update(setting(plant, controller.name, delay))
     else:
         metrics, traj = evaluation(plant, controller, delay, seeds=seeds)
+        metrics["box_use"] = box_use(plant, traj)
         if E > 1 and any(fails):
             members = [
                 diverged_metrics(plant) if fail else {k: v for k, v in m.items() if k != "seed"}
