@@ -6,12 +6,12 @@
    constant histories x0 uniform in ±1.5 (the plant's own box) and in ±1. The controller is trained
    from the file alone (``plant=from_data``), then judged on the true plant (``plant.simulator=example2``)
    from the paper's x0 = [1, −1, 1]; beside it the equation-trained DHP with the same seed. The data-
-   trained one is run with the default operating box (the data's range) and with the equations' box
-   (``plant.box.x=1.5``).
+   trained one is run with the default operating box (sized from the data's own closed loop,
+   ``dhp_torch.operating_box``), with the equations' box (``plant.box.x=1.5``) and with the data's range.
 2. ``delay=estimate delay.max=5`` on Example 2 data made at τ = 3 and at τ = 2.
 3. ``DHP.from_env`` on DelayedPlantEnv(example1, τ = 2) observed as x(k) only (random resets in ±1.5,
    10 000 steps in episodes of 20), judged on Example 1 from x0 = [1, −1], beside the equation-trained
-   default DHP; the operating box the data's range (default) and ±1.5 (``plant_box``).
+   default DHP; the operating box sized from the data (default) and ±1.5 (``plant_box``).
 
 Prints one line per run and a table; writes the recordings as CSV into ``--out`` (the commands a user
 would run on them are printed too).
@@ -103,9 +103,15 @@ def main() -> None:
     for seed in args.seeds:
         keep("example2 τ=2, equations (DHP default)", seed, run(DHP("example2", delay=2, seed=seed)))
         for label, path in files.items():
-            for box in (None, {"x": 1.5}):
+            recorded = load_recording(path)
+            data_range = {
+                "x": np.abs(recorded.x).max(0).tolist(),
+                "u": np.nanmax(np.abs(recorded.u), 0).tolist(),
+            }
+            boxes = (("sized (default)", None), ("±1.5", {"x": 1.5}), ("the data's range", data_range))
+            for what, box in boxes:
                 data = DataPlant(str(path), x0=[1.0, -1.0, 1.0], simulator="example2", box=box)
-                name = f"data {label}, box {'data range' if box is None else '±1.5'}"
+                name = f"data {label}, box {what}"
                 keep(name, seed, run(DHP(data, delay=2, seed=seed)))
 
     # 2. the delay estimated from Example 2 data made at τ = 3 and τ = 2
@@ -134,7 +140,7 @@ def main() -> None:
                 settings["plant_box"] = plant_box
             agent = DHP.from_env(env, delay=2, seed=seed, samples=10_000, steps=20, **settings)
             r = run(agent)
-            box = "data range" if plant_box is None else "±1.5"
+            box = "sized (default)" if plant_box is None else "±1.5"
             keep(f"example1 τ=2, from_env 10 000 steps, box {box}", seed, r)
             print(f"    env reward per step {r['env_reward_mean']:.4f} beside −U(k) {-r['cost_U_mean']:.4f}")
 
