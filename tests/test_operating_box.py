@@ -8,6 +8,7 @@ import torch
 
 from dhp_torch import operating_box as ob
 from dhp_torch.algorithms.classical import AugmentedLQR
+from dhp_torch.api import DHP, load
 from dhp_torch.benchmarks.dynamics import bilinear_cubic
 from dhp_torch.builders import linear_plant
 from dhp_torch.data import record_plant
@@ -16,6 +17,7 @@ from dhp_torch.pipeline.evaluate import box_use
 from dhp_torch.pipeline.source import Source
 from dhp_torch.plants import DataPlant
 from dhp_torch.simulate import Trajectory
+from tests.test_api import TINY
 
 MATRICES = {
     "A": [[0.9, 0.3], [-0.2, 1.05]],
@@ -112,3 +114,14 @@ def test_a_closed_loop_outside_the_box_is_said_in_one_line(capsys):
     assert len(err) == 1 and "|x| reaches 2.00× box.x" in err[0] and "|u|" not in err[0]
     inside = Trajectory(x / 4, u, torch.zeros(1, 1, 2), np.zeros(1, dtype=int), torch.tensor([False]))
     assert box_use(plant, inside)["x"] == 0.5 and capsys.readouterr().err == ""
+
+
+def test_a_saved_run_is_evaluated_in_the_box_it_was_trained_in(tmp_path):
+    """load() rebuilds the plant without a box: it is sized again, to the same box (it depends only
+    on the plant and b), so verification, export and evaluation see the training's box."""
+    agent = DHP(_plant(f=bilinear_cubic), 2, seed=0, **TINY).learn()
+    trained = agent.plant.box_x.clone(), agent.plant.box_u.clone()
+    metrics, _ = agent.evaluate(unverified=True)
+    assert metrics["operating_box"]["x"] == pytest.approx(float(trained[0][0]))
+    again = load(agent.save(tmp_path / "run"))
+    assert torch.equal(again.plant.box_x, trained[0]) and torch.equal(again.plant.box_u, trained[1])
