@@ -24,7 +24,7 @@ TAG_CRITIC_LOSS = "critic/loss"
 TAG_ACTION_LOSS = "action/loss"
 TAG_CHANGE = "iter/{}"  # iter/lambda_change (DHP) or iter/value_change (HDP)
 TAG_V_MODEL = "iter/V_model"
-TAG_V_TRUE = "iter/V_true"
+TAG_V_TRUE = "diagnostic/V_true"  # trainer.true_rollout only: V_i(x0) on the true plant, an oracle
 TAG_V_CRITIC = "iter/V_critic"
 TAG_STATES = "iter/states_used"
 TAG_KEPT = "iter/kept"  # the kept iterate's i, at step i: where the kept networks are on the iter/ curves
@@ -83,7 +83,8 @@ def log_kept(
     if row is None:
         return
     writer.add_scalar(TAG_KEPT + suffix, kept, kept)
-    values = ", ".join(f"{k} {row[k]:.4f}" for k in ("V_model", "V_true") if row.get(k) is not None)
+    names = {"V_model": "V_model", "V_true": "V_true (diagnostic, true plant)"}
+    values = ", ".join(f"{names[k]} {row[k]:.4f}" for k in names if row.get(k) is not None)
     text = f"iteration {kept} of 0 … {rows[-1]['i']} is kept ({values})" + (f": {reason}" if reason else "")
     writer.add_text(TAG_KEPT_TEXT + suffix, text, kept)
 
@@ -134,7 +135,7 @@ class LogCallback(Callback):
     def on_iteration_end(self, trainer: Loop, rows: list[tuple[int, IterationRow]]) -> None:
         for j, row in rows:
             log.info(
-                "%s%s iteration %d: %s %.3e (relative %.3e), V_model %s, V_true %s, critic loss %.3e, "
+                "%s%s iteration %d: %s %.3e (relative %.3e), V_model %s%s, critic loss %.3e, "
                 "action loss %.3e, %.2f s",
                 trainer.algo.name,
                 _who(trainer, j),
@@ -143,7 +144,7 @@ class LogCallback(Callback):
                 row.change,
                 row.relative_change,
                 "n/a" if row.V_model is None else f"{row.V_model:.4f}",
-                "n/a" if row.V_true is None else f"{row.V_true:.4f}",
+                _diagnostic(trainer, row),
                 row.critic_loss,
                 row.action_loss,
                 row.seconds,
@@ -191,6 +192,13 @@ class CheckpointCallback(Callback):
             write_json(self.out_dir / TRAINING_FILE, trainer.summary())
         else:  # every member ends with its kept (best verified) iterate
             trainer.save(self.out_dir)
+
+
+def _diagnostic(trainer: Loop, row: IterationRow) -> str:
+    """The log's V_true part where ``trainer.true_rollout`` is on, else nothing."""
+    if not trainer.settings.true_rollout:
+        return ""
+    return f", V_true (diagnostic, true plant) {'n/a' if row.V_true is None else f'{row.V_true:.4f}'}"
 
 
 def _who(trainer: Loop, j: int) -> str:

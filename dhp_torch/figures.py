@@ -300,6 +300,7 @@ def band_figure(
         ax.set_xlabel("iteration $i$", fontsize=8)
     for r in range(rows):
         axes[r * cols].set_ylabel(ylabel, fontsize=8)
-    fig.legend(list(labels.values()), list(labels), loc="outside lower center", ncols=len(labels), fontsize=8)
+    ncols = len(labels) if cols > 1 else 1  # one narrow panel: the series one under the other
+    fig.legend(list(labels.values()), list(labels), loc="outside lower center", ncols=ncols, fontsize=8)
     fig.suptitle(fit(title, 2.6 * cols, 10), fontsize=10)
     return fig

@@ -47,7 +47,7 @@ class IterationLog:
     critic_loss: float
     action_loss: float
     V_model: float | None
-    V_true: float | None
+    V_true: float | None  # the diagnostic trainer.true_rollout only (an oracle), else None
     V_critic: float | None = None
     states_used: float | None = None
     seconds: float = 0.0

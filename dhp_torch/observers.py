@@ -26,7 +26,7 @@ class IterationRow(Protocol):
     change: float
     relative_change: float
     V_model: float | None
-    V_true: float | None
+    V_true: float | None  # the diagnostic trainer.true_rollout only (an oracle), else None
     critic_loss: float
     action_loss: float
     seconds: float
@@ -57,6 +57,7 @@ class AlgorithmNames(Protocol):
 class LoopSettings(Protocol):
     i_max: int
     eps: float
+    true_rollout: bool  # the diagnostic V_true on the true plant is on
 
 
 class Loop(Protocol):

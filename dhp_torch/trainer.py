@@ -11,9 +11,13 @@ a plain run is one member). Iteration i:
    few Newton steps, then the action network fitted to them (:mod:`dhp_torch.fits`);
 3. critic: fitted to the algorithm's target built from λ̂_i / V̂_i and û (DHP: eq. (26), HDP: eq. (12)),
    giving critic_{i+1};
-4. ‖critic_{i+1} − critic_i‖ on a fixed state set, V_i(x0) rolled out on the model and on the true
-   plant, the losses go to the callbacks (:mod:`dhp_torch.callbacks`); a member stops when its change is
-   below ε (converged), when it diverges, or at i_max; the others go on.
+4. ‖critic_{i+1} − critic_i‖ on a fixed state set, V_i(x0) rolled out on the model, the losses go to
+   the callbacks (:mod:`dhp_torch.callbacks`); a member stops when its change is below ε (converged),
+   when it diverges, or at i_max; the others go on.
+
+The loop never touches the true plant unless a user asks for the diagnostic ``trainer.true_rollout``:
+then V_i(x0) is also rolled out on the true plant each iteration (an oracle a designer does not have),
+logged as ``V_true`` and never used by any decision of the loop.
 """
 
 from __future__ import annotations
@@ -85,6 +89,10 @@ class TrainerSettings:
         Size of the fixed state set for the change criterion.
     progress
         A progress bar: ``None`` on a terminal only, ``True`` always, ``False`` never.
+    true_rollout
+        A diagnostic: ``True`` also rolls V_i(x0) out on the true plant every iteration (``V_true`` in
+        training.json, ``diagnostic/V_true`` in TensorBoard); off by default, as the loop must not
+        consult the plant it is designed for. It is only logged, never used.
     """
 
     i_max: int = 40
@@ -102,6 +110,7 @@ class TrainerSettings:
     gn_states: int = 512
     eval_states: int = 256
     progress: bool | None = None
+    true_rollout: bool = False
 
     def __post_init__(self) -> None:
         k = "trainer."
@@ -123,6 +132,7 @@ class TrainerSettings:
         self.eval_states = integer(self.eval_states, k + "eval_states", minimum=1)
         if self.progress is not None:
             self.progress = boolean(self.progress, k + "progress")
+        self.true_rollout = boolean(self.true_rollout, k + "true_rollout")
 
     @classmethod
     def from_config(cls, section: Mapping) -> TrainerSettings:
@@ -143,7 +153,8 @@ class ADPTrainer:
     algorithm
         DHP or HDP, with its view of the state (``algorithm.view``).
     plant
-        The true plant: Q, R, γ², φ, the operating box, and V_true rollouts.
+        The true plant: Q, R, γ², φ and the operating box (and the diagnostic V_true rollouts, when
+        ``settings.true_rollout``).
     model, critic, action
         The frozen model network and the networks to train (inputs sized by the view), all with the
         same number of members.
@@ -346,16 +357,18 @@ class ADPTrainer:
         return state["completed"] + 1
 
     def rollout_costs(self, zero: bool = False) -> tuple[list[float | None], list[float | None]]:
-        """V_i(x0) of every member: its policy's cost from φ over the horizon, on its model and the plant
-        (``zero``: the policy u_0 = 0 of the first iteration)."""
+        """V_i(x0) of every member: its policy's cost from φ over the horizon on its model, and on the
+        true plant only for the diagnostic ``true_rollout`` (else ``None`` per member); ``zero``: the
+        policy u_0 = 0 of the first iteration."""
         controller = ZeroController(self.plant) if zero else NetworkController(self.action, self.view)
         L = max(self.delay.bound, controller.history_len) + 1
         phi = self.plant.initial_history(L - 1).expand(self.members, L, self.plant.n)
+        plants = (self.model_plant, self.plant) if self.settings.true_rollout else (self.model_plant,)
         costs = []
-        for p in (self.model_plant, self.plant):
+        for p in plants:
             traj = simulate(p, controller, self.delay, phi=phi)
             costs.append([traj.cost(p, j) for j in range(self.members)])
-        return costs[0], costs[1]
+        return costs[0], costs[1] if len(costs) > 1 else [None] * self.members
 
     def save(self, out_dir: str | Path) -> None:
         """networks.pt, resume.pt and training.json as they stand (atomic: a crash leaves the last good

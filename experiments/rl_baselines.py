@@ -114,8 +114,8 @@ def dhp_run(plant: str, seed: int, overrides: list[str], out: Path) -> dict:
         "overrides": overrides,
         "model_samples": int(cfg.model.samples) if identified else 0,
         "iterations": iterations,
-        # one rollout of the current policy on the true plant per iteration, for the logged V_true
-        "monitoring_steps": iterations * int(cfg.plant.horizon),
+        # the diagnostic trainer.true_rollout: one rollout on the true plant per iteration (V_true)
+        "monitoring_steps": iterations * int(cfg.plant.horizon) if cfg.trainer.true_rollout else 0,
         "converged": m["training"]["converged"],
         **{
             k: m[k]

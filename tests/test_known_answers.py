@@ -43,7 +43,8 @@ def _train(algo_cls, tau, state="current", hidden=8, plant=None, algo_kw=None, s
     exact = {"fit_iterations": 30, "gn_states": 10**9}
     # box states unless a test asks for others: for the window view they cover z-space independently,
     # for the paper's view they are what makes it learn the delay-free solution (a claim tested below)
-    base = {"i_max": 30, "eps": 1e-4, "progress": False, "sampling": "box"}
+    # true_rollout: the claims compare J on the plant (V_true, a diagnostic off by default)
+    base = {"i_max": 30, "eps": 1e-4, "progress": False, "sampling": "box", "true_rollout": True}
     s = TrainerSettings(**{**base, **exact, **settings})
     trainer = ADPTrainer(
         algo, plant, model, critic, action, delay, torch.Generator().manual_seed(seed), s, verify=FIXED_POINT

@@ -82,7 +82,7 @@ def test_two_trainings_into_one_folder_are_refused(tmp_path):
 
 # Failed 5: a training stopped after iteration 0 never fitted its action network ---------------------
 def test_a_training_stopped_after_iteration_0_is_evaluated_as_u0_and_says_so():
-    agent = DHP("example1", 2, seed=0, **{**TINY, "i_max": 1}).learn()
+    agent = DHP("example1", 2, seed=0, **{**TINY, "i_max": 1, "true_rollout": True}).learn()
     metrics, traj = agent.evaluate(unverified=True)
     assert metrics["action_fitted"] is False and "eq. (8)" in metrics["controller_info"]["policy"]
     V_true = agent._record["history"][0]["V_true"]  # the iteration's value of u_0 = 0 on the true plant

@@ -47,7 +47,7 @@ def test_train_smoke_every_plant(compose_cfg, tmp_path, plant):
 def test_tensorboard_tags(compose_cfg, tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    train.run(compose_cfg("train", TINY), out_dir=tmp_path)
+    train.run(compose_cfg("train", [*TINY, "trainer.true_rollout=true"]), out_dir=tmp_path)
     acc = EventAccumulator(str(tmp_path))
     acc.Reload()
     scalars = set(acc.Tags()["scalars"])
@@ -58,7 +58,7 @@ def test_tensorboard_tags(compose_cfg, tmp_path):
         "action/loss",
         "iter/lambda_change",
         "iter/V_model",
-        "iter/V_true",
+        "diagnostic/V_true",
         "eval/cost",
     } <= scalars
     assert len(acc.Scalars("iter/V_model")) == 2
@@ -72,7 +72,7 @@ def test_hdp_logs_its_own_value(compose_cfg, tmp_path):
     m = train.run(compose_cfg("train", ["algo=hdp", *TINY]), out_dir=tmp_path)
     acc = EventAccumulator(str(tmp_path))
     acc.Reload()
-    assert {"iter/value_change", "iter/V_critic", "iter/V_model", "iter/V_true"} <= set(acc.Tags()["scalars"])
+    assert {"iter/value_change", "iter/V_critic", "iter/V_model"} <= set(acc.Tags()["scalars"])
     history = json.loads((tmp_path / "training.json").read_text())["history"]
     assert all(h["V_critic"] is not None for h in history) and m["controller"] == "hdp"
 

@@ -58,7 +58,9 @@ def test_the_iteration_from_the_lqr_stays_at_its_fixed_point():
     algo = DHP(plant, delay, state="window")
     critic, action = _networks(algo, plant)
     model = exact_linear_model(*plant.nominal_linear())
-    settings = TrainerSettings(i_max=3, eps=1e-4, progress=False, sampling="box", fit_iterations=30)
+    settings = TrainerSettings(
+        i_max=3, eps=1e-4, progress=False, sampling="box", fit_iterations=30, true_rollout=True
+    )
     gen = torch.Generator().manual_seed(0)
     trainer = ADPTrainer(
         algo, plant, model, critic, action, delay, gen, settings, verify=FIXED_POINT, start="lqr"

@@ -16,3 +16,5 @@ fit_iterations: 15      # Levenberg–Marquardt iterations at most per fit (acti
 gn_states: 512          # states the fits' Gauss–Newton matrices are built from (gradient and loss: all of them)
 eval_states: 256        # fixed states for the change criterion
 progress: null          # tqdm progress bar: null = only on a terminal, true = always, false = never
+true_rollout: false     # diagnostic: true = also roll V_i(x0) out on the TRUE plant every iteration (V_true, TensorBoard
+                        # diagnostic/V_true): an oracle a designer does not have; logged only, never used

@@ -177,7 +177,8 @@ def convergence_figure(jobs: list[Job], df: pd.DataFrame):
     panels, counts, seen = {}, [], set()
     for t in _trainings(jobs, df):
         series = {}
-        for v, name in (("V_model", "$V_i$ on the model"), ("V_true", "$V_i$ on the true plant")):
+        names = (("V_model", "$V_i$ on the model"), ("V_true", "$V_i$ on the true plant (diagnostic)"))
+        for v, name in names:
             median, low, high = _series(t["histories"], v)
             if np.isfinite(median).any():
                 series[name] = (median, low, high)
