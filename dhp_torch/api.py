@@ -36,6 +36,7 @@ from dhp_torch.builders import DelaySpec, PlantSpec, linear_plant, make_delay, m
 from dhp_torch.checkpoint import NETWORKS_FILE, load_networks
 from dhp_torch.config import ConfigError, check_run_data, integer
 from dhp_torch.delays import DelaySchedule, build_delay
+from dhp_torch.identification import check_period
 from dhp_torch.pipeline.evaluate import (
     Evaluation,
     evaluate_env,
@@ -225,6 +226,7 @@ class ADPAgent(ControllerTools):
         self.out_dir = folder.path
         if folder.finished:
             self._take(learn(self.trainer, self.networks, None, folder.path, folder.state))
+        _check_period(self, folder)
 
     def _learn(self) -> None:
         """The training itself, once everything is checked and the run folder is held and marked."""
@@ -468,3 +470,12 @@ def _check_sizes(agent: ADPAgent, nets: dict, path: Path) -> None:
                 f"{agent.plant.n}, m={agent.plant.m}): {k} is {shape(stored.get(k))} there, "
                 f"{shape(built.get(k))} as configured",
             )
+
+
+def _check_period(agent: ADPAgent, folder: RunFolder) -> None:
+    """A fresh phase-aware training that learns ω from samples of the plant: refused before it writes a
+    file when the samples show no period (:func:`~dhp_torch.identification.check_period`)."""
+    rs = agent.run_settings
+    learnt = agent.view.phase and agent.trainer.algo.omega is None and not rs.checkpoint
+    if learnt and not rs.data_model and folder.state is None and not folder.finished:
+        check_period(agent.plant, agent.trainer.gens, rs.identification)

@@ -33,7 +33,7 @@ from dhp_torch.ensemble import ModelEnsemble, fit_members
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.lm import fit_least_squares
 from dhp_torch.networks import ModelNet, TanhNet
-from dhp_torch.phase import at_steps, estimate_omega
+from dhp_torch.phase import at_steps, check_identifiable, estimate_omega
 from dhp_torch.plants import Plant
 
 log = logging.getLogger(__name__)
@@ -56,10 +56,29 @@ class Identification:
     ensemble: dict | None = None
     """``algo.uncertainty=ensemble``: its K members' errors (:func:`dhp_torch.ensemble.fit_members`)."""
     phase: dict | None = None
-    """A phase-aware model: its ω, learnt (with the frequency fit's residuals) or given."""
+    """A phase-aware model: its ω, learnt (with the frequency fit's residuals and gain) or given."""
+    phase_identifiable: bool | None = None
+    """A phase-aware model whose ω was learnt: whether its samples show a period (the fit gain it is
+    based on is ``phase.fit_gain``, :func:`dhp_torch.phase.identifiability`)."""
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+def check_period(
+    plant: Plant, generators: Sequence[torch.Generator], settings: IdentificationSettings
+) -> None:
+    """Refuse a phase-aware run whose samples show no period, before it writes a file.
+
+    Each member's samples and ω search are those :func:`identify_model` will draw (from a copy of the
+    member's generator, which is left as it was), judged by :func:`~dhp_torch.phase.check_identifiable`
+    (a :class:`~dhp_torch.errors.ConfigError` on ``algo.phase``); about a second per member."""
+    records = []
+    for g in generators:
+        twin = torch.Generator().set_state(g.get_state())
+        x, x_del, u, x_next, k = sample_transitions(plant, settings.samples, settings.k_max, twin, steps=True)
+        records.append(estimate_omega(k, torch.cat((x, x_del, u), dim=-1), x_next)[1])
+    check_identifiable(records)
 
 
 def sample_transitions(
@@ -200,6 +219,7 @@ def identify_model(
             clocks.append((w, record))
             X = torch.cat((X, at_steps(w, k)), dim=-1)
         parts.append((X[perm[n_val:]], x_next[perm[n_val:]], X[perm[:n_val]], x_next[perm[:n_val]]))
+    check_identifiable([record for _, record in clocks])  # before the fit: no period, no phase-aware run
     X_tr, T_tr, X_val, T_val = (torch.stack(p) for p in zip(*parts, strict=True))
 
     def observe(i: int, train_loss: torch.Tensor, val_loss: torch.Tensor) -> None:
@@ -244,6 +264,7 @@ def identify_model(
                 seconds=seconds,
                 ensemble=members[j],
                 phase=clocks[j][1] if clocks else None,
+                phase_identifiable=clocks[j][1].get("identifiable") if clocks else None,
             )
         )
     return out

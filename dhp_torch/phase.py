@@ -13,6 +13,11 @@ clock c(k) = [cos θ(k), sin θ(k)], θ(k) = ω k, beside the state:
   Σ_j φ_j(θ) L_jᵀ X scheduled on the harmonics φ(θ) = [1, cos θ, sin θ, …, cos hθ, sin hθ]
   (:func:`harmonics`), and are anchored at the physical origin for every θ: λ̂(0, θ) = 0, û(0, θ) = 0.
 
+Whether the samples show a period at all is judged from the frequency fit's gain
+(:func:`identifiability`): a phase-aware run on a plant whose F(k) has none (i.i.d. random, zero,
+constant) is refused in one line naming ``algo.phase`` (:func:`check_identifiable`), since any ω the
+search returns there is a spurious peak of the noise.
+
 Inside the training the windows are clocked: each entry x(k−j) carries the clock of its step k − j
 as two more columns (:func:`clocked`), so that shifting a window shifts its clock too. Outside it
 (the simulator, the verification on the model, a deployed controller) the state is the plant's own and
@@ -28,9 +33,24 @@ import numpy as np
 import torch
 
 from dhp_torch.constants import DTYPE, OMEGA_GRID
+from dhp_torch.errors import ConfigError
 
 CLOCK = 2
 """Columns of the clock [cos θ, sin θ] appended to a clocked state."""
+
+MIN_GAIN = 0.1
+"""The least fit gain 1 − phased_mse / blind_mse that counts as a period (:func:`identifiability`).
+Measured on 10⁴ samples (``model.samples``' default), sample seeds 0-2 each
+(``experiments/phase_identifiable.py``): the periodic F(k) of the examples and the reactor gain
+0.64-1.0, the plants without a period (i.i.d. random F, Example 2's f alone) 0.010-0.017."""
+F_MIN = 10.0
+"""The least F statistic of the phased fit's 2p extra regressors per output on N samples,
+(gain / 2p) / ((1 − gain) / (N − 3p)), that counts as a period: chance alone gives about 1, the
+measured aperiodic plants 2.4-4.1 (the ω search picks the luckiest frequency). It is what decides on
+few samples, where the phased fit's many regressors gain much by chance; on 10⁴ :data:`MIN_GAIN` does."""
+EXPLAINED = 1e-12
+"""A phase-blind residual below this share of the targets' mean square leaves nothing for a period to
+explain (a noise-free plant without uncertainty): the gain is then 0."""
 
 
 def clock(theta: torch.Tensor) -> torch.Tensor:
@@ -132,6 +152,50 @@ def residual(omega: float, k: np.ndarray, P: np.ndarray, T: np.ndarray) -> float
     return float(((A @ coef - T) ** 2).mean())
 
 
+def identifiability(blind: float, phased: float, target_ms: float, samples: int, p: int) -> dict:
+    """Whether a frequency fit found a period: its fit gain and the gain it needed.
+
+    Parameters
+    ----------
+    blind, phased
+        The mean squared residuals of the phase-blind and the phased fits.
+    target_ms
+        The targets' mean square (a residual below :data:`EXPLAINED` × it leaves nothing to explain).
+    samples, p
+        N transitions and the phase-blind regressors per output (the phased fit has 3p).
+
+    Returns
+    -------
+    dict
+        ``fit_gain`` 1 − phased / blind, ``gain_needed`` max(:data:`MIN_GAIN`, c / (1 + c)) with
+        c = :data:`F_MIN` · 2p / (N − 3p) (the gain whose F statistic is :data:`F_MIN`), and
+        ``identifiable``: gain ≥ needed.
+    """
+    gain = 0.0 if blind <= EXPLAINED * target_ms else 1.0 - phased / blind
+    dof = samples - 3 * p
+    c = F_MIN * 2 * p / dof if dof > 0 else math.inf
+    needed = max(MIN_GAIN, 1.0 if math.isinf(c) else c / (1 + c))
+    return {"fit_gain": gain, "gain_needed": needed, "identifiable": bool(gain >= needed)}
+
+
+def check_identifiable(records: Sequence[dict]) -> None:
+    """Refuse a phase-aware run whose ω search found no period in some member's samples.
+
+    ``records``: the members' :func:`estimate_omega` records (a given ``algo.omega`` is the user's own
+    knowledge and is not judged). Raises :class:`~dhp_torch.errors.ConfigError` on ``algo.phase``."""
+    for j, r in enumerate(records):
+        if r.get("given") or r["identifiable"]:
+            continue
+        who = f" of member {j}" if len(records) > 1 else ""
+        raise ConfigError(
+            "algo.phase",
+            f"the samples{who} show no period in F(k): the phased fit cuts the phase-blind residual by "
+            f"{100 * r['fit_gain']:.1f} % ({r['blind_mse']:.4g} → {r['phased_mse']:.4g}; a period needs "
+            f"≥ {100 * r['gain_needed']:.0f} %), so ω = {r['omega']:.4g} is a spurious peak; use "
+            "algo.phase=0 (the phase-blind controller) or give algo.omega",
+        )
+
+
 def estimate_omega(k: torch.Tensor, X: torch.Tensor, x_next: torch.Tensor) -> tuple[float, dict]:
     """ω of a periodic F(k) from transitions (k, X = [x, x(k−τ), u], x(k+1)) at integer steps ``k`` ``(N,)``.
 
@@ -149,7 +213,8 @@ def estimate_omega(k: torch.Tensor, X: torch.Tensor, x_next: torch.Tensor) -> tu
        to 10⁴ an ω off by 10⁻⁴ already loses the phase.
 
     Returns ω and a record: the phase-blind and the phased fits' mean squared residuals (a plant
-    without a periodic F(k) shows no gain), the coarse peak and the grid step.
+    without a periodic F(k) shows no gain), the coarse peak, the grid step and whether a period was
+    found (:func:`identifiability`: ``fit_gain``, ``gain_needed``, ``identifiable``).
     """
     from scipy.optimize import minimize_scalar
 
@@ -175,11 +240,13 @@ def estimate_omega(k: torch.Tensor, X: torch.Tensor, x_next: torch.Tensor) -> tu
         residual, bounds=(lo, hi), args=(kf, P, T), method="bounded", options={"xatol": 1e-10}
     )
     omega = float(best.x)
+    phased = residual(omega, kf, P, T)
     record = {
         "omega": omega,
         "coarse_peak": peak,
         "grid_step": step,
         "blind_mse": blind,
-        "phased_mse": residual(omega, kf, P, T),
+        "phased_mse": phased,
+        **identifiability(blind, phased, float((T**2).mean()), len(kk), P.shape[1]),
     }
     return omega, record

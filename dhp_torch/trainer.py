@@ -153,8 +153,7 @@ class ADPTrainer:
     algorithm
         DHP or HDP, with its view of the state (``algorithm.view``).
     plant
-        The true plant: Q, R, γ², φ and the operating box (and the diagnostic V_true rollouts, when
-        ``settings.true_rollout``).
+        The true plant: Q, R, γ², φ, the operating box (and the diagnostic V_true rollouts).
     model, critic, action
         The frozen model network and the networks to train (inputs sized by the view), all with the
         same number of members.
@@ -357,9 +356,8 @@ class ADPTrainer:
         return state["completed"] + 1
 
     def rollout_costs(self, zero: bool = False) -> tuple[list[float | None], list[float | None]]:
-        """V_i(x0) of every member: its policy's cost from φ over the horizon on its model, and on the
-        true plant only for the diagnostic ``true_rollout`` (else ``None`` per member); ``zero``: the
-        policy u_0 = 0 of the first iteration."""
+        """V_i(x0) of every member from φ over the horizon on its model, and on the true plant for the
+        diagnostic ``true_rollout`` only (else ``None``s); ``zero``: u_0 = 0 of the first iteration."""
         controller = ZeroController(self.plant) if zero else NetworkController(self.action, self.view)
         L = max(self.delay.bound, controller.history_len) + 1
         phi = self.plant.initial_history(L - 1).expand(self.members, L, self.plant.n)
