@@ -14,7 +14,9 @@ For a trained run (:class:`~dhp_torch.api.ADPAgent`, every member of an ensemble
   the same draws;
 - **the optimality gap**: J / J* − 1 against the clairvoyant bound J* (:mod:`dhp_torch.bound`), the best
   open-loop input sequence on the true plant with its true F(k), f and τ(k), from φ and from the sampled
-  histories. No controller can do better from those histories on that plant.
+  histories. No controller can do better from those histories on that plant. Beside it (``gap.controllable``)
+  the gap on the part of J a controller can change, (J − c)/(J* − c) − 1, c the cost no controller
+  changes (``gap.fixed_cost``, :func:`~dhp_torch.metrics.fixed_cost`).
 
 A plant known only from recorded data has no true plant here: its numbers are on the identified model
 (or on the simulator it names), and the record says so (``bound.on``, ``bound.knows``). An ensemble's
@@ -43,6 +45,7 @@ from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.config import ConfigError, affordable, app_keys, integer, one_of, random_seed
 from dhp_torch.constants import PHASE_GROWTH_STEPS
 from dhp_torch.delays import ConstantDelay, DelaySchedule, RandomDelay
+from dhp_torch.metrics import controllable_gap, fixed_cost, gap
 from dhp_torch.networks import at_delay
 from dhp_torch.observers import StepProgress
 from dhp_torch.plants import Plant
@@ -549,32 +552,24 @@ def analyze(
     say("clairvoyant bound")
     L = max(max(delay.bound, 2), view.history_len) + 1
     phis = _histories(plant, L, s.histories, s.seed)
-    bounds = []
+    bounds, fixed = [], []  # J* and c (the part of J no controller changes) per history
+    Q = plant.Q.cpu().numpy()
     for h in range(phis.shape[0]):  # the long step: one line per history on a terminal
         if h:
             say(f"clairvoyant bound: history {h + 1} of {phis.shape[0]}")
-        bounds.append(
-            clairvoyant_bound(
-                plant, delay, phi=phis[h : h + 1], restarts=s.restarts, iterations=s.iterations
-            ).J
-        )
+        b = clairvoyant_bound(plant, delay, phi=phis[h : h + 1], restarts=s.restarts, iterations=s.iterations)
+        bounds.append(b.J)
+        fixed.append(fixed_cost(b.x.numpy(), b.x_del.numpy(), b.tau, Q, plant.gamma2))
     learned = _outcomes(plant, agent.controller, delay, phis)
     E, H1 = agent.members, phis.shape[0]
     lqr_rows = _outcomes(plant, AugmentedLQR(plant, delay), delay, phis)
 
-    def gap(J: float | None, Jstar: float) -> float | None:
-        return None if J is None or Jstar <= 0 else J / Jstar - 1
-
-    gaps = {
-        "phi": [gap(learned[j * H1]["cost"], bounds[0]) for j in range(E)],
-        "histories": [[gap(learned[j * H1 + h]["cost"], bounds[h]) for h in range(1, H1)] for j in range(E)],
-        "lqr_phi": gap(lqr_rows[0]["cost"], bounds[0]),
-        "lqr_histories": [gap(lqr_rows[h]["cost"], bounds[h]) for h in range(1, H1)],
-    }
-    hist = [g for member in gaps["histories"] for g in member]
-    gaps["histories_median"] = (
-        _finite(float(np.median([math.inf if g is None else g for g in hist]))) if hist else None
+    gaps = _gaps(learned, lqr_rows, bounds, E, H1, lambda J, h: gap(J, bounds[h]))
+    # the gap on the part of J a controller can change: (J − c)/(J* − c) − 1 (metrics.fixed_cost)
+    gaps["controllable"] = _gaps(
+        learned, lqr_rows, bounds, E, H1, lambda J, h: controllable_gap(J, bounds[h], fixed[h])
     )
+    gaps["fixed_cost"] = {"phi": fixed[0], "histories": fixed[1:]}
     say("writing analysis.json, analysis.png, analysis.md" if out_dir is not None else "done")
     record = {
         "run": None if agent.out_dir is None else str(agent.out_dir),
@@ -636,6 +631,22 @@ def _progress(progress: Callable[[str], None] | None, s: AnalysisSettings) -> Ca
     )
     steps.start("analyze", plan, USUALLY)
     return steps
+
+
+def _gaps(learned: list, lqr_rows: list, bounds: list, E: int, H1: int, gap_of) -> dict:
+    """One reading of the gap (``gap_of(J, h)`` against history h's bound) for every member and the
+    LQR, from φ (h = 0) and from each drawn history, with the median over the drawn ones."""
+    gaps = {
+        "phi": [gap_of(learned[j * H1]["cost"], 0) for j in range(E)],
+        "histories": [[gap_of(learned[j * H1 + h]["cost"], h) for h in range(1, H1)] for j in range(E)],
+        "lqr_phi": gap_of(lqr_rows[0]["cost"], 0),
+        "lqr_histories": [gap_of(lqr_rows[h]["cost"], h) for h in range(1, H1)],
+    }
+    hist = [g for member in gaps["histories"] for g in member]
+    gaps["histories_median"] = (
+        _finite(float(np.median([math.inf if g is None else g for g in hist]))) if hist else None
+    )
+    return gaps
 
 
 def write_analysis(record: dict, out_dir: Path) -> None:
@@ -724,6 +735,12 @@ def summary_markdown(record: dict) -> str:
         f"Gap J/J* − 1 from φ: {', '.join(_pct(x) for x in g['phi'])} (learned), {_pct(g['lqr_phi'])} (LQR); "
         f"median over {len(b['J_histories'])} histories drawn in the box and every member: "
         f"{_pct(g['histories_median'])}.",
+        "",
+        f"Gap on the controllable part, (J − c)/(J* − c) − 1 with c = {g['fixed_cost']['phi']:.4f} the cost "
+        "no controller changes (x(0)ᵀQx(0) − γ² Σ ‖x(k−τ(k))‖² over the steps whose delayed state is "
+        f"given): {', '.join(_pct(x) for x in g['controllable']['phi'])} (learned), "
+        f"{_pct(g['controllable']['lqr_phi'])} (LQR); median over the histories: "
+        f"{_pct(g['controllable']['histories_median'])}.",
         "",
         f"## Robustness ({record['bound'].get('on', 'true plant')}; each row beside the nominal LQR "
         "on the same draws)",

@@ -27,6 +27,7 @@ from dhp_torch.algorithms.base import Controller
 from dhp_torch.config import ConfigError, integer, random_seed
 from dhp_torch.constants import DTYPE
 from dhp_torch.delays import DelaySchedule
+from dhp_torch.metrics import fixed_cost
 from dhp_torch.plants import Plant
 
 RESTARTS = 4
@@ -489,6 +490,8 @@ class Clairvoyant(Controller):
                 key="controller.settle_by",
             )
         self.history_len = delay.bound
+        b = self.bound  # c of its run: the gap on the part of J a controller can change
+        self.fixed = fixed_cost(b.x.numpy(), b.x_del.numpy(), b.tau, plant.Q.cpu().numpy(), plant.gamma2)
 
     def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
         b = self.bound
@@ -506,6 +509,7 @@ class Clairvoyant(Controller):
         b = self.bound
         return {
             "J_star": b.J if np.isfinite(b.J) else None,  # None: every start diverged
+            "fixed_cost": self.fixed,  # c, the part of J no controller changes (metrics.fixed_cost)
             "restarts": b.restarts,
             "starts": b.starts,
             "costs": b.costs,

@@ -59,6 +59,30 @@ def cost(
     return float(stage.sum())
 
 
+def fixed_cost(x: np.ndarray, x_del: np.ndarray, tau: np.ndarray, Q: np.ndarray, gamma2: float) -> float:
+    """c: the part of J of eq. (2) that no input sequence changes, from one run ``x`` (N+1, n),
+    ``x_del`` (N, n), ``tau`` (N,).
+
+    x(0) is given, and so is x(k−τ(k)) wherever k − τ(k) ≤ 0 (x(0) or the history φ); every later state
+    depends on u(0) on. So c = x(0)ᵀQx(0) − γ² Σ_{k: k−τ(k) ≤ 0} ‖x(k−τ(k))‖²: under a constant τ from
+    φ(s) = x0, c = x0ᵀQx0 − γ²(τ + 1)‖x0‖². J − c is the part a controller can change, and the gap on
+    it is (J − c)/(J* − c) − 1 (:func:`controllable_gap`)."""
+    x, x_del, tau = np.asarray(x), np.asarray(x_del), np.asarray(tau)
+    given = np.arange(len(tau)) - tau <= 0
+    return float(x[0] @ np.asarray(Q) @ x[0] - gamma2 * (x_del[given] ** 2).sum())
+
+
+def gap(J: float | None, J_star: float) -> float | None:
+    """J/J* − 1, the relative gap to the clairvoyant bound (``None`` without a J or for J* ≤ 0)."""
+    return None if J is None or not J_star > 0 else J / J_star - 1.0
+
+
+def controllable_gap(J: float | None, J_star: float, c: float) -> float | None:
+    """(J − c)/(J* − c) − 1, the gap on the part of J a controller can change (:func:`fixed_cost`);
+    ``None`` without a J or for J* − c ≤ 0."""
+    return None if J is None or not J_star - c > 0 else (J - c) / (J_star - c) - 1.0
+
+
 def summarize(
     x: np.ndarray,
     u: np.ndarray,

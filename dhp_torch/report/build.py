@@ -38,7 +38,8 @@ def build_report(root: Path, out: Path | None = None, rows: str = "auto", paper:
     Returns
     -------
     dict
-        ``cells``: {"<row>|<controller>": the CSV fields and the runs' ``J_values``, ``gap_values``},
+        ``cells``: {"<row>|<controller>": the CSV fields and the runs' ``J_values``, ``gap_values``,
+        ``gap_c_values``},
         where ``success_rate`` is success / n (:data:`~dhp_torch.report.records.HONEST`) and
         ``paper_t_s`` is a number, "—" (the paper's failure) or None; ``rows``, ``controllers``,
         ``jobs`` (count), ``failed`` (paths of crashed jobs), ``incomplete`` (paths of jobs whose
@@ -86,7 +87,7 @@ def build_report(root: Path, out: Path | None = None, rows: str = "auto", paper:
         "paper_e_ss",
         *HONEST,
     ]
-    shown = [*columns, "J_values", "gap_values"]
+    shown = [*columns, "J_values", "gap_values", "gap_c_values"]
     report["cells"] = {f"{c['row']}|{c['controller']}": c for c in ordered[shown].to_dict("records")}
     csv_rows = [["" if c[k] is None else c[k] for k in columns] for c in report["cells"].values()]
     write_csv(child(out, "table.csv", key="out"), columns, csv_rows)

@@ -140,11 +140,14 @@ def _outcome(m: dict | None) -> dict:
     settled = t_s is not None and bool(m.get("settled", True))
     value = {k: None if diverged else _num(m.get(k)) for k in ("steady_state_error_pct", "cost")}
     nan = float("nan")
+    info = m.get("controller_info") if m is not None and isinstance(m.get("controller_info"), dict) else {}
+    fixed = _num(info.get("fixed_cost"))  # a clairvoyant run's c (dhp_torch.metrics.fixed_cost)
     return {
         "settled": settled,
         "t_s": t_s if settled else nan,
         "e_ss": nan if value["steady_state_error_pct"] is None else value["steady_state_error_pct"],
         "J": nan if value["cost"] is None else value["cost"],
+        "fixed_cost": nan if fixed is None else fixed,
     }
 
 

@@ -22,7 +22,10 @@ COST_RULES = (
     f"seed 0); with fewer than {MIN_INTERVAL_RUNS} runs the values are listed instead. {INFINITE} = more "
     "than a quarter of the runs failed (IQM), half or more (median): no finite aggregate. gap = J/J* − 1 "
     "per run against the clairvoyant bound J* for the same plant and evaluation delay (the least cost of "
-    "its runs), aggregated the same way, in %; a negative gap says that J* missed the optimum."
+    "its runs), aggregated the same way, in %; a negative gap says that J* missed the optimum. The "
+    "controllable gap is (J − c)/(J* − c) − 1, c the cost no controller changes (x(0)ᵀQx(0) − γ² Σ "
+    "‖x(k−τ(k))‖² over the steps whose delayed state is the given history): the gap on the part of J a "
+    "controller can change."
 )
 
 
@@ -94,7 +97,9 @@ def comparison_table(cells: pd.DataFrame) -> str:
     controller knows: success k/n, J over all runs (IQM [95 % CI], median), and the gap to J*."""
     with_gap = cells.gap_iqm.notna().any()
     header = ["setting", "controller", "knows", "success", "J IQM [95 % CI]", "J median"]
+    with_c = with_gap and cells.gap_c_iqm.notna().any()
     header += ["gap IQM [95 % CI]", "gap median"] if with_gap else []
+    header += ["controllable gap IQM [95 % CI]", "controllable gap median"] if with_c else []
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     rank = {k: i for i, k in enumerate(KNOWLEDGE_ORDER)}
     order = [
@@ -107,6 +112,10 @@ def comparison_table(cells: pd.DataFrame) -> str:
         if with_gap:
             gap = r["gap_median_all"]
             line += [_aggregate_text(r, "gap", 100.0, " %", ".3g")]
+            line += ["" if gap is None else f"{gap * 100:.3g} %" if math.isfinite(gap) else _fmt(gap)]
+        if with_c:
+            gap = r["gap_c_median_all"]
+            line += [_aggregate_text(r, "gap_c", 100.0, " %", ".3g")]
             line += ["" if gap is None else f"{gap * 100:.3g} %" if math.isfinite(gap) else _fmt(gap)]
         lines.append("| " + " | ".join(v.replace("|", "\\|") for v in line) + " |")
     return "\n".join(lines) + "\n"

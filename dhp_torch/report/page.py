@@ -242,6 +242,14 @@ def compact_tables(cells: pd.DataFrame, with_paper: bool = True) -> str:
         if sweep.cells.gap_iqm.notna().any():
             md += ["Gap to the clairvoyant bound, J/J* − 1 in %: IQM [95 % CI].", ""]
             md += [render(_grid(sweep, lambda c: cost_text(c, "gap", 100.0)))]
+        if sweep.cells.gap_c_iqm.notna().any():
+            md += [
+                "Gap on the controllable part, (J − c)/(J* − c) − 1 in % (c: the cost no controller "
+                "changes): "
+                "IQM [95 % CI].",
+                "",
+            ]
+            md += [render(_grid(sweep, lambda c: cost_text(c, "gap_c", 100.0)))]
         if with_paper and sweep.cells.paper_t_s.notna().any():
             md += [f"t_s beside the paper's (its protocol only): {T_S_LEGEND}.", ""]
             md += [render(_grid(sweep, t_s_text))]

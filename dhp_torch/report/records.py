@@ -82,10 +82,12 @@ SETTING = ("plant", "delay", "rho")
 STATS = ("runs", "settled", "success_rate", "t_s_median", "t_s_min", "t_s_max", "e_ss_median", "J_median")
 HONEST = (
     "n", "success", "incomplete", "J_iqm", "J_iqm_lo", "J_iqm_hi", "J_median_all", "J_star", "gap_iqm",
-    "gap_iqm_lo", "gap_iqm_hi", "gap_median_all", "knows",
+    "gap_iqm_lo", "gap_iqm_hi", "gap_median_all", "fixed_cost", "gap_c_iqm", "gap_c_iqm_lo", "gap_c_iqm_hi",
+    "gap_c_median_all", "knows",
 )  # fmt: skip
 """The CSV columns over all runs: n runs, successes, incomplete ones; J's IQM and its 95 % interval (empty
-for n < 3) and median with failures as +∞; the bound J* and the gap J/J* − 1 aggregated alike."""
+for n < 3) and median with failures as +∞; the bound J* and the gap J/J* − 1 aggregated alike; c, the
+cost no controller changes, and the gap on the controllable part (J − c)/(J* − c) − 1 (``gap_c``)."""
 BOUND_KEY = ("plant", "plant_config", "delay", "rho", "eval_delay_config")
 """What a run shares with the bound it is compared with: the true plant and the evaluation delay."""
 
@@ -172,7 +174,20 @@ def records(jobs: list[Job], table: str | None = None) -> pd.DataFrame:
     df.attrs["settings"] = [*SETTING, *map(_column, keys)]
     if not df.empty:
         df["gap"] = gaps(df)
+        df["gap_c"] = controllable_gaps(df)
     return df
+
+
+def controllable_gaps(df: pd.DataFrame) -> pd.Series:
+    """(J − c)/(J* − c) − 1 per run (+∞ for a failed run), c the cost no controller changes, as its
+    bound's run recorded it (:func:`dhp_torch.metrics.fixed_cost`), J* from :func:`gaps`; NaN without
+    them or for J* − c ≤ 0."""
+    bound = df[(df.controller == BOUND) & (df.status != INVALID) & np.isfinite(df.J.astype(float))]
+    c = bound.groupby(list(BOUND_KEY)).fixed_cost.first().rename("c")
+    joined = df.join(c, on=list(BOUND_KEY))
+    df["fixed_cost"] = joined.c.to_numpy()
+    room = joined.J_star - joined.c
+    return (joined.J_all - joined.c) / room.where(room > 0) - 1.0
 
 
 def gaps(df: pd.DataFrame) -> pd.Series:
@@ -277,7 +292,9 @@ def table_cells(df: pd.DataFrame, by_rho: bool, table: str | None) -> pd.DataFra
             incomplete=("incomplete", "sum"),
             J_values=("J_all", list),
             gap_values=("gap", list),
+            gap_c_values=("gap_c", list),
             J_star=("J_star", "min"),
+            fixed_cost=("fixed_cost", "first"),
             knows=("knows", lambda s: " / ".join(sorted(set(s)))),
             distribution=("distribution", lambda s: ", ".join(sorted(set(s) - {""}))),
             state=("state", _joined),
@@ -331,9 +348,9 @@ def _joined(values: pd.Series) -> str:
 def _cost_stats(cell: pd.Series) -> dict:
     """J and gap over all of a cell's runs (+∞ for a failure): IQM, its 95 % interval, the median."""
     out = {}
-    for name, values in (("J", cell.J_values), ("gap", cell.gap_values)):
+    for name, values in (("J", cell.J_values), ("gap", cell.gap_values), ("gap_c", cell.gap_c_values)):
         x = np.asarray(values, dtype=float)
-        if name == "gap" and (x.size == 0 or np.isnan(x).any()):  # no bound for some run: no gap
+        if name != "J" and (x.size == 0 or np.isnan(x).any()):  # no bound for some run: no gap
             out |= {f"{name}_iqm": None, f"{name}_iqm_lo": None, f"{name}_iqm_hi": None}
             out[f"{name}_median_all"] = None
             continue
