@@ -118,7 +118,7 @@ class DualMode(Controller):
         E = self.model.members
         z = z.unflatten(0, (E, -1))  # (E, B, τ+1, n)
         x, x_del, older = z[:, :, 0], z[:, :, self.tau], z[:, :, : self.tau].flatten(-2)
-        u = -torch.einsum("emN,ebN->ebm", self.K, z.flatten(-2))
+        u = _in_box(-torch.einsum("emN,ebN->ebm", self.K, z.flatten(-2)), self.box_u)  # even for 0 steps
         m = u.shape[-1]
         for _ in range(self.newton_steps):
             u = u.detach().requires_grad_(True)
@@ -132,12 +132,17 @@ class DualMode(Controller):
                 H + 1e-9 * torch.eye(m, dtype=H.dtype), g.detach().unsqueeze(-1)
             ).squeeze(-1)
             step = torch.where(torch.isfinite(step).all(-1, keepdim=True), step, 0.0)  # a singular H: stay
-            u = torch.maximum(torch.minimum(u.detach() - step, self.box_u), -self.box_u)
+            u = _in_box(u.detach() - step, self.box_u)
         return u.flatten(0, 1)
 
     def info(self) -> dict:
         info = {"tau": self.tau, "weight": self.weight, "radius": self.radius, "K": self.K.tolist()}
         return info if all(self.found) else {**info, "local_law": self.found}
+
+
+def _in_box(u: torch.Tensor, box_u: torch.Tensor) -> torch.Tensor:
+    """u clipped to ±``box_u``, the input box the model was identified in."""
+    return torch.maximum(torch.minimum(u, box_u), -box_u)
 
 
 @dataclass(frozen=True)
