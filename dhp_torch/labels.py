@@ -8,7 +8,9 @@ name a trained controller here, so that ``algo=dhp_window`` never reads as plain
 - the *uncertainty mode* (``algo.uncertainty``): nothing for the paper's certainty equivalence
   (``none``), else its name (``expected``, ``worst_case``, ``ensemble``);
 - the *training delay schedule*: ``trained tau=2`` for one training delay, ``trained at each`` when
-  every evaluation delay was also the training delay.
+  every evaluation delay was also the training delay;
+- the *phase* (``algo.phase`` = h ≥ 1): ``phase h=3 (F(k) periodic in k, one clock)``, what a phase-aware
+  row assumes of the plant (:data:`PHASE_ASSUMPTION`).
 
 Only plain strings in, plain strings out: the module imports nothing of the package.
 """
@@ -22,6 +24,22 @@ NO_UNCERTAINTY = ("", "none", None)
 AT_EACH = "trained at each"
 """The schedule of runs trained at the delay they are evaluated at (experiment=table1_each)."""
 SEP = ", "
+PHASE_ASSUMPTION = (
+    "assumes F(k) is a periodic function of the plant's absolute step k, with the same clock in the "
+    "identification data and at run time"
+)
+"""What a phase-aware row (``algo.phase`` ≥ 1) assumes: it learns ω from the samples' steps k and reads k's
+clock at run time, so on a deterministic periodic F(k) it effectively learns F(k) itself."""
+DUAL_MODE_CHOICE = (
+    "its weight 10 and radius 0.3 were chosen by t_s and J on Example 2's true plant from its φ "
+    "(held-out seeds 100-104, τ = 4)"
+)
+"""How the dual-mode law's settings of the tables were chosen (``experiments/terminal.py``)."""
+
+
+def phase_text(phase: int | None) -> str:
+    """``algo.phase`` as a label part: "" for a phase-blind controller, else ``phase h=3 (…)``."""
+    return f"phase h={int(phase)} (F(k) periodic in k, one clock)" if phase else ""
 
 
 def critic_view(algo: str, state: str | None = None) -> str:
@@ -68,12 +86,14 @@ def method_label(
     uncertainty: str | None = None,
     schedule: str = "",
     sep: str = SEP,
+    phase: int | None = None,
 ) -> str:
-    """``dhp/window, expected, trained tau=2``: the critic view, the uncertainty mode, the schedule.
+    """``dhp/window, expected, trained tau=2``: the critic view, the uncertainty mode, the schedule, and
+    for a phase-aware controller its phase (:func:`phase_text`).
 
     Each part is left out where it is empty (a classical controller has only its name).
     """
-    parts = [critic_view(algo, state), uncertainty_text(uncertainty), schedule]
+    parts = [critic_view(algo, state), uncertainty_text(uncertainty), schedule, phase_text(phase)]
     return sep.join(p for p in parts if p)
 
 
@@ -85,4 +105,6 @@ def run_label(metrics: dict, uncertainty: str | None = None) -> str:
     """
     training = metrics.get("training") if isinstance(metrics.get("training"), dict) else {}
     state = training.get("state") if isinstance(training.get("state"), dict) else {}
-    return method_label(str(metrics.get("controller")), state.get("kind"), uncertainty)
+    return method_label(
+        str(metrics.get("controller")), state.get("kind"), uncertainty, phase=state.get("phase")
+    )

@@ -12,7 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dhp_torch.labels import DUAL_MODE_CHOICE
 from dhp_torch.report import build_report, convergence_curves, find_jobs, load_job, main, row_key
+from dhp_torch.report.records import SAMPLES_AND_CLOCK, SAMPLES_CLOCK_AND_DELAY
+
+CHOSEN = "(h chosen on the reported plant)"
 
 TARGET = {
     "dhp": "dhp_torch.algorithms.dhp.DHP",
@@ -631,11 +635,11 @@ def test_a_phase_aware_controller_says_it_knows_the_steps(tmp_path):
     lines = [x.split(" | ")[1:3] for x in md.splitlines() if x.startswith("| tau=2 |")]
     assert lines == [
         ["dhp algo.phase=(default)", "samples of the plant only"],
-        ["dhp algo.phase=3", "samples with their step k + k at run time"],
+        ["dhp algo.phase=3", SAMPLES_AND_CLOCK],
     ]
     page = (root / "report" / "report.md").read_text().split("## What each controller knows")[1]
     assert "| dhp | samples of the plant only |" in page
-    assert "| dhp, algo.phase=3 | samples with their step k + k at run time |" in page
+    assert f"| dhp, algo.phase=3 {CHOSEN} | {SAMPLES_AND_CLOCK} |" in page
 
 
 def test_a_controller_scheduled_on_the_delay_says_it_knows_the_delay(tmp_path):
@@ -658,9 +662,9 @@ def test_a_controller_scheduled_on_the_delay_says_it_knows_the_delay(tmp_path):
     write_job(root, "dhp", "tau=2", 0, t_s=14, algo=blind, overrides=("algo.action.per_delay=true",))
     build_report(root)
     page = (root / "report" / "report.md").read_text().split("## What each controller knows")[1]
-    assert "| dhp, algo.phase=3 | samples with their step k + k at run time |" in page
-    both = "samples with their step k + k and τ(k) at run time"
-    assert f"| dhp, algo.phase=3, algo.action.per_delay=true | {both} |" in page
+    assert f"| dhp, algo.phase=3 {CHOSEN} | {SAMPLES_AND_CLOCK} |" in page
+    both = SAMPLES_CLOCK_AND_DELAY
+    assert f"| dhp, algo.phase=3 {CHOSEN}, algo.action.per_delay=true | {both} |" in page
     assert "| dhp, algo.action.per_delay=true | samples + τ(k) at run time |" in page
 
 
@@ -675,7 +679,7 @@ def test_a_dual_mode_evaluation_has_a_row_of_its_own_in_what_it_knows(tmp_path):
     build_report(root)
     page = (root / "report" / "report.md").read_text().split("## What each controller knows")[1]
     assert "| dhp | samples of the plant only |" in page
-    assert "| dhp, eval.dual_mode | samples of the plant only |" in page
+    assert f"| dhp, eval.dual_mode | samples of the plant only ({DUAL_MODE_CHOICE}) |" in page
 
 
 def test_unfinished_training_is_incomplete_never_a_success(tmp_path):

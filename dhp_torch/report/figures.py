@@ -133,7 +133,9 @@ def _trainings(jobs: list[Job], df: pd.DataFrame) -> list[dict]:
         words += [_text(c, setting[c]) for c in shown if c != "plant"]
         job = about[g]["job"]
         schedule = f"trained {job.train_delay}" if job.train_delay else ""
-        label = method_label(critic_view(g[0], about[g]["state"]), None, job.uncertainty, schedule)
+        label = method_label(
+            critic_view(g[0], about[g]["state"]), None, job.uncertainty, schedule, phase=job.phase
+        )
         rest = [_text(c, setting[c]) for c in shown if c != "plant" and not _absorbed(c)]
         title = " ".join(w for w in [setting["plant"] if several_plants else "", label, *rest] if w)
         runs = [h for (group, _, _), h in histories.items() if group == g]

@@ -285,7 +285,7 @@ def knows_table(cells: pd.DataFrame) -> str:
                                    f", {cell['uncertainty']}")  # fmt: skip
         phase = str(cell.get("algo.phase", DEFAULT))
         if phase not in (DEFAULT, "0", "", "nan", "None"):  # it also knows the steps k (algo.phase)
-            name += f", algo.phase={phase}"
+            name += f", algo.phase={phase} (h chosen on the reported plant)"
         if str(cell.get("algo.action.per_delay", DEFAULT)).lower() == "true":  # … and τ(k) at run time
             name += ", algo.action.per_delay=true"
         if cell.get("controller") == "dual_mode" and not name.startswith("dual_mode"):  # a trained action

@@ -21,6 +21,7 @@ from fnmatch import fnmatch
 import numpy as np
 import pandas as pd
 
+from dhp_torch.labels import DUAL_MODE_CHOICE, PHASE_ASSUMPTION
 from dhp_torch.paper import PAPER, PAPER_OF_PLANT
 from dhp_torch.report.jobs import INVALID, UNKNOWN, Job, _num
 from dhp_torch.report.stats import iqm, iqm_interval, median_all
@@ -42,15 +43,15 @@ BOUND = "clairvoyant"
 BOUND_LABEL = "clairvoyant bound J* (knows F(k), f, τ(k))"
 SAMPLES_ONLY = "samples of the plant only"
 SAMPLES_AND_STRUCTURE = "samples + H, E (+ law of F)"
-SAMPLES_AND_CLOCK = "samples with their step k + k at run time"
+SAMPLES_AND_CLOCK = f"samples with their step k + k at run time ({PHASE_ASSUMPTION})"
 """A phase-aware controller (``algo.phase``): it learns ω from the samples' steps and reads k's clock."""
 SAMPLES_AND_DELAY = "samples + τ(k) at run time"
-SAMPLES_CLOCK_AND_DELAY = "samples with their step k + k and τ(k) at run time"
+SAMPLES_CLOCK_AND_DELAY = f"samples with their step k + k and τ(k) at run time ({PHASE_ASSUMPTION})"
 """A controller scheduled on the delay (``algo.action.per_delay``): it reads the measured τ(k) itself."""
 KNOWS = {
     "dhp": SAMPLES_ONLY,
     "hdp": SAMPLES_ONLY,
-    "dual_mode": SAMPLES_ONLY,  # a trained run's action and its identified model; reads τ + 1 states
+    "dual_mode": f"{SAMPLES_ONLY} ({DUAL_MODE_CHOICE})",  # a trained action and its identified model
     "lqr": "nominal A, Ad, B",
     "stochastic_lqr": "nominal A, Ad, B + H, E + law of F",
     "guaranteed_cost": "nominal A, Ad, B + H, E (norm bound)",
