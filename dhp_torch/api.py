@@ -66,7 +66,7 @@ from dhp_torch.pipeline.train import (
     observers,
     outcome_note,
 )
-from dhp_torch.plants import Plant, build_plant
+from dhp_torch.plants import DataPlant, Plant, build_plant
 from dhp_torch.provenance import stamp
 from dhp_torch.resume import RUN_CONFIG, read_record
 from dhp_torch.runtime import configure
@@ -477,5 +477,6 @@ def _check_period(agent: ADPAgent, folder: RunFolder) -> None:
     file when the samples show no period (:func:`~dhp_torch.identification.check_period`)."""
     rs = agent.run_settings
     learnt = agent.view.phase and agent.trainer.algo.omega is None and not rs.checkpoint
-    if learnt and not rs.data_model and folder.state is None and not folder.finished:
+    sampled = not isinstance(agent.plant, DataPlant)  # recorded data carry no step k (refused later)
+    if learnt and sampled and folder.state is None and not folder.finished:
         check_period(agent.plant, agent.trainer.gens, rs.identification)
