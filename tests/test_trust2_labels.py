@@ -24,3 +24,17 @@ def test_the_report_says_what_a_phase_aware_row_assumes():
 def test_the_dual_mode_row_says_how_its_settings_were_chosen():
     text = knows("dual_mode")
     assert DUAL_MODE_CHOICE in text and "true plant" in text and "weight 10 and radius 0.3" in text
+
+
+def test_a_phase_aware_figure_panel_names_its_phase(tmp_path):
+    """The convergence figure's panel title of a phase-aware training carries its phase label."""
+    from dhp_torch.report import find_jobs, load_job
+    from dhp_torch.report.figures import _trainings
+    from dhp_torch.report.records import records
+    from tests.test_report import write_job
+
+    root = tmp_path / "runs"
+    write_job(root, "dhp", "tau=2", 0, t_s=13, algo={"critic": {"hidden": 8}, "phase": 3})
+    jobs = [load_job(p) for p in find_jobs(root)]
+    (training,) = _trainings(jobs, records(jobs))
+    assert "phase h=3 (F(k) periodic in k, one clock)" in training["title"]
