@@ -50,13 +50,29 @@ def cost(
     x: np.ndarray, u: np.ndarray, x_del: np.ndarray, Q: np.ndarray, R: np.ndarray, gamma2: float
 ) -> float:
     """J = Σ_{k=0}^{N−1} x(k)ᵀQx(k) + u(k)ᵀRu(k) − γ² x(k−τ(k))ᵀx(k−τ(k)), eq. (2)."""
-    x = np.asarray(x)[: len(u)]
+    return float(costs(x, u, x_del, Q, R, gamma2))
+
+
+def costs(
+    x: np.ndarray, u: np.ndarray, x_del: np.ndarray, Q: np.ndarray, R: np.ndarray, gamma2: float
+) -> np.ndarray:
+    """J of eq. (2) of every trajectory of a batch: x ``(..., N+1, n)``, u ``(..., N, m)``, x_del
+    ``(..., N, n)`` → ``(...)``; each entry is exactly what :func:`cost` gives for its trajectory."""
+    x = np.asarray(x)[..., : u.shape[-2], :]
     stage = (
-        np.einsum("ki,ij,kj->k", x, Q, x)
-        + np.einsum("ki,ij,kj->k", u, R, u)
-        - gamma2 * np.einsum("ki,ki->k", x_del, x_del)
+        np.einsum("...ki,ij,...kj->...k", x, Q, x)
+        + np.einsum("...ki,ij,...kj->...k", u, R, u)
+        - gamma2 * np.einsum("...ki,...ki->...k", x_del, x_del)
     )
-    return float(stage.sum())
+    return stage.sum(-1)
+
+
+def settled(x: np.ndarray, band: float = SETTLING_BAND) -> np.ndarray:
+    """Per trajectory of x ``(..., N+1, n)``: whether :func:`settling_time` is defined (every state
+    finite, the last within the band)."""
+    x = np.asarray(x, dtype=np.float64)
+    r = np.abs(x).max(axis=-1) / np.abs(x[..., :1, :]).max(axis=-1)
+    return np.isfinite(r).all(-1) & ~(r[..., -1] > band)
 
 
 def summarize(

@@ -14,7 +14,7 @@ from dhp_torch.algorithms.base import Controller, Policy, as_controller, control
 from dhp_torch.config import affordable, integer, vector
 from dhp_torch.delays import DelaySchedule, HistoryBuffer
 from dhp_torch.divergence import DIVERGENCE_LIMIT  # re-exported: the plants' checks share it
-from dhp_torch.metrics import summarize
+from dhp_torch.metrics import costs, summarize
 from dhp_torch.plants import Plant
 
 
@@ -57,6 +57,19 @@ class Trajectory:
     def cost(self, plant: Plant, member: int = 0) -> float | None:
         """J of eq. (2) over the horizon for one batch member; ``None`` if it diverged."""
         return self.metrics(plant, member)["cost"]
+
+    def costs(self, plant: Plant) -> list[float | None]:
+        """:meth:`cost` of every batch member at once (the same numbers)."""
+        J = costs(
+            self.x.cpu().numpy(),
+            self.u.cpu().numpy(),
+            self.x_del.cpu().numpy(),
+            plant.Q.cpu().numpy(),
+            plant.R.cpu().numpy(),
+            plant.gamma2,
+        )
+        ok = np.isfinite(J) & ~self.diverged.cpu().numpy()
+        return [float(v) if good else None for v, good in zip(J, ok, strict=True)]
 
 
 def simulate(

@@ -310,10 +310,15 @@ class ADPTrainer:
         return self.result
 
     def _verify(self, i: int) -> list | None:
-        """The verification of every member's controller at iteration i (``None`` when off)."""
+        """The verification of the running members' controllers at iteration i (``None`` when off, and
+        for a member that has stopped: its check would be thrown away)."""
         if not self.verify.enabled:
             return None
-        return self.verifier.check(NetworkController(self.action, self.view))
+        controller = NetworkController(self.action, self.view)
+        running = torch.nonzero(self.active).flatten().tolist()
+        if len(running) == self.members:
+            return self.verifier.check(controller)
+        return self.verifier.check(controller, members=running)
 
     def state_dict(self) -> dict:
         """Everything the iteration needs to go on after iteration ``self.completed``: the networks
@@ -353,8 +358,7 @@ class ADPTrainer:
         phi = self.plant.initial_history(L - 1).expand(self.members, L, self.plant.n)
         costs = []
         for p in (self.model_plant, self.plant):
-            traj = simulate(p, controller, self.delay, phi=phi)
-            costs.append([traj.cost(p, j) for j in range(self.members)])
+            costs.append(simulate(p, controller, self.delay, phi=phi).costs(p))
         return costs[0], costs[1]
 
     def save(self, out_dir: str | Path) -> None:

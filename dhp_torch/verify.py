@@ -32,6 +32,7 @@ import torch
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.config import ConfigError, affordable, boolean, integer, number, one_of
 from dhp_torch.delays import ConstantDelay, ConstantDelays, DelaySchedule
+from dhp_torch.metrics import costs, settled
 from dhp_torch.plants import Plant
 from dhp_torch.simulate import simulate
 
@@ -174,53 +175,58 @@ class Verifier:
             return [ConstantDelay(tau) for tau in self.delay.taus]
         return [self.delay]
 
-    def check(self, controller: Controller) -> list[Verification]:
+    def check(
+        self, controller: Controller, members: Sequence[int] | None = None
+    ) -> list[Verification | None]:
         """Roll ``controller`` (``members`` members, member-major batch) out on the model; one result each.
 
-        Under several schedules (:meth:`schedules`) every history is rolled out under each, and the
-        counts and the mean cost are over all those rollouts."""
+        ``members``: judge only these (the running members of an ensemble); the others get ``None``.
+        Every member is still rolled out, in one batch: a batched matmul of a subset of the members
+        may differ in the last bit from the same rows in the whole batch, so a member's numbers would
+        depend on who else is still running. Under several schedules (:meth:`schedules`) every history
+        is rolled out under each, and the counts and the mean cost are over all those rollouts."""
         E, H = self.phi.shape[:2]
-        xs, us, gone, rows = [], [], [], [[] for _ in range(E)]
+        judged = list(range(E)) if members is None else [int(j) for j in members]
+        xs, us, xds, gone = [], [], [], []
         for schedule in self.schedules():
             traj = simulate(self.plant, controller, schedule, phi=self.phi.flatten(0, 1))
-            xs.append(traj.x.reshape(E, H, *traj.x.shape[1:]))
-            us.append(traj.u.reshape(E, H, *traj.u.shape[1:]))
-            gone.append(traj.diverged.reshape(E, H))
-            # one metrics pass per rollout (t_s of the metrics' criterion and J of eq. (2) together)
-            for j in range(E):
-                rows[j] += [traj.metrics(self.plant, j * H + h) for h in range(H)]
+            xs.append(traj.x.reshape(E, H, *traj.x.shape[1:])[judged])
+            us.append(traj.u.reshape(E, H, *traj.u.shape[1:])[judged])
+            xds.append(traj.x_del.reshape(E, H, *traj.x_del.shape[1:])[judged])
+            gone.append(traj.diverged.reshape(E, H)[judged])
         x, u, diverged = torch.cat(xs, 1), torch.cat(us, 1), torch.cat(gone, 1)
         H1 = x.shape[1]
         inside = (torch.isfinite(x) & (x.abs() <= self.box)).flatten(2).all(-1) & ~diverged
-        settled = torch.tensor([[m["settling_time"] is not None for m in r] for r in rows]) & inside
+        # the metrics' criteria of every rollout at once: t_s defined, J of eq. (2) (None: diverged)
+        x_np, Q, R = x.cpu().numpy(), self.plant.Q.cpu().numpy(), self.plant.R.cpu().numpy()
+        settles = torch.from_numpy(settled(x_np)) & ~diverged
+        J = costs(x_np, u.cpu().numpy(), torch.cat(xds, 1).cpu().numpy(), Q, R, self.plant.gamma2)
+        J_ok = torch.from_numpy(np.isfinite(J)) & ~diverged
+        settled_in = settles & inside
         u_ratio = (u.abs() / self.box_u).nan_to_num(0.0).flatten(2).amax(-1)  # (E, H1), before any divergence
-        costs = [[m["cost"] for m in r] for r in rows]
-        s, out = self.settings, []
-        for j in range(E):
-            ok = int(settled[j].sum())
-            ratio = float(u_ratio[j].max())
-            V = costs[j]
-            V_mean = math.inf if any(v is None for v in V) else float(np.mean(V))
+        s, out = self.settings, [None] * E
+        for row, j in enumerate(judged):
+            ok = int(settled_in[row].sum())
+            ratio = float(u_ratio[row].max())
+            V_mean = float(np.mean(J[row])) if bool(J_ok[row].all()) else math.inf
             reasons = []
             if ok < math.ceil(s.min_settled * H1 - 1e-9):
-                gone = int(diverged[j].sum())
+                n_gone = int(diverged[row].sum())
                 reasons.append(
                     f"{ok}/{H1} rollouts on the model settle inside {s.box_scale:g}× the box"
-                    + (f" ({gone} diverge)" if gone else "")
+                    + (f" ({n_gone} diverge)" if n_gone else "")
                 )
             if ratio > 1 + s.u_margin:
                 reasons.append(f"max |u| is {ratio:.2f}× the input box (allowed {1 + s.u_margin:g}×)")
-            out.append(
-                Verification(
-                    verified=not reasons,
-                    rollouts=H1,
-                    settled=ok,
-                    inside=int(inside[j].sum()),
-                    diverged=int(diverged[j].sum()),
-                    u_max_ratio=ratio,
-                    V_mean=V_mean,
-                    V_phi=V[0],  # φ under the (first) schedule
-                    reason="; ".join(reasons),
-                )
+            out[j] = Verification(
+                verified=not reasons,
+                rollouts=H1,
+                settled=ok,
+                inside=int(inside[row].sum()),
+                diverged=int(diverged[row].sum()),
+                u_max_ratio=ratio,
+                V_mean=V_mean,
+                V_phi=float(J[row, 0]) if bool(J_ok[row, 0]) else None,  # φ under the (first) schedule
+                reason="; ".join(reasons),
             )
         return out

@@ -1,0 +1,78 @@
+"""The speed work's invariants: batched code paths give exactly the numbers of the loops they replace."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dhp_torch import make_plant, train
+from dhp_torch.algorithms.base import PolicyFunction
+from dhp_torch.delays import ConstantDelay
+from dhp_torch.members import MemberBook
+from dhp_torch.metrics import cost, costs, settled, settling_time
+from dhp_torch.verify import Verifier, VerifySettings
+from tests.test_train import TINY
+
+
+def test_batched_costs_and_settling_equal_the_per_trajectory_metrics():
+    """costs() and settled() of a batch give, bit for bit, what cost() and settling_time() give per row
+    (the verification judges every rollout with them), diverged (NaN) rows included."""
+    rng = np.random.default_rng(0)
+    B, N, n, m = 12, 40, 3, 2
+    decay = np.exp(-rng.uniform(0.0, 0.3, (B, 1, 1)) * np.arange(N + 1)[None, :, None])
+    x = rng.normal(size=(B, N + 1, n)) * decay
+    x[3, 20:] = np.nan
+    u, x_del = rng.normal(size=(B, N, m)), rng.normal(size=(B, N, n))
+    Q = rng.normal(size=(n, n))
+    Q, R = Q @ Q.T, np.diag([0.5, 2.0])
+    J, ok = costs(x, u, x_del, Q, R, 0.1), settled(x)
+    for b in range(B):
+        expected = cost(x[b], u[b], x_del[b], Q, R, 0.1)
+        assert J[b] == expected or (np.isnan(J[b]) and np.isnan(expected))
+        assert ok[b] == (settling_time(x[b]) is not None)
+    assert ok.any() and not ok.all()
+
+
+def test_a_member_is_judged_alone_exactly_as_in_the_whole_batch():
+    """check(members=[1]) gives member 1 the very result of check() and the others None."""
+    plant = make_plant("example2", uncertainty={"kind": "zero"})
+    gain = torch.tensor([[-0.04, -0.23, -0.38]], dtype=torch.float64)
+    policy = PolicyFunction(lambda k, x, x_del: x @ gain.T, 1)
+    verifier = Verifier(plant, ConstantDelay(2), 0, [3, 7, 11], VerifySettings(histories=5))
+    every = verifier.check(policy)
+    alone = verifier.check(policy, members=[1])
+    assert alone[0] is None and alone[2] is None
+    assert alone[1] == every[1] and every[1] != every[0]
+
+
+@pytest.fixture
+def stop_member_0_at_iteration_1(monkeypatch):
+    """Member 0 of an ensemble is reported diverged at iteration 1; the spy records whom each
+    verification judges."""
+    judged: list = []
+    real_diverged, real_check = MemberBook.diverged, Verifier.check
+
+    def diverged(self, row, j):
+        return "stopped by the test" if j == 0 and row.i == 1 else real_diverged(self, row, j)
+
+    def check(self, controller, members=None):
+        judged.append(members)
+        return real_check(self, controller, members)
+
+    monkeypatch.setattr(MemberBook, "diverged", diverged)
+    monkeypatch.setattr(Verifier, "check", check)
+    return judged
+
+
+def test_only_the_running_members_are_verified(compose_cfg, tmp_path, stop_member_0_at_iteration_1):
+    """After member 0 stops, the verification judges member 1 alone (its rows are checked, member 0's
+    are not written)."""
+    over = [*TINY, "ensemble=2", "trainer.i_max=4", "trainer.eps=0", "logger.enabled=false"]
+    train.run(compose_cfg("train", over), out_dir=tmp_path)
+    assert stop_member_0_at_iteration_1 == [None, [1], [1]]  # iterations 1, 2, 3 (none at i = 0)
+    members = json.loads((tmp_path / "training.json").read_text())["members"]
+    assert members[0]["status"] == "diverged" and members[0]["iterations"] == 2
+    assert all(row["verified"] is not None for row in members[1]["history"][1:])
