@@ -310,15 +310,12 @@ class ADPTrainer:
         return self.result
 
     def _verify(self, i: int) -> list | None:
-        """The verification of the running members' controllers at iteration i (``None`` when off, and
-        for a member that has stopped: its check would be thrown away)."""
+        """The running members' verification at iteration i (``None`` when off, and for a stopped one)."""
         if not self.verify.enabled:
             return None
+        running, check = torch.nonzero(self.active).flatten().tolist(), self.verifier.check
         controller = NetworkController(self.action, self.view)
-        running = torch.nonzero(self.active).flatten().tolist()
-        if len(running) == self.members:
-            return self.verifier.check(controller)
-        return self.verifier.check(controller, members=running)
+        return check(controller) if len(running) == self.members else check(controller, members=running)
 
     def state_dict(self) -> dict:
         """Everything the iteration needs to go on after iteration ``self.completed``: the networks
