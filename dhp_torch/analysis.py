@@ -482,13 +482,16 @@ def robustness(agent, settings: AnalysisSettings, progress: Callable[[str], None
         ("box", plant, train, _histories(plant, L, settings.histories, settings.seed)[1:])
     ]
     out: dict = {}
+    designs: dict[int, dict[str, Controller]] = {}  # the comparators per delay schedule (id)
     for name, cases in scenarios.items():
         progress(f"robustness: {name}")
         rows: dict[str, list[dict]] = {}
         detail = []
         for label, p, delay, h in cases:
             case = {"case": label}
-            controllers = {"learned": learned, **_comparators(p, delay)}
+            if id(delay) not in designs:  # designed on the nominal plant: every F case shares its delay's
+                designs[id(delay)] = _comparators(p, delay)
+            controllers = {"learned": learned, **designs[id(delay)]}
             for who, ctrl in controllers.items():
                 results = _outcomes(p, ctrl, delay, h)
                 rows.setdefault(who, []).extend(results)
@@ -506,7 +509,7 @@ def analyze(
     agent, settings: AnalysisSettings | None = None, out_dir: str | Path | None = None, progress=None
 ) -> dict:
     """The analysis record of a trained agent (module docstring); written into ``out_dir`` when given."""
-    from dhp_torch.bound import clairvoyant_bound
+    from dhp_torch.bound import clairvoyant_bounds
 
     if agent.training is None:
         raise RuntimeError("nothing to analyse: the agent has not learned (call learn() or load a run)")
@@ -549,15 +552,9 @@ def analyze(
     say("clairvoyant bound")
     L = max(max(delay.bound, 2), view.history_len) + 1
     phis = _histories(plant, L, s.histories, s.seed)
-    bounds = []
-    for h in range(phis.shape[0]):  # the long step: one line per history on a terminal
-        if h:
-            say(f"clairvoyant bound: history {h + 1} of {phis.shape[0]}")
-        bounds.append(
-            clairvoyant_bound(
-                plant, delay, phi=phis[h : h + 1], restarts=s.restarts, iterations=s.iterations
-            ).J
-        )
+    # every history's optimisation at once, in lockstep (one batched rollout per round)
+    found = clairvoyant_bounds(plant, delay, phis, restarts=s.restarts, iterations=s.iterations)
+    bounds = [b.J for b in found]
     learned = _outcomes(plant, agent.controller, delay, phis)
     E, H1 = agent.members, phis.shape[0]
     lqr_rows = _outcomes(plant, AugmentedLQR(plant, delay), delay, phis)

@@ -18,6 +18,7 @@ carries Q or Q − γ²I ≻ 0) and the optimum is global.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +28,7 @@ from dhp_torch.algorithms.base import Controller
 from dhp_torch.config import ConfigError, integer, random_seed
 from dhp_torch.constants import DTYPE
 from dhp_torch.delays import DelaySchedule
+from dhp_torch.lockstep import Evaluate, run_in_lockstep
 from dhp_torch.plants import Plant
 
 RESTARTS = 4
@@ -160,6 +162,70 @@ def clairvoyant_bound(
     Bound
         J*, the optimal u and x, τ(k), the per-start costs, time and convergence.
     """
+    return _bound(plant, delay, phi, horizon, restarts, iterations, seed)
+
+
+def clairvoyant_bounds(
+    plant: Plant,
+    delay: DelaySchedule | int,
+    phis: torch.Tensor,
+    horizon: int | None = None,
+    restarts: int = RESTARTS,
+    iterations: int = ITERATIONS,
+    seed: int = 0,
+) -> list[Bound]:
+    """:func:`clairvoyant_bound` from each history of ``phis`` ``(H, L, n)``, the H optimisations in
+    lockstep (:mod:`dhp_torch.lockstep`): each is its own L-BFGS run, as alone, but every round of
+    objective evaluations is one batched rollout of all their starts. Only the order of the
+    floating-point operations in that rollout differs from H separate calls."""
+    if not isinstance(delay, DelaySchedule):
+        from dhp_torch.builders import make_delay
+
+        delay = make_delay(delay, plant)
+    N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=1)
+    tau = delay.sequence(N)
+
+    def job(h: int):
+        return lambda lockstep: _bound(
+            plant, delay, phis[h], N, restarts, iterations, seed, lambda req: lockstep.evaluate(h, req)
+        )
+
+    return run_in_lockstep([job(h) for h in range(phis.shape[0])], _batched(plant, tau))
+
+
+def _batched(plant: Plant, tau: np.ndarray) -> Evaluate:
+    """The lockstep's batch: the summed cost of each run's starts and its gradient, by one rollout of
+    every run's starts from its own φ (with or without the LQR's gain) and one backward pass."""
+
+    def batch(pending: dict) -> dict:
+        keys = list(pending)
+        v = torch.cat([pending[k][0] for k in keys]).requires_grad_(True)
+        sizes = [pending[k][0].shape[0] for k in keys]
+        phi = torch.cat([pending[k][1].expand(r, -1, -1) for k, r in zip(keys, sizes, strict=True)])
+        K = next((pending[k][2] for k in keys if pending[k][2] is not None), None)
+        gain = None
+        if K is not None:
+            flags = [float(pending[k][2] is not None) for k in keys]
+            gain = torch.cat([torch.full((r, 1), f, dtype=DTYPE) for r, f in zip(sizes, flags, strict=True)])
+        totals = [J.sum() for J in rollout(plant, v, phi, tau, K, gain=gain)[0].split(sizes)]
+        (grad,) = torch.autograd.grad(torch.stack(totals).sum(), v)
+        return {k: (t.detach(), g) for k, t, g in zip(keys, totals, grad.split(sizes), strict=True)}
+
+    return batch
+
+
+def _bound(
+    plant: Plant,
+    delay: DelaySchedule | int,
+    phi: torch.Tensor | None,
+    horizon: int | None,
+    restarts: int,
+    iterations: int,
+    seed: int,
+    evaluate: Callable[[tuple], tuple[torch.Tensor, torch.Tensor]] | None = None,
+) -> Bound:
+    """:func:`clairvoyant_bound`; ``evaluate`` (the lockstep's): the summed cost of the starts v and its
+    gradient, from the request (v, φ, K), instead of this run's own rollout."""
     from dhp_torch.algorithms.classical import AugmentedLQR
     from dhp_torch.simulate import simulate
 
@@ -191,6 +257,9 @@ def clairvoyant_bound(
 
         def closure() -> torch.Tensor:
             optimiser.zero_grad()
+            if evaluate is not None:  # batched with other runs' starts (clairvoyant_bounds)
+                total, v.grad = evaluate((v.detach(), phi.unsqueeze(0), K))
+                return total
             total = rollout(plant, v, phi, tau, K)[0].sum()  # starts are independent: ∂Σ/∂v_r = ∂J_r/∂v_r
             total.backward()
             return total
@@ -248,8 +317,11 @@ def rollout(
     tau: np.ndarray,
     K: torch.Tensor | None = None,
     band: tuple[int, float, float] | None = None,
+    gain: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """J of eq. (2) and the inputs of each sequence ``v`` ``(R, N, m)`` from φ ``(L, n)`` under τ(k).
+    """J of eq. (2) and the inputs of each sequence ``v`` ``(R, N, m)`` from φ ``(L, n)`` under τ(k)
+    (or from each row's own φ, ``(R, L, n)``; ``gain`` ``(R, 1)``: 1 where a row has the gain K, 0
+    where its inputs are v itself).
 
     The differentiable twin of the simulator's loop: x(k+1) = plant.step(x(k), x(k−τ(k)), u(k), k) and
     the stage cost :meth:`Plant.cost_terms`, summed over k = 0 … N−1 (x(N) carries no cost). Without
@@ -267,9 +339,15 @@ def rollout(
     from dhp_torch.simulate import divergence_limit
 
     R, N, _ = v.shape
-    b = phi.shape[0] - 1
-    limit = float(divergence_limit(phi.unsqueeze(0)))
-    states = list(phi.flip(0).unsqueeze(1).expand(-1, R, -1))  # x(−b) … x(0): states[k + b] = x(k)
+    if phi.ndim == 3:  # every row from its own φ: x(−b) … x(0) of each row
+        b = phi.shape[1] - 1
+        limit = divergence_limit(phi).unsqueeze(-1)
+        states = list(phi.flip(1).transpose(0, 1))
+    else:
+        b = phi.shape[0] - 1
+        limit = float(divergence_limit(phi.unsqueeze(0)))
+        states = list(phi.flip(0).unsqueeze(1).expand(-1, R, -1))  # x(−b) … x(0): states[k + b] = x(k)
+    low = -limit
     span = 0 if K is None else K.shape[1] // plant.n  # τ_K + 1 states in z(k)
     J = v.new_zeros(R)
     diverged = torch.zeros(R, dtype=torch.bool)
@@ -279,14 +357,14 @@ def rollout(
         u = v[:, k]
         if K is not None:
             z = torch.cat(states[k + b - span + 1 : k + b + 1][::-1], dim=-1)  # [x(k), …, x(k−τ_K)]
-            u = u - z @ K.T
+            u = u - (z @ K.T if gain is None else gain * (z @ K.T))
         inputs.append(u)
         J = J + plant.cost_terms(x, u, x_del)  # eq. (2)
         # eq. (1); beyond the simulator's divergence limit a run has diverged anyway: clamped there, its
         # cost stays finite (a diverging start or line-search trial cannot turn the sum into NaN)
         x_next = plant.step(x, x_del, u, torch.full((R,), k))
         diverged |= ~(x_next.abs() <= limit).all(-1)
-        states.append(x_next.clamp(-limit, limit))
+        states.append(x_next.clamp(low, limit))
     if band is not None:
         k_s, beta, mu = band
         outside = (torch.stack(states[k_s + b :], dim=1).abs() - beta).clamp_min(0.0)

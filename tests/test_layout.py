@@ -28,6 +28,7 @@ FLOORS: dict[int, tuple[str, ...]] = {
         "hparams",
         "observers",
         "labels",
+        "lockstep",
     ),
     # The config's validation helpers and the run-folder plumbing built on them.
     1: ("config", "paths", "runtime", "sweeps", "cli_help", "provenance"),

@@ -10,6 +10,7 @@ import torch
 
 from dhp_torch import make_plant, train
 from dhp_torch.algorithms.base import PolicyFunction
+from dhp_torch.bound import clairvoyant_bound, clairvoyant_bounds
 from dhp_torch.delays import ConstantDelay
 from dhp_torch.members import MemberBook
 from dhp_torch.metrics import cost, costs, settled, settling_time
@@ -76,3 +77,19 @@ def test_only_the_running_members_are_verified(compose_cfg, tmp_path, stop_membe
     members = json.loads((tmp_path / "training.json").read_text())["members"]
     assert members[0]["status"] == "diverged" and members[0]["iterations"] == 2
     assert all(row["verified"] is not None for row in members[1]["history"][1:])
+
+
+def test_the_bounds_in_lockstep_equal_separate_bounds():
+    """clairvoyant_bounds runs every history's L-BFGS as alone: the same iterations and J* as separate
+    clairvoyant_bound calls, up to the order of the floating-point operations in the batched rollout
+    (measured: 1e-15 relative; Example 1 at the analysis's defaults gives the same J* to the last bit)."""
+    plant, delay = make_plant("example1"), ConstantDelay(2)
+    phis = torch.tensor([[1.0, -1.0], [0.5, 0.2], [40.0, -40.0]], dtype=torch.float64)
+    phis = phis.unsqueeze(1).expand(3, 3, 2)
+    together = clairvoyant_bounds(plant, delay, phis, horizon=30, restarts=3, iterations=30)
+    for h, found in enumerate(together):
+        alone = clairvoyant_bound(plant, delay, phi=phis[h], horizon=30, restarts=3, iterations=30)
+        assert found.iterations == alone.iterations > 1
+        assert found.J == pytest.approx(alone.J, rel=1e-13, abs=0)
+        # J is flat at the optimum: u is determined to about √ε of J there (measured 2e-8)
+        torch.testing.assert_close(found.u, alone.u, rtol=0, atol=1e-6)
