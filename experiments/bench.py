@@ -2,14 +2,18 @@
 
     python experiments/bench.py                                   # profile, threads, ensemble scaling
     python experiments/bench.py --baseline /path/to/old/.venv/bin/python --baseline-dir /path/to/old
-    python experiments/bench.py --only profile
+    python experiments/bench.py --only profile analyze export --threads 1
 
 Sections (each prints a markdown table):
 
-- ``profile``: one default training as the CLI runs it (Example 2, τ = 2), phase by phase: imports,
-  building, identification, the iteration's steps (training states, the Newton solutions of (28),
-  action fit, critic target, critic fit, V_i(x0) rollouts and change, checkpoints and logs), the
-  evaluation and its files; seconds and share, per iteration where it applies.
+- ``profile``: one default training as the CLI runs it (Example 2, τ = 2), phase by phase, one seed
+  beside a 16-seed ensemble (``--profile-ensemble``): imports, building, identification, the
+  iteration's steps (training states, the Newton solutions of (28), action fit, critic target, critic
+  fit, change, V_i(x0) rollouts, verification, checkpoints and logs), the evaluation and its files;
+  seconds, share, per iteration where it applies, and the ensemble's ratio to one seed.
+- ``analyze``: ``analyze`` of a default Example 1 training at its defaults, step by step.
+- ``export``: three ONNX and three TorchScript exports of one run in one process (the first pays the
+  exporter's start-up).
 - ``cli``: the end-to-end wall time of ``python -m dhp_torch.train plant=example2`` (median of
   ``--repeat`` runs, one after the other), and the same for a baseline checkout (``--baseline``: its
   Python, ``--baseline-dir``: its source tree) measured in the same run, with the ratio.
@@ -58,76 +62,210 @@ def _table(header: list[str], rows: list[list]) -> None:
     print()
 
 
-def profile(threads: int) -> None:
-    """Phase-by-phase seconds of one in-process training, by timing the functions that make the phases."""
-    t0 = time.perf_counter()
+class Stopwatch:
+    """Seconds and calls per label of the functions it wraps (a nested call of the same label, such as
+    the mixed states' box and trajectory parts, counts once)."""
+
+    def __init__(self) -> None:
+        self.spent: dict[str, float] = {}
+        self.calls: dict[str, int] = {}
+        self._depth: dict[str, int] = {}
+        self._undo: list[tuple[object, str, object]] = []
+
+    def wrap(self, owner, name: str, label: str) -> None:
+        real = getattr(owner, name)
+
+        def wrapper(*a, **k):
+            depth = self._depth.get(label, 0)
+            self._depth[label] = depth + 1
+            t = time.perf_counter()
+            try:
+                return real(*a, **k)
+            finally:
+                self._depth[label] = depth
+                if depth == 0:
+                    self.spent[label] = self.spent.get(label, 0.0) + time.perf_counter() - t
+                    self.calls[label] = self.calls.get(label, 0) + 1
+
+        self._undo.append((owner, name, real))
+        setattr(owner, name, wrapper)
+
+    def restore(self) -> None:
+        for owner, name, real in reversed(self._undo):
+            setattr(owner, name, real)
+        self._undo.clear()
+
+
+def _training_phases() -> list[tuple[object, str, str]]:
+    import dhp_torch.algorithms.adp as adp
+    import dhp_torch.api as api
+    import dhp_torch.callbacks as callbacks
+    import dhp_torch.change as change
+    import dhp_torch.fit_step as fit_step
+    import dhp_torch.pipeline.train as pipeline_train
+    import dhp_torch.sampling as sampling
+    import dhp_torch.trainer as trainer
+    from dhp_torch.algorithms.dhp import DHP
+
+    return [
+        (api.ADPAgent, "from_config", "build: settings, networks, trainer"),
+        (pipeline_train, "identify", "identification"),
+        (sampling.BoxStates, "sample", "iteration: training states"),
+        (sampling.TrajectoryStates, "sample", "iteration: training states"),
+        (sampling.MixedStates, "sample", "iteration: training states"),
+        (adp.ADPAlgorithm, "action_solution", "iteration: Newton solutions of (28)"),
+        (fit_step, "fit_action", "iteration: action fit"),
+        (DHP, "critic_target", "iteration: critic target (26)"),
+        (fit_step, "fit_critic", "iteration: critic fit"),
+        (change.CriticChange, "__call__", "iteration: change criterion"),
+        (trainer.ADPTrainer, "rollout_costs", "iteration: V_i(x0) rollouts"),
+        (trainer.ADPTrainer, "_verify", "iteration: verification"),
+        (callbacks.CheckpointCallback, "on_iteration_end", "iteration: checkpoint"),
+        (callbacks.LogCallback, "on_iteration_end", "iteration: log"),
+        (callbacks.TensorBoardCallback, "on_iteration_end", "iteration: TensorBoard"),
+        (api, "evaluate_trained", "evaluation and its files"),
+    ]
+
+
+def _profile_one(overrides: list[str], threads: int) -> tuple[dict[str, float], float, int]:
+    """(seconds per phase, train.run's total, iterations of the longest member) of one training."""
     import torch
     from hydra import compose, initialize_config_dir
 
     from dhp_torch import train
     from dhp_torch.config import CONFIG_DIR
 
-    imports = time.perf_counter() - t0
-    import dhp_torch.algorithms.adp as adp
-    import dhp_torch.callbacks as callbacks
-    import dhp_torch.sampling as sampling
-    import dhp_torch.trainer as trainer
-    from dhp_torch.algorithms.dhp import DHP
-
-    spent: dict[str, float] = {}
-    calls: dict[str, int] = {}
-
-    def timed(owner, name: str, label: str) -> None:
-        real = getattr(owner, name)
-
-        def wrapper(*a, **k):
-            t = time.perf_counter()
-            try:
-                return real(*a, **k)
-            finally:
-                spent[label] = spent.get(label, 0.0) + time.perf_counter() - t
-                calls[label] = calls.get(label, 0) + 1
-
-        setattr(owner, name, wrapper)
-
-    phases = [
-        (train, "_networks", "build: networks"),
-        (trainer.ADPTrainer, "__init__", "build: trainer (fixed states)"),
-        (train, "_identify", "identification"),
-        (sampling.BoxStates, "sample", "iteration: training states"),
-        (sampling.TrajectoryStates, "sample", "iteration: training states"),
-        (adp.ADPAlgorithm, "action_solution", "iteration: Newton solutions of (28)"),
-        (trainer, "fit_action", "iteration: action fit"),
-        (DHP, "critic_target", "iteration: critic target (26)"),
-        (trainer, "fit_critic", "iteration: critic fit"),
-        (trainer.ADPTrainer, "rollout_costs", "iteration: V_i(x0) rollouts"),
-        (trainer.ADPTrainer, "_change", "iteration: change criterion"),
-        (callbacks.CheckpointCallback, "on_iteration_end", "iteration: checkpoint"),
-        (callbacks.LogCallback, "on_iteration_end", "iteration: log"),
-        (train, "evaluate_controller", "evaluation and its files"),
-        (train, "_log_evaluation", "TensorBoard evaluation and HParams"),
-    ]
+    watch = Stopwatch()
+    phases = _training_phases()
     for owner, name, label in phases:
-        timed(owner, name, label)
+        watch.wrap(owner, name, label)
     torch.set_num_threads(threads)
-    with (
-        tempfile.TemporaryDirectory() as tmp,
-        initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"),
-    ):
-        cfg = compose("train", [*TRAIN[2:], f"threads={threads}"])
-        t0 = time.perf_counter()
-        metrics = train.run(cfg, out_dir=tmp)
-        total = time.perf_counter() - t0
-    iterations = metrics["training"]["iterations"]
-    rows = [["imports (in this process)", f"{imports:.2f}", "", ""]]
-    for label in dict.fromkeys(label for _, _, label in phases):
-        if label in spent:
-            per = f"{1000 * spent[label] / iterations:.0f} ms" if label.startswith("iteration") else ""
-            rows.append([label, f"{spent[label]:.2f}", f"{100 * spent[label] / total:.0f} %", per])
-    rows.append(["other (cache, configs, writer, callbacks)", f"{total - sum(spent.values()):.2f}", "", ""])
-    rows.append(["**train.run total**", f"**{total:.2f}**", "100 %", f"{iterations} iterations"])
-    print(f"### Profile: Example 2, τ = 2, DHP defaults, {threads} thread(s)\n")
-    _table(["phase", "seconds", "share of run", "per iteration"], rows)
+    try:
+        with (
+            tempfile.TemporaryDirectory() as tmp,
+            initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"),
+        ):
+            cfg = compose("train", [*TRAIN[2:], *overrides, f"threads={threads}"])
+            t0 = time.perf_counter()
+            metrics = train.run(cfg, out_dir=tmp)
+            total = time.perf_counter() - t0
+    finally:
+        watch.restore()
+    return watch.spent, total, metrics["training"]["iterations"]
+
+
+def profile(threads: int, ensemble: int = 16) -> None:
+    """Phase-by-phase seconds of one in-process training, one seed and an ``ensemble`` side by side."""
+    t0 = time.perf_counter()
+    import torch  # noqa: F401
+    from hydra import compose, initialize_config_dir  # noqa: F401
+
+    from dhp_torch import train  # noqa: F401
+
+    imports = time.perf_counter() - t0
+    runs = {1: _profile_one([], threads), ensemble: _profile_one([f"ensemble={ensemble}"], threads)}
+    labels = list(dict.fromkeys(label for _, _, label in _training_phases()))
+    header = ["phase"]
+    for E, (_, _, iterations) in runs.items():
+        header += [f"E={E} s", f"E={E} share", f"E={E} per iteration ({iterations})"]
+    header.append(f"ratio E={ensemble} / E=1")
+    rows = [["imports (in this process)", f"{imports:.2f}", "", "", "", "", "", ""]]
+    for label in labels:
+        if not any(label in spent for spent, _, _ in runs.values()):
+            continue
+        row = [label]
+        for spent, total, iterations in runs.values():
+            sec = spent.get(label, 0.0)
+            per = f"{1000 * sec / iterations:.0f} ms" if label.startswith("iteration") else ""
+            row += [f"{sec:.2f}", f"{100 * sec / total:.0f} %", per]
+        one, many = runs[1][0].get(label, 0.0), runs[ensemble][0].get(label, 0.0)
+        row.append(f"{many / one:.1f}×" if one > 0 else "")
+        rows.append(row)
+    row = ["other (configs, cache, writer, records)"]
+    for spent, total, _ in runs.values():
+        row += [f"{total - sum(spent.values()):.2f}", "", ""]
+    rows.append([*row, ""])
+    row = ["**train.run total**"]
+    for _, total, iterations in runs.values():
+        row += [f"**{total:.2f}**", "100 %", f"{iterations} iterations"]
+    rows.append([*row, f"**{runs[ensemble][1] / runs[1][1]:.2f}×**"])
+    print(f"### Profile: Example 2, τ = 2, DHP defaults, {threads} thread(s), E = 1 beside E = {ensemble}\n")
+    _table(header, rows)
+
+
+def _trained_run(root: Path, plant: str, threads: int) -> Path:
+    """A default training of ``plant`` saved as a run folder under ``root`` (in this process)."""
+    import torch
+    from hydra import compose, initialize_config_dir
+
+    from dhp_torch import train
+    from dhp_torch.config import CONFIG_DIR
+
+    torch.set_num_threads(threads)
+    run = root / plant
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        train.run(
+            compose("train", [f"plant={plant}", "trainer.progress=false", f"threads={threads}"]), out_dir=run
+        )
+    return run
+
+
+def analyze_section(threads: int) -> None:
+    """``analyze`` of a default Example 1 training at its defaults, step by step (in this process)."""
+    import dhp_torch.analysis as analysis
+    import dhp_torch.bound as bound
+    from dhp_torch.api import load
+
+    with tempfile.TemporaryDirectory() as tmp:
+        run = _trained_run(Path(tmp), "example1", threads)
+        watch = Stopwatch()
+        steps = [
+            (analysis, "robustness", "robustness (every scenario)"),
+            (analysis, "_comparators", "of it: the comparators' designs (LQR, guaranteed cost)"),
+            (bound, "clairvoyant_bound", "the clairvoyant bound J* (φ and every history)"),
+            (analysis, "write_analysis", "analysis.json, .png, .md"),
+        ]
+        for owner, name, label in steps:
+            watch.wrap(owner, name, label)
+        try:
+            t0 = time.perf_counter()
+            agent = load(run)
+            loaded = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            analysis.analyze(agent, analysis.AnalysisSettings(), out_dir=run)
+            total = time.perf_counter() - t0
+        finally:
+            watch.restore()
+    rows = [["load the run", f"{loaded:.2f}", ""]]
+    for _, _, label in steps:
+        sec = watch.spent.get(label, 0.0)
+        rows.append([label, f"{sec:.2f}", f"{100 * sec / total:.0f} %"])
+    rows.append(["**analyze total**", f"**{total:.2f}**", "100 %"])
+    print(f"### analyze: Example 1, defaults, {threads} thread(s)\n")
+    _table(["step", "seconds", "share"], rows)
+
+
+def export_section(threads: int, repeat: int = 3) -> None:
+    """``export`` of a default Example 2 training, each format ``repeat`` times in one process."""
+    from hydra import compose, initialize_config_dir
+
+    from dhp_torch import export
+    from dhp_torch.config import CONFIG_DIR
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        run = _trained_run(Path(tmp), "example2", threads)
+        for fmt, suffix in (("onnx", "onnx"), ("torchscript", "pt")):
+            walls = []
+            for j in range(repeat):
+                with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+                    cfg = compose("export", [f"run={run}", f"out={tmp}/policy{j}.{suffix}", f"format={fmt}"])
+                t0 = time.perf_counter()
+                export.run(cfg)
+                walls.append(time.perf_counter() - t0)
+            rows.append([fmt, f"{walls[0]:.2f}", ", ".join(f"{w:.2f}" for w in walls[1:])])
+    print(f"### export: Example 2, {repeat} exports per format in one process\n")
+    _table(["format", "first s", "then s"], rows)
 
 
 def cli(repeat: int, baseline: str | None, baseline_dir: Path | None) -> None:
@@ -182,16 +320,23 @@ def ensemble_section(sizes: list[int], threads: int) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--only", nargs="+", choices=["profile", "cli", "threads", "ensemble"])
+    ap.add_argument(
+        "--only", nargs="+", choices=["profile", "analyze", "export", "cli", "threads", "ensemble"]
+    )
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--baseline", help="the Python of a baseline checkout (with dhp_torch installed from it)")
     ap.add_argument("--baseline-dir", type=Path, help="that checkout's folder (the runs' working directory)")
     ap.add_argument("--threads", type=int, default=2, help="torch threads of the profile and the ensembles")
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 64])
+    ap.add_argument("--profile-ensemble", type=int, default=16, help="the ensemble profiled beside one seed")
     args = ap.parse_args()
-    sections = args.only or ["profile", "cli", "threads", "ensemble"]
+    sections = args.only or ["profile", "analyze", "export", "cli", "threads", "ensemble"]
     if "profile" in sections:
-        profile(args.threads)
+        profile(args.threads, args.profile_ensemble)
+    if "analyze" in sections:
+        analyze_section(args.threads)
+    if "export" in sections:
+        export_section(args.threads)
     if "cli" in sections:
         cli(
             args.repeat,
