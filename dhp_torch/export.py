@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import io
 import logging
 import sys
 import warnings
@@ -227,7 +228,7 @@ def export_agent(
 
     def write(tmp: Path) -> None:
         if format == "onnx":
-            _write_onnx(policy, example, tmp, meta)
+            _write_onnx(policy, example, tmp, meta, batch_axis=0 if j is not None else 1)
         else:
             _write_torchscript(policy, example, tmp)
         if check:
@@ -330,13 +331,43 @@ def _needs(module: str) -> None:
         raise ConfigError("format", f"ONNX export needs {module}: pip install 'dhp_torch[export]'")
 
 
-def _write_onnx(policy: ActionPolicy, example: torch.Tensor, path: Path, meta: dict[str, str]) -> None:
-    """torch's ONNX exporter (dynamo), the batch axis dynamic, the metadata set, one self-contained file."""
+def _write_onnx(
+    policy: ActionPolicy, example: torch.Tensor, path: Path, meta: dict[str, str], batch_axis: int = 0
+) -> None:
+    """One self-contained ONNX file, the batch axis dynamic (``batch_axis`` of u), the metadata set."""
     for module in ("onnx", "onnxscript"):
         _needs(module)
     import onnx
 
+    proto = _onnx_proto(policy, example, batch_axis)
+    for key, value in meta.items():
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = key, value
+    onnx.checker.check_model(proto)
+    onnx.save(proto, str(path))
+
+
+def _onnx_proto(policy: ActionPolicy, example: torch.Tensor, batch_axis: int):
+    """The ONNX graph of ``policy``: torch's tracing exporter, which after the first export of a
+    process takes 0.01 s where the dynamo exporter re-runs torch.export every time (3-4 s; measured by
+    ``experiments/bench.py``); the dynamo exporter where tracing fails or this torch lacks it."""
+    import onnx
+
     with _quiet():
+        try:
+            buffer = io.BytesIO()
+            torch.onnx.export(
+                policy,
+                (example,),
+                buffer,
+                dynamo=False,
+                input_names=[INPUT],
+                output_names=[OUTPUT],
+                dynamic_axes={INPUT: {0: "batch"}, OUTPUT: {batch_axis: "batch"}},
+            )
+            return onnx.load_from_string(buffer.getvalue())
+        except (RuntimeError, TypeError, ValueError, torch.onnx.errors.OnnxExporterError):
+            pass
         program = torch.onnx.export(
             policy,
             (example,),
@@ -346,12 +377,7 @@ def _write_onnx(policy: ActionPolicy, example: torch.Tensor, path: Path, meta: d
             dynamic_shapes={"obs": {0: torch.export.Dim("batch")}},
             verbose=False,
         )
-    proto = program.model_proto
-    for key, value in meta.items():
-        entry = proto.metadata_props.add()
-        entry.key, entry.value = key, value
-    onnx.checker.check_model(proto)
-    onnx.save(proto, str(path))
+    return program.model_proto
 
 
 def _write_torchscript(policy: ActionPolicy, example: torch.Tensor, path: Path) -> None:
@@ -408,7 +434,7 @@ def _check(agent, path: Path, format: str, member: int | None, dtype: str) -> fl
 
 
 USUALLY = {
-    "onnx": "about 20 s, most of it the ONNX exporter's start-up",
+    "onnx": "a few seconds, most of it loading the ONNX exporter (then well under 1 s in one process)",
     "torchscript": "a few seconds",
 }
 """How long an export usually takes (measured on this project's 2-core machine)."""

@@ -93,3 +93,39 @@ def test_the_bounds_in_lockstep_equal_separate_bounds():
         assert found.J == pytest.approx(alone.J, rel=1e-13, abs=0)
         # J is flat at the optimum: u is determined to about √ε of J there (measured 2e-8)
         torch.testing.assert_close(found.u, alone.u, rtol=0, atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def tiny_agent():
+    from dhp_torch import DHP
+    from tests.test_security import TINY as TINY_API
+
+    torch.set_num_threads(1)
+    return DHP("example2", 2, seed=0, **TINY_API).learn()
+
+
+def test_onnx_is_traced_and_falls_back_to_dynamo(tiny_agent, tmp_path, monkeypatch):
+    """An ONNX export traces (the dynamo exporter re-runs torch.export at every export: seconds each);
+    where tracing fails, the dynamo exporter writes the file, and either file is checked against
+    predict()."""
+    from dhp_torch.export import export_agent
+
+    real, calls = torch.onnx.export, []
+
+    def spy(*args, dynamo=True, **kwargs):
+        calls.append(dynamo)
+        return real(*args, dynamo=dynamo, **kwargs)
+
+    monkeypatch.setattr(torch.onnx, "export", spy)
+    traced = export_agent(tiny_agent, tmp_path / "traced.onnx", "onnx", unverified=True)
+    assert calls == [False] and traced["max_abs_error"] <= 1e-5
+
+    def no_tracing(*args, dynamo=True, **kwargs):
+        calls.append(dynamo)
+        if not dynamo:
+            raise RuntimeError("tracing failed")
+        return real(*args, dynamo=dynamo, **kwargs)
+
+    monkeypatch.setattr(torch.onnx, "export", no_tracing)
+    fallback = export_agent(tiny_agent, tmp_path / "dynamo.onnx", "onnx", unverified=True)
+    assert calls == [False, False, True] and fallback["max_abs_error"] <= 1e-5
