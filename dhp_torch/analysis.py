@@ -616,7 +616,7 @@ def analyze(
     return record
 
 
-USUALLY = "45-100 s on one core for Example 1 at these defaults, 85 % of it the bound J*"
+USUALLY = "10-25 s on one core for Example 1 at these defaults, most of it the bound J*"
 """How long the analysis usually takes (measured: ``analyze run=<the Quickstart's run>``, analyze.log)."""
 
 

@@ -223,10 +223,12 @@ def analyze_section(threads: int) -> None:
             (analysis, "robustness", "robustness (every scenario)"),
             (analysis, "_comparators", "of it: the comparators' designs (LQR, guaranteed cost)"),
             (bound, "clairvoyant_bound", "the clairvoyant bound J* (φ and every history)"),
+            (bound, "clairvoyant_bounds", "the clairvoyant bound J* (φ and every history)"),
             (analysis, "write_analysis", "analysis.json, .png, .md"),
         ]
         for owner, name, label in steps:
-            watch.wrap(owner, name, label)
+            if hasattr(owner, name):  # the bounds of every history at once, or (before) one by one
+                watch.wrap(owner, name, label)
         try:
             t0 = time.perf_counter()
             agent = load(run)
@@ -237,7 +239,7 @@ def analyze_section(threads: int) -> None:
         finally:
             watch.restore()
     rows = [["load the run", f"{loaded:.2f}", ""]]
-    for _, _, label in steps:
+    for label in dict.fromkeys(label for _, _, label in steps):
         sec = watch.spent.get(label, 0.0)
         rows.append([label, f"{sec:.2f}", f"{100 * sec / total:.0f} %"])
     rows.append(["**analyze total**", f"**{total:.2f}**", "100 %"])
