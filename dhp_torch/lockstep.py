@@ -88,7 +88,6 @@ def run_in_lockstep(jobs: Sequence[Callable[[Lockstep], Any]], batch: Evaluate) 
         t.start()
     for t in threads:
         t.join()
-    if errors:
-        first = next((e for e in errors if not isinstance(e, RuntimeError)), errors[0])
-        raise first
+    if errors:  # the failure itself, not another run's "a run of the batch failed"
+        raise lockstep.failure if lockstep.failure is not None else errors[0]
     return results

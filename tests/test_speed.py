@@ -129,3 +129,24 @@ def test_onnx_is_traced_and_falls_back_to_dynamo(tiny_agent, tmp_path, monkeypat
     monkeypatch.setattr(torch.onnx, "export", no_tracing)
     fallback = export_agent(tiny_agent, tmp_path / "dynamo.onnx", "onnx", unverified=True)
     assert calls == [False, False, True] and fallback["max_abs_error"] <= 1e-5
+
+
+def test_a_failing_run_in_lockstep_stops_the_others_with_its_own_error():
+    """One job's exception reaches the caller as itself; the jobs waiting on it do not hang."""
+    from dhp_torch.lockstep import run_in_lockstep
+
+    def batch(pending):
+        return {k: (torch.tensor(float(k)), torch.zeros(1)) for k in pending}
+
+    def fine(lockstep):
+        for _ in range(3):
+            lockstep.evaluate(0, None)
+        return "done"
+
+    def failing(lockstep):
+        lockstep.evaluate(1, None)
+        raise ZeroDivisionError("planted")
+
+    assert run_in_lockstep([fine, lambda ls: ls.evaluate(1, None)[0].item()], batch) == ["done", 1.0]
+    with pytest.raises(ZeroDivisionError, match="planted"):
+        run_in_lockstep([fine, failing], batch)
