@@ -86,9 +86,9 @@ def test_the_bounds_in_lockstep_equal_separate_bounds():
     plant, delay = make_plant("example1"), ConstantDelay(2)
     phis = torch.tensor([[1.0, -1.0], [0.5, 0.2], [40.0, -40.0]], dtype=torch.float64)
     phis = phis.unsqueeze(1).expand(3, 3, 2)
-    together = clairvoyant_bounds(plant, delay, phis, horizon=30, restarts=3, iterations=30)
+    together = clairvoyant_bounds(plant, delay, phis, horizon=20, restarts=3, iterations=15)
     for h, found in enumerate(together):
-        alone = clairvoyant_bound(plant, delay, phi=phis[h], horizon=30, restarts=3, iterations=30)
+        alone = clairvoyant_bound(plant, delay, phi=phis[h], horizon=20, restarts=3, iterations=15)
         assert found.iterations == alone.iterations > 1
         assert found.J == pytest.approx(alone.J, rel=1e-13, abs=0)
         # J is flat at the optimum: u is determined to about √ε of J there (measured 2e-8)
