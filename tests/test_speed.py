@@ -150,3 +150,17 @@ def test_a_failing_run_in_lockstep_stops_the_others_with_its_own_error():
     assert run_in_lockstep([fine, lambda ls: ls.evaluate(1, None)[0].item()], batch) == ["done", 1.0]
     with pytest.raises(ZeroDivisionError, match="planted"):
         run_in_lockstep([fine, failing], batch)
+
+
+def test_the_comparators_are_designed_once_per_delay_schedule(tiny_agent, monkeypatch):
+    """Every F case runs under the training delay: they share one LQR and LMI design with the
+    histories' case; each constant delay and random schedule has its own."""
+    import dhp_torch.analysis as analysis
+
+    real, designed = analysis._comparators, []
+    monkeypatch.setattr(analysis, "_comparators", lambda p, d: designed.append(d.label()) or real(p, d))
+    s = analysis.AnalysisSettings(histories=1, F_values=2, F_sequences=2, schedules=1)
+    rob = analysis.robustness(tiny_agent, s)
+    assert len(rob["constant_F"]["cases"]) == 2 and len(rob["random_F"]["cases"]) == 2
+    b = max(tiny_agent.delay.bound, 2)
+    assert len(designed) == 1 + (b + 1) + 1  # the training delay, τ = 0 … b, one random schedule
