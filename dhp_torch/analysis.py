@@ -485,13 +485,16 @@ def robustness(agent, settings: AnalysisSettings, progress: Callable[[str], None
         ("box", plant, train, _histories(plant, L, settings.histories, settings.seed)[1:])
     ]
     out: dict = {}
+    designs: dict[int, dict[str, Controller]] = {}  # the comparators per delay schedule (id)
     for name, cases in scenarios.items():
         progress(f"robustness: {name}")
         rows: dict[str, list[dict]] = {}
         detail = []
         for label, p, delay, h in cases:
             case = {"case": label}
-            controllers = {"learned": learned, **_comparators(p, delay)}
+            if id(delay) not in designs:  # designed on the nominal plant: every F case shares its delay's
+                designs[id(delay)] = _comparators(p, delay)
+            controllers = {"learned": learned, **designs[id(delay)]}
             for who, ctrl in controllers.items():
                 results = _outcomes(p, ctrl, delay, h)
                 rows.setdefault(who, []).extend(results)
@@ -509,7 +512,7 @@ def analyze(
     agent, settings: AnalysisSettings | None = None, out_dir: str | Path | None = None, progress=None
 ) -> dict:
     """The analysis record of a trained agent (module docstring); written into ``out_dir`` when given."""
-    from dhp_torch.bound import clairvoyant_bound
+    from dhp_torch.bound import clairvoyant_bounds
 
     if agent.training is None:
         raise RuntimeError("nothing to analyse: the agent has not learned (call learn() or load a run)")
@@ -552,14 +555,11 @@ def analyze(
     say("clairvoyant bound")
     L = max(max(delay.bound, 2), view.history_len) + 1
     phis = _histories(plant, L, s.histories, s.seed)
-    bounds, fixed = [], []  # J* and c (the part of J no controller changes) per history
-    Q = plant.Q.cpu().numpy()
-    for h in range(phis.shape[0]):  # the long step: one line per history on a terminal
-        if h:
-            say(f"clairvoyant bound: history {h + 1} of {phis.shape[0]}")
-        b = clairvoyant_bound(plant, delay, phi=phis[h : h + 1], restarts=s.restarts, iterations=s.iterations)
-        bounds.append(b.J)
-        fixed.append(fixed_cost(b.x.numpy(), b.x_del.numpy(), b.tau, Q, plant.gamma2))
+    # every history's optimisation at once, in lockstep (one batched rollout per round)
+    found = clairvoyant_bounds(plant, delay, phis, restarts=s.restarts, iterations=s.iterations)
+    bounds = [b.J for b in found]
+    Q = plant.Q.cpu().numpy()  # c, the part of J no controller changes, per history
+    fixed = [fixed_cost(b.x.numpy(), b.x_del.numpy(), b.tau, Q, plant.gamma2) for b in found]
     learned = _outcomes(plant, agent.controller, delay, phis)
     E, H1 = agent.members, phis.shape[0]
     lqr_rows = _outcomes(plant, AugmentedLQR(plant, delay), delay, phis)
@@ -614,7 +614,7 @@ def analyze(
     return record
 
 
-USUALLY = "45-100 s on one core for Example 1 at these defaults, 85 % of it the bound J*"
+USUALLY = "10-25 s on one core for Example 1 at these defaults, most of it the bound J*"
 """How long the analysis usually takes (measured: ``analyze run=<the Quickstart's run>``, analyze.log)."""
 
 

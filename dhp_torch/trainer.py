@@ -320,10 +320,12 @@ class ADPTrainer:
         return self.result
 
     def _verify(self, i: int) -> list | None:
-        """The verification of every member's controller at iteration i (``None`` when off)."""
+        """The running members' verification at iteration i (``None`` when off, and for a stopped one)."""
         if not self.verify.enabled:
             return None
-        return self.verifier.check(NetworkController(self.action, self.view))
+        running, check = torch.nonzero(self.active).flatten().tolist(), self.verifier.check
+        controller = NetworkController(self.action, self.view)
+        return check(controller) if len(running) == self.members else check(controller, members=running)
 
     def state_dict(self) -> dict:
         """Everything the iteration needs to go on after iteration ``self.completed``: the networks
@@ -364,8 +366,7 @@ class ADPTrainer:
         plants = (self.model_plant, self.plant) if self.settings.true_rollout else (self.model_plant,)
         costs = []
         for p in plants:
-            traj = simulate(p, controller, self.delay, phi=phi)
-            costs.append([traj.cost(p, j) for j in range(self.members)])
+            costs.append(simulate(p, controller, self.delay, phi=phi).costs(p))
         return costs[0], costs[1] if len(costs) > 1 else [None] * self.members
 
     def save(self, out_dir: str | Path) -> None:

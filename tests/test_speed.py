@@ -1,0 +1,166 @@
+"""The speed work's invariants: batched code paths give exactly the numbers of the loops they replace."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dhp_torch import make_plant, train
+from dhp_torch.algorithms.base import PolicyFunction
+from dhp_torch.bound import clairvoyant_bound, clairvoyant_bounds
+from dhp_torch.delays import ConstantDelay
+from dhp_torch.members import MemberBook
+from dhp_torch.metrics import cost, costs, settled, settling_time
+from dhp_torch.verify import Verifier, VerifySettings
+from tests.test_train import TINY
+
+
+def test_batched_costs_and_settling_equal_the_per_trajectory_metrics():
+    """costs() and settled() of a batch give, bit for bit, what cost() and settling_time() give per row
+    (the verification judges every rollout with them), diverged (NaN) rows included."""
+    rng = np.random.default_rng(0)
+    B, N, n, m = 12, 40, 3, 2
+    decay = np.exp(-rng.uniform(0.0, 0.3, (B, 1, 1)) * np.arange(N + 1)[None, :, None])
+    x = rng.normal(size=(B, N + 1, n)) * decay
+    x[3, 20:] = np.nan
+    u, x_del = rng.normal(size=(B, N, m)), rng.normal(size=(B, N, n))
+    Q = rng.normal(size=(n, n))
+    Q, R = Q @ Q.T, np.diag([0.5, 2.0])
+    J, ok = costs(x, u, x_del, Q, R, 0.1), settled(x)
+    for b in range(B):
+        expected = cost(x[b], u[b], x_del[b], Q, R, 0.1)
+        assert J[b] == expected or (np.isnan(J[b]) and np.isnan(expected))
+        assert ok[b] == (settling_time(x[b]) is not None)
+    assert ok.any() and not ok.all()
+
+
+def test_a_member_is_judged_alone_exactly_as_in_the_whole_batch():
+    """check(members=[1]) gives member 1 the very result of check() and the others None."""
+    plant = make_plant("example2", uncertainty={"kind": "zero"})
+    gain = torch.tensor([[-0.04, -0.23, -0.38]], dtype=torch.float64)
+    policy = PolicyFunction(lambda k, x, x_del: x @ gain.T, 1)
+    verifier = Verifier(plant, ConstantDelay(2), 0, [3, 7, 11], VerifySettings(histories=5))
+    every = verifier.check(policy)
+    alone = verifier.check(policy, members=[1])
+    assert alone[0] is None and alone[2] is None
+    assert alone[1] == every[1] and every[1] != every[0]
+
+
+@pytest.fixture
+def stop_member_0_at_iteration_1(monkeypatch):
+    """Member 0 of an ensemble is reported diverged at iteration 1; the spy records whom each
+    verification judges."""
+    judged: list = []
+    real_diverged, real_check = MemberBook.diverged, Verifier.check
+
+    def diverged(self, row, j):
+        return "stopped by the test" if j == 0 and row.i == 1 else real_diverged(self, row, j)
+
+    def check(self, controller, members=None):
+        judged.append(members)
+        return real_check(self, controller, members)
+
+    monkeypatch.setattr(MemberBook, "diverged", diverged)
+    monkeypatch.setattr(Verifier, "check", check)
+    return judged
+
+
+def test_only_the_running_members_are_verified(compose_cfg, tmp_path, stop_member_0_at_iteration_1):
+    """After member 0 stops, the verification judges member 1 alone (its rows are checked, member 0's
+    are not written)."""
+    over = [*TINY, "ensemble=2", "trainer.i_max=4", "trainer.eps=0", "logger.enabled=false"]
+    train.run(compose_cfg("train", over), out_dir=tmp_path)
+    assert stop_member_0_at_iteration_1 == [None, [1], [1]]  # iterations 1, 2, 3 (none at i = 0)
+    members = json.loads((tmp_path / "training.json").read_text())["members"]
+    assert members[0]["status"] == "diverged" and members[0]["iterations"] == 2
+    assert all(row["verified"] is not None for row in members[1]["history"][1:])
+
+
+def test_the_bounds_in_lockstep_equal_separate_bounds():
+    """clairvoyant_bounds runs every history's L-BFGS as alone: the same iterations and J* as separate
+    clairvoyant_bound calls, up to the order of the floating-point operations in the batched rollout
+    (measured: 1e-15 relative; Example 1 at the analysis's defaults gives the same J* to the last bit)."""
+    plant, delay = make_plant("example1"), ConstantDelay(2)
+    phis = torch.tensor([[1.0, -1.0], [0.5, 0.2], [40.0, -40.0]], dtype=torch.float64)
+    phis = phis.unsqueeze(1).expand(3, 3, 2)
+    together = clairvoyant_bounds(plant, delay, phis, horizon=20, restarts=3, iterations=15)
+    for h, found in enumerate(together):
+        alone = clairvoyant_bound(plant, delay, phi=phis[h], horizon=20, restarts=3, iterations=15)
+        assert found.iterations == alone.iterations > 1
+        assert found.J == pytest.approx(alone.J, rel=1e-13, abs=0)
+        # J is flat at the optimum: u is determined to about √ε of J there (measured 2e-8)
+        torch.testing.assert_close(found.u, alone.u, rtol=0, atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def tiny_agent():
+    from dhp_torch import DHP
+    from tests.test_security import TINY as TINY_API
+
+    torch.set_num_threads(1)
+    return DHP("example2", 2, seed=0, **TINY_API).learn()
+
+
+def test_onnx_is_traced_and_falls_back_to_dynamo(tiny_agent, tmp_path, monkeypatch):
+    """An ONNX export traces (the dynamo exporter re-runs torch.export at every export: seconds each);
+    where tracing fails, the dynamo exporter writes the file, and either file is checked against
+    predict()."""
+    from dhp_torch.export import export_agent
+
+    real, calls = torch.onnx.export, []
+
+    def spy(*args, dynamo=True, **kwargs):
+        calls.append(dynamo)
+        return real(*args, dynamo=dynamo, **kwargs)
+
+    monkeypatch.setattr(torch.onnx, "export", spy)
+    traced = export_agent(tiny_agent, tmp_path / "traced.onnx", "onnx", unverified=True)
+    assert calls == [False] and traced["max_abs_error"] <= 1e-5
+
+    def no_tracing(*args, dynamo=True, **kwargs):
+        calls.append(dynamo)
+        if not dynamo:
+            raise RuntimeError("tracing failed")
+        return real(*args, dynamo=dynamo, **kwargs)
+
+    monkeypatch.setattr(torch.onnx, "export", no_tracing)
+    fallback = export_agent(tiny_agent, tmp_path / "dynamo.onnx", "onnx", unverified=True)
+    assert calls == [False, False, True] and fallback["max_abs_error"] <= 1e-5
+
+
+def test_a_failing_run_in_lockstep_stops_the_others_with_its_own_error():
+    """One job's exception reaches the caller as itself; the jobs waiting on it do not hang."""
+    from dhp_torch.lockstep import run_in_lockstep
+
+    def batch(pending):
+        return {k: (torch.tensor(float(k)), torch.zeros(1)) for k in pending}
+
+    def fine(lockstep):
+        for _ in range(3):
+            lockstep.evaluate(0, None)
+        return "done"
+
+    def failing(lockstep):
+        lockstep.evaluate(1, None)
+        raise ZeroDivisionError("planted")
+
+    assert run_in_lockstep([fine, lambda ls: ls.evaluate(1, None)[0].item()], batch) == ["done", 1.0]
+    with pytest.raises(ZeroDivisionError, match="planted"):
+        run_in_lockstep([fine, failing], batch)
+
+
+def test_the_comparators_are_designed_once_per_delay_schedule(tiny_agent, monkeypatch):
+    """Every F case runs under the training delay: they share one LQR and LMI design with the
+    histories' case; each constant delay and random schedule has its own."""
+    import dhp_torch.analysis as analysis
+
+    real, designed = analysis._comparators, []
+    monkeypatch.setattr(analysis, "_comparators", lambda p, d: designed.append(d.label()) or real(p, d))
+    s = analysis.AnalysisSettings(histories=1, F_values=2, F_sequences=2, schedules=1)
+    rob = analysis.robustness(tiny_agent, s)
+    assert len(rob["constant_F"]["cases"]) == 2 and len(rob["random_F"]["cases"]) == 2
+    b = max(tiny_agent.delay.bound, 2)
+    assert len(designed) == 1 + (b + 1) + 1  # the training delay, τ = 0 … b, one random schedule
