@@ -364,9 +364,7 @@ class ADPTrainer:
         L = max(self.delay.bound, controller.history_len) + 1
         phi = self.plant.initial_history(L - 1).expand(self.members, L, self.plant.n)
         plants = (self.model_plant, self.plant) if self.settings.true_rollout else (self.model_plant,)
-        costs = []
-        for p in plants:
-            costs.append(simulate(p, controller, self.delay, phi=phi).costs(p))
+        costs = [simulate(p, controller, self.delay, phi=phi).costs(p) for p in plants]
         return costs[0], costs[1] if len(costs) > 1 else [None] * self.members
 
     def save(self, out_dir: str | Path) -> None:
