@@ -13,7 +13,6 @@ import sys
 import hydra
 from omegaconf import DictConfig
 
-from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.analysis import AnalysisSettings, analyze, check_run_dir, diverged
 from dhp_torch.artifacts import RunLock
 from dhp_torch.config import CONFIG_DIR, exit_on_config_error, exit_on_hydra_error

@@ -21,7 +21,6 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.algorithms.base import Controller, as_controller, build_controller
 from dhp_torch.api import load
 from dhp_torch.config import CONFIG_DIR, ConfigError, boolean, exit_on_config_error, exit_on_hydra_error

@@ -41,7 +41,6 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.artifacts import atomic_write
 from dhp_torch.config import (
     CONFIG_DIR,

@@ -18,7 +18,6 @@ import torch
 from hydra.utils import get_class
 from omegaconf import DictConfig
 
-from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.algorithms.base import Controller, build_controller
 from dhp_torch.api import ADPAgent
 from dhp_torch.artifacts import RunLock, begin_run

@@ -190,12 +190,12 @@ def test_seed_bound_is_what_torch_and_numpy_accept():
 
 
 def test_affordable_compares_against_physical_memory(monkeypatch):
-    monkeypatch.setattr(config, "physical_memory", lambda: 2 * 10**9)  # a 2 GB machine
+    monkeypatch.setattr(config.values, "physical_memory", lambda: 2 * 10**9)  # a 2 GB machine
     assert affordable(10**8, "k", "x") == 8 * 10**8  # 0.8 GB ≤ half of 2 GB
     with pytest.raises(ConfigError, match=r"x would take 1.6 GB of memory; this machine has 2 GB") as info:
         affordable(2 * 10**8, "k", "x")
     assert info.value.key == "k"
-    monkeypatch.setattr(config, "physical_memory", lambda: None)  # a platform that does not say
+    monkeypatch.setattr(config.values, "physical_memory", lambda: None)  # a platform that does not say
     assert affordable(10**15, "k", "x") == 8 * 10**15
 
 
@@ -203,7 +203,7 @@ def test_horizon_and_history_memory_use_the_helper(compose_cfg, monkeypatch):
     """On an 80 MB machine (40 MB for one array) N = 1e6 steps of 2·2+1+1 numbers (48 MB) is refused."""
     from dhp_torch.delays import build_delay
 
-    monkeypatch.setattr(config, "physical_memory", lambda: 8 * 10**7)
+    monkeypatch.setattr(config.values, "physical_memory", lambda: 8 * 10**7)
     build_plant(compose_cfg("evaluate", ["plant.horizon=1e5"]).plant)
     with pytest.raises(ConfigError, match="48 MB") as info:
         build_plant(compose_cfg("evaluate", ["plant.horizon=1e6"]).plant)

@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
-from dhp_torch.cli_help import description
 from dhp_torch.config import CONFIG_DIR
+from dhp_torch.config.cli_help import description
 
 GROUPS = {  # each group with the option selected by ``--help plant=reactor`` / ``controller=zero``
     "train": {

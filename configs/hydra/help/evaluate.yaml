@@ -1,5 +1,5 @@
 # --help of python -m dhp_torch.evaluate: the groups this app accepts (no algo, model, trainer,
-# logger, experiment), with options; ${dhp_options:<group>} is expanded by dhp_torch/cli_help.py.
+# logger, experiment), with options; ${dhp_options:<group>} is expanded by dhp_torch/config/cli_help.py.
 app_name: python -m dhp_torch.evaluate
 header: |-
   == ${hydra.help.app_name} ==

@@ -1,6 +1,6 @@
 # --help of python -m dhp_torch.train: the groups this app accepts (not controller), with options.
 # ${dhp_options:<group>} lists a group's options, ${dhp_names:<group>} its names alone
-# (dhp_torch/cli_help.py); Hydra then fills $-names.
+# (dhp_torch/config/cli_help.py); Hydra then fills $-names.
 app_name: python -m dhp_torch.train
 header: |-
   == ${hydra.help.app_name} ==

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
-from dhp_torch.config import CONFIG_DIR
+from dhp_torch.config.location import CONFIG_DIR
 
 RESOLVER = "dhp_options"
 NAMES_RESOLVER = "dhp_names"
