@@ -7,10 +7,13 @@ resolver below expands it to the group's options, read from Hydra's config searc
 runs, each with the first sentence of its file's header comment, and the selected one starred.
 ``${dhp_names:<group>}`` lists a group of many presets (``experiment``) by name in one wrapped list,
 with the selected one's sentence below it.
+``${dhp_keys:<group>}`` lists the group's keys with their meanings (:mod:`dhp_torch.config.schema`),
+``${dhp_top:}`` the top-level ones.
 """
 
 from __future__ import annotations
 
+import json
 import re
 import textwrap
 from collections.abc import Sequence
@@ -18,10 +21,13 @@ from collections.abc import Sequence
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
+from dhp_torch.config import schema
 from dhp_torch.config.location import CONFIG_DIR
 
 RESOLVER = "dhp_options"
 NAMES_RESOLVER = "dhp_names"
+KEYS_RESOLVER = "dhp_keys"
+TOP_RESOLVER = "dhp_top"
 WIDTH = 100
 """Help lines are wrapped to this many columns."""
 _NAME_WIDTH = 18
@@ -57,20 +63,16 @@ def description(group: str, option: str) -> str:
 
 def format_options(group: str, selected: str | None = None, options: Sequence[str] | None = None) -> str:
     """One indented line per option of ``group`` (default: :func:`group_options`): name (``*`` when
-    selected) and description."""
+    selected) and its description, cut to :data:`WIDTH` (``experiment=<name> --help`` or the file has it
+    whole)."""
     out = []
-    indent = " " * (2 + _NAME_WIDTH)
     for option in group_options(group) if options is None else options:
         name = f"{option} *" if option == selected else option
         first = f"  {name:<{_NAME_WIDTH - 1}} "
-        out.append(
-            textwrap.fill(
-                description(group, option) or "-",
-                width=WIDTH,
-                initial_indent=first,
-                subsequent_indent=indent,
-            )
-        )
+        text = description(group, option) or "-"
+        if len(first) + len(text) > WIDTH:
+            text = textwrap.shorten(text, width=WIDTH - len(first), placeholder=" …")
+        out.append(first + text)
     return "\n".join(out).replace("$", "$$")  # Hydra fills the template with string.Template
 
 
@@ -93,6 +95,55 @@ def format_names(group: str, selected: str | None = None, options: Sequence[str]
     return out.replace("$", "$$")
 
 
+def inline(default: object) -> str:
+    """A default as written on the command line (``cpu``, ``null``, ``0``)."""
+    return default if isinstance(default, str) else json.dumps(default, ensure_ascii=False)
+
+
+def help_keys(prefix: str, present: Sequence[str] | None = None) -> str:
+    """The user keys (not research, not ``_target_``) under ``prefix`` with their meanings, wrapped.
+
+    ``present`` (the keys of the composed config under ``prefix``): only these are listed, so that
+    ``--help plant=reactor`` does not list Example 1's matrices; ``None`` lists the schema's.
+    """
+    items = []
+    for k in schema.leaves():
+        if not k.path.startswith(prefix + ".") or k.research or k.path.endswith("._target_"):
+            continue
+        if present is not None and k.path not in present:
+            continue
+        items.append(f"{k.path.removeprefix(prefix + '.')}: {k.meaning}")
+    if not items:
+        return "    keys: see --cfg job"
+    return textwrap.fill(
+        "; ".join(items), width=WIDTH, initial_indent="    keys: ", subsequent_indent=" " * 4
+    )
+
+
+def top_keys() -> str:
+    """The top-level keys with their meanings, wrapped (``seed``, ``ensemble``, …)."""
+    items = [f"{k.path}={inline(k.default)}: {k.meaning}" for k in schema.leaves() if "." not in k.path]
+    return textwrap.fill("; ".join(items), width=WIDTH)
+
+
+def _present(_root_, group: str) -> list[str]:
+    """The dotted leaf keys of the composed config under ``group``."""
+    node = OmegaConf.select(_root_, group, default=None)
+    if node is None:
+        return []
+    found: list[str] = []
+
+    def walk(value, path: str) -> None:
+        if OmegaConf.is_dict(value) and len(value):
+            for k in value:
+                walk(value[k], f"{path}.{k}")
+        else:
+            found.append(path)
+
+    walk(node, group)
+    return found
+
+
 def _search(_root_) -> tuple[str | None, list[str], dict]:
     """The primary config's name, Hydra's own overrides (``hydra.searchpath``) and the chosen options."""
     config_name = OmegaConf.select(_root_, "hydra.job.config_name", default=None)
@@ -111,10 +162,21 @@ def _resolve_names(group: str, *, _root_) -> str:
     return format_names(group, choices.get(group), group_options(group, config_name, overrides))
 
 
+def _resolve_keys(group: str, *, _root_) -> str:
+    return help_keys(group, _present(_root_, group)).replace("$", "$$")
+
+
+def _resolve_top(*, _root_) -> str:
+    return top_keys().replace("$", "$$")
+
+
 def register_resolver() -> None:
-    """Register ``${dhp_options:<group>}`` and ``${dhp_names:<group>}`` (idempotent)."""
+    """Register ``${dhp_options:…}``, ``${dhp_names:…}``, ``${dhp_keys:…}`` and
+    ``${dhp_top:}`` (idempotent)."""
     OmegaConf.register_new_resolver(RESOLVER, _resolve_options, replace=True)
     OmegaConf.register_new_resolver(NAMES_RESOLVER, _resolve_names, replace=True)
+    OmegaConf.register_new_resolver(KEYS_RESOLVER, _resolve_keys, replace=True)
+    OmegaConf.register_new_resolver(TOP_RESOLVER, _resolve_top, replace=True)
 
 
 register_resolver()

@@ -1,0 +1,291 @@
+"""Every key of the ``train`` config: its default and its one-line meaning, one dataclass per group.
+
+:class:`TrainConfig` is the tree ``python -m dhp_torch.train --cfg job`` prints with the default
+options (``plant=example1 delay=constant algo=dhp``). The YAML files of ``configs/`` ship the same
+values (``tests/test_config_schema.py`` composes them and compares every leaf); the ``--help`` key
+lines and docs/config.md are generated from the meanings here (:mod:`dhp_torch.config.reference`).
+A field marked ``research`` is a research setting (docs/research/): the core needs it at its default.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+HELP = "help"
+RESEARCH = "research"
+
+
+def key(default: Any, meaning: str, *, research: bool = False) -> Any:
+    """A field with its default, its one-line ``meaning`` and whether it is a research setting."""
+    metadata = {HELP: meaning, RESEARCH: research}
+    if isinstance(default, list | dict):
+        return field(default_factory=lambda: copy.deepcopy(default), metadata=metadata)
+    return field(default=default, metadata=metadata)
+
+
+def group(cls: type, meaning: str) -> Any:
+    """A nested group (a dataclass) with its one-line meaning."""
+    return field(default_factory=cls, metadata={HELP: meaning, RESEARCH: False})
+
+
+@dataclass
+class UncertaintyConfig:
+    """``plant.uncertainty``: the time-varying F(k) of eq. (1)."""
+
+    kind: str = key("cos", "F(k): cos | sin | zero | constant | random")
+    value: float = key(1.0, "F's amplitude (constant: its value)")
+    seed: int = key(0, "seed of F(k) when kind=random")
+
+
+@dataclass
+class BoxConfig:
+    """``plant.box``: the operating box."""
+
+    x: float = key(1.5, "half-width of the state box the identification and training states are drawn in")
+    u: float = key(2.0, "half-width of the input box the identification inputs are drawn in")
+
+
+@dataclass
+class PlantConfig:
+    """``plant``: Example 1 of the paper (Section 5.1), x(k+1) = (A + ΔA) x + (Ad + ΔAd) x(k−τ) + … u."""
+
+    _target_: str = key("dhp_torch.plants.DelayedLinearPlant", "the plant's class")
+    name: str = key("example1", "the plant's name (in run folder names and reports)")
+    A: list = key([[0.0, 1.0], [-1.0, 1.0]], "A of eq. (1), n×n")
+    Ad: list = key([[0.3, 0.2], [0.2, 0.3]], "Ad of eq. (1), the delayed state's matrix, n×n")
+    B: list = key([[0.0], [1.0]], "B of eq. (1), n×m")
+    H: list = key([[0.1, 0.0, 0.1], [0.0, 1.0, 0.0]], "H of the uncertainty ΔA = H F E1 …, n×p")
+    E1: list = key([[1.0, 1.0], [0.0, 0.0], [0.0, 0.0]], "E1 of ΔA = H F E1, p×n")
+    E2: list = key([[0.0], [1.0], [0.0]], "E2 of ΔB = H F E2, p×m")
+    Ed: list = key([[0.0, 0.0], [0.0, 0.0], [1.0, 1.0]], "Ed of ΔAd = H F Ed, p×n")
+    uncertainty: UncertaintyConfig = group(UncertaintyConfig, "the time-varying F(k)")
+    f: str = key("zero", "the nonlinearity f(x): a name or 'package.module:function'")
+    x0: list = key([1.0, -1.0], "the initial state x(0) of the evaluation")
+    history: Any = key(None, "φ(s) for −b ≤ s ≤ 0: null = x0 throughout, else a list of states, oldest first")
+    horizon: int = key(100, "steps N of the evaluation's closed loop")
+    Q: list = key([[1.0, 0.0], [0.0, 1.0]], "state cost weight Q of U(k), eq. (2), n×n")
+    R: list = key([[1.0]], "input cost weight R of U(k), eq. (2), m×m")
+    gamma2: float = key(0.1, "γ² of the disturbance term of U(k), eq. (2)")
+    box: BoxConfig = group(BoxConfig, "the operating box")
+
+
+@dataclass
+class DelayConfig:
+    """``delay``: the training delay τ(k) (``delay=constant``)."""
+
+    _target_: str = key("dhp_torch.delays.ConstantDelay", "the delay schedule's class")
+    tau: int = key(2, "the constant delay τ (the paper trains at τ = 2)")
+    unit: str = key("steps", "tau in steps (samples) or time (divided by the plant's dt)")
+
+
+@dataclass
+class CriticConfig:
+    """``algo.critic``: F̂(X) = wᵀ tanh(vᵀX), eq. (23); Example 1: 2-8-2."""
+
+    _target_: str = key("dhp_torch.networks.CriticNet", "the critic network's class")
+    hidden: int = key(8, "hidden tanh units of the critic")
+    bias: bool = key(True, "hidden bias and an output anchored at 0: λ̂(0) = 0 exactly")
+    init: float = key(0.5, "initial weights uniform in [−init, init]", research=True)
+    linear: bool = key(
+        False, "a linear part L z beside the tanh layer (the window view needs it)", research=True
+    )
+    per_delay: bool = key(False, "one linear part per delay of the training schedule", research=True)
+    hidden_input: str = key(
+        "window",
+        "window: the tanh layer reads the whole input; delayed: [x(k), x(k−τ(k))] only",
+        research=True,
+    )
+
+
+@dataclass
+class ActionConfig:
+    """``algo.action``: the action network û; Example 1: 4-8-1."""
+
+    _target_: str = key("dhp_torch.networks.ActionNet", "the action network's class")
+    hidden: int = key(8, "hidden tanh units of the action")
+    bias: bool = key(True, "hidden bias and an output anchored at 0: û(0, 0) = 0 exactly")
+    init: float = key(0.5, "initial weights uniform in [−init, init]", research=True)
+    linear: bool = key(False, "a linear gain K z beside the tanh layer", research=True)
+    per_delay: bool = key(
+        False, "one gain K_τ per delay of the training schedule, τ(k) read at run time", research=True
+    )
+
+
+@dataclass
+class AlgoConfig:
+    """``algo``: iterative DHP (Sections 3-4), ``algo=dhp``."""
+
+    _target_: str = key("dhp_torch.algorithms.dhp.DHP", "the algorithm's class: DHP or HDP")
+    state: str = key("current", "current: the paper's view x(k), x(k−τ); window: [x(k), …, x(k−b)]")
+    window: Any = key(None, "b of the window view; null = the training delay's bound")
+    action_delayed: bool = key(False, "window view: the action also reads x(k−τ(k))", research=True)
+    start: str = key(
+        "zero", "V_0 of the iteration: zero (Algorithm 1) | lqr (the model's LQR)", research=True
+    )
+    derivative: str = key(
+        "partial", "partial: eq. (26) as printed; total: adds the ∂u/∂x(k) path", research=True
+    )
+    costate: Any = key(
+        None, "what the critic learns: null (the view's own) | window | current | lookahead", research=True
+    )
+    uncertainty: str = key(
+        "none", "the targets: none (certainty equivalence) | expected | worst_case | ensemble"
+    )
+    draws: int = key(8, "expected: values of F per training state", research=True)
+    distribution: str = key(
+        "scalar", "the law of F assumed: scalar | arcsine | diagonal | ball", research=True
+    )
+    adversary_steps: int = key(
+        3, "worst_case: conditional-gradient steps of the adversary on F", research=True
+    )
+    draw_seed: int = key(0, "seed of the Monte Carlo draws of F (diagonal, ball)", research=True)
+    models: int = key(5, "ensemble: members of the probabilistic model ensemble", research=True)
+    phase: int = key(
+        0, "≥ 1: phase-aware, networks read the clock [cos ωk, sin ωk] up to this harmonic", research=True
+    )
+    omega: Any = key(None, "the clock's ω; null = learnt from the identification samples", research=True)
+    critic: CriticConfig = group(CriticConfig, "the critic network")
+    action: ActionConfig = group(ActionConfig, "the action network")
+
+
+@dataclass
+class ModelNetConfig:
+    """``model.net``: the model network; Example 1: 5-8-2."""
+
+    _target_: str = key("dhp_torch.networks.ModelNet", "the model network's class")
+    hidden: int = key(8, "hidden tanh units of the model network")
+    bias: bool = key(True, "hidden bias", research=True)
+    init: float = key(0.5, "initial weights uniform in [−init, init]", research=True)
+
+
+@dataclass
+class ModelConfig:
+    """``model``: identification of the model network (Section 4.1), frozen afterwards."""
+
+    net: ModelNetConfig = group(ModelNetConfig, "the model network")
+    samples: int = key(10000, "transitions of the true uncertain plant to identify on")
+    val_fraction: float = key(0.2, "share held out for the validation error")
+    iterations: int = key(50, "Levenberg–Marquardt iterations at most (the best on validation is kept)")
+    gn_samples: int = key(2000, "samples the Gauss–Newton matrix is built from", research=True)
+    k_max: int = key(10000, "the step k of each sample is uniform in {0, …, k_max − 1}", research=True)
+    checkpoint: Any = key(None, "a model.pt or networks.pt to reuse instead of identifying anew")
+
+
+@dataclass
+class TrainerConfig:
+    """``trainer``: the critic/action iteration of Algorithm 1."""
+
+    i_max: int = key(40, "iterations at most")
+    eps: float = key(0.005, "stop when the critic's change is below eps")
+    criterion: str = key(
+        "relative", "the change: relative (divided by RMS‖λ_{i+1}‖) | absolute", research=True
+    )
+    sampling: str = key("mixed", "training states: box | trajectory (rollouts on the model) | mixed")
+    states: int = key(2048, "training states per iteration")
+    box_fraction: float = key(0.5, "mixed: the share of box states", research=True)
+    rollout_steps: int = key(32, "trajectory/mixed: steps per rollout", research=True)
+    state_scale: float = key(1.0, "training states within state_scale × the plant's box", research=True)
+    resample: bool = key(False, "box states: new ones every iteration (false: one fixed set)", research=True)
+    successor_scale: float = key(
+        2.0, "a state counts while x̂(k+1) stays within this × the region", research=True
+    )
+    newton_steps: int = key(3, "Newton steps per state towards u_i of eq. (28)", research=True)
+    fit_iterations: int = key(15, "Levenberg–Marquardt iterations at most per fit", research=True)
+    gn_states: int = key(512, "states the fits' Gauss–Newton matrices are built from", research=True)
+    eval_states: int = key(256, "fixed states of the change criterion", research=True)
+    progress: Any = key(None, "progress bar: null = on a terminal only, true = always, false = never")
+
+
+@dataclass
+class VerifyConfig:
+    """``verify``: each iterate's controller checked on the identified model."""
+
+    enabled: bool = key(True, "verify every iterate; false: a critic that stops changing is 'unverified'")
+    histories: int = key(32, "constant initial histories in the box, besides the plant's φ")
+    min_settled: float = key(1.0, "share of the rollouts that must settle inside box_scale × the box")
+    box_scale: float = key(5.0, "a rollout must stay within this many times the box", research=True)
+    u_margin: float = key(1.0, "max |u| may exceed plant.box.u by this share", research=True)
+    keep: str = key("best", "the iterate kept: best (least model cost) | last (the last verified)")
+
+
+@dataclass
+class LoggerConfig:
+    """``logger``: TensorBoard event files in the run folder."""
+
+    enabled: bool = key(True, "write TensorBoard events (tensorboard --logdir outputs)")
+
+
+@dataclass
+class EvalConfig:
+    """``eval``: how the trained controller is evaluated."""
+
+    dual_mode: Any = key(None, "{weight, radius, newton_steps}: evaluate the dual-mode law", research=True)
+
+
+@dataclass
+class TrainConfig:
+    """The ``train`` app's config (``configs/train.yaml``), its groups at their default options."""
+
+    plant: PlantConfig = group(PlantConfig, "the plant of eq. (1), its cost weights and box")
+    delay: DelayConfig = group(
+        DelayConfig, "the training delay τ(k); delay@eval.delay=<option> evaluates under another"
+    )
+    algo: AlgoConfig = group(AlgoConfig, "what to train (dhp, hdp) or design (a classical comparator)")
+    model: ModelConfig = group(ModelConfig, "identification of the model network")
+    trainer: TrainerConfig = group(TrainerConfig, "the iteration of Algorithm 1")
+    verify: VerifyConfig = group(VerifyConfig, "each iterate's controller checked on the model")
+    logger: LoggerConfig = group(LoggerConfig, "TensorBoard")
+    seed: int = key(0, "the run's seed (member j of an ensemble: seed + j)")
+    ensemble: int = key(1, "members seed … seed+ensemble−1 trained in one process, as batched networks")
+    threads: Any = key(None, "torch threads: null = one per job")
+    device: str = key("cpu", "cpu | cuda")
+    train_cache: Any = key(None, "a folder: reuse a training across evaluation settings")
+    eval: EvalConfig = group(EvalConfig, "the evaluation")
+    resume: bool = key(False, "go on with the killed or interrupted training in hydra.run.dir")
+
+
+@dataclass(frozen=True)
+class Key:
+    """One leaf of the config: its full dotted ``path``, ``default``, ``meaning`` and whether ``research``."""
+
+    path: str
+    default: Any
+    meaning: str
+    research: bool
+
+
+def leaves(cls: type = TrainConfig, prefix: str = "") -> Iterator[Key]:
+    """Every leaf key of ``cls`` by full dotted path, in the order of the fields."""
+    instance = cls()
+    for f in dataclasses.fields(cls):
+        path = f"{prefix}{f.name}"
+        value = getattr(instance, f.name)
+        if dataclasses.is_dataclass(value):
+            yield from leaves(type(value), path + ".")
+        else:
+            yield Key(path, value, f.metadata[HELP], f.metadata[RESEARCH])
+
+
+def groups(cls: type = TrainConfig) -> dict[str, str]:
+    """The groups of ``cls`` (``plant``, ``algo.critic``, …) with their one-line meanings."""
+    out: dict[str, str] = {}
+
+    def visit(c: type, prefix: str) -> None:
+        for f in dataclasses.fields(c):
+            if dataclasses.is_dataclass(
+                f.default_factory if f.default_factory is not dataclasses.MISSING else None
+            ):
+                out[prefix + f.name] = f.metadata[HELP]
+                visit(f.default_factory, prefix + f.name + ".")
+
+    visit(cls, "")
+    return out
+
+
+def defaults(cls: type = TrainConfig) -> dict[str, Any]:
+    """The defaults of ``cls`` as a plain nested mapping, as ``--cfg job`` prints them."""
+    return dataclasses.asdict(cls())

@@ -1,0 +1,88 @@
+"""The typed config: the shipped YAML equals the schema, every key is documented, --help is generated.
+
+:mod:`dhp_torch.config.schema` holds every leaf key of the ``train`` config with its default and its
+meaning; the YAML of ``configs/`` must compose to exactly those values (and types), the settings
+dataclasses the API builds must default to them, and docs/config.md and ``--help`` are generated from it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+
+from omegaconf import OmegaConf
+
+from dhp_torch.config import cli_help, reference, schema
+from dhp_torch.identification import IdentificationSettings
+from dhp_torch.trainer import TrainerSettings
+from dhp_torch.verify import VerifySettings
+
+
+def _leaves(tree: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in tree.items():
+        if isinstance(v, dict) and v:
+            out.update(_leaves(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def test_the_shipped_yaml_composes_to_the_schema_defaults(compose_cfg):
+    """Every leaf of ``train --cfg job`` is a schema key with the same value and type, and no other."""
+    composed = _leaves(OmegaConf.to_container(compose_cfg("train"), resolve=True))
+    expected = {k.path: k.default for k in schema.leaves()}
+    assert sorted(composed) == sorted(expected)
+    for path, value in composed.items():
+        assert (value, type(value)) == (expected[path], type(expected[path])), path
+
+
+def test_the_settings_the_api_builds_default_to_the_schema():
+    """TrainerSettings, IdentificationSettings and VerifySettings (what a run and the API use)."""
+    defaults = schema.defaults()
+    for cls, section in (
+        (TrainerSettings, defaults["trainer"]),
+        (IdentificationSettings, defaults["model"]),
+        (VerifySettings, defaults["verify"]),
+    ):
+        for f in dataclasses.fields(cls):
+            assert getattr(cls(), f.name) == section[f.name], f"{cls.__name__}.{f.name}"
+
+
+def test_every_key_has_a_meaning_and_the_reference_page_is_current(compose_cfg):
+    page = reference.PAGE.read_text(encoding="utf-8")
+    assert page == reference.config_page(), "run: python -m dhp_torch.config.reference"
+    for path in _leaves(OmegaConf.to_container(compose_cfg("train"), resolve=True)):
+        assert f"| `{path}` |" in page, path
+    assert all(k.meaning.strip() for k in schema.leaves())
+    assert reference.main(["--check"]) == 0
+
+
+def test_the_check_refuses_a_stale_page(tmp_path):
+    stale = tmp_path / "config.md"
+    stale.write_text(reference.config_page().replace("iterations at most", "at most"), encoding="utf-8")
+    assert reference.main(["--check", "--out", str(stale)]) == 1
+    assert reference.main(["--out", str(stale)]) == 0
+    assert reference.main(["--check", "--out", str(stale)]) == 0
+
+
+def test_train_help_lists_every_user_key_with_its_meaning_in_100_lines(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "dhp_torch.train", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr
+    text = proc.stdout
+    assert len(text.splitlines()) <= 100
+    flat = " ".join(text.split())
+    for k in schema.leaves():
+        if k.research or k.path.endswith("._target_"):
+            continue
+        name = k.path.partition(".")[2]
+        shown = f"{name}: {k.meaning}" if name else f"{k.path}={cli_help.inline(k.default)}: {k.meaning}"
+        assert " ".join(shown.split()) in flat, k.path
+    assert "docs/config.md" in text
