@@ -3,13 +3,24 @@
 from __future__ import annotations
 
 import re
+import shlex
 
 import pytest
 
 from dhp_torch import config
 
 REPO = config.CONFIG_DIR.parent
-PAGES = ["guide", "api", "extending", "results", "assumptions", "reliability", "uncertainty"]
+PAGES = [
+    "howto",
+    "config",
+    "guide",
+    "api",
+    "extending",
+    "results",
+    "assumptions",
+    "reliability",
+    "uncertainty",
+]
 LINK = re.compile(r"\]\(([^)#\s]+)(#[^)\s]*)?\)")
 NOTES = "PAPER" + "-NOTES"  # the name of a file that is not in this repository
 
@@ -35,8 +46,31 @@ def test_every_page_has_a_table_of_contents(page):
     assert "## Contents" in text, page
 
 
+def test_no_page_is_over_25_kb():
+    """The pages a user reads (docs/results/ holds the reports' generated tables, not pages)."""
+    docs = REPO / "docs"
+    for path in [*sorted(docs.glob("*.md")), *sorted((docs / "research").glob("*.md"))]:
+        assert len(path.read_bytes()) <= 25_000, f"{path.relative_to(REPO)}: {len(path.read_bytes())} bytes"
+
+
+def test_every_howto_command_composes(compose_cfg):
+    """Every ``python -m dhp_torch.train`` line of docs/howto.md names keys and options that exist."""
+    text = (REPO / "docs" / "howto.md").read_text()
+    commands = [
+        line.split("  #")[0]
+        for block in re.findall(r"```bash\n(.*?)```", text, re.S)
+        for line in block.replace("\\\n", " ").splitlines()
+        if line.startswith("python -m dhp_torch.train") and "--config-dir" not in line
+    ]
+    assert len(commands) >= 10
+    for command in commands:
+        overrides = [a for a in shlex.split(command)[3:] if a != "-m"]
+        sweep = [o.split(",")[0] if "," in o and "[" not in o else o for o in overrides]  # the first job
+        compose_cfg("train", sweep, return_hydra_config=True)
+
+
 def test_relative_links_resolve():
-    for path in [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]:
+    for path in [REPO / "README.md", *sorted((REPO / "docs").rglob("*.md"))]:
         for target, _ in LINK.findall(path.read_text()):
             if "://" in target:
                 continue

@@ -34,7 +34,7 @@ critic:               # F̂(X) = wᵀ tanh(vᵀX), eq. (23); Example 1: 2-8-2 (w
   per_delay: false    # true (with linear): one linear part L_τ per delay of the training schedule, each
                       # continued under its own τ in the targets: one controller for a delay range
   hidden_input: window  # window: the tanh layer reads the critic's whole input; delayed (window view, with linear):
-                      # it reads [x(k), x(k−τ(k))] only, the linear part the whole window (docs/guide.md)
+                      # it reads [x(k), x(k−τ(k))] only, the linear part the whole window (docs/research/window.md)
 action:               # Example 1: 4-8-1
   _target_: dhp_torch.networks.ActionNet
   hidden: 8

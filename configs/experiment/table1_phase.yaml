@@ -2,7 +2,7 @@
 # Table 1 (Example 1), the phase-aware window controller (algo.phase=3: model, critic and action read the
 # clock [cos ωk, sin ωk] with ω learnt from the identification samples, linear parts scheduled on θ = ωk up to
 # the third harmonic) trained and evaluated at the same τ = 1…4 and under Rand[1,5]. It knows the samples with
-# their steps k and the step k at run time (docs/guide.md, phase-aware controllers).
+# their steps k and the step k at run time (docs/research/phase.md).
 defaults:
   - override /plant: example1
   - override /hydra/launcher: joblib   # a job per core, 1 thread each (threads: null)

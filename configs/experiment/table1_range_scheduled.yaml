@@ -5,7 +5,7 @@
 # time (algo.action.per_delay) beside x(k−τ(k)) (algo.action_delayed), evaluated at each constant τ = 1…4
 # (its window, b = 4, cannot serve Rand[1,5]). It knows what experiment=table1_phase knows (the samples with
 # their steps k, k at run time) and τ(k) at run time; its comparator is that sweep, the phase-aware
-# controller trained at each τ (docs/guide.md, one controller for a range of delays).
+# controller trained at each τ (docs/research/delay_range.md).
 #   python -m dhp_torch.train -m experiment=table1_range_scheduled      (or: bash experiments/tables.sh table1)
 defaults:
   - override /plant: example1

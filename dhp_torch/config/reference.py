@@ -46,10 +46,17 @@ def config_page() -> str:
     by_group: dict[str, list[schema.Key]] = {}
     for k in schema.leaves():
         by_group.setdefault(k.path.rpartition(".")[0], []).append(k)
-    out = [INTRO]
-    for name in by_group:
-        title = f"`{name}`: {groups[name]}" if name else "Top-level keys"
-        out += [f"## {title}", "", "| key | default | meaning |", "|---|---|---|"]
+    order = [name for name in [*groups, ""] if name in by_group]  # each group before its subgroups
+    out = [INTRO, "## Contents", ""]
+    for name in order:
+        title = f"`{name}`" if name else "Top-level keys"
+        anchor = name.replace(".", "") if name else "top-level-keys"
+        out.append(f"- [{title}](#{anchor}): {groups.get(name, 'seed, ensemble, threads, device, …')}")
+    out.append("")
+    for name in order:
+        title = f"`{name}`" if name else "Top-level keys"
+        meaning = f"{groups[name][0].upper()}{groups[name][1:]}." if name else "The keys outside the groups."
+        out += [f"## {title}", "", meaning, "", "| key | default | meaning |", "|---|---|---|"]
         for k in by_group[name]:
             meaning = k.meaning.replace("|", "\\|") + (" *(research)*" if k.research else "")
             out.append(f"| `{k.path}` | `{_value(k.default)}` | {meaning} |")
