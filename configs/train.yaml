@@ -20,9 +20,8 @@ ensemble: 1          # train members seed … seed+ensemble−1 in one process, 
 threads: null        # torch threads: null = one per job, alone or in a sweep (fast on a busy machine; see README)
 device: cpu          # cpu | cuda (every tensor on the GPU; an error on a machine without one)
 train_cache: null    # a folder: reuse a training across evaluation settings (see README, Sweeps)
-eval:
-  dual_mode: null    # {weight, radius, newton_steps}: evaluate the dual-mode law (configs/controller/dual_mode.yaml)
-                     # instead of the action alone, e.g. eval.dual_mode='{weight: 10, radius: 0.3}'
+# eval.dual_mode='{weight: 10, radius: 0.3}' evaluates the dual-mode law instead of the action alone
+# (a research setting, docs/research/dual_mode.md; configs/controller/dual_mode.yaml)
 resume: false        # true: go on with the killed or interrupted training in hydra.run.dir
 hydra:
   run:   # a single training's folder, also its TensorBoard run's name: <time>_<plant>_<algo>_<delay>

@@ -60,7 +60,7 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
         return stamp(agent.run(out_dir), out_dir / "metrics.json")
 
 
-@exit_on_hydra_error
+@exit_on_hydra_error(research=True)
 @hydra.main(config_path=str(CONFIG_DIR), config_name="train", version_base="1.3")
 @exit_on_config_error
 def main(cfg: DictConfig) -> float:

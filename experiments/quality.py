@@ -22,6 +22,7 @@ from hydra import compose, initialize_config_dir
 
 from dhp_torch.api import ADPAgent
 from dhp_torch.config import CONFIG_DIR
+from dhp_torch.config.schema import research_overrides
 from dhp_torch.delays import build_delay
 from dhp_torch.plants import build_plant
 from dhp_torch.runtime import configure
@@ -65,7 +66,7 @@ def train_and_evaluate(
                 f"ensemble={ensemble}",
                 "threads=1",
                 "trainer.progress=false",
-                *overrides,
+                *research_overrides(overrides),
             ],
         )
         configs = {

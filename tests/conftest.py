@@ -12,6 +12,7 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig
 
 from dhp_torch.config import CONFIG_DIR
+from dhp_torch.config.schema import research_overrides
 
 if os.environ.get("PYTEST_XDIST_WORKER"):  # `pytest -n 2`: one torch thread per worker, not one per core each
     torch.set_num_threads(1)
@@ -24,6 +25,8 @@ def compose_cfg() -> Callable[..., DictConfig]:
     def _compose(name: str, overrides: list[str] | None = None, return_hydra_config: bool = False):
         GlobalHydra.instance().clear()
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+            if name == "train":  # as the app does: a research key=value becomes ++key=value
+                overrides = research_overrides(overrides or [])
             return compose(name, overrides=overrides or [], return_hydra_config=return_hydra_config)
 
     yield _compose

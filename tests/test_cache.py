@@ -15,6 +15,7 @@ from hydra.core.global_hydra import GlobalHydra
 from dhp_torch import cache, train
 from dhp_torch.checkpoint import load_networks
 from dhp_torch.config import CONFIG_DIR
+from dhp_torch.config.schema import research_overrides
 
 TINY = [
     "model.samples=300",
@@ -32,7 +33,7 @@ TINY = [
 def _cfg(overrides: list[str]):
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("train", overrides=overrides)
+        cfg = compose("train", overrides=research_overrides(overrides))
     GlobalHydra.instance().clear()
     return cfg
 

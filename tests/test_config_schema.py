@@ -8,13 +8,18 @@ dataclasses the API builds must default to them, and docs/config.md and ``--help
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import subprocess
 import sys
 
 from omegaconf import OmegaConf
 
-from dhp_torch.config import cli_help, reference, schema
+from dhp_torch.algorithms.adp import ADPAlgorithm
+from dhp_torch.algorithms.dhp import DHP
+from dhp_torch.config import cli_help, near_keys, reference, schema
 from dhp_torch.identification import IdentificationSettings
+from dhp_torch.networks import ActionNet, CriticNet, ModelNet
+from dhp_torch.pipeline.settings import RunSettings
 from dhp_torch.trainer import TrainerSettings
 from dhp_torch.verify import VerifySettings
 
@@ -30,12 +35,62 @@ def _leaves(tree: dict, prefix: str = "") -> dict:
 
 
 def test_the_shipped_yaml_composes_to_the_schema_defaults(compose_cfg):
-    """Every leaf of ``train --cfg job`` is a schema key with the same value and type, and no other."""
-    composed = _leaves(OmegaConf.to_container(compose_cfg("train"), resolve=True))
-    expected = {k.path: k.default for k in schema.leaves()}
+    """Every leaf of ``train --cfg job`` is a user key of the schema, with the same value and type; the
+    research keys are left out, and with their schema defaults the tree is the schema's whole tree."""
+    cfg = compose_cfg("train")
+    composed = _leaves(OmegaConf.to_container(cfg, resolve=True))
+    expected = {k.path: k.default for k in schema.leaves() if not k.research}
     assert sorted(composed) == sorted(expected)
     for path, value in composed.items():
         assert (value, type(value)) == (expected[path], type(expected[path])), path
+    for k in schema.leaves():
+        if k.research:
+            OmegaConf.update(cfg, k.path, k.default, force_add=True)
+    assert OmegaConf.to_container(cfg, resolve=True) == schema.defaults()
+
+
+def test_the_default_config_has_at_most_55_leaf_keys(compose_cfg):
+    assert len(_leaves(OmegaConf.to_container(compose_cfg("train"), resolve=True))) <= 55
+
+
+def _defaults_of(fn) -> dict:
+    return {n: p.default for n, p in inspect.signature(fn).parameters.items() if p.default is not p.empty}
+
+
+def test_the_code_defaults_a_research_key_to_the_schema():
+    """What a run uses when the config leaves a research key out: the constructors' and settings' own
+    defaults (the algorithm, the networks, the identification, the trainer, the verification)."""
+    homes = {
+        "algo": {
+            **_defaults_of(ADPAlgorithm.__init__),
+            **_defaults_of(DHP.__init__),
+            "start": RunSettings.start,
+        },
+        "algo.critic": _defaults_of(CriticNet.__init__),
+        "algo.action": _defaults_of(ActionNet.__init__),
+        "model.net": _defaults_of(ModelNet.__init__),
+        "model": {f.name: f.default for f in dataclasses.fields(IdentificationSettings)},
+        "trainer": {f.name: f.default for f in dataclasses.fields(TrainerSettings)},
+        "verify": {f.name: f.default for f in dataclasses.fields(VerifySettings)},
+        "eval": {"dual_mode": RunSettings.dual_mode},
+    }
+    research = [k for k in schema.leaves() if k.research]
+    assert len(research) >= 36
+    for k in research:
+        group, _, name = k.path.rpartition(".")
+        assert homes[group][name] == k.default, k.path
+
+
+def test_a_research_key_is_set_as_any_key(compose_cfg):
+    """``algo.phase=3`` adds the key the YAML leaves out; where an option file has it, it sets it."""
+    assert schema.research_overrides(["algo.phase=3", "algo=dhp", "+x=1", "-m"]) == [
+        "++algo.phase=3",
+        "algo=dhp",
+        "+x=1",
+        "-m",
+    ]
+    assert compose_cfg("train", ["algo.phase=3"]).algo.phase == 3
+    assert compose_cfg("train", ["algo=dhp_window", "algo.critic.linear=false"]).algo.critic.linear is False
 
 
 def test_the_settings_the_api_builds_default_to_the_schema():
@@ -86,3 +141,20 @@ def test_train_help_lists_every_user_key_with_its_meaning_in_100_lines(tmp_path)
         shown = f"{name}: {k.meaning}" if name else f"{k.path}={cli_help.inline(k.default)}: {k.meaning}"
         assert " ".join(shown.split()) in flat, k.path
     assert "docs/config.md" in text
+
+
+def test_the_train_app_takes_a_research_key_as_any_key(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "dhp_torch.train", "algo.phase=2", "trainer.gn_states=64", "--cfg", "job"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr
+    cfg = OmegaConf.create(proc.stdout)
+    assert (cfg.algo.phase, cfg.trainer.gn_states) == (2, 64)
+
+
+def test_a_mistyped_research_key_is_answered_with_its_name():
+    assert "trainer.gn_states" in near_keys("trainer.gn_state")

@@ -306,7 +306,7 @@ def test_one_report_path_pattern_in_the_readme_the_guide_and_the_help(capsys):
         page: re.findall(
             r"python -m dhp_torch\.report (?:root=)?(outputs/multirun/table1/\S+)", (docs / page).read_text()
         )
-        for page in ("README.md", "docs/guide.md")
+        for page in ("README.md", "docs/sweeps.md")  # the sweeps section moved out of the guide
     }
     with pytest.raises(SystemExit):
         main(["--help"])

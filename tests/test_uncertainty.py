@@ -19,11 +19,13 @@ exact model of the mean plant (a x + b u). Its known answers:
 
 from __future__ import annotations
 
+import inspect
 import math
 
 import pytest
 import torch
 
+from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.algorithms.dhp import DHP
 from dhp_torch.algorithms.hdp import HDP
 from dhp_torch.algorithms.uncertainty import PlanningUncertainty
@@ -365,4 +367,8 @@ def test_train_refuses_bad_uncertainty_settings_in_one_line(compose_cfg, tmp_pat
 def test_every_adp_config_defaults_to_the_paper(compose_cfg, algo):
     cfg = compose_cfg("train", [f"algo={algo}"])
     assert cfg.algo.uncertainty == "none"
-    assert (cfg.algo.draws, cfg.algo.distribution, cfg.algo.adversary_steps) == (8, "scalar", 3)
+    # research keys the YAML leaves out: the algorithm's own defaults apply (tests/test_config_schema.py)
+    assert not {"draws", "distribution", "adversary_steps"} & set(cfg.algo)
+    defaults = inspect.signature(ADPAlgorithm.__init__).parameters
+    planning = tuple(defaults[k].default for k in ("draws", "distribution", "adversary_steps"))
+    assert planning == (8, "scalar", 3)

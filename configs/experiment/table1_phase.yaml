@@ -18,5 +18,5 @@ hydra:
   sweeper:
     params:
       algo: dhp_window
-      algo.phase: 3
+      ++algo.phase: 3
       delay: tau1,tau2,tau3,tau4,rand1_5

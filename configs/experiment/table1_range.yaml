@@ -22,5 +22,5 @@ hydra:
     params:
       algo: dhp_window
       algo.uncertainty: none,ensemble
-      algo.critic.per_delay: false,true
+      ++algo.critic.per_delay: false,true
       delay@eval.delay: tau1,tau2,tau3,tau4

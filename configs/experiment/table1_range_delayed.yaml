@@ -23,5 +23,5 @@ hydra:
     params:
       algo: dhp_window
       algo.uncertainty: ensemble
-      algo.action_delayed: true
+      ++algo.action_delayed: true
       delay@eval.delay: tau1,tau2,tau3,tau4

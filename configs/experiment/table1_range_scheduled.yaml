@@ -23,8 +23,8 @@ hydra:
   sweeper:
     params:
       algo: dhp_window
-      algo.phase: 3
-      algo.action_delayed: true
-      algo.critic.per_delay: true
-      algo.action.per_delay: true
+      ++algo.phase: 3
+      ++algo.action_delayed: true
+      ++algo.critic.per_delay: true
+      ++algo.action.per_delay: true
       delay@eval.delay: tau1,tau2,tau3,tau4

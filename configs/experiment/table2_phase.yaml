@@ -21,6 +21,6 @@ hydra:
   sweeper:
     params:
       algo: dhp
-      algo.phase: 1
+      ++algo.phase: 1
       delay: tau1,tau2,tau3,tau4,rand4_8
 

@@ -19,6 +19,6 @@ hydra:
   sweeper:
     params:
       algo: dhp_window
-      algo.critic.hidden_input: delayed
-      trainer.gn_states: 2048
+      ++algo.critic.hidden_input: delayed
+      ++trainer.gn_states: 2048
       delay: tau1,tau2,tau3,tau4,rand4_8

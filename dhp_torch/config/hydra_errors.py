@@ -31,6 +31,7 @@ from omegaconf import OmegaConf
 
 from dhp_torch.artifacts import write_json
 from dhp_torch.config.location import CONFIG_DIR
+from dhp_torch.config.schema import research_keys, research_overrides
 from dhp_torch.config.trust import check_choices
 from dhp_torch.errors import ConfigError
 
@@ -65,7 +66,7 @@ def exit_on_config_error(fn):
     return wrapper
 
 
-def exit_on_hydra_error(hydra_main):
+def exit_on_hydra_error(hydra_main=None, *, research: bool = False):
     """Wrap a ``@hydra.main`` entry point: a composition error prints one line and exits with status 2.
 
     Hydra reports an unknown group option, an unknown key, an override it cannot parse or a YAML
@@ -75,10 +76,18 @@ def exit_on_hydra_error(hydra_main):
     the errors :func:`hydra_error_line` knows become one line each. Any other exception (a fault
     inside the app) is reported as Hydra reports it, the traceback from the job down, and status 1.
     A user who sets ``HYDRA_FULL_ERROR=1`` themselves gets Hydra's own reports unchanged.
+
+    ``research`` (the ``train`` app: ``@exit_on_hydra_error(research=True)``): a research key
+    given as ``key=value`` is passed on as ``++key=value``
+    (:func:`~dhp_torch.config.schema.research_overrides`), since the shipped YAML leaves it out.
     """
+    if hydra_main is None:
+        return functools.partial(exit_on_hydra_error, research=research)
 
     @functools.wraps(hydra_main)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        if research:  # algo.phase=3 → ++algo.phase=3
+            sys.argv[1:] = research_overrides(sys.argv[1:])
         try:
             check_choices(sys.argv[1:])
         except ConfigError as exc:
@@ -191,11 +200,13 @@ def near_keys(key: str, n: int = 3) -> list[str]:
     """The keys of ``configs/`` nearest to a mistyped dotted ``key`` (``trainer.i_maks`` → ``trainer.i_max``).
 
     The candidates are the keys of every file of the key's group (``configs/trainer/*.yaml``), or the
-    top-level keys of the apps' configs for a key without a group; never ``key`` itself (a key refused
-    here that another file has is :func:`key_homes`'s case).
+    top-level keys of the apps' configs for a key without a group, and the group's research keys that
+    the files leave out (``trainer.gn_state`` → ``trainer.gn_states``); never ``key`` itself (a key
+    refused here that another file has is :func:`key_homes`'s case).
     """
     group, name, keys = _group_keys(key)
-    candidates = sorted(set().union(*keys.values()) - {name})
+    research = {p.rpartition(".")[2] for p in research_keys() if p.rpartition(".")[0] == group}
+    candidates = sorted(set().union(*keys.values(), research) - {name})
     found = difflib.get_close_matches(name, candidates, n=n)
     return [f"{group}.{k}" if group else k for k in found]
 

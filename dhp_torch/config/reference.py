@@ -22,13 +22,16 @@ PAGE = CONFIG_DIR.parent / "docs" / "config.md"
 INTRO = """\
 # Configuration reference
 
-Every key of `python -m dhp_torch.train --cfg job` (the default options: `plant=example1`,
-`delay=constant`, `algo=dhp`) by its full dotted path, with its default and its meaning. Set one on the
-command line as `key=value` (`trainer.i_max=20`), in the Python API as a keyword (`DHP(plant, delay,
-i_max=20)`), or in an `experiment=` preset. Keys marked *research* are research settings
-(docs/research/): a user leaves them at their defaults. Another option of a group (`plant=reactor`,
-`algo=hdp`) has its own keys: `python -m dhp_torch.train plant=reactor --cfg job` prints them, and the
-file `configs/<group>/<option>.yaml` says what each means. Recipes: [howto.md](howto.md).
+Every key of the `train` config with the default options (`plant=example1`, `delay=constant`,
+`algo=dhp`) by its full dotted path, with its default and its meaning. Set one on the command line as
+`key=value` (`trainer.i_max=20`), in the Python API as a keyword (`DHP(plant, delay, i_max=20)`), or in
+an `experiment=` preset. Keys marked *research* are research and solver settings
+([research/](research/README.md)): the shipped YAML leaves them out, so that `--cfg job` lists only
+what a user tunes, and the code's defaults (the values below) apply. They are set as any key
+(`algo.phase=3`: the train app passes it to Hydra as `++algo.phase=3`, which adds it). Another option
+of a group (`plant=reactor`, `algo=hdp`) has its own keys: `python -m dhp_torch.train plant=reactor
+--cfg job` prints them, and the file `configs/<group>/<option>.yaml` says what each means. Recipes:
+[howto.md](howto.md).
 
 This page is generated from `dhp_torch/config/schema.py` by `python -m dhp_torch.config.reference`;
 do not edit it by hand.

@@ -4,14 +4,18 @@
 options (``plant=example1 delay=constant algo=dhp``). The YAML files of ``configs/`` ship the same
 values (``tests/test_config_schema.py`` composes them and compares every leaf); the ``--help`` key
 lines and docs/config.md are generated from the meanings here (:mod:`dhp_torch.config.reference`).
-A field marked ``research`` is a research setting (docs/research/): the core needs it at its default.
+A field marked ``research`` is a research or solver setting (docs/research/): the shipped YAML leaves it
+out, so that ``--cfg job`` lists what a user tunes, and the code's own default applies (the
+constructors and settings dataclasses default to the value here; the tests compare them). A user
+still sets one as any key, ``algo.phase=3``: :func:`research_overrides` turns it into Hydra's
+``++algo.phase=3``, which adds the key to the config or sets it where an option file has it.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -121,7 +125,7 @@ class AlgoConfig:
 
     _target_: str = key("dhp_torch.algorithms.dhp.DHP", "the algorithm's class: DHP or HDP")
     state: str = key("current", "current: the paper's view x(k), x(k−τ); window: [x(k), …, x(k−b)]")
-    window: Any = key(None, "b of the window view; null = the training delay's bound")
+    window: Any = key(None, "b of the window view; null = the training delay's bound", research=True)
     action_delayed: bool = key(False, "window view: the action also reads x(k−τ(k))", research=True)
     start: str = key(
         "zero", "V_0 of the iteration: zero (Algorithm 1) | lqr (the model's LQR)", research=True
@@ -283,6 +287,26 @@ def groups(cls: type = TrainConfig) -> dict[str, str]:
                 visit(f.default_factory, prefix + f.name + ".")
 
     visit(cls, "")
+    return out
+
+
+def research_keys() -> frozenset[str]:
+    """The full dotted paths of the research settings (not in the shipped YAML)."""
+    return frozenset(k.path for k in leaves() if k.research)
+
+
+def research_overrides(overrides: Sequence[str]) -> list[str]:
+    """``overrides`` with each plain ``key=value`` of a research key written ``++key=value``.
+
+    Hydra refuses ``algo.phase=3`` for a key the composed config does not have; ``++`` adds it, or sets
+    it where an option file (``algo=dhp_window``'s ``critic.linear``) or an experiment has it.
+    Anything else (``+key``, ``~key``, ``group=option``, flags) is kept as it is.
+    """
+    research = research_keys()
+    out = []
+    for text in overrides:
+        key, eq, _ = text.partition("=")
+        out.append(f"++{text}" if eq and key in research else text)
     return out
 
 

@@ -22,6 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.builders import config_file, delay_config, plant_config
 from dhp_torch.config import SEED_MAX, ConfigError, affordable, instantiate_checked, integer, random_seed
+from dhp_torch.config.schema import research_keys
 from dhp_torch.delay_estimate import prepare_recorded
 from dhp_torch.identification import IdentificationSettings
 from dhp_torch.pipeline.source import Source
@@ -163,10 +164,10 @@ def agent_config(algo: str, owner: str, source: Source, seed: Any, settings: dic
     cfg.plant = plant_config(source.plant) or {"name": source.plant.name, "info": source.plant.info()}
     cfg.delay = delay_config(source.delay)
     if source.eval_delay is not source.delay:
-        cfg.eval = {
-            "delay": delay_config(source.eval_delay),
-            "dual_mode": (cfg.get("eval") or {}).get("dual_mode"),
-        }
+        dual_mode = (cfg.get("eval") or {}).get("dual_mode")
+        cfg.eval = {"delay": delay_config(source.eval_delay)}
+        if dual_mode is not None:
+            cfg.eval.dual_mode = dual_mode
     if plant_config(source.plant) is None and cfg.get("train_cache"):
         raise ConfigError(
             "train_cache", "needs a plant built from a config (make_plant, linear_plant) to key entries"
@@ -211,11 +212,13 @@ def compose_settings(algo: str, settings: dict, owner: str = "ADPAgent") -> Dict
             "trainer": config_file("trainer", "default"),
             "verify": config_file("verify", "default"),
             "logger": {"enabled": False},
-            "eval": {"dual_mode": None},
         }
     )
     owners = {key: group for group in GROUPS for key in cfg[group]}
     owners.update({f.name: "trainer" for f in fields(TrainerSettings)})
+    # the research keys the shipped YAML leaves out (algo.phase, model.k_max, verify.u_margin, …)
+    owners.update({p.partition(".")[2]: p.partition(".")[0] for p in research_keys() if p.count(".") == 1})
+    owners.pop("dual_mode", None)  # eval.dual_mode is the evaluation's, given as "eval.dual_mode"
     for key, value in settings.items():
         value = str(value) if isinstance(value, Path) else value
         if isinstance(value, dict | DictConfig) and key in (*GROUPS, "logger"):
@@ -224,7 +227,7 @@ def compose_settings(algo: str, settings: dict, owner: str = "ADPAgent") -> Dict
         elif key in TOP_LEVEL:
             cfg[key] = value
         elif key == "eval.dual_mode":  # the evaluation's law (the evaluation delay is eval_delay)
-            cfg.eval.dual_mode = value
+            OmegaConf.update(cfg, "eval.dual_mode", value, force_add=True)
         elif "." in key and key.partition(".")[0] in (*GROUPS, "logger"):
             OmegaConf.update(cfg, key, value, merge=True, force_add=True)
         elif key in owners:
