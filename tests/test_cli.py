@@ -39,7 +39,15 @@ def _help(tmp_path, app: str, *args: str) -> str:
 
 
 NAMES_ONLY = {"experiment"}
-"""Groups listed by name alone, in one comma-separated list (wrapped), not one option a line."""
+"""Groups listed in one line by family (``table1 (+9)``: table1 and 9 variants), not one option a line."""
+
+
+def _families(options: list[str]) -> list[str]:
+    """``table1 (+9)``, … as the help line names the options of a NAMES_ONLY group."""
+    families: dict[str, list[str]] = {}
+    for option in options:
+        families.setdefault(option.partition("_")[0], []).append(option)
+    return [head if len(v) == 1 else f"{head} (+{len(v) - 1})" for head, v in families.items()]
 
 
 def _groups(text: str) -> dict[str, list[str]]:
@@ -50,7 +58,7 @@ def _groups(text: str) -> dict[str, list[str]]:
         if line and not line.startswith(" "):
             groups[line.split(":")[0]] = []
         elif line.startswith("  ") and not line.startswith("   ") and list(groups)[-1] in NAMES_ONLY:
-            groups[list(groups)[-1]] += [name.strip() for name in line.split(",") if name.strip()]
+            groups[list(groups)[-1]] += [name.strip() for name in line.split(": ", 1)[1].split(",")]
         elif line.startswith("  ") and not line.startswith("   "):
             name = line.split()[0] + (" *" if line.split()[1:2] == ["*"] else "")
             groups[list(groups)[-1]].append(name)
@@ -65,6 +73,9 @@ def test_help_lists_the_apps_own_groups_and_options(tmp_path, app, selected):
     assert list(groups) == list(GROUPS[app])  # train has no controller; evaluate no algo, model, trainer, …
     for name, options in groups.items():
         on_disk = sorted(p.stem for p in (CONFIG_DIR / name).glob("*.yaml"))
+        if name in NAMES_ONLY:  # one line: "23 presets: table1 (+9), …"
+            assert options == _families(on_disk) and f"  {len(on_disk)} presets: " in text
+            continue
         assert [o.removesuffix(" *") for o in options] == on_disk
         chosen = GROUPS[app][name]
         assert [o for o in options if o.endswith(" *")] == ([f"{chosen} *"] if chosen else [])
@@ -77,9 +88,9 @@ def test_help_lists_the_apps_own_groups_and_options(tmp_path, app, selected):
 
 def test_train_help_describes_the_selected_experiment_below_the_names(tmp_path):
     text = _help(tmp_path, "train", "experiment=table3")
-    assert _groups(text)["experiment"].count("table3 *") == 1
     entry = text.split("\nexperiment: ")[1].split("\n\n")[0]
-    assert "\n    table3: Table 3 (reactor): DHP in the paper's view" in entry
+    assert len(entry.splitlines()) <= 4  # the presets in one line, then the selected one's sentence
+    assert "\n    table3 *: Table 3 (reactor): DHP in the paper's view" in entry
 
 
 def test_option_description_is_the_first_sentence_of_the_header_comment():

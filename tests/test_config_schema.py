@@ -16,7 +16,7 @@ from omegaconf import OmegaConf
 
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.algorithms.dhp import DHP
-from dhp_torch.config import cli_help, near_keys, reference, schema
+from dhp_torch.config import cli_help, job_dirname, near_keys, reference, schema
 from dhp_torch.identification import IdentificationSettings
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.pipeline.settings import RunSettings
@@ -158,3 +158,10 @@ def test_the_train_app_takes_a_research_key_as_any_key(tmp_path):
 
 def test_a_mistyped_research_key_is_answered_with_its_name():
     assert "trainer.gn_states" in near_keys("trainer.gn_state")
+
+
+def test_a_sweep_folder_is_named_as_the_users_key_value_gave():
+    """``++algo.phase=1`` (the app's rewrite) names the folder as ``algo.phase=1`` did, in Hydra's order."""
+    name = job_dirname("++algo.phase=1,++x=[1,2],algo=dhp,delay=tau2")
+    assert name == "algo.phase=1,algo=dhp,delay=tau2,x=[1,2]"
+    assert job_dirname("algo=dhp,delay=tau2") == "algo=dhp,delay=tau2"

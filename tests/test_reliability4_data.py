@@ -10,14 +10,13 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
 from dhp_torch import analysis, analyze, export, load, train
 from dhp_torch.analysis import AnalysisSettings
 from dhp_torch.api import DHP
 from dhp_torch.builders import config_file, make_delay, make_plant
-from dhp_torch.config import ConfigError, hydra_error_line
+from dhp_torch.config import ConfigError
 from dhp_torch.data import (
     EXCERPT,
     MAX_STATES,
@@ -31,6 +30,7 @@ from dhp_torch.delay_estimate import estimate_delay
 from dhp_torch.identification import IdentificationSettings, identify_model
 from dhp_torch.networks import ModelNet
 from dhp_torch.plants import DataPlant
+from tests.helpers import assert_refused_before_work
 from tests.test_security import TINY, TINY_CLI, snapshot
 
 
@@ -295,12 +295,13 @@ def test_export_into_a_file_as_if_it_were_a_folder_is_one_line(trained_run, tmp_
     assert info.value.key == "out"
 
 
-def test_a_key_of_another_option_is_not_suggested_as_its_own_fix(compose_cfg):
-    """``algo=hdp algo.costate=current``: HDP has no costate; "did you mean algo.costate" would not help."""
-    with pytest.raises(ConfigCompositionException) as info:
-        compose_cfg("train", ["algo=hdp", "algo.costate=current"])
-    line = hydra_error_line(info.value)
-    assert "it is a key of algo=dhp" in line and "did you mean" not in line, line
+def test_a_key_of_another_option_is_not_suggested_as_its_own_fix(compose_cfg, tmp_path):
+    """``algo=hdp algo.costate=current``: HDP has no costate (a research key of DHP's, which the train app
+    adds as ``++algo.costate``): refused before any work in one line naming it, not "did you mean"."""
+    (tmp_path / "run").mkdir()
+    cfg = compose_cfg("train", ["algo=hdp", "algo.costate=current"])
+    problem = "is not a setting of dhp_torch.algorithms.hdp.HDP"
+    assert_refused_before_work(cfg, tmp_path / "run", "algo.costate", problem)
 
 
 # Results that say what they are of --------------------------------------------------------------------

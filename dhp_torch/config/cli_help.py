@@ -77,20 +77,18 @@ def format_options(group: str, selected: str | None = None, options: Sequence[st
 
 
 def format_names(group: str, selected: str | None = None, options: Sequence[str] | None = None) -> str:
-    """The options of ``group`` (default: :func:`group_options`) as one comma-separated list wrapped to
-    :data:`WIDTH` (``*`` when selected), and below it the selected one's description: for a group of
-    many presets, which would take a screen at one line each."""
+    """The options of ``group`` (default: :func:`group_options`) in one line, by family, and below it
+    the selected one's description: for a group of many presets, which would take a screen at one
+    line each. A family is the options whose names start with the same part before ``_``: ``table1
+    (+9)`` is table1 and 9 variants of it (``table1_each``, …), listed by ``ls configs/<group>/``."""
     options = list(group_options(group) if options is None else options)
-    names = [f"{o} *" if o == selected else o for o in options]
-    lines = [" "]
-    for k, name in enumerate(names):
-        item = f" {name}" + ("," if k < len(names) - 1 else "")
-        if len(lines[-1]) + len(item) > WIDTH:
-            lines.append(" ")
-        lines[-1] += item
-    out = "\n".join(lines)
+    families: dict[str, list[str]] = {}
+    for option in options:
+        families.setdefault(option.partition("_")[0], []).append(option)
+    parts = [head if len(names) == 1 else f"{head} (+{len(names) - 1})" for head, names in families.items()]
+    out = f"  {len(options)} presets: {', '.join(parts)}"
     if selected in options:
-        text = f"{selected}: {description(group, selected) or '-'}"
+        text = f"{selected} *: {description(group, selected) or '-'}"
         out += "\n" + textwrap.fill(text, width=WIDTH, initial_indent=" " * 4, subsequent_indent=" " * 4)
     return out.replace("$", "$$")
 

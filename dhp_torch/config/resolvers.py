@@ -15,13 +15,36 @@ def job_dirname(overrides: str, limit: int = 200) -> str:
     ``delay.tau=4`` stays as it is; ``%``, ``/`` and ``~`` are percent-encoded (``a/b`` → ``a%2Fb``,
     so that it differs from ``a_b``). A name longer than ``limit`` bytes (UTF-8) is cut and ends in
     ``~`` and a hash of the whole; since a literal ``~`` is encoded, a cut name never equals an uncut one.
+    A research key the train app passed to Hydra as ``++key=value`` (:mod:`dhp_torch.config.schema`)
+    reads ``key=value``, in the order Hydra sorts the overrides: the name the user's ``key=value`` gave.
     """
+    if overrides.startswith("++") or ",++" in overrides:
+        items = [item.removeprefix("++") for item in _split_items(overrides)]
+        overrides = ",".join(sorted(items))
     name = overrides.replace("%", "%25").replace("/", "%2F").replace("~", "%7E") or "defaults"
     if len(name.encode()) > limit:
         digest = hashlib.sha256(overrides.encode()).hexdigest()[:16]
         head = name.encode()[: limit - len(digest) - 1].decode(errors="ignore")
         name = f"{head}~{digest}"
     return name
+
+
+def _split_items(text: str) -> list[str]:
+    """``a=1,b=[1,2],c='x,y'`` → its items, split at the commas outside brackets and quotes."""
+    items, depth, quote, start = [], 0, "", 0
+    for i, ch in enumerate(text):
+        if quote:
+            quote = "" if ch == quote else quote
+        elif ch in "'\"":
+            quote = ch
+        elif ch in "[{(":
+            depth += 1
+        elif ch in "]})":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            items.append(text[start:i])
+            start = i + 1
+    return [*items, text[start:]]
 
 
 def run_name(plant: object, algo: object, delay: Any) -> str:

@@ -39,7 +39,7 @@ template: |-
   logger: TensorBoard (logger.enabled=false turns it off)
   ${dhp_options:logger}
   ${dhp_keys:logger}
-  experiment: the sweeps behind the paper's tables (with -m; experiment=<name> --help describes one)
+  experiment: the paper's sweeps, with -m (ls configs/experiment/; experiment=<name> --help: one)
   ${dhp_names:experiment}
 
   == Other keys (key=value) ==
