@@ -18,7 +18,6 @@ import torch
 from hydra.utils import get_class
 from omegaconf import DictConfig
 
-from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.algorithms.base import Controller, build_controller
 from dhp_torch.api import ADPAgent
 from dhp_torch.artifacts import RunLock, begin_run
@@ -61,7 +60,7 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
         return stamp(agent.run(out_dir), out_dir / "metrics.json")
 
 
-@exit_on_hydra_error
+@exit_on_hydra_error(research=True)
 @hydra.main(config_path=str(CONFIG_DIR), config_name="train", version_base="1.3")
 @exit_on_config_error
 def main(cfg: DictConfig) -> float:
