@@ -66,6 +66,7 @@ from dhp_torch.pipeline.train import (
     outcome_note,
 )
 from dhp_torch.plants import Plant, build_plant
+from dhp_torch.plants.from_data import from_env
 from dhp_torch.provenance import stamp
 from dhp_torch.resume import RUN_CONFIG, read_record
 from dhp_torch.runtime import configure
@@ -167,9 +168,8 @@ class ADPAgent(ControllerTools):
     def from_env(cls, env: Any, delay: DelaySpec = 2, *, seed: int = 0, **settings: Any) -> ADPAgent:
         """An agent that learns from random-input data of a Gymnasium env whose observation is x(k):
         the steps collected, then identified, trained and verified on the model as ``plant=from_data``
-        does (:func:`dhp_torch.data.from_env`: ``box``, ``samples``, ``steps``, ``plant_box``, …)."""
-        from dhp_torch.data import from_env
-
+        does (:func:`dhp_torch.plants.from_data.from_env`: ``box``, ``samples``, ``steps``, ``plant_box``,
+        …)."""
         return from_env(cls, env, delay, seed=seed, **settings)
 
     def _setup(self, cfg: DictConfig, source: Source) -> None:

@@ -30,7 +30,7 @@ FLOORS: dict[int, tuple[str, ...]] = {
         "labels",
     ),
     # The config's validation helpers and the run-folder plumbing built on them.
-    1: ("config", "paths", "runtime", "sweeps", "cli_help", "provenance"),
+    1: ("config", "paths", "presets", "runtime", "sweeps", "cli_help", "provenance"),
     # The objects of the maths: plants, delays, networks, the state X.
     2: ("plants", "delays", "networks", "state", "lm", "ensemble", "data", "phase"),
     # What is built from them: algorithms, state sources, fits, identification, simulation,

@@ -83,7 +83,7 @@ def test_config_file_refuses_a_symlink_out_of_its_group(outside, tmp_path, monke
     configs = tmp_path / "configs"
     shutil.copytree(CONFIG_DIR / "plant", configs / "plant")
     (configs / "plant" / "link.yaml").symlink_to(outside["root"] / "evil.yaml")
-    monkeypatch.setattr("dhp_torch.builders.CONFIG_DIR", configs)
+    monkeypatch.setattr("dhp_torch.presets.CONFIG_DIR", configs)
     assert config_file("plant", "example1")["name"] == "example1"
     with pytest.raises(ConfigError, match=r"leads outside"):
         config_file("plant", "link")

@@ -18,7 +18,7 @@ under ``plant.data`` (or the ``plant.columns`` key at fault) naming the file.
 
 from __future__ import annotations
 
-from dhp_torch.data.collect import PLANT_SETTINGS, collect_env, from_env, record_plant
+from dhp_torch.data.collect import collect_env, record_plant
 from dhp_torch.data.columns import DEFAULT_COLUMNS, MAX_INPUTS, MAX_STATES, load_recording, recording
 from dhp_torch.data.files import EXCERPT, FORMATS, KEY, excerpt, read_table, write_table
 from dhp_torch.data.recording import MIN_TRANSITIONS, Recording, Transitions, to_table, transitions
@@ -31,12 +31,10 @@ __all__ = [
     "MAX_INPUTS",
     "MAX_STATES",
     "MIN_TRANSITIONS",
-    "PLANT_SETTINGS",
     "Recording",
     "Transitions",
     "collect_env",
     "excerpt",
-    "from_env",
     "load_recording",
     "read_table",
     "record_plant",

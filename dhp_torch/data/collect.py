@@ -8,10 +8,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from dhp_torch.config import ConfigError, integer, random_seed
+from dhp_torch.config import ConfigError, random_seed
 from dhp_torch.constants import DTYPE
 from dhp_torch.data.columns import recording
-from dhp_torch.data.recording import MIN_TRANSITIONS, Recording
+from dhp_torch.data.recording import Recording
+from dhp_torch.delays import HistoryBuffer
 
 
 def record_plant(
@@ -24,8 +25,6 @@ def record_plant(
     (``steps + 1`` rows, the last without input). The plant's step k runs 0 … steps−1 in every
     episode (F(k), τ(k) are functions of k). All episodes are one batch (:meth:`Plant.step`).
     """
-    from dhp_torch.delays import HistoryBuffer
-
     g = torch.Generator().manual_seed(int(seed))
     bx = plant.box_x if box_x is None else torch.as_tensor(box_x, dtype=DTYPE).expand(plant.n)
     bu = plant.box_u if box_u is None else torch.as_tensor(box_u, dtype=DTYPE).expand(plant.m)
@@ -183,57 +182,3 @@ def _state(obs: Any) -> np.ndarray:
         raise ConfigError(
             "env", f"the observation must be x(k), numbers, got a {type(obs).__name__}"
         ) from None
-
-
-PLANT_SETTINGS = ("x0", "Q", "R", "gamma2", "horizon", "history", "simulator", "name", "plant_box")
-"""Settings of :func:`from_env` that belong to the plant (the cost (2), φ, the horizon, a simulator)."""
-
-
-def from_env(
-    cls,
-    env,
-    delay=2,
-    *,
-    seed: int = 0,
-    box: Any = None,
-    samples: int = 10_000,
-    steps: int | None = None,
-    **settings: Any,
-):
-    """``DHP.from_env(env, …)``: collect random-input trajectories of ``env``, then train as on recorded data.
-
-    Parameters
-    ----------
-    cls
-        :class:`~dhp_torch.api.DHP` or :class:`~dhp_torch.api.HDP`.
-    env
-        A Gymnasium env whose observation is x(k) ``(n,)`` and whose action is u(k) in a Box.
-    delay
-        The training delay: an int τ, ``"estimate"`` (chosen from the collected data), or any
-        delay spec of :class:`~dhp_torch.api.ADPAgent`.
-    seed
-        Seeds the env's first reset, the random inputs, and the training.
-    box
-        Half-width of the random inputs (default the action box).
-    samples
-        Steps collected (each gives at most one transition).
-    steps
-        Steps per episode at most (default: until the env ends the episode).
-    **settings
-        ``x0``, ``Q``, ``R``, ``gamma2`` (defaults I, I, 0.1: the cost U of eq. (2) the controller is
-        trained on), ``horizon``, ``history``, ``simulator``, ``name`` and ``plant_box`` (the operating
-        box ``{x, u}`` of training and verification, ``plant.box``; default the data's range) of the
-        plant; everything else is a setting of the agent (``i_max=10``, ``algo.uncertainty="ensemble"``).
-    """
-    from dhp_torch.plants.from_data import DataPlant
-
-    samples = integer(samples, "samples", minimum=MIN_TRANSITIONS)
-    if steps is not None:
-        steps = integer(steps, "steps", minimum=1)
-    plant_settings = {k: settings.pop(k) for k in PLANT_SETTINGS if k in settings}
-    plant_settings.setdefault("name", "from_env")
-    if "plant_box" in plant_settings:
-        plant_settings["box"] = plant_settings.pop("plant_box")
-    rec = collect_env(env, samples, seed=seed, box=box, steps=steps)
-    plant = DataPlant(rec, **plant_settings)
-    return cls(plant, delay, seed=seed, **settings)

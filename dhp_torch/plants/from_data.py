@@ -11,12 +11,16 @@ import importlib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import numpy as np
 import torch
 
-from dhp_torch.config import ConfigError
-from dhp_torch.data import MIN_TRANSITIONS, Recording, Transitions, load_recording, transitions
+from dhp_torch.config import ConfigError, integer
+from dhp_torch.data import MIN_TRANSITIONS, Recording, Transitions, collect_env, load_recording, transitions
 from dhp_torch.paths import check_name
 from dhp_torch.plants.base import Plant
+from dhp_torch.plants.build import build_plant
+from dhp_torch.plants.model import ModelPlant
+from dhp_torch.presets import config_file
 
 
 class DataPlant(Plant):
@@ -86,8 +90,6 @@ class DataPlant(Plant):
         eye = lambda d: torch.eye(d, dtype=torch.float64).tolist()  # noqa: E731
         box = dict(box or {})
         if rec is not None:
-            import numpy as np
-
             if box.get("x") is None:
                 box["x"] = np.abs(rec.x).max(0).clip(min=1e-12).tolist()
             if box.get("u") is None:
@@ -155,8 +157,6 @@ class DataPlant(Plant):
                 "a plant from data has no equations: its model network is identified by a training "
                 "(load(run) evaluates on it), or name a plant of equations to simulate it",
             )
-        from dhp_torch.plants.model import ModelPlant
-
         return ModelPlant(self.model, self).step(x, x_del, u, k)
 
     def nominal_linear(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -165,8 +165,6 @@ class DataPlant(Plant):
             return self.simulator.nominal_linear()
         if self.model is None:
             raise RuntimeError("a plant from data has no equations: identify its model network first")
-        from dhp_torch.plants.model import ModelPlant
-
         return ModelPlant(self.model, self).nominal_linear()
 
     def info(self) -> dict:
@@ -223,13 +221,63 @@ def load_simulator(spec: str, n: int, m: int) -> Plant:
             raise ConfigError(key, f"{spec!r} is not a function")
         plant = fn()
     else:
-        from dhp_torch.builders import make_plant
-
         if check_name(spec, key) == "from_data":
             raise ConfigError(key, "a simulator must be a plant of equations, not from_data")
-        plant = make_plant(spec)
+        plant = build_plant(config_file("plant", spec))
     if not isinstance(plant, Plant):
         raise ConfigError(key, f"{spec!r} returned a {type(plant).__name__}, not a dhp_torch Plant")
     if (plant.n, plant.m) != (n, m):
         raise ConfigError(key, f"{spec!r} has n={plant.n}, m={plant.m}; the data has n={n}, m={m}")
     return plant
+
+
+PLANT_SETTINGS = ("x0", "Q", "R", "gamma2", "horizon", "history", "simulator", "name", "plant_box")
+"""Settings of :func:`from_env` that belong to the plant (the cost (2), φ, the horizon, a simulator)."""
+
+
+def from_env(
+    cls,
+    env,
+    delay=2,
+    *,
+    seed: int = 0,
+    box: Any = None,
+    samples: int = 10_000,
+    steps: int | None = None,
+    **settings: Any,
+):
+    """``DHP.from_env(env, …)``: collect random-input trajectories of ``env``, then train as on recorded data.
+
+    Parameters
+    ----------
+    cls
+        :class:`~dhp_torch.api.DHP` or :class:`~dhp_torch.api.HDP`.
+    env
+        A Gymnasium env whose observation is x(k) ``(n,)`` and whose action is u(k) in a Box.
+    delay
+        The training delay: an int τ, ``"estimate"`` (chosen from the collected data), or any
+        delay spec of :class:`~dhp_torch.api.ADPAgent`.
+    seed
+        Seeds the env's first reset, the random inputs, and the training.
+    box
+        Half-width of the random inputs (default the action box).
+    samples
+        Steps collected (each gives at most one transition).
+    steps
+        Steps per episode at most (default: until the env ends the episode).
+    **settings
+        ``x0``, ``Q``, ``R``, ``gamma2`` (defaults I, I, 0.1: the cost U of eq. (2) the controller is
+        trained on), ``horizon``, ``history``, ``simulator``, ``name`` and ``plant_box`` (the operating
+        box ``{x, u}`` of training and verification, ``plant.box``; default the data's range) of the
+        plant; everything else is a setting of the agent (``i_max=10``, ``algo.uncertainty="ensemble"``).
+    """
+    samples = integer(samples, "samples", minimum=MIN_TRANSITIONS)
+    if steps is not None:
+        steps = integer(steps, "steps", minimum=1)
+    plant_settings = {k: settings.pop(k) for k in PLANT_SETTINGS if k in settings}
+    plant_settings.setdefault("name", "from_env")
+    if "plant_box" in plant_settings:
+        plant_settings["box"] = plant_settings.pop("plant_box")
+    rec = collect_env(env, samples, seed=seed, box=box, steps=steps)
+    plant = DataPlant(rec, **plant_settings)
+    return cls(plant, delay, seed=seed, **settings)
