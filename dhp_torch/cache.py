@@ -26,8 +26,9 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from dhp_torch.artifacts import atomic_write, temp_dir
-from dhp_torch.checkpoint import MODEL_FILE, NETWORKS_FILE
+from dhp_torch.artifacts import atomic_write, read_json, temp_dir
+from dhp_torch.checkpoint import MODEL_FILE, NETWORKS_FILE, load_networks
+from dhp_torch.config import ConfigError, short_reason
 from dhp_torch.constants import PACKAGE_DIR, VERSION
 from dhp_torch.paths import child
 
@@ -133,6 +134,20 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def read_record(path: Path, key: str) -> dict:
+    """A run folder's JSON file as a dict; a missing, damaged or non-object file is a :class:`ConfigError`."""
+    try:
+        data = read_json(path)
+    except FileNotFoundError:
+        raise ConfigError(key, f"no such file: {path}") from None
+    except (OSError, ValueError) as exc:
+        raise ConfigError(key, f"cannot read {path} as JSON (damaged?): {short_reason(exc)}") from None
+    if not isinstance(data, dict):
+        problem = f"{path} is not a JSON object (got a {type(data).__name__}): damaged or not a run's"
+        raise ConfigError(key, problem)
+    return data
+
+
 class TrainingCache:
     """One cache entry: ``root/<plant>-<algo>-seed<seed>-<key>/`` holding :data:`FILES` and ``key``.
 
@@ -190,10 +205,6 @@ class TrainingCache:
         the cache can write both. So training.json must be a JSON object and every network must load
         with ``weights_only=True`` and pass the checks of :func:`~dhp_torch.checkpoint.load_networks`.
         """
-        from dhp_torch.checkpoint import load_networks
-        from dhp_torch.config import ConfigError
-        from dhp_torch.resume import read_record
-
         try:
             read_record(self.dir / "training.json", "train_cache")
             for name in (NETWORKS_FILE, MODEL_FILE):

@@ -21,7 +21,7 @@ import torch
 from omegaconf import DictConfig
 
 from dhp_torch.artifacts import read_json, write_json
-from dhp_torch.cache import training_config, user_code
+from dhp_torch.cache import read_record, training_config, user_code
 from dhp_torch.config import ConfigError, check_run_data, short_reason
 from dhp_torch.data import load_recording
 
@@ -38,20 +38,6 @@ class Resume:
     state: dict | None
     training: dict
     finished: bool
-
-
-def read_record(path: Path, key: str) -> dict:
-    """A run folder's JSON file as a dict; a missing, damaged or non-object file is a :class:`ConfigError`."""
-    try:
-        data = read_json(path)
-    except FileNotFoundError:
-        raise ConfigError(key, f"no such file: {path}") from None
-    except (OSError, ValueError) as exc:
-        raise ConfigError(key, f"cannot read {path} as JSON (damaged?): {short_reason(exc)}") from None
-    if not isinstance(data, dict):
-        problem = f"{path} is not a JSON object (got a {type(data).__name__}): damaged or not a run's"
-        raise ConfigError(key, problem)
-    return data
 
 
 def unfinished_note(run_dir: str | Path) -> str | None:
