@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from dhp_torch.errors import ConfigError
+
 
 def _unique(parent: Path, prefix: str, suffix: str, create: Callable[[Path], None]) -> Path:
     """Create a new entry ``parent/prefix<random>suffix`` with ``create``, retrying on a name clash."""
@@ -154,8 +156,6 @@ class RunLock:
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            from dhp_torch.config import ConfigError  # a floor up: the lock is the one leaf that refuses
-
             fh.close()
             problem = f"another run is writing into {folder} (it holds {holder}); wait, or use another folder"
             raise ConfigError(key, problem) from None
