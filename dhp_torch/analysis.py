@@ -40,12 +40,16 @@ import torch
 
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.algorithms.classical import AugmentedLQR
+from dhp_torch.algorithms.guaranteed_cost import GuaranteedCost
+from dhp_torch.artifacts import atomic_write, save_figure, write_json
+from dhp_torch.bound import clairvoyant_bound
 from dhp_torch.config import ConfigError, affordable, app_keys, integer, one_of, random_seed
 from dhp_torch.constants import PHASE_GROWTH_STEPS
 from dhp_torch.delays import ConstantDelay, DelaySchedule, RandomDelay
 from dhp_torch.networks import at_delay
 from dhp_torch.observers import StepProgress
 from dhp_torch.plants import Plant
+from dhp_torch.plants.model import ModelPlant
 from dhp_torch.plants.uncertainty import Uncertainty
 from dhp_torch.simulate import simulate
 
@@ -185,8 +189,6 @@ def phase_growth(agent, taus: list[int], steps: int) -> dict:
     k = 0 … ``steps``−1, on each member's identified model (its Jacobians at each k's clock) and, where
     the plant states them, on the nominal (A, Ad, B) (F = 0: the clock then enters through the
     controller alone)."""
-    from dhp_torch.plants.model import ModelPlant
-
     plant, view, E = agent.plant, agent.view, agent.members
     window = view.history_len > 0
     k = torch.arange(steps)
@@ -330,8 +332,6 @@ def agent_closed_loop(
 
     The sample time is the plant's ``dt`` where it has one, else ``True`` (discrete, unspecified).
     """
-    from dhp_torch.plants.model import ModelPlant
-
     on = one_of(on, "on", LINEARIZE_ON)
     loop = one_of(loop, "loop", ("closed", "open"))
     plant, view, E = agent.plant, agent.view, agent.members
@@ -383,8 +383,6 @@ def _radii(gains: list[np.ndarray] | dict, matrices, taus: list[int], window: bo
 
 def model_matrices(agent) -> list[tuple]:
     """(A, Ad, B) of each member's identified model network at the origin (its Jacobians)."""
-    from dhp_torch.plants.model import ModelPlant
-
     model, E = agent.model, agent.members
     return [ModelPlant(model.member(j) if E > 1 else model, agent.plant).nominal_linear() for j in range(E)]
 
@@ -442,8 +440,6 @@ def _comparators(plant: Plant, delay: DelaySchedule) -> dict[str, Controller]:
     """The exact-delay LQR of the nominal plant, and the guaranteed-cost LMI controller if feasible."""
     out: dict[str, Controller] = {"lqr": AugmentedLQR(plant, delay)}
     try:
-        from dhp_torch.algorithms.guaranteed_cost import GuaranteedCost
-
         out["guaranteed_cost"] = GuaranteedCost(plant, delay)
     except Exception:  # infeasible LMI, or a plant without H, E: the comparator does not exist here
         pass
@@ -506,8 +502,6 @@ def analyze(
     agent, settings: AnalysisSettings | None = None, out_dir: str | Path | None = None, progress=None
 ) -> dict:
     """The analysis record of a trained agent (module docstring); written into ``out_dir`` when given."""
-    from dhp_torch.bound import clairvoyant_bound
-
     if agent.training is None:
         raise RuntimeError("nothing to analyse: the agent has not learned (call learn() or load a run)")
     s = settings or AnalysisSettings()
@@ -640,8 +634,6 @@ def _progress(progress: Callable[[str], None] | None, s: AnalysisSettings) -> Ca
 
 def write_analysis(record: dict, out_dir: Path) -> None:
     """analysis.json, analysis.png and analysis.md into ``out_dir`` (atomic writes)."""
-    from dhp_torch.artifacts import atomic_write, save_figure, write_json
-
     write_json(out_dir / ANALYSIS_FILE, record)
     save_figure(analysis_figure(record), out_dir / ANALYSIS_FIGURE)
     text = summary_markdown(record)

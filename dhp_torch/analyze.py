@@ -15,6 +15,7 @@ from omegaconf import DictConfig
 
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
 from dhp_torch.analysis import AnalysisSettings, analyze, check_run_dir, diverged
+from dhp_torch.api import load
 from dhp_torch.artifacts import RunLock
 from dhp_torch.config import CONFIG_DIR, exit_on_config_error, exit_on_hydra_error
 from dhp_torch.resume import unfinished_note
@@ -25,8 +26,6 @@ log = logging.getLogger(__name__)
 
 def run(cfg: DictConfig) -> dict:
     """Check the settings and the run, load it, analyse it into its directory; returns the record."""
-    from dhp_torch.api import load
-
     settings = AnalysisSettings.from_config(cfg)
     path = check_run_dir(cfg.run)
     configure(cfg.get("threads"), "cpu")

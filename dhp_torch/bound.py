@@ -24,10 +24,14 @@ import numpy as np
 import torch
 
 from dhp_torch.algorithms.base import Controller
+from dhp_torch.algorithms.classical import AugmentedLQR
+from dhp_torch.builders import make_delay
 from dhp_torch.config import ConfigError, integer, random_seed
 from dhp_torch.constants import DTYPE
 from dhp_torch.delays import DelaySchedule
+from dhp_torch.metrics import SETTLING_BAND, settling_time
 from dhp_torch.plants import Plant
+from dhp_torch.simulate import divergence_limit, simulate
 
 RESTARTS = 4
 """Default number of starts: the LQR's closed-loop inputs, u = 0, then seeded perturbations of them."""
@@ -160,16 +164,11 @@ def clairvoyant_bound(
     Bound
         J*, the optimal u and x, τ(k), the per-start costs, time and convergence.
     """
-    from dhp_torch.algorithms.classical import AugmentedLQR
-    from dhp_torch.simulate import simulate
-
     started = time.perf_counter()
     restarts = integer(restarts, "controller.restarts", minimum=1)
     iterations = integer(iterations, "controller.iterations", minimum=1)
     seed = random_seed(seed, "controller.seed")
     if not isinstance(delay, DelaySchedule):
-        from dhp_torch.builders import make_delay
-
         delay = make_delay(delay, plant)
     N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=1)
     phi = _history(plant, delay, phi)
@@ -264,8 +263,6 @@ def rollout(
     ``band = (k_s, β, μ)`` adds μ Σ_{k=k_s}^{N} Σ_i max(0, |x_i(k)| − β)² to J: the quadratic penalty of
     leaving the settling band |x_i(k)| ≤ β from step k_s on (:func:`settling_bound`).
     """
-    from dhp_torch.simulate import divergence_limit
-
     R, N, _ = v.shape
     b = phi.shape[0] - 1
     limit = float(divergence_limit(phi.unsqueeze(0)))
@@ -325,9 +322,6 @@ def settling_bound(
     linear plant under a constant τ, where the problem is convex; the minimum found on a nonlinear
     one), and J* and its t_s without the constraint (``free``, ``free_settling_time``).
     """
-    from dhp_torch.metrics import SETTLING_BAND, settling_time
-    from dhp_torch.simulate import simulate
-
     started = time.perf_counter()
     N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=1)
     settle_by = integer(settle_by, key, minimum=0)  # checked before the long work
@@ -335,8 +329,6 @@ def settling_bound(
         raise ConfigError(key, f"must be ≤ the horizon N = {N}, got {settle_by}")
     free = clairvoyant_bound(plant, delay, phi, N, restarts, iterations, seed)
     if not isinstance(delay, DelaySchedule):
-        from dhp_torch.builders import make_delay
-
         delay = make_delay(delay, plant)
     phi, tau = free.phi, free.tau
     beta = 0.99 * SETTLING_BAND * float(phi[0].abs().max())
@@ -427,7 +419,6 @@ def stabilised(
     """
     if K is None:
         return u.clone()
-    from dhp_torch.simulate import divergence_limit
 
     R, N, _ = u.shape
     b = phi.shape[0] - 1

@@ -37,6 +37,7 @@ import torch
 from torch import nn
 
 from dhp_torch.constants import DTYPE
+from dhp_torch.lm import fit_least_squares
 from dhp_torch.networks import ModelNet, TanhNet
 
 FLOOR = 1e-9
@@ -268,8 +269,6 @@ def fit_members(
     validation MSE, the covariance heads' relative error on the noisy r rᵀ of the validation share,
     their mean tr Σ_k / n there (aleatoric) and the variance of μ_k across the models (epistemic).
     """
-    from dhp_torch.lm import fit_least_squares
-
     X_tr, T_tr, X_val, T_val = data
     E, K, N = ensemble.members, ensemble.K, X_tr.shape[1]
     counts, inits = [], {name: [] for name, _ in _heads(ensemble)}

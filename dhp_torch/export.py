@@ -42,6 +42,7 @@ import torch
 from omegaconf import DictConfig
 
 from dhp_torch import cli_help  # noqa: F401  (registers ${dhp_options:…} of --help)
+from dhp_torch.analysis import check_run_dir
 from dhp_torch.artifacts import atomic_write
 from dhp_torch.config import (
     CONFIG_DIR,
@@ -416,7 +417,6 @@ USUALLY = {
 
 def run(cfg: DictConfig) -> dict:
     """Check the settings and the run, load it, export; returns :func:`export_agent`'s record."""
-    from dhp_torch.analysis import check_run_dir
     from dhp_torch.api import load
 
     keys = app_keys("export")

@@ -15,6 +15,7 @@ import numpy as np
 import omegaconf
 import torch
 
+from dhp_torch.artifacts import write_json
 from dhp_torch.constants import PACKAGE_DIR, VERSION
 
 GIT_TIMEOUT = 10.0  # seconds; a hung git (a network file system) must not hang a run
@@ -66,8 +67,6 @@ def provenance() -> dict:
 
 def stamp(metrics: dict, path: str | Path) -> dict:
     """Add :func:`provenance` to a run's ``metrics`` and (re)write them to ``path``; returns them."""
-    from dhp_torch.artifacts import write_json
-
     metrics["provenance"] = provenance()
     write_json(path, metrics)
     return metrics

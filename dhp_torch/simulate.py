@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from dhp_torch.algorithms.base import Controller, Policy, as_controller, control
+from dhp_torch.builders import make_delay
 from dhp_torch.config import affordable, integer, vector
 from dhp_torch.delays import DelaySchedule, HistoryBuffer
 from dhp_torch.divergence import DIVERGENCE_LIMIT  # re-exported: the plants' checks share it
@@ -103,8 +104,6 @@ def simulate(
     """
     controller = as_controller(controller, plant.m)
     if not isinstance(delay, DelaySchedule):
-        from dhp_torch.builders import make_delay
-
         delay = make_delay(delay, plant)
     N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=0)
     if horizon is not None:

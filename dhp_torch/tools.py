@@ -11,6 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from dhp_torch.analysis import AnalysisSettings, agent_closed_loop, analyze
 from dhp_torch.checkpoint import NetworkController
 from dhp_torch.pipeline.evaluate import action_fitted, require_trained
 
@@ -36,8 +37,6 @@ class ControllerTools:
         analysis.json record of ``python -m dhp_torch.analyze`` (:func:`dhp_torch.analysis.analyze`);
         ``settings``: :class:`~dhp_torch.analysis.AnalysisSettings` fields; with ``out_dir`` also
         analysis.json, .png and .md there."""
-        from dhp_torch.analysis import AnalysisSettings, analyze
-
         return analyze(self, AnalysisSettings(**settings), out_dir=out_dir)
 
     def export(self, path: str | Path, format: str = "onnx", **options: Any) -> dict:
@@ -55,7 +54,5 @@ class ControllerTools:
         """The delay-augmented closed loop at the origin as a ``control.StateSpace`` (input: a disturbance
         added to u; output: the augmented state). ``on="model"`` or ``"nominal"``; ``loop="open"`` for
         margins. See :func:`dhp_torch.analysis.agent_closed_loop`."""
-        from dhp_torch.analysis import agent_closed_loop
-
         require_trained(self.training, "linearize")
         return agent_closed_loop(self, on=on, tau=tau, member=member, loop=loop)

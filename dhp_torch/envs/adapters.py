@@ -14,6 +14,7 @@ from dhp_torch.config import ConfigError, integer
 from dhp_torch.constants import DTYPE
 from dhp_torch.delays import DelaySchedule, HistoryBuffer
 from dhp_torch.envs.plant_env import DelayedPlantEnv, observation
+from dhp_torch.metrics import summarize
 from dhp_torch.plants import Plant
 from dhp_torch.simulate import Trajectory, divergence_limit
 
@@ -245,8 +246,6 @@ def evaluate_on_env(
     trajectory
         x ``(1, T+1, n)``, u ``(1, T, m)``, x(k−τ(k)) ``(1, T, n)``, τ(0 … T−1).
     """
-    from dhp_torch.metrics import summarize
-
     N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=1)
     space = env.action_space
     if getattr(space, "shape", None) != (plant.m,):

@@ -22,11 +22,12 @@ from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.checkpoint import MODEL_FILE, NETWORKS_FILE, load_model, load_networks
 from dhp_torch.config import ConfigError, instantiate_checked
 from dhp_torch.ensemble import ModelEnsemble
-from dhp_torch.identification import IdentificationSettings
+from dhp_torch.identification import IdentificationSettings, identify_model
 from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet
 from dhp_torch.observers import StepProgress
 from dhp_torch.pipeline.save import save_model
 from dhp_torch.plants import DataPlant, Plant
+from dhp_torch.resume import read_record
 from dhp_torch.state import WindowState
 
 log = logging.getLogger(__name__)
@@ -156,8 +157,6 @@ def identify(
         return IdentifiedModel(model, {"checkpoint": str(checkpoint)})
     from tqdm.auto import tqdm
 
-    from dhp_torch.identification import identify_model
-
     disable = None if progress is None else not progress
     fits = 3 if isinstance(model, ModelEnsemble) else 1  # the nominal model, then mean and covariance heads
     total = fits * settings.iterations
@@ -229,8 +228,6 @@ def load_trained(path: Path, networks: Networks, key: str, model: bool = False) 
 def load_cached(run_dir: Path, networks: Networks) -> dict:
     """A cached training (``train_cache``), copied into ``run_dir``, loaded into ``networks`` (with the
     model it was trained on); returns its training.json record."""
-    from dhp_torch.resume import read_record
-
     record = read_record(run_dir / "training.json", "train_cache")
     if (run_dir / NETWORKS_FILE).is_file():
         load_trained(run_dir, networks, key="train_cache", model=True)

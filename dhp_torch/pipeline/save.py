@@ -25,10 +25,13 @@ from dhp_torch.artifacts import (
     write_csv,
     write_json,
 )
+from dhp_torch.cache import TrainingCache
+from dhp_torch.callbacks import log_iteration, member_suffix
 from dhp_torch.checkpoint import MODEL_FILE, save_networks
 from dhp_torch.config import ConfigError
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.figures import delay_figure, state_figure
+from dhp_torch.hparams import log_hparams
 from dhp_torch.labels import run_label
 from dhp_torch.observers import TRAINING_FILE
 from dhp_torch.pipeline.settings import RunSettings, check_run_dir
@@ -93,8 +96,6 @@ class RunFolder:
             settings.data_model, settings.data_metrics = facts["model"], facts["metrics"]
         folder = cls(path, config, state, facts=facts)
         if not folder.finished and state is None and settings.train_cache:
-            from dhp_torch.cache import TrainingCache
-
             folder.cache = TrainingCache(settings.train_cache, config, algo)
         return folder
 
@@ -246,8 +247,6 @@ def open_writer(run_dir: Path, config_yaml: str):
 
 def replay_curves(writer, record: dict, change_name: str) -> None:
     """A cached training's per-iteration curves into ``writer``, as if it had run here."""
-    from dhp_torch.callbacks import log_iteration, member_suffix
-
     members = record.get("members", [record])
     for j, member in enumerate(members):
         suffix = member_suffix(len(members), member.get("seed"), j)
@@ -257,8 +256,6 @@ def replay_curves(writer, record: dict, change_name: str) -> None:
 
 def log_evaluation(writer, config: Mapping, metrics: dict, out_dir: Path) -> None:
     """eval/* scalars, the evaluation's state figure, and the HParams entry of this run."""
-    from dhp_torch.hparams import log_hparams
-
     for key in ("settling_time", "steady_state_error_pct", "cost"):
         if metrics.get(key) is not None:
             writer.add_scalar(TAG_EVAL.format(key), metrics[key], 0)

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 from dhp_torch.builders import DelaySpec, PlantSpec, load_plant, make_delay
 from dhp_torch.delays import DelaySchedule, build_delay
-from dhp_torch.plants import Plant, build_plant
+from dhp_torch.plants import DataPlant, Plant, build_plant
+from dhp_torch.state import check_window
 
 
 @dataclass
@@ -63,8 +64,6 @@ class Source:
     def evaluation_delay(self, delay: DelaySpec, view) -> DelaySchedule:
         """Another evaluation delay (as ``eval.delay``), checked against the state ``view`` and with φ
         long enough for its bound."""
-        from dhp_torch.state import check_window
-
         delay = make_delay(delay, self.plant, key="eval.delay")
         check_window(view, delay, "eval.delay")
         self.plant.initial_history(delay.bound)
@@ -77,7 +76,5 @@ class Source:
     def attach(self, model) -> None:
         """A plant of recorded data (:class:`~dhp_torch.plants.DataPlant`) steps by the identified
         ``model`` from now on, unless it has a simulator; a plant of equations is left as it is."""
-        from dhp_torch.plants import DataPlant
-
         if isinstance(self.plant, DataPlant):
             self.plant.attach(model)

@@ -20,6 +20,7 @@ import torch
 
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.callbacks import CheckpointCallback, LogCallback, ProgressCallback, TensorBoardCallback
+from dhp_torch.checkpoint import POLICY_0
 from dhp_torch.errors import TrainingDivergedError
 from dhp_torch.observers import Callback
 from dhp_torch.pipeline.identify import (
@@ -203,8 +204,6 @@ def learn_in(folder: RunFolder, trainer: ADPTrainer, networks: Networks, setting
 def outcome_note(training: dict, members: int, run_dir: Path | None, fitted: list[bool]) -> str | None:
     """What a user is told on stderr after a training: a single run's divergence and where its files
     are, or a policy that is still u_0 = 0 (``None``: nothing to tell)."""
-    from dhp_torch.checkpoint import POLICY_0
-
     reason = training.get("reason", "") if training.get("status") == "diverged" else ""
     if reason and members == 1:
         where = f"checkpoints and logs so far are in {run_dir}" if run_dir else "nothing was saved"
