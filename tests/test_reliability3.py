@@ -63,7 +63,7 @@ def test_a_killed_new_training_leaves_no_earlier_result_standing(trained, tmp_pa
     def killed(*args, **kwargs):
         raise KeyboardInterrupt  # the process dies during the identification of the new run
 
-    monkeypatch.setattr("dhp_torch.identification.identify_model", killed)
+    monkeypatch.setattr("dhp_torch.pipeline.identify.identify_model", killed)
     with pytest.raises(KeyboardInterrupt):
         DHP("example1", 2, seed=5, **TINY).learn(folder)
     left = {p.name for p in folder.iterdir()}

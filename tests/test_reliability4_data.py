@@ -136,7 +136,7 @@ def test_an_estimated_evaluation_delay_is_refused_before_training(tmp_path, comp
     def never(*args, **kwargs):
         raise AssertionError("trained before refusing")
 
-    monkeypatch.setattr("dhp_torch.identification.identify_model", never)
+    monkeypatch.setattr("dhp_torch.pipeline.identify.identify_model", never)
     cfg = compose_cfg(
         "train", ["plant=from_data", f"plant.data={data}", "delay@eval.delay=estimate", *TINY_CLI]
     )
