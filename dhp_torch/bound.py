@@ -25,12 +25,15 @@ import numpy as np
 import torch
 
 from dhp_torch.algorithms.base import Controller
+from dhp_torch.algorithms.classical import AugmentedLQR
+from dhp_torch.builders import make_delay
 from dhp_torch.config import ConfigError, integer, random_seed
 from dhp_torch.constants import DTYPE
 from dhp_torch.delays import DelaySchedule
 from dhp_torch.lockstep import Evaluate, run_in_lockstep
-from dhp_torch.metrics import fixed_cost
+from dhp_torch.metrics import SETTLING_BAND, fixed_cost, settling_time
 from dhp_torch.plants import Plant
+from dhp_torch.simulate import divergence_limit, simulate
 
 RESTARTS = 4
 """Default number of starts: the LQR's closed-loop inputs, u = 0, then seeded perturbations of them."""
@@ -180,8 +183,6 @@ def clairvoyant_bounds(
     objective evaluations is one batched rollout of all their starts. Only the order of the
     floating-point operations in that rollout differs from H separate calls."""
     if not isinstance(delay, DelaySchedule):
-        from dhp_torch.builders import make_delay
-
         delay = make_delay(delay, plant)
     N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=1)
     tau = delay.sequence(N)
@@ -227,16 +228,11 @@ def _bound(
 ) -> Bound:
     """:func:`clairvoyant_bound`; ``evaluate`` (the lockstep's): the summed cost of the starts v and its
     gradient, from the request (v, φ, K), instead of this run's own rollout."""
-    from dhp_torch.algorithms.classical import AugmentedLQR
-    from dhp_torch.simulate import simulate
-
     started = time.perf_counter()
     restarts = integer(restarts, "controller.restarts", minimum=1)
     iterations = integer(iterations, "controller.iterations", minimum=1)
     seed = random_seed(seed, "controller.seed")
     if not isinstance(delay, DelaySchedule):
-        from dhp_torch.builders import make_delay
-
         delay = make_delay(delay, plant)
     N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=1)
     phi = _history(plant, delay, phi)
@@ -337,8 +333,6 @@ def rollout(
     ``band = (k_s, β, μ)`` adds μ Σ_{k=k_s}^{N} Σ_i max(0, |x_i(k)| − β)² to J: the quadratic penalty of
     leaving the settling band |x_i(k)| ≤ β from step k_s on (:func:`settling_bound`).
     """
-    from dhp_torch.simulate import divergence_limit
-
     R, N, _ = v.shape
     if phi.ndim == 3:  # every row from its own φ: x(−b) … x(0) of each row
         b = phi.shape[1] - 1
@@ -404,9 +398,6 @@ def settling_bound(
     linear plant under a constant τ, where the problem is convex; the minimum found on a nonlinear
     one), and J* and its t_s without the constraint (``free``, ``free_settling_time``).
     """
-    from dhp_torch.metrics import SETTLING_BAND, settling_time
-    from dhp_torch.simulate import simulate
-
     started = time.perf_counter()
     N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=1)
     settle_by = integer(settle_by, key, minimum=0)  # checked before the long work
@@ -414,8 +405,6 @@ def settling_bound(
         raise ConfigError(key, f"must be ≤ the horizon N = {N}, got {settle_by}")
     free = clairvoyant_bound(plant, delay, phi, N, restarts, iterations, seed)
     if not isinstance(delay, DelaySchedule):
-        from dhp_torch.builders import make_delay
-
         delay = make_delay(delay, plant)
     phi, tau = free.phi, free.tau
     beta = 0.99 * SETTLING_BAND * float(phi[0].abs().max())
@@ -506,7 +495,6 @@ def stabilised(
     """
     if K is None:
         return u.clone()
-    from dhp_torch.simulate import divergence_limit
 
     R, N, _ = u.shape
     b = phi.shape[0] - 1
