@@ -5,7 +5,8 @@ Discrete-Time Uncertain Systems with State Delay"; equation numbers in docstring
 
 The Python API (:mod:`dhp_torch.api`, docs/api.md) is importable from here::
 
-    from dhp_torch import DHP, load, make_plant, simulate
+    from dhp_torch import DHP, load, make_plant
+    from dhp_torch.dynamics import simulate
 
 Its names are imported on first use, so that ``import dhp_torch`` stays as cheap as importing torch.
 """
@@ -15,7 +16,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING
 
-from dhp_torch.constants import DTYPE, VERSION
+from dhp_torch.core.constants import DTYPE, VERSION
 
 __version__ = VERSION
 
@@ -25,18 +26,18 @@ _EXPORTS = {
     "ADPAgent": "dhp_torch.api",
     "Evaluation": "dhp_torch.api",
     "load": "dhp_torch.api",
-    "make_plant": "dhp_torch.builders",
-    "linear_plant": "dhp_torch.builders",
-    "make_delay": "dhp_torch.builders",
-    "simulate": "dhp_torch.simulate",
-    "Trajectory": "dhp_torch.simulate",
+    "make_plant": "dhp_torch.dynamics.builders",
+    "linear_plant": "dhp_torch.dynamics.builders",
+    "make_delay": "dhp_torch.dynamics.builders",
+    "simulate": "dhp_torch.dynamics.simulate",
+    "Trajectory": "dhp_torch.dynamics.simulate",
     "Controller": "dhp_torch.algorithms.base",
     "PolicyFunction": "dhp_torch.algorithms.base",
     "Plant": "dhp_torch.plants",
-    "DelaySchedule": "dhp_torch.delays",
-    "ConstantDelay": "dhp_torch.delays",
-    "RandomDelay": "dhp_torch.delays",
-    "TimeVaryingDelay": "dhp_torch.delays",
+    "DelaySchedule": "dhp_torch.dynamics.delays",
+    "ConstantDelay": "dhp_torch.dynamics.delays",
+    "RandomDelay": "dhp_torch.dynamics.delays",
+    "TimeVaryingDelay": "dhp_torch.dynamics.delays",
     "ConfigError": "dhp_torch.config",
 }
 
@@ -81,8 +82,8 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:
     from dhp_torch.algorithms.base import Controller, PolicyFunction
     from dhp_torch.api import DHP, HDP, ADPAgent, Evaluation, load
-    from dhp_torch.builders import linear_plant, make_delay, make_plant
     from dhp_torch.config import ConfigError
-    from dhp_torch.delays import ConstantDelay, DelaySchedule, RandomDelay, TimeVaryingDelay
+    from dhp_torch.dynamics.builders import linear_plant, make_delay, make_plant
+    from dhp_torch.dynamics.delays import ConstantDelay, DelaySchedule, RandomDelay, TimeVaryingDelay
+    from dhp_torch.dynamics.simulate import Trajectory, simulate
     from dhp_torch.plants import Plant
-    from dhp_torch.simulate import Trajectory, simulate

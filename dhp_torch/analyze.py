@@ -1,4 +1,5 @@
-"""Analyse a trained run: ``python -m dhp_torch.analyze run=<run_dir>`` (:mod:`dhp_torch.analysis`).
+"""Analyse a trained run: ``python -m dhp_torch.analyze run=<run_dir>``
+(:mod:`dhp_torch.analysis.closed_loop`).
 
 A thin Hydra layer: the run is loaded (:func:`dhp_torch.load`), the analysis stage runs, and
 analysis.json, analysis.png and analysis.md are written into the run directory; one summary line is
@@ -13,12 +14,13 @@ import sys
 import hydra
 from omegaconf import DictConfig
 
-from dhp_torch.analysis import AnalysisSettings, analyze, check_run_dir, diverged
+from dhp_torch.analysis.closed_loop import AnalysisSettings
+from dhp_torch.analysis.stage import analyze, check_run_dir, diverged
 from dhp_torch.api import load
-from dhp_torch.artifacts import RunLock
 from dhp_torch.config import CONFIG_DIR, exit_on_config_error, exit_on_hydra_error
-from dhp_torch.resume import unfinished_note
-from dhp_torch.runtime import configure
+from dhp_torch.core.artifacts import RunLock
+from dhp_torch.core.runtime import configure
+from dhp_torch.runs.resume import unfinished_note
 
 log = logging.getLogger(__name__)
 

@@ -2,7 +2,8 @@
 
 ::
 
-    from dhp_torch import DHP, load, make_plant, simulate
+    from dhp_torch import DHP, load, make_plant
+    from dhp_torch.dynamics import simulate
 
     plant = make_plant("example1")
     agent = DHP(plant, delay=2, seed=0, i_max=10, samples=2000).learn()
@@ -31,12 +32,14 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from dhp_torch.algorithms.base import Controller
-from dhp_torch.artifacts import RunLock, read_json
-from dhp_torch.builders import DelaySpec, PlantSpec, linear_plant, make_delay, make_plant
-from dhp_torch.checkpoint import NETWORKS_FILE, load_networks
 from dhp_torch.config import ConfigError, check_run_data, integer
-from dhp_torch.delays import DelaySchedule, build_delay
-from dhp_torch.identification import check_period
+from dhp_torch.core.artifacts import RunLock, read_json
+from dhp_torch.core.provenance import stamp
+from dhp_torch.core.runtime import configure
+from dhp_torch.dynamics.builders import DelaySpec, PlantSpec, linear_plant, make_delay, make_plant
+from dhp_torch.dynamics.delays import DelaySchedule, build_delay
+from dhp_torch.dynamics.simulate import simulate
+from dhp_torch.models.identification import check_period
 from dhp_torch.pipeline.evaluate import (
     Evaluation,
     evaluate_env,
@@ -68,12 +71,10 @@ from dhp_torch.pipeline.train import (
 )
 from dhp_torch.plants import DataPlant, Plant, build_plant
 from dhp_torch.plants.from_data import from_env
-from dhp_torch.provenance import stamp
-from dhp_torch.resume import RUN_CONFIG, read_record
-from dhp_torch.runtime import configure
-from dhp_torch.simulate import simulate
-from dhp_torch.terminal import check_dual_mode, dual_mode
+from dhp_torch.runs.checkpoint import NETWORKS_FILE, load_networks
+from dhp_torch.runs.resume import RUN_CONFIG, read_record
 from dhp_torch.tools import ControllerTools
+from dhp_torch.variants.terminal import check_dual_mode, dual_mode
 
 __all__ = [
     "DHP",
@@ -381,7 +382,7 @@ AGENTS = {"dhp": DHP, "hdp": HDP}
 
 def _evaluated(agent: ADPAgent, delay: DelaySchedule) -> Controller:
     """The controller :meth:`ADPAgent.evaluate` plays: the action, or with ``eval.dual_mode`` the dual-mode
-    law (:mod:`dhp_torch.terminal`) of the action and the identified model at ``delay``'s τ."""
+    law (:mod:`dhp_torch.variants.terminal`) of the action and the identified model at ``delay``'s τ."""
     dual = agent.run_settings.dual_mode
     if dual is None:
         return agent.controller
@@ -474,7 +475,7 @@ def _check_sizes(agent: ADPAgent, nets: dict, path: Path) -> None:
 
 def _check_period(agent: ADPAgent, folder: RunFolder) -> None:
     """A fresh phase-aware training that learns ω from samples of the plant: refused before it writes a
-    file when the samples show no period (:func:`~dhp_torch.identification.check_period`)."""
+    file when the samples show no period (:func:`~dhp_torch.models.identification.check_period`)."""
     rs = agent.run_settings
     learnt = agent.view.phase and agent.trainer.algo.omega is None and not rs.checkpoint
     sampled = not isinstance(agent.plant, DataPlant)  # recorded data carry no step k (refused later)

@@ -24,8 +24,12 @@ from omegaconf import DictConfig, OmegaConf
 from dhp_torch.algorithms.base import Controller, as_controller, build_controller
 from dhp_torch.api import load
 from dhp_torch.config import CONFIG_DIR, ConfigError, boolean, exit_on_config_error, exit_on_hydra_error
-from dhp_torch.delays import DelaySchedule, build_delay
-from dhp_torch.labels import run_label
+from dhp_torch.core.labels import run_label
+from dhp_torch.core.provenance import stamp
+from dhp_torch.core.runtime import configure
+from dhp_torch.core.verdict import training_status
+from dhp_torch.dynamics.delays import DelaySchedule, build_delay
+from dhp_torch.dynamics.state import check_window
 from dhp_torch.pipeline.evaluate import (  # noqa: F401  (re-exported: they had their home here)
     SUMMARY_KEYS,
     ensemble_metrics,
@@ -34,11 +38,7 @@ from dhp_torch.pipeline.evaluate import (  # noqa: F401  (re-exported: they had 
 )
 from dhp_torch.pipeline.save import write_evaluation, write_trajectory  # noqa: F401  (re-exported)
 from dhp_torch.plants import Plant, build_plant
-from dhp_torch.provenance import stamp
-from dhp_torch.resume import unfinished_note
-from dhp_torch.runtime import configure
-from dhp_torch.state import check_window
-from dhp_torch.verdict import training_status
+from dhp_torch.runs.resume import unfinished_note
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +71,7 @@ def summary_line(m: dict, out_dir: str | Path | None = None, uncertainty: str | 
     E.g. ``example1 | dhp | train tau=2 → eval tau=2 | t_s=15 e_ss=0.0000% J=9.0123 |
     converged after 8 iterations | outputs/train/…`` (one line). The training part is there for a trained
     controller (``m["training"]``), the directory when ``out_dir`` is given. The controller is named
-    with its critic view and ``uncertainty`` mode (:func:`dhp_torch.labels.run_label`: ``dhp/window``).
+    with its critic view and ``uncertainty`` mode (:func:`dhp_torch.core.labels.run_label`: ``dhp/window``).
     """
     ts = "n/a" if m["settling_time"] is None else f"{m['settling_time']:g}"
     ess = "n/a" if m["steady_state_error_pct"] is None else f"{m['steady_state_error_pct']:.4f}%"

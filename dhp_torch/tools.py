@@ -2,7 +2,7 @@
 
 :class:`ControllerTools` is the part of the agent's face (:class:`~dhp_torch.api.ADPAgent`) that
 hands the trained controller to other tools; each method is a call into the module that does the
-work (:mod:`dhp_torch.analysis`, :mod:`dhp_torch.export`), so that the agent itself keeps to the
+work (:mod:`dhp_torch.analysis.closed_loop`, :mod:`dhp_torch.export`), so that the agent itself keeps to the
 run's stages (learn, predict, evaluate, save, load).
 """
 
@@ -11,9 +11,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from dhp_torch.analysis import AnalysisSettings, agent_closed_loop, analyze
-from dhp_torch.checkpoint import NetworkController
+from dhp_torch.analysis.closed_loop import AnalysisSettings, agent_closed_loop
+from dhp_torch.analysis.stage import analyze
+from dhp_torch.exporting.policy import export_agent
 from dhp_torch.pipeline.evaluate import action_fitted, require_trained
+from dhp_torch.runs.checkpoint import NetworkController
 
 
 class ControllerTools:
@@ -34,8 +36,8 @@ class ControllerTools:
 
     def analyze(self, out_dir: str | Path | None = None, **settings: Any) -> dict:
         """Stability, robustness and the gap to the clairvoyant bound of the trained controller: the
-        analysis.json record of ``python -m dhp_torch.analyze`` (:func:`dhp_torch.analysis.analyze`);
-        ``settings``: :class:`~dhp_torch.analysis.AnalysisSettings` fields; with ``out_dir`` also
+        analysis.json record of ``python -m dhp_torch.analyze`` (:func:`dhp_torch.analysis.stage.analyze`);
+        ``settings``: :class:`~dhp_torch.analysis.closed_loop.AnalysisSettings` fields; with ``out_dir`` also
         analysis.json, .png and .md there."""
         return analyze(self, AnalysisSettings(**settings), out_dir=out_dir)
 
@@ -44,15 +46,13 @@ class ControllerTools:
 
         ``options``: ``member`` (int, or ``"all"`` for an extra leading member axis), ``dtype``
         (``"float64"`` or ``"float32"``), ``check`` (compare with :meth:`predict`, default True).
-        See :func:`dhp_torch.export.export_agent`.
+        See :func:`dhp_torch.exporting.policy.export_agent`.
         """
-        from dhp_torch.export import export_agent
-
         return export_agent(self, path, format=format, **options)
 
     def linearize(self, on: str = "model", tau: int | None = None, member: int = 0, loop: str = "closed"):
         """The delay-augmented closed loop at the origin as a ``control.StateSpace`` (input: a disturbance
         added to u; output: the augmented state). ``on="model"`` or ``"nominal"``; ``loop="open"`` for
-        margins. See :func:`dhp_torch.analysis.agent_closed_loop`."""
+        margins. See :func:`dhp_torch.analysis.closed_loop.agent_closed_loop`."""
         require_trained(self.training, "linearize")
         return agent_closed_loop(self, on=on, tau=tau, member=member, loop=loop)

@@ -20,13 +20,13 @@ from omegaconf import DictConfig
 
 from dhp_torch.algorithms.base import Controller, build_controller
 from dhp_torch.api import ADPAgent
-from dhp_torch.artifacts import RunLock, begin_run
 from dhp_torch.config import CONFIG_DIR, ConfigError, exit_on_config_error, exit_on_hydra_error, random_seed
+from dhp_torch.core.artifacts import RunLock, begin_run
+from dhp_torch.core.provenance import stamp
+from dhp_torch.core.runtime import configure
 from dhp_torch.evaluate import evaluate_controller, output_dir, summary_line
 from dhp_torch.pipeline.source import Source
-from dhp_torch.provenance import stamp
-from dhp_torch.resume import resumed_config
-from dhp_torch.runtime import configure
+from dhp_torch.runs.resume import resumed_config
 
 log = logging.getLogger(__name__)
 

@@ -99,12 +99,12 @@ class Stopwatch:
 def _training_phases() -> list[tuple[object, str, str]]:
     import dhp_torch.algorithms.adp as adp
     import dhp_torch.api as api
-    import dhp_torch.callbacks as callbacks
-    import dhp_torch.change as change
-    import dhp_torch.fit_step as fit_step
+    import dhp_torch.dynamics.sampling as sampling
     import dhp_torch.pipeline.train as pipeline_train
-    import dhp_torch.sampling as sampling
-    import dhp_torch.trainer as trainer
+    import dhp_torch.training.callbacks as callbacks
+    import dhp_torch.training.change as change
+    import dhp_torch.training.fit_step as fit_step
+    import dhp_torch.training.trainer as trainer
     from dhp_torch.algorithms.dhp import DHP
 
     return [
@@ -212,8 +212,8 @@ def _trained_run(root: Path, plant: str, threads: int) -> Path:
 
 def analyze_section(threads: int) -> None:
     """``analyze`` of a default Example 1 training at its defaults, step by step (in this process)."""
-    import dhp_torch.analysis as analysis
-    import dhp_torch.bound as bound
+    import dhp_torch.analysis.bound as bound
+    import dhp_torch.analysis.closed_loop as analysis
     from dhp_torch.api import load
 
     with tempfile.TemporaryDirectory() as tmp:

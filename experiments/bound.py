@@ -1,7 +1,7 @@
 """The clairvoyant bound J* on Examples 1 and 2, beside the exact-delay LQR and u = 0.
 
 ``python experiments/bound.py`` prints, for Example 1 (F(k) = cos k, f = 0) at τ = 2, J* by the
-optimiser of :func:`dhp_torch.bound.clairvoyant_bound` and by an independent time-varying Riccati
+optimiser of :func:`dhp_torch.analysis.bound.clairvoyant_bound` and by an independent time-varying Riccati
 recursion on the delay-augmented state (their relative difference), the time taken; for Example 2
 (F(k) = sin k, f ≠ 0) at τ = 2, J* with the spread of its starts; and, for each, J of
 ``controller=lqr`` and ``controller=zero`` with their gaps J/J* − 1. ``--random`` adds the tables'
@@ -18,10 +18,10 @@ import torch
 
 from dhp_torch import make_plant
 from dhp_torch.algorithms.classical import AugmentedLQR, ZeroController
-from dhp_torch.bound import clairvoyant_bound
-from dhp_torch.delays import ConstantDelay, DelaySchedule, RandomDelay
+from dhp_torch.analysis.bound import clairvoyant_bound
+from dhp_torch.dynamics.delays import ConstantDelay, DelaySchedule, RandomDelay
+from dhp_torch.dynamics.simulate import simulate
 from dhp_torch.plants import Plant
-from dhp_torch.simulate import simulate
 
 
 def riccati_bound(plant: Plant, F, tau: int) -> float:

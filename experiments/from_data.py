@@ -7,7 +7,8 @@
    from the file alone (``plant=from_data``), then judged on the true plant (``plant.simulator=example2``)
    from the paper's x0 = [1, −1, 1]; beside it the equation-trained DHP with the same seed. The data-
    trained one is run with the default operating box (sized from the data's own closed loop,
-   ``dhp_torch.operating_box``), with the equations' box (``plant.box.x=1.5``) and with the data's range.
+   ``dhp_torch.dynamics.operating_box``), with the equations' box (``plant.box.x=1.5``) and with the data's
+   range.
 2. ``delay=estimate delay.max=5`` on Example 2 data made at τ = 3 and at τ = 2.
 3. ``DHP.from_env`` on DelayedPlantEnv(example1, τ = 2) observed as x(k) only (random resets in ±1.5,
    10 000 steps in episodes of 20), judged on Example 1 from x0 = [1, −1], beside the equation-trained
@@ -30,11 +31,11 @@ import torch
 from omegaconf import OmegaConf
 
 from dhp_torch.api import DHP
-from dhp_torch.builders import config_file, make_delay, make_plant
 from dhp_torch.data import load_recording, record_plant, to_table, write_table
-from dhp_torch.delay_estimate import estimate_delay
+from dhp_torch.dynamics.builders import config_file, make_delay, make_plant
 from dhp_torch.envs import DelayedPlantEnv
-from dhp_torch.identification import IdentificationSettings
+from dhp_torch.models.delay_estimate import estimate_delay
+from dhp_torch.models.identification import IdentificationSettings
 from dhp_torch.plants import DataPlant
 
 

@@ -15,10 +15,10 @@ from hydra.core.global_hydra import GlobalHydra
 
 from dhp_torch.algorithms.guaranteed_cost import GuaranteedCost
 from dhp_torch.config import CONFIG_DIR
-from dhp_torch.delays import ConstantDelay, DelaySchedule, RandomDelay
-from dhp_torch.paper import PAPER
+from dhp_torch.core.paper import PAPER
+from dhp_torch.dynamics.delays import ConstantDelay, DelaySchedule, RandomDelay
+from dhp_torch.dynamics.simulate import simulate
 from dhp_torch.plants import Plant, build_plant
-from dhp_torch.simulate import simulate
 
 
 def example2(*overrides: str) -> Plant:

@@ -21,10 +21,10 @@ import torch
 
 import dhp_torch.api as api
 from dhp_torch import make_plant
-from dhp_torch.builders import make_delay
-from dhp_torch.checkpoint import NetworkController
-from dhp_torch.observers import Callback
-from dhp_torch.simulate import simulate
+from dhp_torch.core.observers import Callback
+from dhp_torch.dynamics.builders import make_delay
+from dhp_torch.dynamics.simulate import simulate
+from dhp_torch.runs.checkpoint import NetworkController
 
 
 class KeepActions(Callback):

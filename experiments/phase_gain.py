@@ -36,9 +36,9 @@ import torch
 from dhp_torch import make_plant
 from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.algorithms.stochastic_lqr import StochasticLQR
-from dhp_torch.bound import clairvoyant_bound
-from dhp_torch.builders import make_delay
-from dhp_torch.constants import DTYPE
+from dhp_torch.analysis.bound import clairvoyant_bound
+from dhp_torch.core.constants import DTYPE
+from dhp_torch.dynamics.builders import make_delay
 
 
 def rollout(plant, K, tau: int, offsets: torch.Tensor) -> torch.Tensor:

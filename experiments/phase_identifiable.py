@@ -4,9 +4,9 @@
 
 For each plant (Examples 1 and 2 and the reactor with their periodic F(k); Examples 1 and 2 with i.i.d.
 random F(k); Example 2 with F = 0, its nonlinear f alone; Example 1 with F = 0) and sample count, the
-identification's samples of each seed are searched for ω (:func:`dhp_torch.phase.estimate_omega`) and
+identification's samples of each seed are searched for ω (:func:`dhp_torch.variants.phase.estimate_omega`) and
 the line gives the gain needed and, per seed, the fit gain 1 − phased_mse / blind_mse with Y where a
-period counts as found (:func:`dhp_torch.phase.identifiability`). A few seconds per line; one thread.
+period counts as found (:func:`dhp_torch.variants.phase.identifiability`). A few seconds per line; one thread.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ import argparse
 
 import torch
 
-from dhp_torch.builders import make_plant
-from dhp_torch.identification import sample_transitions
-from dhp_torch.phase import estimate_omega
+from dhp_torch.dynamics.builders import make_plant
+from dhp_torch.models.identification import sample_transitions
+from dhp_torch.variants.phase import estimate_omega
 
 PLANTS = [
     ("example1", None),

@@ -23,9 +23,9 @@ from hydra import compose, initialize_config_dir
 from dhp_torch.api import ADPAgent
 from dhp_torch.config import CONFIG_DIR
 from dhp_torch.config.schema import research_overrides
-from dhp_torch.delays import build_delay
+from dhp_torch.core.runtime import configure
+from dhp_torch.dynamics.delays import build_delay
 from dhp_torch.plants import build_plant
-from dhp_torch.runtime import configure
 
 
 def _fmt(v, spec="g") -> str:

@@ -23,7 +23,7 @@ import torch
 
 from dhp_torch import make_plant
 from dhp_torch.algorithms.classical import AugmentedLQR
-from dhp_torch.builders import make_delay
+from dhp_torch.dynamics.builders import make_delay
 
 
 def main() -> None:

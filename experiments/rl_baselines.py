@@ -29,9 +29,9 @@ from pathlib import Path
 
 import torch
 
-from dhp_torch.artifacts import atomic_write, read_json, write_json
 from dhp_torch.config import job_dirname
-from dhp_torch.delays import ConstantDelay
+from dhp_torch.core.artifacts import atomic_write, read_json, write_json
+from dhp_torch.dynamics.delays import ConstantDelay
 
 RL_ALGOS = ("sac", "td3", "ppo")
 PLANTS = ("example2", "example1")
@@ -47,8 +47,8 @@ def rl_run(plant: str, algo: str, seed: int, steps: int, out: Path) -> dict:
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
+    from dhp_torch.dynamics.simulate import simulate
     from dhp_torch.envs import DelayedPlantEnv, PolicyController
-    from dhp_torch.simulate import simulate
 
     env = DelayedPlantEnv(plant, ConstantDelay(TAU), obs="window", initial="random")
     kwargs: dict = {"seed": seed, "device": "cpu", "verbose": 0}
@@ -128,8 +128,8 @@ def dhp_run(plant: str, seed: int, overrides: list[str], out: Path) -> dict:
 def lqr_reference(plant: str) -> dict:
     """The exact delay-augmented LQR (it knows the nominal model), evaluated the same way."""
     from dhp_torch.algorithms.classical import AugmentedLQR
+    from dhp_torch.dynamics.simulate import simulate
     from dhp_torch.envs import load_plant
-    from dhp_torch.simulate import simulate
 
     p, delay = load_plant(plant), ConstantDelay(TAU)
     return simulate(p, AugmentedLQR(p, delay), delay).metrics(p)

@@ -21,7 +21,7 @@ from hydra import compose, initialize_config_dir
 from dhp_torch import evaluate, train
 from dhp_torch.config import CONFIG_DIR
 from dhp_torch.config.schema import research_overrides
-from dhp_torch.paper import PAPER, PAPER_OF_PLANT
+from dhp_torch.core.paper import PAPER, PAPER_OF_PLANT
 
 PAPER_ROW = {"example1": "tau=2", "example2": "tau=2", "reactor": "ρ=0.1"}
 BASELINE = {"example1": "lqr", "example2": "lqr", "reactor": "output_feedback"}

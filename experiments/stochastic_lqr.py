@@ -28,7 +28,7 @@ from dhp_torch import DTYPE
 from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.algorithms.stochastic_lqr import NoisySystem, StochasticLQR, stochastic_lqr_exists
 from dhp_torch.config import CONFIG_DIR
-from dhp_torch.delays import ConstantDelay
+from dhp_torch.dynamics.delays import ConstantDelay
 from dhp_torch.evaluate import evaluation
 from dhp_torch.plants import Plant, build_plant
 

@@ -6,7 +6,7 @@
 The paper's action reads x(k) and x(k−τ) only. Near the origin the plant is its linearisation, and
 the J-optimal law of its time-invariant part is the LQR of the whole window z(k) = [x(k), …, x(k−τ)],
 a law the paper's action cannot represent. This script trains the paper's critic (the CLI's defaults,
-``--ensemble`` members) and plays :class:`~dhp_torch.terminal.DualMode` (``controller=dual_mode``) on
+``--ensemble`` members) and plays :class:`~dhp_torch.variants.terminal.DualMode` (``controller=dual_mode``) on
 the true plant from φ: while ‖z(k)/box_x‖∞ < r, eq. (28) against the value of the LQR of each member's
 *identified* model linearised at the origin (what the samples know, not the plant's matrices), with
 state weight c·Q − γ²I (c = 1: the locally J-optimal law; c > 1: a faster one); the trained action
@@ -28,9 +28,9 @@ import torch
 import dhp_torch.api as api
 from dhp_torch import make_plant
 from dhp_torch.algorithms.base import Controller
-from dhp_torch.builders import make_delay
+from dhp_torch.dynamics.builders import make_delay
 from dhp_torch.pipeline.evaluate import evaluation
-from dhp_torch.terminal import DualMode
+from dhp_torch.variants.terminal import DualMode
 
 
 def play(agent: api.ADPAgent, controller: Controller, tau: int) -> tuple[int, float | None, float]:

@@ -31,11 +31,11 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from dhp_torch.algorithms.base import build_controller
-from dhp_torch.checkpoint import trained_controller
 from dhp_torch.config import CONFIG_DIR, ConfigError
-from dhp_torch.delays import build_delay
+from dhp_torch.dynamics.delays import build_delay
+from dhp_torch.dynamics.simulate import simulate
 from dhp_torch.plants import build_plant
-from dhp_torch.simulate import simulate
+from dhp_torch.runs.checkpoint import trained_controller
 
 MODES = ("none", "expected", "worst_case", "ensemble")
 EVAL_DELAYS = {

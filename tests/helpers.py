@@ -5,10 +5,10 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet
+from dhp_torch.dynamics.sampling import BoxStates, StateBatch
+from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.plants import DelayedLinearPlant
-from dhp_torch.sampling import BoxStates, StateBatch
-from dhp_torch.verify import VerifySettings
+from dhp_torch.training.verify import VerifySettings
 
 A_KA = [[0.0, 1.0], [-1.0, 1.0]]  # Example 1's A: not symmetric, so a transpose error shows
 AD_KA = [[0.3, 0.2], [0.2, 0.3]]  # Example 1's Ad
@@ -76,7 +76,7 @@ def assert_gauss_newton_is_jt_omega_j(net, X, T, omega, tau) -> None:
     """The LM's normal equations of a critic with a linear part (member 0, no offset) at (X, τ(k)): A =
     JᵀΩJ and the gradient JᵀΩr, J autograd's Jacobian of the LM's own forward pass, which must also be
     the network's forward pass."""
-    from dhp_torch.lm import _features, _forward, _inputs, gauss_newton
+    from dhp_torch.models.lm import _features, _forward, _inputs, gauss_newton
 
     d = T.shape[-1]
     V = torch.cat((net.v, net.b), dim=1).detach()
@@ -137,7 +137,7 @@ def train_and_load(cfg, out_dir):
     loaded back by the API, evaluated to a finite J (a tiny training may pass no verification)."""
     from dhp_torch import train
     from dhp_torch.api import load
-    from dhp_torch.checkpoint import load_networks
+    from dhp_torch.runs.checkpoint import load_networks
 
     train.run(cfg, out_dir=out_dir)
     critic = load_networks(out_dir / "networks.pt")[0]["critic"]

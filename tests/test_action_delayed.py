@@ -14,10 +14,10 @@ import pytest
 import torch
 
 from dhp_torch.algorithms.dhp import DHP
-from dhp_torch.analysis import closed_loop, linearize, spectral_radius
-from dhp_torch.delays import ConstantDelays
-from dhp_torch.networks import ActionNet, ModelNet
-from dhp_torch.state import WindowState, build_state, delayed, from_info
+from dhp_torch.analysis.closed_loop import closed_loop, linearize, spectral_radius
+from dhp_torch.dynamics.delays import ConstantDelays
+from dhp_torch.dynamics.state import WindowState, build_state, delayed, from_info
+from dhp_torch.models.networks import ActionNet, ModelNet
 from tests.helpers import box_batch, known_answer_plant, linear_net
 from tests.test_analysis import _radius_by_hand
 from tests.test_per_delay import DELAYS, _critic, _plain, _under
@@ -98,9 +98,9 @@ def test_a_range_training_with_the_delayed_action_saves_loads_predicts_and_expor
     the appended flat state, the exported file computes the same u, and a tampered view is refused."""
     from dhp_torch import train
     from dhp_torch.api import load
-    from dhp_torch.checkpoint import NETWORKS_FILE, trained_controller
     from dhp_torch.config import ConfigError
     from dhp_torch.plants import build_plant
+    from dhp_torch.runs.checkpoint import NETWORKS_FILE, trained_controller
     from tests.test_train import TINY
 
     cfg = compose_cfg(

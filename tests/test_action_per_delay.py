@@ -17,13 +17,13 @@ import torch
 from dhp_torch.algorithms.adp import knows_delay
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.algorithms.dhp import DHP
-from dhp_torch.analysis import linearize
-from dhp_torch.checkpoint import NetworkController
-from dhp_torch.delays import ConstantDelay, ConstantDelays
-from dhp_torch.networks import ActionNet, ModelNet
-from dhp_torch.phase import harmonics
-from dhp_torch.simulate import simulate
-from dhp_torch.state import build_state
+from dhp_torch.analysis.closed_loop import linearize
+from dhp_torch.dynamics.delays import ConstantDelay, ConstantDelays
+from dhp_torch.dynamics.simulate import simulate
+from dhp_torch.dynamics.state import build_state
+from dhp_torch.models.networks import ActionNet, ModelNet
+from dhp_torch.runs.checkpoint import NetworkController
+from dhp_torch.variants.phase import harmonics
 from tests.helpers import box_batch, known_answer_plant
 from tests.test_per_delay import DELAYS, _critic, _plain
 
@@ -70,7 +70,7 @@ def test_each_row_uses_its_own_delays_gain_and_a_phase_aware_one_its_scheduled_g
 
 
 def test_phase_aware_per_delay_gauss_newton_matrix_is_jt_omega_j():
-    from dhp_torch.lm import _anchor_inputs, _forward, _inputs, gauss_newton
+    from dhp_torch.models.lm import _anchor_inputs, _forward, _inputs, gauss_newton
 
     net = _action(4 + CLOCK, phase=1, seed=2)
     g = torch.Generator().manual_seed(3)
@@ -224,11 +224,11 @@ def test_the_pipeline_builds_the_gains_per_delay_and_tells_the_algorithm():
 
     plant = known_answer_plant()
     algo = DHP(plant, ConstantDelays(list(DELAYS), block=8), state="window")
-    spec = {"_target_": "dhp_torch.networks.ActionNet", "linear": True, "per_delay": True}
+    spec = {"_target_": "dhp_torch.models.networks.ActionNet", "linear": True, "per_delay": True}
     specs = SimpleNamespace(
-        critic=OmegaConf.create({"_target_": "dhp_torch.networks.CriticNet", "linear": True}),
+        critic=OmegaConf.create({"_target_": "dhp_torch.models.networks.CriticNet", "linear": True}),
         action=OmegaConf.create(spec),
-        model=OmegaConf.create({"_target_": "dhp_torch.networks.ModelNet"}),
+        model=OmegaConf.create({"_target_": "dhp_torch.models.networks.ModelNet"}),
     )
     nets = build_networks(specs, plant, algo, [0, 1])
     assert nets.action.delays == DELAYS and nets.action.l.shape == (2, len(DELAYS) * algo.view.action_in, 1)

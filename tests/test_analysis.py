@@ -1,4 +1,5 @@
-"""The analysis stage (dhp_torch/analysis.py): gains at the origin, the closed loop's spectral radius."""
+"""The analysis stage (dhp_torch/analysis/closed_loop.py): gains at the origin, the closed loop's spectral
+radius."""
 
 from __future__ import annotations
 
@@ -10,9 +11,9 @@ import pytest
 import torch
 
 from dhp_torch import make_plant
-from dhp_torch.analysis import closed_loop, linearize, spectral_radius
-from dhp_torch.networks import ActionNet
-from dhp_torch.state import CurrentState, WindowState
+from dhp_torch.analysis.closed_loop import closed_loop, linearize, spectral_radius
+from dhp_torch.dynamics.state import CurrentState, WindowState
+from dhp_torch.models.networks import ActionNet
 from tests.helpers import linear_net
 
 
@@ -64,7 +65,7 @@ def test_analysis_of_a_trained_run(tmp_path):
     """A tiny DHP run on Example 1 at τ = 2: analysis.json's keys, the spectral radius from its own gains,
     the gap as J/J* − 1 of the evaluation and the bound, the comparators on the same draws."""
     from dhp_torch import DHP, load
-    from dhp_torch.bound import clairvoyant_bound
+    from dhp_torch.analysis.bound import clairvoyant_bound
     from tests.test_api import TINY
 
     agent = DHP("example1", 2, seed=0, **TINY).learn(tmp_path)

@@ -13,19 +13,9 @@ import numpy as np
 import pytest
 import torch
 
-from dhp_torch import (
-    DHP,
-    HDP,
-    ConfigError,
-    Controller,
-    linear_plant,
-    load,
-    make_delay,
-    make_plant,
-    simulate,
-    train,
-)
-from dhp_torch.checkpoint import load_networks
+from dhp_torch import DHP, HDP, ConfigError, Controller, linear_plant, load, make_delay, make_plant, train
+from dhp_torch.dynamics import simulate
+from dhp_torch.runs.checkpoint import load_networks
 from tests.test_train import TINY as TINY_CLI
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -327,7 +317,7 @@ def test_import_is_cheap_and_selects_no_backend():
         "import matplotlib\n"
         "before = matplotlib.rcParams._get_backend_or_none()\n"
         "from dhp_torch import DHP, simulate\n"
-        "import dhp_torch.figures, dhp_torch.train, dhp_torch.evaluate\n"
+        "import dhp_torch.analysis.figures, dhp_torch.train, dhp_torch.evaluate\n"
         "assert 'matplotlib.pyplot' not in sys.modules\n"
         "after = matplotlib.rcParams._get_backend_or_none()\n"
         "assert after == before, (before, after)\n"

@@ -74,7 +74,7 @@ CASES = [
     (["+plant.uncertainty.foo=1"], "plant.uncertainty.foo", "allowed: kind, value, seed"),
     # _target_: missing without the fields of eq. (1), not a plant, not importable, a missing field
     (["plant=reactor", "~plant._target_"], "plant._target_", "is missing"),
-    (["plant._target_=dhp_torch.delays.ConstantDelay"], "plant._target_", "must name a subclass"),
+    (["plant._target_=dhp_torch.dynamics.delays.ConstantDelay"], "plant._target_", "must name a subclass"),
     (["plant._target_=nowhere.Plant"], "plant._target_", "No module named 'nowhere'"),
     (["~plant.Ad"], "plant.Ad", "is not set"),
     (["delay=random", "~delay._target_", "~delay.seed"], "delay._target_", "do not tell which schedule"),
@@ -201,7 +201,7 @@ def test_affordable_compares_against_physical_memory(monkeypatch):
 
 def test_horizon_and_history_memory_use_the_helper(compose_cfg, monkeypatch):
     """On an 80 MB machine (40 MB for one array) N = 1e6 steps of 2·2+1+1 numbers (48 MB) is refused."""
-    from dhp_torch.delays import build_delay
+    from dhp_torch.dynamics.delays import build_delay
 
     monkeypatch.setattr(config.values, "physical_memory", lambda: 8 * 10**7)
     build_plant(compose_cfg("evaluate", ["plant.horizon=1e5"]).plant)
@@ -209,9 +209,11 @@ def test_horizon_and_history_memory_use_the_helper(compose_cfg, monkeypatch):
         build_plant(compose_cfg("evaluate", ["plant.horizon=1e6"]).plant)
     assert info.value.key == "plant.horizon"
     # b+1 states of n = 3: τ = 1e6 is 24 MB, τ = 2e6 48 MB; the eval delay names its own key
-    build_delay({"_target_": "dhp_torch.delays.ConstantDelay", "tau": 10**6}, n=3)
+    build_delay({"_target_": "dhp_torch.dynamics.delays.ConstantDelay", "tau": 10**6}, n=3)
     with pytest.raises(ConfigError, match="48 MB") as info:
-        build_delay({"_target_": "dhp_torch.delays.ConstantDelay", "tau": 2 * 10**6}, n=3, key="eval.delay")
+        build_delay(
+            {"_target_": "dhp_torch.dynamics.delays.ConstantDelay", "tau": 2 * 10**6}, n=3, key="eval.delay"
+        )
     assert info.value.key == "eval.delay.tau"
 
 

@@ -13,9 +13,9 @@ from dhp_torch.algorithms.classical import AugmentedLQR, augment
 from dhp_torch.benchmarks import suite, table
 from dhp_torch.benchmarks.__main__ import main
 from dhp_torch.benchmarks.plants import DEVELOPMENT, HALVES, HELD_OUT, SUITE
-from dhp_torch.builders import make_delay
-from dhp_torch.delays import RandomDelay
-from dhp_torch.simulate import simulate
+from dhp_torch.dynamics.builders import make_delay
+from dhp_torch.dynamics.delays import RandomDelay
+from dhp_torch.dynamics.simulate import simulate
 from tests.test_security import TINY
 
 EQUATIONS = [b for b in SUITE.values() if b.kind == "equations"]

@@ -8,11 +8,11 @@ import torch
 
 from dhp_torch import make_plant
 from dhp_torch.algorithms.classical import AugmentedLQR, ZeroController
-from dhp_torch.bound import Clairvoyant, _starts, clairvoyant_bound, rollout, stabilised
+from dhp_torch.analysis.bound import Clairvoyant, _starts, clairvoyant_bound, rollout, stabilised
 from dhp_torch.config import ConfigError
-from dhp_torch.delays import ConstantDelay, RandomDelay
+from dhp_torch.dynamics.delays import ConstantDelay, RandomDelay
+from dhp_torch.dynamics.simulate import simulate
 from dhp_torch.evaluate import evaluation
-from dhp_torch.simulate import simulate
 
 # φ oldest first, φ(0) = x0 of Example 1: distinct states, so that an error in their order shows
 HISTORY = [[0.4, 0.9], [-0.7, 0.2], [0.5, -0.3], [1.0, -1.0]]
@@ -224,8 +224,8 @@ def _constrained_qp(plant, tau: int, phi: torch.Tensor, N: int, settle_by: int, 
 def test_settling_bound_is_the_constrained_optimum_on_a_linear_plant():
     """Example 1 (F(k) = cos k, Ad ≠ 0, γ² > 0) at τ = 2 from a history of distinct states: settling by
     k_s below the free optimum's own t_s costs J; the penalty solution equals an independent QP's."""
-    from dhp_torch.bound import settling_bound
-    from dhp_torch.metrics import SETTLING_BAND, settling_time
+    from dhp_torch.analysis.bound import settling_bound
+    from dhp_torch.core.metrics import SETTLING_BAND, settling_time
 
     plant = make_plant("example1", horizon=40, history=HISTORY)
     phi = plant.initial_history(3)

@@ -12,10 +12,11 @@ import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
-from dhp_torch import cache, train
-from dhp_torch.checkpoint import load_networks
+from dhp_torch import train
 from dhp_torch.config import CONFIG_DIR
 from dhp_torch.config.schema import research_overrides
+from dhp_torch.runs import cache
+from dhp_torch.runs.checkpoint import load_networks
 
 TINY = [
     "model.samples=300",
@@ -100,10 +101,12 @@ def test_damaged_entry_is_discarded_and_trained_again(stored, tmp_path, caplog, 
     root, first = stored
     shutil.copytree(root, tmp_path / "cache")
     CORRUPTIONS[damage](_entry(tmp_path / "cache"))
-    with caplog.at_level(logging.WARNING, logger="dhp_torch.cache"):
+    with caplog.at_level(logging.WARNING, logger="dhp_torch.runs.cache"):
         metrics = train.run(_cfg([*TINY, f"train_cache={tmp_path / 'cache'}"]), out_dir=tmp_path / "run")
     warnings = [
-        r.getMessage() for r in caplog.records if r.levelno == logging.WARNING and r.name == "dhp_torch.cache"
+        r.getMessage()
+        for r in caplog.records
+        if r.levelno == logging.WARNING and r.name == "dhp_torch.runs.cache"
     ]
     assert len(warnings) == 1 and "discarding" in warnings[0] and "training again" in warnings[0]
     assert "reused_from" not in metrics["training"]  # trained, not restored
@@ -128,10 +131,12 @@ def test_key_changes_with_the_package_source(monkeypatch):
 
 def test_package_source_hash_sees_every_module(tmp_path):
     pkg = tmp_path / "pkg"
-    shutil.copytree(Path(cache.__file__).parent, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(Path(cache.__file__).parents[1], pkg, ignore=shutil.ignore_patterns("__pycache__"))
     h = cache.package_source_hash.__wrapped__  # uncached
     base = h(pkg)
-    (pkg / "trainer.py").write_text((pkg / "trainer.py").read_text() + "\n# an edit\n")
+    (pkg / "training" / "trainer.py").write_text(
+        (pkg / "training" / "trainer.py").read_text() + "\n# an edit\n"
+    )
     edited = h(pkg)
     (pkg / "plants" / "new_plant.py").write_text("X = 1\n")  # a new, untracked module
     assert len({base, edited, h(pkg)}) == 3

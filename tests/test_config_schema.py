@@ -17,11 +17,11 @@ from omegaconf import OmegaConf
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.algorithms.dhp import DHP
 from dhp_torch.config import cli_help, job_dirname, near_keys, reference, schema
-from dhp_torch.identification import IdentificationSettings
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet
+from dhp_torch.models.identification import IdentificationSettings
+from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.pipeline.settings import RunSettings
-from dhp_torch.trainer import TrainerSettings
-from dhp_torch.verify import VerifySettings
+from dhp_torch.training.trainer import TrainerSettings
+from dhp_torch.training.verify import VerifySettings
 
 
 def _leaves(tree: dict, prefix: str = "") -> dict:

@@ -6,7 +6,7 @@ import pytest
 
 from dhp_torch.algorithms.base import build_controller
 from dhp_torch.config import CONFIG_DIR, ConfigError
-from dhp_torch.delays import build_delay
+from dhp_torch.dynamics.delays import build_delay
 from dhp_torch.plants import build_plant
 
 
@@ -36,8 +36,8 @@ def test_plant_configs(compose_cfg, name):
 
 def test_from_data_config(compose_cfg, tmp_path):
     """plant=from_data builds from a file; without plant.data it names the key."""
-    from dhp_torch.builders import make_delay, make_plant
     from dhp_torch.data import record_plant, to_table, write_table
+    from dhp_torch.dynamics.builders import make_delay, make_plant
 
     rec = record_plant(make_plant("example1"), make_delay(1), episodes=4, steps=6, seed=0)
     path = write_table(to_table(rec), tmp_path / "rec.csv")

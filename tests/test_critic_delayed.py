@@ -12,7 +12,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet
+from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet, TanhNet
 from tests.helpers import (
     assert_gauss_newton_is_jt_omega_j,
     assert_refused_before_work,
@@ -75,7 +75,7 @@ def test_the_gauss_newton_matrix_is_jt_omega_j():
 def test_a_fit_reaches_a_costate_of_that_structure():
     """Targets λ = 2Pz + g(x(k), x(k−τ)) with g of the critic's own class: the fit finds them
     (relative error < 1e-6), reading each state's τ; a fit that read x(k−b) instead cannot."""
-    from dhp_torch.lm import fit_least_squares
+    from dhp_torch.models.lm import fit_least_squares
 
     truth = _critic(seed=3, hidden=2)
     d = N * (B + 1)
@@ -96,8 +96,8 @@ def test_the_targets_read_tau_at_the_successor():
     """Eq. (26) with this critic is the gradient of U + ⟨z(k+1), λ̂(z(k+1), τ)⟩ in z(k), λ̂ read at each
     state's τ (by hand, through the model), and the action's solution of (28) steps with it."""
     from dhp_torch.algorithms.dhp import DHP
-    from dhp_torch.delays import ConstantDelays
-    from dhp_torch.state import delayed, shift
+    from dhp_torch.dynamics.delays import ConstantDelays
+    from dhp_torch.dynamics.state import delayed, shift
 
     plant = known_answer_plant()
     schedule = ConstantDelays([1, 3], block=8)  # two delays: a critic read at another τ would differ
@@ -126,8 +126,8 @@ def test_the_targets_read_tau_at_the_successor():
 
 
 def test_it_round_trips_and_a_damaged_spec_is_refused(tmp_path):
-    from dhp_torch.checkpoint import load_networks, save_networks
     from dhp_torch.config import ConfigError
+    from dhp_torch.runs.checkpoint import load_networks, save_networks
 
     critic = _critic(members=2)
     d = N * (B + 1)

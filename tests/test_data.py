@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from dhp_torch.builders import make_delay, make_plant
 from dhp_torch.config import ConfigError, check_run_data
 from dhp_torch.data import load_recording, record_plant, recording, to_table, transitions, write_table
+from dhp_torch.dynamics.builders import make_delay, make_plant
 from dhp_torch.plants import DataPlant
 
 
@@ -177,9 +177,9 @@ def test_the_model_is_identified_on_the_given_transitions():
     explains them, x(k−2) included; the same fit without the delayed state does not."""
     from omegaconf import OmegaConf
 
-    from dhp_torch.builders import config_file
-    from dhp_torch.identification import IdentificationSettings, identify_model
-    from dhp_torch.networks import ModelNet
+    from dhp_torch.dynamics.builders import config_file
+    from dhp_torch.models.identification import IdentificationSettings, identify_model
+    from dhp_torch.models.networks import ModelNet
 
     plant = make_plant("example2", f="zero", uncertainty={"kind": "zero"})
     rec = record_plant(plant, make_delay(2), episodes=60, steps=12, seed=5, box_x=0.5)

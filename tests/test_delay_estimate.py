@@ -5,12 +5,12 @@ from __future__ import annotations
 import pytest
 from omegaconf import OmegaConf
 
-from dhp_torch.builders import config_file, make_delay, make_plant
 from dhp_torch.config import ConfigError
 from dhp_torch.data import record_plant
-from dhp_torch.delay_estimate import MIN_GAIN, choose, estimate_delay, prepare_recorded
-from dhp_torch.delays import EstimatedDelay
-from dhp_torch.identification import IdentificationSettings
+from dhp_torch.dynamics.builders import config_file, make_delay, make_plant
+from dhp_torch.dynamics.delays import EstimatedDelay
+from dhp_torch.models.delay_estimate import MIN_GAIN, choose, estimate_delay, prepare_recorded
+from dhp_torch.models.identification import IdentificationSettings
 from dhp_torch.plants import DataPlant
 
 NET = OmegaConf.create(config_file("model", "default").net)
@@ -64,7 +64,7 @@ def test_the_choice_is_recorded_and_fixes_the_schedule():
     cfg = OmegaConf.create(
         {"model": {**config_file("model", "default"), "iterations": 15}, "delay": {"max": 4, "tau": None}}
     )
-    delay = make_delay({"_target_": "dhp_torch.delays.EstimatedDelay", "max": 4}, plant)
+    delay = make_delay({"_target_": "dhp_torch.dynamics.delays.EstimatedDelay", "max": 4}, plant)
     model_extra, metrics = prepare_recorded(cfg, plant, delay, seed=0)
     assert delay(0) == delay(57) == 3 and delay.bound == 3 and cfg.delay.tau == 3
     assert metrics["delay_estimate"] == 3 and metrics["delay_identifiable"] is True
@@ -79,7 +79,7 @@ def test_the_warning_gives_the_test_that_failed_with_its_numbers():
     """The issue's case: τ = 2 fits 250× better than the model without x(k−τ), and the estimate is still
     refused because that difference is a tiny share of the targets' mean square: the warning says so,
     not "no τ fits better" (issue 37)."""
-    from dhp_torch.delay_estimate import MIN_GAIN, reason
+    from dhp_torch.models.delay_estimate import MIN_GAIN, reason
 
     scores, baseline = [4.8e-3, 4.7e-3, 1.9e-5, 4.6e-3], 4.9e-3
     small = reason(2, scores, baseline, scale=10.0, tolerance=0.1, unique=True, better=True)

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from dhp_torch.config import SEED_MAX, ConfigError
-from dhp_torch.delays import ConstantDelay, HistoryBuffer, RandomDelay, TimeVaryingDelay, build_delay
+from dhp_torch.dynamics.delays import ConstantDelay, HistoryBuffer, RandomDelay, TimeVaryingDelay, build_delay
 
 
 def test_constant_delay():
@@ -39,7 +39,9 @@ def test_time_varying_delay_sweeps_its_range():
 
 
 def test_delay_in_time_units():
-    d = build_delay({"_target_": "dhp_torch.delays.ConstantDelay", "tau": 0.1, "unit": "time"}, dt=0.05)
+    d = build_delay(
+        {"_target_": "dhp_torch.dynamics.delays.ConstantDelay", "tau": 0.1, "unit": "time"}, dt=0.05
+    )
     assert d.tau == 2
 
 
@@ -76,10 +78,14 @@ def test_history_buffer_batched():
 
 
 def test_delay_in_time_units_must_be_whole_samples():
-    d = build_delay({"_target_": "dhp_torch.delays.ConstantDelay", "tau": 0.15, "unit": "time"}, dt=0.05)
+    d = build_delay(
+        {"_target_": "dhp_torch.dynamics.delays.ConstantDelay", "tau": 0.15, "unit": "time"}, dt=0.05
+    )
     assert d.tau == 3  # 0.15 / 0.05 = 2.9999999999999996 in floating point: still 3 samples
     with pytest.raises(ConfigError, match=r"2\.4 samples of plant\.dt=0\.05") as info:
-        build_delay({"_target_": "dhp_torch.delays.RandomDelay", "a": 0, "b": 0.12, "unit": "time"}, dt=0.05)
+        build_delay(
+            {"_target_": "dhp_torch.dynamics.delays.RandomDelay", "a": 0, "b": 0.12, "unit": "time"}, dt=0.05
+        )
     assert info.value.key == "delay.b"
 
 
@@ -104,7 +110,9 @@ def test_delay_without_target_and_ambiguous_fields_is_an_error(fields):
 
 
 def test_delay_target_must_be_a_schedule():
-    with pytest.raises(ConfigError, match=r"must name a subclass of dhp_torch\.delays\.DelaySchedule"):
+    with pytest.raises(
+        ConfigError, match=r"must name a subclass of dhp_torch\.dynamics\.delays\.DelaySchedule"
+    ):
         build_delay({"_target_": "dhp_torch.plants.DelayedLinearPlant"})
 
 
@@ -122,13 +130,13 @@ def test_bound_key_names_the_field_that_sets_b():
 
 
 def test_constant_delays_hold_each_delay_for_a_block():
-    from dhp_torch.delays import ConstantDelays
+    from dhp_torch.dynamics.delays import ConstantDelays
 
-    d = build_delay({"_target_": "dhp_torch.delays.ConstantDelays", "taus": [1, 4, 2], "block": 3})
+    d = build_delay({"_target_": "dhp_torch.dynamics.delays.ConstantDelays", "taus": [1, 4, 2], "block": 3})
     assert isinstance(d, ConstantDelays) and d.bound == 4
     assert d.sequence(10).tolist() == [1, 1, 1, 4, 4, 4, 2, 2, 2, 1]
     assert type(build_delay({"taus": [2, 3], "unit": "steps"})) is ConstantDelays  # inferred by its fields
     assert build_delay({"taus": [0.2, 0.4], "unit": "time"}, dt=0.1).taus == [2, 4]
     for bad in ({"taus": []}, {"taus": [1, -1]}, {"taus": 3}, {"taus": [1], "block": 0}):
         with pytest.raises(ConfigError, match=r"delay\.(taus|block)"):
-            build_delay({"_target_": "dhp_torch.delays.ConstantDelays", **bad})
+            build_delay({"_target_": "dhp_torch.dynamics.delays.ConstantDelays", **bad})

@@ -17,10 +17,10 @@ import torch
 from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.algorithms.dhp import DHP
 from dhp_torch.algorithms.hdp import HDP
-from dhp_torch.delays import ConstantDelay, RandomDelay
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet
-from dhp_torch.sampling import StateBatch
-from dhp_torch.state import delayed
+from dhp_torch.dynamics.delays import ConstantDelay, RandomDelay
+from dhp_torch.dynamics.sampling import StateBatch
+from dhp_torch.dynamics.state import delayed
+from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet
 from tests.helpers import Quadratic, box_batch, exact_linear_model, known_answer_plant, linear_net
 
 
@@ -157,9 +157,9 @@ def test_mutants_of_the_targets_break_the_fixed_point(monkeypatch, algo_cls, mut
 def test_deployed_network_controller_is_the_lqr_it_represents(state, monkeypatch):
     """An action network holding the LQR's gain, deployed through NetworkController and the simulator,
     costs exactly the LQR's J; fed zeros instead of x(k−τ) (or the window's history) it does not."""
-    from dhp_torch.checkpoint import NetworkController
-    from dhp_torch.simulate import simulate
-    from dhp_torch.state import CurrentState, WindowState
+    from dhp_torch.dynamics.simulate import simulate
+    from dhp_torch.dynamics.state import CurrentState, WindowState
+    from dhp_torch.runs.checkpoint import NetworkController
 
     tau = 1 if state == "current" else 3  # τ = 1: z = [x(k), x(k−1)] is the paper's action input
     plant, delay, _, lqr, _ = _augmented_answer(tau)

@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from dhp_torch import train
-from dhp_torch.checkpoint import load_networks
-from dhp_torch.networks import CriticNet, TanhNet
+from dhp_torch.models.networks import CriticNet, TanhNet
+from dhp_torch.runs.checkpoint import load_networks
 
 SMALL = [
     "model.samples=800",

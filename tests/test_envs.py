@@ -15,9 +15,9 @@ import dhp_torch.envs as envs
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.config import ConfigError
-from dhp_torch.delays import ConstantDelay, RandomDelay
+from dhp_torch.dynamics.delays import ConstantDelay, RandomDelay
+from dhp_torch.dynamics.simulate import DIVERGENCE_LIMIT, simulate
 from dhp_torch.envs import ControllerPolicy, DelayedPlantEnv, PolicyController, rollout
-from dhp_torch.simulate import DIVERGENCE_LIMIT, simulate
 from tests.helpers import known_answer_plant, nan_nonlinearity
 
 ACTION_BOX_WARNING = "For Box action spaces, we recommend using a symmetric and normalized space"
@@ -33,7 +33,9 @@ def test_env_checker_passes_with_only_the_action_box_warning(env_id: str, obs: s
     # The action box is u's own box on purpose (see DelayedPlantEnv's Notes); nothing else may warn.
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        env = gym.make(env_id, obs=obs, delay={"_target_": "dhp_torch.delays.RandomDelay", "a": 1, "b": 3})
+        env = gym.make(
+            env_id, obs=obs, delay={"_target_": "dhp_torch.dynamics.delays.RandomDelay", "a": 1, "b": 3}
+        )
         check_env(env.unwrapped)
     others = [m for m in _messages(caught) if ACTION_BOX_WARNING not in m]
     assert others == []
@@ -62,7 +64,7 @@ def test_reimport_registers_once_and_make_takes_any_plant_and_delay() -> None:
         "horizon": 7,
     }
     env = gym.make(
-        "dhp_torch/Reactor-v0", plant=plant_cfg, delay={"_target_": "dhp_torch.delays.ConstantDelay"}
+        "dhp_torch/Reactor-v0", plant=plant_cfg, delay={"_target_": "dhp_torch.dynamics.delays.ConstantDelay"}
     )
     assert env.observation_space.shape == (3,) and env.unwrapped.horizon == 7
 

@@ -6,11 +6,11 @@ import numpy as np
 import torch
 
 from dhp_torch import make_plant
-from dhp_torch.checkpoint import NetworkController
-from dhp_torch.delays import ConstantDelay
+from dhp_torch.dynamics.delays import ConstantDelay
+from dhp_torch.dynamics.state import CurrentState
 from dhp_torch.evaluate import evaluation
-from dhp_torch.networks import ActionNet
-from dhp_torch.state import CurrentState
+from dhp_torch.models.networks import ActionNet
+from dhp_torch.runs.checkpoint import NetworkController
 from tests.helpers import linear_net
 
 

@@ -14,6 +14,7 @@ import torch
 
 from dhp_torch import export
 from dhp_torch.config import ConfigError
+from dhp_torch.exporting import policy
 from tests.test_api import TINY
 
 
@@ -142,14 +143,14 @@ def test_a_policy_never_fitted_exports_u_0(tmp_path):
 
 def test_a_file_that_disagrees_with_predict_is_not_written(agent, tmp_path, monkeypatch):
     """The check runs on the temporary file: a wrong export raises and leaves nothing behind."""
-    write = export._write_torchscript
+    write = policy._write_torchscript
 
     def off_by_a_bit(policy, example, path):
         with torch.no_grad():
             policy.action.w.add_(1e-3)
         write(policy, example, path)
 
-    monkeypatch.setattr(export, "_write_torchscript", off_by_a_bit)
+    monkeypatch.setattr(policy, "_write_torchscript", off_by_a_bit)
     with pytest.raises(RuntimeError, match="differing from predict"):
         agent.export(tmp_path / "wrong.pt", format="torchscript")
     assert list(tmp_path.iterdir()) == []

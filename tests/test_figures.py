@@ -10,8 +10,8 @@ import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.patches import Rectangle
 
-from dhp_torch.artifacts import save_figure
-from dhp_torch.figures import BAND_LABEL, delay_figure, state_figure
+from dhp_torch.analysis.figures import BAND_LABEL, delay_figure, state_figure
+from dhp_torch.core.artifacts import save_figure
 
 # ‖x(0)‖∞ = 4 (from x_2): the band is ±0.08; x(3) = 0.1 is the last state outside, so t_s = 4.
 X = np.array([[1.0, -4.0], [1.0, 0.5], [0.3, 0.0], [0.0, 0.1], [0.05, 0.0], [0.0, -0.07], [0.01, 0.0]])
@@ -28,10 +28,10 @@ def test_importing_the_package_keeps_the_users_backend(tmp_path):
     code = f"""
 import matplotlib
 matplotlib.use("svg")  # as a notebook's inline backend would be
-import dhp_torch.figures, dhp_torch.evaluate, dhp_torch.train, dhp_torch.report
+import dhp_torch.analysis.figures, dhp_torch.evaluate, dhp_torch.train, dhp_torch.report
 import numpy as np
-from dhp_torch.artifacts import save_figure
-from dhp_torch.figures import state_figure
+from dhp_torch.core.artifacts import save_figure
+from dhp_torch.analysis.figures import state_figure
 save_figure(state_figure(np.array([[1.0], [0.0]]), u=np.zeros((1, 1))), {str(tmp_path / "s.png")!r})
 import matplotlib.pyplot as plt
 print(matplotlib.get_backend(), len(plt.get_fignums()))

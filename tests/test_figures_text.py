@@ -18,8 +18,14 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.text import Text
 
-from dhp_torch import labels
-from dhp_torch.figures import band_figure, delay_figure, interval_figure, overlay_figure, state_figure
+from dhp_torch.analysis.figures import (
+    band_figure,
+    delay_figure,
+    interval_figure,
+    overlay_figure,
+    state_figure,
+)
+from dhp_torch.core import labels
 
 TOLERANCE = 1.0
 """Pixels a text may reach past the edge (rounding of the renderer's extents)."""
@@ -158,7 +164,7 @@ def test_delay_draw():
 
 
 def test_analysis_figure():
-    from dhp_torch.analysis import analysis_figure
+    from dhp_torch.analysis.stage import analysis_figure
 
     cases = [
         {"case": f"seed={s} tau={t}", "learned": {"J_median": 5.0 + s}, "lqr": {"J_median": 6.0},
@@ -195,15 +201,15 @@ def test_every_figure_the_report_writes(tmp_path, monkeypatch):
 def _job(job: Path, algo: str, uncertainty: str, delay: str, tau: int, seed: int) -> None:
     (job / ".hydra").mkdir(parents=True)
     eval_delay = (
-        {"_target_": "dhp_torch.delays.ConstantDelay", "tau": tau, "unit": "steps"}
+        {"_target_": "dhp_torch.dynamics.delays.ConstantDelay", "tau": tau, "unit": "steps"}
         if delay.startswith("tau")
-        else {"_target_": "dhp_torch.delays.RandomDelay", "a": 1, "b": 5, "seed": 0, "unit": "steps"}
+        else {"_target_": "dhp_torch.dynamics.delays.RandomDelay", "a": 1, "b": 5, "seed": 0, "unit": "steps"}
     )
     state = "window" if algo.endswith("window") else "current"
     target = f"dhp_torch.algorithms.{algo[:3]}.{algo[:3].upper()}"
     cfg = {
         "plant": {"name": "example1", "dt": None},
-        "delay": {"_target_": "dhp_torch.delays.ConstantDelay", "tau": 2, "unit": "steps"},
+        "delay": {"_target_": "dhp_torch.dynamics.delays.ConstantDelay", "tau": 2, "unit": "steps"},
         "eval": {"delay": eval_delay},
         "algo": {"_target_": target, "critic": {}, "state": state, "uncertainty": uncertainty},
         "seed": seed,

@@ -8,9 +8,9 @@ import pytest
 import torch
 
 from dhp_torch.api import DHP, HDP, load
-from dhp_torch.builders import make_plant
 from dhp_torch.config import ConfigError
 from dhp_torch.data import collect_env, transitions
+from dhp_torch.dynamics.builders import make_plant
 from dhp_torch.envs import DelayedPlantEnv
 
 TINY = {
@@ -93,7 +93,7 @@ def test_from_env_trains_verifies_and_reports_the_env_reward(tmp_path, cls):
 def test_from_env_estimates_the_delay():
     """Example 1's F(k) = cos k enters B + ΔB at full size and the model cannot see k: short episodes
     and the default identification iterations keep the true τ's score clear of its neighbours'."""
-    estimate = {"_target_": "dhp_torch.delays.EstimatedDelay", "max": 3}
+    estimate = {"_target_": "dhp_torch.dynamics.delays.EstimatedDelay", "max": 3}
     settings = {**TINY, "model.iterations": 50}
     agent = DHP.from_env(_env(2), delay=estimate, seed=0, samples=1000, steps=10, **settings)
     assert agent.delay.tau == 2 and agent.run_settings.data_metrics["delay_identifiable"] is True

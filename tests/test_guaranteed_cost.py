@@ -12,10 +12,10 @@ import torch
 from dhp_torch.algorithms.base import build_controller
 from dhp_torch.algorithms.guaranteed_cost import GuaranteedCost
 from dhp_torch.config import ConfigError
-from dhp_torch.delays import ConstantDelay, RandomDelay
-from dhp_torch.metrics import cost
+from dhp_torch.core.metrics import cost
+from dhp_torch.dynamics.delays import ConstantDelay, RandomDelay
+from dhp_torch.dynamics.simulate import simulate
 from dhp_torch.plants import build_plant
-from dhp_torch.simulate import simulate
 
 HORIZON = 300
 UNCERTAINTIES = {

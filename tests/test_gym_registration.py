@@ -13,7 +13,7 @@ import torch
 
 import dhp_torch.envs as envs
 from dhp_torch.config import ConfigError
-from dhp_torch.delays import ConstantDelay, HistoryBuffer
+from dhp_torch.dynamics.delays import ConstantDelay, HistoryBuffer
 from tests.helpers import known_answer_plant
 from tests.test_api import TINY
 
@@ -65,7 +65,7 @@ def test_evaluate_on_the_env_equals_the_evaluation_on_the_plant(agent, obs):
 
 def test_a_time_varying_delay_is_followed_step_by_step(agent):
     """Evaluated under a random schedule τ(k) ∈ {1, 2}, the agent reads x(k−τ(k)) at the env's k."""
-    from dhp_torch.delays import RandomDelay
+    from dhp_torch.dynamics.delays import RandomDelay
 
     schedule = RandomDelay(1, 2, seed=3)
     assert len(set(schedule.sequence(agent.plant.horizon).tolist())) == 2
@@ -107,7 +107,7 @@ class StateOnlyEnv(gym.Env):
 def test_evaluate_on_a_foreign_env_keeps_the_history_from_x0(agent):
     """On an env that reveals only x(k) the metrics equal the simulator's on the same linear plant with
     φ(s) = x(0), and differ when the env's own past was not x(0): the agent assumed it was."""
-    from dhp_torch.simulate import simulate
+    from dhp_torch.dynamics.simulate import simulate
 
     plant = agent.plant
     nominal = known_answer_plant(horizon=plant.horizon)  # Example 1's A, Ad, B, x0, Q, R, γ²; F = 0, f = 0

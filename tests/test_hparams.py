@@ -10,7 +10,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from tensorboard.plugins.hparams import metadata
 from torch.utils.tensorboard import SummaryWriter
 
-from dhp_torch.hparams import flatten_config, log_hparams
+from dhp_torch.core.hparams import flatten_config, log_hparams
 
 METRICS = {
     "settling_time": 15,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import torch
 
-from dhp_torch.identification import identify_model, sample_transitions
-from dhp_torch.networks import ModelNet
+from dhp_torch.models.identification import identify_model, sample_transitions
+from dhp_torch.models.networks import ModelNet
 from tests.helpers import known_answer_plant
 
 
@@ -38,8 +38,8 @@ def test_identifies_a_linear_plant_accurately_and_freezes():
 
 def test_ensemble_identifies_each_member_as_its_own_run():
     """Member j of an ensemble identification equals a plain identification with member j's stream."""
-    from dhp_torch.identification import IdentificationSettings
-    from dhp_torch.networks import TanhNet
+    from dhp_torch.models.identification import IdentificationSettings
+    from dhp_torch.models.networks import TanhNet
 
     plant = known_answer_plant(uncertainty={"kind": "cos"}, H=[[0.1], [0.3]], E1=[[1.0, 0.0]])
     settings = IdentificationSettings(samples=600, iterations=8)

@@ -20,11 +20,11 @@ import torch
 from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.algorithms.dhp import DHP
 from dhp_torch.algorithms.hdp import HDP
-from dhp_torch.checkpoint import NetworkController
-from dhp_torch.delays import ConstantDelay
-from dhp_torch.networks import ActionNet, CriticNet
-from dhp_torch.simulate import simulate
-from dhp_torch.trainer import ADPTrainer, TrainerSettings
+from dhp_torch.dynamics.delays import ConstantDelay
+from dhp_torch.dynamics.simulate import simulate
+from dhp_torch.models.networks import ActionNet, CriticNet
+from dhp_torch.runs.checkpoint import NetworkController
+from dhp_torch.training.trainer import ADPTrainer, TrainerSettings
 from tests.helpers import FIXED_POINT, box_batch, exact_linear_model, known_answer_plant
 
 TOL = 0.01

@@ -1,9 +1,10 @@
-"""The house's layout: no import circle, few arrows up the floors, no god class (issue 19).
+"""The house's layout: layers as folders, no import circle, few arrows up the floors, no god class
+(issues 19 and 36).
 
-Imports are read with :mod:`ast` from the source, never by importing. A module-level import counts
-(also inside ``if``/``try`` at module level); imports under ``if TYPE_CHECKING:`` and imports inside
-functions do not: those run late, after every module is loaded, so they cannot close a circle at
-import time. The upward-arrow measure is reported for both.
+Imports are read with :mod:`ast` from the source, never by importing. Every import counts, also one
+inside a function (it runs late, but a circle it closes is a circle all the same); only imports under
+``if TYPE_CHECKING:`` do not. An import may sit in a function only for an optional heavy dependency
+(:data:`LATE_OK`); the others that sit there today are :data:`KNOWN_LATE`, which may only shrink.
 """
 
 from __future__ import annotations
@@ -11,61 +12,110 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-import pytest
-
 PACKAGE = Path(__file__).resolve().parents[1] / "dhp_torch"
 
-FLOORS: dict[int, tuple[str, ...]] = {
-    # Leaves: constants and plain helpers that import nothing of the package.
-    0: (
-        "constants",
-        "errors",
-        "divergence",
-        "artifacts",
-        "paper",
-        "metrics",
-        "verdict",
-        "hparams",
-        "observers",
-        "labels",
-        "lockstep",
-    ),
-    # The config's validation helpers and the run-folder plumbing built on them.
-    1: ("config", "paths", "presets", "runtime", "sweeps", "provenance"),
-    # The objects of the maths: plants, delays, networks, the state X.
-    2: ("plants", "delays", "networks", "state", "lm", "ensemble", "data", "phase"),
+FLOORS: dict[str, int] = {
+    # The face: the package root, the Python API and its tools, the Hydra apps, the report, export.
+    "dhp_torch": 6,
+    "api": 6,
+    "tools": 6,
+    "train": 6,
+    "evaluate": 6,
+    "analyze": 6,
+    "export": 6,
+    "exporting": 6,
+    "report": 6,
+    "benchmarks": 6,
+    # Leaves: constants and plain helpers that import nothing of the package above them.
+    "core": 0,
+    # The config's validation helpers and what is built on them.
+    "config": 1,
+    "cli_help": 1,
+    "core.presets": 1,
+    "core.runtime": 1,
+    "core.sweeps": 1,
+    "core.provenance": 1,
+    # The objects of the maths: plants, delays, networks, the state X, recordings, the clock.
+    "plants": 2,
+    "data": 2,
+    "dynamics.delays": 2,
+    "dynamics.state": 2,
+    "models": 2,
+    "variants.phase": 2,
     # What is built from them: algorithms, state sources, fits, identification, simulation,
-    # verification, checkpoints, and the analysis and bound computations.
-    3: (
-        "algorithms",
-        "sampling",
-        "fits",
-        "identification",
-        "simulate",
-        "verify",
-        "checkpoint",
-        "builders",
-        "bound",
-        "analysis",
-        "envs",
-        "cache",
-        "resume",
-        "figures",
-        "delay_estimate",
-        "terminal",
-        "warm_start",
-        "operating_box",
-    ),
+    # verification, run folders, and the analysis and bound computations.
+    "algorithms": 3,
+    "dynamics": 3,
+    "models.fits": 3,
+    "models.identification": 3,
+    "models.delay_estimate": 3,
+    "runs": 3,
+    "analysis": 3,
+    "envs": 3,
+    "variants": 3,
+    "training.verify": 3,
+    "training.warm_start": 3,
     # The loop of Algorithm 1 and its observers.
-    4: ("trainer", "fit_step", "members", "callbacks", "change"),
+    "training": 4,
     # The run's stages.
-    5: ("pipeline",),
-    # The faces: the package root, the Python API, the Hydra apps, the report.
-    6: ("__init__", "api", "tools", "train", "evaluate", "analyze", "export", "report", "benchmarks"),
+    "pipeline": 5,
 }
+"""A module's floor is that of its longest dotted prefix here (``dhp_torch.`` left out)."""
 
-MAX_UPWARD = 5
+MAX_UPWARD = 3
+MAX_TOP_MODULES = 12
+MAX_FILE_LINES = 500
 MAX_CLASS_LINES = 250
+
+LATE_OK = ("onnx", "onnxruntime", "onnxscript", "cvxpy", "gymnasium", "stable_baselines3", "matplotlib")
+"""Optional heavy dependencies: imported where they are used, so that the package loads without them."""
+
+LATE_OK_OWN = ("dhp_torch.envs",)
+"""The package's own Gymnasium adapters, which import gymnasium (an optional dependency) at their top."""
+
+KNOWN_LONG = {"analysis/bound.py", "config.py"}
+"""Files over MAX_FILE_LINES today: the bound (529 lines, not split by the relayout: it has no marked
+section to cut at), the config (being split into the package dhp_torch/config/). To shrink only."""
+
+KNOWN_LATE: set[tuple[str, str]] = {
+    ("dhp_torch.algorithms.classical", "control"),
+    ("dhp_torch.analysis.closed_loop", "control"),
+    ("dhp_torch.config", "difflib"),
+    ("dhp_torch.config", "errno"),
+    ("dhp_torch.config", "functools"),
+    ("dhp_torch.config", "hashlib"),
+    ("dhp_torch.config", "hydra.core.hydra_config"),
+    ("dhp_torch.config", "hydra.errors"),
+    ("dhp_torch.config", "hydra.types"),
+    ("dhp_torch.config", "hydra.utils"),
+    ("dhp_torch.config", "importlib"),
+    ("dhp_torch.config", "omegaconf"),
+    ("dhp_torch.config", "os"),
+    ("dhp_torch.config", "re"),
+    ("dhp_torch.config", "shutil"),
+    ("dhp_torch.config", "sys"),
+    ("dhp_torch.config", "traceback"),
+    ("dhp_torch.config", "yaml"),
+    ("dhp_torch.core.hparams", "torch.utils.tensorboard.summary"),
+    ("dhp_torch.core.runtime", "hydra.core.hydra_config"),
+    ("dhp_torch.data.files", "pandas"),
+    ("dhp_torch.data.recording", "hashlib"),
+    ("dhp_torch.dynamics.delays", "omegaconf"),
+    ("dhp_torch.evaluate", "hydra.core.hydra_config"),
+    ("dhp_torch.exporting.policy", "importlib.util"),
+    ("dhp_torch.pipeline.identify", "tqdm.auto"),
+    ("dhp_torch.pipeline.save", "omegaconf"),
+    ("dhp_torch.pipeline.save", "torch.utils.tensorboard"),
+    ("dhp_torch.report.jobs", "hydra.core.override_parser.overrides_parser"),
+    ("dhp_torch.runs.resume", "hydra.core.hydra_config"),
+    ("dhp_torch.runs.resume", "omegaconf"),
+    ("dhp_torch.training.callbacks", "tqdm.auto"),
+    ("dhp_torch.variants.phase", "scipy.optimize"),
+    ("dhp_torch.variants.terminal", "control"),
+}
+"""Imports inside functions today that are no optional heavy dependency (stdlib, hydra, tensorboard,
+control, …; none of the package's own): they may only go. A module of the config package counts as
+``dhp_torch.config``."""
 
 
 def _module_name(path: Path) -> str:
@@ -80,13 +130,34 @@ def _modules() -> dict[str, Path]:
 
 
 def _floor(module: str) -> int:
-    """The floor of ``dhp_torch.x.y``: the floor that names ``x`` (the root is a face)."""
-    parts = module.split(".")
-    key = "__init__" if len(parts) == 1 else parts[1]
-    for floor, names in FLOORS.items():
-        if key in names:
-            return floor
+    """The floor of ``dhp_torch.x.y``: that of its longest dotted prefix in :data:`FLOORS`."""
+    name = module.removeprefix("dhp_torch.") if module != "dhp_torch" else module
+    parts = name.split(".")
+    for end in range(len(parts), 0, -1):
+        prefix = ".".join(parts[:end])
+        if prefix in FLOORS:
+            return FLOORS[prefix]
     raise AssertionError(f"{module} has no floor in tests/test_layout.py: FLOORS")
+
+
+def _config_module(module: str) -> str:
+    """A module of the config package as ``dhp_torch.config``, else ``module``."""
+    return "dhp_torch.config" if module.startswith("dhp_torch.config.") else module
+
+
+def late_imports() -> list[tuple[str, str]]:
+    """(module, imported module) of every import inside a function, outside ``TYPE_CHECKING``."""
+    found = []
+    for module, path in _modules().items():
+        for f in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            for node in ast.walk(f):
+                if isinstance(node, ast.Import):
+                    found.extend((module, a.name) for a in node.names)
+                elif isinstance(node, ast.ImportFrom):
+                    found.append((module, "." * node.level + (node.module or "")))
+    return sorted(set(found))
 
 
 def _imports(path: Path, modules: dict[str, Path], *, in_functions: bool) -> set[str]:
@@ -140,8 +211,8 @@ def upward_arrows(*, in_functions: bool = False) -> list[tuple[str, str]]:
 
 
 def cycles() -> list[list[str]]:
-    """Every strongly connected set of more than one module (module-level imports)."""
-    graph = _graph()
+    """Every strongly connected set of more than one module (imports inside functions counted)."""
+    graph = _graph(in_functions=True)
     index: dict[str, int] = {}
     low: dict[str, int] = {}
     stack: list[str] = []
@@ -192,14 +263,40 @@ def test_every_module_has_a_floor() -> None:
         _floor(module)
 
 
-def test_no_import_circle() -> None:
+def test_no_import_circle_even_with_imports_in_functions() -> None:
     assert cycles() == []
 
 
-@pytest.mark.parametrize("in_functions", [False, True], ids=["module-level", "with-functions"])
-def test_few_arrows_run_up_the_floors(in_functions: bool) -> None:
-    arrows = upward_arrows(in_functions=in_functions)
+def test_few_arrows_run_up_the_floors() -> None:
+    arrows = upward_arrows(in_functions=True)
     assert len(arrows) <= MAX_UPWARD, arrows
+
+
+def test_an_import_sits_in_a_function_only_for_an_optional_heavy_dependency() -> None:
+    late = [
+        (m, i)
+        for m, i in late_imports()
+        if i.split(".")[0] not in LATE_OK
+        and not i.startswith(LATE_OK_OWN)
+        and (_config_module(m), i) not in KNOWN_LATE
+    ]
+    assert late == []
+    own = [(m, i) for m, i in late_imports() if i.startswith("dhp_torch") and not i.startswith(LATE_OK_OWN)]
+    assert own == []
+
+
+def test_layers_are_folders_with_few_modules_at_the_top() -> None:
+    top = sorted(p.name for p in PACKAGE.glob("*.py"))
+    assert len(top) <= MAX_TOP_MODULES, top
+
+
+def test_no_file_over_500_lines() -> None:
+    long = {
+        str(p.relative_to(PACKAGE))
+        for p in PACKAGE.rglob("*.py")
+        if len(p.read_text(encoding="utf-8").splitlines()) > MAX_FILE_LINES
+    }
+    assert long <= KNOWN_LONG, sorted(long - KNOWN_LONG)
 
 
 def test_no_class_over_250_lines() -> None:
@@ -233,7 +330,9 @@ def test_lower_modules_never_import_the_package_root() -> None:
 
 
 def test_the_trainer_never_imports_its_observers() -> None:
-    assert "dhp_torch.callbacks" not in _imports(PACKAGE / "trainer.py", _modules(), in_functions=True)
+    assert "dhp_torch.training.callbacks" not in _imports(
+        PACKAGE / "training" / "trainer.py", _modules(), in_functions=True
+    )
 
 
 def test_the_config_stays_at_the_edge() -> None:
@@ -243,7 +342,13 @@ def test_the_config_stays_at_the_edge() -> None:
     Their settings classes are built from one plain mapping (a config section) at the edge
     (:mod:`dhp_torch.pipeline.settings`).
     """
-    lower = ("trainer.py", "fit_step.py", "sampling.py", "ensemble.py", "identification.py")
+    lower = (
+        "training/trainer.py",
+        "training/fit_step.py",
+        "dynamics/sampling.py",
+        "models/ensemble.py",
+        "models/identification.py",
+    )
     stages = ("pipeline/identify.py", "pipeline/train.py", "pipeline/evaluate.py")
     for name in (*lower, *stages):
         source = (PACKAGE / name).read_text(encoding="utf-8")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from dhp_torch.analysis import _radii, linearize, model_matrices
+from dhp_torch.analysis.closed_loop import _radii, linearize, model_matrices
 from dhp_torch.config import ConfigError
 from dhp_torch.plants.model import ModelPlant
 from tests.test_analysis import _radius_by_hand

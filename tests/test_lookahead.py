@@ -19,8 +19,8 @@ import torch
 
 from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.algorithms.dhp import DHP
-from dhp_torch.delays import ConstantDelay, RandomDelay
-from dhp_torch.networks import ActionNet, CriticNet
+from dhp_torch.dynamics.delays import ConstantDelay, RandomDelay
+from dhp_torch.models.networks import ActionNet, CriticNet
 from tests.helpers import (
     assert_refused_before_work,
     box_batch,
@@ -114,10 +114,10 @@ def test_a_state_whose_look_ahead_leaves_the_region_does_not_count():
     """On an unstable plant (A = 1.6 I, u = 0 at i = 0) the look-ahead of τ = 3 steps leaves twice the box
     for states whose x̂(k+1) stays inside: the critic fit counts the states whose every look-ahead
     state is inside, and reach() is the largest |x| of x̂(k+1) … x̂(m+1)."""
-    from dhp_torch.fit_step import FitStep
-    from dhp_torch.members import MemberBook
-    from dhp_torch.trainer import TrainerSettings
-    from dhp_torch.verify import VerifySettings
+    from dhp_torch.training.fit_step import FitStep
+    from dhp_torch.training.members import MemberBook
+    from dhp_torch.training.trainer import TrainerSettings
+    from dhp_torch.training.verify import VerifySettings
 
     plant = known_answer_plant(A=[[1.6, 0.0], [0.0, 1.6]], Ad=[[0.1, 0.0], [0.0, 0.1]])
     delay = ConstantDelay(3)

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from dhp_torch.metrics import cost, settling_band, settling_time, steady_state_error, summarize
+from dhp_torch.core.metrics import cost, settling_band, settling_time, steady_state_error, summarize
 
 
 def test_settling_time_is_last_exit_from_band():

@@ -25,13 +25,13 @@ import torch
 
 from dhp_torch.algorithms.dhp import DHP
 from dhp_torch.algorithms.hdp import HDP
-from dhp_torch.delays import ConstantDelay
-from dhp_torch.ensemble import FLOOR, ModelEnsemble, cholesky, lowest_eigenvalue
-from dhp_torch.identification import IdentificationSettings, identify_model
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet
+from dhp_torch.dynamics.delays import ConstantDelay
+from dhp_torch.dynamics.state import delayed, shift
+from dhp_torch.models.ensemble import FLOOR, ModelEnsemble, cholesky, lowest_eigenvalue
+from dhp_torch.models.identification import IdentificationSettings, identify_model
+from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.plants import DelayedLinearPlant
-from dhp_torch.state import delayed, shift
-from dhp_torch.trainer import ADPTrainer, TrainerSettings
+from dhp_torch.training.trainer import ADPTrainer, TrainerSettings
 from tests.helpers import FIXED_POINT, Quadratic, box_batch, known_answer_plant, linear_net
 from tests.test_uncertainty import (
     A,
@@ -252,8 +252,8 @@ ENSEMBLE = ["algo.uncertainty=ensemble", "algo.models=2"]
 
 def test_a_run_identifies_saves_and_reuses_the_ensemble(compose_cfg, tmp_path):
     from dhp_torch import train
-    from dhp_torch.checkpoint import load_model, load_networks
     from dhp_torch.config import ConfigError
+    from dhp_torch.runs.checkpoint import load_model, load_networks
     from tests.test_train import TINY
 
     train.run(compose_cfg("train", [*TINY, *ENSEMBLE]), out_dir=tmp_path / "a")

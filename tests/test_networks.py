@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet
+from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet
 
 
 @pytest.mark.parametrize("bias", [True, False])
@@ -84,7 +84,7 @@ def test_bad_sizes_name_their_key(compose_cfg, tmp_path, key, value):
 
 def _theta_jacobian(net, X, V, W, c=None):
     """The network output at X as a function of the LM's flat parameter vector (V, W[, c]), member 0."""
-    from dhp_torch.lm import _forward, _inputs
+    from dhp_torch.models.lm import _forward, _inputs
 
     Xt = _inputs(net, X)
     shapes = [V.shape[1:], W.shape[1:]] + ([c.shape[1:]] if c is not None else [])
@@ -103,7 +103,7 @@ def _theta_jacobian(net, X, V, W, c=None):
 @pytest.mark.parametrize("offset", [False, True])
 def test_linear_part_gauss_newton_matrix_is_jt_omega_j(offset):
     """The LM's normal equations with the linear part L z: A = JᵀΩJ and JᵀΩr from autograd's Jacobian."""
-    from dhp_torch.lm import gauss_newton
+    from dhp_torch.models.lm import gauss_newton
 
     torch.manual_seed(0)
     net = CriticNet(5, 5, hidden=3, linear=True)
@@ -125,7 +125,7 @@ def test_linear_part_gauss_newton_matrix_is_jt_omega_j(offset):
 
 def test_linear_critic_reaches_the_full_rank_of_2pz():
     """λ = 2Pz of a window (n(b+1) = 10 > hidden = 4): the linear part fits it, eq. (23) alone cannot."""
-    from dhp_torch.lm import fit_least_squares
+    from dhp_torch.models.lm import fit_least_squares
 
     g = torch.Generator().manual_seed(0)
     M = torch.randn(10, 10, generator=g, dtype=torch.float64)
@@ -143,7 +143,7 @@ def test_linear_critic_reaches_the_full_rank_of_2pz():
 
 
 def test_linear_part_keeps_zero_and_round_trips(tmp_path):
-    from dhp_torch.checkpoint import load_networks, save_networks
+    from dhp_torch.runs.checkpoint import load_networks, save_networks
 
     torch.manual_seed(0)
     critic = CriticNet(6, 6, hidden=8, members=2, linear=True)
@@ -182,7 +182,7 @@ def _wide_phase_critic(members: int = 2, seed: int = 0, phase: int = 3):
 
 def test_the_schur_step_is_the_dense_step():
     """The output block's M ⊗ I solved apart gives the dense Cholesky step to rounding, at every damping."""
-    from dhp_torch import lm
+    from dhp_torch.models import lm
 
     net, X, T, tau = _wide_phase_critic()
     E = net.members
@@ -214,7 +214,7 @@ def test_the_schur_step_is_the_dense_step():
 def test_a_wide_fit_through_the_schur_step_is_the_dense_fit(monkeypatch):
     """fit_least_squares above :data:`SCHUR_MIN` (the structured step, its ridge, its per-member accept)
     ends where the same fit with the dense step ends."""
-    from dhp_torch import lm
+    from dhp_torch.models import lm
 
     fits = []
     for schur_min in (10**9, 1):

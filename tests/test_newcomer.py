@@ -14,14 +14,15 @@ import pytest
 import torch
 
 from dhp_torch import evaluate, load
-from dhp_torch.analysis import AnalysisSettings, analyze
+from dhp_torch.analysis.closed_loop import AnalysisSettings
+from dhp_torch.analysis.stage import analyze
 from dhp_torch.api import DHP
-from dhp_torch.builders import make_delay, make_plant
 from dhp_torch.config import ConfigError, hydra_error_line, run_name
+from dhp_torch.core.observers import StepProgress
+from dhp_torch.core.paths import check_name
+from dhp_torch.core.runtime import configure
 from dhp_torch.data import record_plant, to_table, write_table
-from dhp_torch.observers import StepProgress
-from dhp_torch.paths import check_name
-from dhp_torch.runtime import configure
+from dhp_torch.dynamics.builders import make_delay, make_plant
 from tests.test_analysis import SMALL
 from tests.test_security import TINY, TINY_CLI, snapshot
 
@@ -189,11 +190,14 @@ def test_analysis_says_what_it_will_do_then_each_step(runs, tmp_path):
 @pytest.mark.parametrize(
     ("delay", "name"),
     [
-        ({"_target_": "dhp_torch.delays.ConstantDelay", "tau": 2}, "example1_dhp_tau2"),
-        ({"_target_": "dhp_torch.delays.EstimatedDelay", "max": 5, "tau": None}, "example1_dhp_tau-estimate"),
-        ({"_target_": "dhp_torch.delays.RandomDelay", "a": 1, "b": 5}, "example1_dhp_rand1-5"),
-        ({"_target_": "dhp_torch.delays.TimeVaryingDelay", "a": 1, "b": 4}, "example1_dhp_tv1-4"),
-        ({"_target_": "dhp_torch.delays.ConstantDelays", "taus": [1, 2]}, "example1_dhp_taus1-2"),
+        ({"_target_": "dhp_torch.dynamics.delays.ConstantDelay", "tau": 2}, "example1_dhp_tau2"),
+        (
+            {"_target_": "dhp_torch.dynamics.delays.EstimatedDelay", "max": 5, "tau": None},
+            "example1_dhp_tau-estimate",
+        ),
+        ({"_target_": "dhp_torch.dynamics.delays.RandomDelay", "a": 1, "b": 5}, "example1_dhp_rand1-5"),
+        ({"_target_": "dhp_torch.dynamics.delays.TimeVaryingDelay", "a": 1, "b": 4}, "example1_dhp_tv1-4"),
+        ({"_target_": "dhp_torch.dynamics.delays.ConstantDelays", "taus": [1, 2]}, "example1_dhp_taus1-2"),
     ],
 )
 def test_a_run_folder_is_named_by_plant_algorithm_and_delay(delay, name):

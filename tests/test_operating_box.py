@@ -6,17 +6,17 @@ import numpy as np
 import pytest
 import torch
 
-from dhp_torch import operating_box as ob
 from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.api import DHP, load
 from dhp_torch.benchmarks.dynamics import bilinear_cubic
-from dhp_torch.builders import linear_plant
 from dhp_torch.data import record_plant
-from dhp_torch.delays import ConstantDelay
+from dhp_torch.dynamics import operating_box as ob
+from dhp_torch.dynamics.builders import linear_plant
+from dhp_torch.dynamics.delays import ConstantDelay
+from dhp_torch.dynamics.simulate import Trajectory
 from dhp_torch.pipeline.evaluate import box_use
 from dhp_torch.pipeline.source import Source
 from dhp_torch.plants import DataPlant
-from dhp_torch.simulate import Trajectory
 from tests.test_api import TINY
 
 MATRICES = {

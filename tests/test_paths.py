@@ -7,10 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from dhp_torch import artifacts, paths, train
-from dhp_torch.cache import TrainingCache
+from dhp_torch import train
 from dhp_torch.config import ConfigError, job_dirname
+from dhp_torch.core import artifacts, paths
 from dhp_torch.plants import build_plant
+from dhp_torch.runs.cache import TrainingCache
 
 from .test_cache import TINY
 

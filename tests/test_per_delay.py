@@ -12,10 +12,10 @@ import pytest
 import torch
 
 from dhp_torch.algorithms.dhp import DHP
-from dhp_torch.delays import ConstantDelay, ConstantDelays
-from dhp_torch.ensemble import ModelEnsemble
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet
-from dhp_torch.sampling import StateBatch
+from dhp_torch.dynamics.delays import ConstantDelay, ConstantDelays
+from dhp_torch.dynamics.sampling import StateBatch
+from dhp_torch.models.ensemble import ModelEnsemble
+from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet
 from tests.helpers import assert_gauss_newton_is_jt_omega_j, box_batch, known_answer_plant
 
 DELAYS = (1, 3)
@@ -67,7 +67,7 @@ def test_per_delay_gauss_newton_matrix_is_jt_omega_j():
 
 def test_per_delay_critic_holds_a_different_costate_per_delay():
     """λ = 2P_τ z with P_1 ≠ P_3 (rank 6 > hidden 4 each): per delay fits both, one linear part cannot."""
-    from dhp_torch.lm import fit_least_squares
+    from dhp_torch.models.lm import fit_least_squares
 
     g = torch.Generator().manual_seed(0)
     P = []
@@ -149,8 +149,8 @@ def test_the_action_weighs_every_delay_at_every_state(uncertainty):
 
 
 def test_per_delay_round_trips_and_a_damaged_spec_is_refused(tmp_path):
-    from dhp_torch.checkpoint import load_networks, save_networks
     from dhp_torch.config import ConfigError
+    from dhp_torch.runs.checkpoint import load_networks, save_networks
 
     critic = _critic(6, members=2)
     model, action = ModelNet(2, 1), ActionNet(6, 1, members=2)
@@ -202,7 +202,7 @@ def test_a_per_delay_training_runs_saves_and_loads(compose_cfg, tmp_path):
     read each state's τ (a fit that ignored it would refuse), and the run loads with the same blocks."""
     from dhp_torch import train
     from dhp_torch.api import load
-    from dhp_torch.checkpoint import load_networks
+    from dhp_torch.runs.checkpoint import load_networks
     from tests.test_train import TINY
 
     cfg = compose_cfg(

@@ -1,4 +1,5 @@
-"""The phase-aware class (:mod:`dhp_torch.phase`): ω from samples, clocked windows, scheduled networks."""
+"""The phase-aware class (:mod:`dhp_torch.variants.phase`): ω from samples, clocked windows, scheduled
+networks."""
 
 from __future__ import annotations
 
@@ -8,8 +9,16 @@ import numpy as np
 import pytest
 import torch
 
-from dhp_torch.networks import ActionNet, ModelNet, TanhNet
-from dhp_torch.phase import clock, clocked, draw_phases, estimate_omega, harmonics, rotate, window_clocks
+from dhp_torch.models.networks import ActionNet, ModelNet, TanhNet
+from dhp_torch.variants.phase import (
+    clock,
+    clocked,
+    draw_phases,
+    estimate_omega,
+    harmonics,
+    rotate,
+    window_clocks,
+)
 
 F64 = torch.float64
 
@@ -82,7 +91,7 @@ def test_phase_network_linear_part_is_the_scheduled_gain():
 @pytest.mark.parametrize("offset", [False, True])
 def test_phase_gauss_newton_matrix_is_jt_omega_j_of_the_network(offset):
     """The LM's JᵀΩJ and JᵀΩr of a phase-aware network, against autograd through its own forward."""
-    from dhp_torch.lm import gauss_newton
+    from dhp_torch.models.lm import gauss_newton
 
     net = _phase_net(h=2)
     g = torch.Generator().manual_seed(3)
@@ -125,7 +134,7 @@ def test_phase_gauss_newton_matrix_is_jt_omega_j_of_the_network(offset):
 
 
 def _samples(plant, N=10_000, seed=0):  # model.samples by default
-    from dhp_torch.identification import sample_transitions
+    from dhp_torch.models.identification import sample_transitions
 
     x, x_del, u, x_next, k = sample_transitions(
         plant, N, 10_000, torch.Generator().manual_seed(seed), steps=True
@@ -137,7 +146,7 @@ def _samples(plant, N=10_000, seed=0):  # model.samples by default
 def test_omega_is_learnt_from_the_samples(name, omega):
     """F(k) = cos k, sin k (Example 2 with its nonlinear f), sin(k·dt) with dt = 0.05: ω to 1e-6, a grid
     step (7.9e-5) alone would be off by up to half of it and lose the phase over 10⁴ steps."""
-    from dhp_torch.builders import make_plant
+    from dhp_torch.dynamics.builders import make_plant
 
     w, record = estimate_omega(*_samples(make_plant(name)))
     assert abs(w - omega) < 1e-6
@@ -146,7 +155,7 @@ def test_omega_is_learnt_from_the_samples(name, omega):
 
 
 def test_a_plant_without_a_periodic_F_shows_no_phase_gain():
-    from dhp_torch.builders import make_plant
+    from dhp_torch.dynamics.builders import make_plant
 
     _, record = estimate_omega(*_samples(make_plant("example1", uncertainty={"kind": "zero"})))
     assert record["phased_mse"] > 0.5 * record["blind_mse"] or record["blind_mse"] < 1e-20
@@ -156,8 +165,8 @@ def test_phase_model_is_identified_far_better_than_the_phase_blind_one():
     """Example 1 (Ad ≠ 0, F = cos k ≠ 0): the model that reads the clock fits x(k+1) to a validation
     MSE below 1e-3 of the phase-blind model's on the same samples; each member learns its own ω, as a
     run of its own would."""
-    from dhp_torch.builders import make_plant
-    from dhp_torch.identification import IdentificationSettings, identify_model
+    from dhp_torch.dynamics.builders import make_plant
+    from dhp_torch.models.identification import IdentificationSettings, identify_model
 
     plant = make_plant("example1")
     s = IdentificationSettings(samples=3000, iterations=20, gn_samples=1000)
@@ -206,7 +215,7 @@ def test_the_model_steps_its_clock_exactly_and_reads_only_x_k_clock():
 
 @pytest.mark.parametrize("kind", ["current", "window"])
 def test_the_views_read_the_clock_of_x_k_last(kind):
-    from dhp_torch.state import build_state
+    from dhp_torch.dynamics.state import build_state
 
     view = build_state(kind, 2, 2, phase=3, delayed=kind == "window")
     window = torch.randn(3, 4, 3, 4, dtype=F64)  # (members, batch, L, n + 2)
@@ -226,10 +235,10 @@ def test_the_views_read_the_clock_of_x_k_last(kind):
 
 
 def test_the_model_plant_and_the_controller_read_the_clock_of_step_k():
-    from dhp_torch.builders import make_plant
-    from dhp_torch.checkpoint import NetworkController
+    from dhp_torch.dynamics.builders import make_plant
+    from dhp_torch.dynamics.state import build_state
     from dhp_torch.plants.model import ModelPlant
-    from dhp_torch.state import build_state
+    from dhp_torch.runs.checkpoint import NetworkController
 
     plant = make_plant("example1")
     torch.manual_seed(0)
@@ -262,8 +271,8 @@ def test_the_model_plant_and_the_controller_read_the_clock_of_step_k():
 
 
 def test_phased_box_states_have_drawn_clocks_and_survive_a_resume():
-    from dhp_torch.delays import ConstantDelay
-    from dhp_torch.sampling import BoxStates
+    from dhp_torch.dynamics.delays import ConstantDelay
+    from dhp_torch.dynamics.sampling import BoxStates
 
     box = torch.tensor([1.5, 1.5], dtype=F64)
     gens = [torch.Generator().manual_seed(s) for s in (0, 1)]
@@ -285,8 +294,8 @@ def test_phased_box_states_have_drawn_clocks_and_survive_a_resume():
 
 
 def test_phased_rollouts_carry_the_exact_clock():
-    from dhp_torch.delays import ConstantDelay
-    from dhp_torch.sampling import TrajectoryStates
+    from dhp_torch.dynamics.delays import ConstantDelay
+    from dhp_torch.dynamics.sampling import TrajectoryStates
 
     torch.manual_seed(0)
     model = ModelNet(2, 1, phase=1, omega=0.8)
@@ -316,9 +325,9 @@ def test_phase_aware_window_controller_beats_the_phase_blind_one_and_survives_a_
     the ω it learnt, the blind one nothing of F, the LQR A, Ad, B with F = 0). A load gives the same u."""
     from dhp_torch import DHP, load
     from dhp_torch.algorithms.classical import AugmentedLQR
-    from dhp_torch.builders import make_plant
-    from dhp_torch.delays import ConstantDelay
-    from dhp_torch.simulate import simulate
+    from dhp_torch.dynamics.builders import make_plant
+    from dhp_torch.dynamics.delays import ConstantDelay
+    from dhp_torch.dynamics.simulate import simulate
 
     budget = dict(samples=3000, iterations=20, i_max=8, states=512, eval_states=64, progress=False)
     J = {}
@@ -365,7 +374,7 @@ def test_a_bad_phase_setting_is_one_line_naming_its_key(settings, key, allowed):
 def test_growth_rate_is_the_spectral_radius_of_a_constant_loop_and_of_a_period():
     """A constant loop: its spectral radius. Two stable matrices (ρ = 0.5 each) alternated: the loop
     grows by √ρ(M₂M₁) ≈ 2.1 per step, which no frozen-time radius shows."""
-    from dhp_torch.analysis import growth_rate, spectral_radius
+    from dhp_torch.analysis.closed_loop import growth_rate, spectral_radius
 
     g = np.random.default_rng(0)
     M = g.normal(size=(4, 4)) * 0.4
@@ -377,9 +386,9 @@ def test_growth_rate_is_the_spectral_radius_of_a_constant_loop_and_of_a_period()
 
 
 def test_recorded_data_without_steps_is_refused_for_a_phase_aware_model():
-    from dhp_torch.builders import make_plant
     from dhp_torch.config import ConfigError
-    from dhp_torch.identification import IdentificationSettings, identify_model
+    from dhp_torch.dynamics.builders import make_plant
+    from dhp_torch.models.identification import IdentificationSettings, identify_model
 
     plant = make_plant("example1")
     x = torch.zeros(50, 2, dtype=F64)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import torch
 
 from dhp_torch import make_delay, make_plant
-from dhp_torch.checkpoint import NetworkController
-from dhp_torch.networks import ActionNet
+from dhp_torch.models.networks import ActionNet
 from dhp_torch.pipeline.evaluate import diverged_metrics, evaluate_trained, evaluation
+from dhp_torch.runs.checkpoint import NetworkController
 
 CONVERGED = {"status": "converged", "verified": True, "iterations": 5}
 DIVERGED = {"status": "diverged", "verified": False, "iterations": 5}

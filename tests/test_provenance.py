@@ -13,7 +13,8 @@ import pytest
 import torch
 
 import dhp_torch
-from dhp_torch import evaluate, provenance, train
+from dhp_torch import evaluate, train
+from dhp_torch.core import provenance
 
 from .test_cache import TINY
 

@@ -13,7 +13,7 @@ import torch
 
 from dhp_torch import ConfigError, load, train
 from dhp_torch.api import DHP
-from dhp_torch.cache import training_key
+from dhp_torch.runs.cache import training_key
 from tests.test_reliability4_lock import held_elsewhere
 from tests.test_security import TINY, TINY_CLI
 
@@ -167,7 +167,8 @@ def test_predict_refuses_nan_and_a_3d_state(trained, x, x_del, words):
 
 
 def test_simulate_checks_its_inputs():
-    from dhp_torch import make_plant, simulate
+    from dhp_torch import make_plant
+    from dhp_torch.dynamics import simulate
 
     plant = make_plant("example1")
     with pytest.raises(ConfigError, match="≥ 0") as info:
@@ -243,8 +244,8 @@ def test_evaluate_takes_threads(compose_cfg, tmp_path):
 
 # Resume from the run folder alone --------------------------------------------------------------------
 def test_resume_from_the_run_folder_alone_reads_its_own_config(compose_cfg, tmp_path, monkeypatch):
-    from dhp_torch.callbacks import LogCallback
-    from dhp_torch.resume import resumed_config
+    from dhp_torch.runs.resume import resumed_config
+    from dhp_torch.training.callbacks import LogCallback
 
     original = [*TINY_CLI, "seed=3", "trainer.i_max=3", "trainer.eps=0", "delay.tau=1"]
     whole = train.run(compose_cfg("train", original), out_dir=tmp_path / "whole")

@@ -12,10 +12,10 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from dhp_torch import analysis, analyze, export, load, train
-from dhp_torch.analysis import AnalysisSettings
+from dhp_torch import analyze, export, load, train
+from dhp_torch.analysis import stage as analysis
+from dhp_torch.analysis.closed_loop import AnalysisSettings
 from dhp_torch.api import DHP
-from dhp_torch.builders import config_file, make_delay, make_plant
 from dhp_torch.config import ConfigError
 from dhp_torch.data import (
     EXCERPT,
@@ -26,9 +26,10 @@ from dhp_torch.data import (
     transitions,
     write_table,
 )
-from dhp_torch.delay_estimate import estimate_delay
-from dhp_torch.identification import IdentificationSettings, identify_model
-from dhp_torch.networks import ModelNet
+from dhp_torch.dynamics.builders import config_file, make_delay, make_plant
+from dhp_torch.models.delay_estimate import estimate_delay
+from dhp_torch.models.identification import IdentificationSettings, identify_model
+from dhp_torch.models.networks import ModelNet
 from dhp_torch.plants import DataPlant
 from tests.helpers import assert_refused_before_work
 from tests.test_security import TINY, TINY_CLI, snapshot

@@ -20,18 +20,18 @@ import dhp_torch.evaluate as evaluate_app
 import dhp_torch.export as export_app
 from dhp_torch import train
 from dhp_torch.api import DHP
-from dhp_torch.artifacts import LOCK_FILE
-from dhp_torch.builders import make_delay, make_plant
 from dhp_torch.config import ConfigError
+from dhp_torch.core.artifacts import LOCK_FILE
 from dhp_torch.data import record_plant, to_table, write_table
-from dhp_torch.resume import resumed_config
+from dhp_torch.dynamics.builders import make_delay, make_plant
+from dhp_torch.runs.resume import resumed_config
 from tests.test_security import TINY, TINY_CLI
 
 REPO = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
 SMALL_ANALYSIS = ["histories=1", "F_values=2", "F_sequences=1", "schedules=1", "restarts=1", "iterations=30"]
 HOLD = (
-    "import sys; from dhp_torch.artifacts import RunLock; "
+    "import sys; from dhp_torch.core.artifacts import RunLock; "
     "RunLock(sys.argv[1]); print('held', flush=True); sys.stdin.read()"
 )
 
@@ -150,7 +150,7 @@ import os, runpy, signal, sys
 point = sys.argv.pop(1)
 kill = lambda *args, **kwargs: os.kill(os.getpid(), signal.SIGKILL)
 if point == "identification":
-    import dhp_torch.identification as module
+    import dhp_torch.models.identification as module
 
     module.identify_model = kill
 elif point == "evaluation":
@@ -158,7 +158,7 @@ elif point == "evaluation":
 
     module.write_evaluation = kill
 else:  # right after the checkpoint of iteration `point`
-    from dhp_torch.callbacks import CheckpointCallback
+    from dhp_torch.training.callbacks import CheckpointCallback
 
     saved = CheckpointCallback.on_iteration_end
 

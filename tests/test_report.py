@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dhp_torch.labels import DUAL_MODE_CHOICE
+from dhp_torch.core.labels import DUAL_MODE_CHOICE
 from dhp_torch.report import build_report, convergence_curves, find_jobs, load_job, main, row_key
 from dhp_torch.report.records import SAMPLES_AND_CLOCK, SAMPLES_CLOCK_AND_DELAY
 
@@ -23,16 +23,22 @@ TARGET = {
     "hdp": "dhp_torch.algorithms.hdp.HDP",
     "output_feedback": "dhp_torch.algorithms.classical.OutputFeedback",
     "lqr": "dhp_torch.algorithms.classical.AugmentedLQR",
-    "clairvoyant": "dhp_torch.bound.Clairvoyant",
+    "clairvoyant": "dhp_torch.analysis.bound.Clairvoyant",
     "stochastic_lqr": "dhp_torch.algorithms.stochastic_lqr.StochasticLQR",
 }
 
 
 def delay_cfg(label: str) -> dict:
     if label.startswith("tau="):
-        return {"_target_": "dhp_torch.delays.ConstantDelay", "tau": int(label[4:]), "unit": "steps"}
+        return {"_target_": "dhp_torch.dynamics.delays.ConstantDelay", "tau": int(label[4:]), "unit": "steps"}
     a, b = label[5:-1].split(",")
-    return {"_target_": "dhp_torch.delays.RandomDelay", "a": int(a), "b": int(b), "seed": 0, "unit": "steps"}
+    return {
+        "_target_": "dhp_torch.dynamics.delays.RandomDelay",
+        "a": int(a),
+        "b": int(b),
+        "seed": 0,
+        "unit": "steps",
+    }
 
 
 def write_hydra(
@@ -483,8 +489,8 @@ def test_figure_titles_say_what_was_aggregated(example1, tmp_path, monkeypatch):
 def test_checkpoint_names_cannot_lead_a_figure_out(compose_cfg, tmp_path):
     """A crafted networks.pt (meta.algo='dhp/../../x') evaluated, then reported: every file stays inside."""
     from dhp_torch import evaluate
-    from dhp_torch.checkpoint import save_networks
-    from dhp_torch.networks import ActionNet
+    from dhp_torch.models.networks import ActionNet
+    from dhp_torch.runs.checkpoint import save_networks
 
     run = tmp_path / "crafted"
     save_networks(

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from dhp_torch import train
-from dhp_torch.callbacks import LogCallback
 from dhp_torch.config import ConfigError
+from dhp_torch.training.callbacks import LogCallback
 
 REPO = Path(__file__).resolve().parent.parent
 SETTINGS = [

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import torch
 
-from dhp_torch.delays import RandomDelay
-from dhp_torch.sampling import DelayDraws, TrajectoryStates, delayed
+from dhp_torch.dynamics.delays import RandomDelay
+from dhp_torch.dynamics.sampling import DelayDraws, TrajectoryStates, delayed
 from tests.helpers import A_KA, AD_KA, B_KA, exact_linear_model
 
 

@@ -18,8 +18,8 @@ import torch
 
 from dhp_torch import ConfigError, load, train
 from dhp_torch.api import DHP
-from dhp_torch.checkpoint import MODEL_FILE, NETWORKS_FILE, load_networks, trained_controller
-from dhp_torch.resume import RUN_CONFIG
+from dhp_torch.runs.checkpoint import MODEL_FILE, NETWORKS_FILE, load_networks, trained_controller
+from dhp_torch.runs.resume import RUN_CONFIG
 
 TINY = {
     "samples": 100,
@@ -80,7 +80,7 @@ ATTACKS = {  # the review's cases, and the ways around a naive check
     "numpy.save": ("algo.critic.bias", lambda v: _call("numpy.save", str(v / "n.npy"), [1])),
     "foreign plant class": ("plant._target_", lambda v: "collections.OrderedDict"),
     "own class, wrong place": ("algo._target_", lambda v: "dhp_torch.plants.DelayedLinearPlant"),
-    "a delay in the critic": ("algo.critic._target_", lambda v: "dhp_torch.delays.ConstantDelay"),
+    "a delay in the critic": ("algo.critic._target_", lambda v: "dhp_torch.dynamics.delays.ConstantDelay"),
     "Hydra key without _target_": ("algo.critic._args_", lambda v: [str(v / "victim.txt"), "w"]),
     "interpolation builds a target": (
         "algo.critic.init",
@@ -158,7 +158,7 @@ def test_controller_trained_refuses_a_damaged_but_loadable_networks_pt(trained_r
     payload = _payload(run)
     DAMAGE[damage](payload)
     torch.save(payload, run / NETWORKS_FILE)
-    from dhp_torch.builders import make_plant
+    from dhp_torch.dynamics.builders import make_plant
 
     with pytest.raises(ConfigError) as info:
         trained_controller(make_plant("example1"), run_dir=str(run))
@@ -193,7 +193,7 @@ def test_a_cache_entry_with_matching_checksums_but_damaged_networks_is_trained_a
     key = json.loads((entry / "key").read_text())
     key["files"][NETWORKS_FILE] = hashlib.sha256((entry / NETWORKS_FILE).read_bytes()).hexdigest()
     (entry / "key").write_text(json.dumps(key))
-    with caplog.at_level(logging.WARNING, logger="dhp_torch.cache"):
+    with caplog.at_level(logging.WARNING, logger="dhp_torch.runs.cache"):
         again = train.run(compose_cfg("train", overrides), out_dir=tmp_path / "again")
     assert any("discarding" in r.getMessage() and "memory" in r.getMessage() for r in caplog.records)
     assert "reused_from" not in again["training"] and again["cost"] == first["cost"]

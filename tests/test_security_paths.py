@@ -21,10 +21,10 @@ import pytest
 
 from dhp_torch import ConfigError, load, make_delay, make_plant
 from dhp_torch.api import DHP
-from dhp_torch.builders import config_file
 from dhp_torch.config import CONFIG_DIR, check_choices, check_run_data
+from dhp_torch.core.paths import existing_file
 from dhp_torch.data import record_plant
-from dhp_torch.paths import existing_file
+from dhp_torch.dynamics.builders import config_file
 from dhp_torch.plants import DataPlant
 from tests.test_security import TINY, snapshot, tamper
 
@@ -83,7 +83,7 @@ def test_config_file_refuses_a_symlink_out_of_its_group(outside, tmp_path, monke
     configs = tmp_path / "configs"
     shutil.copytree(CONFIG_DIR / "plant", configs / "plant")
     (configs / "plant" / "link.yaml").symlink_to(outside["root"] / "evil.yaml")
-    monkeypatch.setattr("dhp_torch.presets.CONFIG_DIR", configs)
+    monkeypatch.setattr("dhp_torch.core.presets.CONFIG_DIR", configs)
     assert config_file("plant", "example1")["name"] == "example1"
     with pytest.raises(ConfigError, match=r"leads outside"):
         config_file("plant", "link")
@@ -145,7 +145,7 @@ def test_the_run_folder_check_allows_what_the_package_writes():
     check_run_data({"plant": {**plant, "f": "dhp_torch.plants.nonlinearities:example2"}}, "r")
     check_run_data({"plant": {**plant, "simulator": "mine:sim"}}, "r", trusted=["mine:sim"])
     own_module = "dhp_torch.plants.nonlinearities"
-    for bad in ("dhp_torch.train:main", "dhp_torch.artifacts:write_json", f"{own_module}:a.b"):
+    for bad in ("dhp_torch.train:main", "dhp_torch.core.artifacts:write_json", f"{own_module}:a.b"):
         with pytest.raises(ConfigError, match=r"'plant.simulator'"):
             check_run_data({"plant": {**plant, "simulator": bad}}, "r")
 

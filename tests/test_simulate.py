@@ -8,9 +8,9 @@ import pytest
 import torch
 
 from dhp_torch.algorithms.classical import AugmentedLQR, OutputFeedback, ZeroController, augment
-from dhp_torch.delays import ConstantDelay, RandomDelay
+from dhp_torch.dynamics.delays import ConstantDelay, RandomDelay
+from dhp_torch.dynamics.simulate import simulate
 from dhp_torch.plants import build_plant
-from dhp_torch.simulate import simulate
 
 
 def test_simulator_records_delayed_states_and_tau(compose_cfg):

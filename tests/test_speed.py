@@ -10,11 +10,11 @@ import torch
 
 from dhp_torch import make_plant, train
 from dhp_torch.algorithms.base import PolicyFunction
-from dhp_torch.bound import clairvoyant_bound, clairvoyant_bounds
-from dhp_torch.delays import ConstantDelay
-from dhp_torch.members import MemberBook
-from dhp_torch.metrics import cost, costs, settled, settling_time
-from dhp_torch.verify import Verifier, VerifySettings
+from dhp_torch.analysis.bound import clairvoyant_bound, clairvoyant_bounds
+from dhp_torch.core.metrics import cost, costs, settled, settling_time
+from dhp_torch.dynamics.delays import ConstantDelay
+from dhp_torch.training.members import MemberBook
+from dhp_torch.training.verify import Verifier, VerifySettings
 from tests.test_train import TINY
 
 
@@ -108,7 +108,7 @@ def test_onnx_is_traced_and_falls_back_to_dynamo(tiny_agent, tmp_path, monkeypat
     """An ONNX export traces (the dynamo exporter re-runs torch.export at every export: seconds each);
     where tracing fails, the dynamo exporter writes the file, and either file is checked against
     predict()."""
-    from dhp_torch.export import export_agent
+    from dhp_torch.exporting.policy import export_agent
 
     real, calls = torch.onnx.export, []
 
@@ -133,7 +133,7 @@ def test_onnx_is_traced_and_falls_back_to_dynamo(tiny_agent, tmp_path, monkeypat
 
 def test_a_failing_run_in_lockstep_stops_the_others_with_its_own_error():
     """One job's exception reaches the caller as itself; the jobs waiting on it do not hang."""
-    from dhp_torch.lockstep import run_in_lockstep
+    from dhp_torch.analysis.lockstep import run_in_lockstep
 
     def batch(pending):
         return {k: (torch.tensor(float(k)), torch.zeros(1)) for k in pending}
@@ -155,7 +155,7 @@ def test_a_failing_run_in_lockstep_stops_the_others_with_its_own_error():
 def test_the_comparators_are_designed_once_per_delay_schedule(tiny_agent, monkeypatch):
     """Every F case runs under the training delay: they share one LQR and LMI design with the
     histories' case; each constant delay and random schedule has its own."""
-    import dhp_torch.analysis as analysis
+    import dhp_torch.analysis.closed_loop as analysis
 
     real, designed = analysis._comparators, []
     monkeypatch.setattr(analysis, "_comparators", lambda p, d: designed.append(d.label()) or real(p, d))

@@ -13,8 +13,8 @@ import torch
 from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.algorithms.stochastic_lqr import StochasticLQR, noisy_system, solve, stochastic_lqr_exists
 from dhp_torch.config import ConfigError
-from dhp_torch.constants import DTYPE
-from dhp_torch.delays import ConstantDelay
+from dhp_torch.core.constants import DTYPE
+from dhp_torch.dynamics.delays import ConstantDelay
 from dhp_torch.plants import DelayedLinearPlant
 from dhp_torch.plants.base import Plant
 from tests.helpers import known_answer_plant

@@ -11,9 +11,9 @@ from dhp_torch import evaluate, make_plant, train
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.algorithms.classical import AugmentedLQR, augment
 from dhp_torch.config import ConfigError
-from dhp_torch.delays import ConstantDelay
-from dhp_torch.networks import ModelNet
-from dhp_torch.terminal import DualMode, linearisation
+from dhp_torch.dynamics.delays import ConstantDelay
+from dhp_torch.models.networks import ModelNet
+from dhp_torch.variants.terminal import DualMode, linearisation
 from tests.test_train import TINY
 
 EPS = 1e-5

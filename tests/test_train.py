@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from dhp_torch import evaluate, train
-from dhp_torch.checkpoint import load_networks
 from dhp_torch.config import ConfigError
+from dhp_torch.runs.checkpoint import load_networks
 
 TINY = [
     "model.samples=400",
@@ -204,7 +204,7 @@ def test_classical_algorithms_through_train(compose_cfg, tmp_path, algo):
 
 def _explode_V_model_at_iteration_3(monkeypatch) -> None:
     """Fault injection: V_i(x0) on the model is reported 10⁴ times larger at iteration 3."""
-    from dhp_torch.trainer import ADPTrainer
+    from dhp_torch.training.trainer import ADPTrainer
 
     real, calls = ADPTrainer.rollout_costs, {"n": 0}
 

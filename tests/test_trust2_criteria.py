@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 import torch
 
-import dhp_torch.verify as verify
-from dhp_torch.bound import Clairvoyant
-from dhp_torch.builders import make_plant
+import dhp_torch.training.verify as verify
+from dhp_torch.analysis.bound import Clairvoyant
 from dhp_torch.config import ConfigError
-from dhp_torch.delays import ConstantDelay, ConstantDelays, RandomDelay
-from dhp_torch.simulate import Trajectory, simulate
-from dhp_torch.terminal import DualMode, DualModeSettings, check_dual_mode
-from dhp_torch.verify import Verifier, VerifySettings
+from dhp_torch.dynamics.builders import make_plant
+from dhp_torch.dynamics.delays import ConstantDelay, ConstantDelays, RandomDelay
+from dhp_torch.dynamics.simulate import Trajectory, simulate
+from dhp_torch.training.verify import Verifier, VerifySettings
+from dhp_torch.variants.terminal import DualMode, DualModeSettings, check_dual_mode
 from tests.test_terminal import Sentinel, linear_model
 
 H = 4  # φ and three box histories

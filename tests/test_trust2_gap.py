@@ -10,11 +10,11 @@ import pytest
 import torch
 
 from dhp_torch.algorithms.classical import AugmentedLQR, ZeroController
-from dhp_torch.builders import make_plant
-from dhp_torch.delays import ConstantDelay, RandomDelay
-from dhp_torch.metrics import controllable_gap, cost, fixed_cost, gap
+from dhp_torch.core.metrics import controllable_gap, cost, fixed_cost, gap
+from dhp_torch.dynamics.builders import make_plant
+from dhp_torch.dynamics.delays import ConstantDelay, RandomDelay
+from dhp_torch.dynamics.simulate import simulate
 from dhp_torch.report import build_report
-from dhp_torch.simulate import simulate
 from tests.test_report import write_job
 
 
@@ -64,7 +64,7 @@ def test_both_gaps_by_hand():
 
 
 def test_the_clairvoyant_run_records_c():
-    from dhp_torch.bound import Clairvoyant
+    from dhp_torch.analysis.bound import Clairvoyant
 
     plant = make_plant("example1")
     info = Clairvoyant(plant, ConstantDelay(4), restarts=1, iterations=5).info()

@@ -3,7 +3,7 @@ it assumes of F(k); the dual-mode row how its settings were chosen."""
 
 from __future__ import annotations
 
-from dhp_torch.labels import DUAL_MODE_CHOICE, PHASE_ASSUMPTION, method_label, run_label
+from dhp_torch.core.labels import DUAL_MODE_CHOICE, PHASE_ASSUMPTION, method_label, run_label
 from dhp_torch.report.records import knows
 
 

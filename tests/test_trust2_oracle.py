@@ -8,9 +8,9 @@ import logging
 import pytest
 
 from dhp_torch.api import DHP
-from dhp_torch.callbacks import TAG_V_TRUE, LogCallback, log_iteration
 from dhp_torch.plants.delayed_linear import DelayedLinearPlant
-from dhp_torch.trainer import ADPTrainer, TrainerSettings
+from dhp_torch.training.callbacks import TAG_V_TRUE, LogCallback, log_iteration
+from dhp_torch.training.trainer import ADPTrainer, TrainerSettings
 from tests.test_security import TINY
 
 
@@ -96,7 +96,7 @@ def test_tensorboard_and_the_log_label_v_true_a_diagnostic(caplog):
     class Loop:
         members, settings, algo = 1, TrainerSettings(true_rollout=True), Names
 
-    with caplog.at_level(logging.INFO, logger="dhp_torch.trainer"):
+    with caplog.at_level(logging.INFO, logger="dhp_torch.training.trainer"):
         LogCallback().on_iteration_end(Loop, [(0, Row)])
         Loop.settings = TrainerSettings()
         Row.V_true = None

@@ -11,11 +11,11 @@ import pytest
 import torch
 
 from dhp_torch import train
-from dhp_torch.artifacts import LOCK_FILE
-from dhp_torch.builders import make_plant
 from dhp_torch.config import ConfigError
-from dhp_torch.identification import sample_transitions
-from dhp_torch.phase import F_MIN, MIN_GAIN, check_identifiable, estimate_omega, identifiability
+from dhp_torch.core.artifacts import LOCK_FILE
+from dhp_torch.dynamics.builders import make_plant
+from dhp_torch.models.identification import sample_transitions
+from dhp_torch.variants.phase import F_MIN, MIN_GAIN, check_identifiable, estimate_omega, identifiability
 from tests.test_cache import TINY
 
 
@@ -99,8 +99,8 @@ def test_an_omega_anywhere_in_the_search_range_is_found(omega):
 
 def test_the_identification_itself_refuses_a_plant_without_a_period():
     """The API's early check aside, :func:`identify_model` (called directly) refuses as well."""
-    from dhp_torch.identification import IdentificationSettings, identify_model
-    from dhp_torch.networks import ModelNet
+    from dhp_torch.models.identification import IdentificationSettings, identify_model
+    from dhp_torch.models.networks import ModelNet
 
     plant = make_plant("example1", uncertainty={"kind": "random", "seed": 0})
     net = ModelNet(plant.n, plant.m, phase=1)

@@ -30,10 +30,10 @@ from dhp_torch.algorithms.dhp import DHP
 from dhp_torch.algorithms.hdp import HDP
 from dhp_torch.algorithms.uncertainty import PlanningUncertainty
 from dhp_torch.config import ConfigError
-from dhp_torch.delays import ConstantDelay
-from dhp_torch.networks import ActionNet, CriticNet
+from dhp_torch.dynamics.delays import ConstantDelay
+from dhp_torch.models.networks import ActionNet, CriticNet
 from dhp_torch.plants import DelayedLinearPlant, ReactorPlant
-from dhp_torch.trainer import ADPTrainer, TrainerSettings
+from dhp_torch.training.trainer import ADPTrainer, TrainerSettings
 from tests.helpers import (
     FIXED_POINT,
     Quadratic,

@@ -17,10 +17,10 @@ import pytest
 
 from dhp_torch import ConfigError, load
 from dhp_torch.api import DHP
-from dhp_torch.checkpoint import trained_controller
-from dhp_torch.delays import ConstantDelay
-from dhp_torch.export import export_agent
-from dhp_torch.verdict import require_verified, unverified_members
+from dhp_torch.core.verdict import require_verified, unverified_members
+from dhp_torch.dynamics.delays import ConstantDelay
+from dhp_torch.exporting.policy import export_agent
+from dhp_torch.runs.checkpoint import trained_controller
 from tests.test_security import TINY
 
 

@@ -1,4 +1,5 @@
-"""The verification stage (dhp_torch/verify.py) and the verdicts built on it (dhp_torch/verdict.py)."""
+"""The verification stage (dhp_torch/training/verify.py) and the verdicts built on it
+(dhp_torch/core/verdict.py)."""
 
 from __future__ import annotations
 
@@ -9,11 +10,11 @@ import torch
 
 from dhp_torch import make_plant, train
 from dhp_torch.algorithms.base import PolicyFunction
-from dhp_torch.checkpoint import load_networks
 from dhp_torch.config import ConfigError
-from dhp_torch.delays import ConstantDelay, RandomDelay
-from dhp_torch.verdict import ensemble_verdict, training_status
-from dhp_torch.verify import Verifier, VerifySettings
+from dhp_torch.core.verdict import ensemble_verdict, training_status
+from dhp_torch.dynamics.delays import ConstantDelay, RandomDelay
+from dhp_torch.runs.checkpoint import load_networks
+from dhp_torch.training.verify import Verifier, VerifySettings
 from tests.test_train import TINY
 
 SEED4_GAIN = [-1.26, -4.21, 0.52]
@@ -97,8 +98,8 @@ def test_several_constant_delays_are_each_verified():
     """Under ConstantDelays {1, 4} (blocks longer than the horizon, so one rollout from k = 0 sees only
     τ = 1) a controller that works at τ = 1 and not at τ = 4 fails: every listed delay is checked."""
     from dhp_torch.algorithms.classical import AugmentedLQR
-    from dhp_torch.delays import ConstantDelays
-    from dhp_torch.simulate import simulate
+    from dhp_torch.dynamics.delays import ConstantDelays
+    from dhp_torch.dynamics.simulate import simulate
     from tests.helpers import known_answer_plant
 
     plant = known_answer_plant()
@@ -120,7 +121,7 @@ def test_several_constant_delays_are_each_verified():
 
 def _scripted_checks(monkeypatch, verified_at: set[int]):
     """Verifier.check answers "verified" only at the iterations in ``verified_at`` (cost = 10 − i)."""
-    from dhp_torch.verify import Verification
+    from dhp_torch.training.verify import Verification
 
     calls = {"i": 0}
 
@@ -136,7 +137,7 @@ def _scripted_checks(monkeypatch, verified_at: set[int]):
 
 def test_member_ends_with_its_best_verified_iterate(compose_cfg, tmp_path, monkeypatch):
     snapshots = {}
-    from dhp_torch.trainer import ADPTrainer
+    from dhp_torch.training.trainer import ADPTrainer
 
     real = ADPTrainer._verify
 

@@ -15,10 +15,10 @@ from dhp_torch import ConfigError, api
 from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.algorithms.dhp import DHP
 from dhp_torch.algorithms.hdp import HDP
-from dhp_torch.delays import ConstantDelay
-from dhp_torch.networks import ActionNet, CriticNet
-from dhp_torch.trainer import ADPTrainer, TrainerSettings
-from dhp_torch.warm_start import check_start, lqr_start
+from dhp_torch.dynamics.delays import ConstantDelay
+from dhp_torch.models.networks import ActionNet, CriticNet
+from dhp_torch.training.trainer import ADPTrainer, TrainerSettings
+from dhp_torch.training.warm_start import check_start, lqr_start
 from tests.helpers import FIXED_POINT, box_batch, exact_linear_model, known_answer_plant
 from tests.test_security import TINY
 

@@ -7,10 +7,10 @@ uncertainty: none     # none: the paper (certainty equivalence); expected: targe
                       # with x(k+1) = model + H F (E1 x + Ed x(k−τ) + E2 u); worst_case: F maximises V̂_i(x(k+1));
                       # ensemble: H, E unknown, averaged over a probabilistic model ensemble learnt from the samples
 critic:               # F̂(X) = wᵀ tanh(vᵀX), eq. (23); Example 1: 2-8-2 (window view: 2(b+1)-8-2(b+1))
-  _target_: dhp_torch.networks.CriticNet
+  _target_: dhp_torch.models.networks.CriticNet
   hidden: 8
   bias: true          # hidden bias + anchored output F̂(X) − F̂(0): λ̂(0) = 0 exactly
 action:               # Example 1: 4-8-1
-  _target_: dhp_torch.networks.ActionNet
+  _target_: dhp_torch.models.networks.ActionNet
   hidden: 8
   bias: true          # û(0, 0) = 0 exactly (admissibility)

@@ -8,10 +8,10 @@ uncertainty: none     # none: the paper (certainty equivalence); expected: targe
                       # ensemble: H, E unknown, averaged over a probabilistic model ensemble learnt from the samples
 offset: true          # a free output constant in the critic fit, dropped next iteration (relative value iteration)
 critic:
-  _target_: dhp_torch.networks.CriticNet
+  _target_: dhp_torch.models.networks.CriticNet
   hidden: 8
   bias: true          # needed: V = xᵀPx is even, the bias-free eq. (23) is odd
 action:
-  _target_: dhp_torch.networks.ActionNet
+  _target_: dhp_torch.models.networks.ActionNet
   hidden: 8
   bias: true

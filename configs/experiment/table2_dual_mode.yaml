@@ -1,6 +1,6 @@
 # @package _global_
 # Table 2 (Example 2), the paper's critic trained at each τ = 1…4 (as table2_each's dhp row) and evaluated
-# with the dual-mode law (dhp_torch/terminal.py): near the origin, while ‖z(k)/box_x‖∞ < radius, eq. (28)
+# with the dual-mode law (dhp_torch/variants/terminal.py): near the origin, while ‖z(k)/box_x‖∞ < radius, eq. (28)
 # against the value of the LQR of the identified model's linearisation on the whole window z(k), with
 # state weight weight·Q − γ²I; the trained action elsewhere. weight = 10, radius = 0.3 were chosen on the
 # held-out seeds 100-104 at τ = 4 (python experiments/terminal.py): the least median t_s within 0.5 % of

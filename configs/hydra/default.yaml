@@ -15,7 +15,7 @@ job:
 callbacks:
   # a job with a bad config writes error.json and the sweep goes on; then it exits with status 2
   config_errors:
-    _target_: dhp_torch.sweeps.ConfigErrorSummary
+    _target_: dhp_torch.core.sweeps.ConfigErrorSummary
 # The job log (<run>/<app>.log) gets every line: identification, one line per iteration, the summary. The
 # terminal gets the summary (printed on stdout) and warnings only (stderr), so a sweep's log stays small.
 job_logging:

@@ -2,7 +2,7 @@
 # Research and solver settings are not listed here; they keep the defaults of the code (docs/config.md,
 # 'research') and are set as any key: algo.phase=3 (the apps add them to the config, Hydra's ++key=value).
 net:
-  _target_: dhp_torch.networks.ModelNet
+  _target_: dhp_torch.models.networks.ModelNet
   hidden: 8
 samples: 10000       # transitions of the true uncertain plant
 val_fraction: 0.2    # held out for the validation error

@@ -1,6 +1,6 @@
 # The verification stage: the learned controller checked on the identified model (never the true plant)
 # after every iteration, under the training delay; the member keeps its verified iterate of least model
-# cost. "converged" needs the critic to stop changing AND its controller to pass (dhp_torch/verify.py).
+# cost. "converged" needs the critic to stop changing AND its controller to pass (dhp_torch/training/verify.py).
 # Research and solver settings are not listed here; they keep the defaults of the code (docs/config.md,
 # 'research') and are set as any key: algo.phase=3 (the apps add them to the config, Hydra's ++key=value).
 enabled: true           # false: a critic that stops changing is reported "unverified"

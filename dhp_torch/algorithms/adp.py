@@ -1,11 +1,11 @@
 """What DHP and HDP share: the action target (28)/(11) and the interface the trainer iterates.
 
-The trainer (:mod:`dhp_torch.trainer`) runs one loop for both algorithms; an algorithm says only
+The trainer (:mod:`dhp_torch.training.trainer`) runs one loop for both algorithms; an algorithm says only
 what the paper makes it differ in: what the critic outputs, how its target is formed, and how the
 costate λ̂_i = ∂V̂_i/∂(critic input) at the next state is read off it.
 
-Both work on a :class:`~dhp_torch.sampling.StateBatch` (windows of the trajectory with the delay
-τ(k) of each state) through a :class:`~dhp_torch.state.StateView` (``algo.state``): the paper's
+Both work on a :class:`~dhp_torch.dynamics.sampling.StateBatch` (windows of the trajectory with the delay
+τ(k) of each state) through a :class:`~dhp_torch.dynamics.state.StateView` (``algo.state``): the paper's
 x(k) / [x(k), x(k−τ(k))], or the delay window z(k) = [x(k), …, x(k−b)]. Inside the targets the next
 state is x̂(k+1) = model(x(k), x(k−τ(k)), u(k)) shifted into the window (eq. (24)). Every tensor has a
 leading member dimension (``(members, batch, …)``) so that an ensemble is one batched computation.
@@ -14,7 +14,7 @@ With ``algo.uncertainty=expected|worst_case`` (:mod:`dhp_torch.algorithms.uncert
 inside the targets adds the plant's structured term H F g(x(k), x(k−τ), u(k)) to the model's, with F
 drawn (expected: the targets are averaged over M values of F per state) or chosen by an adversary
 (worst case); ``none`` is the paper's certainty equivalence. With ``ensemble`` the next states are the
-sigma points of the model ensemble's predictive law (:mod:`dhp_torch.ensemble`), averaged as F's are.
+sigma points of the model ensemble's predictive law (:mod:`dhp_torch.models.ensemble`), averaged as F's are.
 """
 
 from __future__ import annotations
@@ -27,11 +27,11 @@ import torch
 
 from dhp_torch.algorithms.uncertainty import PlanningUncertainty, average
 from dhp_torch.config import ConfigError, one_of
-from dhp_torch.delays import DelaySchedule
-from dhp_torch.ensemble import ModelEnsemble
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet, at_delay
+from dhp_torch.dynamics.delays import DelaySchedule
+from dhp_torch.dynamics.state import build_state, delayed, given_omega, shift
+from dhp_torch.models.ensemble import ModelEnsemble
+from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet, at_delay
 from dhp_torch.plants import Plant
-from dhp_torch.state import build_state, delayed, given_omega, shift
 
 
 class Step(NamedTuple):
@@ -93,7 +93,7 @@ class ADPAlgorithm(ABC):
     delay
         The training delay schedule: its bound b sizes the window.
     state
-        ``current`` (the paper) or ``window`` (:mod:`dhp_torch.state`).
+        ``current`` (the paper) or ``window`` (:mod:`dhp_torch.dynamics.state`).
     window
         b of the window view; default the training delay's bound.
     derivative
@@ -104,13 +104,13 @@ class ADPAlgorithm(ABC):
         (targets averaged over ``draws`` values of F from ``distribution``), ``worst_case`` (F
         maximises V̂_i(x̂(k+1)) by ``adversary_steps`` conditional-gradient steps), both with the
         plant's structure H, E, or ``ensemble`` (targets averaged over the sigma points of a model
-        ensemble of ``models`` members; the model must be a :class:`~dhp_torch.ensemble.ModelEnsemble`).
+        ensemble of ``models`` members; the model is a :class:`~dhp_torch.models.ensemble.ModelEnsemble`).
     action_delayed
-        The window view's action also reads x(k−τ(k)) (:mod:`dhp_torch.state`): it knows the delay at
+        The window view's action also reads x(k−τ(k)) (:mod:`dhp_torch.dynamics.state`): it knows the delay at
         run time, and eq. (28) is then solved at each state's own τ(k), also beside a per-delay critic.
     phase, omega
         A phase-aware run's harmonics and its clock's ω (``None``: learnt, then :meth:`bind_clock`):
-        its windows are clocked, U(k) is taken on their state part (:mod:`dhp_torch.phase`).
+        its windows are clocked, U(k) is taken on their state part (:mod:`dhp_torch.variants.phase`).
 
     Required
     --------

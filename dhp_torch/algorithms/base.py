@@ -9,7 +9,7 @@ import torch
 from omegaconf import DictConfig
 
 from dhp_torch.config import instantiate_checked
-from dhp_torch.delays import DelaySchedule
+from dhp_torch.dynamics.delays import DelaySchedule
 from dhp_torch.plants import Plant
 
 

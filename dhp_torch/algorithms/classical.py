@@ -9,8 +9,8 @@ import torch
 
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.config import ConfigError, affordable, integer, matrix
-from dhp_torch.constants import DTYPE
-from dhp_torch.delays import ConstantDelay, DelaySchedule
+from dhp_torch.core.constants import DTYPE
+from dhp_torch.dynamics.delays import ConstantDelay, DelaySchedule
 from dhp_torch.plants import Plant
 
 

@@ -6,10 +6,10 @@ import torch
 
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.config import ConfigError, one_of
-from dhp_torch.delays import DelaySchedule
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet, at_delay
+from dhp_torch.dynamics.delays import DelaySchedule
+from dhp_torch.dynamics.state import WindowState, delayed, shift
+from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet, at_delay
 from dhp_torch.plants import Plant
-from dhp_torch.state import WindowState, delayed, shift
 
 
 class DHP(ADPAlgorithm):

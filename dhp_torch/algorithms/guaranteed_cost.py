@@ -75,8 +75,8 @@ import torch
 
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.config import ConfigError, integer, number, one_of
-from dhp_torch.constants import DTYPE
-from dhp_torch.delays import DelaySchedule
+from dhp_torch.core.constants import DTYPE
+from dhp_torch.dynamics.delays import DelaySchedule
 from dhp_torch.plants import Plant
 
 SOLVERS = ("CLARABEL", "SCS")

@@ -5,10 +5,10 @@ from __future__ import annotations
 import torch
 
 from dhp_torch.algorithms.adp import ADPAlgorithm
-from dhp_torch.delays import DelaySchedule
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet, at_delay
+from dhp_torch.dynamics.delays import DelaySchedule
+from dhp_torch.dynamics.state import delayed
+from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet, at_delay
 from dhp_torch.plants import Plant
-from dhp_torch.state import delayed
 
 
 class HDP(ADPAlgorithm):

@@ -42,8 +42,8 @@ import torch
 
 from dhp_torch.algorithms.classical import AugmentedGain, augment
 from dhp_torch.config import ConfigError, affordable, integer, one_of
-from dhp_torch.constants import DTYPE
-from dhp_torch.delays import DelaySchedule
+from dhp_torch.core.constants import DTYPE
+from dhp_torch.dynamics.delays import DelaySchedule
 from dhp_torch.plants import Plant
 
 LAWS = ("uniform", "arcsine", "scalar")

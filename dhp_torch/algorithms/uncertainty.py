@@ -15,7 +15,7 @@ the model network standing for the mean plant and F for what the data cannot pin
   maximises), by conditional-gradient ascent (:meth:`PlanningUncertainty.worst`).
 - ``ensemble``, the data-driven alternative for a plant whose H, E are unknown: the next states are
   the sigma points of a probabilistic model ensemble identified on the same transitions
-  (:mod:`dhp_torch.ensemble`), the targets their weighted mean, as for ``expected``.
+  (:mod:`dhp_torch.models.ensemble`), the targets their weighted mean, as for ``expected``.
 
 Shapes: states ``(members, batch, ·)``; F ``(..., M, p, p)`` broadcast to ``(members, batch, M, p, p)``;
 the M next states of a state are folded into the batch, ``(members, batch·M, ·)``, state-major.
@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from dhp_torch.config import ConfigError, integer, one_of, random_seed
-from dhp_torch.constants import DTYPE
+from dhp_torch.core.constants import DTYPE
 from dhp_torch.plants import Plant
 
 MODES = ("none", "expected", "worst_case", "ensemble")

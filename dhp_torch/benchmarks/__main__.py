@@ -18,7 +18,6 @@ from pathlib import Path
 
 import yaml
 
-from dhp_torch.artifacts import read_json, write_json, write_text
 from dhp_torch.benchmarks.plants import HALVES, SUITE
 from dhp_torch.benchmarks.suite import (
     build_agent,
@@ -29,8 +28,9 @@ from dhp_torch.benchmarks.suite import (
     settings_hash,
 )
 from dhp_torch.benchmarks.table import markdown
-from dhp_torch.builders import make_delay
 from dhp_torch.config import ConfigError
+from dhp_torch.core.artifacts import read_json, write_json, write_text
+from dhp_torch.dynamics.builders import make_delay
 
 OPTIONS = {
     "half": "all",

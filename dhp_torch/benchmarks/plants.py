@@ -18,7 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from dhp_torch.benchmarks import dynamics
-from dhp_torch.builders import linear_plant
+from dhp_torch.dynamics.builders import linear_plant
 from dhp_torch.plants import Plant
 
 KINDS = ("equations", "data", "env")

@@ -8,7 +8,7 @@ a plant do not depend on the seed or the settings and are computed once per plan
 bound J* (as ``analyze`` computes it, from the plant's φ), the nominal delay-augmented LQR
 (``controller=lqr``) and, where the plant declares H, E and F(k) has a law, the stochastic LQR.
 
-Every record is written atomically (:func:`dhp_torch.artifacts.write_json`) as soon as it is done, and a
+Every record is written atomically (:func:`dhp_torch.core.artifacts.write_json`) as soon as it is done, and a
 record already on disk is read instead of recomputed, so a killed suite resumes where it stopped.
 """
 
@@ -25,16 +25,16 @@ from omegaconf import OmegaConf
 
 from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.algorithms.stochastic_lqr import StochasticLQR
-from dhp_torch.analysis import AnalysisSettings
+from dhp_torch.analysis.bound import clairvoyant_bound
+from dhp_torch.analysis.closed_loop import AnalysisSettings
 from dhp_torch.api import DHP, HDP
-from dhp_torch.artifacts import read_json, write_json
 from dhp_torch.benchmarks.plants import SUITE, Benchmark
-from dhp_torch.bound import clairvoyant_bound
-from dhp_torch.builders import config_file, make_delay
 from dhp_torch.config import CONFIG_DIR, ConfigError
+from dhp_torch.core.artifacts import read_json, write_json
 from dhp_torch.data import record_plant
+from dhp_torch.dynamics.builders import config_file, make_delay
+from dhp_torch.dynamics.simulate import simulate
 from dhp_torch.plants import DataPlant, Plant
-from dhp_torch.simulate import simulate
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
 RECORDING = {"episodes": 500, "steps": 20, "seed": 0}

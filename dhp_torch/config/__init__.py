@@ -65,7 +65,7 @@ from dhp_torch.config.values import (
     short_reason,
     vector,
 )
-from dhp_torch.errors import ConfigError
+from dhp_torch.core.errors import ConfigError
 
 register_resolvers()
 

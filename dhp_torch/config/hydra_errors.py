@@ -29,11 +29,11 @@ from hydra.errors import (
 from hydra.types import RunMode
 from omegaconf import OmegaConf
 
-from dhp_torch.artifacts import write_json
 from dhp_torch.config.location import CONFIG_DIR
 from dhp_torch.config.schema import research_keys, research_overrides
 from dhp_torch.config.trust import check_choices
-from dhp_torch.errors import ConfigError
+from dhp_torch.core.artifacts import write_json
+from dhp_torch.core.errors import ConfigError
 
 ERROR_FILE = "error.json"
 """A sweep job that failed on a config error leaves this file in its folder: {"key", "message"}."""
@@ -43,7 +43,7 @@ def exit_on_config_error(fn):
     """Wrap a Hydra ``main``: a :class:`ConfigError` prints its one line and exits with status 2.
 
     In a multirun, the job instead writes :data:`ERROR_FILE` into its own folder and returns, so
-    that the other jobs run; :class:`dhp_torch.sweeps.ConfigErrorSummary` (a Hydra callback) then
+    that the other jobs run; :class:`dhp_torch.core.sweeps.ConfigErrorSummary` (a Hydra callback) then
     lists the failed jobs and makes the sweep exit with status 2.
     """
 

@@ -20,4 +20,4 @@ def find_config_dir() -> Path:
 
 
 CONFIG_DIR = find_config_dir()
-"""The ``configs/`` folder the apps compose from and :func:`dhp_torch.builders.make_plant` reads."""
+"""The ``configs/`` folder the apps compose from and :func:`dhp_torch.dynamics.builders.make_plant` reads."""

@@ -81,7 +81,7 @@ class PlantConfig:
 class DelayConfig:
     """``delay``: the training delay τ(k) (``delay=constant``)."""
 
-    _target_: str = key("dhp_torch.delays.ConstantDelay", "the delay schedule's class")
+    _target_: str = key("dhp_torch.dynamics.delays.ConstantDelay", "the delay schedule's class")
     tau: int = key(2, "the constant delay τ (the paper trains at τ = 2)")
     unit: str = key("steps", "tau in steps (samples) or time (divided by the plant's dt)")
 
@@ -90,7 +90,7 @@ class DelayConfig:
 class CriticConfig:
     """``algo.critic``: F̂(X) = wᵀ tanh(vᵀX), eq. (23); Example 1: 2-8-2."""
 
-    _target_: str = key("dhp_torch.networks.CriticNet", "the critic network's class")
+    _target_: str = key("dhp_torch.models.networks.CriticNet", "the critic network's class")
     hidden: int = key(8, "hidden tanh units of the critic")
     bias: bool = key(True, "hidden bias and an output anchored at 0: λ̂(0) = 0 exactly")
     init: float = key(0.5, "initial weights uniform in [−init, init]", research=True)
@@ -109,7 +109,7 @@ class CriticConfig:
 class ActionConfig:
     """``algo.action``: the action network û; Example 1: 4-8-1."""
 
-    _target_: str = key("dhp_torch.networks.ActionNet", "the action network's class")
+    _target_: str = key("dhp_torch.models.networks.ActionNet", "the action network's class")
     hidden: int = key(8, "hidden tanh units of the action")
     bias: bool = key(True, "hidden bias and an output anchored at 0: û(0, 0) = 0 exactly")
     init: float = key(0.5, "initial weights uniform in [−init, init]", research=True)
@@ -160,7 +160,7 @@ class AlgoConfig:
 class ModelNetConfig:
     """``model.net``: the model network; Example 1: 5-8-2."""
 
-    _target_: str = key("dhp_torch.networks.ModelNet", "the model network's class")
+    _target_: str = key("dhp_torch.models.networks.ModelNet", "the model network's class")
     hidden: int = key(8, "hidden tanh units of the model network")
     bias: bool = key(True, "hidden bias", research=True)
     init: float = key(0.5, "initial weights uniform in [−init, init]", research=True)

@@ -17,8 +17,8 @@ from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 
 from dhp_torch.config.location import CONFIG_DIR
-from dhp_torch.errors import ConfigError
-from dhp_torch.paths import check_name, config_name
+from dhp_torch.core.errors import ConfigError
+from dhp_torch.core.paths import check_name, config_name
 
 
 def instantiate_checked(cfg: Any, group: str, **kwargs: Any) -> Any:
@@ -61,12 +61,12 @@ def target_class(target: object, key: str, base: type) -> type:
 
 RUN_TARGETS = {
     "plant": ("dhp_torch.plants", "Plant"),
-    "delay": ("dhp_torch.delays", "DelaySchedule"),
-    "eval.delay": ("dhp_torch.delays", "DelaySchedule"),
+    "delay": ("dhp_torch.dynamics.delays", "DelaySchedule"),
+    "eval.delay": ("dhp_torch.dynamics.delays", "DelaySchedule"),
     "algo": ("dhp_torch.algorithms.adp", "ADPAlgorithm"),
-    "algo.critic": ("dhp_torch.networks", "CriticNet"),
-    "algo.action": ("dhp_torch.networks", "ActionNet"),
-    "model.net": ("dhp_torch.networks", "ModelNet"),
+    "algo.critic": ("dhp_torch.models.networks", "CriticNet"),
+    "algo.action": ("dhp_torch.models.networks", "ActionNet"),
+    "model.net": ("dhp_torch.models.networks", "ModelNet"),
 }
 """Where a config read from a run folder may hold a ``_target_``, and the base class it must name."""
 
@@ -80,7 +80,7 @@ def own_classes(module: str, base: str) -> frozenset[str]:
     both name the same class. Only the package's own modules are imported here, never a name from
     the config being checked.
     """
-    for name in ("plants", "delays", "algorithms.dhp", "algorithms.hdp"):
+    for name in ("plants", "dynamics.delays", "algorithms.dhp", "algorithms.hdp"):
         importlib.import_module(f"dhp_torch.{name}")
     root = getattr(importlib.import_module(module), base)
     found, todo = set(), [root]
@@ -109,7 +109,7 @@ def check_code_name(value: Any, key: str, source: str, trusted: Sequence[str] = 
     """``plant.f`` / ``plant.simulator`` from a run folder: a plain name or a dhp_torch plant function.
 
     A plain name selects a ``configs/plant/`` file or a named nonlinearity: it must be a file name
-    (no ``/``, no ``..``; :func:`~dhp_torch.paths.check_name`), so it never reaches a YAML outside the
+    (no ``/``, no ``..``; :func:`~dhp_torch.core.paths.check_name`), so it never reaches a YAML outside the
     package. ``module:function`` must name a module-level function of :data:`OWN_FUNCTIONS` (any other
     dhp_torch function, an app's ``main`` say, could do anything when called) unless ``trusted``.
     """

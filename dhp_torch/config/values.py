@@ -14,8 +14,8 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from dhp_torch.constants import DTYPE
-from dhp_torch.errors import ConfigError
+from dhp_torch.core.constants import DTYPE
+from dhp_torch.core.errors import ConfigError
 
 
 def short_reason(exc: BaseException, limit: int = 160) -> str:

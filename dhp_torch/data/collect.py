@@ -9,10 +9,10 @@ import numpy as np
 import torch
 
 from dhp_torch.config import ConfigError, random_seed
-from dhp_torch.constants import DTYPE
+from dhp_torch.core.constants import DTYPE
 from dhp_torch.data.columns import recording
 from dhp_torch.data.recording import Recording
-from dhp_torch.delays import HistoryBuffer
+from dhp_torch.dynamics.delays import HistoryBuffer
 
 
 def record_plant(

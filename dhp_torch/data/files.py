@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from dhp_torch.config import ConfigError
-from dhp_torch.paths import existing_file
+from dhp_torch.core.paths import existing_file
 
 KEY = "plant.data"
 FORMATS = (".csv", ".parquet", ".npz")

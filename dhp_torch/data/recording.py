@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from dhp_torch.config import ConfigError
-from dhp_torch.constants import DTYPE
+from dhp_torch.core.constants import DTYPE
 from dhp_torch.data.files import KEY
 
 MIN_TRANSITIONS = 20

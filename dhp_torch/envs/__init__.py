@@ -3,14 +3,14 @@
 ``import dhp_torch.envs`` registers ``dhp_torch/Example1-v0``, ``dhp_torch/Example2-v0`` and
 ``dhp_torch/Reactor-v0``; each takes any plant and delay at ``gymnasium.make``::
 
-    env = gymnasium.make("dhp_torch/Example2-v0", delay={"_target_": "dhp_torch.delays.RandomDelay"})
+    env = gymnasium.make("dhp_torch/Example2-v0", delay={"_target_": "dhp_torch.dynamics.delays.RandomDelay"})
 
 Without importing dhp_torch first, Gymnasium's own ``"module:id"`` form imports this module and so
 registers the ids: ``gymnasium.make("dhp_torch.envs:dhp_torch/Example1-v0")`` works in a fresh
 interpreter. (Gymnasium 1.x reads no ``gymnasium.envs`` entry points: it dropped its plugin system, so
 a bare ``"dhp_torch/Example1-v0"`` needs the import.)
 
-One step of the env is one step k of the simulator (:func:`dhp_torch.simulate.simulate`): the same
+One step of the env is one step k of the simulator (:func:`dhp_torch.dynamics.simulate.simulate`): the same
 plant, delay schedule and history buffer, the reward is −U(k) of eq. (2). Two adapters connect the
 two worlds: :class:`ControllerPolicy` runs any :class:`Controller` on the env with an SB3-like
 ``predict``, :class:`PolicyController` runs an SB3 model (or any object with ``predict``) as a
@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from dhp_torch.builders import config_file as _config_file  # noqa: F401  (the names envs had)
+from dhp_torch.dynamics.builders import config_file as _config_file  # noqa: F401  (the names envs had)
 from dhp_torch.envs.adapters import (
     ControllerPolicy,
     HistoryController,

@@ -11,12 +11,12 @@ import torch
 
 from dhp_torch.algorithms.base import Controller, control
 from dhp_torch.config import ConfigError, integer
-from dhp_torch.constants import DTYPE
-from dhp_torch.delays import DelaySchedule, HistoryBuffer
+from dhp_torch.core.constants import DTYPE
+from dhp_torch.core.metrics import summarize
+from dhp_torch.dynamics.delays import DelaySchedule, HistoryBuffer
+from dhp_torch.dynamics.simulate import Trajectory, divergence_limit
 from dhp_torch.envs.plant_env import DelayedPlantEnv, observation
-from dhp_torch.metrics import summarize
 from dhp_torch.plants import Plant
-from dhp_torch.simulate import Trajectory, divergence_limit
 
 
 class ControllerPolicy:
@@ -137,7 +137,7 @@ def rollout(
     """Run one episode of ``env`` under ``policy`` from ``reset(seed=seed, options=options)``.
 
     A :class:`Controller` gets u(k) = controller(k, x(k−τ(k)), window) from the env's float64 ``info``,
-    the very arguments :func:`~dhp_torch.simulate.simulate` passes; anything else is asked
+    the very arguments :func:`~dhp_torch.dynamics.simulate.simulate` passes; anything else is asked
     ``predict(obs, deterministic=True)`` on the float32 observation.
     """
     obs, info = env.reset(seed=seed, options=options)
@@ -163,7 +163,7 @@ class HistoryController:
 
     An env whose observation is x(k) alone does not hand a controller x(k−τ(k)) or the window
     z(k) = [x(k), …, x(k−b)]. This adapter keeps the last L = max(b, history_len) + 1 states in a
-    :class:`~dhp_torch.delays.HistoryBuffer` and takes τ(k) from ``delay`` (the delay the controller
+    :class:`~dhp_torch.dynamics.delays.HistoryBuffer` and takes τ(k) from ``delay`` (the delay the controller
     assumes, not one the env reveals). Before the history fills, the episode's first state stands
     for the states before it: φ(s) = x(0) for −b ≤ s ≤ 0, the paper's initial history.
 
@@ -235,13 +235,13 @@ def evaluate_on_env(
     a Box action space; the metrics use the applied u (``info["u"]`` where the env reports it).
     The episode ends when the env terminates or truncates, after ``horizon`` steps (default the
     plant's horizon N), or when the state diverges as the simulator judges it
-    (:func:`~dhp_torch.simulate.divergence_limit` of x(0)).
+    (:func:`~dhp_torch.dynamics.simulate.divergence_limit` of x(0)).
 
     Returns
     -------
     metrics
         t_s, e_ss and J of eq. (2) with the plant's Q, R, γ² and the assumed x(k−τ(k))
-        (:func:`~dhp_torch.metrics.summarize`), ``evaluated_on: "env"``, ``env_return`` (the sum of
+        (:func:`~dhp_torch.core.metrics.summarize`), ``evaluated_on: "env"``, ``env_return`` (the sum of
         the env's own rewards), ``steps``, ``terminated``, ``truncated``, the env's id, the delay.
     trajectory
         x ``(1, T+1, n)``, u ``(1, T, m)``, x(k−τ(k)) ``(1, T, n)``, τ(0 … T−1).

@@ -10,12 +10,12 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from dhp_torch.builders import load_delay, load_plant
 from dhp_torch.config import ConfigError, integer, one_of
-from dhp_torch.constants import DTYPE
-from dhp_torch.delays import DelaySchedule, HistoryBuffer
+from dhp_torch.core.constants import DTYPE
+from dhp_torch.dynamics.builders import load_delay, load_plant
+from dhp_torch.dynamics.delays import DelaySchedule, HistoryBuffer
+from dhp_torch.dynamics.simulate import DIVERGENCE_LIMIT, divergence_limit
 from dhp_torch.plants import Plant
-from dhp_torch.simulate import DIVERGENCE_LIMIT, divergence_limit
 
 OBSERVATIONS = ("window", "current")
 INITIAL = ("paper", "random")
@@ -66,8 +66,9 @@ class DelayedPlantEnv(gym.Env):
     return of an episode from φ is −J. k restarts at 0 on every reset (F(k) and τ(k) are functions
     of k). An episode is truncated at the plant's horizon N and terminated when a state becomes
     non-finite or exceeds the simulator's divergence limit of its start,
-    :func:`~dhp_torch.simulate.divergence_limit` (1e6 × ‖φ‖∞, at most
-    :data:`~dhp_torch.simulate.DIVERGENCE_LIMIT`), in magnitude: the step where a simulation diverges.
+    :func:`~dhp_torch.dynamics.simulate.divergence_limit` (1e6 × ‖φ‖∞, at most
+    :data:`~dhp_torch.dynamics.simulate.DIVERGENCE_LIMIT`), in magnitude: the step where a simulation
+    diverges.
 
     Parameters
     ----------

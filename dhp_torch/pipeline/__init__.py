@@ -11,13 +11,13 @@ settings    ``dhp_torch/pipeline/settings.py``     the composed config → :clas
 source      ``dhp_torch/pipeline/source.py``       plant and delay specs or config → :class:`Source`
 identify    ``dhp_torch/pipeline/identify.py``     plant, generators, settings → :class:`IdentifiedModel`
 train       ``dhp_torch/pipeline/train.py``        trainer, networks, resume state → :class:`Trained`
-verify      ``dhp_torch/verify.py``                a controller on the model → :class:`Verification`
+verify      ``dhp_torch/training/verify.py``       a controller on the model → :class:`Verification`
 evaluate    ``dhp_torch/pipeline/evaluate.py``     plant, controller, delay, records → :class:`Evaluation`
-analyze     ``dhp_torch/analysis.py``              a trained agent → the analysis record
+analyze     ``dhp_torch/analysis/stage.py``        a trained agent → the analysis record
 save        ``dhp_torch/pipeline/save.py``         records, networks, evaluation → the run folder
 ==========  =====================================  ==================================================
 
-The verification runs inside the loop of Algorithm 1 (:class:`~dhp_torch.trainer.ADPTrainer` checks
+The verification runs inside the loop of Algorithm 1 (:class:`~dhp_torch.training.trainer.ADPTrainer` checks
 every iterate), so it is a module of its own below the pipeline; the analysis reads a trained run.
 :data:`STAGES` lists every stage's module in run order. Importing this package imports no stage.
 """
@@ -28,9 +28,9 @@ STAGES: tuple[tuple[str, str], ...] = (
     ("source", "dhp_torch.pipeline.source"),
     ("identify", "dhp_torch.pipeline.identify"),
     ("train", "dhp_torch.pipeline.train"),
-    ("verify", "dhp_torch.verify"),
+    ("verify", "dhp_torch.training.verify"),
     ("evaluate", "dhp_torch.pipeline.evaluate"),
-    ("analyze", "dhp_torch.analysis"),
+    ("analyze", "dhp_torch.analysis.stage"),
     ("save", "dhp_torch.pipeline.save"),
 )
 """(stage, module) in the order a run goes through them; the settings come first, at the edge."""

@@ -1,6 +1,7 @@
 """The evaluate stage: a controller's closed loop on the true plant, from its φ over its horizon.
 
-Input: the plant, a controller (the trained action network, :class:`~dhp_torch.checkpoint.NetworkController`,
+Input: the plant, a controller (the trained action network,
+:class:`~dhp_torch.runs.checkpoint.NetworkController`,
 or any :class:`~dhp_torch.algorithms.base.Controller`), the evaluation delay and, for a trained one,
 the train stage's records. Output: an :class:`Evaluation`, the metrics (t_s, e_ss, J of eq. (2),
 diverged, settled, the setting, the training record: metrics.json) and the trajectory. Writing them
@@ -18,12 +19,12 @@ import numpy as np
 import torch
 
 from dhp_torch.algorithms.base import Controller, as_controller
-from dhp_torch.artifacts import write_json
-from dhp_torch.checkpoint import NetworkController
-from dhp_torch.delays import DelaySchedule
+from dhp_torch.core.artifacts import write_json
+from dhp_torch.core.verdict import require_verified
+from dhp_torch.dynamics.delays import DelaySchedule
+from dhp_torch.dynamics.simulate import Trajectory, simulate
 from dhp_torch.plants import Plant
-from dhp_torch.simulate import Trajectory, simulate
-from dhp_torch.verdict import require_verified
+from dhp_torch.runs.checkpoint import NetworkController
 
 SUMMARY_KEYS = ("settling_time", "steady_state_error_pct", "cost")
 
@@ -201,7 +202,7 @@ def usable(training: dict | None, what: str, unverified: bool, told: set[str]) -
     """Refuse ``what`` (``predict``, ``evaluate``) before a training, and on a training no iterate of
     which passed the verification on the model (a diverged one, one stopped at i_max unverified) unless
     ``unverified``: then say once on stderr (``told``: the lines said already) that it is used anyway
-    (:func:`~dhp_torch.verdict.require_verified`)."""
+    (:func:`~dhp_torch.core.verdict.require_verified`)."""
     require_trained(training, what)
     note = require_verified(training, f"{what}()", unverified)
     if note and note not in told:
@@ -217,7 +218,8 @@ def policy_inputs(x: Any, x_del: Any, n: int, view, members: int) -> tuple[torch
     ``(b+1, n)`` newest first or flattened ``((b+1)·n,)``, or a batch of either; when its action also
     reads x(k−τ(k)) (``delayed``), with ``x_del`` beside it or appended, [z(k), x(k−τ(k))]
     ``((b+2)·n,)``. An ensemble's ``members`` each see the whole batch. A non-finite or misshapen input
-    is a ValueError. ``view``: the controller's :class:`~dhp_torch.state.StateView` (its b, ``delayed``).
+    is a ValueError. ``view``: the controller's :class:`~dhp_torch.dynamics.state.StateView` (its b,
+    ``delayed``).
     """
     b, delayed = view.history_len, view.delayed
     x = torch.as_tensor(_finite_array(x, "x"))

@@ -1,7 +1,7 @@
 """The identify stage: the networks of a run, and its model network identified, loaded or restored.
 
 Input: the plant (or, as the data sources come, its recorded transitions), the members' generators
-(one per seed), the :class:`~dhp_torch.identification.IdentificationSettings` and an optional
+(one per seed), the :class:`~dhp_torch.models.identification.IdentificationSettings` and an optional
 ``model.checkpoint``. Output: an :class:`IdentifiedModel`, the frozen model network x̂(k+1) of
 Section 4.1 and its identification record (one per member of an ensemble) as training.json keeps it.
 The critic and the action networks are built here too (:func:`build_networks`), member j initialised
@@ -19,16 +19,16 @@ from typing import Any
 import torch
 
 from dhp_torch.algorithms.adp import ADPAlgorithm
-from dhp_torch.checkpoint import MODEL_FILE, NETWORKS_FILE, load_model, load_networks
 from dhp_torch.config import ConfigError, instantiate_checked
-from dhp_torch.ensemble import ModelEnsemble
-from dhp_torch.identification import IdentificationSettings, identify_model
-from dhp_torch.networks import ActionNet, CriticNet, ModelNet, TanhNet
-from dhp_torch.observers import StepProgress
+from dhp_torch.core.observers import StepProgress
+from dhp_torch.dynamics.state import WindowState
+from dhp_torch.models.ensemble import ModelEnsemble
+from dhp_torch.models.identification import IdentificationSettings, identify_model
+from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet, TanhNet
 from dhp_torch.pipeline.save import save_model
 from dhp_torch.plants import DataPlant, Plant
-from dhp_torch.resume import read_record
-from dhp_torch.state import WindowState
+from dhp_torch.runs.checkpoint import MODEL_FILE, NETWORKS_FILE, load_model, load_networks
+from dhp_torch.runs.resume import read_record
 
 log = logging.getLogger(__name__)
 

@@ -1,10 +1,10 @@
 """The save stage: the run folder (networks, records, metrics, the evaluation's files) and the logging.
 
 A run folder holds networks.pt, model.pt, training.json, run_config.json, resume.pt and, on recorded
-data, source.json (the training's, :data:`~dhp_torch.artifacts.TRAINING_FILES`), metrics.json,
+data, source.json (the training's, :data:`~dhp_torch.core.artifacts.TRAINING_FILES`), metrics.json,
 trajectory.csv, states.png (delay.png where τ(k) varies) and, with the logger on, the TensorBoard
-events. Every file is written atomically (:mod:`dhp_torch.artifacts`); the run's configuration is
-recorded as data (:mod:`dhp_torch.resume`).
+events. Every file is written atomically (:mod:`dhp_torch.core.artifacts`); the run's configuration is
+recorded as data (:mod:`dhp_torch.runs.resume`).
 """
 
 from __future__ import annotations
@@ -16,7 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dhp_torch.artifacts import (
+from dhp_torch.analysis.figures import delay_figure, state_figure
+from dhp_torch.config import ConfigError
+from dhp_torch.core.artifacts import (
     TRAINING_FILES,
     RunLock,
     atomic_write,
@@ -25,20 +27,18 @@ from dhp_torch.artifacts import (
     write_csv,
     write_json,
 )
-from dhp_torch.cache import TrainingCache
-from dhp_torch.callbacks import log_iteration, member_suffix
-from dhp_torch.checkpoint import MODEL_FILE, save_networks
-from dhp_torch.config import ConfigError
-from dhp_torch.delays import DelaySchedule
-from dhp_torch.figures import delay_figure, state_figure
-from dhp_torch.hparams import log_hparams
-from dhp_torch.labels import run_label
-from dhp_torch.observers import TRAINING_FILE
+from dhp_torch.core.hparams import log_hparams
+from dhp_torch.core.labels import run_label
+from dhp_torch.core.observers import TRAINING_FILE
+from dhp_torch.dynamics.delays import DelaySchedule
+from dhp_torch.dynamics.simulate import Trajectory
 from dhp_torch.pipeline.settings import RunSettings, check_run_dir
 from dhp_torch.plants import Plant
-from dhp_torch.resume import Resume, read_record, record_config
-from dhp_torch.resume import load as load_resume
-from dhp_torch.simulate import Trajectory
+from dhp_torch.runs.cache import TrainingCache
+from dhp_torch.runs.checkpoint import MODEL_FILE, save_networks
+from dhp_torch.runs.resume import Resume, read_record, record_config
+from dhp_torch.runs.resume import load as load_resume
+from dhp_torch.training.callbacks import log_iteration, member_suffix
 
 TAG_EVAL = "eval/{}"
 TAG_CONFIG = "config"
@@ -133,7 +133,8 @@ def read_facts(path: Path) -> dict:
 @contextlib.contextmanager
 def held(run_dir: Path | None, fresh: bool) -> Iterator[None]:
     """Hold ``run_dir`` while a run writes into it (a lock: a second writer is one line) and mark it
-    incomplete first (:func:`~dhp_torch.artifacts.begin_run`; ``fresh``: not a resume). ``None``: nothing."""
+    incomplete first (:func:`~dhp_torch.core.artifacts.begin_run`; ``fresh``: not a resume). ``None``:
+    nothing."""
     if run_dir is None:
         yield
         return

@@ -2,8 +2,9 @@
 
 A Hydra config (or an agent's keyword settings, :func:`compose_settings`) becomes one
 :class:`RunSettings`: the trainer's, the identification's and the verification's settings
-(:class:`~dhp_torch.trainer.TrainerSettings`, :class:`~dhp_torch.identification.IdentificationSettings`,
-:class:`~dhp_torch.verify.VerifySettings`), the members' seeds, the networks' specifications as plain
+(:class:`~dhp_torch.training.trainer.TrainerSettings`,
+:class:`~dhp_torch.models.identification.IdentificationSettings`,
+:class:`~dhp_torch.training.verify.VerifySettings`), the members' seeds, the networks' specifications as plain
 mappings, and the run-folder switches. The stages below it take these, never the config. Everything a
 user can get wrong is checked here, before any work, naming its key (:class:`ConfigError`).
 """
@@ -20,17 +21,17 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from dhp_torch.algorithms.adp import ADPAlgorithm
-from dhp_torch.builders import config_file, delay_config, plant_config
 from dhp_torch.config import SEED_MAX, ConfigError, affordable, instantiate_checked, integer, random_seed
 from dhp_torch.config.schema import research_keys
-from dhp_torch.delay_estimate import prepare_recorded
-from dhp_torch.identification import IdentificationSettings
+from dhp_torch.dynamics.builders import config_file, delay_config, plant_config
+from dhp_torch.dynamics.state import check_window
+from dhp_torch.models.delay_estimate import prepare_recorded
+from dhp_torch.models.identification import IdentificationSettings
 from dhp_torch.pipeline.source import Source
 from dhp_torch.plants import Plant
-from dhp_torch.state import check_window
-from dhp_torch.terminal import DualModeSettings, check_dual_mode
-from dhp_torch.trainer import TrainerSettings
-from dhp_torch.verify import VerifySettings
+from dhp_torch.training.trainer import TrainerSettings
+from dhp_torch.training.verify import VerifySettings
+from dhp_torch.variants.terminal import DualModeSettings, check_dual_mode
 
 GROUPS = ("algo", "model", "trainer", "verify")
 """The config groups whose keys an agent takes as settings (``trainer.*``, ``model.*``, ``algo.*``)."""
@@ -72,11 +73,11 @@ class RunSettings:
     data_model, data_metrics
         What a run on recorded data adds to its identification record and to its metrics.
     dual_mode
-        ``eval.dual_mode``: evaluate the dual-mode law of :mod:`dhp_torch.terminal` instead of the
+        ``eval.dual_mode``: evaluate the dual-mode law of :mod:`dhp_torch.variants.terminal` instead of the
         action alone (``None``: the action alone).
     start
         ``algo.start``: where the iteration starts, V_0 = 0 (``zero``) or the identified model's LQR
-        (``lqr``; :mod:`dhp_torch.warm_start`).
+        (``lqr``; :mod:`dhp_torch.training.warm_start`).
     """
 
     seed: int
@@ -278,9 +279,9 @@ def _check_sizes(
 ) -> None:
     """Every size a run allocates by, checked before any work (a size of 1e30 is one line, not a hang).
 
-    A rollout longer than the states an iteration keeps is cut (:mod:`dhp_torch.sampling`), so
+    A rollout longer than the states an iteration keeps is cut (:mod:`dhp_torch.dynamics.sampling`), so
     ``trainer.rollout_steps`` ≤ ``trainer.states``. A network's fit builds, per member, a Gauss–Newton
-    matrix of P² numbers for its P weights (:mod:`dhp_torch.lm`) and Jacobian rows of P numbers for
+    matrix of P² numbers for its P weights (:mod:`dhp_torch.models.lm`) and Jacobian rows of P numbers for
     its Gauss–Newton states; that must fit in memory for every member.
     """
     if s.rollout_steps > s.states:

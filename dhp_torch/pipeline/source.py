@@ -11,11 +11,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from dhp_torch.builders import DelaySpec, PlantSpec, load_plant, make_delay
-from dhp_torch.delays import DelaySchedule, build_delay
-from dhp_torch.operating_box import sized_plant
+from dhp_torch.dynamics.builders import DelaySpec, PlantSpec, load_plant, make_delay
+from dhp_torch.dynamics.delays import DelaySchedule, build_delay
+from dhp_torch.dynamics.operating_box import sized_plant
+from dhp_torch.dynamics.state import check_window
 from dhp_torch.plants import DataPlant, Plant, build_plant
-from dhp_torch.state import check_window
 
 
 @dataclass

@@ -5,7 +5,8 @@ Input: the algorithm, the :class:`~dhp_torch.pipeline.source.Source`, the
 :class:`~dhp_torch.pipeline.settings.RunSettings`; the identify stage as a step to run first (its
 failure is the training's: a model that diverges leaves ``status: diverged``). Output: a
 :class:`Trained`, the records training.json and metrics.json keep. The loop itself is
-:class:`~dhp_torch.trainer.ADPTrainer`; its observers (:mod:`dhp_torch.callbacks`) are chosen here.
+:class:`~dhp_torch.training.trainer.ADPTrainer`; its observers (:mod:`dhp_torch.training.callbacks`) are
+chosen here.
 """
 
 from __future__ import annotations
@@ -19,10 +20,8 @@ from pathlib import Path
 import torch
 
 from dhp_torch.algorithms.adp import ADPAlgorithm
-from dhp_torch.callbacks import CheckpointCallback, LogCallback, ProgressCallback, TensorBoardCallback
-from dhp_torch.checkpoint import POLICY_0
-from dhp_torch.errors import TrainingDivergedError
-from dhp_torch.observers import Callback
+from dhp_torch.core.errors import TrainingDivergedError
+from dhp_torch.core.observers import Callback
 from dhp_torch.pipeline.identify import (
     IdentifiedModel,
     Networks,
@@ -34,8 +33,15 @@ from dhp_torch.pipeline.identify import (
 from dhp_torch.pipeline.save import RunFolder, replay_curves, write_record
 from dhp_torch.pipeline.settings import RunSettings
 from dhp_torch.pipeline.source import Source
-from dhp_torch.resume import Resume
-from dhp_torch.trainer import ADPTrainer
+from dhp_torch.runs.checkpoint import POLICY_0
+from dhp_torch.runs.resume import Resume
+from dhp_torch.training.callbacks import (
+    CheckpointCallback,
+    LogCallback,
+    ProgressCallback,
+    TensorBoardCallback,
+)
+from dhp_torch.training.trainer import ADPTrainer
 
 
 @dataclass
@@ -114,9 +120,10 @@ def train(
     resume: dict | None = None,
 ) -> Trained:
     """Run ``identify_step`` (unless the model is there already: a checkpoint, a resumed run), freeze the
-    model, and iterate (from ``resume``, a :meth:`~dhp_torch.trainer.ADPTrainer.state_dict`, when given).
+    model, and iterate (from ``resume``, a :meth:`~dhp_torch.training.trainer.ADPTrainer.state_dict`, when
+    given).
 
-    A :class:`~dhp_torch.errors.TrainingDivergedError` of the identification marks every member
+    A :class:`~dhp_torch.core.errors.TrainingDivergedError` of the identification marks every member
     diverged with its reason (the iteration catches its own).
     """
     reason = ""

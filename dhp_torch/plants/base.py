@@ -9,8 +9,8 @@ from dataclasses import dataclass
 import torch
 
 from dhp_torch.config import ConfigError, affordable, integer, matrix, number, positive_definite, vector
-from dhp_torch.divergence import DIVERGENCE_LIMIT
-from dhp_torch.paths import check_name
+from dhp_torch.core.divergence import DIVERGENCE_LIMIT
+from dhp_torch.core.paths import check_name
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,7 @@ class Plant(ABC):
 
     Checked when built: γ² < λ_min(Q), since under a constant delay the −γ² terms of (2) sum to
     −γ² Σ x(k)ᵀx(k) plus a constant of φ and J is unbounded below otherwise; x0 ≠ 0 and every state
-    of φ within :data:`~dhp_torch.divergence.DIVERGENCE_LIMIT`, φ(0) = x0; a trajectory of N steps
+    of φ within :data:`~dhp_torch.core.divergence.DIVERGENCE_LIMIT`, φ(0) = x0; a trajectory of N steps
     that fits in memory.
 
     Attributes
@@ -101,7 +101,9 @@ class Plant(ABC):
                 )
         if not isinstance(box, Mapping | None):
             raise ConfigError("plant.box", f"expected a mapping {{x: …, u: …}}, got {box!r}")
-        self.box_auto = box is None  # sized from the plant's closed loop by a run (dhp_torch.operating_box)
+        self.box_auto = (
+            box is None
+        )  # sized from the plant's closed loop by a run (dhp_torch.dynamics.operating_box)
         self.box_record: dict | None = None
         box = dict(box or {})
         self.box_x = _box(box.get("x", 1.5), "plant.box.x", n)

@@ -15,12 +15,12 @@ import numpy as np
 import torch
 
 from dhp_torch.config import ConfigError, integer, number
+from dhp_torch.core.paths import check_name
+from dhp_torch.core.presets import config_file
 from dhp_torch.data import MIN_TRANSITIONS, Recording, Transitions, collect_env, load_recording, transitions
-from dhp_torch.paths import check_name
 from dhp_torch.plants.base import Plant
 from dhp_torch.plants.build import build_plant
 from dhp_torch.plants.model import ModelPlant
-from dhp_torch.presets import config_file
 
 
 class DataPlant(Plant):
@@ -44,7 +44,7 @@ class DataPlant(Plant):
         Weights of eq. (2); default I, I, 0.1.
     box
         ``{x, u}`` half-widths of the operating box. Without ``box.x`` it is sized from the data's own
-        closed loop when a run is set up (:mod:`dhp_torch.operating_box`), starting from the data's
+        closed loop when a run is set up (:mod:`dhp_torch.dynamics.operating_box`), starting from the data's
         range (per state max |x|, per input max |u|), which is also box.u's default.
     near
         Identify on the transitions whose x(k) and x(k−τ) lie within ±near only (``None``: all); the
@@ -94,7 +94,7 @@ class DataPlant(Plant):
         n, m = int(n), int(m)
         eye = lambda d: torch.eye(d, dtype=torch.float64).tolist()  # noqa: E731
         box = dict(box or {})
-        auto = box.get("x") is None  # sized from the data's closed loop (dhp_torch.operating_box)
+        auto = box.get("x") is None  # sized from the data's closed loop (dhp_torch.dynamics.operating_box)
         if rec is not None:
             if box.get("x") is None:
                 box["x"] = np.abs(rec.x).max(0).clip(min=1e-12).tolist()

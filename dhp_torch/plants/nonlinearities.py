@@ -12,7 +12,7 @@ from collections.abc import Callable
 import torch
 
 from dhp_torch.config import ConfigError
-from dhp_torch.constants import DTYPE
+from dhp_torch.core.constants import DTYPE
 
 Nonlinearity = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 

@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from dhp_torch.config import ConfigError, number, one_of, random_seed
-from dhp_torch.constants import DTYPE
+from dhp_torch.core.constants import DTYPE
 
 KINDS = ("cos", "sin", "zero", "constant", "random")
 

@@ -21,7 +21,7 @@ config (``error.json``) is listed apart, in no cell; a job whose training has no
 incomplete and none of its unfinished members is a success.
 Everything is written into ``root/report``: ``report.md`` (:mod:`~dhp_torch.report.page`: one page,
 a compact table per sweep that fits a 120-character screen, rows the methods named by
-:mod:`dhp_torch.labels`, and the figures of :mod:`~dhp_torch.report.figures` with their captions),
+:mod:`dhp_torch.core.labels`, and the figures of :mod:`~dhp_torch.report.figures` with their captions),
 ``table.md`` (:mod:`~dhp_torch.report.markdown`: every statistic of every cell), ``table.csv`` and the
 PNG figures.
 """

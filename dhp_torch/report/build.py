@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from dhp_torch.artifacts import write_csv, write_text
-from dhp_torch.paper import PAPER
-from dhp_torch.paths import child
+from dhp_torch.core.artifacts import write_csv, write_text
+from dhp_torch.core.paper import PAPER
+from dhp_torch.core.paths import child
 from dhp_torch.report.figures import write_figures
 from dhp_torch.report.jobs import INCOMPLETE, INVALID, find_jobs, load_job
 from dhp_torch.report.markdown import _document

@@ -18,10 +18,10 @@ import numpy as np
 import pandas as pd
 from matplotlib.ticker import MaxNLocator
 
-from dhp_torch.artifacts import save_figure
-from dhp_torch.figures import band_figure, delay_figure, interval_figure, overlay_figure
-from dhp_torch.labels import critic_view, method_label
-from dhp_torch.paths import child, slug
+from dhp_torch.analysis.figures import band_figure, delay_figure, interval_figure, overlay_figure
+from dhp_torch.core.artifacts import save_figure
+from dhp_torch.core.labels import critic_view, method_label
+from dhp_torch.core.paths import child, slug
 from dhp_torch.report.jobs import Job, _int, _num, _read_dict
 from dhp_torch.report.page import BOUND_ROW, Sweep, _absorbed, _column_text, settings_text, sweeps
 from dhp_torch.report.records import _text, controller_key, records, row_key, varying

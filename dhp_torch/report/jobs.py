@@ -23,8 +23,8 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from dhp_torch.artifacts import read_json
 from dhp_torch.config import ERROR_FILE
+from dhp_torch.core.artifacts import read_json
 
 UNKNOWN = "unknown"
 INVALID = "invalid config"
@@ -141,7 +141,7 @@ def _outcome(m: dict | None) -> dict:
     value = {k: None if diverged else _num(m.get(k)) for k in ("steady_state_error_pct", "cost")}
     nan = float("nan")
     info = m.get("controller_info") if m is not None and isinstance(m.get("controller_info"), dict) else {}
-    fixed = _num(info.get("fixed_cost"))  # a clairvoyant run's c (dhp_torch.metrics.fixed_cost)
+    fixed = _num(info.get("fixed_cost"))  # a clairvoyant run's c (dhp_torch.core.metrics.fixed_cost)
     return {
         "settled": settled,
         "t_s": t_s if settled else nan,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from dhp_torch.paper import FAILED, PAPER
+from dhp_torch.core.paper import FAILED, PAPER
 from dhp_torch.report.jobs import INCOMPLETE, INVALID, UNKNOWN, Job
 from dhp_torch.report.records import BOUND_LABEL, CHOOSERS, KNOWLEDGE_ORDER, NOT_SETTINGS, controller_key
 from dhp_torch.report.stats import CONFIDENCE, MIN_INTERVAL_RUNS, RESAMPLES

@@ -2,7 +2,7 @@
 
 The cells of :func:`~dhp_torch.report.records.table_cells` are regrouped into one table per sweep
 (the ``experiment`` override a job ran, else one table) and plant: rows the controllers, named by
-their method (:mod:`dhp_torch.labels`: critic view, uncertainty mode, training delay schedule),
+their method (:mod:`dhp_torch.core.labels`: critic view, uncertainty mode, training delay schedule),
 columns the swept value (the evaluation delay, ρ, or the one other setting that varies in the sweep).
 What every trained row of a table shares is said once, in the table's header line, not in each row.
 A table wider than :data:`WIDTH` characters is split into column groups, the row names repeated.
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from dhp_torch.labels import NO_UNCERTAINTY, critic_view, schedule_text
-from dhp_torch.paper import FAILED
+from dhp_torch.core.labels import NO_UNCERTAINTY, critic_view, schedule_text
+from dhp_torch.core.paper import FAILED
 from dhp_torch.report.jobs import INCOMPLETE, INVALID, UNKNOWN, Job
 from dhp_torch.report.markdown import COST_RULES, job_lists
 from dhp_torch.report.records import BOUND, DEFAULT, _natural, _text, controller_key, row_key

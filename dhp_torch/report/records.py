@@ -21,8 +21,8 @@ from fnmatch import fnmatch
 import numpy as np
 import pandas as pd
 
-from dhp_torch.labels import DUAL_MODE_CHOICE, PHASE_ASSUMPTION
-from dhp_torch.paper import PAPER, PAPER_OF_PLANT
+from dhp_torch.core.labels import DUAL_MODE_CHOICE, PHASE_ASSUMPTION
+from dhp_torch.core.paper import PAPER, PAPER_OF_PLANT
 from dhp_torch.report.jobs import INVALID, UNKNOWN, Job, _num
 from dhp_torch.report.stats import iqm, iqm_interval, median_all
 
@@ -181,7 +181,7 @@ def records(jobs: list[Job], table: str | None = None) -> pd.DataFrame:
 
 def controllable_gaps(df: pd.DataFrame) -> pd.Series:
     """(J − c)/(J* − c) − 1 per run (+∞ for a failed run), c the cost no controller changes, as its
-    bound's run recorded it (:func:`dhp_torch.metrics.fixed_cost`), J* from :func:`gaps`; NaN without
+    bound's run recorded it (:func:`dhp_torch.core.metrics.fixed_cost`), J* from :func:`gaps`; NaN without
     them or for J* − c ≤ 0."""
     bound = df[(df.controller == BOUND) & (df.status != INVALID) & np.isfinite(df.J.astype(float))]
     c = bound.groupby(list(BOUND_KEY)).fixed_cost.first().rename("c")

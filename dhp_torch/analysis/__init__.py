@@ -1,0 +1,1 @@
+"""Stability, robustness and the gap to the clairvoyant bound of a trained controller; figures."""

@@ -1,0 +1,608 @@
+"""The clairvoyant bound J*: the best open-loop input sequence for the true plant, from one history.
+
+For a given plant of eq. (1) (its A, Ad, B, H, E, the true F(k), the true f), a delay schedule τ(k),
+an initial history φ and a horizon N, the bound is
+
+    J* = min over u(0), …, u(N−1) of  J = Σ_{k=0}^{N−1} x(k)ᵀQx(k) + u(k)ᵀRu(k) − γ² x(k−τ(k))ᵀx(k−τ(k)),
+
+the cost of eq. (2) as :meth:`~dhp_torch.dynamics.simulate.Trajectory.cost` evaluates it (φ where k−τ < 0).
+Every feedback controller, run from that φ on that plant under that τ(k), produces some input
+sequence, so its J is ≥ J*: J/J* − 1 is its gap to the best any controller could do (it knows
+nothing a feedback law could not learn, except the future F(k) and τ(k): hence "clairvoyant").
+The bound is computed locally (L-BFGS from several starts), so on a nonlinear plant it is the best
+local optimum found, an upper estimate of the true J* (a controller could in principle come out
+below it); on a linear plant under a constant τ the cost is a convex quadratic in u (each x(j) then
+carries Q or Q − γ²I ≻ 0) and the optimum is global.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from dhp_torch.algorithms.base import Controller
+from dhp_torch.algorithms.classical import AugmentedLQR
+from dhp_torch.analysis.lockstep import Evaluate, run_in_lockstep
+from dhp_torch.config import ConfigError, integer, random_seed
+from dhp_torch.core.constants import DTYPE
+from dhp_torch.core.metrics import SETTLING_BAND, fixed_cost, settling_time
+from dhp_torch.dynamics.builders import make_delay
+from dhp_torch.dynamics.delays import DelaySchedule
+from dhp_torch.dynamics.simulate import divergence_limit, simulate
+from dhp_torch.plants import Plant
+
+RESTARTS = 4
+"""Default number of starts: the LQR's closed-loop inputs, u = 0, then seeded perturbations of them."""
+ITERATIONS = 500
+"""Default L-BFGS iteration budget (one batched optimisation over all starts)."""
+TOLERANCE = 1e-6
+"""Converged when ‖∂J/∂u‖∞ ≤ TOLERANCE · max(1, |J|) at the best start."""
+PERTURBATION = 0.5
+"""Random starts: the LQR's inputs plus Gaussian noise of this multiple of their RMS (1 if they are 0)."""
+
+
+@dataclass
+class Bound:
+    """The clairvoyant bound of one plant, delay schedule, history φ and horizon N.
+
+    Attributes
+    ----------
+    J : float
+        J* as :func:`~dhp_torch.dynamics.simulate.simulate` evaluates the optimal inputs (``inf`` if they
+        diverge).
+    u : (N, m)
+        The optimal inputs u(0) … u(N−1).
+    x : (N+1, n)
+        The optimal trajectory x(0) … x(N).
+    x_del : (N, n)
+        x(k−τ(k)) along it, from φ where k−τ < 0.
+    tau : (N,)
+        τ(0) … τ(N−1), as the simulator draws them for every controller.
+    phi : (b+1, n)
+        The initial history, newest first (φ(0), φ(−1), …, φ(−b)).
+    restarts : int
+        Number of starts.
+    starts : list of str
+        Their names: ``lqr``, ``zero``, ``lqr+noise1``, …
+    costs : list of float
+        J of each start after optimisation (the optimiser's own rollout; ``inf`` if it diverged).
+    gradient : float
+        ‖∂J/∂u‖∞ at the best start.
+    converged : bool
+        ``gradient`` ≤ :data:`TOLERANCE` · max(1, |J|): the optimiser reached its tolerance.
+    iterations : int
+        L-BFGS iterations run.
+    seconds : float
+        Wall-clock time of the whole computation.
+    """
+
+    J: float
+    u: torch.Tensor
+    x: torch.Tensor
+    x_del: torch.Tensor
+    tau: np.ndarray
+    phi: torch.Tensor
+    restarts: int
+    starts: list[str]
+    costs: list[float]
+    gradient: float
+    converged: bool
+    iterations: int
+    seconds: float
+    settle_by: int | None = None
+    """With a settling constraint (:func:`settling_bound`): the step k_s by which the sequence settles."""
+    lower: float | None = None
+    """With a settling constraint: no sequence that settles by k_s has J below this (see
+    :func:`settling_bound`)."""
+    free: float | None = None
+    """With a settling constraint: J* without it (``free_settling_time``: its t_s)."""
+    free_settling_time: int | None = None
+
+    def gap(self, J: float | None) -> float | None:
+        """J/J* − 1 of a controller's cost J from the same φ, plant and τ(k) (``None`` if J is)."""
+        return None if J is None else J / self.J - 1.0
+
+
+class OpenLoop(Controller):
+    """u(k) = u[k]: a fixed input sequence ``(N, m)``, played whatever the state (steps 0 … N−1)."""
+
+    name = "open_loop"
+
+    def __init__(self, u: torch.Tensor) -> None:
+        self.u = torch.as_tensor(u, dtype=DTYPE)
+
+    def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
+        if not 0 <= k < self.u.shape[0]:
+            raise ValueError(f"an open-loop sequence of {self.u.shape[0]} inputs has no u({k})")
+        return self.u[k].expand(window.shape[0], -1)
+
+
+def clairvoyant_bound(
+    plant: Plant,
+    delay: DelaySchedule | int,
+    phi: torch.Tensor | None = None,
+    horizon: int | None = None,
+    restarts: int = RESTARTS,
+    iterations: int = ITERATIONS,
+    seed: int = 0,
+) -> Bound:
+    """J* = min over u(0…N−1) of the cost (2) of the true plant from φ (module docstring).
+
+    The rollout x(k+1) = plant.step(x(k), x(k−τ(k)), u(k), k) of eq. (1) is differentiated by torch
+    autograd (float64) and minimised by ``torch.optim.LBFGS`` with a strong-Wolfe line search, all
+    starts at once as the batch dimension of one rollout. The inputs are written u(k) = v(k) − K z(k)
+    with the gain K of the exact-delay LQR (:class:`~dhp_torch.algorithms.classical.AugmentedLQR`,
+    designed for τ, or for the bound b of a varying delay) and v is optimised: every sequence u has
+    exactly one v, but the cost is far better conditioned in v (:func:`rollout`); where the LQR's own
+    loop diverges on the true plant from φ, u itself is optimised. The starts are the LQR's closed-loop
+    inputs, u = 0, then the LQR's inputs with seeded Gaussian noise (:func:`_starts`). The best u is
+    evaluated by :func:`~dhp_torch.dynamics.simulate.simulate` (an open-loop controller), so that J* is
+    computed
+    by the code that computes every controller's J. Inputs are not clamped: neither is any
+    controller's in the simulator.
+
+    Parameters
+    ----------
+    plant
+        The true plant.
+    delay
+        τ(k): a :class:`DelaySchedule` (a seeded random one gives the same τ(k) as in any simulation)
+        or an int τ (constant).
+    phi
+        ``(L, n)`` or ``(1, L, n)`` initial history, newest first, L ≥ b+1; default the plant's own φ.
+    horizon
+        N; default the plant's horizon.
+    restarts
+        Number of starts (≥ 1; 1 is the LQR start alone).
+    iterations
+        L-BFGS iteration budget (≥ 1).
+    seed
+        Seed of the perturbed starts.
+
+    Returns
+    -------
+    Bound
+        J*, the optimal u and x, τ(k), the per-start costs, time and convergence.
+    """
+    return _bound(plant, delay, phi, horizon, restarts, iterations, seed)
+
+
+def clairvoyant_bounds(
+    plant: Plant,
+    delay: DelaySchedule | int,
+    phis: torch.Tensor,
+    horizon: int | None = None,
+    restarts: int = RESTARTS,
+    iterations: int = ITERATIONS,
+    seed: int = 0,
+) -> list[Bound]:
+    """:func:`clairvoyant_bound` from each history of ``phis`` ``(H, L, n)``, the H optimisations in
+    lockstep (:mod:`dhp_torch.analysis.lockstep`): each is its own L-BFGS run, as alone, but every round of
+    objective evaluations is one batched rollout of all their starts. Only the order of the
+    floating-point operations in that rollout differs from H separate calls."""
+    if not isinstance(delay, DelaySchedule):
+        delay = make_delay(delay, plant)
+    N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=1)
+    tau = delay.sequence(N)
+
+    def job(h: int):
+        return lambda lockstep: _bound(
+            plant, delay, phis[h], N, restarts, iterations, seed, lambda req: lockstep.evaluate(h, req)
+        )
+
+    return run_in_lockstep([job(h) for h in range(phis.shape[0])], _batched(plant, tau))
+
+
+def _batched(plant: Plant, tau: np.ndarray) -> Evaluate:
+    """The lockstep's batch: the summed cost of each run's starts and its gradient, by one rollout of
+    every run's starts from its own φ (with or without the LQR's gain) and one backward pass."""
+
+    def batch(pending: dict) -> dict:
+        keys = list(pending)
+        v = torch.cat([pending[k][0] for k in keys]).requires_grad_(True)
+        sizes = [pending[k][0].shape[0] for k in keys]
+        phi = torch.cat([pending[k][1].expand(r, -1, -1) for k, r in zip(keys, sizes, strict=True)])
+        K = next((pending[k][2] for k in keys if pending[k][2] is not None), None)
+        gain = None
+        if K is not None:
+            flags = [float(pending[k][2] is not None) for k in keys]
+            gain = torch.cat([torch.full((r, 1), f, dtype=DTYPE) for r, f in zip(sizes, flags, strict=True)])
+        totals = [J.sum() for J in rollout(plant, v, phi, tau, K, gain=gain)[0].split(sizes)]
+        (grad,) = torch.autograd.grad(torch.stack(totals).sum(), v)
+        return {k: (t.detach(), g) for k, t, g in zip(keys, totals, grad.split(sizes), strict=True)}
+
+    return batch
+
+
+def _bound(
+    plant: Plant,
+    delay: DelaySchedule | int,
+    phi: torch.Tensor | None,
+    horizon: int | None,
+    restarts: int,
+    iterations: int,
+    seed: int,
+    evaluate: Callable[[tuple], tuple[torch.Tensor, torch.Tensor]] | None = None,
+) -> Bound:
+    """:func:`clairvoyant_bound`; ``evaluate`` (the lockstep's): the summed cost of the starts v and its
+    gradient, from the request (v, φ, K), instead of this run's own rollout."""
+    started = time.perf_counter()
+    restarts = integer(restarts, "controller.restarts", minimum=1)
+    iterations = integer(iterations, "controller.iterations", minimum=1)
+    seed = random_seed(seed, "controller.seed")
+    if not isinstance(delay, DelaySchedule):
+        delay = make_delay(delay, plant)
+    N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=1)
+    phi = _history(plant, delay, phi)
+    tau = delay.sequence(N)  # the simulator's own draw: simulate() calls the same method
+    lqr = AugmentedLQR(plant, delay)  # for a varying delay: designed at its bound b
+    closed = simulate(plant, lqr, delay, horizon=N, phi=phi.unsqueeze(0))
+    # The LQR's gain stabilises the parametrisation only where its loop stays bounded on the true plant.
+    K = None if bool(closed.diverged[0]) else lqr.K
+    u0, starts = _starts(closed.u[0], restarts, seed)
+    v0 = stabilised(plant, u0, phi, tau, K)
+    with torch.no_grad():
+        J0, _, diverged0 = rollout(plant, v0, phi, tau, K)
+    # A start that diverges would dominate the summed cost at the clamp: it is dropped (cost inf).
+    kept = torch.isfinite(J0) & ~diverged0
+    v = v0[kept].clone().requires_grad_(True)
+    iterations_run = 0
+    if kept.any():
+        optimiser = _lbfgs(v, iterations)
+
+        def closure() -> torch.Tensor:
+            optimiser.zero_grad()
+            if evaluate is not None:  # batched with other runs' starts (clairvoyant_bounds)
+                total, v.grad = evaluate((v.detach(), phi.unsqueeze(0), K))
+                return total
+            total = rollout(plant, v, phi, tau, K)[0].sum()  # starts are independent: ∂Σ/∂v_r = ∂J_r/∂v_r
+            total.backward()
+            return total
+
+        optimiser.step(closure)
+        iterations_run = int(optimiser.state[v].get("n_iter", 0))
+    v_all = v0.clone()
+    v_all[kept] = v.detach()
+    with torch.no_grad():
+        costs, u, diverged = rollout(plant, v_all, phi, tau, K)
+        costs = torch.where(torch.isfinite(costs) & ~diverged, costs, torch.inf)
+    best = int(torch.argmin(costs))
+    u_best = u[best].clone()
+    grad = _gradient(plant, u_best, phi, tau)
+
+    traj = simulate(plant, OpenLoop(u_best), delay, horizon=N, phi=phi.unsqueeze(0))
+    J = traj.cost(plant)
+    J = float("inf") if J is None else J
+    return Bound(
+        J=J,
+        u=u_best,
+        x=traj.x[0],
+        x_del=traj.x_del[0],
+        tau=traj.tau,
+        phi=phi,
+        restarts=restarts,
+        starts=starts,
+        costs=[float(c) for c in costs],
+        gradient=grad,
+        converged=bool(np.isfinite(J) and grad <= TOLERANCE * max(1.0, abs(J))),
+        iterations=iterations_run,
+        seconds=time.perf_counter() - started,
+    )
+
+
+def _lbfgs(v: torch.Tensor, iterations: int) -> torch.optim.LBFGS:
+    """The optimiser of the bounds: L-BFGS on the inputs ``v``, strong-Wolfe line search, ``iterations``
+    at most, converged at ‖∂J/∂v‖∞ ≤ :data:`TOLERANCE`."""
+    return torch.optim.LBFGS(
+        [v],
+        lr=1.0,
+        max_iter=iterations,
+        max_eval=2 * iterations,
+        tolerance_grad=TOLERANCE,
+        tolerance_change=1e-15,
+        history_size=50,
+        line_search_fn="strong_wolfe",
+    )
+
+
+def rollout(
+    plant: Plant,
+    v: torch.Tensor,
+    phi: torch.Tensor,
+    tau: np.ndarray,
+    K: torch.Tensor | None = None,
+    band: tuple[int, float, float] | None = None,
+    gain: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """J of eq. (2) and the inputs of each sequence ``v`` ``(R, N, m)`` from φ ``(L, n)`` under τ(k)
+    (or from each row's own φ, ``(R, L, n)``; ``gain`` ``(R, 1)``: 1 where a row has the gain K, 0
+    where its inputs are v itself).
+
+    The differentiable twin of the simulator's loop: x(k+1) = plant.step(x(k), x(k−τ(k)), u(k), k) and
+    the stage cost :meth:`Plant.cost_terms`, summed over k = 0 … N−1 (x(N) carries no cost). Without
+    ``K`` the inputs are u(k) = v(k); with a gain K ``(m, n(τ_K+1))`` they are u(k) = v(k) − K z(k),
+    z(k) = [x(k), …, x(k−τ_K)]: the same set of sequences, but v ↦ x goes through the stabilised loop,
+    so the cost is well conditioned in v even where the open loop is unstable (Example 1 at τ = 3 has a
+    Hessian in u of condition number 1e7 over 100 steps). States are clamped at the simulator's
+    divergence limit (:func:`~dhp_torch.dynamics.simulate.divergence_limit`), below which the rollout is the
+    simulator's run exactly. Returns J ``(R,)``, u ``(R, N, m)`` and ``(R,)`` flags of the runs that
+    passed the limit (the simulator's ``diverged``).
+
+    ``band = (k_s, β, μ)`` adds μ Σ_{k=k_s}^{N} Σ_i max(0, |x_i(k)| − β)² to J: the quadratic penalty of
+    leaving the settling band |x_i(k)| ≤ β from step k_s on (:func:`settling_bound`).
+    """
+    R, N, _ = v.shape
+    if phi.ndim == 3:  # every row from its own φ: x(−b) … x(0) of each row
+        b = phi.shape[1] - 1
+        limit = divergence_limit(phi).unsqueeze(-1)
+        states = list(phi.flip(1).transpose(0, 1))
+    else:
+        b = phi.shape[0] - 1
+        limit = float(divergence_limit(phi.unsqueeze(0)))
+        states = list(phi.flip(0).unsqueeze(1).expand(-1, R, -1))  # x(−b) … x(0): states[k + b] = x(k)
+    low = -limit
+    span = 0 if K is None else K.shape[1] // plant.n  # τ_K + 1 states in z(k)
+    J = v.new_zeros(R)
+    diverged = torch.zeros(R, dtype=torch.bool)
+    inputs = []
+    for k in range(N):
+        x, x_del = states[k + b], states[k + b - int(tau[k])]
+        u = v[:, k]
+        if K is not None:
+            z = torch.cat(states[k + b - span + 1 : k + b + 1][::-1], dim=-1)  # [x(k), …, x(k−τ_K)]
+            u = u - (z @ K.T if gain is None else gain * (z @ K.T))
+        inputs.append(u)
+        J = J + plant.cost_terms(x, u, x_del)  # eq. (2)
+        # eq. (1); beyond the simulator's divergence limit a run has diverged anyway: clamped there, its
+        # cost stays finite (a diverging start or line-search trial cannot turn the sum into NaN)
+        x_next = plant.step(x, x_del, u, torch.full((R,), k))
+        diverged |= ~(x_next.abs() <= limit).all(-1)
+        states.append(x_next.clamp(low, limit))
+    if band is not None:
+        k_s, beta, mu = band
+        outside = (torch.stack(states[k_s + b :], dim=1).abs() - beta).clamp_min(0.0)
+        J = J + mu * (outside**2).sum((1, 2))
+    return J, torch.stack(inputs, dim=1), diverged
+
+
+PENALTIES = (1e2, 1e4, 1e6, 1e8)
+"""The weights μ of the band penalty, in turn, each solve warm-started from the last
+(:func:`settling_bound`)."""
+
+
+def settling_bound(
+    plant: Plant,
+    delay: DelaySchedule | int,
+    settle_by: int,
+    phi: torch.Tensor | None = None,
+    horizon: int | None = None,
+    restarts: int = RESTARTS,
+    iterations: int = ITERATIONS,
+    seed: int = 0,
+    key: str = "settle_by",
+) -> Bound:
+    """The clairvoyant bound under a settling constraint: min J of eq. (2) over u(0…N−1) subject to
+    ‖x(k)‖∞ ≤ β·‖x(0)‖∞ for every k ≥ ``settle_by`` (β the settling band of
+    :func:`~dhp_torch.core.metrics.settling_time`), so that t_s ≤ ``settle_by``.
+
+    It answers whether a target "t_s ≤ k_s at J ≤ J_max" can be met by any controller: none can if
+    ``lower`` > J_max. Solved by quadratic penalties of weight μ ∈ :data:`PENALTIES` in turn, each by
+    L-BFGS from the last solution (the first from J*'s inputs), on a band 1 % inside β so that the
+    final sequence lies inside the band itself.
+
+    Returns the :class:`Bound` of the sequence found (``J`` = ``inf`` if it does not settle by k_s),
+    with ``settle_by``, ``lower`` (min of J + μ·penalty at the largest μ: at the global minimiser ≤
+    the constrained optimum, since the penalty is 0 on every sequence that settles in time; global on a
+    linear plant under a constant τ, where the problem is convex; the minimum found on a nonlinear
+    one), and J* and its t_s without the constraint (``free``, ``free_settling_time``).
+    """
+    started = time.perf_counter()
+    N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=1)
+    settle_by = integer(settle_by, key, minimum=0)  # checked before the long work
+    if settle_by > N:
+        raise ConfigError(key, f"must be ≤ the horizon N = {N}, got {settle_by}")
+    free = clairvoyant_bound(plant, delay, phi, N, restarts, iterations, seed)
+    if not isinstance(delay, DelaySchedule):
+        delay = make_delay(delay, plant)
+    phi, tau = free.phi, free.tau
+    beta = 0.99 * SETTLING_BAND * float(phi[0].abs().max())
+    v = free.u.unsqueeze(0).clone().requires_grad_(True)
+    objective = float("nan")
+    for mu in PENALTIES:
+        optimiser = _lbfgs(v, iterations)
+
+        def closure(mu=mu, optimiser=optimiser) -> torch.Tensor:
+            optimiser.zero_grad()
+            total = rollout(plant, v, phi, tau, band=(settle_by, beta, mu))[0].sum()
+            total.backward()
+            return total
+
+        optimiser.step(closure)
+        with torch.no_grad():
+            objective = float(rollout(plant, v, phi, tau, band=(settle_by, beta, mu))[0][0])
+    u = v.detach()[0]
+    traj = simulate(plant, OpenLoop(u), delay, horizon=N, phi=phi.unsqueeze(0))
+    t_s = settling_time(traj.x[0].numpy())
+    J = traj.cost(plant)
+    feasible = J is not None and t_s is not None and t_s <= settle_by
+    grad = _gradient(plant, u, phi, tau)
+    return Bound(
+        J=float(J) if feasible else float("inf"),
+        u=u,
+        x=traj.x[0],
+        x_del=traj.x_del[0],
+        tau=traj.tau,
+        phi=phi,
+        restarts=free.restarts,
+        starts=free.starts,
+        costs=free.costs,
+        gradient=grad,
+        converged=feasible,
+        iterations=free.iterations,
+        seconds=time.perf_counter() - started,
+        settle_by=settle_by,
+        lower=objective,
+        free=free.J,
+        free_settling_time=settling_time(free.x.numpy()),
+    )
+
+
+def _gradient(plant: Plant, u: torch.Tensor, phi: torch.Tensor, tau: np.ndarray) -> float:
+    """‖∂J/∂u‖∞ of one input sequence ``(N, m)`` (in u itself, not in the stabilised v)."""
+    u = u.unsqueeze(0).clone().requires_grad_(True)
+    (g,) = torch.autograd.grad(rollout(plant, u, phi, tau)[0].sum(), u)
+    return float(g.abs().max())
+
+
+def _history(plant: Plant, delay: DelaySchedule, phi: torch.Tensor | None) -> torch.Tensor:
+    """φ(0), φ(−1), …, φ(−b) ``(b+1, n)``: the plant's own, or the first b+1 states of ``phi``."""
+    L = delay.bound + 1
+    if phi is None:
+        return plant.initial_history(delay.bound)
+    phi = torch.as_tensor(phi, dtype=DTYPE)
+    if phi.ndim == 3 and phi.shape[0] == 1:
+        phi = phi[0]
+    if phi.ndim != 2 or phi.shape[0] < L or phi.shape[1] != plant.n:
+        raise ValueError(f"phi must be (≥{L}, {plant.n}) or (1, ≥{L}, {plant.n}), got {tuple(phi.shape)}")
+    return phi[:L].clone()
+
+
+def _starts(u_lqr: torch.Tensor, restarts: int, seed: int) -> tuple[torch.Tensor, list[str]]:
+    """The ``(restarts, N, m)`` starting inputs and their names (:func:`clairvoyant_bound`).
+
+    ``lqr``: the LQR's closed-loop inputs on the true plant ``(N, m)`` (0 after a divergence);
+    ``zero``: u = 0; ``lqr+noise<j>``: the LQR's inputs plus seeded Gaussian noise of
+    :data:`PERTURBATION` times their RMS.
+    """
+    u_lqr = torch.nan_to_num(u_lqr, nan=0.0)
+    starts, names = [u_lqr, torch.zeros_like(u_lqr)], ["lqr", "zero"]
+    rms = float(u_lqr.pow(2).mean().sqrt()) or 1.0
+    gen = torch.Generator().manual_seed(seed)
+    for j in range(1, restarts - 1):
+        starts.append(u_lqr + PERTURBATION * rms * torch.randn(u_lqr.shape, generator=gen, dtype=DTYPE))
+        names.append(f"lqr+noise{j}")
+    return torch.stack(starts[:restarts]), names[:restarts]
+
+
+def stabilised(
+    plant: Plant, u: torch.Tensor, phi: torch.Tensor, tau: np.ndarray, K: torch.Tensor | None
+) -> torch.Tensor:
+    """The v ``(R, N, m)`` for which :func:`rollout` with gain K plays the inputs u ``(R, N, m)``.
+
+    v(k) = u(k) + K z(k) along the run of u (its feedback −K z(k) then cancels); v = u without K.
+    """
+    if K is None:
+        return u.clone()
+
+    R, N, _ = u.shape
+    b = phi.shape[0] - 1
+    limit = float(divergence_limit(phi.unsqueeze(0)))
+    span = K.shape[1] // plant.n
+    states = list(phi.flip(0).unsqueeze(1).expand(-1, R, -1))
+    v = []
+    with torch.no_grad():
+        for k in range(N):
+            x, x_del = states[k + b], states[k + b - int(tau[k])]
+            z = torch.cat(states[k + b - span + 1 : k + b + 1][::-1], dim=-1)
+            v.append(u[:, k] + z @ K.T)
+            states.append(plant.step(x, x_del, u[:, k], torch.full((R,), k)).clamp(-limit, limit))
+    return torch.stack(v, dim=1)
+
+
+class Clairvoyant(Controller):
+    """The clairvoyant bound as a comparator: plays the optimal open-loop u(k) of :func:`clairvoyant_bound`.
+
+    Computed at construction for the plant's own φ, its horizon and ``delay``; its J in an evaluation
+    is J*. The sequence is valid only for that run: an evaluation from another history, on another
+    plant or under another τ(k) (any x(k) or x(k−τ(k)) off the bound's trajectory) raises ValueError.
+
+    Parameters
+    ----------
+    plant, delay
+        The true plant and the evaluation delay schedule.
+    restarts, iterations, seed
+        Settings of :func:`clairvoyant_bound` (``controller.restarts`` ≥ 1, ``controller.iterations`` ≥ 1,
+        ``controller.seed``).
+    settle_by
+        ``controller.settle_by``: play the best sequence that settles by this step instead
+        (:func:`settling_bound`): its J is the least J of any controller with t_s ≤ settle_by.
+    """
+
+    name = "clairvoyant"
+
+    def __init__(
+        self,
+        plant: Plant,
+        delay: DelaySchedule | None = None,
+        restarts: int = RESTARTS,
+        iterations: int = ITERATIONS,
+        seed: int = 0,
+        settle_by: int | None = None,
+    ) -> None:
+        if delay is None:
+            raise ConfigError("controller.delay", "the clairvoyant bound needs the evaluation delay schedule")
+        if settle_by is None:
+            self.bound = clairvoyant_bound(plant, delay, restarts=restarts, iterations=iterations, seed=seed)
+        else:
+            self.bound = settling_bound(
+                plant,
+                delay,
+                settle_by,
+                restarts=restarts,
+                iterations=iterations,
+                seed=seed,
+                key="controller.settle_by",
+            )
+        self.history_len = delay.bound
+        b = self.bound  # c of its run: the gap on the part of J a controller can change
+        self.fixed = fixed_cost(b.x.numpy(), b.x_del.numpy(), b.tau, plant.Q.cpu().numpy(), plant.gamma2)
+
+    def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
+        b = self.bound
+        N = b.u.shape[0]
+        if not 0 <= k < N:
+            raise ValueError(f"the clairvoyant bound was computed for k = 0 … {N - 1}, not k = {k}")
+        if k == 0:
+            L = b.phi.shape[0]
+            _same(window[:, :L], b.phi, "its initial history φ")
+        _same(window[:, 0], b.x[k], f"its x({k})")
+        _same(x_del, b.x_del[k], f"its x({k}−τ({k}))")
+        return b.u[k].expand(window.shape[0], -1)
+
+    def info(self) -> dict:
+        b = self.bound
+        return {
+            "J_star": b.J if np.isfinite(b.J) else None,  # None: every start diverged
+            "fixed_cost": self.fixed,  # c, the part of J no controller changes (metrics.fixed_cost)
+            "restarts": b.restarts,
+            "starts": b.starts,
+            "costs": b.costs,
+            "seconds": b.seconds,
+            "converged": b.converged,
+            "gradient": b.gradient,
+            "iterations": b.iterations,
+            **(
+                {
+                    "settle_by": b.settle_by,
+                    "J_lower": b.lower,
+                    "J_star_free": b.free,
+                    "free_settling_time": b.free_settling_time,
+                }
+                if b.settle_by is not None
+                else {}
+            ),
+        }
+
+
+def _same(actual: torch.Tensor, expected: torch.Tensor, what: str) -> None:
+    if actual.shape[-expected.ndim :] != expected.shape or not torch.allclose(
+        actual, expected.expand_as(actual), rtol=1e-9, atol=1e-12
+    ):
+        raise ValueError(
+            f"the clairvoyant input sequence is valid only from the run it was computed for; this "
+            f"evaluation differs in {what} (another history φ, plant or delay schedule τ(k))"
+        )

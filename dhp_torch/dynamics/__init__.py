@@ -1,0 +1,1 @@
+"""Delays, the state X and its window, simulation, state sources, and plants and delays from Python."""

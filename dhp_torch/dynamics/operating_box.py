@@ -1,0 +1,190 @@
+"""The operating box sized from the plant's own closed loop, when the user gives none (issue 35).
+
+The box ±box.x, ±box.u is where the model network is identified, where the training states are drawn
+and where the verification starts its rollouts. A fixed box (±1.5, ±2) or the recorded data's range
+is not sized from the plant: a box much wider than the closed loop's path asks the networks to fit
+states no controller visits (and, with a strong nonlinearity, states no bounded input brings back),
+while an input box smaller than the inputs the plant needs leaves the model blind where it matters.
+
+Sizing, from samples only (never the plant's matrices):
+
+1. a least-squares linear model x(k+1) ≈ A x(k) + Ad x(k−τ) + B u(k) of transitions in the initial
+   box (a plant of equations: :data:`SIZING_SAMPLES` samples drawn as the identification draws them,
+   on a fixed stream; recorded data: the share of its transitions nearest the origin that
+   :func:`near_radius` keeps, since a linear model is a model at the origin);
+2. that model's delay-augmented LQR at the window's delay b (the cost of eq. (2)) and its closed loop
+   from the plant's φ over the horizon;
+3. box.x = :data:`MARGIN_X` × the largest |x_i(k)| of that path (one half-width for every state),
+   box.u = the larger of the initial input box and :data:`MARGIN_U` × the largest |u_j(k)|.
+
+Recorded data keep, for the identification, the transitions nearest the box: those whose x(k) and
+x(k−τ) lie within the larger of box.x and the :data:`NEAR_QUANTILE` quantile of their distance
+max(‖x(k)‖∞, ‖x(k−τ)‖∞), and at least :data:`NEAR_MIN` of them (a recording of an unstable plant
+under random inputs runs far outside the closed loop's path, and a model fitted there is poor near
+the origin).
+
+The margins and the quantile were chosen on the development half of the plant suite
+(:mod:`dhp_torch.benchmarks`) and judged on its held-out half (docs/results.md). A user's own
+``plant.box`` is used as given.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, replace
+from types import SimpleNamespace
+
+import numpy as np
+import torch
+
+from dhp_torch.algorithms.classical import AugmentedLQR
+from dhp_torch.core.constants import DTYPE
+from dhp_torch.data.recording import Transitions
+from dhp_torch.models.identification import IdentificationSettings, sample_transitions
+from dhp_torch.plants import DataPlant, Plant
+
+log = logging.getLogger(__name__)
+
+MARGIN_X = 1.25
+"""box.x over the largest state of the sizing model's closed loop from φ."""
+MARGIN_U = 1.5
+"""box.u over the largest input of that closed loop (never below the initial input box)."""
+NEAR_QUANTILE = 0.25
+"""Recorded data: at least this share of the transitions is kept for the identification …"""
+NEAR_MIN = 2000
+"""… and at least this many (all of a smaller recording)."""
+SIZING_SAMPLES = 2000
+"""Transitions of a plant of equations the sizing model is fitted on (a fixed stream, seed 0)."""
+
+
+@dataclass(frozen=True)
+class SizedBox:
+    """The sized box and what it came from (metrics.json's ``operating_box``)."""
+
+    x: float
+    u: float
+    initial_x: float
+    initial_u: float
+    peak_x: float
+    peak_u: float
+    near: float | None = None
+    kept: int | None = None
+    of: int | None = None
+
+    def as_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if v is not None}
+
+    def line(self, name: str) -> str:
+        kept = (
+            ""
+            if self.near is None
+            else (
+                f"; identification on the {self.kept} of {self.of} recorded transitions"
+                f" within ±{self.near:.3g}"
+            )
+        )
+        return (
+            f"{name}: operating box sized from the closed loop of its least-squares linear model's LQR from "
+            f"φ: x ±{self.x:.3g}, u ±{self.u:.3g} (the initial box was x ±{self.initial_x:.3g}, "
+            f"u ±{self.initial_u:.3g}; the path's largest |x| {self.peak_x:.3g}, |u| {self.peak_u:.3g}){kept}"
+        )
+
+
+def linear_fit(
+    x: torch.Tensor, x_del: torch.Tensor, u: torch.Tensor, x_next: torch.Tensor
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, Ad, B) of the least-squares fit x(k+1) ≈ A x(k) + Ad x(k−τ) + B u(k), each ``(N, ·)``."""
+    n = x.shape[1]
+    Z = torch.cat((x, x_del, u), dim=1).double().numpy()
+    Theta, *_ = np.linalg.lstsq(Z, x_next.double().numpy(), rcond=None)
+    return Theta[:n].T, Theta[n : 2 * n].T, Theta[2 * n :].T
+
+
+def closed_loop_peaks(
+    A: np.ndarray, Ad: np.ndarray, B: np.ndarray, plant: Plant, b: int
+) -> tuple[float, float]:
+    """Largest |x_i(k)| and |u_j(k)| of the delay-augmented LQR of (A, Ad, B) at delay b, from φ."""
+    linear = SimpleNamespace(  # the fitted model, with the plant's cost of eq. (2)
+        nominal_linear=lambda: tuple(torch.as_tensor(M, dtype=DTYPE) for M in (A, Ad, B)),
+        Q=plant.Q,
+        R=plant.R,
+        gamma2=plant.gamma2,
+    )
+    lqr = AugmentedLQR(linear, tau=b)
+    K, Phi, Gamma = lqr.K.numpy(), lqr.Phi, lqr.Gamma
+    z = plant.initial_history(b).numpy().reshape(-1)
+    peak_x, peak_u = float(np.abs(z).max()), 0.0
+    for _ in range(plant.horizon):
+        u = -K @ z
+        peak_u = max(peak_u, float(np.abs(u).max()))
+        z = Phi @ z + Gamma @ u
+        peak_x = max(peak_x, float(np.abs(z[: plant.n]).max()))
+    return peak_x, peak_u
+
+
+def size_box(plant: Plant, transitions: tuple[torch.Tensor, ...], b: int) -> SizedBox:
+    """The box of the module's rule from ``transitions`` (x, x_del, u, x_next) of ``plant``."""
+    initial_x, initial_u = float(plant.box_x.max()), float(plant.box_u.max())
+    try:
+        peak_x, peak_u = closed_loop_peaks(*linear_fit(*transitions), plant, b)
+    except (ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:  # no stabilising LQR
+        log.warning("%s: the operating box is kept (its linear model has no LQR: %s)", plant.name, exc)
+        return SizedBox(initial_x, initial_u, initial_x, initial_u, float("nan"), float("nan"))
+    if not np.isfinite(peak_x) or not np.isfinite(peak_u):
+        return SizedBox(initial_x, initial_u, initial_x, initial_u, peak_x, peak_u)
+    u = max(initial_u, MARGIN_U * peak_u)
+    return SizedBox(MARGIN_X * peak_x, u, initial_x, initial_u, peak_x, peak_u)
+
+
+def sized_plant(plant: Plant, b: int) -> Plant:
+    """A plant of equations with no box of its own gets the sized box for the window's delay ``b``.
+
+    In place: the agent's plant stays the object the user passed (``agent.plant is plant``); sizing
+    again for another ``b`` starts from the initial box, so the box depends only on (plant, b).
+    """
+    if not getattr(plant, "box_auto", False) or getattr(plant, "recording", None) is not None:
+        return plant
+    if plant.box_record is not None and plant.box_record.get("b") == b:
+        return plant
+    if plant.box_record is None:
+        plant.box_initial = (plant.box_x, plant.box_u)
+    plant.box_x, plant.box_u = plant.box_initial
+    with torch.random.fork_rng():  # an i.i.d. F(k) may draw from the global stream: leave it untouched
+        torch.manual_seed(0)
+        generator = torch.Generator().manual_seed(0)
+        k_max = IdentificationSettings().k_max
+        transitions = sample_transitions(plant, SIZING_SAMPLES, k_max, generator)
+    box = size_box(plant, transitions, b)
+    plant.box_x = torch.full((plant.n,), box.x, dtype=DTYPE)
+    plant.box_u = torch.full((plant.m,), box.u, dtype=DTYPE)
+    plant.box_record = {**box.as_dict(), "b": b}
+    log.info(box.line(plant.name))
+    return plant
+
+
+def near_radius(transitions: Transitions, box_x: float) -> float:
+    """The radius the identification's recorded transitions are kept within (see the module)."""
+    share = max(NEAR_QUANTILE, min(1.0, NEAR_MIN / len(transitions)))
+    return max(box_x, float(torch.quantile(transitions.radius(), share)))
+
+
+def size_recorded(plant: DataPlant, b: int) -> dict:
+    """A plant of recorded data with no box.x of its own: its box sized and its transitions kept near
+    it (:meth:`DataPlant.make_transitions` made them already); the record (metrics.json).
+
+    The linear model is a model at the origin: it is fitted on the nearest transitions (the share of
+    :func:`near_radius`), not on a random-input run far outside, where a strong nonlinearity or an
+    unstable mode has taken the recording.
+    """
+    made = plant.transitions
+    nearest = made.within(near_radius(made, 0.0))
+    box = size_box(plant, nearest.as_tuple(), b)
+    near = near_radius(made, box.x)
+    plant.box_x = torch.full((plant.n,), box.x, dtype=DTYPE)
+    plant.box_u = torch.full((plant.m,), box.u, dtype=DTYPE)
+    plant.box_auto, plant.near = False, near
+    kept = plant.make_transitions(plant.transitions_delay)
+    box = replace(box, near=near, kept=len(kept), of=len(made))
+    log.info(box.line(plant.name))
+    plant.box_record = box.as_dict()
+    return plant.box_record

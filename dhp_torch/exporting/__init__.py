@@ -1,0 +1,1 @@
+"""The trained action network as ONNX or TorchScript, checked against predict()."""

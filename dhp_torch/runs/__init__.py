@@ -1,0 +1,1 @@
+"""What a run folder holds and how it is found again: checkpoints, the training cache, resume."""

@@ -1,0 +1,232 @@
+"""The verification stage: does a learned controller work on the model network it was trained on?
+
+"The critic stopped changing" (‖critic_{i+1} − critic_i‖ < ε, Algorithm 1) says nothing about the
+controller: a critic can settle on a fixed point whose greedy policy destabilises the model. This stage
+checks the controller itself, on the identified model only (never the true plant, which a controller
+designer does not have), under the training delay schedule (under each of its constant delays in turn
+for ``delay=taus1_4``-style schedules, :class:`~dhp_torch.dynamics.delays.ConstantDelays`):
+
+- closed-loop rollouts u(k) = û(k) of eq. (27) on x(k+1) = x̂(k+1) from the plant's initial history φ
+  and from ``histories`` constant histories φ(s) = x0 drawn uniformly in the operating box (a fixed set
+  per member seed, the same inside an ensemble as alone);
+- per rollout: it *settles* (the metrics' criterion: from some step on ‖x(j)‖∞ ≤ 2 % of ‖x(0)‖∞ up to
+  the horizon), it stays *inside* ``box_scale`` × the operating box, and the largest |u_l(k)| relative
+  to the input box the model was identified on;
+- its model cost: the mean J of eq. (2) over the set (``inf`` if a rollout diverged) and J from φ.
+
+A controller is *verified* when at least ``min_settled`` of the rollouts settle and stay inside, and
+max |u| ≤ (1 + ``u_margin``) × the input box. The trainer keeps, per member, the verified iterate of
+least model cost over the set (:class:`~dhp_torch.training.trainer.ADPTrainer`), not the last.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from dhp_torch.algorithms.base import Controller
+from dhp_torch.config import ConfigError, affordable, boolean, integer, number, one_of
+from dhp_torch.core.metrics import costs, settled
+from dhp_torch.dynamics.delays import ConstantDelay, ConstantDelays, DelaySchedule
+from dhp_torch.dynamics.simulate import simulate
+from dhp_torch.plants import Plant
+
+KEEP = ("best", "last")
+VERIFY_STREAM = 0x5E7F1ED
+"""Mixed into a member's seed for its verification histories, so they are not its training states."""
+
+__all__ = ["Verification", "Verifier", "VerifySettings"]
+
+
+@dataclass
+class VerifySettings:
+    """The settings of the verification stage (``verify.*``), checked when built.
+
+    Attributes
+    ----------
+    enabled
+        Verify every iterate; ``false``: a critic that stops changing is ``unverified``, not converged.
+    histories
+        Constant initial histories drawn in the operating box, besides the plant's φ.
+    min_settled
+        The share of the rollouts that must settle and stay inside the box.
+    box_scale
+        A rollout must stay within this many times the operating box.
+    u_margin
+        max |u| may exceed the input box the model was identified on by this share.
+    keep
+        Which iterate a member ends with: ``best``, its verified iterate of least mean model cost over
+        the verification set; ``last``, its last iterate if verified, else ``best``.
+    """
+
+    enabled: bool = True
+    histories: int = 32
+    min_settled: float = 1.0
+    box_scale: float = 5.0
+    u_margin: float = 1.0
+    keep: str = "best"
+
+    def __post_init__(self) -> None:
+        k = "verify."
+        self.enabled = boolean(self.enabled, k + "enabled")
+        self.histories = integer(self.histories, k + "histories", minimum=0)
+        self.min_settled = number(self.min_settled, k + "min_settled", 0.0)
+        if self.min_settled > 1:
+            raise ConfigError(k + "min_settled", f"must be a share in [0, 1], got {self.min_settled}")
+        self.box_scale = number(self.box_scale, k + "box_scale", 1.0)
+        self.u_margin = number(self.u_margin, k + "u_margin", 0.0)
+        self.keep = one_of(self.keep, k + "keep", KEEP)
+
+    @classmethod
+    def from_config(cls, cfg: Mapping | None) -> VerifySettings:
+        """From a ``verify:`` config; an unknown key is a :class:`ConfigError` naming it."""
+        names = [f.name for f in dataclasses.fields(cls)]
+        for key in cfg or {}:
+            if key not in names:
+                raise ConfigError(
+                    f"verify.{key}", f"is not a setting of the verification; allowed: {', '.join(names)}"
+                )
+        return cls(**dict(cfg or {}))
+
+
+@dataclass
+class Verification:
+    """What the verification found for one member's controller (JSON-ready by :meth:`as_dict`)."""
+
+    verified: bool
+    rollouts: int
+    settled: int
+    inside: int
+    diverged: int
+    u_max_ratio: float
+    V_mean: float
+    V_phi: float | None
+    reason: str = ""
+
+    def as_dict(self) -> dict:
+        out = dataclasses.asdict(self)
+        out["V_mean"] = None if not math.isfinite(self.V_mean) else self.V_mean
+        out["u_max_ratio"] = None if not math.isfinite(self.u_max_ratio) else self.u_max_ratio
+        return out
+
+
+class Verifier:
+    """Closed-loop checks of a controller on a model plant (:class:`~dhp_torch.plants.model.ModelPlant`).
+
+    Parameters
+    ----------
+    model_plant
+        The identified model as a plant (cost, φ, boxes and horizon of the true plant, never its
+        dynamics); with ``members`` model members its batch is member-major.
+    delay
+        The training delay schedule.
+    history_len
+        Past states the controller reads beyond x(k) (its view's ``history_len``).
+    seeds
+        One per member: the seed its fixed set of histories is drawn from.
+    settings
+        :class:`VerifySettings`.
+    """
+
+    def __init__(
+        self,
+        model_plant: Plant,
+        delay: DelaySchedule,
+        history_len: int,
+        seeds: Sequence[int | None],
+        settings: VerifySettings | None = None,
+    ) -> None:
+        self.plant, self.delay = model_plant, delay
+        self.settings = s = settings or VerifySettings()
+        self.members = E = len(seeds)
+        n = model_plant.n
+        L = max(delay.bound, history_len) + 1
+        affordable(
+            E * (s.histories + 1) * (model_plant.horizon + L) * n * 3,
+            "verify.histories",
+            "the verification rollouts",
+        )
+        phi = model_plant.initial_history(L - 1)  # (L, n)
+        sets = []
+        for j, seed in enumerate(seeds):
+            g = torch.Generator().manual_seed(
+                int(
+                    np.random.SeedSequence([seed if seed is not None else j, VERIFY_STREAM]).generate_state(
+                        1
+                    )[0]
+                )
+            )
+            x0 = (2 * torch.rand(s.histories, n, generator=g, dtype=phi.dtype) - 1) * model_plant.box_x
+            sets.append(torch.cat((phi.unsqueeze(0), x0.unsqueeze(1).expand(s.histories, L, n))))
+        self.phi = torch.stack(sets)  # (members, 1 + histories, L, n)
+        self.box = s.box_scale * model_plant.box_x
+        self.box_u = model_plant.box_u
+
+    def schedules(self) -> list[DelaySchedule]:
+        """The delays the rollouts run under: the training schedule, or each of the constant delays of
+        a :class:`~dhp_torch.dynamics.delays.ConstantDelays` in turn (a controller for a delay range must work
+        at every one of them, not under the blocks one horizon happens to see)."""
+        if isinstance(self.delay, ConstantDelays):
+            return [ConstantDelay(tau) for tau in self.delay.taus]
+        return [self.delay]
+
+    def check(
+        self, controller: Controller, members: Sequence[int] | None = None
+    ) -> list[Verification | None]:
+        """Roll ``controller`` (``members`` members, member-major batch) out on the model; one result each.
+
+        ``members``: judge only these (the running members of an ensemble); the others get ``None``.
+        Every member is still rolled out, in one batch: a batched matmul of a subset of the members
+        may differ in the last bit from the same rows in the whole batch, so a member's numbers would
+        depend on who else is still running. Under several schedules (:meth:`schedules`) every history
+        is rolled out under each, and the counts and the mean cost are over all those rollouts."""
+        E, H = self.phi.shape[:2]
+        judged = list(range(E)) if members is None else [int(j) for j in members]
+        xs, us, xds, gone = [], [], [], []
+        for schedule in self.schedules():
+            traj = simulate(self.plant, controller, schedule, phi=self.phi.flatten(0, 1))
+            xs.append(traj.x.reshape(E, H, *traj.x.shape[1:])[judged])
+            us.append(traj.u.reshape(E, H, *traj.u.shape[1:])[judged])
+            xds.append(traj.x_del.reshape(E, H, *traj.x_del.shape[1:])[judged])
+            gone.append(traj.diverged.reshape(E, H)[judged])
+        x, u, diverged = torch.cat(xs, 1), torch.cat(us, 1), torch.cat(gone, 1)
+        H1 = x.shape[1]
+        inside = (torch.isfinite(x) & (x.abs() <= self.box)).flatten(2).all(-1) & ~diverged
+        # the metrics' criteria of every rollout at once: t_s defined, J of eq. (2) (None: diverged)
+        x_np, Q, R = x.cpu().numpy(), self.plant.Q.cpu().numpy(), self.plant.R.cpu().numpy()
+        settles = torch.from_numpy(settled(x_np)) & ~diverged
+        J = costs(x_np, u.cpu().numpy(), torch.cat(xds, 1).cpu().numpy(), Q, R, self.plant.gamma2)
+        J_ok = torch.from_numpy(np.isfinite(J)) & ~diverged
+        settled_in = settles & inside
+        u_ratio = (u.abs() / self.box_u).nan_to_num(0.0).flatten(2).amax(-1)  # (E, H1), before any divergence
+        s, out = self.settings, [None] * E
+        for row, j in enumerate(judged):
+            ok = int(settled_in[row].sum())
+            ratio = float(u_ratio[row].max())
+            V_mean = float(np.mean(J[row])) if bool(J_ok[row].all()) else math.inf
+            reasons = []
+            if ok < math.ceil(s.min_settled * H1 - 1e-9):
+                n_gone = int(diverged[row].sum())
+                reasons.append(
+                    f"{ok}/{H1} rollouts on the model settle inside {s.box_scale:g}× the box"
+                    + (f" ({n_gone} diverge)" if n_gone else "")
+                )
+            if ratio > 1 + s.u_margin:
+                reasons.append(f"max |u| is {ratio:.2f}× the input box (allowed {1 + s.u_margin:g}×)")
+            out[j] = Verification(
+                verified=not reasons,
+                rollouts=H1,
+                settled=ok,
+                inside=int(inside[row].sum()),
+                diverged=int(diverged[row].sum()),
+                u_max_ratio=ratio,
+                V_mean=V_mean,
+                V_phi=float(J[row, 0]) if bool(J_ok[row, 0]) else None,  # φ under the (first) schedule
+                reason="; ".join(reasons),
+            )
+        return out

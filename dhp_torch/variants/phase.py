@@ -1,0 +1,252 @@
+"""The phase of a periodic uncertainty: ``algo.phase`` (harmonics) and ``algo.omega``.
+
+When F(k) of eq. (1) is periodic in the step k (Example 1: F = cos k, Example 2: sin k), a controller
+that treats it as noise is bounded away from the clairvoyant optimum (``experiments/phase_gain.py``
+measures by how much), while the step k itself is known at run time. A phase-aware run carries the
+clock c(k) = [cos θ(k), sin θ(k)], θ(k) = ω k, beside the state:
+
+- ω is learnt from the identification samples, which carry their step k (:func:`estimate_omega`),
+  unless ``algo.omega`` gives it;
+- the model network reads [x(k), x(k−τ(k)), u(k), c(k)] and its linear part is scheduled on θ;
+  the clock's successor is exact, c(k+1) = R(ω) c(k) (:class:`~dhp_torch.models.networks.ModelNet`);
+- the critic and the action read their view's state and c(k), with linear parts
+  Σ_j φ_j(θ) L_jᵀ X scheduled on the harmonics φ(θ) = [1, cos θ, sin θ, …, cos hθ, sin hθ]
+  (:func:`harmonics`), and are anchored at the physical origin for every θ: λ̂(0, θ) = 0, û(0, θ) = 0.
+
+Whether the samples show a period at all is judged from the frequency fit's gain
+(:func:`identifiability`): a phase-aware run on a plant whose F(k) has none (i.i.d. random, zero,
+constant) is refused in one line naming ``algo.phase`` (:func:`check_identifiable`), since any ω the
+search returns there is a spurious peak of the noise.
+
+Inside the training the windows are clocked: each entry x(k−j) carries the clock of its step k − j
+as two more columns (:func:`clocked`), so that shifting a window shifts its clock too. Outside it
+(the simulator, the verification on the model, a deployed controller) the state is the plant's own and
+the clock is built from k.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from dhp_torch.core.constants import DTYPE, OMEGA_GRID
+from dhp_torch.core.errors import ConfigError
+
+CLOCK = 2
+"""Columns of the clock [cos θ, sin θ] appended to a clocked state."""
+
+MIN_GAIN = 0.1
+"""The least fit gain 1 − phased_mse / blind_mse that counts as a period (:func:`identifiability`).
+Measured on 10⁴ samples (``model.samples``' default), sample seeds 0-2 each
+(``experiments/phase_identifiable.py``): the periodic F(k) of the examples and the reactor gain
+0.64-1.0, the plants without a period (i.i.d. random F, Example 2's f alone) 0.010-0.017."""
+F_MIN = 10.0
+"""The least F statistic of the phased fit's 2p extra regressors per output on N samples,
+(gain / 2p) / ((1 − gain) / (N − 3p)), that counts as a period: chance alone gives about 1, the
+measured aperiodic plants 2.4-4.1 (the ω search picks the luckiest frequency). It is what decides on
+few samples, where the phased fit's many regressors gain much by chance; on 10⁴ :data:`MIN_GAIN` does."""
+EXPLAINED = 1e-12
+"""A phase-blind residual below this share of the targets' mean square leaves nothing for a period to
+explain (a noise-free plant without uncertainty): the gain is then 0."""
+
+
+def clock(theta: torch.Tensor) -> torch.Tensor:
+    """[cos θ, sin θ] ``(..., 2)`` of phases ``(...)``."""
+    return torch.stack((torch.cos(theta), torch.sin(theta)), dim=-1)
+
+
+Omega = float | torch.Tensor
+"""One ω, or one per row (a tensor broadcastable to the rows' shape: ensemble members learn their own)."""
+
+
+def per_member(omegas: Sequence[float], shape: tuple[int, ...]) -> Omega:
+    """The members' ω for rows of ``shape``: one float for one member, else ``(E, 1, …)`` for rows
+    ``(E, …)`` with the members leading (``len(shape)`` axes)."""
+    if len(omegas) == 1:
+        return float(omegas[0])
+    return torch.tensor(omegas, dtype=DTYPE).reshape(-1, *([1] * (len(shape) - 1)))
+
+
+def per_row(omegas: Sequence[float], rows: int) -> Omega:
+    """The members' ω for a member-major batch of ``rows`` rows (``rows / E`` per member)."""
+    if len(omegas) == 1:
+        return float(omegas[0])
+    return torch.tensor(omegas, dtype=DTYPE).repeat_interleave(rows // len(omegas))
+
+
+def at_steps(omega: Omega, k: torch.Tensor | int) -> torch.Tensor:
+    """The clock c(k) = [cos ωk, sin ωk] of steps ``k`` ``(...)`` → ``(..., 2)``."""
+    k = torch.as_tensor(k, dtype=DTYPE)
+    return clock(omega * k)
+
+
+def rotate(c: torch.Tensor, omega: Omega) -> torch.Tensor:
+    """c(k+1) = R(ω) c(k): the clock ``(..., 2)`` one step on (exact up to rounding)."""
+    omega = torch.as_tensor(omega, dtype=c.dtype)
+    cw, sw = torch.cos(omega), torch.sin(omega)
+    return torch.stack((cw * c[..., 0] - sw * c[..., 1], sw * c[..., 0] + cw * c[..., 1]), dim=-1)
+
+
+def harmonics(c: torch.Tensor, h: int) -> torch.Tensor:
+    """φ(θ) = [1, cos θ, sin θ, …, cos hθ, sin hθ] ``(..., 2h+1)`` from the clock ``(..., 2)``.
+
+    cos jθ + i sin jθ = (cos θ + i sin θ)ʲ, by the recursion of the complex power (no angle is formed,
+    so the features are smooth in the clock's entries)."""
+    one = torch.ones_like(c[..., :1])
+    out, cj = [one], c
+    for j in range(h):
+        out.append(cj)
+        if j + 1 < h:
+            cj = torch.stack(
+                (
+                    cj[..., 0] * c[..., 0] - cj[..., 1] * c[..., 1],
+                    cj[..., 0] * c[..., 1] + cj[..., 1] * c[..., 0],
+                ),
+                dim=-1,
+            )
+    return torch.cat(out, dim=-1)
+
+
+def clocked(window: torch.Tensor, omega: Omega, k: torch.Tensor | int) -> torch.Tensor:
+    """A window ``(..., L, n)`` of states x(k), …, x(k−L+1) at step(s) ``k`` (``(...)`` or an int) with
+    the clock of each entry's own step appended: ``(..., L, n + 2)``. ``omega``: a float, or one per
+    window (broadcastable to ``(...)``)."""
+    L = window.shape[-2]
+    k = torch.as_tensor(k, dtype=DTYPE)
+    steps = k.unsqueeze(-1) - torch.arange(L, dtype=DTYPE)  # (..., L)
+    omega = torch.as_tensor(omega, dtype=DTYPE).unsqueeze(-1)
+    c = at_steps(omega, steps).expand(*window.shape[:-1], CLOCK)
+    return torch.cat((window, c), dim=-1)
+
+
+def draw_phases(generator: torch.Generator, shape: tuple[int, ...]) -> torch.Tensor:
+    """Phases θ ``shape`` uniform in [0, 2π): where the training windows' clocks stand.
+
+    The phase is drawn, not boxed: a box over [cos θ, sin θ] would give clocks off the unit circle
+    and constant over the window, which no closed loop ever has."""
+    return 2 * math.pi * torch.rand(*shape, generator=generator, dtype=DTYPE)
+
+
+def window_clocks(theta: torch.Tensor, L: int, omega: Omega) -> torch.Tensor:
+    """The clocks ``(..., L, 2)`` of windows whose newest entry is at phase θ ``(...)``: entry j at
+    θ − jω (``omega`` a float or broadcastable to ``(...)``)."""
+    omega = torch.as_tensor(omega, dtype=DTYPE).unsqueeze(-1)
+    return clock(theta.unsqueeze(-1) - omega * torch.arange(L, dtype=DTYPE))
+
+
+def regressors(X: torch.Tensor) -> torch.Tensor:
+    """The phase-blind regressors p = [1, X, X_i X_j (i ≤ j)] of the frequency fit: second order, so
+    that a smooth nonlinearity (Example 2's f) does not hide the periodic part in the residual."""
+    i, j = torch.triu_indices(X.shape[-1], X.shape[-1])
+    return torch.cat((torch.ones_like(X[..., :1]), X, X[..., i] * X[..., j]), dim=-1)
+
+
+def residual(omega: float, k: np.ndarray, P: np.ndarray, T: np.ndarray) -> float:
+    """Mean squared residual of x(k+1) regressed by least squares on [P, cos(ωk) P, sin(ωk) P]."""
+    c, s = np.cos(omega * k)[:, None], np.sin(omega * k)[:, None]
+    A = np.concatenate((P, c * P, s * P), axis=1)
+    coef, *_ = np.linalg.lstsq(A, T, rcond=None)
+    return float(((A @ coef - T) ** 2).mean())
+
+
+def identifiability(blind: float, phased: float, target_ms: float, samples: int, p: int) -> dict:
+    """Whether a frequency fit found a period: its fit gain and the gain it needed.
+
+    Parameters
+    ----------
+    blind, phased
+        The mean squared residuals of the phase-blind and the phased fits.
+    target_ms
+        The targets' mean square (a residual below :data:`EXPLAINED` × it leaves nothing to explain).
+    samples, p
+        N transitions and the phase-blind regressors per output (the phased fit has 3p).
+
+    Returns
+    -------
+    dict
+        ``fit_gain`` 1 − phased / blind, ``gain_needed`` max(:data:`MIN_GAIN`, c / (1 + c)) with
+        c = :data:`F_MIN` · 2p / (N − 3p) (the gain whose F statistic is :data:`F_MIN`), and
+        ``identifiable``: gain ≥ needed.
+    """
+    gain = 0.0 if blind <= EXPLAINED * target_ms else 1.0 - phased / blind
+    dof = samples - 3 * p
+    c = F_MIN * 2 * p / dof if dof > 0 else math.inf
+    needed = max(MIN_GAIN, 1.0 if math.isinf(c) else c / (1 + c))
+    return {"fit_gain": gain, "gain_needed": needed, "identifiable": bool(gain >= needed)}
+
+
+def check_identifiable(records: Sequence[dict]) -> None:
+    """Refuse a phase-aware run whose ω search found no period in some member's samples.
+
+    ``records``: the members' :func:`estimate_omega` records (a given ``algo.omega`` is the user's own
+    knowledge and is not judged). Raises :class:`~dhp_torch.core.errors.ConfigError` on ``algo.phase``."""
+    for j, r in enumerate(records):
+        if r.get("given") or r["identifiable"]:
+            continue
+        who = f" of member {j}" if len(records) > 1 else ""
+        raise ConfigError(
+            "algo.phase",
+            f"the samples{who} show no period in F(k): the phased fit cuts the phase-blind residual by "
+            f"{100 * r['fit_gain']:.1f} % ({r['blind_mse']:.4g} → {r['phased_mse']:.4g}; a period needs "
+            f"≥ {100 * r['gain_needed']:.0f} %), so ω = {r['omega']:.4g} is a spurious peak; use "
+            "algo.phase=0 (the phase-blind controller) or give algo.omega",
+        )
+
+
+def estimate_omega(k: torch.Tensor, X: torch.Tensor, x_next: torch.Tensor) -> tuple[float, dict]:
+    """ω of a periodic F(k) from transitions (k, X = [x, x(k−τ), u], x(k+1)) at integer steps ``k`` ``(N,)``.
+
+    The model class is x(k+1) ≈ G₀ p + cos(ωk) G_c p + sin(ωk) G_s p (eq. (1) with F(k) =
+    cos(ωk + ψ) is exactly this with p = [X, 1], ψ absorbed in G_c, G_s; :func:`regressors` adds
+    the second-order terms). Two stages:
+
+    1. the residual r of the phase-blind fit x(k+1) ≈ G₀ p carries cos(ωk)(G_c p) + sin(ωk)(G_s p), so
+       the periodogram |Σ_s y_s e^{−iωk_s}|² of every product y = r_i p_j, summed, peaks at ω. The steps
+       are integers: binned by k, each sum is one FFT (:func:`numpy.fft.rfft`), zero-padded to
+       :data:`OMEGA_GRID` × the span of k, a grid over [0, π] (ω and 2π − ω give the same F(k) at
+       integer k) four times finer than the peak's half-width;
+    2. the exact least-squares residual of the phased fit is minimised over ω by a bounded scalar
+       search within one grid step of the peak (:func:`scipy.optimize.minimize_scalar`): over steps up
+       to 10⁴ an ω off by 10⁻⁴ already loses the phase.
+
+    Returns ω and a record: the phase-blind and the phased fits' mean squared residuals (a plant
+    without a periodic F(k) shows no gain), the coarse peak, the grid step and whether a period was
+    found (:func:`identifiability`: ``fit_gain``, ``gain_needed``, ``identifiable``).
+    """
+    from scipy.optimize import minimize_scalar
+
+    kk = k.detach().cpu().numpy().astype(np.int64)
+    P = regressors(X).detach().cpu().numpy()
+    T = x_next.detach().cpu().numpy()
+    coef, *_ = np.linalg.lstsq(P, T, rcond=None)
+    r = T - P @ coef
+    blind = float((r**2).mean())
+    k0 = kk - kk.min()
+    span = int(k0.max()) + 1
+    M = OMEGA_GRID * span
+    products = (r[:, :, None] * P[:, None, :]).reshape(len(kk), -1)
+    binned = np.zeros((span, products.shape[1]))
+    np.add.at(binned, k0, products - products.mean(0))
+    power = (np.abs(np.fft.rfft(binned, n=M, axis=0)) ** 2).sum(-1)
+    power[0] = 0.0  # ω = 0 is the phase-blind fit itself
+    step = 2 * math.pi / M
+    peak = step * int(np.argmax(power))
+    lo, hi = max(peak - step, 1e-12), min(peak + step, math.pi)
+    kf = kk.astype(np.float64)
+    best = minimize_scalar(
+        residual, bounds=(lo, hi), args=(kf, P, T), method="bounded", options={"xatol": 1e-10}
+    )
+    omega = float(best.x)
+    phased = residual(omega, kf, P, T)
+    record = {
+        "omega": omega,
+        "coarse_peak": peak,
+        "grid_step": step,
+        "blind_mse": blind,
+        "phased_mse": phased,
+        **identifiability(blind, phased, float((T**2).mean()), len(kk), P.shape[1]),
+    }
+    return omega, record
