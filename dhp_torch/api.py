@@ -32,7 +32,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from dhp_torch.algorithms.base import Controller
-from dhp_torch.config import ConfigError, check_run_data, integer
+from dhp_torch.config import ConfigError, check_run_data, integer, moved_targets
 from dhp_torch.core.artifacts import RunLock, read_json
 from dhp_torch.core.provenance import stamp
 from dhp_torch.core.runtime import configure
@@ -424,7 +424,7 @@ def load(
     path = Path(path)
     if not (path / RUN_CONFIG).is_file() or not (path / NETWORKS_FILE).is_file():
         raise ConfigError("path", f"{path} holds no trained run ({RUN_CONFIG} and {NETWORKS_FILE})")
-    recorded = read_record(path / RUN_CONFIG, "path")
+    recorded = moved_targets(read_record(path / RUN_CONFIG, "path"))
     record = read_record(path / "training.json", "path")
     if plant is not None:  # the caller's plant is used as is: its recorded config is not rebuilt
         name = (recorded.get("plant") or {}).get("name") if isinstance(recorded.get("plant"), dict) else None

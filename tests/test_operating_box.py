@@ -125,3 +125,18 @@ def test_a_saved_run_is_evaluated_in_the_box_it_was_trained_in(tmp_path):
     assert metrics["operating_box"]["x"] == pytest.approx(float(trained[0][0]))
     again = load(agent.save(tmp_path / "run"))
     assert torch.equal(again.plant.box_x, trained[0]) and torch.equal(again.plant.box_u, trained[1])
+
+
+def test_a_run_saved_before_the_package_took_its_layers_still_loads(tmp_path):
+    """A run_config.json of the flat layout names dhp_torch.delays.* and dhp_torch.networks.*: load()
+    renames them to their place today and gives the same controller (issue 36)."""
+    agent = DHP(_plant(box={"x": 1.5, "u": 2.0}), 2, seed=0, **TINY).learn()
+    run = agent.save(tmp_path / "run")
+    path = run / "run_config.json"
+    text = path.read_text()
+    old = text.replace("dhp_torch.dynamics.delays.", "dhp_torch.delays.")
+    old = old.replace("dhp_torch.models.networks.", "dhp_torch.networks.")
+    assert old != text
+    path.write_text(old)
+    again = load(run)
+    assert again.evaluate(unverified=True)[0]["cost"] == agent.evaluate(unverified=True)[0]["cost"]

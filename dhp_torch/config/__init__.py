@@ -47,6 +47,7 @@ from dhp_torch.config.trust import (
     check_code_name,
     check_run_data,
     instantiate_checked,
+    moved_targets,
     own_classes,
     target_class,
 )
@@ -97,6 +98,7 @@ __all__ = [
     "job_dirname",
     "key_homes",
     "matrix",
+    "moved_targets",
     "near_keys",
     "number",
     "one_of",

@@ -70,6 +70,30 @@ RUN_TARGETS = {
 }
 """Where a config read from a run folder may hold a ``_target_``, and the base class it must name."""
 
+MOVED = {
+    "dhp_torch.delays.": "dhp_torch.dynamics.delays.",
+    "dhp_torch.networks.": "dhp_torch.models.networks.",
+}
+"""Where the classes a run folder names moved when the package took its layers as folders (issue 36):
+a ``run_config.json`` written before names ``dhp_torch.delays.ConstantDelay``."""
+
+
+def moved_targets(tree: Any) -> Any:
+    """``tree`` (a run folder's config) with every ``_target_`` of :data:`MOVED` renamed to its place
+    today; nothing else changes, and the result is then checked as any run's config."""
+    if isinstance(tree, dict):
+        out = {k: moved_targets(v) for k, v in tree.items()}
+        target = out.get("_target_")
+        if isinstance(target, str):
+            for old, new in MOVED.items():
+                if target.startswith(old):
+                    out["_target_"] = new + target[len(old) :]
+        return out
+    if isinstance(tree, list):
+        return [moved_targets(v) for v in tree]
+    return tree
+
+
 HYDRA_KEYS = ("_target_", "_args_", "_partial_", "_recursive_", "_convert_")
 
 

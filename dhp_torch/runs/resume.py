@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig
 
-from dhp_torch.config import ConfigError, check_run_data, short_reason
+from dhp_torch.config import ConfigError, check_run_data, moved_targets, short_reason
 from dhp_torch.core.artifacts import read_json, write_json
 from dhp_torch.data import load_recording
 from dhp_torch.runs.cache import read_record, training_config, user_code
@@ -99,7 +99,7 @@ def load(cfg: DictConfig, out_dir: Path) -> Resume:
             f"hydra.run.dir at the run directory, or start a training without resume=true",
         )
     training = read_record(out_dir / "training.json", "resume")
-    recorded = read_record(out_dir / RUN_CONFIG, "resume")
+    recorded = moved_targets(read_record(out_dir / RUN_CONFIG, "resume"))
     check_run_data(recorded, str(out_dir / RUN_CONFIG), trusted_code(training_config(cfg)))
     changed = differences(recorded, training_config(cfg))
     if changed:
@@ -149,7 +149,7 @@ def resumed_config(cfg: DictConfig, out_dir: Path, explicit: list[str] | None = 
         explicit = list(HydraConfig.get().overrides.task)
     if not (out_dir / RUN_CONFIG).is_file():
         return cfg
-    recorded = read_record(out_dir / RUN_CONFIG, "resume")
+    recorded = moved_targets(read_record(out_dir / RUN_CONFIG, "resume"))
     check_run_data(recorded, str(out_dir / RUN_CONFIG), trusted_code(training_config(cfg)))
     given = training_config(cfg)
     mine = _flat(given)
