@@ -8,7 +8,8 @@ import torch
 
 from dhp_torch import make_plant
 from dhp_torch.algorithms.classical import AugmentedLQR, ZeroController
-from dhp_torch.analysis.bound import Clairvoyant, _starts, clairvoyant_bound, rollout, stabilised
+from dhp_torch.analysis.bound import _starts, clairvoyant_bound, rollout, stabilised
+from dhp_torch.analysis.clairvoyant import Clairvoyant
 from dhp_torch.config import ConfigError
 from dhp_torch.dynamics.delays import ConstantDelay, RandomDelay
 from dhp_torch.dynamics.simulate import simulate
@@ -224,7 +225,7 @@ def _constrained_qp(plant, tau: int, phi: torch.Tensor, N: int, settle_by: int, 
 def test_settling_bound_is_the_constrained_optimum_on_a_linear_plant():
     """Example 1 (F(k) = cos k, Ad ≠ 0, γ² > 0) at τ = 2 from a history of distinct states: settling by
     k_s below the free optimum's own t_s costs J; the penalty solution equals an independent QP's."""
-    from dhp_torch.analysis.bound import settling_bound
+    from dhp_torch.analysis.clairvoyant import settling_bound
     from dhp_torch.core.metrics import SETTLING_BAND, settling_time
 
     plant = make_plant("example1", horizon=40, history=HISTORY)

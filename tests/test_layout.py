@@ -73,9 +73,9 @@ LATE_OK = ("onnx", "onnxruntime", "onnxscript", "cvxpy", "gymnasium", "stable_ba
 LATE_OK_OWN = ("dhp_torch.envs",)
 """The package's own Gymnasium adapters, which import gymnasium (an optional dependency) at their top."""
 
-KNOWN_LONG = {"analysis/bound.py", "config.py"}
-"""Files over MAX_FILE_LINES today: the bound (529 lines, not split by the relayout: it has no marked
-section to cut at), the config (being split into the package dhp_torch/config/). To shrink only."""
+KNOWN_LONG: set[str] = set()
+"""Files over MAX_FILE_LINES today (none: the bound's comparator and its settling-constrained form
+moved to analysis/clairvoyant.py, the config became a package). To shrink only."""
 
 KNOWN_LATE: set[tuple[str, str]] = {
     ("dhp_torch.algorithms.classical", "control"),

@@ -23,7 +23,7 @@ TARGET = {
     "hdp": "dhp_torch.algorithms.hdp.HDP",
     "output_feedback": "dhp_torch.algorithms.classical.OutputFeedback",
     "lqr": "dhp_torch.algorithms.classical.AugmentedLQR",
-    "clairvoyant": "dhp_torch.analysis.bound.Clairvoyant",
+    "clairvoyant": "dhp_torch.analysis.clairvoyant.Clairvoyant",
     "stochastic_lqr": "dhp_torch.algorithms.stochastic_lqr.StochasticLQR",
 }
 

@@ -155,12 +155,13 @@ def test_a_failing_run_in_lockstep_stops_the_others_with_its_own_error():
 def test_the_comparators_are_designed_once_per_delay_schedule(tiny_agent, monkeypatch):
     """Every F case runs under the training delay: they share one LQR and LMI design with the
     histories' case; each constant delay and random schedule has its own."""
-    import dhp_torch.analysis.closed_loop as analysis
+    import dhp_torch.analysis.stage as stage
+    from dhp_torch.analysis.closed_loop import AnalysisSettings
 
-    real, designed = analysis._comparators, []
-    monkeypatch.setattr(analysis, "_comparators", lambda p, d: designed.append(d.label()) or real(p, d))
-    s = analysis.AnalysisSettings(histories=1, F_values=2, F_sequences=2, schedules=1)
-    rob = analysis.robustness(tiny_agent, s)
+    real, designed = stage._comparators, []
+    monkeypatch.setattr(stage, "_comparators", lambda p, d: designed.append(d.label()) or real(p, d))
+    s = AnalysisSettings(histories=1, F_values=2, F_sequences=2, schedules=1)
+    rob = stage.robustness(tiny_agent, s)
     assert len(rob["constant_F"]["cases"]) == 2 and len(rob["random_F"]["cases"]) == 2
     b = max(tiny_agent.delay.bound, 2)
     assert len(designed) == 1 + (b + 1) + 1  # the training delay, τ = 0 … b, one random schedule

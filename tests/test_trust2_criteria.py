@@ -9,7 +9,7 @@ import pytest
 import torch
 
 import dhp_torch.training.verify as verify
-from dhp_torch.analysis.bound import Clairvoyant
+from dhp_torch.analysis.clairvoyant import Clairvoyant
 from dhp_torch.config import ConfigError
 from dhp_torch.dynamics.builders import make_plant
 from dhp_torch.dynamics.delays import ConstantDelay, ConstantDelays, RandomDelay

@@ -64,7 +64,7 @@ def test_both_gaps_by_hand():
 
 
 def test_the_clairvoyant_run_records_c():
-    from dhp_torch.analysis.bound import Clairvoyant
+    from dhp_torch.analysis.clairvoyant import Clairvoyant
 
     plant = make_plant("example1")
     info = Clairvoyant(plant, ConstantDelay(4), restarts=1, iterations=5).info()

@@ -1,7 +1,7 @@
 # The clairvoyant bound J*: the best open-loop u(0…N−1) for the true plant (its F(k), f, τ(k)) from φ.
 # No feedback controller does better from that history: J/J* − 1 is a controller's gap. Computed by
 # L-BFGS through the plant's own step from `restarts` starts (the LQR's inputs, u = 0, perturbations).
-_target_: dhp_torch.analysis.bound.Clairvoyant
+_target_: dhp_torch.analysis.clairvoyant.Clairvoyant
 restarts: 4        # ≥ 1: the LQR's closed-loop inputs, u = 0, then seeded perturbations of them
 iterations: 500    # ≥ 1: the L-BFGS iteration budget (Example 1 under Rand[1,5] needs 183)
 seed: 0            # seed of the perturbed starts
