@@ -49,7 +49,9 @@ class UncertaintyConfig:
 class BoxConfig:
     """``plant.box``: the operating box."""
 
-    x: float = key(1.5, "half-width of the state box the identification and training states are drawn in")
+    x: float = key(
+        1.5, "half-width of the state box of identification and training (a plant without one: sized)"
+    )
     u: float = key(2.0, "half-width of the input box the identification inputs are drawn in")
 
 
