@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
+import shutil
+import tempfile
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 import torch
@@ -11,7 +15,11 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig
 
+import dhp_torch
+from dhp_torch import DHP
 from dhp_torch.config import CONFIG_DIR
+from tests.test_api import TINY as TINY_AGENT
+from tests.test_security import TINY as TINY_RUN
 
 if os.environ.get("PYTEST_XDIST_WORKER"):  # `pytest -n 2`: one torch thread per worker, not one per core each
     torch.set_num_threads(1)
@@ -43,3 +51,58 @@ def _one_thread_per_worker():
     yield
     if os.environ.get("PYTEST_XDIST_WORKER"):
         torch.set_num_threads(1)
+
+
+# Trained fixtures shared by the whole session ------------------------------------------------------
+# The same tiny trainings served several test modules, each training its own copy (and under
+# ``pytest -n 2`` each worker again). They are trained once here; a saved run is also kept on disk
+# under pytest's cache, named by the hash of its settings, the package's code and configs and the torch
+# version, so the other xdist worker (and the next session, while nothing changed) reads the same one.
+
+PACKAGE_DIR = Path(dhp_torch.__file__).parent
+
+
+def content_key(settings: dict) -> str:
+    """The hash of ``settings``, every ``.py``/``.yaml`` file of the package (path and bytes), and the
+    torch version: a cached training is reused only while all of them are unchanged."""
+    h = hashlib.sha256(repr(sorted(settings.items())).encode())
+    h.update(torch.__version__.encode())
+    for f in sorted(p for p in PACKAGE_DIR.rglob("*") if p.suffix in (".py", ".yaml")):
+        h.update(str(f.relative_to(PACKAGE_DIR)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:24]
+
+
+def cached_run(request: pytest.FixtureRequest, tmp_path_factory, settings: dict) -> Path:
+    """A fresh copy of the run folder of ``DHP("example1", 2, **settings).learn().save(...)``, trained
+    once per content key: trained into a temporary folder and renamed into place (atomic, so two
+    workers that race both train and one keeps its folder); the copy keeps a test from changing the
+    cached one."""
+    cache = getattr(request.config, "cache", None)  # absent under ``-p no:cacheprovider``
+    root = cache.mkdir("trained-runs") if cache is not None else tmp_path_factory.mktemp("trained-runs")
+    entry = root / content_key(settings)
+    if not (entry / "training.json").is_file():
+        build = Path(tempfile.mkdtemp(prefix=".build-", dir=root))
+        DHP("example1", 2, **settings).learn().save(build / "run")
+        try:
+            os.rename(build / "run", entry)
+        except OSError:  # the other worker stored it first: the same content
+            pass
+        shutil.rmtree(build, ignore_errors=True)
+    copy = tmp_path_factory.mktemp("trained") / "run"
+    shutil.copytree(entry, copy)
+    return copy
+
+
+@pytest.fixture(scope="session")
+def tiny_run(request, tmp_path_factory) -> Path:
+    """Example 1 at τ = 2, seed 0, the budget of tests/test_security.py (TINY), saved as a run folder;
+    tests that change it copy it first."""
+    return cached_run(request, tmp_path_factory, {"seed": 0, **TINY_RUN})
+
+
+@pytest.fixture(scope="session")
+def tiny_agent():
+    """Example 1 at τ = 2 (Ad ≠ 0, F(k) = cos k, γ² = 0.1), seed 0, the budget of tests/test_api.py,
+    trained in memory (the paper's view)."""
+    return DHP("example1", 2, seed=0, **TINY_AGENT).learn()

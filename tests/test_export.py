@@ -17,13 +17,10 @@ from dhp_torch.config import ConfigError
 from tests.test_api import TINY
 
 
-@pytest.fixture(scope="module")
-def agent():
-    """A tiny DHP run on Example 1 at τ = 2 (Ad ≠ 0, F(k) = cos k, γ² = 0.1), the paper's view."""
-    from dhp_torch import DHP
-
-    torch.manual_seed(0)
-    return DHP("example1", 2, seed=0, **TINY).learn()
+@pytest.fixture
+def agent(tiny_agent):
+    """The session's tiny DHP run on Example 1 at τ = 2 (Ad ≠ 0, F(k) = cos k, γ² = 0.1), the paper's view."""
+    return tiny_agent
 
 
 @pytest.fixture(scope="module")

@@ -38,13 +38,10 @@ print(env.unwrapped.plant.name, env.observation_space.shape)
     assert proc.stdout.split() == ["example1", "(6,)"]  # window of b = 2: (2 + 1)·n
 
 
-@pytest.fixture(scope="module")
-def agent():
-    """A tiny DHP run on Example 1 at τ = 2 (Ad ≠ 0, F(k) = cos k, γ² = 0.1)."""
-    from dhp_torch import DHP
-
-    torch.manual_seed(0)
-    return DHP("example1", 2, seed=0, **TINY).learn()
+@pytest.fixture
+def agent(tiny_agent):
+    """The session's tiny DHP run on Example 1 at τ = 2 (Ad ≠ 0, F(k) = cos k, γ² = 0.1)."""
+    return tiny_agent
 
 
 @pytest.mark.parametrize("obs", ["current", "window"])

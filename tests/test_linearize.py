@@ -5,7 +5,6 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
-import torch
 
 from dhp_torch.analysis import _radii, linearize, model_matrices
 from dhp_torch.config import ConfigError
@@ -15,14 +14,13 @@ from tests.test_api import TINY
 
 
 @pytest.fixture(scope="module")
-def agents():
-    """Tiny DHP runs on Example 1 at τ = 2 (Ad ≠ 0, F(k) = cos k, γ² = 0.1), the paper's and the window
-    view."""
+def agents(tiny_agent):
+    """Tiny DHP runs on Example 1 at τ = 2 (Ad ≠ 0, F(k) = cos k, γ² = 0.1), the paper's view (the
+    session's) and the window view."""
     from dhp_torch import DHP
 
-    torch.manual_seed(0)
     return {
-        "current": DHP("example1", 2, seed=0, **TINY).learn(),
+        "current": tiny_agent,
         "window": DHP("example1", 2, seed=1, state="window", **TINY).learn(),
     }
 

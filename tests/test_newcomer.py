@@ -29,14 +29,14 @@ DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory) -> dict[str, Path]:
+def runs(tmp_path_factory, tiny_run) -> dict[str, Path]:
     """Tiny trainings saved as run folders: Example 1, an ensemble of 2, and Example 2 from recorded data."""
     root = tmp_path_factory.mktemp("runs")
     torch.set_num_threads(1)
     rec = record_plant(make_plant("example2"), make_delay(2), episodes=5, steps=30, seed=3)
     data = make_plant("from_data", data=str(write_table(to_table(rec), root / "rec.csv")))
     return {
-        "equations": DHP("example1", 2, seed=0, **TINY).learn().save(root / "equations"),
+        "equations": tiny_run,
         "ensemble": DHP("example1", 2, seed=0, ensemble=2, **TINY).learn().save(root / "ensemble"),
         "data": DHP(data, 2, seed=0, **TINY).learn().save(root / "data"),
     }

@@ -34,10 +34,10 @@ from dhp_torch.plants import DataPlant
 from tests.test_security import TINY, TINY_CLI, snapshot
 
 
-@pytest.fixture(scope="module")
-def trained_run(tmp_path_factory):
-    """One tiny Example 1 training saved as a run folder (copied by every test that changes it)."""
-    return DHP("example1", 2, seed=0, **TINY).learn().save(tmp_path_factory.mktemp("trained") / "run")
+@pytest.fixture
+def trained_run(tiny_run):
+    """The session's tiny Example 1 run folder (copied by every test that changes it)."""
+    return tiny_run
 
 
 def _columns(episodes: int = 2, rows: int = 8, n: int = 2, seed: int = 0) -> dict[str, np.ndarray]:

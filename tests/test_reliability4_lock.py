@@ -65,10 +65,10 @@ def locked(folder: Path) -> bool:
     return False
 
 
-@pytest.fixture(scope="module")
-def trained_run(tmp_path_factory) -> Path:
-    """A tiny Example 1 training saved as a run folder (copied by every test that changes it)."""
-    return DHP("example1", 2, seed=0, **TINY).learn().save(tmp_path_factory.mktemp("trained") / "run")
+@pytest.fixture
+def trained_run(tiny_run) -> Path:
+    """The session's tiny Example 1 run folder (copied by every test that changes it)."""
+    return tiny_run
 
 
 @pytest.fixture

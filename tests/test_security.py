@@ -36,10 +36,10 @@ TINY_CLI = [f"{'model' if k in ('samples', 'iterations') else 'trainer'}.{k}={v}
 TINY_CLI = [s.replace("=False", "=false") for s in TINY_CLI] + ["logger.enabled=false", "threads=1"]
 
 
-@pytest.fixture(scope="module")
-def trained_run(tmp_path_factory) -> Path:
-    """One tiny Example 1 training saved as a run folder (copied by every test that changes it)."""
-    return DHP("example1", 2, seed=0, **TINY).learn().save(tmp_path_factory.mktemp("trained") / "run")
+@pytest.fixture
+def trained_run(tiny_run) -> Path:
+    """The session's tiny Example 1 run folder (copied by every test that changes it)."""
+    return tiny_run
 
 
 def snapshot(root: Path) -> dict[str, str]:
