@@ -95,10 +95,16 @@ def cached_run(request: pytest.FixtureRequest, tmp_path_factory, settings: dict)
 
 
 @pytest.fixture(scope="session")
-def tiny_run(request, tmp_path_factory) -> Path:
-    """Example 1 at τ = 2, seed 0, the budget of tests/test_security.py (TINY), saved as a run folder;
-    tests that change it copy it first."""
-    return cached_run(request, tmp_path_factory, {"seed": 0, **TINY_RUN})
+def trained_copy(request, tmp_path_factory) -> Callable[..., Path]:
+    """``trained_copy(ensemble=2)`` → a fresh copy of the run folder of Example 1 at τ = 2, seed 0, the
+    budget of tests/test_security.py (TINY) with those settings changed: the caller may change it."""
+    return lambda **settings: cached_run(request, tmp_path_factory, {"seed": 0, **TINY_RUN, **settings})
+
+
+@pytest.fixture(scope="session")
+def tiny_run(trained_copy) -> Path:
+    """``trained_copy()`` once for the session; tests that change it copy it first."""
+    return trained_copy()
 
 
 @pytest.fixture(scope="session")

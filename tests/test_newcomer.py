@@ -29,7 +29,7 @@ DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory, tiny_run) -> dict[str, Path]:
+def runs(tmp_path_factory, tiny_run, trained_copy) -> dict[str, Path]:
     """Tiny trainings saved as run folders: Example 1, an ensemble of 2, and Example 2 from recorded data."""
     root = tmp_path_factory.mktemp("runs")
     torch.set_num_threads(1)
@@ -37,7 +37,7 @@ def runs(tmp_path_factory, tiny_run) -> dict[str, Path]:
     data = make_plant("from_data", data=str(write_table(to_table(rec), root / "rec.csv")))
     return {
         "equations": tiny_run,
-        "ensemble": DHP("example1", 2, seed=0, ensemble=2, **TINY).learn().save(root / "ensemble"),
+        "ensemble": trained_copy(ensemble=2),
         "data": DHP(data, 2, seed=0, **TINY).learn().save(root / "data"),
     }
 

@@ -318,9 +318,9 @@ def test_the_bound_of_a_data_run_is_said_to_be_the_models_not_the_plants(tmp_pat
 
 
 @pytest.fixture(scope="module")
-def ensemble_run(tmp_path_factory):
+def ensemble_run(trained_copy):
     """A tiny two-member training whose member 1 is recorded as diverged in training.json."""
-    run = DHP("example1", 2, seed=0, ensemble=2, **TINY).learn().save(tmp_path_factory.mktemp("ens") / "run")
+    run = trained_copy(ensemble=2)
     training = json.loads((run / "training.json").read_text())
     training["members"][1].update(status="diverged", diverged=True, reason="exploding critic target")
     (run / "training.json").write_text(json.dumps(training))

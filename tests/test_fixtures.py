@@ -1,0 +1,25 @@
+"""The session's shared trainings (tests/conftest.py): reused only while their content is unchanged,
+and every caller gets its own copy."""
+
+from __future__ import annotations
+
+import json
+
+from tests import conftest
+
+
+def test_the_cache_key_follows_the_settings_and_the_package_code(tmp_path, monkeypatch):
+    (tmp_path / "trainer.py").write_text("eps = 1e-3\n")
+    monkeypatch.setattr(conftest, "PACKAGE_DIR", tmp_path)
+    key = conftest.content_key({"seed": 0})
+    assert conftest.content_key({"seed": 0}) == key != conftest.content_key({"seed": 1})
+    (tmp_path / "trainer.py").write_text("eps = 1e-4\n")  # the same file name, other code
+    assert conftest.content_key({"seed": 0}) != key
+
+
+def test_each_caller_gets_its_own_copy(trained_copy, tiny_run):
+    first, second = trained_copy(), trained_copy()
+    assert first != second != tiny_run
+    assert (first / "training.json").read_bytes() == (tiny_run / "training.json").read_bytes()
+    (first / "training.json").write_text(json.dumps({"changed": True}))  # as a tampering test does
+    assert (second / "training.json").read_bytes() == (tiny_run / "training.json").read_bytes()
