@@ -112,3 +112,9 @@ def tiny_agent():
     """Example 1 at τ = 2 (Ad ≠ 0, F(k) = cos k, γ² = 0.1), seed 0, the budget of tests/test_api.py,
     trained in memory (the paper's view)."""
     return DHP("example1", 2, seed=0, **TINY_AGENT).learn()
+
+
+@pytest.fixture(scope="session")
+def tiny_pair():
+    """:func:`tiny_agent`'s training as an ensemble of two members, in memory."""
+    return DHP("example1", 2, seed=0, ensemble=2, **TINY_AGENT).learn()

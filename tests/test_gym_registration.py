@@ -15,7 +15,6 @@ import dhp_torch.envs as envs
 from dhp_torch.config import ConfigError
 from dhp_torch.delays import ConstantDelay, HistoryBuffer
 from tests.helpers import known_answer_plant
-from tests.test_api import TINY
 
 KEYS = ("settling_time", "steady_state_error_pct", "cost")
 
@@ -124,11 +123,9 @@ def test_a_diverging_episode_stops_and_says_so(agent):
     assert metrics["steps"] < agent.plant.horizon and float(traj.x[0, -1].abs().max()) > 1e6
 
 
-def test_an_ensemble_runs_one_episode_per_member():
+def test_an_ensemble_runs_one_episode_per_member(tiny_pair):
     """Two members: each member's episode is its own plant evaluation; the summary is theirs."""
-    from dhp_torch import DHP
-
-    pair = DHP("example1", 2, seed=0, ensemble=2, **TINY).learn()
+    pair = tiny_pair
     want, _ = pair.evaluate()
     metrics, _ = pair.evaluate(gym.make("dhp_torch/Example1-v0", obs="current", delay=2))
     assert metrics["evaluated_on"] == "env" and len(metrics["members"]) == 2

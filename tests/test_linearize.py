@@ -59,12 +59,10 @@ def test_poles_equal_the_analysis_record(agents, view):
             assert radius == pytest.approx(record[str(t)][0], rel=1e-10, abs=1e-12)
 
 
-def test_each_member_is_analysed_with_its_own_model():
+def test_each_member_is_analysed_with_its_own_model(tiny_pair):
     """An ensemble's members have their own model networks: member 1's radius in the analysis record
     is its gain on its own model, the StateSpace that linearize(member=1) gives."""
-    from dhp_torch import DHP
-
-    agent = DHP("example1", 2, seed=0, ensemble=2, **TINY).learn()
+    agent = tiny_pair
     gains = linearize(agent.action, agent.view, agent.plant.n)
     record = _radii(gains, model_matrices(agent), [2], False)["2"]
     for j in (0, 1):
