@@ -15,7 +15,6 @@ import dhp_torch.envs as envs
 from dhp_torch.config import ConfigError
 from dhp_torch.dynamics.delays import ConstantDelay, HistoryBuffer
 from tests.helpers import known_answer_plant
-from tests.test_api import TINY
 
 KEYS = ("settling_time", "steady_state_error_pct", "cost")
 
@@ -38,13 +37,10 @@ print(env.unwrapped.plant.name, env.observation_space.shape)
     assert proc.stdout.split() == ["example1", "(6,)"]  # window of b = 2: (2 + 1)·n
 
 
-@pytest.fixture(scope="module")
-def agent():
-    """A tiny DHP run on Example 1 at τ = 2 (Ad ≠ 0, F(k) = cos k, γ² = 0.1)."""
-    from dhp_torch import DHP
-
-    torch.manual_seed(0)
-    return DHP("example1", 2, seed=0, **TINY).learn()
+@pytest.fixture
+def agent(tiny_agent):
+    """The session's tiny DHP run on Example 1 at τ = 2 (Ad ≠ 0, F(k) = cos k, γ² = 0.1)."""
+    return tiny_agent
 
 
 @pytest.mark.parametrize("obs", ["current", "window"])
@@ -127,11 +123,9 @@ def test_a_diverging_episode_stops_and_says_so(agent):
     assert metrics["steps"] < agent.plant.horizon and float(traj.x[0, -1].abs().max()) > 1e6
 
 
-def test_an_ensemble_runs_one_episode_per_member():
+def test_an_ensemble_runs_one_episode_per_member(tiny_pair):
     """Two members: each member's episode is its own plant evaluation; the summary is theirs."""
-    from dhp_torch import DHP
-
-    pair = DHP("example1", 2, seed=0, ensemble=2, **TINY).learn()
+    pair = tiny_pair
     want, _ = pair.evaluate()
     metrics, _ = pair.evaluate(gym.make("dhp_torch/Example1-v0", obs="current", delay=2))
     assert metrics["evaluated_on"] == "env" and len(metrics["members"]) == 2

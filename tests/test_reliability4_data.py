@@ -35,10 +35,10 @@ from tests.helpers import assert_refused_before_work
 from tests.test_security import TINY, TINY_CLI, snapshot
 
 
-@pytest.fixture(scope="module")
-def trained_run(tmp_path_factory):
-    """One tiny Example 1 training saved as a run folder (copied by every test that changes it)."""
-    return DHP("example1", 2, seed=0, **TINY).learn().save(tmp_path_factory.mktemp("trained") / "run")
+@pytest.fixture
+def trained_run(tiny_run):
+    """The session's tiny Example 1 run folder (copied by every test that changes it)."""
+    return tiny_run
 
 
 def _columns(episodes: int = 2, rows: int = 8, n: int = 2, seed: int = 0) -> dict[str, np.ndarray]:
@@ -320,9 +320,9 @@ def test_the_bound_of_a_data_run_is_said_to_be_the_models_not_the_plants(tmp_pat
 
 
 @pytest.fixture(scope="module")
-def ensemble_run(tmp_path_factory):
+def ensemble_run(trained_copy):
     """A tiny two-member training whose member 1 is recorded as diverged in training.json."""
-    run = DHP("example1", 2, seed=0, ensemble=2, **TINY).learn().save(tmp_path_factory.mktemp("ens") / "run")
+    run = trained_copy(ensemble=2)
     training = json.loads((run / "training.json").read_text())
     training["members"][1].update(status="diverged", diverged=True, reason="exploding critic target")
     (run / "training.json").write_text(json.dumps(training))
