@@ -182,8 +182,8 @@ def size_recorded(plant: DataPlant, b: int) -> dict:
     near = near_radius(made, box.x)
     plant.box_x = torch.full((plant.n,), box.x, dtype=DTYPE)
     plant.box_u = torch.full((plant.m,), box.u, dtype=DTYPE)
-    plant.box_auto, plant.near = False, near
-    kept = plant.make_transitions(plant.transitions_delay)
+    plant.box_auto = False
+    kept = plant.keep_near(near)
     box = replace(box, near=near, kept=len(kept), of=len(made))
     log.info(box.line(plant.name))
     plant.box_record = box.as_dict()

@@ -124,7 +124,6 @@ class DataPlant(Plant):
         self.reward_record: dict = {}
         self.box_auto = auto and rec is not None
         self.near = None if near is None else number(near, "plant.near", minimum=0.0)
-        self.transitions_delay = None
 
     # the data
     def make_transitions(self, tau, min_count: int = MIN_TRANSITIONS) -> Transitions:
@@ -132,8 +131,13 @@ class DataPlant(Plant):
         if self.recording is None:
             raise ConfigError("plant.data", "this plant was rebuilt without its data: nothing to identify on")
         made = transitions(self.recording, tau, min_count)
-        self.transitions_delay = tau
         self._transitions = made if self.near is None else made.within(self.near)
+        return self._transitions
+
+    def keep_near(self, near: float) -> Transitions:
+        """Identify on the samples within ±``near`` only (``plant.near``), of those made already."""
+        self.near = near
+        self._transitions = self._transitions.within(near)
         return self._transitions
 
     @property
