@@ -37,6 +37,9 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 TRAIN = ["-m", "dhp_torch.train", "plant=example2", "trainer.progress=false"]
+GAUSS_NEWTON = "of which: Gauss–Newton matrices JᵀΩJ (identification and fits)"
+"""A part of the phases above, not beside them: the batched products of every Levenberg–Marquardt step.
+Their arithmetic fixes the fitted weights to the last digit, so an ensemble cannot skip or reorder it."""
 
 
 def _run(python: str, args: list[str], cwd: Path, env: dict | None = None) -> tuple[float, int]:
@@ -100,6 +103,7 @@ def _training_phases() -> list[tuple[object, str, str]]:
     import dhp_torch.algorithms.adp as adp
     import dhp_torch.api as api
     import dhp_torch.dynamics.sampling as sampling
+    import dhp_torch.models.lm as lm
     import dhp_torch.pipeline.train as pipeline_train
     import dhp_torch.training.callbacks as callbacks
     import dhp_torch.training.change as change
@@ -124,6 +128,7 @@ def _training_phases() -> list[tuple[object, str, str]]:
         (callbacks.LogCallback, "on_iteration_end", "iteration: log"),
         (callbacks.TensorBoardCallback, "on_iteration_end", "iteration: TensorBoard"),
         (api, "evaluate_trained", "evaluation and its files"),
+        (lm, "_normal_matrix", GAUSS_NEWTON),
     ]
 
 
@@ -183,7 +188,7 @@ def profile(threads: int, ensemble: int = 16) -> None:
         rows.append(row)
     row = ["other (configs, cache, writer, records)"]
     for spent, total, _ in runs.values():
-        row += [f"{total - sum(spent.values()):.2f}", "", ""]
+        row += [f"{total - sum(s for k, s in spent.items() if k != GAUSS_NEWTON):.2f}", "", ""]
     rows.append([*row, ""])
     row = ["**train.run total**"]
     for _, total, iterations in runs.values():
@@ -191,6 +196,33 @@ def profile(threads: int, ensemble: int = 16) -> None:
     rows.append([*row, f"**{runs[ensemble][1] / runs[1][1]:.2f}×**"])
     print(f"### Profile: Example 2, τ = 2, DHP defaults, {threads} thread(s), E = 1 beside E = {ensemble}\n")
     _table(header, rows)
+    floor = runs[ensemble][0].get(GAUSS_NEWTON, 0.0) / runs[1][1]
+    print(
+        f"\nFloor at the same numbers: the E = {ensemble} Gauss–Newton matrices alone take {floor:.2f}× "
+        f"one seed's whole training (every other phase free, the ratio could not fall below it)."
+    )
+    gram_throughput(ensemble, threads)
+
+
+def gram_throughput(ensemble: int, threads: int, N: int = 2000, P: int = 128, repeat: int = 20) -> None:
+    """Seconds of one batched Gram product GᵀG, G ``(E, N, P)`` (the shape of the identification's
+    √ω·g on Example 2), for one member and for ``ensemble`` members: whether batching amortises it."""
+    import torch
+
+    torch.set_num_threads(threads)
+    times = {}
+    for E in (1, ensemble):
+        G = torch.randn(E, N, P, dtype=torch.float64)
+        t = time.perf_counter()
+        for _ in range(repeat):
+            G.transpose(1, 2) @ G
+        times[E] = (time.perf_counter() - t) / repeat
+    rates = {E: E * 2 * N * P * P / t / 1e9 for E, t in times.items()}
+    print(
+        f"GᵀG of ({N}, {P}) per member: E = 1 {1e3 * times[1]:.1f} ms ({rates[1]:.1f} GFLOP/s), "
+        f"E = {ensemble} {1e3 * times[ensemble]:.1f} ms ({rates[ensemble]:.1f} GFLOP/s): "
+        f"{times[ensemble] / times[1]:.1f}× for {ensemble}× the members."
+    )
 
 
 def _trained_run(root: Path, plant: str, threads: int) -> Path:
