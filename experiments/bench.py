@@ -245,7 +245,8 @@ def _trained_run(root: Path, plant: str, threads: int) -> Path:
 def analyze_section(threads: int) -> None:
     """``analyze`` of a default Example 1 training at its defaults, step by step (in this process)."""
     import dhp_torch.analysis.bound as bound
-    import dhp_torch.analysis.closed_loop as analysis
+    import dhp_torch.analysis.stage as analysis
+    from dhp_torch.analysis.closed_loop import AnalysisSettings
     from dhp_torch.api import load
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -254,8 +255,9 @@ def analyze_section(threads: int) -> None:
         steps = [
             (analysis, "robustness", "robustness (every scenario)"),
             (analysis, "_comparators", "of it: the comparators' designs (LQR, guaranteed cost)"),
+            (analysis, "GuaranteedCost", "of those: the guaranteed-cost LMI designs"),
             (bound, "clairvoyant_bound", "the clairvoyant bound J* (φ and every history)"),
-            (bound, "clairvoyant_bounds", "the clairvoyant bound J* (φ and every history)"),
+            (analysis, "clairvoyant_bounds", "the clairvoyant bound J* (φ and every history)"),
             (analysis, "write_analysis", "analysis.json, .png, .md"),
         ]
         for owner, name, label in steps:
@@ -266,7 +268,7 @@ def analyze_section(threads: int) -> None:
             agent = load(run)
             loaded = time.perf_counter() - t0
             t0 = time.perf_counter()
-            analysis.analyze(agent, analysis.AnalysisSettings(), out_dir=run)
+            analysis.analyze(agent, AnalysisSettings(), out_dir=run)
             total = time.perf_counter() - t0
         finally:
             watch.restore()

@@ -152,9 +152,10 @@ def test_a_failing_run_in_lockstep_stops_the_others_with_its_own_error():
         run_in_lockstep([fine, failing], batch)
 
 
-def test_the_comparators_are_designed_once_per_delay_schedule(tiny_agent, monkeypatch):
-    """Every F case runs under the training delay: they share one LQR and LMI design with the
-    histories' case; each constant delay and random schedule has its own."""
+def test_the_comparators_are_designed_once_per_design_delay(tiny_agent, monkeypatch):
+    """Both comparators are designed for one constant delay (a constant schedule's τ, another
+    schedule's bound b): the F cases and the histories' case under the training delay, each τ = 0 … b
+    and the random schedules Rand[1, b] share the design of their delay, so b + 1 designs in all."""
     import dhp_torch.analysis.stage as stage
     from dhp_torch.analysis.closed_loop import AnalysisSettings
 
@@ -164,4 +165,4 @@ def test_the_comparators_are_designed_once_per_delay_schedule(tiny_agent, monkey
     rob = stage.robustness(tiny_agent, s)
     assert len(rob["constant_F"]["cases"]) == 2 and len(rob["random_F"]["cases"]) == 2
     b = max(tiny_agent.delay.bound, 2)
-    assert len(designed) == 1 + (b + 1) + 1  # the training delay, τ = 0 … b, one random schedule
+    assert sorted(designed) == sorted({*designed}) and len(designed) == b + 1, designed  # τ = 0 … b, once

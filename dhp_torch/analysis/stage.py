@@ -127,16 +127,19 @@ def robustness(agent, settings: AnalysisSettings, progress: Callable[[str], None
         ("box", plant, train, _histories(plant, L, settings.histories, settings.seed)[1:])
     ]
     out: dict = {}
-    designs: dict[int, dict[str, Controller]] = {}  # the comparators per delay schedule (id)
+    designs: dict[int, dict[str, Controller]] = {}  # the comparators per design delay (see below)
     for name, cases in scenarios.items():
         progress(f"robustness: {name}")
         rows: dict[str, list[dict]] = {}
         detail = []
         for label, p, delay, h in cases:
             case = {"case": label}
-            if id(delay) not in designs:  # designed on the nominal plant: every F case shares its delay's
-                designs[id(delay)] = _comparators(p, delay)
-            controllers = {"learned": learned, **designs[id(delay)]}
+            # Both comparators are designed on the nominal plant for one constant delay: a constant
+            # schedule's τ, any other schedule's bound b (AugmentedLQR.design_delay, GuaranteedCost).
+            # Every F case, and every schedule with the same design delay, shares that design.
+            if delay.bound not in designs:
+                designs[delay.bound] = _comparators(p, delay)
+            controllers = {"learned": learned, **designs[delay.bound]}
             for who, ctrl in controllers.items():
                 results = _outcomes(p, ctrl, delay, h)
                 rows.setdefault(who, []).extend(results)
