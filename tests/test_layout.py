@@ -41,7 +41,7 @@ FLOORS: dict[str, int] = {
     "dynamics.delays": 2,
     "dynamics.state": 2,
     "models": 2,
-    "variants.phase": 2,
+    "dynamics.clock": 2,
     # What is built from them: algorithms, state sources, fits, identification, simulation,
     # verification, run folders, and the analysis and bound computations.
     "algorithms": 3,

@@ -36,10 +36,10 @@ from dataclasses import dataclass
 import torch
 
 from dhp_torch.core.constants import DTYPE, TAU_STEPS
+from dhp_torch.dynamics.clock import draw_phases, per_member, window_clocks
 from dhp_torch.dynamics.delays import DelaySchedule
 from dhp_torch.dynamics.state import delayed, shift
 from dhp_torch.models.networks import ModelNet
-from dhp_torch.variants.phase import draw_phases, per_member, window_clocks
 
 Policy = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 """u(k) from a window ``(members, batch, L, n)``, x(k−τ(k)) ``(members, batch, n)`` and τ(k)

@@ -34,8 +34,8 @@ import torch
 
 from dhp_torch.config import ConfigError, boolean, integer, number, one_of
 from dhp_torch.core.constants import HARMONICS_MAX
-from dhp_torch.variants.phase import CLOCK, per_member, per_row
-from dhp_torch.variants.phase import clocked as clock_window
+from dhp_torch.dynamics.clock import CLOCK, per_member, per_row
+from dhp_torch.dynamics.clock import clocked as clock_window
 
 KINDS = ("current", "window")
 

@@ -30,11 +30,11 @@ from torch.utils.tensorboard import SummaryWriter
 from dhp_torch.config import ConfigError, affordable, integer, number
 from dhp_torch.core.constants import DTYPE
 from dhp_torch.core.errors import TrainingDivergedError
+from dhp_torch.dynamics.clock import OMEGA_FIT, OMEGA_FITS, at_steps
 from dhp_torch.models.ensemble import ModelEnsemble, fit_members
 from dhp_torch.models.lm import fit_least_squares
 from dhp_torch.models.networks import ModelNet, TanhNet
 from dhp_torch.plants import Plant
-from dhp_torch.variants.phase import at_steps, check_identifiable, estimate_omega
 
 log = logging.getLogger(__name__)
 
@@ -75,12 +75,12 @@ def check_period(
     member's generator, which is left as it was), judged by
     :func:`~dhp_torch.variants.phase.check_identifiable`
     (a :class:`~dhp_torch.core.errors.ConfigError` on ``algo.phase``); about a second per member."""
-    records = []
+    records, fit = [], OMEGA_FITS.get(OMEGA_FIT)
     for g in generators:
         twin = torch.Generator().set_state(g.get_state())
         x, x_del, u, x_next, k = sample_transitions(plant, settings.samples, settings.k_max, twin, steps=True)
-        records.append(estimate_omega(k, torch.cat((x, x_del, u), dim=-1), x_next)[1])
-    check_identifiable(records)
+        records.append(fit.estimate(k, torch.cat((x, x_del, u), dim=-1), x_next)[1])
+    fit.check(records)
 
 
 def sample_transitions(
@@ -205,6 +205,7 @@ def identify_model(
     _warn_if_underdetermined(s, s.samples - n_val, net)
     parts, clocks = [], []
     phased = bool(getattr(net, "phase", 0))
+    fit = OMEGA_FITS.get(OMEGA_FIT) if phased else None
     if phased and transitions is not None:
         raise ConfigError(
             "algo.phase", "needs the step k of every transition; recorded data carry none (use algo.phase=0)"
@@ -217,11 +218,12 @@ def identify_model(
         perm = torch.randperm(s.samples, generator=g)
         X = torch.cat((x, x_del, u), dim=-1)
         if phased:
-            w, record = (omega, {"omega": omega, "given": True}) if omega else estimate_omega(k, X, x_next)
+            w, record = (omega, {"omega": omega, "given": True}) if omega else fit.estimate(k, X, x_next)
             clocks.append((w, record))
             X = torch.cat((X, at_steps(w, k)), dim=-1)
         parts.append((X[perm[n_val:]], x_next[perm[n_val:]], X[perm[:n_val]], x_next[perm[:n_val]]))
-    check_identifiable([record for _, record in clocks])  # before the fit: no period, no phase-aware run
+    if phased:  # before the fit: no period, no phase-aware run
+        fit.check([record for _, record in clocks])
     X_tr, T_tr, X_val, T_val = (torch.stack(p) for p in zip(*parts, strict=True))
 
     def observe(i: int, train_loss: torch.Tensor, val_loss: torch.Tensor) -> None:

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import torch
 
+from dhp_torch.dynamics.clock import CLOCK
 from dhp_torch.models.networks import TanhNet
-from dhp_torch.variants.phase import CLOCK
 
 MU_START, MU_MIN, MU_MAX = 1e-1, 1e-12, 1e12
 RIDGE = 1e-6

@@ -27,7 +27,7 @@ from torch import nn
 
 from dhp_torch.config import ConfigError, boolean, integer, number
 from dhp_torch.core.constants import DTYPE
-from dhp_torch.variants.phase import CLOCK, harmonics, per_member, rotate
+from dhp_torch.dynamics.clock import CLOCK, harmonics, per_member, rotate
 
 
 class TanhNet(nn.Module):

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import torch
 
+from dhp_torch.dynamics.clock import at_steps, per_row
 from dhp_torch.models.networks import ModelNet
 from dhp_torch.plants.base import Plant
-from dhp_torch.variants.phase import at_steps, per_row
 
 COPIED = ("n", "m", "dt", "x0", "Q", "R", "gamma2", "horizon", "history", "box_x", "box_u")
 """What the model plant takes from the true plant: the cost, the horizon, φ and the box, never its

@@ -1,2 +1,11 @@
-"""Research variants beside the core: the phase-aware controllers (a clock) and the dual-mode law with its
-terminal set."""
+"""Research variants beside the core, each a module that registers its members by name with the family
+the core looks up (:mod:`dhp_torch.core.registry`): the look-ahead costate (:mod:`.costate`), the
+phase-aware controllers (a clock, :mod:`.phase`) and the dual-mode law with its terminal set
+(:mod:`.terminal`). Importing this package registers them; the apps and the API do so before they read
+a config."""
+
+from __future__ import annotations
+
+from dhp_torch.variants import costate as costate
+from dhp_torch.variants import phase as phase
+from dhp_torch.variants import terminal as terminal
