@@ -27,6 +27,7 @@ import torch
 
 from dhp_torch.algorithms.uncertainty import PlanningUncertainty, average
 from dhp_torch.config import ConfigError, one_of
+from dhp_torch.core.registry import Family
 from dhp_torch.dynamics.delays import DelaySchedule
 from dhp_torch.dynamics.state import build_state, delayed, given_omega, shift
 from dhp_torch.models.ensemble import ModelEnsemble
@@ -55,32 +56,42 @@ class Step(NamedTuple):
         return values if self.weights is None else average(values, self.weights)
 
 
-def over_delays(
-    critic: CriticNet | None, window: torch.Tensor, tau: torch.Tensor, knows_delay: bool = False
-) -> tuple[torch.Tensor, torch.Tensor, int]:
-    """(windows, delays, T) at which the action's u(k) is weighed: the states themselves (T = 1), or,
-    for a critic with a linear part per delay, each state under every one of its T delays
-    (state-major), so that u(k) minimises the mean over the delays of U + V̂_i(z(k+1); τ): one action
-    for a plant whose delay is any of them and which it does not know. An action that reads
-    x(k−τ(k)) (``knows_delay``) is weighed at each state's own τ(k) only."""
+WEIGHINGS: Family[type[Weighing]] = Family("algo.critic.per_delay")
+"""Where the action's u(k) is weighed in eq. (28) beside a critic with a linear part per delay
+(``algo.critic.per_delay``): the variant :mod:`dhp_torch.variants.per_delay` registers ``over_delays``."""
+
+
+class Weighing:
+    """Where eq. (28) weighs u(k): at the states themselves, each under its own τ(k) (the paper's)."""
+
+    def states(self, window: torch.Tensor, tau: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The windows and delays at which u(k) is weighed."""
+        return window, tau
+
+    def spread(self, u: torch.Tensor) -> torch.Tensor:
+        """u of each state at each of its weighed rows."""
+        return u
+
+    def mean(self, lam: torch.Tensor) -> torch.Tensor:
+        """λ̂ at the weighed next states, scaled so that a VJP with it sums to the mean over the rows
+        of a state."""
+        return lam
+
+
+def weighing(critic: CriticNet | None, knows: bool) -> Weighing:
+    """The states at which u(k) is weighed: its own (:class:`Weighing`), or, for a critic with a linear
+    part per delay (``critic.delays``) beside an action that does not know τ(k), each state under every
+    one of the critic's delays (:data:`WEIGHINGS` ``over_delays``)."""
     delays = getattr(critic, "delays", None)
-    if delays is None or knows_delay:
-        return window, tau, 1
-    T, B = len(delays), tau.shape[1]
-    listed = torch.as_tensor(delays, dtype=tau.dtype).repeat(B).expand(tau.shape[0], -1)
-    return window.repeat_interleave(T, dim=1), listed, T
+    if delays is None or knows:
+        return Weighing()
+    return WEIGHINGS.get("over_delays")(delays)
 
 
 def knows_delay(algorithm: ADPAlgorithm) -> bool:
     """Whether the action knows τ(k) at run time: it reads x(k−τ(k)) (``algo.action_delayed``) or is
     scheduled on τ(k) (``algo.action.per_delay``); eq. (28) is then solved at each state's own τ(k)."""
     return algorithm.view.delayed or algorithm.action_per_delay
-
-
-def _spread(u: torch.Tensor, T: int) -> torch.Tensor:
-    """u of each state repeated for its T delays (state-major); u itself for T = 1 (the same graph as
-    without :func:`over_delays`, so that a run without it is bit-identical)."""
-    return u if T == 1 else u.repeat_interleave(T, dim=1)
 
 
 class ADPAlgorithm(ABC):
@@ -291,18 +302,19 @@ class ADPAlgorithm(ABC):
         """
         if critic is None:
             return torch.zeros_like(u)
-        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau, knows_delay(self))
+        over = weighing(critic, knows_delay(self))
+        window, tau = over.states(batch.window.detach(), batch.tau)
         u = u.detach()
         m = u.shape[-1]
         eye = torch.eye(m, dtype=u.dtype)
-        F, weights = self.plan(critic, model, window, tau, _spread(u, T))
+        F, weights = self.plan(critic, model, window, tau, over.spread(u))
         for step_j in range(steps):
             if self.planning.mode == "worst_case" and step_j > 0:
-                F, weights = self.plan(critic, model, window, tau, _spread(u, T))
+                F, weights = self.plan(critic, model, window, tau, over.spread(u))
             u = u.requires_grad_(True)
             with torch.enable_grad():
-                s = self.step(model, None, window, tau, u=_spread(u, T), F=F, weights=weights)
-                lam_next = weighted(s, self.costate_graph(critic, s.next_input, s.tau), T)
+                s = self.step(model, None, window, tau, u=over.spread(u), F=F, weights=weights)
+                lam_next = over.mean(weighted(s, self.costate_graph(critic, s.next_input, s.tau)))
                 (dxdu_T_lam,) = torch.autograd.grad(s.next_input, u, grad_outputs=lam_next, create_graph=True)
                 g = u + 0.5 * dxdu_T_lam @ self.R_inv.T
                 rows = [torch.autograd.grad(g[..., j].sum(), u, retain_graph=j < m - 1)[0] for j in range(m)]
@@ -325,23 +337,23 @@ class ADPAlgorithm(ABC):
         vector-Jacobian product, at the action's current output ``u``. In the window view only the
         newest block of z(k+1) depends on u(k).
         """
-        window, tau, T = over_delays(critic, batch.window.detach(), batch.tau, knows_delay(self))
-        F, weights = self.plan(critic, model, window, tau, _spread(u, T))
+        over = weighing(critic, knows_delay(self))
+        window, tau = over.states(batch.window.detach(), batch.tau)
+        F, weights = self.plan(critic, model, window, tau, over.spread(u))
         u = u.detach().requires_grad_(True)
         with torch.enable_grad():
-            s = self.step(model, None, window, tau, u=_spread(u, T), F=F, weights=weights)
-            lam_next = weighted(s, self.costate(critic, s.next_input.detach(), s.tau), T)
+            s = self.step(model, None, window, tau, u=over.spread(u), F=F, weights=weights)
+            lam_next = over.mean(weighted(s, self.costate(critic, s.next_input.detach(), s.tau)))
             (dxdu_T_lam,) = torch.autograd.grad(s.next_input, u, grad_outputs=lam_next)
         return (-0.5 * dxdu_T_lam @ self.R_inv.T).detach()  # eq. (28), E_F[…] with F
 
 
-def weighted(s: Step, lam: torch.Tensor, T: int = 1) -> torch.Tensor:
-    """λ̂ at the next states times their weights (and 1/T over T delays per state): a VJP with it
-    sums to the weighted mean over F (and the mean over the delays)."""
+def weighted(s: Step, lam: torch.Tensor) -> torch.Tensor:
+    """λ̂ at the next states times their weights: a VJP with it sums to the weighted mean over F."""
     if s.weights is not None:
         M = s.weights.numel()
         lam = lam * s.weights.repeat(lam.shape[1] // M)[:, None]
-    return lam if T == 1 else lam / T
+    return lam
 
 
 def stage_cost(plant: Plant, view, planning: PlanningUncertainty):

@@ -7,5 +7,6 @@ a config."""
 from __future__ import annotations
 
 from dhp_torch.variants import costate as costate
+from dhp_torch.variants import per_delay as per_delay
 from dhp_torch.variants import phase as phase
 from dhp_torch.variants import terminal as terminal
