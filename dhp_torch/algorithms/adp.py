@@ -78,14 +78,14 @@ class Weighing:
         return lam
 
 
-def weighing(critic: CriticNet | None, knows: bool) -> Weighing:
-    """The states at which u(k) is weighed: its own (:class:`Weighing`), or, for a critic with a linear
-    part per delay (``critic.delays``) beside an action that does not know τ(k), each state under every
-    one of the critic's delays (:data:`WEIGHINGS` ``over_delays``)."""
+def weighed(critic: CriticNet | None, batch, knows: bool) -> tuple[Weighing, torch.Tensor, torch.Tensor]:
+    """The weighing of eq. (28) and the batch's windows and delays it weighs u(k) at: each state at its
+    own τ(k) (:class:`Weighing`), or, for a critic with a linear part per delay (``critic.delays``)
+    beside an action that does not know τ(k), each state under every one of the critic's delays
+    (:data:`WEIGHINGS` ``over_delays``)."""
     delays = getattr(critic, "delays", None)
-    if delays is None or knows:
-        return Weighing()
-    return WEIGHINGS.get("over_delays")(delays)
+    over = Weighing() if delays is None or knows else WEIGHINGS.get("over_delays")(delays)
+    return over, *over.states(batch.window.detach(), batch.tau)
 
 
 def knows_delay(algorithm: ADPAlgorithm) -> bool:
@@ -302,8 +302,7 @@ class ADPAlgorithm(ABC):
         """
         if critic is None:
             return torch.zeros_like(u)
-        over = weighing(critic, knows_delay(self))
-        window, tau = over.states(batch.window.detach(), batch.tau)
+        over, window, tau = weighed(critic, batch, knows_delay(self))
         u = u.detach()
         m = u.shape[-1]
         eye = torch.eye(m, dtype=u.dtype)
@@ -337,8 +336,7 @@ class ADPAlgorithm(ABC):
         vector-Jacobian product, at the action's current output ``u``. In the window view only the
         newest block of z(k+1) depends on u(k).
         """
-        over = weighing(critic, knows_delay(self))
-        window, tau = over.states(batch.window.detach(), batch.tau)
+        over, window, tau = weighed(critic, batch, knows_delay(self))
         F, weights = self.plan(critic, model, window, tau, over.spread(u))
         u = u.detach().requires_grad_(True)
         with torch.enable_grad():
