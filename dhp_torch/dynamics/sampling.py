@@ -21,7 +21,7 @@ separate run with its seed would.
 
 With ``phased`` (a phase-aware run, :mod:`dhp_torch.variants.phase`) the windows are clocked: the state part
 is drawn as above, the clock at a phase θ uniform on the circle with entry j at θ − jω
-(:func:`~dhp_torch.variants.phase.draw_phases`), and a rollout's clock steps on exactly with the model. The
+(:func:`~dhp_torch.dynamics.clock.draw_phases`), and a rollout's clock steps on exactly with the model. The
 phases are drawn with everything else, when the source is built; ω, which the identification learns
 after that, is given by :meth:`StateSource.bind_clock` before the first sample.
 """

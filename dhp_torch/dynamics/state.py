@@ -85,7 +85,7 @@ class StateView(ABC):
 
     def clocked(self, window: torch.Tensor, k: torch.Tensor | int) -> torch.Tensor:
         """A plain window ``(..., L, n)`` at step(s) ``k`` as this view's windows are: clocked if the
-        view is phase-aware (:func:`dhp_torch.variants.phase.clocked`), else itself."""
+        view is phase-aware (:func:`dhp_torch.dynamics.clock.clocked`), else itself."""
         if not self.phase:
             return window
         if self.omega is None:

@@ -8,7 +8,8 @@ rollouts of the iteration may go. The model cannot see k: it learns the uncertai
 
 A phase-aware model (``algo.phase``, :mod:`dhp_torch.variants.phase`) does see it, through the clock
 c(k) = [cos ωk, sin ωk]: each member learns ω from its own samples, which carry their k
-(:func:`~dhp_torch.variants.phase.estimate_omega`; ``algo.omega`` gives it instead), and fits x(k+1) from
+(:func:`~dhp_torch.variants.phase.estimate_omega`, through
+:data:`~dhp_torch.dynamics.clock.OMEGA_FITS`; ``algo.omega`` gives it instead), and fits x(k+1) from
 [x(k), x(k−τ), u(k), c(k)].
 
 The fit is weighted least squares by Levenberg–Marquardt (:mod:`dhp_torch.models.lm`) on the training share,
