@@ -329,6 +329,38 @@ def test_lower_modules_never_import_the_package_root() -> None:
     assert offenders == []
 
 
+BELOW_VARIANTS = (
+    "core",
+    "config",
+    "dynamics",
+    "models",
+    "plants",
+    "data",
+    "training",
+    "algorithms",
+    "runs",
+    "analysis",
+    "exporting",
+)
+"""The subpackages below the research variants: the core, which variants register with (issue 36)."""
+
+
+def test_the_core_never_imports_the_research_variants() -> None:
+    """The variants register their members with the core's families (:mod:`dhp_torch.core.registry`);
+    the core looks them up by name and never imports :mod:`dhp_torch.variants`, not even in a function.
+    """
+    graph = _graph(in_functions=True)
+    below = [f"dhp_torch.{p}" for p in BELOW_VARIANTS]
+    offenders = sorted(
+        (m, t)
+        for m, targets in graph.items()
+        if any(m == b or m.startswith(b + ".") for b in below)
+        for t in targets
+        if t == "dhp_torch.variants" or t.startswith("dhp_torch.variants.")
+    )
+    assert offenders == []
+
+
 def test_the_trainer_never_imports_its_observers() -> None:
     assert "dhp_torch.training.callbacks" not in _imports(
         PACKAGE / "training" / "trainer.py", _modules(), in_functions=True
