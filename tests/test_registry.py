@@ -1,0 +1,101 @@
+"""The extension point (:mod:`dhp_torch.core.registry`): families of parts chosen by name, the core's
+members, the research variants' and a user's own."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from dhp_torch.algorithms.adp import WEIGHINGS
+from dhp_torch.algorithms.dhp import COSTATES, DHP, CurrentCostate
+from dhp_torch.config import ConfigError
+from dhp_torch.core.registry import Family
+from dhp_torch.dynamics.clock import OMEGA_FIT, OMEGA_FITS
+from dhp_torch.dynamics.delays import ConstantDelay
+from dhp_torch.models.networks import ActionNet, CriticNet
+from tests.helpers import box_batch, exact_linear_model, known_answer_plant, linear_net
+from tests.test_train import TINY
+
+
+def test_an_unknown_name_is_one_line_naming_the_key_and_the_allowed_names():
+    family = Family("algo.thing")
+    family.register("first")(object)
+    family.register("second")(object)
+    with pytest.raises(ConfigError) as info:
+        family.get("third")
+    assert info.value.key == "algo.thing"
+    assert str(info.value) == "config key 'algo.thing': unknown option 'third'; allowed: first, second"
+    assert family.get("second") is object and family.names() == ("first", "second")
+
+
+def test_a_name_registers_once():
+    family = Family("algo.thing")
+    family.register("first")(int)
+    with pytest.raises(ValueError, match="'first' is registered already"):
+        family.register("first")(float)
+    family.unregister("first")
+    assert "first" not in family and family.register("first")(float) is float
+
+
+def test_the_core_and_the_variants_have_registered_their_members():
+    """The core's forms where it defines them, the research variants' from dhp_torch.variants (which
+    the API, imported by the tests' conftest, imports)."""
+    assert COSTATES.names() == ("window", "current", "lookahead")
+    assert "over_delays" in WEIGHINGS
+    assert OMEGA_FIT in OMEGA_FITS
+
+
+def test_the_app_refuses_an_unknown_costate_in_one_line_with_exit_2(tmp_path):
+    run = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "dhp_torch.train", "algo.costate=mine", "threads=1", f"hydra.run.dir={run}"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert proc.stderr.strip() == (
+        "error: config key 'algo.costate': unknown option 'mine'; allowed: window, current, lookahead"
+    )
+    assert not run.exists() or not any(run.iterdir())
+
+
+@pytest.fixture
+def halved():
+    """A user's own costate: the paper's target, halved, counting its calls."""
+    calls = []
+
+    @COSTATES.register("halved")
+    class Halved(CurrentCostate):
+        def target(self, algorithm, critic, model, action, batch):
+            calls.append(batch.window.shape)
+            return 0.5 * super().target(algorithm, critic, model, action, batch)
+
+    yield calls
+    COSTATES.unregister("halved")
+
+
+def test_a_users_costate_is_the_one_the_algorithm_calls(halved):
+    plant, delay = known_answer_plant(), ConstantDelay(2)
+    mine, paper = DHP(plant, delay, costate="halved"), DHP(plant, delay)
+    g = torch.Generator().manual_seed(3)
+    M = torch.rand(2, 2, generator=g, dtype=torch.float64) - 0.5
+    K = torch.rand(1, 4, generator=g, dtype=torch.float64) - 0.5
+    critic, action = linear_net(CriticNet, M), linear_net(ActionNet, K)
+    batch = box_batch(plant, delay, paper.window_len, count=16, seed=2)
+    model = exact_linear_model(*plant.nominal_linear())
+    want = paper.critic_target(critic, model, action, batch)
+    torch.testing.assert_close(mine.critic_target(critic, model, action, batch), 0.5 * want, rtol=0, atol=0)
+    assert len(halved) == 1 and mine.critic_dim == paper.critic_dim == 2
+
+
+def test_a_users_costate_is_chosen_by_its_config_key(halved, compose_cfg, tmp_path):
+    from dhp_torch import train
+
+    cfg = compose_cfg("train", [*TINY, "algo.costate=halved", "logger.enabled=false"])
+    train.run(cfg, out_dir=tmp_path)
+    assert halved  # the trainer's critic targets came from the user's member
+    assert (tmp_path / "networks.pt").exists()
