@@ -20,6 +20,7 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+import dhp_torch.variants  # noqa: F401  (registers the research members before a config is read)
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.config import SEED_MAX, ConfigError, affordable, instantiate_checked, integer, random_seed
 from dhp_torch.config.schema import research_keys
