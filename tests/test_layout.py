@@ -52,11 +52,12 @@ FLOORS: dict[str, int] = {
     "runs": 3,
     "analysis": 3,
     "envs": 3,
-    "variants": 3,
     "training.verify": 3,
     "training.warm_start": 3,
-    # The loop of Algorithm 1 and its observers.
+    # The loop of Algorithm 1 and its observers; beside it the research variants, which register their
+    # members with the families of the floors below (none of which imports them).
     "training": 4,
+    "variants": 4,
     # The run's stages.
     "pipeline": 5,
 }
