@@ -9,6 +9,7 @@ import sys
 import pytest
 import torch
 
+from dhp_torch import train
 from dhp_torch.algorithms.adp import WEIGHINGS
 from dhp_torch.algorithms.dhp import COSTATES, DHP, CurrentCostate
 from dhp_torch.config import ConfigError
@@ -93,8 +94,6 @@ def test_a_users_costate_is_the_one_the_algorithm_calls(halved):
 
 
 def test_a_users_costate_is_chosen_by_its_config_key(halved, compose_cfg, tmp_path):
-    from dhp_torch import train
-
     cfg = compose_cfg("train", [*TINY, "algo.costate=halved", "logger.enabled=false"])
     train.run(cfg, out_dir=tmp_path)
     assert halved  # the trainer's critic targets came from the user's member
