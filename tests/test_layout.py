@@ -41,7 +41,7 @@ FLOORS: dict[str, int] = {
     "dynamics.delays": 2,
     "dynamics.state": 2,
     "models": 2,
-    "variants.phase": 2,
+    "dynamics.clock": 2,
     # What is built from them: algorithms, state sources, fits, identification, simulation,
     # verification, run folders, and the analysis and bound computations.
     "algorithms": 3,
@@ -52,11 +52,12 @@ FLOORS: dict[str, int] = {
     "runs": 3,
     "analysis": 3,
     "envs": 3,
-    "variants": 3,
     "training.verify": 3,
     "training.warm_start": 3,
-    # The loop of Algorithm 1 and its observers.
+    # The loop of Algorithm 1 and its observers; beside it the research variants, which register their
+    # members with the families of the floors below (none of which imports them).
     "training": 4,
+    "variants": 4,
     # The run's stages.
     "pipeline": 5,
 }
@@ -326,6 +327,38 @@ def test_lower_modules_never_import_the_package_root() -> None:
     """``from dhp_torch import DTYPE`` draws an arrow to the face; the constants are a leaf."""
     graph = _graph(in_functions=True)
     offenders = [m for m, targets in graph.items() if "dhp_torch" in targets and m != "dhp_torch"]
+    assert offenders == []
+
+
+BELOW_VARIANTS = (
+    "core",
+    "config",
+    "dynamics",
+    "models",
+    "plants",
+    "data",
+    "training",
+    "algorithms",
+    "runs",
+    "analysis",
+    "exporting",
+)
+"""The subpackages below the research variants: the core, which variants register with (issue 36)."""
+
+
+def test_the_core_never_imports_the_research_variants() -> None:
+    """The variants register their members with the core's families (:mod:`dhp_torch.core.registry`);
+    the core looks them up by name and never imports :mod:`dhp_torch.variants`, not even in a function.
+    """
+    graph = _graph(in_functions=True)
+    below = [f"dhp_torch.{p}" for p in BELOW_VARIANTS]
+    offenders = sorted(
+        (m, t)
+        for m, targets in graph.items()
+        if any(m == b or m.startswith(b + ".") for b in below)
+        for t in targets
+        if t == "dhp_torch.variants" or t.startswith("dhp_torch.variants.")
+    )
     assert offenders == []
 
 

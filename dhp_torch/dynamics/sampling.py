@@ -21,7 +21,7 @@ separate run with its seed would.
 
 With ``phased`` (a phase-aware run, :mod:`dhp_torch.variants.phase`) the windows are clocked: the state part
 is drawn as above, the clock at a phase θ uniform on the circle with entry j at θ − jω
-(:func:`~dhp_torch.variants.phase.draw_phases`), and a rollout's clock steps on exactly with the model. The
+(:func:`~dhp_torch.dynamics.clock.draw_phases`), and a rollout's clock steps on exactly with the model. The
 phases are drawn with everything else, when the source is built; ω, which the identification learns
 after that, is given by :meth:`StateSource.bind_clock` before the first sample.
 """
@@ -36,10 +36,10 @@ from dataclasses import dataclass
 import torch
 
 from dhp_torch.core.constants import DTYPE, TAU_STEPS
+from dhp_torch.dynamics.clock import draw_phases, per_member, window_clocks
 from dhp_torch.dynamics.delays import DelaySchedule
 from dhp_torch.dynamics.state import delayed, shift
 from dhp_torch.models.networks import ModelNet
-from dhp_torch.variants.phase import draw_phases, per_member, window_clocks
 
 Policy = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 """u(k) from a window ``(members, batch, L, n)``, x(k−τ(k)) ``(members, batch, n)`` and τ(k)

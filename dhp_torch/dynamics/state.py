@@ -34,8 +34,8 @@ import torch
 
 from dhp_torch.config import ConfigError, boolean, integer, number, one_of
 from dhp_torch.core.constants import HARMONICS_MAX
-from dhp_torch.variants.phase import CLOCK, per_member, per_row
-from dhp_torch.variants.phase import clocked as clock_window
+from dhp_torch.dynamics.clock import CLOCK, per_member, per_row
+from dhp_torch.dynamics.clock import clocked as clock_window
 
 KINDS = ("current", "window")
 
@@ -85,7 +85,7 @@ class StateView(ABC):
 
     def clocked(self, window: torch.Tensor, k: torch.Tensor | int) -> torch.Tensor:
         """A plain window ``(..., L, n)`` at step(s) ``k`` as this view's windows are: clocked if the
-        view is phase-aware (:func:`dhp_torch.variants.phase.clocked`), else itself."""
+        view is phase-aware (:func:`dhp_torch.dynamics.clock.clocked`), else itself."""
         if not self.phase:
             return window
         if self.omega is None:
