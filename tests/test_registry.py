@@ -3,6 +3,7 @@ members, the research variants' and a user's own."""
 
 from __future__ import annotations
 
+import copy
 import subprocess
 import sys
 
@@ -16,7 +17,10 @@ from dhp_torch.config import ConfigError
 from dhp_torch.core.registry import Family
 from dhp_torch.dynamics.clock import OMEGA_FIT, OMEGA_FITS
 from dhp_torch.dynamics.delays import ConstantDelay
+from dhp_torch.models import lm
+from dhp_torch.models.features import FEATURES
 from dhp_torch.models.networks import ActionNet, CriticNet
+from dhp_torch.variants.phase import HarmonicFeatures
 from tests.helpers import box_batch, exact_linear_model, known_answer_plant, linear_net
 from tests.test_train import TINY
 
@@ -98,3 +102,66 @@ def test_a_users_costate_is_chosen_by_its_config_key(halved, compose_cfg, tmp_pa
     train.run(cfg, out_dir=tmp_path)
     assert halved  # the trainer's critic targets came from the user's member
     assert (tmp_path / "networks.pt").exists()
+
+
+@pytest.fixture
+def doubled():
+    """A user's own phase-aware features in place of the variant's: the same anchor, Φ doubled, counting
+    the calls (the variant's member is put back after the test, last as it was registered)."""
+    calls = []
+    variant = FEATURES.get("harmonic")
+
+    class Doubled(variant):
+        def features(self, X):
+            calls.append("features")
+            return 2 * super().features(X)
+
+        def anchor_inputs(self, net, Xt):
+            calls.append("anchor")
+            return super().anchor_inputs(net, Xt)
+
+    FEATURES.unregister("harmonic")
+    FEATURES.register("harmonic")(Doubled)
+    yield calls
+    FEATURES.unregister("harmonic")
+    FEATURES.register("harmonic")(variant)
+
+
+def _phase_data(d: int = 3):
+    """Clocked inputs [x, cos θ, sin θ] ``(1, 40, d + 2)`` and targets ``(1, 40, d)``."""
+    g = torch.Generator().manual_seed(5)
+    theta = torch.rand(1, 40, 1, generator=g, dtype=torch.float64) * 6.28
+    x = torch.rand(1, 40, d, generator=g, dtype=torch.float64) * 2 - 1
+    return torch.cat((x, theta.cos(), theta.sin()), -1), torch.randn(
+        1, 40, d, generator=g, dtype=torch.float64
+    )
+
+
+def test_the_features_a_network_multiplies_are_its_familys_member(doubled):
+    """FEATURES is asked by the network for Φ and by the Gauss–Newton fit for the anchor: a user's
+    member with Φ doubled gives the variant's network with its linear part halved."""
+    X, T = _phase_data()
+    torch.manual_seed(0)
+    mine = CriticNet(5, 3, hidden=4, phase=2)
+    theirs = copy.deepcopy(mine)
+    theirs.features = HarmonicFeatures(2)
+    with torch.no_grad():
+        mine.l.uniform_(-0.3, 0.3)
+        theirs.l.copy_(2 * mine.l)
+    assert doubled == []
+    torch.testing.assert_close(mine(X[0]), theirs(X[0]), rtol=0, atol=1e-15)
+    assert doubled == ["features"]
+    lm.fit_least_squares(mine, X, T, max_iter=2)
+    assert "anchor" in doubled and doubled.count("features") >= 2
+
+
+def test_a_phase_aware_network_without_its_member_is_one_line_on_algo_phase():
+    variant = FEATURES.get("harmonic")
+    FEATURES.unregister("harmonic")
+    try:
+        with pytest.raises(ConfigError) as info:
+            ActionNet(5, 1, phase=1)
+    finally:
+        FEATURES.register("harmonic")(variant)
+    assert str(info.value) == "config key 'algo.phase': unknown option 'harmonic'; allowed: plain"
+    assert FEATURES.names() == ("plain", "harmonic")

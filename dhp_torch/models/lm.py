@@ -20,7 +20,6 @@ from dataclasses import dataclass
 
 import torch
 
-from dhp_torch.dynamics.clock import CLOCK
 from dhp_torch.models.networks import TanhNet
 
 MU_START, MU_MIN, MU_MAX = 1e-1, 1e-12, 1e12
@@ -58,14 +57,9 @@ def _inputs(net: TanhNet, X: torch.Tensor, tau: torch.Tensor | None = None) -> t
 
 
 def _anchor_inputs(net: TanhNet, Xt: torch.Tensor) -> torch.Tensor | None:
-    """X̃₀ = [0, c, 1]: X̃ with its physical inputs zeroed, where a phase-aware network is anchored
-    (``None`` for any other network: its anchor is X = 0, tanh(b))."""
-    if not net.phase:
-        return None
-    X0t = torch.zeros_like(Xt)
-    clock = slice(net.in_dim - CLOCK, Xt.shape[-1])  # the clock and the bias column
-    X0t[..., clock] = Xt[..., clock]
-    return X0t
+    """X̃₀ = [X₀, 1] beside X̃, where the network's tanh layer is anchored, as the network gives it
+    (:meth:`~dhp_torch.models.networks.TanhNet.anchor_inputs`; ``None``: X₀ = 0, the anchor tanh(b))."""
+    return net.anchor_inputs(Xt)
 
 
 def _forward(
@@ -80,9 +74,10 @@ def _forward(
     """(tanh(a), h, y) at X̃: a = X̃V, h = tanh(a) − tanh(b) (anchored) or tanh(a), y = hW (+ c).
 
     With a linear part the output layer's features are [h, Φ], Φ = ``net.linear_features`` (X itself,
-    or X in the block of its τ(k) for a linear part per delay, or φ(θ) ⊗ X_x for a phase-aware
-    network): W holds w over the L of the linear part. A phase-aware network (``X0t``, its anchor
-    inputs) has h = tanh(a) − tanh(a₀), a₀ = X̃₀V, and returns [tanh(a), tanh(a₀)] as its first value.
+    or X in the block of its τ(k) for a linear part per delay, or the features of the network's member
+    of :data:`~dhp_torch.models.features.FEATURES`): W holds w over the L of the linear part. A network
+    anchored away from X = 0 (``X0t``, its ``anchor_inputs`` X̃₀) has h = tanh(a) − tanh(a₀), a₀ = X̃₀V,
+    and returns [tanh(a), tanh(a₀)] as its first value.
     """
     t = torch.tanh(Xt @ V)
     if X0t is not None:
@@ -97,7 +92,7 @@ def _forward(
 
 def _features(net: TanhNet, X: torch.Tensor, tau: torch.Tensor | None) -> torch.Tensor | None:
     """Φ of the linear part at X (``None``: no linear part, or X itself, which X̃ then begins with)."""
-    apart = net.delays is not None or net.phase or net.delayed_n  # Φ is not the head of X̃
+    apart = net.delays is not None or not net.features.identity or net.delayed_n  # Φ is not X̃'s head
     return net.linear_features(X, tau) if net.linear and apart else None
 
 
@@ -139,7 +134,7 @@ def _normal_matrix(net, Xt, omega, V, W, c, t, h, r, rows, X0t=None, structured=
     ``rows``: build A from every ``N // rows``-th state only (renormalised), the gradient from all of
     them: an inexact Gauss–Newton matrix, still positive semi-definite, that costs a fraction of the
     exact one; the accept test on the full loss keeps the fit at the full-data optimum.
-    A phase-aware network (``X0t``) has g_ik = s_k x̃_ik − s⁰_k x̃⁰_ik, s⁰ = 1 − tanh²(a₀), per state.
+    A network anchored at X̃₀ (``X0t``) has g_ik = s_k x̃_ik − s⁰_k x̃⁰_ik, s⁰ = 1 − tanh²(a₀), per state.
     """
     E, N, d = Xt.shape
     hid, o, feats = V.shape[2], W.shape[2], W.shape[1]  # feats = hid (+ in_dim with the linear part)

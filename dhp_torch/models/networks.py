@@ -27,7 +27,8 @@ from torch import nn
 
 from dhp_torch.config import ConfigError, boolean, integer, number
 from dhp_torch.core.constants import DTYPE
-from dhp_torch.dynamics.clock import CLOCK, harmonics, per_member, rotate
+from dhp_torch.dynamics.clock import CLOCK, per_member, rotate
+from dhp_torch.models.features import features_of
 
 
 class TanhNet(nn.Module):
@@ -55,11 +56,11 @@ class TanhNet(nn.Module):
         ``(members, len(delays)·in, out)``, the block of τ's position in ``delays``; a τ not in the list
         takes the nearest listed one.
     phase
-        Harmonics h ≥ 1 of a phase-aware network (:mod:`dhp_torch.variants.phase`; 0: none): the last two
-        inputs are the clock c = [cos θ, sin θ]; the network is anchored at the physical origin for
-        every θ, F̂(X) = wᵀ(tanh(vᵀX + b) − tanh(vᵀ[0, c] + b)), and its linear part (always present)
-        is scheduled on θ, Σ_j φ_j(θ) L_jᵀ X_x with X_x the inputs but the clock and φ the 2h + 1
-        harmonics; L is ``(members, (2h+1)·(in−2), out)``, the block of φ_0 = 1 first.
+        Harmonics h ≥ 1 of a phase-aware network (:mod:`dhp_torch.variants.phase`; 0: none). It chooses
+        the member of :data:`~dhp_torch.models.features.FEATURES` that says what the linear part
+        multiplies and where the tanh layer is anchored (:attr:`features`): ``plain`` for 0, X₀ = 0 and
+        Φ(X) = X; ``harmonic`` for h ≥ 1, the last two inputs the clock c = [cos θ, sin θ], anchored at
+        [0, c] for every θ, and a linear part (always present) Σ_j φ_j(θ) L_jᵀ X_x scheduled on θ.
     delayed_n
         0: the tanh layer reads all of X. n ≥ 1 (with ``linear``): X is a delay window z(k) =
         [x(k), …, x(k−b)] of n-vectors and the tanh layer reads [x(k), x(k−τ(k))] only, what the
@@ -89,28 +90,26 @@ class TanhNet(nn.Module):
         self.bias, self.init, self.members = bias, init, integer(members, "ensemble", minimum=1)
         E = self.members
         self.phase = integer(phase, ".phase", minimum=0)
-        self.delayed_n = _delayed_n(delayed_n, self.in_dim, linear, self.phase)
+        self.features = features_of(self.phase)
+        self.delayed_n = _delayed_n(delayed_n, self.in_dim, linear)
+        self.features.check(self)
         self.hidden_in = 2 * self.delayed_n if self.delayed_n else self.in_dim
         self.v = nn.Parameter(torch.empty(E, self.hidden_in, hidden, dtype=DTYPE))
         self.b = nn.Parameter(torch.empty(E, 1, hidden, dtype=DTYPE)) if bias else None
         self.w = nn.Parameter(torch.empty(E, hidden, self.out_dim, dtype=DTYPE))
         for p in self.parameters():
             nn.init.uniform_(p, -init, init)
-        if self.phase and self.in_dim <= CLOCK:
-            raise ConfigError(".phase", f"a phase-aware network needs inputs beside the clock, got {in_dim}")
-        self.linear = linear or self.phase > 0
+        self.linear = linear or self.features.linear
         self.delays = _delay_list(delays, self.linear)
         blocks = 1 if self.delays is None else len(self.delays)
-        rows = blocks * (self.in_dim if not self.phase else (2 * self.phase + 1) * (self.in_dim - CLOCK))
+        rows = blocks * self.features.width(self.in_dim)
         self.l = nn.Parameter(torch.zeros(E, rows, self.out_dim, dtype=DTYPE)) if self.linear else None
 
     def linear_features(self, X: torch.Tensor, tau: torch.Tensor | None = None) -> torch.Tensor:
-        """What the linear part multiplies: X itself, or with ``delays`` the block vector that holds X
-        in τ(k)'s block and zeros elsewhere (``(..., in)``, ``(...)`` → ``(..., len(delays)·in)``), or for
-        a phase-aware network φ(θ) ⊗ X_x (``(..., (2h+1)·(in−2))``)."""
-        if self.phase:
-            phi = harmonics(X[..., -CLOCK:], self.phase)
-            X = (phi.unsqueeze(-1) * X[..., :-CLOCK].unsqueeze(-2)).flatten(-2)
+        """What the linear part multiplies: Φ(X) of :attr:`features` (X itself for the paper's), or with
+        ``delays`` the block vector that holds Φ(X) in τ(k)'s block and zeros elsewhere (``(..., in)``,
+        ``(...)`` → ``(..., len(delays)·width)``)."""
+        X = self.features.features(X)
         if self.delays is None:
             return X
         if tau is None:
@@ -157,19 +156,15 @@ class TanhNet(nn.Module):
             X = X.expand(E, *X.shape) if X.ndim == 2 else X
             if X.ndim != 3 or X.shape[0] != E:
                 raise ValueError(f"expected (members={E}, batch, in), got {tuple(X.shape)}")
-        if self.phase:  # anchored at [0, c]: F̂(0, θ) = 0 for every θ
-            b = 0.0 if self.b is None else self.b
-            anchor = torch.tanh(X[..., -CLOCK:] @ self.v[:, -CLOCK:] + b)
-            out = (torch.tanh(X @ self.v + b) - anchor) @ self.w
-        else:
-            Xh = self.hidden_features(X, tau)
-            if self.b is None:
-                out = torch.tanh(Xh @ self.v) @ self.w
-            else:
-                out = (torch.tanh(Xh @ self.v + self.b) - torch.tanh(self.b)) @ self.w  # F̂(0) = 0 exactly
+        out = self.features.hidden(self, X, tau) @ self.w  # anchored: F̂(X₀) = 0 exactly
         if self.l is not None:
             out = out + self.linear_features(X, tau) @ self.l
         return out.reshape(*shape, self.out_dim) if E == 1 else out
+
+    def anchor_inputs(self, Xt: torch.Tensor) -> torch.Tensor | None:
+        """X̃₀ = [X₀, 1] where the tanh layer is anchored, beside a fit's inputs X̃ = [X_h, 1]
+        (:mod:`dhp_torch.models.lm`); ``None`` where X₀ = 0, the anchor tanh(b)."""
+        return self.features.anchor_inputs(self, Xt)
 
     def spec(self) -> dict:
         """Constructor arguments, stored in checkpoints."""
@@ -265,15 +260,13 @@ def _hidden_input(hidden_input: str, n: int | None) -> int:
     return integer(n, ".hidden_input", minimum=1)
 
 
-def _delayed_n(delayed_n: int, in_dim: int, linear: bool, phase: int) -> int:
+def _delayed_n(delayed_n: int, in_dim: int, linear: bool) -> int:
     """The checked ``delayed_n`` of a tanh layer on [x(k), x(k−τ(k))] (0: it reads all inputs)."""
     n = integer(delayed_n, ".hidden_input", minimum=0)
     if not n:
         return 0
     if not linear:
         raise ConfigError(".hidden_input", "delayed needs .linear=true (the linear part reads the window)")
-    if phase:
-        raise ConfigError(".hidden_input", "delayed is not built for a phase-aware network (algo.phase=0)")
     if in_dim % n or in_dim < 2 * n:
         problem = f"delayed needs a window of n={n}-vectors, b ≥ 1; got {in_dim} inputs"
         raise ConfigError(".hidden_input", problem)

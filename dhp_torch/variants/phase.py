@@ -11,7 +11,8 @@ clock c(k) = [cos θ(k), sin θ(k)], θ(k) = ω k, beside the state:
   the clock's successor is exact, c(k+1) = R(ω) c(k) (:class:`~dhp_torch.models.networks.ModelNet`);
 - the critic and the action read their view's state and c(k), with linear parts
   Σ_j φ_j(θ) L_jᵀ X scheduled on the harmonics φ(θ) = [1, cos θ, sin θ, …, cos hθ, sin hθ]
-  (:func:`harmonics`), and are anchored at the physical origin for every θ: λ̂(0, θ) = 0, û(0, θ) = 0.
+  (:func:`harmonics`), and are anchored at the physical origin for every θ: λ̂(0, θ) = 0, û(0, θ) = 0
+  (:class:`HarmonicFeatures`, the member ``harmonic`` of :data:`~dhp_torch.models.features.FEATURES`).
 
 Whether the samples show a period at all is judged from the frequency fit's gain
 (:func:`identifiability`): a phase-aware run on a plant whose F(k) has none (i.i.d. random, zero,
@@ -48,11 +49,14 @@ from dhp_torch.dynamics.clock import (
     rotate,
     window_clocks,
 )
+from dhp_torch.models.features import FEATURES
+from dhp_torch.models.networks import TanhNet
 
 __all__ = [
     "CLOCK",
     "F_MIN",
     "MIN_GAIN",
+    "HarmonicFeatures",
     "at_steps",
     "check_identifiable",
     "clock",
@@ -205,3 +209,52 @@ class Periodogram:
 
     estimate = staticmethod(estimate_omega)
     check = staticmethod(check_identifiable)
+
+
+@FEATURES.register("harmonic")
+class HarmonicFeatures:
+    """A phase-aware network's linear part and anchor: the member of
+    :data:`~dhp_torch.models.features.FEATURES` for ``phase`` = h ≥ 1 harmonics.
+
+    The last two inputs are the clock c = [cos θ, sin θ]. The tanh layer is anchored at the physical
+    origin for every θ, F̂(X) = wᵀ(tanh(vᵀX + b) − tanh(vᵀ[0, c] + b)), and the linear part (always
+    present) is scheduled on θ, Σ_j φ_j(θ) L_jᵀ X_x with X_x the inputs but the clock and φ the 2h + 1
+    harmonics (:func:`harmonics`): Φ = φ(θ) ⊗ X_x, the block of φ_0 = 1 first.
+    """
+
+    linear = True
+    identity = False
+
+    def __init__(self, phase: int) -> None:
+        self.phase = phase
+
+    def check(self, net: TanhNet) -> None:
+        """Refuse a network with no input beside the clock, or whose tanh layer reads x(k−τ(k))."""
+        if net.delayed_n:
+            problem = "delayed is not built for a phase-aware network (algo.phase=0)"
+            raise ConfigError(".hidden_input", problem)
+        if net.in_dim <= CLOCK:
+            problem = f"a phase-aware network needs inputs beside the clock, got {net.in_dim}"
+            raise ConfigError(".phase", problem)
+
+    def width(self, in_dim: int) -> int:
+        """(2h + 1)·(in − 2) columns of φ(θ) ⊗ X_x."""
+        return (2 * self.phase + 1) * (in_dim - CLOCK)
+
+    def features(self, X: torch.Tensor) -> torch.Tensor:
+        """φ(θ) ⊗ X_x ``(..., (2h+1)·(in−2))`` of inputs X = [X_x, c] ``(..., in)``."""
+        phi = harmonics(X[..., -CLOCK:], self.phase)
+        return (phi.unsqueeze(-1) * X[..., :-CLOCK].unsqueeze(-2)).flatten(-2)
+
+    def hidden(self, net: TanhNet, X: torch.Tensor, tau: torch.Tensor | None) -> torch.Tensor:
+        """tanh(vᵀX + b) − tanh(vᵀ[0, c] + b): F̂(0, θ) = 0 for every θ."""
+        b = 0.0 if net.b is None else net.b
+        anchor = torch.tanh(X[..., -CLOCK:] @ net.v[:, -CLOCK:] + b)
+        return torch.tanh(X @ net.v + b) - anchor
+
+    def anchor_inputs(self, net: TanhNet, Xt: torch.Tensor) -> torch.Tensor:
+        """X̃₀ = [0, c, 1]: a fit's inputs X̃ with the physical inputs zeroed."""
+        X0t = torch.zeros_like(Xt)
+        clock_and_bias = slice(net.in_dim - CLOCK, Xt.shape[-1])
+        X0t[..., clock_and_bias] = Xt[..., clock_and_bias]
+        return X0t
