@@ -15,11 +15,13 @@ from dhp_torch.algorithms.adp import WEIGHINGS
 from dhp_torch.algorithms.dhp import COSTATES, DHP, CurrentCostate
 from dhp_torch.config import ConfigError
 from dhp_torch.core.registry import Family
-from dhp_torch.dynamics.clock import OMEGA_FIT, OMEGA_FITS
+from dhp_torch.dynamics.clock import OMEGA_FIT, OMEGA_FITS, rotate
 from dhp_torch.dynamics.delays import ConstantDelay
+from dhp_torch.dynamics.sampling import BoxStates
+from dhp_torch.dynamics.state import COLUMNS, build_state
 from dhp_torch.models import lm
 from dhp_torch.models.features import FEATURES
-from dhp_torch.models.networks import ActionNet, CriticNet
+from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.variants.phase import HarmonicFeatures
 from tests.helpers import box_batch, exact_linear_model, known_answer_plant, linear_net
 from tests.test_train import TINY
@@ -165,3 +167,58 @@ def test_a_phase_aware_network_without_its_member_is_one_line_on_algo_phase():
         FEATURES.register("harmonic")(variant)
     assert str(info.value) == "config key 'algo.phase': unknown option 'harmonic'; allowed: plain"
     assert FEATURES.names() == ("plain", "harmonic")
+
+
+CLOCK_PARTS = ("at_steps", "bind", "append", "info", "step", "model_spec", "draw", "attach")
+"""What a member of COLUMNS has."""
+
+
+@pytest.fixture
+def counted_clock():
+    """A user's own phase-aware columns in place of the variant's: the same clock, counting which of
+    its parts the core called (the variant's member is put back after the test)."""
+    calls = []
+    variant = COLUMNS.get("clock")
+
+    def counting(name):
+        def part(*args):
+            calls.append(name)
+            return getattr(variant, name)(*args)
+
+        return staticmethod(part)
+
+    Counted = type("Counted", (variant,), {name: counting(name) for name in CLOCK_PARTS})
+    COLUMNS.unregister("clock")
+    COLUMNS.register("clock")(Counted)
+    yield calls
+    COLUMNS.unregister("clock")
+    COLUMNS.register("clock")(variant)
+
+
+def test_what_a_phase_aware_entry_carries_is_its_familys_member(counted_clock):
+    """COLUMNS is asked by the view (its windows, inputs and record), by the model network (its step
+    and spec) and by the sources of training states (their draws): a user's member is the one called."""
+    n, L, omega = 2, 3, (1.0,)
+    view = build_state("window", n, delay_bound=2, phase=1).with_clock(omega)
+    assert view.width == n + 2 and view.info()["omega"] == [1.0]
+    g = torch.Generator().manual_seed(0)
+    window = view.clocked(torch.rand(1, 4, L, n, generator=g, dtype=torch.float64), 5)
+    assert window.shape == (1, 4, L, n + 2)
+    assert view.critic_input(window).shape == (1, 4, view.critic_in)
+    model = ModelNet(n, 1, hidden=3, phase=1, omega=1.0)
+    x_next = model(window[:, :, 0], window[:, :, 1], torch.zeros(1, 4, 1, dtype=torch.float64))
+    torch.testing.assert_close(x_next[..., n:], rotate(window[:, :, 0, n:], 1.0), rtol=0, atol=1e-15)
+    assert model.spec()["omega"] == [1.0]
+    source = BoxStates(torch.ones(n, dtype=torch.float64), L, ConstantDelay(2), 4, [g], phased=True)
+    source.bind_clock(omega)
+    assert source.sample().window.shape == (1, 4, L, n + 2)
+    assert set(counted_clock) == {
+        "bind",
+        "info",
+        "at_steps",
+        "append",
+        "step",
+        "model_spec",
+        "draw",
+        "attach",
+    }

@@ -19,11 +19,12 @@ A training state is a window of L states, newest first, with the delay τ(k) tha
 Every tensor has a leading member dimension: an ensemble member draws from its own generator, as a
 separate run with its seed would.
 
-With ``phased`` (a phase-aware run, :mod:`dhp_torch.variants.phase`) the windows are clocked: the state part
-is drawn as above, the clock at a phase θ uniform on the circle with entry j at θ − jω
-(:func:`~dhp_torch.dynamics.clock.draw_phases`), and a rollout's clock steps on exactly with the model. The
-phases are drawn with everything else, when the source is built; ω, which the identification learns
-after that, is given by :meth:`StateSource.bind_clock` before the first sample.
+With ``phased`` (a phase-aware run) the windows carry the columns of the member ``clock`` of
+:data:`~dhp_torch.dynamics.state.COLUMNS` (:mod:`dhp_torch.variants.phase`): the state part is drawn as
+above, and what fixes the columns (the clock's phase θ, uniform on the circle, entry j at θ − jω) is
+drawn with everything else, when the source is built; a rollout's columns step on with the model. What
+the identification learns after that (ω) is given by :meth:`StateSource.bind_clock` before the first
+sample.
 """
 
 from __future__ import annotations
@@ -36,9 +37,8 @@ from dataclasses import dataclass
 import torch
 
 from dhp_torch.core.constants import DTYPE, TAU_STEPS
-from dhp_torch.dynamics.clock import draw_phases, per_member, window_clocks
 from dhp_torch.dynamics.delays import DelaySchedule
-from dhp_torch.dynamics.state import delayed, shift
+from dhp_torch.dynamics.state import columns_of, delayed, shift
 from dhp_torch.models.networks import ModelNet
 
 Policy = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
@@ -104,14 +104,6 @@ class StateSource(ABC):
         """A phased source's members' ω, once identified."""
 
 
-def _clocked(window: torch.Tensor, theta: torch.Tensor, omega: Sequence[float] | None) -> torch.Tensor:
-    """Windows ``(E, B, L, n)`` with the clocks of phases θ ``(E, B)`` at the members' ω appended."""
-    if omega is None:
-        raise ValueError("a phased state source needs its ω (bind_clock) before it is sampled")
-    clocks = window_clocks(theta, window.shape[-2], per_member(omega, theta.shape))
-    return torch.cat((window, clocks.expand(*window.shape[:-1], 2)), dim=-1)
-
-
 class DelayDraws:
     """τ(k) of a schedule at random steps k, per member generator."""
 
@@ -142,24 +134,23 @@ class BoxStates(StateSource):
         self.half, self.L, self.count = scale * box_x, L, count
         self.gens, self.resample = list(generators), resample
         self.taus = DelayDraws(delay)
-        self.phased, self.omega = phased, None
+        self.columns, self.omega = columns_of(phased), None
         self._fixed: StateBatch | None = None
-        self._theta: torch.Tensor | None = None
+        self._theta: torch.Tensor | None = None  # what fixes the columns beside the states
 
     def draw(self) -> StateBatch:
-        """A new set of windows (plain; a phased source draws their phases with them)."""
+        """A new set of windows (plain; what fixes their columns is drawn with them)."""
         n = self.half.numel()
         window = torch.stack([_uniform(g, (self.count, self.L, n), self.half) for g in self.gens])
         tau = torch.stack([self.taus.draw(g, (self.count,)) for g in self.gens])
-        if self.phased:
-            self._theta = torch.stack([draw_phases(g, (self.count,)) for g in self.gens])
+        self._theta = self.columns.draw(self.gens, (self.count,))
         return StateBatch(window, tau, torch.ones(tau.shape, dtype=DTYPE))
 
     def bind_clock(self, omega: Sequence[float]) -> None:
         self.omega = list(omega)
 
     def prepare(self) -> None:
-        """Draw the fixed set now, at this point of the members' streams (a phased one is clocked when
+        """Draw the fixed set now, at this point of the members' streams (its columns are attached when
         sampled)."""
         if self._fixed is None:
             self._fixed = self.draw()
@@ -167,16 +158,16 @@ class BoxStates(StateSource):
     def sample(self, policy: Policy | None = None) -> StateBatch:
         if self.resample or self._fixed is None:
             self._fixed = self.draw()
-        if not self.phased:
+        if not self.columns.width:
             return self._fixed
         b = self._fixed
-        return StateBatch(_clocked(b.window, self._theta, self.omega), b.tau, b.weight)
+        return StateBatch(self.columns.attach(b.window, self._theta, self.omega), b.tau, b.weight)
 
     def state_dict(self) -> dict:
         b = self._fixed
         if b is None or self.resample:
             return {}
-        phases = {"theta": self._theta} if self.phased else {}
+        phases = {"theta": self._theta} if self.columns.width else {}
         return {"window": b.window, "tau": b.tau, "weight": b.weight, **phases}
 
     def load_state_dict(self, state: dict) -> None:
@@ -199,7 +190,8 @@ class TrajectoryStates(StateSource):
         x0 of the initial histories uniform in ``scale`` × box; a rollout stops counting once a state
         leaves that region.
     phased
-        A phase-aware run: the histories are clocked from a drawn phase (:meth:`bind_clock`).
+        A phase-aware run: the histories carry the columns of the member ``clock`` of
+        :data:`~dhp_torch.dynamics.state.COLUMNS`, from a drawn phase (:meth:`bind_clock`).
     """
 
     def __init__(
@@ -221,7 +213,8 @@ class TrajectoryStates(StateSource):
         n = box_x.numel()
         self.x0 = torch.stack([_uniform(g, (rollouts, n), self.half) for g in generators])  # (E, R, n)
         self.k0 = torch.stack([torch.randint(0, TAU_STEPS, (rollouts,), generator=g) for g in generators])
-        self.theta0 = torch.stack([draw_phases(g, (rollouts,)) for g in generators]) if phased else None
+        self.columns = columns_of(phased)
+        self.theta0 = self.columns.draw(generators, (rollouts,))
         self.omega = None
 
     def bind_clock(self, omega: Sequence[float]) -> None:
@@ -230,8 +223,7 @@ class TrajectoryStates(StateSource):
     def sample(self, policy: Policy | None) -> StateBatch:
         E, R, n = self.x0.shape
         window = self.x0.unsqueeze(-2).expand(E, R, self.L, n).clone()  # φ(s) = x0
-        if self.theta0 is not None:
-            window = _clocked(window, self.theta0, self.omega)
+        window = self.columns.attach(window, self.theta0, self.omega)
         alive = torch.ones(E, R, dtype=torch.bool)
         windows, taus, weights = [], [], []
         with torch.no_grad():
@@ -244,7 +236,7 @@ class TrajectoryStates(StateSource):
                 zero = policy is None
                 u = torch.zeros(E, R, self.model.m, dtype=DTYPE) if zero else policy(window, x_del, tau)
                 x_next = self.model(x, x_del, u)
-                state = x_next[..., :n]  # a clocked successor's clock never leaves the circle
+                state = x_next[..., :n]  # the columns beside the state are not boxed
                 inside = torch.isfinite(state).all(-1) & (state.abs() <= self.half).all(-1)
                 alive = alive & inside
                 window = shift(window, torch.where(alive.unsqueeze(-1), x_next, x))  # frozen once out

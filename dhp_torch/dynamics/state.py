@@ -17,15 +17,15 @@ The next state inside the targets (26), (28) is the shifted window z(k+1) = [x̂
 with x̂(k+1) = model(x(k), x(k−τ(k)), u(k)); a view reads its own input off it. Shapes carry any leading
 dimensions (ensemble members, batch): ``(..., L, n)`` windows, ``(...,)`` delays.
 
-With ``phase`` (``algo.phase``, :mod:`dhp_torch.variants.phase`) a view is phase-aware: its windows are
-clocked, ``(..., L, n + 2)``, each entry with the clock of its step, and both networks read the
-clock c(k) of x(k) last, after what the view gives them of the state (the window's older clocks are
-not read). :meth:`StateView.clocked` makes a plain window at step k a clocked one.
+A window entry may carry columns beside the state, which both networks then read last, those of x(k)
+after what the view gives them of the state: the member of :data:`COLUMNS` the view's ``phase`` names
+says which. The paper's, ``none``, carries nothing; a research variant registers its own (a phase-aware
+view, ``algo.phase`` ≥ 1, carries the clock of each entry's step, ``(..., L, n + 2)``,
+:mod:`dhp_torch.variants.phase`). :meth:`StateView.clocked` gives a plain window at step k its columns.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -34,10 +34,74 @@ import torch
 
 from dhp_torch.config import ConfigError, boolean, integer, number, one_of
 from dhp_torch.core.constants import HARMONICS_MAX
-from dhp_torch.dynamics.clock import CLOCK, per_member, per_row
-from dhp_torch.dynamics.clock import clocked as clock_window
+from dhp_torch.core.registry import Family
 
 KINDS = ("current", "window")
+
+COLUMNS: Family = Family("algo.phase")
+"""What a window entry carries beside the state, by name: a view (and a source of training states,
+:mod:`dhp_torch.dynamics.sampling`) of ``phase`` = 0 takes ``none``, one of ``phase`` ≥ 1 ``clock``
+(:func:`columns_of`). A member has
+
+- ``width``: its columns in an entry and at the end of each network's input;
+- ``at_steps(view, window, k)``: a plain window ``(..., L, n)`` at step(s) k with the columns;
+- ``bind(view, omega)``: the view with what the identification learnt (the members' ω);
+- ``append(view, X, window)``: a network input X with x(k)'s columns of ``window`` appended;
+- ``info(view)`` and ``read(info)``: the view's fields for a checkpoint, and back (a damaged one is
+  a ``ValueError``);
+- ``step(model, x, x_del, u)``: a model network's successor of such states, ``model.network`` its
+  F̂(X), and ``model_spec(model)``: what a model's checkpoint spec stores of the columns;
+- ``draw(generators, shape)``: what fixes the columns of drawn training windows, drawn per member
+  generator with them (``None``: nothing), and ``attach(window, drawn, omega)``: those windows
+  ``(E, B, L, n)`` with their columns."""
+
+
+def columns_of(phase: int):
+    """The member of :data:`COLUMNS` for a view or a source of ``phase`` harmonics (0: the paper's)."""
+    return COLUMNS.get("clock" if phase else "none")
+
+
+@COLUMNS.register("none")
+class NoColumns:
+    """The paper's window entry: the state x alone."""
+
+    width = 0
+
+    @staticmethod
+    def at_steps(view: StateView, window: torch.Tensor, k: torch.Tensor | int) -> torch.Tensor:
+        return window
+
+    @staticmethod
+    def bind(view: StateView, omega) -> StateView:
+        return view
+
+    @staticmethod
+    def append(view: StateView, X: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
+        return X
+
+    @staticmethod
+    def info(view: StateView) -> dict:
+        return {}
+
+    @staticmethod
+    def read(info: dict | None) -> dict:
+        return {}
+
+    @staticmethod
+    def step(model, x: torch.Tensor, x_del: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        return model.network(torch.cat((x, x_del, u), dim=-1))
+
+    @staticmethod
+    def model_spec(model) -> dict:
+        return {}
+
+    @staticmethod
+    def draw(generators, shape: tuple[int, ...]) -> None:
+        return None
+
+    @staticmethod
+    def attach(window: torch.Tensor, drawn, omega) -> torch.Tensor:
+        return window
 
 
 def delayed(window: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
@@ -74,41 +138,37 @@ class StateView(ABC):
     """Whether the window action also reads x(k−τ(k)) (the paper's action always does)."""
 
     @property
+    def columns(self):
+        """The member of :data:`COLUMNS` that says what an entry carries beside the state."""
+        return columns_of(self.phase)
+
+    @property
     def clock(self) -> int:
-        """Columns of the clock in a window entry and at the end of each network's input (2 or 0)."""
-        return CLOCK if self.phase else 0
+        """Columns beside the state in a window entry and at the end of each network's input (0 for
+        the paper's view, the clock's 2 for a phase-aware one)."""
+        return self.columns.width
 
     @property
     def width(self) -> int:
-        """Columns of a window entry: n, or n + 2 for a clocked window."""
+        """Columns of a window entry: n, and those beside the state."""
         return self.n + self.clock
 
     def clocked(self, window: torch.Tensor, k: torch.Tensor | int) -> torch.Tensor:
-        """A plain window ``(..., L, n)`` at step(s) ``k`` as this view's windows are: clocked if the
-        view is phase-aware (:func:`dhp_torch.dynamics.clock.clocked`), else itself."""
-        if not self.phase:
-            return window
-        if self.omega is None:
-            raise ValueError("this phase-aware view has no frequency ω yet: identify the model first")
-        rows = window.shape[:-2]  # (members, batch) or a member-major (members·batch,)
-        omega = per_member(self.omega, rows) if len(rows) == 2 else per_row(self.omega, rows[0])
-        return clock_window(window, omega, k)
+        """A plain window ``(..., L, n)`` at step(s) ``k`` as this view's windows are: with the columns
+        of its member (a phase-aware view's: each entry's clock), else itself."""
+        return self.columns.at_steps(self, window, k)
 
     def with_clock(self, omega) -> StateView:
-        """This view with its members' ω (a view without a clock: itself)."""
-        if not self.phase:
-            return self
-        if omega is None:
-            raise ValueError("a phase-aware run needs a phase-aware model network (with its ω)")
-        return dataclasses.replace(self, omega=tuple(float(w) for w in omega))
+        """This view with its members' ω, as its member takes them (the paper's view: itself)."""
+        return self.columns.bind(self, omega)
 
     def physical(self, x: torch.Tensor) -> torch.Tensor:
-        """The state of a (clocked) entry ``(..., width)`` without its clock, ``(..., n)``."""
+        """The state of an entry ``(..., width)`` without the columns beside it, ``(..., n)``."""
         return x[..., : self.n]
 
     def _with_clock(self, X: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
-        """A network input ``X`` with the clock of x(k) appended (phase-aware views)."""
-        return torch.cat((X, window[..., 0, self.n :]), dim=-1) if self.phase else X
+        """A network input ``X`` with x(k)'s columns beside the state appended."""
+        return self.columns.append(self, X, window)
 
     @property
     @abstractmethod
@@ -134,8 +194,7 @@ class StateView(ABC):
 
     def info(self) -> dict:
         """What checkpoints store to rebuild the view (:func:`from_info`)."""
-        out = {"kind": self.kind, "n": self.n}
-        return {**out, "phase": self.phase, "omega": list(self.omega or [])} if self.phase else out
+        return {"kind": self.kind, "n": self.n, **self.columns.info(self)}
 
 
 @dataclass(frozen=True)
@@ -260,17 +319,7 @@ def given_omega(omega, phase: int) -> float | None:
 
 def from_info(info: dict | None, n: int) -> StateView:
     """The view a checkpoint recorded (``None``: a checkpoint from before views existed, the paper's)."""
-    clock = {}
-    if info and info.get("phase"):
-        phase, omega = info["phase"], info.get("omega")
-        if isinstance(phase, bool) or not isinstance(phase, int) or not 1 <= phase <= HARMONICS_MAX:
-            raise ValueError(f"the view's 'phase' must be 1 … {HARMONICS_MAX} harmonics, got {phase!r}")
-        good = lambda w: not isinstance(w, bool) and isinstance(w, float | int) and 0 < w <= math.pi  # noqa: E731
-        if not isinstance(omega, list) or not omega or not all(good(w) for w in omega):
-            raise ValueError(
-                f"the view's 'omega' must be a list of ω in (0, π], one per member, got {omega!r}"
-            )
-        clock = {"phase": phase, "omega": tuple(float(w) for w in omega)}
+    clock = columns_of(info.get("phase") if info else 0).read(info)
     if not info or info.get("kind", "current") == "current":
         return CurrentState(n, **clock)
     delayed = info.get("delayed", False)

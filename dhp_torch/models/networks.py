@@ -27,7 +27,7 @@ from torch import nn
 
 from dhp_torch.config import ConfigError, boolean, integer, number
 from dhp_torch.core.constants import DTYPE
-from dhp_torch.dynamics.clock import CLOCK, per_member, rotate
+from dhp_torch.dynamics.state import columns_of
 from dhp_torch.models.features import features_of
 
 
@@ -292,10 +292,12 @@ class ModelNet(TanhNet):
 
     ``(..., n), (..., n), (..., m)`` → ``(..., n)`` with the member dimension leading when members > 1.
 
-    ``phase`` (harmonics h ≥ 1, :mod:`dhp_torch.variants.phase`): x̂(k+1) = F̂([x(k), x(k−τ(k)), u(k), c(k)])
-    with the clock c(k) of frequency ``omega`` (learnt by the identification). :meth:`forward` then
-    maps clocked states ``(..., n+2)`` (and u) to the clocked successor [x̂(k+1), R(ω) c(k)]: the
-    clock's step is exact, never learnt; x(k−τ(k))'s clock columns are not read.
+    The states may carry columns beside x, those of the member of
+    :data:`~dhp_torch.dynamics.state.COLUMNS` that ``phase`` names (:attr:`columns`), which then says
+    how the model steps (:meth:`forward`). A phase-aware model (harmonics h ≥ 1,
+    :mod:`dhp_torch.variants.phase`) is x̂(k+1) = F̂([x(k), x(k−τ(k)), u(k), c(k)]) with the clock c(k) of
+    frequency ``omega`` (learnt by the identification): it maps clocked states ``(..., n+2)`` (and u) to
+    the clocked successor [x̂(k+1), R(ω) c(k)], the clock's step exact, never learnt.
     """
 
     def __init__(
@@ -310,30 +312,27 @@ class ModelNet(TanhNet):
         omega: float | None = None,
     ) -> None:
         phase = integer(phase, ".phase", minimum=0)
-        super().__init__(2 * n + m + (CLOCK if phase else 0), hidden, n, bias, init, members, phase=phase)
-        self.n, self.m = n, m
+        columns = columns_of(phase)
+        super().__init__(2 * n + m + columns.width, hidden, n, bias, init, members, phase=phase)
+        self.n, self.m, self.columns = n, m, columns
         self.omega = None if omega is None else _omegas(omega, self.members)
 
     def forward(self, x: torch.Tensor, x_del: torch.Tensor, u: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
-        if not self.phase:
-            return super().forward(torch.cat((x, x_del, u), dim=-1))
-        if self.omega is None:
-            raise ValueError("this phase-aware model network has no frequency ω yet: identify it first")
-        n, c = self.n, x[..., self.n :]
-        x_next = super().forward(torch.cat((x[..., :n], x_del[..., :n], u, c), dim=-1))
-        if c.ndim != 3 and self.members > 1:
-            raise ValueError("a phase-aware model ensemble steps (members, batch, n+2) states")
-        omega = per_member(self.omega, c.shape[:-1]) if c.ndim == 3 else float(self.omega[0])
-        return torch.cat((x_next, rotate(c, omega)), dim=-1)
+        """x̂(k+1) of states ``(..., width)``, as :attr:`columns` steps them (the paper's F̂([x, x_del, u]))."""
+        return self.columns.step(self, x, x_del, u)
+
+    def network(self, X: torch.Tensor) -> torch.Tensor:
+        """F̂(X) of eq. (23) at the model's inputs X ``(..., in_dim)``."""
+        return super().forward(X)
 
     def spec(self) -> dict:
-        return {**super().spec(), **({"omega": list(self.omega or [])} if self.phase else {})}
+        return {**super().spec(), **self.columns.model_spec(self)}
 
     @classmethod
     def from_spec(cls, spec: dict) -> ModelNet:
         """The structure a :meth:`spec` describes (weights to be loaded)."""
         n, phase = spec["out_dim"], spec.get("phase", 0)
-        m = spec["in_dim"] - 2 * n - (CLOCK if phase else 0)
+        m = spec["in_dim"] - 2 * n - columns_of(phase).width
         return cls(
             n,
             m,

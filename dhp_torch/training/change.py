@@ -36,8 +36,9 @@ class CriticChange:
         self.tau: torch.Tensor | None = None
 
     def bind(self, view) -> None:
-        """The fixed states as the critic's inputs under ``view`` (a phase-aware one holds its ω)."""
-        if view.phase:
+        """The fixed states as the critic's inputs under ``view`` (one whose entries carry columns beside
+        the state holds what they need: a phase-aware view its ω)."""
+        if view.clock:
             self.states.bind_clock(view.omega)
         states = self.states.sample()
         self.inputs, self.tau = view.critic_input(states.window), states.tau

@@ -198,7 +198,7 @@ class ADPTrainer:
         self.callbacks = list(callbacks)
         self.settings = s = settings or TrainerSettings()
         self.view = view = algorithm.view
-        phased = bool(view.phase)
+        phased = bool(view.clock)  # entries with columns beside the state (a phase-aware run's clock)
         L = algorithm.window_len
         per_state = L * view.width * 3 + critic.out_dim * 2  # window, its gradient, targets
         affordable(s.states * E * per_state, "trainer.states", "the training states")
@@ -215,9 +215,9 @@ class ADPTrainer:
         self.fit_step = FitStep(algorithm, plant.box_x, s, self.book)
 
     def bind_clock(self) -> None:
-        """A phase-aware run, once its model is identified: the view, the state sources and the fixed
-        state set take the members' ω the model holds (:mod:`dhp_torch.variants.phase`)."""
-        if self.view.phase:
+        """Once the model is identified, a view with columns beside the state: it, the state sources and
+        the fixed state set take what the model learnt for them (a phase-aware run's members' ω)."""
+        if self.view.clock:
             self.algo.bind_clock(getattr(self.model, "omega", None))
             self.view = self.algo.view
             self.source.bind_clock(self.view.omega)

@@ -20,20 +20,22 @@ constant) is refused in one line naming ``algo.phase`` (:func:`check_identifiabl
 search returns there is a spurious peak of the noise.
 
 Inside the training the windows are clocked: each entry x(k−j) carries the clock of its step k − j
-as two more columns (:func:`clocked`), so that shifting a window shifts its clock too. Outside it
+as two more columns (:func:`clocked`), so that shifting a window shifts its clock too
+(:class:`ClockColumns`, the member ``clock`` of :data:`~dhp_torch.dynamics.state.COLUMNS`). Outside it
 (the simulator, the verification on the model, a deployed controller) the state is the plant's own and
 the clock is built from k.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 
 import numpy as np
 import torch
 
-from dhp_torch.core.constants import OMEGA_GRID
+from dhp_torch.core.constants import HARMONICS_MAX, OMEGA_GRID
 from dhp_torch.core.errors import ConfigError
 from dhp_torch.dynamics.clock import (
     CLOCK,
@@ -49,13 +51,15 @@ from dhp_torch.dynamics.clock import (
     rotate,
     window_clocks,
 )
+from dhp_torch.dynamics.state import COLUMNS, StateView
 from dhp_torch.models.features import FEATURES
-from dhp_torch.models.networks import TanhNet
+from dhp_torch.models.networks import ModelNet, TanhNet
 
 __all__ = [
     "CLOCK",
     "F_MIN",
     "MIN_GAIN",
+    "ClockColumns",
     "HarmonicFeatures",
     "at_steps",
     "check_identifiable",
@@ -258,3 +262,81 @@ class HarmonicFeatures:
         clock_and_bias = slice(net.in_dim - CLOCK, Xt.shape[-1])
         X0t[..., clock_and_bias] = Xt[..., clock_and_bias]
         return X0t
+
+
+@COLUMNS.register("clock")
+class ClockColumns:
+    """A phase-aware window entry: x(k−j) and the clock c(k−j) of its step, ``(..., n + 2)``; the networks
+    read x(k)'s clock last. The member of :data:`~dhp_torch.dynamics.state.COLUMNS` for ``phase`` ≥ 1."""
+
+    width = CLOCK
+
+    @staticmethod
+    def at_steps(view: StateView, window: torch.Tensor, k: torch.Tensor | int) -> torch.Tensor:
+        """Each entry of a plain window at step(s) k with the clock of its own step (:func:`clocked`)."""
+        if view.omega is None:
+            raise ValueError("this phase-aware view has no frequency ω yet: identify the model first")
+        rows = window.shape[:-2]  # (members, batch) or a member-major (members·batch,)
+        omega = per_member(view.omega, rows) if len(rows) == 2 else per_row(view.omega, rows[0])
+        return clocked(window, omega, k)
+
+    @staticmethod
+    def bind(view: StateView, omega) -> StateView:
+        """The view with its members' ω, as the model network holds them."""
+        if omega is None:
+            raise ValueError("a phase-aware run needs a phase-aware model network (with its ω)")
+        return dataclasses.replace(view, omega=tuple(float(w) for w in omega))
+
+    @staticmethod
+    def append(view: StateView, X: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
+        """X with the clock of x(k) appended."""
+        return torch.cat((X, window[..., 0, view.n :]), dim=-1)
+
+    @staticmethod
+    def info(view: StateView) -> dict:
+        """The harmonics and the members' ω."""
+        return {"phase": view.phase, "omega": list(view.omega or [])}
+
+    @staticmethod
+    def read(info: dict) -> dict:
+        """The ``phase`` and ``omega`` a checkpoint recorded, checked (a damaged one: ``ValueError``)."""
+        phase, omega = info["phase"], info.get("omega")
+        if isinstance(phase, bool) or not isinstance(phase, int) or not 1 <= phase <= HARMONICS_MAX:
+            raise ValueError(f"the view's 'phase' must be 1 … {HARMONICS_MAX} harmonics, got {phase!r}")
+        good = lambda w: not isinstance(w, bool) and isinstance(w, float | int) and 0 < w <= math.pi  # noqa: E731
+        if not isinstance(omega, list) or not omega or not all(good(w) for w in omega):
+            raise ValueError(
+                f"the view's 'omega' must be a list of ω in (0, π], one per member, got {omega!r}"
+            )
+        return {"phase": phase, "omega": tuple(float(w) for w in omega)}
+
+    @staticmethod
+    def step(model: ModelNet, x: torch.Tensor, x_del: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """[x̂(k+1), R(ω) c(k)] of clocked states: the model reads x(k)'s clock (x(k−τ(k))'s is not
+        read) and steps it on exactly, never learnt."""
+        if model.omega is None:
+            raise ValueError("this phase-aware model network has no frequency ω yet: identify it first")
+        n, c = model.n, x[..., model.n :]
+        x_next = model.network(torch.cat((x[..., :n], x_del[..., :n], u, c), dim=-1))
+        if c.ndim != 3 and model.members > 1:
+            raise ValueError("a phase-aware model ensemble steps (members, batch, n+2) states")
+        omega = per_member(model.omega, c.shape[:-1]) if c.ndim == 3 else float(model.omega[0])
+        return torch.cat((x_next, rotate(c, omega)), dim=-1)
+
+    @staticmethod
+    def model_spec(model: ModelNet) -> dict:
+        """The members' ω."""
+        return {"omega": list(model.omega or [])}
+
+    @staticmethod
+    def draw(generators: Sequence[torch.Generator], shape: tuple[int, ...]) -> torch.Tensor:
+        """The phases θ ``(E, *shape)`` of the newest entries, one draw per member (:func:`draw_phases`)."""
+        return torch.stack([draw_phases(g, shape) for g in generators])
+
+    @staticmethod
+    def attach(window: torch.Tensor, theta: torch.Tensor, omega: Sequence[float] | None) -> torch.Tensor:
+        """Windows ``(E, B, L, n)`` with the clocks of phases θ ``(E, B)`` at the members' ω appended."""
+        if omega is None:
+            raise ValueError("a phased state source needs its ω (bind_clock) before it is sampled")
+        clocks = window_clocks(theta, window.shape[-2], per_member(omega, theta.shape))
+        return torch.cat((window, clocks.expand(*window.shape[:-1], CLOCK)), dim=-1)
