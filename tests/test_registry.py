@@ -169,7 +169,7 @@ def test_a_phase_aware_network_without_its_member_is_one_line_on_algo_phase():
     assert FEATURES.names() == ("plain", "harmonic")
 
 
-CLOCK_PARTS = ("at_steps", "bind", "append", "info", "step", "model_spec", "draw", "attach")
+CLOCK_PARTS = ("at_steps", "bind", "append", "info", "step", "model_spec", "stage_cost", "draw", "attach")
 """What a member of COLUMNS has."""
 
 
@@ -212,13 +212,10 @@ def test_what_a_phase_aware_entry_carries_is_its_familys_member(counted_clock):
     source = BoxStates(torch.ones(n, dtype=torch.float64), L, ConstantDelay(2), 4, [g], phased=True)
     source.bind_clock(omega)
     assert source.sample().window.shape == (1, 4, L, n + 2)
-    assert set(counted_clock) == {
-        "bind",
-        "info",
-        "at_steps",
-        "append",
-        "step",
-        "model_spec",
-        "draw",
-        "attach",
-    }
+    plant = known_answer_plant()
+    algorithm = DHP(plant, ConstantDelay(2), state="window", phase=1)
+    x, u = window[0, :, 0], torch.ones(4, 1, dtype=torch.float64)
+    torch.testing.assert_close(
+        algorithm.stage_cost(x, u, x), plant.cost_terms(x[:, :n], u, x[:, :n]), rtol=0, atol=0
+    )
+    assert set(counted_clock) == set(CLOCK_PARTS)

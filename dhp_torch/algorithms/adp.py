@@ -26,7 +26,7 @@ from typing import NamedTuple
 import torch
 
 from dhp_torch.algorithms.uncertainty import PlanningUncertainty, average
-from dhp_torch.config import ConfigError, one_of
+from dhp_torch.config import one_of
 from dhp_torch.core.registry import Family
 from dhp_torch.dynamics.delays import DelaySchedule
 from dhp_torch.dynamics.state import build_state, delayed, given_omega, shift
@@ -356,15 +356,7 @@ def weighted(s: Step, lam: torch.Tensor) -> torch.Tensor:
 
 def stage_cost(plant: Plant, view, planning: PlanningUncertainty):
     """U(k) of eq. (2) on the training windows' entries: the plant's own (the one place that computes
-    it), taken on the state part of a phase-aware view's clocked entries, which plans with
-    ``algo.uncertainty=none`` only (the plant's structured F term and the model ensemble know no clock)."""
-    if not view.phase:
-        return plant.cost_terms
-    if planning.active:
-        raise ConfigError(
-            "algo.phase",
-            f"a phase-aware run plans with algo.uncertainty=none (the clock carries F(k)'s phase); "
-            f"got {planning.mode}",
-        )
-    physical = view.physical
-    return lambda x, u, x_del: plant.cost_terms(physical(x), u, physical(x_del))
+    it), as the view's member of :data:`~dhp_torch.dynamics.state.COLUMNS` takes it on entries with
+    columns beside the state (a phase-aware view: on the state part, planning with
+    ``algo.uncertainty=none`` only)."""
+    return view.columns.stage_cost(plant.cost_terms, view, planning)

@@ -51,6 +51,8 @@ COLUMNS: Family = Family("algo.phase")
   a ``ValueError``);
 - ``step(model, x, x_del, u)``: a model network's successor of such states, ``model.network`` its
   F̂(X), and ``model_spec(model)``: what a model's checkpoint spec stores of the columns;
+- ``stage_cost(cost, view, planning)``: U(k) of eq. (2) on such entries from the plant's
+  ``cost(x, u, x_del)``, refusing a planning mode (``algo.uncertainty``) the columns cannot serve;
 - ``draw(generators, shape)``: what fixes the columns of drawn training windows, drawn per member
   generator with them (``None``: nothing), and ``attach(window, drawn, omega)``: those windows
   ``(E, B, L, n)`` with their columns."""
@@ -94,6 +96,10 @@ class NoColumns:
     @staticmethod
     def model_spec(model) -> dict:
         return {}
+
+    @staticmethod
+    def stage_cost(cost, view: StateView, planning):
+        return cost
 
     @staticmethod
     def draw(generators, shape: tuple[int, ...]) -> None:

@@ -329,6 +329,19 @@ class ClockColumns:
         return {"omega": list(model.omega or [])}
 
     @staticmethod
+    def stage_cost(cost, view: StateView, planning):
+        """U(k) on the state part of clocked entries; it plans with ``algo.uncertainty=none`` only (the
+        plant's structured F term and the model ensemble know no clock)."""
+        if planning.active:
+            raise ConfigError(
+                "algo.phase",
+                f"a phase-aware run plans with algo.uncertainty=none (the clock carries F(k)'s phase); "
+                f"got {planning.mode}",
+            )
+        physical = view.physical
+        return lambda x, u, x_del: cost(physical(x), u, physical(x_del))
+
+    @staticmethod
     def draw(generators: Sequence[torch.Generator], shape: tuple[int, ...]) -> torch.Tensor:
         """The phases θ ``(E, *shape)`` of the newest entries, one draw per member (:func:`draw_phases`)."""
         return torch.stack([draw_phases(g, shape) for g in generators])
