@@ -21,6 +21,7 @@ from dhp_torch.dynamics.sampling import BoxStates
 from dhp_torch.dynamics.state import COLUMNS, build_state
 from dhp_torch.models import lm
 from dhp_torch.models.features import FEATURES
+from dhp_torch.models.identification import IdentificationSettings, identify_model
 from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.variants.phase import HarmonicFeatures
 from tests.helpers import box_batch, exact_linear_model, known_answer_plant, linear_net
@@ -169,7 +170,10 @@ def test_a_phase_aware_network_without_its_member_is_one_line_on_algo_phase():
     assert FEATURES.names() == ("plain", "harmonic")
 
 
-CLOCK_PARTS = ("at_steps", "bind", "append", "info", "step", "model_spec", "stage_cost", "draw", "attach")
+CLOCK_PARTS = (
+    *("at_steps", "bind", "append", "info", "step", "model_spec", "stage_cost"),
+    *("identify", "judge", "keep", "draw", "attach"),
+)
 """What a member of COLUMNS has."""
 
 
@@ -218,4 +222,7 @@ def test_what_a_phase_aware_entry_carries_is_its_familys_member(counted_clock):
     torch.testing.assert_close(
         algorithm.stage_cost(x, u, x), plant.cost_terms(x[:, :n], u, x[:, :n]), rtol=0, atol=0
     )
+    settings = IdentificationSettings(samples=300, iterations=2)
+    identify_model(plant, model, torch.Generator().manual_seed(1), settings, omega=0.5)
+    assert model.omega == (0.5,)
     assert set(counted_clock) == set(CLOCK_PARTS)

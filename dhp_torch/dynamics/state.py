@@ -53,6 +53,10 @@ COLUMNS: Family = Family("algo.phase")
   F̂(X), and ``model_spec(model)``: what a model's checkpoint spec stores of the columns;
 - ``stage_cost(cost, view, planning)``: U(k) of eq. (2) on such entries from the plant's
   ``cost(x, u, x_del)``, refusing a planning mode (``algo.uncertainty``) the columns cannot serve;
+- ``identify(k, X, x_next, omega)``: a model's sampled inputs X = [x, x_del, u] at steps k (``None``:
+  recorded data) with the columns, and what was learnt for them (``None``: nothing); ``judge(learnt)``
+  refuses samples that fail, before the fit, ``keep(model, learnt)`` gives the fitted model what it
+  needs;
 - ``draw(generators, shape)``: what fixes the columns of drawn training windows, drawn per member
   generator with them (``None``: nothing), and ``attach(window, drawn, omega)``: those windows
   ``(E, B, L, n)`` with their columns."""
@@ -100,6 +104,18 @@ class NoColumns:
     @staticmethod
     def stage_cost(cost, view: StateView, planning):
         return cost
+
+    @staticmethod
+    def identify(k, X: torch.Tensor, x_next: torch.Tensor, omega) -> tuple[torch.Tensor, None]:
+        return X, None
+
+    @staticmethod
+    def judge(learnt: list) -> None:
+        pass
+
+    @staticmethod
+    def keep(model, learnt: list) -> None:
+        pass
 
     @staticmethod
     def draw(generators, shape: tuple[int, ...]) -> None:

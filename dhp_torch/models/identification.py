@@ -31,7 +31,8 @@ from torch.utils.tensorboard import SummaryWriter
 from dhp_torch.config import ConfigError, affordable, integer, number
 from dhp_torch.core.constants import DTYPE
 from dhp_torch.core.errors import TrainingDivergedError
-from dhp_torch.dynamics.clock import OMEGA_FIT, OMEGA_FITS, at_steps
+from dhp_torch.dynamics.clock import OMEGA_FIT, OMEGA_FITS
+from dhp_torch.dynamics.state import columns_of
 from dhp_torch.models.ensemble import ModelEnsemble, fit_members
 from dhp_torch.models.lm import fit_least_squares
 from dhp_torch.models.networks import ModelNet, TanhNet
@@ -191,8 +192,9 @@ def identify_model(
     :mod:`dhp_torch.data`), every member fits those N instead of sampling the plant (``model.samples``
     is then N); member j still draws its own train/validation split from ``generators[j]``.
 
-    A phase-aware ``net`` (``net.phase``): member j learns ω from its samples, or takes ``omega``;
-    the model holds them as ``net.omega`` afterwards.
+    The inputs carry the columns of ``net``'s member of :data:`~dhp_torch.dynamics.state.COLUMNS`,
+    which learns what they need from the samples: for a phase-aware ``net``, member j learns ω from
+    its samples, or takes ``omega``; the model holds them as ``net.omega`` afterwards.
     """
     s = settings or IdentificationSettings()
     if transitions is not None:
@@ -204,27 +206,18 @@ def identify_model(
     start = time.perf_counter()
     n_val = max(1, round(s.val_fraction * s.samples))
     _warn_if_underdetermined(s, s.samples - n_val, net)
-    parts, clocks = [], []
-    phased = bool(getattr(net, "phase", 0))
-    fit = OMEGA_FITS.get(OMEGA_FIT) if phased else None
-    if phased and transitions is not None:
-        raise ConfigError(
-            "algo.phase", "needs the step k of every transition; recorded data carry none (use algo.phase=0)"
-        )
+    parts, learnt = [], []
+    columns = columns_of(getattr(net, "phase", 0))  # what the model's inputs carry beside [x, x_del, u]
     for g in gens:
         if transitions is None:
             x, x_del, u, x_next, k = sample_transitions(plant, s.samples, s.k_max, g, steps=True)
         else:
-            x, x_del, u, x_next = transitions
+            (x, x_del, u, x_next), k = transitions, None
         perm = torch.randperm(s.samples, generator=g)
-        X = torch.cat((x, x_del, u), dim=-1)
-        if phased:
-            w, record = (omega, {"omega": omega, "given": True}) if omega else fit.estimate(k, X, x_next)
-            clocks.append((w, record))
-            X = torch.cat((X, at_steps(w, k)), dim=-1)
+        X, member = columns.identify(k, torch.cat((x, x_del, u), dim=-1), x_next, omega)
+        learnt.append(member)
         parts.append((X[perm[n_val:]], x_next[perm[n_val:]], X[perm[:n_val]], x_next[perm[:n_val]]))
-    if phased:  # before the fit: no period, no phase-aware run
-        fit.check([record for _, record in clocks])
+    columns.judge(learnt)  # before the fit
     X_tr, T_tr, X_val, T_val = (torch.stack(p) for p in zip(*parts, strict=True))
 
     def observe(i: int, train_loss: torch.Tensor, val_loss: torch.Tensor) -> None:
@@ -239,8 +232,7 @@ def identify_model(
         net, X_tr, T_tr, max_iter=s.iterations, val=(X_val, T_val), on_iteration=observe, rows=s.gn_samples
     )
     net.requires_grad_(False)
-    if phased:
-        net.omega = tuple(w for w, _ in clocks)
+    columns.keep(net, learnt)
     with torch.no_grad():
         predict = lambda X: TanhNet.forward(net, X)  # noqa: E731  (the model's stacked input [x, x_del, u])
         train_mse = ((predict(X_tr) - T_tr) ** 2).mean((-1, -2))
@@ -268,8 +260,8 @@ def identify_model(
                 iterations=int(fit.steps[j]),
                 seconds=seconds,
                 ensemble=members[j],
-                phase=clocks[j][1] if clocks else None,
-                phase_identifiable=clocks[j][1].get("identifiable") if clocks else None,
+                phase=learnt[j][1] if learnt[j] is not None else None,
+                phase_identifiable=learnt[j][1].get("identifiable") if learnt[j] is not None else None,
             )
         )
     return out

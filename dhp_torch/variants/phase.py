@@ -342,6 +342,29 @@ class ClockColumns:
         return lambda x, u, x_del: cost(physical(x), u, physical(x_del))
 
     @staticmethod
+    def identify(k, X: torch.Tensor, x_next: torch.Tensor, omega: float | None):
+        """X with the clock of its steps k, at the given ``omega`` (``algo.omega``) or at ω learnt from
+        these samples (the member of :data:`OMEGA_FITS`); and (ω, its record)."""
+        if k is None:
+            raise ConfigError(
+                "algo.phase",
+                "needs the step k of every transition; recorded data carry none (use algo.phase=0)",
+            )
+        fit = OMEGA_FITS.get(OMEGA_FIT)
+        w, record = (omega, {"omega": omega, "given": True}) if omega else fit.estimate(k, X, x_next)
+        return torch.cat((X, at_steps(w, k)), dim=-1), (w, record)
+
+    @staticmethod
+    def judge(learnt: list) -> None:
+        """No period in some member's samples, no phase-aware run (:func:`check_identifiable`)."""
+        OMEGA_FITS.get(OMEGA_FIT).check([record for _, record in learnt])
+
+    @staticmethod
+    def keep(model: ModelNet, learnt: list) -> None:
+        """The members' ω, held by the model as ``omega``."""
+        model.omega = tuple(w for w, _ in learnt)
+
+    @staticmethod
     def draw(generators: Sequence[torch.Generator], shape: tuple[int, ...]) -> torch.Tensor:
         """The phases θ ``(E, *shape)`` of the newest entries, one draw per member (:func:`draw_phases`)."""
         return torch.stack([draw_phases(g, shape) for g in generators])
