@@ -20,6 +20,7 @@ from __future__ import annotations
 import atexit
 import builtins
 import importlib
+import io
 import json
 import os
 import runpy
@@ -334,10 +335,12 @@ class AppProcess:
         self.send_signal(signal.SIGTERM)
 
     def output(self) -> tuple[str | bytes, str | bytes]:
-        """What the child wrote to fd 1 and fd 2 (str for ``text=True``, as ``subprocess`` decodes)."""
-        if self.text:
-            return self._out.read_text(), self._err.read_text()
-        return self._out.read_bytes(), self._err.read_bytes()
+        """What the child has written to fd 1 and fd 2 so far (str for ``text=True``, decoded as
+        ``subprocess`` decodes); nothing before the child has opened its files."""
+        found = [f.read_bytes() if f.is_file() else b"" for f in (self._out, self._err)]
+        if self.text:  # the locale's encoding and universal newlines, as subprocess's text mode
+            return tuple(io.TextIOWrapper(io.BytesIO(b)).read() for b in found)
+        return found[0], found[1]
 
     def communicate(self, timeout: float | None = None) -> tuple[str | bytes, str | bytes]:
         try:

@@ -14,6 +14,7 @@ from dhp_torch import make_plant
 from dhp_torch.analysis.closed_loop import closed_loop, linearize, spectral_radius
 from dhp_torch.dynamics.state import CurrentState, WindowState
 from dhp_torch.models.networks import ActionNet
+from tests import apps
 from tests.helpers import linear_net
 
 
@@ -93,10 +94,9 @@ def test_analysis_of_a_trained_run(tmp_path):
 
 
 def test_analyze_app_refuses_a_folder_without_a_run(tmp_path):
-    import subprocess
     import sys
 
-    proc = subprocess.run(
+    proc = apps.run(
         [sys.executable, "-m", "dhp_torch.analyze", f"run={tmp_path}"],
         capture_output=True,
         text=True,

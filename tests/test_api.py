@@ -16,6 +16,7 @@ import torch
 from dhp_torch import DHP, HDP, ConfigError, Controller, linear_plant, load, make_delay, make_plant, train
 from dhp_torch.dynamics import simulate
 from dhp_torch.runs.checkpoint import load_networks
+from tests import apps
 from tests.test_train import TINY as TINY_CLI
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -49,9 +50,7 @@ def test_docs_example_runs_as_written_from_an_empty_folder(tmp_path):
     code = first_python_block(ROOT / "docs" / "api.md")
     script = tmp_path / "example.py"
     script.write_text(code)
-    proc = subprocess.run(
-        [sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=600
-    )
+    proc = apps.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "J = " in proc.stdout
     metrics = json.loads((tmp_path / "run_example1" / "metrics.json").read_text())

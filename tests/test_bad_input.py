@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import runpy
-import subprocess
 import sys
 import warnings
 
@@ -16,6 +15,7 @@ from hydra.errors import MissingConfigException
 from dhp_torch import config, evaluate, train
 from dhp_torch.config import SEED_MAX, ConfigError, affordable
 from dhp_torch.plants import build_plant
+from tests import apps
 
 REPO = config.CONFIG_DIR.parent
 TINY = ["model.samples=300", "model.iterations=2", "trainer.i_max=1", "trainer.progress=false"]
@@ -125,7 +125,7 @@ def test_unknown_group_option_lists_the_allowed_ones(compose_cfg):
 
 
 def test_cli_prints_one_line_and_exits_2(tmp_path):
-    proc = subprocess.run(
+    proc = apps.run(
         [sys.executable, "-m", "dhp_torch.evaluate", "delay.tau=-3", f"hydra.run.dir={tmp_path}"],
         capture_output=True,
         text=True,
@@ -137,7 +137,7 @@ def test_cli_prints_one_line_and_exits_2(tmp_path):
 
 def test_cli_prints_one_line_for_a_seed_out_of_range(tmp_path):
     """seed=1e30 overflowed in torch.manual_seed with a traceback; now one line and status 2."""
-    proc = subprocess.run(
+    proc = apps.run(
         [sys.executable, "-m", "dhp_torch.train", "seed=1e30", f"hydra.run.dir={tmp_path}"],
         capture_output=True,
         text=True,
@@ -153,7 +153,7 @@ def test_a_corrupt_checkpoint_is_one_line(tmp_path):
     """torch.load's own report of a damaged file is many lines; the user gets one, naming the key."""
     bad = tmp_path / "model.pt"
     bad.write_bytes(b"not a checkpoint\n")
-    proc = subprocess.run(
+    proc = apps.run(
         [sys.executable, "-m", "dhp_torch.train", f"model.checkpoint={bad}", f"hydra.run.dir={tmp_path}/run"],
         capture_output=True,
         text=True,
@@ -324,7 +324,7 @@ def test_help_still_works(monkeypatch, capsys):
 
 def test_a_fault_in_the_app_keeps_hydras_short_traceback(tmp_path):
     """Not a config error: status 1 and Hydra's traceback from the job down, as without the wrapper."""
-    proc = subprocess.run(
+    proc = apps.run(
         [
             sys.executable,
             "-m",

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import subprocess
 import sys
 
 import pytest
 
 from dhp_torch.config import CONFIG_DIR
 from dhp_torch.config.cli_help import description
+from tests import apps
 
 GROUPS = {  # each group with the option selected by ``--help plant=reactor`` / ``controller=zero``
     "train": {
@@ -26,7 +26,7 @@ GROUPS = {  # each group with the option selected by ``--help plant=reactor`` / 
 
 
 def _help(tmp_path, app: str, *args: str) -> str:
-    proc = subprocess.run(
+    proc = apps.run(
         [sys.executable, "-m", f"dhp_torch.{app}", "--help", *args],
         capture_output=True,
         text=True,
@@ -103,7 +103,7 @@ def test_option_description_is_the_first_sentence_of_the_header_comment():
 
 
 def test_report_help_describes_with_an_example(tmp_path):
-    proc = subprocess.run(
+    proc = apps.run(
         [sys.executable, "-m", "dhp_torch.report", "--help"], capture_output=True, text=True, timeout=60
     )
     assert proc.returncode == 0, proc.stderr
@@ -117,7 +117,7 @@ def test_a_run_off_a_terminal_prints_the_summary_once_and_logs_the_rest(tmp_path
     """No progress bar and no log lines on a pipe: stdout is the one summary line, stderr only warnings;
     the job log gets the identification, every iteration and the summary."""
     tiny = ["model.samples=300", "model.iterations=2", "trainer.i_max=2", "trainer.states=64"]
-    proc = subprocess.run(
+    proc = apps.run(
         [sys.executable, "-m", "dhp_torch.train", *tiny, f"hydra.run.dir={tmp_path}/run"],
         capture_output=True,
         text=True,

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
-import subprocess
 import sys
 
 from omegaconf import OmegaConf
@@ -22,6 +21,7 @@ from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.pipeline.settings import RunSettings
 from dhp_torch.training.trainer import TrainerSettings
 from dhp_torch.training.verify import VerifySettings
+from tests import apps
 
 
 def _leaves(tree: dict, prefix: str = "") -> dict:
@@ -123,7 +123,7 @@ def test_the_check_refuses_a_stale_page(tmp_path):
 
 
 def test_train_help_lists_every_user_key_with_its_meaning_in_100_lines(tmp_path):
-    proc = subprocess.run(
+    proc = apps.run(
         [sys.executable, "-m", "dhp_torch.train", "--help"],
         capture_output=True,
         text=True,
@@ -144,7 +144,7 @@ def test_train_help_lists_every_user_key_with_its_meaning_in_100_lines(tmp_path)
 
 
 def test_the_train_app_takes_a_research_key_as_any_key(tmp_path):
-    proc = subprocess.run(
+    proc = apps.run(
         [sys.executable, "-m", "dhp_torch.train", "algo.phase=2", "trainer.gn_states=64", "--cfg", "job"],
         capture_output=True,
         text=True,

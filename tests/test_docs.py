@@ -8,6 +8,7 @@ import shlex
 import pytest
 
 from dhp_torch import config
+from tests import apps
 
 REPO = config.CONFIG_DIR.parent
 PAGES = [
@@ -84,11 +85,10 @@ def test_no_file_cites_notes_outside_the_repository():
 
 def test_the_readme_python_example_runs(tmp_path):
     """The README's one python block, as a newcomer would paste it, in an empty folder."""
-    import subprocess
     import sys
 
     block = (REPO / "README.md").read_text().split("```python\n", 1)[1].split("```", 1)[0]
-    proc = subprocess.run(
+    proc = apps.run(
         [sys.executable, "-c", "import torch; torch.set_num_threads(1)\n" + block],
         capture_output=True,
         text=True,

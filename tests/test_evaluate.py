@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
 from dhp_torch import evaluate
+from tests import apps
 
 KEYS = {"settling_time", "steady_state_error_pct", "cost", "diverged", "horizon"}
 
@@ -60,7 +60,7 @@ def test_lqr_settles_example2(compose_cfg, tmp_path):
 
 def test_cli_summary_line(tmp_path):
     args = ["plant=example2", "controller=lqr", "delay=constant", "delay.tau=2", f"hydra.run.dir={tmp_path}"]
-    proc = subprocess.run(
+    proc = apps.run(
         [sys.executable, "-m", "dhp_torch.evaluate", *args], capture_output=True, text=True, timeout=120
     )
     assert proc.returncode == 0, proc.stderr

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
 import warnings
 
@@ -15,6 +14,7 @@ import torch
 from dhp_torch import export
 from dhp_torch.config import ConfigError
 from dhp_torch.exporting import policy
+from tests import apps
 from tests.test_api import TINY
 
 
@@ -177,7 +177,7 @@ def test_the_app_says_one_line_and_exits_2(window_run, tmp_path):
     for name in ("run_config.json", "training.json"):
         (damaged / name).write_bytes((window_run / name).read_bytes())
     (damaged / "networks.pt").write_bytes((window_run / "networks.pt").read_bytes()[:200])
-    proc = subprocess.run(
+    proc = apps.run(
         [sys.executable, "-m", "dhp_torch.export", f"run={damaged}", f"out={tmp_path / 'p.onnx'}"],
         capture_output=True,
         text=True,

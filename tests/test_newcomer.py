@@ -6,7 +6,6 @@ from __future__ import annotations
 import io
 import json
 import re
-import subprocess
 import sys
 from pathlib import Path
 
@@ -23,6 +22,7 @@ from dhp_torch.core.paths import check_name
 from dhp_torch.core.runtime import configure
 from dhp_torch.data import record_plant, to_table, write_table
 from dhp_torch.dynamics.builders import make_delay, make_plant
+from tests import apps
 from tests.test_analysis import SMALL
 from tests.test_security import TINY, TINY_CLI, snapshot
 
@@ -118,7 +118,7 @@ def test_a_folder_without_a_run_names_the_key_run(compose_cfg, tmp_path):
 def test_the_docs_command_exits_0_into_a_folder_of_its_own(runs, tmp_path):
     out = tmp_path / "evaluated"
     args = [f"run={runs['data']}", "delay=tau3", "threads=1", f"hydra.run.dir={out}"]
-    proc = subprocess.run([sys.executable, "-m", "dhp_torch.evaluate", *args], capture_output=True, text=True)
+    proc = apps.run([sys.executable, "-m", "dhp_torch.evaluate", *args], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     assert proc.stdout.strip().splitlines()[-1] == evaluate.summary_line(metrics, out)
@@ -215,7 +215,7 @@ def test_the_cli_run_folder_and_tensorboard_mark_the_kept_iterate(tmp_path):
 
     drop = ("logger.enabled=false", "trainer.progress=false")
     args = [a for a in TINY_CLI if a not in drop] + ["trainer.i_max=4", "delay=tau3"]
-    proc = subprocess.run(
+    proc = apps.run(
         [sys.executable, "-m", "dhp_torch.train", *args], cwd=tmp_path, capture_output=True, text=True
     )
     assert proc.returncode == 0, proc.stderr

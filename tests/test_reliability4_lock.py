@@ -10,6 +10,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -25,14 +26,15 @@ from dhp_torch.core.artifacts import LOCK_FILE
 from dhp_torch.data import record_plant, to_table, write_table
 from dhp_torch.dynamics.builders import make_delay, make_plant
 from dhp_torch.runs.resume import resumed_config
+from tests import apps
 from tests.test_security import TINY, TINY_CLI
 
 REPO = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
 SMALL_ANALYSIS = ["histories=1", "F_values=2", "F_sequences=1", "schedules=1", "restarts=1", "iterations=30"]
 HOLD = (
-    "import sys; from dhp_torch.core.artifacts import RunLock; "
-    "RunLock(sys.argv[1]); print('held', flush=True); sys.stdin.read()"
+    "import sys, time; from dhp_torch.core.artifacts import RunLock; "
+    "RunLock(sys.argv[1]); print('held', flush=True); time.sleep(600)"
 )
 
 
@@ -40,18 +42,15 @@ HOLD = (
 def held_elsewhere(folder: Path) -> Iterator[None]:
     """``folder``'s lock held by another process (a training, as far as flock is concerned) until the end
     of the block: the process says when it holds the lock, so nothing races."""
-    proc = subprocess.Popen(
-        [sys.executable, "-c", HOLD, str(folder)],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        text=True,
-        env=ENV,
-    )
+    proc = apps.popen([sys.executable, "-c", HOLD, str(folder)], env=ENV, text=True)
     try:
-        assert proc.stdout.readline().strip() == "held"
+        deadline = time.monotonic() + 60
+        while proc.output()[0] != "held\n" and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert proc.output()[0] == "held\n", proc.output()[1][-2000:]
         yield
     finally:
-        proc.stdin.close()
+        proc.kill()  # the kernel lets go of the lock with the process
         proc.wait(timeout=60)
 
 
@@ -125,7 +124,7 @@ def test_a_second_run_on_a_busy_folder_is_refused_in_one_line(trained_run, tmp_p
         else [f"run={run}", *SMALL_ANALYSIS, "threads=1"]
     )
     with held_elsewhere(run):
-        proc = subprocess.run(
+        proc = apps.run(
             [sys.executable, "-m", f"dhp_torch.{app}", *args],
             cwd=tmp_path,
             env=ENV,
@@ -178,7 +177,9 @@ def killed(run: Path, point: str, overrides: list[str]) -> None:
     """A training into ``run`` that SIGKILLs itself at ``point`` (an iteration, the identification, the
     evaluation): a kill at a known moment, no race."""
     cmd = [sys.executable, "-c", KILL, point, *overrides, f"hydra.run.dir={run}"]
-    proc = subprocess.run(cmd, cwd=run.parent, env=ENV, capture_output=True, text=True)
+    # the identification is patched before the package imports it: only a fresh interpreter has not yet
+    runner = subprocess.run if point == "identification" else apps.run
+    proc = runner(cmd, cwd=run.parent, env=ENV, capture_output=True, text=True)
     assert proc.returncode == -9, proc.stderr[-2000:]
 
 
@@ -222,7 +223,7 @@ def whole(tmp_path_factory, recorded_csv) -> dict[str, Path]:
     runs = {"equation": LONGER, "ensemble": [*LONGER, "ensemble=2"], "data": data_run(recorded_csv)}
     for name, overrides in runs.items():
         out[name] = tmp_path_factory.mktemp("whole") / name
-        subprocess.run(
+        apps.run(
             [sys.executable, "-m", "dhp_torch.train", *overrides, f"hydra.run.dir={out[name]}"],
             env=ENV,
             cwd=out[name].parent,
@@ -274,14 +275,12 @@ def test_a_data_run_killed_in_its_identification_resumes_from_its_data_given_aga
 
 # Loose: folders and run state ------------------------------------------------------------------------
 def test_a_refused_train_leaves_no_folder_not_even_its_date(tmp_path):
-    proc = subprocess.run(
+    proc = apps.run(
         [sys.executable, "-m", "dhp_torch.train", "delay.tau=-3"], cwd=tmp_path, env=ENV, capture_output=True
     )
     assert proc.returncode == 2 and list(tmp_path.iterdir()) == []
     (tmp_path / "outputs" / "train" / "mine").mkdir(parents=True)  # a folder that holds something stays
-    subprocess.run(
-        [sys.executable, "-m", "dhp_torch.train", "delay.tau=-3"], cwd=tmp_path, env=ENV, check=False
-    )
+    apps.run([sys.executable, "-m", "dhp_torch.train", "delay.tau=-3"], cwd=tmp_path, env=ENV, check=False)
     assert [p.relative_to(tmp_path).as_posix() for p in sorted(tmp_path.rglob("*"))] == [
         "outputs",
         "outputs/train",
@@ -291,7 +290,7 @@ def test_a_refused_train_leaves_no_folder_not_even_its_date(tmp_path):
 
 def test_analyze_on_a_foreign_folder_writes_nothing_there(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
-    proc = subprocess.run(
+    proc = apps.run(
         [sys.executable, "-m", "dhp_torch.analyze", f"run={tmp_path}"],
         cwd=tmp_path,
         env=ENV,

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -15,6 +14,7 @@ import pytest
 from dhp_torch import train
 from dhp_torch.config import ConfigError
 from dhp_torch.training.callbacks import LogCallback
+from tests import apps
 
 REPO = Path(__file__).resolve().parent.parent
 SETTINGS = [
@@ -74,7 +74,7 @@ def test_killed_process_resumes(tmp_path):
     args = [*SETTINGS, "trainer.i_max=12"]
     run = tmp_path / "run"
     cmd = [sys.executable, "-m", "dhp_torch.train", *args, f"hydra.run.dir={run}"]
-    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = apps.popen(cmd, cwd=tmp_path, env=env)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
         training = run / "training.json"
@@ -85,9 +85,9 @@ def test_killed_process_resumes(tmp_path):
     proc.wait()
     left = json.loads((run / "training.json").read_text())
     assert left["status"] == "running" and 3 <= left["iterations"] < 12
-    done = subprocess.run([*cmd, "resume=true"], cwd=tmp_path, env=env, capture_output=True, text=True)
+    done = apps.run([*cmd, "resume=true"], cwd=tmp_path, env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
-    whole = subprocess.run(
+    whole = apps.run(
         [sys.executable, "-m", "dhp_torch.train", *args, f"hydra.run.dir={tmp_path / 'whole'}"],
         cwd=tmp_path,
         env=env,

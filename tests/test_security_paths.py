@@ -26,6 +26,7 @@ from dhp_torch.core.paths import existing_file
 from dhp_torch.data import record_plant
 from dhp_torch.dynamics.builders import config_file
 from dhp_torch.plants import DataPlant
+from tests import apps
 from tests.test_security import TINY, snapshot, tamper
 
 EVIL_PLANT = """\
@@ -160,7 +161,7 @@ def test_a_group_option_on_the_command_line_stays_in_its_folder(outside):
 
 def _app(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]), "OMP_NUM_THREADS": "1"}
-    return subprocess.run(
+    return apps.run(
         [sys.executable, "-m", *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=120
     )
 

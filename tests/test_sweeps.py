@@ -6,11 +6,11 @@ import json
 import os
 import re
 import statistics
-import subprocess
 import sys
 from pathlib import Path
 
 from dhp_torch.report import build_report
+from tests import apps
 
 REPO = Path(__file__).resolve().parent.parent
 TINY = [
@@ -40,7 +40,7 @@ def _sweep(tmp_path: Path, *overrides: str, status: int = 0) -> Path:
         f"train_cache={tmp_path / 'cache'}",
     ]
     env = {**os.environ, "PYTHONPATH": str(REPO)}  # tests.helpers for plant.f, from a clean cwd
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
+    proc = apps.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
     assert proc.returncode == status, proc.stderr[-3000:]
     (out / "stderr.txt").write_text(proc.stderr)
     return out
@@ -158,7 +158,7 @@ def test_an_earlier_sweeps_error_file_does_not_fail_this_one(tmp_path):
         os.utime(out / name / "error.json", (1e9, 1e9))  # 2001
     cmd = [sys.executable, "-m", "dhp_torch.train", "-m", "hydra/launcher=basic", "algo=lqr"]
     cmd += ["plant.gamma2=0.1", f"hydra.sweep.dir={out}"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    proc = apps.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert not (out / "algo=lqr,plant.gamma2=0.1" / "error.json").exists()
     assert (out / "algo=lqr,plant.gamma2=0.1" / "metrics.json").exists()
@@ -170,7 +170,7 @@ def test_run_directories_name_their_folders(tmp_path):
     runs = ",".join(str(tmp_path / name) for name in ("A", "B"))
     cmd = [sys.executable, "-m", "dhp_torch.evaluate", "-m", "hydra/launcher=basic", "controller=trained"]
     cmd += [f"controller.run_dir={runs}", f"hydra.sweep.dir={out}"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    proc = apps.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr[-3000:]
     errors = sorted(out.glob("*/error.json"))
     assert len(errors) == 2 and all(json.loads(p.read_text())["key"] == "controller.run_dir" for p in errors)

@@ -8,7 +8,6 @@ verified), so the member stops at i_max with no verified iterate. predict(), eva
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -21,6 +20,7 @@ from dhp_torch.core.verdict import require_verified, unverified_members
 from dhp_torch.dynamics.delays import ConstantDelay
 from dhp_torch.exporting.policy import export_agent
 from dhp_torch.runs.checkpoint import trained_controller
+from tests import apps
 from tests.test_security import TINY
 
 
@@ -71,12 +71,12 @@ def test_the_export_app_refuses_in_one_line(never_verified, tmp_path):
         f"out={out}",
         "format=torchscript",
     ]
-    done = subprocess.run(args, env=env, capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    done = apps.run(args, env=env, capture_output=True, text=True, timeout=120, cwd=tmp_path)
     lines = [line for line in done.stderr.splitlines() if line.strip()]
     assert done.returncode == 2 and len(lines) == 1 and "export refused" in lines[0], done.stderr[-1500:]
     assert not out.exists()
     # asked for, it exports, and says first what it will do and how long it usually takes (issue 37)
-    done = subprocess.run([*args, "unverified=true"], env=env, capture_output=True, text=True, timeout=120)
+    done = apps.run([*args, "unverified=true"], env=env, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0 and out.exists(), done.stderr[-1500:]
     first = done.stderr.splitlines()[0]
     assert first.startswith("export: ") and "torchscript" in first and "usually a few seconds" in first
