@@ -62,14 +62,14 @@ def test_window_gains_act_on_their_lags():
 SMALL = dict(histories=1, F_values=2, F_sequences=1, schedules=1, restarts=1, iterations=30)
 
 
-def test_analysis_of_a_trained_run(tmp_path):
-    """A tiny DHP run on Example 1 at τ = 2: analysis.json's keys, the spectral radius from its own gains,
-    the gap as J/J* − 1 of the evaluation and the bound, the comparators on the same draws."""
-    from dhp_torch import DHP, load
+def test_analysis_of_a_trained_run(tiny_agent, tmp_path):
+    """A tiny DHP run on Example 1 at τ = 2 (the session's, saved here): analysis.json's keys, the
+    spectral radius from its own gains, the gap as J/J* − 1 of the evaluation and the bound, the
+    comparators on the same draws."""
+    from dhp_torch import load
     from dhp_torch.analysis.bound import clairvoyant_bound
-    from tests.test_api import TINY
 
-    agent = DHP("example1", 2, seed=0, **TINY).learn(tmp_path)
+    agent = tiny_agent
     agent.save(tmp_path)
     record = load(tmp_path).analyze(out_dir=tmp_path, **SMALL)
     on_disk = json.loads((tmp_path / "analysis.json").read_text())
