@@ -14,6 +14,7 @@ from dhp_torch import make_plant
 from dhp_torch.analysis.closed_loop import closed_loop, linearize, spectral_radius
 from dhp_torch.dynamics.state import CurrentState, WindowState
 from dhp_torch.models.networks import ActionNet
+from tests import apps
 from tests.helpers import linear_net
 
 
@@ -61,14 +62,14 @@ def test_window_gains_act_on_their_lags():
 SMALL = dict(histories=1, F_values=2, F_sequences=1, schedules=1, restarts=1, iterations=30)
 
 
-def test_analysis_of_a_trained_run(tmp_path):
-    """A tiny DHP run on Example 1 at τ = 2: analysis.json's keys, the spectral radius from its own gains,
-    the gap as J/J* − 1 of the evaluation and the bound, the comparators on the same draws."""
-    from dhp_torch import DHP, load
+def test_analysis_of_a_trained_run(tiny_agent, tmp_path):
+    """A tiny DHP run on Example 1 at τ = 2 (the session's, saved here): analysis.json's keys, the
+    spectral radius from its own gains, the gap as J/J* − 1 of the evaluation and the bound, the
+    comparators on the same draws."""
+    from dhp_torch import load
     from dhp_torch.analysis.bound import clairvoyant_bound
-    from tests.test_api import TINY
 
-    agent = DHP("example1", 2, seed=0, **TINY).learn(tmp_path)
+    agent = tiny_agent
     agent.save(tmp_path)
     record = load(tmp_path).analyze(out_dir=tmp_path, **SMALL)
     on_disk = json.loads((tmp_path / "analysis.json").read_text())
@@ -93,10 +94,9 @@ def test_analysis_of_a_trained_run(tmp_path):
 
 
 def test_analyze_app_refuses_a_folder_without_a_run(tmp_path):
-    import subprocess
     import sys
 
-    proc = subprocess.run(
+    proc = apps.run(
         [sys.executable, "-m", "dhp_torch.analyze", f"run={tmp_path}"],
         capture_output=True,
         text=True,
