@@ -52,7 +52,9 @@ def main() -> None:
     observers = api.observers
     api.observers = lambda *a, **k: [*observers(*a, **k), keep]  # the agent's own observers, and ours
     plant = make_plant(args.plant)
-    agent = api.DHP(plant, delay=args.delay, seed=args.seed, ensemble=args.ensemble, phase=args.phase)
+    agent = api.DHP(  # i_max = 40: the paper's budget, at which research/modes.md was measured
+        plant, delay=args.delay, seed=args.seed, ensemble=args.ensemble, phase=args.phase, i_max=40
+    )
     agent.learn()
     delay, E = make_delay(args.delay, plant), args.ensemble
     runs = {}

@@ -22,7 +22,7 @@ from hydra import compose, initialize_config_dir
 
 from dhp_torch.api import ADPAgent
 from dhp_torch.config import CONFIG_DIR
-from dhp_torch.config.schema import research_overrides
+from dhp_torch.config.schema import paper_budget, research_overrides
 from dhp_torch.core.runtime import configure
 from dhp_torch.dynamics.delays import build_delay
 from dhp_torch.plants import build_plant
@@ -66,6 +66,7 @@ def train_and_evaluate(
                 f"ensemble={ensemble}",
                 "threads=1",
                 "trainer.progress=false",
+                *paper_budget(overrides),
                 *research_overrides(overrides),
             ],
         )

@@ -89,7 +89,7 @@ def dhp_run(plant: str, seed: int, overrides: list[str], out: Path) -> dict:
 
     from dhp_torch import train
     from dhp_torch.config import CONFIG_DIR
-    from dhp_torch.config.schema import research_overrides
+    from dhp_torch.config.schema import paper_budget, research_overrides
 
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose(
@@ -102,6 +102,7 @@ def dhp_run(plant: str, seed: int, overrides: list[str], out: Path) -> dict:
                 f"delay.tau={TAU}",
                 "threads=1",
                 "trainer.progress=false",
+                *paper_budget(overrides),
                 *research_overrides(overrides),
             ],
         )

@@ -20,7 +20,7 @@ from hydra import compose, initialize_config_dir
 
 from dhp_torch import evaluate, train
 from dhp_torch.config import CONFIG_DIR
-from dhp_torch.config.schema import research_overrides
+from dhp_torch.config.schema import paper_budget, research_overrides
 from dhp_torch.core.paper import PAPER, PAPER_OF_PLANT
 
 PAPER_ROW = {"example1": "tau=2", "example2": "tau=2", "reactor": "ρ=0.1"}
@@ -56,6 +56,7 @@ def main() -> None:
                         f"algo={args.algo}",
                         f"seed={seed}",
                         "trainer.progress=false",
+                        *paper_budget(args.overrides),
                         *research_overrides(args.overrides),
                     ],
                 )

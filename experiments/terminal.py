@@ -45,7 +45,8 @@ def play(agent: api.ADPAgent, controller: Controller, tau: int) -> tuple[int, fl
 def grid(args, seed: int, pairs: list[tuple[float, float]]) -> dict[tuple[float, float], tuple]:
     """Train at ``seed`` and play every (c, r) of ``pairs`` (r = 0: the trained action alone)."""
     plant = make_plant(args.plant)
-    agent = api.DHP(plant, delay=args.delay, seed=seed, ensemble=args.ensemble)
+    # i_max = 40: the paper's budget, at which research/dual_mode.md was measured
+    agent = api.DHP(plant, delay=args.delay, seed=seed, ensemble=args.ensemble, i_max=40)
     agent.learn()
     return {
         (c, r): play(agent, DualMode(agent.controller, agent.model, plant, args.delay, c, r), args.delay)

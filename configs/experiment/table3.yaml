@@ -9,6 +9,7 @@ defaults:
 ensemble: 5          # seeds 0 … 4 as one batched training per setting
 train_cache: ${hydra:runtime.cwd}/outputs/cache
 trainer:
+  i_max: 40         # the paper's budget, as the tables were published (the default sizes it from the plant)
   progress: false
 
 hydra:

@@ -185,7 +185,9 @@ class ModelConfig:
 class TrainerConfig:
     """``trainer``: the critic/action iteration of Algorithm 1."""
 
-    i_max: int = key(40, "iterations at most")
+    i_max: Any = key(
+        None, "iterations at most; null = max(40, 2 × the settling time of the sizing model's LQR from φ)"
+    )
     eps: float = key(0.005, "stop when the critic's change is below eps")
     criterion: str = key(
         "relative", "the change: relative (divided by RMS‖λ_{i+1}‖) | absolute", research=True
@@ -315,6 +317,18 @@ def research_overrides(overrides: Sequence[str]) -> list[str]:
         key, eq, _ = text.partition("=")
         out.append(f"++{text}" if eq and key in research else text)
     return out
+
+
+PAPER_I_MAX = 40
+"""The paper's examples' iteration budget: the tables' presets and the research scripts set it."""
+
+
+def paper_budget(overrides: Sequence[str]) -> list[str]:
+    """``["trainer.i_max=40"]`` unless ``overrides`` set ``trainer.i_max`` (or ``i_max``) themselves: the
+    research scripts measured their published numbers at the paper's budget, not the sized one."""
+    if any(text.lstrip("+").partition("=")[0] in ("trainer.i_max", "i_max") for text in overrides):
+        return []
+    return [f"trainer.i_max={PAPER_I_MAX}"]
 
 
 def defaults(cls: type = TrainConfig) -> dict[str, Any]:

@@ -23,14 +23,20 @@ max(‖x(k)‖∞, ‖x(k−τ)‖∞), and at least :data:`NEAR_MIN` of them (a
 under random inputs runs far outside the closed loop's path, and a model fitted there is poor near
 the origin).
 
-The margins and the quantile were chosen on the development half of the plant suite
-(:mod:`dhp_torch.benchmarks`) and judged on its held-out half (docs/results.md). A user's own
-``plant.box`` is used as given.
+The same closed loop sizes the iteration budget when the user gives none (``trainer.i_max=null``, the
+default): :func:`iteration_budget`, i_max = max(:data:`I_MAX_FLOOR`, ⌈:data:`SETTLING_FACTOR` · t_s⌉)
+with t_s the path's settling time. From V₀ = 0 the i-th iterate of Algorithm 1 is an i-step cost, so a
+plant that settles in t_s steps needs more than t_s iterations before the critic can stop changing.
+
+The margins, the quantile and the budget's factor were chosen on the development half of the plant
+suite (:mod:`dhp_torch.benchmarks`) and judged on its held-out half (docs/results.md). A user's own
+``plant.box`` and ``trainer.i_max`` are used as given.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, replace
 from types import SimpleNamespace
 
@@ -39,6 +45,7 @@ import torch
 
 from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.core.constants import DTYPE
+from dhp_torch.core.metrics import settling_time
 from dhp_torch.data.recording import Transitions
 from dhp_torch.models.identification import IdentificationSettings, sample_transitions
 from dhp_torch.plants import DataPlant, Plant
@@ -55,6 +62,11 @@ NEAR_MIN = 2000
 """… and at least this many (all of a smaller recording)."""
 SIZING_SAMPLES = 2000
 """Transitions of a plant of equations the sizing model is fitted on (a fixed stream, seed 0)."""
+I_MAX_FLOOR = 40
+"""The sized iteration budget is never below this (the paper's examples' budget)."""
+SETTLING_FACTOR = 2.0
+"""The sized i_max over the settling time of the sizing model's closed loop from φ (on the development
+half, the slowest plant, t_s = 70, converged after 62-107 iterations)."""
 
 
 @dataclass(frozen=True)
@@ -67,6 +79,7 @@ class SizedBox:
     initial_u: float
     peak_x: float
     peak_u: float
+    settling: int | None = None
     near: float | None = None
     kept: int | None = None
     of: int | None = None
@@ -102,8 +115,9 @@ def linear_fit(
 
 def closed_loop_peaks(
     A: np.ndarray, Ad: np.ndarray, B: np.ndarray, plant: Plant, b: int
-) -> tuple[float, float]:
-    """Largest |x_i(k)| and |u_j(k)| of the delay-augmented LQR of (A, Ad, B) at delay b, from φ."""
+) -> tuple[float, float, int | None]:
+    """Largest |x_i(k)| and |u_j(k)| of the delay-augmented LQR of (A, Ad, B) at delay b, from φ, and
+    the path's settling time (the metrics' criterion; ``None``: not within the horizon)."""
     linear = SimpleNamespace(  # the fitted model, with the plant's cost of eq. (2)
         nominal_linear=lambda: tuple(torch.as_tensor(M, dtype=DTYPE) for M in (A, Ad, B)),
         Q=plant.Q,
@@ -114,26 +128,28 @@ def closed_loop_peaks(
     K, Phi, Gamma = lqr.K.numpy(), lqr.Phi, lqr.Gamma
     z = plant.initial_history(b).numpy().reshape(-1)
     peak_x, peak_u = float(np.abs(z).max()), 0.0
+    path = [z[: plant.n]]
     for _ in range(plant.horizon):
         u = -K @ z
         peak_u = max(peak_u, float(np.abs(u).max()))
         z = Phi @ z + Gamma @ u
         peak_x = max(peak_x, float(np.abs(z[: plant.n]).max()))
-    return peak_x, peak_u
+        path.append(z[: plant.n])
+    return peak_x, peak_u, settling_time(np.stack(path))
 
 
 def size_box(plant: Plant, transitions: tuple[torch.Tensor, ...], b: int) -> SizedBox:
     """The box of the module's rule from ``transitions`` (x, x_del, u, x_next) of ``plant``."""
     initial_x, initial_u = float(plant.box_x.max()), float(plant.box_u.max())
     try:
-        peak_x, peak_u = closed_loop_peaks(*linear_fit(*transitions), plant, b)
+        peak_x, peak_u, t_s = closed_loop_peaks(*linear_fit(*transitions), plant, b)
     except (ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:  # no stabilising LQR
         log.warning("%s: the operating box is kept (its linear model has no LQR: %s)", plant.name, exc)
         return SizedBox(initial_x, initial_u, initial_x, initial_u, float("nan"), float("nan"))
     if not np.isfinite(peak_x) or not np.isfinite(peak_u):
         return SizedBox(initial_x, initial_u, initial_x, initial_u, peak_x, peak_u)
     u = max(initial_u, MARGIN_U * peak_u)
-    return SizedBox(MARGIN_X * peak_x, u, initial_x, initial_u, peak_x, peak_u)
+    return SizedBox(MARGIN_X * peak_x, u, initial_x, initial_u, peak_x, peak_u, t_s)
 
 
 def sized_plant(plant: Plant, b: int) -> Plant:
@@ -149,17 +165,58 @@ def sized_plant(plant: Plant, b: int) -> Plant:
     if plant.box_record is None:
         plant.box_initial = (plant.box_x, plant.box_u)
     plant.box_x, plant.box_u = plant.box_initial
-    with torch.random.fork_rng():  # an i.i.d. F(k) may draw from the global stream: leave it untouched
-        torch.manual_seed(0)
-        generator = torch.Generator().manual_seed(0)
-        k_max = IdentificationSettings().k_max
-        transitions = sample_transitions(plant, SIZING_SAMPLES, k_max, generator)
-    box = size_box(plant, transitions, b)
+    box = size_box(plant, sizing_samples(plant), b)
     plant.box_x = torch.full((plant.n,), box.x, dtype=DTYPE)
     plant.box_u = torch.full((plant.m,), box.u, dtype=DTYPE)
     plant.box_record = {**box.as_dict(), "b": b}
     log.info(box.line(plant.name))
     return plant
+
+
+def sizing_samples(plant: Plant) -> tuple[torch.Tensor, ...]:
+    """The transitions (x, x_del, u, x_next) the sizing model of a plant of equations is fitted on:
+    :data:`SIZING_SAMPLES` drawn in its present box as the identification draws them, on a fixed stream."""
+    with torch.random.fork_rng():  # an i.i.d. F(k) may draw from the global stream: leave it untouched
+        torch.manual_seed(0)
+        generator = torch.Generator().manual_seed(0)
+        k_max = IdentificationSettings().k_max
+        return sample_transitions(plant, SIZING_SAMPLES, k_max, generator)
+
+
+def iteration_budget(plant: Plant, b: int) -> dict:
+    """The iteration budget of a training with no ``trainer.i_max`` of its own, and what it came from.
+
+    ``{"i_max", "settling"}``: i_max = max(:data:`I_MAX_FLOOR`, ⌈:data:`SETTLING_FACTOR` · t_s⌉), t_s the
+    settling time of the sizing model's LQR from φ (the sized box's record, else the same fit on the
+    plant's samples in its own box or on a recording's transitions nearest the origin); a path that does
+    not settle within the horizon N counts as t_s = N. No linear model with an LQR (or a recording
+    whose transitions are not made yet): i_max = :data:`I_MAX_FLOOR`, ``settling`` ``None``.
+    """
+    record = plant.box_record or {}
+    if "peak_x" in record:
+        t_s, fitted = record.get("settling"), bool(np.isfinite(record["peak_x"]))
+    else:
+        t_s, fitted = _settling(plant, b)
+    if not fitted:
+        return {"i_max": I_MAX_FLOOR, "settling": None}
+    steps = plant.horizon if t_s is None else t_s
+    return {"i_max": max(I_MAX_FLOOR, math.ceil(SETTLING_FACTOR * steps)), "settling": t_s}
+
+
+def _settling(plant: Plant, b: int) -> tuple[int | None, bool]:
+    """(t_s, whether a sizing model was fitted) for a plant whose box was not sized."""
+    if getattr(plant, "recording", None) is not None:
+        made = getattr(plant, "transitions", None)
+        if made is None:
+            return None, False
+        transitions = made.within(near_radius(made, 0.0)).as_tuple()
+    else:
+        transitions = sizing_samples(plant)
+    try:
+        _, _, t_s = closed_loop_peaks(*linear_fit(*transitions), plant, b)
+    except (ValueError, np.linalg.LinAlgError, ArithmeticError):  # no stabilising LQR
+        return None, False
+    return t_s, True
 
 
 def near_radius(transitions: Transitions, box_x: float) -> float:

@@ -39,6 +39,7 @@ from dhp_torch.core.artifacts import atomic_write, write_json
 from dhp_torch.core.errors import TrainingDivergedError
 from dhp_torch.core.observers import TRAINING_FILE, Callback
 from dhp_torch.dynamics.delays import DelaySchedule
+from dhp_torch.dynamics.operating_box import iteration_budget
 from dhp_torch.dynamics.simulate import simulate
 from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet, at_delay
 from dhp_torch.plants import Plant
@@ -69,9 +70,10 @@ class TrainerSettings:
     Attributes
     ----------
     i_max, eps, criterion
-        Stop at i_max iterations or when ‖critic_{i+1} − critic_i‖ < ε: the RMS over ``eval_states``
-        fixed states of the per-state Euclidean norm, divided by the RMS norm of critic_{i+1} when
-        ``criterion="relative"`` (default), as is when ``"absolute"``.
+        Stop at i_max iterations (``None``: sized from the plant when the training starts,
+        :func:`~dhp_torch.dynamics.operating_box.iteration_budget`) or when ‖critic_{i+1} − critic_i‖
+        < ε: the RMS over ``eval_states`` fixed states of the per-state Euclidean norm, divided by the
+        RMS norm of critic_{i+1} when ``criterion="relative"`` (default), as is when ``"absolute"``.
     sampling, states, box_fraction, rollout_steps, state_scale, resample
         Where the ``states`` training states of an iteration come from (:mod:`dhp_torch.dynamics.sampling`):
         ``box``, ``trajectory`` (rollouts of ``rollout_steps`` steps) or ``mixed`` (a share
@@ -96,7 +98,7 @@ class TrainerSettings:
         consult the plant it is designed for. It is only logged, never used.
     """
 
-    i_max: int = 40
+    i_max: int | None = None
     eps: float = 5e-3
     criterion: str = "relative"
     sampling: str = "mixed"
@@ -115,7 +117,8 @@ class TrainerSettings:
 
     def __post_init__(self) -> None:
         k = "trainer."
-        self.i_max = integer(self.i_max, k + "i_max", minimum=1)
+        if self.i_max is not None:
+            self.i_max = integer(self.i_max, k + "i_max", minimum=1)
         self.eps = number(self.eps, k + "eps", minimum=0.0)
         self.criterion = one_of(self.criterion, k + "criterion", ("relative", "absolute"))
         self.sampling = one_of(self.sampling, k + "sampling", SAMPLING)
@@ -190,6 +193,7 @@ class ADPTrainer:
     ) -> None:
         self.algo, self.plant, self.model = algorithm, plant, model
         self.start, self.start_record = check_start(start, algorithm, critic.linear, action.linear), None
+        self.budget: dict | None = None  # the sized i_max and its t_s (trainer.i_max=null), set by run()
         self.critic, self.action, self.delay = critic, action, delay
         self.gens = [generators] if isinstance(generators, torch.Generator) else list(generators)
         self.members = E = critic.members
@@ -244,6 +248,9 @@ class ADPTrainer:
         ``resume``: a :meth:`state_dict` of an interrupted run of this same training; the iteration goes
         on from the iteration after the last complete one, as if it had never stopped.
         """
+        if self.settings.i_max is None:  # sized from the plant (its box's record, else the same fit)
+            self.budget = iteration_budget(self.plant, self.delay.bound)
+            self.settings = dataclasses.replace(self.settings, i_max=self.budget["i_max"])
         s = self.settings
         start = time.perf_counter()
         self.critic_i: CriticNet | None = None  # V_0 = 0
@@ -392,8 +399,10 @@ class ADPTrainer:
             "algo": self.algo.name,
             "state": self.view.info(),
             "sampling": self.settings.sampling,
+            "i_max": self.settings.i_max,
             "seconds": self.result.seconds,
         }
+        out.update({"i_max_sized": self.budget} if self.budget is not None else {})
         out.update({"start": self.start_record} if self.start_record is not None else {})  # V_0 ≠ 0 only
         return self.book.summary(out)
 
