@@ -10,6 +10,7 @@ import torch
 
 from dhp_torch import make_plant, train
 from dhp_torch.algorithms.base import PolicyFunction
+from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.config import ConfigError
 from dhp_torch.core.verdict import ensemble_verdict, training_status
 from dhp_torch.dynamics.delays import ConstantDelay, RandomDelay
@@ -40,6 +41,30 @@ def test_planted_destabilising_controller_is_caught():
     assert good.verified and good.settled == good.rollouts == 33 and good.reason == ""
     assert not bad.verified and bad.settled < 11 and "rollouts on the model settle" in bad.reason
     assert bad.V_mean == float("inf") and bad.diverged > 0
+
+
+def test_a_failed_check_counts_the_reference_design_beside_it_and_the_verdict_does_not_change():
+    """The reason of a failed check says how many of the same rollouts the reference design settles
+    (here the plant's own augmented LQR at τ = 2, which settles every one); a passed check never asks
+    for it, and the verdict and costs are the controller's alone."""
+    plant = _stand_in_model()
+    asked = []
+
+    def reference():
+        asked.append(1)
+        return AugmentedLQR(plant, tau=2)
+
+    with_ref = Verifier(plant, ConstantDelay(2), 2, [0], VerifySettings(), reference=reference)
+    good = with_ref.check(_linear(GOOD_GAIN))[0]
+    assert good.verified and good.reference_settled is None and not asked
+    bad = with_ref.check(_linear(SEED4_GAIN))[0]
+    alone = Verifier(plant, ConstantDelay(2), 2, [0], VerifySettings()).check(_linear(SEED4_GAIN))[0]
+    assert bad.reference_settled == bad.rollouts == 33
+    assert "(27 diverge); the sizing model's LQR: 33/33; max |u|" in bad.reason
+    assert (bad.verified, bad.settled, bad.V_mean) == (alone.verified, alone.settled, alone.V_mean)
+    assert alone.reference_settled is None and "LQR" not in alone.reason
+    with_ref.check(_linear(SEED4_GAIN))
+    assert len(asked) == 1  # designed and rolled out once
 
 
 def test_verification_uses_the_delayed_state():

@@ -113,18 +113,23 @@ def linear_fit(
     return Theta[:n].T, Theta[n : 2 * n].T, Theta[2 * n :].T
 
 
+def sizing_model(linear: tuple[np.ndarray, np.ndarray, np.ndarray], plant: Plant) -> SimpleNamespace:
+    """The fitted (A, Ad, B) as a plant :class:`~dhp_torch.algorithms.classical.AugmentedLQR` designs
+    for, with the plant's cost of eq. (2)."""
+    return SimpleNamespace(
+        nominal_linear=lambda: tuple(torch.as_tensor(M, dtype=DTYPE) for M in linear),
+        Q=plant.Q,
+        R=plant.R,
+        gamma2=plant.gamma2,
+    )
+
+
 def closed_loop_peaks(
     A: np.ndarray, Ad: np.ndarray, B: np.ndarray, plant: Plant, b: int
 ) -> tuple[float, float, int | None]:
     """Largest |x_i(k)| and |u_j(k)| of the delay-augmented LQR of (A, Ad, B) at delay b, from φ, and
     the path's settling time (the metrics' criterion; ``None``: not within the horizon)."""
-    linear = SimpleNamespace(  # the fitted model, with the plant's cost of eq. (2)
-        nominal_linear=lambda: tuple(torch.as_tensor(M, dtype=DTYPE) for M in (A, Ad, B)),
-        Q=plant.Q,
-        R=plant.R,
-        gamma2=plant.gamma2,
-    )
-    lqr = AugmentedLQR(linear, tau=b)
+    lqr = AugmentedLQR(sizing_model((A, Ad, B), plant), tau=b)
     K, Phi, Gamma = lqr.K.numpy(), lqr.Phi, lqr.Gamma
     z = plant.initial_history(b).numpy().reshape(-1)
     peak_x, peak_u = float(np.abs(z).max()), 0.0
@@ -205,18 +210,48 @@ def iteration_budget(plant: Plant, b: int) -> dict:
 
 def _settling(plant: Plant, b: int) -> tuple[int | None, bool]:
     """(t_s, whether a sizing model was fitted) for a plant whose box was not sized."""
-    if getattr(plant, "recording", None) is not None:
-        made = getattr(plant, "transitions", None)
-        if made is None:
-            return None, False
-        transitions = made.within(near_radius(made, 0.0)).as_tuple()
-    else:
-        transitions = sizing_samples(plant)
+    transitions = _fit_data(plant)
+    if transitions is None:
+        return None, False
     try:
         _, _, t_s = closed_loop_peaks(*linear_fit(*transitions), plant, b)
     except (ValueError, np.linalg.LinAlgError, ArithmeticError):  # no stabilising LQR
         return None, False
     return t_s, True
+
+
+def _fit_data(plant: Plant) -> tuple[torch.Tensor, ...] | None:
+    """What the sizing model is fitted on: a recording's transitions nearest the origin (``None`` before
+    they are made), a plant of equations' :func:`sizing_samples` in its present box."""
+    if getattr(plant, "recording", None) is None:
+        return sizing_samples(plant)
+    made = getattr(plant, "transitions", None)
+    return None if made is None else made.within(near_radius(made, 0.0)).as_tuple()
+
+
+def sizing_lqr(plant: Plant, b: int) -> AugmentedLQR | None:
+    """The sizing model's delay-augmented LQR at delay b (the verification's reference design), or
+    ``None`` when there is no data to fit it on or no stabilising LQR.
+
+    A plant of equations with a sized box: the samples the box was sized with (drawn in the initial
+    box), so this is that design; a box the user gave: samples in it; a recording: the transitions
+    nearest the origin of those it keeps.
+    """
+    if plant.box_record is not None and getattr(plant, "recording", None) is None and plant.box_auto:
+        box = plant.box_x, plant.box_u
+        plant.box_x, plant.box_u = plant.box_initial
+        try:
+            transitions = sizing_samples(plant)
+        finally:
+            plant.box_x, plant.box_u = box
+    else:
+        transitions = _fit_data(plant)
+    if transitions is None:
+        return None
+    try:
+        return AugmentedLQR(sizing_model(linear_fit(*transitions), plant), tau=b)
+    except (ValueError, np.linalg.LinAlgError, ArithmeticError):
+        return None
 
 
 def near_radius(transitions: Transitions, box_x: float) -> float:

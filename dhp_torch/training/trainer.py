@@ -39,7 +39,7 @@ from dhp_torch.core.artifacts import atomic_write, write_json
 from dhp_torch.core.errors import TrainingDivergedError
 from dhp_torch.core.observers import TRAINING_FILE, Callback
 from dhp_torch.dynamics.delays import DelaySchedule
-from dhp_torch.dynamics.operating_box import iteration_budget
+from dhp_torch.dynamics.operating_box import iteration_budget, sizing_lqr
 from dhp_torch.dynamics.simulate import simulate
 from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet, at_delay
 from dhp_torch.plants import Plant
@@ -214,7 +214,14 @@ class ADPTrainer:
         self.model_plant = ModelPlant(model, plant)
         seeds = list(seeds) if seeds is not None else [None] * E
         self.verify = verify or VerifySettings()
-        self.verifier = Verifier(self.model_plant, delay, self.view.history_len, seeds, self.verify)
+        self.verifier = Verifier(
+            self.model_plant,
+            delay,
+            self.view.history_len,
+            seeds,
+            self.verify,
+            reference=lambda: None if phased else sizing_lqr(plant, delay.bound),
+        )
         self.book = MemberBook(action, critic, seeds, self.verify)
         self.fit_step = FitStep(algorithm, plant.box_x, s, self.book)
 

@@ -17,13 +17,18 @@ for ``delay=taus1_4``-style schedules, :class:`~dhp_torch.dynamics.delays.Consta
 A controller is *verified* when at least ``min_settled`` of the rollouts settle and stay inside, and
 max |u| ≤ (1 + ``u_margin``) × the input box. The trainer keeps, per member, the verified iterate of
 least model cost over the set (:class:`~dhp_torch.training.trainer.ADPTrainer`), not the last.
+
+For the reason of a failed check only (never for the verdict), the same rollouts of a *reference*
+design are counted beside the controller's: the sizing model's delay-augmented LQR
+(:func:`~dhp_torch.dynamics.operating_box.sizing_lqr`). A box can hold histories from which no simple
+design settles the model; the reason then says so.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -107,6 +112,7 @@ class Verification:
     V_mean: float
     V_phi: float | None
     reason: str = ""
+    reference_settled: int | None = None
 
     def as_dict(self) -> dict:
         out = dataclasses.asdict(self)
@@ -131,6 +137,9 @@ class Verifier:
         One per member: the seed its fixed set of histories is drawn from.
     settings
         :class:`VerifySettings`.
+    reference
+        Called once, at the first failed check (the model is identified by then): the reference
+        controller whose rollouts the reason counts beside the controller's (``None``: none).
     """
 
     def __init__(
@@ -140,8 +149,10 @@ class Verifier:
         history_len: int,
         seeds: Sequence[int | None],
         settings: VerifySettings | None = None,
+        reference: Callable[[], Controller | None] | None = None,
     ) -> None:
         self.plant, self.delay = model_plant, delay
+        self.reference, self.reference_settled = reference, None
         self.settings = s = settings or VerifySettings()
         self.members = E = len(seeds)
         n = model_plant.n
@@ -185,22 +196,14 @@ class Verifier:
         may differ in the last bit from the same rows in the whole batch, so a member's numbers would
         depend on who else is still running. Under several schedules (:meth:`schedules`) every history
         is rolled out under each, and the counts and the mean cost are over all those rollouts."""
-        E, H = self.phi.shape[:2]
+        E = self.phi.shape[0]
         judged = list(range(E)) if members is None else [int(j) for j in members]
-        xs, us, xds, gone = [], [], [], []
-        for schedule in self.schedules():
-            traj = simulate(self.plant, controller, schedule, phi=self.phi.flatten(0, 1))
-            xs.append(traj.x.reshape(E, H, *traj.x.shape[1:])[judged])
-            us.append(traj.u.reshape(E, H, *traj.u.shape[1:])[judged])
-            xds.append(traj.x_del.reshape(E, H, *traj.x_del.shape[1:])[judged])
-            gone.append(traj.diverged.reshape(E, H)[judged])
-        x, u, diverged = torch.cat(xs, 1), torch.cat(us, 1), torch.cat(gone, 1)
+        x, u, x_del, diverged = self.rollouts(controller, judged)
         H1 = x.shape[1]
-        inside = (torch.isfinite(x) & (x.abs() <= self.box)).flatten(2).all(-1) & ~diverged
-        # the metrics' criteria of every rollout at once: t_s defined, J of eq. (2) (None: diverged)
-        x_np, Q, R = x.cpu().numpy(), self.plant.Q.cpu().numpy(), self.plant.R.cpu().numpy()
-        settles = torch.from_numpy(settled(x_np)) & ~diverged
-        J = costs(x_np, u.cpu().numpy(), torch.cat(xds, 1).cpu().numpy(), Q, R, self.plant.gamma2)
+        inside, settles = self.criteria(x, diverged)
+        # J of eq. (2) of every rollout at once (None: diverged)
+        Q, R = self.plant.Q.cpu().numpy(), self.plant.R.cpu().numpy()
+        J = costs(x.cpu().numpy(), u.cpu().numpy(), x_del.cpu().numpy(), Q, R, self.plant.gamma2)
         J_ok = torch.from_numpy(np.isfinite(J)) & ~diverged
         settled_in = settles & inside
         u_ratio = (u.abs() / self.box_u).nan_to_num(0.0).flatten(2).amax(-1)  # (E, H1), before any divergence
@@ -210,11 +213,15 @@ class Verifier:
             ratio = float(u_ratio[row].max())
             V_mean = float(np.mean(J[row])) if bool(J_ok[row].all()) else math.inf
             reasons = []
+            reference = None
             if ok < math.ceil(s.min_settled * H1 - 1e-9):
                 n_gone = int(diverged[row].sum())
+                counts = self.reference_counts()
+                reference = None if counts is None else counts[j]
                 reasons.append(
                     f"{ok}/{H1} rollouts on the model settle inside {s.box_scale:g}× the box"
                     + (f" ({n_gone} diverge)" if n_gone else "")
+                    + ("" if reference is None else f"; the sizing model's LQR: {reference}/{H1}")
                 )
             if ratio > 1 + s.u_margin:
                 reasons.append(f"max |u| is {ratio:.2f}× the input box (allowed {1 + s.u_margin:g}×)")
@@ -228,5 +235,35 @@ class Verifier:
                 V_mean=V_mean,
                 V_phi=float(J[row, 0]) if bool(J_ok[row, 0]) else None,  # φ under the (first) schedule
                 reason="; ".join(reasons),
+                reference_settled=reference,
             )
         return out
+
+    def rollouts(self, controller: Controller, judged: Sequence[int]) -> tuple[torch.Tensor, ...]:
+        """x, u, x(k−τ) and diverged of every history of the members ``judged`` under every schedule,
+        ``(len(judged), H·schedules, …)``."""
+        E, H = self.phi.shape[:2]
+        xs, us, xds, gone = [], [], [], []
+        for schedule in self.schedules():
+            traj = simulate(self.plant, controller, schedule, phi=self.phi.flatten(0, 1))
+            xs.append(traj.x.reshape(E, H, *traj.x.shape[1:])[judged])
+            us.append(traj.u.reshape(E, H, *traj.u.shape[1:])[judged])
+            xds.append(traj.x_del.reshape(E, H, *traj.x_del.shape[1:])[judged])
+            gone.append(traj.diverged.reshape(E, H)[judged])
+        return torch.cat(xs, 1), torch.cat(us, 1), torch.cat(xds, 1), torch.cat(gone, 1)
+
+    def criteria(self, x: torch.Tensor, diverged: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Which rollouts stay inside ``box_scale`` × the box, and which settle (the metrics' t_s)."""
+        inside = (torch.isfinite(x) & (x.abs() <= self.box)).flatten(2).all(-1) & ~diverged
+        return inside, torch.from_numpy(settled(x.cpu().numpy())) & ~diverged
+
+    def reference_counts(self) -> list[int] | None:
+        """Per member, how many rollouts of the reference design settle inside (once, then cached)."""
+        if self.reference_settled is None and self.reference is not None:
+            controller, self.reference = self.reference(), None
+            if controller is not None:
+                with torch.random.fork_rng(), torch.no_grad():  # it draws nothing of the training's
+                    x, _, _, diverged = self.rollouts(controller, list(range(self.phi.shape[0])))
+                inside, settles = self.criteria(x, diverged)
+                self.reference_settled = (settles & inside).sum(1).tolist()
+        return self.reference_settled
