@@ -39,7 +39,6 @@ from dhp_torch.core.runtime import configure
 from dhp_torch.dynamics.builders import DelaySpec, PlantSpec, linear_plant, make_delay, make_plant
 from dhp_torch.dynamics.delays import DelaySchedule, build_delay
 from dhp_torch.dynamics.simulate import simulate
-from dhp_torch.models.identification import check_period
 from dhp_torch.pipeline.evaluate import (
     Evaluation,
     evaluate_env,
@@ -227,7 +226,7 @@ class ADPAgent(ControllerTools):
         self.out_dir = folder.path
         if folder.finished:
             self._take(learn(self.trainer, self.networks, None, folder.path, folder.state))
-        _check_period(self, folder)
+        _precheck(self, folder)
 
     def _learn(self) -> None:
         """The training itself, once everything is checked and the run folder is held and marked."""
@@ -473,11 +472,12 @@ def _check_sizes(agent: ADPAgent, nets: dict, path: Path) -> None:
             )
 
 
-def _check_period(agent: ADPAgent, folder: RunFolder) -> None:
-    """A fresh phase-aware training that learns ω from samples of the plant: refused before it writes a
-    file when the samples show no period (:func:`~dhp_torch.models.identification.check_period`)."""
+def _precheck(agent: ADPAgent, folder: RunFolder) -> None:
+    """A fresh training that identifies its model from samples of the plant: what the view's columns
+    refuse of those samples, before it writes a file (a phase-aware one that learns ω: samples that
+    show no period, :func:`~dhp_torch.models.identification.check_period`)."""
     rs = agent.run_settings
-    learnt = agent.view.phase and agent.trainer.algo.omega is None and not rs.checkpoint
     sampled = not isinstance(agent.plant, DataPlant)  # recorded data carry no step k (refused later)
-    if learnt and sampled and folder.state is None and not folder.finished:
-        check_period(agent.plant, agent.trainer.gens, rs.identification)
+    if not rs.checkpoint and sampled and folder.state is None and not folder.finished:
+        omega = agent.trainer.algo.omega
+        agent.view.columns.precheck(agent.plant, agent.trainer.gens, rs.identification, omega)

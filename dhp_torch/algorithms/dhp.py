@@ -108,11 +108,7 @@ class Costate:
 
     def check(self, algorithm: DHP, own: str) -> None:
         """Refuse settings this costate cannot serve (``own``: the view's own costate)."""
-        if algorithm.view.phase and algorithm.costate_of != own:
-            raise ConfigError(
-                "algo.costate",
-                f"needs algo.phase=0 (no clock in a costate of x(k)), got {algorithm.view.phase}",
-            )
+        algorithm.view.columns.check_costate(algorithm.view, algorithm.costate_of, own)
 
     def critic_dim(self, algorithm: DHP) -> int:
         """The critic's output size: λ̂ over all of the critic's input."""

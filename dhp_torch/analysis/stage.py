@@ -29,12 +29,10 @@ from dhp_torch.analysis.closed_loop import (
     _radii,
     linearize,
     model_matrices,
-    phase_growth,
     spectral_radius,
 )
 from dhp_torch.config import ConfigError, affordable
 from dhp_torch.core.artifacts import atomic_write, save_figure, write_json
-from dhp_torch.core.constants import PHASE_GROWTH_STEPS
 from dhp_torch.core.metrics import controllable_gap, fixed_cost, gap
 from dhp_torch.core.observers import StepProgress
 from dhp_torch.dynamics.delays import ConstantDelay, DelaySchedule, RandomDelay
@@ -170,11 +168,9 @@ def analyze(
     taus = list(range(0, max(delay.bound, 2) + 1))
     if window:
         taus = [t for t in taus if t <= view.history_len]
-    if view.phase:  # a time-varying loop: its growth rate along k, no time-invariant gain
-        gains = None
-        radius = {**phase_growth(agent, taus, PHASE_GROWTH_STEPS), "kind": "growth_rate"}
-        radius["steps"] = PHASE_GROWTH_STEPS
-    else:
+    gains = None
+    radius = view.columns.growth(agent, taus)  # a loop its columns make time-varying: along k
+    if radius is None:
         gains = (  # an action that reads x(k−τ) has a gain per delay
             {t: linearize(agent.action, view, plant.n, t) for t in taus}
             if view.delayed

@@ -30,6 +30,7 @@ import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 
 from dhp_torch.config import ConfigError, boolean, integer, number, one_of
@@ -59,7 +60,21 @@ COLUMNS: Family = Family("algo.phase")
   needs;
 - ``draw(generators, shape)``: what fixes the columns of drawn training windows, drawn per member
   generator with them (``None``: nothing), and ``attach(window, drawn, omega)``: those windows
-  ``(E, B, L, n)`` with their columns."""
+  ``(E, B, L, n)`` with their columns;
+- ``network_args(view)``: what the networks are built with for the columns, and
+  ``check_model(view, model, checkpoint)``: a checkpoint's model refused unless it reads the columns
+  exactly as the view does; ``model_states(model, x, k)``: the plant's states at steps k as the model
+  reads them, and ``check_linear(model)``: refuses a model without one time-invariant linearisation;
+- ``check_costate(view, costate, own)``, ``lqr_start(view)`` (the reason the LQR start cannot serve
+  the view, ``None``: it can) and ``precheck(plant, generators, settings, omega)``: what the columns
+  refuse, the last before a training writes a file;
+- ``growth(agent, taus)``: the analysis of a loop the columns make time-varying (``None``: it is
+  time-invariant, the core's spectral radii serve);
+- for an exported action (:mod:`dhp_torch.exporting.policy`): ``split_obs(view, obs)`` the flat
+  observation and the columns it ends with, ``spread(window, extra)`` a window with them,
+  ``export_all(view, members)`` refuses exporting every member at once, ``obs_words(view)`` and
+  ``metadata(view, member)`` what the file says of them, ``check_steps(count)`` the steps k of the
+  check states and ``check_obs(view, obs, steps, member)`` those states with their columns."""
 
 
 def columns_of(phase: int):
@@ -124,6 +139,71 @@ class NoColumns:
     @staticmethod
     def attach(window: torch.Tensor, drawn, omega) -> torch.Tensor:
         return window
+
+    @staticmethod
+    def network_args(view: StateView) -> dict:
+        return {}
+
+    @staticmethod
+    def check_model(view: StateView, model, checkpoint: str) -> None:
+        if model.columns is not NoColumns:
+            raise ConfigError(
+                "model.checkpoint",
+                f"{checkpoint} holds a model whose states carry {model.columns.width} columns beside x "
+                f"({model.spec()}); this run's carry none (the model must read them exactly as the run)",
+            )
+
+    @staticmethod
+    def model_states(model, x: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+        return x
+
+    @staticmethod
+    def check_linear(model) -> None:
+        pass
+
+    @staticmethod
+    def check_costate(view: StateView, costate: str, own: str) -> None:
+        pass
+
+    @staticmethod
+    def lqr_start(view: StateView) -> None:
+        return None
+
+    @staticmethod
+    def precheck(plant, generators, settings, omega) -> None:
+        pass
+
+    @staticmethod
+    def growth(agent, taus: list[int]) -> None:
+        return None
+
+    @staticmethod
+    def split_obs(view: StateView, obs: torch.Tensor) -> tuple[torch.Tensor, None]:
+        return obs, None
+
+    @staticmethod
+    def spread(window: torch.Tensor, extra) -> torch.Tensor:
+        return window
+
+    @staticmethod
+    def export_all(view: StateView, members: int) -> None:
+        pass
+
+    @staticmethod
+    def obs_words(view: StateView) -> str:
+        return ""
+
+    @staticmethod
+    def metadata(view: StateView, member: int) -> dict[str, str]:
+        return {}
+
+    @staticmethod
+    def check_steps(count: int) -> np.ndarray:
+        return np.zeros(count, dtype=int)
+
+    @staticmethod
+    def check_obs(view: StateView, obs: np.ndarray, steps: np.ndarray, member: int | None) -> np.ndarray:
+        return obs
 
 
 def delayed(window: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:

@@ -89,12 +89,11 @@ class ActionPolicy(torch.nn.Module):
         self.register_buffer("mask", mask if mask is not None else torch.tensor(float(fitted[0])))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        n, clock = self.n, self.view.clock
+        n, columns = self.n, self.view.columns
         tau = None
         if self.scheduled:  # a gain per delay: τ(k) is obs's last entry, the nearest listed delay read
             obs, tau = obs[:, :-1], torch.round(obs[:, -1]).to(torch.long)
-        if clock:  # a phase-aware action: the clock of step k ends the observation
-            obs, c = obs[:, :-clock], obs[:, -clock:]
+        obs, extra = columns.split_obs(self.view, obs)  # the columns beside the state end it (a clock)
         if self.view.history_len == 0:
             window, x_del = obs[:, None, :n], obs[:, n:]
         else:
@@ -102,8 +101,7 @@ class ActionPolicy(torch.nn.Module):
             window = obs[:, : L * n].reshape(obs.shape[0], L, n)
             # x(k−τ(k)) after the window when the action reads it; else unread by the window view
             x_del = obs[:, L * n :] if self.view.delayed else window[:, 0]
-        if clock:  # the view reads the clock of x(k) only: every entry carries it here
-            window = torch.cat((window, c.unsqueeze(1).expand(-1, window.shape[1], clock)), dim=-1)
+        window = columns.spread(window, extra)  # the view reads x(k)'s only: every entry carries them
         return at_delay(self.action, self.view.action_input(window, x_del), tau) * self.mask
 
 
@@ -111,10 +109,7 @@ def policy_of(agent, member: int | str = 0) -> tuple[ActionPolicy, int | None]:
     """(the module to export, the member index or ``None`` for all) of a trained agent."""
     fitted = agent.action_fitted()
     if member == "all":
-        if agent.view.phase and agent.members > 1:
-            raise ConfigError(
-                "member", "a phase-aware ensemble's members each have their own ω: export one (member=j)"
-            )
+        agent.view.columns.export_all(agent.view, agent.members)
         return ActionPolicy(agent.action, agent.view, fitted), None
     j = integer(member, "member", minimum=0, maximum=agent.members - 1)
     net = agent.action.member(j) if agent.members > 1 else agent.action
@@ -123,7 +118,7 @@ def policy_of(agent, member: int | str = 0) -> tuple[ActionPolicy, int | None]:
 
 def layout(view, scheduled: bool = False) -> str:
     """The order of ``obs``'s entries, in words (``scheduled``: a gain per delay, τ(k) last)."""
-    tail = _clock_words(view) + (", then tau(k)" if scheduled else "")
+    tail = view.columns.obs_words(view) + (", then tau(k)" if scheduled else "")
     if view.history_len == 0:
         return "[x(k), x(k-tau(k))]" + tail
     window = f"x(k), x(k-1), ..., x(k-{view.history_len})"
@@ -132,20 +127,12 @@ def layout(view, scheduled: bool = False) -> str:
     return f"[{window}] newest first" + tail
 
 
-def _clock_words(view) -> str:
-    return ", then the clock [cos(omega k), sin(omega k)]" if view.phase else ""
-
-
 def check_states(agent, count: int = CHECK_STATES, seed: int = 0) -> np.ndarray:
     """``(count, D)`` observations uniform in the operating box ±``plant.box_x`` (seeded); a
     phase-aware controller's end with no clock (:func:`_check` appends the clock of each step)."""
     n, width = agent.plant.n, agent.view.action_in - agent.view.clock
     box = np.tile(agent.plant.box_x.numpy(), width // n)
     return np.random.default_rng(seed).uniform(-box, box, size=(count, width))
-
-
-CHECK_STEPS = 8
-"""A phase-aware file is checked at the steps k = 0, 37, 74, …: the check states split among them."""
 
 
 def export_agent(
@@ -283,17 +270,9 @@ def _metadata(agent, record: dict) -> dict[str, str]:
         "dtype": record["dtype"],  # of obs and u: what an onnxruntime caller must feed
         "status": str(record["member_status"]["status"]),  # the exported member's, not the run's
         "run_status": str(training.get("status")),
-        **_phase_metadata(agent, record),
+        **agent.view.columns.metadata(agent.view, record["member"] if record["member"] != "all" else 0),
         **({"delays": ",".join(map(str, agent.action.delays))} if agent.action.delays is not None else {}),
     }
-
-
-def _phase_metadata(agent, record: dict) -> dict[str, str]:
-    """A phase-aware file's clock: its harmonics and the exported member's ω (``repr``: exact)."""
-    if not agent.view.phase:
-        return {}
-    j = record["member"] if record["member"] != "all" else 0
-    return {"phase": str(agent.view.phase), "omega": repr(agent.view.omega[j])}
 
 
 @contextlib.contextmanager
@@ -375,13 +354,12 @@ def _write_torchscript(policy: ActionPolicy, example: torch.Tensor, path: Path) 
 
 
 def _check(agent, path: Path, format: str, member: int | None, dtype: str) -> float:
-    """max |u_file − u_predict| over the check states; above :data:`TOLERANCE` it raises. A phase-aware
-    file's states are split among :data:`CHECK_STEPS` steps k (the clock appended), a file scheduled on
-    the delay's among the listed delays (τ(k) appended last)."""
-    obs = check_states(agent)
-    steps = np.zeros(len(obs), dtype=int)
-    if agent.view.phase:  # each share of the states at its own step k
-        steps = np.repeat(37 * np.arange(CHECK_STEPS), -(-len(obs) // CHECK_STEPS))[: len(obs)]
+    """max |u_file − u_predict| over the check states; above :data:`TOLERANCE` it raises. A file whose
+    view has columns beside the state has its states at the steps k the view's member of
+    :data:`~dhp_torch.dynamics.state.COLUMNS` chooses (a phase-aware one: split among a few steps, the
+    clock appended), a file scheduled on the delay's among the listed delays (τ(k) appended last)."""
+    obs, columns = check_states(agent), agent.view.columns
+    steps = columns.check_steps(len(obs))
     delays = agent.action.delays
     taus = np.resize(np.asarray(delays if delays is not None else [0]), len(obs))
     want = np.asarray(agent.predict(obs[:1], k=0, tau=int(taus[0]), unverified=True))  # shape: (…, 1, m)
@@ -389,9 +367,7 @@ def _check(agent, path: Path, format: str, member: int | None, dtype: str) -> fl
     for k, tau in sorted(set(zip(steps.tolist(), taus.tolist(), strict=True))):
         rows = (steps == k) & (taus == tau)
         want[..., rows, :] = agent.predict(obs[rows], k=int(k), tau=int(tau), unverified=True)
-    if agent.view.phase:
-        omega = agent.view.omega[0 if member is None else member]
-        obs = np.concatenate((obs, np.cos(omega * steps)[:, None], np.sin(omega * steps)[:, None]), axis=1)
+    obs = columns.check_obs(agent.view, obs, steps, member)
     if delays is not None:
         obs = np.concatenate((obs, taus[:, None].astype(np.float64)), axis=1)
     if agent.members > 1 and member is not None:

@@ -109,6 +109,11 @@ class ModelEnsemble(nn.Module):
     def m(self) -> int:
         return self.nominal.m
 
+    @property
+    def columns(self):
+        """The nominal model's member of :data:`~dhp_torch.dynamics.state.COLUMNS`."""
+        return self.nominal.columns
+
     def forward(self, x: torch.Tensor, x_del: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """The nominal model's x̂(k+1)."""
         return self.nominal(x, x_del, u)

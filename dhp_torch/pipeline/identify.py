@@ -62,7 +62,7 @@ def build_networks(
     """
     view, nets = algorithm.view, []
     critic_extra = {}
-    clock = {"phase": view.phase} if view.phase else {}  # phase-aware networks (algo.phase)
+    clock = view.columns.network_args(view)  # the networks of a view with columns (algo.phase)
     if specs.critic.get("per_delay") is True:  # one linear part per delay of the training schedule
         if algorithm.name != "dhp":
             raise ConfigError("algo.critic.per_delay", f"is for DHP's critic (λ̂), not {algorithm.name}'s")
@@ -116,12 +116,7 @@ def build_networks(
             )
         if K is None and have is not None:
             model = model.nominal  # the ensemble's nominal model is the paper's model network
-        if getattr(model, "phase", 0) != view.phase:
-            raise ConfigError(
-                "model.checkpoint",
-                f"{checkpoint} holds a model with algo.phase={getattr(model, 'phase', 0)}; this run has "
-                f"algo.phase={view.phase} (the model must read the clock exactly when the run does)",
-            )
+        view.columns.check_model(view, model, checkpoint)
     elif K is not None:
         model = ModelEnsemble.around(model, K)
     return Networks(critic, action, model)

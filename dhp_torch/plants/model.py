@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from dhp_torch.dynamics.clock import at_steps, per_row
+from dhp_torch.dynamics.clock import at_steps
 from dhp_torch.models.networks import ModelNet
 from dhp_torch.plants.base import Plant
 
@@ -28,9 +28,7 @@ class ModelPlant(Plant):
 
     def step(self, x: torch.Tensor, x_del: torch.Tensor, u: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
         E = self.model.members
-        omega = getattr(self.model, "omega", None)
-        if omega is not None:  # a phase-aware model reads the clock of step k (its own is dropped)
-            x = torch.cat((x, at_steps(per_row(omega, x.shape[0]), k)), dim=-1)
+        x = self.model.columns.model_states(self.model, x, k)  # with the columns the model reads
         with torch.no_grad():
             if E == 1:
                 return self.model(x, x_del, u)[..., : self.n]
@@ -56,8 +54,7 @@ class ModelPlant(Plant):
     def nominal_linear(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The model's Jacobians at the origin, (∂x̂/∂x, ∂x̂/∂x_del, ∂x̂/∂u) (member 0); a phase-aware
         model has one per step instead (:meth:`linear_at`): its loop is not time-invariant."""
-        if getattr(self.model, "omega", None) is not None:
-            raise ValueError("a phase-aware model has no time-invariant linearisation: see linear_at(k)")
+        self.model.columns.check_linear(self.model)
         zeros = (torch.zeros(self.n, dtype=torch.float64),) * 2 + (torch.zeros(self.m, dtype=torch.float64),)
         J = torch.autograd.functional.jacobian(
             lambda x, xd, u: self.model(x[None], xd[None], u[None]).reshape(-1, self.n)[0], zeros

@@ -54,6 +54,7 @@ from dhp_torch.dynamics.clock import (
 from dhp_torch.dynamics.state import COLUMNS, StateView
 from dhp_torch.models.features import FEATURES
 from dhp_torch.models.networks import ModelNet, TanhNet
+from dhp_torch.variants.phase_deploy import ClockDeployment
 
 __all__ = [
     "CLOCK",
@@ -265,9 +266,10 @@ class HarmonicFeatures:
 
 
 @COLUMNS.register("clock")
-class ClockColumns:
+class ClockColumns(ClockDeployment):
     """A phase-aware window entry: x(k−j) and the clock c(k−j) of its step, ``(..., n + 2)``; the networks
-    read x(k)'s clock last. The member of :data:`~dhp_torch.dynamics.state.COLUMNS` for ``phase`` ≥ 1."""
+    read x(k)'s clock last. The member of :data:`~dhp_torch.dynamics.state.COLUMNS` for ``phase`` ≥ 1;
+    its parts around the training are :class:`~dhp_torch.variants.phase_deploy.ClockDeployment`'s."""
 
     width = CLOCK
 
