@@ -7,13 +7,16 @@ import copy
 import subprocess
 import sys
 
+import pandas as pd
 import pytest
 import torch
 
+from dhp_torch import DHP as DHP_AGENT
 from dhp_torch import train
 from dhp_torch.algorithms.adp import WEIGHINGS
 from dhp_torch.algorithms.dhp import COSTATES, DHP, CurrentCostate
 from dhp_torch.config import ConfigError
+from dhp_torch.core.labels import COLUMN_LABELS, method_label
 from dhp_torch.core.registry import Family
 from dhp_torch.dynamics.clock import OMEGA_FIT, OMEGA_FITS, rotate
 from dhp_torch.dynamics.delays import ConstantDelay
@@ -23,8 +26,15 @@ from dhp_torch.models import lm
 from dhp_torch.models.features import FEATURES
 from dhp_torch.models.identification import IdentificationSettings, identify_model
 from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet
+from dhp_torch.plants.model import ModelPlant
+from dhp_torch.report.page import knows_table
+from dhp_torch.report.records import knows
+from dhp_torch.runs.checkpoint import MODEL_FILE
+from dhp_torch.training.warm_start import check_start
 from dhp_torch.variants.phase import HarmonicFeatures
 from tests.helpers import box_batch, exact_linear_model, known_answer_plant, linear_net
+from tests.test_analysis import SMALL as SMALL_ANALYSIS
+from tests.test_api import TINY as TINY_AGENT
 from tests.test_train import TINY
 
 
@@ -177,10 +187,18 @@ CLOCK_PARTS = (
 """What a member of COLUMNS has."""
 
 
-@pytest.fixture
-def counted_clock():
+AROUND_PARTS = (
+    *("network_args", "check_model", "model_states", "check_linear", "check_costate", "lqr_start"),
+    *("precheck", "growth", "split_obs", "spread", "export_all", "obs_words", "metadata"),
+    *("check_steps", "check_obs"),
+)
+"""What a member of COLUMNS has for the core around the training: networks, checkpoint, model plant,
+refusals, analysis, export."""
+
+
+def _counted(parts: tuple[str, ...]):
     """A user's own phase-aware columns in place of the variant's: the same clock, counting which of
-    its parts the core called (the variant's member is put back after the test)."""
+    its ``parts`` the core called (the variant's member is put back after the test)."""
     calls = []
     variant = COLUMNS.get("clock")
 
@@ -191,12 +209,22 @@ def counted_clock():
 
         return staticmethod(part)
 
-    Counted = type("Counted", (variant,), {name: counting(name) for name in CLOCK_PARTS})
+    Counted = type("Counted", (variant,), {name: counting(name) for name in parts})
     COLUMNS.unregister("clock")
     COLUMNS.register("clock")(Counted)
     yield calls
     COLUMNS.unregister("clock")
     COLUMNS.register("clock")(variant)
+
+
+@pytest.fixture
+def counted_clock():
+    yield from _counted(CLOCK_PARTS)
+
+
+@pytest.fixture
+def counted_around():
+    yield from _counted(AROUND_PARTS)
 
 
 def test_what_a_phase_aware_entry_carries_is_its_familys_member(counted_clock):
@@ -226,3 +254,62 @@ def test_what_a_phase_aware_entry_carries_is_its_familys_member(counted_clock):
     identify_model(plant, model, torch.Generator().manual_seed(1), settings, omega=0.5)
     assert model.omega == (0.5,)
     assert set(counted_clock) == set(CLOCK_PARTS)
+
+
+def test_what_the_core_asks_of_a_phase_aware_run_around_its_training_is_its_familys_member(
+    counted_around, tmp_path
+):
+    """The networks, a checkpoint's model, the model plant, the refusals (a costate, the LQR start, a
+    sample without a period), the analysis and the export ask COLUMNS: a user's member is the one called.
+    A plain run refuses a phase-aware model checkpoint in one line on ``model.checkpoint``."""
+    settings = dict(seed=0, state="window", phase=1, **TINY_AGENT)
+    agent = DHP_AGENT("example1", 2, **settings)
+    agent.learn(tmp_path / "run")
+    assert agent.analyze(**SMALL_ANALYSIS)["spectral_radius"]["kind"] == "growth_rate"
+    record = agent.export(tmp_path / "policy.pt", format="torchscript", unverified=True)
+    assert record["input"]["layout"].endswith("then the clock [cos(omega k), sin(omega k)]")
+    assert record["max_abs_error"] < 1e-10
+    agent.export(tmp_path / "all.pt", format="torchscript", member="all", unverified=True)
+    with pytest.raises(ValueError, match="no time-invariant linearisation"):
+        ModelPlant(agent.model, agent.plant).nominal_linear()
+    with pytest.raises(ConfigError, match=r"not algo\.phase"):
+        check_start("lqr", agent.algorithm, True, True)
+    checkpoint = str(tmp_path / "run" / MODEL_FILE)
+    DHP_AGENT("example1", 2, checkpoint=checkpoint, **settings)
+    assert set(counted_around) == set(AROUND_PARTS)
+    with pytest.raises(ConfigError) as info:
+        DHP_AGENT("example1", 2, checkpoint=checkpoint, **{**settings, "phase": 0})
+    assert info.value.key == "model.checkpoint" and "carry 2 columns beside x" in str(info.value)
+
+
+class MyClockLabels:
+    """A user's labels of a phase-aware row: its own words, and a controller that reads no step k."""
+
+    steps = False
+
+    @staticmethod
+    def text(phase) -> str:
+        return f"my clock of {phase}"
+
+    @staticmethod
+    def note(value) -> str:
+        return f", my clock={value}"
+
+
+def test_what_the_labels_say_of_a_phase_aware_row_is_their_familys_member():
+    """The run's label, what the controller knows and the report's row of it ask COLUMN_LABELS."""
+    variant = COLUMN_LABELS.get("clock")
+    COLUMN_LABELS.unregister("clock")
+    COLUMN_LABELS.register("clock")(MyClockLabels)
+    try:
+        label = method_label("dhp_window", phase=3)
+        known = knows("dhp", phase=3)
+        cells = pd.DataFrame([{"controller": "dhp", "uncertainty": "", "algo.phase": "3", "knows": known}])
+        table = knows_table(cells)
+    finally:
+        COLUMN_LABELS.unregister("clock")
+        COLUMN_LABELS.register("clock")(variant)
+    assert label == "dhp/window, my clock of 3"
+    assert known == knows("dhp")  # no step k read: the samples alone
+    assert "| dhp, my clock=3 |" in table
+    assert method_label("dhp_window", phase=3) == "dhp/window, phase h=3 (F(k) periodic in k, one clock)"

@@ -9,13 +9,17 @@ name a trained controller here, so that ``algo=dhp_window`` never reads as plain
   (``none``), else its name (``expected``, ``worst_case``, ``ensemble``);
 - the *training delay schedule*: ``trained tau=2`` for one training delay, ``trained at each`` when
   every evaluation delay was also the training delay;
-- the *phase* (``algo.phase`` = h ≥ 1): ``phase h=3 (F(k) periodic in k, one clock)``, what a phase-aware
-  row assumes of the plant (:data:`PHASE_ASSUMPTION`).
+- what a window entry carries beside the state (``algo.phase``), as the member of :data:`COLUMN_LABELS`
+  says: nothing for the paper's, ``phase h=3 (F(k) periodic in k, one clock)`` for a phase-aware row
+  (registered by :mod:`dhp_torch.variants.phase_deploy`), which assumes :data:`PHASE_ASSUMPTION` of the
+  plant.
 
-Only plain strings in, plain strings out: the module imports nothing of the package.
+Only plain strings in, plain strings out: the module imports nothing of the package but its registry.
 """
 
 from __future__ import annotations
+
+from dhp_torch.core.registry import Family, columns_name
 
 WINDOW = "window"
 """``algo.state`` of the delay-window view (configs/algo/dhp_window.yaml)."""
@@ -37,9 +41,41 @@ DUAL_MODE_CHOICE = (
 """How the dual-mode law's settings of the tables were chosen (``experiments/terminal.py``)."""
 
 
+COLUMN_LABELS: Family = Family("algo.phase")
+"""What a run's labels say of the columns its window entries carry beside the state, by the name
+:func:`~dhp_torch.core.registry.columns_name` gives ``algo.phase`` (that of its member of
+:data:`~dhp_torch.dynamics.state.COLUMNS`). A member has
+
+- ``text(phase)``: its part of a controller's name ("": none);
+- ``steps``: whether such a controller reads the step k at run time (what it knows,
+  :func:`dhp_torch.report.records.knows`);
+- ``note(value)``: what the report's table of what each controller knows adds to the name of a row
+  that set ``algo.phase`` to ``value``."""
+
+
+@COLUMN_LABELS.register("none")
+class NoColumnLabels:
+    """The paper's window entry: its labels say nothing of it."""
+
+    steps = False
+
+    @staticmethod
+    def text(phase) -> str:
+        return ""
+
+    @staticmethod
+    def note(value) -> str:
+        return ""
+
+
+def columns_label(phase):
+    """The member of :data:`COLUMN_LABELS` for a set or recorded ``algo.phase``."""
+    return COLUMN_LABELS.get(columns_name(phase))
+
+
 def phase_text(phase: int | None) -> str:
     """``algo.phase`` as a label part: "" for a phase-blind controller, else ``phase h=3 (…)``."""
-    return f"phase h={int(phase)} (F(k) periodic in k, one clock)" if phase else ""
+    return columns_label(phase).text(phase)
 
 
 def critic_view(algo: str, state: str | None = None) -> str:

@@ -27,6 +27,16 @@ from dhp_torch.core.errors import ConfigError
 
 T = TypeVar("T")
 
+NO_COLUMNS = (0, None, "", "0", "None")
+"""Values of ``algo.phase`` (as a run sets or records it) that choose the paper's window entry."""
+
+
+def columns_name(phase) -> str:
+    """The member that ``algo.phase`` names in the families of what a window entry carries beside the
+    state (:data:`~dhp_torch.dynamics.state.COLUMNS`, :data:`~dhp_torch.core.labels.COLUMN_LABELS`):
+    ``none`` for 0 (or unset: :data:`NO_COLUMNS`), ``clock`` for h ≥ 1 harmonics."""
+    return "none" if phase in NO_COLUMNS else "clock"
+
 
 class Family(Generic[T]):
     """Named members of one kind of part, chosen by the config key ``key``.

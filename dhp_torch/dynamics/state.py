@@ -35,7 +35,7 @@ import torch
 
 from dhp_torch.config import ConfigError, boolean, integer, number, one_of
 from dhp_torch.core.constants import HARMONICS_MAX
-from dhp_torch.core.registry import Family
+from dhp_torch.core.registry import Family, columns_name
 
 KINDS = ("current", "window")
 
@@ -79,7 +79,7 @@ COLUMNS: Family = Family("algo.phase")
 
 def columns_of(phase: int):
     """The member of :data:`COLUMNS` for a view or a source of ``phase`` harmonics (0: the paper's)."""
-    return COLUMNS.get("clock" if phase else "none")
+    return COLUMNS.get(columns_name(phase))
 
 
 @COLUMNS.register("none")

@@ -28,6 +28,7 @@ PNG figures.
 
 from __future__ import annotations
 
+import dhp_torch.variants  # noqa: F401  (registers the research members whose labels the report reads)
 from dhp_torch.report.build import PAPER_CHOICES, ROW_MODES, build_report
 from dhp_torch.report.cli import main
 from dhp_torch.report.figures import convergence_curves, read_trajectory, write_figures

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from dhp_torch.core.labels import NO_UNCERTAINTY, critic_view, schedule_text
+from dhp_torch.core.labels import NO_UNCERTAINTY, columns_label, critic_view, schedule_text
 from dhp_torch.core.paper import FAILED
 from dhp_torch.report.jobs import INCOMPLETE, INVALID, UNKNOWN, Job
 from dhp_torch.report.markdown import COST_RULES, job_lists
@@ -277,15 +277,20 @@ def _wrap(text: str) -> str:
     return textwrap.fill(text, WIDTH, break_long_words=False, break_on_hyphens=False)
 
 
+def _given(cell: dict, key: str):
+    """The value a row set for the override ``key`` as text, ``None`` where it did not set it."""
+    value = str(cell.get(key, DEFAULT))
+    return None if value in (DEFAULT, "nan") else value
+
+
 def knows_table(cells: pd.DataFrame) -> str:
     """What each controller knows about the plant, once per short name."""
     rows = {}
     for cell in sorted(cells.to_dict("records"), key=lambda c: controller_key(c["controller"])):
         name = short_name(cell) + ("" if cell.get("uncertainty") in NO_UNCERTAINTY else
                                    f", {cell['uncertainty']}")  # fmt: skip
-        phase = str(cell.get("algo.phase", DEFAULT))
-        if phase not in (DEFAULT, "0", "", "nan", "None"):  # it also knows the steps k (algo.phase)
-            name += f", algo.phase={phase} (h chosen on the reported plant)"
+        phase = _given(cell, "algo.phase")
+        name += columns_label(phase).note(phase)  # it also knows the steps k (algo.phase)
         if str(cell.get("algo.action.per_delay", DEFAULT)).lower() == "true":  # … and τ(k) at run time
             name += ", algo.action.per_delay=true"
         if cell.get("controller") == "dual_mode" and not name.startswith("dual_mode"):  # a trained action

@@ -21,7 +21,7 @@ from fnmatch import fnmatch
 import numpy as np
 import pandas as pd
 
-from dhp_torch.core.labels import DUAL_MODE_CHOICE, PHASE_ASSUMPTION
+from dhp_torch.core.labels import DUAL_MODE_CHOICE, PHASE_ASSUMPTION, columns_label
 from dhp_torch.core.paper import PAPER, PAPER_OF_PLANT
 from dhp_torch.report.jobs import INVALID, UNKNOWN, Job, _num
 from dhp_torch.report.stats import iqm, iqm_interval, median_all
@@ -100,9 +100,10 @@ def knows(controller: str, uncertainty: str | None = None, phase: int = 0, sched
     the delay (``scheduled``: ``algo.action.per_delay``) τ(k) at run time."""
     if controller in ("dhp", "hdp") and uncertainty in ("expected", "worst_case"):
         return SAMPLES_AND_STRUCTURE
-    if controller in ("dhp", "hdp") and (phase or scheduled):
+    steps = columns_label(phase).steps  # it reads the step k at run time (a clock)
+    if controller in ("dhp", "hdp") and (steps or scheduled):
         return {(True, False): SAMPLES_AND_CLOCK, (False, True): SAMPLES_AND_DELAY}.get(
-            (bool(phase), scheduled), SAMPLES_CLOCK_AND_DELAY
+            (steps, scheduled), SAMPLES_CLOCK_AND_DELAY
         )
     return KNOWS.get(controller, UNKNOWN)
 

@@ -16,6 +16,7 @@ import torch
 from dhp_torch.analysis.closed_loop import phase_growth
 from dhp_torch.core.constants import PHASE_GROWTH_STEPS
 from dhp_torch.core.errors import ConfigError
+from dhp_torch.core.labels import COLUMN_LABELS
 from dhp_torch.dynamics.clock import CLOCK, at_steps, per_row
 from dhp_torch.dynamics.state import StateView
 from dhp_torch.models.identification import check_period
@@ -122,3 +123,21 @@ class ClockDeployment:
         """The check states with the clock of their steps at the member's ω."""
         omega = view.omega[0 if member is None else member]
         return np.concatenate((obs, np.cos(omega * steps)[:, None], np.sin(omega * steps)[:, None]), axis=1)
+
+
+@COLUMN_LABELS.register("clock")
+class ClockLabels:
+    """What the labels say of a phase-aware run: the member ``clock`` of
+    :data:`~dhp_torch.core.labels.COLUMN_LABELS`."""
+
+    steps = True
+
+    @staticmethod
+    def text(phase) -> str:
+        """``phase h=3 (F(k) periodic in k, one clock)``."""
+        return f"phase h={int(phase)} (F(k) periodic in k, one clock)"
+
+    @staticmethod
+    def note(value) -> str:
+        """The row's harmonics, chosen on the plant the report is of."""
+        return f", algo.phase={value} (h chosen on the reported plant)"
