@@ -1,8 +1,8 @@
 """Research variants beside the core, each a module that registers its members by name with the family
 the core looks up (:mod:`dhp_torch.core.registry`): the look-ahead costate (:mod:`.costate`), the
-phase-aware controllers (a clock, :mod:`.phase`) and the dual-mode law with its terminal set
-(:mod:`.terminal`). Importing this package registers them; the apps and the API do so before they read
-a config."""
+phase-aware controllers (a clock, :mod:`.phase`, and around the training :mod:`.phase_deploy`) and the
+dual-mode law with its terminal set (:mod:`.terminal`). Importing this package registers them; the apps,
+the API and the report do so before they read a config."""
 
 from __future__ import annotations
 
