@@ -40,6 +40,7 @@ FLOORS: dict[str, int] = {
     "data": 2,
     "dynamics.delays": 2,
     "dynamics.state": 2,
+    "dynamics.reads": 2,
     "models": 2,
     "dynamics.clock": 2,
     # What is built from them: algorithms, state sources, fits, identification, simulation,

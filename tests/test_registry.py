@@ -20,6 +20,7 @@ from dhp_torch.core.labels import COLUMN_LABELS, method_label
 from dhp_torch.core.registry import Family
 from dhp_torch.dynamics.clock import OMEGA_FIT, OMEGA_FITS, rotate
 from dhp_torch.dynamics.delays import ConstantDelay
+from dhp_torch.dynamics.reads import ACTION_READS
 from dhp_torch.dynamics.sampling import BoxStates
 from dhp_torch.dynamics.state import COLUMNS, build_state
 from dhp_torch.models import lm
@@ -196,11 +197,11 @@ AROUND_PARTS = (
 refusals, analysis, export."""
 
 
-def _counted(parts: tuple[str, ...]):
-    """A user's own phase-aware columns in place of the variant's: the same clock, counting which of
-    its ``parts`` the core called (the variant's member is put back after the test)."""
+def _counted(parts: tuple[str, ...], family: Family = COLUMNS, name: str = "clock"):
+    """A user's own member in place of the variant's (phase-aware columns: the clock): the same, counting
+    which of its ``parts`` the core called (the variant's member is put back after the test)."""
     calls = []
-    variant = COLUMNS.get("clock")
+    variant = family.get(name)
 
     def counting(name):
         def part(*args):
@@ -209,12 +210,12 @@ def _counted(parts: tuple[str, ...]):
 
         return staticmethod(part)
 
-    Counted = type("Counted", (variant,), {name: counting(name) for name in parts})
-    COLUMNS.unregister("clock")
-    COLUMNS.register("clock")(Counted)
+    Counted = type("Counted", (variant,), {part: counting(part) for part in parts})
+    family.unregister(name)
+    family.register(name)(Counted)
     yield calls
-    COLUMNS.unregister("clock")
-    COLUMNS.register("clock")(variant)
+    family.unregister(name)
+    family.register(name)(variant)
 
 
 @pytest.fixture
@@ -225,6 +226,18 @@ def counted_clock():
 @pytest.fixture
 def counted_around():
     yield from _counted(AROUND_PARTS)
+
+
+READS_PARTS = (
+    *("width", "action_input", "info", "gains", "lqr_start", "split", "delayed_of", "flat_delayed"),
+    "words",
+)
+"""What a member of ACTION_READS has."""
+
+
+@pytest.fixture
+def counted_reads():
+    yield from _counted(READS_PARTS, ACTION_READS, "delayed")
 
 
 def test_what_a_phase_aware_entry_carries_is_its_familys_member(counted_clock):
@@ -313,3 +326,19 @@ def test_what_the_labels_say_of_a_phase_aware_row_is_their_familys_member():
     assert known == knows("dhp")  # no step k read: the samples alone
     assert "| dhp, my clock=3 |" in table
     assert method_label("dhp_window", phase=3) == "dhp/window, phase h=3 (F(k) periodic in k, one clock)"
+
+
+def test_what_a_window_action_reads_beside_z_is_its_familys_member(counted_reads, tmp_path):
+    """The view's action input and record, the analysis's gains, the LQR start's refusal, ``predict``'s
+    input and the export ask ACTION_READS for ``algo.action_delayed``: a user's member is the one called."""
+    agent = DHP_AGENT("example1", 2, seed=0, state="window", action_delayed=True, **TINY_AGENT)
+    agent.learn(tmp_path / "run")
+    assert agent.view.info()["delayed"] is True and agent.view.reads.knows_delay
+    assert set(agent.analyze(**SMALL_ANALYSIS)["linearization"]["gains"]) == {"0", "1", "2"}
+    record = agent.export(tmp_path / "policy.pt", format="torchscript", unverified=True)
+    assert record["input"]["layout"].endswith("newest first, then the delayed state")
+    assert record["max_abs_error"] < 1e-10
+    assert agent.predict([0.0] * 8, unverified=True).shape == (1,)  # [z(k), x(k−τ(k))], b = 2
+    with pytest.raises(ConfigError, match=r"not algo\.action_delayed"):
+        check_start("lqr", agent.algorithm, True, True)
+    assert set(counted_reads) == set(READS_PARTS)

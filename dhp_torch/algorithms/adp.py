@@ -91,7 +91,7 @@ def weighed(critic: CriticNet | None, batch, knows: bool) -> tuple[Weighing, tor
 def knows_delay(algorithm: ADPAlgorithm) -> bool:
     """Whether the action knows τ(k) at run time: it reads x(k−τ(k)) (``algo.action_delayed``) or is
     scheduled on τ(k) (``algo.action.per_delay``); eq. (28) is then solved at each state's own τ(k)."""
-    return algorithm.view.delayed or algorithm.action_per_delay
+    return algorithm.view.reads.knows_delay or algorithm.action_per_delay
 
 
 class ADPAlgorithm(ABC):

@@ -171,11 +171,9 @@ def analyze(
     gains = None
     radius = view.columns.growth(agent, taus)  # a loop its columns make time-varying: along k
     if radius is None:
-        gains = (  # an action that reads x(k−τ) has a gain per delay
-            {t: linearize(agent.action, view, plant.n, t) for t in taus}
-            if view.delayed
-            else linearize(agent.action, view, plant.n)
-        )
+        gains = view.reads.gains(agent.action, view, plant.n, taus)  # one per delay if it reads x(k−τ)
+        if gains is None:
+            gains = linearize(agent.action, view, plant.n)
         radius = {"model": _radii(gains, model_matrices(agent), taus, window), "nominal": None}
         try:
             radius["nominal"] = _radii(gains, plant.nominal_linear(), taus, window)

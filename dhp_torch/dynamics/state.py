@@ -11,7 +11,8 @@ A training state is a window of the trajectory, newest first, with the delay tha
   With ``delayed`` (``algo.action_delayed``) the action reads [z(k), x(k−τ(k))]: the window and the
   state the delay picks from it, so it knows τ(k) at run time as the paper's action does. For one
   controller serving several delays, that lets its gain on the window depend on the delay through
-  the delayed block (u = K z + M x(k−τ)): the critic still sees z alone.
+  the delayed block (u = K z + M x(k−τ)): the critic still sees z alone. The view asks the member of
+  :data:`~dhp_torch.dynamics.reads.ACTION_READS` its ``delayed`` names (:mod:`dhp_torch.variants.delayed`).
 
 The next state inside the targets (26), (28) is the shifted window z(k+1) = [x̂(k+1), x(k), …, x(k−b+1)]
 with x̂(k+1) = model(x(k), x(k−τ(k)), u(k)); a view reads its own input off it. Shapes carry any leading
@@ -36,6 +37,7 @@ import torch
 from dhp_torch.config import ConfigError, boolean, integer, number, one_of
 from dhp_torch.core.constants import HARMONICS_MAX
 from dhp_torch.core.registry import Family, columns_name
+from dhp_torch.dynamics.reads import reads_of
 
 KINDS = ("current", "window")
 
@@ -245,6 +247,11 @@ class StateView(ABC):
         return columns_of(self.phase)
 
     @property
+    def reads(self):
+        """The member of :data:`~dhp_torch.dynamics.reads.ACTION_READS`: what the action reads beside z(k)."""
+        return reads_of(self.delayed)
+
+    @property
     def clock(self) -> int:
         """Columns beside the state in a window entry and at the end of each network's input (0 for
         the paper's view, the clock's 2 for a phase-aware one)."""
@@ -343,7 +350,7 @@ class WindowState(StateView):
 
     @property
     def action_in(self) -> int:
-        return self.critic_in + (self.n if self.delayed else 0)
+        return self.critic_in + self.reads.width(self)
 
     def window_input(self, window: torch.Tensor) -> torch.Tensor:
         """z(k) = [x(k), …, x(k−b)] flattened, without the clocks, ``(..., n(b+1))``."""
@@ -355,11 +362,10 @@ class WindowState(StateView):
         return self._with_clock(self.window_input(window), window)
 
     def action_input(self, window: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:
-        z = self.window_input(window)
-        return self._with_clock(torch.cat((z, self.physical(x_del)), dim=-1) if self.delayed else z, window)
+        return self._with_clock(self.reads.action_input(self, self.window_input(window), x_del), window)
 
     def info(self) -> dict:
-        return {**super().info(), "b": self.b, **({"delayed": True} if self.delayed else {})}
+        return {**super().info(), "b": self.b, **self.reads.info()}
 
 
 def build_state(

@@ -100,7 +100,7 @@ class ActionPolicy(torch.nn.Module):
             L = self.view.history_len + 1
             window = obs[:, : L * n].reshape(obs.shape[0], L, n)
             # x(k−τ(k)) after the window when the action reads it; else unread by the window view
-            x_del = obs[:, L * n :] if self.view.delayed else window[:, 0]
+            x_del = self.view.reads.flat_delayed(obs, window, L, n)
         window = columns.spread(window, extra)  # the view reads x(k)'s only: every entry carries them
         return at_delay(self.action, self.view.action_input(window, x_del), tau) * self.mask
 
@@ -121,10 +121,7 @@ def layout(view, scheduled: bool = False) -> str:
     tail = view.columns.obs_words(view) + (", then tau(k)" if scheduled else "")
     if view.history_len == 0:
         return "[x(k), x(k-tau(k))]" + tail
-    window = f"x(k), x(k-1), ..., x(k-{view.history_len})"
-    if view.delayed:
-        return f"[{window}, x(k-tau(k))] newest first, then the delayed state" + tail
-    return f"[{window}] newest first" + tail
+    return view.reads.words(f"x(k), x(k-1), ..., x(k-{view.history_len})") + tail
 
 
 def check_states(agent, count: int = CHECK_STATES, seed: int = 0) -> np.ndarray:

@@ -218,10 +218,10 @@ def policy_inputs(x: Any, x_del: Any, n: int, view, members: int) -> tuple[torch
     ``(b+1, n)`` newest first or flattened ``((b+1)·n,)``, or a batch of either; when its action also
     reads x(k−τ(k)) (``delayed``), with ``x_del`` beside it or appended, [z(k), x(k−τ(k))]
     ``((b+2)·n,)``. An ensemble's ``members`` each see the whole batch. A non-finite or misshapen input
-    is a ValueError. ``view``: the controller's :class:`~dhp_torch.dynamics.state.StateView` (its b,
-    ``delayed``).
+    is a ValueError. ``view``: the controller's :class:`~dhp_torch.dynamics.state.StateView` (its b, and
+    what its action reads beside z(k), its member of :data:`~dhp_torch.dynamics.reads.ACTION_READS`).
     """
-    b, delayed = view.history_len, view.delayed
+    b, reads = view.history_len, view.reads
     x = torch.as_tensor(_finite_array(x, "x"))
     if x_del is not None:
         x_del = _finite_array(x_del, "x_del")
@@ -238,24 +238,14 @@ def policy_inputs(x: Any, x_del: Any, n: int, view, members: int) -> tuple[torch
         window, single = x.unsqueeze(-2), x.ndim == 1
     else:
         L = b + 1
-        if delayed and x_del is None:
-            if x.shape[-1] != (L + 1) * n:
-                want = f"[z(k), x(k−τ(k))] of {(L + 1) * n} entries, or z(k) and x_del"
-                raise ValueError(f"the window view with the delayed state reads {want}, got {tuple(x.shape)}")
-            x, x_del = x[..., : L * n], x[..., L * n :]
+        x, x_del = reads.split(x, x_del, L, n)  # [z(k), x(k−τ(k))] where the action reads it
         if x.shape[-1] == L * n and (x.ndim == 1 or x.shape[-2] != L):
             x = x.unflatten(-1, (L, n))
         if x.ndim not in (2, 3) or tuple(x.shape[-2:]) != (L, n):
             want = f"z(k) = [x(k), …, x(k−{b})]: ({L}, {n}) or ({L * n},)"
             raise ValueError(f"the window view reads {want}, got {tuple(x.shape)}")
         window, single = x, x.ndim == 2
-        if delayed:
-            x_del = torch.as_tensor(np.asarray(x_del, dtype=np.float64))
-            if tuple(x_del.shape) != (*window.shape[:-2], n):
-                shapes = f"{tuple(window.shape)}, {tuple(x_del.shape)}"
-                raise ValueError(f"x_del must be x(k−τ(k)) of each window, (n={n},) per state, got {shapes}")
-        else:
-            x_del = window[..., 0, :]  # unread by the window view
+        x_del = reads.delayed_of(window, x_del, n)
     window, x_del = window.reshape(-1, *window.shape[-2:]), x_del.reshape(-1, n)
     if members > 1:
         window, x_del = window.repeat(members, 1, 1), x_del.repeat(members, 1)

@@ -52,10 +52,8 @@ def check_start(start: str, algorithm, critic_linear: bool, action_linear: bool)
         problem = f"is DHP's (a critic of λ = ∂V/∂z); algo {algorithm.name} has a critic of V"
     elif not (critic_linear and action_linear):
         problem = "needs linear parts in critic and action (algo.critic.linear, algo.action.linear true)"
-    elif view.delayed:
-        problem = "is for the window view's plain action (not algo.phase, not algo.action_delayed)"
     else:
-        problem = view.columns.lqr_start(view)
+        problem = view.reads.lqr_start() or view.columns.lqr_start(view)
     if problem:
         raise ConfigError("algo.start", f"lqr {problem}")
     return start

@@ -7,6 +7,7 @@ the API and the report do so before they read a config."""
 from __future__ import annotations
 
 from dhp_torch.variants import costate as costate
+from dhp_torch.variants import delayed as delayed
 from dhp_torch.variants import per_delay as per_delay
 from dhp_torch.variants import phase as phase
 from dhp_torch.variants import terminal as terminal
