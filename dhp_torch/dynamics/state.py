@@ -11,7 +11,8 @@ A training state is a window of the trajectory, newest first, with the delay tha
   With ``delayed`` (``algo.action_delayed``) the action reads [z(k), x(k−τ(k))]: the window and the
   state the delay picks from it, so it knows τ(k) at run time as the paper's action does. For one
   controller serving several delays, that lets its gain on the window depend on the delay through
-  the delayed block (u = K z + M x(k−τ)): the critic still sees z alone.
+  the delayed block (u = K z + M x(k−τ)): the critic still sees z alone. The view asks the member of
+  :data:`~dhp_torch.dynamics.reads.ACTION_READS` its ``delayed`` names (:mod:`dhp_torch.variants.delayed`).
 
 The next state inside the targets (26), (28) is the shifted window z(k+1) = [x̂(k+1), x(k), …, x(k−b+1)]
 with x̂(k+1) = model(x(k), x(k−τ(k)), u(k)); a view reads its own input off it. Shapes carry any leading
@@ -30,11 +31,13 @@ import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 
 from dhp_torch.config import ConfigError, boolean, integer, number, one_of
 from dhp_torch.core.constants import HARMONICS_MAX
-from dhp_torch.core.registry import Family
+from dhp_torch.core.registry import Family, columns_name
+from dhp_torch.dynamics.reads import reads_of
 
 KINDS = ("current", "window")
 
@@ -59,12 +62,26 @@ COLUMNS: Family = Family("algo.phase")
   needs;
 - ``draw(generators, shape)``: what fixes the columns of drawn training windows, drawn per member
   generator with them (``None``: nothing), and ``attach(window, drawn, omega)``: those windows
-  ``(E, B, L, n)`` with their columns."""
+  ``(E, B, L, n)`` with their columns;
+- ``network_args(view)``: what the networks are built with for the columns, and
+  ``check_model(view, model, checkpoint)``: a checkpoint's model refused unless it reads the columns
+  exactly as the view does; ``model_states(model, x, k)``: the plant's states at steps k as the model
+  reads them, and ``check_linear(model)``: refuses a model without one time-invariant linearisation;
+- ``check_costate(view, costate, own)``, ``lqr_start(view)`` (the reason the LQR start cannot serve
+  the view, ``None``: it can) and ``precheck(plant, generators, settings, omega)``: what the columns
+  refuse, the last before a training writes a file;
+- ``growth(agent, taus)``: the analysis of a loop the columns make time-varying (``None``: it is
+  time-invariant, the core's spectral radii serve);
+- for an exported action (:mod:`dhp_torch.exporting.policy`): ``split_obs(view, obs)`` the flat
+  observation and the columns it ends with, ``spread(window, extra)`` a window with them,
+  ``export_all(view, members)`` refuses exporting every member at once, ``obs_words(view)`` and
+  ``metadata(view, member)`` what the file says of them, ``check_steps(count)`` the steps k of the
+  check states and ``check_obs(view, obs, steps, member)`` those states with their columns."""
 
 
 def columns_of(phase: int):
     """The member of :data:`COLUMNS` for a view or a source of ``phase`` harmonics (0: the paper's)."""
-    return COLUMNS.get("clock" if phase else "none")
+    return COLUMNS.get(columns_name(phase))
 
 
 @COLUMNS.register("none")
@@ -125,6 +142,71 @@ class NoColumns:
     def attach(window: torch.Tensor, drawn, omega) -> torch.Tensor:
         return window
 
+    @staticmethod
+    def network_args(view: StateView) -> dict:
+        return {}
+
+    @staticmethod
+    def check_model(view: StateView, model, checkpoint: str) -> None:
+        if model.columns is not NoColumns:
+            raise ConfigError(
+                "model.checkpoint",
+                f"{checkpoint} holds a model whose states carry {model.columns.width} columns beside x "
+                f"({model.spec()}); this run's carry none (the model must read them exactly as the run)",
+            )
+
+    @staticmethod
+    def model_states(model, x: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+        return x
+
+    @staticmethod
+    def check_linear(model) -> None:
+        pass
+
+    @staticmethod
+    def check_costate(view: StateView, costate: str, own: str) -> None:
+        pass
+
+    @staticmethod
+    def lqr_start(view: StateView) -> None:
+        return None
+
+    @staticmethod
+    def precheck(plant, generators, settings, omega) -> None:
+        pass
+
+    @staticmethod
+    def growth(agent, taus: list[int]) -> None:
+        return None
+
+    @staticmethod
+    def split_obs(view: StateView, obs: torch.Tensor) -> tuple[torch.Tensor, None]:
+        return obs, None
+
+    @staticmethod
+    def spread(window: torch.Tensor, extra) -> torch.Tensor:
+        return window
+
+    @staticmethod
+    def export_all(view: StateView, members: int) -> None:
+        pass
+
+    @staticmethod
+    def obs_words(view: StateView) -> str:
+        return ""
+
+    @staticmethod
+    def metadata(view: StateView, member: int) -> dict[str, str]:
+        return {}
+
+    @staticmethod
+    def check_steps(count: int) -> np.ndarray:
+        return np.zeros(count, dtype=int)
+
+    @staticmethod
+    def check_obs(view: StateView, obs: np.ndarray, steps: np.ndarray, member: int | None) -> np.ndarray:
+        return obs
+
 
 def delayed(window: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
     """x(k−τ(k)) = ``window[..., τ, :]`` per state: ``(..., L, n)``, ``(...,)`` → ``(..., n)``."""
@@ -163,6 +245,11 @@ class StateView(ABC):
     def columns(self):
         """The member of :data:`COLUMNS` that says what an entry carries beside the state."""
         return columns_of(self.phase)
+
+    @property
+    def reads(self):
+        """The member of :data:`~dhp_torch.dynamics.reads.ACTION_READS`: what the action reads beside z(k)."""
+        return reads_of(self.delayed)
 
     @property
     def clock(self) -> int:
@@ -263,7 +350,7 @@ class WindowState(StateView):
 
     @property
     def action_in(self) -> int:
-        return self.critic_in + (self.n if self.delayed else 0)
+        return self.critic_in + self.reads.width(self)
 
     def window_input(self, window: torch.Tensor) -> torch.Tensor:
         """z(k) = [x(k), …, x(k−b)] flattened, without the clocks, ``(..., n(b+1))``."""
@@ -275,11 +362,10 @@ class WindowState(StateView):
         return self._with_clock(self.window_input(window), window)
 
     def action_input(self, window: torch.Tensor, x_del: torch.Tensor) -> torch.Tensor:
-        z = self.window_input(window)
-        return self._with_clock(torch.cat((z, self.physical(x_del)), dim=-1) if self.delayed else z, window)
+        return self._with_clock(self.reads.action_input(self, self.window_input(window), x_del), window)
 
     def info(self) -> dict:
-        return {**super().info(), "b": self.b, **({"delayed": True} if self.delayed else {})}
+        return {**super().info(), "b": self.b, **self.reads.info()}
 
 
 def build_state(
