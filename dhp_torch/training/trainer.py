@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -214,14 +215,8 @@ class ADPTrainer:
         self.model_plant = ModelPlant(model, plant)
         seeds = list(seeds) if seeds is not None else [None] * E
         self.verify = verify or VerifySettings()
-        self.verifier = Verifier(
-            self.model_plant,
-            delay,
-            self.view.history_len,
-            seeds,
-            self.verify,
-            reference=lambda: None if phased else sizing_lqr(plant, delay.bound),
-        )
+        ref = None if phased else functools.partial(sizing_lqr, plant, delay.bound)  # for its reasons
+        self.verifier = Verifier(self.model_plant, delay, self.view.history_len, seeds, self.verify, ref)
         self.book = MemberBook(action, critic, seeds, self.verify)
         self.fit_step = FitStep(algorithm, plant.box_x, s, self.book)
 
@@ -255,9 +250,7 @@ class ADPTrainer:
         ``resume``: a :meth:`state_dict` of an interrupted run of this same training; the iteration goes
         on from the iteration after the last complete one, as if it had never stopped.
         """
-        if self.settings.i_max is None:  # sized from the plant (its box's record, else the same fit)
-            self.budget = iteration_budget(self.plant, self.delay.bound)
-            self.settings = dataclasses.replace(self.settings, i_max=self.budget["i_max"])
+        self.settings, self.budget = budgeted(self.settings, self.plant, self.delay.bound)
         s = self.settings
         start = time.perf_counter()
         self.critic_i: CriticNet | None = None  # V_0 = 0
@@ -386,14 +379,7 @@ class ADPTrainer:
     def save(self, out_dir: str | Path) -> None:
         """networks.pt, resume.pt and training.json as they stand (atomic: a crash leaves the last good
         ones; resume.pt lets ``resume=true`` go on from here)."""
-        out_dir = Path(out_dir)
-        meta = {
-            "algo": self.algo.name,
-            "plant": self.plant.name,
-            "iterations": [len(m.iterations) for m in self.result.members],
-            "state": self.view.info(),
-            "seeds": [m.seed for m in self.result.members],
-        }
+        out_dir, meta = Path(out_dir), networks_meta(self)
         save_networks(
             out_dir / NETWORKS_FILE, model=self.model, critic=self.critic, action=self.action, meta=meta
         )
@@ -412,6 +398,26 @@ class ADPTrainer:
         out.update({"i_max_sized": self.budget} if self.budget is not None else {})
         out.update({"start": self.start_record} if self.start_record is not None else {})  # V_0 ≠ 0 only
         return self.book.summary(out)
+
+
+def budgeted(settings: TrainerSettings, plant: Plant, b: int) -> tuple[TrainerSettings, dict | None]:
+    """``settings`` with i_max sized from the plant when it has none
+    (:func:`~dhp_torch.dynamics.operating_box.iteration_budget`), and that budget (``None``: given)."""
+    if settings.i_max is not None:
+        return settings, None
+    budget = iteration_budget(plant, b)
+    return dataclasses.replace(settings, i_max=budget["i_max"]), budget
+
+
+def networks_meta(trainer: ADPTrainer) -> dict:
+    """What networks.pt records beside the weights: the algorithm, plant, view, seeds and iterations."""
+    return {
+        "algo": trainer.algo.name,
+        "plant": trainer.plant.name,
+        "iterations": [len(m.iterations) for m in trainer.result.members],
+        "state": trainer.view.info(),
+        "seeds": [m.seed for m in trainer.result.members],
+    }
 
 
 def critic_values(trainer: ADPTrainer) -> list[float] | None:
