@@ -32,6 +32,7 @@ from dhp_torch.dynamics.delays import DelaySchedule
 from dhp_torch.dynamics.state import build_state, delayed, given_omega, shift
 from dhp_torch.models.ensemble import ModelEnsemble
 from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet, at_delay
+from dhp_torch.models.parts import ONE
 from dhp_torch.plants import Plant
 
 
@@ -79,12 +80,12 @@ class Weighing:
 
 
 def weighed(critic: CriticNet | None, batch, knows: bool) -> tuple[Weighing, torch.Tensor, torch.Tensor]:
-    """The weighing of eq. (28) and the batch's windows and delays it weighs u(k) at: each state at its
-    own τ(k) (:class:`Weighing`), or, for a critic with a linear part per delay (``critic.delays``)
-    beside an action that does not know τ(k), each state under every one of the critic's delays
-    (:data:`WEIGHINGS` ``over_delays``)."""
-    delays = getattr(critic, "delays", None)
-    over = Weighing() if delays is None or knows else WEIGHINGS.get("over_delays")(delays)
+    """The weighing of eq. (28) and the batch's windows and delays it weighs u(k) at, as the critic's
+    linear parts (:data:`~dhp_torch.models.parts.LINEAR_PARTS`) weigh beside an action that knows τ(k)
+    or not: each state at its own τ(k) (:class:`Weighing`, the core's), or, for a critic with a linear
+    part per delay beside an action that does not know τ(k), each state under every one of the
+    critic's delays (:data:`WEIGHINGS` ``over_delays``). A user's critic module has one linear part."""
+    over = getattr(critic, "parts", ONE).weighing(knows) or Weighing()
     return over, *over.states(batch.window.detach(), batch.tau)
 
 

@@ -47,6 +47,7 @@ from dhp_torch.config import (
 from dhp_torch.core.artifacts import atomic_write
 from dhp_torch.core.verdict import require_verified
 from dhp_torch.models.networks import at_delay
+from dhp_torch.models.parts import ONE
 from dhp_torch.pipeline.evaluate import require_trained
 
 log = logging.getLogger(__name__)
@@ -84,7 +85,7 @@ class ActionPolicy(torch.nn.Module):
         super().__init__()
         self.action, self.view, self.n = action, view, view.n
         self.members = action.members
-        self.scheduled = getattr(action, "delays", None) is not None  # obs ends with τ(k)
+        self.scheduled = getattr(action, "parts", ONE).reads_delay  # obs ends with τ(k)
         mask = torch.tensor(fitted, dtype=torch.float64).reshape(-1, 1, 1) if self.members > 1 else None
         self.register_buffer("mask", mask if mask is not None else torch.tensor(float(fitted[0])))
 
@@ -268,7 +269,7 @@ def _metadata(agent, record: dict) -> dict[str, str]:
         "status": str(record["member_status"]["status"]),  # the exported member's, not the run's
         "run_status": str(training.get("status")),
         **agent.view.columns.metadata(agent.view, record["member"] if record["member"] != "all" else 0),
-        **({"delays": ",".join(map(str, agent.action.delays))} if agent.action.delays is not None else {}),
+        **getattr(agent.action, "parts", ONE).metadata(),  # a gain per delay: the delays
     }
 
 
@@ -357,16 +358,15 @@ def _check(agent, path: Path, format: str, member: int | None, dtype: str) -> fl
     clock appended), a file scheduled on the delay's among the listed delays (τ(k) appended last)."""
     obs, columns = check_states(agent), agent.view.columns
     steps = columns.check_steps(len(obs))
-    delays = agent.action.delays
-    taus = np.resize(np.asarray(delays if delays is not None else [0]), len(obs))
+    parts = getattr(agent.action, "parts", ONE)  # how many linear parts: the delays to check at
+    taus = parts.check_taus(len(obs))
     want = np.asarray(agent.predict(obs[:1], k=0, tau=int(taus[0]), unverified=True))  # shape: (…, 1, m)
     want = np.zeros((*want.shape[:-2], len(obs), want.shape[-1]))
     for k, tau in sorted(set(zip(steps.tolist(), taus.tolist(), strict=True))):
         rows = (steps == k) & (taus == tau)
         want[..., rows, :] = agent.predict(obs[rows], k=int(k), tau=int(tau), unverified=True)
     obs = columns.check_obs(agent.view, obs, steps, member)
-    if delays is not None:
-        obs = np.concatenate((obs, taus[:, None].astype(np.float64)), axis=1)
+    obs = parts.check_obs(obs, taus)
     if agent.members > 1 and member is not None:
         want = want[member]
     x = obs.astype(np.float32 if dtype == "float32" else np.float64)

@@ -92,7 +92,7 @@ def _forward(
 
 def _features(net: TanhNet, X: torch.Tensor, tau: torch.Tensor | None) -> torch.Tensor | None:
     """Φ of the linear part at X (``None``: no linear part, or X itself, which X̃ then begins with)."""
-    apart = net.delays is not None or not net.features.identity or net.delayed_n  # Φ is not X̃'s head
+    apart = net.parts.reads_delay or not net.features.identity or net.delayed_n  # Φ is not X̃'s head
     return net.linear_features(X, tau) if net.linear and apart else None
 
 

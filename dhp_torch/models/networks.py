@@ -29,6 +29,7 @@ from dhp_torch.config import ConfigError, boolean, integer, number
 from dhp_torch.core.constants import DTYPE
 from dhp_torch.dynamics.state import columns_of
 from dhp_torch.models.features import features_of
+from dhp_torch.models.parts import LINEAR_PARTS, parts_name, parts_of
 
 
 class TanhNet(nn.Module):
@@ -51,10 +52,11 @@ class TanhNet(nn.Module):
         ``hidden`` < n(b+1) units cannot represent (its linearisation wᵀ diag(1 − tanh²(b)) vᵀ has rank
         ≤ hidden); the linear part carries it and the tanh units the nonlinearity.
     delays
-        With ``linear``: one linear part per delay of this list, F̂(X, τ) = L_τᵀ X + (eq. (23)
-        anchored), the tanh layer shared; :meth:`forward` then needs each row's τ(k). L is stored as
-        ``(members, len(delays)·in, out)``, the block of τ's position in ``delays``; a τ not in the list
-        takes the nearest listed one.
+        ``None``: one linear part. A list: the delays of the member of
+        :data:`~dhp_torch.models.parts.LINEAR_PARTS` that says how many linear parts the network holds
+        (:attr:`parts`): with ``linear``, one per delay of this list, F̂(X, τ) = L_τᵀ X + (eq. (23)
+        anchored), the tanh layer shared (:mod:`dhp_torch.variants.per_delay`); :meth:`forward` then
+        needs each row's τ(k).
     phase
         Harmonics h ≥ 1 of a phase-aware network (:mod:`dhp_torch.variants.phase`; 0: none). It chooses
         the member of :data:`~dhp_torch.models.features.FEATURES` that says what the linear part
@@ -100,31 +102,24 @@ class TanhNet(nn.Module):
         for p in self.parameters():
             nn.init.uniform_(p, -init, init)
         self.linear = linear or self.features.linear
-        self.delays = _delay_list(delays, self.linear)
-        blocks = 1 if self.delays is None else len(self.delays)
-        rows = blocks * self.features.width(self.in_dim)
+        self.parts = parts_of(delays, self.linear)
+        rows = self.parts.blocks * self.features.width(self.in_dim)
         self.l = nn.Parameter(torch.zeros(E, rows, self.out_dim, dtype=DTYPE)) if self.linear else None
 
     def linear_features(self, X: torch.Tensor, tau: torch.Tensor | None = None) -> torch.Tensor:
-        """What the linear part multiplies: Φ(X) of :attr:`features` (X itself for the paper's), or with
-        ``delays`` the block vector that holds Φ(X) in τ(k)'s block and zeros elsewhere (``(..., in)``,
-        ``(...)`` → ``(..., len(delays)·width)``)."""
-        X = self.features.features(X)
-        if self.delays is None:
-            return X
-        if tau is None:
-            raise ValueError("a critic with a linear part per delay needs each state's tau(k)")
-        listed = torch.as_tensor(self.delays, dtype=torch.long)
-        slot = (tau.to(torch.long).unsqueeze(-1) - listed).abs().argmin(-1)  # nearest listed delay
-        if slot.ndim < X.ndim - 1:  # one τ per row of every member
-            slot = slot.expand(X.shape[:-1])
-        onehot = (slot.unsqueeze(-1) == torch.arange(len(self.delays))).to(X.dtype)  # (ONNX-exportable)
-        return (onehot.unsqueeze(-1) * X.unsqueeze(-2)).flatten(-2)
+        """What the linear part multiplies: Φ(X) of :attr:`features` (X itself for the paper's), as
+        :attr:`parts` lays it out for τ(k) (``(..., in)``, ``(...)`` → ``(..., blocks·width)``)."""
+        return self.parts.features(self.features.features(X), tau)
+
+    @property
+    def delays(self) -> tuple[int, ...] | None:
+        """The delays of :attr:`parts`' linear parts (``None``: one linear part)."""
+        return self.parts.delays
 
     @property
     def reads_delay(self) -> bool:
-        """Whether :meth:`forward` needs each row's τ(k) (a linear part per delay, or ``delayed_n``)."""
-        return self.delays is not None or self.delayed_n > 0
+        """Whether :meth:`forward` needs each row's τ(k) (:attr:`parts`' say, or ``delayed_n``)."""
+        return self.parts.reads_delay or self.delayed_n > 0
 
     def hidden_features(self, X: torch.Tensor, tau: torch.Tensor | None = None) -> torch.Tensor:
         """What the tanh layer reads: X, or with ``delayed_n`` = n the pair [x(k), x(k−τ(k))] of the
@@ -175,7 +170,7 @@ class TanhNet(nn.Module):
             "bias": self.bias,
             "members": self.members,
             **({"linear": True} if self.linear else {}),
-            **({"delays": list(self.delays), "per_delay": True} if self.delays is not None else {}),
+            **self.parts.spec(),
             **({"phase": self.phase} if self.phase else {}),
             **({"delayed_n": self.delayed_n} if self.delayed_n else {}),
         }
@@ -239,11 +234,9 @@ def _omegas(omega, members: int) -> tuple[float, ...]:
 
 
 def _per_delay(per_delay: bool, delays: Sequence[int] | None) -> Sequence[int] | None:
-    """The ``delays`` of a critic's or an action's ``per_delay`` setting (``None`` when it is off)."""
-    per_delay = boolean(per_delay, ".per_delay")
-    if per_delay and delays is None:
-        raise ConfigError(".per_delay", "needs the training schedule's delays (built by the pipeline)")
-    return delays if per_delay else None
+    """The ``delays`` of a critic's or an action's ``per_delay`` setting, as the member of
+    :data:`~dhp_torch.models.parts.LINEAR_PARTS` it names gives them (``None``: one linear part)."""
+    return LINEAR_PARTS.get(parts_name(boolean(per_delay, ".per_delay"))).from_per_delay(delays)
 
 
 HIDDEN_INPUTS = ("window", "delayed")
@@ -271,20 +264,6 @@ def _delayed_n(delayed_n: int, in_dim: int, linear: bool) -> int:
         problem = f"delayed needs a window of n={n}-vectors, b ≥ 1; got {in_dim} inputs"
         raise ConfigError(".hidden_input", problem)
     return n
-
-
-def _delay_list(delays: Sequence[int] | None, linear: bool) -> tuple[int, ...] | None:
-    """The checked ``delays`` of a linear part per delay (``None``: one linear part)."""
-    if delays is None:
-        return None
-    if not linear:
-        raise ConfigError(".per_delay", "a linear part per delay needs .linear=true")
-    if isinstance(delays, str) or not hasattr(delays, "__len__") or len(delays) == 0:
-        raise ConfigError(".per_delay", f"expected a non-empty list of delays, got {delays!r}")
-    listed = tuple(integer(t, ".per_delay", minimum=0) for t in delays)
-    if len(set(listed)) != len(listed) or list(listed) != sorted(listed):
-        raise ConfigError(".per_delay", f"expected distinct delays in increasing order, got {list(listed)}")
-    return listed
 
 
 class ModelNet(TanhNet):
@@ -352,7 +331,8 @@ class CriticNet(TanhNet):
     ``linear``: a linear part beside the tanh layer (:class:`TanhNet`; ``algo.critic.linear``).
     ``per_delay``: one linear part per delay of the training schedule (``delays``, its distinct values,
     given by the pipeline), so that λ̂(z, τ) is the costate of a plant whose delay stays τ: the critic
-    of a controller trained for a delay range (``algo.critic.per_delay``).
+    of a controller trained for a delay range (``algo.critic.per_delay``, the member ``per_delay`` of
+    :data:`~dhp_torch.models.parts.LINEAR_PARTS`).
     ``hidden_input``: ``window`` (the tanh layer reads all of the input) or ``delayed`` (a window
     critic with a linear part: the tanh layer reads [x(k), x(k−τ(k))] only, ``n`` the state size,
     given by the pipeline; :class:`TanhNet`'s ``delayed_n``).

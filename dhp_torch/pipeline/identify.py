@@ -25,6 +25,7 @@ from dhp_torch.dynamics.state import WindowState
 from dhp_torch.models.ensemble import ModelEnsemble
 from dhp_torch.models.identification import IdentificationSettings, identify_model
 from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet, TanhNet
+from dhp_torch.models.parts import LINEAR_PARTS, parts_name
 from dhp_torch.pipeline.save import save_model
 from dhp_torch.plants import DataPlant, Plant
 from dhp_torch.runs.checkpoint import MODEL_FILE, NETWORKS_FILE, load_model, load_networks
@@ -61,12 +62,9 @@ def build_networks(
     identified model for every member), and checked against ``algo.uncertainty=ensemble``'s K.
     """
     view, nets = algorithm.view, []
-    critic_extra = {}
     clock = view.columns.network_args(view)  # the networks of a view with columns (algo.phase)
-    if specs.critic.get("per_delay") is True:  # one linear part per delay of the training schedule
-        if algorithm.name != "dhp":
-            raise ConfigError("algo.critic.per_delay", f"is for DHP's critic (λ̂), not {algorithm.name}'s")
-        critic_extra = {"delays": algorithm.delays}
+    critic_parts = LINEAR_PARTS.get(parts_name(specs.critic.get("per_delay")))  # how many linear parts
+    critic_extra = critic_parts.network_args(algorithm, "critic")
     if specs.critic.get("hidden_input", "window") == "delayed":  # the tanh layer on [x(k), x(k−τ(k))]
         if algorithm.name != "dhp":
             raise ConfigError("algo.critic.hidden_input", f"is for DHP's critic (λ̂), not {algorithm.name}'s")
@@ -74,12 +72,8 @@ def build_networks(
             problem = "delayed is for a window critic with a linear part (algo.state=window, .linear=true)"
             raise ConfigError("algo.critic.hidden_input", problem)
         critic_extra["n"] = plant.n
-    action_delays = {}
-    if specs.action.get("per_delay") is True:  # a gain scheduled on τ(k), read at run time
-        if algorithm.name != "dhp":
-            raise ConfigError("algo.action.per_delay", f"is for DHP's action, not {algorithm.name}'s")
-        action_delays = {"delays": algorithm.delays}
-        algorithm.action_per_delay = True
+    action_parts = LINEAR_PARTS.get(parts_name(specs.action.get("per_delay")))  # a gain per τ(k)?
+    action_delays = action_parts.network_args(algorithm, "action")
     for s in seeds:
         torch.manual_seed(s)
         critic = instantiate_checked(

@@ -25,6 +25,7 @@ from omegaconf import OmegaConf
 
 from dhp_torch.config import ERROR_FILE
 from dhp_torch.core.artifacts import read_json
+from dhp_torch.models.parts import LINEAR_PARTS, parts_name
 
 UNKNOWN = "unknown"
 INVALID = "invalid config"
@@ -299,11 +300,12 @@ def _setting_from_hydra(job: Path) -> dict:
 
 
 def _scheduled(law: dict, given: dict) -> bool:
-    """Whether a trained controller's action has a gain per delay (``algo.action.per_delay``)."""
+    """Whether a trained controller's action reads τ(k) at run time, as the member of
+    :data:`~dhp_torch.models.parts.LINEAR_PARTS` its ``algo.action.per_delay`` names says."""
     action = law.get("action")
     value = action.get("per_delay") if isinstance(action, dict) else None
     value = given.get("algo.action.per_delay") if value is None else value
-    return value is True or str(value).lower() == "true"
+    return LINEAR_PARTS.get(parts_name(value is True or str(value).lower() == "true")).reads_delay
 
 
 def _state_of(training: object) -> str | None:

@@ -20,6 +20,7 @@ import pandas as pd
 
 from dhp_torch.core.labels import NO_UNCERTAINTY, columns_label, critic_view, schedule_text
 from dhp_torch.core.paper import FAILED
+from dhp_torch.models.parts import LINEAR_PARTS, parts_name
 from dhp_torch.report.jobs import INCOMPLETE, INVALID, UNKNOWN, Job
 from dhp_torch.report.markdown import COST_RULES, job_lists
 from dhp_torch.report.records import BOUND, DEFAULT, _natural, _text, controller_key, row_key
@@ -291,8 +292,8 @@ def knows_table(cells: pd.DataFrame) -> str:
                                    f", {cell['uncertainty']}")  # fmt: skip
         phase = _given(cell, "algo.phase")
         name += columns_label(phase).note(phase)  # it also knows the steps k (algo.phase)
-        if str(cell.get("algo.action.per_delay", DEFAULT)).lower() == "true":  # … and τ(k) at run time
-            name += ", algo.action.per_delay=true"
+        per_delay = str(cell.get("algo.action.per_delay", DEFAULT)).lower() == "true"
+        name += LINEAR_PARTS.get(parts_name(per_delay)).action_note  # … and τ(k) at run time (a gain per τ)
         if cell.get("controller") == "dual_mode" and not name.startswith("dual_mode"):  # a trained action
             name += ", eval.dual_mode"  # … with its model's local law near the origin
         rows.setdefault(name, cell["knows"])

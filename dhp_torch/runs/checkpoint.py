@@ -21,6 +21,7 @@ from dhp_torch.dynamics.delays import DelaySchedule
 from dhp_torch.dynamics.state import CurrentState, StateView, check_window, from_info
 from dhp_torch.models.ensemble import ModelEnsemble
 from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet, TanhNet, at_delay
+from dhp_torch.models.parts import LINEAR_PARTS, parts_name
 from dhp_torch.plants import Plant
 
 NETWORKS_FILE = "networks.pt"
@@ -97,8 +98,8 @@ def _net(cls: type[TanhNet], entry: dict, where: str = "", key: str = "controlle
             else:
                 sizes = spec["in_dim"], spec["out_dim"], spec["hidden"], spec.get("bias", True)
                 linear = {"linear": True} if spec.get("linear") is True else {}  # a linear part
-                if spec.get("per_delay") is True:  # … one per delay (a critic's or an action's)
-                    linear |= {"per_delay": True, "delays": spec.get("delays")}
+                parts = LINEAR_PARTS.get(parts_name(spec.get("per_delay")))  # … how many (one per delay)
+                linear |= parts.spec_args(spec)
                 if "phase" in spec:  # a phase-aware network: its scheduled linear part is implied
                     linear |= {"phase": spec["phase"]}
                 if "delayed_n" in spec:  # a critic whose tanh layer reads [x(k), x(k−τ(k))]
@@ -176,7 +177,7 @@ class NetworkController(Controller):
         self.name = name
         self.fitted = [True] * self.members if fitted is None else [bool(f) for f in fitted]
         assert len(self.fitted) == self.members
-        self.reads_delay = action.delays is not None  # a gain scheduled on τ(k): the simulator passes it
+        self.reads_delay = action.parts.reads_delay  # a gain scheduled on τ(k): the simulator passes it
 
     def __call__(
         self, k: int, x_del: torch.Tensor, window: torch.Tensor, tau: int | None = None
