@@ -1,6 +1,7 @@
 """Research variants beside the core, each a module that registers its members by name with the family
 the core looks up (:mod:`dhp_torch.core.registry`): the look-ahead costate (:mod:`.costate`), the
-phase-aware controllers (a clock, :mod:`.phase`, and around the training :mod:`.phase_deploy`) and the
+phase-aware controllers (a clock, :mod:`.phase`, and around the training :mod:`.phase_deploy`), the window
+action that reads x(k−τ(k)) (:mod:`.delayed`), the linear parts per delay (:mod:`.per_delay`) and the
 dual-mode law with its terminal set (:mod:`.terminal`). Importing this package registers them; the apps,
 the API and the report do so before they read a config."""
 
