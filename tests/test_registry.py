@@ -15,6 +15,7 @@ from dhp_torch import DHP as DHP_AGENT
 from dhp_torch import train
 from dhp_torch.algorithms.adp import WEIGHINGS
 from dhp_torch.algorithms.dhp import COSTATES, DHP, CurrentCostate
+from dhp_torch.api import load
 from dhp_torch.config import ConfigError
 from dhp_torch.core.labels import COLUMN_LABELS, method_label
 from dhp_torch.core.registry import Family
@@ -27,6 +28,7 @@ from dhp_torch.models import lm
 from dhp_torch.models.features import FEATURES
 from dhp_torch.models.identification import IdentificationSettings, identify_model
 from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet
+from dhp_torch.models.parts import LINEAR_PARTS
 from dhp_torch.plants.model import ModelPlant
 from dhp_torch.report.page import knows_table
 from dhp_torch.report.records import knows
@@ -342,3 +344,85 @@ def test_what_a_window_action_reads_beside_z_is_its_familys_member(counted_reads
     with pytest.raises(ConfigError, match=r"not algo\.action_delayed"):
         check_start("lqr", agent.algorithm, True, True)
     assert set(counted_reads) == set(READS_PARTS)
+
+
+@pytest.fixture
+def counted_parts():
+    """A user's own linear parts per delay in place of the variant's: the same parts, its own note in the
+    report, counting which of its hooks the core called (the variant's member is put back after)."""
+    calls = []
+    variant = LINEAR_PARTS.get("per_delay")
+
+    class Counted(variant):
+        action_note = ", my gains per delay"
+
+        def __init__(self, delays, linear):
+            calls.append("init")
+            super().__init__(delays, linear)
+
+        @staticmethod
+        def from_per_delay(delays):
+            calls.append("from_per_delay")
+            return variant.from_per_delay(delays)
+
+        @staticmethod
+        def spec_args(spec):
+            calls.append("spec_args")
+            return variant.spec_args(spec)
+
+        @staticmethod
+        def network_args(algorithm, role):
+            calls.append(f"network_args {role}")
+            return variant.network_args(algorithm, role)
+
+        def features(self, Phi, tau):
+            calls.append("features")
+            return super().features(Phi, tau)
+
+        def spec(self):
+            calls.append("spec")
+            return super().spec()
+
+        def metadata(self):
+            calls.append("metadata")
+            return super().metadata()
+
+        def check_taus(self, count):
+            calls.append("check_taus")
+            return super().check_taus(count)
+
+        @staticmethod
+        def check_obs(obs, taus):
+            calls.append("check_obs")
+            return variant.check_obs(obs, taus)
+
+        def weighing(self, knows):
+            calls.append(f"weighing {knows}")
+            return super().weighing(knows)
+
+    LINEAR_PARTS.unregister("per_delay")
+    LINEAR_PARTS.register("per_delay")(Counted)
+    yield calls
+    LINEAR_PARTS.unregister("per_delay")
+    LINEAR_PARTS.register("per_delay")(variant)
+
+
+def test_the_linear_parts_per_delay_are_their_familys_member(counted_parts, compose_cfg, tmp_path):
+    """The networks (their blocks of Φ, their spec), the pipeline (the schedule's delays for the critic
+    and the action), the weighing of eq. (28), the checkpoint, the export and the report ask
+    LINEAR_PARTS for ``per_delay``: a user's member is the one called."""
+    per_delay = ("++algo.critic.per_delay=true", "++algo.action.linear=true", "++algo.action.per_delay=true")
+    overrides = ["algo=dhp_window", "delay=taus1_4", *per_delay, "verify.histories=2"]
+    train.run(compose_cfg("train", [*TINY, *overrides]), out_dir=tmp_path / "run")
+    trained = {"from_per_delay", "init", "network_args critic", "network_args action", "features", "spec"}
+    assert trained | {"weighing True"} <= set(counted_parts)  # the action knows τ(k): each state's own
+    counted_parts.clear()
+    agent = load(tmp_path / "run")
+    assert type(agent.action.parts).__name__ == "Counted" and "spec_args" in counted_parts
+    assert agent.action.delays == agent.critic.delays == (1, 2, 3, 4)
+    record = agent.export(tmp_path / "policy.pt", format="torchscript", unverified=True)
+    assert record["max_abs_error"] < 1e-10
+    assert {"metadata", "check_taus", "check_obs"} <= set(counted_parts)
+    cell = {"controller": "dhp", "uncertainty": "", "algo.action.per_delay": "true", "knows": "x"}
+    cells = pd.DataFrame([cell])
+    assert "| dhp, my gains per delay | x |" in knows_table(cells)
