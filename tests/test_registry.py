@@ -183,6 +183,17 @@ def test_a_phase_aware_network_without_its_member_is_one_line_on_algo_phase():
     assert FEATURES.names() == ("plain", "harmonic")
 
 
+def test_without_the_variants_imported_the_line_says_where_the_research_members_come_from(monkeypatch):
+    """A caller of a low module (a checkpoint loaded directly, a network built by hand) that has not
+    imported the variants learns why 'harmonic' is unknown, not that the file is damaged."""
+    monkeypatch.delitem(sys.modules, "dhp_torch.variants")
+    with pytest.raises(ConfigError) as info:
+        FEATURES.get("none-such")
+    assert str(info.value).endswith(
+        "allowed: plain, harmonic (the research members register when dhp_torch.variants is imported)"
+    )
+
+
 CLOCK_PARTS = (
     *("at_steps", "bind", "append", "info", "step", "model_spec", "stage_cost"),
     *("identify", "judge", "keep", "draw", "attach"),

@@ -20,10 +20,15 @@ and is then chosen as any other: ``DHP(plant, delay, costate="mine")`` or ``algo
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
 from typing import Generic, TypeVar
 
 from dhp_torch.core.errors import ConfigError
+
+VARIANTS = "dhp_torch.variants"
+"""The package whose import registers the research members (looked up in ``sys.modules``, never
+imported here)."""
 
 T = TypeVar("T")
 
@@ -78,7 +83,9 @@ class Family(Generic[T]):
             On :attr:`key`, naming the allowed members, if none is registered under ``name``.
         """
         if not isinstance(name, str) or name not in self._members:
-            raise ConfigError(self.key, f"unknown option {name!r}; allowed: {', '.join(self._members)}")
+            hint = f" (the research members register when {VARIANTS} is imported)"
+            hint = "" if VARIANTS in sys.modules else hint
+            raise ConfigError(self.key, f"unknown option {name!r}; allowed: {', '.join(self._members)}{hint}")
         return self._members[name]
 
     def unregister(self, name: str) -> None:
