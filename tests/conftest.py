@@ -26,18 +26,20 @@ if os.environ.get("PYTEST_XDIST_WORKER"):  # `pytest -n 2`: one torch thread per
     torch.set_num_threads(1)
 
 
+def compose_config(name: str, overrides: list[str] | None = None, return_hydra_config: bool = False):
+    """compose_config("evaluate", ["plant=example2"]) → the composed config (for fixtures of a wider
+    scope than :func:`compose_cfg`'s)."""
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        if name == "train":  # as the app does: a research key=value becomes ++key=value
+            overrides = research_overrides(overrides or [])
+        return compose(name, overrides=overrides or [], return_hydra_config=return_hydra_config)
+
+
 @pytest.fixture
 def compose_cfg() -> Callable[..., DictConfig]:
     """compose_cfg("evaluate", ["plant=example2"]) → the composed config."""
-
-    def _compose(name: str, overrides: list[str] | None = None, return_hydra_config: bool = False):
-        GlobalHydra.instance().clear()
-        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-            if name == "train":  # as the app does: a research key=value becomes ++key=value
-                overrides = research_overrides(overrides or [])
-            return compose(name, overrides=overrides or [], return_hydra_config=return_hydra_config)
-
-    yield _compose
+    yield compose_config
     GlobalHydra.instance().clear()
 
 

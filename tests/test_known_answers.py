@@ -43,8 +43,9 @@ def _train(algo_cls, tau, state="current", hidden=8, plant=None, algo_kw=None, s
     exact = {"fit_iterations": 30, "gn_states": 10**9}
     # box states unless a test asks for others: for the window view they cover z-space independently,
     # for the paper's view they are what makes it learn the delay-free solution (a claim tested below)
-    # true_rollout: the claims compare J on the plant (V_true, a diagnostic off by default)
-    base = {"i_max": 30, "eps": 1e-4, "progress": False, "sampling": "box", "true_rollout": True}
+    # true_rollout=True where a claim compares J on the plant (V_true, a diagnostic off by default that
+    # no decision of the loop reads: the same iterates without it, tests/test_trust2_oracle.py)
+    base = {"i_max": 30, "eps": 1e-4, "progress": False, "sampling": "box"}
     s = TrainerSettings(**{**base, **exact, **settings})
     trainer = ADPTrainer(
         algo, plant, model, critic, action, delay, torch.Generator().manual_seed(seed), s, verify=FIXED_POINT
@@ -63,7 +64,7 @@ def test_window_training_reaches_the_augmented_lqr(algo_cls, tau, hidden):
     The critic needs as many hidden units as the rank of the map it must represent: n(b+1) = 10 at
     τ = 4, hence 16 there; HDP's quadratic value in 6 inputs needs 24.
     """
-    plant, delay, algo, critic, action, result = _train(algo_cls, tau, "window", hidden)
+    plant, delay, algo, critic, action, result = _train(algo_cls, tau, "window", hidden, true_rollout=True)
     assert result.status == "converged"
     lqr = AugmentedLQR(plant, delay)
     batch = box_batch(plant, delay, algo.window_len, count=512, seed=5)

@@ -4,17 +4,20 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import sys
 import time
 from pathlib import Path
 
 import pytest
+import torch
 
 from dhp_torch import train
 from dhp_torch.config import ConfigError
 from dhp_torch.training.callbacks import LogCallback
 from tests import apps
+from tests.conftest import compose_config
 
 REPO = Path(__file__).resolve().parent.parent
 SETTINGS = [
@@ -35,6 +38,20 @@ def _numbers(metrics: dict) -> list:
     return [metrics["cost"], metrics["settling_time"], metrics["training"]["iterations"]]
 
 
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory) -> tuple[dict, Path]:
+    """The uninterrupted training of SETTINGS (what ``train.run`` returned, and its folder), trained
+    once for the tests that need it; a test that resumes it works on a copy (:func:`_copy`)."""
+    folder = tmp_path_factory.mktemp("finished") / "run"
+    torch.manual_seed(0)  # as the autouse fixture leaves it for a test
+    return train.run(compose_config("train", SETTINGS), out_dir=folder), folder
+
+
+def _copy(finished: tuple[dict, Path], to: Path) -> Path:
+    shutil.copytree(finished[1], to, dirs_exist_ok=True)
+    return to
+
+
 @pytest.mark.parametrize(
     "extra",
     [
@@ -46,8 +63,13 @@ def _numbers(metrics: dict) -> list:
         ["ensemble=2", "algo=dhp_window", "algo.phase=2"],  # each member's ω, the drawn phases
     ],
 )
-def test_interrupted_training_resumes_to_the_uninterrupted_numbers(compose_cfg, tmp_path, monkeypatch, extra):
-    whole = train.run(compose_cfg("train", [*SETTINGS, *extra]), out_dir=tmp_path / "whole")
+def test_interrupted_training_resumes_to_the_uninterrupted_numbers(
+    compose_cfg, tmp_path, monkeypatch, request, extra
+):
+    if extra:
+        whole = train.run(compose_cfg("train", [*SETTINGS, *extra]), out_dir=tmp_path / "whole")
+    else:  # the plain SETTINGS: the module's finished run
+        whole = request.getfixturevalue("finished")[0]
     real = LogCallback.on_iteration_end
 
     def stop_after_three(self, trainer, rows):
@@ -99,15 +121,16 @@ def test_killed_process_resumes(tmp_path):
     assert _numbers(a) == pytest.approx(_numbers(b), rel=1e-9, abs=0)
 
 
-def test_resuming_a_finished_run_says_so(compose_cfg, tmp_path, capsys):
-    first = train.run(compose_cfg("train", SETTINGS), out_dir=tmp_path)
+def test_resuming_a_finished_run_says_so(compose_cfg, finished, tmp_path, capsys):
+    first = finished[0]
+    _copy(finished, tmp_path)
     again = train.run(compose_cfg("train", [*SETTINGS, "resume=true"]), out_dir=tmp_path)
     assert again == first
     assert "already finished (stopped_at_i_max); nothing to resume" in capsys.readouterr().err
 
 
-def test_resuming_with_another_config_names_the_keys(compose_cfg, tmp_path):
-    train.run(compose_cfg("train", SETTINGS), out_dir=tmp_path)
+def test_resuming_with_another_config_names_the_keys(compose_cfg, finished, tmp_path):
+    _copy(finished, tmp_path)
     with pytest.raises(ConfigError, match=r"trainer\.i_max \(8 → 9\)") as info:
         train.run(compose_cfg("train", [*SETTINGS, "trainer.i_max=9", "resume=true"]), out_dir=tmp_path)
     assert info.value.key == "resume"
