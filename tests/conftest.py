@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import shutil
 import tempfile
@@ -70,6 +71,22 @@ def compose_cfg() -> Callable[..., DictConfig]:
 @pytest.fixture(autouse=True)
 def _seeded() -> None:
     torch.manual_seed(0)
+
+
+@pytest.fixture(autouse=True)
+def _logging_as_found():
+    """A test that runs a Hydra app in this process (tests/test_bad_input.py) leaves Hydra's job logging
+    behind: handlers on the test's captured stderr, closed after it. A later test that logs (the
+    operating box's line) then prints "--- Logging error ---" into its own stderr. Each test ends with
+    the loggers as it found them."""
+    manager = logging.Logger.manager.loggerDict
+    loggers = [logging.getLogger(), *(g for g in manager.values() if isinstance(g, logging.Logger))]
+    found = [(g, g.level, list(g.handlers), g.disabled, g.propagate) for g in loggers]
+    yield
+    for g, level, handlers, disabled, propagate in found:
+        g.setLevel(level)
+        g.handlers[:] = handlers
+        g.disabled, g.propagate = disabled, propagate
 
 
 @pytest.fixture(autouse=True)

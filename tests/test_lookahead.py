@@ -99,7 +99,9 @@ def test_block0_of_the_augmented_lqr_is_its_fixed_point_in_the_window_view(tau):
 
 def test_a_window_training_reaches_block0_of_the_augmented_lqr():
     """λ̂ within 1 % of ∂V/∂x(k) of the exact window value, û within 1 % of −Kz, J within 1 %."""
-    plant, delay, algo, critic, action, result = _train(DHP, 2, "window", algo_kw={"costate": "lookahead"})
+    lookahead = {"costate": "lookahead"}  # V_true below: J on the plant
+    *nets, result = _train(DHP, 2, "window", algo_kw=lookahead, true_rollout=True)
+    plant, delay, algo, critic, action = nets
     assert result.status == "converged"
     lqr, M = _window_costate_block0(plant, 2)
     z = algo.view.critic_input(box_batch(plant, delay, algo.window_len, count=512, seed=5).window)
