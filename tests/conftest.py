@@ -27,30 +27,6 @@ if os.environ.get("PYTEST_XDIST_WORKER"):  # `pytest -n 2`: one torch thread per
     torch.set_num_threads(1)
 
 
-# Under ``pytest -n 2`` --------------------------------------------------------------------------------
-# xdist's default (``--dist load``) hands out single tests, so a module's tests land on both workers and
-# each worker builds the module's fixtures (trainings, app runs) again. ``loadgroup`` keeps the tests
-# that use a module-scoped fixture together (one group per module, on one worker); every other test is
-# still handed out alone.
-
-
-def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line("markers", "xdist_group(name): tests xdist runs on one worker (its loadgroup)")
-    if any(a == "-d" or a.startswith("--dist") for a in config.invocation_params.args):
-        return  # the user chose a mode
-    if getattr(config.option, "dist", "no") == "load":  # the controller of `-n N`
-        config.option.dist = "loadgroup"
-    if hasattr(config, "workerinput"):  # a worker (it parses the same arguments): it sends the groups
-        config.option.loadgroup = True
-
-
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    for item in items:
-        defs = getattr(item, "_fixtureinfo", None)
-        if defs and any(d[-1].scope == "module" for d in defs.name2fixturedefs.values()):
-            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
-
-
 def compose_config(name: str, overrides: list[str] | None = None, return_hydra_config: bool = False):
     """compose_config("evaluate", ["plant=example2"]) → the composed config (for fixtures of a wider
     scope than :func:`compose_cfg`'s)."""
