@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import shutil
 import tempfile
@@ -26,24 +27,42 @@ if os.environ.get("PYTEST_XDIST_WORKER"):  # `pytest -n 2`: one torch thread per
     torch.set_num_threads(1)
 
 
+def compose_config(name: str, overrides: list[str] | None = None, return_hydra_config: bool = False):
+    """compose_config("evaluate", ["plant=example2"]) → the composed config (for fixtures of a wider
+    scope than :func:`compose_cfg`'s)."""
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        if name == "train":  # as the app does: a research key=value becomes ++key=value
+            overrides = research_overrides(overrides or [])
+        return compose(name, overrides=overrides or [], return_hydra_config=return_hydra_config)
+
+
 @pytest.fixture
 def compose_cfg() -> Callable[..., DictConfig]:
     """compose_cfg("evaluate", ["plant=example2"]) → the composed config."""
-
-    def _compose(name: str, overrides: list[str] | None = None, return_hydra_config: bool = False):
-        GlobalHydra.instance().clear()
-        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-            if name == "train":  # as the app does: a research key=value becomes ++key=value
-                overrides = research_overrides(overrides or [])
-            return compose(name, overrides=overrides or [], return_hydra_config=return_hydra_config)
-
-    yield _compose
+    yield compose_config
     GlobalHydra.instance().clear()
 
 
 @pytest.fixture(autouse=True)
 def _seeded() -> None:
     torch.manual_seed(0)
+
+
+@pytest.fixture(autouse=True)
+def _logging_as_found():
+    """A test that runs a Hydra app in this process (tests/test_bad_input.py) leaves Hydra's job logging
+    behind: handlers on the test's captured stderr, closed after it. A later test that logs (the
+    operating box's line) then prints "--- Logging error ---" into its own stderr. Each test ends with
+    the loggers as it found them."""
+    manager = logging.Logger.manager.loggerDict
+    loggers = [logging.getLogger(), *(g for g in manager.values() if isinstance(g, logging.Logger))]
+    found = [(g, g.level, list(g.handlers), g.disabled, g.propagate) for g in loggers]
+    yield
+    for g, level, handlers, disabled, propagate in found:
+        g.setLevel(level)
+        g.handlers[:] = handlers
+        g.disabled, g.propagate = disabled, propagate
 
 
 @pytest.fixture(autouse=True)
