@@ -163,14 +163,20 @@ def sized_plant(plant: Plant, b: int) -> Plant:
     In place: the agent's plant stays the object the user passed (``agent.plant is plant``); sizing
     again for another ``b`` starts from the initial box, so the box depends only on (plant, b).
     """
-    if not getattr(plant, "box_auto", False) or getattr(plant, "recording", None) is not None:
+    if getattr(plant, "recording", None) is not None:
+        return plant
+    if not getattr(plant, "box_auto", False):  # the user's box: the sizing model is fitted in it
+        if plant.sizing is None or plant.sizing["b"] != b:
+            remember_fit(plant, sizing_samples(plant), b)
         return plant
     if plant.box_record is not None and plant.box_record.get("b") == b:
         return plant
     if plant.box_record is None:
         plant.box_initial = (plant.box_x, plant.box_u)
     plant.box_x, plant.box_u = plant.box_initial
-    box = size_box(plant, sizing_samples(plant), b)
+    transitions = sizing_samples(plant)
+    remember_fit(plant, transitions, b)
+    box = size_box(plant, transitions, b)
     plant.box_x = torch.full((plant.n,), box.x, dtype=DTYPE)
     plant.box_u = torch.full((plant.m,), box.u, dtype=DTYPE)
     plant.box_record = {**box.as_dict(), "b": b}
@@ -188,70 +194,57 @@ def sizing_samples(plant: Plant) -> tuple[torch.Tensor, ...]:
         return sample_transitions(plant, SIZING_SAMPLES, k_max, generator)
 
 
+def remember_fit(plant: Plant, transitions: tuple[torch.Tensor, ...], b: int) -> dict:
+    """Fit the sizing model on ``transitions`` and keep it on the plant (``plant.sizing``): ``{"b",
+    "linear": (A, Ad, B) or None, "settling"}``, the settling time of its LQR's path from φ.
+
+    The stages before the loop (the source, a recording's identification) fit it; the loop reads it and
+    never samples the plant itself."""
+    try:
+        linear = linear_fit(*transitions)
+        _, _, t_s = closed_loop_peaks(*linear, plant, b)
+    except (ValueError, np.linalg.LinAlgError, ArithmeticError):  # no stabilising LQR
+        linear, t_s = None, None
+    plant.sizing = {"b": b, "linear": linear, "settling": t_s}
+    return plant.sizing
+
+
+def fitted(plant: Plant, b: int) -> dict | None:
+    """The plant's sizing model for delay b: the one a stage before the loop fitted, else (a recording
+    whose transitions are made) fitted now on its transitions nearest the origin, else ``None``."""
+    record = plant.sizing
+    if record is not None and record["b"] == b:
+        return record
+    made = getattr(plant, "transitions", None) if getattr(plant, "recording", None) is not None else None
+    if made is None:
+        return None
+    return remember_fit(plant, made.within(near_radius(made, 0.0)).as_tuple(), b)
+
+
 def iteration_budget(plant: Plant, b: int) -> dict:
     """The iteration budget of a training with no ``trainer.i_max`` of its own, and what it came from.
 
     ``{"i_max", "settling"}``: i_max = max(:data:`I_MAX_FLOOR`, ⌈:data:`SETTLING_FACTOR` · t_s⌉), t_s the
-    settling time of the sizing model's LQR from φ (the sized box's record, else the same fit on the
-    plant's samples in its own box or on a recording's transitions nearest the origin); a path that does
-    not settle within the horizon N counts as t_s = N. No linear model with an LQR (or a recording
-    whose transitions are not made yet): i_max = :data:`I_MAX_FLOOR`, ``settling`` ``None``.
+    settling time of the sizing model's LQR from φ (:func:`fitted`: the box's model, or the same fit on
+    the plant's samples in its own box or on a recording's transitions nearest the origin); a path that
+    does not settle within the horizon N counts as t_s = N. No sizing model, or one without an LQR:
+    i_max = :data:`I_MAX_FLOOR`, ``settling`` ``None``.
     """
-    record = plant.box_record or {}
-    if "peak_x" in record:
-        t_s, fitted = record.get("settling"), bool(np.isfinite(record["peak_x"]))
-    else:
-        t_s, fitted = _settling(plant, b)
-    if not fitted:
+    record = fitted(plant, b)
+    if record is None or record["linear"] is None:
         return {"i_max": I_MAX_FLOOR, "settling": None}
+    t_s = record["settling"]
     steps = plant.horizon if t_s is None else t_s
     return {"i_max": max(I_MAX_FLOOR, math.ceil(SETTLING_FACTOR * steps)), "settling": t_s}
 
 
-def _settling(plant: Plant, b: int) -> tuple[int | None, bool]:
-    """(t_s, whether a sizing model was fitted) for a plant whose box was not sized."""
-    transitions = _fit_data(plant)
-    if transitions is None:
-        return None, False
-    try:
-        _, _, t_s = closed_loop_peaks(*linear_fit(*transitions), plant, b)
-    except (ValueError, np.linalg.LinAlgError, ArithmeticError):  # no stabilising LQR
-        return None, False
-    return t_s, True
-
-
-def _fit_data(plant: Plant) -> tuple[torch.Tensor, ...] | None:
-    """What the sizing model is fitted on: a recording's transitions nearest the origin (``None`` before
-    they are made), a plant of equations' :func:`sizing_samples` in its present box."""
-    if getattr(plant, "recording", None) is None:
-        return sizing_samples(plant)
-    made = getattr(plant, "transitions", None)
-    return None if made is None else made.within(near_radius(made, 0.0)).as_tuple()
-
-
 def sizing_lqr(plant: Plant, b: int) -> AugmentedLQR | None:
     """The sizing model's delay-augmented LQR at delay b (the verification's reference design), or
-    ``None`` when there is no data to fit it on or no stabilising LQR.
-
-    A plant of equations with a sized box: the samples the box was sized with (drawn in the initial
-    box), so this is that design; a box the user gave: samples in it; a recording: the transitions
-    nearest the origin of those it keeps.
-    """
-    if plant.box_record is not None and getattr(plant, "recording", None) is None and plant.box_auto:
-        box = plant.box_x, plant.box_u
-        plant.box_x, plant.box_u = plant.box_initial
-        try:
-            transitions = sizing_samples(plant)
-        finally:
-            plant.box_x, plant.box_u = box
-    else:
-        transitions = _fit_data(plant)
-    if transitions is None:
+    ``None`` without a sizing model (:func:`fitted`) or a stabilising LQR."""
+    record = fitted(plant, b)
+    if record is None or record["linear"] is None:
         return None
-    try:
-        return AugmentedLQR(sizing_model(linear_fit(*transitions), plant), tau=b)
-    except (ValueError, np.linalg.LinAlgError, ArithmeticError):
-        return None
+    return AugmentedLQR(sizing_model(record["linear"], plant), tau=b)
 
 
 def near_radius(transitions: Transitions, box_x: float) -> float:
@@ -270,6 +263,7 @@ def size_recorded(plant: DataPlant, b: int) -> dict:
     """
     made = plant.transitions
     nearest = made.within(near_radius(made, 0.0))
+    remember_fit(plant, nearest.as_tuple(), b)
     box = size_box(plant, nearest.as_tuple(), b)
     near = near_radius(made, box.x)
     plant.box_x = torch.full((plant.n,), box.x, dtype=DTYPE)

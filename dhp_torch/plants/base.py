@@ -105,6 +105,7 @@ class Plant(ABC):
             box is None
         )  # sized from the plant's closed loop by a run (dhp_torch.dynamics.operating_box)
         self.box_record: dict | None = None
+        self.sizing: dict | None = None  # the sizing model {b, linear, settling} (dynamics.operating_box)
         box = dict(box or {})
         self.box_x = _box(box.get("x", 1.5), "plant.box.x", n)
         self.box_u = _box(box.get("u", 2.0), "plant.box.u", m)
