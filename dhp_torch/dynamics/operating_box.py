@@ -163,8 +163,8 @@ def sized_plant(plant: Plant, b: int) -> Plant:
     In place: the agent's plant stays the object the user passed (``agent.plant is plant``); sizing
     again for another ``b`` starts from the initial box, so the box depends only on (plant, b).
     """
-    if getattr(plant, "recording", None) is not None:
-        return plant
+    if isinstance(plant, DataPlant) or getattr(plant, "recording", None) is not None:
+        return plant  # recorded data: sized and fitted on its transitions (size_recorded, fitted)
     if not getattr(plant, "box_auto", False):  # the user's box: the sizing model is fitted in it
         if plant.sizing is None or plant.sizing["b"] != b:
             remember_fit(plant, sizing_samples(plant), b)
