@@ -143,14 +143,14 @@ def closed_loop_peaks(
     return peak_x, peak_u, settling_time(np.stack(path))
 
 
-def size_box(plant: Plant, transitions: tuple[torch.Tensor, ...], b: int) -> SizedBox:
-    """The box of the module's rule from ``transitions`` (x, x_del, u, x_next) of ``plant``."""
+def size_box(plant: Plant, fit: dict) -> SizedBox:
+    """The box of the module's rule from the sizing model ``fit`` of :func:`remember_fit`."""
     initial_x, initial_u = float(plant.box_x.max()), float(plant.box_u.max())
-    try:
-        peak_x, peak_u, t_s = closed_loop_peaks(*linear_fit(*transitions), plant, b)
-    except (ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:  # no stabilising LQR
-        log.warning("%s: the operating box is kept (its linear model has no LQR: %s)", plant.name, exc)
+    if fit["linear"] is None:  # no stabilising LQR
+        why = fit["error"]
+        log.warning("%s: the operating box is kept (its linear model has no LQR: %s)", plant.name, why)
         return SizedBox(initial_x, initial_u, initial_x, initial_u, float("nan"), float("nan"))
+    peak_x, peak_u, t_s = fit["peak_x"], fit["peak_u"], fit["settling"]
     if not np.isfinite(peak_x) or not np.isfinite(peak_u):
         return SizedBox(initial_x, initial_u, initial_x, initial_u, peak_x, peak_u)
     u = max(initial_u, MARGIN_U * peak_u)
@@ -174,9 +174,7 @@ def sized_plant(plant: Plant, b: int) -> Plant:
     if plant.box_record is None:
         plant.box_initial = (plant.box_x, plant.box_u)
     plant.box_x, plant.box_u = plant.box_initial
-    transitions = sizing_samples(plant)
-    remember_fit(plant, transitions, b)
-    box = size_box(plant, transitions, b)
+    box = size_box(plant, remember_fit(plant, sizing_samples(plant), b))
     plant.box_x = torch.full((plant.n,), box.x, dtype=DTYPE)
     plant.box_u = torch.full((plant.m,), box.u, dtype=DTYPE)
     plant.box_record = {**box.as_dict(), "b": b}
@@ -196,16 +194,18 @@ def sizing_samples(plant: Plant) -> tuple[torch.Tensor, ...]:
 
 def remember_fit(plant: Plant, transitions: tuple[torch.Tensor, ...], b: int) -> dict:
     """Fit the sizing model on ``transitions`` and keep it on the plant (``plant.sizing``): ``{"b",
-    "linear": (A, Ad, B) or None, "settling"}``, the settling time of its LQR's path from φ.
+    "linear": (A, Ad, B) or None, "settling", "peak_x", "peak_u", "error"}``: its LQR's path from φ, its
+    settling time and largest |x|, |u| (:func:`closed_loop_peaks`), or why there is none.
 
     The stages before the loop (the source, a recording's identification) fit it; the loop reads it and
     never samples the plant itself."""
+    nan, error = float("nan"), ""
     try:
         linear = linear_fit(*transitions)
-        _, _, t_s = closed_loop_peaks(*linear, plant, b)
-    except (ValueError, np.linalg.LinAlgError, ArithmeticError):  # no stabilising LQR
-        linear, t_s = None, None
-    plant.sizing = {"b": b, "linear": linear, "settling": t_s}
+        peak_x, peak_u, t_s = closed_loop_peaks(*linear, plant, b)
+    except (ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:  # no stabilising LQR
+        linear, peak_x, peak_u, t_s, error = None, nan, nan, None, str(exc)
+    plant.sizing = dict(b=b, linear=linear, settling=t_s, peak_x=peak_x, peak_u=peak_u, error=error)
     return plant.sizing
 
 
@@ -263,8 +263,7 @@ def size_recorded(plant: DataPlant, b: int) -> dict:
     """
     made = plant.transitions
     nearest = made.within(near_radius(made, 0.0))
-    remember_fit(plant, nearest.as_tuple(), b)
-    box = size_box(plant, nearest.as_tuple(), b)
+    box = size_box(plant, remember_fit(plant, nearest.as_tuple(), b))
     near = near_radius(made, box.x)
     plant.box_x = torch.full((plant.n,), box.x, dtype=DTYPE)
     plant.box_u = torch.full((plant.m,), box.u, dtype=DTYPE)
