@@ -9,7 +9,9 @@ stability, the kind of F(k) and of f).
 The split into :data:`DEVELOPMENT` and :data:`HELD_OUT` was fixed on 2026-12-23, before any setting
 was tuned on the suite, by a seeded shuffle (``random.Random(35)``) within each kind of benchmark
 (equations, data, env), with the issue's named cases dealt alternately so that both halves hold some.
-Defaults may be chosen on DEVELOPMENT only; HELD_OUT is only ever reported.
+Defaults may be chosen on DEVELOPMENT only; HELD_OUT is only ever reported. Two plants of strong
+uncertainty (``uncertain_gain_random``, ``uncertain_chain_cos``) were added on 2026-12-24, before any
+setting was measured on them, one to each half by ``random.Random(36)``.
 """
 
 from __future__ import annotations
@@ -343,6 +345,49 @@ def bilinear_delayed_tau3() -> Plant:
     )
 
 
+# Added on 2026-12-24, before any setting was measured on them: every plant above has an uncertainty
+# |H F E| of at most 0.1 against a nominal of order 1, so the suite could not tell whether planning with
+# the spread of x(k+1) pays on a plant whose data show a large one (Example 1's input gain varies by
+# ±100 %). One of the two went to each half by random.Random(36) (the pair shuffled, the first to the
+# development half).
+
+
+def uncertain_gain_random() -> Plant:
+    """2 states, unstable, an input gain uncertain by ±80 % (0.5 ± 0.4, i.i.d. random F(k)), τ = 2."""
+    return linear_plant(
+        A=[[1.0, 0.15], [-0.1, 1.0]],
+        Ad=[[0.05, 0.0], [0.0, 0.05]],
+        B=[[0.0], [0.5]],
+        H=[[0.0], [0.4]],
+        E1=[[0.1, 0.0]],
+        E2=[[1.0]],
+        Ed=[[0.0, 0.0]],
+        uncertainty={"kind": "random", "seed": 5},
+        x0=[1.0, -1.0],
+        gamma2=0.1,
+        horizon=80,
+        name="uncertain_gain_random",
+    )
+
+
+def uncertain_chain_cos() -> Plant:
+    """3 states, unstable, input gain and coupling uncertain by ±60 % (F(k) = cos k), τ = 1."""
+    return linear_plant(
+        A=[[0.95, 0.2, 0.0], [0.0, 0.98, 0.2], [0.0, 0.0, 1.03]],
+        Ad=[[0.05, 0.0, 0.0], [0.0, 0.05, 0.0], [0.0, 0.0, 0.05]],
+        B=[[0.0], [0.0], [1.0]],
+        H=[[0.0], [0.3], [0.6]],
+        E1=[[0.0, 0.0, 0.5]],
+        E2=[[1.0]],
+        Ed=[[0.0, 0.0, 0.0]],
+        uncertainty={"kind": "cos"},
+        x0=[1.0, 0.0, -1.0],
+        gamma2=0.1,
+        horizon=80,
+        name="uncertain_chain_cos",
+    )
+
+
 # --- the suite ---------------------------------------------------------------------------------
 
 RANDOM_DELAY = {"a": 1, "b": 4, "seed": 0}
@@ -376,6 +421,8 @@ _EQUATIONS = (
     Benchmark("five_state_two_input", five_state_two_input, 2, "equations", False, "random", "tanh"),
     Benchmark("scalar_stable_tau5", scalar_stable_tau5, 5, "equations", True, "constant", "linear"),
     Benchmark("bilinear_delayed_tau3", bilinear_delayed_tau3, 3, "equations", False, "cos", "bilinear"),
+    Benchmark("uncertain_gain_random", uncertain_gain_random, 2, "equations", False, "random", "linear"),
+    Benchmark("uncertain_chain_cos", uncertain_chain_cos, 1, "equations", False, "cos", "linear"),
 )
 _BY_NAME = {b.name: b for b in _EQUATIONS}
 
@@ -401,7 +448,8 @@ SUITE: dict[str, Benchmark] = {
 # Fixed on 2026-12-23, before any setting was tuned on the suite: within each group (the issue's named
 # cases, the other plants of equations, the recordings, the envs) a shuffle by random.Random(35), then
 # dealt alternately into the two halves. Defaults may be chosen on DEVELOPMENT only; HELD_OUT is only
-# ever reported. Do not move a plant between the halves.
+# ever reported. Do not move a plant between the halves. The two plants of strong uncertainty were added
+# on 2026-12-24, one to each half by random.Random(36), before any setting was measured on them.
 DEVELOPMENT: tuple[str, ...] = (
     "three_state_two_input",
     "slow_unstable4",
@@ -410,6 +458,7 @@ DEVELOPMENT: tuple[str, ...] = (
     "fast_stable_tau1",
     "bilinear_delayed_tau3",
     "slow_stable_tau6",
+    "uncertain_gain_random",
     "data_three_state_two_input",
     "env_fast_stable_tau1",
 )
@@ -421,6 +470,7 @@ HELD_OUT: tuple[str, ...] = (
     "scalar_stable_tau5",
     "random_delay_cos",
     "six_state_three_input",
+    "uncertain_chain_cos",
     "data_tanh_oscillator_tau3",
     "env_strong_bilinear_cubic",
 )
