@@ -8,12 +8,14 @@ import json
 import pytest
 import torch
 
+import dhp_torch.training.verify as verify
 from dhp_torch import make_plant, train
 from dhp_torch.algorithms.base import PolicyFunction
 from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.config import ConfigError
 from dhp_torch.core.verdict import ensemble_verdict, training_status
 from dhp_torch.dynamics.delays import ConstantDelay, RandomDelay
+from dhp_torch.dynamics.simulate import Trajectory
 from dhp_torch.runs.checkpoint import load_networks
 from dhp_torch.training.verify import Verifier, VerifySettings
 from tests.test_train import TINY
@@ -223,3 +225,61 @@ def test_converged_is_never_printed_for_a_loop_that_does_not_settle():
     assert training_status(t, {"settled": True}) == "converged after 23 iterations"
     text = training_status(t, {"settled": False})
     assert "does not settle on the plant" in text and not text.startswith("converged")
+
+
+def _planted_verifier(monkeypatch, controller_stuck: list[int], reference_stuck: list[int], **settings):
+    """A Verifier on Example 1 (φ and 3 box histories) whose rollouts are planted: every rollout settles
+    (x = [1, −1]·0.5^k) except those listed, which stay at [1, −1], for the controller and for the
+    reference design respectively."""
+    N, H = 100, 4
+    reference = PolicyFunction(lambda k, x, x_del: torch.zeros(x.shape[0], 1, dtype=x.dtype), 1)
+
+    def planted(plant, controller, schedule, phi=None, **_):
+        decay = 0.5 ** torch.arange(N + 1, dtype=torch.float64)
+        x = torch.stack((decay, -decay), -1).expand(H, N + 1, 2).clone()
+        for h in reference_stuck if controller is reference else controller_stuck:
+            x[h] = torch.tensor([1.0, -1.0], dtype=torch.float64)
+        u = torch.full((H, N, 1), 0.1, dtype=torch.float64)
+        return Trajectory(
+            x, u, torch.zeros(H, N, 2, dtype=torch.float64), [2] * N, torch.zeros(H, dtype=bool)
+        )
+
+    monkeypatch.setattr(verify, "simulate", planted)
+    settings = VerifySettings(histories=H - 1, **settings)
+    return Verifier(make_plant("example1"), ConstantDelay(2), 2, [0], settings, reference=lambda: reference)
+
+
+@pytest.mark.parametrize(
+    ("controller_stuck", "reference_stuck", "verified", "required"),
+    [
+        ([2], [2], True, 3),  # fails only where the reference design fails too: not required
+        ([2], [3], False, 3),  # fails where the reference settles
+        ([0], [0], False, 4),  # φ is always required, even where the reference fails from it
+        ([1, 2], [2], False, 3),  # one of the two is required
+        ([2], [], False, 4),  # the reference settles every rollout: every one is required
+    ],
+)
+def test_the_required_rollouts_are_phi_and_those_the_reference_design_settles(
+    monkeypatch, controller_stuck, reference_stuck, verified, required
+):
+    """``verify.require=reference`` (the default) asks a controller to settle the model from φ and from
+    every history the sizing model's LQR settles; ``require=all`` asks every one."""
+    v = _planted_verifier(monkeypatch, controller_stuck, reference_stuck).check(
+        PolicyFunction(lambda k, x, d: x[:, :1], 1)
+    )[0]
+    assert (v.verified, v.required, v.settled) == (verified, required, 4 - len(controller_stuck))
+    assert v.reference_settled == 4 - len(reference_stuck)
+    if not verified:
+        assert v.reason.startswith(f"{4 - len(controller_stuck)}/4 rollouts")
+        assert ("required:" in v.reason) == (required < 4)
+    strict = _planted_verifier(monkeypatch, controller_stuck, reference_stuck, require="all")
+    assert not strict.check(PolicyFunction(lambda k, x, d: x[:, :1], 1))[0].verified
+
+
+def test_a_controller_that_settles_every_rollout_never_asks_for_the_reference(monkeypatch):
+    asked = []
+    verifier = _planted_verifier(monkeypatch, [], [1])
+    inner = verifier.reference
+    verifier.reference = lambda: asked.append(1) or inner()
+    v = verifier.check(PolicyFunction(lambda k, x, d: x[:, :1], 1))[0]
+    assert v.verified and v.required is None and v.reference_settled is None and not asked

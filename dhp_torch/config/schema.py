@@ -219,10 +219,15 @@ class VerifyConfig:
 
     enabled: bool = key(True, "verify every iterate; false: a critic that stops changing is 'unverified'")
     histories: int = key(32, "constant initial histories in the box, besides the plant's φ")
-    min_settled: float = key(1.0, "share of the rollouts that must settle inside box_scale × the box")
+    min_settled: float = key(1.0, "share of the required rollouts that must settle in box_scale × the box")
     box_scale: float = key(5.0, "a rollout must stay within this many times the box", research=True)
     u_margin: float = key(1.0, "max |u| may exceed plant.box.u by this share", research=True)
     keep: str = key("best", "the iterate kept: best (least model cost) | last (the last verified)")
+    require: str = key(
+        "reference",
+        "the rollouts that must settle: reference (φ and those the sizing model's LQR settles) | all",
+        research=True,
+    )
 
 
 @dataclass

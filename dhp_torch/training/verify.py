@@ -14,14 +14,18 @@ for ``delay=taus1_4``-style schedules, :class:`~dhp_torch.dynamics.delays.Consta
   to the input box the model was identified on;
 - its model cost: the mean J of eq. (2) over the set (``inf`` if a rollout diverged) and J from φ.
 
-A controller is *verified* when at least ``min_settled`` of the rollouts settle and stay inside, and
-max |u| ≤ (1 + ``u_margin``) × the input box. The trainer keeps, per member, the verified iterate of
-least model cost over the set (:class:`~dhp_torch.training.trainer.ADPTrainer`), not the last.
+A controller is *verified* when at least ``min_settled`` of the *required* rollouts settle and stay
+inside, and max |u| ≤ (1 + ``u_margin``) × the input box. The trainer keeps, per member, the verified
+iterate of least model cost over the set (:class:`~dhp_torch.training.trainer.ADPTrainer`), not the last.
 
-For the reason of a failed check only (never for the verdict), the same rollouts of a *reference*
-design are counted beside the controller's: the sizing model's delay-augmented LQR
-(:func:`~dhp_torch.dynamics.operating_box.sizing_lqr`). A box can hold histories from which no simple
-design settles the model; the reason then says so.
+The required rollouts (``require=reference``, the default) are the one from φ and those from which a
+*reference* design settles the same model inside the box: the sizing model's delay-augmented LQR
+(:func:`~dhp_torch.dynamics.operating_box.sizing_lqr`). A box sized from a closed loop can hold corners
+from which no simple design settles the model (on a plant with a second equilibrium, say); a controller
+is asked to do at least what that design does, not more. Where the reference settles every rollout, or
+there is none, every rollout is required, as with ``require=all``. The reference is designed and rolled
+out once, at the first check in which a rollout fails (a controller that settles every rollout never
+needs it), and the reason of a failed check counts its rollouts beside the controller's.
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ from dhp_torch.dynamics.simulate import simulate
 from dhp_torch.plants import Plant
 
 KEEP = ("best", "last")
+REQUIRE = ("reference", "all")
 VERIFY_STREAM = 0x5E7F1ED
 """Mixed into a member's seed for its verification histories, so they are not its training states."""
 
@@ -67,6 +72,9 @@ class VerifySettings:
     keep
         Which iterate a member ends with: ``best``, its verified iterate of least mean model cost over
         the verification set; ``last``, its last iterate if verified, else ``best``.
+    require
+        Which rollouts must settle: ``reference``, φ's and those the reference design settles (module
+        docstring); ``all``, every one.
     """
 
     enabled: bool = True
@@ -75,6 +83,7 @@ class VerifySettings:
     box_scale: float = 5.0
     u_margin: float = 1.0
     keep: str = "best"
+    require: str = "reference"
 
     def __post_init__(self) -> None:
         k = "verify."
@@ -86,6 +95,7 @@ class VerifySettings:
         self.box_scale = number(self.box_scale, k + "box_scale", 1.0)
         self.u_margin = number(self.u_margin, k + "u_margin", 0.0)
         self.keep = one_of(self.keep, k + "keep", KEEP)
+        self.require = one_of(self.require, k + "require", REQUIRE)
 
     @classmethod
     def from_config(cls, cfg: Mapping | None) -> VerifySettings:
@@ -113,6 +123,7 @@ class Verification:
     V_phi: float | None
     reason: str = ""
     reference_settled: int | None = None
+    required: int | None = None
 
     def as_dict(self) -> dict:
         out = dataclasses.asdict(self)
@@ -153,6 +164,7 @@ class Verifier:
     ) -> None:
         self.plant, self.delay = model_plant, delay
         self.reference, self.reference_settled = reference, None
+        self._reference_masks: torch.Tensor | None = None
         self.settings = s = settings or VerifySettings()
         self.members = E = len(seeds)
         n = model_plant.n
@@ -213,15 +225,19 @@ class Verifier:
             ratio = float(u_ratio[row].max())
             V_mean = float(np.mean(J[row])) if bool(J_ok[row].all()) else math.inf
             reasons = []
-            reference = None
-            if ok < math.ceil(s.min_settled * H1 - 1e-9):
+            masks = self.reference_masks() if ok < H1 else None  # a controller settling all never asks
+            reference = None if masks is None else int(masks[j].sum())
+            need = None if masks is None else self.required(j)  # the rollouts that must settle (None: all)
+            required = None if need is None else int(need.sum())
+            n_need = H1 if required is None else required
+            ok_need = ok if need is None else int((settled_in[row] & need).sum())
+            if ok_need < math.ceil(s.min_settled * n_need - 1e-9):
                 n_gone = int(diverged[row].sum())
-                counts = self.reference_counts()
-                reference = None if counts is None else counts[j]
                 reasons.append(
                     f"{ok}/{H1} rollouts on the model settle inside {s.box_scale:g}× the box"
                     + (f" ({n_gone} diverge)" if n_gone else "")
                     + ("" if reference is None else f"; the sizing model's LQR: {reference}/{H1}")
+                    + ("" if n_need == H1 else f"; required: {ok_need}/{n_need} (φ, those it settles)")
                 )
             if ratio > 1 + s.u_margin:
                 reasons.append(f"max |u| is {ratio:.2f}× the input box (allowed {1 + s.u_margin:g}×)")
@@ -236,6 +252,7 @@ class Verifier:
                 V_phi=float(J[row, 0]) if bool(J_ok[row, 0]) else None,  # φ under the (first) schedule
                 reason="; ".join(reasons),
                 reference_settled=reference,
+                required=required,
             )
         return out
 
@@ -257,13 +274,25 @@ class Verifier:
         inside = (torch.isfinite(x) & (x.abs() <= self.box)).flatten(2).all(-1) & ~diverged
         return inside, torch.from_numpy(settled(x.cpu().numpy())) & ~diverged
 
-    def reference_counts(self) -> list[int] | None:
-        """Per member, how many rollouts of the reference design settle inside (once, then cached)."""
-        if self.reference_settled is None and self.reference is not None:
+    def reference_masks(self) -> torch.Tensor | None:
+        """Per member, which rollouts the reference design settles inside, ``(members, H·schedules)``
+        bool (designed and rolled out once, then cached; ``None``: no reference)."""
+        if self._reference_masks is None and self.reference is not None:
             controller, self.reference = self.reference(), None
             if controller is not None:
                 with torch.random.fork_rng(), torch.no_grad():  # it draws nothing of the training's
                     x, _, _, diverged = self.rollouts(controller, list(range(self.phi.shape[0])))
                 inside, settles = self.criteria(x, diverged)
-                self.reference_settled = (settles & inside).sum(1).tolist()
-        return self.reference_settled
+                self._reference_masks = settles & inside
+                self.reference_settled = self._reference_masks.sum(1).tolist()
+        return self._reference_masks
+
+    def required(self, j: int) -> torch.Tensor | None:
+        """Member ``j``'s required rollouts under ``require=reference``: φ's under every schedule and
+        those the reference settles; ``None`` (every one) under ``require=all`` or without a reference."""
+        masks = self.reference_masks()
+        if masks is None or self.settings.require == "all":
+            return None
+        need = masks[j].clone()
+        need[:: self.phi.shape[1]] = True  # φ under each schedule
+        return need
