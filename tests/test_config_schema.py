@@ -1,8 +1,9 @@
 """The typed config: the shipped YAML equals the schema, every key is documented, --help is generated.
 
 :mod:`dhp_torch.config.schema` holds every leaf key of the ``train`` config with its default and its
-meaning; the YAML of ``configs/`` must compose to exactly those values (and types), the settings
-dataclasses the API builds must default to them, and docs/config.md and ``--help`` are generated from it.
+meaning; the YAML of ``configs/`` must compose to exactly those values (and types), the groups a run takes
+as settings are the settings classes themselves, the constructors of the algorithm and the networks
+default to the schema, and docs/config.md and ``--help`` are generated from it.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from omegaconf import OmegaConf
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.algorithms.dhp import DHP
 from dhp_torch.config import cli_help, job_dirname, near_keys, reference, schema
-from dhp_torch.models.identification import IdentificationSettings
+from dhp_torch.config.settings.model import IdentificationSettings
 from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.pipeline.settings import RunSettings
 from dhp_torch.training.trainer import TrainerSettings
@@ -53,13 +54,17 @@ def test_the_default_config_has_at_most_55_leaf_keys(compose_cfg):
     assert len(_leaves(OmegaConf.to_container(compose_cfg("train"), resolve=True))) <= 55
 
 
+SETTINGS_GROUPS = {"model": IdentificationSettings, "trainer": TrainerSettings, "verify": VerifySettings}
+"""The groups a run takes as settings: the schema's tree holds these classes, not copies of them."""
+
+
 def _defaults_of(fn) -> dict:
     return {n: p.default for n, p in inspect.signature(fn).parameters.items() if p.default is not p.empty}
 
 
 def test_the_code_defaults_a_research_key_to_the_schema():
-    """What a run uses when the config leaves a research key out: the constructors' and settings' own
-    defaults (the algorithm, the networks, the identification, the trainer, the verification)."""
+    """What a run uses when the config leaves a research key out: the constructors' own defaults (the
+    algorithm, the networks); the settings groups' defaults are the schema's fields themselves."""
     homes = {
         "algo": {
             **_defaults_of(ADPAlgorithm.__init__),
@@ -69,16 +74,22 @@ def test_the_code_defaults_a_research_key_to_the_schema():
         "algo.critic": _defaults_of(CriticNet.__init__),
         "algo.action": _defaults_of(ActionNet.__init__),
         "model.net": _defaults_of(ModelNet.__init__),
-        "model": {f.name: f.default for f in dataclasses.fields(IdentificationSettings)},
-        "trainer": {f.name: f.default for f in dataclasses.fields(TrainerSettings)},
-        "verify": {f.name: f.default for f in dataclasses.fields(VerifySettings)},
         "eval": {"dual_mode": RunSettings.dual_mode},
     }
     research = [k for k in schema.leaves() if k.research]
     assert len(research) >= 36
     for k in research:
         group, _, name = k.path.rpartition(".")
-        assert homes[group][name] == k.default, k.path
+        if group not in SETTINGS_GROUPS:
+            assert homes[group][name] == k.default, k.path
+
+
+def test_the_schema_holds_the_settings_classes_a_run_builds():
+    """One class per group: the default, meaning and check of ``trainer.eps`` are written once."""
+    fields = {f.name: f for f in dataclasses.fields(schema.TrainConfig)}
+    for name, cls in SETTINGS_GROUPS.items():
+        assert fields[name].default_factory is cls, name
+        assert type(getattr(schema.TrainConfig(), name)) is cls, name
 
 
 def test_a_research_key_is_set_as_any_key(compose_cfg):
@@ -91,18 +102,6 @@ def test_a_research_key_is_set_as_any_key(compose_cfg):
     ]
     assert compose_cfg("train", ["algo.phase=3"]).algo.phase == 3
     assert compose_cfg("train", ["algo=dhp_window", "algo.critic.linear=false"]).algo.critic.linear is False
-
-
-def test_the_settings_the_api_builds_default_to_the_schema():
-    """TrainerSettings, IdentificationSettings and VerifySettings (what a run and the API use)."""
-    defaults = schema.defaults()
-    for cls, section in (
-        (TrainerSettings, defaults["trainer"]),
-        (IdentificationSettings, defaults["model"]),
-        (VerifySettings, defaults["verify"]),
-    ):
-        for f in dataclasses.fields(cls):
-            assert getattr(cls(), f.name) == section[f.name], f"{cls.__name__}.{f.name}"
 
 
 def test_every_key_has_a_meaning_and_the_reference_page_is_current(compose_cfg):

@@ -30,14 +30,11 @@ its figure and a markdown summary beside it.
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Mapping
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 
-from dhp_torch.config import ConfigError, app_keys, integer, one_of, random_seed
+from dhp_torch.config import ConfigError, integer, one_of
+from dhp_torch.config.settings.analysis import AnalysisSettings
 from dhp_torch.dynamics.delays import ConstantDelay
 from dhp_torch.models.networks import at_delay
 from dhp_torch.plants.model import ModelPlant
@@ -55,52 +52,6 @@ __all__ = [
     "loop_transfer",
     "spectral_radius",
 ]
-
-
-@dataclass
-class AnalysisSettings:
-    """The settings of the analysis (``python -m dhp_torch.analyze`` keys), checked when built.
-
-    Attributes
-    ----------
-    histories
-        Initial histories φ(s) = x0 drawn uniformly in the operating box (robustness, gap).
-    F_values
-        Constant F values evenly across the admissible set [−1, 1].
-    F_sequences
-        Random admissible sequences F(k), independent uniform in [−1, 1] per step (seeds 0 …).
-    schedules
-        Random delay schedules Rand[1, b] (seeds 0 …), b the training delay's bound (at least 2).
-    restarts, iterations
-        Of the clairvoyant bound's optimiser (:func:`dhp_torch.analysis.bound.clairvoyant_bound`).
-    seed
-        Of the drawn histories.
-    """
-
-    histories: int = 8
-    F_values: int = 5
-    F_sequences: int = 4
-    schedules: int = 3
-    restarts: int = 4
-    iterations: int = 200
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):  # the seed as torch's generators take it (0 … 2⁶⁴ − 1)
-            value, name = getattr(self, f.name), f.name
-            setattr(
-                self, name, random_seed(value, name) if name == "seed" else integer(value, name, minimum=1)
-            )
-
-    @classmethod
-    def from_config(cls, cfg: Mapping) -> AnalysisSettings:
-        """From ``analyze``'s config (its settings, ``run``, ``threads``); any other key is refused."""
-        names = [f.name for f in dataclasses.fields(cls)]
-        keys = app_keys("analyze")
-        unknown = sorted(set(cfg) - {*names, *keys, "hydra"})
-        if unknown:
-            raise ConfigError(unknown[0], f"is not a setting of analyze; allowed: {', '.join(keys)}")
-        return cls(**{k: v for k, v in dict(cfg).items() if k in names})
 
 
 # --------------------------------------------------------------------------------------------------

@@ -1,39 +1,31 @@
 """Every key of the ``train`` config: its default and its one-line meaning, one dataclass per group.
 
 :class:`TrainConfig` is the tree ``python -m dhp_torch.train --cfg job`` prints with the default
-options (``plant=example1 delay=constant algo=dhp``). The YAML files of ``configs/`` ship the same
-values (``tests/test_config_schema.py`` composes them and compares every leaf); the ``--help`` key
-lines and docs/config.md are generated from the meanings here (:mod:`dhp_torch.config.reference`).
-A field marked ``research`` is a research or solver setting (docs/research/): the shipped YAML leaves it
-out, so that ``--cfg job`` lists what a user tunes, and the code's own default applies (the
-constructors and settings dataclasses default to the value here; the tests compare them). A user
-still sets one as any key, ``algo.phase=3``: :func:`research_overrides` turns it into Hydra's
-``++algo.phase=3``, which adds the key to the config or sets it where an option file has it.
+options (``plant=example1 delay=constant algo=dhp``). The groups a run takes as settings are the
+settings classes themselves (:mod:`dhp_torch.config.settings`: ``model``, ``trainer``, ``verify``), each
+field's default, meaning and check in one place; the other groups are described here and checked by
+what they build (the plant, the delay schedule, the algorithm, the networks). The YAML files of
+``configs/`` ship the same values (``tests/test_config_schema.py`` composes them and compares every
+leaf); the ``--help`` key lines and docs/config.md are generated from the meanings
+(:mod:`dhp_torch.config.reference`). A field marked ``research`` is a research or solver setting
+(docs/research/): the shipped YAML leaves it out, so that ``--cfg job`` lists what a user tunes, and
+the code's own default applies (the settings classes' are the values here; the constructors of the
+algorithm and the networks default to them, which the tests compare). A user still sets one as any key,
+``algo.phase=3``: :func:`research_overrides` turns it into Hydra's ``++algo.phase=3``, which adds the key
+to the config or sets it where an option file has it.
 """
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
-HELP = "help"
-RESEARCH = "research"
-
-
-def key(default: Any, meaning: str, *, research: bool = False) -> Any:
-    """A field with its default, its one-line ``meaning`` and whether it is a research setting."""
-    metadata = {HELP: meaning, RESEARCH: research}
-    if isinstance(default, list | dict):
-        return field(default_factory=lambda: copy.deepcopy(default), metadata=metadata)
-    return field(default=default, metadata=metadata)
-
-
-def group(cls: type, meaning: str) -> Any:
-    """A nested group (a dataclass) with its one-line meaning."""
-    return field(default_factory=cls, metadata={HELP: meaning, RESEARCH: False})
+from dhp_torch.config.settings.keys import HELP, RESEARCH, group, key
+from dhp_torch.config.settings.model import IdentificationSettings
+from dhp_torch.config.settings.trainer import TrainerSettings
+from dhp_torch.config.settings.verify import VerifySettings
 
 
 @dataclass
@@ -159,73 +151,6 @@ class AlgoConfig:
 
 
 @dataclass
-class ModelNetConfig:
-    """``model.net``: the model network; Example 1: 5-8-2."""
-
-    _target_: str = key("dhp_torch.models.networks.ModelNet", "the model network's class")
-    hidden: int = key(8, "hidden tanh units of the model network")
-    bias: bool = key(True, "hidden bias", research=True)
-    init: float = key(0.5, "initial weights uniform in [−init, init]", research=True)
-
-
-@dataclass
-class ModelConfig:
-    """``model``: identification of the model network (Section 4.1), frozen afterwards."""
-
-    net: ModelNetConfig = group(ModelNetConfig, "the model network")
-    samples: int = key(10000, "transitions of the true uncertain plant to identify on")
-    val_fraction: float = key(0.2, "share held out for the validation error")
-    iterations: int = key(50, "Levenberg–Marquardt iterations at most (the best on validation is kept)")
-    gn_samples: int = key(2000, "samples the Gauss–Newton matrix is built from", research=True)
-    k_max: int = key(10000, "the step k of each sample is uniform in {0, …, k_max − 1}", research=True)
-    checkpoint: Any = key(None, "a model.pt or networks.pt to reuse instead of identifying anew")
-
-
-@dataclass
-class TrainerConfig:
-    """``trainer``: the critic/action iteration of Algorithm 1."""
-
-    i_max: Any = key(
-        None, "iterations at most; null = max(40, 2 × the settling time of the sizing model's LQR from φ)"
-    )
-    eps: float = key(0.005, "stop when the critic's change is below eps")
-    criterion: str = key(
-        "relative", "the change: relative (divided by RMS‖λ_{i+1}‖) | absolute", research=True
-    )
-    sampling: str = key("mixed", "training states: box | trajectory (rollouts on the model) | mixed")
-    states: int = key(2048, "training states per iteration")
-    box_fraction: float = key(0.5, "mixed: the share of box states", research=True)
-    rollout_steps: int = key(32, "trajectory/mixed: steps per rollout", research=True)
-    state_scale: float = key(1.0, "training states within state_scale × the plant's box", research=True)
-    resample: bool = key(False, "box states: new ones every iteration (false: one fixed set)", research=True)
-    successor_scale: float = key(
-        2.0, "a state counts while x̂(k+1) stays within this × the region", research=True
-    )
-    newton_steps: int = key(3, "Newton steps per state towards u_i of eq. (28)", research=True)
-    fit_iterations: int = key(15, "Levenberg–Marquardt iterations at most per fit", research=True)
-    gn_states: int = key(512, "states the fits' Gauss–Newton matrices are built from", research=True)
-    eval_states: int = key(256, "fixed states of the change criterion", research=True)
-    progress: Any = key(None, "progress bar: null = on a terminal only, true = always, false = never")
-    true_rollout: bool = key(
-        False,
-        "diagnostic: also roll V_i(x0) out on the true plant each iteration (V_true; an oracle, logged only)",
-        research=True,
-    )
-
-
-@dataclass
-class VerifyConfig:
-    """``verify``: each iterate's controller checked on the identified model."""
-
-    enabled: bool = key(True, "verify every iterate; false: a critic that stops changing is 'unverified'")
-    histories: int = key(32, "constant initial histories in the box, besides the plant's φ")
-    min_settled: float = key(1.0, "share of the rollouts that must settle inside box_scale × the box")
-    box_scale: float = key(5.0, "a rollout must stay within this many times the box", research=True)
-    u_margin: float = key(1.0, "max |u| may exceed plant.box.u by this share", research=True)
-    keep: str = key("best", "the iterate kept: best (least model cost) | last (the last verified)")
-
-
-@dataclass
 class LoggerConfig:
     """``logger``: TensorBoard event files in the run folder."""
 
@@ -248,9 +173,9 @@ class TrainConfig:
         DelayConfig, "the training delay τ(k); delay@eval.delay=<option> evaluates under another"
     )
     algo: AlgoConfig = group(AlgoConfig, "what to train (dhp, hdp) or design (a classical comparator)")
-    model: ModelConfig = group(ModelConfig, "identification of the model network")
-    trainer: TrainerConfig = group(TrainerConfig, "the iteration of Algorithm 1")
-    verify: VerifyConfig = group(VerifyConfig, "each iterate's controller checked on the model")
+    model: IdentificationSettings = group(IdentificationSettings, "identification of the model network")
+    trainer: TrainerSettings = group(TrainerSettings, "the iteration of Algorithm 1")
+    verify: VerifySettings = group(VerifySettings, "each iterate's controller checked on the model")
     logger: LoggerConfig = group(LoggerConfig, "TensorBoard")
     seed: int = key(0, "the run's seed (member j of an ensemble: seed + j)")
     ensemble: int = key(1, "members seed … seed+ensemble−1 trained in one process, as batched networks")

@@ -22,13 +22,13 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, fields, replace
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, replace
 
 import torch
 from torch.utils.tensorboard import SummaryWriter
 
-from dhp_torch.config import ConfigError, affordable, integer, number
+from dhp_torch.config.settings.model import IdentificationSettings
 from dhp_torch.core.constants import DTYPE
 from dhp_torch.core.errors import TrainingDivergedError
 from dhp_torch.dynamics.clock import OMEGA_FIT, OMEGA_FITS
@@ -99,58 +99,6 @@ def sample_transitions(
     with torch.no_grad():
         x_next = plant.step(x, x_del, u, k)
     return (x, x_del, u, x_next, k) if steps else (x, x_del, u, x_next)
-
-
-@dataclass
-class IdentificationSettings:
-    """The settings of the identification (``model.*`` but ``net`` and ``checkpoint``), checked when built.
-
-    Attributes
-    ----------
-    samples
-        Transitions of the true uncertain plant (Section 4.1: 10 000).
-    val_fraction
-        Share held out for the validation error, in (0, 1). A share that leaves fewer equations
-        (training samples × n) than the model network has weights is warned of in one line.
-    iterations
-        Levenberg–Marquardt iterations at most.
-    gn_samples
-        Samples the Gauss–Newton matrix is built from (the gradient and the loss use all of them).
-    k_max
-        The step k of each sample is uniform in {0, …, k_max − 1}, so F(k) sweeps its range.
-    """
-
-    samples: int = 10_000
-    val_fraction: float = 0.2
-    iterations: int = 50
-    gn_samples: int = 2000
-    k_max: int = 10_000
-
-    def __post_init__(self) -> None:
-        self.samples = integer(self.samples, "model.samples", minimum=10)
-        self.val_fraction = number(self.val_fraction, "model.val_fraction", 0.0, strict=True)
-        if self.val_fraction >= 1:
-            raise ConfigError("model.val_fraction", f"must be in (0, 1), got {self.val_fraction}")
-        self.iterations = integer(self.iterations, "model.iterations", minimum=1)
-        self.gn_samples = integer(self.gn_samples, "model.gn_samples", minimum=1)
-        self.k_max = integer(self.k_max, "model.k_max", minimum=1)
-
-    def check_memory(self, plant: Plant, members: int = 1) -> None:
-        """The samples and the fit's per-sample Jacobian pieces fit in memory."""
-        per_sample = 3 * plant.n + plant.m + (2 * plant.n + plant.m + 1) * 64
-        affordable(self.samples * members * per_sample, "model.samples", "the identification data")
-
-    @classmethod
-    def from_config(cls, section: Mapping) -> IdentificationSettings:
-        """From a ``model:`` config without ``net`` and ``checkpoint``; an unknown key names itself."""
-        names = [f.name for f in fields(cls)]
-        for key in section:
-            if key not in names:
-                raise ConfigError(
-                    f"model.{key}",
-                    f"is not a setting of the identification; allowed: net, checkpoint, {', '.join(names)}",
-                )
-        return cls(**dict(section))
 
 
 def _warn_if_underdetermined(s: IdentificationSettings, train: int, net: TanhNet) -> None:

@@ -1,12 +1,11 @@
 """The run's settings, built once from the composed ``train`` config at the edge, and their checks.
 
 A Hydra config (or an agent's keyword settings, :func:`compose_settings`) becomes one
-:class:`RunSettings`: the trainer's, the identification's and the verification's settings
-(:class:`~dhp_torch.training.trainer.TrainerSettings`,
-:class:`~dhp_torch.models.identification.IdentificationSettings`,
-:class:`~dhp_torch.training.verify.VerifySettings`), the members' seeds, the networks' specifications as plain
-mappings, and the run-folder switches. The stages below it take these, never the config. Everything a
-user can get wrong is checked here, before any work, naming its key (:class:`ConfigError`).
+:class:`RunSettings`: the identification's, the trainer's and the verification's settings (the classes
+of :mod:`dhp_torch.config.settings`, where each key's default, meaning and check sit), the members'
+seeds, the networks' specifications as plain mappings, and the run-folder switches. The stages below it
+take these, never the config. Everything a user can get wrong is checked here, before any work, naming
+its key (:class:`ConfigError`).
 """
 
 from __future__ import annotations
@@ -24,14 +23,14 @@ import dhp_torch.variants  # noqa: F401  (registers the research members before 
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.config import SEED_MAX, ConfigError, affordable, instantiate_checked, integer, random_seed
 from dhp_torch.config.schema import research_keys
+from dhp_torch.config.settings.model import IdentificationSettings
+from dhp_torch.config.settings.trainer import TrainerSettings
+from dhp_torch.config.settings.verify import VerifySettings
 from dhp_torch.dynamics.builders import config_file, delay_config, plant_config
 from dhp_torch.dynamics.state import check_window
 from dhp_torch.models.delay_estimate import prepare_recorded
-from dhp_torch.models.identification import IdentificationSettings
 from dhp_torch.pipeline.source import Source
 from dhp_torch.plants import Plant
-from dhp_torch.training.trainer import TrainerSettings
-from dhp_torch.training.verify import VerifySettings
 from dhp_torch.variants.terminal import DualModeSettings, check_dual_mode
 
 GROUPS = ("algo", "model", "trainer", "verify")
@@ -119,9 +118,8 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         data_metrics["operating_box"] = plant.box_record  # a plant of equations' sized box
     source.prepare()
     E = integer(cfg.get("ensemble", 1), "ensemble", minimum=1)
-    model_cfg = {k: v for k, v in cfg.model.items() if k not in ("net", "checkpoint")}
-    checkpoint = cfg.model.get("checkpoint")
-    identification = IdentificationSettings.from_config(model_cfg)
+    identification = IdentificationSettings.from_config(_plain(cfg.model))
+    checkpoint = identification.checkpoint
     _check_budget_of_members(identification, plant, E)
     if seed + E - 1 > SEED_MAX:
         raise ConfigError(

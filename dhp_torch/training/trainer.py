@@ -27,15 +27,15 @@ import copy
 import dataclasses
 import functools
 import time
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
 
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.algorithms.classical import ZeroController
-from dhp_torch.config import ConfigError, affordable, boolean, integer, number, one_of
+from dhp_torch.config import affordable
+from dhp_torch.config.settings.trainer import TrainerSettings
 from dhp_torch.core.artifacts import atomic_write, write_json
 from dhp_torch.core.errors import TrainingDivergedError
 from dhp_torch.core.observers import TRAINING_FILE, Callback
@@ -60,94 +60,7 @@ from dhp_torch.training.members import (  # noqa: F401  (re-exported: the record
 from dhp_torch.training.verify import Verifier, VerifySettings
 from dhp_torch.training.warm_start import check_start, lqr_start
 
-SAMPLING = ("box", "trajectory", "mixed")
 __all__ = ["ADPTrainer", "IterationLog", "TrainerSettings", "TrainingDivergedError", "TrainingResult"]
-
-
-@dataclass
-class TrainerSettings:
-    """The settings of the iteration (``trainer.*``), checked when built.
-
-    Attributes
-    ----------
-    i_max, eps, criterion
-        Stop at i_max iterations (``None``: sized from the plant when the training starts,
-        :func:`~dhp_torch.dynamics.operating_box.iteration_budget`) or when ‖critic_{i+1} − critic_i‖
-        < ε: the RMS over ``eval_states`` fixed states of the per-state Euclidean norm, divided by the
-        RMS norm of critic_{i+1} when ``criterion="relative"`` (default), as is when ``"absolute"``.
-    sampling, states, box_fraction, rollout_steps, state_scale, resample
-        Where the ``states`` training states of an iteration come from (:mod:`dhp_torch.dynamics.sampling`):
-        ``box``, ``trajectory`` (rollouts of ``rollout_steps`` steps) or ``mixed`` (a share
-        ``box_fraction`` from the box); initial states and box samples within ``state_scale`` × the
-        plant's box; ``resample`` draws new box states every iteration.
-    successor_scale
-        A state counts in the fits only while x̂(k+1) stays within this many times the training region.
-    newton_steps
-        Newton steps per state towards the solution of eq. (28).
-    fit_iterations
-        Levenberg–Marquardt iterations at most, per fit of the action and of the critic.
-    gn_states
-        States the fits' Gauss–Newton matrices are built from (every (states / gn_states)-th); the
-        gradient and the loss always use all of them (:func:`dhp_torch.models.lm.gauss_newton`).
-    eval_states
-        Size of the fixed state set for the change criterion.
-    progress
-        A progress bar: ``None`` on a terminal only, ``True`` always, ``False`` never.
-    true_rollout
-        A diagnostic: ``True`` also rolls V_i(x0) out on the true plant every iteration (``V_true`` in
-        training.json, ``diagnostic/V_true`` in TensorBoard); off by default, as the loop must not
-        consult the plant it is designed for. It is only logged, never used.
-    """
-
-    i_max: int | None = None
-    eps: float = 5e-3
-    criterion: str = "relative"
-    sampling: str = "mixed"
-    states: int = 2048
-    box_fraction: float = 0.5
-    rollout_steps: int = 32
-    state_scale: float = 1.0
-    resample: bool = False
-    successor_scale: float = 2.0
-    newton_steps: int = 3
-    fit_iterations: int = 15
-    gn_states: int = 512
-    eval_states: int = 256
-    progress: bool | None = None
-    true_rollout: bool = False
-
-    def __post_init__(self) -> None:
-        k = "trainer."
-        if self.i_max is not None:
-            self.i_max = integer(self.i_max, k + "i_max", minimum=1)
-        self.eps = number(self.eps, k + "eps", minimum=0.0)
-        self.criterion = one_of(self.criterion, k + "criterion", ("relative", "absolute"))
-        self.sampling = one_of(self.sampling, k + "sampling", SAMPLING)
-        self.states = integer(self.states, k + "states", minimum=2)
-        self.box_fraction = number(self.box_fraction, k + "box_fraction", 0.0, strict=True)
-        if self.box_fraction >= 1:
-            raise ConfigError(k + "box_fraction", f"must be in (0, 1), got {self.box_fraction}")
-        self.rollout_steps = integer(self.rollout_steps, k + "rollout_steps", minimum=1)
-        self.state_scale = number(self.state_scale, k + "state_scale", 0.0, strict=True)
-        self.resample = boolean(self.resample, k + "resample")
-        self.successor_scale = number(self.successor_scale, k + "successor_scale", 1.0)
-        self.newton_steps = integer(self.newton_steps, k + "newton_steps", minimum=0)
-        self.fit_iterations = integer(self.fit_iterations, k + "fit_iterations", minimum=1)
-        self.gn_states = integer(self.gn_states, k + "gn_states", minimum=1)
-        self.eval_states = integer(self.eval_states, k + "eval_states", minimum=1)
-        if self.progress is not None:
-            self.progress = boolean(self.progress, k + "progress")
-        self.true_rollout = boolean(self.true_rollout, k + "true_rollout")
-
-    @classmethod
-    def from_config(cls, section: Mapping) -> TrainerSettings:
-        """From a ``trainer:`` config; an unknown key is a :class:`ConfigError` naming it."""
-        names = [f.name for f in dataclasses.fields(cls)]
-        for key in section:
-            if key not in names:
-                allowed = ", ".join(names)
-                raise ConfigError(f"trainer.{key}", f"is not a setting of the trainer; allowed: {allowed}")
-        return cls(**dict(section))
 
 
 class ADPTrainer:

@@ -28,75 +28,24 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from dhp_torch.algorithms.base import Controller
-from dhp_torch.config import ConfigError, affordable, boolean, integer, number, one_of
+from dhp_torch.config import affordable
+from dhp_torch.config.settings.verify import VerifySettings
 from dhp_torch.core.metrics import costs, settled
 from dhp_torch.dynamics.delays import ConstantDelay, ConstantDelays, DelaySchedule
 from dhp_torch.dynamics.simulate import simulate
 from dhp_torch.plants import Plant
 
-KEEP = ("best", "last")
 VERIFY_STREAM = 0x5E7F1ED
 """Mixed into a member's seed for its verification histories, so they are not its training states."""
 
 __all__ = ["Verification", "Verifier", "VerifySettings"]
-
-
-@dataclass
-class VerifySettings:
-    """The settings of the verification stage (``verify.*``), checked when built.
-
-    Attributes
-    ----------
-    enabled
-        Verify every iterate; ``false``: a critic that stops changing is ``unverified``, not converged.
-    histories
-        Constant initial histories drawn in the operating box, besides the plant's φ.
-    min_settled
-        The share of the rollouts that must settle and stay inside the box.
-    box_scale
-        A rollout must stay within this many times the operating box.
-    u_margin
-        max |u| may exceed the input box the model was identified on by this share.
-    keep
-        Which iterate a member ends with: ``best``, its verified iterate of least mean model cost over
-        the verification set; ``last``, its last iterate if verified, else ``best``.
-    """
-
-    enabled: bool = True
-    histories: int = 32
-    min_settled: float = 1.0
-    box_scale: float = 5.0
-    u_margin: float = 1.0
-    keep: str = "best"
-
-    def __post_init__(self) -> None:
-        k = "verify."
-        self.enabled = boolean(self.enabled, k + "enabled")
-        self.histories = integer(self.histories, k + "histories", minimum=0)
-        self.min_settled = number(self.min_settled, k + "min_settled", 0.0)
-        if self.min_settled > 1:
-            raise ConfigError(k + "min_settled", f"must be a share in [0, 1], got {self.min_settled}")
-        self.box_scale = number(self.box_scale, k + "box_scale", 1.0)
-        self.u_margin = number(self.u_margin, k + "u_margin", 0.0)
-        self.keep = one_of(self.keep, k + "keep", KEEP)
-
-    @classmethod
-    def from_config(cls, cfg: Mapping | None) -> VerifySettings:
-        """From a ``verify:`` config; an unknown key is a :class:`ConfigError` naming it."""
-        names = [f.name for f in dataclasses.fields(cls)]
-        for key in cfg or {}:
-            if key not in names:
-                raise ConfigError(
-                    f"verify.{key}", f"is not a setting of the verification; allowed: {', '.join(names)}"
-                )
-        return cls(**dict(cfg or {}))
 
 
 @dataclass
