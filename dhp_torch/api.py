@@ -385,9 +385,9 @@ def _evaluated(agent: ADPAgent, delay: DelaySchedule) -> Controller:
     dual = agent.run_settings.dual_mode
     if dual is None:
         return agent.controller
-    per_delay = agent.algorithm.action_per_delay
-    tau = check_dual_mode(delay, agent.view.phase, per_delay, "delay", "eval.dual_mode")
-    return dual_mode(agent.controller, agent.model, agent.plant, tau, dual)
+    controller = agent.controller
+    tau = check_dual_mode(delay, agent.view.phase, controller.reads_delay, "delay", "eval.dual_mode")
+    return dual_mode(controller, agent.model, agent.plant, tau, dual)
 
 
 def load(

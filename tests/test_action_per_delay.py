@@ -105,9 +105,9 @@ def test_an_action_scheduled_on_the_delay_is_solved_at_each_states_own_delay():
     plant = known_answer_plant()
     schedule = ConstantDelays(list(DELAYS), block=8)
     algo = DHP(plant, schedule, state="window")
-    assert not knows_delay(algo)
-    algo.action_per_delay = True  # what the pipeline sets for algo.action.per_delay=true
-    assert knows_delay(algo)
+    scheduled = ActionNet(algo.view.action_in, 1, hidden=2, linear=True, per_delay=True, delays=DELAYS)
+    assert not knows_delay(algo) and not knows_delay(algo, ActionNet(algo.view.action_in, 1, hidden=2))
+    assert knows_delay(algo, scheduled)  # its linear parts' member reads τ(k)
     batch = box_batch(plant, schedule, algo.window_len, count=40, seed=5, scale=0.3)
     torch.manual_seed(1)
     model = ModelNet(plant.n, plant.m, hidden=6)
@@ -116,7 +116,7 @@ def test_an_action_scheduled_on_the_delay_is_solved_at_each_states_own_delay():
         critic.w.mul_(0.1)
         critic.l.mul_(0.3)
     u = torch.randn(1, 40, 1, dtype=torch.float64, generator=torch.Generator().manual_seed(0)) * 0.3
-    target = algo.action_target(critic, model, batch, u)
+    target = algo.action_target(critic, model, batch, u, scheduled)
     for slot, tau in enumerate(DELAYS):
         rows = batch.tau == tau
         torch.testing.assert_close(
@@ -155,11 +155,11 @@ def test_the_simulator_hands_the_controller_its_delay(tau):
 
 
 def test_a_range_training_with_a_delay_scheduled_action_saves_loads_predicts_and_exports(
-    compose_cfg, tmp_path
+    compose_cfg, tmp_path, monkeypatch
 ):
-    """End to end (tiny, taus1_4, phase-aware): the loaded action holds a gain per delay, predict() needs τ(k)
-    and gives each delay its own u, an evaluation and an env rollout pass τ(k), and the exported file
-    reads τ(k) after the clock."""
+    """End to end (tiny, taus1_4, phase-aware): the loop hands eq. (28) its action, which knows τ(k); the
+    loaded action holds a gain per delay, predict() needs τ(k) and gives each delay its own u, an
+    evaluation and an env rollout pass τ(k), and the exported file reads τ(k) after the clock."""
     from dhp_torch import train
     from dhp_torch.api import load
     from dhp_torch.config import ConfigError
@@ -168,7 +168,15 @@ def test_a_range_training_with_a_delay_scheduled_action_saves_loads_predicts_and
 
     overrides = ["algo=dhp_window", "delay=taus1_4", "algo.action.per_delay=true", "verify.histories=2"]
     cfg = compose_cfg("train", [*TINY, *overrides, "algo.phase=1"])
+    known, solution = [], DHP.action_solution
+
+    def spy(self, critic, model, batch, u, steps=5, action=None):
+        known.append(knows_delay(self, action))
+        return solution(self, critic, model, batch, u, steps, action)
+
+    monkeypatch.setattr(DHP, "action_solution", spy)
     train.run(cfg, out_dir=tmp_path / "run")
+    assert known and all(known)  # eq. (28) solved knowing τ(k): the action's linear parts read it
     agent = load(tmp_path / "run")
     assert agent.action.delays == (1, 2, 3, 4)
     blocks = agent.action.l[0].reshape(4, -1)  # from K = 0: the fit read each state's own τ(k)
@@ -232,4 +240,4 @@ def test_the_pipeline_builds_the_gains_per_delay_and_tells_the_algorithm():
     )
     nets = build_networks(specs, plant, algo, [0, 1])
     assert nets.action.delays == DELAYS and nets.action.l.shape == (2, len(DELAYS) * algo.view.action_in, 1)
-    assert nets.critic.delays is None and knows_delay(algo)
+    assert nets.critic.delays is None and knows_delay(algo, nets.action)

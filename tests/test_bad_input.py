@@ -356,6 +356,14 @@ TRAIN_CASES = [
     (["algo.state=windows"], "algo.state", "allowed: current, window"),
     (["algo.state=window", "algo.window=1"], "algo.window", "≥ 2"),
     (["algo.state=window", "delay@eval.delay=tau4"], "eval.delay", "algo.window ≥ 4"),
+    (
+        [
+            *("algo=dhp_window", "delay=taus1_4", "algo.action.linear=true", "algo.action.per_delay=true"),
+            *("delay@eval.delay=tau2", "eval.dual_mode={radius: 0}"),
+        ],
+        "eval.dual_mode",
+        "scheduled on the delay",
+    ),
     (["ensemble=0"], "ensemble", "≥ 1"),
     (["threads=64"], "threads", "cores"),
     (["device=tpu"], "device", "allowed: cpu, cuda"),

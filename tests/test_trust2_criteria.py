@@ -161,9 +161,9 @@ def test_the_dual_mode_needs_one_constant_delay_of_at_least_one():
     for delay in (ConstantDelay(0), RandomDelay(1, 3, seed=0), None):
         with pytest.raises(ConfigError, match="constant delay τ ≥ 1"):
             check_dual_mode(delay, 0, False, "d", "k")
-    for phase, per_delay in ((1, False), (0, True)):
+    for phase, reads_delay in ((1, False), (0, True)):
         with pytest.raises(ConfigError) as info:
-            check_dual_mode(ConstantDelay(2), phase, per_delay, "d", "k")
+            check_dual_mode(ConstantDelay(2), phase, reads_delay, "d", "k")
         assert info.value.key == "k"
 
 

@@ -89,10 +89,12 @@ def weighed(critic: CriticNet | None, batch, knows: bool) -> tuple[Weighing, tor
     return over, *over.states(batch.window.detach(), batch.tau)
 
 
-def knows_delay(algorithm: ADPAlgorithm) -> bool:
-    """Whether the action knows τ(k) at run time: it reads x(k−τ(k)) (``algo.action_delayed``) or is
-    scheduled on τ(k) (``algo.action.per_delay``); eq. (28) is then solved at each state's own τ(k)."""
-    return algorithm.view.reads.knows_delay or algorithm.action_per_delay
+def knows_delay(algorithm: ADPAlgorithm, action: ActionNet | None = None) -> bool:
+    """Whether the action knows τ(k) at run time: it reads x(k−τ(k)) (the view's, ``algo.action_delayed``)
+    or its linear parts are scheduled on τ(k) (their member of
+    :data:`~dhp_torch.models.parts.LINEAR_PARTS` reads the delay, ``algo.action.per_delay``); eq. (28) is
+    then solved at each state's own τ(k). A user's action module, or none, has one linear part."""
+    return algorithm.view.reads.knows_delay or getattr(action, "parts", ONE).reads_delay
 
 
 class ADPAlgorithm(ABC):
@@ -172,7 +174,6 @@ class ADPAlgorithm(ABC):
         self.derivative = one_of(derivative, "algo.derivative", ("partial", "total"))
         self.schedule = delay
         self.window_len = max(self.view.history_len, delay.bound) + 1  # L: the view's and x(k−τ(k))'s, τ ≤ b
-        self.action_per_delay = False  # a gain per delay (algo.action.per_delay; set by the pipeline)
 
     def bind_clock(self, omega: tuple[float, ...] | None) -> None:
         """The view with the members' ω the identified model holds (:meth:`StateView.with_clock`)."""
@@ -283,7 +284,13 @@ class ADPAlgorithm(ABC):
         return at_delay(critic, f, tau)
 
     def action_solution(
-        self, critic: CriticNet | None, model: ModelNet, batch, u: torch.Tensor, steps: int = 5
+        self,
+        critic: CriticNet | None,
+        model: ModelNet,
+        batch,
+        u: torch.Tensor,
+        steps: int = 5,
+        action: ActionNet | None = None,
     ) -> torch.Tensor:
         """u_i(k) solving eq. (28) at every state: u = −½ R⁻¹ (∂x̂(k+1)/∂u)ᵀ λ̂_i(x̂(k+1; u)).
 
@@ -303,7 +310,7 @@ class ADPAlgorithm(ABC):
         """
         if critic is None:
             return torch.zeros_like(u)
-        over, window, tau = weighed(critic, batch, knows_delay(self))
+        over, window, tau = weighed(critic, batch, knows_delay(self, action))
         u = u.detach()
         m = u.shape[-1]
         eye = torch.eye(m, dtype=u.dtype)
@@ -329,7 +336,12 @@ class ADPAlgorithm(ABC):
         return u
 
     def action_target(
-        self, critic: CriticNet | None, model: ModelNet, batch, u: torch.Tensor
+        self,
+        critic: CriticNet | None,
+        model: ModelNet,
+        batch,
+        u: torch.Tensor,
+        action: ActionNet | None = None,
     ) -> torch.Tensor:
         """u_i(k) = −½ R⁻¹ (∂x̂(k+1)/∂u(k))ᵀ λ̂_i(x̂(k+1)), eqs. (11), (28), ``(members, batch, m)``.
 
@@ -337,7 +349,7 @@ class ADPAlgorithm(ABC):
         vector-Jacobian product, at the action's current output ``u``. In the window view only the
         newest block of z(k+1) depends on u(k).
         """
-        over, window, tau = weighed(critic, batch, knows_delay(self))
+        over, window, tau = weighed(critic, batch, knows_delay(self, action))
         F, weights = self.plan(critic, model, window, tau, over.spread(u))
         u = u.detach().requires_grad_(True)
         with torch.enable_grad():

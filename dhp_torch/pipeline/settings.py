@@ -29,6 +29,7 @@ from dhp_torch.config.settings.verify import VerifySettings
 from dhp_torch.dynamics.builders import config_file, delay_config, plant_config
 from dhp_torch.dynamics.state import check_window
 from dhp_torch.models.delay_estimate import prepare_recorded
+from dhp_torch.models.parts import LINEAR_PARTS, parts_name
 from dhp_torch.pipeline.source import Source
 from dhp_torch.plants import Plant
 from dhp_torch.variants.terminal import DualModeSettings, check_dual_mode
@@ -132,8 +133,10 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
     raw = OmegaConf.to_container(raw, resolve=True) if isinstance(raw, DictConfig) else raw
     dual = DualModeSettings.from_config(raw, "eval.dual_mode")
     if dual is not None:
-        per_delay = bool((cfg.algo.get("action") or {}).get("per_delay"))
-        check_dual_mode(source.eval_delay, algorithm.view.phase, per_delay, "eval.delay", "eval.dual_mode")
+        parts = LINEAR_PARTS.get(parts_name(bool((cfg.algo.get("action") or {}).get("per_delay"))))
+        check_dual_mode(
+            source.eval_delay, algorithm.view.phase, parts.reads_delay, "eval.delay", "eval.dual_mode"
+        )
     trainer = TrainerSettings.from_config(cfg.trainer)
     verify = VerifySettings.from_config(cfg.get("verify"))
     networks = NetworkSpecs(*(_plain(net) for net in (cfg.algo.critic, cfg.algo.action, cfg.model.net)))

@@ -79,7 +79,7 @@ class FitStep:
         if critic_i is None:  # V_0 = 0: u_0 = 0 (eq. (8)); the action network is first fitted to u_1
             policy = None
         else:
-            u_target = algo.action_solution(critic_i, model, batch, u_now, s.newton_steps)
+            u_target = algo.action_solution(critic_i, model, batch, u_now, s.newton_steps, action)
             running = self.book.exploding(u_target, "action target (28)", idx)
             action_loss = fit_action(
                 action, inputs, u_target, weight, running, s.fit_iterations, s.gn_states, batch.tau

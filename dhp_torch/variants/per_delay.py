@@ -6,8 +6,9 @@ shared: F̂(X, τ) = L_τᵀ Φ(X) + (eq. (23) anchored), L stored as ``(members
 block of τ's position in ``delays`` (a τ not in the list takes the nearest listed one).
 :class:`PerDelayParts` is the member ``per_delay`` of :data:`~dhp_torch.models.parts.LINEAR_PARTS`: the
 block vector L multiplies, the checks of the list and of the setting, the stored spec and its reading,
-the pipeline's wiring (the schedule's delays, DHP only; an action's gain per delay tells the algorithm,
-which then weighs eq. (28) at each state's own τ(k)), the exported file's τ(k) input and the report's
+the pipeline's wiring (the schedule's delays, DHP only), that the network reads τ(k) (``reads_delay``:
+an action with a gain per delay has eq. (28) weighed at each state's own τ(k),
+:func:`~dhp_torch.algorithms.adp.knows_delay`), the exported file's τ(k) input and the report's
 note. An action scheduled on τ(k) reads the measured τ(k) at run time.
 
 A critic with a linear part per delay of the training schedule gives λ̂_i(z; τ), the costate of a plant
@@ -75,12 +76,9 @@ class PerDelayParts:
 
     @staticmethod
     def network_args(algorithm, role: str) -> dict:
-        """The schedule's delays for the critic or the action (``role``) of DHP; an action scheduled on
-        τ(k) tells ``algorithm`` (its eq. (28) is then solved at each state's own τ(k))."""
+        """The schedule's delays for the critic or the action (``role``) of DHP."""
         if algorithm.name != "dhp":
             raise ConfigError(f"algo.{role}.per_delay", f"is for {ROLES[role]}, not {algorithm.name}'s")
-        if role == "action":
-            algorithm.action_per_delay = True
         return {"delays": algorithm.delays}
 
     def features(self, Phi: torch.Tensor, tau: torch.Tensor | None) -> torch.Tensor:

@@ -172,10 +172,11 @@ class DualModeSettings:
 
 
 def check_dual_mode(
-    delay: DelaySchedule | None, phase: int, per_delay: bool, delay_key: str, key: str
+    delay: DelaySchedule | None, phase: int, reads_delay: bool, delay_key: str, key: str
 ) -> int:
     """τ of the local law: the evaluation delay must be constant with τ ≥ 1, the controller neither
-    phase-aware (the local model reads no clock) nor scheduled on τ(k) (one local law, not one per τ)."""
+    phase-aware (the local model reads no clock) nor one that ``reads_delay``, scheduled on τ(k) (one
+    local law, not one per τ)."""
     if not isinstance(delay, ConstantDelay) or delay.tau < 1:
         got = "none" if delay is None else delay.label()
         raise ConfigError(
@@ -184,7 +185,7 @@ def check_dual_mode(
         )
     if phase:
         raise ConfigError(key, "not for a phase-aware run (algo.phase): the local law's model reads no clock")
-    if per_delay:
+    if reads_delay:
         raise ConfigError(
             key, "not for an action scheduled on the delay (algo.action.per_delay): no local law per τ"
         )
