@@ -116,7 +116,7 @@ def test_an_action_scheduled_on_the_delay_is_solved_at_each_states_own_delay():
         critic.w.mul_(0.1)
         critic.l.mul_(0.3)
     u = torch.randn(1, 40, 1, dtype=torch.float64, generator=torch.Generator().manual_seed(0)) * 0.3
-    target = algo.action_target(critic, model, batch, u, scheduled)
+    target = algo.action_target(critic, model, batch, u, knows_delay(algo, scheduled))
     for slot, tau in enumerate(DELAYS):
         rows = batch.tau == tau
         torch.testing.assert_close(
@@ -170,9 +170,9 @@ def test_a_range_training_with_a_delay_scheduled_action_saves_loads_predicts_and
     cfg = compose_cfg("train", [*TINY, *overrides, "algo.phase=1"])
     known, solution = [], DHP.action_solution
 
-    def spy(self, critic, model, batch, u, steps=5, action=None):
-        known.append(knows_delay(self, action))
-        return solution(self, critic, model, batch, u, steps, action)
+    def spy(self, critic, model, batch, u, steps=5, knows=False):
+        known.append(knows)
+        return solution(self, critic, model, batch, u, steps, knows)
 
     monkeypatch.setattr(DHP, "action_solution", spy)
     train.run(cfg, out_dir=tmp_path / "run")
@@ -222,7 +222,7 @@ def test_a_range_training_with_a_delay_scheduled_action_saves_loads_predicts_and
         np.testing.assert_allclose(u, agent.predict(z, k=3, tau=tau, unverified=True), rtol=0, atol=1e-10)
 
 
-def test_the_pipeline_builds_the_gains_per_delay_and_tells_the_algorithm():
+def test_the_pipeline_builds_a_gain_per_delay_that_knows_the_delay():
     """algo.action.per_delay=true: one gain per delay of the schedule, and eq. (28) at each state's τ."""
     from types import SimpleNamespace
 

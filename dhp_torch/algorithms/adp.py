@@ -290,7 +290,7 @@ class ADPAlgorithm(ABC):
         batch,
         u: torch.Tensor,
         steps: int = 5,
-        action: ActionNet | None = None,
+        knows: bool | None = None,
     ) -> torch.Tensor:
         """u_i(k) solving eq. (28) at every state: u = −½ R⁻¹ (∂x̂(k+1)/∂u)ᵀ λ̂_i(x̂(k+1; u)).
 
@@ -303,17 +303,17 @@ class ADPAlgorithm(ABC):
         adversary's F is chosen again at every step's u and held fixed in it (Danskin: the gradient of
         max_F is the gradient at the maximiser), so that u_i is the minimax action. Where that
         Jacobian is not safely invertible (a non-convex V̂_i) the step is the plain fixed-point step
-        u ← u − g(u). The solution is kept in the input box
-        ±``plant.box_u`` where the model network was identified: beyond it x̂(k+1) is extrapolation, and
-        a step that leaves it would feed the critic and the action from states the model never saw.
+        u ← u − g(u). The solution is kept in the input box ±``plant.box_u`` where the model network was
+        identified (:func:`newton_step`). ``knows``: whether the action knows τ(k) at run time, which
+        decides where a critic with a linear part per delay weighs u(k) (:func:`knows_delay` of the
+        action; ``None``: of the view alone, whose action may read x(k−τ(k))).
         V_0 = 0 gives u_0 = 0 (eq. (8)).
         """
         if critic is None:
             return torch.zeros_like(u)
-        over, window, tau = weighed(critic, batch, knows_delay(self, action))
+        over, window, tau = weighed(critic, batch, knows_delay(self) if knows is None else knows)
         u = u.detach()
         m = u.shape[-1]
-        eye = torch.eye(m, dtype=u.dtype)
         F, weights = self.plan(critic, model, window, tau, over.spread(u))
         for step_j in range(steps):
             if self.planning.mode == "worst_case" and step_j > 0:
@@ -326,30 +326,19 @@ class ADPAlgorithm(ABC):
                 g = u + 0.5 * dxdu_T_lam @ self.R_inv.T
                 rows = [torch.autograd.grad(g[..., j].sum(), u, retain_graph=j < m - 1)[0] for j in range(m)]
             Jg = torch.stack(rows, dim=-2).detach()  # (…, m, m): ∂g_j/∂u
-            g = g.detach()
-            if m == 1:
-                step = g / Jg[..., 0].clamp_min(1.0)  # Jg ≥ 1 where V̂_i is convex
-            else:
-                step = torch.linalg.solve(Jg + 1e-9 * eye, g.unsqueeze(-1)).squeeze(-1)
-                step = torch.where(torch.isfinite(step).all(-1, keepdim=True), step, g)
-            u = torch.maximum(torch.minimum(u - step, self.box_u), -self.box_u).detach()
+            u = newton_step(u, g.detach(), Jg, self.box_u)
         return u
 
     def action_target(
-        self,
-        critic: CriticNet | None,
-        model: ModelNet,
-        batch,
-        u: torch.Tensor,
-        action: ActionNet | None = None,
+        self, critic: CriticNet | None, model: ModelNet, batch, u: torch.Tensor, knows: bool | None = None
     ) -> torch.Tensor:
         """u_i(k) = −½ R⁻¹ (∂x̂(k+1)/∂u(k))ᵀ λ̂_i(x̂(k+1)), eqs. (11), (28), ``(members, batch, m)``.
 
         B + ΔB is unknown to the controller: ∂x̂(k+1)/∂u comes from the model by one batched
         vector-Jacobian product, at the action's current output ``u``. In the window view only the
-        newest block of z(k+1) depends on u(k).
+        newest block of z(k+1) depends on u(k). ``knows``: as in :meth:`action_solution`.
         """
-        over, window, tau = weighed(critic, batch, knows_delay(self, action))
+        over, window, tau = weighed(critic, batch, knows_delay(self) if knows is None else knows)
         F, weights = self.plan(critic, model, window, tau, over.spread(u))
         u = u.detach().requires_grad_(True)
         with torch.enable_grad():
@@ -357,6 +346,23 @@ class ADPAlgorithm(ABC):
             lam_next = over.mean(weighted(s, self.costate(critic, s.next_input.detach(), s.tau)))
             (dxdu_T_lam,) = torch.autograd.grad(s.next_input, u, grad_outputs=lam_next)
         return (-0.5 * dxdu_T_lam @ self.R_inv.T).detach()  # eq. (28), E_F[…] with F
+
+
+def newton_step(u: torch.Tensor, g: torch.Tensor, Jg: torch.Tensor, box_u: torch.Tensor) -> torch.Tensor:
+    """u − Jg⁻¹ g, one Newton step towards the root of g (eq. (28)), ``(..., m)``, kept in ±``box_u``.
+
+    A single input divides by Jg clamped at 1 (Jg ≥ 1 where V̂_i is convex); where Jg is not safely
+    invertible the step is the fixed-point step u ← u − g. The box is the input box the model network
+    was identified in: beyond it x̂(k+1) is extrapolation, and a step that leaves it would feed the
+    critic and the action from states the model never saw.
+    """
+    m = u.shape[-1]
+    if m == 1:
+        step = g / Jg[..., 0].clamp_min(1.0)
+    else:
+        step = torch.linalg.solve(Jg + 1e-9 * torch.eye(m, dtype=u.dtype), g.unsqueeze(-1)).squeeze(-1)
+        step = torch.where(torch.isfinite(step).all(-1, keepdim=True), step, g)
+    return torch.maximum(torch.minimum(u - step, box_u), -box_u).detach()
 
 
 def weighted(s: Step, lam: torch.Tensor) -> torch.Tensor:

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import torch
 
-from dhp_torch.algorithms.adp import ADPAlgorithm
+from dhp_torch.algorithms.adp import ADPAlgorithm, knows_delay
 from dhp_torch.dynamics.delays import DelaySchedule
 from dhp_torch.dynamics.sampling import BoxStates, MixedStates, StateSource, TrajectoryStates
 from dhp_torch.models.fits import fit_action, fit_critic
@@ -79,7 +79,8 @@ class FitStep:
         if critic_i is None:  # V_0 = 0: u_0 = 0 (eq. (8)); the action network is first fitted to u_1
             policy = None
         else:
-            u_target = algo.action_solution(critic_i, model, batch, u_now, s.newton_steps, action)
+            knows = knows_delay(algo, action)  # its linear parts scheduled on τ(k), or it reads x(k−τ(k))
+            u_target = algo.action_solution(critic_i, model, batch, u_now, s.newton_steps, knows)
             running = self.book.exploding(u_target, "action target (28)", idx)
             action_loss = fit_action(
                 action, inputs, u_target, weight, running, s.fit_iterations, s.gn_states, batch.tau
