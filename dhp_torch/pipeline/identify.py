@@ -1,7 +1,7 @@
 """The identify stage: the networks of a run, and its model network identified, loaded or restored.
 
 Input: the plant (or, as the data sources come, its recorded transitions), the members' generators
-(one per seed), the :class:`~dhp_torch.models.identification.IdentificationSettings` and an optional
+(one per seed), the :class:`~dhp_torch.config.settings.model.IdentificationSettings` and an optional
 ``model.checkpoint``. Output: an :class:`IdentifiedModel`, the frozen model network x̂(k+1) of
 Section 4.1 and its identification record (one per member of an ensemble) as training.json keeps it.
 The critic and the action networks are built here too (:func:`build_networks`), member j initialised

@@ -86,7 +86,7 @@ class ADPTrainer:
     seeds
         The members' seeds, for the record.
     verify, start
-        :class:`~dhp_torch.training.verify.VerifySettings`; ``algo.start``, V_0
+        :class:`~dhp_torch.config.settings.verify.VerifySettings`; ``algo.start``, V_0
         (:mod:`dhp_torch.training.warm_start`).
     """
 
