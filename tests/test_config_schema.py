@@ -17,6 +17,7 @@ from omegaconf import OmegaConf
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.algorithms.dhp import DHP
 from dhp_torch.config import cli_help, job_dirname, near_keys, reference, schema
+from dhp_torch.config.settings.analysis import AnalysisSettings
 from dhp_torch.config.settings.model import IdentificationSettings
 from dhp_torch.models.networks import ActionNet, CriticNet, ModelNet
 from dhp_torch.pipeline.settings import RunSettings
@@ -90,6 +91,14 @@ def test_the_schema_holds_the_settings_classes_a_run_builds():
     for name, cls in SETTINGS_GROUPS.items():
         assert fields[name].default_factory is cls, name
         assert type(getattr(schema.TrainConfig(), name)) is cls, name
+
+
+def test_the_analyze_app_ships_its_settings_classs_defaults(compose_cfg):
+    """configs/analyze.yaml (what the app composes) and AnalysisSettings (what the API builds) agree."""
+    cfg = compose_cfg("analyze", ["run=x"])
+    shipped = {f.name: cfg[f.name] for f in dataclasses.fields(AnalysisSettings)}
+    assert shipped == dataclasses.asdict(AnalysisSettings())
+    assert all(f.metadata[schema.HELP].strip() for f in dataclasses.fields(AnalysisSettings))
 
 
 def test_a_research_key_is_set_as_any_key(compose_cfg):
