@@ -15,8 +15,12 @@ hydra_errors
     The apps' edge: one line and status 2 for a user's mistake (:func:`exit_on_config_error`).
 resolvers
     ``${dirname:…}`` and ``${run_name:…}`` of the run and sweep folders.
+settings
+    One class per group a run takes as settings (``model``, ``trainer``, ``verify``, the ``analyze``
+    app's): each key's default and one-line meaning beside the check of its value.
 schema
-    Every key of the ``train`` config with its default and its one-line meaning.
+    Every key of the ``train`` config with its default and its one-line meaning (its settings groups
+    are the classes of ``settings``).
 cli_help
     The apps' ``--help``: each group with its options (``${dhp_options:…}``).
 """
