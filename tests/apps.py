@@ -37,7 +37,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-PRELOAD = (  # what the apps import; matplotlib stays out (it reads MPLBACKEND when it is imported)
+PRELOAD = (  # what the apps import at their start
     "torch",
     "hydra",
     "omegaconf",
@@ -47,7 +47,10 @@ PRELOAD = (  # what the apps import; matplotlib stays out (it reads MPLBACKEND w
     "dhp_torch.export",
     "dhp_torch.report.cli",
 )
-OPTIONAL = ("control", "scipy.optimize", "torch.utils.tensorboard", "tqdm.auto")  # imported on first use
+# What the apps import on first use (a figure, an LQR, an LMI, TensorBoard, a progress bar): loaded here
+# once rather than in each child. matplotlib reads MPLBACKEND when it is imported: a child's own value
+# of it is not seen (no test sets one).
+OPTIONAL = ("control", "cvxpy", "matplotlib.figure", "scipy.optimize", "torch.utils.tensorboard", "tqdm.auto")
 SERVE = "import sys; sys.path.insert(0, sys.argv[1]); from tests.apps import serve; serve()"
 
 

@@ -317,7 +317,12 @@ def test_import_is_cheap_and_selects_no_backend():
         "before = matplotlib.rcParams._get_backend_or_none()\n"
         "from dhp_torch import DHP, simulate\n"
         "import dhp_torch.analysis.figures, dhp_torch.train, dhp_torch.evaluate\n"
+        "import dhp_torch.analyze, dhp_torch.export\n"
         "assert 'matplotlib.pyplot' not in sys.modules\n"
+        # the apps start without what they import on first use (a figure, an LMI, TensorBoard, an LQR)
+        "late = ('matplotlib.figure', 'cvxpy', 'torch.utils.tensorboard', 'control', 'scipy', 'pandas')\n"
+        "loaded = [m for m in late if m in sys.modules]\n"
+        "assert not loaded, loaded\n"
         "after = matplotlib.rcParams._get_backend_or_none()\n"
         "assert after == before, (before, after)\n"
         "assert callable(simulate) and DHP.__module__ == 'dhp_torch.api'\n"

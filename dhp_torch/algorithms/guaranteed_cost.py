@@ -67,9 +67,8 @@ reported is the one for constant τ = d.
 from __future__ import annotations
 
 import warnings
-from typing import NamedTuple, NoReturn
+from typing import TYPE_CHECKING, NamedTuple, NoReturn
 
-import cvxpy as cp
 import numpy as np
 import torch
 
@@ -78,6 +77,9 @@ from dhp_torch.config import ConfigError, integer, number, one_of
 from dhp_torch.core.constants import DTYPE
 from dhp_torch.dynamics.delays import DelaySchedule
 from dhp_torch.plants import Plant
+
+if TYPE_CHECKING:  # cvxpy (0.6 s to import) is imported where an LMI is solved, not at the apps' start
+    import cvxpy as cp
 
 SOLVERS = ("CLARABEL", "SCS")
 """SDP solvers tried through cvxpy; CLARABEL falls back to SCS when it is not installed."""
@@ -203,6 +205,8 @@ class GuaranteedCost(Controller):
 
     def _solve(self, x0: np.ndarray, phi: np.ndarray):
         """(X, Z, Y, ε, status) minimising the bound subject to (LMI); raises ConfigError."""
+        import cvxpy as cp
+
         e, n, gamma2 = self.eq1, self.eq1.A.shape[0], self.gamma2
         X, Z, eps, Y, cons = self._variables(positive=self.eps_pd)
         cons.append(_theta(e, X, Z, Y, eps, with_cost=True) << 0)
@@ -223,6 +227,8 @@ class GuaranteedCost(Controller):
         return _sym(X.value), _sym(Z.value), np.asarray(Y.value), eps_value, status
 
     def _variables(self, positive: float):
+        import cvxpy as cp
+
         e = self.eq1
         n, m = e.B.shape
         X = cp.Variable((n, n), symmetric=True)
@@ -234,6 +240,8 @@ class GuaranteedCost(Controller):
         return X, Z, eps, cp.Variable((m, n)), cons
 
     def _run(self, prob: cp.Problem) -> str:
+        import cvxpy as cp
+
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)  # "inaccurate": handled by status
@@ -250,6 +258,8 @@ class GuaranteedCost(Controller):
         t* < 0 exactly when a strictly feasible point exists, and a scaled-down copy of it then
         satisfies (LMI) with the cost rows too.
         """
+        import cvxpy as cp
+
         X, Z, eps, Y, cons = self._variables(positive=0.0)
         theta = _theta(self.eq1, X, Z, Y, eps, with_cost=False)
         t = cp.Variable()
@@ -259,6 +269,8 @@ class GuaranteedCost(Controller):
 
     def _fail(self, reason: str, status: str | None = None) -> NoReturn:
         """Raise the ConfigError that says whether the LMI is infeasible or badly conditioned."""
+        import cvxpy as cp
+
         t, phase1 = self._margin()
         status = status or self.status
         if phase1 == cp.OPTIMAL and t > -MARGIN_TOL:
@@ -302,6 +314,8 @@ def _theta(e: Eq1, X, Z, Y, eps, with_cost: bool) -> cp.Expression:
 
     Without those rows every block is linear in (X, Z, Y, ε): the matrix is homogeneous.
     """
+    import cvxpy as cp
+
     n, m = e.B.shape
     p = e.H.shape[1]
     AXBY = e.A @ X + e.B @ Y
@@ -332,6 +346,8 @@ def _zeros(rows: int, cols: int) -> np.ndarray:
 
 
 def _pick_solver(solver: str) -> str:
+    import cvxpy as cp
+
     installed = cp.installed_solvers()
     if solver in installed:
         return solver

@@ -1,7 +1,8 @@
 """Figures in the style of the paper's: state trajectories x_i(k) over k, and the delay τ(k).
 
-Every function returns a :class:`matplotlib.figure.Figure` built without pyplot, so importing
-the package never selects or changes a backend (a notebook's inline backend survives); saving
+Every function returns a :class:`matplotlib.figure.Figure` built without pyplot, and matplotlib is
+imported only when a figure is drawn, so importing the package never selects or changes a backend (a
+notebook's inline backend survives) nor pays matplotlib's import; saving
 (:func:`dhp_torch.core.artifacts.save_figure`) renders through Agg on its own.
 """
 
@@ -9,17 +10,26 @@ from __future__ import annotations
 
 import textwrap
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.figure import Figure
-from matplotlib.ticker import MaxNLocator
 
 from dhp_torch.core.metrics import SETTLING_BAND, settling_band, settling_time
+
+if TYPE_CHECKING:  # matplotlib (0.5 s to import) is imported when a figure is drawn, not at the apps' start
+    from matplotlib.figure import Figure
 
 BAND_LABEL = f"±{SETTLING_BAND:.0%} band"
 """Legend label of the settling band: ‖x(j)‖∞ ≤ 2 % of ‖x(0)‖∞ (:func:`metrics.settling_time`)."""
 OUTSIDE = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "fontsize": 8, "borderaxespad": 0.0}
 """A legend to the right of its axes, never over the curves (constrained layout makes room for it)."""
+
+
+def _figure(figsize: tuple[float, float]) -> Figure:
+    """An empty figure of ``figsize`` inches with constrained layout, built without pyplot."""
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=figsize, layout="constrained")
 
 
 def fit(text: str, width: float, fontsize: float) -> str:
@@ -52,7 +62,7 @@ def state_figure(
     when the run settles.
     """
     k = np.arange(x.shape[0])
-    fig = Figure(figsize=(6, 3.6 if u is None else 5.0), layout="constrained")
+    fig = _figure((6, 3.6 if u is None else 5.0))
     if u is None:
         ax = fig.subplots()
         axes = [ax]
@@ -89,7 +99,7 @@ def delay_figure(tau: np.ndarray, title: str = "time-varying delay", dt: float |
 
     The right axis, when ``dt`` is given, reads τ(k)·dt in the plant's time unit (t = k·dt).
     """
-    fig = Figure(figsize=(6, 2.6), layout="constrained")
+    fig = _figure((6, 2.6))
     ax = fig.subplots()
     ax.step(np.arange(len(tau)), tau, where="post", linewidth=1.2)
     ax.set_xlabel("time steps $k$")
@@ -106,7 +116,7 @@ def delay_figure(tau: np.ndarray, title: str = "time-varying delay", dt: float |
 
 def curves_figure(curves: dict[str, np.ndarray], ylabel: str, title: str = "", logy: bool = False) -> Figure:
     """Several series over the iteration index i (V_i convergence)."""
-    fig = Figure(figsize=(6, 3.4), layout="constrained")
+    fig = _figure((6, 3.4))
     ax = fig.subplots()
     for name, y in curves.items():
         ax.plot(np.arange(len(y)), y, label=name, linewidth=1.3)
@@ -135,7 +145,7 @@ def overlay_figure(runs: dict[str, tuple[np.ndarray, np.ndarray | None]], title:
     """
     n = max(x.shape[1] for x, _ in runs.values())
     with_u = any(u is not None for _, u in runs.values())
-    fig = Figure(figsize=(7.5, 1.6 * n + (1.4 if with_u else 0.0) + 0.6), layout="constrained")
+    fig = _figure((7.5, 1.6 * n + (1.4 if with_u else 0.0) + 0.6))
     axes = fig.subplots(n + with_u, 1, sharex=True, squeeze=False)[:, 0]
     half = max(settling_band(x) for x, _ in runs.values())
     for c, (label, (x, u)) in enumerate(runs.items()):
@@ -194,7 +204,7 @@ def interval_figure(
         joined to a random one.
     """
     rows = len(panels)
-    fig = Figure(figsize=(8.0, 2.4 * rows + 0.6), layout="constrained")
+    fig = _figure((8.0, 2.4 * rows + 0.6))
     axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
     x = np.arange(len(columns), dtype=float)
     finite = [v for p in panels.values() for c, lo, hi in p.values() for v in (*c, *lo, *hi)]
@@ -244,6 +254,8 @@ def _steady_ticks(axes) -> None:
     Constrained layout measures the tick labels once, then resizes the axes; an "auto" locator then
     picks other ticks with wider labels, and a y label ended past the canvas edge (Table 2's states).
     """
+    from matplotlib.ticker import MaxNLocator
+
     for ax in axes:
         if ax.get_yscale() == "linear":
             ax.yaxis.set_major_locator(MaxNLocator(5))
@@ -280,7 +292,7 @@ def band_figure(
     count = len(panels)
     cols = min(columns, count)
     rows = -(-count // cols)
-    fig = Figure(figsize=(2.6 * cols + 0.4, 2.1 * rows + 0.9), layout="constrained")
+    fig = _figure((2.6 * cols + 0.4, 2.1 * rows + 0.9))
     axes = fig.subplots(rows, cols, sharex=True, squeeze=False).ravel()
     labels: dict[str, object] = {}
     for ax, (name, series) in zip(axes, panels.items(), strict=False):

@@ -24,9 +24,9 @@ import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, fields, replace
+from typing import TYPE_CHECKING
 
 import torch
-from torch.utils.tensorboard import SummaryWriter
 
 from dhp_torch.config import ConfigError, affordable, integer, number
 from dhp_torch.core.constants import DTYPE
@@ -37,6 +37,9 @@ from dhp_torch.models.ensemble import ModelEnsemble, fit_members
 from dhp_torch.models.lm import fit_least_squares
 from dhp_torch.models.networks import ModelNet, TanhNet
 from dhp_torch.plants import Plant
+
+if TYPE_CHECKING:  # the writer is the caller's (pipeline/save.py opens it): no TensorBoard import here
+    from torch.utils.tensorboard import SummaryWriter
 
 log = logging.getLogger(__name__)
 
