@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import logging
 import os
@@ -27,14 +28,23 @@ if os.environ.get("PYTEST_XDIST_WORKER"):  # `pytest -n 2`: one torch thread per
     torch.set_num_threads(1)
 
 
+_COMPOSED: dict[tuple, DictConfig] = {}
+"""Composed configs of this process by (name, overrides, cwd): a tiny training spends half its time in
+Hydra's compose, and many tests compose the same settings; each caller gets its own copy."""
+
+
 def compose_config(name: str, overrides: list[str] | None = None, return_hydra_config: bool = False):
     """compose_config("evaluate", ["plant=example2"]) → the composed config (for fixtures of a wider
-    scope than :func:`compose_cfg`'s)."""
+    scope than :func:`compose_cfg`'s); a deep copy of the one composed first with the same arguments."""
     GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        if name == "train":  # as the app does: a research key=value becomes ++key=value
-            overrides = research_overrides(overrides or [])
-        return compose(name, overrides=overrides or [], return_hydra_config=return_hydra_config)
+    if name == "train":  # as the app does: a research key=value becomes ++key=value
+        overrides = research_overrides(overrides or [])
+    overrides = list(overrides or [])
+    key = (name, tuple(overrides), return_hydra_config, str(CONFIG_DIR), os.getcwd())
+    if key not in _COMPOSED:
+        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+            _COMPOSED[key] = compose(name, overrides=overrides, return_hydra_config=return_hydra_config)
+    return copy.deepcopy(_COMPOSED[key])
 
 
 @pytest.fixture

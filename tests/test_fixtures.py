@@ -1,5 +1,5 @@
-"""The session's shared trainings (tests/conftest.py): reused only while their content is unchanged,
-and every caller gets its own copy."""
+"""The session's shared trainings and composed configs (tests/conftest.py): reused only while their
+content (their arguments) is unchanged, and every caller gets its own copy."""
 
 from __future__ import annotations
 
@@ -23,3 +23,15 @@ def test_each_caller_gets_its_own_copy(trained_copy, tiny_run):
     assert (first / "training.json").read_bytes() == (tiny_run / "training.json").read_bytes()
     (first / "training.json").write_text(json.dumps({"changed": True}))  # as a tampering test does
     assert (second / "training.json").read_bytes() == (tiny_run / "training.json").read_bytes()
+
+
+def test_a_composed_config_is_the_callers_own_and_follows_its_arguments(monkeypatch, tmp_path):
+    first = conftest.compose_config("train", ["plant=example2", "seed=3"])
+    first.seed = 99  # as a test that edits its config does
+    second = conftest.compose_config("train", ["plant=example2", "seed=3"])
+    assert second.seed == 3 and second.plant.name == "example2"
+    assert conftest.compose_config("train", ["plant=example2", "seed=4"]).seed == 4
+    hydra = conftest.compose_config("train", ["seed=3"], return_hydra_config=True)
+    monkeypatch.chdir(tmp_path)  # hydra.runtime.cwd is composed from the working folder
+    moved = conftest.compose_config("train", ["seed=3"], return_hydra_config=True)
+    assert moved.hydra.runtime.cwd == str(tmp_path) != hydra.hydra.runtime.cwd
