@@ -2,18 +2,22 @@
 the Python API, ``--help``, a training and a user's own config folder work from an empty folder.
 
 The wheel is built from a copy of the package's sources (no ``build/`` left in the checkout, nothing
-stale from an earlier build) and installed with ``pip install --target``; the apps then run with only
-that folder on PYTHONPATH and the working directory outside the checkout.
+stale from an earlier build) and installed with ``pip install --target``, once per session; the apps
+then run with only that folder on PYTHONPATH and the working directory outside the checkout.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import zipfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -36,27 +40,43 @@ def _pip(*args: str, cwd: Path) -> None:
     assert proc.returncode == 0, proc.stderr
 
 
+@contextlib.contextmanager
+def _session_folder(tmp_path_factory) -> Iterator[Path]:
+    """A folder of this session, held alone: under ``pytest -n 2`` both workers see the same one (the
+    parent of their base folders), so the wheel is built and installed once per session, not per worker."""
+    base = tmp_path_factory.getbasetemp()
+    root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "wheel"
+    root.mkdir(exist_ok=True)
+    with open(root / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # the other worker waits until the build below is done
+        yield root
+
+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
     """``pip wheel .`` of a copy of the checkout's sources."""
-    root = tmp_path_factory.mktemp("wheel")
-    src = root / "src"
-    src.mkdir()
-    for name in SOURCES:
-        if (REPO / name).is_dir():
-            shutil.copytree(REPO / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
-        else:
-            shutil.copy2(REPO / name, src / name)
-    _pip("wheel", "--no-build-isolation", "-w", str(root / "dist"), ".", cwd=src)
-    (found,) = (root / "dist").glob("dhp_torch-*.whl")
+    with _session_folder(tmp_path_factory) as root:
+        if not list((root / "dist").glob("dhp_torch-*.whl")):
+            src = Path(tempfile.mkdtemp(prefix="src-", dir=root))
+            for name in SOURCES:
+                if (REPO / name).is_dir():
+                    shutil.copytree(REPO / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
+                else:
+                    shutil.copy2(REPO / name, src / name)
+            _pip("wheel", "--no-build-isolation", "-w", str(root / "dist"), ".", cwd=src)
+        (found,) = (root / "dist").glob("dhp_torch-*.whl")
     return found
 
 
 @pytest.fixture(scope="module")
-def site(wheel) -> Path:
+def site(wheel, tmp_path_factory) -> Path:
     """The wheel installed into a folder of its own."""
-    target = wheel.parent.parent / "site"
-    _pip("install", "--target", str(target), str(wheel), cwd=wheel.parent)
+    with _session_folder(tmp_path_factory) as root:
+        target = root / "site"
+        if not (root / "installed").exists():
+            shutil.rmtree(target, ignore_errors=True)  # a half-done install of a failed attempt
+            _pip("install", "--target", str(target), str(wheel), cwd=wheel.parent)
+            (root / "installed").touch()
     return target
 
 
