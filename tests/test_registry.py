@@ -4,7 +4,6 @@ members, the research variants' and a user's own."""
 from __future__ import annotations
 
 import copy
-import subprocess
 import sys
 
 import pandas as pd
@@ -35,6 +34,7 @@ from dhp_torch.report.records import knows
 from dhp_torch.runs.checkpoint import MODEL_FILE
 from dhp_torch.training.warm_start import check_start
 from dhp_torch.variants.phase import HarmonicFeatures
+from tests import apps
 from tests.helpers import box_batch, exact_linear_model, known_answer_plant, linear_net
 from tests.test_analysis import SMALL as SMALL_ANALYSIS
 from tests.test_api import TINY as TINY_AGENT
@@ -71,7 +71,7 @@ def test_the_core_and_the_variants_have_registered_their_members():
 
 def test_the_app_refuses_an_unknown_costate_in_one_line_with_exit_2(tmp_path):
     run = tmp_path / "run"
-    proc = subprocess.run(
+    proc = apps.run(  # a fresh app: the members this module registers are not among the allowed
         [sys.executable, "-m", "dhp_torch.train", "algo.costate=mine", "threads=1", f"hydra.run.dir={run}"],
         capture_output=True,
         text=True,
