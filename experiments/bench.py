@@ -17,6 +17,9 @@ Sections (each prints a markdown table):
 - ``cli``: the end-to-end wall time of ``python -m dhp_torch.train plant=example2`` (median of
   ``--repeat`` runs, one after the other), and the same for a baseline checkout (``--baseline``: its
   Python, ``--baseline-dir``: its source tree) measured in the same run, with the ratio.
+- ``startup``: each app's start, median of ``--repeat`` fresh processes: the wall time of importing
+  ``dhp_torch.<app>``, of ``python -m dhp_torch.<app> --help`` and of a tiny training (Example 1, the
+  sweeps' test budget); beside a baseline checkout (``--baseline``, ``--baseline-dir``) in the same run.
 - ``threads``: one job with 1 and with 2 torch threads; two jobs at once with 1 thread each against
   the same two jobs one after the other with 2 threads.
 - ``ensemble``: ``ensemble`` = 1, 16, 64 end to end: wall time, ratio to 1, peak memory.
@@ -317,6 +320,50 @@ def cli(repeat: int, baseline: str | None, baseline_dir: Path | None) -> None:
     _table(["code", "wall s", "runs"], rows)
 
 
+APPS = ("train", "evaluate", "analyze", "export", "report")
+TINY_TRAIN = ["-m", "dhp_torch.train", "model.samples=300", "model.iterations=2", "trainer.i_max=2"]
+TINY_TRAIN += [
+    "trainer.states=32",
+    "trainer.fit_iterations=3",
+    "trainer.eval_states=8",
+    "logger.enabled=false",
+]
+IMPORT = "import time; t = time.perf_counter(); import dhp_torch.{}; print(time.perf_counter() - t)"
+
+
+def _median_wall(python: str, args: list[str], cwd: Path, repeat: int, inner: bool = False) -> float:
+    """The median over ``repeat`` fresh processes of their wall time (``inner``: the time they print);
+    PYTHONPATH is ``cwd``, so that the checkout's own package is imported."""
+    walls = []
+    for _ in range(repeat):
+        env = {**os.environ, "PYTHONPATH": str(cwd)}
+        t0 = time.perf_counter()
+        out = subprocess.run([python, *args], cwd=cwd, check=True, capture_output=True, text=True, env=env)
+        walls.append(float(out.stdout.split()[-1]) if inner else time.perf_counter() - t0)
+    return statistics.median(walls)
+
+
+def startup(repeat: int, baseline: str | None, baseline_dir: Path | None) -> None:
+    checkouts = [("this checkout", sys.executable, REPO), ("baseline", baseline, baseline_dir)]
+    checkouts = [c for c in checkouts if c[1] is not None]
+    rows = []
+    for app in APPS:
+        imports = [
+            _median_wall(py, ["-c", IMPORT.format(app)], cwd, repeat, True) for _, py, cwd in checkouts
+        ]
+        rows.append([f"`import dhp_torch.{app}`", *(f"{w:.2f}" for w in imports)])
+        module = "dhp_torch.report" if app == "report" else f"dhp_torch.{app}"
+        helps = [_median_wall(py, ["-m", module, "--help"], cwd, repeat) for _, py, cwd in checkouts]
+        rows.append([f"`python -m {module} --help`", *(f"{w:.2f}" for w in helps)])
+    with tempfile.TemporaryDirectory() as tmp:
+        tiny = [*TINY_TRAIN, f"hydra.run.dir={tmp}/run"]
+        rows.append(
+            ["a tiny training", *(f"{_median_wall(py, tiny, cwd, repeat):.2f}" for _, py, cwd in checkouts)]
+        )
+    print(f"### Start-up: wall seconds, median of {repeat} fresh processes each\n")
+    _table(["what", *(label for label, _, _ in checkouts)], rows)
+
+
 def threads_section() -> None:
     one = _run(sys.executable, [*TRAIN, "threads=1"], REPO)[0]
     two = _run(sys.executable, [*TRAIN, "threads=2"], REPO)[0]
@@ -357,7 +404,9 @@ def ensemble_section(sizes: list[int], threads: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
-        "--only", nargs="+", choices=["profile", "analyze", "export", "cli", "threads", "ensemble"]
+        "--only",
+        nargs="+",
+        choices=["profile", "analyze", "export", "cli", "startup", "threads", "ensemble"],
     )
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--baseline", help="the Python of a baseline checkout (with dhp_torch installed from it)")
@@ -366,7 +415,7 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 64])
     ap.add_argument("--profile-ensemble", type=int, default=16, help="the ensemble profiled beside one seed")
     args = ap.parse_args()
-    sections = args.only or ["profile", "analyze", "export", "cli", "threads", "ensemble"]
+    sections = args.only or ["profile", "analyze", "export", "cli", "startup", "threads", "ensemble"]
     if "profile" in sections:
         profile(args.threads, args.profile_ensemble)
     if "analyze" in sections:
@@ -375,6 +424,12 @@ def main() -> None:
         export_section(args.threads)
     if "cli" in sections:
         cli(
+            args.repeat,
+            args.baseline,
+            args.baseline_dir or (Path(args.baseline).parents[2] if args.baseline else None),
+        )
+    if "startup" in sections:
+        startup(
             args.repeat,
             args.baseline,
             args.baseline_dir or (Path(args.baseline).parents[2] if args.baseline else None),
