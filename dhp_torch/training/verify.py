@@ -106,7 +106,7 @@ class Verifier:
         reference: Callable[[], Controller | None] | None = None,
     ) -> None:
         self.plant, self.delay = model_plant, delay
-        self.reference, self.reference_settled = reference, None
+        self.reference = reference
         self._reference_masks: torch.Tensor | None = None
         self.settings = s = settings or VerifySettings()
         self.members = E = len(seeds)
@@ -170,7 +170,7 @@ class Verifier:
             reasons = []
             masks = self.reference_masks() if ok < H1 else None  # a controller settling all never asks
             reference = None if masks is None else int(masks[j].sum())
-            need = None if masks is None else self.required(j)  # the rollouts that must settle (None: all)
+            need = None if masks is None else self.required(masks[j])  # the rollouts that must settle
             required = None if need is None else int(need.sum())
             n_need = H1 if required is None else required
             ok_need = ok if need is None else int((settled_in[row] & need).sum())
@@ -227,15 +227,14 @@ class Verifier:
                     x, _, _, diverged = self.rollouts(controller, list(range(self.phi.shape[0])))
                 inside, settles = self.criteria(x, diverged)
                 self._reference_masks = settles & inside
-                self.reference_settled = self._reference_masks.sum(1).tolist()
         return self._reference_masks
 
-    def required(self, j: int) -> torch.Tensor | None:
-        """Member ``j``'s required rollouts under ``require=reference``: φ's under every schedule and
-        those the reference settles; ``None`` (every one) under ``require=all`` or without a reference."""
-        masks = self.reference_masks()
-        if masks is None or self.settings.require == "all":
+    def required(self, settled_by_reference: torch.Tensor) -> torch.Tensor | None:
+        """A member's required rollouts under ``require=reference``, from its row of
+        :meth:`reference_masks`: φ's under every schedule and those the reference settles; ``None``
+        (every one) under ``require=all``."""
+        if self.settings.require == "all":
             return None
-        need = masks[j].clone()
+        need = settled_by_reference.clone()
         need[:: self.phi.shape[1]] = True  # φ under each schedule
         return need
