@@ -16,6 +16,8 @@ defaults:
   - override hydra/help: train   # --help: this app's groups and options (overrides come last)
 
 seed: 0
+sizing: plant        # a plant.box and trainer.i_max not given: sized from the plant (docs/assumptions.md);
+                     # paper: Algorithm 1 as Tables 1-3 run it (40 iterations, a plant without a box keeps ±1.5/±2)
 ensemble: 1          # train members seed … seed+ensemble−1 in one process, as batched networks
 threads: null        # torch threads: null = one per job, alone or in a sweep (fast on a busy machine; see README)
 device: cpu          # cpu | cuda (every tensor on the GPU; an error on a machine without one)

@@ -144,7 +144,7 @@ class ADPAgent(ControllerTools):
         eval_delay: DelaySpec | None = None,
         **settings: Any,
     ) -> None:
-        source = Source.from_specs(plant, delay, eval_delay)
+        source = Source.from_specs(plant, delay, eval_delay, settings.get("sizing", "plant"))
         cfg = agent_config(self.algo_name, type(self).__name__, source, seed, settings)
         if "threads" in settings or "device" in settings:
             configure(cfg.get("threads"), cfg.get("device", "cpu"))

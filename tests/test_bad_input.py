@@ -365,6 +365,7 @@ TRAIN_CASES = [
         "scheduled on the delay",
     ),
     (["ensemble=0"], "ensemble", "≥ 1"),
+    (["sizing=papers"], "sizing", "allowed: plant, paper"),
     (["threads=64"], "threads", "cores"),
     (["device=tpu"], "device", "allowed: cpu, cuda"),
 ]

@@ -11,8 +11,8 @@ defaults:
 ensemble: 5          # seeds 0 … 4 as one batched training per setting
 threads: 1           # one core per job
 train_cache: ${hydra:runtime.cwd}/outputs/cache
+sizing: paper        # Algorithm 1 as the paper ran it: 40 iterations (the default sizes i_max from the plant)
 trainer:
-  i_max: 40         # the paper's budget, as the tables were published (the default sizes it from the plant)
   progress: false
 
 hydra:

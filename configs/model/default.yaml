@@ -5,6 +5,5 @@ net:
   _target_: dhp_torch.models.networks.ModelNet
   hidden: 8
 samples: 10000       # transitions of the true uncertain plant
-val_fraction: 0.2    # held out for the validation error
 iterations: 50       # Levenberg–Marquardt iterations at most (the best on validation is kept)
 checkpoint: null     # a model.pt or networks.pt to reuse instead of identifying anew

@@ -178,6 +178,11 @@ class TrainConfig:
     verify: VerifySettings = group(VerifySettings, "each iterate's controller checked on the model")
     logger: LoggerConfig = group(LoggerConfig, "TensorBoard")
     seed: int = key(0, "the run's seed (member j of an ensemble: seed + j)")
+    sizing: str = key(
+        "plant",
+        "a plant.box and trainer.i_max not given: sized from the plant | paper: ±1.5/±2 (a recording: "
+        "its range) and 40 iterations, Algorithm 1 as Tables 1-3 run it",
+    )
     ensemble: int = key(1, "members seed … seed+ensemble−1 trained in one process, as batched networks")
     threads: Any = key(None, "torch threads: null = one per job")
     device: str = key("cpu", "cpu | cuda")

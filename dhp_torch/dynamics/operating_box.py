@@ -157,15 +157,20 @@ def size_box(plant: Plant, fit: dict) -> SizedBox:
     return SizedBox(MARGIN_X * peak_x, u, initial_x, initial_u, peak_x, peak_u, t_s)
 
 
-def sized_plant(plant: Plant, b: int) -> Plant:
-    """A plant of equations with no box of its own gets the sized box for the window's delay ``b``.
+def sized_plant(plant: Plant, b: int, size: bool = True) -> Plant:
+    """A plant of equations with no box of its own gets the sized box for the window's delay ``b``
+    (``size=False``, ``sizing=paper``: it keeps the initial box ±1.5 / ±2).
 
     In place: the agent's plant stays the object the user passed (``agent.plant is plant``); sizing
     again for another ``b`` starts from the initial box, so the box depends only on (plant, b).
     """
     if isinstance(plant, DataPlant) or getattr(plant, "recording", None) is not None:
         return plant  # recorded data: sized and fitted on its transitions (size_recorded, fitted)
-    if not getattr(plant, "box_auto", False):  # the user's box: the sizing model is fitted in it
+    auto = getattr(plant, "box_auto", False)
+    if auto and not size and plant.box_record is not None:  # sized for an earlier agent: the initial box
+        plant.box_x, plant.box_u = plant.box_initial
+        plant.box_record = None
+    if not auto or not size:  # the user's box or the initial one: the sizing model is fitted in it
         if plant.sizing is None or plant.sizing["b"] != b:
             remember_fit(plant, sizing_samples(plant), b)
         return plant

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +24,7 @@ from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.config import SEED_MAX, ConfigError, affordable, instantiate_checked, integer, random_seed
 from dhp_torch.config.schema import research_keys
 from dhp_torch.config.settings.model import IdentificationSettings
+from dhp_torch.config.settings.sizing import PAPER_I_MAX, sizes
 from dhp_torch.config.settings.trainer import TrainerSettings
 from dhp_torch.config.settings.verify import VerifySettings
 from dhp_torch.dynamics.builders import config_file, delay_config, plant_config
@@ -36,7 +37,7 @@ from dhp_torch.variants.terminal import DualModeSettings, check_dual_mode
 
 GROUPS = ("algo", "model", "trainer", "verify")
 """The config groups whose keys an agent takes as settings (``trainer.*``, ``model.*``, ``algo.*``)."""
-TOP_LEVEL = ("ensemble", "threads", "device", "train_cache", "resume", "logger")
+TOP_LEVEL = ("sizing", "ensemble", "threads", "device", "train_cache", "resume", "logger")
 """Top-level keys of ``configs/train.yaml`` an agent takes as settings (seed is an argument)."""
 MIN_TRAIN_SAMPLES = 10
 """The fewest identification samples the model network is fitted on (model.samples' own minimum)."""
@@ -138,6 +139,8 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
             source.eval_delay, algorithm.view.phase, parts.reads_delay, "eval.delay", "eval.dual_mode"
         )
     trainer = TrainerSettings.from_config(cfg.trainer)
+    if trainer.i_max is None and not sizes(cfg.get("sizing", "plant")):
+        trainer = replace(trainer, i_max=PAPER_I_MAX)  # the paper's budget, not sized
     verify = VerifySettings.from_config(cfg.get("verify"))
     networks = NetworkSpecs(*(_plain(net) for net in (cfg.algo.critic, cfg.algo.action, cfg.model.net)))
     _check_sizes(networks, checkpoint, trainer, identification, plant, algorithm, E)
@@ -207,6 +210,7 @@ def compose_settings(algo: str, settings: dict, owner: str = "ADPAgent") -> Dict
     cfg = OmegaConf.create(
         {
             "seed": 0,
+            "sizing": "plant",
             "ensemble": 1,
             "threads": None,
             "device": "cpu",

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from dhp_torch.config.settings.sizing import sizes
 from dhp_torch.dynamics.builders import DelaySpec, PlantSpec, load_plant, make_delay
 from dhp_torch.dynamics.delays import DelaySchedule, build_delay
 from dhp_torch.dynamics.operating_box import sized_plant
@@ -36,13 +37,19 @@ class Source:
 
     @classmethod
     def from_specs(
-        cls, plant: PlantSpec, delay: DelaySpec = 2, eval_delay: DelaySpec | None = None
+        cls,
+        plant: PlantSpec,
+        delay: DelaySpec = 2,
+        eval_delay: DelaySpec | None = None,
+        sizing: str = "plant",
     ) -> Source:
-        """From the API's specs: a Plant or a plant name/config; an int τ, a delay name/config or schedule."""
+        """From the API's specs: a Plant or a plant name/config; an int τ, a delay name/config or schedule;
+        the ``sizing`` (:mod:`~dhp_torch.config.settings.sizing`: is a box not given sized?)."""
+        size = sizes(sizing)
         plant = load_plant(plant)
         delay = make_delay(delay, plant)
         eval_delay = delay if eval_delay is None else make_delay(eval_delay, plant, key="eval.delay")
-        return cls(sized_plant(plant, delay.bound), delay, eval_delay)
+        return cls(sized_plant(plant, delay.bound, size), delay, eval_delay)
 
     @classmethod
     def from_config(
@@ -52,7 +59,9 @@ class Source:
         delay: DelaySchedule | None = None,
         eval_delay: DelaySchedule | None = None,
     ) -> Source:
-        """From a composed ``train`` config's ``plant``, ``delay`` and ``eval.delay``, unless given."""
+        """From a composed ``train`` config's ``plant``, ``delay`` and ``eval.delay``, unless given, and
+        its ``sizing``."""
+        size = sizes(config.get("sizing", "plant"))
         plant = build_plant(config["plant"]) if plant is None else plant
         delay = build_delay(config["delay"], dt=plant.dt, n=plant.n) if delay is None else delay
         if eval_delay is None:
@@ -60,7 +69,7 @@ class Source:
             eval_delay = delay
             if eval_cfg:
                 eval_delay = build_delay(eval_cfg, dt=plant.dt, key="eval.delay", n=plant.n)
-        return cls(sized_plant(plant, delay.bound), delay, eval_delay)
+        return cls(sized_plant(plant, delay.bound, size), delay, eval_delay)
 
     def evaluation_delay(self, delay: DelaySpec, view) -> DelaySchedule:
         """Another evaluation delay (as ``eval.delay``), checked against the state ``view`` and with φ

@@ -15,6 +15,8 @@ verify
     ``verify.*``: :class:`~dhp_torch.config.settings.verify.VerifySettings`.
 model
     ``model.*``: :class:`~dhp_torch.config.settings.model.IdentificationSettings`.
+sizing
+    The top-level ``sizing``: the box and budget a user has not given, from the plant or the paper's.
 analysis
     The ``analyze`` app's keys: :class:`~dhp_torch.config.settings.analysis.AnalysisSettings`.
 """

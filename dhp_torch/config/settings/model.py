@@ -51,7 +51,7 @@ class IdentificationSettings:
 
     net: ModelNetConfig | Mapping[str, Any] = group(ModelNetConfig, "the model network")
     samples: int = key(10000, "transitions of the true uncertain plant to identify on")
-    val_fraction: float = key(0.2, "share held out for the validation error")
+    val_fraction: float = key(0.2, "share held out for the validation error", research=True)
     iterations: int = key(50, "Levenberg–Marquardt iterations at most (the best on validation is kept)")
     gn_samples: int = key(2000, "samples the Gauss–Newton matrix is built from", research=True)
     k_max: int = key(10000, "the step k of each sample is uniform in {0, …, k_max − 1}", research=True)

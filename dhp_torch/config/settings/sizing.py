@@ -1,0 +1,31 @@
+"""``sizing``: what a run does with a plant's operating box and iteration budget when the user gives
+neither (issue 35).
+
+- ``plant`` (the default): a plant with no ``plant.box`` of its own gets a box sized from its closed
+  loop, and ``trainer.i_max: null`` is sized from that loop's settling time
+  (:mod:`dhp_torch.dynamics.operating_box`). Both are departures from the paper, chosen on the plant
+  suite's development half (:mod:`dhp_torch.benchmarks`).
+- ``paper``: Algorithm 1 as the paper's tables run it: ``trainer.i_max: null`` is the paper's budget of
+  :data:`PAPER_I_MAX` iterations, and a plant with no box of its own keeps the fixed box ±1.5 / ±2 (a
+  recording: its data's range), the tool's box before it was sized. The paper's plants carry their own
+  box in their configs, so on them only the budget differs. Tables 1-3's presets use it.
+
+A ``plant.box`` or a ``trainer.i_max`` the user gives is used as given under both.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from dhp_torch.config.values import one_of
+
+SIZINGS = ("plant", "paper")
+"""The values of ``sizing``."""
+PAPER_I_MAX = 40
+"""The paper's iteration budget: its examples ran 40 iterations of Algorithm 1."""
+
+
+def sizes(sizing: Any) -> bool:
+    """Whether a run under ``sizing`` sizes the box and the budget a user has not given from the plant
+    (checked: one of :data:`SIZINGS`, one line naming the key otherwise)."""
+    return one_of(sizing, "sizing", SIZINGS) == "plant"
