@@ -162,14 +162,31 @@ def test_the_command_writes_a_cell_and_skips_it_on_a_second_run(tmp_path, monkey
     assert "| fast_stable_tau1 |" in capsys.readouterr().out
 
 
+def test_paper_true_runs_the_papers_algorithm_beside_and_gives_its_column(tmp_path) -> None:
+    """The same settings under sizing=paper, into their own folder: fast_stable_tau1 has no box of its
+    own, so its paper cell trains in ±1.5 / ±2 rather than the sized box, and the column shows its J."""
+    assert main(["plants=fast_stable_tau1", "seeds=1", f"out={tmp_path}", "paper=true", *TINY_ARGS]) == 0
+    cells = {json.loads(p.read_text())["settings"].get("sizing", "plant"): json.loads(p.read_text())
+             for p in tmp_path.glob("*/fast_stable_tau1/seed0.json")}  # fmt: skip
+    assert sorted(cells) == ["paper", "plant"] and cells["paper"]["J"] != cells["plant"]["J"]
+    text = (tmp_path / "table.md").read_text()
+    assert table.PAPER_HEADER in text
+    line = next(ln for ln in text.splitlines() if ln.startswith("| fast_stable_tau1 |"))
+    ref = json.loads(next(tmp_path.glob("references/*/fast_stable_tau1.json")).read_text())
+    assert line.endswith(f" {table.paper_column(ref, [cells['paper']])} |")
+    assert f"| {cells['plant']['J']:.3f} |" in line
+    three = [{"J": 1.05, "settled": True}, {"J": 1.2, "settled": False}, {"J": None, "settled": False}]
+    assert table.paper_column({"J_star": 1.0}, three) == "1.200 (+20.0 %), 1/3"
+
+
 @pytest.mark.parametrize(
     ("arg", "key"),
     [("half=train", "half"), ("plants=nope", "plants"), ("seeds=0", "seeds"), ("jobs=x", "jobs"),
      ("i_maks=3", "i_maks"), ("trainer.i_max=0", "trainer.i_max"), ("algo=nope", "algo"),
-     ("algo=lqr", "algo")],
+     ("algo=lqr", "algo"), ("paper=yes", "paper"), ("paper=true sizing=plant", "paper")],
 )  # fmt: skip
 def test_a_bad_argument_is_one_line_naming_its_key_and_writes_nothing(tmp_path, capsys, arg, key) -> None:
-    assert main(["plants=fast_stable_tau1", f"out={tmp_path / 'out'}", arg]) == 2
+    assert main(["plants=fast_stable_tau1", f"out={tmp_path / 'out'}", *arg.split()]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and f"'{key}'" in err, err
     assert not (tmp_path / "out").exists()

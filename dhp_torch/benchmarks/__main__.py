@@ -1,10 +1,14 @@
-"""``python -m dhp_torch.benchmarks half=… seeds=3 out=<folder> [plants=…] [jobs=1] [algo=…] [key=value …]``.
+"""``python -m dhp_torch.benchmarks half=… seeds=3 out=<folder> [plants=…] [jobs=1] [algo=…] [paper=true]
+[key=value …]``.
 
 Runs every (plant, seed) cell of the chosen half with the given training settings, writes each cell
 to ``<out>/<settings-hash>/<plant>/seed<k>.json`` as it finishes (a re-run skips cells done), then
 prints the table and writes it to ``<out>/table.md`` (and ``<out>/<settings-hash>/table.md``). Any
 other ``key=value`` is a training setting as :class:`~dhp_torch.api.DHP` takes it (``trainer.i_max=120
-model.samples=20000``; values are read as YAML). A bad argument is one line naming the key, exit 2.
+model.samples=20000``; values are read as YAML). ``paper=true`` also runs every cell with the same
+settings under ``sizing=paper`` (the paper's Algorithm 1 as its tables run it: 40 iterations, the fixed
+box ±1.5 / ±2), into its own folder, and the table gets its column. A bad argument is one line naming
+the key, exit 2.
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ OPTIONS = {
     "out": "outputs/benchmarks",
     "jobs": "1",
     "algo": None,
+    "paper": "false",
 }
 """The command's own keys and their defaults; every other key is a training setting."""
 
@@ -71,6 +76,11 @@ def parse(argv: list[str]) -> tuple[dict, dict]:
         options["names"] = [n for n in options["names"] if n in chosen]
         if not options["names"]:
             raise ConfigError("plants", f"none of {options['plants']} is in half={half}")
+    if options["paper"] not in ("true", "false"):
+        raise ConfigError("paper", f"must be true or false, got {options['paper']!r}")
+    options["paper"] = options["paper"] == "true"
+    if options["paper"] and settings.get("sizing", "paper") != "paper":
+        raise ConfigError("paper", "runs the settings under sizing=paper beside them: leave sizing out")
     for key in ("seeds", "jobs"):
         try:
             options[key] = int(options[key])
@@ -114,16 +124,20 @@ def collect(out: Path, folder: str, fingerprint: str, names: list[str], seeds: i
 def main(argv: list[str]) -> int:
     try:
         options, settings = parse(argv)
-        check(options["names"], options["algo"], settings)
+        runs = [settings, {**settings, "sizing": "paper"}] if options["paper"] else [settings]
+        for each in runs:
+            check(options["names"], options["algo"], each)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out, algo, seeds = Path(options["out"]), options["algo"], options["seeds"]
     fingerprint = code_fingerprint()
-    folder = settings_hash(algo, settings, fingerprint)
-    write_json(out / folder / "settings.json", {"algo": algo, "settings": settings, "command": argv})
+    folders = [settings_hash(algo, each, fingerprint) for each in runs]
+    for folder, each in zip(folders, runs, strict=True):
+        write_json(out / folder / "settings.json", {"algo": algo, "settings": each, "command": argv})
     jobs = [
-        (str(out), folder, name, k, algo, settings, fingerprint)
+        (str(out), folder, name, k, algo, each, fingerprint)
+        for folder, each in zip(folders, runs, strict=True)
         for name in options["names"]
         for k in range(seeds)
     ]
@@ -138,8 +152,9 @@ def main(argv: list[str]) -> int:
             for future in as_completed(futures):
                 _report(futures[future], future.result(), start)
     command = "python -m dhp_torch.benchmarks " + " ".join(argv)
-    table = markdown(collect(out, folder, fingerprint, options["names"], seeds), seeds, command)
-    write_text(out / folder / "table.md", table + "\n")
+    halves = [collect(out, folder, fingerprint, options["names"], seeds) for folder in folders]
+    table = markdown(halves[0], seeds, command, paper=halves[1] if options["paper"] else None)
+    write_text(out / folders[0] / "table.md", table + "\n")
     write_text(out / "table.md", table + "\n")
     print(table)
     return 0

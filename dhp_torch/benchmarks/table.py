@@ -25,6 +25,10 @@ HEADER = (
 )
 
 
+PAPER_HEADER = "paper's algorithm J (/J*−1), settled"
+"""The column of ``paper=true``: the same settings under ``sizing=paper``."""
+
+
 def target_allowance(J_star: float, J_lqr: float | None) -> float:
     """The largest median J that meets the target (module docstring); ``inf``-free inputs."""
     by_bound = (1 + TARGET_BOUND) * J_star
@@ -64,8 +68,19 @@ def _gap(J: float | None, J_star: float) -> str:
     return "> +1000 %" if gap > 1000 else f"{gap:+.1f} %"
 
 
-def row(name: str, shape: str, ref: dict, cells: Sequence[dict], seeds: int) -> str:
-    """One markdown row of a plant: references, the trained controller over its seeds, the target."""
+def paper_column(ref: dict, cells: Sequence[dict] | None) -> str:
+    """The paper's algorithm (``sizing=paper``) on a plant: its median J, the gap to J*, seeds settled."""
+    if not cells:
+        return "—"
+    J = median_J(cells)
+    return f"{_num(J)} ({_gap(J, ref['J_star'])}), {sum(c['settled'] for c in cells)}/{len(cells)}"
+
+
+def row(
+    name: str, shape: str, ref: dict, cells: Sequence[dict], seeds: int, paper: Sequence[dict] | None = None
+) -> str:
+    """One markdown row of a plant: references, the trained controller over its seeds, the target; with
+    ``paper`` (the cells under ``sizing=paper``), that column too."""
     J_star, lqr = ref["J_star"], ref["lqr"]
     s = ref["stochastic_lqr"]
     stochastic = f"{_num(s['J'])} ({s['law']})" if s.get("exists") else "does not exist"
@@ -83,13 +98,23 @@ def row(name: str, shape: str, ref: dict, cells: Sequence[dict], seeds: int) -> 
         f"| {name} | {shape} | {_num(J_star)}{mark} | {_num(lqr['J'])} ({_gap(lqr['J'], J_star)}) | "
         f"{stochastic} | "
         f"{_num(J)} | {_gap(J, J_star)} | {t_s} (N={ref['horizon']}) | {settled}/{len(cells)} | {verdict} | "
-        f"{_num(seconds, 0)} | {target} |"
+        f"{_num(seconds, 0)} | {target} |" + ("" if paper is None else f" {paper_column(ref, paper)} |")
     )
 
 
-def markdown(halves: dict[str, list[tuple[str, str, dict, list[dict]]]], seeds: int, command: str) -> str:
-    """The whole table: a section per half, a row per plant, and a count of targets met."""
+def markdown(
+    halves: dict[str, list[tuple[str, str, dict, list[dict]]]],
+    seeds: int,
+    command: str,
+    paper: dict[str, list[tuple[str, str, dict, list[dict]]]] | None = None,
+) -> str:
+    """The whole table: a section per half, a row per plant, and a count of targets met; with ``paper``
+    (the same halves under ``sizing=paper``) a column of the paper's algorithm."""
     lines = [f"`{command}`", ""]
+    header, columns = HEADER, 12
+    if paper is not None:
+        header, columns = HEADER + f" {PAPER_HEADER} |", 13
+        paper_cells = {name: cells for rows in paper.values() for name, _, _, cells in rows}
     for half, rows in halves.items():
         if not rows:
             continue
@@ -98,8 +123,11 @@ def markdown(halves: dict[str, list[tuple[str, str, dict, list[dict]]]], seeds: 
         counts = (
             f"{met}/{len(rows)} meet the J target, {every}/{len(rows)} have every seed settled and converged"
         )
-        lines += [f"**{half}** ({counts})", "", HEADER, "|---" * 12 + "|"]
-        lines += [row(name, shape, ref, cells, seeds) for name, shape, ref, cells in rows]
+        lines += [f"**{half}** ({counts})", "", header, "|---" * columns + "|"]
+        lines += [
+            row(name, shape, ref, cells, seeds, None if paper is None else paper_cells.get(name, []))
+            for name, shape, ref, cells in rows
+        ]
         lines.append("")
     lines.append("† the optimiser of J* stopped short of its gradient tolerance: J* may lie a little lower.")
     return "\n".join(lines)
