@@ -113,11 +113,12 @@ class ADPAgent(ControllerTools):
     **settings
         The keys of the config groups as the CLI takes them (:func:`compose_settings`): ``i_max=10``,
         ``**{"trainer.i_max": 10}`` or ``trainer={"i_max": 10}``; and the top-level ``sizing``
-        (``"paper"``: the paper's Algorithm 1 as its tables run it, :mod:`~dhp_torch.config.settings.sizing`), ``ensemble``,
-        ``threads``, ``device``, ``train_cache``, ``resume``, ``logger`` (``logger={"enabled": True}``:
-        TensorBoard events in :meth:`learn`'s run directory). Defaults are ``configs/``'s, the logger
-        off. Every key and value is checked before any work with the CLI's checks (a mistake raises
-        :class:`ConfigError` naming the key); ``threads``/``device``, when given, are set as the CLI does.
+        (``"paper"``: the paper's Algorithm 1 as its tables run it,
+        :mod:`~dhp_torch.config.settings.sizing`), ``ensemble``, ``threads``, ``device``,
+        ``train_cache``, ``resume``, ``logger`` (``logger={"enabled": True}``: TensorBoard events in
+        :meth:`learn`'s run directory). Defaults are ``configs/``'s, the logger off. Every key and
+        value is checked before any work with the CLI's checks (a mistake raises :class:`ConfigError`
+        naming the key); ``threads``/``device``, when given, are set as the CLI does.
 
     Attributes
     ----------
