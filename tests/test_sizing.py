@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from dhp_torch.api import DHP
+from dhp_torch.api import DHP, load
 from dhp_torch.config import CONFIG_DIR, ConfigError
 from dhp_torch.config.settings import sizing
 from dhp_torch.data import record_plant
@@ -14,6 +14,8 @@ from dhp_torch.dynamics.delays import ConstantDelay
 from dhp_torch.pipeline import settings as run_settings
 from dhp_torch.pipeline.source import Source
 from dhp_torch.plants import DataPlant
+from dhp_torch.runs.cache import training_config, training_key
+from dhp_torch.runs.resume import differences
 from tests.test_api import TINY
 
 SLOW = {  # its LQR settles in 75 steps from φ: the sized budget (150) and box differ from the paper's
@@ -83,6 +85,28 @@ def test_a_recording_under_the_paper_keeps_its_range():
     assert torch.equal(agent.plant.box_x, data_range) and agent.plant.box_record is None
     sized = DHP(DataPlant(rec, x0=SLOW["x0"], horizon=SLOW["horizon"]), delay=B, seed=0, **TINY)
     assert sized.plant.box_record is not None and not torch.equal(sized.plant.box_x, data_range)
+
+
+def test_a_saved_paper_run_loads_in_the_box_it_was_trained_in(tmp_path):
+    """load() rebuilds the plant from the run's config, its sizing with it: not sized again."""
+    agent = DHP(_plant(), delay=B, seed=0, sizing="paper", **TINY).learn()
+    again = load(agent.save(tmp_path / "run"))
+    assert again.cfg.sizing == "paper" and again.plant.box_record is None
+    assert again.plant.box_x.tolist() == [1.5, 1.5] and again.plant.box_u.tolist() == [2.0]
+
+
+def test_the_sizing_keys_a_cached_training_and_a_resume(compose_cfg):
+    """A training under the paper's sizing is another training: its cache key differs, and resuming a
+    run with the other sizing is refused naming it; a record from before the key existed (no sizing,
+    model.val_fraction written out) matches a config of today with their defaults."""
+    plant, paper = compose_cfg("train", []), compose_cfg("train", ["sizing=paper"])
+    assert training_key(plant) != training_key(paper)
+    assert differences(training_config(plant), training_config(paper)) == ["sizing (plant → paper)"]
+    older = training_config(plant)
+    older.pop("sizing")
+    older["model"]["val_fraction"] = 0.2
+    assert differences(older, training_config(plant)) == []
+    assert differences(older, training_config(paper)) == ["sizing (plant → paper)"]
 
 
 def test_a_bad_sizing_is_named_before_any_work():

@@ -32,7 +32,7 @@ from dhp_torch.core.constants import PACKAGE_DIR, VERSION
 from dhp_torch.core.paths import child
 from dhp_torch.runs.checkpoint import MODEL_FILE, NETWORKS_FILE, load_networks
 
-TRAINING_KEYS = ("plant", "delay", "algo", "model", "trainer", "verify", "seed", "ensemble")
+TRAINING_KEYS = ("plant", "delay", "algo", "model", "trainer", "verify", "sizing", "seed", "ensemble")
 FILES = (NETWORKS_FILE, MODEL_FILE, "training.json")
 KEY_FILE = "key"
 IGNORED = {"trainer": ("progress",)}  # settings that do not change the result

@@ -13,6 +13,7 @@ numbers are those of a run that was never stopped. A finished run is not trained
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +22,7 @@ import torch
 from omegaconf import DictConfig
 
 from dhp_torch.config import ConfigError, check_run_data, moved_targets, short_reason
+from dhp_torch.config.schema import defaults, research_keys
 from dhp_torch.core.artifacts import read_json, write_json
 from dhp_torch.data import load_recording
 from dhp_torch.runs.cache import read_record, training_config, user_code
@@ -78,8 +80,14 @@ def _flat(tree: object, prefix: str = "") -> dict:
 
 
 def differences(before: dict, now: dict) -> list[str]:
-    """``key (before → now)`` for every dotted key whose value differs."""
+    """``key (before → now)`` for every dotted key whose value differs. A key that only the schema's
+    defaults fill (a research key a config leaves out, or one a later version added, such as
+    ``sizing``) counts as its default where one side does not have it."""
     a, b = _flat(before), _flat(now)
+    for k, default in unlisted_defaults().items():
+        if k in a or k in b:
+            a.setdefault(k, default)
+            b.setdefault(k, default)
     for flat in (a, b):  # the recorded data by its digest: the same file given under another path
         if (
             digest := _recorded_digest(flat.get("plant.source") and {"source": flat["plant.source"]})
@@ -88,6 +96,13 @@ def differences(before: dict, now: dict) -> list[str]:
     return [
         f"{k} ({a.get(k, '—')} → {b.get(k, '—')})" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)
     ]
+
+
+@functools.cache
+def unlisted_defaults() -> dict:
+    """The defaults of the keys a run's record may leave out: the research keys and ``sizing``."""
+    every = _flat(defaults())
+    return {k: every[k] for k in (*research_keys(), "sizing") if k in every}
 
 
 def load(cfg: DictConfig, out_dir: Path) -> Resume:
