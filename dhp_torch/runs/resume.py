@@ -138,8 +138,8 @@ def load(cfg: DictConfig, out_dir: Path) -> Resume:
 def resumed_config(cfg: DictConfig, out_dir: Path, explicit: list[str] | None = None) -> DictConfig:
     """``resume=true hydra.run.dir=<run>`` from the run folder alone: ``cfg`` with the run's own training.
 
-    The parts that determine the training (plant, delay, algo, model, trainer, seed, ensemble) are
-    replaced by those the run recorded in ``run_config.json`` (checked by
+    The parts that determine the training (plant, delay, algo, model, trainer, verify, sizing, seed,
+    ensemble) are replaced by those the run recorded in ``run_config.json`` (checked by
     :func:`~dhp_torch.config.check_run_data` first, as a run folder is data), so that the original
     overrides need not be repeated. An override the user gave (``explicit``, default Hydra's task
     overrides) that contradicts the recorded run is still an error naming the keys; outside Hydra
