@@ -105,13 +105,23 @@ def content_key(settings: dict) -> str:
     return h.hexdigest()[:24]
 
 
+def trained_runs_root(config: pytest.Config, tmp_path_factory) -> Path:
+    """The folder of the cached trainings: under pytest's cache, or without one (``-p no:cacheprovider``)
+    one folder for the whole session, so that a training is reused within the session either way."""
+    cache = getattr(config, "cache", None)
+    if cache is not None:
+        return cache.mkdir("trained-runs")
+    root = tmp_path_factory.getbasetemp() / "trained-runs"
+    root.mkdir(exist_ok=True)
+    return root
+
+
 def cached_run(request: pytest.FixtureRequest, tmp_path_factory, settings: dict) -> Path:
     """A fresh copy of the run folder of ``DHP("example1", 2, **settings).learn().save(...)``, trained
     once per content key: trained into a temporary folder and renamed into place (atomic, so two
     workers that race both train and one keeps its folder); the copy keeps a test from changing the
     cached one."""
-    cache = getattr(request.config, "cache", None)  # absent under ``-p no:cacheprovider``
-    root = cache.mkdir("trained-runs") if cache is not None else tmp_path_factory.mktemp("trained-runs")
+    root = trained_runs_root(request.config, tmp_path_factory)
     entry = root / content_key(settings)
     if not (entry / "training.json").is_file():
         build = Path(tempfile.mkdtemp(prefix=".build-", dir=root))
