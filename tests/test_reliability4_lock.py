@@ -8,7 +8,6 @@ import fcntl
 import json
 import os
 import shutil
-import subprocess
 import sys
 import time
 from collections.abc import Iterator
@@ -148,8 +147,8 @@ import os, runpy, signal, sys
 
 point = sys.argv.pop(1)
 kill = lambda *args, **kwargs: os.kill(os.getpid(), signal.SIGKILL)
-if point == "identification":
-    import dhp_torch.models.identification as module
+if point == "identification":  # where the pipeline calls it (an app's process may have imported it)
+    import dhp_torch.pipeline.identify as module
 
     module.identify_model = kill
 elif point == "evaluation":
@@ -177,9 +176,7 @@ def killed(run: Path, point: str, overrides: list[str]) -> None:
     """A training into ``run`` that SIGKILLs itself at ``point`` (an iteration, the identification, the
     evaluation): a kill at a known moment, no race."""
     cmd = [sys.executable, "-c", KILL, point, *overrides, f"hydra.run.dir={run}"]
-    # the identification is patched before the package imports it: only a fresh interpreter has not yet
-    runner = subprocess.run if point == "identification" else apps.run
-    proc = runner(cmd, cwd=run.parent, env=ENV, capture_output=True, text=True)
+    proc = apps.run(cmd, cwd=run.parent, env=ENV, capture_output=True, text=True)
     assert proc.returncode == -9, proc.stderr[-2000:]
 
 
