@@ -90,12 +90,12 @@ def test_interrupted_training_resumes_to_the_uninterrupted_numbers(
     assert [h["i"] for h in history] == list(range(8))  # no iteration lost or repeated
 
 
-def test_killed_process_resumes(tmp_path):
-    """SIGKILL in the middle of the iteration: training.json still says 'running'; resume finishes it."""
+def test_killed_process_resumes(tmp_path, finished):
+    """SIGKILL in the middle of the iteration: training.json still says 'running'; resume finishes it,
+    to the numbers of the module's uninterrupted run of the same settings."""
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    args = [*SETTINGS, "trainer.i_max=12"]
     run = tmp_path / "run"
-    cmd = [sys.executable, "-m", "dhp_torch.train", *args, f"hydra.run.dir={run}"]
+    cmd = [sys.executable, "-m", "dhp_torch.train", *SETTINGS, f"hydra.run.dir={run}"]
     proc = apps.popen(cmd, cwd=tmp_path, env=env)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
@@ -106,18 +106,11 @@ def test_killed_process_resumes(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     left = json.loads((run / "training.json").read_text())
-    assert left["status"] == "running" and 3 <= left["iterations"] < 12
+    assert left["status"] == "running" and 3 <= left["iterations"] < 8
     done = apps.run([*cmd, "resume=true"], cwd=tmp_path, env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
-    whole = apps.run(
-        [sys.executable, "-m", "dhp_torch.train", *args, f"hydra.run.dir={tmp_path / 'whole'}"],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-    )
-    assert whole.returncode == 0
     a = json.loads((run / "metrics.json").read_text())
-    b = json.loads((tmp_path / "whole" / "metrics.json").read_text())
+    b = json.loads((finished[1] / "metrics.json").read_text())
     assert _numbers(a) == pytest.approx(_numbers(b), rel=1e-9, abs=0)
 
 
