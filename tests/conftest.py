@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import json
 import logging
 import os
 import shutil
@@ -18,7 +19,7 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig
 
 import dhp_torch
-from dhp_torch import DHP
+from dhp_torch import DHP, train
 from dhp_torch.config import CONFIG_DIR
 from dhp_torch.config.schema import research_overrides
 from tests.test_api import TINY as TINY_AGENT
@@ -95,13 +96,14 @@ PACKAGE_DIR = Path(dhp_torch.__file__).parent
 
 
 def content_key(settings: dict) -> str:
-    """The hash of ``settings``, every ``.py``/``.yaml`` file of the package (path and bytes), and the
-    torch version: a cached training is reused only while all of them are unchanged."""
+    """The hash of ``settings``, every ``.py``/``.yaml`` file of the package and of its configs (path and
+    bytes), and the torch version: a cached training is reused only while all of them are unchanged."""
     h = hashlib.sha256(repr(sorted(settings.items())).encode())
     h.update(torch.__version__.encode())
-    for f in sorted(p for p in PACKAGE_DIR.rglob("*") if p.suffix in (".py", ".yaml")):
-        h.update(str(f.relative_to(PACKAGE_DIR)).encode())
-        h.update(f.read_bytes())
+    for label, folder in (("package", PACKAGE_DIR), ("configs", CONFIG_DIR)):  # configs/ sits beside it
+        for f in sorted(p for p in folder.rglob("*") if p.suffix in (".py", ".yaml")):
+            h.update(f"{label}/{f.relative_to(folder)}".encode())
+            h.update(f.read_bytes())
     return h.hexdigest()[:24]
 
 
@@ -116,24 +118,46 @@ def trained_runs_root(config: pytest.Config, tmp_path_factory) -> Path:
     return root
 
 
-def cached_run(request: pytest.FixtureRequest, tmp_path_factory, settings: dict) -> Path:
-    """A fresh copy of the run folder of ``DHP("example1", 2, **settings).learn().save(...)``, trained
-    once per content key: trained into a temporary folder and renamed into place (atomic, so two
-    workers that race both train and one keeps its folder); the copy keeps a test from changing the
-    cached one."""
+def cached_folder(request: pytest.FixtureRequest, tmp_path_factory, settings: dict, build) -> Path:
+    """A fresh copy of the folder ``build(folder)`` writes, built once per content key of ``settings``:
+    built into a temporary folder and renamed into place (atomic, so two workers that race both build
+    and one keeps its folder); the copy keeps a test from changing the cached one."""
     root = trained_runs_root(request.config, tmp_path_factory)
     entry = root / content_key(settings)
-    if not (entry / "training.json").is_file():
-        build = Path(tempfile.mkdtemp(prefix=".build-", dir=root))
-        DHP("example1", 2, **settings).learn().save(build / "run")
+    if not entry.is_dir():
+        tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=root))
+        build(tmp / "run")
         try:
-            os.rename(build / "run", entry)
+            os.rename(tmp / "run", entry)
         except OSError:  # the other worker stored it first: the same content
             pass
-        shutil.rmtree(build, ignore_errors=True)
+        shutil.rmtree(tmp, ignore_errors=True)
     copy = tmp_path_factory.mktemp("trained") / "run"
     shutil.copytree(entry, copy)
     return copy
+
+
+def cached_run(request: pytest.FixtureRequest, tmp_path_factory, settings: dict) -> Path:
+    """A fresh copy of the run folder of ``DHP("example1", 2, **settings).learn().save(...)``, trained
+    once per content key (:func:`cached_folder`)."""
+    return cached_folder(
+        request, tmp_path_factory, settings, lambda out: DHP("example1", 2, **settings).learn().save(out)
+    )
+
+
+def cached_training(
+    request: pytest.FixtureRequest, tmp_path_factory, overrides: list[str]
+) -> tuple[dict, Path]:
+    """``train.run`` of the train config composed with ``overrides`` (torch seeded 0, as a test starts),
+    trained once per content key (:func:`cached_folder`): (what it returned, which is its metrics.json;
+    a fresh copy of its folder)."""
+
+    def build(out: Path) -> None:
+        torch.manual_seed(0)
+        train.run(compose_config("train", overrides), out_dir=out)
+
+    folder = cached_folder(request, tmp_path_factory, {"train.run": list(overrides)}, build)
+    return json.loads((folder / "metrics.json").read_text()), folder
 
 
 @pytest.fixture(scope="session")

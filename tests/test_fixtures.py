@@ -5,16 +5,38 @@ from __future__ import annotations
 
 import json
 
+import torch
+
+from dhp_torch import train
 from tests import conftest
+from tests.test_reliability4_lock import timeless
 
 
-def test_the_cache_key_follows_the_settings_and_the_package_code(tmp_path, monkeypatch):
-    (tmp_path / "trainer.py").write_text("eps = 1e-3\n")
-    monkeypatch.setattr(conftest, "PACKAGE_DIR", tmp_path)
+def test_the_cache_key_follows_the_settings_the_package_code_and_the_configs(tmp_path, monkeypatch):
+    (tmp_path / "package").mkdir()
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "package" / "trainer.py").write_text("eps = 1e-3\n")
+    (tmp_path / "configs" / "trainer.yaml").write_text("eps: 1e-3\n")
+    monkeypatch.setattr(conftest, "PACKAGE_DIR", tmp_path / "package")
+    monkeypatch.setattr(conftest, "CONFIG_DIR", tmp_path / "configs")  # beside the package, not in it
     key = conftest.content_key({"seed": 0})
     assert conftest.content_key({"seed": 0}) == key != conftest.content_key({"seed": 1})
-    (tmp_path / "trainer.py").write_text("eps = 1e-4\n")  # the same file name, other code
+    (tmp_path / "package" / "trainer.py").write_text("eps = 1e-4\n")  # the same file name, other code
     assert conftest.content_key({"seed": 0}) != key
+    key = conftest.content_key({"seed": 0})
+    (tmp_path / "configs" / "trainer.yaml").write_text("eps: 1e-4\n")  # a default the training reads
+    assert conftest.content_key({"seed": 0}) != key
+
+
+def test_a_cached_training_is_what_train_run_returned_and_its_folder(request, tmp_path_factory):
+    overrides = ["model.samples=100", "model.iterations=1", "trainer.i_max=1", "trainer.states=32"]
+    overrides += ["trainer.eval_states=4", "trainer.progress=false", "logger.enabled=false", "threads=1"]
+    first, folder = conftest.cached_training(request, tmp_path_factory, overrides)
+    again, other = conftest.cached_training(request, tmp_path_factory, overrides)
+    assert folder != other and (folder / "metrics.json").read_bytes() == (other / "metrics.json").read_bytes()
+    torch.manual_seed(0)
+    fresh = train.run(conftest.compose_config("train", overrides), out_dir=folder.parent / "new")
+    assert first == again and timeless(first) == timeless(fresh)  # the same numbers but wall-clock times
 
 
 def test_each_caller_gets_its_own_copy(trained_copy, tiny_run):

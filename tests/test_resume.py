@@ -11,13 +11,12 @@ import time
 from pathlib import Path
 
 import pytest
-import torch
 
 from dhp_torch import train
 from dhp_torch.config import ConfigError
 from dhp_torch.training.callbacks import LogCallback
 from tests import apps
-from tests.conftest import compose_config
+from tests.conftest import cached_training
 
 REPO = Path(__file__).resolve().parent.parent
 SETTINGS = [
@@ -39,12 +38,11 @@ def _numbers(metrics: dict) -> list:
 
 
 @pytest.fixture(scope="module")
-def finished(tmp_path_factory) -> tuple[dict, Path]:
+def finished(request, tmp_path_factory) -> tuple[dict, Path]:
     """The uninterrupted training of SETTINGS (what ``train.run`` returned, and its folder), trained
-    once for the tests that need it; a test that resumes it works on a copy (:func:`_copy`)."""
-    folder = tmp_path_factory.mktemp("finished") / "run"
-    torch.manual_seed(0)  # as the autouse fixture leaves it for a test
-    return train.run(compose_config("train", SETTINGS), out_dir=folder), folder
+    once for the tests that need it (cached by content); a test that resumes it works on a copy
+    (:func:`_copy`)."""
+    return cached_training(request, tmp_path_factory, SETTINGS)
 
 
 def _copy(finished: tuple[dict, Path], to: Path) -> Path:
@@ -64,12 +62,9 @@ def _copy(finished: tuple[dict, Path], to: Path) -> Path:
     ],
 )
 def test_interrupted_training_resumes_to_the_uninterrupted_numbers(
-    compose_cfg, tmp_path, monkeypatch, request, extra
+    compose_cfg, tmp_path, tmp_path_factory, monkeypatch, request, extra
 ):
-    if extra:
-        whole = train.run(compose_cfg("train", [*SETTINGS, *extra]), out_dir=tmp_path / "whole")
-    else:  # the plain SETTINGS: the module's finished run
-        whole = request.getfixturevalue("finished")[0]
+    whole = cached_training(request, tmp_path_factory, [*SETTINGS, *extra])[0]  # [] is the finished run
     real = LogCallback.on_iteration_end
 
     def stop_after_three(self, trainer, rows):
