@@ -11,6 +11,7 @@ import shutil
 import sys
 import time
 from collections.abc import Iterator
+from functools import partial
 from pathlib import Path
 
 import pytest
@@ -26,6 +27,7 @@ from dhp_torch.data import record_plant, to_table, write_table
 from dhp_torch.dynamics.builders import make_delay, make_plant
 from dhp_torch.runs.resume import resumed_config
 from tests import apps
+from tests.conftest import cached_folder
 from tests.test_security import TINY, TINY_CLI
 
 REPO = Path(__file__).resolve().parent.parent
@@ -213,21 +215,25 @@ def data_run(csv: Path) -> list[str]:
     return [*LONGER, "plant=from_data", f"plant.data={csv}", "delay=estimate", "delay.max=3"]
 
 
+def _train_app(out: Path, overrides: list[str]) -> None:
+    cmd = [sys.executable, "-m", "dhp_torch.train", *overrides, f"hydra.run.dir={out}"]
+    apps.run(cmd, env=ENV, cwd=out.parent, check=True, capture_output=True)
+
+
 @pytest.fixture(scope="module")
-def whole(tmp_path_factory, recorded_csv) -> dict[str, Path]:
-    """The uninterrupted runs, in the app's own process as ``python -m dhp_torch.train`` runs them."""
-    out = {}
+def whole(request, tmp_path_factory, recorded_csv) -> dict[str, Path]:
+    """The uninterrupted runs, in the app's own process as ``python -m dhp_torch.train`` runs them,
+    trained once per content key (tests/conftest.py)."""
     runs = {"equation": LONGER, "ensemble": [*LONGER, "ensemble=2"], "data": data_run(recorded_csv)}
-    for name, overrides in runs.items():
-        out[name] = tmp_path_factory.mktemp("whole") / name
-        apps.run(
-            [sys.executable, "-m", "dhp_torch.train", *overrides, f"hydra.run.dir={out[name]}"],
-            env=ENV,
-            cwd=out[name].parent,
-            check=True,
-            capture_output=True,
+    return {
+        name: cached_folder(
+            request,
+            tmp_path_factory,
+            {"python -m dhp_torch.train": overrides},
+            partial(_train_app, overrides=overrides),
         )
-    return out
+        for name, overrides in runs.items()
+    }
 
 
 @pytest.mark.parametrize(
