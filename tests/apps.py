@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import atexit
 import builtins
+import gc
 import importlib
 import io
 import json
@@ -73,6 +74,7 @@ def serve() -> None:
         except ImportError:  # not installed: the app that needs it says so itself
             pass
     assert threading.active_count() == 1, "the helper must stay single-threaded to fork safely"
+    gc.freeze()  # what it imported, shared with each child: the child's collector neither walks nor copies it
     package = sys.modules["dhp_torch"].__file__
     _reply(replies, {"ready": package})
     keep = {requests.fileno(), replies.fileno()}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import gc
 import hashlib
 import json
 import logging
@@ -27,6 +28,19 @@ from tests.test_security import TINY as TINY_RUN
 
 if os.environ.get("PYTEST_XDIST_WORKER"):  # `pytest -n 2`: one torch thread per worker, not one per core each
     torch.set_num_threads(1)
+
+
+YOUNG_GENERATION = 10_000
+"""Objects allocated between two collections of the youngest generation (Python's default is 700)."""
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """A tenth of a test process's CPU went to the garbage collector, most of it walking the objects that
+    live for the whole session (torch, Hydra, the collected test modules): they are frozen out of its
+    passes once collected, and the youngest generation is collected after 10 000 allocations rather than
+    700. Nothing a test computes depends on when the collector runs."""
+    gc.freeze()
+    gc.set_threshold(YOUNG_GENERATION, 10, 10)
 
 
 _COMPOSED: dict[tuple, DictConfig] = {}

@@ -3,12 +3,14 @@ content (their arguments) is unchanged, and every caller gets its own copy."""
 
 from __future__ import annotations
 
+import gc
 import json
+import sys
 
 import torch
 
 from dhp_torch import train
-from tests import conftest
+from tests import apps, conftest
 from tests.test_reliability4_lock import timeless
 
 
@@ -57,3 +59,10 @@ def test_a_composed_config_is_the_callers_own_and_follows_its_arguments(monkeypa
     monkeypatch.chdir(tmp_path)  # hydra.runtime.cwd is composed from the working folder
     moved = conftest.compose_config("train", ["seed=3"], return_hydra_config=True)
     assert moved.hydra.runtime.cwd == str(tmp_path) != hydra.hydra.runtime.cwd
+
+
+def test_the_session_and_the_app_helper_keep_their_imports_out_of_the_collector():
+    assert gc.get_freeze_count() > 0 and gc.get_threshold()[0] == conftest.YOUNG_GENERATION
+    code = "import gc; print(gc.get_freeze_count())"
+    proc = apps.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and int(proc.stdout) > 0, proc.stderr
