@@ -11,13 +11,12 @@ import time
 from pathlib import Path
 
 import pytest
-import torch
 
 from dhp_torch import train
 from dhp_torch.config import ConfigError
 from dhp_torch.training.callbacks import LogCallback
 from tests import apps
-from tests.conftest import compose_config
+from tests.conftest import cached_training
 
 REPO = Path(__file__).resolve().parent.parent
 SETTINGS = [
@@ -39,12 +38,11 @@ def _numbers(metrics: dict) -> list:
 
 
 @pytest.fixture(scope="module")
-def finished(tmp_path_factory) -> tuple[dict, Path]:
+def finished(request, tmp_path_factory) -> tuple[dict, Path]:
     """The uninterrupted training of SETTINGS (what ``train.run`` returned, and its folder), trained
-    once for the tests that need it; a test that resumes it works on a copy (:func:`_copy`)."""
-    folder = tmp_path_factory.mktemp("finished") / "run"
-    torch.manual_seed(0)  # as the autouse fixture leaves it for a test
-    return train.run(compose_config("train", SETTINGS), out_dir=folder), folder
+    once for the tests that need it (cached by content); a test that resumes it works on a copy
+    (:func:`_copy`)."""
+    return cached_training(request, tmp_path_factory, SETTINGS)
 
 
 def _copy(finished: tuple[dict, Path], to: Path) -> Path:
@@ -64,12 +62,9 @@ def _copy(finished: tuple[dict, Path], to: Path) -> Path:
     ],
 )
 def test_interrupted_training_resumes_to_the_uninterrupted_numbers(
-    compose_cfg, tmp_path, monkeypatch, request, extra
+    compose_cfg, tmp_path, tmp_path_factory, monkeypatch, request, extra
 ):
-    if extra:
-        whole = train.run(compose_cfg("train", [*SETTINGS, *extra]), out_dir=tmp_path / "whole")
-    else:  # the plain SETTINGS: the module's finished run
-        whole = request.getfixturevalue("finished")[0]
+    whole = cached_training(request, tmp_path_factory, [*SETTINGS, *extra])[0]  # [] is the finished run
     real = LogCallback.on_iteration_end
 
     def stop_after_three(self, trainer, rows):
@@ -90,12 +85,12 @@ def test_interrupted_training_resumes_to_the_uninterrupted_numbers(
     assert [h["i"] for h in history] == list(range(8))  # no iteration lost or repeated
 
 
-def test_killed_process_resumes(tmp_path):
-    """SIGKILL in the middle of the iteration: training.json still says 'running'; resume finishes it."""
+def test_killed_process_resumes(tmp_path, finished):
+    """SIGKILL in the middle of the iteration: training.json still says 'running'; resume finishes it,
+    to the numbers of the module's uninterrupted run of the same settings."""
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    args = [*SETTINGS, "trainer.i_max=12"]
     run = tmp_path / "run"
-    cmd = [sys.executable, "-m", "dhp_torch.train", *args, f"hydra.run.dir={run}"]
+    cmd = [sys.executable, "-m", "dhp_torch.train", *SETTINGS, f"hydra.run.dir={run}"]
     proc = apps.popen(cmd, cwd=tmp_path, env=env)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
@@ -106,18 +101,11 @@ def test_killed_process_resumes(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     left = json.loads((run / "training.json").read_text())
-    assert left["status"] == "running" and 3 <= left["iterations"] < 12
+    assert left["status"] == "running" and 3 <= left["iterations"] < 8
     done = apps.run([*cmd, "resume=true"], cwd=tmp_path, env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
-    whole = apps.run(
-        [sys.executable, "-m", "dhp_torch.train", *args, f"hydra.run.dir={tmp_path / 'whole'}"],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-    )
-    assert whole.returncode == 0
     a = json.loads((run / "metrics.json").read_text())
-    b = json.loads((tmp_path / "whole" / "metrics.json").read_text())
+    b = json.loads((finished[1] / "metrics.json").read_text())
     assert _numbers(a) == pytest.approx(_numbers(b), rel=1e-9, abs=0)
 
 
