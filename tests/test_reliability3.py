@@ -281,5 +281,5 @@ def test_a_classical_design_into_a_used_folder_leaves_no_earlier_training(compos
     train.run(compose_cfg("train", TINY_CLI), out_dir=tmp_path / "job")
     train.run(compose_cfg("train", ["algo=lqr"]), out_dir=tmp_path / "job")
     assert not any((tmp_path / "job" / name).exists() for name in ("training.json", "networks.pt"))
-    report = build_report(tmp_path)
+    report = build_report(tmp_path, figures=False)
     assert not report["incomplete"] and any("lqr" in key for key in report["cells"])

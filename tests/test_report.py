@@ -28,6 +28,12 @@ TARGET = {
 }
 
 
+def tables(root, out=None, **kwargs):
+    """build_report without the PNG figures, for the tests of the tables and cells (rendering the
+    figures is most of a report's time; the figures' own tests call build_report)."""
+    return build_report(root, out, figures=False, **kwargs)
+
+
 def delay_cfg(label: str) -> dict:
     if label.startswith("tau="):
         return {"_target_": "dhp_torch.dynamics.delays.ConstantDelay", "tau": int(label[4:]), "unit": "steps"}
@@ -148,7 +154,7 @@ def md_cell(md: str, row: str, column: str) -> str:
 
 
 def test_cells_match_metrics(example1, tmp_path):
-    report = build_report(example1, tmp_path / "out")
+    report = tables(example1, tmp_path / "out")
     assert report["jobs"] == 9 and report["rows"] == ["tau=1", "tau=2", "Rand[1,5]"]
     assert report["controllers"] == ["dhp", "hdp"]
     c = report["cells"]["tau=1|dhp"]
@@ -173,7 +179,7 @@ def test_cells_match_metrics(example1, tmp_path):
 
 
 def test_no_settled_run_shows_dash(example1, tmp_path):
-    build_report(example1, tmp_path / "out")
+    tables(example1, tmp_path / "out")
     md = (tmp_path / "out" / "table.md").read_text()
     assert md_cell(md, "Rand[1,5]", "hdp t_s") == "—"
     assert md_cell(md, "Rand[1,5]", "hdp success") == "0/2"
@@ -182,7 +188,7 @@ def test_no_settled_run_shows_dash(example1, tmp_path):
 
 
 def test_paper_values_for_example1(example1, tmp_path):
-    report = build_report(example1, tmp_path / "out")
+    report = tables(example1, tmp_path / "out")
     assert report["paper"] == "table1"
     c = report["cells"]["tau=2|dhp"]
     assert (c["paper_t_s"], c["paper_e_ss"]) == (24, 0.0)
@@ -190,7 +196,7 @@ def test_paper_values_for_example1(example1, tmp_path):
     md = (tmp_path / "out" / "table.md").read_text()
     assert md_cell(md, "tau=2", "dhp paper t_s / e_ss") == "24 / 0"
     assert md_cell(md, "Rand[1,5]", "dhp paper t_s / e_ss") == "63 / 0.37"
-    none = build_report(example1, tmp_path / "none", paper="none")
+    none = tables(example1, tmp_path / "none", paper="none")
     assert none["paper"] is None and none["cells"]["tau=2|dhp"]["paper_t_s"] is None
     assert "paper" not in (tmp_path / "none" / "table.md").read_text().split("## Failed")[0].split("| row")[1]
 
@@ -229,7 +235,7 @@ def test_unrecoverable_crash_is_unknown(tmp_path):
     write_job(root, "dhp", "tau=1", 0, t_s=20)
     (root / "broken" / ".hydra").mkdir(parents=True)
     (root / "broken" / ".hydra" / "config.yaml").write_text("{not: [yaml")
-    report = build_report(root)
+    report = tables(root)
     assert report["rows"] == ["tau=1", "unknown"]
     c = report["cells"]["unknown|unknown"]
     assert (c["runs"], c["settled"]) == (1, 0)
@@ -299,11 +305,16 @@ def test_cli_writes_table_and_figures(example1, tmp_path, capsys):
 
 def test_cli_takes_key_value_as_the_other_apps(example1, tmp_path, capsys):
     out = tmp_path / "kv"
-    assert main([f"root={example1}", f"out={out}", "rows=delay", "paper=none"]) == 0
+    assert main([f"root={example1}", f"out={out}", "rows=delay", "paper=none", "figures=false"]) == 0
     assert f"→ {out / 'report.md'}" in capsys.readouterr().out and (out / "table.csv").exists()
+    assert not list(out.glob("*.png")) and "![" not in (out / "report.md").read_text()
+    with pytest.raises(SystemExit) as refused:  # argparse's one line and exit 2, as for rows=…
+        main([f"root={example1}", f"out={tmp_path / 'y'}", "figures=no"])
+    assert refused.value.code == 2 and "--figures: invalid choice: 'no'" in capsys.readouterr().err
+    assert not (tmp_path / "y").exists()
     assert main([f"root={example1}", f"out={tmp_path / 'x'}", "colour=red"]) == 2
     err = capsys.readouterr().err
-    allowed = "allowed: root, out, rows, paper (key=value)"
+    allowed = "allowed: root, out, rows, paper, figures (key=value)"
     assert err == f"error: config key 'colour': is not a setting of report; {allowed}\n"
     assert not (tmp_path / "x").exists()
 
@@ -333,7 +344,7 @@ def test_cli_errors(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main([str(tmp_path), "--rows", "seed"])
     with pytest.raises(ValueError, match="--paper"):
-        build_report(tmp_path, paper="table9")
+        tables(tmp_path, paper="table9")
 
 
 # ------------------------------------------------------------------ grouping by every swept override
@@ -342,7 +353,7 @@ def test_a_swept_setting_is_never_pooled(tmp_path):
     root = tmp_path / "runs"
     write_job(root, "lqr", "tau=2", 0, t_s=12, J=7.54, overrides=("plant.gamma2=0.05",))
     write_job(root, "lqr", "tau=2", 0, t_s=12, J=1.26, overrides=("plant.gamma2=0.5",))
-    report = build_report(root)
+    report = tables(root)
     assert report["rows"] == ["tau=2 plant.gamma2=0.05", "tau=2 plant.gamma2=0.5"]
     assert report["cells"]["tau=2 plant.gamma2=0.05|lqr"]["J_median"] == 7.54
     assert report["cells"]["tau=2 plant.gamma2=0.5|lqr"]["J_median"] == 1.26
@@ -360,7 +371,7 @@ def test_new_keys_need_no_new_code(tmp_path):
                 o = (f"algo.state={state}", f"trainer.sampling={sampling}", "algo.uncertainty=10")
                 write_job(root, "dhp", "tau=2", seed, t_s=20 + seed, overrides=o)
         write_job(root, "dhp", "tau=2", seed, t_s=40, overrides=("algo.state=current", "algo.uncertainty=9"))
-    report = build_report(root)
+    report = tables(root)
     assert len(report["rows"]) == 7 and all(c["runs"] == 2 for c in report["cells"].values())
     assert report["rows"][0] == "tau=2 algo.state=current algo.uncertainty=9 trainer.sampling=(default)"
     assert "tau=2 algo.state=window algo.uncertainty=10 trainer.sampling=mixed" in report["rows"]
@@ -373,7 +384,7 @@ def test_keys_that_cannot_change_a_result_do_not_split(tmp_path):
     write_job(root, "dhp", "tau=2", 0, t_s=20, overrides=("threads=1", "trainer.progress=false"))
     write_job(root, "dhp", "tau=2", 1, t_s=30, overrides=("threads=2", "logger.enabled=false"))
     write_job(root, "dhp", "tau=2", 2, t_s=40, overrides=("train_cache=/c", "hydra/launcher=basic"))
-    report = build_report(root)
+    report = tables(root)
     assert report["rows"] == ["tau=2"] and report["cells"]["tau=2|dhp"]["runs"] == 3
 
 
@@ -385,7 +396,7 @@ def test_paper_only_where_the_protocol_is_the_papers(tmp_path):
     write_job(root, "hdp", "tau=1", 0, t_s=23, train_delay="tau=3")  # trained at τ = 3
     write_job(root, "hdp", "tau=2", 0, t_s=24, train_delay="tau=2")
     write_job(root, "hdp", "tau=3", 0, t_s=25, train_delay="tau=2")  # the paper has no τ = 3 row
-    report = build_report(root)
+    report = tables(root)
     paper = {k: c["paper_t_s"] for k, c in report["cells"].items()}
     assert report["paper"] == "table1" and paper == {
         "tau=1 experiment=(default) trainer.i_max=(default)|hdp": None,
@@ -406,21 +417,21 @@ def test_rows_compare_controllers_in_one_setting(tmp_path):
     for g in ("0.05", "0.5"):
         for c in ("dhp", "lqr"):
             write_job(root, c, "tau=2", 0, t_s=10, overrides=(f"plant.gamma2={g}",))
-    report = build_report(root)
+    report = tables(root)
     assert report["rows"] == ["tau=2 plant.gamma2=0.05", "tau=2 plant.gamma2=0.5"]
     assert len(report["cells"]) == 4 and report["controllers"] == ["dhp", "lqr"]
     # a setting only one controller ran with is its own row, not beside the other's default
     root = tmp_path / "mixed"
     write_job(root, "dhp", "tau=2", 0, t_s=10, overrides=("trainer.i_max=2",))
     write_job(root, "lqr", "tau=2", 0, t_s=10)
-    assert build_report(root)["rows"] == ["tau=2 trainer.i_max=2", "tau=2 trainer.i_max=(default)"]
+    assert tables(root)["rows"] == ["tau=2 trainer.i_max=2", "tau=2 trainer.i_max=(default)"]
 
 
 def test_paper_for_the_reactor_needs_tau2(tmp_path):
     root = tmp_path / "runs"
     write_job(root, "dhp", "tau=2", 0, t_s=30, plant="reactor", rho=0.2, overrides=("plant.rho=0.2",))
     write_job(root, "dhp", "tau=3", 0, t_s=30, plant="reactor", rho=0.1, overrides=("plant.rho=0.1",))
-    cells = build_report(root, rows="rho")["cells"]
+    cells = tables(root, rows="rho")["cells"]
     assert cells["ρ=0.2|dhp"]["paper_t_s"] == 31 and cells["ρ=0.1|dhp"]["paper_t_s"] is None
 
 
@@ -431,7 +442,7 @@ def test_invalid_config_is_listed_not_failed(tmp_path):
     write_hydra(bad, "lqr", "tau=2", 0, overrides=("plant.gamma2=-1",))
     message = "config key 'plant.gamma2': must be ≥ 0.0, got -1.0"
     (bad / "error.json").write_text(json.dumps({"key": "plant.gamma2", "message": message}))
-    report = build_report(root)
+    report = tables(root)
     assert report["invalid"] == [str(bad)] and report["failed"] == []
     assert report["rows"] == ["tau=2"] and report["cells"]["tau=2|lqr"]["runs"] == 1  # in no cell
     md = (root / "report" / "table.md").read_text()
@@ -455,7 +466,7 @@ def test_seed_ensemble_members_are_runs(tmp_path):
     ]  # fmt: skip
     (job / "metrics.json").write_text(json.dumps(metrics))
     write_job(root, "dhp", "tau=2", 3, t_s=16, J=10.0)  # a single run of another seed, beside it
-    c = build_report(root)["cells"]["tau=2|dhp"]
+    c = tables(root)["cells"]["tau=2|dhp"]
     assert (c["runs"], c["settled"], c["seeds"]) == (4, 3, 4)
     assert (c["t_s_median"], c["t_s_min"], c["t_s_max"], c["J_median"]) == (16.0, 14.0, 20.0, 10.0)
 
@@ -515,7 +526,7 @@ def test_damaged_files_are_failures_not_tracebacks(tmp_path):
         (job / "metrics.json").write_text(text)
     (root / "refused").mkdir()
     (root / "refused" / "error.json").write_text("{half")
-    report = build_report(root)
+    report = tables(root)
     assert len(report["failed"]) == 2 and report["invalid"] == [str(root / "refused")]
     assert report["cells"]["tau=2|dhp"]["runs"] == 3 and report["cells"]["tau=2|dhp"]["settled"] == 1
 
@@ -545,7 +556,7 @@ def test_failures_count_as_infinite_cost(tmp_path):
     write_ensemble(root, "dhp", "tau=2", [(1.0, "settled"), (0.5, "unsettled"), (None, "diverged"),
                                           (3.0, "settled"), (2.0, "settled")])  # fmt: skip
     write_job(root, "lqr", "tau=2", 0, t_s=12, J=7.0)
-    report = build_report(root)
+    report = tables(root)
     c = report["cells"]["tau=1|dhp"]
     assert (c["n"], c["success"], c["success_rate"]) == (5, 4, 0.8)
     assert c["J_iqm"] == pytest.approx(3.0) and c["J_median_all"] == 3.0
@@ -563,7 +574,7 @@ def test_failures_count_as_infinite_cost(tmp_path):
         rows = {(r["row"], r["controller"]): r for r in csv.DictReader(fh)}
     assert {"J_iqm", "J_iqm_lo", "J_iqm_hi", "J_median_all", "success", "n"} <= set(rows["tau=1", "dhp"])
     assert rows["tau=2", "dhp"]["J_iqm"] == "inf" and rows["tau=2", "lqr"]["J_iqm_lo"] == ""
-    again = build_report(root, tmp_path / "again")  # seeded bootstrap: the same interval twice
+    again = tables(root, tmp_path / "again")  # seeded bootstrap: the same interval twice
     assert again["cells"]["tau=1|dhp"]["J_iqm_lo"] == report["cells"]["tau=1|dhp"]["J_iqm_lo"]
 
 
@@ -588,7 +599,7 @@ def test_gap_to_the_clairvoyant_bound_of_the_same_plant_and_delay(tmp_path):
     write_job(root / "other", "lqr", "tau=2", 0, t_s=12, J=2.5, overrides=("experiment=mine",))
     # a second, poorer bound there (fewer restarts): J* is the least cost found for that plant and delay
     write_job(root / "other", "clairvoyant", "tau=2", 0, t_s=9, J=2.4, overrides=("experiment=mine",))
-    cells = build_report(root)["cells"]
+    cells = tables(root)["cells"]
     c = cells["tau=2 experiment=(default)|dhp"]
     assert c["J_star"] == 2.0 and c["gap_values"] == pytest.approx([0.1, 0.5, 1.0, np.inf])
     assert c["gap_iqm"] == pytest.approx(0.75) and c["gap_median_all"] == pytest.approx(0.75)
@@ -615,7 +626,7 @@ def test_comparators_say_what_they_know_and_stochastic_lqr_sits_beside_expected(
         write_job(root, "stochastic_lqr", "tau=2", 0, t_s=15, algo={"distribution": law},
                   overrides=(f"algo.distribution={law}",))  # fmt: skip
     write_job(root, "lqr", "tau=2", 0, t_s=12)
-    build_report(root)
+    tables(root)
     md = (root / "report" / "table.md").read_text().split("## Cost over all runs")[1]
     lines = [x.split(" | ")[1:3] for x in md.splitlines() if x.startswith("| tau=2 |")]
     assert lines == [
@@ -636,7 +647,7 @@ def test_a_phase_aware_controller_says_it_knows_the_steps(tmp_path):
     trained = {"critic": {"hidden": 8}}
     write_job(root, "dhp", "tau=2", 0, t_s=20, algo={**trained, "phase": 0})
     write_job(root, "dhp", "tau=2", 0, t_s=13, algo={**trained, "phase": 3}, overrides=("algo.phase=3",))
-    build_report(root)
+    tables(root)
     md = (root / "report" / "table.md").read_text().split("## Cost over all runs")[1]
     lines = [x.split(" | ")[1:3] for x in md.splitlines() if x.startswith("| tau=2 |")]
     assert lines == [
@@ -666,7 +677,7 @@ def test_a_controller_scheduled_on_the_delay_says_it_knows_the_delay(tmp_path):
     )
     blind = {"critic": {"hidden": 8}, "phase": 0, "action": {"per_delay": True}}
     write_job(root, "dhp", "tau=2", 0, t_s=14, algo=blind, overrides=("algo.action.per_delay=true",))
-    build_report(root)
+    tables(root)
     page = (root / "report" / "report.md").read_text().split("## What each controller knows")[1]
     assert f"| dhp, algo.phase=3 {CHOSEN} | {SAMPLES_AND_CLOCK} |" in page
     both = SAMPLES_CLOCK_AND_DELAY
@@ -682,7 +693,7 @@ def test_a_dual_mode_evaluation_has_a_row_of_its_own_in_what_it_knows(tmp_path):
     job = write_job(root, "dhp", "tau=2", 0, t_s=12, overrides=("eval.dual_mode.weight=10",))
     metrics = json.loads((job / "metrics.json").read_text())
     (job / "metrics.json").write_text(json.dumps({**metrics, "controller": "dual_mode"}))
-    build_report(root)
+    tables(root)
     page = (root / "report" / "report.md").read_text().split("## What each controller knows")[1]
     assert "| dhp | samples of the plant only |" in page
     assert f"| dhp, eval.dual_mode | samples of the plant only ({DUAL_MODE_CHOICE}) |" in page
@@ -696,7 +707,7 @@ def test_unfinished_training_is_incomplete_never_a_success(tmp_path):
     write_hydra(running, "dhp", "tau=2", 1, algo={"critic": {}}, ensemble=3)
     members = [{"seed": s, "status": "running", "iterations": 2} for s in (1, 2, 3)]
     (running / "training.json").write_text(json.dumps({"status": "running", "members": members}))
-    report = build_report(root)
+    report = tables(root)
     assert report["incomplete"] == [str(running)] and report["failed"] == []
     c = report["cells"]["tau=2|dhp"]
     assert (c["n"], c["success"], c["incomplete"], c["J_median_all"]) == (4, 1, 3, np.inf)
@@ -713,7 +724,7 @@ def test_stale_metrics_are_incomplete_a_copied_folder_is_not(tmp_path):
     for job in (stale, copied):  # training.json rewritten after the evaluation (resume; cp -r)
         (job / "training.json").write_text(json.dumps(record))
         os.utime(job / "metrics.json", ns=(1_000_000_000, 1_000_000_000))
-    report = build_report(root)
+    report = tables(root)
     assert report["incomplete"] == [str(stale)]
     assert report["cells"]["tau=2|dhp"]["success"] == 1 and report["cells"]["tau=2|dhp"]["n"] == 2
 
@@ -723,7 +734,7 @@ def test_an_interrupted_member_is_incomplete_its_siblings_count(tmp_path):
     training = {"status": "converged", "members": [{"seed": 0, "status": "converged"},
                                                    {"seed": 1, "status": "interrupted"}]}  # fmt: skip
     write_ensemble(root, "dhp", "tau=2", [(1.0, "settled"), (1.0, "settled")], training=training)
-    report = build_report(root)
+    report = tables(root)
     c = report["cells"]["tau=2|dhp"]
     assert (c["n"], c["success"], c["incomplete"], c["settled"]) == (2, 1, 1, 1)
     assert len(report["incomplete"]) == 1
@@ -734,7 +745,7 @@ def test_a_stray_metrics_file_is_not_a_job(tmp_path):
     write_job(root, "lqr", "tau=2", 0, t_s=12)
     (root / "notes").mkdir()
     (root / "notes" / "metrics.json").write_text(json.dumps({"cost": 1}))
-    report = build_report(root)
+    report = tables(root)
     assert report["jobs"] == 1 and report["rows"] == ["tau=2"] and report["controllers"] == ["lqr"]
 
 
@@ -742,19 +753,19 @@ def test_same_named_plants_with_different_matrices_are_not_pooled(tmp_path):
     root = tmp_path / "runs"
     for folder, A in (("a", [[0.5]]), ("b", [[0.9]]), ("c", [[0.9]])):
         write_job(root / folder, "dhp", "tau=2", 0, t_s=20, plant="mine", plant_cfg={"A": A})
-    report = build_report(root)
+    report = tables(root)
     assert len(report["rows"]) == 2 and all(r.startswith("mine [") for r in report["rows"])
     assert sorted(c["runs"] for c in report["cells"].values()) == [1, 2]
     one = tmp_path / "one"  # a single plant of that name: no hash in the row
     write_job(one, "dhp", "tau=2", 0, t_s=20, plant="mine", plant_cfg={"A": [[0.5]]})
-    assert build_report(one)["rows"] == ["tau=2"]
+    assert tables(one)["rows"] == ["tau=2"]
 
 
 def test_a_crashed_ensemble_job_fails_every_member(tmp_path):
     root = tmp_path / "runs"
     write_job(root, "lqr", "tau=2", 0, t_s=12)
     write_hydra(root / "crashed", "dhp", "tau=2", 0, algo={"critic": {}}, ensemble=3)  # no training.json
-    c = build_report(root)["cells"]["tau=2|dhp"]
+    c = tables(root)["cells"]["tau=2|dhp"]
     assert (c["n"], c["success"], c["seeds"], c["incomplete"]) == (3, 0, 3, 0)
 
 
@@ -950,7 +961,7 @@ def test_the_t_s_table_shows_every_cell_of_the_sweep_and_the_papers_where_it_has
     our t_s in every cell, with the paper's beside it only where the paper has the cell (issue 37: the
     table showed the paper's cells alone, one filled cell of a 3-job sweep)."""
     write_job(example1, "dhp", "tau=3", 0, t_s=40, J=6.0)
-    build_report(example1, tmp_path / "out")
+    tables(example1, tmp_path / "out")
     section = (tmp_path / "out" / "report.md").read_text().split("t_s beside the paper's")[1]
     lines = [line for line in section.split("\n\n#")[0].splitlines() if line.startswith("| ")]
     header = [c.strip() for c in lines[0].strip("|").split("|")]

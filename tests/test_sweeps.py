@@ -65,7 +65,7 @@ def test_tiny_sweep_table_matches_its_runs(tmp_path):
     # one training per (seed, f): the other delay reused it
     assert len(list((tmp_path / "cache").glob("example1-dhp-*/key"))) == 4
     assert sum("reused_from" in j["training"] for j in jobs) == 4
-    report = build_report(root)
+    report = build_report(root, figures=False)
     assert report["settings"]["plant.f"] == ["tests.helpers:nan_nonlinearity", "zero"]
     assert len(report["rows"]) == 4  # never pooled: a row per (delay, f)
     for delay in ("tau=1", "tau=2"):
@@ -102,7 +102,7 @@ def test_submitit_local_sweep(tmp_path):
     jobs = _jobs(root)
     assert sorted(j["delay"] for j in jobs) == ["Rand[1,5]", "tau=1"]
     assert all(j["controller"] == "lqr" and j["settled"] for j in jobs)
-    report = build_report(root)
+    report = build_report(root, figures=False)
     assert report["cells"]["tau=1|lqr"]["t_s_median"] == next(
         j["settling_time"] for j in jobs if j["delay"] == "tau=1"
     )

@@ -76,7 +76,7 @@ def test_the_report_gives_both_gaps_each_named(tmp_path):
     write_job(root, "clairvoyant", "tau=2", 0, t_s=9, J=2.0, controller_info={"fixed_cost": 1.0})
     for seed, J in enumerate((3.0, 4.0, 5.0)):
         write_job(root, "dhp", "tau=2", seed, t_s=10, J=J)
-    cells = build_report(root)["cells"]
+    cells = build_report(root, figures=False)["cells"]
     c = cells["tau=2|dhp"]
     assert c["gap_values"] == pytest.approx([0.5, 1.0, 1.5])
     assert c["gap_c_values"] == pytest.approx([1.0, 2.0, 3.0])  # (J − 1)/(2 − 1) − 1

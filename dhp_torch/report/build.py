@@ -25,7 +25,9 @@ ROW_MODES = ("auto", "delay", "rho")
 PAPER_CHOICES = ("auto", *PAPER, "none")
 
 
-def build_report(root: Path, out: Path | None = None, rows: str = "auto", paper: str = "auto") -> dict:
+def build_report(
+    root: Path, out: Path | None = None, rows: str = "auto", paper: str = "auto", figures: bool = True
+) -> dict:
     """Write report.md, table.md, table.csv and the figures into ``out`` (default ``root / "report"``).
 
     Parameters
@@ -34,6 +36,8 @@ def build_report(root: Path, out: Path | None = None, rows: str = "auto", paper:
     out : the output folder; excluded from the search.
     rows : "auto" (by ρ if the jobs have more than one ρ, else by evaluation delay), "delay" or "rho".
     paper : "auto" (by plant: example1 → table1, example2 → table2, reactor → table3), a table, "none".
+    figures : ``False``: the tables and report.md without the PNG figures (rendering them is most of a
+        report's time).
 
     Returns
     -------
@@ -91,7 +95,7 @@ def build_report(root: Path, out: Path | None = None, rows: str = "auto", paper:
     report["cells"] = {f"{c['row']}|{c['controller']}": c for c in ordered[shown].to_dict("records")}
     csv_rows = [["" if c[k] is None else c[k] for k in columns] for c in report["cells"].values()]
     write_csv(child(out, "table.csv", key="out"), columns, csv_rows)
-    report["figures"] = write_figures(jobs, df, cells, out)
+    report["figures"] = write_figures(jobs, df, cells, out) if figures else []
     write_text(child(out, "table.md", key="out"), _document(root, jobs, report, ordered))
     write_text(child(out, "report.md", key="out"), page(root, jobs, report, ordered))
     return report

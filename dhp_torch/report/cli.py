@@ -1,4 +1,4 @@
-"""The command line: ``python -m dhp_torch.report root=ROOT [out=DIR] [rows=…] [paper=…]``.
+"""The command line: ``python -m dhp_torch.report root=ROOT [out=DIR] [rows=…] [paper=…] [figures=false]``.
 
 ``key=value`` as every other app takes its settings; the older ``ROOT --out DIR --rows … --paper …``
 stay as aliases. The report path pattern of the docs and of ``--help`` is :data:`PATTERN`.
@@ -13,7 +13,7 @@ from pathlib import Path
 from dhp_torch.config import ConfigError
 from dhp_torch.report.build import PAPER_CHOICES, ROW_MODES, build_report
 
-KEYS = ("root", "out", "rows", "paper")
+KEYS = ("root", "out", "rows", "paper", "figures")
 """The settings of ``python -m dhp_torch.report``, as ``key=value``."""
 PATTERN = "outputs/multirun/<experiment>/<date>_<time>"
 """Where an experiment's sweeps are: ``hydra.sweep.dir`` of ``configs/experiment/``, experiments/tables.sh."""
@@ -44,7 +44,8 @@ def main(argv: list[str] | None = None) -> int:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
             "The paper's Tables 1-3 and figures from a run or a Hydra multirun directory.\n\n"
-            "Settings as key=value: root=ROOT (required), out=DIR, rows=…, paper=… (or ROOT --out …).\n"
+            "Settings as key=value: root=ROOT (required), out=DIR, rows=…, paper=…, figures=false (the\n"
+            "tables alone, much faster on a large sweep) (or ROOT --out …).\n"
             "Reads every job below ROOT (a folder with metrics.json or .hydra/), groups the jobs by row\n"
             "(evaluation delay or ρ) and controller, and writes report.md (one page: a compact table per\n"
             "sweep, figures with captions), table.md and table.csv (every statistic) and PNG figures.\n"
@@ -75,13 +76,21 @@ def main(argv: list[str] | None = None) -> int:
         default="auto",
         help="paper=: the paper's table beside ours (default auto)",
     )
+    parser.add_argument(
+        "--figures",
+        choices=("true", "false"),
+        default="true",
+        help="figures=: false writes the tables and report.md without the PNG figures (default true)",
+    )
     try:
         args = parser.parse_args(flags(sys.argv[1:] if argv is None else list(argv)))
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     try:
-        report = build_report(args.root, args.out, rows=args.rows, paper=args.paper)
+        report = build_report(
+            args.root, args.out, rows=args.rows, paper=args.paper, figures=args.figures == "true"
+        )
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
