@@ -33,6 +33,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from dhp_torch.algorithms.base import Controller
 from dhp_torch.config import ConfigError, check_run_data, integer, moved_targets
+from dhp_torch.config.settings.sizing import DEFAULT as DEFAULT_SIZING
 from dhp_torch.core.artifacts import RunLock, read_json
 from dhp_torch.core.provenance import stamp
 from dhp_torch.core.runtime import configure
@@ -146,7 +147,7 @@ class ADPAgent(ControllerTools):
         eval_delay: DelaySpec | None = None,
         **settings: Any,
     ) -> None:
-        source = Source.from_specs(plant, delay, eval_delay, settings.get("sizing", "plant"))
+        source = Source.from_specs(plant, delay, eval_delay, settings.get("sizing", DEFAULT_SIZING))
         cfg = agent_config(self.algo_name, type(self).__name__, source, seed, settings)
         if "threads" in settings or "device" in settings:
             configure(cfg.get("threads"), cfg.get("device", "cpu"))

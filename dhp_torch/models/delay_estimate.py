@@ -27,7 +27,7 @@ import torch
 from omegaconf import open_dict
 
 from dhp_torch.config import ConfigError, instantiate_checked
-from dhp_torch.config.settings.sizing import sizes
+from dhp_torch.config.settings.sizing import sizes_config
 from dhp_torch.data import KEY, MIN_TRANSITIONS, Recording, transitions
 from dhp_torch.dynamics.delays import EstimatedDelay
 from dhp_torch.dynamics.operating_box import size_recorded
@@ -233,7 +233,7 @@ def prepare_recorded(cfg, plant, delay, seed: int, eval_delay=None) -> tuple[dic
     if recorded:
         if plant.recording is not None:
             t = plant.make_transitions(delay)
-            if plant.box_auto and sizes(cfg.get("sizing", "plant")):
+            if plant.box_auto and sizes_config(cfg):
                 # no box.x given: sized from the data's closed loop, the data kept near it
                 metrics_extra["operating_box"] = size_recorded(plant, delay.bound)
                 t = plant.transitions

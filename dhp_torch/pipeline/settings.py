@@ -24,7 +24,7 @@ from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.config import SEED_MAX, ConfigError, affordable, instantiate_checked, integer, random_seed
 from dhp_torch.config.schema import research_keys
 from dhp_torch.config.settings.model import IdentificationSettings
-from dhp_torch.config.settings.sizing import PAPER_I_MAX, sizes
+from dhp_torch.config.settings.sizing import DEFAULT, PAPER_I_MAX, sizes_config
 from dhp_torch.config.settings.trainer import TrainerSettings
 from dhp_torch.config.settings.verify import VerifySettings
 from dhp_torch.dynamics.builders import config_file, delay_config, plant_config
@@ -139,7 +139,7 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
             source.eval_delay, algorithm.view.phase, parts.reads_delay, "eval.delay", "eval.dual_mode"
         )
     trainer = TrainerSettings.from_config(cfg.trainer)
-    if trainer.i_max is None and not sizes(cfg.get("sizing", "plant")):
+    if trainer.i_max is None and not sizes_config(cfg):
         trainer = replace(trainer, i_max=PAPER_I_MAX)  # the paper's budget, not sized
     verify = VerifySettings.from_config(cfg.get("verify"))
     networks = NetworkSpecs(*(_plain(net) for net in (cfg.algo.critic, cfg.algo.action, cfg.model.net)))
@@ -210,7 +210,7 @@ def compose_settings(algo: str, settings: dict, owner: str = "ADPAgent") -> Dict
     cfg = OmegaConf.create(
         {
             "seed": 0,
-            "sizing": "plant",
+            "sizing": DEFAULT,
             "ensemble": 1,
             "threads": None,
             "device": "cpu",

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from dhp_torch.config.settings.sizing import sizes
+from dhp_torch.config.settings.sizing import DEFAULT, sizes, sizes_config
 from dhp_torch.dynamics.builders import DelaySpec, PlantSpec, load_plant, make_delay
 from dhp_torch.dynamics.delays import DelaySchedule, build_delay
 from dhp_torch.dynamics.operating_box import sized_plant
@@ -41,7 +41,7 @@ class Source:
         plant: PlantSpec,
         delay: DelaySpec = 2,
         eval_delay: DelaySpec | None = None,
-        sizing: str = "plant",
+        sizing: str = DEFAULT,
     ) -> Source:
         """From the API's specs: a Plant or a plant name/config; an int τ, a delay name/config or schedule;
         the ``sizing`` (:mod:`~dhp_torch.config.settings.sizing`: is a box not given sized?)."""
@@ -61,7 +61,7 @@ class Source:
     ) -> Source:
         """From a composed ``train`` config's ``plant``, ``delay`` and ``eval.delay``, unless given, and
         its ``sizing``."""
-        size = sizes(config.get("sizing", "plant"))
+        size = sizes_config(config)
         plant = build_plant(config["plant"]) if plant is None else plant
         delay = build_delay(config["delay"], dt=plant.dt, n=plant.n) if delay is None else delay
         if eval_delay is None:

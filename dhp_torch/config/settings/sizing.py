@@ -15,17 +15,25 @@ A ``plant.box`` or a ``trainer.i_max`` the user gives is used as given under bot
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 from dhp_torch.config.values import one_of
 
 SIZINGS = ("plant", "paper")
 """The values of ``sizing``."""
+DEFAULT = "plant"
+"""``sizing``'s default, also for a config or a run record from before the key existed."""
 PAPER_I_MAX = 40
 """The paper's iteration budget: its examples ran 40 iterations of Algorithm 1."""
 
 
-def sizes(sizing: Any) -> bool:
+def sizes(sizing: Any = DEFAULT) -> bool:
     """Whether a run under ``sizing`` sizes the box and the budget a user has not given from the plant
     (checked: one of :data:`SIZINGS`, one line naming the key otherwise)."""
     return one_of(sizing, "sizing", SIZINGS) == "plant"
+
+
+def sizes_config(cfg: Mapping) -> bool:
+    """:func:`sizes` of a composed config's ``sizing`` (:data:`DEFAULT` where it has none)."""
+    return sizes(cfg.get("sizing", DEFAULT))
