@@ -2,7 +2,7 @@
 # of a trained run; writes analysis.json, analysis.png and analysis.md (and analyze.log) into the run.
 defaults:
   - hydra: default
-  - override hydra/help: analyze   # --help: this app's options
+  - hydra/app_help: analyze
   - _self_
 
 run: ???            # a training run directory (python -m dhp_torch.train, agent.save)

@@ -4,7 +4,7 @@ defaults:
   - delay: constant
   - controller: lqr
   - hydra: default
-  - override hydra/help: evaluate   # --help: this app's groups and options
+  - hydra/app_help: evaluate
   - _self_
 threads: null        # torch threads, as train.yaml: null = one (never oversubscribed)
 run: null            # a training run's folder: evaluate its controller on its own plant (delay=…, plant.x0=… may change)

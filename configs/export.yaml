@@ -2,7 +2,7 @@
 # checked against predict(); writes only the file out (no log, no folder of its own).
 defaults:
   - hydra: default
-  - override hydra/help: export   # --help: this app's options
+  - hydra/app_help: export
   - override hydra/job_logging: stdout
   - _self_
 

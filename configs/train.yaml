@@ -11,9 +11,9 @@ defaults:
   - verify: default
   - logger: tensorboard
   - hydra: default
+  - hydra/app_help: train   # --help: this app's groups and options
   - _self_
   - experiment: null
-  - override hydra/help: train   # --help: this app's groups and options (overrides come last)
 
 seed: 0
 sizing: plant        # a plant.box and trainer.i_max not given: sized from the plant (docs/assumptions.md);

@@ -133,3 +133,28 @@ def test_a_run_off_a_terminal_prints_the_summary_once_and_logs_the_rest(tmp_path
     assert "dhp iteration" not in proc.stderr and "model identified" not in proc.stderr  # the rest does not
     log = (tmp_path / "run" / "train.log").read_text()
     assert "model identified on" in log and "dhp iteration 1:" in log and lines[0] in log
+
+
+@pytest.mark.parametrize("app", ["train", "evaluate"])
+def test_composing_an_apps_config_does_not_expand_its_help(app):
+    """The help templates' resolvers run for ``--help`` only (their group merges after Hydra's own config,
+    dhp_torch/config/cli_help.py), not at every compose: a template merged earlier is resolved by
+    OmegaConf when Hydra's config is merged into it."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from omegaconf import OmegaConf
+
+    from dhp_torch.config import cli_help
+
+    calls = []
+    for name in (cli_help.RESOLVER, cli_help.NAMES_RESOLVER, cli_help.KEYS_RESOLVER, cli_help.TOP_RESOLVER):
+        OmegaConf.register_new_resolver(name, lambda *a, _root_, n=name: calls.append(n) or "", replace=True)
+    GlobalHydra.instance().clear()
+    try:  # composed here, not through the tests' cache of composed configs
+        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+            cfg = compose(app, overrides=[], return_hydra_config=True)
+    finally:
+        GlobalHydra.instance().clear()
+        cli_help.register_resolver()
+    assert calls == []
+    assert "${dhp_options:" in OmegaConf.to_container(cfg.hydra.help)["template"]

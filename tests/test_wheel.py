@@ -96,7 +96,7 @@ def test_the_wheel_carries_every_config_file_and_module(wheel):
         for p in REPO.glob("configs/**/*.yaml")
     }
     modules = {p.relative_to(REPO).as_posix() for p in REPO.glob("dhp_torch/**/*.py")}
-    assert len(configs) > 50 and "dhp_torch/configs/hydra/help/train.yaml" in configs
+    assert len(configs) > 50 and "dhp_torch/configs/hydra/app_help/train.yaml" in configs
     assert configs - names == set()
     assert modules - names == set()  # pyproject.toml lists the packages: a new subpackage must be added
 

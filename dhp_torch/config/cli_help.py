@@ -2,13 +2,19 @@
 
 Hydra's ``$APP_CONFIG_GROUPS`` lists every group of ``configs/``, which the two apps share
 (``evaluate`` would list ``algo``, ``train`` would list ``controller``). The help templates in
-``configs/hydra/help/`` list their own groups instead, one ``${dhp_options:<group>}`` each; the
+``configs/hydra/app_help/`` list their own groups instead, one ``${dhp_options:<group>}`` each; the
 resolver below expands it to the group's options, read from Hydra's config search path when it
 runs, each with the first sentence of its file's header comment, and the selected one starred.
 ``${dhp_names:<group>}`` lists a group of many presets (``experiment``) by name in one wrapped list,
 with the selected one's sentence below it.
 ``${dhp_keys:<group>}`` lists the group's keys with their meanings (:mod:`dhp_torch.config.schema`),
 ``${dhp_top:}`` the top-level ones.
+
+The templates are the group ``hydra/app_help`` (package ``hydra.help``), which each app's defaults list
+places after Hydra's own config, not an ``override hydra/help``: OmegaConf resolves a node that holds an
+interpolation when a later config is merged into it, so a template merged before Hydra's config was
+expanded, every resolver above, at every compose (a quarter of a training config's compose time);
+now only ``--help`` expands it.
 """
 
 from __future__ import annotations

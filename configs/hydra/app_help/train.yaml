@@ -1,3 +1,4 @@
+# @package hydra.help
 # --help of python -m dhp_torch.train: the groups this app accepts (not controller), with options.
 # ${dhp_options:<group>} lists a group's options, ${dhp_names:<group>} its names alone, ${dhp_keys:<group>}
 # its keys with their meanings (dhp_torch/config/cli_help.py, from dhp_torch/config/schema.py); Hydra then

@@ -1,3 +1,4 @@
+# @package hydra.help
 # --help of python -m dhp_torch.evaluate: the groups this app accepts (no algo, model, trainer,
 # logger, experiment), with options; ${dhp_options:<group>} is expanded by dhp_torch/config/cli_help.py.
 app_name: python -m dhp_torch.evaluate

@@ -1,3 +1,4 @@
+# @package hydra.help
 # --help of python -m dhp_torch.analyze.
 app_name: python -m dhp_torch.analyze
 header: |-
