@@ -301,7 +301,8 @@ class ADPAgent(ControllerTools):
             self.plant, _evaluated(self, delay), delay, self.seeds, *records, self.run_settings.data_metrics
         )
         if out_dir is not None:
-            write_metrics(out_dir, self.plant, self.algorithm.name, delay, found, self.seeds)
+            figures = self.run_settings.figures
+            write_metrics(out_dir, self.plant, self.algorithm.name, delay, found, self.seeds, figures)
         return found
 
     def save(self, path: str | Path) -> Path:

@@ -50,6 +50,7 @@ def evaluate_controller(
     out_dir: str | Path,
     prefix: str = "",
     seeds: list[int] | None = None,
+    figures: bool = True,
 ) -> dict:
     """Simulate one closed loop from the plant's φ over its horizon and write its artifacts.
 
@@ -58,10 +59,11 @@ def evaluate_controller(
     horizon, ``{prefix}delay.png`` into ``out_dir`` (a constant τ is in metrics.json and the CSV);
     returns the metrics. An ensemble controller (``controller.members`` > 1) is simulated member by
     member in one batch: the files show member 0, the metrics every member (:func:`ensemble_metrics`).
+    ``figures=False``: no PNG (``eval.figures=false`` of the train app).
     """
     controller = as_controller(controller, plant.m)
     metrics, traj = evaluation(plant, controller, delay, seeds)
-    write_evaluation(out_dir, plant, controller.name, delay, traj, metrics, prefix, seeds)
+    write_evaluation(out_dir, plant, controller.name, delay, traj, metrics, prefix, seeds, figures)
     return metrics
 
 

@@ -25,6 +25,7 @@ from dhp_torch.core.artifacts import RunLock, begin_run
 from dhp_torch.core.provenance import stamp
 from dhp_torch.core.runtime import configure
 from dhp_torch.evaluate import evaluate_controller, output_dir, summary_line
+from dhp_torch.pipeline.settings import eval_figures
 from dhp_torch.pipeline.source import Source
 from dhp_torch.runs.resume import resumed_config
 
@@ -48,9 +49,10 @@ def run(cfg: DictConfig, out_dir: str | Path | None = None) -> dict:
         raise ConfigError("algo._target_", f"cannot import {cfg.algo.get('_target_')!r}") from exc
     if issubclass(target, Controller):
         controller = build_controller(cfg.algo, plant, eval_delay)
+        figures = eval_figures(cfg)
         with RunLock(out_dir):  # one run per folder, from its first write to its last
             begin_run(out_dir, fresh=True, trains=False)  # an earlier run's files here are stale from now on
-            metrics = evaluate_controller(plant, controller, eval_delay, out_dir)
+            metrics = evaluate_controller(plant, controller, eval_delay, out_dir, figures=figures)
             metrics.update(seed=seed, training=None, train_delay=None, training_diverged=False)
             return stamp(metrics, out_dir / "metrics.json")
     # The Python API's code path: DHP(plant, delay, …).learn() is the same agent (dhp_torch.api), which

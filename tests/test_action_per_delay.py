@@ -164,10 +164,10 @@ def test_a_range_training_with_a_delay_scheduled_action_saves_loads_predicts_and
     from dhp_torch.api import load
     from dhp_torch.config import ConfigError
     from dhp_torch.envs import ControllerPolicy, DelayedPlantEnv, rollout
-    from tests.test_train import TINY
+    from tests.test_train import FAST
 
     overrides = ["algo=dhp_window", "delay=taus1_4", "algo.action.per_delay=true", "verify.histories=2"]
-    cfg = compose_cfg("train", [*TINY, *overrides, "algo.phase=1"])
+    cfg = compose_cfg("train", [*FAST, *overrides, "algo.phase=1"])
     known, solution = [], DHP.action_solution
 
     def spy(self, critic, model, batch, u, steps=5, knows=False):

@@ -68,9 +68,9 @@ def test_docs_have_a_table_of_contents_that_resolves():
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    """A tiny DHP agent trained in memory and saved."""
+    """A tiny DHP agent trained in memory and saved (its evaluation without figures)."""
     torch.manual_seed(0)
-    agent = DHP(make_plant("example1"), 2, seed=3, **TINY).learn()
+    agent = DHP(make_plant("example1"), 2, seed=3, **TINY, **{"eval.figures": False}).learn()
     run = agent.save(tmp_path_factory.mktemp("api") / "run")
     return agent, run
 
@@ -86,6 +86,7 @@ def test_save_writes_the_clis_artifacts_and_load_reproduces_the_actions(trained)
         "trajectory.csv",
     ):
         assert (run / name).is_file(), name
+    assert not list(run.glob("*.png"))  # eval.figures=False
     loaded = load(run)  # no Plant object: rebuilt from run_config.json
     assert loaded.plant.name == "example1" and loaded.delay.label() == "tau=2" and loaded.seed == 3
     assert torch.equal(loaded.plant.A, agent.plant.A) and loaded.plant.F.kind == "cos"

@@ -366,6 +366,7 @@ TRAIN_CASES = [
     ),
     (["ensemble=0"], "ensemble", "≥ 1"),
     (["sizing=papers"], "sizing", "allowed: plant, paper"),
+    (["eval.figures=maybe"], "eval.figures", "expected true or false"),
     (["threads=64"], "threads", "cores"),
     (["device=tpu"], "device", "allowed: cpu, cuda"),
 ]

@@ -28,6 +28,7 @@ TINY = [
     "trainer.eval_states=8",
     "trainer.progress=false",
     "logger.enabled=false",
+    "eval.figures=false",
 ]
 
 

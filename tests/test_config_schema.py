@@ -75,7 +75,7 @@ def test_the_code_defaults_a_research_key_to_the_schema():
         "algo.critic": _defaults_of(CriticNet.__init__),
         "algo.action": _defaults_of(ActionNet.__init__),
         "model.net": _defaults_of(ModelNet.__init__),
-        "eval": {"dual_mode": RunSettings.dual_mode},
+        "eval": {"dual_mode": RunSettings.dual_mode, "figures": RunSettings.figures},
     }
     research = [k for k in schema.leaves() if k.research]
     assert len(research) >= 36

@@ -164,11 +164,11 @@ def test_bad_settings_name_their_key(compose_cfg, tmp_path, overrides, problem):
 
 
 def test_a_training_with_it_runs_saves_and_loads(compose_cfg, tmp_path):
-    from tests.test_train import TINY
+    from tests.test_train import FAST
 
     cfg = compose_cfg(
         "train",
-        [*TINY, "algo=dhp_window", "delay=tau2", "algo.critic.hidden_input=delayed", "verify.histories=2"],
+        [*FAST, "algo=dhp_window", "delay=tau2", "algo.critic.hidden_input=delayed", "verify.histories=2"],
     )
     critic, _ = train_and_load(cfg, tmp_path)
     assert critic.delayed_n == 2 and critic.v.shape[1] == 4  # Example 1: n = 2, the tanh layer reads 2n

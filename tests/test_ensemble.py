@@ -21,6 +21,7 @@ SMALL = [
     "trainer.progress=false",
     "logger.enabled=false",
     "threads=1",  # one thread: batched and plain products then round alike up to their own sums
+    "eval.figures=false",
 ]
 
 

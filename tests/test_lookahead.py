@@ -207,9 +207,9 @@ def test_bad_settings_name_their_key(compose_cfg, tmp_path, overrides, problem):
 )
 def test_a_window_training_with_it_runs_saves_and_loads(compose_cfg, tmp_path, costate, more):
     """``current`` plans under uncertainty as the window target does (here E_F over the plant's H, E)."""
-    from tests.test_train import TINY
+    from tests.test_train import FAST
 
-    overrides = [*TINY, "algo=dhp_window", "delay=tau2", f"algo.costate={costate}", "verify.histories=2"]
+    overrides = [*FAST, "algo=dhp_window", "delay=tau2", f"algo.costate={costate}", "verify.histories=2"]
     cfg = compose_cfg("train", [*overrides, *more])
     critic, agent = train_and_load(cfg, tmp_path)
     assert critic.in_dim == 6 and critic.out_dim == 2  # Example 1: z(k) of 3 states in, ∂V/∂x(k) out

@@ -254,9 +254,9 @@ def test_a_run_identifies_saves_and_reuses_the_ensemble(compose_cfg, tmp_path):
     from dhp_torch import train
     from dhp_torch.config import ConfigError
     from dhp_torch.runs.checkpoint import load_model, load_networks
-    from tests.test_train import TINY
+    from tests.test_train import FAST
 
-    train.run(compose_cfg("train", [*TINY, *ENSEMBLE]), out_dir=tmp_path / "a")
+    train.run(compose_cfg("train", [*FAST, *ENSEMBLE]), out_dir=tmp_path / "a")
     record = json.loads((tmp_path / "a" / "training.json").read_text())["identification"]
     assert record["ensemble"]["models"] == 2 and len(record["ensemble"]["mean_val_mse"]) == 2
     model = load_networks(tmp_path / "a" / "networks.pt")[0]["model"]
@@ -264,18 +264,18 @@ def test_a_run_identifies_saves_and_reuses_the_ensemble(compose_cfg, tmp_path):
     saved = load_model(tmp_path / "a" / "model.pt", known_answer_plant())
     x, u = torch.randn(1, 7, 2, dtype=torch.float64), torch.randn(1, 7, 1, dtype=torch.float64)
     torch.testing.assert_close(saved.draws(x, x, u), model.draws(x, x, u), rtol=0, atol=0)
-    reuse = [*TINY, *ENSEMBLE, f"model.checkpoint={tmp_path / 'a' / 'model.pt'}"]
+    reuse = [*FAST, *ENSEMBLE, f"model.checkpoint={tmp_path / 'a' / 'model.pt'}"]
     train.run(compose_cfg("train", reuse), out_dir=tmp_path / "b")
     again = load_networks(tmp_path / "b" / "networks.pt")[0]["model"]
     torch.testing.assert_close(again.draws(x, x, u), model.draws(x, x, u), rtol=0, atol=0)
-    train.run(compose_cfg("train", TINY), out_dir=tmp_path / "plain")
+    train.run(compose_cfg("train", FAST), out_dir=tmp_path / "plain")
     plain = load_networks(tmp_path / "plain" / "networks.pt")[0]["model"]
     torch.testing.assert_close(model(x, x, u), plain(x, x, u), rtol=0, atol=0)  # the nominal is none's model
     with pytest.raises(ConfigError) as info:  # a plain model network cannot stand for the ensemble
         wrong = [*reuse[:-1], f"model.checkpoint={tmp_path / 'plain' / 'model.pt'}"]
         train.run(compose_cfg("train", wrong), out_dir=tmp_path / "wrong")
     assert info.value.key == "model.checkpoint" and "a plain model network" in str(info.value)
-    train.run(compose_cfg("train", [*TINY, reuse[-1]]), out_dir=tmp_path / "c")  # none takes the nominal
+    train.run(compose_cfg("train", [*FAST, reuse[-1]]), out_dir=tmp_path / "c")  # none takes the nominal
     nominal = load_networks(tmp_path / "c" / "networks.pt")[0]["model"]
     assert not isinstance(nominal, ModelEnsemble)
     torch.testing.assert_close(nominal(x, x, u), plain(x, x, u), rtol=0, atol=0)
@@ -288,10 +288,10 @@ def test_a_run_identifies_saves_and_reuses_the_ensemble(compose_cfg, tmp_path):
 def test_a_bad_ensemble_setting_names_its_key(compose_cfg, tmp_path, override, key):
     from dhp_torch import train
     from dhp_torch.config import ConfigError
-    from tests.test_train import TINY
+    from tests.test_train import FAST
 
     with pytest.raises(ConfigError) as info:
-        train.run(compose_cfg("train", [*TINY, "algo.uncertainty=ensemble", override]), out_dir=tmp_path)
+        train.run(compose_cfg("train", [*FAST, "algo.uncertainty=ensemble", override]), out_dir=tmp_path)
     assert info.value.key == key and "\n" not in str(info.value)
     assert not list(tmp_path.iterdir())
 

@@ -38,7 +38,7 @@ from tests import apps
 from tests.helpers import box_batch, exact_linear_model, known_answer_plant, linear_net
 from tests.test_analysis import SMALL as SMALL_ANALYSIS
 from tests.test_api import TINY as TINY_AGENT
-from tests.test_train import TINY
+from tests.test_train import FAST
 
 
 def test_an_unknown_name_is_one_line_naming_the_key_and_the_allowed_names():
@@ -114,7 +114,7 @@ def test_a_users_costate_is_the_one_the_algorithm_calls(halved):
 
 
 def test_a_users_costate_is_chosen_by_its_config_key(halved, compose_cfg, tmp_path):
-    cfg = compose_cfg("train", [*TINY, "algo.costate=halved", "logger.enabled=false"])
+    cfg = compose_cfg("train", [*FAST, "algo.costate=halved", "logger.enabled=false"])
     train.run(cfg, out_dir=tmp_path)
     assert halved  # the trainer's critic targets came from the user's member
     assert (tmp_path / "networks.pt").exists()
@@ -424,7 +424,7 @@ def test_the_linear_parts_per_delay_are_their_familys_member(counted_parts, comp
     LINEAR_PARTS for ``per_delay``: a user's member is the one called."""
     per_delay = ("++algo.critic.per_delay=true", "++algo.action.linear=true", "++algo.action.per_delay=true")
     overrides = ["algo=dhp_window", "delay=taus1_4", *per_delay, "verify.histories=2"]
-    train.run(compose_cfg("train", [*TINY, *overrides]), out_dir=tmp_path / "run")
+    train.run(compose_cfg("train", [*FAST, *overrides]), out_dir=tmp_path / "run")
     trained = {"from_per_delay", "init", "network_args critic", "network_args action", "features", "spec"}
     assert trained | {"weighing True"} <= set(counted_parts)  # the action knows τ(k): each state's own
     counted_parts.clear()

@@ -384,8 +384,9 @@ def test_keys_that_cannot_change_a_result_do_not_split(tmp_path):
     write_job(root, "dhp", "tau=2", 0, t_s=20, overrides=("threads=1", "trainer.progress=false"))
     write_job(root, "dhp", "tau=2", 1, t_s=30, overrides=("threads=2", "logger.enabled=false"))
     write_job(root, "dhp", "tau=2", 2, t_s=40, overrides=("train_cache=/c", "hydra/launcher=basic"))
+    write_job(root, "dhp", "tau=2", 3, t_s=50, overrides=("++eval.figures=false",))
     report = tables(root)
-    assert report["rows"] == ["tau=2"] and report["cells"]["tau=2|dhp"]["runs"] == 3
+    assert report["rows"] == ["tau=2"] and report["cells"]["tau=2|dhp"]["runs"] == 4
 
 
 def test_paper_only_where_the_protocol_is_the_papers(tmp_path):

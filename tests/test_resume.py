@@ -29,6 +29,7 @@ SETTINGS = [
     "trainer.eval_states=32",
     "trainer.progress=false",
     "logger.enabled=false",
+    "eval.figures=false",
     "threads=1",
 ]
 

@@ -33,7 +33,8 @@ TINY = {
     "progress": False,
 }
 TINY_CLI = [f"{'model' if k in ('samples', 'iterations') else 'trainer'}.{k}={v}" for k, v in TINY.items()]
-TINY_CLI = [s.replace("=False", "=false") for s in TINY_CLI] + ["logger.enabled=false", "threads=1"]
+TINY_CLI = [s.replace("=False", "=false") for s in TINY_CLI]
+TINY_CLI += ["logger.enabled=false", "threads=1", "eval.figures=false"]
 
 
 @pytest.fixture

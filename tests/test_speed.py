@@ -15,7 +15,7 @@ from dhp_torch.core.metrics import cost, costs, settled, settling_time
 from dhp_torch.dynamics.delays import ConstantDelay
 from dhp_torch.training.members import MemberBook
 from dhp_torch.training.verify import Verifier, VerifySettings
-from tests.test_train import TINY
+from tests.test_train import FAST
 
 
 def test_batched_costs_and_settling_equal_the_per_trajectory_metrics():
@@ -71,7 +71,7 @@ def stop_member_0_at_iteration_1(monkeypatch):
 def test_only_the_running_members_are_verified(compose_cfg, tmp_path, stop_member_0_at_iteration_1):
     """After member 0 stops, the verification judges member 1 alone (its rows are checked, member 0's
     are not written)."""
-    over = [*TINY, "ensemble=2", "trainer.i_max=4", "trainer.eps=0", "logger.enabled=false"]
+    over = [*FAST, "ensemble=2", "trainer.i_max=4", "trainer.eps=0", "logger.enabled=false"]
     train.run(compose_cfg("train", over), out_dir=tmp_path)
     assert stop_member_0_at_iteration_1 == [None, [1], [1]]  # iterations 1, 2, 3 (none at i = 0)
     members = json.loads((tmp_path / "training.json").read_text())["members"]

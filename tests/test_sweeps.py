@@ -23,6 +23,7 @@ TINY = [
     "trainer.fit_iterations=3",
     "trainer.eval_states=8",
     "logger.enabled=false",
+    "eval.figures=false",  # the tests read the jobs' metrics, not their figures
 ]
 
 
@@ -157,7 +158,7 @@ def test_an_earlier_sweeps_error_file_does_not_fail_this_one(tmp_path):
         (out / name / "error.json").write_text('{"key": "plant.gamma2", "message": "old"}')
         os.utime(out / name / "error.json", (1e9, 1e9))  # 2001
     cmd = [sys.executable, "-m", "dhp_torch.train", "-m", "hydra/launcher=basic", "algo=lqr"]
-    cmd += ["plant.gamma2=0.1", f"hydra.sweep.dir={out}"]
+    cmd += ["plant.gamma2=0.1", "eval.figures=false", f"hydra.sweep.dir={out}"]  # no figure in the name
     proc = apps.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert not (out / "algo=lqr,plant.gamma2=0.1" / "error.json").exists()

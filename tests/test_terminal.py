@@ -14,7 +14,7 @@ from dhp_torch.config import ConfigError
 from dhp_torch.dynamics.delays import ConstantDelay
 from dhp_torch.models.networks import ModelNet
 from dhp_torch.variants.terminal import DualMode, linearisation
-from tests.test_train import TINY
+from tests.test_train import FAST, TINY
 
 EPS = 1e-5
 """tanh(εX)/ε = X − ε²X³/3: a model network this small inside is linear to about 1e-10."""
@@ -142,7 +142,7 @@ def test_switch_is_on_the_whole_window(example1):
 
 def _run(compose_cfg, tmp_path):
     run = tmp_path / "run"
-    train.run(compose_cfg("train", ["plant=example2", *TINY]), out_dir=run)
+    train.run(compose_cfg("train", ["plant=example2", *FAST]), out_dir=run)
     return run
 
 
@@ -195,13 +195,13 @@ def test_a_member_without_a_local_lqr_plays_its_action(example1):
 
 
 def test_train_app_evaluates_the_dual_mode_law(compose_cfg, tmp_path):
-    plain = train.run(compose_cfg("train", ["plant=example2", *TINY]), out_dir=tmp_path / "a")
+    plain = train.run(compose_cfg("train", ["plant=example2", *FAST]), out_dir=tmp_path / "a")
     alone = train.run(
-        compose_cfg("train", ["plant=example2", *TINY, "eval.dual_mode={radius: 0}"]), out_dir=tmp_path / "b"
+        compose_cfg("train", ["plant=example2", *FAST, "eval.dual_mode={radius: 0}"]), out_dir=tmp_path / "b"
     )
     assert alone["controller"] == "dual_mode" and alone["cost"] == pytest.approx(plain["cost"], rel=1e-12)
     dual = train.run(
-        compose_cfg("train", ["plant=example2", *TINY, "eval.dual_mode={weight: 3, radius: 0.5}"]),
+        compose_cfg("train", ["plant=example2", *FAST, "eval.dual_mode={weight: 3, radius: 0.5}"]),
         out_dir=tmp_path / "c",
     )
     assert dual["controller_info"]["weight"] == 3.0 and dual["cost"] != plain["cost"]
@@ -219,7 +219,7 @@ def test_train_app_evaluates_the_dual_mode_law(compose_cfg, tmp_path):
 )
 def test_train_app_refuses_before_training(compose_cfg, tmp_path, overrides, key):
     with pytest.raises(ConfigError) as err:
-        train.run(compose_cfg("train", ["plant=example2", *TINY, *overrides]), out_dir=tmp_path)
+        train.run(compose_cfg("train", ["plant=example2", *FAST, *overrides]), out_dir=tmp_path)
     assert err.value.key == key
     assert not (tmp_path / "training.json").exists()
 
@@ -235,7 +235,7 @@ def test_api_agent_keeps_dual_mode_beside_its_own_evaluation_delay():
 
 
 def test_dual_mode_of_a_model_ensemble_plays_its_nominal_model(compose_cfg, tmp_path):
-    overrides = ["plant=example2", *TINY, "algo.uncertainty=ensemble", "eval.dual_mode={radius: 0.5}"]
+    overrides = ["plant=example2", *FAST, "algo.uncertainty=ensemble", "eval.dual_mode={radius: 0.5}"]
     metrics = train.run(compose_cfg("train", overrides), out_dir=tmp_path)
     assert metrics["controller"] == "dual_mode" and metrics["controller_info"]["tau"] == 2
     assert np.isfinite(metrics["cost"])

@@ -22,6 +22,7 @@ TINY = [
     "trainer.eval_states=16",
     "trainer.progress=false",
 ]
+FAST = [*TINY, "eval.figures=false"]  # the tests that read no figure: trajectory.csv and metrics.json only
 
 
 @pytest.mark.parametrize("plant", ["example1", "example2", "reactor"])
@@ -47,7 +48,7 @@ def test_train_smoke_every_plant(compose_cfg, tmp_path, plant):
 def test_tensorboard_tags(compose_cfg, tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    train.run(compose_cfg("train", [*TINY, "trainer.true_rollout=true"]), out_dir=tmp_path)
+    train.run(compose_cfg("train", [*FAST, "trainer.true_rollout=true"]), out_dir=tmp_path)
     acc = EventAccumulator(str(tmp_path))
     acc.Reload()
     scalars = set(acc.Tags()["scalars"])
@@ -69,7 +70,7 @@ def test_tensorboard_tags(compose_cfg, tmp_path):
 def test_hdp_logs_its_own_value(compose_cfg, tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    m = train.run(compose_cfg("train", ["algo=hdp", *TINY]), out_dir=tmp_path)
+    m = train.run(compose_cfg("train", ["algo=hdp", *FAST]), out_dir=tmp_path)
     acc = EventAccumulator(str(tmp_path))
     acc.Reload()
     assert {"iter/value_change", "iter/V_critic", "iter/V_model"} <= set(acc.Tags()["scalars"])
@@ -79,7 +80,7 @@ def test_hdp_logs_its_own_value(compose_cfg, tmp_path):
 
 def test_reevaluate_run_dir_and_reuse_model(compose_cfg, tmp_path):
     run_dir = tmp_path / "run"
-    first = train.run(compose_cfg("train", ["plant=example2", *TINY]), out_dir=run_dir)
+    first = train.run(compose_cfg("train", ["plant=example2", *FAST]), out_dir=run_dir)
     # same delay: the re-evaluation reproduces the training run's evaluation exactly
     ev = evaluate.run(
         compose_cfg("evaluate", ["plant=example2", "controller=trained", f"controller.run_dir={run_dir}"]),
@@ -103,7 +104,7 @@ def test_reevaluate_run_dir_and_reuse_model(compose_cfg, tmp_path):
     assert ev2["delay"] == "Rand[1,5]"
     # a saved model is reused instead of re-identified
     second = train.run(
-        compose_cfg("train", ["plant=example2", *TINY, f"model.checkpoint={run_dir}/model.pt"]),
+        compose_cfg("train", ["plant=example2", *FAST, f"model.checkpoint={run_dir}/model.pt"]),
         out_dir=tmp_path / "reuse",
     )
     a, _ = load_networks(run_dir / "model.pt")
@@ -114,7 +115,7 @@ def test_reevaluate_run_dir_and_reuse_model(compose_cfg, tmp_path):
 
 
 def test_trained_controller_on_wrong_plant_is_refused(compose_cfg, tmp_path):
-    train.run(compose_cfg("train", ["plant=example2", *TINY]), out_dir=tmp_path / "run")
+    train.run(compose_cfg("train", ["plant=example2", *FAST]), out_dir=tmp_path / "run")
     cfg = compose_cfg(
         "evaluate", ["plant=example1", "controller=trained", f"controller.run_dir={tmp_path}/run"]
     )
@@ -123,7 +124,7 @@ def test_trained_controller_on_wrong_plant_is_refused(compose_cfg, tmp_path):
 
 
 def test_missing_model_checkpoint_fails_before_training(compose_cfg, tmp_path):
-    cfg = compose_cfg("train", [*TINY, f"model.checkpoint={tmp_path}/nope.pt"])
+    cfg = compose_cfg("train", [*FAST, f"model.checkpoint={tmp_path}/nope.pt"])
     with pytest.raises(ConfigError, match=r"model\.checkpoint") as info:
         train.run(cfg, out_dir=tmp_path / "run")
     assert "no such file" in str(info.value)
@@ -131,9 +132,11 @@ def test_missing_model_checkpoint_fails_before_training(compose_cfg, tmp_path):
 
 
 def test_evaluation_delay_differs_from_training_delay(compose_cfg, tmp_path):
-    cfg = compose_cfg("train", [*TINY, "delay@eval.delay=random", "eval.delay.a=4", "eval.delay.b=8"])
+    cfg = compose_cfg("train", [*FAST, "delay@eval.delay=random", "eval.delay.a=4", "eval.delay.b=8"])
     m = train.run(cfg, out_dir=tmp_path)
     assert m["train_delay"] == "tau=2" and m["delay"] == "Rand[4,8]"
+    # eval.figures=false: the evaluation's files without states.png and the τ(k) figure it would draw
+    assert (tmp_path / "trajectory.csv").is_file() and not list(tmp_path.glob("*.png"))
 
 
 def test_diverging_training_stops_and_keeps_its_work(compose_cfg, tmp_path, capsys, monkeypatch):
@@ -150,7 +153,7 @@ def test_diverging_training_stops_and_keeps_its_work(compose_cfg, tmp_path, caps
 
     monkeypatch.setattr(DHP, "critic_target", faulty)
     # without the verification nothing earlier is kept: the run has no controller to evaluate
-    cfg = compose_cfg("train", [*TINY, "trainer.i_max=5", "verify.enabled=false"])
+    cfg = compose_cfg("train", [*FAST, "trainer.i_max=5", "verify.enabled=false"])
     metrics = train.run(cfg, out_dir=tmp_path)
     assert metrics["diverged"] and metrics["training_diverged"] and calls["n"] == 3  # stopped at once
     assert metrics["settling_time"] is None and metrics["cost"] is None
@@ -164,14 +167,14 @@ def test_diverging_training_stops_and_keeps_its_work(compose_cfg, tmp_path, caps
 
 
 def test_non_finite_identification_is_a_divergence(compose_cfg, tmp_path):
-    cfg = compose_cfg("train", [*TINY, "plant.f=tests.helpers:nan_nonlinearity"])
+    cfg = compose_cfg("train", [*FAST, "plant.f=tests.helpers:nan_nonlinearity"])
     metrics = train.run(cfg, out_dir=tmp_path)
     assert metrics["diverged"] and "model identification" in metrics["training"]["reason"]
 
 
 def test_training_is_reused_across_evaluation_delays(compose_cfg, tmp_path):
     cache = tmp_path / "cache"
-    common = [*TINY, f"train_cache={cache}"]
+    common = [*FAST, f"train_cache={cache}"]
     first = train.run(compose_cfg("train", [*common, "delay@eval.delay=tau1"]), out_dir=tmp_path / "a")
     second = train.run(compose_cfg("train", [*common, "delay@eval.delay=rand1_5"]), out_dir=tmp_path / "b")
     assert (
@@ -194,12 +197,14 @@ def test_training_is_reused_across_evaluation_delays(compose_cfg, tmp_path):
 @pytest.mark.parametrize("algo", ["lqr", "output_feedback", "guaranteed_cost"])
 def test_classical_algorithms_through_train(compose_cfg, tmp_path, algo):
     plant = "example2"
-    m = train.run(compose_cfg("train", [f"plant={plant}", f"algo={algo}"]), out_dir=tmp_path / "t")
+    overrides = [f"plant={plant}", f"algo={algo}", "eval.figures=false"]
+    m = train.run(compose_cfg("train", overrides), out_dir=tmp_path / "t")
     e = evaluate.run(
         compose_cfg("evaluate", [f"plant={plant}", f"controller={algo}"]), out_dir=tmp_path / "e"
     )
     assert m["controller"] == algo and m["training"] is None
     assert m["cost"] == e["cost"] and m["settling_time"] == e["settling_time"]
+    assert (tmp_path / "t" / "trajectory.csv").is_file() and not list((tmp_path / "t").glob("*.png"))
 
 
 def _explode_V_model_at_iteration_3(monkeypatch) -> None:
@@ -220,7 +225,7 @@ def test_an_exploding_value_is_a_divergence_even_below_the_state_limit(compose_c
     """V_i(x0) on the model 10⁴ times its first value (states still under 1e6): diverged, with a reason."""
     _explode_V_model_at_iteration_3(monkeypatch)
     off = ["trainer.i_max=6", "trainer.eps=0", "verify.enabled=false"]
-    m = train.run(compose_cfg("train", [*TINY, *off]), out_dir=tmp_path)
+    m = train.run(compose_cfg("train", [*FAST, *off]), out_dir=tmp_path)
     assert m["training"]["status"] == "diverged" and m["training"]["iterations"] == 4
     assert "V_i(x0) on the model exploded" in m["training"]["reason"] and m["diverged"]
 
@@ -229,7 +234,7 @@ def test_a_diverged_member_ends_with_its_verified_iterate(compose_cfg, tmp_path,
     """The same explosion with the verification on: the member ends with its last verified iterate
     before it, says so, and that controller is evaluated (a member with none would count as failed)."""
     _explode_V_model_at_iteration_3(monkeypatch)
-    cfg = compose_cfg("train", [*TINY, "trainer.i_max=6", "trainer.eps=0", "verify.keep=last"])
+    cfg = compose_cfg("train", [*FAST, "trainer.i_max=6", "trainer.eps=0", "verify.keep=last"])
     m = train.run(cfg, out_dir=tmp_path)
     t = m["training"]
     assert t["status"] == "diverged" and t["iterations"] == 4 and t["verified"]

@@ -18,7 +18,7 @@ from dhp_torch.dynamics.delays import ConstantDelay, RandomDelay
 from dhp_torch.dynamics.simulate import Trajectory
 from dhp_torch.runs.checkpoint import load_networks
 from dhp_torch.training.verify import Verifier, VerifySettings
-from tests.test_train import TINY
+from tests.test_train import FAST
 
 SEED4_GAIN = [-1.26, -4.21, 0.52]
 """The linearised gain on x(k) of the destabilising Example 2 controller (seed 4 of ensemble=5): its
@@ -174,7 +174,7 @@ def test_member_ends_with_its_best_verified_iterate(compose_cfg, tmp_path, monke
 
     monkeypatch.setattr(ADPTrainer, "_verify", spy)
     _scripted_checks(monkeypatch, verified_at={2})  # iteration 2 only (the checks start at i = 1)
-    m = train.run(compose_cfg("train", [*TINY, "trainer.i_max=4", "trainer.eps=0"]), out_dir=tmp_path)
+    m = train.run(compose_cfg("train", [*FAST, "trainer.i_max=4", "trainer.eps=0"]), out_dir=tmp_path)
     t = m["training"]
     assert t["kept_iteration"] == 2 and t["verified"] and t["status"] == "stopped_at_i_max"
     assert "kept iterate 2" in t["reason"]
@@ -186,7 +186,7 @@ def test_member_ends_with_its_best_verified_iterate(compose_cfg, tmp_path, monke
 
 def test_a_critic_that_stops_changing_is_not_converged_unless_verified(compose_cfg, tmp_path, monkeypatch):
     _scripted_checks(monkeypatch, verified_at=set())
-    m = train.run(compose_cfg("train", [*TINY, "trainer.i_max=4", "trainer.eps=1e9"]), out_dir=tmp_path)
+    m = train.run(compose_cfg("train", [*FAST, "trainer.i_max=4", "trainer.eps=1e9"]), out_dir=tmp_path)
     t = m["training"]
     assert t["status"] == "unstable_on_model" and not t["verified"]
     assert "fails on the model: 0/33 settle" in t["reason"]
@@ -194,13 +194,13 @@ def test_a_critic_that_stops_changing_is_not_converged_unless_verified(compose_c
 
 
 def test_verification_off_says_unverified(compose_cfg, tmp_path):
-    cfg = compose_cfg("train", [*TINY, "trainer.i_max=3", "trainer.eps=1e9", "verify.enabled=false"])
+    cfg = compose_cfg("train", [*FAST, "trainer.i_max=3", "trainer.eps=1e9", "verify.enabled=false"])
     t = train.run(cfg, out_dir=tmp_path)["training"]
     assert t["status"] == "unverified" and t["kept_iteration"] == 1
 
 
 def test_ensemble_top_level_is_the_ensemble_verdict(compose_cfg, tmp_path):
-    cfg = compose_cfg("train", [*TINY, "ensemble=2", "trainer.i_max=3"])
+    cfg = compose_cfg("train", [*FAST, "ensemble=2", "trainer.i_max=3"])
     m = train.run(cfg, out_dir=tmp_path)
     t = m["training"]
     assert t["verdict"] == ensemble_verdict(t["members"])["text"]

@@ -11,7 +11,7 @@ job:
       kv_sep: "="
       item_sep: ","
       # keys that cannot change a result; a run directory or checkpoint does, so it names the folder
-      exclude_keys: [experiment, train_cache, threads, device, resume, trainer.progress]
+      exclude_keys: [experiment, train_cache, threads, device, resume, trainer.progress, eval.figures]
 callbacks:
   # a job with a bad config writes error.json and the sweep goes on; then it exits with status 2
   config_errors:

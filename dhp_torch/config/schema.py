@@ -162,6 +162,9 @@ class EvalConfig:
     """``eval``: how the trained controller is evaluated."""
 
     dual_mode: Any = key(None, "{weight, radius, newton_steps}: evaluate the dual-mode law", research=True)
+    figures: bool = key(
+        True, "draw states.png (delay.png); false: trajectory.csv and metrics.json only", research=True
+    )
 
 
 @dataclass

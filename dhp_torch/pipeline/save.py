@@ -196,10 +196,28 @@ def write_evaluation(
     metrics: dict,
     prefix: str = "",
     seeds: list[int] | None = None,
+    figures: bool = True,
 ) -> None:
-    """An evaluation's files: trajectory CSV, state figure, delay figure (where τ(k) varies), metrics."""
+    """An evaluation's files: trajectory CSV, state figure, delay figure (where τ(k) varies), metrics
+    (``figures=False``: no figures)."""
     out_dir = Path(out_dir)
     write_trajectory(out_dir / f"{prefix}trajectory.csv", traj)
+    if figures:
+        write_figures(out_dir, plant, controller, delay, traj, metrics, prefix, seeds)
+    write_json(out_dir / f"{prefix}metrics.json", metrics)
+
+
+def write_figures(
+    out_dir: Path,
+    plant: Plant,
+    controller: str,
+    delay: DelaySchedule,
+    traj: Trajectory,
+    metrics: dict,
+    prefix: str = "",
+    seeds: list[int] | None = None,
+) -> None:
+    """An evaluation's figures: states.png, and delay.png where τ(k) varies."""
     title = f"{plant.name}, {run_label({**metrics, 'controller': controller})}, {delay.label()}" + (
         "" if traj.x.shape[0] == 1 or seeds is None else f" (seed {seeds[0]})"
     )
@@ -208,17 +226,22 @@ def write_evaluation(
     if np.unique(traj.tau).size > 1:
         fig = delay_figure(traj.tau, f"τ(k): {delay.label()}", dt=plant.dt)
         save_figure(fig, out_dir / f"{prefix}delay.png")
-    write_json(out_dir / f"{prefix}metrics.json", metrics)
 
 
 def write_metrics(
-    out_dir: str | Path, plant: Plant, controller: str, delay: DelaySchedule, evaluation, seeds
+    out_dir: str | Path,
+    plant: Plant,
+    controller: str,
+    delay: DelaySchedule,
+    evaluation,
+    seeds,
+    figures: bool = True,
 ) -> None:
     """An :class:`~dhp_torch.pipeline.evaluate.Evaluation` into ``out_dir``: its files when it has a
-    trajectory (:func:`write_evaluation`), metrics.json always."""
+    trajectory (:func:`write_evaluation`; ``figures=False``: without its figures), metrics.json always."""
     metrics, traj = evaluation
     if traj is not None:
-        write_evaluation(out_dir, plant, controller, delay, traj, metrics, seeds=seeds)
+        write_evaluation(out_dir, plant, controller, delay, traj, metrics, seeds=seeds, figures=figures)
     write_json(Path(out_dir) / "metrics.json", metrics)
 
 

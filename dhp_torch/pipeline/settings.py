@@ -27,6 +27,7 @@ from dhp_torch.config.settings.model import IdentificationSettings
 from dhp_torch.config.settings.sizing import DEFAULT, PAPER_I_MAX, sizes_config
 from dhp_torch.config.settings.trainer import TrainerSettings
 from dhp_torch.config.settings.verify import VerifySettings
+from dhp_torch.config.values import boolean
 from dhp_torch.dynamics.builders import config_file, delay_config, plant_config
 from dhp_torch.dynamics.state import check_window
 from dhp_torch.models.delay_estimate import prepare_recorded
@@ -39,6 +40,8 @@ GROUPS = ("algo", "model", "trainer", "verify")
 """The config groups whose keys an agent takes as settings (``trainer.*``, ``model.*``, ``algo.*``)."""
 TOP_LEVEL = ("sizing", "ensemble", "threads", "device", "train_cache", "resume", "logger")
 """Top-level keys of ``configs/train.yaml`` an agent takes as settings (seed is an argument)."""
+EVAL_KEYS = ("dual_mode", "figures")
+"""The ``eval.*`` keys an agent takes as settings (its evaluation delay is an argument)."""
 MIN_TRAIN_SAMPLES = 10
 """The fewest identification samples the model network is fitted on (model.samples' own minimum)."""
 K_MAX = 2**53
@@ -80,6 +83,9 @@ class RunSettings:
     start
         ``algo.start``: where the iteration starts, V_0 = 0 (``zero``) or the identified model's LQR
         (``lqr``; :mod:`dhp_torch.training.warm_start`).
+    figures
+        ``eval.figures``: the evaluation draws states.png (and delay.png); ``False``: its trajectory.csv
+        and metrics.json only (a sweep of many runs need not render one figure per run).
     """
 
     seed: int
@@ -95,6 +101,7 @@ class RunSettings:
     logger: bool = False
     dual_mode: DualModeSettings | None = None
     start: str = "zero"
+    figures: bool = True
     data_model: dict = field(default_factory=dict)
     """Recorded data: what the identification record gains (the delay estimate's scores)."""
     data_metrics: dict = field(default_factory=dict)
@@ -138,6 +145,7 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         check_dual_mode(
             source.eval_delay, algorithm.view.phase, parts.reads_delay, "eval.delay", "eval.dual_mode"
         )
+    figures = eval_figures(cfg)
     trainer = TrainerSettings.from_config(cfg.trainer)
     if trainer.i_max is None and not sizes_config(cfg):
         trainer = replace(trainer, i_max=PAPER_I_MAX)  # the paper's budget, not sized
@@ -160,8 +168,14 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         data_metrics=data_metrics,
         dual_mode=dual,
         start=str(cfg.algo.get("start", "zero")),
+        figures=figures,
     )
     return settings, algorithm
+
+
+def eval_figures(cfg: DictConfig) -> bool:
+    """``eval.figures`` of a ``train`` config, checked: whether the evaluation draws its figures."""
+    return boolean((cfg.get("eval") or {}).get("figures", RunSettings.figures), "eval.figures")
 
 
 def agent_config(algo: str, owner: str, source: Source, seed: Any, settings: dict) -> DictConfig:
@@ -172,10 +186,8 @@ def agent_config(algo: str, owner: str, source: Source, seed: Any, settings: dic
     cfg.plant = plant_config(source.plant) or {"name": source.plant.name, "info": source.plant.info()}
     cfg.delay = delay_config(source.delay)
     if source.eval_delay is not source.delay:
-        dual_mode = (cfg.get("eval") or {}).get("dual_mode")
-        cfg.eval = {"delay": delay_config(source.eval_delay)}
-        if dual_mode is not None:
-            cfg.eval.dual_mode = dual_mode
+        given = {k: v for k, v in (cfg.get("eval") or {}).items() if k in EVAL_KEYS}
+        cfg.eval = {"delay": delay_config(source.eval_delay), **given}
     if plant_config(source.plant) is None and cfg.get("train_cache"):
         raise ConfigError(
             "train_cache", "needs a plant built from a config (make_plant, linear_plant) to key entries"
@@ -227,7 +239,8 @@ def compose_settings(algo: str, settings: dict, owner: str = "ADPAgent") -> Dict
     owners.update({f.name: "trainer" for f in fields(TrainerSettings)})
     # the research keys the shipped YAML leaves out (algo.phase, model.k_max, verify.u_margin, …)
     owners.update({p.partition(".")[2]: p.partition(".")[0] for p in research_keys() if p.count(".") == 1})
-    owners.pop("dual_mode", None)  # eval.dual_mode is the evaluation's, given as "eval.dual_mode"
+    for name in EVAL_KEYS:  # the evaluation's, given as "eval.dual_mode", "eval.figures"
+        owners.pop(name, None)
     for key, value in settings.items():
         value = str(value) if isinstance(value, Path) else value
         if isinstance(value, dict | DictConfig) and key in (*GROUPS, "logger"):
@@ -235,8 +248,8 @@ def compose_settings(algo: str, settings: dict, owner: str = "ADPAgent") -> Dict
                 OmegaConf.update(cfg, f"{key}.{sub}", v, merge=True, force_add=True)
         elif key in TOP_LEVEL:
             cfg[key] = value
-        elif key == "eval.dual_mode":  # the evaluation's law (the evaluation delay is eval_delay)
-            OmegaConf.update(cfg, "eval.dual_mode", value, force_add=True)
+        elif key.partition(".")[2] in EVAL_KEYS and key.startswith("eval."):  # the delay is eval_delay
+            OmegaConf.update(cfg, key, value, force_add=True)
         elif "." in key and key.partition(".")[0] in (*GROUPS, "logger"):
             OmegaConf.update(cfg, key, value, merge=True, force_add=True)
         elif key in owners:
@@ -249,7 +262,8 @@ def compose_settings(algo: str, settings: dict, owner: str = "ADPAgent") -> Dict
             raise ConfigError(
                 key,
                 f"is not a setting of {owner}{hint or '.'} Settings are the keys of trainer.*, model.*, "
-                f"algo.* (e.g. i_max, samples, state), eval.dual_mode and {', '.join(TOP_LEVEL)}",
+                f"algo.* (e.g. i_max, samples, state), eval.dual_mode, eval.figures and "
+                f"{', '.join(TOP_LEVEL)}",
             )
     return cfg
 

@@ -68,10 +68,11 @@ NOT_SETTINGS = (
     "seed", "threads", "device", "resume", "train_cache", "trainer.progress", "logger", "logger.*", "hydra",
     "hydra.*",
     "hydra/*",
+    "eval.figures",
 )  # fmt: skip
 """Override keys (fnmatch patterns) that never split a cell: ``seed``, which a cell aggregates over,
 and keys that cannot change a result: torch threads, the progress bar, where trainings are cached,
-TensorBoard logging, and Hydra's own settings (launcher, output folders)."""
+TensorBoard logging, Hydra's own settings (launcher, output folders) and whether the jobs drew figures."""
 PAPER_KEYS = ("algo", "controller", "plant", "delay@eval.delay", "eval.delay.*", "delay", "delay.*")
 """Overrides that keep a job within the paper's protocol: the algorithm, the paper's plant, the
 evaluation delay, and the training delay (checked to be τ = 2); besides, ``plant.rho`` for the
