@@ -301,8 +301,7 @@ class ADPAgent(ControllerTools):
             self.plant, _evaluated(self, delay), delay, self.seeds, *records, self.run_settings.data_metrics
         )
         if out_dir is not None:
-            figures = self.run_settings.figures
-            write_metrics(out_dir, self.plant, self.algorithm.name, delay, found, self.seeds, figures)
+            _write(self, out_dir, delay, found)
         return found
 
     def save(self, path: str | Path) -> Path:
@@ -381,6 +380,13 @@ class HDP(ADPAgent):
 
 
 AGENTS = {"dhp": DHP, "hdp": HDP}
+
+
+def _write(agent: ADPAgent, out_dir: str | Path, delay: DelaySchedule, found: Evaluation) -> None:
+    """The files of ``evaluate(out_dir=…)``: metrics.json and trajectory.csv, states.png unless
+    ``eval.figures=false``."""
+    rs = agent.run_settings
+    write_metrics(out_dir, agent.plant, agent.algorithm.name, delay, found, rs.seeds, rs.figures)
 
 
 def _evaluated(agent: ADPAgent, delay: DelaySchedule) -> Controller:
