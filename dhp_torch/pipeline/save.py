@@ -203,29 +203,15 @@ def write_evaluation(
     out_dir = Path(out_dir)
     write_trajectory(out_dir / f"{prefix}trajectory.csv", traj)
     if figures:
-        write_figures(out_dir, plant, controller, delay, traj, metrics, prefix, seeds)
+        title = f"{plant.name}, {run_label({**metrics, 'controller': controller})}, {delay.label()}" + (
+            "" if traj.x.shape[0] == 1 or seeds is None else f" (seed {seeds[0]})"
+        )
+        figure = state_figure(traj.x[0].cpu().numpy(), title, u=traj.u[0].cpu().numpy())
+        save_figure(figure, out_dir / f"{prefix}states.png")
+        if np.unique(traj.tau).size > 1:
+            fig = delay_figure(traj.tau, f"τ(k): {delay.label()}", dt=plant.dt)
+            save_figure(fig, out_dir / f"{prefix}delay.png")
     write_json(out_dir / f"{prefix}metrics.json", metrics)
-
-
-def write_figures(
-    out_dir: Path,
-    plant: Plant,
-    controller: str,
-    delay: DelaySchedule,
-    traj: Trajectory,
-    metrics: dict,
-    prefix: str = "",
-    seeds: list[int] | None = None,
-) -> None:
-    """An evaluation's figures: states.png, and delay.png where τ(k) varies."""
-    title = f"{plant.name}, {run_label({**metrics, 'controller': controller})}, {delay.label()}" + (
-        "" if traj.x.shape[0] == 1 or seeds is None else f" (seed {seeds[0]})"
-    )
-    figure = state_figure(traj.x[0].cpu().numpy(), title, u=traj.u[0].cpu().numpy())
-    save_figure(figure, out_dir / f"{prefix}states.png")
-    if np.unique(traj.tau).size > 1:
-        fig = delay_figure(traj.tau, f"τ(k): {delay.label()}", dt=plant.dt)
-        save_figure(fig, out_dir / f"{prefix}delay.png")
 
 
 def write_metrics(
