@@ -226,9 +226,10 @@ def write_metrics(
     """An :class:`~dhp_torch.pipeline.evaluate.Evaluation` into ``out_dir``: its files when it has a
     trajectory (:func:`write_evaluation`; ``figures=False``: without its figures), metrics.json always."""
     metrics, traj = evaluation
-    if traj is not None:
+    if traj is None:
+        write_json(Path(out_dir) / "metrics.json", metrics)
+    else:  # its metrics.json too
         write_evaluation(out_dir, plant, controller, delay, traj, metrics, seeds=seeds, figures=figures)
-    write_json(Path(out_dir) / "metrics.json", metrics)
 
 
 def write_trajectory(path: Path, traj: Trajectory, member: int = 0) -> None:

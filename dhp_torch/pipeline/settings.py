@@ -248,7 +248,7 @@ def compose_settings(algo: str, settings: dict, owner: str = "ADPAgent") -> Dict
                 OmegaConf.update(cfg, f"{key}.{sub}", v, merge=True, force_add=True)
         elif key in TOP_LEVEL:
             cfg[key] = value
-        elif key.partition(".")[2] in EVAL_KEYS and key.startswith("eval."):  # the delay is eval_delay
+        elif key in (f"eval.{name}" for name in EVAL_KEYS):  # the evaluation delay is eval_delay
             OmegaConf.update(cfg, key, value, force_add=True)
         elif "." in key and key.partition(".")[0] in (*GROUPS, "logger"):
             OmegaConf.update(cfg, key, value, merge=True, force_add=True)
@@ -262,7 +262,7 @@ def compose_settings(algo: str, settings: dict, owner: str = "ADPAgent") -> Dict
             raise ConfigError(
                 key,
                 f"is not a setting of {owner}{hint or '.'} Settings are the keys of trainer.*, model.*, "
-                f"algo.* (e.g. i_max, samples, state), eval.dual_mode, eval.figures and "
+                f"algo.* (e.g. i_max, samples, state), {', '.join(f'eval.{k}' for k in EVAL_KEYS)} and "
                 f"{', '.join(TOP_LEVEL)}",
             )
     return cfg
