@@ -11,7 +11,9 @@ was tuned on the suite, by a seeded shuffle (``random.Random(35)``) within each 
 (equations, data, env), with the issue's named cases dealt alternately so that both halves hold some.
 Defaults may be chosen on DEVELOPMENT only; HELD_OUT is only ever reported. Two plants of strong
 uncertainty (``uncertain_gain_random``, ``uncertain_chain_cos``) were added on 2026-12-24, before any
-setting was measured on them, one to each half by ``random.Random(36)``.
+setting was measured on them, one to each half by ``random.Random(36)``; three whose input gain reaches
+zero (``gain_zero_…``, :mod:`dhp_torch.benchmarks.uncertain`) later that day, two to the development
+half and one to the held-out half by ``random.Random(37)``.
 """
 
 from __future__ import annotations
@@ -20,6 +22,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from dhp_torch.benchmarks import dynamics
+from dhp_torch.benchmarks.uncertain import (
+    gain_zero_coupled_cos,
+    gain_zero_scalar_unstable,
+    gain_zero_three_cos,
+    uncertain_chain_cos,
+    uncertain_gain_random,
+)
 from dhp_torch.dynamics.builders import linear_plant
 from dhp_torch.plants import Plant
 
@@ -345,49 +354,6 @@ def bilinear_delayed_tau3() -> Plant:
     )
 
 
-# Added on 2026-12-24, before any setting was measured on them: every plant above has an uncertainty
-# |H F E| of at most 0.1 against a nominal of order 1, so the suite could not tell whether planning with
-# the spread of x(k+1) pays on a plant whose data show a large one (Example 1's input gain varies by
-# ±100 %). One of the two went to each half by random.Random(36) (the pair shuffled, the first to the
-# development half).
-
-
-def uncertain_gain_random() -> Plant:
-    """2 states, unstable, an input gain uncertain by ±80 % (0.5 ± 0.4, i.i.d. random F(k)), τ = 2."""
-    return linear_plant(
-        A=[[1.0, 0.15], [-0.1, 1.0]],
-        Ad=[[0.05, 0.0], [0.0, 0.05]],
-        B=[[0.0], [0.5]],
-        H=[[0.0], [0.4]],
-        E1=[[0.1, 0.0]],
-        E2=[[1.0]],
-        Ed=[[0.0, 0.0]],
-        uncertainty={"kind": "random", "seed": 5},
-        x0=[1.0, -1.0],
-        gamma2=0.1,
-        horizon=80,
-        name="uncertain_gain_random",
-    )
-
-
-def uncertain_chain_cos() -> Plant:
-    """3 states, unstable, input gain and coupling uncertain by ±60 % (F(k) = cos k), τ = 1."""
-    return linear_plant(
-        A=[[0.95, 0.2, 0.0], [0.0, 0.98, 0.2], [0.0, 0.0, 1.03]],
-        Ad=[[0.05, 0.0, 0.0], [0.0, 0.05, 0.0], [0.0, 0.0, 0.05]],
-        B=[[0.0], [0.0], [1.0]],
-        H=[[0.0], [0.3], [0.6]],
-        E1=[[0.0, 0.0, 0.5]],
-        E2=[[1.0]],
-        Ed=[[0.0, 0.0, 0.0]],
-        uncertainty={"kind": "cos"},
-        x0=[1.0, 0.0, -1.0],
-        gamma2=0.1,
-        horizon=80,
-        name="uncertain_chain_cos",
-    )
-
-
 # --- the suite ---------------------------------------------------------------------------------
 
 RANDOM_DELAY = {"a": 1, "b": 4, "seed": 0}
@@ -423,6 +389,9 @@ _EQUATIONS = (
     Benchmark("bilinear_delayed_tau3", bilinear_delayed_tau3, 3, "equations", False, "cos", "bilinear"),
     Benchmark("uncertain_gain_random", uncertain_gain_random, 2, "equations", False, "random", "linear"),
     Benchmark("uncertain_chain_cos", uncertain_chain_cos, 1, "equations", False, "cos", "linear"),
+    Benchmark("gain_zero_three_cos", gain_zero_three_cos, 2, "equations", False, "cos", "linear"),
+    Benchmark("gain_zero_scalar_unstable", gain_zero_scalar_unstable, 2, "equations", False, "sin", "linear"),
+    Benchmark("gain_zero_coupled_cos", gain_zero_coupled_cos, 4, "equations", False, "cos", "linear"),
 )
 _BY_NAME = {b.name: b for b in _EQUATIONS}
 
@@ -449,7 +418,8 @@ SUITE: dict[str, Benchmark] = {
 # cases, the other plants of equations, the recordings, the envs) a shuffle by random.Random(35), then
 # dealt alternately into the two halves. Defaults may be chosen on DEVELOPMENT only; HELD_OUT is only
 # ever reported. Do not move a plant between the halves. The two plants of strong uncertainty were added
-# on 2026-12-24, one to each half by random.Random(36), before any setting was measured on them.
+# on 2026-12-24, one to each half by random.Random(36), before any setting was measured on them; the
+# three gain_zero_… plants later that day, by random.Random(37) (see dhp_torch/benchmarks/uncertain.py).
 DEVELOPMENT: tuple[str, ...] = (
     "three_state_two_input",
     "slow_unstable4",
@@ -459,6 +429,8 @@ DEVELOPMENT: tuple[str, ...] = (
     "bilinear_delayed_tau3",
     "slow_stable_tau6",
     "uncertain_gain_random",
+    "gain_zero_three_cos",
+    "gain_zero_scalar_unstable",
     "data_three_state_two_input",
     "env_fast_stable_tau1",
 )
@@ -471,6 +443,7 @@ HELD_OUT: tuple[str, ...] = (
     "random_delay_cos",
     "six_state_three_input",
     "uncertain_chain_cos",
+    "gain_zero_coupled_cos",
     "data_tanh_oscillator_tau3",
     "env_strong_bilinear_cubic",
 )
