@@ -29,6 +29,7 @@ TINY = {  # the budget of tests/test_train.py, as agent settings
     "fit_iterations": 5,
     "eval_states": 16,
     "progress": False,
+    "uncertainty": "none",  # certainty equivalence as given: the sized mode has tests/test_spread.py
 }
 TINY_OVERRIDES = TINY_CLI  # the same budget as TINY above, as CLI overrides
 K = torch.tensor([[-0.4, 0.4]], dtype=torch.float64)

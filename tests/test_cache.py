@@ -29,6 +29,7 @@ TINY = [
     "trainer.progress=false",
     "logger.enabled=false",
     "eval.figures=false",
+    "algo.uncertainty=none",  # certainty equivalence as given: the sized mode has tests/test_spread.py
 ]
 
 

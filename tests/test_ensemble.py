@@ -22,6 +22,7 @@ SMALL = [
     "logger.enabled=false",
     "threads=1",  # one thread: batched and plain products then round alike up to their own sums
     "eval.figures=false",
+    "algo.uncertainty=none",  # certainty equivalence (an ensemble mode's members: test_model_ensemble.py)
 ]
 
 

@@ -315,8 +315,8 @@ def test_a_plant_without_structure_learns_with_the_ensemble(tmp_path):
 
     plant = linear_plant([[0.0, 1.0], [-1.0, 1.0]], [[0.3, 0.2], [0.2, 0.3]], [[0.0], [1.0]], x0=[1.0, -1.0])
     with pytest.raises(ConfigError, match=r"algo\.uncertainty=ensemble"):
-        DHP(plant, 2, uncertainty="expected", **TINY)
-    agent = DHP(plant, 2, uncertainty="ensemble", models=2, **TINY).learn()
+        DHP(plant, 2, **{**TINY, "uncertainty": "expected"})
+    agent = DHP(plant, 2, models=2, **{**TINY, "uncertainty": "ensemble"}).learn()
     assert isinstance(agent.model, ModelEnsemble)
     x, x_del = np.array([[1.0, -1.0]]), np.array([[0.5, 0.2]])
     loaded = load(agent.save(tmp_path / "run"), plant=plant)

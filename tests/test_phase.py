@@ -332,7 +332,16 @@ def test_phase_aware_window_controller_beats_the_phase_blind_one_and_survives_a_
     budget = dict(samples=3000, iterations=20, i_max=8, states=512, eval_states=64, progress=False)
     J = {}
     for phase in (3, 0):
-        agent = DHP("example1", 3, seed=0, state="window", phase=phase, critic={"linear": True}, **budget)
+        agent = DHP(  # both certainty-equivalent: the blind one learns nothing of F either
+            "example1",
+            3,
+            seed=0,
+            state="window",
+            phase=phase,
+            critic={"linear": True},
+            uncertainty="none",
+            **budget,
+        )
         agent.learn(tmp_path / f"phase{phase}")
         J[phase] = agent.evaluate().metrics["cost"]
         if phase:

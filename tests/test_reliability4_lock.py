@@ -90,7 +90,8 @@ def writes(monkeypatch):
 @pytest.mark.parametrize("extra", [[], ["algo=lqr"]], ids=["dhp", "classical"])
 def test_every_write_of_a_training_is_made_under_the_lock(compose_cfg, tmp_path, writes, extra):
     run = tmp_path / "run"
-    train.run(compose_cfg("train", [*TINY_CLI, *extra]), out_dir=run)
+    budget = [o for o in TINY_CLI if not (extra and o.startswith("algo."))]  # a classical algo plans nothing
+    train.run(compose_cfg("train", [*budget, *extra]), out_dir=run)
     into_run = [(p.name, held) for p, held in writes if p.parent == run]
     assert [name for name, _ in into_run][-1] == "metrics.json"  # the provenance stamp, the last write
     assert [name for name, held in into_run if not held] == []

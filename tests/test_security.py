@@ -31,8 +31,12 @@ TINY = {
     "fit_iterations": 2,
     "eval_states": 4,
     "progress": False,
+    "uncertainty": "none",  # certainty equivalence as given: the sized mode has tests/test_spread.py
 }
-TINY_CLI = [f"{'model' if k in ('samples', 'iterations') else 'trainer'}.{k}={v}" for k, v in TINY.items()]
+TINY_CLI = [
+    f"{'model' if k in ('samples', 'iterations') else 'algo' if k == 'uncertainty' else 'trainer'}.{k}={v}"
+    for k, v in TINY.items()
+]
 TINY_CLI = [s.replace("=False", "=false") for s in TINY_CLI]
 TINY_CLI += ["logger.enabled=false", "threads=1", "eval.figures=false"]
 

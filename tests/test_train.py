@@ -21,6 +21,7 @@ TINY = [
     "trainer.fit_iterations=5",
     "trainer.eval_states=16",
     "trainer.progress=false",
+    "algo.uncertainty=none",  # certainty equivalence as given: the sized mode has tests/test_spread.py
 ]
 FAST = [*TINY, "eval.figures=false"]  # the tests that read no figure: trajectory.csv and metrics.json only
 

@@ -365,8 +365,10 @@ def test_train_refuses_bad_uncertainty_settings_in_one_line(compose_cfg, tmp_pat
 
 @pytest.mark.parametrize("algo", ["dhp", "dhp_window", "hdp", "hdp_window"])
 def test_every_adp_config_defaults_to_the_paper(compose_cfg, algo):
+    """HDP plans as the paper does; DHP leaves the mode to the data (null, :mod:`dhp_torch.dynamics.spread`:
+    ``none`` unless the spread is large, and ``none`` under sizing=paper)."""
     cfg = compose_cfg("train", [f"algo={algo}"])
-    assert cfg.algo.uncertainty == "none"
+    assert cfg.algo.uncertainty == ("none" if algo.startswith("hdp") else None)
     # research keys the YAML leaves out: the algorithm's own defaults apply (tests/test_config_schema.py)
     assert not {"draws", "distribution", "adversary_steps"} & set(cfg.algo)
     defaults = inspect.signature(ADPAlgorithm.__init__).parameters

@@ -130,8 +130,10 @@ class AlgoConfig:
     costate: Any = key(
         None, "what the critic learns: null (the view's own) | window | current | lookahead", research=True
     )
-    uncertainty: str = key(
-        "none", "the targets: none (certainty equivalence) | expected | worst_case | ensemble"
+    uncertainty: Any = key(
+        None,
+        "the targets: null (sized: ensemble where the data's spread of x(k+1) is large, else none) | "
+        "none (certainty equivalence) | expected | worst_case | ensemble",
     )
     draws: int = key(8, "expected: values of F per training state", research=True)
     distribution: str = key(

@@ -133,6 +133,13 @@ def method_label(
     return sep.join(p for p in parts if p)
 
 
+def sized_uncertainty(metrics: dict) -> str | None:
+    """The planning mode a run chose with ``algo.uncertainty: null`` (metrics.json's
+    ``uncertainty_sized``; ``None``: the run gave its mode, or predates the key)."""
+    sized = metrics.get("uncertainty_sized")
+    return sized.get("mode") if isinstance(sized, dict) else None
+
+
 def run_label(metrics: dict, uncertainty: str | None = None) -> str:
     """The method of one run from its metrics.json: the view from its training record's ``state``.
 
@@ -141,6 +148,8 @@ def run_label(metrics: dict, uncertainty: str | None = None) -> str:
     """
     training = metrics.get("training") if isinstance(metrics.get("training"), dict) else {}
     state = training.get("state") if isinstance(training.get("state"), dict) else {}
+    if uncertainty is None:  # algo.uncertainty: null, the mode the run sized from its data
+        uncertainty = sized_uncertainty(metrics)
     return method_label(
         str(metrics.get("controller")), state.get("kind"), uncertainty, phase=state.get("phase")
     )

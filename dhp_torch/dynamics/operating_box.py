@@ -47,6 +47,7 @@ from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.core.constants import DTYPE
 from dhp_torch.core.metrics import settling_time
 from dhp_torch.data.recording import Transitions
+from dhp_torch.dynamics.spread import relative_spread
 from dhp_torch.models.identification import IdentificationSettings, sample_transitions
 from dhp_torch.plants import DataPlant, Plant
 
@@ -199,8 +200,10 @@ def sizing_samples(plant: Plant) -> tuple[torch.Tensor, ...]:
 
 def remember_fit(plant: Plant, transitions: tuple[torch.Tensor, ...], b: int) -> dict:
     """Fit the sizing model on ``transitions`` and keep it on the plant (``plant.sizing``): ``{"b",
-    "linear": (A, Ad, B) or None, "settling", "peak_x", "peak_u", "error"}``: its LQR's path from φ, its
-    settling time and largest |x|, |u| (:func:`closed_loop_peaks`), or why there is none.
+    "linear": (A, Ad, B) or None, "settling", "peak_x", "peak_u", "error", "spread"}``: its LQR's path
+    from φ, its settling time and largest |x|, |u| (:func:`closed_loop_peaks`), or why there is none, and
+    the share of x(k+1) no smooth function of the inputs explains
+    (:func:`~dhp_torch.dynamics.spread.relative_spread`).
 
     The stages before the loop (the source, a recording's identification) fit it; the loop reads it and
     never samples the plant itself."""
@@ -210,7 +213,10 @@ def remember_fit(plant: Plant, transitions: tuple[torch.Tensor, ...], b: int) ->
         peak_x, peak_u, t_s = closed_loop_peaks(*linear, plant, b)
     except (ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:  # no stabilising LQR
         linear, peak_x, peak_u, t_s, error = None, nan, nan, None, str(exc)
-    plant.sizing = dict(b=b, linear=linear, settling=t_s, peak_x=peak_x, peak_u=peak_u, error=error)
+    spread = relative_spread(*transitions)
+    plant.sizing = dict(
+        b=b, linear=linear, settling=t_s, peak_x=peak_x, peak_u=peak_u, error=error, spread=spread
+    )
     return plant.sizing
 
 

@@ -29,6 +29,8 @@ from dhp_torch.config.settings.trainer import TrainerSettings
 from dhp_torch.config.settings.verify import VerifySettings
 from dhp_torch.config.values import boolean
 from dhp_torch.dynamics.builders import config_file, delay_config, plant_config
+from dhp_torch.dynamics.operating_box import fitted
+from dhp_torch.dynamics.spread import sized_uncertainty
 from dhp_torch.dynamics.state import check_window
 from dhp_torch.models.delay_estimate import prepare_recorded
 from dhp_torch.models.parts import LINEAR_PARTS, parts_name
@@ -135,7 +137,25 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
             "seed", f"must be ≤ {SEED_MAX - E + 1} with ensemble={E} (member j has seed + j ≤ {SEED_MAX})"
         )
     algo_cfg = {k: v for k, v in cfg.algo.items() if k not in ("critic", "action", "start")}
-    algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant, delay=source.delay)
+    sized = "uncertainty" in algo_cfg and algo_cfg["uncertainty"] is None  # not given: from the data
+    planned = sized_planning(cfg, plant, source.delay.bound) if sized else None
+    algorithm = None
+    if planned is not None and planned["mode"] != "none":
+        try:  # a run whose other settings cannot plan with the spread (algo.phase, a look-ahead costate)
+            algorithm = instantiate_checked(
+                OmegaConf.create({**algo_cfg, "uncertainty": planned["mode"]}),
+                "algo",
+                plant=plant,
+                delay=source.delay,
+            )
+        except ConfigError as exc:
+            planned = {**planned, "mode": "none", "why": str(exc)}
+    if planned is not None:
+        algo_cfg["uncertainty"] = planned["mode"]
+        OmegaConf.update(cfg, "algo.uncertainty", planned["mode"])  # the run's config: the mode it ran
+        data_metrics["uncertainty_sized"] = planned
+    if algorithm is None:
+        algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant, delay=source.delay)
     check_window(algorithm.view, source.eval_delay, "eval.delay")
     raw = (cfg.get("eval") or {}).get("dual_mode")
     raw = OmegaConf.to_container(raw, resolve=True) if isinstance(raw, DictConfig) else raw
@@ -171,6 +191,16 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         figures=figures,
     )
     return settings, algorithm
+
+
+def sized_planning(cfg: DictConfig, plant: Plant, b: int) -> dict:
+    """``algo.uncertainty: null``: the mode sized from the spread of the plant's sizing transitions
+    (:func:`~dhp_torch.dynamics.spread.sized_uncertainty`; ``sizing=paper`` or a ``model.checkpoint``:
+    ``none``, Algorithm 1's certainty equivalence, the checkpoint's nominal model)."""
+    record = fitted(plant, b)
+    spread = None if record is None else record.get("spread")
+    checkpoint = (cfg.get("model") or {}).get("checkpoint")
+    return sized_uncertainty(spread, sizes_config(cfg) and not checkpoint)
 
 
 def eval_figures(cfg: DictConfig) -> bool:

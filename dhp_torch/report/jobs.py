@@ -25,6 +25,7 @@ from omegaconf import OmegaConf
 
 from dhp_torch.config import ERROR_FILE
 from dhp_torch.core.artifacts import read_json
+from dhp_torch.core.labels import sized_uncertainty
 from dhp_torch.models.parts import LINEAR_PARTS, parts_name
 
 UNKNOWN = "unknown"
@@ -202,7 +203,7 @@ def load_job(path: Path) -> Job:
         training=training,
         plant_config=hydra["plant_config"],
         eval_delay_config=hydra["eval_delay_config"],
-        uncertainty=hydra["uncertainty"],
+        uncertainty=hydra["uncertainty"] or sized_uncertainty(m),  # algo.uncertainty: null, as sized
         state=_state_of(m.get("training")) or hydra["state"],
         distribution=hydra["distribution"] or controller_info.get("distribution"),
         ensemble=hydra["ensemble"],
