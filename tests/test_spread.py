@@ -1,0 +1,114 @@
+"""The spread of x(k+1) the data show, and the mode a run plans with from it (``algo.uncertainty: null``)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import torch
+
+from dhp_torch import DHP, load
+from dhp_torch.dynamics.spread import SPREAD_THRESHOLD, degree_for, relative_spread, sized_uncertainty
+from dhp_torch.models.ensemble import ModelEnsemble
+from tests.test_security import TINY
+
+SIZED = {k: v for k, v in TINY.items() if k != "uncertainty"}  # the budget, the mode left to the data
+
+
+def _box(N: int, n: int, half: float, g: torch.Generator) -> torch.Tensor:
+    return (2 * torch.rand(N, n, generator=g, dtype=torch.float64) - 1) * half
+
+
+def test_a_smooth_nonlinearity_is_explained_and_does_not_count_as_spread():
+    """x(k+1) = x − 0.5 x³ + 0.2 x(k−τ) + u, no uncertainty: the cubic fit leaves nothing (a linear fit
+    would leave 6 % of x(k+1) unexplained)."""
+    g = torch.Generator().manual_seed(0)
+    x, x_del, u = _box(2000, 1, 1.5, g), _box(2000, 1, 1.5, g), _box(2000, 1, 2.0, g)
+    x_next = x - 0.5 * x**3 + 0.2 * x_del + u
+    assert degree_for(3, 1500) == 3
+    assert relative_spread(x, x_del, u, x_next) < 1e-9
+
+
+def test_the_spread_of_an_input_gain_1_plus_f_is_its_share_of_x_next():
+    """x(k+1) = 0.9 x + 0.1 x(k−τ) + (1 + f) u with f i.i.d. uniform in [−1, 1]: what no function of the
+    inputs explains is f u, so ρ² = E[f²u²] / E[x(k+1)²] = (U²/9) / (0.82 X²/3 + U²/3 + U²/9)."""
+    g = torch.Generator().manual_seed(1)
+    N, X, U = 20_000, 1.5, 2.0
+    x, x_del, u = _box(N, 1, X, g), _box(N, 1, X, g), _box(N, 1, U, g)
+    f = 2 * torch.rand(N, 1, generator=g, dtype=torch.float64) - 1
+    x_next = 0.9 * x + 0.1 * x_del + (1 + f) * u
+    held_back = slice(15_000, None)  # the share ρ is measured on
+    unexplained = math.sqrt(float(((f * u)[held_back] ** 2).sum() / (x_next[held_back] ** 2).sum()))
+    expected = math.sqrt((U**2 / 9) / (0.82 * X**2 / 3 + U**2 / 3 + U**2 / 9))
+    assert relative_spread(x, x_del, u, x_next) == pytest.approx(unexplained, rel=0.01)
+    assert relative_spread(x, x_del, u, x_next) == pytest.approx(expected, rel=0.05)
+
+
+def test_the_rule_plans_with_the_spread_only_above_the_threshold_and_only_when_sizing():
+    assert sized_uncertainty(SPREAD_THRESHOLD + 0.01, True)["mode"] == "ensemble"
+    assert sized_uncertainty(SPREAD_THRESHOLD - 0.01, True)["mode"] == "none"
+    assert sized_uncertainty(0.9, False)["mode"] == "none"  # sizing=paper: the paper's certainty equivalence
+    assert (
+        sized_uncertainty(math.nan, True)["mode"] == "none"
+        and sized_uncertainty(None, True)["mode"] == "none"
+    )
+    assert sized_uncertainty(0.5, True) == {"mode": "ensemble", "spread": 0.5, "threshold": SPREAD_THRESHOLD}
+
+
+@pytest.mark.parametrize(
+    "plant, settings, mode",
+    [
+        ("example1", {}, "ensemble"),  # input gain 1 + cos k: ρ 0.41
+        ("example2", {}, "none"),  # ρ 0.07
+        ("example1", {"sizing": "paper"}, "none"),
+        ("example1", {"state": "window", "phase": 3}, "none"),  # a phase-aware run cannot plan with it
+    ],
+)
+def test_a_run_without_a_mode_sizes_it_from_its_plants_samples(plant, settings, mode):
+    agent = DHP(plant, 2, seed=0, **SIZED, **settings)
+    assert agent.algorithm.planning.mode == mode and agent.cfg.algo.uncertainty == mode
+    record = agent.run_settings.data_metrics["uncertainty_sized"]
+    assert record["mode"] == mode and record["threshold"] == SPREAD_THRESHOLD
+    assert (record["spread"] > SPREAD_THRESHOLD) == (plant == "example1")
+    assert ("why" in record) == ("phase" in settings)  # the phase-aware run says why it plans with none
+    assert isinstance(agent.model, ModelEnsemble) == (mode == "ensemble")
+
+
+def test_a_mode_the_user_gives_is_used_as_given():
+    agent = DHP("example1", 2, seed=0, **SIZED, uncertainty="none")
+    assert (
+        agent.algorithm.planning.mode == "none" and "uncertainty_sized" not in agent.run_settings.data_metrics
+    )
+
+
+def test_a_sized_run_records_the_mode_it_ran_and_loads_as_it_ran(tmp_path):
+    """run_config.json holds the sized mode (a load, a resume and the cache read it, not the rule
+    again), metrics.json what it was sized from, and the summary names it."""
+    agent = DHP("example1", 2, seed=0, models=2, **SIZED).learn()
+    out = agent.save(tmp_path / "run")
+    assert json.loads((out / "run_config.json").read_text())["algo"]["uncertainty"] == "ensemble"
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["uncertainty_sized"]["mode"] == "ensemble" and metrics["uncertainty_sized"]["spread"] > 0.3
+    again = load(out)
+    assert isinstance(again.model, ModelEnsemble)
+    x = [[1.0, -1.0]]
+    assert again.predict(x, x, unverified=True) == pytest.approx(agent.predict(x, x, unverified=True), abs=0)
+
+
+def test_a_sized_mode_is_named_where_only_its_metrics_say_it(tmp_path):
+    """The evaluate app's summary and the report name the mode a run sized (``algo.uncertainty: null``
+    in the composed config Hydra keeps), from metrics.json; a run of the paper's mode stays plain."""
+    from dhp_torch.core.labels import run_label
+    from dhp_torch.report import load_job
+    from tests.test_report import write_job
+
+    sized = {"mode": "ensemble", "spread": 0.41, "threshold": SPREAD_THRESHOLD}
+    assert run_label({"controller": "dhp", "uncertainty_sized": sized}) == "dhp, ensemble"
+    assert run_label({"controller": "dhp", "uncertainty_sized": {**sized, "mode": "none"}}) == "dhp"
+    assert run_label({"controller": "dhp", "uncertainty_sized": sized}, "none") == "dhp"  # given wins
+    trained = {"critic": {"hidden": 8}, "uncertainty": None}
+    job = write_job(tmp_path, "dhp", "tau=2", 0, 5, algo=trained, uncertainty_sized=sized)
+    assert load_job(job).uncertainty == "ensemble"
+    plain = write_job(tmp_path / "plain", "dhp", "tau=2", 0, 5, algo={**trained, "uncertainty": "none"})
+    assert load_job(plain).uncertainty == "none"
