@@ -33,6 +33,7 @@ def test_the_cache_key_follows_the_settings_the_package_code_and_the_configs(tmp
 def test_a_cached_training_is_what_train_run_returned_and_its_folder(request, tmp_path_factory):
     overrides = ["model.samples=100", "model.iterations=1", "trainer.i_max=1", "trainer.states=32"]
     overrides += ["trainer.eval_states=4", "trainer.progress=false", "logger.enabled=false", "threads=1"]
+    overrides += ["algo.uncertainty=none"]  # the fixture's cache, not the planning mode, is under test
     first, folder = conftest.cached_training(request, tmp_path_factory, overrides)
     again, other = conftest.cached_training(request, tmp_path_factory, overrides)
     assert folder != other and (folder / "metrics.json").read_bytes() == (other / "metrics.json").read_bytes()
