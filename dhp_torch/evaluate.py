@@ -13,6 +13,7 @@ The app is the edge over two stages: :mod:`dhp_torch.pipeline.evaluate` (the clo
 
 from __future__ import annotations
 
+import json
 import logging
 import sys
 from pathlib import Path
@@ -38,7 +39,7 @@ from dhp_torch.pipeline.evaluate import (  # noqa: F401  (re-exported: they had 
 )
 from dhp_torch.pipeline.save import write_evaluation, write_trajectory  # noqa: F401  (re-exported)
 from dhp_torch.plants import Plant, build_plant
-from dhp_torch.runs.resume import unfinished_note
+from dhp_torch.runs.resume import RUN_CONFIG, unfinished_note
 
 log = logging.getLogger(__name__)
 
@@ -173,6 +174,18 @@ def evaluate_run(cfg: DictConfig, out_dir: Path, keys: list[str]) -> dict:
     return stamp(metrics, out_dir / "metrics.json")
 
 
+def planned(cfg: DictConfig) -> str | None:
+    """The planning mode of the run ``run=<dir>`` evaluates, as its run_config.json records it (the mode
+    it ran, also one its training sized from the data), for the summary line; ``None`` without one."""
+    run_dir = cfg.get("run")
+    try:
+        recorded = json.loads((Path(str(run_dir)) / RUN_CONFIG).read_text()) if run_dir else None
+    except (OSError, ValueError):
+        return None
+    algo = recorded.get("algo") if isinstance(recorded, dict) else None
+    return algo.get("uncertainty") if isinstance(algo, dict) else None
+
+
 def _loaded(run_dir: Path, plant: Plant | None = None):
     """:func:`~dhp_torch.api.load` of ``run_dir``, its errors naming the key ``run``."""
     try:
@@ -197,7 +210,7 @@ def output_dir(out_dir: str | Path | None) -> Path:
 @exit_on_config_error
 def main(cfg: DictConfig) -> float | None:
     metrics = run(cfg)
-    line = summary_line(metrics, output_dir(None))
+    line = summary_line(metrics, output_dir(None), uncertainty=planned(cfg))
     log.info(line)  # into the job's evaluate.log
     print(line)
     return metrics["cost"]

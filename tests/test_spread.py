@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 
 import pytest
 import torch
@@ -11,6 +12,7 @@ import torch
 from dhp_torch import DHP, load
 from dhp_torch.dynamics.spread import SPREAD_THRESHOLD, degree_for, relative_spread, sized_uncertainty
 from dhp_torch.models.ensemble import ModelEnsemble
+from tests import apps
 from tests.test_security import TINY
 
 SIZED = {k: v for k, v in TINY.items() if k != "uncertainty"}  # the budget, the mode left to the data
@@ -94,11 +96,15 @@ def test_a_sized_run_records_the_mode_it_ran_and_loads_as_it_ran(tmp_path):
     assert isinstance(again.model, ModelEnsemble)
     x = [[1.0, -1.0]]
     assert again.predict(x, x, unverified=True) == pytest.approx(agent.predict(x, x, unverified=True), abs=0)
+    app = [sys.executable, "-m", "dhp_torch.evaluate", f"run={out}", f"hydra.run.dir={tmp_path / 'ev'}"]
+    proc = apps.run([*app, "unverified=true"], capture_output=True, text=True, timeout=180, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("example1 | dhp, ensemble | train tau=2"), proc.stdout
 
 
 def test_a_sized_mode_is_named_where_only_its_metrics_say_it(tmp_path):
-    """The evaluate app's summary and the report name the mode a run sized (``algo.uncertainty: null``
-    in the composed config Hydra keeps), from metrics.json; a run of the paper's mode stays plain."""
+    """A summary of metrics and the report name the mode a run sized (``algo.uncertainty: null`` in the
+    composed config Hydra keeps), from metrics.json; a run of the paper's mode stays plain."""
     from dhp_torch.core.labels import run_label
     from dhp_torch.report import load_job
     from tests.test_report import write_job
