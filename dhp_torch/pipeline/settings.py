@@ -138,7 +138,9 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         )
     algo_cfg = {k: v for k, v in cfg.algo.items() if k not in ("critic", "action", "start")}
     sized = "uncertainty" in algo_cfg and algo_cfg["uncertainty"] is None  # not given: from the data
-    planned = sized_planning(cfg, plant, source.delay.bound) if sized else None
+    planned = (
+        sized_planning(sizes_config(cfg) and not checkpoint, plant, source.delay.bound) if sized else None
+    )
     algorithm = None
     if planned is not None and planned["mode"] != "none":
         try:  # a run whose other settings cannot plan with the spread (algo.phase, a look-ahead costate)
@@ -193,14 +195,12 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
     return settings, algorithm
 
 
-def sized_planning(cfg: DictConfig, plant: Plant, b: int) -> dict:
+def sized_planning(sizes: bool, plant: Plant, b: int) -> dict:
     """``algo.uncertainty: null``: the mode sized from the spread of the plant's sizing transitions
-    (:func:`~dhp_torch.dynamics.spread.sized_uncertainty`; ``sizing=paper`` or a ``model.checkpoint``:
-    ``none``, Algorithm 1's certainty equivalence, the checkpoint's nominal model)."""
+    (:func:`~dhp_torch.dynamics.spread.sized_uncertainty`); ``sizes`` is False under ``sizing=paper`` or
+    with a ``model.checkpoint``: ``none``, Algorithm 1's certainty equivalence (the checkpoint's nominal)."""
     record = fitted(plant, b)
-    spread = None if record is None else record.get("spread")
-    checkpoint = (cfg.get("model") or {}).get("checkpoint")
-    return sized_uncertainty(spread, sizes_config(cfg) and not checkpoint)
+    return sized_uncertainty(None if record is None else record.get("spread"), sizes)
 
 
 def eval_figures(cfg: DictConfig) -> bool:
