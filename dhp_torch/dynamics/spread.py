@@ -18,6 +18,14 @@ relative validation RMSE (metrics.json's ``model.val_rel_rmse``).
 The rule, chosen on the development half of the plant suite (:mod:`dhp_torch.benchmarks`): ``ensemble``
 when ρ > :data:`SPREAD_THRESHOLD`, else ``none``. ``sizing=paper`` keeps ``none``, and an
 ``algo.uncertainty`` the user gives is used as given.
+
+A run the rule sends to the spread also relaxes its iteration (``trainer.relaxation: null``,
+:func:`sized_relaxation`): critic_{i+1} is fitted to β·T(λ̂_i) + (1 − β)·λ̂_i with β =
+:data:`SPREAD_RELAXATION`. Planning with the spread, the plain iteration (β = 1) can cycle: on the
+development half one seed of ``gain_zero_three_cos`` and, later on the held-out half, one of
+``uncertain_chain_cos`` kept a critic change of 1-3 % for over 100 iterations, V_i(x0) alternating
+between two values from one iteration to the next. The fixed points of the relaxed iteration are
+those of the plain one.
 """
 
 from __future__ import annotations
@@ -32,6 +40,11 @@ SPREAD_THRESHOLD = 0.3
 """ρ above which the default plans with the spread. On the development half the spread paid where
 ρ ≥ 0.42 (J −18 % and −6 % against certainty equivalence) and not at ρ = 0.20 (within 0.1 %, with one
 seed's training diverging); 0.3 is the round value inside that gap."""
+SPREAD_RELAXATION = 0.5
+"""β of a run whose planning mode was sized to the spread. Chosen on the development half: with it
+``gain_zero_three_cos`` converges on 3/3 seeds (1/3 stopped at i_max with β = 1) at a median J of
+3.905 (4.099 with β = 1), ``gain_zero_scalar_unstable`` is unchanged; more LM iterations per fit
+instead (``trainer.fit_iterations=40``) left 2/3 of ``gain_zero_three_cos`` at i_max."""
 FIT_SHARE = 0.75
 """The share of the transitions the polynomial is fitted on; ρ is measured on the rest."""
 SAMPLES_PER_FEATURE = 10
@@ -77,3 +90,9 @@ def sized_uncertainty(spread: float | None, sizes: bool) -> dict:
     "threshold"}`` (``sizes`` False, ``sizing=paper``, or no spread measured: ``none``)."""
     large = sizes and spread is not None and math.isfinite(spread) and spread > SPREAD_THRESHOLD
     return {"mode": "ensemble" if large else "none", "spread": spread, "threshold": SPREAD_THRESHOLD}
+
+
+def sized_relaxation(planned: dict | None) -> float:
+    """``trainer.relaxation: null``: :data:`SPREAD_RELAXATION` where the planning mode was sized to the
+    spread (``planned``, :func:`sized_uncertainty`'s record as the run kept it), else 1 (Algorithm 1)."""
+    return SPREAD_RELAXATION if planned is not None and planned["mode"] == "ensemble" else 1.0

@@ -30,7 +30,7 @@ from dhp_torch.config.settings.verify import VerifySettings
 from dhp_torch.config.values import boolean
 from dhp_torch.dynamics.builders import config_file, delay_config, plant_config
 from dhp_torch.dynamics.operating_box import fitted
-from dhp_torch.dynamics.spread import sized_uncertainty
+from dhp_torch.dynamics.spread import sized_relaxation, sized_uncertainty
 from dhp_torch.dynamics.state import check_window
 from dhp_torch.models.delay_estimate import prepare_recorded
 from dhp_torch.models.parts import LINEAR_PARTS, parts_name
@@ -169,6 +169,9 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         )
     figures = eval_figures(cfg)
     trainer = TrainerSettings.from_config(cfg.trainer)
+    if trainer.relaxation is None:  # sized with the planning mode, recorded as it ran (the mode too)
+        trainer = replace(trainer, relaxation=sized_relaxation(planned))
+        OmegaConf.update(cfg, "trainer.relaxation", trainer.relaxation)
     if trainer.i_max is None and not sizes_config(cfg):
         trainer = replace(trainer, i_max=PAPER_I_MAX)  # the paper's budget, not sized
     verify = VerifySettings.from_config(cfg.get("verify"))

@@ -86,7 +86,7 @@ class FitStep:
                 action, inputs, u_target, weight, running, s.fit_iterations, s.gn_states, batch.tau
             ).loss
             policy = action
-        target = algo.critic_target(critic_i, model, policy, batch)
+        target = self.relaxed(algo.critic_target(critic_i, model, policy, batch), critic_i, batch)
         reach = algo.reach(model, policy, batch)
         if reach is not None:  # a look-ahead target: its states too must stay where λ̂_i was fitted
             weight = weight * self.inside(reach)
@@ -112,6 +112,17 @@ class FitStep:
             return out
 
         return spread(action_loss), spread(critic_fit.loss), spread(weight.sum(-1))
+
+    def relaxed(self, target: torch.Tensor, critic_i: CriticNet | None, batch) -> torch.Tensor:
+        """β·target + (1 − β)·λ̂_i on the batch's states (``trainer.relaxation`` β; HDP: V̂_i): the
+        relaxed iteration, whose fixed points are the plain one's. β = 1 (Algorithm 1) and V_0 = 0
+        return ``target`` itself."""
+        beta = self.settings.relaxation
+        if critic_i is None or beta is None or beta == 1:
+            return target
+        with torch.no_grad():
+            previous = at_delay(critic_i, self.view.critic_input(batch.window), batch.tau)
+        return beta * target + (1 - beta) * previous
 
     def successor_inside(self, model: ModelNet, batch, u: torch.Tensor | None) -> torch.Tensor:
         """1 where x̂(k+1) under ``u`` stays within ``successor_scale`` × the training region, else 0.

@@ -37,6 +37,12 @@ class TrainerSettings:
         Newton steps per state towards the solution of eq. (28).
     fit_iterations
         Levenberg–Marquardt iterations at most, per fit of the action and of the critic.
+    relaxation
+        β of the relaxed iteration: critic_{i+1} is fitted to β·T(λ̂_i) + (1 − β)·λ̂_i, T the target
+        of eq. (26) (HDP: of V), on the same states; 1 is Algorithm 1 as printed. The fixed points do
+        not move; β < 1 damps an iteration that cycles. ``None``: sized when the run starts
+        (:func:`~dhp_torch.dynamics.spread.sized_relaxation`: 0.5 where the planning mode was sized to
+        the spread of a model ensemble, else 1).
     gn_states
         States the fits' Gauss–Newton matrices are built from (every (states / gn_states)-th); the
         gradient and the loss always use all of them (:func:`dhp_torch.models.lm.gauss_newton`).
@@ -68,6 +74,9 @@ class TrainerSettings:
     )
     newton_steps: int = key(3, "Newton steps per state towards u_i of eq. (28)", research=True)
     fit_iterations: int = key(15, "Levenberg–Marquardt iterations at most per fit", research=True)
+    relaxation: float | None = key(
+        None, "β: critic_{i+1} fitted to β·target + (1−β)·critic_i; null = 0.5 under a sized spread, else 1"
+    )
     gn_states: int = key(512, "states the fits' Gauss–Newton matrices are built from", research=True)
     eval_states: int = key(256, "fixed states of the change criterion", research=True)
     progress: bool | None = key(None, "progress bar: null = on a terminal only, true = always, false = never")
@@ -94,6 +103,10 @@ class TrainerSettings:
         self.successor_scale = number(self.successor_scale, k + "successor_scale", 1.0)
         self.newton_steps = integer(self.newton_steps, k + "newton_steps", minimum=0)
         self.fit_iterations = integer(self.fit_iterations, k + "fit_iterations", minimum=1)
+        if self.relaxation is not None:
+            self.relaxation = number(self.relaxation, k + "relaxation")
+            if not 0 < self.relaxation <= 1:
+                raise ConfigError(k + "relaxation", f"must be in (0, 1], got {self.relaxation}")
         self.gn_states = integer(self.gn_states, k + "gn_states", minimum=1)
         self.eval_states = integer(self.eval_states, k + "eval_states", minimum=1)
         if self.progress is not None:
