@@ -168,7 +168,10 @@ def test_analysis_says_what_it_will_do_then_each_step(runs, tmp_path):
     stream = Terminal()
     logged: list[str] = []
     record = analyze(
-        load(runs["equations"]), AnalysisSettings(**SMALL), tmp_path, StepProgress(stream, logged.append)
+        load(runs["equations"]),
+        AnalysisSettings(**{**SMALL, "iterations": 3}),
+        tmp_path,
+        StepProgress(stream, logged.append),
     )
     lines = stream.getvalue().splitlines()
     assert (

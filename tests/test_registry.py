@@ -36,9 +36,11 @@ from dhp_torch.training.warm_start import check_start
 from dhp_torch.variants.phase import HarmonicFeatures
 from tests import apps
 from tests.helpers import box_batch, exact_linear_model, known_answer_plant, linear_net
-from tests.test_analysis import SMALL as SMALL_ANALYSIS
+from tests.test_analysis import SMALL
 from tests.test_api import TINY as TINY_AGENT
 from tests.test_train import FAST
+
+SMALL_ANALYSIS = {**SMALL, "iterations": 3}  # the linearisation is asked about here, not the bound J*
 
 
 def test_an_unknown_name_is_one_line_naming_the_key_and_the_allowed_names():

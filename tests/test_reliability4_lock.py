@@ -32,7 +32,7 @@ from tests.test_security import TINY, TINY_CLI
 
 REPO = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
-SMALL_ANALYSIS = ["histories=1", "F_values=2", "F_sequences=1", "schedules=1", "restarts=1", "iterations=30"]
+SMALL_ANALYSIS = ["histories=1", "F_values=2", "F_sequences=1", "schedules=1", "restarts=1", "iterations=3"]
 HOLD = (
     "import sys, time; from dhp_torch.core.artifacts import RunLock; "
     "RunLock(sys.argv[1]); print('held', flush=True); time.sleep(600)"

@@ -117,9 +117,16 @@ def _override(job: Path, key: str) -> str:
 
 
 def test_a_bad_config_does_not_stop_the_sweep(tmp_path):
-    """The joblib launcher of the experiments; the bad jobs come first. Exit status 2 at the end."""
+    """The joblib launcher of the experiments (one worker process: the test shares the cores with
+    another); the bad jobs come first. Exit status 2 at the end."""
     root = _sweep(
-        tmp_path, "algo=lqr", "seed=0", "plant.gamma2=-1,0.1", "delay@eval.delay=tau1,tau2", status=2
+        tmp_path,
+        "algo=lqr",
+        "seed=0",
+        "plant.gamma2=-1,0.1",
+        "delay@eval.delay=tau1,tau2",
+        "hydra.launcher.n_jobs=1",
+        status=2,
     )
     errors = sorted(root.glob("*/error.json"))
     assert sorted(_override(p.parent, "delay@eval.delay") for p in errors) == ["tau1", "tau2"]
