@@ -57,14 +57,21 @@ def _rel(a: torch.Tensor, b: torch.Tensor) -> float:
     return ((a - b).norm() / b.norm()).item()
 
 
-@pytest.mark.parametrize(("algo_cls", "tau", "hidden"), [(DHP, 2, 8), (DHP, 4, 16), (HDP, 2, 24)])
-def test_window_training_reaches_the_augmented_lqr(algo_cls, tau, hidden):
+@pytest.mark.parametrize(
+    ("algo_cls", "tau", "hidden", "relaxed"),
+    [(DHP, 2, 8, {}), (DHP, 4, 16, {}), (HDP, 2, 24, {}), (DHP, 2, 8, {"relaxation": 0.7, "i_max": 60})],
+)
+def test_window_training_reaches_the_augmented_lqr(algo_cls, tau, hidden, relaxed):
     """λ̂ (or V̂) within 1 % of the exact window value, û within 1 % of −Kz, J within 1 % of the LQR's.
 
     The critic needs as many hidden units as the rank of the map it must represent: n(b+1) = 10 at
-    τ = 4, hence 16 there; HDP's quadratic value in 6 inputs needs 24.
+    τ = 4, hence 16 there; HDP's quadratic value in 6 inputs needs 24. The relaxed iteration
+    (``trainer.relaxation`` β = 0.7: critic_{i+1} fitted to β·T(λ̂_i) + (1 − β)·λ̂_i) has the same
+    fixed point, reached in more iterations.
     """
-    plant, delay, algo, critic, action, result = _train(algo_cls, tau, "window", hidden, true_rollout=True)
+    plant, delay, algo, critic, action, result = _train(
+        algo_cls, tau, "window", hidden, true_rollout=True, **relaxed
+    )
     assert result.status == "converged"
     lqr = AugmentedLQR(plant, delay)
     batch = box_batch(plant, delay, algo.window_len, count=512, seed=5)

@@ -89,7 +89,8 @@ def test_a_sized_run_records_the_mode_it_ran_and_loads_as_it_ran(tmp_path):
     again), metrics.json what it was sized from, and the summary names it."""
     agent = DHP("example1", 2, seed=0, models=2, **SIZED).learn()
     out = agent.save(tmp_path / "run")
-    assert json.loads((out / "run_config.json").read_text())["algo"]["uncertainty"] == "ensemble"
+    recorded = json.loads((out / "run_config.json").read_text())
+    assert recorded["algo"]["uncertainty"] == "ensemble" and recorded["trainer"]["relaxation"] == 0.5
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["uncertainty_sized"]["mode"] == "ensemble" and metrics["uncertainty_sized"]["spread"] > 0.3
     again = load(out)
@@ -118,3 +119,58 @@ def test_a_sized_mode_is_named_where_only_its_metrics_say_it(tmp_path):
     assert load_job(job).uncertainty == "ensemble"
     plain = write_job(tmp_path / "plain", "dhp", "tau=2", 0, 5, algo={**trained, "uncertainty": "none"})
     assert load_job(plain).uncertainty == "none"
+
+
+# The relaxed iteration a sized spread runs with (trainer.relaxation) ------------------------------
+def test_the_relaxed_target_is_beta_times_the_target_plus_the_rest_of_the_previous_critic():
+    """β = 0.25 (not 0.5, so that β and 1 − β cannot be swapped unseen): β·T + (1 − β)·λ̂_i on the
+    batch's states; β = 1 and V_0 = 0 (no λ̂_i) leave the target itself."""
+    from dhp_torch.algorithms import dhp
+    from dhp_torch.dynamics.delays import ConstantDelay
+    from dhp_torch.models.networks import CriticNet
+    from dhp_torch.training.fit_step import FitStep
+    from dhp_torch.training.trainer import TrainerSettings
+    from tests.helpers import box_batch, known_answer_plant
+
+    plant, delay = known_answer_plant(), ConstantDelay(2)
+    algo = dhp.DHP(plant, delay, state="window")
+    torch.manual_seed(0)
+    critic = CriticNet(algo.view.critic_in, algo.critic_dim, hidden=4).requires_grad_(False)
+    batch = box_batch(plant, delay, algo.window_len, count=32, seed=1)
+    previous = critic(algo.view.critic_input(batch.window))
+    target = torch.randn(previous.shape, generator=torch.Generator().manual_seed(2), dtype=previous.dtype)
+    assert previous.abs().min() > 0  # the previous critic is seen in every entry
+    step = FitStep(algo, plant.box_x, TrainerSettings(relaxation=0.25), book=None)
+    assert torch.equal(step.relaxed(target, critic, batch), 0.25 * target + 0.75 * previous)
+    assert step.relaxed(target, None, batch) is target
+    plain = FitStep(algo, plant.box_x, TrainerSettings(relaxation=1.0), book=None)
+    assert plain.relaxed(target, critic, batch) is target
+
+
+@pytest.mark.parametrize(
+    "settings, beta",
+    [
+        ({}, 0.5),
+        ({"uncertainty": "none"}, 1.0),
+        ({"uncertainty": "ensemble"}, 1.0),
+        ({"sizing": "paper"}, 1.0),
+    ],
+)
+def test_only_a_mode_sized_to_the_spread_relaxes_and_the_run_records_its_beta(settings, beta):
+    """Example 1 (ρ 0.41): the sized spread relaxes with β = 0.5; a mode the user gives, and the paper's
+    algorithm, run eq. (26) as printed (β = 1). The run's config holds a β ≠ 1 it ran (a null resolves
+    to β = 1 again wherever the mode is recorded)."""
+    agent = DHP("example1", 2, seed=0, **SIZED, **settings)
+    assert agent.run_settings.trainer.relaxation == beta
+    assert agent.cfg.trainer.get("relaxation") == (beta if beta != 1 else None)
+    given = DHP("example1", 2, seed=0, **SIZED, **settings, relaxation=0.8)
+    assert given.run_settings.trainer.relaxation == 0.8 and given.cfg.trainer.relaxation == 0.8
+
+
+@pytest.mark.parametrize("beta", [0, -0.5, 1.5, "half", float("nan")])
+def test_a_relaxation_outside_0_1_is_refused_naming_the_key(beta):
+    from dhp_torch.config import ConfigError
+
+    with pytest.raises(ConfigError, match=r"trainer\.relaxation") as info:
+        DHP("example1", 2, seed=0, **SIZED, relaxation=beta)
+    assert info.value.key == "trainer.relaxation"

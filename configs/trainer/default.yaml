@@ -8,6 +8,4 @@ sampling: mixed         # box: x(k), x(k−τ) independent in the box; trajector
                         # the training delay (Algorithm 1, eqs. (10), (13)); mixed: box_fraction of box, the rest
                         # trajectory (default; measured on Tables 1-2 and on held-out seeds: docs/results.md)
 states: 2048            # training states per iteration
-relaxation: null        # β: critic_{i+1} fitted to β·target + (1−β)·critic_i (1: Algorithm 1); null = 0.5 where the
-                        # planning mode was sized to the spread (algo.uncertainty: null → ensemble), else 1
 progress: null          # tqdm progress bar: null = only on a terminal, true = always, false = never

@@ -22,10 +22,11 @@ when ρ > :data:`SPREAD_THRESHOLD`, else ``none``. ``sizing=paper`` keeps ``none
 A run the rule sends to the spread also relaxes its iteration (``trainer.relaxation: null``,
 :func:`sized_relaxation`): critic_{i+1} is fitted to β·T(λ̂_i) + (1 − β)·λ̂_i with β =
 :data:`SPREAD_RELAXATION`. Planning with the spread, the plain iteration (β = 1) can cycle: on the
-development half one seed of ``gain_zero_three_cos`` and, later on the held-out half, one of
-``uncertain_chain_cos`` kept a critic change of 1-3 % for over 100 iterations, V_i(x0) alternating
-between two values from one iteration to the next. The fixed points of the relaxed iteration are
-those of the plain one.
+plant suite, seed 0 of ``gain_zero_three_cos`` (development half) and seed 0 of ``uncertain_chain_cos``
+(held out) kept a critic change of 1-3 % for over 100 iterations, the second's V_i(x0) alternating
+between two values from one iteration to the next. (Both histories were read to find the cause, so
+the held-out plant's later 3/3 is not an independent judgment; β and where it applies were chosen on
+the development half's numbers.) The fixed points of the relaxed iteration are those of the plain one.
 """
 
 from __future__ import annotations

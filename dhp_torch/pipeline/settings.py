@@ -169,9 +169,10 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         )
     figures = eval_figures(cfg)
     trainer = TrainerSettings.from_config(cfg.trainer)
-    if trainer.relaxation is None:  # sized with the planning mode, recorded as it ran (the mode too)
+    if trainer.relaxation is None:  # sized with the planning mode; a β ≠ 1 is recorded as it ran
         trainer = replace(trainer, relaxation=sized_relaxation(planned))
-        OmegaConf.update(cfg, "trainer.relaxation", trainer.relaxation)
+        if trainer.relaxation != 1:  # (β = 1 is what a null resolves to again: the mode is recorded)
+            OmegaConf.update(cfg, "trainer.relaxation", trainer.relaxation, force_add=True)
     if trainer.i_max is None and not sizes_config(cfg):
         trainer = replace(trainer, i_max=PAPER_I_MAX)  # the paper's budget, not sized
     verify = VerifySettings.from_config(cfg.get("verify"))

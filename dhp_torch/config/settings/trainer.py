@@ -75,7 +75,9 @@ class TrainerSettings:
     newton_steps: int = key(3, "Newton steps per state towards u_i of eq. (28)", research=True)
     fit_iterations: int = key(15, "Levenberg–Marquardt iterations at most per fit", research=True)
     relaxation: float | None = key(
-        None, "β: critic_{i+1} fitted to β·target + (1−β)·critic_i; null = 0.5 under a sized spread, else 1"
+        None,
+        "β: critic_{i+1} fitted to β·target + (1−β)·critic_i; null = 0.5 under a sized spread, else 1",
+        research=True,
     )
     gn_states: int = key(512, "states the fits' Gauss–Newton matrices are built from", research=True)
     eval_states: int = key(256, "fixed states of the change criterion", research=True)
