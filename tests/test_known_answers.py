@@ -60,6 +60,7 @@ def _rel(a: torch.Tensor, b: torch.Tensor) -> float:
 @pytest.mark.parametrize(
     ("algo_cls", "tau", "hidden", "relaxed"),
     [(DHP, 2, 8, {}), (DHP, 4, 16, {}), (HDP, 2, 24, {}), (DHP, 2, 8, {"relaxation": 0.7, "i_max": 60})],
+    ids=["DHP-2-8", "DHP-4-16", "HDP-2-24", "DHP-2-8-relaxed"],
 )
 def test_window_training_reaches_the_augmented_lqr(algo_cls, tau, hidden, relaxed):
     """λ̂ (or V̂) within 1 % of the exact window value, û within 1 % of −Kz, J within 1 % of the LQR's.
