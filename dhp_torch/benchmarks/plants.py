@@ -13,7 +13,9 @@ Defaults may be chosen on DEVELOPMENT only; HELD_OUT is only ever reported. Two 
 uncertainty (``uncertain_gain_random``, ``uncertain_chain_cos``) were added on 2026-12-24, before any
 setting was measured on them, one to each half by ``random.Random(36)``; three whose input gain reaches
 zero (``gain_zero_…``, :mod:`dhp_torch.benchmarks.uncertain`) later that day, two to the development
-half and one to the held-out half by ``random.Random(37)``.
+half and one to the held-out half by ``random.Random(37)``; four under a varying delay
+(``random_delay_…``, :mod:`dhp_torch.benchmarks.varying`) on the same day, two to each half by
+``random.Random(38)``.
 """
 
 from __future__ import annotations
@@ -28,6 +30,15 @@ from dhp_torch.benchmarks.uncertain import (
     gain_zero_three_cos,
     uncertain_chain_cos,
     uncertain_gain_random,
+)
+from dhp_torch.benchmarks.varying import (
+    RAND_1_3,
+    RAND_1_5,
+    RAND_2_5,
+    random_delay_chain,
+    random_delay_oscillator,
+    random_delay_scalar,
+    random_delay_two_input,
 )
 from dhp_torch.dynamics.builders import linear_plant
 from dhp_torch.plants import Plant
@@ -392,6 +403,14 @@ _EQUATIONS = (
     Benchmark("gain_zero_three_cos", gain_zero_three_cos, 2, "equations", False, "cos", "linear"),
     Benchmark("gain_zero_scalar_unstable", gain_zero_scalar_unstable, 2, "equations", False, "sin", "linear"),
     Benchmark("gain_zero_coupled_cos", gain_zero_coupled_cos, 4, "equations", False, "cos", "linear"),
+    Benchmark(
+        "random_delay_oscillator", random_delay_oscillator, RAND_1_5, "equations", False, "cos", "linear"
+    ),
+    Benchmark("random_delay_chain", random_delay_chain, RAND_2_5, "equations", False, "zero", "tanh"),
+    Benchmark("random_delay_scalar", random_delay_scalar, RAND_1_3, "equations", False, "sin", "linear"),
+    Benchmark(
+        "random_delay_two_input", random_delay_two_input, RAND_1_3, "equations", False, "random", "linear"
+    ),
 )
 _BY_NAME = {b.name: b for b in _EQUATIONS}
 
@@ -419,7 +438,8 @@ SUITE: dict[str, Benchmark] = {
 # dealt alternately into the two halves. Defaults may be chosen on DEVELOPMENT only; HELD_OUT is only
 # ever reported. Do not move a plant between the halves. The two plants of strong uncertainty were added
 # on 2026-12-24, one to each half by random.Random(36), before any setting was measured on them; the
-# three gain_zero_… plants later that day, by random.Random(37) (see dhp_torch/benchmarks/uncertain.py).
+# three gain_zero_… plants later that day, by random.Random(37) (see dhp_torch/benchmarks/uncertain.py);
+# the four random_delay_… plants that day too, by random.Random(38) (dhp_torch/benchmarks/varying.py).
 DEVELOPMENT: tuple[str, ...] = (
     "three_state_two_input",
     "slow_unstable4",
@@ -431,6 +451,8 @@ DEVELOPMENT: tuple[str, ...] = (
     "uncertain_gain_random",
     "gain_zero_three_cos",
     "gain_zero_scalar_unstable",
+    "random_delay_oscillator",
+    "random_delay_chain",
     "data_three_state_two_input",
     "env_fast_stable_tau1",
 )
@@ -444,6 +466,8 @@ HELD_OUT: tuple[str, ...] = (
     "six_state_three_input",
     "uncertain_chain_cos",
     "gain_zero_coupled_cos",
+    "random_delay_scalar",
+    "random_delay_two_input",
     "data_tanh_oscillator_tau3",
     "env_strong_bilinear_cubic",
 )
