@@ -12,7 +12,7 @@ count as spread), on the first :data:`FIT_SHARE` of them, and its relative valid
     ρ = √( Σ‖x(k+1) − x̂(k+1)‖² / Σ‖x(k+1)‖² )   over the held-back transitions.
 
 What no function of z explains is what the model network cannot learn either: F(k), which it does not
-see, or noise. On the plant suite's 23 plants ρ is within 0.03 of the identified model network's own
+see, or noise. On the plant suite's first 23 plants ρ is within 0.03 of the identified model network's own
 relative validation RMSE (metrics.json's ``model.val_rel_rmse``).
 
 The rule, chosen on the development half of the plant suite (:mod:`dhp_torch.benchmarks`): ``ensemble``
