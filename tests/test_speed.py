@@ -13,6 +13,7 @@ from dhp_torch.algorithms.base import PolicyFunction
 from dhp_torch.analysis.bound import clairvoyant_bound, clairvoyant_bounds
 from dhp_torch.core.metrics import cost, costs, settled, settling_time
 from dhp_torch.dynamics.delays import ConstantDelay
+from dhp_torch.dynamics.simulate import simulate
 from dhp_torch.training.members import MemberBook
 from dhp_torch.training.verify import Verifier, VerifySettings
 from tests.test_train import FAST
@@ -82,7 +83,7 @@ def test_only_the_running_members_are_verified(compose_cfg, tmp_path, stop_membe
 def test_the_bounds_in_lockstep_equal_separate_bounds():
     """clairvoyant_bounds runs every history's L-BFGS as alone: the same iterations and J* as separate
     clairvoyant_bound calls, up to the order of the floating-point operations in the batched rollout
-    (measured: 1e-15 relative; Example 1 at the analysis's defaults gives the same J* to the last bit)."""
+    (measured: 1e-15 relative; Example 1 at the analysis's defaults: 1e-16 in 2 of its 9 J*)."""
     plant, delay = make_plant("example1"), ConstantDelay(2)
     phis = torch.tensor([[1.0, -1.0], [0.5, 0.2], [40.0, -40.0]], dtype=torch.float64)
     phis = phis.unsqueeze(1).expand(3, 3, 2)
@@ -93,6 +94,55 @@ def test_the_bounds_in_lockstep_equal_separate_bounds():
         assert found.J == pytest.approx(alone.J, rel=1e-13, abs=0)
         # J is flat at the optimum: u is determined to about √ε of J there (measured 2e-8)
         torch.testing.assert_close(found.u, alone.u, rtol=0, atol=1e-6)
+
+
+def test_the_bounds_batched_with_and_without_the_lqr_gain_equal_separate_bounds():
+    """The batched starts and final evaluations of clairvoyant_bounds keep each history's own
+    parametrisation and best start. On an unstable plant whose input gain 0.2 + 2 cos k changes sign,
+    the nominal LQR's loop diverges from the first history (its inputs are optimised without the gain,
+    from u = 0) and not from the other two (with the gain, from the LQR's inputs); each history gets
+    the bound it gets alone. Example 2 from 3·x0: every start diverges (J* = inf) beside ones that do
+    not."""
+    from dhp_torch import linear_plant
+
+    scalar = linear_plant(
+        A=[[1.2]],
+        Ad=[[0.2]],
+        B=[[0.2]],
+        H=[[1.0]],
+        E2=[[2.0]],
+        uncertainty={"kind": "cos"},
+        x0=[1.0],
+        horizon=12,
+    )
+    x0 = torch.tensor([[1.0, -1.0, 1.0], [2.2, -2.2, 2.2], [3.0, -3.0, 3.0]], dtype=torch.float64)
+    cases = [
+        (
+            scalar,
+            ConstantDelay(1),
+            torch.tensor([[1.0, 1.0], [1.0, -5.0], [0.01, 1.0]], dtype=torch.float64)[..., None],
+        ),
+        (make_plant("example2", horizon=45), ConstantDelay(2), x0.unsqueeze(1).expand(3, 3, 3)),
+    ]
+    found = []
+    for plant, delay, phis in cases:
+        together = clairvoyant_bounds(plant, delay, phis, restarts=3, iterations=15)
+        for h, bound in enumerate(together):
+            alone = clairvoyant_bound(plant, delay, phi=phis[h], restarts=3, iterations=15)
+            assert bound.iterations == alone.iterations
+            assert bound.costs == pytest.approx(alone.costs, rel=1e-12, abs=0)
+            assert bound.J == pytest.approx(alone.J, rel=1e-12, abs=0)
+            assert bound.converged == alone.converged
+            torch.testing.assert_close(bound.u, alone.u, rtol=0, atol=1e-6)
+        found.append(together)
+    (diverging, *gained), (_, _, hopeless) = found
+    # what the case claims: the LQR's start diverges from the first history only
+    assert diverging.costs[0] == np.inf and all(np.isfinite(b.costs[0]) for b in gained)
+    assert np.isfinite(diverging.J) and hopeless.J == np.inf and hopeless.iterations == 0
+    # and it is optimised in u itself, from u = 0: below the cost of u = 0 (the LQR's gain would start
+    # it from the diverging loop)
+    zero = simulate(scalar, lambda k, x, x_del: 0.0, ConstantDelay(1), phi=cases[0][2][:1]).cost(scalar)
+    assert diverging.J < 0.1 * zero
 
 
 @pytest.fixture(scope="module")

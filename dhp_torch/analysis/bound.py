@@ -18,7 +18,7 @@ carries Q or Q − γ²I ≻ 0) and the optimum is global.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -107,7 +107,8 @@ class Bound:
 
 
 class OpenLoop(Controller):
-    """u(k) = u[k]: a fixed input sequence ``(N, m)``, played whatever the state (steps 0 … N−1)."""
+    """u(k) = u[k]: a fixed input sequence ``(N, m)``, played whatever the state (steps 0 … N−1); or one
+    sequence per batch row, ``(batch, N, m)``."""
 
     name = "open_loop"
 
@@ -115,8 +116,11 @@ class OpenLoop(Controller):
         self.u = torch.as_tensor(u, dtype=DTYPE)
 
     def __call__(self, k: int, x_del: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
-        if not 0 <= k < self.u.shape[0]:
-            raise ValueError(f"an open-loop sequence of {self.u.shape[0]} inputs has no u({k})")
+        N = self.u.shape[-2]
+        if not 0 <= k < N:
+            raise ValueError(f"an open-loop sequence of {N} inputs has no u({k})")
+        if self.u.ndim == 3:
+            return self.u[:, k]
         return self.u[k].expand(window.shape[0], -1)
 
 
@@ -167,7 +171,7 @@ def clairvoyant_bound(
     Bound
         J*, the optimal u and x, τ(k), the per-start costs, time and convergence.
     """
-    return _bound(plant, delay, phi, horizon, restarts, iterations, seed)
+    return _bound(plant, delay, None if phi is None else [phi], horizon, restarts, iterations, seed)[0]
 
 
 def clairvoyant_bounds(
@@ -181,19 +185,10 @@ def clairvoyant_bounds(
 ) -> list[Bound]:
     """:func:`clairvoyant_bound` from each history of ``phis`` ``(H, L, n)``, the H optimisations in
     lockstep (:mod:`dhp_torch.analysis.lockstep`): each is its own L-BFGS run, as alone, but every round of
-    objective evaluations is one batched rollout of all their starts. Only the order of the
-    floating-point operations in that rollout differs from H separate calls."""
-    if not isinstance(delay, DelaySchedule):
-        delay = make_delay(delay, plant)
-    N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=1)
-    tau = delay.sequence(N)
-
-    def job(h: int):
-        return lambda lockstep: _bound(
-            plant, delay, phis[h], N, restarts, iterations, seed, lambda req: lockstep.evaluate(h, req)
-        )
-
-    return run_in_lockstep([job(h) for h in range(phis.shape[0])], _batched(plant, tau))
+    objective evaluations is one batched rollout of all their starts. The LQR, its closed loops, the
+    starts and the final evaluation of every history are batched too. Only the order of the
+    floating-point operations in those batches differs from H separate calls."""
+    return _bound(plant, delay, phis, horizon, restarts, iterations, seed)
 
 
 def _batched(plant: Plant, tau: np.ndarray) -> Evaluate:
@@ -220,15 +215,18 @@ def _batched(plant: Plant, tau: np.ndarray) -> Evaluate:
 def _bound(
     plant: Plant,
     delay: DelaySchedule | int,
-    phi: torch.Tensor | None,
+    phis: Sequence[torch.Tensor] | None,
     horizon: int | None,
     restarts: int,
     iterations: int,
     seed: int,
-    evaluate: Callable[[tuple], tuple[torch.Tensor, torch.Tensor]] | None = None,
-) -> Bound:
-    """:func:`clairvoyant_bound`; ``evaluate`` (the lockstep's): the summed cost of the starts v and its
-    gradient, from the request (v, φ, K), instead of this run's own rollout."""
+) -> list[Bound]:
+    """The bounds from the histories ``phis`` (H of them, each as :func:`clairvoyant_bound` takes φ;
+    ``None``: the plant's own φ, H = 1).
+
+    Batched over the histories: the LQR's closed loops, the starts and their stabilised v, the final
+    rollouts, gradients and simulations. Each history's L-BFGS runs alone (H = 1) or in lockstep with
+    the others (:func:`run_in_lockstep`)."""
     started = time.perf_counter()
     restarts = integer(restarts, "controller.restarts", minimum=1)
     iterations = integer(iterations, "controller.iterations", minimum=1)
@@ -236,61 +234,98 @@ def _bound(
     if not isinstance(delay, DelaySchedule):
         delay = make_delay(delay, plant)
     N = plant.horizon if horizon is None else integer(horizon, "horizon", minimum=1)
-    phi = _history(plant, delay, phi)
+    phis = torch.stack([_history(plant, delay, phi) for phi in (phis if phis is not None else [None])])
+    H, R = phis.shape[0], restarts
     tau = delay.sequence(N)  # the simulator's own draw: simulate() calls the same method
     lqr = AugmentedLQR(plant, delay)  # for a varying delay: designed at its bound b
-    closed = simulate(plant, lqr, delay, horizon=N, phi=phi.unsqueeze(0))
+    closed = simulate(plant, lqr, delay, horizon=N, phi=phis)
     # The LQR's gain stabilises the parametrisation only where its loop stays bounded on the true plant.
-    K = None if bool(closed.diverged[0]) else lqr.K
-    u0, starts = _starts(closed.u[0], restarts, seed)
-    v0 = stabilised(plant, u0, phi, tau, K)
+    gained = ~closed.diverged
+    K = lqr.K if bool(gained.any()) else None
+    drawn = [_starts(closed.u[h], restarts, seed) for h in range(H)]
+    starts = drawn[0][1]
+    u0 = torch.cat([u for u, _ in drawn])  # (H·R, N, m), history by history
+    rows = phis.repeat_interleave(R, 0)
+    gain = None if K is None else gained.to(DTYPE).repeat_interleave(R).unsqueeze(-1)
+    v0 = stabilised(plant, u0, rows, tau, K, gain)
     with torch.no_grad():
-        J0, _, diverged0 = rollout(plant, v0, phi, tau, K)
+        J0, _, diverged0 = rollout(plant, v0, rows, tau, K, gain=gain)
     # A start that diverges would dominate the summed cost at the clamp: it is dropped (cost inf).
-    kept = torch.isfinite(J0) & ~diverged0
-    v = v0[kept].clone().requires_grad_(True)
-    iterations_run = 0
-    if kept.any():
-        optimiser = _lbfgs(v, iterations)
+    kept = (torch.isfinite(J0) & ~diverged0).view(H, R)
+    gains = [lqr.K if bool(gained[h]) else None for h in range(H)]
 
-        def closure() -> torch.Tensor:
-            optimiser.zero_grad()
-            if evaluate is not None:  # batched with other runs' starts (clairvoyant_bounds)
-                total, v.grad = evaluate((v.detach(), phi.unsqueeze(0), K))
-                return total
-            total = rollout(plant, v, phi, tau, K)[0].sum()  # starts are independent: ∂Σ/∂v_r = ∂J_r/∂v_r
-            total.backward()
-            return total
+    def job(h: int) -> Callable[[object], tuple[torch.Tensor, int]]:
+        return lambda lockstep: _optimise(
+            plant, v0.view(H, R, *v0.shape[1:])[h][kept[h]], phis[h], tau, gains[h], iterations, lockstep, h
+        )
 
-        optimiser.step(closure)
-        iterations_run = int(optimiser.state[v].get("n_iter", 0))
-    v_all = v0.clone()
-    v_all[kept] = v.detach()
+    if H == 1:
+        found = [job(0)(None)]
+    else:
+        found = run_in_lockstep([job(h) for h in range(H)], _batched(plant, tau))
+    v_all = v0.clone().view(H, R, *v0.shape[1:])
+    for h, (v, _) in enumerate(found):
+        v_all[h][kept[h]] = v
+    v_all = v_all.view_as(v0)
     with torch.no_grad():
-        costs, u, diverged = rollout(plant, v_all, phi, tau, K)
-        costs = torch.where(torch.isfinite(costs) & ~diverged, costs, torch.inf)
-    best = int(torch.argmin(costs))
-    u_best = u[best].clone()
-    grad = _gradient(plant, u_best, phi, tau)
+        costs, u, diverged = rollout(plant, v_all, rows, tau, K, gain=gain)
+        costs = torch.where(torch.isfinite(costs) & ~diverged, costs, torch.inf).view(H, R)
+    best = torch.argmin(costs, dim=1)
+    u_best = u.view(H, R, *u.shape[1:])[torch.arange(H), best].clone()  # (H, N, m)
+    grads = _gradients(plant, u_best, phis, tau)
+    traj = simulate(plant, OpenLoop(u_best), delay, horizon=N, phi=phis)
+    seconds = time.perf_counter() - started
+    bounds = []
+    for h, J in enumerate(traj.costs(plant)):
+        J = float("inf") if J is None else J
+        bounds.append(
+            Bound(
+                J=J,
+                u=u_best[h],
+                x=traj.x[h],
+                x_del=traj.x_del[h],
+                tau=traj.tau,
+                phi=phis[h],
+                restarts=restarts,
+                starts=starts,
+                costs=[float(c) for c in costs[h]],
+                gradient=grads[h],
+                converged=bool(np.isfinite(J) and grads[h] <= TOLERANCE * max(1.0, abs(J))),
+                iterations=found[h][1],
+                seconds=seconds,
+            )
+        )
+    return bounds
 
-    traj = simulate(plant, OpenLoop(u_best), delay, horizon=N, phi=phi.unsqueeze(0))
-    J = traj.cost(plant)
-    J = float("inf") if J is None else J
-    return Bound(
-        J=J,
-        u=u_best,
-        x=traj.x[0],
-        x_del=traj.x_del[0],
-        tau=traj.tau,
-        phi=phi,
-        restarts=restarts,
-        starts=starts,
-        costs=[float(c) for c in costs],
-        gradient=grad,
-        converged=bool(np.isfinite(J) and grad <= TOLERANCE * max(1.0, abs(J))),
-        iterations=iterations_run,
-        seconds=time.perf_counter() - started,
-    )
+
+def _optimise(
+    plant: Plant,
+    v0: torch.Tensor,
+    phi: torch.Tensor,
+    tau: np.ndarray,
+    K: torch.Tensor | None,
+    iterations: int,
+    lockstep=None,
+    key: int = 0,
+) -> tuple[torch.Tensor, int]:
+    """One history's L-BFGS over its kept starts ``v0`` ``(r, N, m)`` from φ ``(L, n)``: the optimised v
+    and the iterations run. With a ``lockstep``, each evaluation is batched with the other runs'."""
+    v = v0.clone().requires_grad_(True)
+    if v.shape[0] == 0:
+        return v.detach(), 0
+    optimiser = _lbfgs(v, iterations)
+
+    def closure() -> torch.Tensor:
+        optimiser.zero_grad()
+        if lockstep is not None:  # batched with other runs' starts (clairvoyant_bounds)
+            total, v.grad = lockstep.evaluate(key, (v.detach(), phi.unsqueeze(0), K))
+            return total
+        total = rollout(plant, v, phi, tau, K)[0].sum()  # starts are independent: ∂Σ/∂v_r = ∂J_r/∂v_r
+        total.backward()
+        return total
+
+    optimiser.step(closure)
+    return v.detach(), int(optimiser.state[v].get("n_iter", 0))
 
 
 def _lbfgs(v: torch.Tensor, iterations: int) -> torch.optim.LBFGS:
@@ -346,8 +381,7 @@ def rollout(
     low = -limit
     span = 0 if K is None else K.shape[1] // plant.n  # τ_K + 1 states in z(k)
     J = v.new_zeros(R)
-    diverged = torch.zeros(R, dtype=torch.bool)
-    inputs = []
+    inputs, unclamped = [], []
     for k in range(N):
         x, x_del = states[k + b], states[k + b - int(tau[k])]
         u = v[:, k]
@@ -359,8 +393,9 @@ def rollout(
         # eq. (1); beyond the simulator's divergence limit a run has diverged anyway: clamped there, its
         # cost stays finite (a diverging start or line-search trial cannot turn the sum into NaN)
         x_next = plant.step(x, x_del, u, torch.full((R,), k))
-        diverged |= ~(x_next.abs() <= limit).all(-1)
+        unclamped.append(x_next.detach())
         states.append(x_next.clamp(low, limit))
+    diverged = ~(torch.stack(unclamped).abs() <= limit).all(-1).all(0)  # some state past the limit (or NaN)
     if band is not None:
         k_s, beta, mu = band
         outside = (torch.stack(states[k_s + b :], dim=1).abs() - beta).clamp_min(0.0)
@@ -370,9 +405,16 @@ def rollout(
 
 def _gradient(plant: Plant, u: torch.Tensor, phi: torch.Tensor, tau: np.ndarray) -> float:
     """‖∂J/∂u‖∞ of one input sequence ``(N, m)`` (in u itself, not in the stabilised v)."""
-    u = u.unsqueeze(0).clone().requires_grad_(True)
-    (g,) = torch.autograd.grad(rollout(plant, u, phi, tau)[0].sum(), u)
-    return float(g.abs().max())
+    return _gradients(plant, u.unsqueeze(0), phi.unsqueeze(0), tau)[0]
+
+
+def _gradients(plant: Plant, u: torch.Tensor, phis: torch.Tensor, tau: np.ndarray) -> list[float]:
+    """‖∂J/∂u‖∞ of each input sequence ``(H, N, m)`` from its own φ ``(H, L, n)`` (in u itself)."""
+    u = u.clone().requires_grad_(True)
+    (g,) = torch.autograd.grad(
+        rollout(plant, u, phis, tau)[0].sum(), u
+    )  # rows independent: ∂Σ/∂u_h = ∂J_h/∂u_h
+    return [float(v) for v in g.abs().flatten(1).amax(-1)]
 
 
 def _history(plant: Plant, delay: DelaySchedule, phi: torch.Tensor | None) -> torch.Tensor:
@@ -406,9 +448,16 @@ def _starts(u_lqr: torch.Tensor, restarts: int, seed: int) -> tuple[torch.Tensor
 
 
 def stabilised(
-    plant: Plant, u: torch.Tensor, phi: torch.Tensor, tau: np.ndarray, K: torch.Tensor | None
+    plant: Plant,
+    u: torch.Tensor,
+    phi: torch.Tensor,
+    tau: np.ndarray,
+    K: torch.Tensor | None,
+    gain: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """The v ``(R, N, m)`` for which :func:`rollout` with gain K plays the inputs u ``(R, N, m)``.
+    """The v ``(R, N, m)`` for which :func:`rollout` with gain K plays the inputs u ``(R, N, m)``, from φ
+    ``(L, n)`` or each row's own ``(R, L, n)`` (``gain`` ``(R, 1)``: 1 where a row has the gain, 0
+    where its v is u itself, as in :func:`rollout`).
 
     v(k) = u(k) + K z(k) along the run of u (its feedback −K z(k) then cancels); v = u without K.
     """
@@ -416,15 +465,20 @@ def stabilised(
         return u.clone()
 
     R, N, _ = u.shape
-    b = phi.shape[0] - 1
-    limit = float(divergence_limit(phi.unsqueeze(0)))
+    if phi.ndim == 3:
+        b = phi.shape[1] - 1
+        limit = divergence_limit(phi).unsqueeze(-1)
+        states = list(phi.flip(1).transpose(0, 1))
+    else:
+        b = phi.shape[0] - 1
+        limit = float(divergence_limit(phi.unsqueeze(0)))
+        states = list(phi.flip(0).unsqueeze(1).expand(-1, R, -1))
     span = K.shape[1] // plant.n
-    states = list(phi.flip(0).unsqueeze(1).expand(-1, R, -1))
     v = []
     with torch.no_grad():
         for k in range(N):
             x, x_del = states[k + b], states[k + b - int(tau[k])]
             z = torch.cat(states[k + b - span + 1 : k + b + 1][::-1], dim=-1)
-            v.append(u[:, k] + z @ K.T)
+            v.append(u[:, k] + (z @ K.T if gain is None else gain * (z @ K.T)))
             states.append(plant.step(x, x_del, u[:, k], torch.full((R,), k)).clamp(-limit, limit))
     return torch.stack(v, dim=1)

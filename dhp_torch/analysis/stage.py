@@ -251,7 +251,7 @@ def analyze(
     return record
 
 
-USUALLY = "10-25 s on one core for Example 1 at these defaults, most of it the bound J*"
+USUALLY = "5-15 s on one core for Example 1 at these defaults, most of it the bound J*"
 """How long the analysis usually takes (measured: ``analyze run=<the Quickstart's run>``, analyze.log)."""
 
 
