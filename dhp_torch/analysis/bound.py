@@ -370,14 +370,7 @@ def rollout(
     leaving the settling band |x_i(k)| ≤ β from step k_s on (``settling_bound``).
     """
     R, N, _ = v.shape
-    if phi.ndim == 3:  # every row from its own φ: x(−b) … x(0) of each row
-        b = phi.shape[1] - 1
-        limit = divergence_limit(phi).unsqueeze(-1)
-        states = list(phi.flip(1).transpose(0, 1))
-    else:
-        b = phi.shape[0] - 1
-        limit = float(divergence_limit(phi.unsqueeze(0)))
-        states = list(phi.flip(0).unsqueeze(1).expand(-1, R, -1))  # x(−b) … x(0): states[k + b] = x(k)
+    b, limit, states = _start(phi, R)
     low = -limit
     span = 0 if K is None else K.shape[1] // plant.n  # τ_K + 1 states in z(k)
     J = v.new_zeros(R)
@@ -401,6 +394,15 @@ def rollout(
         outside = (torch.stack(states[k_s + b :], dim=1).abs() - beta).clamp_min(0.0)
         J = J + mu * (outside**2).sum((1, 2))
     return J, torch.stack(inputs, dim=1), diverged
+
+
+def _start(phi: torch.Tensor, R: int) -> tuple[int, torch.Tensor | float, list[torch.Tensor]]:
+    """b, the divergence limit and the states x(−b) … x(0) of ``R`` rows (``states[k + b]`` = x(k)), from
+    one φ ``(L, n)`` (a float limit) or each row's own ``(R, L, n)`` (a ``(R, 1)`` limit)."""
+    if phi.ndim == 3:
+        return phi.shape[1] - 1, divergence_limit(phi).unsqueeze(-1), list(phi.flip(1).transpose(0, 1))
+    limit = float(divergence_limit(phi.unsqueeze(0)))
+    return phi.shape[0] - 1, limit, list(phi.flip(0).unsqueeze(1).expand(-1, R, -1))
 
 
 def _gradient(plant: Plant, u: torch.Tensor, phi: torch.Tensor, tau: np.ndarray) -> float:
@@ -465,14 +467,7 @@ def stabilised(
         return u.clone()
 
     R, N, _ = u.shape
-    if phi.ndim == 3:
-        b = phi.shape[1] - 1
-        limit = divergence_limit(phi).unsqueeze(-1)
-        states = list(phi.flip(1).transpose(0, 1))
-    else:
-        b = phi.shape[0] - 1
-        limit = float(divergence_limit(phi.unsqueeze(0)))
-        states = list(phi.flip(0).unsqueeze(1).expand(-1, R, -1))
+    b, limit, states = _start(phi, R)
     span = K.shape[1] // plant.n
     v = []
     with torch.no_grad():
