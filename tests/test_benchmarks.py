@@ -179,6 +179,33 @@ def test_paper_true_runs_the_papers_algorithm_beside_and_gives_its_column(tmp_pa
     assert table.paper_column({"J_star": 1.0}, three) == "1.200 (+20.0 %), 1/3"
 
 
+def test_settings_the_plant_s_data_refuse_are_a_row_of_the_table(tmp_path, capsys):
+    """algo.phase on a plant whose F(k) is constant: its training refuses once the samples show no
+    period. Each cell is a row: refused, no J, not settled, the error's line as its verdict; the suite
+    goes on. From a worker process (jobs ≥ 2) the error comes back pickled: a ConfigError whose key and
+    problem survive (it broke the process pool before)."""
+    import pickle
+
+    from dhp_torch.config import ConfigError
+
+    error = pickle.loads(pickle.dumps(ConfigError("algo.phase", "shows  no period")))
+    assert (type(error), error.key, str(error)) == (
+        ConfigError,
+        "algo.phase",
+        "config key 'algo.phase': shows no period",
+    )
+    args = ["plants=strong_bilinear_cubic", "seeds=2", "jobs=1", f"out={tmp_path}", "algo.phase=2",
+            "algo.uncertainty=none", "model.samples=2000", *TINY_ARGS]  # fmt: skip
+    assert main(args) == 0
+    cells = [json.loads(p.read_text()) for p in sorted(tmp_path.glob("*/strong_bilinear_cubic/seed*.json"))]
+    assert [c["status"] for c in cells] == ["refused", "refused"]
+    assert all(c["J"] is None and not c["settled"] and "'algo.phase'" in c["verdict"] for c in cells)
+    line = next(
+        ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("| strong_bilinear_cubic |")
+    )
+    assert "0/2 (refused)" in line and line.endswith("| miss |")
+
+
 @pytest.mark.parametrize(
     ("arg", "key"),
     [("half=train", "half"), ("plants=nope", "plants"), ("seeds=0", "seeds"), ("jobs=x", "jobs"),
