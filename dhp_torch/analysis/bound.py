@@ -188,6 +188,8 @@ def clairvoyant_bounds(
     objective evaluations is one batched rollout of all their starts. The LQR, its closed loops, the
     starts and the final evaluation of every history are batched too. Only the order of the
     floating-point operations in those batches differs from H separate calls."""
+    if len(phis) == 0:  # no history, no bound (as H separate calls would give)
+        return []
     return _bound(plant, delay, phis, horizon, restarts, iterations, seed)
 
 
