@@ -77,6 +77,49 @@ def test_a_run_without_a_mode_sizes_it_from_its_plants_samples(plant, settings, 
     assert isinstance(agent.model, ModelEnsemble) == (mode == "ensemble")
 
 
+def test_a_plan_with_the_spread_reports_a_period_of_f_in_the_samples_and_changes_nothing(caplog):
+    """Example 1's F(k) = cos k: the frequency fit of the sizing samples finds ω = 1, and one line names
+    algo.phase=1; the plan is still the spread. Input gain 1 + F(k) with i.i.d. F (a spread as large):
+    no period, no line. A run planned with certainty equivalence (Example 2), and recorded data, whose
+    transitions have no step k, do not look."""
+    import logging
+
+    from dhp_torch import linear_plant, make_plant
+
+    with caplog.at_level(logging.INFO, logger="dhp_torch.pipeline.settings"):
+        agent = DHP("example1", 2, seed=0, **SIZED)
+    record = agent.run_settings.data_metrics["uncertainty_sized"]
+    assert record["mode"] == "ensemble" and agent.cfg.algo.get("phase", 0) == 0
+    assert record["period"]["identifiable"] and record["period"]["omega"] == pytest.approx(1.0, abs=1e-6)
+    assert [r.getMessage().split(":")[0] for r in caplog.records if "algo.phase=1" in r.getMessage()] == [
+        "example1"
+    ]
+    caplog.clear()
+    gain = linear_plant(
+        A=[[0.9]],
+        Ad=[[0.1]],
+        B=[[1.0]],
+        H=[[1.0]],
+        E2=[[1.0]],
+        uncertainty={"kind": "random"},
+        x0=[1.0],
+        name="g",
+    )
+    with caplog.at_level(logging.INFO, logger="dhp_torch.pipeline.settings"):
+        record = DHP(gain, 2, seed=0, **SIZED).run_settings.data_metrics["uncertainty_sized"]
+    assert record["mode"] == "ensemble" and not record["period"]["identifiable"]
+    assert not any("algo.phase=1" in r.getMessage() for r in caplog.records)
+    assert "period" not in DHP("example2", 2, seed=0, **SIZED).run_settings.data_metrics["uncertainty_sized"]
+    # a recording of Example 1 plans with the spread too, but its transitions carry no step k
+    from dhp_torch.data import record_plant
+    from dhp_torch.dynamics.delays import ConstantDelay
+    from dhp_torch.plants import DataPlant
+
+    data = DataPlant(record_plant(make_plant("example1"), ConstantDelay(2), 200, 20, seed=0), x0=[1.0, -1.0])
+    record = DHP(data, 2, seed=0, **SIZED).run_settings.data_metrics["uncertainty_sized"]
+    assert record["mode"] == "ensemble" and "period" not in record
+
+
 def test_a_mode_the_user_gives_is_used_as_given():
     agent = DHP("example1", 2, seed=0, **SIZED, uncertainty="none")
     assert (

@@ -198,6 +198,27 @@ def sizing_samples(plant: Plant) -> tuple[torch.Tensor, ...]:
         return sample_transitions(plant, SIZING_SAMPLES, k_max, generator)
 
 
+def sampled_period(plant: Plant) -> dict | None:
+    """Whether F(k) of a plant of equations shows a period in its sizing samples (drawn with their steps
+    k in the present box, on the fixed stream of :func:`sizing_samples`): the record of the frequency
+    fit a phase-aware identification runs (``omega``, ``fit_gain``, ``gain_needed``, ``identifiable``),
+    or ``None`` where that fit is not registered. It changes no setting: a run that plans with the
+    spread reports it (:func:`~dhp_torch.pipeline.settings.sized_planning`)."""
+    from dhp_torch.dynamics.clock import OMEGA_FIT, OMEGA_FITS
+
+    if OMEGA_FIT not in OMEGA_FITS:
+        return None
+    with torch.random.fork_rng():  # as sizing_samples: the global stream is left untouched
+        torch.manual_seed(0)
+        generator = torch.Generator().manual_seed(0)
+        x, x_del, u, x_next, k = sample_transitions(
+            plant, SIZING_SAMPLES, IdentificationSettings().k_max, generator, steps=True
+        )
+    record = OMEGA_FITS.get(OMEGA_FIT).estimate(k, torch.cat((x, x_del, u), dim=-1), x_next)[1]
+    keep = ("omega", "fit_gain", "gain_needed", "identifiable")
+    return {key: record[key] for key in keep}
+
+
 def remember_fit(plant: Plant, transitions: tuple[torch.Tensor, ...], b: int) -> dict:
     """Fit the sizing model on ``transitions`` and keep it on the plant (``plant.sizing``): ``{"b",
     "linear": (A, Ad, B) or None, "settling", "peak_x", "peak_u", "error", "spread"}``: its LQR's path

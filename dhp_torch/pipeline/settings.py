@@ -11,6 +11,7 @@ its key (:class:`ConfigError`).
 from __future__ import annotations
 
 import difflib
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -29,7 +30,7 @@ from dhp_torch.config.settings.trainer import TrainerSettings
 from dhp_torch.config.settings.verify import VerifySettings
 from dhp_torch.config.values import boolean
 from dhp_torch.dynamics.builders import config_file, delay_config, plant_config
-from dhp_torch.dynamics.operating_box import fitted
+from dhp_torch.dynamics.operating_box import fitted, sampled_period
 from dhp_torch.dynamics.spread import sized_relaxation, sized_uncertainty
 from dhp_torch.dynamics.state import check_window
 from dhp_torch.models.delay_estimate import prepare_recorded
@@ -37,6 +38,8 @@ from dhp_torch.models.parts import LINEAR_PARTS, parts_name
 from dhp_torch.pipeline.source import Source
 from dhp_torch.plants import Plant
 from dhp_torch.variants.terminal import DualModeSettings, check_dual_mode
+
+log = logging.getLogger(__name__)
 
 GROUPS = ("algo", "model", "trainer", "verify")
 """The config groups whose keys an agent takes as settings (``trainer.*``, ``model.*``, ``algo.*``)."""
@@ -152,6 +155,8 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
             )
         except ConfigError as exc:
             planned = {**planned, "mode": "none", "why": str(exc)}
+    if planned is not None and planned["mode"] == "ensemble" and not algo_cfg.get("phase"):
+        planned = with_period(planned, plant)
     if planned is not None:
         algo_cfg["uncertainty"] = planned["mode"]
         OmegaConf.update(cfg, "algo.uncertainty", planned["mode"])  # the run's config: the mode it ran
@@ -205,6 +210,29 @@ def sized_planning(sizes: bool, plant: Plant, b: int) -> dict:
     with a ``model.checkpoint``: ``none``, Algorithm 1's certainty equivalence (the checkpoint's nominal)."""
     record = fitted(plant, b)
     return sized_uncertainty(None if record is None else record.get("spread"), sizes)
+
+
+PERIOD_HINT = (
+    "%s: F(k) in the samples has a period (ω = %.4f; the clock explains %.0f %% of the phase-blind "
+    "residual): algo.phase=1 algo.uncertainty=none reads the clock of k instead of planning with the "
+    "spread (the controller then needs k at run time); on the plant suite's gain_zero_three_cos it came "
+    "0.6 %% above J*, this plan 6.8 %% (docs/research/plant_suite_candidates.md)"
+)
+
+
+def with_period(planned: dict, plant: Plant) -> dict:
+    """A plan with the spread, and whether F(k) of the plant's samples has a period
+    (:func:`~dhp_torch.dynamics.operating_box.sampled_period`, recorded as ``period``): where it has one,
+    one line says so and names the phase-aware setting. Nothing is changed; a recording, whose
+    transitions carry no step k, is left as it is."""
+    if getattr(plant, "recording", None) is not None:
+        return planned
+    period = sampled_period(plant)
+    if period is None:
+        return planned
+    if period["identifiable"]:
+        log.info(PERIOD_HINT, plant.name, period["omega"], 100 * period["fit_gain"])
+    return {**planned, "period": period}
 
 
 def eval_figures(cfg: DictConfig) -> bool:
