@@ -47,6 +47,7 @@ from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.core.constants import DTYPE
 from dhp_torch.core.metrics import settling_time
 from dhp_torch.data.recording import Transitions
+from dhp_torch.dynamics.clock import OMEGA_FIT, OMEGA_FITS
 from dhp_torch.dynamics.spread import relative_spread
 from dhp_torch.models.identification import IdentificationSettings, sample_transitions
 from dhp_torch.plants import DataPlant, Plant
@@ -188,32 +189,27 @@ def sized_plant(plant: Plant, b: int, size: bool = True) -> Plant:
     return plant
 
 
-def sizing_samples(plant: Plant) -> tuple[torch.Tensor, ...]:
+def sizing_samples(plant: Plant, steps: bool = False) -> tuple[torch.Tensor, ...]:
     """The transitions (x, x_del, u, x_next) the sizing model of a plant of equations is fitted on:
-    :data:`SIZING_SAMPLES` drawn in its present box as the identification draws them, on a fixed stream."""
+    :data:`SIZING_SAMPLES` drawn in its present box as the identification draws them, on a fixed stream
+    (and their steps k, with ``steps``: the same draws)."""
     with torch.random.fork_rng():  # an i.i.d. F(k) may draw from the global stream: leave it untouched
         torch.manual_seed(0)
         generator = torch.Generator().manual_seed(0)
         k_max = IdentificationSettings().k_max
-        return sample_transitions(plant, SIZING_SAMPLES, k_max, generator)
+        return sample_transitions(plant, SIZING_SAMPLES, k_max, generator, steps)
 
 
 def sampled_period(plant: Plant) -> dict | None:
-    """Whether F(k) of a plant of equations shows a period in its sizing samples (drawn with their steps
-    k in the present box, on the fixed stream of :func:`sizing_samples`): the record of the frequency
-    fit a phase-aware identification runs (``omega``, ``fit_gain``, ``gain_needed``, ``identifiable``),
-    or ``None`` where that fit is not registered. It changes no setting: a run that plans with the
-    spread reports it (:func:`~dhp_torch.pipeline.settings.sized_planning`)."""
-    from dhp_torch.dynamics.clock import OMEGA_FIT, OMEGA_FITS
-
+    """Whether F(k) of a plant of equations shows a period in its sizing samples (with their steps k,
+    :func:`sizing_samples`): the record of the frequency fit a phase-aware identification runs
+    (``omega``, ``fit_gain``, ``gain_needed``, ``identifiable``), or ``None`` where that fit is not
+    registered (the research members register when :mod:`dhp_torch.variants` is imported). It changes
+    no setting: a run that plans with the spread reports it
+    (:func:`~dhp_torch.pipeline.settings.with_period`)."""
     if OMEGA_FIT not in OMEGA_FITS:
         return None
-    with torch.random.fork_rng():  # as sizing_samples: the global stream is left untouched
-        torch.manual_seed(0)
-        generator = torch.Generator().manual_seed(0)
-        x, x_del, u, x_next, k = sample_transitions(
-            plant, SIZING_SAMPLES, IdentificationSettings().k_max, generator, steps=True
-        )
+    x, x_del, u, x_next, k = sizing_samples(plant, steps=True)
     record = OMEGA_FITS.get(OMEGA_FIT).estimate(k, torch.cat((x, x_del, u), dim=-1), x_next)[1]
     keep = ("omega", "fit_gain", "gain_needed", "identifiable")
     return {key: record[key] for key in keep}
