@@ -119,21 +119,32 @@ def state_only_env(plant: Plant, delay: int | dict):
 
 
 def run_cell(b: Benchmark, seed: int, algo: str | None, settings: dict) -> dict:
-    """Train and evaluate one (plant, seed, settings) cell; its record (J, t_s, status, seconds)."""
+    """Train and evaluate one (plant, seed, settings) cell; its record (J, t_s, status, seconds).
+
+    Settings the plant's own data refuse once the training has started (``algo.phase`` where the
+    samples show no period) make a record too: no controller (J ``None``, not settled), status
+    ``refused`` and the error's line as its verdict."""
     start = time.perf_counter()
     agent = build_agent(b, seed, algo, settings)
+    cell = {"plant": b.name, "seed": seed, "algo": algo, "settings": settings}
     try:
         agent.learn()
-    except ConfigError as exc:  # settings this plant's data refuse (e.g. algo.phase without a period)
-        return refused(b, seed, algo, settings, exc, time.perf_counter() - start)
+    except ConfigError as exc:
+        return {
+            **cell,
+            **dict.fromkeys(("J", "settling_time", "horizon", "evaluated_on")),
+            "settled": False,
+            "diverged": False,
+            "status": "refused",
+            "verdict": str(exc),
+            "iterations": 0,
+            "train_seconds": time.perf_counter() - start,
+        }
     seconds = time.perf_counter() - start
     metrics, _ = agent.evaluate(unverified=True)  # a failed training is a row of the table, with its verdict
     training = agent.training or {}
     return {
-        "plant": b.name,
-        "seed": seed,
-        "algo": algo,
-        "settings": settings,
+        **cell,
         "J": metrics["cost"],
         "settling_time": metrics["settling_time"],
         "settled": bool(metrics["settled"]),
@@ -143,29 +154,6 @@ def run_cell(b: Benchmark, seed: int, algo: str | None, settings: dict) -> dict:
         "status": training.get("status"),
         "verdict": training.get("verdict"),
         "iterations": training.get("iterations"),
-        "train_seconds": seconds,
-    }
-
-
-def refused(
-    b: Benchmark, seed: int, algo: str | None, settings: dict, exc: ConfigError, seconds: float
-) -> dict:
-    """The record of a cell whose training refused its settings once it saw the plant's data: no
-    controller (J ``None``, not settled), status ``refused`` and the error's line as its verdict."""
-    return {
-        "plant": b.name,
-        "seed": seed,
-        "algo": algo,
-        "settings": settings,
-        "J": None,
-        "settling_time": None,
-        "settled": False,
-        "diverged": False,
-        "horizon": None,
-        "evaluated_on": None,
-        "status": "refused",
-        "verdict": str(exc),
-        "iterations": 0,
         "train_seconds": seconds,
     }
 
