@@ -32,7 +32,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from dhp_torch.algorithms.base import Controller
-from dhp_torch.config import ConfigError, check_run_data, integer, moved_targets
+from dhp_torch.config import ConfigError, check_run_data, moved_targets
 from dhp_torch.config.settings.sizing import DEFAULT as DEFAULT_SIZING
 from dhp_torch.core.artifacts import RunLock, read_json
 from dhp_torch.core.provenance import stamp
@@ -44,7 +44,7 @@ from dhp_torch.pipeline.evaluate import (
     Evaluation,
     evaluate_env,
     evaluate_trained,
-    per_member,
+    policy_action,
     policy_inputs,
     require_trained,
     usable,
@@ -241,7 +241,7 @@ class ADPAgent(ControllerTools):
             print(note, file=sys.stderr)
 
     def predict(
-        self, x: Any, x_del: Any = None, k: int = 0, tau: int | None = None, unverified: bool = False
+        self, x: Any, x_del: Any = None, k: int | None = None, tau: Any = None, unverified: bool = False
     ) -> np.ndarray:
         """u(k) = û of eq. (27) for one state or a batch, as a float64 array.
 
@@ -252,8 +252,8 @@ class ADPAgent(ControllerTools):
             x(k−τ(k)), or [x(k), x(k−τ(k))] ``(2n,)`` alone (the ``current`` env's observation). The
             window view: z(k) = [x(k), …, x(k−b)] ``(b+1, n)`` newest first or flattened (the ``window``
             env's observation), or a batch; ``action_delayed``: x(k−τ(k)) as ``x_del`` or appended.
-            The step k: a phase-aware controller (``algo.phase``) reads its clock, a controller
-            scheduled on the delay (``algo.action.per_delay``) needs τ(k); others ignore them.
+            The plant's step k (0 at φ's end): needed by a phase-aware controller (``algo.phase``, the
+            default where F(k) has a period); τ(k): by ``algo.action.per_delay``; others ignore them.
         unverified
             Use a controller that never passed the verification (refused without: :func:`usable`).
 
@@ -265,7 +265,7 @@ class ADPAgent(ControllerTools):
         require_trained(self.training, "predict")
         window, x_del, single = policy_inputs(x, x_del, self.plant.n, self.view, self.members)
         usable(self.training, "predict", unverified, self._told)
-        return per_member(_act(self.controller, k, x_del, window, tau), self.members, single)
+        return policy_action(self.controller, self.view.phase, (self.members, single), k, x_del, window, tau)
 
     def evaluate(
         self, delay: Any = None, out_dir: str | Path | None = None, unverified: bool = False, **options: Any
@@ -340,23 +340,6 @@ class ADPAgent(ControllerTools):
         status = "not trained" if self.training is None else self.training.get("status")
         where = f"plant={self.plant.name!r}, delay={self.delay.label()!r}, seed={self.seed}"
         return f"{type(self).__name__}({where}, state={self.view.kind!r}, members={self.members}: {status})"
-
-
-def _act(controller, k: Any, x_del: Any, window: Any, tau: Any) -> np.ndarray:
-    """u(k) of :meth:`ADPAgent.predict`, k checked; τ(k) checked and given to a controller scheduled on
-    the delay (an integer ≥ 0, required), ignored by any other."""
-    given = {}
-    if getattr(controller, "reads_delay", False):
-        if tau is None:
-            problem = "this controller is scheduled on the delay (algo.action.per_delay): give τ(k)"
-            raise ConfigError("tau", problem)
-        given = {"tau": integer(tau, "tau", minimum=0)}
-    return controller(_step(k), x_del, window, **given).numpy()
-
-
-def _step(k: Any) -> int:
-    """The step k of :meth:`ADPAgent.predict`, checked (an integer ≥ 0)."""
-    return integer(k, "k", minimum=0)
 
 
 class DHP(ADPAgent):
@@ -488,6 +471,7 @@ def _precheck(agent: ADPAgent, folder: RunFolder) -> None:
     show no period, :func:`~dhp_torch.models.identification.check_period`)."""
     rs = agent.run_settings
     sampled = not isinstance(agent.plant, DataPlant)  # recorded data carry no step k (refused later)
-    if not rs.checkpoint and sampled and folder.state is None and not folder.finished:
+    clocked = (rs.data_metrics.get("uncertainty_sized") or {}).get("phase")  # sized: checked already
+    if not rs.checkpoint and sampled and folder.state is None and not folder.finished and not clocked:
         omega = agent.trainer.algo.omega
         agent.view.columns.precheck(agent.plant, agent.trainer.gens, rs.identification, omega)

@@ -171,11 +171,19 @@ def test_per_delay_round_trips_and_a_damaged_spec_is_refused(tmp_path):
     ("overrides", "key", "problem"),
     [
         (["algo=hdp_window", "+algo.critic.per_delay=true"], "algo.critic.per_delay", "is for DHP"),
-        (["algo=dhp", "algo.critic.per_delay=true"], "algo.critic.per_delay", "needs .linear=true"),
+        (
+            ["algo=dhp", "algo.critic.per_delay=true", "++algo.phase=0"],
+            "algo.critic.per_delay",
+            "needs .linear=true",
+        ),
         (["algo=dhp_window", "algo.critic.per_delay=maybe"], "algo.critic.per_delay", "true or false"),
         (["algo=dhp", "algo.action_delayed=true"], "algo.action_delayed", "is for algo.state=window"),
         (["algo=dhp_window", "algo.action_delayed=maybe"], "algo.action_delayed", "true or false"),
-        (["algo=dhp_window", "algo.action.per_delay=true"], "algo.action.per_delay", "needs .linear=true"),
+        (
+            ["algo=dhp_window", "algo.action.per_delay=true", "++algo.phase=0"],
+            "algo.action.per_delay",
+            "needs .linear=true",
+        ),
         (["algo=dhp_window", "algo.action.per_delay=maybe"], "algo.action.per_delay", "true or false"),
         (["algo=hdp_window", "+algo.action.per_delay=true"], "algo.action.per_delay", "is for DHP"),
     ],

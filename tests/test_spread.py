@@ -6,10 +6,12 @@ import json
 import math
 import sys
 
+import numpy as np
 import pytest
 import torch
 
 from dhp_torch import DHP, load
+from dhp_torch.config import ConfigError
 from dhp_torch.dynamics.spread import SPREAD_THRESHOLD, degree_for, relative_spread, sized_uncertainty
 from dhp_torch.models.ensemble import ModelEnsemble
 from tests import apps
@@ -77,23 +79,39 @@ def test_a_run_without_a_mode_sizes_it_from_its_plants_samples(plant, settings, 
     assert isinstance(agent.model, ModelEnsemble) == (mode == "ensemble")
 
 
-def test_a_plan_with_the_spread_reports_a_period_of_f_in_the_samples_and_changes_nothing(caplog):
-    """Example 1's F(k) = cos k: the frequency fit of the sizing samples finds ω = 1, and one line names
-    algo.phase=1; the plan is still the spread. Input gain 1 + F(k) with i.i.d. F (a spread as large):
-    no period, no line. A run planned with certainty equivalence (Example 2), and recorded data, whose
-    transitions have no step k, do not look."""
+def test_a_plan_with_the_spread_reads_the_clock_where_every_sample_shows_a_period(caplog):
+    """Example 1's F(k) = cos k: the frequency fit of the sizing samples finds ω = 1, and with 2 000
+    identification samples each member's fit finds it too: the run reads the clock (algo.phase=2,
+    certainty equivalence, β = 1) and one line says so. With 100 samples a member's fit finds no period:
+    the run keeps the spread and says why. Input gain 1 + F(k) with i.i.d. F (a spread as large): no
+    period, the spread. A run planned with certainty equivalence (Example 2), one that gives
+    algo.phase=0, and recorded data, whose transitions have no step k, do not look."""
     import logging
 
     from dhp_torch import linear_plant, make_plant
 
     with caplog.at_level(logging.INFO, logger="dhp_torch.pipeline.settings"):
-        agent = DHP("example1", 2, seed=0, **SIZED)
+        agent = DHP("example1", 2, seed=0, **{**SIZED, "samples": 2000})
     record = agent.run_settings.data_metrics["uncertainty_sized"]
-    assert record["mode"] == "ensemble" and agent.cfg.algo.get("phase", 0) == 0
+    assert record["mode"] == "none" and record["phase"] == 2 and record["spread_mode"] == "ensemble"
+    assert (
+        agent.algorithm.view.phase == 2 and agent.cfg.algo.phase == 2 and agent.cfg.algo.uncertainty == "none"
+    )
+    assert agent.algorithm.planning.mode == "none" and agent.run_settings.trainer.relaxation == 1.0
     assert record["period"]["identifiable"] and record["period"]["omega"] == pytest.approx(1.0, abs=1e-6)
-    assert [r.getMessage().split(":")[0] for r in caplog.records if "algo.phase=1" in r.getMessage()] == [
-        "example1"
-    ]
+    lines = [r.getMessage() for r in caplog.records if "has a period" in r.getMessage()]
+    assert len(lines) == 1 and "reads the clock of k (algo.phase=2" in lines[0]
+    few = DHP("example1", 2, seed=0, **SIZED)  # 100 samples: a member's fit finds a spurious peak
+    record = few.run_settings.data_metrics["uncertainty_sized"]
+    assert (
+        record["mode"] == "ensemble"
+        and record["period"]["identifiable"]
+        and "no period" in record["phase_why"]
+    )
+    assert few.algorithm.view.phase == 0 and few.run_settings.trainer.relaxation == 0.5
+    told = DHP("example1", 2, seed=0, **{**SIZED, "samples": 2000, "algo.phase": 0})
+    record = told.run_settings.data_metrics["uncertainty_sized"]
+    assert record["mode"] == "ensemble" and "period" not in record and told.algorithm.view.phase == 0
     caplog.clear()
     gain = linear_plant(
         A=[[0.9]],
@@ -108,7 +126,7 @@ def test_a_plan_with_the_spread_reports_a_period_of_f_in_the_samples_and_changes
     with caplog.at_level(logging.INFO, logger="dhp_torch.pipeline.settings"):
         record = DHP(gain, 2, seed=0, **SIZED).run_settings.data_metrics["uncertainty_sized"]
     assert record["mode"] == "ensemble" and not record["period"]["identifiable"]
-    assert not any("algo.phase=1" in r.getMessage() for r in caplog.records)
+    assert not any("has a period" in r.getMessage() for r in caplog.records)
     assert "period" not in DHP("example2", 2, seed=0, **SIZED).run_settings.data_metrics["uncertainty_sized"]
     # a recording of Example 1 plans with the spread too, but its transitions carry no step k
     from dhp_torch.data import record_plant
@@ -118,6 +136,25 @@ def test_a_plan_with_the_spread_reports_a_period_of_f_in_the_samples_and_changes
     data = DataPlant(record_plant(make_plant("example1"), ConstantDelay(2), 200, 20, seed=0), x0=[1.0, -1.0])
     record = DHP(data, 2, seed=0, **SIZED).run_settings.data_metrics["uncertainty_sized"]
     assert record["mode"] == "ensemble" and "period" not in record
+
+
+def test_a_controller_that_reads_the_clock_needs_the_step_k(tmp_path):
+    """The sized clock's controller depends on the plant's step k: predict without k is refused in one
+    line naming k, and u(k) changes with k at the same state; a loaded run is the same controller. The
+    spread's controller ignores k."""
+    agent = DHP("example1", 2, seed=0, **{**SIZED, "samples": 2000}).learn()
+    x = np.array([[0.5, -0.3], [1.0, 0.2]])
+    with pytest.raises(ConfigError) as info:
+        agent.predict(x, x, unverified=True)
+    assert info.value.key == "k" and "algo.phase=2" in str(info.value)
+    u0, u3 = agent.predict(x, x, k=0, unverified=True), agent.predict(x, x, k=3, unverified=True)
+    assert np.abs(u0 - u3).max() > 1e-3
+    again = load(agent.save(tmp_path / "run"))
+    np.testing.assert_array_equal(again.predict(x, x, k=3, unverified=True), u3)
+    blind = DHP("example1", 2, seed=0, **SIZED).learn()  # the spread (its members' samples: no period)
+    assert blind.predict(x, x, unverified=True) == pytest.approx(
+        blind.predict(x, x, k=3, unverified=True), abs=0
+    )
 
 
 def test_a_mode_the_user_gives_is_used_as_given():

@@ -123,8 +123,9 @@ class ADPAlgorithm(ABC):
         The window view's action also reads x(k−τ(k)) (:mod:`dhp_torch.dynamics.state`): it knows the delay at
         run time, and eq. (28) is then solved at each state's own τ(k), also beside a per-delay critic.
     phase, omega
-        A phase-aware run's harmonics and its clock's ω (``None``: learnt, then :meth:`bind_clock`):
-        its windows are clocked, U(k) is taken on their state part (:mod:`dhp_torch.variants.phase`).
+        A phase-aware run's harmonics (``None``: none, or sized by the pipeline) and its clock's ω
+        (``None``: learnt, then :meth:`bind_clock`): its windows are clocked, U(k) is taken on their
+        state part (:mod:`dhp_torch.variants.phase`).
 
     Required
     --------
@@ -159,7 +160,7 @@ class ADPAlgorithm(ABC):
         draw_seed: int = 0,
         models: int = 5,
         action_delayed: bool = False,
-        phase: int = 0,
+        phase: int | None = None,
         omega: float | None = None,
     ) -> None:
         self.planning = PlanningUncertainty(
@@ -168,7 +169,7 @@ class ADPAlgorithm(ABC):
         self.Q, self.R, self.gamma2 = plant.Q, plant.R, plant.gamma2
         self.R_inv = torch.linalg.inv(plant.R)
         self.box_u, self.m = plant.box_u, plant.m
-        self.view = build_state(state, plant.n, delay.bound, window, action_delayed, phase)
+        self.view = build_state(state, plant.n, delay.bound, window, action_delayed, phase or 0)
         self.omega = given_omega(omega, self.view.phase)  # algo.omega, or None: the model learns it
         self.stage_cost = stage_cost(plant, self.view, self.planning)  # U(k) of eq. (2)
         self.derivative = one_of(derivative, "algo.derivative", ("partial", "total"))

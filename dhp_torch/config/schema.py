@@ -144,8 +144,11 @@ class AlgoConfig:
     )
     draw_seed: int = key(0, "seed of the Monte Carlo draws of F (diagonal, ball)", research=True)
     models: int = key(5, "ensemble: members of the probabilistic model ensemble", research=True)
-    phase: int = key(
-        0, "≥ 1: phase-aware, networks read the clock [cos ωk, sin ωk] up to this harmonic", research=True
+    phase: Any = key(
+        None,
+        "≥ 1: phase-aware, networks read the clock [cos ωk, sin ωk] up to this harmonic; 0: no clock; "
+        "null (sized): 2 where the run plans with the spread and the samples show a period of F(k)",
+        research=True,
     )
     omega: Any = key(None, "the clock's ω; null = learnt from the identification samples", research=True)
     critic: CriticConfig = group(CriticConfig, "the critic network")

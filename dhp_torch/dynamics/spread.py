@@ -27,6 +27,13 @@ plant suite, seed 0 of ``gain_zero_three_cos`` (development half) and seed 0 of 
 between two values from one iteration to the next. (Both histories were read to find the cause, so
 the held-out plant's later 3/3 is not an independent judgment; β and where it applies were chosen on
 the development half's numbers.) The fixed points of the relaxed iteration are those of the plain one.
+
+A run the rule sends to the spread whose samples also show a period of F(k) in the step k (the
+frequency fit of the phase-aware identification, run on the same sizing samples:
+:func:`~dhp_torch.dynamics.operating_box.sampled_period`) reads the clock instead (``algo.phase:
+null`` becomes :data:`SIZED_PHASE`, with certainty equivalence and β = 1): what the spread was, a
+periodic F(k), the model, critic and action then see. The controller reads [cos ωk, sin ωk] of the
+absolute step k, which it needs at run time.
 """
 
 from __future__ import annotations
@@ -46,6 +53,12 @@ SPREAD_RELAXATION = 0.5
 ``gain_zero_three_cos`` converges on 3/3 seeds (1/3 stopped at i_max with β = 1) at a median J of
 3.905 (4.099 with β = 1), ``gain_zero_scalar_unstable`` is unchanged; more LM iterations per fit
 instead (``trainer.fit_iterations=40``) left 2/3 of ``gain_zero_three_cos`` at i_max."""
+SIZED_PHASE = 2
+"""``algo.phase`` of a run sent to the spread whose samples show a period. Chosen on the development
+half (phase-aware, certainty equivalence, β = 1, against the spread): ``gain_zero_three_cos`` 3.905
+→ 3.698 (+6.8 % → +1.1 % of J*, 3/3 converged), ``gain_zero_scalar_unstable`` 1.726 → 1.690 (2/3 →
+3/3 converged); one harmonic gave 3.681 and 1.689 there, but two is what was run on every plant of
+both halves."""
 FIT_SHARE = 0.75
 """The share of the transitions the polynomial is fitted on; ρ is measured on the rest."""
 SAMPLES_PER_FEATURE = 10

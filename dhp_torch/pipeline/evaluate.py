@@ -19,7 +19,9 @@ import numpy as np
 import torch
 
 from dhp_torch.algorithms.base import Controller, as_controller
+from dhp_torch.config.values import integer
 from dhp_torch.core.artifacts import write_json
+from dhp_torch.core.errors import ConfigError
 from dhp_torch.core.verdict import require_verified
 from dhp_torch.dynamics.delays import DelaySchedule
 from dhp_torch.dynamics.simulate import Trajectory, simulate
@@ -208,6 +210,35 @@ def usable(training: dict | None, what: str, unverified: bool, told: set[str]) -
     if note and note not in told:
         told.add(note)
         print(note, file=sys.stderr)
+
+
+def policy_action(
+    controller, phase: int, shape: tuple[int, bool], k: Any, x_del: Any, window: Any, tau: Any
+) -> np.ndarray:
+    """u(k) of :meth:`~dhp_torch.api.ADPAgent.predict` at the step k (:func:`policy_step`), shaped by
+    :func:`per_member` (``shape``: the members, one state or a batch); τ(k) checked and given to a
+    controller scheduled on the delay (an integer ≥ 0, required), ignored by any other."""
+    given = {}
+    if getattr(controller, "reads_delay", False):
+        if tau is None:
+            problem = "this controller is scheduled on the delay (algo.action.per_delay): give τ(k)"
+            raise ConfigError("tau", problem)
+        given = {"tau": integer(tau, "tau", minimum=0)}
+    return per_member(controller(policy_step(k, phase), x_del, window, **given).numpy(), *shape)
+
+
+def policy_step(k: Any, phase: int) -> int:
+    """The step k of :meth:`~dhp_torch.api.ADPAgent.predict`, checked (an integer ≥ 0): required where
+    the controller reads the clock of k (``phase`` ≥ 1), else 0 when not given (it ignores k)."""
+    if k is None:
+        if phase:
+            problem = (
+                f"this controller reads the clock of the step k (algo.phase={phase}, F(k) periodic in k): "
+                "give k, an integer ≥ 0, the plant's step of x(k)"
+            )
+            raise ConfigError("k", problem)
+        return 0
+    return integer(k, "k", minimum=0)
 
 
 def policy_inputs(x: Any, x_del: Any, n: int, view, members: int) -> tuple[torch.Tensor, torch.Tensor, bool]:

@@ -31,9 +31,10 @@ from dhp_torch.config.settings.verify import VerifySettings
 from dhp_torch.config.values import boolean
 from dhp_torch.dynamics.builders import config_file, delay_config, plant_config
 from dhp_torch.dynamics.operating_box import fitted, sampled_period
-from dhp_torch.dynamics.spread import sized_relaxation, sized_uncertainty
+from dhp_torch.dynamics.spread import SIZED_PHASE, sized_relaxation, sized_uncertainty
 from dhp_torch.dynamics.state import check_window
 from dhp_torch.models.delay_estimate import prepare_recorded
+from dhp_torch.models.identification import check_period
 from dhp_torch.models.parts import LINEAR_PARTS, parts_name
 from dhp_torch.pipeline.source import Source
 from dhp_torch.plants import Plant
@@ -140,6 +141,13 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
             "seed", f"must be ≤ {SEED_MAX - E + 1} with ensemble={E} (member j has seed + j ≤ {SEED_MAX})"
         )
     algo_cfg = {k: v for k, v in cfg.algo.items() if k not in ("critic", "action", "start")}
+    raw = (cfg.get("eval") or {}).get("dual_mode")
+    raw = OmegaConf.to_container(raw, resolve=True) if isinstance(raw, DictConfig) else raw
+    dual = DualModeSettings.from_config(raw, "eval.dual_mode")
+    reads_delay = LINEAR_PARTS.get(parts_name(bool((cfg.algo.get("action") or {}).get("per_delay"))))
+    reads_delay = reads_delay.reads_delay
+    if algo_cfg.get("phase", 0) is None:  # algo.phase: null is not given: sized below, else 0
+        del algo_cfg["phase"]
     sized = "uncertainty" in algo_cfg and algo_cfg["uncertainty"] is None  # not given: from the data
     planned = (
         sized_planning(sizes_config(cfg) and not checkpoint, plant, source.delay.bound) if sized else None
@@ -155,8 +163,14 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
             )
         except ConfigError as exc:
             planned = {**planned, "mode": "none", "why": str(exc)}
-    if planned is not None and planned["mode"] == "ensemble" and not algo_cfg.get("phase"):
-        planned = with_period(planned, plant)
+    if planned is not None and planned["mode"] == "ensemble" and "phase" not in algo_cfg:
+        members = [torch.Generator().manual_seed(seed + j) for j in range(E)]  # as generators() makes
+        start, dual_mode = cfg.algo.get("start", "zero"), (dual, reads_delay)
+        plan = (planned, plant, algo_cfg, source, start, dual_mode, members, identification)
+        planned, clocked = with_period(*plan)
+        if clocked is not None:
+            algorithm, algo_cfg["phase"] = clocked, planned["phase"]
+            OmegaConf.update(cfg, "algo.phase", planned["phase"], force_add=True)  # the phase it ran
     if planned is not None:
         algo_cfg["uncertainty"] = planned["mode"]
         OmegaConf.update(cfg, "algo.uncertainty", planned["mode"])  # the run's config: the mode it ran
@@ -164,14 +178,8 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
     if algorithm is None:
         algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant, delay=source.delay)
     check_window(algorithm.view, source.eval_delay, "eval.delay")
-    raw = (cfg.get("eval") or {}).get("dual_mode")
-    raw = OmegaConf.to_container(raw, resolve=True) if isinstance(raw, DictConfig) else raw
-    dual = DualModeSettings.from_config(raw, "eval.dual_mode")
     if dual is not None:
-        parts = LINEAR_PARTS.get(parts_name(bool((cfg.algo.get("action") or {}).get("per_delay"))))
-        check_dual_mode(
-            source.eval_delay, algorithm.view.phase, parts.reads_delay, "eval.delay", "eval.dual_mode"
-        )
+        check_dual_mode(source.eval_delay, algorithm.view.phase, reads_delay, "eval.delay", "eval.dual_mode")
     figures = eval_figures(cfg)
     trainer = TrainerSettings.from_config(cfg.trainer)
     if trainer.relaxation is None:  # sized with the planning mode; a β ≠ 1 is recorded as it ran
@@ -212,27 +220,57 @@ def sized_planning(sizes: bool, plant: Plant, b: int) -> dict:
     return sized_uncertainty(None if record is None else record.get("spread"), sizes)
 
 
-PERIOD_HINT = (
+PERIOD_CLOCK = (
     "%s: F(k) in the samples has a period (ω = %.4f; the clock explains %.0f %% of the phase-blind "
-    "residual): algo.phase=1 algo.uncertainty=none reads the clock of k instead of planning with the "
-    "spread (the controller then needs k at run time); on the plant suite's gain_zero_three_cos it came "
-    "0.6 %% above J*, this plan 6.8 %% (docs/research/plant_suite_candidates.md)"
+    "residual): the controller reads the clock of k (algo.phase=%d, certainty equivalence) instead of "
+    "planning with the spread, and needs k at run time (predict(…, k=k)); algo.phase=0 plans with the "
+    "spread"
 )
+PERIOD_KEPT = "%s: F(k) in the samples has a period (ω = %.4f), but %s: planning with the spread"
 
 
-def with_period(planned: dict, plant: Plant) -> dict:
+def with_period(
+    planned: dict,
+    plant: Plant,
+    algo_cfg: dict,
+    source: Source,
+    start: str,
+    dual_mode: tuple[DualModeSettings | None, bool],
+    generators: list[torch.Generator],
+    identification: IdentificationSettings,
+) -> tuple[dict, ADPAlgorithm | None]:
     """A plan with the spread, and whether F(k) of the plant's samples has a period
-    (:func:`~dhp_torch.dynamics.operating_box.sampled_period`, recorded as ``period``): where it has one,
-    one line says so and names the phase-aware setting. Nothing is changed; a recording, whose
-    transitions carry no step k, is left as it is."""
+    (:func:`~dhp_torch.dynamics.operating_box.sampled_period`, recorded as ``period``). Where it has
+    one, and every member's identification samples show it too (:func:`check_period`, the check a
+    phase-aware run makes before it writes a file, so that the default never refuses), the plan
+    becomes the clock (:data:`~dhp_torch.dynamics.spread.SIZED_PHASE`, certainty equivalence; the
+    plan's ``phase``), with its algorithm, and one line says so. A run whose other settings cannot
+    read the clock (an LQR start, a look-ahead costate, ``eval.dual_mode``) or whose members' samples
+    show no period keeps
+    the spread and says why (``phase_why``). A recording, whose transitions carry no step k, is left as
+    it is."""
     if getattr(plant, "recording", None) is not None:
-        return planned
+        return planned, None
     period = sampled_period(plant)
     if period is None:
-        return planned
-    if period["identifiable"]:
-        log.info(PERIOD_HINT, plant.name, period["omega"], 100 * period["fit_gain"])
-    return {**planned, "period": period}
+        return planned, None
+    planned = {**planned, "period": period}
+    if not period["identifiable"]:
+        return planned, None
+    try:
+        if start != "zero":
+            raise ConfigError("algo.start", f"{start} is not a start of a phase-aware run")
+        if dual_mode[0] is not None:  # the local law's model reads no clock
+            check_dual_mode(source.eval_delay, SIZED_PHASE, dual_mode[1], "eval.delay", "eval.dual_mode")
+        clocked = {**algo_cfg, "uncertainty": "none", "phase": SIZED_PHASE}
+        algorithm = instantiate_checked(OmegaConf.create(clocked), "algo", plant=plant, delay=source.delay)
+        if algorithm.omega is None:  # learnt from each member's samples
+            check_period(plant, generators, identification)
+    except ConfigError as exc:
+        log.info(PERIOD_KEPT, plant.name, period["omega"], exc)
+        return {**planned, "phase_why": str(exc)}, None
+    log.info(PERIOD_CLOCK, plant.name, period["omega"], 100 * period["fit_gain"], SIZED_PHASE)
+    return {**planned, "mode": "none", "phase": SIZED_PHASE, "spread_mode": "ensemble"}, algorithm
 
 
 def eval_figures(cfg: DictConfig) -> bool:
