@@ -149,6 +149,9 @@ def test_a_controller_that_reads_the_clock_needs_the_step_k(tmp_path):
     assert info.value.key == "k" and "algo.phase=2" in str(info.value)
     u0, u3 = agent.predict(x, x, k=0, unverified=True), agent.predict(x, x, k=3, unverified=True)
     assert np.abs(u0 - u3).max() > 1e-3
+    with pytest.raises(ConfigError) as info:  # its loop varies with k: no time-invariant linearisation
+        agent.linearize()
+    assert info.value.key == "algo.phase"
     again = load(agent.save(tmp_path / "run"))
     np.testing.assert_array_equal(again.predict(x, x, k=3, unverified=True), u3)
     blind = DHP("example1", 2, seed=0, **SIZED).learn()  # the spread (its members' samples: no period)

@@ -274,6 +274,12 @@ def agent_closed_loop(
     on = one_of(on, "on", LINEARIZE_ON)
     loop = one_of(loop, "loop", ("closed", "open"))
     plant, view, E = agent.plant, agent.view, agent.members
+    if view.phase:  # the default where F(k) has a period: u and the model read the clock of k
+        problem = (
+            f"a phase-aware controller (algo.phase={view.phase}) makes a loop that varies with k: it has no "
+            "time-invariant linearisation (analyze gives its growth rate; algo.phase=0 trains one that has)"
+        )
+        raise ConfigError("algo.phase", problem)
     member = integer(member, "member", minimum=0, maximum=E - 1)
     if tau is None:
         if not isinstance(agent.delay, ConstantDelay):
