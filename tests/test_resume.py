@@ -61,7 +61,7 @@ def _copy(finished: tuple[dict, Path], to: Path) -> Path:
         ["ensemble=2", "algo.uncertainty=ensemble", "algo.models=2"],  # model.pt holds the model ensemble
         ["algo.uncertainty=expected", "algo.distribution=ball", "algo.draws=4"],  # the draws' generator
         ["ensemble=2", "algo=dhp_window", "algo.phase=2"],  # each member's ω, the drawn phases
-        ["algo.uncertainty=null"],  # Example 1's sized mode (ensemble): the resume reads it, not the rule
+        ["algo.uncertainty=null"],  # Example 1's sized mode (the clock, algo.phase=2): read, not re-sized
     ],
 )
 def test_interrupted_training_resumes_to_the_uninterrupted_numbers(

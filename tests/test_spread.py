@@ -240,7 +240,8 @@ def test_the_relaxed_target_is_beta_times_the_target_plus_the_rest_of_the_previo
     ],
 )
 def test_only_a_mode_sized_to_the_spread_relaxes_and_the_run_records_its_beta(settings, beta):
-    """Example 1 (ρ 0.41): the sized spread relaxes with β = 0.5; a mode the user gives, and the paper's
+    """Example 1 (ρ 0.41; with 100 samples its members' fits find no period, so the spread is kept): the
+    sized spread relaxes with β = 0.5; a mode the user gives, and the paper's
     algorithm, run eq. (26) as printed (β = 1). The run's config holds a β ≠ 1 it ran (a null resolves
     to β = 1 again wherever the mode is recorded)."""
     agent = DHP("example1", 2, seed=0, **SIZED, **settings)
