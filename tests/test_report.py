@@ -660,6 +660,27 @@ def test_a_phase_aware_controller_says_it_knows_the_steps(tmp_path):
     assert f"| dhp, algo.phase=3 {CHOSEN} | {SAMPLES_AND_CLOCK} |" in page
 
 
+def test_a_run_that_sized_its_clock_says_it_knows_the_steps(tmp_path):
+    """The default (algo.phase and algo.uncertainty null in .hydra/) records what it ran in
+    run_config.json: a run that chose the clock knows the steps k and has a row of its own, one that kept
+    the spread knows the samples only; without run_config.json a job reads as .hydra/ says."""
+    root = tmp_path / "runs"
+    sized = {"critic": {"hidden": 8}, "uncertainty": None}
+    ran = {
+        "clock": {**sized, "uncertainty": "none", "phase": 2},
+        "spread": {**sized, "uncertainty": "ensemble"},
+    }
+    for seed, algo in enumerate(ran.values()):
+        job = write_job(root, "dhp", "tau=2", seed, t_s=13, algo=sized, overrides=(f"model.samples={seed}",))
+        (job / "run_config.json").write_text(json.dumps({"algo": algo}))
+    write_job(root, "dhp", "tau=2", 2, t_s=13, algo=sized, overrides=("model.samples=2",))
+    tables(root)
+    page = (root / "report" / "report.md").read_text().split("## What each controller knows")[1]
+    assert f"| dhp, phase h=2 (sized: the samples show a period of F(k)) | {SAMPLES_AND_CLOCK} |" in page
+    assert "| dhp, ensemble | samples of the plant only |" in page
+    assert "| dhp | samples of the plant only |" in page
+
+
 def test_a_controller_scheduled_on_the_delay_says_it_knows_the_delay(tmp_path):
     """algo.action.per_delay=true reads τ(k) at run time: a row of its own in "what each controller knows",
     with the phase or without it."""

@@ -67,6 +67,10 @@ class NoColumnLabels:
     def note(value) -> str:
         return ""
 
+    @staticmethod
+    def sized_note(value) -> str:
+        return ""
+
 
 def columns_label(phase):
     """The member of :data:`COLUMN_LABELS` for a set or recorded ``algo.phase``."""

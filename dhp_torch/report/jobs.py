@@ -35,6 +35,9 @@ UNFINISHED = ("running", "interrupted")
 """Training statuses (trainer.py) of a member whose training has not finished."""
 TRAINING_FILE = "training.json"
 RUN_CONFIG = "run_config.json"
+SIZED_KEYS = ("uncertainty", "phase")
+"""The ``algo`` keys a training sizes from its data when not given (null in ``.hydra/config.yaml``):
+the report reads them from the run's run_config.json, which records what ran."""
 CONTROLLER_OF_CLASS = {
     "DHP": "dhp", "HDP": "hdp", "GuaranteedCost": "guaranteed_cost", "OutputFeedback": "output_feedback",
     "AugmentedLQR": "lqr", "ZeroController": "zero", "StochasticLQR": "stochastic_lqr",
@@ -273,6 +276,9 @@ def _setting_from_hydra(job: Path) -> dict:
     delay = eval_cfg.get("delay") or cfg.get("delay")
     law = cfg.get("algo") if isinstance(cfg.get("algo"), dict) else cfg.get("controller")
     law = law if isinstance(law, dict) else {}
+    ran = (_read_dict(job / RUN_CONFIG) or {}).get("algo")  # what a training ran: its sized modes
+    if _trains(law) and isinstance(ran, dict):  # (algo.uncertainty, algo.phase: null in .hydra)
+        law = {**law, **{k: ran[k] for k in SIZED_KEYS if ran.get(k) is not None}}
     distribution = given.get("algo.distribution", given.get("controller.distribution"))
     resolved = _resolved(job / ".hydra" / "config.yaml", ("plant", "eval.delay", "delay"))
     if not resolved.get("plant"):  # a run directory of the Python API

@@ -292,6 +292,8 @@ def knows_table(cells: pd.DataFrame) -> str:
                                    f", {cell['uncertainty']}")  # fmt: skip
         phase = _given(cell, "algo.phase")
         name += columns_label(phase).note(phase)  # it also knows the steps k (algo.phase)
+        if phase is None and cell.get("phase"):  # algo.phase: null, sized by the run from its samples
+            name += columns_label(cell["phase"]).sized_note(cell["phase"])
         per_delay = str(cell.get("algo.action.per_delay", DEFAULT)).lower() == "true"
         name += LINEAR_PARTS.get(parts_name(per_delay)).action_note  # … and τ(k) at run time (a gain per τ)
         if cell.get("controller") == "dual_mode" and not name.startswith("dual_mode"):  # a trained action

@@ -171,6 +171,7 @@ def records(jobs: list[Job], table: str | None = None) -> pd.DataFrame:
             "state": j.state or "",
             "uncertainty": j.uncertainty or "",
             "train_delay": j.train_delay or "",
+            "phase": str(j.phase) if j.phase else "",  # as it ran (also a sized one)
         }
         rows += [{**head, **run} for run in j.runs()]
     df = pd.DataFrame(rows)
@@ -303,6 +304,7 @@ def table_cells(df: pd.DataFrame, by_rho: bool, table: str | None) -> pd.DataFra
             state=("state", _joined),
             uncertainty=("uncertainty", _joined),
             train_delay=("train_delay", _joined),
+            phase=("phase", _joined),
         )
         .reset_index()
     )

@@ -141,3 +141,8 @@ class ClockLabels:
     def note(value) -> str:
         """The row's harmonics, chosen on the plant the report is of."""
         return f", algo.phase={value} (h chosen on the reported plant)"
+
+    @staticmethod
+    def sized_note(value) -> str:
+        """The harmonics a run chose itself (``algo.phase: null``, its samples showed a period)."""
+        return f", phase h={value} (sized: the samples show a period of F(k))"
