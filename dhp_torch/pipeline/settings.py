@@ -246,9 +246,8 @@ def with_period(
     becomes the clock (:data:`~dhp_torch.dynamics.spread.SIZED_PHASE`, certainty equivalence; the
     plan's ``phase``), with its algorithm, and one line says so. A run whose other settings cannot
     read the clock (an LQR start, a look-ahead costate, ``eval.dual_mode``) or whose members' samples
-    show no period keeps
-    the spread and says why (``phase_why``). A recording, whose transitions carry no step k, is left as
-    it is."""
+    show no period keeps the spread and says why (``phase_why``). A recording, whose transitions carry
+    no step k, is left as it is."""
     if getattr(plant, "recording", None) is not None:
         return planned, None
     period = sampled_period(plant)
