@@ -116,7 +116,13 @@ class RunSettings:
 
     def generators(self) -> list[torch.Generator]:
         """One seeded stream per member, for every random draw of its identification and training."""
-        return [torch.Generator().manual_seed(s) for s in self.seeds]
+        return member_generators(self.seeds)
+
+
+def member_generators(seeds: list[int]) -> list[torch.Generator]:
+    """One seeded stream per member seed (:meth:`RunSettings.generators`; the period check of
+    :func:`with_period` draws from copies of the same streams before the settings exist)."""
+    return [torch.Generator().manual_seed(s) for s in seeds]
 
 
 def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgorithm]:
@@ -140,12 +146,13 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         raise ConfigError(
             "seed", f"must be ≤ {SEED_MAX - E + 1} with ensemble={E} (member j has seed + j ≤ {SEED_MAX})"
         )
+    seeds = [seed + j for j in range(E)]  # seed … seed + E − 1
     algo_cfg = {k: v for k, v in cfg.algo.items() if k not in ("critic", "action", "start")}
     raw = (cfg.get("eval") or {}).get("dual_mode")
     raw = OmegaConf.to_container(raw, resolve=True) if isinstance(raw, DictConfig) else raw
     dual = DualModeSettings.from_config(raw, "eval.dual_mode")
-    reads_delay = LINEAR_PARTS.get(parts_name(bool((cfg.algo.get("action") or {}).get("per_delay"))))
-    reads_delay = reads_delay.reads_delay
+    per_delay = bool((cfg.algo.get("action") or {}).get("per_delay"))
+    reads_delay = LINEAR_PARTS.get(parts_name(per_delay)).reads_delay  # the action reads τ(k)
     if algo_cfg.get("phase", 0) is None:  # algo.phase: null is not given: sized below, else 0
         del algo_cfg["phase"]
     sized = "uncertainty" in algo_cfg and algo_cfg["uncertainty"] is None  # not given: from the data
@@ -164,7 +171,7 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         except ConfigError as exc:
             planned = {**planned, "mode": "none", "why": str(exc)}
     if planned is not None and planned["mode"] == "ensemble" and "phase" not in algo_cfg:
-        members = [torch.Generator().manual_seed(seed + j) for j in range(E)]  # as generators() makes
+        members = member_generators(seeds)
         start, dual_mode = cfg.algo.get("start", "zero"), (dual, reads_delay)
         plan = (planned, plant, algo_cfg, source, start, dual_mode, members, identification)
         planned, clocked = with_period(*plan)
@@ -193,7 +200,7 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
     _check_sizes(networks, checkpoint, trainer, identification, plant, algorithm, E)
     settings = RunSettings(
         seed=seed,
-        seeds=[seed + j for j in range(E)],  # seed … seed + E − 1
+        seeds=seeds,
         members=E,
         identification=identification,
         trainer=trainer,
