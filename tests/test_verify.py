@@ -16,7 +16,9 @@ from dhp_torch.config import ConfigError
 from dhp_torch.core.verdict import ensemble_verdict, training_status
 from dhp_torch.dynamics.delays import ConstantDelay, RandomDelay
 from dhp_torch.dynamics.simulate import Trajectory
-from dhp_torch.runs.checkpoint import load_networks
+from dhp_torch.models.networks import ActionNet, ModelNet
+from dhp_torch.plants.model import ModelPlant
+from dhp_torch.runs.checkpoint import NetworkController, load_networks
 from dhp_torch.training.verify import Verifier, VerifySettings
 from tests.test_train import FAST
 
@@ -283,3 +285,34 @@ def test_a_controller_that_settles_every_rollout_never_asks_for_the_reference(mo
     verifier.reference = lambda: asked.append(1) or inner()
     v = verifier.check(PolicyFunction(lambda k, x, d: x[:, :1], 1))[0]
     assert v.verified and v.required is None and v.reference_settled is None and not asked
+
+
+def _ensemble_on_its_model(E: int, hidden: int):
+    """A verifier of E random model members and a controller of E random action members (seeded)."""
+    torch.manual_seed(3)
+    plant = make_plant("example2")
+    model = ModelNet(plant.n, plant.m, hidden=hidden, init=0.3, members=E)
+    action = ActionNet(2 * plant.n, plant.m, hidden=hidden, init=0.3, members=E)
+    verifier = Verifier(ModelPlant(model, plant), ConstantDelay(2), 0, list(range(E)), VerifySettings())
+    return verifier, NetworkController(action)
+
+
+def test_the_running_members_alone_are_rolled_out_to_the_whole_batchs_last_bit():
+    """A subset of an ensemble's members is rolled out without the others (parity_batch), and every
+    judged member's rollouts and verification are those of the whole batch bit for bit: the shapes
+    here (11 hidden units) are ones where this BLAS gives a member other bits at a place of the other
+    parity, so a plain selection of the running members fails this test (7.9 % of the entries)."""
+    E = 6
+    verifier, controller = _ensemble_on_its_model(E, hidden=11)
+    full = verifier.rollouts(controller, list(range(E)))
+    whole = verifier.check(controller)
+    for subset in ([5], [0], [1, 2], [3], [0, 3, 4], [1, 2, 3, 5], [2, 5], [1, 3, 4, 5]):
+        src, rows = verify.parity_batch(subset)
+        assert [src[r] for r in rows] == subset and len(src) < E + 1
+        assert all(place % 2 == j % 2 for place, j in zip(rows, subset, strict=True))
+        part = verifier.rollouts(controller, subset)
+        for a, b in zip(part, full, strict=True):
+            torch.testing.assert_close(a, b[subset], rtol=0, atol=0, equal_nan=True)
+        checked = verifier.check(controller, members=subset)
+        assert [checked[j] is None for j in range(E)] == [j not in subset for j in range(E)]
+        assert all(checked[j].as_dict() == whole[j].as_dict() for j in subset)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import torch
 
 from dhp_torch.dynamics.clock import at_steps
@@ -25,6 +27,12 @@ class ModelPlant(Plant):
             setattr(self, name, getattr(plant, name))
         self.name = f"model of {plant.name}"
         self.model = model
+
+    def select(self, index: list[int]) -> ModelPlant:
+        """The model plant of the model's members ``index`` (a copy; the batch member-major as before)."""
+        plant = copy.copy(self)
+        plant.model = self.model.select(index)
+        return plant
 
     def step(self, x: torch.Tensor, x_del: torch.Tensor, u: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
         E = self.model.members

@@ -6,6 +6,7 @@ iteration) and ``model.pt`` (the identified model alone, reusable as ``model.che
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from pathlib import Path
 
@@ -196,6 +197,15 @@ class NetworkController(Controller):
             if not all(self.fitted):
                 u = u * torch.tensor(self.fitted, dtype=u.dtype).reshape(E, 1, 1)
             return u.flatten(0, 1)
+
+    def select(self, index: list[int]) -> NetworkController:
+        """The controller of the action network's members ``index`` (a copy), their flags and their
+        clocks' ω (a phase-aware view) with them."""
+        view, omega = self.view, getattr(self.view, "omega", None)
+        if omega is not None:
+            view = dataclasses.replace(view, omega=tuple(omega[int(i)] for i in index))
+        fitted = [self.fitted[int(i)] for i in index]
+        return NetworkController(self.action.select(index), view, self.name, fitted)
 
     def info(self) -> dict:
         return {} if all(self.fitted) else {"action_fitted": self.fitted, "policy": POLICY_0}

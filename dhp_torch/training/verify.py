@@ -147,10 +147,10 @@ class Verifier:
         """Roll ``controller`` (``members`` members, member-major batch) out on the model; one result each.
 
         ``members``: judge only these (the running members of an ensemble); the others get ``None``.
-        Every member is still rolled out, in one batch: a batched matmul of a subset of the members
-        may differ in the last bit from the same rows in the whole batch, so a member's numbers would
-        depend on who else is still running. Under several schedules (:meth:`schedules`) every history
-        is rolled out under each, and the counts and the mean cost are over all those rollouts."""
+        Only they are rolled out, each at a place in the batch of the same parity as its own
+        (:func:`parity_batch`), so that its numbers are those of the whole batch to the last bit. Under
+        several schedules (:meth:`schedules`) every history is rolled out under each, and the counts and
+        the mean cost are over all those rollouts."""
         E = self.phi.shape[0]
         judged = list(range(E)) if members is None else [int(j) for j in members]
         x, u, x_del, diverged = self.rollouts(controller, judged)
@@ -203,13 +203,17 @@ class Verifier:
         """x, u, x(k−τ) and diverged of every history of the members ``judged`` under every schedule,
         ``(len(judged), H·schedules, …)``."""
         E, H = self.phi.shape[:2]
+        plant, src, rows = self.plant, list(range(E)), list(judged)
+        if len(judged) < E and hasattr(controller, "select") and hasattr(plant, "select"):
+            src, rows = parity_batch(judged)
+            plant, controller = plant.select(src), controller.select(src)
         xs, us, xds, gone = [], [], [], []
         for schedule in self.schedules():
-            traj = simulate(self.plant, controller, schedule, phi=self.phi.flatten(0, 1))
-            xs.append(traj.x.reshape(E, H, *traj.x.shape[1:])[judged])
-            us.append(traj.u.reshape(E, H, *traj.u.shape[1:])[judged])
-            xds.append(traj.x_del.reshape(E, H, *traj.x_del.shape[1:])[judged])
-            gone.append(traj.diverged.reshape(E, H)[judged])
+            traj = simulate(plant, controller, schedule, phi=self.phi[src].flatten(0, 1))
+            xs.append(traj.x.reshape(len(src), H, *traj.x.shape[1:])[rows])
+            us.append(traj.u.reshape(len(src), H, *traj.u.shape[1:])[rows])
+            xds.append(traj.x_del.reshape(len(src), H, *traj.x_del.shape[1:])[rows])
+            gone.append(traj.diverged.reshape(len(src), H)[rows])
         return torch.cat(xs, 1), torch.cat(us, 1), torch.cat(xds, 1), torch.cat(gone, 1)
 
     def criteria(self, x: torch.Tensor, diverged: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -238,3 +242,20 @@ class Verifier:
         need = settled_by_reference.clone()
         need[:: self.phi.shape[1]] = True  # φ under each schedule
         return need
+
+
+def parity_batch(judged: Sequence[int]) -> tuple[list[int], list[int]]:
+    """(the members to roll out, in order; where each of ``judged`` is among them): each judged member
+    j at a place of j's parity, the member before it filling a gap.
+
+    A batched matmul of this build's BLAS (MKL) can give member j's rows a different last bit at a
+    place of the other parity (measured: 178 of 200 random subsets of 16 members, for some shapes); at
+    a place of its own parity the rows were the whole batch's bit for bit in every case measured. The
+    fillers are rolled out and not judged."""
+    src, rows = [], []
+    for j in sorted(int(j) for j in judged):
+        if len(src) % 2 != j % 2:
+            src.append(j - 1)  # j − 1 ≥ len(src): every place so far is at most its member's index
+        rows.append(len(src))
+        src.append(j)
+    return src, rows
