@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import shlex
+from pathlib import Path
 
 import pytest
 
@@ -76,6 +77,33 @@ def test_relative_links_resolve():
             if "://" in target:
                 continue
             assert (path.parent / target).exists(), f"{path.name}: {target}"
+
+
+HEADING = re.compile(r"^#{1,6}\s+(.*)$", re.M)
+ANCHORED = re.compile(r"\]\(([^)#\s]*)#([^)\s]+)\)")
+
+
+def _anchors(page: Path) -> set[str]:
+    """The anchors a Markdown renderer gives a page's headings: lower case, punctuation dropped,
+    spaces as hyphens, a repeated heading numbered (-1, -2, …); code blocks hold none."""
+    text = re.sub(r"```.*?```", "", page.read_text(), flags=re.S)
+    out, seen = set(), {}
+    for heading in HEADING.findall(text):
+        slug = re.sub(r"[^\w\- ]", "", heading.replace("`", "").strip().lower()).replace(" ", "-")
+        seen[slug] = seen.get(slug, -1) + 1
+        out.add(slug if seen[slug] == 0 else f"{slug}-{seen[slug]}")
+    return out
+
+
+def test_every_link_to_a_section_finds_its_heading():
+    """A link page.md#section (or #section on its own page) lands on a heading of that page."""
+    broken = []
+    for path in [REPO / "README.md", *sorted((REPO / "docs").rglob("*.md"))]:
+        for target, anchor in ANCHORED.findall(path.read_text()):
+            page = path if target == "" else path.parent / target
+            if "://" not in target and page.suffix == ".md" and anchor not in _anchors(page):
+                broken.append(f"{path.relative_to(REPO)}: {target}#{anchor}")
+    assert broken == []
 
 
 def test_no_file_cites_notes_outside_the_repository():
