@@ -249,9 +249,9 @@ def parity_batch(judged: Sequence[int]) -> tuple[list[int], list[int]]:
     j at a place of j's parity, the member before it filling a gap.
 
     A batched matmul of this build's BLAS (MKL) can give member j's rows a different last bit at a
-    place of the other parity (measured: 178 of 200 random subsets of 16 members, for some shapes); at
-    a place of its own parity the rows were the whole batch's bit for bit in every case measured. The
-    fillers are rolled out and not judged."""
+    place of the other parity (measured: 178 of 200 random subsets of 16 members, for some shapes);
+    at a place of its own parity the rows were the whole batch's bit for bit in every case measured.
+    The fillers are rolled out and not judged."""
     src, rows = [], []
     for j in sorted(int(j) for j in judged):
         if len(src) % 2 != j % 2:
