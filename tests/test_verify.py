@@ -16,6 +16,7 @@ from dhp_torch.config import ConfigError
 from dhp_torch.core.verdict import ensemble_verdict, training_status
 from dhp_torch.dynamics.delays import ConstantDelay, RandomDelay
 from dhp_torch.dynamics.simulate import Trajectory
+from dhp_torch.dynamics.state import build_state
 from dhp_torch.models.networks import ActionNet, ModelNet
 from dhp_torch.plants.model import ModelPlant
 from dhp_torch.runs.checkpoint import NetworkController, load_networks
@@ -287,23 +288,33 @@ def test_a_controller_that_settles_every_rollout_never_asks_for_the_reference(mo
     assert v.verified and v.required is None and v.reference_settled is None and not asked
 
 
-def _ensemble_on_its_model(E: int, hidden: int):
-    """A verifier of E random model members and a controller of E random action members (seeded)."""
+OMEGAS = (0.5, 0.9, 1.3, 2.0, 2.6, 3.0)
+"""A clock of its own per member: a subset that kept the wrong members' ω would show it."""
+
+
+def _ensemble_on_its_model(E: int, hidden: int, phase: int = 0):
+    """A verifier of E random model members and a controller of E random action members (seeded);
+    ``phase`` ≥ 1: phase-aware, member j reading a clock of frequency OMEGAS[j]."""
     torch.manual_seed(3)
     plant = make_plant("example2")
-    model = ModelNet(plant.n, plant.m, hidden=hidden, init=0.3, members=E)
-    action = ActionNet(2 * plant.n, plant.m, hidden=hidden, init=0.3, members=E)
+    omega = OMEGAS[:E] if phase else None
+    model = ModelNet(plant.n, plant.m, hidden=hidden, init=0.3, members=E, phase=phase, omega=omega)
+    view = build_state("current", plant.n, 2, phase=phase)
+    view = view.with_clock(omega) if phase else view
+    action = ActionNet(view.action_in, plant.m, hidden=hidden, init=0.3, members=E, phase=phase)
     verifier = Verifier(ModelPlant(model, plant), ConstantDelay(2), 0, list(range(E)), VerifySettings())
-    return verifier, NetworkController(action)
+    return verifier, NetworkController(action, view)
 
 
-def test_the_running_members_alone_are_rolled_out_to_the_whole_batchs_last_bit():
+@pytest.mark.parametrize("phase", [0, 1])
+def test_the_running_members_alone_are_rolled_out_to_the_whole_batchs_last_bit(phase):
     """A subset of an ensemble's members is rolled out without the others (parity_batch), and every
     judged member's rollouts and verification are those of the whole batch bit for bit: the shapes
     here (11 hidden units) are ones where this BLAS gives a member other bits at a place of the other
-    parity, so a plain selection of the running members fails this test (7.9 % of the entries)."""
+    parity, so a plain selection of the running members fails this test (7.9 % of the entries). A
+    phase-aware member keeps its own clock (a subset with the others' ω fails it too)."""
     E = 6
-    verifier, controller = _ensemble_on_its_model(E, hidden=11)
+    verifier, controller = _ensemble_on_its_model(E, hidden=11, phase=phase)
     full = verifier.rollouts(controller, list(range(E)))
     whole = verifier.check(controller)
     for subset in ([5], [0], [1, 2], [3], [0, 3, 4], [1, 2, 3, 5], [2, 5], [1, 3, 4, 5]):
