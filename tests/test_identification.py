@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import torch
 
-from dhp_torch.models.identification import identify_model, sample_transitions
+from dhp_torch import make_plant
+from dhp_torch.models.identification import IdentificationSettings, identify_model, sample_transitions
 from dhp_torch.models.networks import ModelNet
+from dhp_torch.pipeline.identify import identify
 from tests.helpers import known_answer_plant
 
 
@@ -59,3 +61,24 @@ def test_ensemble_identifies_each_member_as_its_own_run():
         for name, p in net.named_parameters():
             torch.testing.assert_close(getattr(ensemble, name)[j], p[0], rtol=1e-7, atol=1e-9)
     assert len({r.val_mse for r in reports}) == 3  # three different models, not one copied
+
+
+def _identified_with_threads(threads: int, phase: int) -> dict:
+    """Example 1's model (phase-aware with ``phase`` ≥ 1) identified by the run's identify stage under
+    ``threads`` torch threads, its weights."""
+    torch.set_num_threads(threads)
+    try:
+        torch.manual_seed(0)
+        model = ModelNet(2, 1, hidden=8, phase=phase)
+        identify(make_plant("example1"), model, [torch.Generator().manual_seed(0)], IdentificationSettings())
+        return {k: v.clone() for k, v in model.state_dict().items()}
+    finally:
+        torch.set_num_threads(1)
+
+
+def test_a_phase_aware_identification_is_the_same_on_two_threads():
+    """The identify stage runs a phase-aware model on one thread (dhp_torch.core.runtime.one_thread):
+    on two, the BLAS splits its wide products and their rounding moved Example 1's default J from
+    3.5561 to 3.5443. Its weights are the same to the last bit whatever the thread count."""
+    one, two = _identified_with_threads(1, phase=2), _identified_with_threads(2, phase=2)
+    assert one.keys() == two.keys() and all(torch.equal(one[k], two[k]) for k in one)
