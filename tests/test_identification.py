@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import torch
 
-from dhp_torch import make_plant
-from dhp_torch.models.identification import IdentificationSettings, identify_model, sample_transitions
+from dhp_torch import DHP
+from dhp_torch.models.identification import identify_model, sample_transitions
 from dhp_torch.models.networks import ModelNet
-from dhp_torch.pipeline.identify import identify
 from tests.helpers import known_answer_plant
 
 
@@ -63,22 +62,26 @@ def test_ensemble_identifies_each_member_as_its_own_run():
     assert len({r.val_mse for r in reports}) == 3  # three different models, not one copied
 
 
-def _identified_with_threads(threads: int, phase: int) -> dict:
-    """Example 1's model (phase-aware with ``phase`` ≥ 1) identified by the run's identify stage under
-    ``threads`` torch threads, its weights."""
-    torch.set_num_threads(threads)
+def _trained_with_threads(threads: int) -> tuple[dict, float]:
+    """A phase-aware window run of Example 1 (ω learnt, three harmonics: the widest fits) trained under
+    ``threads`` torch threads, its networks' weights and J."""
     try:
-        torch.manual_seed(0)
-        model = ModelNet(2, 1, hidden=8, phase=phase)
-        identify(make_plant("example1"), model, [torch.Generator().manual_seed(0)], IdentificationSettings())
-        return {k: v.clone() for k, v in model.state_dict().items()}
+        agent = DHP("example1", 2, seed=0, state="window", phase=3, i_max=3, threads=threads).learn()
+        weights = {
+            f"{name}.{k}": v.clone()
+            for name in ("model", "critic", "action")
+            for k, v in getattr(agent, name).state_dict().items()
+        }
+        return weights, agent.evaluate()[0]["cost"]
     finally:
         torch.set_num_threads(1)
 
 
-def test_a_phase_aware_identification_is_the_same_on_two_threads():
-    """The identify stage runs a phase-aware model on one thread (dhp_torch.core.runtime.one_thread):
-    on two, the BLAS splits its wide products and their rounding moved Example 1's default J from
-    3.5561 to 3.5443. Its weights are the same to the last bit whatever the thread count."""
-    one, two = _identified_with_threads(1, phase=2), _identified_with_threads(2, phase=2)
+def test_a_phase_aware_run_is_the_same_on_two_threads():
+    """A phase-aware run identifies and iterates on one thread (dhp_torch.core.runtime.one_thread): on
+    two, the BLAS splits its wide products and their rounding moved Example 1's default J from 3.5561
+    to 3.5443. Its networks are the same to the last bit whatever ``threads`` says."""
+    one, J1 = _trained_with_threads(1)
+    two, J2 = _trained_with_threads(2)
     assert one.keys() == two.keys() and all(torch.equal(one[k], two[k]) for k in one)
+    assert J1 == J2

@@ -27,13 +27,13 @@ DEVICES = ("cpu", "cuda")
 def one_thread():
     """torch on one thread inside the block, the run's count restored after it.
 
-    For a stage whose numbers would depend on ``threads``: a phase-aware model's identification,
-    whose products over every sample are wide enough (the clock's harmonics beside [x, x_del, u])
-    that the BLAS splits them across threads and rounds them differently; the iteration amplifies
-    that into J (Example 1's default: 3.5443 with ``threads=2``, 3.5561 with one; in this block,
-    3.5561 and the same files either way). Other identifications were measured thread-invariant
+    For a run whose numbers would depend on ``threads``: a phase-aware one, whose products are wide
+    enough (the clock's harmonics beside the state) that the BLAS splits them across threads and
+    rounds them differently, which the iteration amplifies into J (Example 1's default: 3.5443 with
+    ``threads=2``, 3.5561 with one; the window view with three harmonics: 3.3651 and 3.3659). In this
+    block both give the same files either way. The other runs were measured thread-invariant
     (Example 2 alone and as 16 members, Example 1 by the spread: the same files) and keep the second
-    thread's speed (16 members: 2.4 s against 3.6-4.2 s on one)."""
+    thread's speed (16 members' identification: 2.4 s against 3.6-4.2 s on one)."""
     count = torch.get_num_threads()
     torch.set_num_threads(1)
     try:

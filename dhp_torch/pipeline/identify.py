@@ -10,7 +10,6 @@ as a run of seed ``seeds[j]`` would be, since the model and they come from the s
 
 from __future__ import annotations
 
-import contextlib
 import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -22,7 +21,6 @@ import torch
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.config import ConfigError, instantiate_checked
 from dhp_torch.core.observers import StepProgress
-from dhp_torch.core.runtime import one_thread
 from dhp_torch.dynamics.state import WindowState
 from dhp_torch.models.ensemble import ModelEnsemble
 from dhp_torch.models.identification import IdentificationSettings, identify_model
@@ -157,11 +155,9 @@ def identify(
         StepProgress().start("model identification", plan, IDENTIFICATION_USUALLY)
     with tqdm(total=total, desc="model identification", disable=disable, leave=False) as bar:
         data = plant.identification_data() if isinstance(plant, DataPlant) else None
-        nominal = model.nominal if isinstance(model, ModelEnsemble) else model
-        with one_thread() if nominal.phase else contextlib.nullcontext():  # see one_thread
-            results = identify_model(
-                plant, model, generators, settings, writer=writer, progress=bar, transitions=data, omega=omega
-            )
+        results = identify_model(
+            plant, model, generators, settings, writer=writer, progress=bar, transitions=data, omega=omega
+        )
     for j, r in enumerate(results):
         log.info(
             "model%s identified on %d samples in %.1f s: train MSE %.3e, validation MSE %.3e "

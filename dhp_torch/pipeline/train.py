@@ -22,6 +22,7 @@ import torch
 from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.core.errors import TrainingDivergedError
 from dhp_torch.core.observers import Callback
+from dhp_torch.core.runtime import one_thread
 from dhp_torch.pipeline.identify import (
     IdentifiedModel,
     Networks,
@@ -124,14 +125,17 @@ def train(
     given).
 
     A :class:`~dhp_torch.core.errors.TrainingDivergedError` of the identification marks every member
-    diverged with its reason (the iteration catches its own).
+    diverged with its reason (the iteration catches its own). A phase-aware run identifies and
+    iterates on one torch thread (:func:`~dhp_torch.core.runtime.one_thread`): its numbers do not
+    depend on ``threads``.
     """
     reason = ""
     try:
-        if identify_step is not None:
-            identification = identify_step().record
-        trainer.model.requires_grad_(False)
-        trainer.run(resume=resume)
+        with one_thread() if trainer.view.clock else contextlib.nullcontext():  # a phase-aware run
+            if identify_step is not None:
+                identification = identify_step().record
+            trainer.model.requires_grad_(False)
+            trainer.run(resume=resume)
     except TrainingDivergedError as exc:
         reason = str(exc)
     full = trainer.summary()
