@@ -317,7 +317,7 @@ def test_the_running_members_alone_are_rolled_out_to_the_whole_batchs_last_bit(p
     verifier, controller = _ensemble_on_its_model(E, hidden=11, phase=phase)
     full = verifier.rollouts(controller, list(range(E)))
     whole = verifier.check(controller)
-    for subset in ([5], [0], [1, 2], [3], [0, 3, 4], [1, 2, 3, 5], [2, 5], [1, 3, 4, 5]):
+    for subset in ([5], [0], [1, 2], [3], [0, 3, 4], [1, 2, 3, 5], [2, 5], [1, 3, 4, 5], [5, 2, 3]):
         src, rows = verify.parity_batch(subset)
         assert [src[r] for r in rows] == subset and len(src) < E + 1
         assert all(place % 2 == j % 2 for place, j in zip(rows, subset, strict=True))

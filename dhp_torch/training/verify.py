@@ -251,11 +251,11 @@ def parity_batch(judged: Sequence[int]) -> tuple[list[int], list[int]]:
     A batched matmul of this build's BLAS (MKL) can give member j's rows a different last bit at a
     place of the other parity (measured: 178 of 200 random subsets of 16 members, for some shapes);
     at a place of its own parity the rows were the whole batch's bit for bit in every case measured.
-    The fillers are rolled out and not judged."""
-    src, rows = [], []
-    for j in sorted(int(j) for j in judged):
+    The fillers are rolled out and not judged; ``judged`` may come in any order."""
+    src, place = [], {}
+    for j in sorted({int(j) for j in judged}):
         if len(src) % 2 != j % 2:
             src.append(j - 1)  # j − 1 ≥ len(src): every place so far is at most its member's index
-        rows.append(len(src))
+        place[j] = len(src)
         src.append(j)
-    return src, rows
+    return src, [place[int(j)] for j in judged]
