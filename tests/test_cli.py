@@ -127,7 +127,7 @@ def test_a_run_off_a_terminal_prints_the_summary_once_and_logs_the_rest(tmp_path
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
     assert len(lines) == 1 and lines[0].startswith(
-        "example1 | dhp, phase h=2 (F(k) periodic in k, one clock)"
+        "example1 | dhp/window, phase h=2 (F(k) periodic in k, one clock)"
     )
     assert "stopped at i_max=2, not converged" in lines[0]
     assert "\r" not in proc.stderr and len(proc.stderr) < 5000

@@ -148,7 +148,7 @@ def test_it_round_trips_and_a_damaged_spec_is_refused(tmp_path):
 @pytest.mark.parametrize(
     ("overrides", "problem"),
     [
-        (["algo=dhp", "algo.critic.hidden_input=delayed"], "window critic"),
+        (["algo=dhp", "algo.state=current", "algo.critic.hidden_input=delayed"], "window critic"),
         (
             ["algo=dhp_window", "algo.critic.hidden_input=delayed", "algo.critic.linear=false"],
             "window critic",

@@ -142,18 +142,19 @@ def test_a_controller_that_reads_the_clock_needs_the_step_k(tmp_path):
     """The sized clock's controller depends on the plant's step k: predict without k is refused in one
     line naming k, and u(k) changes with k at the same state; a loaded run is the same controller. The
     spread's controller ignores k."""
-    agent = DHP("example1", 2, seed=0, **{**SIZED, "samples": 2000}).learn()
+    agent = DHP("example1", 2, seed=0, **{**SIZED, "samples": 2000}).learn()  # in the window view
     x = np.array([[0.5, -0.3], [1.0, 0.2]])
+    z = np.stack([x, 0.8 * x, 0.6 * x], axis=1)  # z(k) = [x(k), x(k−1), x(k−2)] of each state
     with pytest.raises(ConfigError) as info:
-        agent.predict(x, x, unverified=True)
+        agent.predict(z, unverified=True)
     assert info.value.key == "k" and "algo.phase=2" in str(info.value)
-    u0, u3 = agent.predict(x, x, k=0, unverified=True), agent.predict(x, x, k=3, unverified=True)
+    u0, u3 = agent.predict(z, k=0, unverified=True), agent.predict(z, k=3, unverified=True)
     assert np.abs(u0 - u3).max() > 1e-3
     with pytest.raises(ConfigError) as info:  # its loop varies with k: no time-invariant linearisation
         agent.linearize()
     assert info.value.key == "algo.phase"
     again = load(agent.save(tmp_path / "run"))
-    np.testing.assert_array_equal(again.predict(x, x, k=3, unverified=True), u3)
+    np.testing.assert_array_equal(again.predict(z, k=3, unverified=True), u3)
     blind = DHP("example1", 2, seed=0, **SIZED).learn()  # the spread (its members' samples: no period)
     assert blind.predict(x, x, unverified=True) == pytest.approx(
         blind.predict(x, x, k=3, unverified=True), abs=0

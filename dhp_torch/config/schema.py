@@ -118,7 +118,11 @@ class AlgoConfig:
     """``algo``: iterative DHP (Sections 3-4), ``algo=dhp``."""
 
     _target_: str = key("dhp_torch.algorithms.dhp.DHP", "the algorithm's class: DHP or HDP")
-    state: str = key("current", "current: the paper's view x(k), x(k−τ); window: [x(k), …, x(k−b)]")
+    state: Any = key(
+        None,
+        "null (sized: window under a delay that jumps or with the clock, else current) | current: the "
+        "paper's view x(k), x(k−τ) | window: [x(k), …, x(k−b)]",
+    )
     window: Any = key(None, "b of the window view; null = the training delay's bound", research=True)
     action_delayed: bool = key(False, "window view: the action also reads x(k−τ(k))", research=True)
     start: str = key(

@@ -65,7 +65,12 @@ NEAR_MIN = 2000
 SIZING_SAMPLES = 2000
 """Transitions of a plant of equations the sizing model is fitted on (a fixed stream, seed 0)."""
 I_MAX_FLOOR = 40
-"""The sized iteration budget is never below this (the paper's examples' budget)."""
+"""The sized iteration budget is never below this (the paper's examples' budget) …"""
+WINDOW_I_MAX_FLOOR = 80
+"""… or below this where the default chose the window view (``algo.state: null``,
+:func:`~dhp_torch.dynamics.state.sized_view`; recorded as ``trainer.i_max_floor``). A window critic
+with its linear part has n(b+1) more weights to settle: on the development half's two plants that read
+the clock, 2 of 3 seeds each stopped at 40 iterations, and with 80 every seed converged (after 43-80)."""
 SETTLING_FACTOR = 2.0
 """The sized i_max over the settling time of the sizing model's closed loop from φ (on the development
 half, the slowest plant, t_s = 70, converged after 62-107 iterations)."""
@@ -249,21 +254,25 @@ def fitted(plant: Plant, b: int) -> dict | None:
     return remember_fit(plant, made.within(near_radius(made, 0.0)).as_tuple(), b)
 
 
-def iteration_budget(plant: Plant, b: int) -> dict:
+def iteration_budget(plant: Plant, b: int, floor: int | None = None) -> dict:
     """The iteration budget of a training with no ``trainer.i_max`` of its own, and what it came from.
 
-    ``{"i_max", "settling"}``: i_max = max(:data:`I_MAX_FLOOR`, ⌈:data:`SETTLING_FACTOR` · t_s⌉), t_s the
+    ``{"i_max", "settling"}``: i_max = max(``floor``, ⌈:data:`SETTLING_FACTOR` · t_s⌉), t_s the
     settling time of the sizing model's LQR from φ (:func:`fitted`: the box's model, or the same fit on
     the plant's samples in its own box or on a recording's transitions nearest the origin); a path that
     does not settle within the horizon N counts as t_s = N. No sizing model, or one without an LQR:
-    i_max = :data:`I_MAX_FLOOR`, ``settling`` ``None``.
+    i_max = ``floor``, ``settling`` ``None``. ``floor``: the run's ``trainer.i_max_floor``
+    (:data:`WINDOW_I_MAX_FLOOR` where the default chose the window view), recorded as ``floor``;
+    ``None``: :data:`I_MAX_FLOOR`.
     """
     record = fitted(plant, b)
+    given = {} if floor is None else {"floor": floor}
+    floor = I_MAX_FLOOR if floor is None else floor
     if record is None or record["linear"] is None:
-        return {"i_max": I_MAX_FLOOR, "settling": None}
+        return {"i_max": floor, "settling": None, **given}
     t_s = record["settling"]
     steps = plant.horizon if t_s is None else t_s
-    return {"i_max": max(I_MAX_FLOOR, math.ceil(SETTLING_FACTOR * steps)), "settling": t_s}
+    return {"i_max": max(floor, math.ceil(SETTLING_FACTOR * steps)), "settling": t_s, **given}
 
 
 def sizing_lqr(plant: Plant, b: int) -> AugmentedLQR | None:

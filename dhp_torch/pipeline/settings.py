@@ -30,9 +30,9 @@ from dhp_torch.config.settings.trainer import TrainerSettings
 from dhp_torch.config.settings.verify import VerifySettings
 from dhp_torch.config.values import boolean
 from dhp_torch.dynamics.builders import config_file, delay_config, plant_config
-from dhp_torch.dynamics.operating_box import fitted, sampled_period
+from dhp_torch.dynamics.operating_box import WINDOW_I_MAX_FLOOR, fitted, sampled_period
 from dhp_torch.dynamics.spread import SIZED_PHASE, sized_relaxation, sized_uncertainty
-from dhp_torch.dynamics.state import check_window
+from dhp_torch.dynamics.state import check_window, sized_view
 from dhp_torch.models.delay_estimate import prepare_recorded
 from dhp_torch.models.identification import check_period
 from dhp_torch.models.parts import LINEAR_PARTS, parts_name
@@ -155,6 +155,9 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
     reads_delay = LINEAR_PARTS.get(parts_name(per_delay)).reads_delay  # the action reads τ(k)
     if algo_cfg.get("phase", 0) is None:  # algo.phase: null is not given: sized below, else 0
         del algo_cfg["phase"]
+    view_sized = "state" in algo_cfg and algo_cfg["state"] is None  # algo.state: null, sized below
+    if view_sized:
+        algo_cfg["state"] = "current"  # the planning's checks in the paper's view; the view comes after
     sized = "uncertainty" in algo_cfg and algo_cfg["uncertainty"] is None  # not given: from the data
     planned = (
         sized_planning(sizes_config(cfg) and not checkpoint, plant, source.delay.bound) if sized else None
@@ -182,6 +185,16 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         algo_cfg["uncertainty"] = planned["mode"]
         OmegaConf.update(cfg, "algo.uncertainty", planned["mode"])  # the run's config: the mode it ran
         data_metrics["uncertainty_sized"] = planned
+    if view_sized:
+        clocked = planned is not None and planned.get("phase") is not None
+        window = with_view(sizes_config(cfg), algo_cfg, source, clocked)
+        if window is not None:
+            algorithm, algo_cfg["state"] = window, "window"
+            OmegaConf.update(cfg, "algo.critic.linear", True, force_add=True)  # as algo=dhp_window
+            if cfg.trainer.get("i_max_floor") is None:
+                OmegaConf.update(cfg, "trainer.i_max_floor", WINDOW_I_MAX_FLOOR, force_add=True)
+            OmegaConf.update(cfg, "algo.state", "window")  # the view it ran (a null one ran the paper's)
+        data_metrics["state_sized"] = {"state": algo_cfg["state"], "clocked": clocked}
     if algorithm is None:
         algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant, delay=source.delay)
     check_window(algorithm.view, source.eval_delay, "eval.delay")
@@ -225,6 +238,30 @@ def sized_planning(sizes: bool, plant: Plant, b: int) -> dict:
     with a ``model.checkpoint``: ``none``, Algorithm 1's certainty equivalence (the checkpoint's nominal)."""
     record = fitted(plant, b)
     return sized_uncertainty(None if record is None else record.get("spread"), sizes)
+
+
+WINDOW_VIEW = (
+    "%s: %s, so DHP takes the window view z(k) = [x(k), …, x(k−%d)] (algo.state=window, 80 iterations "
+    "at least); algo.state=current keeps the paper's"
+)
+WINDOW_KEPT = "%s: %s, but %s: the paper's view"
+
+
+def with_view(sizes: bool, algo_cfg: dict, source: Source, clocked: bool) -> ADPAlgorithm | None:
+    """``algo.state: null``: the algorithm in the window view where
+    :func:`~dhp_torch.dynamics.state.sized_view` takes it (one line says why), else ``None`` (the
+    paper's view). A run whose other settings refuse the window keeps the paper's view and says why."""
+    if sized_view(sizes, source.delay, source.eval_delay, algo_cfg.get("window"), clocked) != "window":
+        return None
+    why = "the run reads the clock of k" if clocked else f"τ(k) jumps ({source.delay.label()})"
+    try:
+        windowed = OmegaConf.create({**algo_cfg, "state": "window"})
+        algorithm = instantiate_checked(windowed, "algo", plant=source.plant, delay=source.delay)
+    except ConfigError as exc:
+        log.info(WINDOW_KEPT, source.plant.name, why, exc)
+        return None
+    log.info(WINDOW_VIEW, source.plant.name, why, algorithm.view.b)
+    return algorithm
 
 
 PERIOD_CLOCK = (

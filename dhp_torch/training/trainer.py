@@ -318,7 +318,7 @@ def budgeted(settings: TrainerSettings, plant: Plant, b: int) -> tuple[TrainerSe
     (:func:`~dhp_torch.dynamics.operating_box.iteration_budget`), and that budget (``None``: given)."""
     if settings.i_max is not None:
         return settings, None
-    budget = iteration_budget(plant, b)
+    budget = iteration_budget(plant, b, settings.i_max_floor)
     return dataclasses.replace(settings, i_max=budget["i_max"]), budget
 
 

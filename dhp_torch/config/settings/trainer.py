@@ -21,11 +21,12 @@ class TrainerSettings:
 
     Attributes
     ----------
-    i_max, eps, criterion
+    i_max, i_max_floor, eps, criterion
         Stop at i_max iterations (``None``: sized from the plant when the training starts,
-        :func:`~dhp_torch.dynamics.operating_box.iteration_budget`) or when ‖critic_{i+1} − critic_i‖
-        < ε: the RMS over ``eval_states`` fixed states of the per-state Euclidean norm, divided by the
-        RMS norm of critic_{i+1} when ``criterion="relative"`` (default), as is when ``"absolute"``.
+        :func:`~dhp_torch.dynamics.operating_box.iteration_budget`, never below ``i_max_floor``) or
+        when ‖critic_{i+1} − critic_i‖ < ε: the RMS over ``eval_states`` fixed states of the
+        per-state Euclidean norm, divided by the RMS norm of critic_{i+1} when
+        ``criterion="relative"`` (default), as is when ``"absolute"``.
     sampling, states, box_fraction, rollout_steps, state_scale, resample
         Where the ``states`` training states of an iteration come from (:mod:`dhp_torch.dynamics.sampling`):
         ``box``, ``trajectory`` (rollouts of ``rollout_steps`` steps) or ``mixed`` (a share
@@ -57,7 +58,12 @@ class TrainerSettings:
     """
 
     i_max: int | None = key(
-        None, "iterations at most; null = max(40, 2 × the settling time of the sizing model's LQR from φ)"
+        None, "iterations at most; null = max(40 | i_max_floor, 2 × the sizing model LQR's settling time)"
+    )
+    i_max_floor: int | None = key(
+        None,
+        "the sized i_max's least value; null = 40 (80 in a window view the default chose)",
+        research=True,
     )
     eps: float = key(0.005, "stop when the critic's change is below eps")
     criterion: str = key(
@@ -92,6 +98,8 @@ class TrainerSettings:
         k = "trainer."
         if self.i_max is not None:
             self.i_max = integer(self.i_max, k + "i_max", minimum=1)
+        if self.i_max_floor is not None:
+            self.i_max_floor = integer(self.i_max_floor, k + "i_max_floor", minimum=1)
         self.eps = number(self.eps, k + "eps", minimum=0.0)
         self.criterion = one_of(self.criterion, k + "criterion", CRITERIA)
         self.sampling = one_of(self.sampling, k + "sampling", SAMPLING)

@@ -1,0 +1,87 @@
+"""The view of a DHP run that gives no ``algo.state`` (``algo.state: null``): the delay window where τ(k)
+jumps from step to step or the run reads the clock of k, the paper's view otherwise, with a budget of
+80 iterations at least in the window."""
+
+from __future__ import annotations
+
+import logging
+
+import pytest
+
+from dhp_torch import DHP
+from dhp_torch.config.settings.trainer import TrainerSettings
+from dhp_torch.dynamics.delays import ConstantDelay, ConstantDelays, RandomDelay, TimeVaryingDelay
+from dhp_torch.dynamics.operating_box import I_MAX_FLOOR, WINDOW_I_MAX_FLOOR, iteration_budget
+from dhp_torch.dynamics.state import CurrentState, WindowState, sized_view
+from dhp_torch import make_plant
+from dhp_torch.training.trainer import budgeted
+from tests.test_security import TINY
+
+SIZED = {k: v for k, v in TINY.items() if k not in ("uncertainty", "state")}  # the mode and view left to the run
+
+
+def test_the_window_where_the_delay_jumps_or_the_clock_is_read_and_the_window_holds_the_evaluation():
+    jumps, tau2, tau5 = RandomDelay(1, 4, seed=0), ConstantDelay(2), ConstantDelay(5)
+    assert sized_view(True, jumps, jumps, None, clocked=False) == "window"
+    assert sized_view(True, TimeVaryingDelay(1, 4), TimeVaryingDelay(1, 4), None, clocked=False) == "window"
+    assert sized_view(True, tau2, tau2, None, clocked=True) == "window"
+    assert sized_view(True, tau2, tau2, None, clocked=False) == "current"
+    assert sized_view(True, RandomDelay(3, 3), RandomDelay(3, 3), None, clocked=False) == "current"  # τ = 3
+    blocks = ConstantDelays([1, 2, 3, 4])  # one unknown constant delay per block: it does not jump
+    assert sized_view(True, blocks, blocks, None, clocked=False) == "current"
+    assert sized_view(False, jumps, jumps, None, clocked=True) == "current"  # sizing=paper: Algorithm 1
+    assert sized_view(True, tau2, tau5, None, clocked=True) == "current"  # x(k−5) is not in the window
+    assert sized_view(True, tau2, tau5, 5, clocked=True) == "window"  # algo.window=5 holds it
+
+
+def test_the_sized_budget_never_falls_below_the_floor_a_window_view_records():
+    plant = make_plant("example2")
+    paper = iteration_budget(plant, 2)
+    assert paper["i_max"] == I_MAX_FLOOR and "floor" not in paper  # Example 2 settles in 12 steps
+    window = iteration_budget(plant, 2, WINDOW_I_MAX_FLOOR)
+    assert window == {**paper, "i_max": WINDOW_I_MAX_FLOOR, "floor": WINDOW_I_MAX_FLOOR}
+    settings, budget = budgeted(TrainerSettings(i_max_floor=WINDOW_I_MAX_FLOOR), plant, 2)
+    assert settings.i_max == WINDOW_I_MAX_FLOOR and budget == window
+    given, none = budgeted(TrainerSettings(i_max=7, i_max_floor=WINDOW_I_MAX_FLOOR), plant, 2)
+    assert given.i_max == 7 and none is None  # a given i_max is used as given
+
+
+def _view(agent) -> tuple[str, bool, int | None]:
+    cfg = agent.cfg
+    return cfg.algo.state, bool(cfg.algo.critic.get("linear")), cfg.trainer.get("i_max_floor")
+
+
+def test_example1_reads_the_clock_in_the_window_view_and_says_so(caplog):
+    """Example 1's samples show F(k) = cos k's period (2 000 identification samples): the run reads the
+    clock, and in the window view, with its linear part and 80 iterations at least."""
+    with caplog.at_level(logging.INFO, logger="dhp_torch.pipeline.settings"):
+        agent = DHP("example1", 2, seed=0, **{**SIZED, "samples": 2000})
+    assert isinstance(agent.algorithm.view, WindowState) and agent.algorithm.view.b == 2
+    assert agent.algorithm.view.phase == 2
+    assert _view(agent) == ("window", True, WINDOW_I_MAX_FLOOR)
+    assert agent.run_settings.trainer.i_max_floor == WINDOW_I_MAX_FLOOR
+    assert agent.run_settings.data_metrics["state_sized"] == {"state": "window", "clocked": True}
+    lines = [r.getMessage() for r in caplog.records if "window view" in r.getMessage()]
+    assert len(lines) == 1 and "reads the clock of k" in lines[0]
+
+
+@pytest.mark.parametrize(
+    "delay, settings, expected",
+    [
+        ({"a": 1, "b": 3, "seed": 0}, {}, ("window", True, WINDOW_I_MAX_FLOOR)),  # Rand[1, 3]
+        (2, {}, (None, False, None)),  # ρ 0.07: certainty equivalence, no clock
+        ({"a": 1, "b": 3, "seed": 0}, {"sizing": "paper"}, (None, False, None)),
+        ({"a": 1, "b": 3, "seed": 0}, {"state": "current"}, ("current", False, None)),  # given: as given
+        ({"a": 1, "b": 3, "seed": 0}, {"i_max_floor": 50}, ("window", True, 50)),
+    ],
+)
+def test_example2_takes_the_window_where_its_delay_jumps(delay, settings, expected):
+    agent = DHP("example2", delay, seed=0, **SIZED, **settings)
+    assert _view(agent) == expected
+    view = WindowState if expected[0] == "window" else CurrentState
+    assert type(agent.algorithm.view) is view and agent.algorithm.view.phase == 0
+
+
+def test_a_window_that_cannot_hold_the_evaluation_delay_keeps_the_paper_view():
+    agent = DHP("example1", 2, seed=0, eval_delay=5, **{**SIZED, "samples": 2000})
+    assert agent.algorithm.view.phase == 2 and _view(agent) == (None, False, None)
