@@ -293,7 +293,8 @@ def test_what_the_core_asks_of_a_phase_aware_run_around_its_training_is_its_fami
     settings = dict(seed=0, state="window", phase=1, **TINY_AGENT)
     agent = DHP_AGENT("example1", 2, **settings)
     agent.learn(tmp_path / "run")
-    assert agent.analyze(**SMALL_ANALYSIS)["spectral_radius"]["kind"] == "growth_rate"
+    analysis = agent.analyze(**SMALL_ANALYSIS)
+    assert analysis["spectral_radius"]["kind"] == "growth_rate" and analysis["algo"] == "dhp/window"
     record = agent.export(tmp_path / "policy.pt", format="torchscript", unverified=True)
     assert record["input"]["layout"].endswith("then the clock [cos(omega k), sin(omega k)]")
     assert record["max_abs_error"] < 1e-10

@@ -8,16 +8,15 @@ import logging
 
 import pytest
 
-from dhp_torch import DHP
+from dhp_torch import DHP, make_plant
 from dhp_torch.config.settings.trainer import TrainerSettings
 from dhp_torch.dynamics.delays import ConstantDelay, ConstantDelays, RandomDelay, TimeVaryingDelay
 from dhp_torch.dynamics.operating_box import I_MAX_FLOOR, WINDOW_I_MAX_FLOOR, iteration_budget
 from dhp_torch.dynamics.state import CurrentState, WindowState, sized_view
-from dhp_torch import make_plant
 from dhp_torch.training.trainer import budgeted
 from tests.test_security import TINY
 
-SIZED = {k: v for k, v in TINY.items() if k not in ("uncertainty", "state")}  # the mode and view left to the run
+SIZED = {k: v for k, v in TINY.items() if k not in ("uncertainty", "state")}  # mode and view: sized
 
 
 def test_the_window_where_the_delay_jumps_or_the_clock_is_read_and_the_window_holds_the_evaluation():

@@ -33,6 +33,7 @@ from dhp_torch.analysis.closed_loop import (
 )
 from dhp_torch.config import ConfigError, affordable
 from dhp_torch.core.artifacts import atomic_write, save_figure, write_json
+from dhp_torch.core.labels import critic_view
 from dhp_torch.core.metrics import controllable_gap, fixed_cost, gap
 from dhp_torch.core.observers import StepProgress
 from dhp_torch.dynamics.delays import ConstantDelay, DelaySchedule, RandomDelay
@@ -211,7 +212,7 @@ def analyze(
     record = {
         "run": None if agent.out_dir is None else str(agent.out_dir),
         "plant": plant.name,
-        "algo": agent.algorithm.name,
+        "algo": critic_view(agent.algorithm.name, agent.algorithm.view.info().get("kind")),  # dhp/window
         "train_delay": delay.label(),
         "members": E,
         "seeds": list(agent.seeds),
