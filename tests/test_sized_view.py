@@ -19,18 +19,20 @@ from tests.test_security import TINY
 SIZED = {k: v for k, v in TINY.items() if k not in ("uncertainty", "state")}  # mode and view: sized
 
 
-def test_the_window_where_the_delay_jumps_or_the_clock_is_read_and_the_window_holds_the_evaluation():
-    jumps, tau2, tau5 = RandomDelay(1, 4, seed=0), ConstantDelay(2), ConstantDelay(5)
-    assert sized_view(True, jumps, jumps, None, clocked=False) == "window"
-    assert sized_view(True, TimeVaryingDelay(1, 4), TimeVaryingDelay(1, 4), None, clocked=False) == "window"
-    assert sized_view(True, tau2, tau2, None, clocked=True) == "window"
-    assert sized_view(True, tau2, tau2, None, clocked=False) == "current"
-    assert sized_view(True, RandomDelay(3, 3), RandomDelay(3, 3), None, clocked=False) == "current"  # τ = 3
+def test_the_window_where_the_delay_jumps_or_the_clock_is_read_and_evaluated_at_the_training_delays():
+    jumps, tau2 = RandomDelay(1, 4, seed=0), ConstantDelay(2)
+    assert sized_view(True, jumps, jumps, clocked=False) == "window"
+    assert sized_view(True, TimeVaryingDelay(1, 4), TimeVaryingDelay(1, 4), clocked=False) == "window"
+    assert sized_view(True, tau2, tau2, clocked=True) == "window"
+    assert sized_view(True, tau2, tau2, clocked=False) == "current"
+    assert sized_view(True, RandomDelay(3, 3), RandomDelay(3, 3), clocked=False) == "current"  # τ = 3
     blocks = ConstantDelays([1, 2, 3, 4])  # one unknown constant delay per block: it does not jump
-    assert sized_view(True, blocks, blocks, None, clocked=False) == "current"
-    assert sized_view(False, jumps, jumps, None, clocked=True) == "current"  # sizing=paper: Algorithm 1
-    assert sized_view(True, tau2, tau5, None, clocked=True) == "current"  # x(k−5) is not in the window
-    assert sized_view(True, tau2, tau5, 5, clocked=True) == "window"  # algo.window=5 holds it
+    assert sized_view(True, blocks, blocks, clocked=False) == "current"
+    assert sized_view(False, jumps, jumps, clocked=True) == "current"  # sizing=paper: Algorithm 1
+    for other in (ConstantDelay(5), ConstantDelay(0), RandomDelay(1, 2, seed=0)):  # not trained at
+        assert sized_view(True, tau2, other, clocked=True) == "current"
+    assert sized_view(True, jumps, ConstantDelay(3), clocked=False) == "window"  # τ = 3 is in Rand[1, 4]
+    assert sized_view(True, jumps, ConstantDelay(5), clocked=False) == "current"
 
 
 def test_the_sized_budget_never_falls_below_the_floor_a_window_view_records():
@@ -81,6 +83,7 @@ def test_example2_takes_the_window_where_its_delay_jumps(delay, settings, expect
     assert type(agent.algorithm.view) is view and agent.algorithm.view.phase == 0
 
 
-def test_a_window_that_cannot_hold_the_evaluation_delay_keeps_the_paper_view():
-    agent = DHP("example1", 2, seed=0, eval_delay=5, **{**SIZED, "samples": 2000})
+@pytest.mark.parametrize("eval_delay", [5, 0])
+def test_an_evaluation_at_another_delay_keeps_the_paper_view(eval_delay):
+    agent = DHP("example1", 2, seed=0, eval_delay=eval_delay, **{**SIZED, "samples": 2000})
     assert agent.algorithm.view.phase == 2 and _view(agent) == (None, False, None)

@@ -402,22 +402,21 @@ def build_state(
     return WindowState(n, b, delayed, **clock)
 
 
-def sized_view(sizes: bool, delay, eval_delay, window, clocked: bool) -> str:
+def sized_view(sizes: bool, delay, eval_delay, clocked: bool) -> str:
     """``algo.state: null`` (the DHP default): the view sized from the run (issue 35), chosen on the
     development half of the plant suite (:mod:`dhp_torch.benchmarks`).
 
     ``window`` where the run sizes its settings (``sizes``: not ``sizing=paper``) and either the
     training delay changes from step to step (``delay.varies_by_step``: Rand[a, b], a time-varying
     τ(k)) or the run reads the clock of k (``clocked``: the planning mode sized to a periodic F(k),
-    :mod:`dhp_torch.dynamics.spread`), and the window of b = ``window`` (null: the training delay's
-    bound) holds every τ(k) of the evaluation delay; else ``current``, the paper's view. Under a delay
-    that jumps, x(k−τ(k)) is not a state of the plant and z(k) is; with the clock, the development
-    plants that read it came within 0.3 % of J* in the window view (:data:`~dhp_torch.dynamics.
-    operating_box.WINDOW_I_MAX_FLOOR`)."""
+    :mod:`dhp_torch.dynamics.spread`), and the evaluation delay takes no value the training delay
+    does not (the suite evaluates at the training delay; Example 1's window trained at τ = 2 does not
+    settle at τ = 0); else ``current``, the paper's view. Under a delay that jumps, x(k−τ(k)) is not a
+    state of the plant and z(k) is; with the clock, the development plants that read it came within
+    0.3 % of J* in the window view (:data:`~dhp_torch.dynamics.operating_box.WINDOW_I_MAX_FLOOR`)."""
     if not sizes or not (clocked or delay.varies_by_step):
         return "current"
-    b = delay.bound if window is None else window
-    return "window" if isinstance(b, int) and eval_delay.bound <= b else "current"
+    return "window" if set(eval_delay.values()) <= set(delay.values()) else "current"
 
 
 def phase_harmonics(phase) -> int:

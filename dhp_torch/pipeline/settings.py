@@ -251,7 +251,7 @@ def with_view(sizes: bool, algo_cfg: dict, source: Source, clocked: bool) -> ADP
     """``algo.state: null``: the algorithm in the window view where
     :func:`~dhp_torch.dynamics.state.sized_view` takes it (one line says why), else ``None`` (the
     paper's view). A run whose other settings refuse the window keeps the paper's view and says why."""
-    if sized_view(sizes, source.delay, source.eval_delay, algo_cfg.get("window"), clocked) != "window":
+    if sized_view(sizes, source.delay, source.eval_delay, clocked) != "window":
         return None
     why = "the run reads the clock of k" if clocked else f"τ(k) jumps ({source.delay.label()})"
     try:
