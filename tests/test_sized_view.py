@@ -1,6 +1,6 @@
-"""The view of a DHP run that gives no ``algo.state`` (``algo.state: null``): the delay window where τ(k)
-jumps from step to step or the run reads the clock of k, the paper's view otherwise, with a budget of
-80 iterations at least in the window."""
+"""The view of a DHP run that gives no ``algo.state`` (``algo.state: null``): the delay window where the
+run reads the clock of k under a constant delay it is evaluated at, the paper's view otherwise, with a
+budget of 80 iterations at least in the window."""
 
 from __future__ import annotations
 
@@ -19,20 +19,17 @@ from tests.test_security import TINY
 SIZED = {k: v for k, v in TINY.items() if k not in ("uncertainty", "state")}  # mode and view: sized
 
 
-def test_the_window_where_the_delay_jumps_or_the_clock_is_read_and_evaluated_at_the_training_delays():
+def test_the_window_where_the_clock_is_read_under_the_constant_delay_it_is_evaluated_at():
     jumps, tau2 = RandomDelay(1, 4, seed=0), ConstantDelay(2)
-    assert sized_view(True, jumps, jumps, clocked=False) == "window"
-    assert sized_view(True, TimeVaryingDelay(1, 4), TimeVaryingDelay(1, 4), clocked=False) == "window"
     assert sized_view(True, tau2, tau2, clocked=True) == "window"
     assert sized_view(True, tau2, tau2, clocked=False) == "current"
-    assert sized_view(True, RandomDelay(3, 3), RandomDelay(3, 3), clocked=False) == "current"  # τ = 3
-    blocks = ConstantDelays([1, 2, 3, 4])  # one unknown constant delay per block: it does not jump
-    assert sized_view(True, blocks, blocks, clocked=False) == "current"
-    assert sized_view(False, jumps, jumps, clocked=True) == "current"  # sizing=paper: Algorithm 1
+    assert sized_view(False, tau2, tau2, clocked=True) == "current"  # sizing=paper: Algorithm 1
     for other in (ConstantDelay(5), ConstantDelay(0), RandomDelay(1, 2, seed=0)):  # not trained at
         assert sized_view(True, tau2, other, clocked=True) == "current"
-    assert sized_view(True, jumps, ConstantDelay(3), clocked=False) == "window"  # τ = 3 is in Rand[1, 4]
-    assert sized_view(True, jumps, ConstantDelay(5), clocked=False) == "current"
+    for delay in (jumps, TimeVaryingDelay(1, 4), ConstantDelays([1, 2, 3, 4])):  # Example 2 under
+        assert sized_view(True, delay, delay, clocked=True) == "current"  # Rand[1, 5]: no convergence
+        assert sized_view(True, delay, delay, clocked=False) == "current"
+    assert sized_view(True, RandomDelay(3, 3), RandomDelay(3, 3), clocked=True) == "window"  # τ = 3
 
 
 def test_the_sized_budget_never_falls_below_the_floor_a_window_view_records():
@@ -67,20 +64,21 @@ def test_example1_reads_the_clock_in_the_window_view_and_says_so(caplog):
 
 
 @pytest.mark.parametrize(
-    "delay, settings, expected",
+    "plant, delay, settings, expected",
     [
-        ({"a": 1, "b": 3, "seed": 0}, {}, ("window", True, WINDOW_I_MAX_FLOOR)),  # Rand[1, 3]
-        (2, {}, (None, False, None)),  # ρ 0.07: certainty equivalence, no clock
-        ({"a": 1, "b": 3, "seed": 0}, {"sizing": "paper"}, (None, False, None)),
-        ({"a": 1, "b": 3, "seed": 0}, {"state": "current"}, ("current", False, None)),  # given: as given
-        ({"a": 1, "b": 3, "seed": 0}, {"i_max_floor": 50}, ("window", True, 50)),
+        ("example1", 2, {"algo.phase": 0}, (None, False, None)),  # the spread, no clock
+        ("example1", 2, {"sizing": "paper"}, (None, False, None)),
+        ("example1", 2, {"state": "current"}, ("current", False, None)),  # given: as given
+        ("example1", 2, {"i_max_floor": 50}, ("window", True, 50)),
+        ("example1", {"a": 1, "b": 3, "seed": 0}, {}, (None, False, None)),  # Rand[1, 3]: the paper's
+        ("example2", 2, {}, (None, False, None)),  # ρ 0.07: certainty equivalence, no clock
     ],
 )
-def test_example2_takes_the_window_where_its_delay_jumps(delay, settings, expected):
-    agent = DHP("example2", delay, seed=0, **SIZED, **settings)
+def test_the_paper_view_elsewhere_and_a_given_view_or_floor_as_given(plant, delay, settings, expected):
+    agent = DHP(plant, delay, seed=0, **{**SIZED, "samples": 2000}, **settings)
     assert _view(agent) == expected
     view = WindowState if expected[0] == "window" else CurrentState
-    assert type(agent.algorithm.view) is view and agent.algorithm.view.phase == 0
+    assert type(agent.algorithm.view) is view
 
 
 @pytest.mark.parametrize("eval_delay", [5, 0])

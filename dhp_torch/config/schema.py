@@ -120,7 +120,7 @@ class AlgoConfig:
     _target_: str = key("dhp_torch.algorithms.dhp.DHP", "the algorithm's class: DHP or HDP")
     state: Any = key(
         None,
-        "null (sized: window under a delay that jumps or with the clock, else current) | current: the "
+        "null (sized: window where the run reads the clock of k, else current) | current: the "
         "paper's view x(k), x(k−τ) | window: [x(k), …, x(k−b)]",
     )
     window: Any = key(None, "b of the window view; null = the training delay's bound", research=True)

@@ -40,12 +40,6 @@ class DelaySchedule(ABC):
     """The config the schedule was built from (:func:`build_delay`), else ``None``."""
 
     @property
-    def varies_by_step(self) -> bool:
-        """Whether τ(k) can change from one step to the next within an episode (Rand[a, b] and the
-        time-varying delay with a < b); a constant delay, or one constant per block (``taus``), not."""
-        return False
-
-    @property
     def bound_key(self) -> str:
         """The config key that sets b, e.g. ``delay.tau`` or ``eval.delay.b``."""
         return f"{self.key}.{self.bound_name}"
@@ -106,10 +100,6 @@ class RandomDelay(DelaySchedule):
     def label(self) -> str:
         return f"Rand[{self.a},{self.bound}]"
 
-    @property
-    def varies_by_step(self) -> bool:
-        return self.a < self.bound
-
 
 class TimeVaryingDelay(DelaySchedule):
     """A deterministic periodic delay sweeping [a, b]:
@@ -131,10 +121,6 @@ class TimeVaryingDelay(DelaySchedule):
 
     def label(self) -> str:
         return f"sin[{self.a},{self.bound}]"
-
-    @property
-    def varies_by_step(self) -> bool:
-        return self.a < self.bound
 
 
 class EstimatedDelay(ConstantDelay):

@@ -70,7 +70,8 @@ WINDOW_I_MAX_FLOOR = 80
 """… or below this where the default chose the window view (``algo.state: null``,
 :func:`~dhp_torch.dynamics.state.sized_view`; recorded as ``trainer.i_max_floor``). A window critic
 with its linear part has n(b+1) more weights to settle: on the development half's two plants that read
-the clock, 2 of 3 seeds each stopped at 40 iterations, and with 80 every seed converged (after 43-80)."""
+the clock, one seed of each stopped at 40 iterations; with 80 every seed converged, after 24-55 (those
+two after 51 and 55)."""
 SETTLING_FACTOR = 2.0
 """The sized i_max over the settling time of the sizing model's closed loop from φ (on the development
 half, the slowest plant, t_s = 70, converged after 62-107 iterations)."""

@@ -406,17 +406,19 @@ def sized_view(sizes: bool, delay, eval_delay, clocked: bool) -> str:
     """``algo.state: null`` (the DHP default): the view sized from the run (issue 35), chosen on the
     development half of the plant suite (:mod:`dhp_torch.benchmarks`).
 
-    ``window`` where the run sizes its settings (``sizes``: not ``sizing=paper``) and either the
-    training delay changes from step to step (``delay.varies_by_step``: Rand[a, b], a time-varying
-    τ(k)) or the run reads the clock of k (``clocked``: the planning mode sized to a periodic F(k),
-    :mod:`dhp_torch.dynamics.spread`), and the evaluation delay takes no value the training delay
-    does not (the suite evaluates at the training delay; Example 1's window trained at τ = 2 does not
-    settle at τ = 0); else ``current``, the paper's view. Under a delay that jumps, x(k−τ(k)) is not a
-    state of the plant and z(k) is; with the clock, the development plants that read it came within
-    0.3 % of J* in the window view (:data:`~dhp_torch.dynamics.operating_box.WINDOW_I_MAX_FLOOR`)."""
-    if not sizes or not (clocked or delay.varies_by_step):
-        return "current"
-    return "window" if set(eval_delay.values()) <= set(delay.values()) else "current"
+    ``window`` where the run sizes its settings (``sizes``: not ``sizing=paper``), reads the clock of
+    k (``clocked``: the planning mode sized to a periodic F(k), :mod:`dhp_torch.dynamics.spread`)
+    under one constant training delay, and is evaluated at that delay; else ``current``, the paper's
+    view. With the clock, the development plants that read it came within 0.3 % of J* in the window
+    (:data:`~dhp_torch.dynamics.operating_box.WINDOW_I_MAX_FLOOR`). Not under a delay that changes
+    (Rand[a, b], a time-varying τ(k), several constant ones): the development half's two plants under
+    a random delay gained 0.1-0.5 % in the window, but the paper's Example 2 under Rand[1, 5] did not
+    converge in it (J 14.6-17.8 against 10.9-11.0). Not at another evaluation delay: Example 1's
+    window trained at τ = 2 does not settle at τ = 0."""
+    taus = set(delay.values())
+    return (
+        "window" if sizes and clocked and len(taus) == 1 and set(eval_delay.values()) == taus else "current"
+    )
 
 
 def phase_harmonics(phase) -> int:

@@ -241,10 +241,11 @@ def sized_planning(sizes: bool, plant: Plant, b: int) -> dict:
 
 
 WINDOW_VIEW = (
-    "%s: %s, so DHP takes the window view z(k) = [x(k), …, x(k−%d)] (algo.state=window, 80 iterations "
-    "at least); algo.state=current keeps the paper's"
+    "%s: the run reads the clock of k, so DHP takes the window view z(k) = [x(k), …, x(k−%d)] "
+    "(algo.state=window, with the critic's linear part and trainer.i_max_floor); algo.state=current "
+    "keeps the paper's"
 )
-WINDOW_KEPT = "%s: %s, but %s: the paper's view"
+WINDOW_KEPT = "%s: the run reads the clock of k, but %s: the paper's view"
 
 
 def with_view(sizes: bool, algo_cfg: dict, source: Source, clocked: bool) -> ADPAlgorithm | None:
@@ -253,14 +254,13 @@ def with_view(sizes: bool, algo_cfg: dict, source: Source, clocked: bool) -> ADP
     paper's view). A run whose other settings refuse the window keeps the paper's view and says why."""
     if sized_view(sizes, source.delay, source.eval_delay, clocked) != "window":
         return None
-    why = "the run reads the clock of k" if clocked else f"τ(k) jumps ({source.delay.label()})"
     try:
         windowed = OmegaConf.create({**algo_cfg, "state": "window"})
         algorithm = instantiate_checked(windowed, "algo", plant=source.plant, delay=source.delay)
     except ConfigError as exc:
-        log.info(WINDOW_KEPT, source.plant.name, why, exc)
+        log.info(WINDOW_KEPT, source.plant.name, exc)
         return None
-    log.info(WINDOW_VIEW, source.plant.name, why, algorithm.view.b)
+    log.info(WINDOW_VIEW, source.plant.name, algorithm.view.b)
     return algorithm
 
 
