@@ -206,6 +206,24 @@ def test_settings_the_plant_s_data_refuse_are_a_row_of_the_table(tmp_path, capsy
     assert "0/2 (refused)" in line and line.endswith("| miss |")
 
 
+def test_a_critic_a_plant_s_clock_refuses_is_a_row_and_the_suite_goes_on(tmp_path, capsys):
+    """The window critic whose tanh layer reads [x(k), x(k−τ(k))] cannot read the clock: on the plant
+    whose samples show a period (gain_zero_three_cos, n = 3) the agent refuses it when it is built, in
+    one line naming the key and the clock (not the count of its inputs), and the cell is a row; the
+    plant before it (no period) trains. It broke the whole suite before."""
+    sized = [a for a in TINY_ARGS if not a.startswith("uncertainty=")]  # the mode, and so the clock, sized
+    args = ["plants=fast_stable_tau1,gain_zero_three_cos", "seeds=1", "jobs=1", f"out={tmp_path}",
+            "algo.state=window", "algo.critic.linear=true", "algo.critic.hidden_input=delayed",
+            "model.samples=2000", *sized]  # fmt: skip
+    assert main(args) == 0
+    (cell,) = [json.loads(p.read_text()) for p in tmp_path.glob("*/gain_zero_three_cos/seed0.json")]
+    assert cell["status"] == "refused" and cell["J"] is None
+    assert "'algo.critic.hidden_input'" in cell["verdict"] and "phase-aware" in cell["verdict"]
+    (other,) = [json.loads(p.read_text()) for p in tmp_path.glob("*/fast_stable_tau1/seed0.json")]
+    assert other["status"] != "refused" and other["J"] is not None
+    assert "0/1 (refused)" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize(
     ("arg", "key"),
     [("half=train", "half"), ("plants=nope", "plants"), ("seeds=0", "seeds"), ("jobs=x", "jobs"),

@@ -121,13 +121,14 @@ def state_only_env(plant: Plant, delay: int | dict):
 def run_cell(b: Benchmark, seed: int, algo: str | None, settings: dict) -> dict:
     """Train and evaluate one (plant, seed, settings) cell; its record (J, t_s, status, seconds).
 
-    Settings the plant's own data refuse once the training has started (``algo.phase`` where the
-    samples show no period) make a record too: no controller (J ``None``, not settled), status
-    ``refused`` and the error's line as its verdict."""
+    Settings the plant's own data refuse, when its agent is built (a critic the clock its samples
+    show cannot read) or once the training has started (``algo.phase`` where the samples show no
+    period), make a record too: no controller (J ``None``, not settled), status ``refused`` and the
+    error's line as its verdict. (The command checks the settings on one plant before any cell.)"""
     start = time.perf_counter()
-    agent = build_agent(b, seed, algo, settings)
     cell = {"plant": b.name, "seed": seed, "algo": algo, "settings": settings}
     try:
+        agent = build_agent(b, seed, algo, settings)
         agent.learn()
     except ConfigError as exc:
         return {

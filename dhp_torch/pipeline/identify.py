@@ -71,6 +71,12 @@ def build_networks(
         if not isinstance(view, WindowState) or specs.critic.get("linear") is not True:
             problem = "delayed is for a window critic with a linear part (algo.state=window, .linear=true)"
             raise ConfigError("algo.critic.hidden_input", problem)
+        if view.phase:  # (the network's own check, after its input count's, could name the count first)
+            problem = (
+                f"delayed is not built for a phase-aware critic (algo.phase={view.phase}, which a run "
+                "without algo.phase takes where the samples show a period of F(k)); set algo.phase=0"
+            )
+            raise ConfigError("algo.critic.hidden_input", problem)
         critic_extra["n"] = plant.n
     action_parts = LINEAR_PARTS.get(parts_name(specs.action.get("per_delay")))  # a gain per τ(k)?
     action_delays = action_parts.network_args(algorithm, "action")
