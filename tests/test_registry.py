@@ -297,6 +297,7 @@ def test_what_the_core_asks_of_a_phase_aware_run_around_its_training_is_its_fami
     assert analysis["spectral_radius"]["kind"] == "growth_rate" and analysis["algo"] == "dhp/window"
     record = agent.export(tmp_path / "policy.pt", format="torchscript", unverified=True)
     assert record["input"]["layout"].endswith("then the clock [cos(omega k), sin(omega k)]")
+    assert record["input"]["layout"].startswith("[x(k), x(k-1), x(k-2)] newest first")  # b = 2: each
     assert record["max_abs_error"] < 1e-10
     agent.export(tmp_path / "all.pt", format="torchscript", member="all", unverified=True)
     with pytest.raises(ValueError, match="no time-invariant linearisation"):

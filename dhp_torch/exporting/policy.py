@@ -122,7 +122,9 @@ def layout(view, scheduled: bool = False) -> str:
     tail = view.columns.obs_words(view) + (", then tau(k)" if scheduled else "")
     if view.history_len == 0:
         return "[x(k), x(k-tau(k))]" + tail
-    return view.reads.words(f"x(k), x(k-1), ..., x(k-{view.history_len})") + tail
+    b = view.history_len
+    entries = [f"x(k-{j})" for j in range(1, b + 1)] if b <= 3 else ["x(k-1)", "...", f"x(k-{b})"]
+    return view.reads.words(", ".join(["x(k)", *entries])) + tail
 
 
 def check_states(agent, count: int = CHECK_STATES, seed: int = 0) -> np.ndarray:
