@@ -356,6 +356,7 @@ TRAIN_CASES = [
     (["algo.state=windows"], "algo.state", "allowed: current, window"),
     (["algo.state=window", "algo.window=1"], "algo.window", "≥ 2"),
     (["algo.state=window", "delay@eval.delay=tau4"], "eval.delay", "algo.window ≥ 4"),
+    (["algo.state=window", "delay@eval.delay=tau3"], "eval.delay", "the paper's view (algo.state=current)"),
     (
         [
             *("algo=dhp_window", "delay=taus1_4", "algo.action.linear=true", "algo.action.per_delay=true"),

@@ -461,5 +461,5 @@ def check_window(view: StateView, delay, key: str) -> None:
         raise ConfigError(
             key,
             f"reaches τ = {delay.bound}, but the window controller sees only x(k) … x(k−{view.b}); "
-            f"train it with algo.window ≥ {delay.bound}",
+            f"train it with algo.window ≥ {delay.bound}, or in the paper's view (algo.state=current)",
         )
