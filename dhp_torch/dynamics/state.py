@@ -415,10 +415,10 @@ def sized_view(sizes: bool, delay, eval_delay, clocked: bool) -> str:
     a random delay gained 0.1-0.5 % in the window, but the paper's Example 2 under Rand[1, 5] did not
     converge in it (J 14.6-17.8 against 10.9-11.0). Not at another evaluation delay: Example 1's
     window trained at τ = 2 does not settle at τ = 0."""
-    taus = set(delay.values())
-    return (
-        "window" if sizes and clocked and len(taus) == 1 and set(eval_delay.values()) == taus else "current"
-    )
+    if not (sizes and clocked):
+        return "current"
+    taus = set(delay.values())  # (a schedule's values are drawn over many steps: only when needed)
+    return "window" if len(taus) == 1 and set(eval_delay.values()) == taus else "current"
 
 
 def phase_harmonics(phase) -> int:
