@@ -7,8 +7,9 @@ prints the table and writes it to ``<out>/table.md`` (and ``<out>/<settings-hash
 other ``key=value`` is a training setting as :class:`~dhp_torch.api.DHP` takes it (``trainer.i_max=120
 model.samples=20000``; values are read as YAML). ``paper=true`` also runs every cell with the same
 settings under ``sizing=paper`` (the paper's Algorithm 1 as its tables run it: 40 iterations, the fixed
-box ±1.5 / ±2), into its own folder, and the table gets its column. A bad argument is one line naming
-the key, exit 2.
+box ±1.5 / ±2), into its own folder, and the table gets its column. ``half=fresh`` runs the plants
+drawn at random instead of the suite's (:mod:`dhp_torch.benchmarks.fresh`: only ever reported). A bad
+argument is one line naming the key, exit 2.
 """
 
 from __future__ import annotations
@@ -22,8 +23,10 @@ from pathlib import Path
 
 import yaml
 
+from dhp_torch.benchmarks.fresh import FRESH_COUNT, fresh_names
 from dhp_torch.benchmarks.plants import HALVES, SUITE
 from dhp_torch.benchmarks.suite import (
+    benchmark,
     build_agent,
     cell_path,
     code_fingerprint,
@@ -65,14 +68,19 @@ def parse(argv: list[str]) -> tuple[dict, dict]:
             except yaml.YAMLError:
                 raise ConfigError(key, f"cannot read {value!r} as a value") from None
     half = options["half"]
-    if half not in (*HALVES, "all"):
-        raise ConfigError("half", f"must be development, held_out or all, got {half!r}")
-    options["names"] = [n for h, names in HALVES.items() if half in (h, "all") for n in names]
+    if half not in (*HALVES, "all", "fresh"):
+        raise ConfigError("half", f"must be development, held_out, all or fresh, got {half!r}")
+    options["halves"] = sections(half)
+    options["names"] = [n for names in options["halves"].values() for n in names]
     if options["plants"]:
         chosen = [p for p in options["plants"].split(",") if p]
-        unknown = [p for p in chosen if p not in SUITE]
+        unknown = [p for p in chosen if p not in SUITE and p not in FRESH]
         if unknown:
-            raise ConfigError("plants", f"unknown {', '.join(unknown)}; the suite has {', '.join(SUITE)}")
+            raise ConfigError(
+                "plants",
+                f"unknown {', '.join(unknown)}; the suite has {', '.join(SUITE)} and half=fresh "
+                f"{FRESH[0]} … {FRESH[-1]}",
+            )
         options["names"] = [n for n in options["names"] if n in chosen]
         if not options["names"]:
             raise ConfigError("plants", f"none of {options['plants']} is in half={half}")
@@ -91,27 +99,42 @@ def parse(argv: list[str]) -> tuple[dict, dict]:
     return options, settings
 
 
+FRESH = fresh_names(FRESH_COUNT)
+"""``half=fresh``: the drawn plants (:mod:`dhp_torch.benchmarks.fresh`), only ever reported."""
+
+
+def sections(half: str) -> dict[str, tuple[str, ...]]:
+    """The table's sections of ``half=…`` and their plants: ``all`` is both halves, development first
+    (the drawn plants are not in it: they have a command of their own)."""
+    if half == "fresh":
+        return {"fresh": FRESH}
+    return {h: names for h, names in HALVES.items() if half in (h, "all")}
+
+
 def check(names: list[str], algo: str | None, settings: dict) -> None:
     """Build each plant's agent once (no training): every setting is checked before any long work."""
     for name in names:
-        b = SUITE[name]
+        b = benchmark(name)
         if b.kind == "equations":  # data and env agents take the same settings; building one is enough
             build_agent(b, 0, algo, settings)
             return
-    build_agent(SUITE[names[0]], 0, algo, settings)
+    build_agent(benchmark(names[0]), 0, algo, settings)
 
 
-def collect(out: Path, folder: str, fingerprint: str, names: list[str], seeds: int) -> dict:
-    """The table's rows by half, from the records on disk."""
+def collect(
+    out: Path, folder: str, fingerprint: str, names: list[str], seeds: int, halves_of: dict | None = None
+) -> dict:
+    """The table's rows by section (``halves_of``, :func:`sections`; default both halves), from the
+    records on disk."""
     halves = {}
-    for half, members in HALVES.items():
+    for half, members in (HALVES if halves_of is None else halves_of).items():
         rows = []
         for name in (n for n in members if n in names):
             ref_file = reference_path(out, name, fingerprint)
             if not ref_file.is_file():
                 continue
             cells = [read_json(p) for k in range(seeds) if (p := cell_path(out, folder, name, k)).is_file()]
-            b = SUITE[name]
+            b = benchmark(name)
             plant, delay = b.build(), make_delay(b.delay)
             shape = f"{plant.n}, {plant.m}, {delay.label()}"
             rows.append(
@@ -152,7 +175,9 @@ def main(argv: list[str]) -> int:
             for future in as_completed(futures):
                 _report(futures[future], future.result(), start)
     command = "python -m dhp_torch.benchmarks " + " ".join(argv)
-    halves = [collect(out, folder, fingerprint, options["names"], seeds) for folder in folders]
+    halves = [
+        collect(out, folder, fingerprint, options["names"], seeds, options["halves"]) for folder in folders
+    ]
     table = markdown(halves[0], seeds, command, paper=halves[1] if options["paper"] else None)
     write_text(out / folders[0] / "table.md", table + "\n")
     write_text(out / "table.md", table + "\n")

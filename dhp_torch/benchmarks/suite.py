@@ -28,6 +28,7 @@ from dhp_torch.algorithms.stochastic_lqr import StochasticLQR
 from dhp_torch.analysis.bound import clairvoyant_bound
 from dhp_torch.analysis.closed_loop import AnalysisSettings
 from dhp_torch.api import DHP, HDP
+from dhp_torch.benchmarks.fresh import fresh_benchmark
 from dhp_torch.benchmarks.plants import SUITE, Benchmark
 from dhp_torch.config import CONFIG_DIR, ConfigError
 from dhp_torch.core.artifacts import read_json, write_json
@@ -186,6 +187,14 @@ def references(b: Benchmark) -> dict:
     return out
 
 
+def benchmark(name: str) -> Benchmark:
+    """The suite's benchmark ``name``, or a drawn plant ``fresh_NN`` (:mod:`dhp_torch.benchmarks.fresh`)."""
+    found = SUITE.get(name) or fresh_benchmark(name)
+    if found is None:
+        raise KeyError(name)
+    return found
+
+
 def cached(path: Path, compute, *args) -> dict:
     """The record at ``path``, or ``compute(*args)`` written there atomically first."""
     if path.is_file():
@@ -209,6 +218,6 @@ def do_cell(
 ) -> dict:
     """One cell into its file (a worker's job: one torch thread), skipped when its file exists."""
     torch.set_num_threads(1)
-    b = SUITE[name]
+    b = benchmark(name)
     cached(reference_path(Path(out), name, fingerprint), references, b)
     return cached(cell_path(Path(out), folder, name, seed), run_cell, b, seed, algo, settings)
