@@ -208,34 +208,72 @@ def test_classical_algorithms_through_train(compose_cfg, tmp_path, algo):
     assert (tmp_path / "t" / "trajectory.csv").is_file() and not list((tmp_path / "t").glob("*.png"))
 
 
-def _explode_V_model_at_iteration_3(monkeypatch) -> None:
-    """Fault injection: V_i(x0) on the model is reported 10⁴ times larger at iteration 3."""
+def _explode_V_model_at_iteration_3(monkeypatch, iterations: int = 1, also: tuple[int, ...] = ()) -> None:
+    """Fault injection: V_i(x0) on the model is reported 10⁴ times larger at iteration 3 (and at the
+    ``iterations`` − 1 after it, and at the iterations ``also``)."""
     from dhp_torch.training.trainer import ADPTrainer
 
     real, calls = ADPTrainer.rollout_costs, {"n": 0}
+    at = {*range(3, 3 + iterations), *also}
 
     def exploding(self, zero=False):
         V_model, V_true = real(self, zero)
         calls["n"] += 1
-        return ([v * 1e4 for v in V_model] if calls["n"] == 4 else V_model), V_true
+        return ([v * 1e4 for v in V_model] if calls["n"] - 1 in at else V_model), V_true
 
     monkeypatch.setattr(ADPTrainer, "rollout_costs", exploding)
 
 
 def test_an_exploding_value_is_a_divergence_even_below_the_state_limit(compose_cfg, tmp_path, monkeypatch):
-    """V_i(x0) on the model 10⁴ times its first value (states still under 1e6): diverged, with a reason."""
+    """V_i(x0) on the model 10⁴ times its first value (states still under 1e6) with trainer.patience=1
+    (the paper's sizing): diverged at that iteration, with a reason."""
     _explode_V_model_at_iteration_3(monkeypatch)
-    off = ["trainer.i_max=6", "trainer.eps=0", "verify.enabled=false"]
+    off = ["trainer.i_max=6", "trainer.eps=0", "verify.enabled=false", "trainer.patience=1"]
     m = train.run(compose_cfg("train", [*FAST, *off]), out_dir=tmp_path)
     assert m["training"]["status"] == "diverged" and m["training"]["iterations"] == 4
     assert "V_i(x0) on the model exploded" in m["training"]["reason"] and m["diverged"]
+
+
+def test_one_exploding_iterate_does_not_stop_the_default_run(compose_cfg, tmp_path, monkeypatch):
+    """The default (trainer.patience: null, 3 when the run sizes its settings): one exploding iterate
+    is not a divergence, the iteration goes on to i_max; training.json records the patience it ran."""
+    _explode_V_model_at_iteration_3(monkeypatch)
+    off = ["trainer.i_max=6", "trainer.eps=0", "verify.enabled=false"]
+    m = train.run(compose_cfg("train", [*FAST, *off]), out_dir=tmp_path)
+    assert m["training"]["status"] == "stopped_at_i_max" and m["training"]["iterations"] == 6
+    assert not m["diverged"]
+    assert json.loads((tmp_path / "training.json").read_text())["patience"] == 3
+
+
+def test_an_explosion_that_lasts_the_patience_is_a_divergence(compose_cfg, tmp_path, monkeypatch):
+    """Three exploding iterates in a row under the default: diverged at the third, saying so; the
+    paper's sizing stops at the first."""
+    _explode_V_model_at_iteration_3(monkeypatch, iterations=3)
+    off = ["trainer.i_max=8", "trainer.eps=0", "verify.enabled=false"]
+    m = train.run(compose_cfg("train", [*FAST, *off]), out_dir=tmp_path / "sized")
+    assert m["training"]["status"] == "diverged" and m["training"]["iterations"] == 6
+    assert "for 3 iterations in a row" in m["training"]["reason"] and m["diverged"]
+    _explode_V_model_at_iteration_3(monkeypatch, iterations=3)
+    m = train.run(compose_cfg("train", [*FAST, *off, "sizing=paper"]), out_dir=tmp_path / "paper")
+    assert m["training"]["status"] == "diverged" and m["training"]["iterations"] == 4
+
+
+def test_the_patience_counts_explosions_in_a_row(compose_cfg, tmp_path, monkeypatch):
+    """Two exploding iterates with a sound one between them are not two in a row: trainer.patience=2
+    lets the member go on to i_max."""
+    _explode_V_model_at_iteration_3(monkeypatch, also=(5,))
+    off = ["trainer.i_max=7", "trainer.eps=0", "verify.enabled=false", "trainer.patience=2"]
+    m = train.run(compose_cfg("train", [*FAST, *off]), out_dir=tmp_path)
+    assert m["training"]["status"] == "stopped_at_i_max" and m["training"]["iterations"] == 7
 
 
 def test_a_diverged_member_ends_with_its_verified_iterate(compose_cfg, tmp_path, monkeypatch):
     """The same explosion with the verification on: the member ends with its last verified iterate
     before it, says so, and that controller is evaluated (a member with none would count as failed)."""
     _explode_V_model_at_iteration_3(monkeypatch)
-    cfg = compose_cfg("train", [*FAST, "trainer.i_max=6", "trainer.eps=0", "verify.keep=last"])
+    cfg = compose_cfg(
+        "train", [*FAST, "trainer.i_max=6", "trainer.eps=0", "verify.keep=last", "trainer.patience=1"]
+    )
     m = train.run(cfg, out_dir=tmp_path)
     t = m["training"]
     assert t["status"] == "diverged" and t["iterations"] == 4 and t["verified"]

@@ -25,7 +25,7 @@ from dhp_torch.algorithms.adp import ADPAlgorithm
 from dhp_torch.config import SEED_MAX, ConfigError, affordable, instantiate_checked, integer, random_seed
 from dhp_torch.config.schema import research_keys
 from dhp_torch.config.settings.model import IdentificationSettings
-from dhp_torch.config.settings.sizing import DEFAULT, PAPER_I_MAX, sizes_config
+from dhp_torch.config.settings.sizing import DEFAULT, PAPER_I_MAX, SIZED_PATIENCE, sizes_config
 from dhp_torch.config.settings.trainer import TrainerSettings
 from dhp_torch.config.settings.verify import VerifySettings
 from dhp_torch.config.values import boolean
@@ -206,6 +206,8 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         trainer = replace(trainer, relaxation=sized_relaxation(planned))
         if trainer.relaxation != 1:  # (β = 1 is what a null resolves to again: the mode is recorded)
             OmegaConf.update(cfg, "trainer.relaxation", trainer.relaxation, force_add=True)
+    if trainer.patience is None:  # sized with the run (from ``sizing``, so a resume sizes it alike)
+        trainer = replace(trainer, patience=SIZED_PATIENCE if sizes_config(cfg) else 1)
     if trainer.i_max is None and not sizes_config(cfg):
         trainer = replace(trainer, i_max=PAPER_I_MAX)  # the paper's budget, not sized
     verify = VerifySettings.from_config(cfg.get("verify"))

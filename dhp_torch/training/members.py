@@ -109,13 +109,22 @@ class MemberBook:
         The members' seeds, for the record (``None``: unnamed).
     verify
         The verification settings: whether iterates are checked and which verified one is kept.
+    patience
+        How many iterations in a row a member's V_i(x0) on the model may explode before it has
+        diverged (``trainer.patience``; 1: the first such iterate stops it).
     """
 
     def __init__(
-        self, action: ActionNet, critic: CriticNet, seeds: list[int | None], verify: VerifySettings
+        self,
+        action: ActionNet,
+        critic: CriticNet,
+        seeds: list[int | None],
+        verify: VerifySettings,
+        patience: int = 1,
     ) -> None:
         self.members = critic.members
-        self.verify = verify
+        self.verify, self.patience = verify, patience
+        self.exploded = [0] * self.members  # per member: iterations in a row whose V_i(x0) exploded
         self.result = TrainingResult([MemberResult(seed) for seed in seeds])
         self.first_V: list[float | None] = [None] * self.members
         E = self.members  # no verified iterate yet: per member its model cost (inf), iteration, check
@@ -184,18 +193,33 @@ class MemberBook:
         return torch.tensor([self.result.members[int(j)].status == "running" for j in idx])
 
     def diverged(self, row: IterationLog, j: int) -> str:
-        """Why member j diverged at this row ('' if not); the open loop u_0 = 0 of i = 0 may explode."""
-        first_V = self.first_V
+        """Why member j diverged at this row ('' if not); the open loop u_0 = 0 of i = 0 may explode.
+
+        A non-finite loss or change stops it at once. An exploding V_i(x0) on the model (its rollout's
+        state beyond the divergence limit, or V beyond :data:`EXPLOSION` × its first value) stops it
+        once it has lasted :attr:`patience` iterations in a row: that is the controller of one iterate
+        failing, and the critic it came from may still be sound (the next iterate's controller may
+        settle again)."""
         if row.i == 0:
             return ""
+        for name in ("critic_loss", "action_loss", "change"):
+            if row.V_model is not None and not math.isfinite(getattr(row, name)):
+                return f"non-finite {name.replace('_', ' ')} at iteration {row.i}"
+        why = self.explosion(row, j)
+        self.exploded[j] = self.exploded[j] + 1 if why else 0
+        if not why or self.exploded[j] < self.patience:
+            return ""
+        return why if self.patience == 1 else f"{why}, for {self.exploded[j]} iterations in a row"
+
+    def explosion(self, row: IterationLog, j: int) -> str:
+        """How member j's V_i(x0) on the model exploded at this row ('' if it did not); the first
+        finite V_i(x0) is the scale."""
         if row.V_model is None:
             return (
                 f"the state of the policy's rollout on the model exploded "
                 f"(> {DIVERGENCE_LIMIT:g} or non-finite) at iteration {row.i}"
             )
-        for name in ("critic_loss", "action_loss", "change"):
-            if not math.isfinite(getattr(row, name)):
-                return f"non-finite {name.replace('_', ' ')} at iteration {row.i}"
+        first_V = self.first_V
         if first_V[j] is None:
             first_V[j] = row.V_model
         elif abs(row.V_model) > EXPLOSION * max(abs(first_V[j]), 1e-3):
@@ -237,6 +261,7 @@ class MemberBook:
                 for m in self.result.members
             ],
             "first_V": list(self.first_V),
+            "exploded": list(self.exploded),
             "seconds": self.result.seconds,
             "best": {
                 "V": list(self.best_V),
@@ -261,6 +286,7 @@ class MemberBook:
             for m in state["members"]
         ]
         self.first_V = list(state["first_V"])
+        self.exploded = list(state.get("exploded", [0] * self.members))  # absent in older resume.pt
         if "best" in state:  # resume.pt files written before the verification stage lack it
             best = state["best"]
             self.best_V, self.best_i, self.best_check = list(best["V"]), list(best["i"]), list(best["check"])

@@ -130,7 +130,7 @@ class ADPTrainer:
         self.verify = verify or VerifySettings()
         ref = None if phased else functools.partial(sizing_lqr, plant, delay.bound)  # for its reasons
         self.verifier = Verifier(self.model_plant, delay, self.view.history_len, seeds, self.verify, ref)
-        self.book = MemberBook(action, critic, seeds, self.verify)
+        self.book = MemberBook(action, critic, seeds, self.verify, s.patience or 1)
         self.fit_step = FitStep(algorithm, plant.box_x, s, self.book)
 
     def bind_clock(self) -> None:
@@ -310,6 +310,7 @@ class ADPTrainer:
         }
         out.update({"i_max_sized": self.budget} if self.budget is not None else {})
         out.update({"start": self.start_record} if self.start_record is not None else {})  # V_0 ≠ 0 only
+        out.update({"patience": self.book.patience} if self.book.patience != 1 else {})  # sized, or given
         return self.book.summary(out)
 
 

@@ -44,6 +44,13 @@ class TrainerSettings:
         not move; β < 1 damps an iteration that cycles. ``None``: sized when the run starts
         (:func:`~dhp_torch.dynamics.spread.sized_relaxation`: 0.5 where the planning mode was sized to
         the spread of a model ensemble, else 1).
+    patience
+        How many iterations in a row V_i(x0) on the model may explode (beyond
+        :data:`~dhp_torch.training.members.EXPLOSION` × its first value, or its rollout's state
+        beyond the divergence limit) before the member is
+        ``diverged``. Such an iterate's controller fails the verification and is never kept, but the
+        iteration goes on from its critic, whose fit did not explode. ``None``: sized when the run
+        starts (3, or 1 under ``sizing=paper``: the first such iterate stops the member, as before).
     gn_states
         States the fits' Gauss–Newton matrices are built from (every (states / gn_states)-th); the
         gradient and the loss always use all of them (:func:`dhp_torch.models.lm.gauss_newton`).
@@ -85,6 +92,12 @@ class TrainerSettings:
         "β: critic_{i+1} fitted to β·target + (1−β)·critic_i; null = 0.5 under a sized spread, else 1",
         research=True,
     )
+    patience: int | None = key(
+        None,
+        "iterations in a row V_i(x0) on the model may explode before a member is diverged; null = 3, "
+        "1 under sizing=paper",
+        research=True,
+    )
     gn_states: int = key(512, "states the fits' Gauss–Newton matrices are built from", research=True)
     eval_states: int = key(256, "fixed states of the change criterion", research=True)
     progress: bool | None = key(None, "progress bar: null = on a terminal only, true = always, false = never")
@@ -117,6 +130,8 @@ class TrainerSettings:
             self.relaxation = number(self.relaxation, k + "relaxation")
             if not 0 < self.relaxation <= 1:
                 raise ConfigError(k + "relaxation", f"must be in (0, 1], got {self.relaxation}")
+        if self.patience is not None:
+            self.patience = integer(self.patience, k + "patience", minimum=1)
         self.gn_states = integer(self.gn_states, k + "gn_states", minimum=1)
         self.eval_states = integer(self.eval_states, k + "eval_states", minimum=1)
         if self.progress is not None:
