@@ -12,10 +12,11 @@ import torch
 from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.benchmarks import fresh
 from dhp_torch.benchmarks.__main__ import main, parse
-from dhp_torch.benchmarks.plants import SUITE
+from dhp_torch.benchmarks.plants import SUITE, strong_bilinear_cubic
 from dhp_torch.dynamics.builders import make_delay
 from dhp_torch.dynamics.simulate import simulate
 from tests.test_benchmarks import TINY_ARGS, _is_linear, _radius
+from tests.test_security import TINY
 
 DRAWS = [fresh.fresh_benchmark(name) for name in fresh.fresh_names()]
 
@@ -102,3 +103,36 @@ def test_the_criterion_refuses_a_plant_no_lqr_settles_within_half_the_horizon() 
         return fresh._kept(fresh.Draw({**base, "A": [[A]], "B": [[B]]}, 1, A < 1, "zero", "linear"))
 
     assert not kept(1.5, 0.0) and not kept(0.97, 0.01) and kept(0.5, 1.0)
+
+
+def _diverge_at_the_second_target(monkeypatch) -> None:
+    """Fault injection: the critic target becomes non-finite at the second iteration."""
+    from dhp_torch.algorithms import dhp
+
+    real, calls = dhp.DHP.critic_target, {"n": 0}
+
+    def faulty(self, *args):
+        calls["n"] += 1
+        return real(self, *args) * (float("inf") if calls["n"] == 2 else 1.0)
+
+    monkeypatch.setattr(dhp.DHP, "critic_target", faulty)
+
+
+def test_a_divergence_in_a_box_sized_wider_names_the_box(monkeypatch, capsys) -> None:
+    """fresh_12's box is sized to x ±2.76 (the initial ±1.5): the divergence's line names it and the
+    two ways back to a smaller one; a box sized narrower (strong_bilinear_cubic: ±1.25) or given by the
+    plant's config (Example 2) gets no such clause."""
+    from dhp_torch import DHP
+
+    settings = {**TINY, "i_max": 4}
+    _diverge_at_the_second_target(monkeypatch)
+    agent = DHP(fresh.fresh_plant(12), 2, seed=0, **settings).learn()
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert agent.training["status"] == "diverged" and line.startswith("training diverged: exploding")
+    assert "sized to x ±2.76 from the plant's closed loop (the initial box x ±1.5)" in line
+    assert "plant.box" in line and "sizing=paper" in line
+    for plant in (strong_bilinear_cubic(), "example2"):
+        _diverge_at_the_second_target(monkeypatch)
+        DHP(plant, 2, seed=0, **settings).learn()
+        line = capsys.readouterr().err.strip().splitlines()[-1]
+        assert line.startswith("training diverged: exploding") and "operating box" not in line

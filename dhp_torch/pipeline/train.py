@@ -212,16 +212,33 @@ def learn_in(folder: RunFolder, trainer: ADPTrainer, networks: Networks, setting
         return trained
 
 
-def outcome_note(training: dict, members: int, run_dir: Path | None, fitted: list[bool]) -> str | None:
+def outcome_note(
+    training: dict, members: int, run_dir: Path | None, fitted: list[bool], box: dict | None = None
+) -> str | None:
     """What a user is told on stderr after a training: a single run's divergence and where its files
-    are, or a policy that is still u_0 = 0 (``None``: nothing to tell)."""
+    are, or a policy that is still u_0 = 0 (``None``: nothing to tell).
+
+    ``box``: the plant's sized operating box (``plant.box_record``). A divergence in a box sized wider
+    than the initial one names it: on the drawn plant ``fresh_12`` (docs/research/plant_suite_fresh.md)
+    the default diverged on every seed in its sized x ±2.76, and settled every seed in ±1.5."""
     reason = training.get("reason", "") if training.get("status") == "diverged" else ""
     if reason and members == 1:
         where = f"checkpoints and logs so far are in {run_dir}" if run_dir else "nothing was saved"
-        return f"training diverged: {reason}; {where}"
+        return f"training diverged: {reason}; {where}{wider_box(box)}"
     if not all(fitted):
         return f"warning: the policy is {POLICY_0} (raise trainer.i_max to 2 or more)"
     return None
+
+
+def wider_box(box: dict | None) -> str:
+    """The note's clause for a box sized wider than the initial one ('' otherwise)."""
+    if not box or "initial_x" not in box or not box.get("x", 0) > box["initial_x"]:
+        return ""
+    return (
+        f"; its operating box was sized to x ±{box['x']:.3g} from the plant's closed loop (the initial box"
+        f" x ±{box['initial_x']:.3g}): a smaller plant.box of your own, or sizing=paper, trains where"
+        " there is less to fit"
+    )
 
 
 def finished_note(run_dir: Path, training: dict) -> str:
