@@ -41,11 +41,12 @@ from dhp_torch.plants import Plant
 
 FRESH_SEED = 20261225
 """The generator's seed (fixed on 2026-12-25, before any draw was trained)."""
-FRESH_COUNT = 24
+FRESH_COUNT = 48
 """How many plants ``half=fresh`` draws. Draws 0-11 were trained first at the default before
 ``trainer.patience`` was sized, and one seed of ``fresh_08`` showed the defect that setting mends
 (:data:`~dhp_torch.config.settings.sizing.SIZED_PATIENCE`), so they no longer judge it; draws 12-23
-were trained first after it."""
+were trained first after it, and draws 24-47 after the note on a box sized wider (which trains
+nothing differently)."""
 HORIZON = 100
 """N of every drawn plant."""
 F_KINDS = ("zero", "constant", "cos", "sin", "random")
