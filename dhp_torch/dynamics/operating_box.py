@@ -17,6 +17,12 @@ Sizing, from samples only (never the plant's matrices):
 3. box.x = :data:`MARGIN_X` × the largest |x_i(k)| of that path (one half-width for every state),
    box.u = the larger of the initial input box and :data:`MARGIN_U` × the largest |u_j(k)|.
 
+The box grows beyond the initial one only as far as the linear model that sized it holds: a plant of
+equations whose box would grow is sampled in the grown box too, and where the linear model's relative
+residual there is more than :data:`GROWTH_RESIDUAL` × its residual in the initial box (a nonlinearity
+the linear path did not see), the box stays the initial one (``capped`` in the record, one line says
+so; :func:`linear_holds`).
+
 Recorded data keep, for the identification, the transitions nearest the box: those whose x(k) and
 x(k−τ) lie within the larger of box.x and the :data:`NEAR_QUANTILE` quantile of their distance
 max(‖x(k)‖∞, ‖x(k−τ)‖∞), and at least :data:`NEAR_MIN` of them (a recording of an unstable plant
@@ -72,6 +78,13 @@ WINDOW_I_MAX_FLOOR = 80
 with its linear part has n(b+1) more weights to settle: on the development half's two plants that read
 the clock, one seed of each stopped at 40 iterations; with 80 every seed converged, after 24-55 (those
 two after 51 and 55)."""
+GROWTH_RESIDUAL = 1.5
+"""How much the sizing model's relative residual may grow from the initial box to a grown box before
+the box is kept at the initial one. Chosen on 48 plants drawn at random (:mod:`dhp_torch.benchmarks.fresh`,
+draws 0-47, seen before the choice): the three whose default diverged on every seed, each with a
+cubic term and a grown box (x ±1.88-2.76), had ratios 2.00-6.48; the other eight whose box grew, 1.00-
+1.35; 1.5 is the round value in that gap. No suite plant's ratio is above 1.02, so no suite cell
+moves; it was judged on draws 48-95, first trained after it (docs/research/plant_suite_fresh.md)."""
 SETTLING_FACTOR = 2.0
 """The sized i_max over the settling time of the sizing model's closed loop from φ (on the development
 half, the slowest plant, t_s = 70, converged after 62-107 iterations)."""
@@ -88,6 +101,9 @@ class SizedBox:
     peak_x: float
     peak_u: float
     settling: int | None = None
+    residual: float | None = None
+    grown_residual: float | None = None
+    capped: bool | None = None
     near: float | None = None
     kept: int | None = None
     of: int | None = None
@@ -104,10 +120,20 @@ class SizedBox:
                 f" within ±{self.near:.3g}"
             )
         )
+        capped = (
+            ""
+            if not self.capped
+            else (
+                f"; x kept at the initial box: the linear model's relative residual grows from "
+                f"{self.residual:.3g} to {self.grown_residual:.3g} in the grown box (more than "
+                f"{GROWTH_RESIDUAL:g}×)"
+            )
+        )
         return (
             f"{name}: operating box sized from the closed loop of its least-squares linear model's LQR from "
             f"φ: x ±{self.x:.3g}, u ±{self.u:.3g} (the initial box was x ±{self.initial_x:.3g}, "
-            f"u ±{self.initial_u:.3g}; the path's largest |x| {self.peak_x:.3g}, |u| {self.peak_u:.3g}){kept}"
+            f"u ±{self.initial_u:.3g}; the path's largest |x| {self.peak_x:.3g}, |u| {self.peak_u:.3g})"
+            f"{kept}{capped}"
         )
 
 
@@ -187,12 +213,36 @@ def sized_plant(plant: Plant, b: int, size: bool = True) -> Plant:
     if plant.box_record is None:
         plant.box_initial = (plant.box_x, plant.box_u)
     plant.box_x, plant.box_u = plant.box_initial
-    box = size_box(plant, remember_fit(plant, sizing_samples(plant), b))
+    initial = sizing_samples(plant)
+    box = size_box(plant, remember_fit(plant, initial, b))
     plant.box_x = torch.full((plant.n,), box.x, dtype=DTYPE)
     plant.box_u = torch.full((plant.m,), box.u, dtype=DTYPE)
+    if box.x > box.initial_x:  # grown: only as far as the linear model holds
+        box = linear_holds(box, plant.sizing["linear"], initial, sizing_samples(plant))
+        plant.box_x = torch.full((plant.n,), box.x, dtype=DTYPE)
     plant.box_record = {**box.as_dict(), "b": b}
     log.info(box.line(plant.name))
     return plant
+
+
+def relative_residual(linear: tuple[np.ndarray, ...], transitions: tuple[torch.Tensor, ...]) -> float:
+    """RMS of x(k+1) − (A x(k) + Ad x(k−τ) + B u(k)) over the RMS of x(k+1), on ``transitions``."""
+    A, Ad, B = linear
+    x, x_del, u, x_next = (t.double().numpy() for t in transitions[:4])
+    error = x_next - (x @ A.T + x_del @ Ad.T + u @ B.T)
+    return float(np.sqrt((error**2).mean() / max((x_next**2).mean(), 1e-300)))
+
+
+def linear_holds(
+    box: SizedBox, linear: tuple[np.ndarray, ...], initial: tuple[torch.Tensor, ...], grown: tuple
+) -> SizedBox:
+    """``box`` (grown beyond the initial x) with the residuals of the sizing model on the ``initial``
+    box's transitions and on the ``grown`` box's; x kept at the initial box where the second is more
+    than :data:`GROWTH_RESIDUAL` × the first (``capped``)."""
+    inside, outside = relative_residual(linear, initial), relative_residual(linear, grown)
+    capped = outside > GROWTH_RESIDUAL * inside
+    x = box.initial_x if capped else box.x  # the box's line says so (SizedBox.line)
+    return replace(box, x=x, residual=inside, grown_residual=outside, capped=capped)
 
 
 def sizing_samples(plant: Plant, steps: bool = False) -> tuple[torch.Tensor, ...]:
