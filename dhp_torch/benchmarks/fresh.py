@@ -41,12 +41,13 @@ from dhp_torch.plants import Plant
 
 FRESH_SEED = 20261225
 """The generator's seed (fixed on 2026-12-25, before any draw was trained)."""
-FRESH_COUNT = 48
-"""How many plants ``half=fresh`` draws. Draws 0-11 were trained first at the default before
-``trainer.patience`` was sized, and one seed of ``fresh_08`` showed the defect that setting mends
-(:data:`~dhp_torch.config.settings.sizing.SIZED_PATIENCE`), so they no longer judge it; draws 12-23
-were trained first after it, and draws 24-47 after the note on a box sized wider (which trains
-nothing differently)."""
+FRESH_COUNT = 96
+"""How many plants ``half=fresh`` draws, and what each group judges. Draws 0-11 were first trained
+before ``trainer.patience`` was sized, and one seed of ``fresh_08`` showed the defect that setting
+mends (:data:`~dhp_torch.config.settings.sizing.SIZED_PATIENCE`). Draws 12-47 were first trained
+after it, and three of them (``fresh_12``, ``fresh_33``, ``fresh_40``) showed the box grown past
+where its linear model holds (:data:`~dhp_torch.dynamics.operating_box.GROWTH_RESIDUAL`, chosen on
+draws 0-47). Draws 48-95 were first trained after both: they judge the default as it stands."""
 HORIZON = 100
 """N of every drawn plant."""
 F_KINDS = ("zero", "constant", "cos", "sin", "random")
