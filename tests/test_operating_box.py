@@ -140,3 +140,56 @@ def test_a_run_saved_before_the_package_took_its_layers_still_loads(tmp_path):
     path.write_text(old)
     again = load(run)
     assert again.evaluate(unverified=True)[0]["cost"] == agent.evaluate(unverified=True)[0]["cost"]
+
+
+NON_NORMAL = {  # the LQR's path from φ overshoots ‖x0‖∞ = 1 to 1.8: the box grows past ±1.5
+    "A": [[0.6, 2.0], [0.0, 0.6]],
+    "Ad": [[0.05, 0.0], [0.0, 0.05]],  # Ad ≠ 0
+    "B": [[0.3], [1.0]],
+    "x0": [0.2, 1.0],
+    "gamma2": 0.1,  # γ² > 0
+    "horizon": 60,
+}
+
+
+def test_the_box_grows_only_as_far_as_its_linear_model_holds(caplog):
+    """The same overshooting plant: linear, its box grows to 1.25 × the path's peak; with a cubic
+    −0.5 x1³ the linear model's residual grows more than 1.5× in that box, so x stays at the initial
+    ±1.5, and the box's line says why. A grown box whose model holds records its residuals too."""
+    from dhp_torch.benchmarks.fresh import Term
+
+    linear = linear_plant(**NON_NORMAL, name="linear")
+    ob.sized_plant(linear, 2)
+    r = linear.box_record
+    assert r["x"] == pytest.approx(ob.MARGIN_X * r["peak_x"]) and r["x"] > 2.2 and r["capped"] is False
+    assert r["residual"] < 1e-9 and r["grown_residual"] < 1e-9
+    cubic = linear_plant(**NON_NORMAL, f=Term("cubic", 0.5, 0, 0, 2), name="cubic")
+    with caplog.at_level("INFO", logger="dhp_torch.dynamics.operating_box"):
+        ob.sized_plant(cubic, 2)
+    r = cubic.box_record
+    assert r["capped"] is True and r["x"] == 1.5 and cubic.box_x.tolist() == [1.5, 1.5]
+    assert r["grown_residual"] > ob.GROWTH_RESIDUAL * r["residual"] and r["peak_x"] > 1.8
+    assert "x kept at the initial box" in caplog.text
+
+
+def test_the_residual_is_the_linear_model_s_share_of_x_next_it_misses():
+    """A model that is exact gives 0; one that predicts nothing gives 1."""
+    g = torch.Generator().manual_seed(0)
+    x, x_del, u = (torch.randn(50, 2, generator=g, dtype=torch.float64) for _ in range(3))
+    A, Ad, B = np.array([[0.5, 0.1], [0.0, 0.9]]), np.eye(2) * 0.1, np.array([[1.0, 0.0], [0.0, 2.0]])
+    x_next = x @ torch.tensor(A.T) + x_del @ torch.tensor(Ad.T) + u @ torch.tensor(B.T)
+    assert ob.relative_residual((A, Ad, B), (x, x_del, u, x_next)) == pytest.approx(0.0, abs=1e-12)
+    zero = np.zeros((2, 2))
+    assert ob.relative_residual((zero, zero, zero), (x, x_del, u, x_next)) == pytest.approx(1.0)
+    # below the floor a residual's growth does not cap the box: 1e-6 → 5e-3 (×5000) holds, 2e-2 does not
+    box = ob.SizedBox(2.0, 2.0, 1.5, 2.0, 1.6, 0.5)
+    noise = torch.randn(50, 2, generator=g, dtype=torch.float64)
+    scale = float(x_next.pow(2).mean().sqrt() / noise.pow(2).mean().sqrt())
+
+    def with_residual(share: float):
+        return (x, x_del, u, x_next + share * scale * noise)
+
+    inside = with_residual(1e-6)
+    assert not ob.linear_holds(box, (A, Ad, B), inside, with_residual(5e-3)).capped
+    capped = ob.linear_holds(box, (A, Ad, B), inside, with_residual(2e-2))
+    assert capped.capped and capped.x == 1.5 and capped.grown_residual == pytest.approx(2e-2, rel=0.05)

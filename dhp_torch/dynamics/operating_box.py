@@ -85,6 +85,9 @@ draws 0-47, seen before the choice): the three whose default diverged on every s
 cubic term and a grown box (x ±1.88-2.76), had ratios 2.00-6.48; the other eight whose box grew, 1.00-
 1.35; 1.5 is the round value in that gap. No suite plant's ratio is above 1.02, so no suite cell
 moves; it was judged on draws 48-95, first trained after it (docs/research/plant_suite_fresh.md)."""
+GROWTH_FLOOR = 0.01
+"""… measured against at least this relative residual: a model that explains all but 1 % of x(k+1) in
+the grown box holds there, however small its residual inside (an exactly linear plant's is rounding)."""
 SETTLING_FACTOR = 2.0
 """The sized i_max over the settling time of the sizing model's closed loop from φ (on the development
 half, the slowest plant, t_s = 70, converged after 62-107 iterations)."""
@@ -238,9 +241,9 @@ def linear_holds(
 ) -> SizedBox:
     """``box`` (grown beyond the initial x) with the residuals of the sizing model on the ``initial``
     box's transitions and on the ``grown`` box's; x kept at the initial box where the second is more
-    than :data:`GROWTH_RESIDUAL` × the first (``capped``)."""
+    than :data:`GROWTH_RESIDUAL` × the first (at least :data:`GROWTH_FLOOR`; ``capped``)."""
     inside, outside = relative_residual(linear, initial), relative_residual(linear, grown)
-    capped = outside > GROWTH_RESIDUAL * inside
+    capped = outside > GROWTH_RESIDUAL * max(inside, GROWTH_FLOOR)
     x = box.initial_x if capped else box.x  # the box's line says so (SizedBox.line)
     return replace(box, x=x, residual=inside, grown_residual=outside, capped=capped)
 
