@@ -237,8 +237,7 @@ class ADPAgent(ControllerTools):
         writer = self.folder.open_writer(rs.logger)
         self.trainer.callbacks = observers(rs.trainer.progress, self.out_dir, writer)
         self._take(learn_in(self.folder, self.trainer, self.networks, rs))
-        box = getattr(self.plant, "box_record", None)
-        if note := outcome_note(self.training, self.members, self.out_dir, self.action_fitted(), box):
+        if note := outcome_note(self.training, self.members, self.out_dir, self.action_fitted(), self.plant):
             print(note, file=sys.stderr)
 
     def predict(

@@ -12,7 +12,7 @@ import torch
 from dhp_torch.algorithms.classical import AugmentedLQR
 from dhp_torch.benchmarks import fresh
 from dhp_torch.benchmarks.__main__ import main, parse
-from dhp_torch.benchmarks.plants import SUITE, strong_bilinear_cubic
+from dhp_torch.benchmarks.plants import SUITE, slow_unstable4, strong_bilinear_cubic
 from dhp_torch.dynamics.builders import make_delay
 from dhp_torch.dynamics.simulate import simulate
 from tests.test_benchmarks import TINY_ARGS, _is_linear, _radius
@@ -119,17 +119,17 @@ def _diverge_at_the_second_target(monkeypatch) -> None:
 
 
 def test_a_divergence_in_a_box_sized_wider_names_the_box(monkeypatch, capsys) -> None:
-    """fresh_12's box is sized to x ±2.76 (the initial ±1.5): the divergence's line names it and the
-    two ways back to a smaller one; a box sized narrower (strong_bilinear_cubic: ±1.25) or given by the
-    plant's config (Example 2) gets no such clause."""
+    """slow_unstable4's box is sized to x ±1.87 (the initial ±1.5): the divergence's line names it and
+    the two ways back to a smaller one; a box sized narrower (strong_bilinear_cubic: ±1.25) or given by
+    the plant's config (Example 2) gets no such clause."""
     from dhp_torch import DHP
 
     settings = {**TINY, "i_max": 4}
     _diverge_at_the_second_target(monkeypatch)
-    agent = DHP(fresh.fresh_plant(12), 2, seed=0, **settings).learn()
+    agent = DHP(slow_unstable4(), 3, seed=0, **settings).learn()
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert agent.training["status"] == "diverged" and line.startswith("training diverged: exploding")
-    assert "sized to x ±2.76 from the plant's closed loop (the initial box x ±1.5)" in line
+    assert "sized to x ±1.87 from the plant's closed loop (the initial box x ±1.5)" in line
     assert "plant.box" in line and "sizing=paper" in line
     for plant in (strong_bilinear_cubic(), "example2"):
         _diverge_at_the_second_target(monkeypatch)

@@ -4,7 +4,7 @@
   :data:`~dhp_torch.benchmarks.plants.DEVELOPMENT` and :data:`~dhp_torch.benchmarks.plants.HELD_OUT`;
 - :mod:`~dhp_torch.benchmarks.dynamics`: their nonlinear terms f, at module level;
 - :mod:`~dhp_torch.benchmarks.fresh`: plants drawn at random from a seeded generator (``half=fresh``),
-  only ever reported;
+  each group reported at the default of its day;
 - :mod:`~dhp_torch.benchmarks.suite`: one (plant, seed, settings) cell and the plant's references;
 - :mod:`~dhp_torch.benchmarks.table`: the table and the issue's target check.
 """

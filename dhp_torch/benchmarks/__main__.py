@@ -8,7 +8,7 @@ other ``key=value`` is a training setting as :class:`~dhp_torch.api.DHP` takes i
 model.samples=20000``; values are read as YAML). ``paper=true`` also runs every cell with the same
 settings under ``sizing=paper`` (the paper's Algorithm 1 as its tables run it: 40 iterations, the fixed
 box ±1.5 / ±2), into its own folder, and the table gets its column. ``half=fresh`` runs the plants
-drawn at random instead of the suite's (:mod:`dhp_torch.benchmarks.fresh`: only ever reported). A bad
+drawn at random instead of the suite's (:mod:`dhp_torch.benchmarks.fresh`). A bad
 argument is one line naming the key, exit 2.
 """
 
@@ -100,7 +100,7 @@ def parse(argv: list[str]) -> tuple[dict, dict]:
 
 
 FRESH = fresh_names(FRESH_COUNT)
-"""``half=fresh``: the drawn plants (:mod:`dhp_torch.benchmarks.fresh`), only ever reported."""
+"""``half=fresh``: the drawn plants (:mod:`dhp_torch.benchmarks.fresh`)."""
 
 
 def sections(half: str) -> dict[str, tuple[str, ...]]:

@@ -4,7 +4,8 @@ The suite's two halves were written by hand, and the held-out half has been read
 of a default since. These plants come from a seeded generator instead, so that nobody wrote them or
 saw a trained controller on them before a default was fixed. ``python -m dhp_torch.benchmarks
 half=fresh`` reports the trained default on them beside J* and the nominal LQR, with the same target
-as the halves. They are only ever reported: no default is chosen on them.
+as the halves. A group of draws is reported once, at the default of its day; a change it leads to is
+judged on the next group, drawn but never trained before (:data:`FRESH_COUNT`).
 
 Draw i (``fresh_00`` … ) takes numpy's generator seeded with (:data:`FRESH_SEED`, i, t), for
 t = 0, 1, … until a draw is kept:

@@ -34,6 +34,7 @@ from dhp_torch.pipeline.identify import (
 from dhp_torch.pipeline.save import RunFolder, replay_curves, write_record
 from dhp_torch.pipeline.settings import RunSettings
 from dhp_torch.pipeline.source import Source
+from dhp_torch.plants import Plant
 from dhp_torch.runs.checkpoint import POLICY_0
 from dhp_torch.runs.resume import Resume
 from dhp_torch.training.callbacks import (
@@ -213,18 +214,18 @@ def learn_in(folder: RunFolder, trainer: ADPTrainer, networks: Networks, setting
 
 
 def outcome_note(
-    training: dict, members: int, run_dir: Path | None, fitted: list[bool], box: dict | None = None
+    training: dict, members: int, run_dir: Path | None, fitted: list[bool], plant: Plant | None = None
 ) -> str | None:
     """What a user is told on stderr after a training: a single run's divergence and where its files
     are, or a policy that is still u_0 = 0 (``None``: nothing to tell).
 
-    ``box``: the plant's sized operating box (``plant.box_record``). A divergence in a box sized wider
-    than the initial one names it: on the drawn plant ``fresh_12`` (docs/research/plant_suite_fresh.md)
-    the default diverged on every seed in its sized x ±2.76, and settled every seed in ±1.5."""
+    ``plant``: the trained plant. A divergence in an operating box grown wider than the initial one
+    (its ``box_record``) names it: the drawn plants that diverged on every seed in grown boxes
+    settled in ±1.5 (docs/research/plant_suite_fresh.md)."""
     reason = training.get("reason", "") if training.get("status") == "diverged" else ""
     if reason and members == 1:
         where = f"checkpoints and logs so far are in {run_dir}" if run_dir else "nothing was saved"
-        return f"training diverged: {reason}; {where}{wider_box(box)}"
+        return f"training diverged: {reason}; {where}{wider_box(getattr(plant, 'box_record', None))}"
     if not all(fitted):
         return f"warning: the policy is {POLICY_0} (raise trainer.i_max to 2 or more)"
     return None
