@@ -84,7 +84,8 @@ the box is kept at the initial one. Chosen on 48 plants drawn at random (:mod:`d
 draws 0-47, seen before the choice): the three whose default diverged on every seed, each with a
 cubic term and a grown box (x ±1.88-2.76), had ratios 2.00-6.48; the other eight whose box grew, 1.00-
 1.35; 1.5 is the round value in that gap. No suite plant's ratio is above 1.02, so no suite cell
-moves; it was judged on draws 48-95, first trained after it at 82973d7 (docs/research/plant_suite_fresh.md)."""
+moves; it was judged on draws 48-95, first trained after it at 82973d7
+(docs/research/plant_suite_fresh.md)."""
 GROWTH_FLOOR = 0.01
 """… measured against at least this relative residual: a model that explains all but 1 % of x(k+1) in
 the grown box holds there, however small its residual inside (an exactly linear plant's is rounding)."""
