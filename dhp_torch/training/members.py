@@ -202,9 +202,10 @@ class MemberBook:
         settle again)."""
         if row.i == 0:
             return ""
-        for name in ("critic_loss", "action_loss", "change"):
-            if row.V_model is not None and not math.isfinite(getattr(row, name)):
-                return f"non-finite {name.replace('_', ' ')} at iteration {row.i}"
+        if row.V_model is not None:  # (an exploded rollout is judged below, with the patience)
+            for name in ("critic_loss", "action_loss", "change"):
+                if not math.isfinite(getattr(row, name)):
+                    return f"non-finite {name.replace('_', ' ')} at iteration {row.i}"
         why = self.explosion(row, j)
         self.exploded[j] = self.exploded[j] + 1 if why else 0
         if not why or self.exploded[j] < self.patience:

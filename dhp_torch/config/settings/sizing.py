@@ -9,7 +9,8 @@ neither (issue 35).
   :data:`PAPER_I_MAX` iterations, ``trainer.patience: null`` stops a member at its first exploding
   iterate, and a plant with no box of its own keeps the fixed box ±1.5 / ±2 (a
   recording: its data's range), the tool's box before it was sized. The paper's plants carry their own
-  box in their configs, so on them only the budget differs. Tables 1-3's presets use it.
+  box in their configs, so on them the budget and the patience differ (and what is sized from the
+samples: the planning mode, the critic's input). Tables 1-3's presets use it.
 
 A ``plant.box`` or a ``trainer.i_max`` the user gives is used as given under both.
 """
