@@ -114,6 +114,24 @@ def test_a_closed_loop_outside_the_box_is_said_in_one_line(capsys):
     assert len(err) == 1 and "|x| reaches 2.00× box.x" in err[0] and "|u|" not in err[0]
     inside = Trajectory(x / 4, u, torch.zeros(1, 1, 2), np.zeros(1, dtype=int), torch.tensor([False]))
     assert box_use(plant, inside)["x"] == 0.5 and capsys.readouterr().err == ""
+    assert "give plant.box to widen it" in err[0]
+
+
+def test_a_capped_box_the_loop_leaves_is_said_with_the_reason_it_was_kept(capsys):
+    """The box the run kept small on purpose is not met with "give plant.box to widen it" alone: the
+    line says why it was kept (the residual's growth), as on fresh_40 (1.18× box.x)."""
+    plant = _plant(box={"x": 0.5, "u": 2.0})
+    plant.box_record = {"x": 0.5, "capped": True, "residual": 0.02, "grown_residual": 0.09}
+    x = torch.tensor([[[1.0, -1.0]]])
+    traj = Trajectory(
+        x, torch.zeros(1, 1, 1), torch.zeros(1, 1, 2), np.zeros(1, dtype=int), torch.tensor([False])
+    )
+    box_use(plant, traj)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "x was kept at ±0.5" in err[0] and "from 0.02 to 0.09" in err[0]
+    plant.box_record = {**plant.box_record, "capped": False}
+    box_use(plant, traj)
+    assert "give plant.box to widen it" in capsys.readouterr().err
 
 
 def test_a_saved_run_is_evaluated_in_the_box_it_was_trained_in(tmp_path):

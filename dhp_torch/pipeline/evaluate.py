@@ -72,10 +72,23 @@ def box_use(plant: Plant, traj: Trajectory) -> dict:
         what = ", ".join(f"|{k}| reaches {v:.2f}× box.{k}" for k, v in share.items() if v > 1)
         print(
             f"warning: the closed loop on {plant.name} leaves the operating box ({what}): the model was "
-            "identified and the controller trained inside it; give plant.box to widen it",
+            f"identified and the controller trained inside it; {widen(getattr(plant, 'box_record', None))}",
             file=sys.stderr,
         )
     return share
+
+
+def widen(box: dict | None) -> str:
+    """The warning's advice: give ``plant.box``, unless the run kept x at the initial box on purpose
+    (``capped``: its linear model does not hold in the box grown from its closed loop,
+    :func:`~dhp_torch.dynamics.operating_box.linear_holds`)."""
+    if not (box and box.get("capped")):
+        return "give plant.box to widen it"
+    return (
+        f"x was kept at ±{box['x']:.3g} because the sizing's linear model does not hold in the box grown "
+        f"from its closed loop (its relative residual grows from {box['residual']:.3g} to "
+        f"{box['grown_residual']:.3g}); a plant.box of your own widens it"
+    )
 
 
 def ensemble_metrics(members: list[dict], seeds: list[int] | None = None) -> dict:
