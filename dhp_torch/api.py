@@ -69,6 +69,7 @@ from dhp_torch.pipeline.train import (
     observers,
     outcome_note,
 )
+from dhp_torch.pipeline.views import learn_views, run_views
 from dhp_torch.plants import DataPlant, Plant, build_plant
 from dhp_torch.plants.from_data import from_env
 from dhp_torch.runs.checkpoint import NETWORKS_FILE, load_networks
@@ -170,10 +171,8 @@ class ADPAgent(ControllerTools):
 
     @classmethod
     def from_env(cls, env: Any, delay: DelaySpec = 2, *, seed: int = 0, **settings: Any) -> ADPAgent:
-        """An agent that learns from random-input data of a Gymnasium env whose observation is x(k):
-        the steps collected, then identified, trained and verified on the model as ``plant=from_data``
-        does (:func:`dhp_torch.plants.from_data.from_env`: ``box``, ``samples``, ``steps``, ``plant_box``,
-        …)."""
+        """An agent that learns from random-input data of a Gymnasium env whose observation is x(k), as
+        ``plant=from_data`` does (:func:`dhp_torch.plants.from_data.from_env`: ``box``, ``steps``, …)."""
         return from_env(cls, env, delay, seed=seed, **settings)
 
     def _setup(self, cfg: DictConfig, source: Source) -> None:
@@ -211,8 +210,10 @@ class ADPAgent(ControllerTools):
             Go on with the interrupted training in ``run_dir`` (``resume=true`` of the CLI); default
             the ``resume`` setting.
 
-        A diverged training does not raise: :attr:`training` says ``status: diverged`` and why.
-        """
+        A diverged training does not raise: :attr:`training` says ``status: diverged`` and why. Under a
+        delay that changes, the default trains both views and keeps one (:mod:`~dhp_torch.pipeline.views`)."""
+        if self.run_settings.views:
+            return learn_views(self, run_dir, resume)
         self._open(run_dir, resume)
         if not self.folder.finished:
             with held(self.out_dir, fresh=self.folder.state is None):  # only now are files written
@@ -223,8 +224,7 @@ class ADPAgent(ControllerTools):
         """Everything checked before a training writes a file; a finished resumed run is loaded."""
         if self.training is not None:
             raise RuntimeError("this agent has learned already; build a new one to train again")
-        rs = self.run_settings
-        resume = rs.resume if resume is None else bool(resume)
+        rs, resume = self.run_settings, self.run_settings.resume if resume is None else bool(resume)
         folder = self.folder = RunFolder.open(self.cfg, rs, run_dir, resume, self.algorithm.name)
         self.out_dir = folder.path
         if folder.finished:
@@ -305,9 +305,8 @@ class ADPAgent(ControllerTools):
         return found
 
     def save(self, path: str | Path) -> Path:
-        """Write the run directory the CLI writes (:func:`load` reads it back); returns it: the training's
-        files (networks.pt, model.pt, training.json, run_config.json, resume.pt; copied from :meth:`learn`'s
-        run directory) and the evaluation under ``eval_delay`` (metrics.json, trajectory.csv, states.png)."""
+        """Write the run directory the CLI writes (:func:`load` reads it back) and return it: the training's
+        files (copied from :meth:`learn`'s run directory) and the evaluation under ``eval_delay``."""
         if self.training is None:
             raise RuntimeError("nothing to save: call learn() first")
         with RunLock(path := writable(Path(path)), key="path"):  # not into a folder another run writes
@@ -322,6 +321,8 @@ class ADPAgent(ControllerTools):
 
     def run(self, out_dir: str | Path) -> dict:
         """The CLI's run: :meth:`learn` in ``out_dir``, evaluate, write metrics.json; returns the metrics."""
+        if self.run_settings.views:
+            return run_views(self, out_dir)
         self._open(out_dir, None)
         if self.folder.finished:
             print(finished_note(self.out_dir, self.training or {}), file=sys.stderr)

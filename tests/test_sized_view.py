@@ -26,9 +26,12 @@ def test_the_window_where_the_clock_is_read_under_the_constant_delay_it_is_evalu
     assert sized_view(False, tau2, tau2, clocked=True) == "current"  # sizing=paper: Algorithm 1
     for other in (ConstantDelay(5), ConstantDelay(0), RandomDelay(1, 2, seed=0)):  # not trained at
         assert sized_view(True, tau2, other, clocked=True) == "current"
-    for delay in (jumps, TimeVaryingDelay(1, 4), ConstantDelays([1, 2, 3, 4])):  # Example 2 under
-        assert sized_view(True, delay, delay, clocked=True) == "current"  # Rand[1, 5]: no convergence
-        assert sized_view(True, delay, delay, clocked=False) == "current"
+    for delay in (jumps, TimeVaryingDelay(1, 4), ConstantDelays([1, 2, 3, 4])):  # a delay that changes:
+        assert sized_view(True, delay, delay, clocked=True) == "both"  # both views, one kept
+        assert sized_view(True, delay, delay, clocked=False) == "both"
+        assert sized_view(False, delay, delay, clocked=False) == "current"  # sizing=paper
+        assert sized_view(True, delay, ConstantDelay(5), clocked=False) == "current"  # beyond b = 4
+    assert sized_view(True, jumps, ConstantDelay(2), clocked=False) == "both"  # within b
     assert sized_view(True, RandomDelay(3, 3), RandomDelay(3, 3), clocked=True) == "window"  # τ = 3
 
 

@@ -406,19 +406,25 @@ def sized_view(sizes: bool, delay, eval_delay, clocked: bool) -> str:
     """``algo.state: null`` (the DHP default): the view sized from the run (issue 35), chosen on the
     development half of the plant suite (:mod:`dhp_torch.benchmarks`).
 
-    ``window`` where the run sizes its settings (``sizes``: not ``sizing=paper``), reads the clock of
-    k (``clocked``: the planning mode sized to a periodic F(k), :mod:`dhp_torch.dynamics.spread`)
-    under one constant training delay, and is evaluated at that delay; else ``current``, the paper's
-    view. With the clock, the development plants that read it came within 0.3 % of J* in the window
-    (:data:`~dhp_torch.dynamics.operating_box.WINDOW_I_MAX_FLOOR`). Not under a delay that changes
-    (Rand[a, b], a time-varying τ(k), several constant ones): the development half's two plants under
-    a random delay gained 0.1-0.5 % in the window, but the paper's Example 2 under Rand[1, 5] did not
-    converge in it (J 14.6-17.8 against 10.9-11.0). Not at another evaluation delay: Example 1's
-    window trained at τ = 2 does not settle at τ = 0."""
-    if not (sizes and clocked):
+    - ``window`` where the run sizes its settings (``sizes``: not ``sizing=paper``), reads the clock of
+      k (``clocked``: the planning mode sized to a periodic F(k), :mod:`dhp_torch.dynamics.spread`)
+      under one constant training delay, and is evaluated at that delay. With the clock, the
+      development plants that read it came within 0.3 % of J* in the window
+      (:data:`~dhp_torch.dynamics.operating_box.WINDOW_I_MAX_FLOOR`).
+    - ``both`` where it sizes its settings under a delay that changes (Rand[a, b], a time-varying
+      τ(k), several constant ones) and is evaluated within the training delay's bound: the run
+      trains the paper's view and the window, and keeps the one the identified model rates better
+      (:mod:`dhp_torch.pipeline.views`). Neither view wins everywhere there: the window gained 3.6 %
+      on ``random_delay_cos``, but the paper's Example 2 under Rand[1, 5] did not converge in it
+      (J 14.6-17.8 against 10.9-11.0).
+    - ``current``, the paper's view, otherwise; not at another constant evaluation delay (Example 1's
+      window trained at τ = 2 does not settle at τ = 0)."""
+    if not sizes:
         return "current"
     taus = set(delay.values())  # (a schedule's values are drawn over many steps: only when needed)
-    return "window" if len(taus) == 1 and set(eval_delay.values()) == taus else "current"
+    if len(taus) > 1:
+        return "both" if eval_delay.bound <= delay.bound else "current"
+    return "window" if clocked and set(eval_delay.values()) == taus else "current"
 
 
 def phase_harmonics(phase) -> int:

@@ -92,6 +92,9 @@ class RunSettings:
     figures
         ``eval.figures``: the evaluation draws states.png (and delay.png); ``False``: its trajectory.csv
         and metrics.json only (a sweep of many runs need not render one figure per run).
+    views
+        The run trains the paper's view and the window and keeps one (``algo.state: null`` under a
+        delay that changes, :mod:`dhp_torch.pipeline.views`).
     """
 
     seed: int
@@ -108,6 +111,7 @@ class RunSettings:
     dual_mode: DualModeSettings | None = None
     start: str = "zero"
     figures: bool = True
+    views: bool = False
     data_model: dict = field(default_factory=dict)
     """Recorded data: what the identification record gains (the delay estimate's scores)."""
     data_metrics: dict = field(default_factory=dict)
@@ -187,19 +191,17 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         data_metrics["uncertainty_sized"] = planned
     if view_sized:
         clocked = planned is not None and planned.get("phase") is not None
-        window = with_view(sizes_config(cfg), algo_cfg, source, clocked)
+        window, views = with_view(sizes_config(cfg), algo_cfg, source, clocked)
         if window is not None:
             algorithm, algo_cfg["state"] = window, "window"
-            OmegaConf.update(cfg, "algo.critic.linear", True, force_add=True)  # as algo=dhp_window
-            if cfg.trainer.get("i_max_floor") is None:
-                OmegaConf.update(cfg, "trainer.i_max_floor", WINDOW_I_MAX_FLOOR, force_add=True)
-            OmegaConf.update(cfg, "algo.state", "window")  # the view it ran (a null one ran the paper's)
-        data_metrics["state_sized"] = {"state": algo_cfg["state"], "clocked": clocked}
+            trains(cfg, "window")  # the view it ran (a null one ran the paper's)
+        data_metrics["state_sized"] = {"state": "both" if views else algo_cfg["state"], "clocked": clocked}
     if algorithm is None:
         algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant, delay=source.delay)
     check_window(algorithm.view, source.eval_delay, "eval.delay")
     if dual is not None:
         check_dual_mode(source.eval_delay, algorithm.view.phase, reads_delay, "eval.delay", "eval.dual_mode")
+    views = view_sized and data_metrics["state_sized"]["state"] == "both"
     figures = eval_figures(cfg)
     trainer = TrainerSettings.from_config(cfg.trainer)
     if trainer.relaxation is None:  # sized with the planning mode; a β ≠ 1 is recorded as it ran
@@ -230,6 +232,7 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         dual_mode=dual,
         start=str(cfg.algo.get("start", "zero")),
         figures=figures,
+        views=views,
     )
     return settings, algorithm
 
@@ -248,22 +251,41 @@ WINDOW_VIEW = (
     "keeps the paper's"
 )
 WINDOW_KEPT = "%s: the run reads the clock of k, but %s: the paper's view"
+BOTH_VIEWS = (
+    "%s: the delay changes from step to step, so DHP trains the paper's view and the window view "
+    "z(k) = [x(k), …, x(k−%d)] and keeps the one of less cost from φ on the identified model "
+    "(algo.state=current or window trains one)"
+)
+BOTH_KEPT = "%s: the delay changes from step to step, but %s: the paper's view"
 
 
-def with_view(sizes: bool, algo_cfg: dict, source: Source, clocked: bool) -> ADPAlgorithm | None:
+def trains(cfg: DictConfig, view: str) -> DictConfig:
+    """``cfg`` (changed in place) set to train ``view`` as given: the window with the critic's linear
+    part (as ``algo=dhp_window``) and, unless given, the floor of its sized budget."""
+    OmegaConf.update(cfg, "algo.state", view)
+    if view == "window":
+        OmegaConf.update(cfg, "algo.critic.linear", True, force_add=True)
+        if cfg.trainer.get("i_max_floor") is None:
+            OmegaConf.update(cfg, "trainer.i_max_floor", WINDOW_I_MAX_FLOOR, force_add=True)
+    return cfg
+
+
+def with_view(sizes: bool, algo_cfg: dict, source: Source, clocked: bool) -> tuple[ADPAlgorithm | None, bool]:
     """``algo.state: null``: the algorithm in the window view where
-    :func:`~dhp_torch.dynamics.state.sized_view` takes it (one line says why), else ``None`` (the
-    paper's view). A run whose other settings refuse the window keeps the paper's view and says why."""
-    if sized_view(sizes, source.delay, source.eval_delay, clocked) != "window":
-        return None
+    :func:`~dhp_torch.dynamics.state.sized_view` takes it, else ``None`` (the paper's view); and
+    whether the run trains both views (``both``, :mod:`dhp_torch.pipeline.views`). One line says
+    which; a run whose other settings refuse the window keeps the paper's view and says why."""
+    view = sized_view(sizes, source.delay, source.eval_delay, clocked)
+    if view == "current":
+        return None, False
     try:
         windowed = OmegaConf.create({**algo_cfg, "state": "window"})
         algorithm = instantiate_checked(windowed, "algo", plant=source.plant, delay=source.delay)
     except ConfigError as exc:
-        log.info(WINDOW_KEPT, source.plant.name, exc)
-        return None
-    log.info(WINDOW_VIEW, source.plant.name, algorithm.view.b)
-    return algorithm
+        log.info(WINDOW_KEPT if view == "window" else BOTH_KEPT, source.plant.name, exc)
+        return None, False
+    log.info(WINDOW_VIEW if view == "window" else BOTH_VIEWS, source.plant.name, algorithm.view.b)
+    return (algorithm, False) if view == "window" else (None, True)
 
 
 PERIOD_CLOCK = (

@@ -1,0 +1,115 @@
+"""DHP's default under a delay that changes (``algo.state: null``, Rand[a, b]): both views trained,
+each exactly as its ``algo.state`` trains it, and the one that ranks first on the identified model
+kept, in memory and in a run folder that loads, evaluates and resumes as a run of that view."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+
+import pytest
+import torch
+
+from dhp_torch import DHP, load
+from dhp_torch.dynamics.state import CurrentState, WindowState
+from dhp_torch.pipeline.views import VIEWS_DIR, VIEWS_FILE, rank
+from tests.test_sized_view import SIZED
+
+RAND = {"a": 1, "b": 3, "seed": 0}  # τ(k) in Rand[1, 3]: Ad ≠ 0 reaches x(k−τ(k)) of a changing τ
+
+
+def _member(status: str, verified: bool, V: float | None) -> dict:
+    return {"status": status, "verification": {"verified": verified, "V_phi": V}}
+
+
+def test_the_rank_puts_convergence_first_then_the_verification_then_the_cost_on_the_model():
+    assert rank(_member("converged", True, 9.0)) < rank(_member("stopped_at_i_max", True, 1.0))
+    assert rank(_member("stopped_at_i_max", True, 9.0)) < rank(_member("stopped_at_i_max", False, 1.0))
+    assert rank(_member("converged", True, 1.0)) < rank(_member("converged", True, 1.5))
+    assert rank(_member("converged", True, None))[2] == math.inf
+    ensemble = {"members": [_member("converged", True, v) for v in (1.0, 5.0, 2.0)]}
+    assert rank(ensemble) == (0, 0, 2.0)  # the members' median
+    one_lost = {"members": [_member("converged", True, 1.0), _member("diverged", False, None)]}
+    assert rank(one_lost) == (1, 1, math.inf)
+
+
+def _timeless(record: dict) -> dict:
+    return {k: {**v, "seconds": None} if isinstance(v, dict) else v for k, v in record.items()}
+
+
+def _networks(agent) -> list[torch.Tensor]:
+    return [*agent.critic.state_dict().values(), *agent.action.state_dict().values()]
+
+
+@pytest.fixture(scope="module")
+def both(tmp_path_factory):
+    """Example 2 under Rand[1, 3], the default view, trained in a run folder (and its two rivals)."""
+    run = tmp_path_factory.mktemp("both") / "run"
+    agent = DHP("example2", RAND, seed=0, **SIZED).learn(run)
+    return agent, run
+
+
+def test_both_views_are_trained_and_the_first_in_rank_is_kept(both):
+    agent, run = both
+    assert not agent.run_settings.views  # the kept view's settings: it trained one
+    assert agent.run_settings.data_metrics["state_sized"]["state"] == "both"
+    record = json.loads((run / VIEWS_FILE).read_text())
+    chosen, other = record["chosen"], {"current": "window", "window": "current"}[record["chosen"]]
+    assert agent.training["views"] == record
+    ranked = {
+        v: (record[v]["unconverged"], record[v]["unverified"], record[v]["V_phi"] or math.inf)
+        for v in ("current", "window")
+    }
+    assert ranked[chosen] <= ranked[other]
+    assert type(agent.view) is {"current": CurrentState, "window": WindowState}[chosen]
+    for view in ("current", "window"):  # each rival a run folder of its own
+        assert (run / VIEWS_DIR / view / "networks.pt").is_file()
+        assert json.loads((run / VIEWS_DIR / view / "run_config.json").read_text())["algo"]["state"] == view
+    assert json.loads((run / "run_config.json").read_text())["algo"]["state"] == chosen
+
+
+def test_each_view_trains_exactly_as_its_algo_state_and_the_kept_one_is_copied(both, tmp_path):
+    agent, run = both
+    for view in ("current", "window"):
+        given = {
+            "state": view,
+            **({"algo.critic.linear": True, "i_max_floor": 80} if view == "window" else {}),
+        }
+        alone = DHP("example2", RAND, seed=0, **SIZED, **given).learn()
+        rival = load(run / VIEWS_DIR / view)
+        assert all(torch.equal(a, b) for a, b in zip(_networks(alone), _networks(rival), strict=True))
+    kept = load(run)
+    assert all(torch.equal(a, b) for a, b in zip(_networks(kept), _networks(agent), strict=True))
+    assert type(kept.view) is type(agent.view)
+
+
+def test_the_kept_view_in_memory_is_the_one_of_the_run_folder(both):
+    agent, _ = both
+    memory = DHP("example2", RAND, seed=0, **SIZED).learn()
+    assert memory.training["views"]["chosen"] == agent.training["views"]["chosen"]
+    assert all(torch.equal(a, b) for a, b in zip(_networks(memory), _networks(agent), strict=True))
+    metrics, _ = memory.evaluate(unverified=True)
+    assert math.isfinite(metrics["cost"])
+
+
+def test_a_resumed_run_goes_on_with_each_view_and_keeps_the_same(both, tmp_path):
+    agent, run = both
+    again = tmp_path / "run"
+    shutil.copytree(run, again)
+    shutil.rmtree(again / VIEWS_DIR / "window")  # killed before the window view started
+    for name in ("networks.pt", "views.json"):
+        (again / name).unlink()
+    finished = (again / VIEWS_DIR / "current" / "networks.pt").stat().st_mtime_ns
+    resumed = DHP("example2", RAND, seed=0, **SIZED).learn(again, resume=True)
+    assert (again / VIEWS_DIR / "current" / "networks.pt").stat().st_mtime_ns == finished  # not trained again
+    assert _timeless(resumed.training["views"]) == _timeless(agent.training["views"])
+    assert all(torch.equal(a, b) for a, b in zip(_networks(resumed), _networks(agent), strict=True))
+    assert (again / VIEWS_FILE).is_file() and (again / "networks.pt").is_file()
+
+
+def test_a_given_view_or_the_paper_sizing_trains_one_view():
+    for settings in ({"state": "current"}, {"sizing": "paper"}):
+        agent = DHP("example2", RAND, seed=0, **SIZED, **settings)
+        assert not agent.run_settings.views
+    assert not DHP("example2", 2, seed=0, **SIZED).run_settings.views  # one constant delay
