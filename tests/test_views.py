@@ -113,3 +113,16 @@ def test_a_given_view_or_the_paper_sizing_trains_one_view():
         agent = DHP("example2", RAND, seed=0, **SIZED, **settings)
         assert not agent.run_settings.views
     assert not DHP("example2", 2, seed=0, **SIZED).run_settings.views  # one constant delay
+
+
+def test_an_ensemble_keeps_one_view_for_all_its_members_ranked_over_them():
+    agent = DHP("example2", RAND, seed=0, ensemble=2, **SIZED).learn()
+    views, members = agent.training["views"], agent.training["members"]
+    assert agent.members == 2 and len(members) == 2
+    kept = views[views["chosen"]]
+    assert kept["unconverged"] == sum(m["status"] != "converged" for m in members)
+    assert kept["unverified"] == sum(not (m["verification"] or {}).get("verified") for m in members)
+    V = [(m["verification"] or {}).get("V_phi") for m in members]
+    assert kept["V_phi"] == (None if None in V else pytest.approx(sum(V) / 2))  # the median of two
+    other = views["window" if views["chosen"] == "current" else "current"]
+    assert (kept["unconverged"], kept["unverified"]) <= (other["unconverged"], other["unverified"])

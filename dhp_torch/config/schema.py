@@ -120,8 +120,8 @@ class AlgoConfig:
     _target_: str = key("dhp_torch.algorithms.dhp.DHP", "the algorithm's class: DHP or HDP")
     state: Any = key(
         None,
-        "null (sized: window where the run reads the clock of k, else current) | current: the "
-        "paper's view x(k), x(k−τ) | window: [x(k), …, x(k−b)]",
+        "null (sized: window where the run reads the clock of k, both with one kept under a delay "
+        "that changes, else current) | current: the paper's view x(k), x(k−τ) | window: [x(k), …, x(k−b)]",
     )
     window: Any = key(None, "b of the window view; null = the training delay's bound", research=True)
     action_delayed: bool = key(False, "window view: the action also reads x(k−τ(k))", research=True)
