@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from dhp_torch import DHP, load
+from dhp_torch.config import ConfigError
 from dhp_torch.dynamics.state import CurrentState, WindowState
 from dhp_torch.pipeline.views import VIEWS_DIR, VIEWS_FILE, rank
 from tests.test_sized_view import SIZED
@@ -126,3 +127,15 @@ def test_an_ensemble_keeps_one_view_for_all_its_members_ranked_over_them():
     assert kept["V_phi"] == (None if None in V else pytest.approx(sum(V) / 2))  # the median of two
     other = views["window" if views["chosen"] == "current" else "current"]
     assert (kept["unconverged"], kept["unverified"]) <= (other["unconverged"], other["unverified"])
+
+
+def test_a_resume_of_nothing_or_of_another_config_is_one_error_before_a_file_is_touched(both, tmp_path):
+    _, run = both
+    with pytest.raises(ConfigError, match="no training of both views to resume"):
+        DHP("example2", RAND, seed=0, **SIZED).learn(tmp_path / "empty", resume=True)
+    again = tmp_path / "again"
+    shutil.copytree(run, again)
+    (again / "metrics.json").write_text("{}")
+    with pytest.raises(ConfigError, match="another configuration"):
+        DHP("example2", RAND, seed=0, **{**SIZED, "i_max": 3}).learn(again, resume=True)
+    assert (again / "metrics.json").read_text() == "{}"  # the folder as it was

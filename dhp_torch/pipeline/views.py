@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from dhp_torch.config import ConfigError
 from dhp_torch.core.artifacts import read_json, write_json
 from dhp_torch.pipeline.save import RunFolder, copy_training, held, write_record
 from dhp_torch.pipeline.settings import check_run_dir, trains
@@ -91,14 +92,19 @@ def learn_views(agent: Any, run_dir: str | Path | None, resume: bool | None) -> 
     top = None if run_dir is None else Path(run_dir)
     resume = agent.run_settings.resume if resume is None else bool(resume)
     check_run_dir(agent.run_settings, top, resume)
+    source = (agent.plant, agent.delay, agent.eval_delay)  # the rivals share them
+    rivals = {v: type(agent).from_config(trains(copy.deepcopy(agent.cfg), v), *source) for v in VIEWS}
+    folders = {v: None if top is None else top / VIEWS_DIR / v for v in VIEWS}
+    resumed = {v: resume and folders[v] is not None and (folders[v] / RUN_CONFIG).is_file() for v in VIEWS}
+    if resume and not resumed["current"]:
+        raise ConfigError(
+            "resume", f"{top} holds no training of both views to resume (no {VIEWS_DIR}/current/{RUN_CONFIG})"
+        )
+    for v in VIEWS:  # a resumed view's folder checked against its config before anything is written
+        if resumed[v]:
+            RunFolder.open(rivals[v].cfg, rivals[v].run_settings, folders[v], True, rivals[v].algorithm.name)
     with held(top, fresh=not resume):  # the folder says "incomplete" until the kept view is in it
-        trained = {}
-        for view in VIEWS:
-            cfg = trains(copy.deepcopy(agent.cfg), view)
-            rival = type(agent).from_config(cfg, agent.plant, agent.delay, agent.eval_delay)
-            folder = None if top is None else top / VIEWS_DIR / view
-            rival.learn(folder, resume and folder is not None and (folder / RUN_CONFIG).is_file())
-            trained[view] = rival
+        trained = {v: rivals[v].learn(folders[v], resumed[v]) for v in VIEWS}
         chosen = min(VIEWS, key=lambda v: rank(trained[v].training))  # min keeps the first of a tie
         record = {"chosen": chosen, **{v: summary(trained[v].training) for v in VIEWS}}
         winner = trained[chosen]
@@ -125,6 +131,6 @@ def run_views(agent: Any, out_dir: str | Path) -> dict:
     if agent.run_settings.resume and (top / "metrics.json").is_file() and (top / VIEWS_FILE).is_file():
         print(finished_note(top, read_json(top / "training.json")), file=sys.stderr)
         return read_json(top / "metrics.json")
-    with held(top, fresh=not agent.run_settings.resume):
-        learn_views(agent, top, None)
+    learn_views(agent, top, None)  # every check before the folder is marked
+    with held(top, fresh=False):
         return agent._finish(top)
