@@ -42,7 +42,7 @@ from dhp_torch.plants import Plant
 
 FRESH_SEED = 20261225
 """The generator's seed (fixed on 2026-12-25, before any draw was trained)."""
-FRESH_COUNT = 144
+FRESH_COUNT = 192
 """How many plants ``half=fresh`` draws, and what each group judges. Draws 0-11 were first trained
 before ``trainer.patience`` was sized, and one seed of ``fresh_08`` showed the defect that setting
 mends (:data:`~dhp_torch.config.settings.sizing.SIZED_PATIENCE`). Draws 12-47 were first trained
@@ -50,7 +50,9 @@ after it, and three of them (``fresh_12``, ``fresh_33``, ``fresh_40``) showed th
 where its linear model holds (:data:`~dhp_torch.dynamics.operating_box.GROWTH_RESIDUAL`, chosen on
 draws 0-47). Draws 48-95 were first trained after both, and one of them (``fresh_62``, under a random
 delay) lost to the window's LQR in the paper's view. Draws 96-143 were first trained after both views
-were trained under a delay that changes (:mod:`dhp_torch.pipeline.views`): they judge that change."""
+were trained under a delay that changes (:mod:`dhp_torch.pipeline.views`): they judge that change.
+Draws 144-191 were first trained at that default and, beside it, with both views at a constant
+delay too (measured and not taken, docs/research/plant_suite_modes.md)."""
 HORIZON = 100
 """N of every drawn plant."""
 F_KINDS = ("zero", "constant", "cos", "sin", "random")
