@@ -12,9 +12,11 @@ import pytest
 import torch
 
 from dhp_torch import DHP, load
+from dhp_torch.api import ADPAgent
 from dhp_torch.config import ConfigError
 from dhp_torch.dynamics.state import CurrentState, WindowState
 from dhp_torch.pipeline.views import VIEWS_DIR, VIEWS_FILE, rank
+from dhp_torch.report.jobs import find_jobs, load_job
 from tests.test_sized_view import SIZED
 
 RAND = {"a": 1, "b": 3, "seed": 0}  # τ(k) in Rand[1, 3]: Ad ≠ 0 reaches x(k−τ(k)) of a changing τ
@@ -139,3 +141,20 @@ def test_a_resume_of_nothing_or_of_another_config_is_one_error_before_a_file_is_
     with pytest.raises(ConfigError, match="another configuration"):
         DHP("example2", RAND, seed=0, **{**SIZED, "i_max": 3}).learn(again, resume=True)
     assert (again / "metrics.json").read_text() == "{}"  # the folder as it was
+
+
+def test_a_report_counts_a_run_of_both_views_once_and_a_killed_one_as_incomplete(both, tmp_path, monkeypatch):
+    _, run = both
+    sweep = tmp_path / "sweep"
+    shutil.copytree(run, sweep / "job0")
+    assert find_jobs(sweep) == [sweep / "job0"]  # not its views/current, views/window
+
+    def killed(self):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ADPAgent, "_learn", killed)  # the first view's training is killed
+    with pytest.raises(KeyboardInterrupt):
+        DHP("example2", RAND, seed=0, **SIZED).learn(sweep / "job1")
+    assert (sweep / "job1" / "run_config.json").is_file()  # recorded before any view trained
+    assert find_jobs(sweep) == [sweep / "job0", sweep / "job1"]
+    assert load_job(sweep / "job1").incomplete

@@ -128,6 +128,9 @@ RESULT_FILES = (
 """What an evaluation writes; ``metrics.json`` last, so that its presence means the run is complete."""
 TRAINING_FILES = ("networks.pt", "model.pt", "training.json", "run_config.json", "source.json", "resume.pt")
 """What a training writes; an earlier training's are stale once a new one starts in the same folder."""
+VIEWS_DIR = "views"
+"""Where a run that trains both views keeps each view's own run folder (:mod:`dhp_torch.pipeline.views`):
+part of that run, never a job of its own."""
 LOCK_FILE = ".lock"
 _HELD: dict[Path, list] = {}  # run folder → [its open lock file, depth]: the locks this process holds
 

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from dhp_torch.config import ConfigError
-from dhp_torch.core.artifacts import read_json, write_json
+from dhp_torch.core.artifacts import VIEWS_DIR, read_json, write_json
 from dhp_torch.pipeline.save import RunFolder, copy_training, held, write_record
 from dhp_torch.pipeline.settings import check_run_dir, trains
 from dhp_torch.pipeline.train import finished_note
@@ -49,7 +49,6 @@ log = logging.getLogger(__name__)
 
 VIEWS = ("current", "window")
 """The views a run trains, in the order a tie is broken (the paper's first)."""
-VIEWS_DIR = "views"
 VIEWS_FILE = "views.json"
 CHOSEN = "%s: kept the %s view (%s); the %s view: %s (views.json and training.json's views)"
 
@@ -104,6 +103,8 @@ def learn_views(agent: Any, run_dir: str | Path | None, resume: bool | None) -> 
         if resumed[v]:
             RunFolder.open(rivals[v].cfg, rivals[v].run_settings, folders[v], True, rivals[v].algorithm.name)
     with held(top, fresh=not resume):  # the folder says "incomplete" until the kept view is in it
+        if top is not None:  # run_config.json at once: a killed run is a job that says so, and resumes
+            RunFolder(top, agent.cfg).record_config()
         trained = {v: rivals[v].learn(folders[v], resumed[v]) for v in VIEWS}
         chosen = min(VIEWS, key=lambda v: rank(trained[v].training))  # min keeps the first of a tie
         record = {"chosen": chosen, **{v: summary(trained[v].training) for v in VIEWS}}

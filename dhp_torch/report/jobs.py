@@ -24,7 +24,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from dhp_torch.config import ERROR_FILE
-from dhp_torch.core.artifacts import read_json
+from dhp_torch.core.artifacts import VIEWS_DIR, read_json
 from dhp_torch.core.labels import sized_uncertainty
 from dhp_torch.models.parts import LINEAR_PARTS, parts_name
 
@@ -158,14 +158,22 @@ def _outcome(m: dict | None) -> dict:
 
 def find_jobs(root: Path, exclude: Path | None = None) -> list[Path]:
     """Job directories under ``root`` (itself included): with ``.hydra/``, error.json, a metrics.json
-    that names a plant or a controller, or training.json beside run_config.json."""
+    that names a plant or a controller, or training.json beside run_config.json; a view's own folder
+    inside a run that trained both views is part of that run (:func:`_a_view_of`)."""
     found = {p.parent for name in (ERROR_FILE, ".hydra") for p in root.rglob(name)}
     found |= {p.parent for p in root.rglob("metrics.json") if _names_a_setting(p)}
     found |= {p.parent for p in root.rglob(TRAINING_FILE) if (p.parent / RUN_CONFIG).is_file()}
+    found = {p for p in found if not _a_view_of(p)}
     skip = exclude.resolve() if exclude is not None else None
     return sorted(
         p for p in found if skip is None or not (p.resolve() == skip or skip in p.resolve().parents)
     )
+
+
+def _a_view_of(path: Path) -> bool:
+    """Whether ``path`` is one view's run folder inside a run that trained both (``views/<view>``): that
+    run is the job, not each of its views."""
+    return path.parent.name == VIEWS_DIR and (path.parent.parent / RUN_CONFIG).is_file()
 
 
 def _names_a_setting(path: Path) -> bool:
