@@ -158,3 +158,15 @@ def test_a_report_counts_a_run_of_both_views_once_and_a_killed_one_as_incomplete
     assert (sweep / "job1" / "run_config.json").is_file()  # recorded before any view trained
     assert find_jobs(sweep) == [sweep / "job0", sweep / "job1"]
     assert load_job(sweep / "job1").incomplete
+
+
+def test_a_finished_evaluated_run_resumed_is_only_read(both, tmp_path):
+    """resume=True on a run of both views that was trained and evaluated keeps its metrics.json."""
+    agent, run = both
+    again = tmp_path / "done"
+    shutil.copytree(run, again)
+    (again / "metrics.json").write_text('{"cost": 1.0}')
+    resumed = DHP("example2", RAND, seed=0, **SIZED).learn(again, resume=True)
+    assert (again / "metrics.json").read_text() == '{"cost": 1.0}'
+    assert resumed.training["views"]["chosen"] == agent.training["views"]["chosen"]
+    assert all(torch.equal(a, b) for a, b in zip(_networks(resumed), _networks(agent), strict=True))

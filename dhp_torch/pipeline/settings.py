@@ -189,6 +189,7 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         algo_cfg["uncertainty"] = planned["mode"]
         OmegaConf.update(cfg, "algo.uncertainty", planned["mode"])  # the run's config: the mode it ran
         data_metrics["uncertainty_sized"] = planned
+    views = False  # algo.state: null under a delay that changes: both views (with_view)
     if view_sized:
         clocked = planned is not None and planned.get("phase") is not None
         window, views = with_view(sizes_config(cfg), algo_cfg, source, clocked)
@@ -201,7 +202,6 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
     check_window(algorithm.view, source.eval_delay, "eval.delay")
     if dual is not None:
         check_dual_mode(source.eval_delay, algorithm.view.phase, reads_delay, "eval.delay", "eval.dual_mode")
-    views = view_sized and data_metrics["state_sized"]["state"] == "both"
     figures = eval_figures(cfg)
     trainer = TrainerSettings.from_config(cfg.trainer)
     if trainer.relaxation is None:  # sized with the planning mode; a β ≠ 1 is recorded as it ran

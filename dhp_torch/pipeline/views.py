@@ -29,6 +29,7 @@ training.json's ``views`` record both views and the choice.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import logging
 import math
@@ -102,25 +103,28 @@ def learn_views(agent: Any, run_dir: str | Path | None, resume: bool | None) -> 
     for v in VIEWS:  # a resumed view's folder checked against its config before anything is written
         if resumed[v]:
             RunFolder.open(rivals[v].cfg, rivals[v].run_settings, folders[v], True, rivals[v].algorithm.name)
-    with held(top, fresh=not resume):  # the folder says "incomplete" until the kept view is in it
-        if top is not None:  # run_config.json at once: a killed run is a job that says so, and resumes
+    evaluated = resume and top is not None and all((top / f).is_file() for f in ("metrics.json", VIEWS_FILE))
+    # the folder says "incomplete" until the kept view is in it (a finished, evaluated run is only read)
+    with contextlib.nullcontext() if evaluated else held(top, fresh=not resume):
+        if top is not None and not evaluated:  # run_config.json at once: a killed run says so, and resumes
             RunFolder(top, agent.cfg).record_config()
         trained = {v: rivals[v].learn(folders[v], resumed[v]) for v in VIEWS}
         chosen = min(VIEWS, key=lambda v: rank(trained[v].training))  # min keeps the first of a tie
         record = {"chosen": chosen, **{v: summary(trained[v].training) for v in VIEWS}}
         winner = trained[chosen]
         winner.source.attach(winner.networks.model)  # recorded data step by the kept view's model
-        sized = winner.run_settings.data_metrics
-        sized["state_sized"] = {**agent.run_settings.data_metrics["state_sized"], **record}
+        sized = agent.run_settings.data_metrics["state_sized"]  # the rule's record, with the choice
+        winner.run_settings.data_metrics["state_sized"] = {**sized, **record}
         winner._record = {**winner._record, "views": record}
         winner.training = {**winner.training, "views": record}
         other = next(v for v in VIEWS if v != chosen)
         log.info(CHOSEN, agent.plant.name, chosen, describe(record[chosen]), other, describe(record[other]))
         agent.__dict__.update(winner.__dict__)
         if top is not None:
-            copy_training(winner.out_dir, top)
-            write_record(top, winner._record)
-            write_json(top / VIEWS_FILE, record)
+            if not evaluated:
+                copy_training(winner.out_dir, top)
+                write_record(top, winner._record)
+                write_json(top / VIEWS_FILE, record)
             agent.out_dir, agent.folder = top, RunFolder(top, winner.cfg, cache=winner.folder.cache)
     return agent
 
