@@ -126,7 +126,7 @@ def test_a_divergence_in_a_box_sized_wider_names_the_box(monkeypatch, capsys) ->
 
     settings = {**TINY, "i_max": 4}
     _diverge_at_the_second_target(monkeypatch)
-    agent = DHP(slow_unstable4(), 3, seed=0, **settings).learn()
+    agent = DHP(slow_unstable4(), 3, seed=0, state="current", **settings).learn()  # one view at τ = 3
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert agent.training["status"] == "diverged" and line.startswith("training diverged: exploding")
     assert "sized to x ±1.87 from the plant's closed loop (the initial box x ±1.5)" in line

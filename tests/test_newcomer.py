@@ -217,7 +217,7 @@ def test_the_cli_run_folder_and_tensorboard_mark_the_kept_iterate(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     drop = ("logger.enabled=false", "trainer.progress=false")
-    args = [a for a in TINY_CLI if a not in drop] + ["trainer.i_max=4", "delay=tau3"]
+    args = [a for a in TINY_CLI if a not in drop] + ["trainer.i_max=4", "delay=tau3", "algo.state=current"]
     proc = apps.run(
         [sys.executable, "-m", "dhp_torch.train", *args], cwd=tmp_path, capture_output=True, text=True
     )

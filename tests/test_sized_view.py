@@ -12,7 +12,7 @@ from dhp_torch import DHP, make_plant
 from dhp_torch.config.settings.trainer import TrainerSettings
 from dhp_torch.dynamics.delays import ConstantDelay, ConstantDelays, RandomDelay, TimeVaryingDelay
 from dhp_torch.dynamics.operating_box import I_MAX_FLOOR, WINDOW_I_MAX_FLOOR, iteration_budget
-from dhp_torch.dynamics.state import CurrentState, WindowState, sized_view
+from dhp_torch.dynamics.state import BOTH_TAU, CurrentState, WindowState, sized_view, why_both
 from dhp_torch.training.trainer import budgeted
 from tests.test_security import TINY
 
@@ -33,6 +33,20 @@ def test_the_window_where_the_clock_is_read_under_the_constant_delay_it_is_evalu
         assert sized_view(True, delay, ConstantDelay(5), clocked=False) == "current"  # beyond b = 4
     assert sized_view(True, jumps, ConstantDelay(2), clocked=False) == "both"  # within b
     assert sized_view(True, RandomDelay(3, 3), RandomDelay(3, 3), clocked=True) == "window"  # τ = 3
+
+
+def test_both_views_at_one_constant_delay_of_three_steps_or_more_without_the_clock():
+    tau2, tau3, tau6 = ConstantDelay(2), ConstantDelay(3), ConstantDelay(6)
+    assert BOTH_TAU == 3
+    assert sized_view(True, tau3, tau3, clocked=False) == "both"
+    assert sized_view(True, tau6, tau6, clocked=False) == "both"
+    assert sized_view(True, tau2, tau2, clocked=False) == "current"  # one state left out: the paper's
+    assert sized_view(True, tau3, tau3, clocked=True) == "window"  # the clock's rule
+    assert sized_view(False, tau3, tau3, clocked=False) == "current"  # sizing=paper
+    assert sized_view(True, tau3, tau2, clocked=False) == "current"  # evaluated at another delay
+    assert sized_view(True, RandomDelay(3, 3), RandomDelay(3, 3), clocked=False) == "both"  # τ(k) = 3
+    assert why_both(tau3) == "the paper's view leaves out the 2 states between x(k) and x(k−3)"
+    assert why_both(RandomDelay(1, 3, seed=0)) == "the delay changes from step to step"
 
 
 def test_the_sized_budget_never_falls_below_the_floor_a_window_view_records():

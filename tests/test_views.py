@@ -1,6 +1,7 @@
-"""DHP's default under a delay that changes (``algo.state: null``, Rand[a, b]): both views trained,
-each exactly as its ``algo.state`` trains it, and the one that ranks first on the identified model
-kept, in memory and in a run folder that loads, evaluates and resumes as a run of that view."""
+"""DHP's default under a delay that changes (``algo.state: null``, Rand[a, b]) or a constant τ ≥ 3:
+both views trained, each exactly as its ``algo.state`` trains it, and the one that ranks first on the
+identified model kept, in memory and in a run folder that loads, evaluates and resumes as a run of
+that view."""
 
 from __future__ import annotations
 
@@ -115,7 +116,24 @@ def test_a_given_view_or_the_paper_sizing_trains_one_view():
     for settings in ({"state": "current"}, {"sizing": "paper"}):
         agent = DHP("example2", RAND, seed=0, **SIZED, **settings)
         assert not agent.run_settings.views
-    assert not DHP("example2", 2, seed=0, **SIZED).run_settings.views  # one constant delay
+        assert not DHP("example2", 3, seed=0, **SIZED, **settings).run_settings.views  # τ = 3 too
+    assert not DHP("example2", 2, seed=0, **SIZED).run_settings.views  # one constant delay below 3
+
+
+def test_a_constant_delay_of_three_steps_trains_both_views_and_evaluates_the_kept_one(tmp_path):
+    """Example 2 at τ = 3 (Ad ≠ 0, no clock): the paper's view leaves out x(k−1), x(k−2), so both views
+    train; the kept one is the folder's run, and the CLI's line says why both."""
+    agent = DHP("example2", 3, seed=0, **SIZED)
+    assert agent.run_settings.views and agent.run_settings.data_metrics["state_sized"]["state"] == "both"
+    agent.learn(tmp_path / "run")
+    record = json.loads((tmp_path / "run" / VIEWS_FILE).read_text())
+    assert agent.training["views"] == record and record["chosen"] in ("current", "window")
+    for view in ("current", "window"):
+        assert (tmp_path / "run" / VIEWS_DIR / view / "networks.pt").is_file()
+    kept = load(tmp_path / "run")
+    assert all(torch.equal(a, b) for a, b in zip(_networks(kept), _networks(agent), strict=True))
+    metrics, _ = kept.evaluate(unverified=True)
+    assert metrics["delay"] == "tau=3" and math.isfinite(metrics["cost"])
 
 
 def test_an_ensemble_keeps_one_view_for_all_its_members_ranked_over_them():

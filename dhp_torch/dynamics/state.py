@@ -40,6 +40,13 @@ from dhp_torch.core.registry import Family, columns_name
 from dhp_torch.dynamics.reads import reads_of
 
 KINDS = ("current", "window")
+BOTH_TAU = 3
+"""The smallest constant delay at which a run that sizes its settings and does not read the clock
+trains both views and keeps one (:func:`sized_view`); the paper's view leaves out the τ − 1 states
+between x(k) and x(k−τ). Chosen on the development half of the plant suite with both views at every
+constant delay: at τ ≤ 2 the kept view did worse on the plant than the paper's on three plants (at most
++1.6 % of J*, ``uncertain_gain_random``) and better on one (+0.2 %), at τ ≥ 3 better on three
+(``bilinear_delayed_tau3`` +13.3 % → +9.2 %) and worse on none (docs/research/plant_suite_views.md)."""
 
 COLUMNS: Family = Family("algo.phase")
 """What a window entry carries beside the state, by name: a view (and a source of training states,
@@ -417,6 +424,9 @@ def sized_view(sizes: bool, delay, eval_delay, clocked: bool) -> str:
       (:mod:`dhp_torch.pipeline.views`). Neither view wins everywhere there: the window gained 3.6 %
       on ``random_delay_cos``, but the paper's Example 2 under Rand[1, 5] did not converge in it
       (J 14.6-17.8 against 10.9-11.0).
+    - ``both`` too where it sizes its settings under one constant delay τ ≥ :data:`BOTH_TAU`, does not
+      read the clock, and is evaluated at that delay: the window gained most where the paper's view
+      leaves out the most states (drawn plants at τ = 4: ``fresh_154`` +56.6 % → +0.1 % of J*).
     - ``current``, the paper's view, otherwise; not at another constant evaluation delay (Example 1's
       window trained at τ = 2 does not settle at τ = 0)."""
     if not sizes:
@@ -424,7 +434,19 @@ def sized_view(sizes: bool, delay, eval_delay, clocked: bool) -> str:
     taus = set(delay.values())  # (a schedule's values are drawn over many steps: only when needed)
     if len(taus) > 1:
         return "both" if eval_delay.bound <= delay.bound else "current"
-    return "window" if clocked and set(eval_delay.values()) == taus else "current"
+    if set(eval_delay.values()) != taus:
+        return "current"
+    if clocked:
+        return "window"
+    return "both" if min(taus) >= BOTH_TAU else "current"
+
+
+def why_both(delay) -> str:
+    """Why :func:`sized_view` trains both views under ``delay`` (a line of the run says so)."""
+    taus = sorted(set(delay.values()))
+    if len(taus) > 1:
+        return "the delay changes from step to step"
+    return f"the paper's view leaves out the {taus[0] - 1} states between x(k) and x(k−{taus[0]})"
 
 
 def phase_harmonics(phase) -> int:

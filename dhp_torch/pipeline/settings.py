@@ -32,7 +32,7 @@ from dhp_torch.config.values import boolean
 from dhp_torch.dynamics.builders import config_file, delay_config, plant_config
 from dhp_torch.dynamics.operating_box import WINDOW_I_MAX_FLOOR, fitted, sampled_period
 from dhp_torch.dynamics.spread import SIZED_PHASE, sized_relaxation, sized_uncertainty
-from dhp_torch.dynamics.state import check_window, sized_view
+from dhp_torch.dynamics.state import check_window, sized_view, why_both
 from dhp_torch.models.delay_estimate import prepare_recorded
 from dhp_torch.models.identification import check_period
 from dhp_torch.models.parts import LINEAR_PARTS, parts_name
@@ -252,11 +252,10 @@ WINDOW_VIEW = (
 )
 WINDOW_KEPT = "%s: the run reads the clock of k, but %s: the paper's view"
 BOTH_VIEWS = (
-    "%s: the delay changes from step to step, so DHP trains the paper's view and the window view "
-    "z(k) = [x(k), …, x(k−%d)] and keeps the one of less cost from φ on the identified model "
-    "(algo.state=current or window trains one)"
+    "%s: %s, so DHP trains the paper's view and the window view z(k) = [x(k), …, x(k−%d)] and keeps "
+    "the one of less cost from φ on the identified model (algo.state=current or window trains one)"
 )
-BOTH_KEPT = "%s: the delay changes from step to step, but %s: the paper's view"
+BOTH_KEPT = "%s: %s, but %s: the paper's view"
 
 
 def trains(cfg: DictConfig, view: str) -> DictConfig:
@@ -278,13 +277,15 @@ def with_view(sizes: bool, algo_cfg: dict, source: Source, clocked: bool) -> tup
     view = sized_view(sizes, source.delay, source.eval_delay, clocked)
     if view == "current":
         return None, False
+    kept, chose = (WINDOW_KEPT, WINDOW_VIEW) if view == "window" else (BOTH_KEPT, BOTH_VIEWS)
+    why = () if view == "window" else (why_both(source.delay),)
     try:
         windowed = OmegaConf.create({**algo_cfg, "state": "window"})
         algorithm = instantiate_checked(windowed, "algo", plant=source.plant, delay=source.delay)
     except ConfigError as exc:
-        log.info(WINDOW_KEPT if view == "window" else BOTH_KEPT, source.plant.name, exc)
+        log.info(kept, source.plant.name, *why, exc)
         return None, False
-    log.info(WINDOW_VIEW if view == "window" else BOTH_VIEWS, source.plant.name, algorithm.view.b)
+    log.info(chose, source.plant.name, *why, algorithm.view.b)
     return (algorithm, False) if view == "window" else (None, True)
 
 
