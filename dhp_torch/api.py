@@ -211,7 +211,7 @@ class ADPAgent(ControllerTools):
             the ``resume`` setting.
 
         A diverged training does not raise: :attr:`training` says ``status: diverged`` and why. Under a
-        delay that changes, the default trains both views and keeps one (:mod:`~dhp_torch.pipeline.views`)."""
+        changing delay or τ ≥ 3 the default trains both views, keeps one (:mod:`dhp_torch.pipeline.views`)."""
         if self.run_settings.views:
             return learn_views(self, run_dir, resume)
         self._open(run_dir, resume)

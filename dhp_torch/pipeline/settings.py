@@ -94,7 +94,7 @@ class RunSettings:
         and metrics.json only (a sweep of many runs need not render one figure per run).
     views
         The run trains the paper's view and the window and keeps one (``algo.state: null`` under a
-        delay that changes, :mod:`dhp_torch.pipeline.views`).
+        delay that changes or a constant τ ≥ 3, :mod:`dhp_torch.pipeline.views`).
     """
 
     seed: int
@@ -189,7 +189,7 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         algo_cfg["uncertainty"] = planned["mode"]
         OmegaConf.update(cfg, "algo.uncertainty", planned["mode"])  # the run's config: the mode it ran
         data_metrics["uncertainty_sized"] = planned
-    views = False  # algo.state: null under a delay that changes: both views (with_view)
+    views = False  # algo.state: null, a delay that changes or τ ≥ 3: both views (with_view)
     if view_sized:
         clocked = planned is not None and planned.get("phase") is not None
         window, views = with_view(sizes_config(cfg), algo_cfg, source, clocked)
