@@ -126,6 +126,27 @@ def test_the_target_check_is_the_issue_s_rule(J, J_lqr, met) -> None:
     assert table.target_met(J, 10.0, J_lqr) is met
 
 
+def test_a_seed_below_the_optimisers_J_star_becomes_the_rows_J_star_and_is_marked() -> None:
+    """fresh_230's case: the optimiser stopped at 2.289 (its starts beside the LQR's diverge), a trained
+    seed reached 1.864. The row's gaps and target are against the least J found, marked ‡."""
+    ref = {"J_star": 2.289, "bound_converged": False, "horizon": 100, "lqr": {"J": 2.291},
+           "stochastic_lqr": {"exists": False}}  # fmt: skip
+    cells = [{"J": J, "settled": True, "status": "converged", "settling_time": 9, "train_seconds": 1.0}
+             for J in (1.864, 1.86, 1.894)]  # fmt: skip
+    assert table.best_bound(ref, cells, None) == (1.86, True)
+    assert table.best_bound(ref, [{**cells[0], "J": 2.5}], [{**cells[0], "J": None}]) == (2.289, False)
+    line = table.row("p", "1, 1, tau=1", ref, cells, 3, paper=[{**cells[0], "J": 1.9}])
+    assert "| 1.860 ‡ |" in line and "| 1.864 | +0.2 % |" in line and "1.900 (+2.2 %), 1/1 |" in line
+    text = table.markdown({"held_out": [("p", "1, 1, tau=1", ref, cells)]}, 3, "cmd")
+    assert "‡ a trained seed's J" in text and "1/1 meet the J target" in text
+    far = [{**c, "J": 2.2} for c in cells]  # 18 % above the least found: a miss, though below 1.05 J*
+    assert "| miss |" in table.row("p", "1, 1, tau=1", ref, [*far[:2], cells[0]], 3)
+    counted = table.markdown({"held_out": [("p", "1, 1, tau=1", ref, [*far[:2], cells[0]])]}, 3, "cmd")
+    assert "0/1 meet the J target" in counted  # the count judges against the same J*
+    above = [{**c, "J": 2.4} for c in cells]  # no seed below the optimiser's: its J*, no mark
+    assert "‡" not in table.markdown({"held_out": [("p", "1, 1, tau=1", ref, above)]}, 3, "cmd")
+
+
 def test_every_seed_must_settle_and_converge() -> None:
     good = {"settled": True, "status": "converged"}
     assert table.all_seeds_good([good] * 3, 3)
@@ -173,10 +194,11 @@ def test_paper_true_runs_the_papers_algorithm_beside_and_gives_its_column(tmp_pa
     assert table.PAPER_HEADER in text
     line = next(ln for ln in text.splitlines() if ln.startswith("| fast_stable_tau1 |"))
     ref = json.loads(next(tmp_path.glob("references/*/fast_stable_tau1.json")).read_text())
-    assert line.endswith(f" {table.paper_column(ref, [cells['paper']])} |")
+    J_star = table.best_bound(ref, [cells["plant"]], [cells["paper"]])[0]
+    assert line.endswith(f" {table.paper_column(J_star, [cells['paper']])} |")
     assert f"| {cells['plant']['J']:.3f} |" in line
     three = [{"J": 1.05, "settled": True}, {"J": 1.2, "settled": False}, {"J": None, "settled": False}]
-    assert table.paper_column({"J_star": 1.0}, three) == "1.200 (+20.0 %), 1/3"
+    assert table.paper_column(1.0, three) == "1.200 (+20.0 %), 1/3"
 
 
 def test_settings_the_plant_s_data_refuse_are_a_row_of_the_table(tmp_path, capsys):

@@ -4,6 +4,11 @@ The target of issue 35 per plant: the median J is within 5 % of J* or within 1 %
 whichever is larger; where the nominal LQR is more than 20 % above J*, within 5 % of J*
 (:func:`target_met`); and every seed settles within the horizon and ends ``converged``
 (:func:`all_seeds_good`, counted per half).
+
+J* is the least J the optimiser of the clairvoyant bound found. Where a trained seed's J on the plant
+is lower (the optimiser stopped above it, on a plant where its starts diverge), the row takes that J
+as J*, the least cost of any input sequence seen, and marks it ‡ (:func:`best_bound`): a gap to a J*
+above a trained controller's J would say the controller beats the optimum.
 """
 
 from __future__ import annotations
@@ -55,6 +60,14 @@ def median_J(cells: Sequence[dict]) -> float | None:
     return J if math.isfinite(J) else None
 
 
+def best_bound(ref: dict, *cells: Sequence[dict] | None) -> tuple[float, bool]:
+    """J* of a row and whether a seed of ``cells`` (the default's, the paper's) undercut the optimiser's:
+    the least of the optimiser's J* and every finite J of those seeds (module docstring)."""
+    J = [c["J"] for group in cells for c in group or () if c["J"] is not None and math.isfinite(c["J"])]
+    least = min([ref["J_star"], *J])
+    return least, least < ref["J_star"]
+
+
 def _num(v: float | None, digits: int = 3) -> str:
     if v is None or not math.isfinite(v):
         return "—"
@@ -68,12 +81,12 @@ def _gap(J: float | None, J_star: float) -> str:
     return "> +1000 %" if gap > 1000 else f"{gap:+.1f} %"
 
 
-def paper_column(ref: dict, cells: Sequence[dict] | None) -> str:
+def paper_column(J_star: float, cells: Sequence[dict] | None) -> str:
     """The paper's algorithm (``sizing=paper``) on a plant: its median J, the gap to J*, seeds settled."""
     if not cells:
         return "—"
     J = median_J(cells)
-    return f"{_num(J)} ({_gap(J, ref['J_star'])}), {sum(c['settled'] for c in cells)}/{len(cells)}"
+    return f"{_num(J)} ({_gap(J, J_star)}), {sum(c['settled'] for c in cells)}/{len(cells)}"
 
 
 def row(
@@ -81,7 +94,7 @@ def row(
 ) -> str:
     """One markdown row of a plant: references, the trained controller over its seeds, the target; with
     ``paper`` (the cells under ``sizing=paper``), that column too."""
-    J_star, lqr = ref["J_star"], ref["lqr"]
+    (J_star, undercut), lqr = best_bound(ref, cells, paper), ref["lqr"]
     s = ref["stochastic_lqr"]
     stochastic = f"{_num(s['J'])} ({s['law']})" if s.get("exists") else "does not exist"
     J = median_J(cells)
@@ -92,13 +105,13 @@ def row(
     done = len(cells) == seeds
     target = ("pass" if target_met(J, J_star, lqr["J"]) else "miss") if done else f"{len(cells)}/{seeds} done"
     statuses = sorted({c["status"] for c in cells if c["status"] != "converged"})
-    mark = "" if ref.get("bound_converged") else " †"
+    mark = " ‡" if undercut else "" if ref.get("bound_converged") else " †"
     verdict = f"{converged}/{len(cells)}" + (f" ({', '.join(statuses)})" if statuses else "")
     return (
         f"| {name} | {shape} | {_num(J_star)}{mark} | {_num(lqr['J'])} ({_gap(lqr['J'], J_star)}) | "
         f"{stochastic} | "
         f"{_num(J)} | {_gap(J, J_star)} | {t_s} (N={ref['horizon']}) | {settled}/{len(cells)} | {verdict} | "
-        f"{_num(seconds, 0)} | {target} |" + ("" if paper is None else f" {paper_column(ref, paper)} |")
+        f"{_num(seconds, 0)} | {target} |" + ("" if paper is None else f" {paper_column(J_star, paper)} |")
     )
 
 
@@ -118,7 +131,10 @@ def markdown(
     for half, rows in halves.items():
         if not rows:
             continue
-        met = sum(target_met(median_J(c), r["J_star"], r["lqr"]["J"]) for _, _, r, c in rows)
+        met = sum(
+            target_met(median_J(c), best_bound(r, c, paper_cells.get(n) if paper else None)[0], r["lqr"]["J"])
+            for n, _, r, c in rows
+        )
         every = sum(all_seeds_good(c, seeds) for _, _, _, c in rows)
         counts = (
             f"{met}/{len(rows)} meet the J target, {every}/{len(rows)} have every seed settled and converged"
@@ -130,4 +146,6 @@ def markdown(
         ]
         lines.append("")
     lines.append("† the optimiser of J* stopped short of its gradient tolerance: J* may lie a little lower.")
+    if any(" ‡ |" in line for line in lines):
+        lines.append("‡ a trained seed's J was below the optimiser's J*: J* is that J, the least found.")
     return "\n".join(lines)
