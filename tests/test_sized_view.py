@@ -1,6 +1,6 @@
 """The view of a DHP run that gives no ``algo.state`` (``algo.state: null``): the delay window where the
 run reads the clock of k under a constant delay it is evaluated at, the paper's view otherwise, with a
-budget of 80 iterations at least in the window."""
+budget of WINDOW_I_MAX_FLOOR (120) iterations at least in the window."""
 
 from __future__ import annotations
 
@@ -68,7 +68,7 @@ def _view(agent) -> tuple[str, bool, int | None]:
 
 def test_example1_reads_the_clock_in_the_window_view_and_says_so(caplog):
     """Example 1's samples show F(k) = cos k's period (2 000 identification samples): the run reads the
-    clock, and in the window view, with its linear part and 80 iterations at least."""
+    clock, and in the window view, with its linear part and 120 iterations at least."""
     with caplog.at_level(logging.INFO, logger="dhp_torch.pipeline.settings"):
         agent = DHP("example1", 2, seed=0, **{**SIZED, "samples": 2000})
     assert isinstance(agent.algorithm.view, WindowState) and agent.algorithm.view.b == 2

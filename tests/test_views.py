@@ -15,6 +15,7 @@ import torch
 from dhp_torch import DHP, load
 from dhp_torch.api import ADPAgent
 from dhp_torch.config import ConfigError
+from dhp_torch.dynamics.operating_box import WINDOW_I_MAX_FLOOR
 from dhp_torch.dynamics.state import CurrentState, WindowState
 from dhp_torch.pipeline.views import VIEWS_DIR, VIEWS_FILE, rank
 from dhp_torch.report.jobs import find_jobs, load_job
@@ -78,7 +79,7 @@ def test_each_view_trains_exactly_as_its_algo_state_and_the_kept_one_is_copied(b
     for view in ("current", "window"):
         given = {
             "state": view,
-            **({"algo.critic.linear": True, "i_max_floor": 80} if view == "window" else {}),
+            **({"algo.critic.linear": True, "i_max_floor": WINDOW_I_MAX_FLOOR} if view == "window" else {}),
         }
         alone = DHP("example2", RAND, seed=0, **SIZED, **given).learn()
         rival = load(run / VIEWS_DIR / view)

@@ -72,12 +72,14 @@ SIZING_SAMPLES = 2000
 """Transitions of a plant of equations the sizing model is fitted on (a fixed stream, seed 0)."""
 I_MAX_FLOOR = 40
 """The sized iteration budget is never below this (the paper's examples' budget) …"""
-WINDOW_I_MAX_FLOOR = 80
+WINDOW_I_MAX_FLOOR = 120
 """… or below this where the default chose the window view (``algo.state: null``,
 :func:`~dhp_torch.dynamics.state.sized_view`; recorded as ``trainer.i_max_floor``). A window critic
 with its linear part has n(b+1) more weights to settle: on the development half's two plants that read
-the clock, one seed of each stopped at 40 iterations; with 80 every seed converged, after 24-55 (those
-two after 51 and 55)."""
+the clock, one seed of each stopped at 40 iterations; with 80 every seed converged, after 24-55. Raised
+to 120 when both views came to train at a constant τ ≥ 3: a window of ``bilinear_delayed_tau3``
+(development) converged after 96, so the model's rank keeps it (+9.2 % → +2.5 % of J*); no held-out
+cell and none of draws 192-239 moved (docs/research/plant_suite_views.md)."""
 GROWTH_RESIDUAL = 1.5
 """How much the sizing model's relative residual may grow from the initial box to a grown box before
 the box is kept at the initial one. Chosen on 48 plants drawn at random (:mod:`dhp_torch.benchmarks.fresh`,

@@ -69,7 +69,7 @@ class TrainerSettings:
     )
     i_max_floor: int | None = key(
         None,
-        "the sized i_max's least value; null = 40 (80 in a window view the default chose)",
+        "the sized i_max's least value; null = 40 (120 in a window view the default chose)",
         research=True,
     )
     eps: float = key(0.005, "stop when the critic's change is below eps")
