@@ -93,6 +93,40 @@ def test_analysis_of_a_trained_run(tiny_agent, tmp_path):
     assert [c["case"] for c in rob["constant_delay"]["cases"]] == ["tau=0", "tau=1", "tau=2"]
 
 
+def test_a_bound_the_optimiser_stopped_above_is_the_least_J_found(tiny_agent, tmp_path, monkeypatch):
+    """fresh_230's case in the analysis: where the optimiser's J* lies above a controller's J from a
+    history (its starts diverged), that history's J* is the least J found and the record says which."""
+    import dataclasses
+
+    from dhp_torch import load
+    from dhp_torch.analysis import stage
+
+    found = stage.clairvoyant_bounds
+
+    def too_high(*args, **kwargs):  # an optimiser that stops 10× above what it found
+        return [dataclasses.replace(b, J=10 * b.J) for b in found(*args, **kwargs)]
+
+    monkeypatch.setattr(stage, "clairvoyant_bounds", too_high)
+    tiny_agent.save(tmp_path)
+    record = load(tmp_path).analyze(out_dir=tmp_path, **SMALL)
+    J, lqr = tiny_agent.evaluate()[0]["cost"], record["gap"]["lqr_phi"]
+    assert 0 in record["bound"]["undercut"] and record["bound"]["J_phi"] <= J
+    assert min(record["gap"]["phi"][0], lqr) == pytest.approx(0.0, abs=1e-12)  # the least found: gap 0
+    assert all(g >= 0 for g in (record["gap"]["phi"][0], lqr))
+    assert "the least J found" in (tmp_path / "analysis.md").read_text()
+
+
+def test_the_least_J_found_reads_every_member_and_the_lqr_from_each_history():
+    from dhp_torch.analysis.stage import least_found
+
+    row = lambda J: {"cost": J}  # noqa: E731
+    learned = [row(5.0), row(1.0), row(None), row(3.0)]  # 2 members × 2 histories, member-major
+    bounds, undercut = least_found([2.0, 2.5], learned, [row(4.0), row(2.0)], E=2, H1=2)
+    assert bounds == [2.0, 1.0] and undercut == [1]  # φ: the optimiser's; history 1: member 0's
+    bounds, undercut = least_found([2.0, 2.5], learned[:2], [row(1.5), row(float("inf"))], E=1, H1=2)
+    assert bounds == [1.5, 1.0] and undercut == [0, 1]  # φ: the LQR's
+
+
 def test_analyze_app_refuses_a_folder_without_a_run(tmp_path):
     import sys
 

@@ -201,6 +201,7 @@ def analyze(
     learned = _outcomes(plant, agent.controller, delay, phis)
     E, H1 = agent.members, phis.shape[0]
     lqr_rows = _outcomes(plant, AugmentedLQR(plant, delay), delay, phis)
+    bounds, undercut = least_found(bounds, learned, lqr_rows, E, H1)
 
     gaps = _gaps(learned, lqr_rows, bounds, E, H1, lambda J, h: gap(J, bounds[h]))
     # the gap on the part of J a controller can change: (J − c)/(J* − c) − 1 (metrics.fixed_cost)
@@ -239,6 +240,7 @@ def analyze(
         "bound": {
             "J_phi": bounds[0],
             "J_histories": bounds[1:],
+            "undercut": undercut,
             "knows": plant_known(plant),
             "restarts": s.restarts,
             "on": plant_on(plant),
@@ -270,6 +272,19 @@ def _progress(progress: Callable[[str], None] | None, s: AnalysisSettings) -> Ca
     )
     steps.start("analyze", plan, USUALLY)
     return steps
+
+
+def least_found(bounds: list, learned: list, lqr_rows: list, E: int, H1: int) -> tuple[list, list[int]]:
+    """Each history's J*: the optimiser's, or the least J a member or the LQR reached from that history
+    where it is lower (the optimiser stopped above it, on a plant where its starts diverge); and those
+    histories (0: φ). A gap to a J* above a controller's own J would say it beats the optimum."""
+    out, undercut = [], []
+    for h, J in enumerate(bounds):
+        rows = [*(learned[j * H1 + h] for j in range(E)), lqr_rows[h]]
+        least = min([J, *(r["cost"] for r in rows if r["cost"] is not None and math.isfinite(r["cost"]))])
+        out.append(least)
+        undercut += [h] if least < J else []
+    return out, undercut
 
 
 def _gaps(learned: list, lqr_rows: list, bounds: list, E: int, H1: int, gap_of) -> dict:
@@ -364,11 +379,16 @@ def summary_markdown(record: dict) -> str:
         )
     lines[-1] += f"; the nominal LQR's {r['lqr_nominal'][t]:.3f}."
     b, g = record["bound"], record["gap"]
+    least = (
+        "; the least J found, a controller's: the optimiser stopped above it"
+        if 0 in b.get("undercut", ())
+        else ""
+    )
     lines += [
         "",
         "## Distance from the optimum",
         "",
-        f"Clairvoyant bound J* from φ: {b['J_phi']:.4f} (it knows {b['knows']}). "
+        f"Clairvoyant bound J* from φ: {b['J_phi']:.4f} (it knows {b['knows']}{least}). "
         f"Gap J/J* − 1 from φ: {', '.join(_pct(x) for x in g['phi'])} (learned), {_pct(g['lqr_phi'])} (LQR); "
         f"median over {len(b['J_histories'])} histories drawn in the box and every member: "
         f"{_pct(g['histories_median'])}.",
