@@ -34,7 +34,7 @@ from dhp_torch.analysis.closed_loop import (
 from dhp_torch.config import ConfigError, affordable
 from dhp_torch.core.artifacts import atomic_write, save_figure, write_json
 from dhp_torch.core.labels import critic_view
-from dhp_torch.core.metrics import controllable_gap, fixed_cost, gap
+from dhp_torch.core.metrics import controllable_gap, fixed_cost, gap, least_cost
 from dhp_torch.core.observers import StepProgress
 from dhp_torch.dynamics.delays import ConstantDelay, DelaySchedule, RandomDelay
 from dhp_torch.dynamics.simulate import simulate
@@ -275,13 +275,13 @@ def _progress(progress: Callable[[str], None] | None, s: AnalysisSettings) -> Ca
 
 
 def least_found(bounds: list, learned: list, lqr_rows: list, E: int, H1: int) -> tuple[list, list[int]]:
-    """Each history's J*: the optimiser's, or the least J a member or the LQR reached from that history
-    where it is lower (the optimiser stopped above it, on a plant where its starts diverge); and those
-    histories (0: φ). A gap to a J* above a controller's own J would say it beats the optimum."""
+    """Each history's J* (:func:`~dhp_torch.core.metrics.least_cost` of the optimiser's and every
+    member's and the LQR's J from that history), and the histories where a controller's was lower
+    (0: φ)."""
     out, undercut = [], []
     for h, J in enumerate(bounds):
         rows = [*(learned[j * H1 + h] for j in range(E)), lqr_rows[h]]
-        least = min([J, *(r["cost"] for r in rows if r["cost"] is not None and math.isfinite(r["cost"]))])
+        least = least_cost(J, (r["cost"] for r in rows))
         out.append(least)
         undercut += [h] if least < J else []
     return out, undercut

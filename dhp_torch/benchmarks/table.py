@@ -17,6 +17,8 @@ import math
 import statistics
 from collections.abc import Sequence
 
+from dhp_torch.core.metrics import least_cost
+
 TARGET_BOUND = 0.05
 """Median J within 5 % of J* …"""
 TARGET_LQR = 0.01
@@ -63,8 +65,7 @@ def median_J(cells: Sequence[dict]) -> float | None:
 def best_bound(ref: dict, *cells: Sequence[dict] | None) -> tuple[float, bool]:
     """J* of a row and whether a seed of ``cells`` (the default's, the paper's) undercut the optimiser's:
     the least of the optimiser's J* and every finite J of those seeds (module docstring)."""
-    J = [c["J"] for group in cells for c in group or () if c["J"] is not None and math.isfinite(c["J"])]
-    least = min([ref["J_star"], *J])
+    least = least_cost(ref["J_star"], (c["J"] for group in cells for c in group or ()))
     return least, least < ref["J_star"]
 
 

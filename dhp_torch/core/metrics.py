@@ -7,6 +7,7 @@ x_del ``(N, n)``. Adapted from python-control's ``step_info`` to regulation towa
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -86,6 +87,13 @@ def fixed_cost(x: np.ndarray, x_del: np.ndarray, tau: np.ndarray, Q: np.ndarray,
     x, x_del, tau = np.asarray(x), np.asarray(x_del), np.asarray(tau)
     given = np.arange(len(tau)) - tau <= 0
     return float(x[0] @ np.asarray(Q) @ x[0] - gamma2 * (x_del[given] ** 2).sum())
+
+
+def least_cost(J_star: float, J: Iterable[float | None]) -> float:
+    """The bound a gap is read against: the optimiser's J* or, where a controller's J of ``J`` is lower
+    (the optimiser of the clairvoyant bound stopped above it), that J, the least cost found. A gap to a
+    J* above a controller's own J would say the controller beats the optimum."""
+    return min([J_star, *(j for j in J if j is not None and math.isfinite(j))])
 
 
 def gap(J: float | None, J_star: float) -> float | None:
