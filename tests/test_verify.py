@@ -12,6 +12,8 @@ import dhp_torch.training.verify as verify
 from dhp_torch import make_plant, train
 from dhp_torch.algorithms.base import PolicyFunction
 from dhp_torch.algorithms.classical import AugmentedLQR
+from dhp_torch.api import DHP
+from dhp_torch.benchmarks.plants import strong_bilinear_cubic
 from dhp_torch.config import ConfigError
 from dhp_torch.core.verdict import ensemble_verdict, training_status
 from dhp_torch.dynamics.delays import ConstantDelay, RandomDelay
@@ -230,10 +232,21 @@ def test_converged_is_never_printed_for_a_loop_that_does_not_settle():
     assert "does not settle on the plant" in text and not text.startswith("converged")
 
 
-def _planted_verifier(monkeypatch, controller_stuck: list[int], reference_stuck: list[int], **settings):
-    """A Verifier on Example 1 (φ and 3 box histories) whose rollouts are planted: every rollout settles
-    (x = [1, −1]·0.5^k) except those listed, which stay at [1, −1], for the controller and for the
-    reference design respectively."""
+def _planted_verifier(
+    monkeypatch,
+    controller_stuck: list[int],
+    reference_stuck: list[int],
+    reference_far: tuple[int, ...] = (),
+    u_big: tuple[int, ...] = (),
+    region: float | None = None,
+    **settings,
+):
+    """A Verifier on Example 1 (φ and 3 box histories, box ±1.5, input box ±2) whose rollouts are
+    planted: every rollout settles (x = [1, −1]·0.5^k, |u| = 0.1) except those listed, which stay at
+    [1, −1], for the controller and for the reference design respectively. ``reference_far``: the
+    reference's rollouts that settle from 4·[1, −1] (inside 5× the box, beyond 2× it); ``u_big``: the
+    controller's rollouts with |u| = 5 (2.5× the input box); ``region``: the training region, that
+    many times the box."""
     N, H = 100, 4
     reference = PolicyFunction(lambda k, x, x_del: torch.zeros(x.shape[0], 1, dtype=x.dtype), 1)
 
@@ -243,13 +256,21 @@ def _planted_verifier(monkeypatch, controller_stuck: list[int], reference_stuck:
         for h in reference_stuck if controller is reference else controller_stuck:
             x[h] = torch.tensor([1.0, -1.0], dtype=torch.float64)
         u = torch.full((H, N, 1), 0.1, dtype=torch.float64)
+        if controller is reference:
+            for h in reference_far:
+                x[h] = 4 * x[h]
+        else:
+            for h in u_big:
+                u[h] = 5.0
         return Trajectory(
             x, u, torch.zeros(H, N, 2, dtype=torch.float64), [2] * N, torch.zeros(H, dtype=bool)
         )
 
     monkeypatch.setattr(verify, "simulate", planted)
     settings = VerifySettings(histories=H - 1, **settings)
-    return Verifier(make_plant("example1"), ConstantDelay(2), 2, [0], settings, reference=lambda: reference)
+    plant = make_plant("example1")
+    box = None if region is None else region * plant.box_x
+    return Verifier(plant, ConstantDelay(2), 2, [0], settings, reference=lambda: reference, region=box)
 
 
 @pytest.mark.parametrize(
@@ -277,6 +298,64 @@ def test_the_required_rollouts_are_phi_and_those_the_reference_design_settles(
         assert ("required:" in v.reason) == (required < 4)
     strict = _planted_verifier(monkeypatch, controller_stuck, reference_stuck, require="all")
     assert not strict.check(PolicyFunction(lambda k, x, d: x[:, :1], 1))[0].verified
+
+
+@pytest.mark.parametrize(
+    ("controller_stuck", "reference_far", "region", "verified", "required"),
+    [
+        ([2], (2,), 2.0, True, 3),  # the reference leaves the training region from 2: not required
+        ([2], (2,), None, False, 4),  # no region given: every rollout the reference settles counts
+        ([2], (2,), 3.0, False, 4),  # 4 × [1, −1] is inside 3 × ±1.5: required
+        ([0], (0,), 2.0, False, 4),  # φ is always required
+        ([2], (3,), 2.0, False, 3),  # it fails where the reference stays in the region
+    ],
+)
+def test_a_history_from_which_the_reference_leaves_the_training_region_is_not_required(
+    monkeypatch, controller_stuck, reference_far, region, verified, required
+):
+    """Where the sizing model's LQR settles the model only through states beyond the region the
+    training fits its networks on (``successor_scale`` × the box), the check is of the model's
+    extrapolation, and the history is not required (strong_bilinear_cubic: from 9 of 33 histories
+    the reference passes 2-4× the box)."""
+    verifier = _planted_verifier(monkeypatch, controller_stuck, [], reference_far, region=region)
+    v = verifier.check(PolicyFunction(lambda k, x, d: x[:, :1], 1))[0]
+    assert (v.verified, v.required) == (verified, required)
+
+
+@pytest.mark.parametrize(
+    ("controller_stuck", "u_big", "reference_stuck", "verified"),
+    [
+        ([2], (2,), [2], True),  # large |u| only on a history that is not required
+        ([], (2,), [2], True),  # the same where the controller settles it: the reference is asked
+        ([2], (3,), [2], False),  # on a required one
+        ([], (0,), [0], False),  # on φ, always required
+        ([], (1,), [], False),  # the reference settles every history: every one is required
+    ],
+)
+def test_the_input_bound_is_judged_on_the_required_rollouts(
+    monkeypatch, controller_stuck, u_big, reference_stuck, verified
+):
+    """max |u| ≤ (1 + u_margin) × the input box is asked where the rollouts must settle, as the
+    settling is: on a history no reference design settles the controller's |u| is not judged."""
+    verifier = _planted_verifier(monkeypatch, controller_stuck, reference_stuck, u_big=u_big)
+    v = verifier.check(PolicyFunction(lambda k, x, d: x[:, :1], 1))[0]
+    assert v.verified == verified
+    assert ("max |u|" in v.reason) == (not verified)
+    assert v.u_max_ratio == pytest.approx(2.5 if not verified else 0.05)
+
+
+def test_strong_bilinear_cubic_converges_once_the_histories_beyond_the_training_region_are_not_required():
+    """The suite's strong_bilinear_cubic (Ad ≠ 0, F = 0.5, γ² = 0.1, τ = 2) with the defaults, seed 0:
+    from 9 of the 33 histories the sizing model's LQR settles the model only through states 2-4× the
+    box. Judged on them, the critic stopped changing at iteration 35 with its controller refused
+    (``unstable_on_model``: 28 of 30 required, max |u| 8.76× the input box, both there); now the
+    training region (``successor_scale`` × ``state_scale`` × the box) bounds the required ones."""
+    agent = DHP(strong_bilinear_cubic(), 2, seed=0).learn()
+    s = agent.run_settings.trainer
+    region = agent.trainer.verifier.region
+    assert torch.equal(region, s.successor_scale * s.state_scale * agent.trainer.model_plant.box_x)
+    assert agent.training["status"] == "converged"
+    assert agent.training["verification"]["verified"]
 
 
 def test_a_controller_that_settles_every_rollout_never_asks_for_the_reference(monkeypatch):

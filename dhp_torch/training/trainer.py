@@ -129,7 +129,10 @@ class ADPTrainer:
         seeds = list(seeds) if seeds is not None else [None] * E
         self.verify = verify or VerifySettings()
         ref = None if phased else functools.partial(sizing_lqr, plant, delay.bound)  # for its reasons
-        self.verifier = Verifier(self.model_plant, delay, self.view.history_len, seeds, self.verify, ref)
+        region = s.successor_scale * s.state_scale * plant.box_x
+        self.verifier = Verifier(
+            self.model_plant, delay, self.view.history_len, seeds, self.verify, ref, region
+        )
         self.book = MemberBook(action, critic, seeds, self.verify, s.patience or 1)
         self.fit_step = FitStep(algorithm, plant.box_x, s, self.book)
 

@@ -15,17 +15,24 @@ for ``delay=taus1_4``-style schedules, :class:`~dhp_torch.dynamics.delays.Consta
 - its model cost: the mean J of eq. (2) over the set (``inf`` if a rollout diverged) and J from φ.
 
 A controller is *verified* when at least ``min_settled`` of the *required* rollouts settle and stay
-inside, and max |u| ≤ (1 + ``u_margin``) × the input box. The trainer keeps, per member, the verified
-iterate of least model cost over the set (:class:`~dhp_torch.training.trainer.ADPTrainer`), not the last.
+inside, and max |u| ≤ (1 + ``u_margin``) × the input box on them. The trainer keeps, per member, the
+verified iterate of least model cost over the set (:class:`~dhp_torch.training.trainer.ADPTrainer`),
+not the last.
 
 The required rollouts (``require=reference``, the default) are the one from φ and those from which a
-*reference* design settles the same model inside the box: the sizing model's delay-augmented LQR
-(:func:`~dhp_torch.dynamics.operating_box.sizing_lqr`). A box sized from a closed loop can hold corners
-from which no simple design settles the model (on a plant with a second equilibrium, say); a controller
-is asked to do at least what that design does, not more. Where the reference settles every rollout, or
-there is none, every rollout is required, as with ``require=all``. The reference is designed and rolled
-out once, at the first check in which a rollout fails (a controller that settles every rollout never
-needs it), and the reason of a failed check counts its rollouts beside the controller's.
+*reference* design settles the same model inside the box without leaving the training ``region``: the
+sizing model's delay-augmented LQR (:func:`~dhp_torch.dynamics.operating_box.sizing_lqr`). A box sized
+from a closed loop can hold corners from which no simple design settles the model (on a plant with a
+second equilibrium, say); a controller is asked to do at least what that design does, not more. The
+region is where the training fits its networks (``trainer.successor_scale`` × ``state_scale`` × the
+box, 2× by default: a state whose successor leaves it is not fitted); a rollout the reference settles
+only through states beyond it checks the model's and the networks' extrapolation, not the controller
+they were fitted to be (``strong_bilinear_cubic``: from 9 of 33 histories the LQR passes 2-4× the
+box, and the paper's view, good on the plant, was refused there at every seed). Where the reference
+settles every rollout, or there is none, every rollout is required, as with ``require=all``. The
+reference is designed and rolled out once, at the first check in which a rollout fails or |u| exceeds
+its bound (a controller that passes on every rollout never needs it), and the reason of a failed check
+counts its rollouts beside the controller's.
 """
 
 from __future__ import annotations
@@ -94,6 +101,9 @@ class Verifier:
     reference
         Called once, at the first failed check (the model is identified by then): the reference
         controller whose rollouts the reason counts beside the controller's (``None``: none).
+    region
+        Half-widths ``(n,)`` of the training region: a rollout of the reference that leaves it is not
+        required (``None``: no bound).
     """
 
     def __init__(
@@ -104,8 +114,10 @@ class Verifier:
         seeds: Sequence[int | None],
         settings: VerifySettings | None = None,
         reference: Callable[[], Controller | None] | None = None,
+        region: torch.Tensor | None = None,
     ) -> None:
         self.plant, self.delay = model_plant, delay
+        self.region = region
         self.reference = reference
         self._reference_masks: torch.Tensor | None = None
         self.settings = s = settings or VerifySettings()
@@ -168,9 +180,12 @@ class Verifier:
             ratio = float(u_ratio[row].max())
             V_mean = float(np.mean(J[row])) if bool(J_ok[row].all()) else math.inf
             reasons = []
-            masks = self.reference_masks() if ok < H1 else None  # a controller settling all never asks
+            asks = ok < H1 or ratio > 1 + s.u_margin  # a controller that passes on every rollout never asks
+            masks = self.reference_masks() if asks else None
             reference = None if masks is None else int(masks[j].sum())
             need = None if masks is None else self.required(masks[j])  # the rollouts that must settle
+            if need is not None:
+                ratio = float(u_ratio[row][need].max())
             required = None if need is None else int(need.sum())
             n_need = H1 if required is None else required
             ok_need = ok if need is None else int((settled_in[row] & need).sum())
@@ -231,6 +246,9 @@ class Verifier:
                     x, _, _, diverged = self.rollouts(controller, list(range(self.phi.shape[0])))
                 inside, settles = self.criteria(x, diverged)
                 self._reference_masks = settles & inside
+                if self.region is not None:
+                    near = (x.abs() <= self.region).flatten(2).all(-1)
+                    self._reference_masks &= near
         return self._reference_masks
 
     def required(self, settled_by_reference: torch.Tensor) -> torch.Tensor | None:

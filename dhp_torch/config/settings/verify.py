@@ -36,8 +36,9 @@ class VerifySettings:
         Which iterate a member ends with: ``best``, its verified iterate of least mean model cost over
         the verification set; ``last``, its last iterate if verified, else ``best``.
     require
-        Which rollouts must settle: ``reference``, φ's and those the reference design settles
-        (:mod:`dhp_torch.training.verify`); ``all``, every one.
+        Which rollouts must settle (and keep |u| in its bound): ``reference``, φ's and those the
+        reference design settles without leaving the training region (:mod:`dhp_torch.training.verify`);
+        ``all``, every one.
     """
 
     enabled: bool = key(True, "verify every iterate; false: a critic that stops changing is 'unverified'")
@@ -48,7 +49,8 @@ class VerifySettings:
     keep: str = key("best", "the iterate kept: best (least model cost) | last (the last verified)")
     require: str = key(
         "reference",
-        "the rollouts that must settle: reference (φ and those the sizing model's LQR settles) | all",
+        "the rollouts that must settle: reference (φ and those the sizing model's LQR settles inside "
+        "the training region) | all",
         research=True,
     )
 
