@@ -140,8 +140,14 @@ class FitStep:
     def inside(self, x: torch.Tensor) -> torch.Tensor:
         """1 where every entry of x ``(..., n)`` is finite and within ``successor_scale`` × the training
         region, else 0."""
-        half = self.settings.successor_scale * self.settings.state_scale * self.box_x
+        half = training_region(self.settings, self.box_x)
         return (torch.isfinite(x) & (x.abs() <= half)).all(-1).to(x.dtype)
+
+
+def training_region(settings: TrainerSettings, box_x: torch.Tensor) -> torch.Tensor:
+    """The half-widths ``(n,)`` of the region the networks are fitted in: ``successor_scale`` ×
+    ``state_scale`` × the box (a training state whose successor leaves it does not count)."""
+    return settings.successor_scale * settings.state_scale * box_x
 
 
 def state_source(

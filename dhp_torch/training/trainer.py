@@ -48,7 +48,7 @@ from dhp_torch.plants.model import ModelPlant
 from dhp_torch.runs.checkpoint import NETWORKS_FILE, NetworkController, save_networks
 from dhp_torch.runs.resume import RESUME_FILE
 from dhp_torch.training.change import CriticChange
-from dhp_torch.training.fit_step import FitStep, state_source
+from dhp_torch.training.fit_step import FitStep, state_source, training_region
 from dhp_torch.training.members import (  # noqa: F401  (re-exported: the records had their home here)
     EXPLOSION,
     STATUSES,
@@ -129,10 +129,8 @@ class ADPTrainer:
         seeds = list(seeds) if seeds is not None else [None] * E
         self.verify = verify or VerifySettings()
         ref = None if phased else functools.partial(sizing_lqr, plant, delay.bound)  # for its reasons
-        region = s.successor_scale * s.state_scale * plant.box_x
-        self.verifier = Verifier(
-            self.model_plant, delay, self.view.history_len, seeds, self.verify, ref, region
-        )
+        region = training_region(s, plant.box_x)  # a history the LQR settles only beyond it: not required
+        self.verifier = Verifier(self.model_plant, delay, view.history_len, seeds, self.verify, ref, region)
         self.book = MemberBook(action, critic, seeds, self.verify, s.patience or 1)
         self.fit_step = FitStep(algorithm, plant.box_x, s, self.book)
 
