@@ -81,7 +81,10 @@ def test_a_training_without_i_max_stops_at_the_sized_budget_and_records_it(monke
     monkeypatch.setattr(ob, "I_MAX_FLOOR", 1)
     monkeypatch.setattr(ob, "SETTLING_FACTOR", 0.04)  # ⌈0.04 · 75⌉ = 3 iterations
     settings = {k: v for k, v in TINY.items() if k != "i_max"}
-    agent = DHP(linear_plant(**SLOW, name="slow"), delay=B, seed=0, eps=0.0, **settings).learn()
+    slow = linear_plant(
+        **SLOW, name="slow"
+    )  # the paper's view: a sized budget trains the window where it fails
+    agent = DHP(slow, delay=B, seed=0, eps=0.0, state="current", **settings).learn()
     t = agent.training
     assert t["i_max_sized"] == {"i_max": 3, "settling": 75}
     assert t["i_max"] == 3 and t["iterations"] == 3 and t["status"] == "stopped_at_i_max"

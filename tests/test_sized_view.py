@@ -22,7 +22,7 @@ SIZED = {k: v for k, v in TINY.items() if k not in ("uncertainty", "state")}  # 
 def test_the_window_where_the_clock_is_read_under_the_constant_delay_it_is_evaluated_at():
     jumps, tau2 = RandomDelay(1, 4, seed=0), ConstantDelay(2)
     assert sized_view(True, tau2, tau2, clocked=True) == "window"
-    assert sized_view(True, tau2, tau2, clocked=False) == "current"
+    assert sized_view(True, tau2, tau2, clocked=False) == "fallback"  # the window where it fails
     assert sized_view(False, tau2, tau2, clocked=True) == "current"  # sizing=paper: Algorithm 1
     for other in (ConstantDelay(5), ConstantDelay(0), RandomDelay(1, 2, seed=0)):  # not trained at
         assert sized_view(True, tau2, other, clocked=True) == "current"
@@ -40,13 +40,19 @@ def test_both_views_at_one_constant_delay_of_three_steps_or_more_without_the_clo
     assert BOTH_TAU == 3
     assert sized_view(True, tau3, tau3, clocked=False) == "both"
     assert sized_view(True, tau6, tau6, clocked=False) == "both"
-    assert sized_view(True, tau2, tau2, clocked=False) == "current"  # one state left out: the paper's
+    assert sized_view(True, tau2, tau2, clocked=False) == "fallback"  # the paper's, the window if it fails
+    assert sized_view(True, ConstantDelay(1), ConstantDelay(1), clocked=False) == "fallback"
+    assert sized_view(True, tau2, tau2, clocked=False, sized_budget=False) == "current"  # i_max given
+    assert sized_view(True, tau3, tau3, clocked=False, sized_budget=False) == "both"  # both, as asked
+    assert sized_view(False, tau2, tau2, clocked=False) == "current"  # sizing=paper
+    assert sized_view(True, tau2, tau3, clocked=False) == "current"  # evaluated at another delay
     assert sized_view(True, tau3, tau3, clocked=True) == "window"  # the clock's rule
     assert sized_view(False, tau3, tau3, clocked=False) == "current"  # sizing=paper
     assert sized_view(True, tau3, tau2, clocked=False) == "current"  # evaluated at another delay
     assert sized_view(True, RandomDelay(3, 3), RandomDelay(3, 3), clocked=False) == "both"  # τ(k) = 3
     assert why_both(tau3) == "the paper's view leaves out the 2 states between x(k) and x(k−3)"
     assert why_both(RandomDelay(1, 3, seed=0)) == "the delay changes from step to step"
+    assert why_both(tau2) == "the delay is one constant τ = 2"
 
 
 def test_the_sized_budget_never_falls_below_the_floor_a_window_view_records():
@@ -69,7 +75,7 @@ def _view(agent) -> tuple[str, bool, int | None]:
 def test_example1_reads_the_clock_in_the_window_view_and_says_so(caplog):
     """Example 1's samples show F(k) = cos k's period (2 000 identification samples): the run reads the
     clock, and in the window view, with its linear part and 120 iterations at least."""
-    with caplog.at_level(logging.INFO, logger="dhp_torch.pipeline.settings"):
+    with caplog.at_level(logging.INFO, logger="dhp_torch.pipeline.view_choice"):
         agent = DHP("example1", 2, seed=0, **{**SIZED, "samples": 2000})
     assert isinstance(agent.algorithm.view, WindowState) and agent.algorithm.view.b == 2
     assert agent.algorithm.view.phase == 2

@@ -14,6 +14,7 @@ import torch
 
 from dhp_torch import DHP, load
 from dhp_torch.api import ADPAgent
+from dhp_torch.benchmarks import fresh
 from dhp_torch.config import ConfigError
 from dhp_torch.dynamics.operating_box import WINDOW_I_MAX_FLOOR
 from dhp_torch.dynamics.state import CurrentState, WindowState
@@ -118,7 +119,34 @@ def test_a_given_view_or_the_paper_sizing_trains_one_view():
         agent = DHP("example2", RAND, seed=0, **SIZED, **settings)
         assert not agent.run_settings.views
         assert not DHP("example2", 3, seed=0, **SIZED, **settings).run_settings.views  # τ = 3 too
-    assert not DHP("example2", 2, seed=0, **SIZED).run_settings.views  # one constant delay below 3
+    budget = {k: v for k, v in SIZED.items() if k != "i_max"}  # one constant τ < 3, the budget sized:
+    assert DHP("example2", 2, seed=0, **budget).run_settings.views == "fallback"  # the window if it fails
+    assert DHP("example2", 2, seed=0, **SIZED).run_settings.views is None  # i_max given: as asked
+
+
+@pytest.mark.parametrize(
+    ("seed", "statuses", "chosen"),
+    [(0, ("converged", None), "current"), (2, ("diverged", "converged"), "window")],
+)
+def test_at_one_constant_delay_below_three_the_window_trains_only_where_the_papers_view_fails(
+    tmp_path, seed, statuses, chosen
+):
+    """A drawn plant (fresh_179: 1 state, Ad ≠ 0, γ² = 0.1, random F, τ = 2) with the defaults: seed 0's
+    paper's view converges and is kept, the window never trained; seed 2's diverges, the window
+    trains, converges and is kept, and the folder loads, evaluates and is that view."""
+    bench = fresh.fresh_benchmark("fresh_179")
+    agent = DHP(bench.build(), bench.delay, seed=seed)
+    assert agent.run_settings.views == "fallback"
+    agent.learn(tmp_path / "run")
+    record = json.loads((tmp_path / "run" / VIEWS_FILE).read_text())
+    assert (record["current"]["status"], (record["window"] or {}).get("status")) == statuses
+    assert record["chosen"] == chosen and agent.training["views"] == record
+    assert (tmp_path / "run" / VIEWS_DIR / "window").exists() == (statuses[1] is not None)
+    kept = load(tmp_path / "run", plant=bench.build())
+    assert isinstance(kept.view, WindowState if chosen == "window" else CurrentState)
+    assert all(torch.equal(a, b) for a, b in zip(_networks(kept), _networks(agent), strict=True))
+    metrics, _ = kept.evaluate()
+    assert metrics["delay"] == "tau=2" and metrics["settling_time"] is not None
 
 
 def test_a_constant_delay_of_three_steps_trains_both_views_and_evaluates_the_kept_one(tmp_path):

@@ -409,24 +409,26 @@ def build_state(
     return WindowState(n, b, delayed, **clock)
 
 
-def sized_view(sizes: bool, delay, eval_delay, clocked: bool) -> str:
+def sized_view(sizes: bool, delay, eval_delay, clocked: bool, sized_budget: bool = True) -> str:
     """``algo.state: null`` (the DHP default): the view sized from the run (issue 35), chosen on the
     development half of the plant suite (:mod:`dhp_torch.benchmarks`).
 
     - ``window`` where the run sizes its settings (``sizes``: not ``sizing=paper``), reads the clock of
       k (``clocked``: the planning mode sized to a periodic F(k), :mod:`dhp_torch.dynamics.spread`)
-      under one constant training delay, and is evaluated at that delay. With the clock, the
-      development plants that read it came within 0.3 % of J* in the window
-      (:data:`~dhp_torch.dynamics.operating_box.WINDOW_I_MAX_FLOOR`).
+      under one constant training delay, and is evaluated at that delay: the development plants that
+      read it came within 0.3 % of J* (:data:`~dhp_torch.dynamics.operating_box.WINDOW_I_MAX_FLOOR`).
     - ``both`` where it sizes its settings under a delay that changes (Rand[a, b], a time-varying
-      τ(k), several constant ones) and is evaluated within the training delay's bound: the run
-      trains the paper's view and the window, and keeps the one the identified model rates better
-      (:mod:`dhp_torch.pipeline.views`). Neither view wins everywhere there: the window gained 3.6 %
-      on ``random_delay_cos``, but the paper's Example 2 under Rand[1, 5] did not converge in it
-      (J 14.6-17.8 against 10.9-11.0).
+      τ(k), several constant ones), evaluated within its bound: it trains the paper's view and the
+      window and keeps the one the identified model rates better (:mod:`dhp_torch.pipeline.views`):
+      the window gained 3.6 % on ``random_delay_cos``, but on Example 2 under Rand[1, 5] it did not
+      converge (J 14.6-17.8 against 10.9-11.0).
     - ``both`` too where it sizes its settings under one constant delay τ ≥ :data:`BOTH_TAU`, does not
       read the clock, and is evaluated at that delay: the window gained most where the paper's view
       leaves out the most states (drawn plants at τ = 4: ``fresh_154`` +56.6 % → +0.1 % of J*).
+    - ``fallback`` where it sizes its settings and its budget (``sized_budget``: no ``trainer.i_max``
+      given) under one constant τ < :data:`BOTH_TAU`, without the clock, evaluated at it: the paper's
+      view, and the window where a member of it does not converge. Chosen on 94 drawn plants at τ ≤ 2
+      (read before): of 23 seeds not converged the window was kept on 19, better on the plant on 17.
     - ``current``, the paper's view, otherwise; not at another constant evaluation delay (Example 1's
       window trained at τ = 2 does not settle at τ = 0)."""
     if not sizes:
@@ -438,7 +440,9 @@ def sized_view(sizes: bool, delay, eval_delay, clocked: bool) -> str:
         return "current"
     if clocked:
         return "window"
-    return "both" if min(taus) >= BOTH_TAU else "current"
+    if min(taus) >= BOTH_TAU:
+        return "both"
+    return "fallback" if sized_budget else "current"
 
 
 def why_both(delay) -> str:
@@ -446,6 +450,8 @@ def why_both(delay) -> str:
     taus = sorted(set(delay.values()))
     if len(taus) > 1:
         return "the delay changes from step to step"
+    if taus[0] < BOTH_TAU:
+        return f"the delay is one constant τ = {taus[0]}"
     return f"the paper's view leaves out the {taus[0] - 1} states between x(k) and x(k−{taus[0]})"
 
 

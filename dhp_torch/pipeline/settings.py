@@ -30,13 +30,14 @@ from dhp_torch.config.settings.trainer import TrainerSettings
 from dhp_torch.config.settings.verify import VerifySettings
 from dhp_torch.config.values import boolean
 from dhp_torch.dynamics.builders import config_file, delay_config, plant_config
-from dhp_torch.dynamics.operating_box import WINDOW_I_MAX_FLOOR, fitted, sampled_period
+from dhp_torch.dynamics.operating_box import fitted, sampled_period
 from dhp_torch.dynamics.spread import SIZED_PHASE, sized_relaxation, sized_uncertainty
-from dhp_torch.dynamics.state import check_window, sized_view, why_both
+from dhp_torch.dynamics.state import check_window
 from dhp_torch.models.delay_estimate import prepare_recorded
 from dhp_torch.models.identification import check_period
 from dhp_torch.models.parts import LINEAR_PARTS, parts_name
 from dhp_torch.pipeline.source import Source
+from dhp_torch.pipeline.view_choice import trains, with_view
 from dhp_torch.plants import Plant
 from dhp_torch.variants.terminal import DualModeSettings, check_dual_mode
 
@@ -93,8 +94,10 @@ class RunSettings:
         ``eval.figures``: the evaluation draws states.png (and delay.png); ``False``: its trajectory.csv
         and metrics.json only (a sweep of many runs need not render one figure per run).
     views
-        The run trains the paper's view and the window and keeps one (``algo.state: null`` under a
-        delay that changes or a constant τ ≥ 3, :mod:`dhp_torch.pipeline.views`).
+        ``both``: the run trains the paper's view and the window and keeps one (``algo.state: null``
+        under a delay that changes or a constant τ ≥ 3); ``fallback``: the window only where the
+        paper's view does not converge (a constant τ ≤ 2); ``None``: one view
+        (:mod:`dhp_torch.pipeline.views`).
     """
 
     seed: int
@@ -111,7 +114,7 @@ class RunSettings:
     dual_mode: DualModeSettings | None = None
     start: str = "zero"
     figures: bool = True
-    views: bool = False
+    views: str | None = None
     data_model: dict = field(default_factory=dict)
     """Recorded data: what the identification record gains (the delay estimate's scores)."""
     data_metrics: dict = field(default_factory=dict)
@@ -189,14 +192,16 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
         algo_cfg["uncertainty"] = planned["mode"]
         OmegaConf.update(cfg, "algo.uncertainty", planned["mode"])  # the run's config: the mode it ran
         data_metrics["uncertainty_sized"] = planned
-    views = False  # algo.state: null, a delay that changes or τ ≥ 3: both views (with_view)
+    views = None  # algo.state: null: both views, or the window where the paper's fails (with_view)
     if view_sized:
         clocked = planned is not None and planned.get("phase") is not None
-        window, views = with_view(sizes_config(cfg), algo_cfg, source, clocked)
+        window, views = with_view(
+            sizes_config(cfg), algo_cfg, source, clocked, cfg.trainer.get("i_max") is None
+        )
         if window is not None:
             algorithm, algo_cfg["state"] = window, "window"
             trains(cfg, "window")  # the view it ran (a null one ran the paper's)
-        data_metrics["state_sized"] = {"state": "both" if views else algo_cfg["state"], "clocked": clocked}
+        data_metrics["state_sized"] = {"state": views or algo_cfg["state"], "clocked": clocked}
     if algorithm is None:
         algorithm = instantiate_checked(OmegaConf.create(algo_cfg), "algo", plant=plant, delay=source.delay)
     check_window(algorithm.view, source.eval_delay, "eval.delay")
@@ -243,50 +248,6 @@ def sized_planning(sizes: bool, plant: Plant, b: int) -> dict:
     with a ``model.checkpoint``: ``none``, Algorithm 1's certainty equivalence (the checkpoint's nominal)."""
     record = fitted(plant, b)
     return sized_uncertainty(None if record is None else record.get("spread"), sizes)
-
-
-WINDOW_VIEW = (
-    "%s: the run reads the clock of k, so DHP takes the window view z(k) = [x(k), …, x(k−%d)] "
-    "(algo.state=window, with the critic's linear part and trainer.i_max_floor); algo.state=current "
-    "keeps the paper's"
-)
-WINDOW_KEPT = "%s: the run reads the clock of k, but %s: the paper's view"
-BOTH_VIEWS = (
-    "%s: %s, so DHP trains the paper's view and the window view z(k) = [x(k), …, x(k−%d)] and keeps "
-    "the one of less cost from φ on the identified model (algo.state=current or window trains one)"
-)
-BOTH_KEPT = "%s: %s, but %s: the paper's view"
-
-
-def trains(cfg: DictConfig, view: str) -> DictConfig:
-    """``cfg`` (changed in place) set to train ``view`` as given: the window with the critic's linear
-    part (as ``algo=dhp_window``) and, unless given, the floor of its sized budget."""
-    OmegaConf.update(cfg, "algo.state", view)
-    if view == "window":
-        OmegaConf.update(cfg, "algo.critic.linear", True, force_add=True)
-        if cfg.trainer.get("i_max_floor") is None:
-            OmegaConf.update(cfg, "trainer.i_max_floor", WINDOW_I_MAX_FLOOR, force_add=True)
-    return cfg
-
-
-def with_view(sizes: bool, algo_cfg: dict, source: Source, clocked: bool) -> tuple[ADPAlgorithm | None, bool]:
-    """``algo.state: null``: the algorithm in the window view where
-    :func:`~dhp_torch.dynamics.state.sized_view` takes it, else ``None`` (the paper's view); and
-    whether the run trains both views (``both``, :mod:`dhp_torch.pipeline.views`). One line says
-    which; a run whose other settings refuse the window keeps the paper's view and says why."""
-    view = sized_view(sizes, source.delay, source.eval_delay, clocked)
-    if view == "current":
-        return None, False
-    kept, chose = (WINDOW_KEPT, WINDOW_VIEW) if view == "window" else (BOTH_KEPT, BOTH_VIEWS)
-    why = () if view == "window" else (why_both(source.delay),)
-    try:
-        windowed = OmegaConf.create({**algo_cfg, "state": "window"})
-        algorithm = instantiate_checked(windowed, "algo", plant=source.plant, delay=source.delay)
-    except ConfigError as exc:
-        log.info(kept, source.plant.name, *why, exc)
-        return None, False
-    log.info(chose, source.plant.name, *why, algorithm.view.b)
-    return (algorithm, False) if view == "window" else (None, True)
 
 
 PERIOD_CLOCK = (

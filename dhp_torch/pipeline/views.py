@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import functools
 import logging
 import math
 import sys
@@ -43,8 +44,9 @@ import numpy as np
 from dhp_torch.config import ConfigError
 from dhp_torch.core.artifacts import VIEWS_DIR, read_json, write_json
 from dhp_torch.pipeline.save import RunFolder, copy_training, held, write_record
-from dhp_torch.pipeline.settings import check_run_dir, trains
+from dhp_torch.pipeline.settings import check_run_dir
 from dhp_torch.pipeline.train import finished_note
+from dhp_torch.pipeline.view_choice import trains
 from dhp_torch.runs.resume import RUN_CONFIG
 
 log = logging.getLogger(__name__)
@@ -80,7 +82,9 @@ def summary(training: dict) -> dict:
     }
 
 
-def describe(view: dict) -> str:
+def describe(view: dict | None) -> str:
+    if view is None:
+        return "not trained, the paper's view converged"
     V = "no V(φ)" if view["V_phi"] is None else f"V(φ) {view['V_phi']:.4g} on the model"
     return f"{view['status']}, {V}"
 
@@ -94,7 +98,11 @@ def learn_views(agent: Any, run_dir: str | Path | None, resume: bool | None) -> 
     resume = agent.run_settings.resume if resume is None else bool(resume)
     check_run_dir(agent.run_settings, top, resume)
     source = (agent.plant, agent.delay, agent.eval_delay)  # the rivals share them
-    rivals = {v: type(agent).from_config(trains(copy.deepcopy(agent.cfg), v), *source) for v in VIEWS}
+    rival = {
+        v: functools.partial(type(agent).from_config, trains(copy.deepcopy(agent.cfg), v), *source)
+        for v in VIEWS
+    }
+    rivals = {"current": rival["current"]()}  # the window's built when it trains (fallback: if ever)
     folders = {v: None if top is None else top / VIEWS_DIR / v for v in VIEWS}
     resumed = {v: resume and folders[v] is not None and (folders[v] / RUN_CONFIG).is_file() for v in VIEWS}
     if resume and not resumed["current"]:
@@ -103,15 +111,23 @@ def learn_views(agent: Any, run_dir: str | Path | None, resume: bool | None) -> 
         )
     for v in VIEWS:  # a resumed view's folder checked against its config before anything is written
         if resumed[v]:
+            rivals[v] = rivals.get(v) or rival[v]()
             RunFolder.open(rivals[v].cfg, rivals[v].run_settings, folders[v], True, rivals[v].algorithm.name)
+    lazy = agent.run_settings.views == "fallback"  # the window only where the paper's view fails
     evaluated = resume and top is not None and all((top / f).is_file() for f in ("metrics.json", VIEWS_FILE))
     # the folder says "incomplete" until the kept view is in it (a finished, evaluated run is only read)
     with contextlib.nullcontext() if evaluated else held(top, fresh=not resume):
         if top is not None and not evaluated:  # run_config.json at once: a killed run says so, and resumes
             RunFolder(top, agent.cfg).record_config()
-        trained = {v: rivals[v].learn(folders[v], resumed[v]) for v in VIEWS}
-        chosen = min(VIEWS, key=lambda v: rank(trained[v].training))  # min keeps the first of a tie
-        record = {"chosen": chosen, **{v: summary(trained[v].training) for v in VIEWS}}
+        trained = {"current": rivals["current"].learn(folders["current"], resumed["current"])}
+        if not (lazy and rank(trained["current"].training)[0] == 0):  # (fallback: every member converged)
+            rivals["window"] = rivals.get("window") or rival["window"]()
+            trained["window"] = rivals["window"].learn(folders["window"], resumed["window"])
+        chosen = min(trained, key=lambda v: rank(trained[v].training))  # min keeps the first of a tie
+        record = {
+            "chosen": chosen,
+            **{v: summary(trained[v].training) if v in trained else None for v in VIEWS},
+        }
         winner = trained[chosen]
         winner.source.attach(winner.networks.model)  # recorded data step by the kept view's model
         sized = agent.run_settings.data_metrics["state_sized"]  # the rule's record, with the choice
