@@ -210,8 +210,8 @@ class ADPAgent(ControllerTools):
             Go on with the interrupted training in ``run_dir`` (``resume=true`` of the CLI); default
             the ``resume`` setting.
 
-        A diverged training does not raise: :attr:`training` says ``status: diverged`` and why. Under a
-        changing delay or τ ≥ 3 the default trains both views, keeps one (:mod:`dhp_torch.pipeline.views`)."""
+        A diverged training does not raise: :attr:`training` says ``status: diverged`` and why. Without
+        ``algo.state`` it may train both views and keep one (:mod:`dhp_torch.pipeline.views`)."""
         if self.run_settings.views:
             return learn_views(self, run_dir, resume)
         self._open(run_dir, resume)

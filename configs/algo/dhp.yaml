@@ -2,7 +2,7 @@
 # Research and solver settings are not listed here; they keep the defaults of the code (docs/config.md,
 # 'research') and are set as any key: algo.phase=3 (the apps add them to the config, Hydra's ++key=value).
 _target_: dhp_torch.algorithms.dhp.DHP
-state: null           # null: sized, window where the run reads the clock of k, both (one kept) under a delay that changes or a constant τ ≥ 3, else current (sizing=paper: current)
+state: null           # null: sized, window where the run reads the clock of k, both (one kept) under a delay that changes or a constant τ ≥ 3, else current and the window where it does not converge (sizing=paper: current)
                       # current: the paper (critic λ̂(x(k)), action û(x(k), x(k−τ))); window: both see [x(k), …, x(k−b)]
 uncertainty: null     # null: sized, ensemble where the data show a large spread of x(k+1), else none (sizing=paper: none)
                       # none: the paper (certainty equivalence); expected: targets (26)/(12), (28) averaged over F

@@ -121,8 +121,8 @@ class AlgoConfig:
     state: Any = key(
         None,
         "null (sized: window where the run reads the clock of k, both with one kept under a delay "
-        "that changes or a constant τ ≥ 3, else current) | current: the paper's view x(k), x(k−τ) | "
-        "window: [x(k), …, x(k−b)]",
+        "that changes or a constant τ ≥ 3, else current and the window where it does not converge) | "
+        "current: the paper's view x(k), x(k−τ) | window: [x(k), …, x(k−b)]",
     )
     window: Any = key(None, "b of the window view; null = the training delay's bound", research=True)
     action_delayed: bool = key(False, "window view: the action also reads x(k−τ(k))", research=True)

@@ -1,5 +1,6 @@
 """Both views, and the one the identified model rates better: DHP's default under a delay that changes
-or a constant τ ≥ 3 (:data:`~dhp_torch.dynamics.state.BOTH_TAU`).
+or a constant τ ≥ 3 (:data:`~dhp_torch.dynamics.state.BOTH_TAU`); at one constant τ ≤ 2 with a sized
+budget (``fallback``), the window only where a member of the paper's view does not converge.
 
 Under a delay that changes from step to step, x(k−τ(k)) is not a state of the plant and the delay
 window z(k) = [x(k), …, x(k−b)] is. On the plant suite and the drawn plants the window gained up to
