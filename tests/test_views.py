@@ -114,6 +114,29 @@ def test_a_resumed_run_goes_on_with_each_view_and_keeps_the_same(both, tmp_path)
     assert (again / VIEWS_FILE).is_file() and (again / "networks.pt").is_file()
 
 
+def test_a_killed_fallback_run_resumes_with_the_window_and_a_finished_one_is_read(tmp_path):
+    """fresh_179 seed 2 (τ = 2; its paper's view diverges): killed after the paper's view finished,
+    before the window started, a resume loads the paper's view, trains the window and keeps the same
+    as the run that was not killed; the finished run resumed trains nothing."""
+    bench = fresh.fresh_benchmark("fresh_179")
+    run, again = tmp_path / "run", tmp_path / "again"
+    agent = DHP(bench.build(), bench.delay, seed=2).learn(run)
+    assert agent.training["views"]["chosen"] == "window"
+    shutil.copytree(run, again)
+    shutil.rmtree(again / VIEWS_DIR / "window")
+    for name in ("networks.pt", "views.json"):
+        (again / name).unlink()
+    finished = (again / VIEWS_DIR / "current" / "networks.pt").stat().st_mtime_ns
+    resumed = DHP(bench.build(), bench.delay, seed=2).learn(again, resume=True)
+    assert (again / VIEWS_DIR / "current" / "networks.pt").stat().st_mtime_ns == finished  # not trained again
+    assert _timeless(resumed.training["views"]) == _timeless(agent.training["views"])
+    assert all(torch.equal(a, b) for a, b in zip(_networks(resumed), _networks(agent), strict=True))
+    window = (run / VIEWS_DIR / "window" / "networks.pt").stat().st_mtime_ns
+    read = DHP(bench.build(), bench.delay, seed=2).learn(run, resume=True)
+    assert (run / VIEWS_DIR / "window" / "networks.pt").stat().st_mtime_ns == window
+    assert all(torch.equal(a, b) for a, b in zip(_networks(read), _networks(agent), strict=True))
+
+
 def test_a_given_view_or_the_paper_sizing_trains_one_view():
     for settings in ({"state": "current"}, {"sizing": "paper"}):
         agent = DHP("example2", RAND, seed=0, **SIZED, **settings)
