@@ -63,6 +63,6 @@ def with_view(
     except ConfigError as exc:
         log.info(kept, source.plant.name, *why, exc)
         return None, None
-    lazy = (" (where it does not converge)",) if view == "fallback" else ("",) if why else ()
+    lazy = () if view == "window" else (" (where it does not converge)" if view == "fallback" else "",)
     log.info(chose, source.plant.name, *why, *lazy, algorithm.view.b)
     return (algorithm, None) if view == "window" else (None, view)

@@ -99,11 +99,21 @@ def learn_views(agent: Any, run_dir: str | Path | None, resume: bool | None) -> 
     resume = agent.run_settings.resume if resume is None else bool(resume)
     check_run_dir(agent.run_settings, top, resume)
     source = (agent.plant, agent.delay, agent.eval_delay)  # the rivals share them
-    rival = {
+    build = {
         v: functools.partial(type(agent).from_config, trains(copy.deepcopy(agent.cfg), v), *source)
         for v in VIEWS
     }
-    rivals = {"current": rival["current"]()}  # the window's built when it trains (fallback: if ever)
+    rivals: dict = {}
+
+    def rival(v: str):  # each built once, when first needed (a fallback's window: if ever)
+        if v not in rivals:
+            rivals[v] = build[v]()
+        return rivals[v]
+
+    lazy = agent.run_settings.views == "fallback"  # the window only where the paper's view fails
+    for v in VIEWS[:1] if lazy else VIEWS:  # built now: their settings checked before a file is written
+        rival(v)
+
     folders = {v: None if top is None else top / VIEWS_DIR / v for v in VIEWS}
     resumed = {v: resume and folders[v] is not None and (folders[v] / RUN_CONFIG).is_file() for v in VIEWS}
     if resume and not resumed["current"]:
@@ -112,18 +122,15 @@ def learn_views(agent: Any, run_dir: str | Path | None, resume: bool | None) -> 
         )
     for v in VIEWS:  # a resumed view's folder checked against its config before anything is written
         if resumed[v]:
-            rivals[v] = rivals.get(v) or rival[v]()
-            RunFolder.open(rivals[v].cfg, rivals[v].run_settings, folders[v], True, rivals[v].algorithm.name)
-    lazy = agent.run_settings.views == "fallback"  # the window only where the paper's view fails
+            RunFolder.open(rival(v).cfg, rival(v).run_settings, folders[v], True, rival(v).algorithm.name)
     evaluated = resume and top is not None and all((top / f).is_file() for f in ("metrics.json", VIEWS_FILE))
     # the folder says "incomplete" until the kept view is in it (a finished, evaluated run is only read)
     with contextlib.nullcontext() if evaluated else held(top, fresh=not resume):
         if top is not None and not evaluated:  # run_config.json at once: a killed run says so, and resumes
             RunFolder(top, agent.cfg).record_config()
-        trained = {"current": rivals["current"].learn(folders["current"], resumed["current"])}
+        trained = {"current": rival("current").learn(folders["current"], resumed["current"])}
         if not (lazy and rank(trained["current"].training)[0] == 0):  # (fallback: every member converged)
-            rivals["window"] = rivals.get("window") or rival["window"]()
-            trained["window"] = rivals["window"].learn(folders["window"], resumed["window"])
+            trained["window"] = rival("window").learn(folders["window"], resumed["window"])
         chosen = min(trained, key=lambda v: rank(trained[v].training))  # min keeps the first of a tie
         record = {
             "chosen": chosen,

@@ -28,7 +28,7 @@ region is where the training fits its networks (``trainer.successor_scale`` × `
 box, 2× by default: a state whose successor leaves it is not fitted); a rollout the reference settles
 only through states beyond it checks the model's and the networks' extrapolation, not the controller
 they were fitted to be (``strong_bilinear_cubic``: from 9 of 33 histories the LQR passes 2-4× the
-box, and the paper's view, good on the plant, was refused there at every seed). Where the reference
+box, and seed 0's paper's view, within 1 % of J* on the plant, was refused there). Where the reference
 settles every rollout, or there is none, every rollout is required, as with ``require=all``. The
 reference is designed and rolled out once, at the first check in which a rollout fails or |u| exceeds
 its bound (a controller that passes on every rollout never needs it), and the reason of a failed check
