@@ -42,7 +42,7 @@ from dhp_torch.plants import Plant
 
 FRESH_SEED = 20261225
 """The generator's seed (fixed on 2026-12-25, before any draw was trained)."""
-FRESH_COUNT = 288
+FRESH_COUNT = 336
 """How many plants ``half=fresh`` draws, and what each group judges. Draws 0-11 were first trained
 before ``trainer.patience`` was sized, and one seed of ``fresh_08`` showed the defect that setting
 mends (:data:`~dhp_torch.config.settings.sizing.SIZED_PATIENCE`). Draws 12-47 were first trained
@@ -56,7 +56,9 @@ delay too (measured and not taken, docs/research/plant_suite_modes.md). Draws 19
 trained after both views were taken at a constant delay τ ≥ 3 too
 (:data:`~dhp_torch.dynamics.state.BOTH_TAU`): they judge that change. Draws 240-287 were first
 trained after the window was taken where the paper's view does not converge at one τ ≤ 2 (chosen
-on draws 0-239, :func:`~dhp_torch.dynamics.state.sized_view`): they judge that change."""
+on draws 0-239, :func:`~dhp_torch.dynamics.state.sized_view`): they judge that change. Draws 288-335
+were first trained at that default and, beside it, with both views at every constant τ ≤ 2
+(measured and not taken, docs/research/plant_suite_views.md)."""
 HORIZON = 100
 """N of every drawn plant."""
 F_KINDS = ("zero", "constant", "cos", "sin", "random")
