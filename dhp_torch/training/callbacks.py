@@ -157,12 +157,13 @@ class LogCallback(Callback):
                 last = member.iterations[-1].relative_change if member.iterations else float("nan")
                 log.warning(
                     "%s%s stopped at i_max=%d without converging: the last relative change %.3e is above "
-                    "eps=%g (raise trainer.i_max or trainer.eps)",
+                    "eps=%g (raise trainer.i_max or trainer.eps)%s",
                     trainer.algo.name,
                     who,
                     trainer.settings.i_max,
                     last,
                     trainer.settings.eps,
+                    f"; {member.reason}" if member.reason else "",
                 )
             elif member.status == "diverged":
                 log.warning("%s%s diverged after %d iterations: %s", trainer.algo.name, who, n, member.reason)

@@ -239,10 +239,11 @@ class MemberBook:
                 member.kept = None if last is None else last.i
                 member.verification = None
                 if self.verify.enabled and member.status == "stopped_at_i_max" and last is not None:
-                    member.reason = (
+                    none = (
                         "no iterate's controller passed the verification on the model (the last: "
                         f"{last.settled}/{rollouts} rollouts settle)"
                     )
+                    member.reason = f"{member.reason}; {none}" if member.reason else none
                 continue
             index = torch.tensor([j])
             action.assign(index, self.best_action.select(index))

@@ -227,9 +227,9 @@ class ADPTrainer:
                     cb.on_iteration_end(self, rows)
                 if not self.active.any():
                     break
-            for member in self.result.members:
+            for j, member in enumerate(self.result.members):
                 if member.status == "running":
-                    member.status = "stopped_at_i_max"
+                    member.status, member.reason = "stopped_at_i_max", self.change.where(j)
             self.book.finish(self.action, self.critic, self.verifier.phi.shape[1])
         except KeyboardInterrupt:
             for member in self.result.members:
