@@ -19,16 +19,18 @@ from tests.test_benchmarks import TINY_ARGS, _is_linear, _radius
 from tests.test_security import TINY
 
 DRAWS = [fresh.fresh_benchmark(name) for name in fresh.fresh_names()]
+WIDE = [fresh.fresh_benchmark(name) for name in fresh.wide_names()]
 
 
-@pytest.mark.parametrize("b", DRAWS, ids=[b.name for b in DRAWS])
+@pytest.mark.parametrize("b", DRAWS + WIDE, ids=[b.name for b in DRAWS + WIDE])
 def test_every_draw_is_what_it_claims_and_kept_by_the_suite_s_criterion(b) -> None:
     """Its open loop's stability, F(k) and f as recorded; its nominal augmented LQR settles the true
-    plant from φ within half the horizon."""
+    plant from φ within half the horizon; a wide draw has 5 or 6 states and up to 3 inputs."""
     plant, delay = b.build(), make_delay(b.delay)
     assert (_radius(b) < 1) == b.stable, (b.name, _radius(b))
     assert plant.F.kind == b.F and _is_linear(plant) == (b.f == "linear")
-    assert plant.name == b.name and 1 <= plant.n <= 4 and 1 <= plant.m <= min(plant.n, 2)
+    n, m = ((5, 6), 3) if b.name.startswith("wide_") else ((1, 4), 2)
+    assert plant.name == b.name and n[0] <= plant.n <= n[1] and 1 <= plant.m <= min(plant.n, m)
     assert float(plant.x0.abs().max()) == pytest.approx(1.0)
     m = simulate(plant, AugmentedLQR(plant, delay), delay).metrics(plant)
     assert m["settled"] and 2 * m["settling_time"] <= plant.horizon
@@ -46,6 +48,10 @@ def test_the_draws_are_reproducible_and_varied() -> None:
     assert len({p.n for p in plants}) >= 3 and len({b.F for b in DRAWS}) >= 3
     assert len({b.f for b in DRAWS}) >= 3 and not all(b.stable for b in DRAWS)
     assert any(isinstance(b.delay, dict) for b in DRAWS) and not set(fresh.fresh_names()) & set(SUITE)
+    wide = [b.build() for b in WIDE]
+    assert {p.n for p in wide} == {5, 6} and {p.m for p in wide} == {1, 2, 3}
+    again = fresh._candidate(np.random.default_rng([fresh.WIDE_SEED, 3, 0]), 3, wide=True)
+    assert again.settings["A"] == fresh.draw(3, wide=True).settings["A"] != fresh.draw(3).settings["A"]
 
 
 def test_a_rejected_draw_is_redrawn(monkeypatch) -> None:
@@ -85,6 +91,12 @@ def test_half_fresh_is_a_section_of_its_own(tmp_path) -> None:
     assert json.loads(cell.read_text())["J"] is not None
     text = (tmp_path / "table.md").read_text()
     assert "**fresh**" in text and "| fresh_06 |" in text and "**development**" not in text
+
+
+def test_half_wide_is_a_section_of_its_own() -> None:
+    options, _ = parse(["half=wide", "plants=wide_03,wide_05"])
+    assert options["names"] == ["wide_03", "wide_05"] and list(options["halves"]) == ["wide"]
+    assert not set(fresh.wide_names()) & (set(fresh.fresh_names()) | set(SUITE))
 
 
 def test_a_fresh_name_outside_half_fresh_is_refused(capsys, tmp_path) -> None:

@@ -8,7 +8,8 @@ other ``key=value`` is a training setting as :class:`~dhp_torch.api.DHP` takes i
 model.samples=20000``; values are read as YAML). ``paper=true`` also runs every cell with the same
 settings under ``sizing=paper`` (the paper's Algorithm 1 as its tables run it: 40 iterations, the fixed
 box ±1.5 / ±2), into its own folder, and the table gets its column. ``half=fresh`` runs the plants
-drawn at random instead of the suite's (:mod:`dhp_torch.benchmarks.fresh`). A bad
+drawn at random instead of the suite's, ``half=wide`` those drawn with 5 or 6 states
+(:mod:`dhp_torch.benchmarks.fresh`). A bad
 argument is one line naming the key, exit 2.
 """
 
@@ -23,7 +24,7 @@ from pathlib import Path
 
 import yaml
 
-from dhp_torch.benchmarks.fresh import FRESH_COUNT, fresh_names
+from dhp_torch.benchmarks.fresh import FRESH_COUNT, WIDE_COUNT, fresh_names, wide_names
 from dhp_torch.benchmarks.plants import HALVES, SUITE
 from dhp_torch.benchmarks.suite import (
     benchmark,
@@ -68,18 +69,18 @@ def parse(argv: list[str]) -> tuple[dict, dict]:
             except yaml.YAMLError:
                 raise ConfigError(key, f"cannot read {value!r} as a value") from None
     half = options["half"]
-    if half not in (*HALVES, "all", "fresh"):
-        raise ConfigError("half", f"must be development, held_out, all or fresh, got {half!r}")
+    if half not in (*HALVES, "all", "fresh", "wide"):
+        raise ConfigError("half", f"must be development, held_out, all, fresh or wide, got {half!r}")
     options["halves"] = sections(half)
     options["names"] = [n for names in options["halves"].values() for n in names]
     if options["plants"]:
         chosen = [p for p in options["plants"].split(",") if p]
-        unknown = [p for p in chosen if p not in SUITE and p not in FRESH]
+        unknown = [p for p in chosen if p not in SUITE and p not in FRESH and p not in WIDE]
         if unknown:
             raise ConfigError(
                 "plants",
-                f"unknown {', '.join(unknown)}; the suite has {', '.join(SUITE)} and half=fresh "
-                f"{FRESH[0]} … {FRESH[-1]}",
+                f"unknown {', '.join(unknown)}; the suite has {', '.join(SUITE)}, half=fresh "
+                f"{FRESH[0]} … {FRESH[-1]} and half=wide {WIDE[0]} … {WIDE[-1]}",
             )
         options["names"] = [n for n in options["names"] if n in chosen]
         if not options["names"]:
@@ -101,6 +102,8 @@ def parse(argv: list[str]) -> tuple[dict, dict]:
 
 FRESH = fresh_names(FRESH_COUNT)
 """``half=fresh``: the drawn plants (:mod:`dhp_torch.benchmarks.fresh`)."""
+WIDE = wide_names(WIDE_COUNT)
+"""``half=wide``: the plants drawn with 5 or 6 states."""
 
 
 def sections(half: str) -> dict[str, tuple[str, ...]]:
@@ -108,6 +111,8 @@ def sections(half: str) -> dict[str, tuple[str, ...]]:
     (the drawn plants are not in it: they have a command of their own)."""
     if half == "fresh":
         return {"fresh": FRESH}
+    if half == "wide":
+        return {"wide": WIDE}
     return {h: names for h, names in HALVES.items() if half in (h, "all")}
 
 

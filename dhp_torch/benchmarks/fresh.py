@@ -24,6 +24,10 @@ t = 0, 1, … until a draw is kept:
 A draw is kept when the nominal delay-augmented LQR (designed at the bound b) exists and settles the
 true plant from φ within half the horizon (N ≥ 2 t_s), the criterion the suite's plants were written
 to. The criterion reads the plant and that LQR only, never a trained controller.
+
+The wide draws (``wide_00`` …, ``half=wide``) take (:data:`WIDE_SEED`, i, t) and the same generator
+with n ∈ {5, 6} and m ∈ {1, 2, 3} (m ≤ n): the range of the suite's larger plants, which the draws
+above do not reach (:data:`WIDE_COUNT`).
 """
 
 from __future__ import annotations
@@ -59,6 +63,12 @@ trained after the window was taken where the paper's view does not converge at o
 on draws 0-239, :func:`~dhp_torch.dynamics.state.sized_view`): they judge that change. Draws 288-335
 were first trained at that default and, beside it, with both views at every constant τ ≤ 2
 (measured and not taken, docs/research/plant_suite_views.md)."""
+WIDE_SEED = 20261226
+"""The seed of the wide draws (``half=wide``: n 5-6, m 1-3), fixed on 2026-12-25 after the drawn
+plants above had judged every default and before any wide draw was trained: the drawn plants stop at
+n = 4, where the suite's held-out half reaches n = 6."""
+WIDE_COUNT = 24
+"""How many wide draws ``half=wide`` runs: draws 0-23 were first trained at the default of 415f335."""
 HORIZON = 100
 """N of every drawn plant."""
 F_KINDS = ("zero", "constant", "cos", "sin", "random")
@@ -107,10 +117,11 @@ def _radius(M: np.ndarray) -> float:
     return float(np.abs(np.linalg.eigvals(M)).max())
 
 
-def _candidate(rng: np.random.Generator, index: int) -> Draw:
-    """One draw of the generator of the module docstring (not yet checked)."""
-    n = int(rng.integers(1, 5))
-    m = int(rng.integers(1, min(n, 2) + 1))
+def _candidate(rng: np.random.Generator, index: int, wide: bool = False) -> Draw:
+    """One draw of the generator of the module docstring (not yet checked); ``wide``: n 5-6 and m up to
+    3, the rest as drawn."""
+    n = int(rng.integers(5, 7) if wide else rng.integers(1, 5))
+    m = int(rng.integers(1, min(n, 3 if wide else 2) + 1))
     tau = int(rng.integers(1, 5))
     M = rng.standard_normal((n, n))
     A = rng.uniform(0.8, 1.1) * M / _radius(M)
@@ -148,7 +159,7 @@ def _candidate(rng: np.random.Generator, index: int) -> Draw:
         x0=x0.tolist(),
         gamma2=0.1,
         horizon=HORIZON,
-        name=f"fresh_{index:02d}",
+        name=_name(index, wide),
     )
     return Draw(settings, delay, _radius(augment(A, Ad, B, b)[0]) < 1, kind, term)
 
@@ -165,39 +176,56 @@ def _kept(draw: Draw) -> bool:
     return bool(m["settled"]) and m["settling_time"] is not None and 2 * m["settling_time"] <= HORIZON
 
 
+def _name(index: int, wide: bool) -> str:
+    return f"{'wide' if wide else 'fresh'}_{index:02d}"
+
+
 @functools.cache
-def draw(index: int) -> Draw:
-    """Draw ``index`` of the module docstring: the first sub-draw the criterion keeps."""
+def draw(index: int, wide: bool = False) -> Draw:
+    """Draw ``index`` of the module docstring (``wide``: of the wide draws): the first sub-draw the
+    criterion keeps."""
+    seed = WIDE_SEED if wide else FRESH_SEED
     for t in range(TRIES):
-        candidate = _candidate(np.random.default_rng([FRESH_SEED, index, t]), index)
+        candidate = _candidate(np.random.default_rng([seed, index, t]), index, wide)
         if _kept(candidate):
             return candidate
-    raise RuntimeError(f"fresh_{index:02d}: no draw of {TRIES} was kept")
+    raise RuntimeError(f"{_name(index, wide)}: no draw of {TRIES} was kept")
 
 
-def fresh_plant(index: int) -> Plant:
-    """The true plant of draw ``index``."""
-    return linear_plant(**draw(index).settings)
+def fresh_plant(index: int, wide: bool = False) -> Plant:
+    """The true plant of draw ``index`` (``wide``: of the wide draws)."""
+    return linear_plant(**draw(index, wide).settings)
 
 
-def benchmark(index: int) -> Benchmark:
+def benchmark(index: int, wide: bool = False) -> Benchmark:
     """Draw ``index`` as a row of the suite (a plant of equations)."""
-    d = draw(index)
-    build = functools.partial(fresh_plant, index)
+    d = draw(index, wide)
+    build = functools.partial(fresh_plant, index, wide)
     functools.update_wrapper(build, fresh_plant)
-    return Benchmark(f"fresh_{index:02d}", build, d.delay, "equations", d.stable, d.F, d.f)
+    return Benchmark(_name(index, wide), build, d.delay, "equations", d.stable, d.F, d.f)
 
 
 def fresh_names(count: int = FRESH_COUNT) -> tuple[str, ...]:
     return tuple(f"fresh_{i:02d}" for i in range(count))
 
 
+def wide_names(count: int = WIDE_COUNT) -> tuple[str, ...]:
+    return tuple(f"wide_{i:02d}" for i in range(count))
+
+
 def fresh_benchmark(name: str) -> Benchmark | None:
-    """The benchmark of a ``fresh_NN`` name (``None`` for any other name)."""
+    """The benchmark of a ``fresh_NN`` or ``wide_NN`` name (``None`` for any other name)."""
     prefix, _, digits = name.partition("_")
-    if prefix != "fresh" or not digits.isdigit():
+    if prefix not in ("fresh", "wide") or not digits.isdigit():
         return None
-    return benchmark(int(digits))
+    return benchmark(int(digits), wide=prefix == "wide")
 
 
-__all__ = ["FRESH_COUNT", "fresh_benchmark", "fresh_names", "fresh_plant"]
+__all__ = [
+    "FRESH_COUNT",
+    "WIDE_COUNT",
+    "fresh_benchmark",
+    "fresh_names",
+    "fresh_plant",
+    "wide_names",
+]
