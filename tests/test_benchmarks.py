@@ -13,7 +13,7 @@ from dhp_torch.algorithms.classical import AugmentedLQR, augment
 from dhp_torch.benchmarks import suite, table
 from dhp_torch.benchmarks.__main__ import main
 from dhp_torch.benchmarks.plants import DEVELOPMENT, HALVES, HELD_OUT, SUITE
-from dhp_torch.dynamics.builders import make_delay
+from dhp_torch.dynamics.builders import linear_plant, make_delay
 from dhp_torch.dynamics.delays import RandomDelay
 from dhp_torch.dynamics.simulate import simulate
 from tests.test_security import TINY
@@ -257,3 +257,31 @@ def test_a_bad_argument_is_one_line_naming_its_key_and_writes_nothing(tmp_path, 
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and f"'{key}'" in err, err
     assert not (tmp_path / "out").exists()
+
+
+def test_the_samples_lqr_is_the_lqr_of_what_the_run_sampled_judged_on_the_true_plant() -> None:
+    """fast_stable_tau1 (Ad ≠ 0, F(k) = −0.8 constant, τ = 1, linear f): the linear model fitted to its
+    samples is the true A + H F E1, B + H F E2, not the nominal A, B, so the samples' LQR is the LQR of
+    that plant, on the true plant; strong_bilinear_cubic's fit cannot hold its f, and its samples' LQR
+    is another design than the nominal one."""
+    b = suite.benchmark("fast_stable_tau1")
+    cell = suite.run_cell(b, 0, None, dict(TINY))
+    plant, delay = b.build(), make_delay(b.delay)
+    F = -0.8
+    true_linear = linear_plant(
+        A=plant.A + F * plant.H @ plant.E1,
+        Ad=plant.Ad,
+        B=plant.B + F * plant.H @ plant.E2,
+        x0=plant.x0.tolist(),
+        gamma2=plant.gamma2,
+        horizon=plant.horizon,
+    )
+    exact = simulate(plant, AugmentedLQR(true_linear, delay), delay).metrics(plant)["cost"]
+    nominal = simulate(plant, AugmentedLQR(plant, delay), delay).metrics(plant)["cost"]
+    assert cell["samples_lqr"]["J"] == pytest.approx(exact, rel=1e-6)
+    assert abs(exact - nominal) > 1e-4 and cell["samples_lqr"]["settled"]
+    strong = suite.benchmark("strong_bilinear_cubic")
+    other = suite.run_cell(strong, 0, None, dict(TINY))["samples_lqr"]
+    plant, delay = strong.build(), make_delay(strong.delay)
+    nominal = simulate(plant, AugmentedLQR(plant, delay), delay).metrics(plant)["cost"]
+    assert other["J"] > 1.2 * nominal  # the fit to a bilinear and cubic f in the box: a worse design

@@ -7,6 +7,8 @@ trains ``DHP(source, delay=τ, seed=s, **settings).learn()`` and evaluates on th
 a plant do not depend on the seed or the settings and are computed once per plant: the clairvoyant
 bound J* (as ``analyze`` computes it, from the plant's φ), the nominal delay-augmented LQR
 (``controller=lqr``) and, where the plant declares H, E and F(k) has a law, the stochastic LQR.
+A cell also records the LQR of the linear model its run fitted to its own samples, on the true plant
+(:func:`samples_lqr`): the one reference that knows only what the trained controller knew.
 
 Every record is written atomically (:func:`dhp_torch.core.artifacts.write_json`) as soon as it is done, and a
 record already on disk is read instead of recomputed, so a killed suite resumes where it stopped.
@@ -34,6 +36,7 @@ from dhp_torch.config import CONFIG_DIR, ConfigError
 from dhp_torch.core.artifacts import read_json, write_json
 from dhp_torch.data import record_plant
 from dhp_torch.dynamics.builders import config_file, make_delay
+from dhp_torch.dynamics.operating_box import sizing_model
 from dhp_torch.dynamics.simulate import simulate
 from dhp_torch.plants import DataPlant, Plant
 
@@ -157,7 +160,22 @@ def run_cell(b: Benchmark, seed: int, algo: str | None, settings: dict) -> dict:
         "verdict": training.get("verdict"),
         "iterations": training.get("iterations"),
         "train_seconds": seconds,
+        "samples_lqr": samples_lqr(agent, b),
     }
+
+
+def samples_lqr(agent, b: Benchmark) -> dict | None:
+    """The delay-augmented LQR of the linear model the run fitted to its own samples (the sizing model:
+    the plant's samples, a recording's or an env's transitions), on the true plant: a comparator that
+    knows what the trained controller knew; ``None`` where the run fitted no stabilisable model."""
+    record = agent.plant.sizing
+    if record is None or record.get("linear") is None:
+        return None
+    try:
+        lqr = AugmentedLQR(sizing_model(record["linear"], agent.plant), tau=record["b"])
+    except (ValueError, np.linalg.LinAlgError, ArithmeticError):
+        return None
+    return _closed_loop(b.build(), lqr, make_delay(b.delay))
 
 
 def _closed_loop(plant: Plant, controller, delay) -> dict:

@@ -27,9 +27,15 @@ LQR_FAR = 0.20
 """… unless the nominal LQR is more than 20 % above J*: then within 5 % of J* only."""
 
 HEADER = (
-    "| plant | n, m, τ | J* | LQR J (/J*−1) | stoch. LQR J | trained median J | /J*−1 | t_s (seeds) | "
-    "settled | converged | train s | target |"
+    "| plant | n, m, τ | J* | LQR J (/J*−1) | stoch. LQR J | samples' LQR J (/J*−1) | trained median J | "
+    "/J*−1 | t_s (seeds) | settled | converged | train s | target |"
 )
+KNOWS = (
+    "J* knows the plant, F(k) and τ(k) (clairvoyant); the LQR, the nominal A, Ad, B; the stochastic "
+    "LQR, those and the law of F(k); the samples' LQR, the linear model fitted to the run's own samples, "
+    "as the trained controller knows only those samples (median over the seeds)."
+)
+"""What each column knows of the plant (a line under the table)."""
 
 
 PAPER_HEADER = "paper's algorithm J (/J*−1), settled"
@@ -98,6 +104,8 @@ def row(
     (J_star, undercut), lqr = best_bound(ref, cells, paper), ref["lqr"]
     s = ref["stochastic_lqr"]
     stochastic = f"{_num(s['J'])} ({s['law']})" if s.get("exists") else "does not exist"
+    samples = median_J([c["samples_lqr"] for c in cells if c.get("samples_lqr")])
+    samples = "—" if samples is None else f"{_num(samples)} ({_gap(samples, J_star)})"
     J = median_J(cells)
     t_s = "/".join("—" if c["settling_time"] is None else str(c["settling_time"]) for c in cells)
     settled = sum(c["settled"] for c in cells)
@@ -110,7 +118,7 @@ def row(
     verdict = f"{converged}/{len(cells)}" + (f" ({', '.join(statuses)})" if statuses else "")
     return (
         f"| {name} | {shape} | {_num(J_star)}{mark} | {_num(lqr['J'])} ({_gap(lqr['J'], J_star)}) | "
-        f"{stochastic} | "
+        f"{stochastic} | {samples} | "
         f"{_num(J)} | {_gap(J, J_star)} | {t_s} (N={ref['horizon']}) | {settled}/{len(cells)} | {verdict} | "
         f"{_num(seconds, 0)} | {target} |" + ("" if paper is None else f" {paper_column(J_star, paper)} |")
     )
@@ -125,9 +133,9 @@ def markdown(
     """The whole table: a section per half, a row per plant, and a count of targets met; with ``paper``
     (the same halves under ``sizing=paper``) a column of the paper's algorithm."""
     lines = [f"`{command}`", ""]
-    header, columns = HEADER, 12
+    header, columns = HEADER, 13
     if paper is not None:
-        header, columns = HEADER + f" {PAPER_HEADER} |", 13
+        header, columns = HEADER + f" {PAPER_HEADER} |", 14
         paper_cells = {name: cells for rows in paper.values() for name, _, _, cells in rows}
     for half, rows in halves.items():
         if not rows:
@@ -146,6 +154,7 @@ def markdown(
             for name, shape, ref, cells in rows
         ]
         lines.append("")
+    lines.append(KNOWS)
     lines.append("† the optimiser of J* stopped short of its gradient tolerance: J* may lie a little lower.")
     if any(" ‡ |" in line for line in lines):
         lines.append("‡ a trained seed's J was below the optimiser's J*: J* is that J, the least found.")
