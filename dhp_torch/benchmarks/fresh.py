@@ -206,11 +206,11 @@ def benchmark(index: int, wide: bool = False) -> Benchmark:
 
 
 def fresh_names(count: int = FRESH_COUNT) -> tuple[str, ...]:
-    return tuple(f"fresh_{i:02d}" for i in range(count))
+    return tuple(_name(i, False) for i in range(count))
 
 
 def wide_names(count: int = WIDE_COUNT) -> tuple[str, ...]:
-    return tuple(f"wide_{i:02d}" for i in range(count))
+    return tuple(_name(i, True) for i in range(count))
 
 
 def fresh_benchmark(name: str) -> Benchmark | None:

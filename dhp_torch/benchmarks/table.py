@@ -104,8 +104,8 @@ def row(
     (J_star, undercut), lqr = best_bound(ref, cells, paper), ref["lqr"]
     s = ref["stochastic_lqr"]
     stochastic = f"{_num(s['J'])} ({s['law']})" if s.get("exists") else "does not exist"
-    samples = median_J([c["samples_lqr"] for c in cells if c.get("samples_lqr")])
-    samples = "—" if samples is None else f"{_num(samples)} ({_gap(samples, J_star)})"
+    J_samples = median_J([c["samples_lqr"] for c in cells if c.get("samples_lqr")])
+    samples = "—" if J_samples is None else f"{_num(J_samples)} ({_gap(J_samples, J_star)})"
     J = median_J(cells)
     t_s = "/".join("—" if c["settling_time"] is None else str(c["settling_time"]) for c in cells)
     settled = sum(c["settled"] for c in cells)
