@@ -115,24 +115,24 @@ def test_a_resumed_run_goes_on_with_each_view_and_keeps_the_same(both, tmp_path)
 
 
 def test_a_killed_fallback_run_resumes_with_the_window_and_a_finished_one_is_read(tmp_path):
-    """fresh_179 seed 2 (τ = 2; its paper's view diverges): killed after the paper's view finished,
-    before the window started, a resume loads the paper's view, trains the window and keeps the same
-    as the run that was not killed; the finished run resumed trains nothing."""
-    bench = fresh.fresh_benchmark("fresh_179")
+    """fresh_280 seed 1 (τ = 2, F constant; its paper's view fails on the model): killed after the
+    paper's view finished, before the window started, a resume loads the paper's view, trains the
+    window and keeps the same as the run that was not killed; the finished run resumed trains nothing."""
+    bench = fresh.fresh_benchmark("fresh_280")
     run, again = tmp_path / "run", tmp_path / "again"
-    agent = DHP(bench.build(), bench.delay, seed=2).learn(run)
+    agent = DHP(bench.build(), bench.delay, seed=1).learn(run)
     assert agent.training["views"]["chosen"] == "window"
     shutil.copytree(run, again)
     shutil.rmtree(again / VIEWS_DIR / "window")
     for name in ("networks.pt", "views.json"):
         (again / name).unlink()
     finished = (again / VIEWS_DIR / "current" / "networks.pt").stat().st_mtime_ns
-    resumed = DHP(bench.build(), bench.delay, seed=2).learn(again, resume=True)
+    resumed = DHP(bench.build(), bench.delay, seed=1).learn(again, resume=True)
     assert (again / VIEWS_DIR / "current" / "networks.pt").stat().st_mtime_ns == finished  # not trained again
     assert _timeless(resumed.training["views"]) == _timeless(agent.training["views"])
     assert all(torch.equal(a, b) for a, b in zip(_networks(resumed), _networks(agent), strict=True))
     window = (run / VIEWS_DIR / "window" / "networks.pt").stat().st_mtime_ns
-    read = DHP(bench.build(), bench.delay, seed=2).learn(run, resume=True)
+    read = DHP(bench.build(), bench.delay, seed=1).learn(run, resume=True)
     assert (run / VIEWS_DIR / "window" / "networks.pt").stat().st_mtime_ns == window
     assert all(torch.equal(a, b) for a, b in zip(_networks(read), _networks(agent), strict=True))
 
@@ -149,21 +149,24 @@ def test_a_given_view_or_the_paper_sizing_trains_one_view():
 
 @pytest.mark.parametrize(
     ("seed", "statuses", "chosen"),
-    [(0, ("converged", None), "current"), (2, ("diverged", "converged"), "window")],
+    [(0, ("converged", None), "current"), (1, ("unstable_on_model", "converged"), "window")],
 )
 def test_at_one_constant_delay_below_three_the_window_trains_only_where_the_papers_view_fails(
     tmp_path, seed, statuses, chosen
 ):
-    """A drawn plant (fresh_179: 1 state, Ad ≠ 0, γ² = 0.1, random F, τ = 2) with the defaults: seed 0's
-    paper's view converges and is kept, the window never trained; seed 2's diverges, the window
-    trains, converges and is kept, and the folder loads, evaluates and is that view."""
-    bench = fresh.fresh_benchmark("fresh_179")
+    """A drawn plant (fresh_280: 1 state, Ad ≠ 0, γ² = 0.1, saturating f, F constant, τ = 2; no period,
+    so no clock) with the defaults: seed 0's paper's view converges and is kept, the window never
+    trained; seed 1's fails on the model, the window trains, converges and is kept, and the folder
+    loads, evaluates and is that view."""
+    bench = fresh.fresh_benchmark("fresh_280")
     agent = DHP(bench.build(), bench.delay, seed=seed)
     assert agent.run_settings.views == "fallback"
     agent.learn(tmp_path / "run")
     record = json.loads((tmp_path / "run" / VIEWS_FILE).read_text())
     assert (record["current"]["status"], (record["window"] or {}).get("status")) == statuses
     assert record["chosen"] == chosen and agent.training["views"] == record
+    planned = agent.run_settings.data_metrics["uncertainty_sized"]  # the kept view's, as the run sized it
+    assert planned["mode"] == "none" and not planned["period"]["identifiable"] and "phase" not in planned
     assert (tmp_path / "run" / VIEWS_DIR / "window").exists() == (statuses[1] is not None)
     kept = load(tmp_path / "run", plant=bench.build())
     assert isinstance(kept.view, WindowState if chosen == "window" else CurrentState)

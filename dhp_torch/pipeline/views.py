@@ -140,6 +140,9 @@ def learn_views(agent: Any, run_dir: str | Path | None, resume: bool | None) -> 
         winner.source.attach(winner.networks.model)  # recorded data step by the kept view's model
         sized = agent.run_settings.data_metrics["state_sized"]  # the rule's record, with the choice
         winner.run_settings.data_metrics["state_sized"] = {**sized, **record}
+        planned = agent.run_settings.data_metrics.get("uncertainty_sized")
+        if planned is not None:  # what the run sized its planning from (its rivals were given the mode)
+            winner.run_settings.data_metrics["uncertainty_sized"] = planned
         winner._record = {**winner._record, "views": record}
         winner.training = {**winner.training, "views": record}
         other = next(v for v in VIEWS if v != chosen)
