@@ -13,7 +13,6 @@ import torch
 from dhp_torch import DHP, load
 from dhp_torch.config import ConfigError
 from dhp_torch.dynamics.spread import SPREAD_THRESHOLD, degree_for, relative_spread, sized_uncertainty
-from dhp_torch.dynamics.state import CurrentState
 from dhp_torch.models.ensemble import ModelEnsemble
 from tests import apps
 from tests.test_security import TINY
@@ -85,9 +84,8 @@ def test_a_plan_with_the_spread_reads_the_clock_where_every_sample_shows_a_perio
     identification samples each member's fit finds it too: the run reads the clock (algo.phase=2,
     certainty equivalence, β = 1) and one line says so. With 100 samples a member's fit finds no period:
     the run keeps the spread and says why. Input gain 1 + F(k) with i.i.d. F (a spread as large): no
-    period, the spread. A run planned with certainty equivalence (Example 2, ρ 0.07, F(k) = sin k)
-    reads the clock too, in the view its delay decides; one that gives algo.phase=0, and recorded data,
-    whose transitions have no step k, do not look."""
+    period, the spread. A run planned with certainty equivalence (Example 2), one that gives
+    algo.phase=0, and recorded data, whose transitions have no step k, do not look."""
     import logging
 
     from dhp_torch import linear_plant, make_plant
@@ -129,20 +127,7 @@ def test_a_plan_with_the_spread_reads_the_clock_where_every_sample_shows_a_perio
         record = DHP(gain, 2, seed=0, **SIZED).run_settings.data_metrics["uncertainty_sized"]
     assert record["mode"] == "ensemble" and not record["period"]["identifiable"]
     assert not any("has a period" in r.getMessage() for r in caplog.records)
-    caplog.clear()
-    budget = {k: v for k, v in SIZED.items() if k != "i_max"}  # the budget sized too: the views' rule
-    with caplog.at_level(logging.INFO, logger="dhp_torch.pipeline.settings"):
-        small = DHP("example2", 2, seed=0, **budget)  # ρ 0.07: certainty equivalence, and F(k) = sin k
-    record = small.run_settings.data_metrics["uncertainty_sized"]
-    assert record["mode"] == "none" and record["phase"] == 2 and record["spread_mode"] == "none"
-    assert record["spread"] < SPREAD_THRESHOLD and record["period"]["identifiable"]
-    assert small.algorithm.view.phase == 2 and small.run_settings.trainer.relaxation == 1.0
-    # the clock at a small spread keeps the view the delay decides (τ = 2: the paper's, the window
-    # where it does not converge), not the window the clock takes where it replaces the spread
-    assert small.run_settings.views == "fallback" and isinstance(small.view, CurrentState)
-    assert small.run_settings.data_metrics["state_sized"] == {"state": "fallback", "clocked": True}
-    lines = [r.getMessage() for r in caplog.records if "has a period" in r.getMessage()]
-    assert len(lines) == 1 and "instead of" not in lines[0] and "blind to k" in lines[0]
+    assert "period" not in DHP("example2", 2, seed=0, **SIZED).run_settings.data_metrics["uncertainty_sized"]
     # a recording of Example 1 plans with the spread too, but its transitions carry no step k
     from dhp_torch.data import record_plant
     from dhp_torch.dynamics.delays import ConstantDelay

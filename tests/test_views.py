@@ -166,7 +166,7 @@ def test_at_one_constant_delay_below_three_the_window_trains_only_where_the_pape
     assert (record["current"]["status"], (record["window"] or {}).get("status")) == statuses
     assert record["chosen"] == chosen and agent.training["views"] == record
     planned = agent.run_settings.data_metrics["uncertainty_sized"]  # the kept view's, as the run sized it
-    assert planned["mode"] == "none" and not planned["period"]["identifiable"] and "phase" not in planned
+    assert planned["mode"] == "none" and planned["spread"] < planned["threshold"] and "phase" not in planned
     assert (tmp_path / "run" / VIEWS_DIR / "window").exists() == (statuses[1] is not None)
     kept = load(tmp_path / "run", plant=bench.build())
     assert isinstance(kept.view, WindowState if chosen == "window" else CurrentState)

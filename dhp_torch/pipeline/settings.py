@@ -180,9 +180,7 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
             )
         except ConfigError as exc:
             planned = {**planned, "mode": "none", "why": str(exc)}
-    periodic = planned is not None and sizes_config(cfg) and not checkpoint  # the clock: at any spread
-    given = "phase" in algo_cfg or algo_cfg.get("omega") is not None  # the user's clock settings, checked
-    if periodic and planned["mode"] in ("ensemble", "none") and not given:
+    if planned is not None and planned["mode"] == "ensemble" and "phase" not in algo_cfg:
         members = member_generators(seeds)
         start, dual_mode = cfg.algo.get("start", "zero"), (dual, reads_delay)
         plan = (planned, plant, algo_cfg, source, start, dual_mode, members, identification)
@@ -197,9 +195,8 @@ def run_settings(cfg: DictConfig, source: Source) -> tuple[RunSettings, ADPAlgor
     views = None  # algo.state: null: both views, or the window where the paper's fails (with_view)
     if view_sized:
         clocked = planned is not None and planned.get("phase") is not None
-        for_spread = clocked and planned.get("spread_mode") == "ensemble"  # the window's rule
         window, views = with_view(
-            sizes_config(cfg), algo_cfg, source, for_spread, cfg.trainer.get("i_max") is None
+            sizes_config(cfg), algo_cfg, source, clocked, cfg.trainer.get("i_max") is None
         )
         if window is not None:
             algorithm, algo_cfg["state"] = window, "window"
@@ -255,15 +252,11 @@ def sized_planning(sizes: bool, plant: Plant, b: int) -> dict:
 
 PERIOD_CLOCK = (
     "%s: F(k) in the samples has a period (ω = %.4f; the clock explains %.0f %% of the phase-blind "
-    "residual): the controller reads the clock of k (algo.phase=%d, certainty equivalence)%s, and needs "
-    "k at run time (predict(…, k=k)); algo.phase=0 %s"
+    "residual): the controller reads the clock of k (algo.phase=%d, certainty equivalence) instead of "
+    "planning with the spread, and needs k at run time (predict(…, k=k)); algo.phase=0 plans with the "
+    "spread"
 )
-PERIOD_KEPT = "%s: F(k) in the samples has a period (ω = %.4f), but %s: %s"
-WITHOUT_CLOCK = {
-    "ensemble": (" instead of planning with the spread", "plans with the spread"),
-    "none": ("", "keeps the model blind to k (the paper's certainty equivalence)"),
-}
-"""What the clock replaces, by the mode the spread sized: (the line's clause, what algo.phase=0 does)."""
+PERIOD_KEPT = "%s: F(k) in the samples has a period (ω = %.4f), but %s: planning with the spread"
 
 
 def with_period(
@@ -276,16 +269,14 @@ def with_period(
     generators: list[torch.Generator],
     identification: IdentificationSettings,
 ) -> tuple[dict, ADPAlgorithm | None]:
-    """A sized plan (with the spread, or certainty equivalence where the spread is small), and whether
-    F(k) of the plant's samples has a period
+    """A plan with the spread, and whether F(k) of the plant's samples has a period
     (:func:`~dhp_torch.dynamics.operating_box.sampled_period`, recorded as ``period``). Where it has
     one, and every member's identification samples show it too (:func:`check_period`, the check a
     phase-aware run makes before it writes a file, so that the default never refuses), the plan
     becomes the clock (:data:`~dhp_torch.dynamics.spread.SIZED_PHASE`, certainty equivalence; the
-    plan's ``phase``; ``spread_mode``, the mode it replaces), with its algorithm, and one line says so.
-    A run whose other settings cannot read the clock (an LQR start, a look-ahead costate,
-    ``eval.dual_mode``) or whose members' samples show no period keeps its plan and says why
-    (``phase_why``). A recording, whose transitions carry
+    plan's ``phase``), with its algorithm, and one line says so. A run whose other settings cannot
+    read the clock (an LQR start, a look-ahead costate, ``eval.dual_mode``) or whose members' samples
+    show no period keeps the spread and says why (``phase_why``). A recording, whose transitions carry
     no step k, is left as it is."""
     if getattr(plant, "recording", None) is not None:
         return planned, None
@@ -305,12 +296,10 @@ def with_period(
         if algorithm.omega is None:  # learnt from each member's samples
             check_period(plant, generators, identification)
     except ConfigError as exc:
-        kept = "planning with the spread" if planned["mode"] == "ensemble" else "certainty equivalence"
-        log.info(PERIOD_KEPT, plant.name, period["omega"], exc, kept)
+        log.info(PERIOD_KEPT, plant.name, period["omega"], exc)
         return {**planned, "phase_why": str(exc)}, None
-    instead, blind = WITHOUT_CLOCK[planned["mode"]]
-    log.info(PERIOD_CLOCK, plant.name, period["omega"], 100 * period["fit_gain"], SIZED_PHASE, instead, blind)
-    return {**planned, "mode": "none", "phase": SIZED_PHASE, "spread_mode": planned["mode"]}, algorithm
+    log.info(PERIOD_CLOCK, plant.name, period["omega"], 100 * period["fit_gain"], SIZED_PHASE)
+    return {**planned, "mode": "none", "phase": SIZED_PHASE, "spread_mode": "ensemble"}, algorithm
 
 
 def eval_figures(cfg: DictConfig) -> bool:
